@@ -1,0 +1,74 @@
+//! The one configuration type of the stack.
+//!
+//! Every parameter of the plant, the controller, the estimator, the safety monitor and the real-time
+//! set-up lives here, with its default. Defaults are the paper's (Sun et al., Appl. Sci. 2022, 12, 12222)
+//! where the paper gives a value, and the `default` preset of DESIGN.md section 6 where it does not or
+//! where the paper's value is unstable at a 1 kHz loop (see [`Preset`]).
+//!
+//! A configuration is built from a preset, then a TOML file is merged over it (only the fields it names
+//! change), then [`Config::validate`] names the first bad field and the reason.
+
+mod merge;
+mod params;
+mod validate;
+
+pub use merge::{ConfigError, LoadError};
+pub use params::*;
+
+use serde::{Deserialize, Serialize};
+
+/// The two parameter sets of DESIGN.md section 6.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Preset {
+    /// Stable at 1 kHz: M_bar = 0.2 I, per-axis estimator gains, W frozen inside the boundary layer.
+    #[default]
+    Default,
+    /// The paper's literal values: M_bar = 0.02 I, beta = 1, literal W law. Unstable at 1 kHz
+    /// (an 8-9 Hz limit cycle in u with W at its bound); it is stable at 10 kHz.
+    Paper,
+}
+
+impl std::str::FromStr for Preset {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "default" => Ok(Preset::Default),
+            "paper" => Ok(Preset::Paper),
+            other => Err(format!("unknown preset '{other}' (expected 'default' or 'paper')")),
+        }
+    }
+}
+
+impl std::fmt::Display for Preset {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Preset::Default => "default",
+            Preset::Paper => "paper",
+        })
+    }
+}
+
+impl Config {
+    /// The configuration of a preset, with every other parameter at its default.
+    pub fn preset(preset: Preset) -> Config {
+        let mut c = Config {
+            preset,
+            ..Config::default()
+        };
+        if preset == Preset::Paper {
+            c.controller.m_bar = [0.02, 0.02];
+            c.controller.w_d = 10.0;
+            c.controller.beta_w = 100.0;
+            c.controller.robust_law = RobustLaw::Literal;
+            c.estimator.gamma_stiffness = [1.0, 1.0];
+            c.estimator.gamma_damping = [1.0, 1.0];
+        }
+        c
+    }
+
+    /// The TOML text of this configuration (every field).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a Config always serializes")
+    }
+}

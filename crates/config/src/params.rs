@@ -1,0 +1,464 @@
+//! Parameter sections. Every default is documented; see the crate docs for where it comes from.
+
+use serde::{Deserialize, Serialize};
+
+use crate::Preset;
+
+/// The whole configuration of a run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// The preset the other values started from (informational; the values below are what runs).
+    pub preset: Preset,
+    pub timing: Timing,
+    pub robot: Robot,
+    pub environment: Environment,
+    pub reference: Reference,
+    pub controller: ControllerParams,
+    pub estimator: EstimatorParams,
+    pub safety: Safety,
+    pub realtime: Realtime,
+    pub scenario: Scenario,
+    pub faults: Faults,
+}
+
+/// Periods of the loops.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Timing {
+    /// Plant and controller period T = L, in microseconds. Default 1000 (1 kHz).
+    pub period_us: u32,
+    /// RK4 sub-steps per plant period. Default 10.
+    pub rk4_substeps: u32,
+    /// Estimator period in microseconds. Default 10000 (100 Hz).
+    pub estimator_period_us: u32,
+}
+
+impl Default for Timing {
+    fn default() -> Self {
+        Timing {
+            period_us: 1000,
+            rk4_substeps: 10,
+            estimator_period_us: 10_000,
+        }
+    }
+}
+
+impl Timing {
+    /// The period in seconds.
+    pub fn period_s(&self) -> f64 {
+        self.period_us as f64 * 1e-6
+    }
+    /// How many plant periods make one estimator period (at least 1).
+    pub fn estimator_decimation(&self) -> u32 {
+        (self.estimator_period_us / self.period_us.max(1)).max(1)
+    }
+}
+
+/// The five-bar robot of Table 1 and its drive.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Robot {
+    /// Distance A1-A2 between the motors, m. Default 0.15 (the trajectory's centre x = 0.075 implies it).
+    pub base_width: f64,
+    /// Link lengths l1 (A1-A3), l2 (A2-A4), l3 (A3-A0), l4 (A4-A0), m. Default 0.5 each.
+    pub link_length: [f64; 4],
+    /// Link masses, kg, links 1..4. Default [4.859, 4.859, 1.423, 4.053] (Table 1).
+    pub link_mass: [f64; 4],
+    /// Link inertias about their centres of mass, kg m^2. Default [0.128, 0.128, 0.0327, 0.093].
+    pub link_inertia: [f64; 4],
+    /// Gravity along -y (vertical plane) instead of the horizontal plane. Default false.
+    pub gravity: bool,
+    /// Gravitational acceleration, m/s^2. Default 9.81.
+    pub g: f64,
+    /// Viscous joint friction, N m s/rad. Default 0.2 (paper section 5).
+    pub viscous_friction: f64,
+    /// Coulomb joint friction, N m. Default 0.4 (paper section 5).
+    pub coulomb_friction: f64,
+    /// Joint speed at which the smooth sign tanh(q'/s) reaches 76 %, rad/s. Default 0.01.
+    pub coulomb_smoothing: f64,
+    /// Motor torque limit, N m, each motor. Default 20.
+    pub torque_limit: f64,
+    /// Joint damping of the controlled stop, N m s/rad (then clipped to the torque limit). Default 20.
+    pub brake_damping: f64,
+    /// Joint speed below which the braking robot is held, rad/s. Default 0.01.
+    pub hold_speed: f64,
+}
+
+impl Default for Robot {
+    fn default() -> Self {
+        Robot {
+            base_width: 0.15,
+            link_length: [0.5; 4],
+            link_mass: [4.859, 4.859, 1.423, 4.053],
+            link_inertia: [0.128, 0.128, 0.0327, 0.093],
+            gravity: false,
+            g: 9.81,
+            viscous_friction: 0.2,
+            coulomb_friction: 0.4,
+            coulomb_smoothing: 0.01,
+            torque_limit: 20.0,
+            brake_damping: 20.0,
+            hold_speed: 0.01,
+        }
+    }
+}
+
+/// The environment (3): f_e = -(K_e x + D_e x'), anchored at A1.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Environment {
+    /// True stiffness k_e per axis, N/m. Default 0.8.
+    pub stiffness: [f64; 2],
+    /// True damping d_e per axis, N s/m. Default 0.5.
+    pub damping: [f64; 2],
+}
+
+impl Default for Environment {
+    fn default() -> Self {
+        Environment {
+            stiffness: [0.8, 0.8],
+            damping: [0.5, 0.5],
+        }
+    }
+}
+
+/// The desired trajectory of section 5: x_d = c + a (sin(w t), cos(w t)).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Reference {
+    /// Centre, m. Default [0.075, 0.55].
+    pub centre: [f64; 2],
+    /// Amplitude, m. Default [0.1, 0.1].
+    pub amplitude: [f64; 2],
+    /// Angular rate w, rad/s. Default pi/3.
+    pub angular_rate: f64,
+}
+
+impl Default for Reference {
+    fn default() -> Self {
+        Reference {
+            centre: [0.075, 0.55],
+            amplitude: [0.1, 0.1],
+            angular_rate: std::f64::consts::FRAC_PI_3,
+        }
+    }
+}
+
+/// How the robust term's gain W evolves, (35)-(36).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RobustLaw {
+    /// (36) with w_ii' = 0 while |r_i| <= mu (dead zone of the proof). The `default` preset.
+    FrozenInBoundaryLayer,
+    /// (36) as printed: W only grows. The `paper` preset.
+    Literal,
+    /// Baseline: no robust term (W = 0).
+    None,
+    /// Baseline: discontinuous rho_i = sign_gain sign(r_i).
+    Sign,
+}
+
+/// The adaptive robust admittance controller (23)-(36).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerParams {
+    /// M_bar diagonal, kg. Default 0.2 (the paper's 0.02 is unstable at 1 kHz).
+    pub m_bar: [f64; 2],
+    /// K diagonal, 1/s. Default 3.
+    pub k: [f64; 2],
+    /// K_1 diagonal, 1/s. Default 15.
+    pub k1: [f64; 2],
+    /// Boundary layer mu of sat(r/mu), m/s. Default 0.01.
+    pub mu: f64,
+    /// Bound w_d of the adaptive gain, m/s^2. Default 5.
+    pub w_d: f64,
+    /// Adaptation rate beta_w of (36), 1/m^2. Default 100.
+    pub beta_w: f64,
+    /// Which law W follows. Default frozen-in-boundary-layer.
+    pub robust_law: RobustLaw,
+    /// Gain of the sign() baseline, m/s^2. Default 1.
+    pub sign_gain: f64,
+}
+
+impl Default for ControllerParams {
+    fn default() -> Self {
+        ControllerParams {
+            m_bar: [0.2, 0.2],
+            k: [3.0, 3.0],
+            k1: [15.0, 15.0],
+            mu: 0.01,
+            w_d: 5.0,
+            beta_w: 100.0,
+            robust_law: RobustLaw::FrozenInBoundaryLayer,
+            sign_gain: 1.0,
+        }
+    }
+}
+
+/// Which environment estimator runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EstimatorMethod {
+    /// The projection gradient law (8)-(14).
+    Gradient,
+    /// Recursive least squares with forgetting, projected into the same box.
+    Rls,
+}
+
+/// The environment estimator (8)-(14) and the impedance selector (21)-(22).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EstimatorParams {
+    /// Estimator method. Default gradient.
+    pub method: EstimatorMethod,
+    /// Gradient gain Gamma for the stiffness estimate, per axis (x, y). Default [50, 5].
+    pub gamma_stiffness: [f64; 2],
+    /// Gradient gain Gamma for the damping estimate, per axis (x, y). Default [100, 500].
+    pub gamma_damping: [f64; 2],
+    /// Bounds (4) on k_e, N/m. Default [0.1, 1].
+    pub stiffness_bounds: [f64; 2],
+    /// Bounds (4) on d_e, N s/m. Default [0.1, 1].
+    pub damping_bounds: [f64; 2],
+    /// RLS forgetting factor per sample. Default 0.999.
+    pub rls_forgetting: f64,
+    /// RLS initial covariance (diagonal). Default 1000.
+    pub rls_initial_covariance: f64,
+    /// alpha_1 of (21): k_d = alpha_1 / k_hat_e, N^2/m^2. Default 10.
+    pub alpha1: f64,
+    /// Damping ratio zeta of (22), per axis. Default 0.707.
+    pub zeta: [f64; 2],
+    /// Desired mass m_d per axis, kg (not given by the paper). Default 1.
+    pub m_d: [f64; 2],
+}
+
+impl Default for EstimatorParams {
+    fn default() -> Self {
+        EstimatorParams {
+            method: EstimatorMethod::Gradient,
+            gamma_stiffness: [50.0, 5.0],
+            gamma_damping: [100.0, 500.0],
+            stiffness_bounds: [0.1, 1.0],
+            damping_bounds: [0.1, 1.0],
+            rls_forgetting: 0.999,
+            rls_initial_covariance: 1000.0,
+            alpha1: 10.0,
+            zeta: [0.707, 0.707],
+            m_d: [1.0, 1.0],
+        }
+    }
+}
+
+/// Safety triggers and timeouts of DESIGN.md section 5.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Safety {
+    /// The plant brakes when no fresh command arrived for this long, ms. Default 20.
+    pub command_timeout_ms: u32,
+    /// The children brake / exit when the supervisor's heartbeat is gone this long, ms. Default 50.
+    pub heartbeat_timeout_ms: u32,
+    /// A child is hung when its heartbeat is older than this, ms. Default 50.
+    pub child_heartbeat_timeout_ms: u32,
+    /// Children must report ready within this, ms. Default 5000.
+    pub startup_timeout_ms: u32,
+    /// TDE-error trigger: causal mean of |eps_i| over `tde_window_ms`, m/s^2. Default 2.5.
+    pub tde_error_limit: f64,
+    /// TDE-error warning level, m/s^2. Default 1.0.
+    pub tde_error_warning: f64,
+    /// Window of the TDE-error mean, ms. Default 10.
+    pub tde_window_ms: u32,
+    /// The TDE-error trigger is armed this long after start, s. Default 2.
+    pub tde_arm_delay_s: f64,
+    /// Adaptive-gain trigger at W_ii >= ratio w_d. Default 0.95.
+    pub gain_limit_ratio: f64,
+    /// Adaptive-gain warning at W_ii >= ratio w_d. Default 0.8.
+    pub gain_warning_ratio: f64,
+    /// Largest command force accepted by the plant, N (larger is out of range: never applied). Default 200.
+    pub max_command_force: f64,
+    /// Estimator restarts allowed within `estimator_restart_window_s` before a safe stop. Default 3.
+    pub estimator_max_restarts: u32,
+    /// Window of the restart budget, s. Default 10.
+    pub estimator_restart_window_s: f64,
+    /// Cycles kept for the dump written at a safe stop. Default 500.
+    pub dump_cycles: u32,
+}
+
+impl Default for Safety {
+    fn default() -> Self {
+        Safety {
+            command_timeout_ms: 20,
+            heartbeat_timeout_ms: 50,
+            child_heartbeat_timeout_ms: 50,
+            startup_timeout_ms: 5000,
+            tde_error_limit: 2.5,
+            tde_error_warning: 1.0,
+            tde_window_ms: 10,
+            tde_arm_delay_s: 2.0,
+            gain_limit_ratio: 0.95,
+            gain_warning_ratio: 0.8,
+            max_command_force: 200.0,
+            estimator_max_restarts: 3,
+            estimator_restart_window_s: 10.0,
+            dump_cycles: 500,
+        }
+    }
+}
+
+/// Real-time set-up of the processes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Realtime {
+    /// Ask for SCHED_FIFO and mlockall (without privilege: one warning, normal priority). Default true.
+    pub enabled: bool,
+    /// SCHED_FIFO priority of the plant loop. Default 80.
+    pub plant_priority: u8,
+    /// SCHED_FIFO priority of the controller loop. Default 79.
+    pub controller_priority: u8,
+    /// SCHED_FIFO priority of the supervisor's monitor. Default 70.
+    pub monitor_priority: u8,
+    /// SCHED_FIFO priority of the estimator loop. Default 60.
+    pub estimator_priority: u8,
+    /// CPU of the plant loop, if pinned. Default none.
+    pub plant_cpu: Option<usize>,
+    /// CPU of the controller loop, if pinned. Default none.
+    pub controller_cpu: Option<usize>,
+}
+
+impl Default for Realtime {
+    fn default() -> Self {
+        Realtime {
+            enabled: true,
+            plant_priority: 80,
+            controller_priority: 79,
+            monitor_priority: 70,
+            estimator_priority: 60,
+            plant_cpu: None,
+            controller_cpu: None,
+        }
+    }
+}
+
+/// Disturbances that act through the plant's physics, each switched on at a time.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Scenario {
+    pub payload: Option<PayloadStep>,
+    pub friction: Option<FrictionStep>,
+    pub wall: Option<Wall>,
+    pub noise: Option<SensorNoise>,
+}
+
+/// A point mass added at the interaction point A0.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PayloadStep {
+    pub at_s: f64,
+    pub mass_kg: f64,
+}
+
+/// Joint friction multiplied by `factor` from `at_s` on.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrictionStep {
+    pub at_s: f64,
+    pub factor: f64,
+}
+
+/// A stiff wall at y = `y` (the robot is pushed back when above it).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Wall {
+    pub at_s: f64,
+    /// Wall position, m. Typical 0.62.
+    pub y: f64,
+    /// Wall stiffness, N/m. Typical 2e4.
+    pub stiffness: f64,
+    /// Wall damping, N s/m (only while in contact). Typical 0.
+    #[serde(default)]
+    pub damping: f64,
+    /// Whether the force sensor sees the wall's force.
+    pub sensed: bool,
+}
+
+/// Seeded Gaussian noise on the measured force and velocity.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorNoise {
+    /// Standard deviation of the force noise, N.
+    pub force_std: f64,
+    /// Standard deviation of the velocity noise, m/s.
+    pub velocity_std: f64,
+    pub seed: u64,
+}
+
+/// Faults the supervisor injects into its own run, through real paths (signals, corrupted messages).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Faults {
+    pub inject: Vec<Fault>,
+}
+
+/// One injected fault.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Fault {
+    /// When, seconds after the children are armed.
+    pub at_s: f64,
+    pub kind: FaultKind,
+    /// Which process (for kill, stop): plant, controller, estimator.
+    #[serde(default)]
+    pub target: Option<Process>,
+}
+
+/// What an injected fault does.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FaultKind {
+    /// SIGKILL the target.
+    Kill,
+    /// SIGSTOP the target (it hangs).
+    Stop,
+    /// The controller publishes NaN commands from then on.
+    NanCommand,
+}
+
+/// The three child processes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Process {
+    Plant,
+    Controller,
+    Estimator,
+}
+
+impl Process {
+    pub const ALL: [Process; 3] = [Process::Plant, Process::Controller, Process::Estimator];
+    /// The binary's name.
+    pub fn binary(self) -> &'static str {
+        match self {
+            Process::Plant => "plant-proc",
+            Process::Controller => "controller-proc",
+            Process::Estimator => "estimator-proc",
+        }
+    }
+    /// Short name used in messages and CLI options.
+    pub fn name(self) -> &'static str {
+        match self {
+            Process::Plant => "plant",
+            Process::Controller => "controller",
+            Process::Estimator => "estimator",
+        }
+    }
+}
+
+impl std::str::FromStr for Process {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "plant" | "plant-proc" => Ok(Process::Plant),
+            "controller" | "controller-proc" => Ok(Process::Controller),
+            "estimator" | "estimator-proc" => Ok(Process::Estimator),
+            o => Err(format!("unknown process '{o}' (expected plant, controller or estimator)")),
+        }
+    }
+}

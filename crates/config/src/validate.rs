@@ -1,0 +1,268 @@
+//! Validation: the first field that is wrong, and why.
+
+use crate::{Config, ConfigError};
+
+fn err(field: &str, reason: impl Into<String>) -> ConfigError {
+    ConfigError {
+        field: field.to_string(),
+        reason: reason.into(),
+    }
+}
+
+fn positive(field: &str, v: f64) -> Result<(), ConfigError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(err(field, format!("must be a positive finite number, got {v}")))
+    }
+}
+
+fn non_negative(field: &str, v: f64) -> Result<(), ConfigError> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(err(field, format!("must be a finite number >= 0, got {v}")))
+    }
+}
+
+fn positive_axes(field: &str, v: [f64; 2]) -> Result<(), ConfigError> {
+    for (i, x) in v.iter().enumerate() {
+        positive(&format!("{field}[{i}]"), *x)?;
+    }
+    Ok(())
+}
+
+fn bounds(field: &str, b: [f64; 2]) -> Result<(), ConfigError> {
+    positive_axes(field, b)?;
+    if b[0] >= b[1] {
+        return Err(err(
+            field,
+            format!("lower bound {} must be below upper bound {}", b[0], b[1]),
+        ));
+    }
+    Ok(())
+}
+
+impl Config {
+    /// Checks every field; the error names the first one that is wrong.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let t = &self.timing;
+        if !(100..=100_000).contains(&t.period_us) {
+            return Err(err(
+                "timing.period_us",
+                format!("must be within 100..=100000 us, got {}", t.period_us),
+            ));
+        }
+        if !(1..=1000).contains(&t.rk4_substeps) {
+            return Err(err("timing.rk4_substeps", "must be within 1..=1000"));
+        }
+        if t.estimator_period_us < t.period_us || t.estimator_period_us % t.period_us != 0 {
+            return Err(err(
+                "timing.estimator_period_us",
+                format!(
+                    "must be a whole multiple of timing.period_us ({}), got {}",
+                    t.period_us, t.estimator_period_us
+                ),
+            ));
+        }
+        let r = &self.robot;
+        positive("robot.base_width", r.base_width)?;
+        for i in 0..4 {
+            positive(&format!("robot.link_length[{i}]"), r.link_length[i])?;
+            positive(&format!("robot.link_mass[{i}]"), r.link_mass[i])?;
+            positive(&format!("robot.link_inertia[{i}]"), r.link_inertia[i])?;
+        }
+        non_negative("robot.g", r.g)?;
+        non_negative("robot.viscous_friction", r.viscous_friction)?;
+        non_negative("robot.coulomb_friction", r.coulomb_friction)?;
+        positive("robot.coulomb_smoothing", r.coulomb_smoothing)?;
+        positive("robot.torque_limit", r.torque_limit)?;
+        positive("robot.brake_damping", r.brake_damping)?;
+        positive("robot.hold_speed", r.hold_speed)?;
+
+        for i in 0..2 {
+            non_negative(
+                &format!("environment.stiffness[{i}]"),
+                self.environment.stiffness[i],
+            )?;
+            non_negative(
+                &format!("environment.damping[{i}]"),
+                self.environment.damping[i],
+            )?;
+        }
+        let rf = &self.reference;
+        for i in 0..2 {
+            if !rf.centre[i].is_finite() {
+                return Err(err(&format!("reference.centre[{i}]"), "must be finite"));
+            }
+            non_negative(&format!("reference.amplitude[{i}]"), rf.amplitude[i])?;
+        }
+        non_negative("reference.angular_rate", rf.angular_rate)?;
+        let reach = r.link_length[0].min(r.link_length[2]) + r.link_length[0].max(r.link_length[2]);
+        let far = (rf.centre[0].abs() + rf.amplitude[0]).hypot(rf.centre[1].abs() + rf.amplitude[1]);
+        if far >= reach * 0.98 {
+            return Err(err(
+                "reference.amplitude",
+                format!("the trajectory reaches {far:.3} m from A1, beyond the arm's reach {reach:.3} m"),
+            ));
+        }
+
+        let c = &self.controller;
+        positive_axes("controller.m_bar", c.m_bar)?;
+        positive_axes("controller.k", c.k)?;
+        positive_axes("controller.k1", c.k1)?;
+        positive("controller.mu", c.mu)?;
+        positive("controller.w_d", c.w_d)?;
+        non_negative("controller.beta_w", c.beta_w)?;
+        non_negative("controller.sign_gain", c.sign_gain)?;
+
+        let e = &self.estimator;
+        positive_axes("estimator.gamma_stiffness", e.gamma_stiffness)?;
+        positive_axes("estimator.gamma_damping", e.gamma_damping)?;
+        bounds("estimator.stiffness_bounds", e.stiffness_bounds)?;
+        bounds("estimator.damping_bounds", e.damping_bounds)?;
+        if !(e.rls_forgetting > 0.9 && e.rls_forgetting <= 1.0) {
+            return Err(err(
+                "estimator.rls_forgetting",
+                format!("must be within (0.9, 1], got {}", e.rls_forgetting),
+            ));
+        }
+        positive("estimator.rls_initial_covariance", e.rls_initial_covariance)?;
+        positive("estimator.alpha1", e.alpha1)?;
+        positive_axes("estimator.zeta", e.zeta)?;
+        positive_axes("estimator.m_d", e.m_d)?;
+
+        let s = &self.safety;
+        if s.command_timeout_ms == 0 || s.command_timeout_ms as u64 * 1000 < 2 * t.period_us as u64 {
+            return Err(err(
+                "safety.command_timeout_ms",
+                "must be at least two periods (the controller's deadline is 2T)",
+            ));
+        }
+        if s.heartbeat_timeout_ms < 5 {
+            return Err(err("safety.heartbeat_timeout_ms", "must be at least 5 ms"));
+        }
+        if s.child_heartbeat_timeout_ms < 5 {
+            return Err(err("safety.child_heartbeat_timeout_ms", "must be at least 5 ms"));
+        }
+        if s.startup_timeout_ms < 100 {
+            return Err(err("safety.startup_timeout_ms", "must be at least 100 ms"));
+        }
+        positive("safety.tde_error_limit", s.tde_error_limit)?;
+        positive("safety.tde_error_warning", s.tde_error_warning)?;
+        if s.tde_error_warning > s.tde_error_limit {
+            return Err(err(
+                "safety.tde_error_warning",
+                "must not exceed safety.tde_error_limit",
+            ));
+        }
+        if s.tde_window_ms == 0 {
+            return Err(err("safety.tde_window_ms", "must be at least 1 ms"));
+        }
+        non_negative("safety.tde_arm_delay_s", s.tde_arm_delay_s)?;
+        if !(s.gain_limit_ratio > 0.0 && s.gain_limit_ratio <= 1.0) {
+            return Err(err("safety.gain_limit_ratio", "must be within (0, 1]"));
+        }
+        if !(s.gain_warning_ratio > 0.0 && s.gain_warning_ratio <= s.gain_limit_ratio) {
+            return Err(err(
+                "safety.gain_warning_ratio",
+                "must be within (0, safety.gain_limit_ratio]",
+            ));
+        }
+        positive("safety.max_command_force", s.max_command_force)?;
+        positive("safety.estimator_restart_window_s", s.estimator_restart_window_s)?;
+        if s.dump_cycles == 0 || s.dump_cycles > 100_000 {
+            return Err(err("safety.dump_cycles", "must be within 1..=100000"));
+        }
+
+        let p = &self.realtime;
+        for (f, v) in [
+            ("realtime.plant_priority", p.plant_priority),
+            ("realtime.controller_priority", p.controller_priority),
+            ("realtime.monitor_priority", p.monitor_priority),
+            ("realtime.estimator_priority", p.estimator_priority),
+        ] {
+            if !(1..=99).contains(&v) {
+                return Err(err(f, format!("SCHED_FIFO priorities are 1..=99, got {v}")));
+            }
+        }
+
+        let sc = &self.scenario;
+        if let Some(pl) = &sc.payload {
+            non_negative("scenario.payload.at_s", pl.at_s)?;
+            non_negative("scenario.payload.mass_kg", pl.mass_kg)?;
+        }
+        if let Some(fr) = &sc.friction {
+            non_negative("scenario.friction.at_s", fr.at_s)?;
+            non_negative("scenario.friction.factor", fr.factor)?;
+        }
+        if let Some(w) = &sc.wall {
+            non_negative("scenario.wall.at_s", w.at_s)?;
+            positive("scenario.wall.stiffness", w.stiffness)?;
+            non_negative("scenario.wall.damping", w.damping)?;
+            if !w.y.is_finite() {
+                return Err(err("scenario.wall.y", "must be finite"));
+            }
+        }
+        if let Some(n) = &sc.noise {
+            non_negative("scenario.noise.force_std", n.force_std)?;
+            non_negative("scenario.noise.velocity_std", n.velocity_std)?;
+        }
+        for (i, f) in self.faults.inject.iter().enumerate() {
+            non_negative(&format!("faults.inject[{i}].at_s"), f.at_s)?;
+            use crate::FaultKind::*;
+            match f.kind {
+                Kill | Stop if f.target.is_none() => {
+                    return Err(err(
+                        &format!("faults.inject[{i}].target"),
+                        "kill and stop need a target process",
+                    ));
+                }
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Preset;
+
+    #[test]
+    fn presets_are_valid() {
+        Config::preset(Preset::Default).validate().unwrap();
+        Config::preset(Preset::Paper).validate().unwrap();
+    }
+
+    #[test]
+    fn bad_field_is_named() {
+        let e = Config::from_preset_and_toml(Preset::Default, "[controller]\nmu = -1.0\n", "t")
+            .unwrap_err();
+        assert!(e.to_string().contains("controller.mu"), "{e}");
+        let e = Config::from_preset_and_toml(
+            Preset::Default,
+            "[estimator]\nstiffness_bounds = [1.0, 0.1]\n",
+            "t",
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("estimator.stiffness_bounds"), "{e}");
+    }
+
+    #[test]
+    fn unknown_field_is_refused() {
+        let e = Config::from_preset_and_toml(Preset::Default, "[controller]\nmuu = 1.0\n", "t")
+            .unwrap_err();
+        assert!(e.to_string().contains("muu"), "{e}");
+    }
+
+    #[test]
+    fn merge_keeps_other_fields_and_round_trips() {
+        let c = Config::from_preset_and_toml(Preset::Paper, "[controller]\nmu = 0.02\n", "t").unwrap();
+        assert_eq!(c.controller.mu, 0.02);
+        assert_eq!(c.controller.m_bar, [0.02, 0.02]);
+        let back: Config = toml::from_str(&c.to_toml()).unwrap();
+        assert_eq!(back, c);
+    }
+}

@@ -1,0 +1,16 @@
+//! The simulated robot: the 2-DOF five-bar parallel robot of Table 1, its joint friction, the
+//! environment it touches, its drive with torque limits and brake, and disturbance scenarios.
+//!
+//! Pure: no I/O, no clocks, no threads. [`Plant::step`] integrates exactly one period.
+
+pub mod dynamics;
+pub mod kinematics;
+pub mod plant;
+
+pub use dynamics::{DynamicTerms, FiveBarDynamics};
+pub use kinematics::{FiveBar, Pose};
+pub use plant::{BrakeCause, DriveMode, Plant, PlantSample};
+
+/// 2-vectors and 2x2 matrices of the Cartesian coordinate x of A0.
+pub type V2 = nalgebra::Vector2<f64>;
+pub type M2 = nalgebra::Matrix2<f64>;

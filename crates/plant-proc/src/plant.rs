@@ -1,0 +1,448 @@
+//! One period of the robot: drive (torque limits, brake), friction, environment, disturbances, RK4.
+
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use rand_distr::{Distribution, Normal};
+use robot_config::Config;
+
+use crate::dynamics::FiveBarDynamics;
+use crate::{M2, V2};
+
+/// What the drive is doing.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DriveMode {
+    /// Motors apply the commanded torque.
+    Running,
+    /// Controlled stop: joint damping torque within the motor limits.
+    Braking,
+    /// Joints still and held by the brake.
+    Held,
+}
+
+/// Why the drive brakes (latched until a new run).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BrakeCause {
+    /// The supervisor said so.
+    Commanded,
+    /// No fresh command for `command_timeout`.
+    CommandTimeout,
+    /// A command that is not finite or out of range (never applied).
+    InvalidCommand,
+    /// The supervisor's heartbeat is gone.
+    HeartbeatLost,
+    /// The state left the workspace (IK has no solution): the robot is frozen.
+    OutOfWorkspace,
+}
+
+/// What the robot's sensors and drive report after one period.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlantSample {
+    /// Simulated time, s.
+    pub t: f64,
+    /// Measured position of A0, m.
+    pub x: V2,
+    /// Measured velocity of A0 (with sensor noise), m/s.
+    pub v: V2,
+    /// Force-sensor reading f_h (with noise; includes the wall only when it is sensed), N.
+    pub f_sensor: V2,
+    /// The true total contact force on the robot, N.
+    pub f_contact: V2,
+    /// Motor torques applied over the period, N m.
+    pub tau: [f64; 2],
+    /// The Cartesian force the motors applied at the period's start, J_q^T tau, N.
+    pub u_applied: V2,
+    pub mode: DriveMode,
+}
+
+struct Noise {
+    rng: StdRng,
+    force: Normal<f64>,
+    velocity: Normal<f64>,
+}
+
+/// The simulated robot and the world it touches.
+pub struct Plant {
+    model: FiveBarDynamics,
+    cfg: PlantParams,
+    t: f64,
+    x: V2,
+    v: V2,
+    mode: DriveMode,
+    cause: Option<BrakeCause>,
+    tau: [f64; 2],
+    noise: Option<Noise>,
+}
+
+/// The copy of the configuration the plant needs (no heap).
+#[derive(Clone, Debug)]
+struct PlantParams {
+    period: f64,
+    substeps: u32,
+    robot: robot_config::Robot,
+    env: robot_config::Environment,
+    scenario: robot_config::Scenario,
+    max_command_force: f64,
+}
+
+impl Plant {
+    /// The robot at rest at `x0`.
+    pub fn new(cfg: &Config, x0: V2) -> Plant {
+        let noise = cfg.scenario.noise.as_ref().map(|n| Noise {
+            rng: StdRng::seed_from_u64(n.seed),
+            force: Normal::new(0.0, n.force_std).expect("validated std"),
+            velocity: Normal::new(0.0, n.velocity_std).expect("validated std"),
+        });
+        Plant {
+            model: FiveBarDynamics::from_config(&cfg.robot),
+            cfg: PlantParams {
+                period: cfg.timing.period_s(),
+                substeps: cfg.timing.rk4_substeps,
+                robot: cfg.robot.clone(),
+                env: cfg.environment.clone(),
+                scenario: cfg.scenario.clone(),
+                max_command_force: cfg.safety.max_command_force,
+            },
+            t: 0.0,
+            x: x0,
+            v: V2::zeros(),
+            mode: DriveMode::Running,
+            cause: None,
+            tau: [0.0; 2],
+            noise,
+        }
+    }
+
+    pub fn model(&self) -> &FiveBarDynamics {
+        &self.model
+    }
+    pub fn time(&self) -> f64 {
+        self.t
+    }
+    pub fn position(&self) -> V2 {
+        self.x
+    }
+    pub fn velocity(&self) -> V2 {
+        self.v
+    }
+    pub fn mode(&self) -> DriveMode {
+        self.mode
+    }
+    pub fn brake_cause(&self) -> Option<BrakeCause> {
+        self.cause
+    }
+
+    /// Starts the controlled stop (latched; the first cause is kept).
+    pub fn brake(&mut self, cause: BrakeCause) {
+        if self.mode == DriveMode::Running {
+            self.mode = DriveMode::Braking;
+        }
+        self.cause.get_or_insert(cause);
+    }
+
+    /// Whether a command may reach the motors: finite and within `max_command_force` on each axis.
+    pub fn command_is_valid(&self, u: [f64; 2]) -> bool {
+        u.iter()
+            .all(|c| c.is_finite() && c.abs() <= self.cfg.max_command_force)
+    }
+
+    /// Payload mass at A0 at time `t`.
+    fn payload(&self, t: f64) -> f64 {
+        match &self.cfg.scenario.payload {
+            Some(p) if t >= p.at_s => p.mass_kg,
+            _ => 0.0,
+        }
+    }
+
+    fn friction_factor(&self, t: f64) -> f64 {
+        match &self.cfg.scenario.friction {
+            Some(f) if t >= f.at_s => f.factor,
+            _ => 1.0,
+        }
+    }
+
+    /// Environment force (3) and the wall's force at (x, v, t).
+    fn contact(&self, x: V2, v: V2, t: f64) -> (V2, V2) {
+        let e = &self.cfg.env;
+        let env = V2::new(
+            -(e.stiffness[0] * x.x + e.damping[0] * v.x),
+            -(e.stiffness[1] * x.y + e.damping[1] * v.y),
+        );
+        let wall = match &self.cfg.scenario.wall {
+            Some(w) if t >= w.at_s && x.y > w.y => {
+                V2::new(0.0, (-w.stiffness * (x.y - w.y) - w.damping * v.y).min(0.0))
+            }
+            _ => V2::zeros(),
+        };
+        (env, wall)
+    }
+
+    /// Joint friction torque 0.2 q' + 0.4 sgn(q'), with sgn smoothed as tanh(q'/s).
+    fn friction(&self, qd: V2, t: f64) -> V2 {
+        let r = &self.cfg.robot;
+        let k = self.friction_factor(t);
+        qd.map(|w| k * (r.viscous_friction * w + r.coulomb_friction * (w / r.coulomb_smoothing).tanh()))
+    }
+
+    fn clip_torque(&self, tau: V2) -> V2 {
+        let lim = self.cfg.robot.torque_limit;
+        tau.map(|t| t.clamp(-lim, lim))
+    }
+
+    /// Acceleration at (x, v, t) with motor torque `tau` (or the brake's damping when `tau` is None).
+    fn acceleration(&self, x: V2, v: V2, t: f64, tau: Option<V2>) -> Option<V2> {
+        let terms = self.model.terms(x, v, self.payload(t))?;
+        let jq: M2 = terms.pose.active_jacobian();
+        let qd = jq * v;
+        let tau = match tau {
+            Some(t) => t,
+            None => self.clip_torque(-self.cfg.robot.brake_damping * qd),
+        };
+        let (env, wall) = self.contact(x, v, t);
+        let rhs = jq.transpose() * (tau - self.friction(qd, t)) + env + wall
+            - terms.coriolis
+            - terms.gravity;
+        terms.mass.cholesky().map(|c| c.solve(&rhs))
+    }
+
+    /// Integrates one period with the Cartesian force command `u` (when running), and returns what the
+    /// sensors read at its end. A command that is not valid is never applied: the drive brakes.
+    pub fn step(&mut self, u: [f64; 2]) -> PlantSample {
+        if self.mode == DriveMode::Running && !self.command_is_valid(u) {
+            self.brake(BrakeCause::InvalidCommand);
+        }
+        let mut u_applied = V2::zeros();
+        let tau = match self.mode {
+            DriveMode::Running => match self.model.geometry.inverse(self.x) {
+                // Motor torques tau = J^T u, J = dx/dq = J_q^-1, clipped to the motor limits.
+                Some(p) => {
+                    let jq = p.active_jacobian();
+                    let tau = jq
+                        .transpose()
+                        .try_inverse()
+                        .map(|jt_inv| self.clip_torque(jt_inv * V2::new(u[0], u[1])))
+                        .unwrap_or_else(V2::zeros);
+                    u_applied = jq.transpose() * tau;
+                    Some(tau)
+                }
+                None => {
+                    self.brake(BrakeCause::OutOfWorkspace);
+                    None
+                }
+            },
+            _ => None,
+        };
+        let t_end = self.t + self.cfg.period;
+        if self.mode != DriveMode::Held {
+            let h = self.cfg.period / self.cfg.substeps as f64;
+            for _ in 0..self.cfg.substeps {
+                match self.rk4(h, tau) {
+                    Some((x, v)) => {
+                        self.x = x;
+                        self.v = v;
+                        self.t += h;
+                    }
+                    None => {
+                        self.brake(BrakeCause::OutOfWorkspace);
+                        self.hold();
+                        break;
+                    }
+                }
+            }
+            if self.mode == DriveMode::Braking && self.joints_still() {
+                self.hold();
+            }
+        }
+        // Simulated time advances by exactly one period, held or not.
+        self.t = t_end;
+        self.tau = match (self.mode, tau) {
+            (DriveMode::Running, Some(t)) => [t[0], t[1]],
+            (DriveMode::Held, _) => [0.0, 0.0],
+            _ => self.brake_torque(),
+        };
+        self.sample(u_applied)
+    }
+
+    fn hold(&mut self) {
+        self.mode = DriveMode::Held;
+        self.v = V2::zeros();
+    }
+
+    fn joint_rates(&self) -> V2 {
+        self.model
+            .geometry
+            .inverse(self.x)
+            .map(|p| p.active_jacobian() * self.v)
+            .unwrap_or_else(V2::zeros)
+    }
+
+    fn joints_still(&self) -> bool {
+        let qd = self.joint_rates();
+        qd.iter().all(|w| w.abs() < self.cfg.robot.hold_speed)
+    }
+
+    fn brake_torque(&self) -> [f64; 2] {
+        let t = self.clip_torque(-self.cfg.robot.brake_damping * self.joint_rates());
+        [t[0], t[1]]
+    }
+
+    fn rk4(&self, h: f64, tau: Option<V2>) -> Option<(V2, V2)> {
+        let (x, v, t) = (self.x, self.v, self.t);
+        let a1 = self.acceleration(x, v, t, tau)?;
+        let (x2, v2) = (x + 0.5 * h * v, v + 0.5 * h * a1);
+        let a2 = self.acceleration(x2, v2, t + 0.5 * h, tau)?;
+        let (x3, v3) = (x + 0.5 * h * v2, v + 0.5 * h * a2);
+        let a3 = self.acceleration(x3, v3, t + 0.5 * h, tau)?;
+        let (x4, v4) = (x + h * v3, v + h * a3);
+        let a4 = self.acceleration(x4, v4, t + h, tau)?;
+        let xn = x + h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4);
+        let vn = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4);
+        (xn.iter().chain(vn.iter()).all(|c| c.is_finite())).then_some((xn, vn))
+    }
+
+    fn sample(&mut self, u_applied: V2) -> PlantSample {
+        let (env, wall) = self.contact(self.x, self.v, self.t);
+        let sensed_wall = match &self.cfg.scenario.wall {
+            Some(w) if w.sensed => wall,
+            _ => V2::zeros(),
+        };
+        let mut f_sensor = env + sensed_wall;
+        let mut v = self.v;
+        if let Some(n) = &mut self.noise {
+            for i in 0..2 {
+                f_sensor[i] += n.force.sample(&mut n.rng);
+                v[i] += n.velocity.sample(&mut n.rng);
+            }
+        }
+        PlantSample {
+            t: self.t,
+            x: self.x,
+            v,
+            f_sensor,
+            f_contact: env + wall,
+            tau: self.tau,
+            u_applied,
+            mode: self.mode,
+        }
+    }
+
+    /// Total mechanical energy (kinetic + gravity), J.
+    pub fn energy(&self) -> f64 {
+        let p = self.payload(self.t);
+        let terms = self.model.terms(self.x, self.v, p).expect("inside the workspace");
+        0.5 * self.v.dot(&(terms.mass * self.v)) + self.model.potential_energy(&terms.pose, p)
+    }
+
+    /// Teleports the robot (tests and resets only).
+    pub fn set_state(&mut self, x: V2, v: V2) {
+        self.x = x;
+        self.v = v;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn free_config(gravity: bool) -> Config {
+        let mut c = Config::default();
+        c.robot.gravity = gravity;
+        c.robot.viscous_friction = 0.0;
+        c.robot.coulomb_friction = 0.0;
+        c.environment.stiffness = [0.0; 2];
+        c.environment.damping = [0.0; 2];
+        c
+    }
+
+    fn energy_drift(gravity: bool) -> f64 {
+        let mut p = Plant::new(&free_config(gravity), V2::new(0.075, 0.55));
+        p.set_state(V2::new(0.075, 0.55), V2::new(0.15, -0.1));
+        let e0 = p.energy();
+        let mut worst: f64 = 0.0;
+        for _ in 0..400 {
+            p.step([0.0, 0.0]);
+            if !(p.position() - V2::new(0.075, 0.55)).norm().lt(&0.2) {
+                break;
+            }
+            worst = worst.max((p.energy() - e0).abs());
+        }
+        worst / e0.abs().max(1e-9)
+    }
+
+    #[test]
+    fn energy_is_conserved_in_frictionless_free_motion_horizontal() {
+        let d = energy_drift(false);
+        assert!(d < 1e-8, "relative drift {d}");
+    }
+
+    #[test]
+    fn energy_is_conserved_in_frictionless_free_motion_vertical() {
+        let d = energy_drift(true);
+        assert!(d < 1e-8, "relative drift {d}");
+    }
+
+    #[test]
+    fn friction_only_dissipates() {
+        let mut c = free_config(false);
+        c.robot.viscous_friction = 0.2;
+        c.robot.coulomb_friction = 0.4;
+        let mut p = Plant::new(&c, V2::new(0.075, 0.55));
+        p.set_state(V2::new(0.075, 0.55), V2::new(0.2, 0.1));
+        let mut e = p.energy();
+        for _ in 0..300 {
+            p.step([0.0, 0.0]);
+            let en = p.energy();
+            assert!(en <= e + 1e-12, "energy rose {e} -> {en}");
+            e = en;
+        }
+        assert!(e < 0.5 * Plant::new(&c, V2::new(0.075, 0.55)).energy() + 1.0);
+    }
+
+    #[test]
+    fn invalid_command_is_never_applied_and_brakes_to_held() {
+        let c = Config::default();
+        let mut p = Plant::new(&c, V2::new(0.075, 0.55));
+        p.set_state(V2::new(0.075, 0.55), V2::new(0.1, 0.0));
+        let s = p.step([f64::NAN, 0.0]);
+        assert_eq!(p.brake_cause(), Some(BrakeCause::InvalidCommand));
+        assert!(s.tau.iter().all(|t| t.is_finite()));
+        assert_eq!(s.u_applied, V2::zeros());
+        for _ in 0..2000 {
+            let s = p.step([1.0, 1.0]);
+            assert!(s.tau.iter().all(|t| t.abs() <= c.robot.torque_limit));
+        }
+        assert_eq!(p.mode(), DriveMode::Held);
+        assert_eq!(p.velocity(), V2::zeros());
+        // Latched: a good command does not release it.
+        p.step([0.0, 0.0]);
+        assert_eq!(p.mode(), DriveMode::Held);
+        let out = p.step([1e6, 0.0]);
+        assert_eq!(out.mode, DriveMode::Held);
+    }
+
+    #[test]
+    fn torque_is_clipped_to_the_motor_limit() {
+        let c = Config::default();
+        let mut p = Plant::new(&c, V2::new(0.075, 0.55));
+        let s = p.step([150.0, -150.0]);
+        assert!(s.tau.iter().all(|t| t.abs() <= c.robot.torque_limit + 1e-12));
+        assert!(s.tau.iter().any(|t| t.abs() == c.robot.torque_limit));
+    }
+
+    #[test]
+    fn wall_pushes_back_and_is_sensed_only_when_configured() {
+        for sensed in [true, false] {
+            let mut c = Config::default();
+            c.scenario.wall = Some(robot_config::Wall {
+                at_s: 0.0,
+                y: 0.54,
+                stiffness: 2e4,
+                damping: 0.0,
+                sensed,
+            });
+            let mut p = Plant::new(&c, V2::new(0.075, 0.55));
+            let s = p.step([0.0, 0.0]);
+            assert!(s.f_contact.y < -150.0);
+            assert_eq!(s.f_sensor.y < -150.0, sensed);
+        }
+    }
+}
