@@ -1,0 +1,95 @@
+//! Shared enums, sent on the wire as `u8` with checked conversions.
+
+macro_rules! wire_enum {
+    ($(#[$m:meta])* $name:ident { $($(#[$vm:meta])* $v:ident = $n:expr),+ $(,)? }) => {
+        $(#[$m])*
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+        #[repr(u8)]
+        pub enum $name { $($(#[$vm])* $v = $n),+ }
+        impl $name {
+            /// The variant of a wire value, `None` for an unknown one.
+            pub fn from_wire(v: u8) -> Option<Self> {
+                match v { $($n => Some($name::$v),)+ _ => None }
+            }
+            pub fn wire(self) -> u8 { self as u8 }
+            pub fn name(self) -> &'static str {
+                match self { $($name::$v => stringify!($v)),+ }
+            }
+        }
+    };
+}
+
+wire_enum!(
+    /// The plant drive's mode, reported in every state.
+    DriveMode {
+        Running = 0,
+        /// Controlled stop in progress.
+        Braking = 1,
+        /// Joints still and held.
+        Held = 2,
+    }
+);
+
+wire_enum!(
+    /// Why the plant brakes.
+    BrakeCause {
+        None = 0,
+        Commanded = 1,
+        CommandTimeout = 2,
+        InvalidCommand = 3,
+        HeartbeatLost = 4,
+        OutOfWorkspace = 5,
+    }
+);
+
+wire_enum!(
+    /// What the supervisor tells every child.
+    SupervisorMode {
+        /// Children are up; the plant holds the robot and waits.
+        Standby = 0,
+        /// Run the control loop.
+        Run = 1,
+        /// Brake now (latched).
+        SafeStop = 2,
+        /// The run is over: stop in order and exit.
+        Shutdown = 3,
+    }
+);
+
+wire_enum!(
+    /// A child's life-cycle state, in its heartbeat.
+    ChildState {
+        Starting = 0,
+        /// Services open, waiting for `Run`.
+        Ready = 1,
+        Running = 2,
+        Stopping = 3,
+    }
+);
+
+wire_enum!(
+    /// The three children.
+    ProcessId {
+        Plant = 0,
+        Controller = 1,
+        Estimator = 2,
+    }
+);
+
+wire_enum!(
+    /// Why a safe stop was triggered.
+    StopReason {
+        None = 0,
+        TdeErrorSaturated = 1,
+        AdaptiveGainSaturated = 2,
+        CommandDeadlineMissed = 3,
+        PlantDied = 4,
+        ControllerDied = 5,
+        EstimatorRestartsExhausted = 6,
+        ChildHung = 7,
+        NonFiniteValue = 8,
+        PlantBrakedOnItsOwn = 9,
+        StartupFailed = 10,
+        ProtocolMismatch = 11,
+    }
+);

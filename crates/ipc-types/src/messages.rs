@@ -1,0 +1,396 @@
+//! The messages. Sizes and field offsets are asserted in the tests below: a change is a protocol change.
+
+use iceoryx2::prelude::*;
+
+use crate::{PROTOCOL_VERSION, Versioned};
+
+macro_rules! versioned {
+    ($t:ty, $name:expr) => {
+        impl Versioned for $t {
+            const NAME: &'static str = $name;
+            fn protocol_version(&self) -> u32 {
+                self.protocol_version
+            }
+        }
+    };
+}
+
+/// The plant's state after one period, with the stamps of that period (plant -> all).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("robot_stack::PlantState")]
+#[repr(C)]
+pub struct PlantState {
+    pub protocol_version: u32,
+    /// `DriveMode` on the wire.
+    pub mode: u8,
+    /// `BrakeCause` on the wire.
+    pub brake_cause: u8,
+    pub _pad: [u8; 2],
+    /// Tick number k, from 0 at arming.
+    pub seq: u64,
+    /// Simulated time, s.
+    pub t: f64,
+    /// Measured position of A0, m.
+    pub x: [f64; 2],
+    /// Measured velocity of A0, m/s.
+    pub v: [f64; 2],
+    /// Force-sensor reading f_h, N.
+    pub f_sensor: [f64; 2],
+    /// Motor torques applied over the last period, N m.
+    pub tau: [f64; 2],
+    /// Cartesian force the motors applied, N.
+    pub u_applied: [f64; 2],
+    /// Scheduled tick (absolute CLOCK_MONOTONIC deadline), ns.
+    pub tick_ns: u64,
+    /// Actual wake-up, ns (the state is sampled here).
+    pub wake_ns: u64,
+    /// When this state was published, ns.
+    pub publish_ns: u64,
+    /// Seq of the state that the command applied in this period answered (u64::MAX: none).
+    pub applied_command_seq: u64,
+    /// Publish stamp of that command, ns (0: none).
+    pub applied_command_publish_ns: u64,
+    /// Commands missed so far (a period without a fresh answer), total.
+    pub missed_commands: u64,
+    /// Current run of consecutive misses.
+    pub miss_streak: u32,
+    /// Longest run of consecutive misses so far.
+    pub max_miss_streak: u32,
+    /// Periods the plant woke later than one period (ticks integrated with the held command).
+    pub overruns: u64,
+}
+versioned!(PlantState, "PlantState");
+
+/// The controller's answer to one plant state (controller -> plant, supervisor).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("robot_stack::ControlCommand")]
+#[repr(C)]
+pub struct ControlCommand {
+    pub protocol_version: u32,
+    pub _pad: u32,
+    /// Seq of the state this command answers.
+    pub seq: u64,
+    /// Cartesian force command u (30), N.
+    pub u: [f64; 2],
+    /// The answered state's sample (plant wake) and publish stamps, ns.
+    pub state_wake_ns: u64,
+    pub state_publish_ns: u64,
+    /// Controller wake-up and command publish, ns.
+    pub wake_ns: u64,
+    pub publish_ns: u64,
+    /// TDE error (33) of the previous period, m/s^2.
+    pub tde_error: [f64; 2],
+    /// Adaptive gains W_ii (36), m/s^2.
+    pub adaptive_gain: [f64; 2],
+    /// Admittance-trajectory tracking error e_r (25), m.
+    pub admittance_error: [f64; 2],
+    /// Admittance trajectory x_r (24) and desired trajectory x_d, m.
+    pub admittance_trajectory: [f64; 2],
+    pub desired_trajectory: [f64; 2],
+    /// Desired force f_d (5), N.
+    pub desired_force: [f64; 2],
+    /// Filtered error r (26), m/s.
+    pub filtered_error: [f64; 2],
+    /// Seq of the impedance profile in use (u64::MAX: none yet).
+    pub impedance_seq: u64,
+}
+versioned!(ControlCommand, "ControlCommand");
+
+/// The estimator's newest environment estimate and the impedance chosen from it (estimator -> all).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("robot_stack::ImpedanceProfile")]
+#[repr(C)]
+pub struct ImpedanceProfile {
+    pub protocol_version: u32,
+    /// Plant states integrated since the last profile.
+    pub samples: u32,
+    pub seq: u64,
+    /// Simulated time of the newest sample used, s.
+    pub t: f64,
+    /// Estimated environment stiffness k_hat_e and damping d_hat_e (8)-(14).
+    pub stiffness_estimate: [f64; 2],
+    pub damping_estimate: [f64; 2],
+    /// Desired robot stiffness k_d (21), damping d_d (22), mass m_d.
+    pub desired_stiffness: [f64; 2],
+    pub desired_damping: [f64; 2],
+    pub desired_mass: [f64; 2],
+    /// Scheduled and actual wake-up of this estimator period, ns.
+    pub tick_ns: u64,
+    pub wake_ns: u64,
+    /// Plant states lost (gaps in seq) so far.
+    pub lost_samples: u64,
+}
+versioned!(ImpedanceProfile, "ImpedanceProfile");
+
+/// The supervisor's word to every child, and its heartbeat (supervisor -> all).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("robot_stack::SupervisorCommand")]
+#[repr(C)]
+pub struct SupervisorCommand {
+    pub protocol_version: u32,
+    /// `SupervisorMode` on the wire.
+    pub mode: u8,
+    /// Fault injection: the controller publishes NaN commands while set.
+    pub inject_nan_command: u8,
+    pub _pad: [u8; 2],
+    pub seq: u64,
+    pub stamp_ns: u64,
+}
+versioned!(SupervisorCommand, "SupervisorCommand");
+
+/// A child's heartbeat (child -> supervisor), once per loop period or at least every 10 ms.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("robot_stack::Heartbeat")]
+#[repr(C)]
+pub struct Heartbeat {
+    pub protocol_version: u32,
+    /// `ProcessId` on the wire.
+    pub process: u8,
+    /// `ChildState` on the wire.
+    pub state: u8,
+    /// SCHED_FIFO granted, memory locked.
+    pub fifo: u8,
+    pub mlocked: u8,
+    pub pid: u32,
+    pub _pad: u32,
+    pub seq: u64,
+    pub stamp_ns: u64,
+    /// Loop iterations so far and overruns (deadline misses of the loop itself).
+    pub iterations: u64,
+    pub overruns: u64,
+}
+versioned!(Heartbeat, "Heartbeat");
+
+impl PlantState {
+    pub fn new() -> Self {
+        PlantState {
+            protocol_version: PROTOCOL_VERSION,
+            mode: 0,
+            brake_cause: 0,
+            _pad: [0; 2],
+            seq: 0,
+            t: 0.0,
+            x: [0.0; 2],
+            v: [0.0; 2],
+            f_sensor: [0.0; 2],
+            tau: [0.0; 2],
+            u_applied: [0.0; 2],
+            tick_ns: 0,
+            wake_ns: 0,
+            publish_ns: 0,
+            applied_command_seq: u64::MAX,
+            applied_command_publish_ns: 0,
+            missed_commands: 0,
+            miss_streak: 0,
+            max_miss_streak: 0,
+            overruns: 0,
+        }
+    }
+    /// Every physical value is finite.
+    pub fn is_finite(&self) -> bool {
+        [self.t]
+            .iter()
+            .chain(&self.x)
+            .chain(&self.v)
+            .chain(&self.f_sensor)
+            .chain(&self.tau)
+            .chain(&self.u_applied)
+            .all(|v| v.is_finite())
+    }
+}
+
+impl Default for PlantState {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl ControlCommand {
+    pub fn new() -> Self {
+        ControlCommand {
+            protocol_version: PROTOCOL_VERSION,
+            _pad: 0,
+            seq: 0,
+            u: [0.0; 2],
+            state_wake_ns: 0,
+            state_publish_ns: 0,
+            wake_ns: 0,
+            publish_ns: 0,
+            tde_error: [0.0; 2],
+            adaptive_gain: [0.0; 2],
+            admittance_error: [0.0; 2],
+            admittance_trajectory: [0.0; 2],
+            desired_trajectory: [0.0; 2],
+            desired_force: [0.0; 2],
+            filtered_error: [0.0; 2],
+            impedance_seq: u64::MAX,
+        }
+    }
+    /// Every value is finite.
+    pub fn is_finite(&self) -> bool {
+        self.u
+            .iter()
+            .chain(&self.tde_error)
+            .chain(&self.adaptive_gain)
+            .chain(&self.admittance_error)
+            .chain(&self.admittance_trajectory)
+            .chain(&self.desired_trajectory)
+            .chain(&self.desired_force)
+            .chain(&self.filtered_error)
+            .all(|v| v.is_finite())
+    }
+}
+
+impl Default for ControlCommand {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl ImpedanceProfile {
+    pub fn new() -> Self {
+        ImpedanceProfile {
+            protocol_version: PROTOCOL_VERSION,
+            samples: 0,
+            seq: 0,
+            t: 0.0,
+            stiffness_estimate: [0.0; 2],
+            damping_estimate: [0.0; 2],
+            desired_stiffness: [0.0; 2],
+            desired_damping: [0.0; 2],
+            desired_mass: [0.0; 2],
+            tick_ns: 0,
+            wake_ns: 0,
+            lost_samples: 0,
+        }
+    }
+    /// Every value is finite, and the desired mass and stiffness positive (usable by the admittance).
+    pub fn is_usable(&self) -> bool {
+        let all_finite = self
+            .stiffness_estimate
+            .iter()
+            .chain(&self.damping_estimate)
+            .chain(&self.desired_stiffness)
+            .chain(&self.desired_damping)
+            .chain(&self.desired_mass)
+            .all(|v| v.is_finite());
+        all_finite
+            && self.desired_mass.iter().all(|m| *m > 0.0)
+            && self.desired_stiffness.iter().all(|k| *k >= 0.0)
+            && self.desired_damping.iter().all(|d| *d >= 0.0)
+    }
+}
+
+impl Default for ImpedanceProfile {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl SupervisorCommand {
+    pub fn new(mode: crate::SupervisorMode, seq: u64, stamp_ns: u64) -> Self {
+        SupervisorCommand {
+            protocol_version: PROTOCOL_VERSION,
+            mode: mode.wire(),
+            inject_nan_command: 0,
+            _pad: [0; 2],
+            seq,
+            stamp_ns,
+        }
+    }
+}
+
+impl Heartbeat {
+    pub fn new(process: crate::ProcessId) -> Self {
+        Heartbeat {
+            protocol_version: PROTOCOL_VERSION,
+            process: process.wire(),
+            state: crate::ChildState::Starting.wire(),
+            fifo: 0,
+            mlocked: 0,
+            pid: std::process::id(),
+            _pad: 0,
+            seq: 0,
+            stamp_ns: 0,
+            iterations: 0,
+            overruns: 0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{ProcessId, SupervisorMode};
+    use std::mem::{align_of, offset_of, size_of};
+
+    #[test]
+    fn layouts_are_fixed() {
+        assert_eq!(size_of::<PlantState>(), 168);
+        assert_eq!(offset_of!(PlantState, seq), 8);
+        assert_eq!(offset_of!(PlantState, tick_ns), 104);
+        assert_eq!(offset_of!(PlantState, overruns), 160);
+        assert_eq!(size_of::<ControlCommand>(), 184);
+        assert_eq!(offset_of!(ControlCommand, u), 16);
+        assert_eq!(offset_of!(ControlCommand, impedance_seq), 176);
+        assert_eq!(size_of::<ImpedanceProfile>(), 128);
+        assert_eq!(size_of::<SupervisorCommand>(), 24);
+        assert_eq!(size_of::<Heartbeat>(), 48);
+        for a in [
+            align_of::<PlantState>(),
+            align_of::<ControlCommand>(),
+            align_of::<ImpedanceProfile>(),
+            align_of::<SupervisorCommand>(),
+            align_of::<Heartbeat>(),
+        ] {
+            assert_eq!(a, 8);
+        }
+    }
+
+    #[test]
+    fn version_mismatch_is_refused_with_a_clear_error() {
+        let mut s = PlantState::new();
+        assert!(s.check_version().is_ok());
+        s.protocol_version = PROTOCOL_VERSION + 1;
+        let e = s.check_version().unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.contains("PlantState") && msg.contains("mismatch"), "{msg}");
+        let mut c = SupervisorCommand::new(SupervisorMode::Run, 0, 0);
+        c.protocol_version = 0;
+        assert!(c.check_version().is_err());
+        assert!(Heartbeat::new(ProcessId::Plant).check_version().is_ok());
+    }
+
+    #[test]
+    fn non_finite_values_are_seen() {
+        let mut c = ControlCommand::new();
+        assert!(c.is_finite());
+        c.u[1] = f64::INFINITY;
+        assert!(!c.is_finite());
+        let mut s = PlantState::new();
+        s.v[0] = f64::NAN;
+        assert!(!s.is_finite());
+        let mut p = ImpedanceProfile::new();
+        p.desired_mass = [1.0, 1.0];
+        assert!(p.is_usable());
+        p.desired_damping[0] = f64::NAN;
+        assert!(!p.is_usable());
+    }
+
+    #[test]
+    fn prefixes_are_checked_and_names_distinct() {
+        assert!(crate::RunPrefix::new("a/b").is_err());
+        assert!(crate::RunPrefix::new("").is_err());
+        let p = crate::RunPrefix::new("run_1").unwrap();
+        assert!(p.plant_state().starts_with("run_1/"));
+        assert_ne!(p.heartbeat(ProcessId::Plant), p.heartbeat(ProcessId::Controller));
+    }
+
+    #[test]
+    fn wire_enums_round_trip() {
+        for m in 0..=3u8 {
+            assert_eq!(SupervisorMode::from_wire(m).unwrap().wire(), m);
+        }
+        assert!(SupervisorMode::from_wire(9).is_none());
+    }
+}
