@@ -35,7 +35,9 @@ impl std::str::FromStr for Preset {
         match s {
             "default" => Ok(Preset::Default),
             "paper" => Ok(Preset::Paper),
-            other => Err(format!("unknown preset '{other}' (expected 'default' or 'paper')")),
+            other => Err(format!(
+                "unknown preset '{other}' (expected 'default' or 'paper')"
+            )),
         }
     }
 }

@@ -75,7 +75,7 @@ pub struct Robot {
     pub viscous_friction: f64,
     /// Coulomb joint friction, N m. Default 0.4 (paper section 5).
     pub coulomb_friction: f64,
-    /// Joint speed at which the smooth sign tanh(q'/s) reaches 76 %, rad/s. Default 0.01.
+    /// Joint speed s of the smooth sign q'/sqrt(q'^2 + s^2) (71 % at q' = s), rad/s. Default 0.01.
     pub coulomb_smoothing: f64,
     /// Motor torque limit, N m, each motor. Default 20.
     pub torque_limit: f64,
@@ -458,7 +458,9 @@ impl std::str::FromStr for Process {
             "plant" | "plant-proc" => Ok(Process::Plant),
             "controller" | "controller-proc" => Ok(Process::Controller),
             "estimator" | "estimator-proc" => Ok(Process::Estimator),
-            o => Err(format!("unknown process '{o}' (expected plant, controller or estimator)")),
+            o => Err(format!(
+                "unknown process '{o}' (expected plant, controller or estimator)"
+            )),
         }
     }
 }

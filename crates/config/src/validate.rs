@@ -13,7 +13,10 @@ fn positive(field: &str, v: f64) -> Result<(), ConfigError> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(err(field, format!("must be a positive finite number, got {v}")))
+        Err(err(
+            field,
+            format!("must be a positive finite number, got {v}"),
+        ))
     }
 }
 
@@ -56,7 +59,8 @@ impl Config {
         if !(1..=1000).contains(&t.rk4_substeps) {
             return Err(err("timing.rk4_substeps", "must be within 1..=1000"));
         }
-        if t.estimator_period_us < t.period_us || t.estimator_period_us % t.period_us != 0 {
+        if t.estimator_period_us < t.period_us || !t.estimator_period_us.is_multiple_of(t.period_us)
+        {
             return Err(err(
                 "timing.estimator_period_us",
                 format!(
@@ -99,11 +103,14 @@ impl Config {
         }
         non_negative("reference.angular_rate", rf.angular_rate)?;
         let reach = r.link_length[0].min(r.link_length[2]) + r.link_length[0].max(r.link_length[2]);
-        let far = (rf.centre[0].abs() + rf.amplitude[0]).hypot(rf.centre[1].abs() + rf.amplitude[1]);
+        let far =
+            (rf.centre[0].abs() + rf.amplitude[0]).hypot(rf.centre[1].abs() + rf.amplitude[1]);
         if far >= reach * 0.98 {
             return Err(err(
                 "reference.amplitude",
-                format!("the trajectory reaches {far:.3} m from A1, beyond the arm's reach {reach:.3} m"),
+                format!(
+                    "the trajectory reaches {far:.3} m from A1, beyond the arm's reach {reach:.3} m"
+                ),
             ));
         }
 
@@ -133,7 +140,8 @@ impl Config {
         positive_axes("estimator.m_d", e.m_d)?;
 
         let s = &self.safety;
-        if s.command_timeout_ms == 0 || s.command_timeout_ms as u64 * 1000 < 2 * t.period_us as u64 {
+        if s.command_timeout_ms == 0 || s.command_timeout_ms as u64 * 1000 < 2 * t.period_us as u64
+        {
             return Err(err(
                 "safety.command_timeout_ms",
                 "must be at least two periods (the controller's deadline is 2T)",
@@ -143,7 +151,10 @@ impl Config {
             return Err(err("safety.heartbeat_timeout_ms", "must be at least 5 ms"));
         }
         if s.child_heartbeat_timeout_ms < 5 {
-            return Err(err("safety.child_heartbeat_timeout_ms", "must be at least 5 ms"));
+            return Err(err(
+                "safety.child_heartbeat_timeout_ms",
+                "must be at least 5 ms",
+            ));
         }
         if s.startup_timeout_ms < 100 {
             return Err(err("safety.startup_timeout_ms", "must be at least 100 ms"));
@@ -170,7 +181,10 @@ impl Config {
             ));
         }
         positive("safety.max_command_force", s.max_command_force)?;
-        positive("safety.estimator_restart_window_s", s.estimator_restart_window_s)?;
+        positive(
+            "safety.estimator_restart_window_s",
+            s.estimator_restart_window_s,
+        )?;
         if s.dump_cycles == 0 || s.dump_cycles > 100_000 {
             return Err(err("safety.dump_cycles", "must be within 1..=100000"));
         }
@@ -259,7 +273,8 @@ mod tests {
 
     #[test]
     fn merge_keeps_other_fields_and_round_trips() {
-        let c = Config::from_preset_and_toml(Preset::Paper, "[controller]\nmu = 0.02\n", "t").unwrap();
+        let c =
+            Config::from_preset_and_toml(Preset::Paper, "[controller]\nmu = 0.02\n", "t").unwrap();
         assert_eq!(c.controller.mu, 0.02);
         assert_eq!(c.controller.m_bar, [0.02, 0.02]);
         let back: Config = toml::from_str(&c.to_toml()).unwrap();

@@ -57,12 +57,20 @@ mod tests {
                 // f_d - f_h = -extra: the environment pushes `extra` N harder than desired.
                 let tr = f.step((0.3, 0.0, 0.0), -extra, m_d, d_d, k_d, 1e-3);
                 if k == 50 {
-                    assert_eq!((tr.x - 0.3).signum(), extra.signum(), "yields toward the force");
+                    assert_eq!(
+                        (tr.x - 0.3).signum(),
+                        extra.signum(),
+                        "yields toward the force"
+                    );
                 }
                 last = Some(tr);
             }
             let dx = last.unwrap().x - 0.3;
-            assert!((dx - extra / k_d).abs() < 1e-6, "static gain: {dx} vs {}", extra / k_d);
+            assert!(
+                (dx - extra / k_d).abs() < 1e-6,
+                "static gain: {dx} vs {}",
+                extra / k_d
+            );
         }
     }
 }

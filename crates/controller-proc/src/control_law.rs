@@ -124,7 +124,8 @@ impl AdmittanceController {
         let mut out = ControllerOutput::default();
         for i in 0..2 {
             // (5): f_d = -(K_e x_d + D_e x_d') with the estimated environment.
-            let f_d = -(profile.stiffness_estimate[i] * xd.x[i] + profile.damping_estimate[i] * xd.v[i]);
+            let f_d =
+                -(profile.stiffness_estimate[i] * xd.x[i] + profile.damping_estimate[i] * xd.v[i]);
             // (23)-(24)
             let xr = self.admittance[i].step(
                 (xd.x[i], xd.v[i], xd.a[i]),
@@ -191,7 +192,12 @@ mod tests {
         let l = cfg.timing.period_s();
         for k in 0..2000 {
             let f_h = [-0.8 * x[0] - 0.5 * v[0], -0.8 * x[1] - 0.5 * v[1]];
-            let inp = ControllerInput { t: k as f64 * l, x, v, f_h };
+            let inp = ControllerInput {
+                t: k as f64 * l,
+                x,
+                v,
+                f_h,
+            };
             let out = c.step(&inp, &profile()).unwrap();
             if k > 1 {
                 for i in 0..2 {
@@ -220,7 +226,10 @@ mod tests {
         assert!(c.step(&bad, &profile()).is_none());
         let mut p = profile();
         p.desired_mass[0] = 0.0;
-        let good = ControllerInput { x: [0.075, 0.65], ..bad };
+        let good = ControllerInput {
+            x: [0.075, 0.65],
+            ..bad
+        };
         assert!(c.step(&good, &p).is_none());
         assert!(c.step(&good, &profile()).is_some());
     }

@@ -83,7 +83,13 @@ mod tests {
         }
         assert_eq!(t.adaptive_gain, 5.0);
         assert_eq!(t.step(-0.005, 1e-3), -2.5);
-        assert_eq!(RobustTerm::new(&params(RobustLaw::None)).step(1.0, 1e-3), 0.0);
-        assert_eq!(RobustTerm::new(&params(RobustLaw::Sign)).step(-1e-9, 1e-3), -1.0);
+        assert_eq!(
+            RobustTerm::new(&params(RobustLaw::None)).step(1.0, 1e-3),
+            0.0
+        );
+        assert_eq!(
+            RobustTerm::new(&params(RobustLaw::Sign)).step(-1e-9, 1e-3),
+            -1.0
+        );
     }
 }

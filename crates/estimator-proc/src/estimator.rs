@@ -30,7 +30,10 @@ impl EnvironmentEstimator {
         let axis = |i: usize| Axis {
             w: lower,
             gamma: [p.gamma_stiffness[i], p.gamma_damping[i]],
-            p: [[p.rls_initial_covariance, 0.0], [0.0, p.rls_initial_covariance]],
+            p: [
+                [p.rls_initial_covariance, 0.0],
+                [0.0, p.rls_initial_covariance],
+            ],
         };
         EnvironmentEstimator {
             method: p.method,
@@ -132,8 +135,16 @@ mod tests {
         for m in [EstimatorMethod::Gradient, EstimatorMethod::Rls] {
             let e = run(m);
             for i in 0..2 {
-                assert!((e.stiffness()[i] - 0.8).abs() < 0.04, "{m:?} {:?}", e.stiffness());
-                assert!((e.damping()[i] - 0.5).abs() < 0.025, "{m:?} {:?}", e.damping());
+                assert!(
+                    (e.stiffness()[i] - 0.8).abs() < 0.04,
+                    "{m:?} {:?}",
+                    e.stiffness()
+                );
+                assert!(
+                    (e.damping()[i] - 0.5).abs() < 0.025,
+                    "{m:?} {:?}",
+                    e.damping()
+                );
             }
         }
     }

@@ -354,7 +354,10 @@ mod tests {
         s.protocol_version = PROTOCOL_VERSION + 1;
         let e = s.check_version().unwrap_err();
         let msg = e.to_string();
-        assert!(msg.contains("PlantState") && msg.contains("mismatch"), "{msg}");
+        assert!(
+            msg.contains("PlantState") && msg.contains("mismatch"),
+            "{msg}"
+        );
         let mut c = SupervisorCommand::new(SupervisorMode::Run, 0, 0);
         c.protocol_version = 0;
         assert!(c.check_version().is_err());
@@ -383,7 +386,10 @@ mod tests {
         assert!(crate::RunPrefix::new("").is_err());
         let p = crate::RunPrefix::new("run_1").unwrap();
         assert!(p.plant_state().starts_with("run_1/"));
-        assert_ne!(p.heartbeat(ProcessId::Plant), p.heartbeat(ProcessId::Controller));
+        assert_ne!(
+            p.heartbeat(ProcessId::Plant),
+            p.heartbeat(ProcessId::Controller)
+        );
     }
 
     #[test]

@@ -15,7 +15,9 @@ impl RunPrefix {
             .bytes()
             .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
         {
-            return Err(format!("prefix '{s}' may only hold A-Z, a-z, 0-9, '_' and '-'"));
+            return Err(format!(
+                "prefix '{s}' may only hold A-Z, a-z, 0-9, '_' and '-'"
+            ));
         }
         Ok(RunPrefix(s.to_string()))
     }

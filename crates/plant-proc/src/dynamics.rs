@@ -5,7 +5,7 @@
 //! omega = J_w x'), so M = sum m J_v^T J_v + I J_w^T J_w, and the velocity-product term is
 //! C x' = sum m J_v^T a_bias + I J_w^T alpha_bias, with the link accelerations at x'' = 0.
 
-use crate::kinematics::{FiveBar, Pose, normal, unit};
+use crate::kinematics::{FiveBar, Pose, perp};
 use crate::{M2, V2};
 
 /// Mass properties of the four links (1, 2 active; 3, 4 passive) and gravity.
@@ -54,12 +54,8 @@ impl FiveBarDynamics {
     fn chain_links(&self, pose: &Pose, i: usize, v: V2) -> [LinkMotion; 2] {
         let c = &pose.chain[i];
         let (la, lb) = (self.geometry.active_len[i], self.geometry.passive_len[i]);
-        let (ua, na, ub, nb) = (
-            unit(c.active),
-            normal(c.active),
-            unit(c.passive),
-            normal(c.passive),
-        );
+        let (ua, ub) = (c.active_dir, c.passive_dir);
+        let (na, nb) = (perp(ua), perp(ub));
         let ra = c.rate.row(0).into_owned();
         let rb = c.rate.row(1).into_owned();
         let w = c.rate * v;
@@ -115,8 +111,8 @@ impl FiveBarDynamics {
             let c = &pose.chain[i];
             let la = self.geometry.active_len[i];
             let lb = self.geometry.passive_len[i];
-            let ya = self.geometry.base[i].y + 0.5 * la * c.active.sin();
-            let yb = c.elbow.y + 0.5 * lb * c.passive.sin();
+            let ya = self.geometry.base[i].y + 0.5 * la * c.active_dir.y;
+            let yb = c.elbow.y + 0.5 * lb * c.passive_dir.y;
             e += self.g * (self.active_mass[i] * ya + self.passive_mass[i] * yb);
         }
         e
@@ -179,12 +175,17 @@ mod tests {
                 for i in 0..2 {
                     for j in 0..2 {
                         for k in 0..2 {
-                            c[i] += 0.5 * (d[k][(i, j)] + d[j][(i, k)] - d[i][(j, k)]) * v[j] * v[k];
+                            c[i] +=
+                                0.5 * (d[k][(i, j)] + d[j][(i, k)] - d[i][(j, k)]) * v[j] * v[k];
                         }
                     }
                 }
                 let scale = t.coriolis.norm().max(1e-3);
-                assert!((c - t.coriolis).norm() / scale < 1e-5, "{x:?} {v:?}: {c} vs {}", t.coriolis);
+                assert!(
+                    (c - t.coriolis).norm() / scale < 1e-5,
+                    "{x:?} {v:?}: {c} vs {}",
+                    t.coriolis
+                );
             }
         }
     }

@@ -8,21 +8,32 @@ pub fn unit(a: f64) -> V2 {
     V2::new(a.cos(), a.sin())
 }
 
-/// Unit normal (unit vector rotated by +90 degrees) at angle `a`.
-pub fn normal(a: f64) -> V2 {
-    V2::new(-a.sin(), a.cos())
+/// `v` rotated by +90 degrees.
+pub fn perp(v: V2) -> V2 {
+    V2::new(-v.y, v.x)
 }
 
-/// One serial chain: base joint B, active link of length `la` at absolute angle `active`, passive link
-/// of length `lb` at absolute angle `passive`, ending at A0.
+/// One serial chain: base joint B, active link of length `la` along the unit vector `active_dir`,
+/// passive link of length `lb` along `passive_dir`, ending at A0.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ChainPose {
-    pub active: f64,
-    pub passive: f64,
+    pub active_dir: V2,
+    pub passive_dir: V2,
     /// The elbow (A3 or A4).
     pub elbow: V2,
-    /// d[active', passive']/dx': angular velocities = `rate * x'`.
+    /// d[active', passive']/dx': the links' angular velocities are `rate * x'`.
     pub rate: M2,
+}
+
+impl ChainPose {
+    /// Absolute angle of the active link (the motor angle), rad.
+    pub fn active(&self) -> f64 {
+        self.active_dir.y.atan2(self.active_dir.x)
+    }
+    /// Absolute angle of the passive link, rad.
+    pub fn passive(&self) -> f64 {
+        self.passive_dir.y.atan2(self.passive_dir.x)
+    }
 }
 
 /// The pose of both chains at one Cartesian position of A0.
@@ -35,7 +46,7 @@ pub struct Pose {
 impl Pose {
     /// Active joint angles q = (q1, q2).
     pub fn q(&self) -> [f64; 2] {
-        [self.chain[0].active, self.chain[1].active]
+        [self.chain[0].active(), self.chain[1].active()]
     }
     /// Jq = dq/dx (active joints): q' = Jq x'. Its inverse is J = dx/dq; motor torques are J^T u.
     pub fn active_jacobian(&self) -> M2 {
@@ -75,34 +86,37 @@ impl FiveBar {
     /// singular (folded or stretched) chain.
     pub fn inverse(&self, x: V2) -> Option<Pose> {
         let mut chain = [ChainPose {
-            active: 0.0,
-            passive: 0.0,
+            active_dir: V2::zeros(),
+            passive_dir: V2::zeros(),
             elbow: V2::zeros(),
             rate: M2::zeros(),
         }; 2];
         for i in 0..2 {
             let (la, lb) = (self.active_len[i], self.passive_len[i]);
+            // The elbow is where the circles |E - B| = la and |x - E| = lb meet, on its side.
             let d = x - self.base[i];
             let dist = d.norm();
             if dist <= 1e-9 {
                 return None;
             }
-            let cos_g = (la * la + dist * dist - lb * lb) / (2.0 * la * dist);
-            if !(-1.0..=1.0).contains(&cos_g) {
+            let along = (la * la - lb * lb + dist * dist) / (2.0 * dist);
+            let h2 = la * la - along * along;
+            if h2 < 0.0 {
                 return None;
             }
-            let active = d.y.atan2(d.x) + ELBOW_SIDE[i] * cos_g.acos();
-            let elbow = self.base[i] + la * unit(active);
-            let e = x - elbow;
-            let passive = e.y.atan2(e.x);
-            if (passive - active).sin().abs() < SINGULAR_SIN {
+            let dir = d / dist;
+            let elbow = self.base[i] + along * dir + ELBOW_SIDE[i] * h2.sqrt() * perp(dir);
+            let active_dir = (elbow - self.base[i]) / la;
+            let passive_dir = (x - elbow) / lb;
+            let sin_between = active_dir.x * passive_dir.y - active_dir.y * passive_dir.x;
+            if sin_between.abs() < SINGULAR_SIN {
                 return None;
             }
             // x' = la qa' n(qa) + lb qb' n(qb)  =>  [qa'; qb'] = A^-1 x'
-            let a = M2::from_columns(&[la * normal(active), lb * normal(passive)]);
+            let a = M2::from_columns(&[la * perp(active_dir), lb * perp(passive_dir)]);
             chain[i] = ChainPose {
-                active,
-                passive,
+                active_dir,
+                passive_dir,
                 elbow,
                 rate: a.try_inverse()?,
             };
@@ -187,8 +201,8 @@ mod tests {
                 let pp = r.inverse(x + dx).unwrap();
                 let pm = r.inverse(x - dx).unwrap();
                 for i in 0..2 {
-                    let da = (pp.chain[i].active - pm.chain[i].active) / (2.0 * h);
-                    let db = (pp.chain[i].passive - pm.chain[i].passive) / (2.0 * h);
+                    let da = (pp.chain[i].active() - pm.chain[i].active()) / (2.0 * h);
+                    let db = (pp.chain[i].passive() - pm.chain[i].passive()) / (2.0 * h);
                     assert!((da - p.chain[i].rate[(0, k)]).abs() < 1e-6);
                     assert!((db - p.chain[i].rate[(1, k)]).abs() < 1e-6);
                 }

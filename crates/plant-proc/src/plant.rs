@@ -176,11 +176,16 @@ impl Plant {
         (env, wall)
     }
 
-    /// Joint friction torque 0.2 q' + 0.4 sgn(q'), with sgn smoothed as tanh(q'/s).
+    /// Joint friction torque 0.2 q' + 0.4 sgn(q'), with sgn smoothed as w / sqrt(w^2 + s^2)
+    /// (s = `coulomb_smoothing`: 71 % of the Coulomb torque at q' = s).
     fn friction(&self, qd: V2, t: f64) -> V2 {
         let r = &self.cfg.robot;
         let k = self.friction_factor(t);
-        qd.map(|w| k * (r.viscous_friction * w + r.coulomb_friction * (w / r.coulomb_smoothing).tanh()))
+        qd.map(|w| {
+            k * (r.viscous_friction * w
+                + r.coulomb_friction * w
+                    / (w * w + r.coulomb_smoothing * r.coulomb_smoothing).sqrt())
+        })
     }
 
     fn clip_torque(&self, tau: V2) -> V2 {
@@ -201,7 +206,15 @@ impl Plant {
         let rhs = jq.transpose() * (tau - self.friction(qd, t)) + env + wall
             - terms.coriolis
             - terms.gravity;
-        terms.mass.cholesky().map(|c| c.solve(&rhs))
+        // M is symmetric positive definite: solve the 2x2 system in closed form.
+        let m = terms.mass;
+        let det = m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)];
+        (det > 0.0).then(|| {
+            V2::new(
+                (m[(1, 1)] * rhs.x - m[(0, 1)] * rhs.y) / det,
+                (m[(0, 0)] * rhs.y - m[(1, 0)] * rhs.x) / det,
+            )
+        })
     }
 
     /// Integrates one period with the Cartesian force command `u` (when running), and returns what the
@@ -299,6 +312,11 @@ impl Plant {
         (xn.iter().chain(vn.iter()).all(|c| c.is_finite())).then_some((xn, vn))
     }
 
+    /// What the sensors read now, without advancing time (the first state, at arming).
+    pub fn sample_now(&mut self) -> PlantSample {
+        self.sample(V2::zeros())
+    }
+
     fn sample(&mut self, u_applied: V2) -> PlantSample {
         let (env, wall) = self.contact(self.x, self.v, self.t);
         let sensed_wall = match &self.cfg.scenario.wall {
@@ -328,7 +346,10 @@ impl Plant {
     /// Total mechanical energy (kinetic + gravity), J.
     pub fn energy(&self) -> f64 {
         let p = self.payload(self.t);
-        let terms = self.model.terms(self.x, self.v, p).expect("inside the workspace");
+        let terms = self
+            .model
+            .terms(self.x, self.v, p)
+            .expect("inside the workspace");
         0.5 * self.v.dot(&(terms.mass * self.v)) + self.model.potential_energy(&terms.pose, p)
     }
 
@@ -424,7 +445,11 @@ mod tests {
         let c = Config::default();
         let mut p = Plant::new(&c, V2::new(0.075, 0.55));
         let s = p.step([150.0, -150.0]);
-        assert!(s.tau.iter().all(|t| t.abs() <= c.robot.torque_limit + 1e-12));
+        assert!(
+            s.tau
+                .iter()
+                .all(|t| t.abs() <= c.robot.torque_limit + 1e-12)
+        );
         assert!(s.tau.iter().any(|t| t.abs() == c.robot.torque_limit));
     }
 

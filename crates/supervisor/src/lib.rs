@@ -1,0 +1,8 @@
+//! The supervisor: the lockstep simulation of the three cores, and (in the binary) the launcher,
+//! monitor, safety triggers and latency/jitter report of the real-time multi-process stack.
+
+pub mod lockstep;
+pub mod plots;
+pub mod simulate;
+pub mod summary;
+pub mod tde_monitor;

@@ -1,0 +1,269 @@
+//! The figures of merit of a lockstep run (`summary.json`).
+
+use robot_config::Config;
+use serde::Serialize;
+
+use crate::lockstep::Record;
+use crate::tde_monitor::WindowedMean;
+
+/// Per-axis figures.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct AxisSummary {
+    /// e_r RMS and max over the second half of the run, mm.
+    pub e_r_rms_mm: f64,
+    pub e_r_max_mm: f64,
+    /// max |e_r| after the first 2 s, mm, and Theorem 2's bound mu/k, mm.
+    pub e_r_max_after_2s_mm: f64,
+    pub theorem2_bound_mm: f64,
+    /// Time after which the estimate stays within 5 % / 1 % of the truth (null: never).
+    pub k_settling_5pct_s: Option<f64>,
+    pub k_settling_1pct_s: Option<f64>,
+    pub d_settling_5pct_s: Option<f64>,
+    pub d_settling_1pct_s: Option<f64>,
+    /// The same for the other estimator method, run open-loop on the same samples.
+    pub alt_k_settling_5pct_s: Option<f64>,
+    pub alt_d_settling_5pct_s: Option<f64>,
+    /// Total variation of u over the second half, per second, N/s.
+    pub u_total_variation_n_per_s: f64,
+    /// Final adaptive gain W_ii, m/s^2, and its bound w_d.
+    pub final_w: f64,
+    pub w_d: f64,
+    /// Largest |eps_i| of one period, and largest causal windowed mean of |eps_i| after the arm delay.
+    pub max_tde_error: f64,
+    pub max_tde_error_mean_armed: f64,
+    /// Largest |u_i|, N.
+    pub max_abs_u: f64,
+}
+
+/// The whole summary.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct Summary {
+    pub preset: String,
+    pub estimator: String,
+    pub duration_s: f64,
+    pub periods: usize,
+    /// Every recorded value was finite.
+    pub all_finite: bool,
+    /// The drive ended running (not braking or held).
+    pub ended_running: bool,
+    pub axes: [AxisSummary; 2],
+    /// Simulated seconds per wall-clock second (filled by the caller, who owns the clock).
+    pub real_time_factor: Option<f64>,
+}
+
+fn settling(
+    records: &[Record],
+    value: impl Fn(&Record) -> f64,
+    truth: f64,
+    tol: f64,
+) -> Option<f64> {
+    let band = tol * truth.abs();
+    let mut last_out = None;
+    for (i, r) in records.iter().enumerate() {
+        if (value(r) - truth).abs() > band {
+            last_out = Some(i);
+        }
+    }
+    match last_out {
+        None => Some(records.first().map(|r| r.t).unwrap_or(0.0)),
+        Some(i) if i + 1 < records.len() => Some(records[i + 1].t),
+        Some(_) => None,
+    }
+}
+
+impl Summary {
+    pub fn of(cfg: &Config, records: &[Record]) -> Summary {
+        let n = records.len();
+        let half = &records[n / 2..];
+        let after2 = records.iter().filter(|r| r.t >= 2.0);
+        let dur = records.last().map(|r| r.t).unwrap_or(0.0)
+            - records.first().map(|r| r.t).unwrap_or(0.0);
+        let half_dur = (half.len().max(1)) as f64 * cfg.timing.period_s();
+        let window = (cfg.safety.tde_window_ms as f64 * 1e-3 / cfg.timing.period_s())
+            .round()
+            .max(1.0) as usize;
+        let axis = |i: usize| {
+            let pick = |_: &Record, a: [f64; 2]| a[i];
+            let e_r = |r: &Record| pick(r, [r.e_r_x, r.e_r_y]);
+            let u = |r: &Record| pick(r, [r.u_x, r.u_y]);
+            let eps = |r: &Record| pick(r, [r.tde_error_x, r.tde_error_y]);
+            let rms = (half.iter().map(|r| e_r(r).powi(2)).sum::<f64>() / half.len().max(1) as f64)
+                .sqrt();
+            let tv: f64 = half.windows(2).map(|w| (u(&w[1]) - u(&w[0])).abs()).sum();
+            let mut mean = WindowedMean::new(window);
+            let mut max_mean: f64 = 0.0;
+            for r in records {
+                let m = mean.push(eps(r).abs());
+                if r.t >= cfg.safety.tde_arm_delay_s {
+                    max_mean = max_mean.max(m);
+                }
+            }
+            let (k_true, d_true) = (cfg.environment.stiffness[i], cfg.environment.damping[i]);
+            AxisSummary {
+                e_r_rms_mm: rms * 1e3,
+                e_r_max_mm: half.iter().map(|r| e_r(r).abs()).fold(0.0, f64::max) * 1e3,
+                e_r_max_after_2s_mm: after2.clone().map(|r| e_r(r).abs()).fold(0.0, f64::max) * 1e3,
+                theorem2_bound_mm: cfg.controller.mu / cfg.controller.k[i] * 1e3,
+                k_settling_5pct_s: settling(
+                    records,
+                    |r| pick(r, [r.k_hat_x, r.k_hat_y]),
+                    k_true,
+                    0.05,
+                ),
+                k_settling_1pct_s: settling(
+                    records,
+                    |r| pick(r, [r.k_hat_x, r.k_hat_y]),
+                    k_true,
+                    0.01,
+                ),
+                d_settling_5pct_s: settling(
+                    records,
+                    |r| pick(r, [r.d_hat_x, r.d_hat_y]),
+                    d_true,
+                    0.05,
+                ),
+                d_settling_1pct_s: settling(
+                    records,
+                    |r| pick(r, [r.d_hat_x, r.d_hat_y]),
+                    d_true,
+                    0.01,
+                ),
+                alt_k_settling_5pct_s: settling(
+                    records,
+                    |r| pick(r, [r.k_hat_alt_x, r.k_hat_alt_y]),
+                    k_true,
+                    0.05,
+                ),
+                alt_d_settling_5pct_s: settling(
+                    records,
+                    |r| pick(r, [r.d_hat_alt_x, r.d_hat_alt_y]),
+                    d_true,
+                    0.05,
+                ),
+                u_total_variation_n_per_s: tv / half_dur,
+                final_w: records
+                    .last()
+                    .map(|r| pick(r, [r.w_x, r.w_y]))
+                    .unwrap_or(0.0),
+                w_d: cfg.controller.w_d,
+                max_tde_error: records.iter().map(|r| eps(r).abs()).fold(0.0, f64::max),
+                max_tde_error_mean_armed: max_mean,
+                max_abs_u: records.iter().map(|r| u(r).abs()).fold(0.0, f64::max),
+            }
+        };
+        let all_finite = records.iter().all(|r| {
+            [
+                r.x_x,
+                r.x_y,
+                r.u_x,
+                r.u_y,
+                r.e_r_x,
+                r.e_r_y,
+                r.w_x,
+                r.w_y,
+                r.tde_error_x,
+                r.tde_error_y,
+                r.k_hat_x,
+                r.k_hat_y,
+                r.d_hat_x,
+                r.d_hat_y,
+                r.tau_1,
+                r.tau_2,
+            ]
+            .iter()
+            .all(|v| v.is_finite())
+        });
+        Summary {
+            preset: cfg.preset.to_string(),
+            estimator: format!("{:?}", cfg.estimator.method).to_lowercase(),
+            duration_s: dur,
+            periods: n,
+            all_finite,
+            ended_running: records.last().map(|r| r.mode == 0).unwrap_or(false),
+            axes: [axis(0), axis(1)],
+            real_time_factor: None,
+        }
+    }
+
+    /// A short table for the terminal.
+    pub fn table(&self) -> String {
+        let f = |o: Option<f64>| {
+            o.map(|v| format!("{v:.2}"))
+                .unwrap_or_else(|| "never".into())
+        };
+        let mut s = format!(
+            "lockstep run: preset {}, estimator {}, {:.1} s, {} periods{}\n",
+            self.preset,
+            self.estimator,
+            self.duration_s,
+            self.periods,
+            self.real_time_factor
+                .map(|r| format!(", real-time factor {r:.0}x"))
+                .unwrap_or_default()
+        );
+        s += &format!("{:<38} {:>12} {:>12}\n", "", "x", "y");
+        type Row<'a> = (&'a str, Box<dyn Fn(&AxisSummary) -> String>);
+        let rows: [Row; 11] = [
+            (
+                "e_r RMS, second half (mm)",
+                Box::new(|a| format!("{:.4}", a.e_r_rms_mm)),
+            ),
+            (
+                "e_r max, second half (mm)",
+                Box::new(|a| format!("{:.4}", a.e_r_max_mm)),
+            ),
+            (
+                "e_r max after 2 s / bound mu/k (mm)",
+                Box::new(|a| format!("{:.2}/{:.2}", a.e_r_max_after_2s_mm, a.theorem2_bound_mm)),
+            ),
+            (
+                "k_hat settles to 5 % / 1 % (s)",
+                Box::new(move |a| format!("{}/{}", f(a.k_settling_5pct_s), f(a.k_settling_1pct_s))),
+            ),
+            (
+                "d_hat settles to 5 % / 1 % (s)",
+                Box::new(move |a| format!("{}/{}", f(a.d_settling_5pct_s), f(a.d_settling_1pct_s))),
+            ),
+            (
+                "other estimator k/d to 5 % (s)",
+                Box::new(move |a| {
+                    format!(
+                        "{}/{}",
+                        f(a.alt_k_settling_5pct_s),
+                        f(a.alt_d_settling_5pct_s)
+                    )
+                }),
+            ),
+            (
+                "total variation of u (N/s)",
+                Box::new(|a| format!("{:.2}", a.u_total_variation_n_per_s)),
+            ),
+            ("max |u| (N)", Box::new(|a| format!("{:.2}", a.max_abs_u))),
+            (
+                "final W / w_d (m/s^2)",
+                Box::new(|a| format!("{:.3}/{:.1}", a.final_w, a.w_d)),
+            ),
+            (
+                "max |eps| (m/s^2)",
+                Box::new(|a| format!("{:.3}", a.max_tde_error)),
+            ),
+            (
+                "max 10 ms mean |eps|, armed (m/s^2)",
+                Box::new(|a| format!("{:.3}", a.max_tde_error_mean_armed)),
+            ),
+        ];
+        for (name, g) in rows.iter() {
+            s += &format!(
+                "{:<38} {:>12} {:>12}\n",
+                name,
+                g(&self.axes[0]),
+                g(&self.axes[1])
+            );
+        }
+        s += &format!(
+            "all values finite: {}; drive ended running: {}\n",
+            self.all_finite, self.ended_running
+        );
+        s
+    }
+}
