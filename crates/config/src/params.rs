@@ -145,6 +145,28 @@ impl Default for Reference {
     }
 }
 
+/// x_d, x_d', x_d'' at one time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DesiredTrajectory {
+    pub x: [f64; 2],
+    pub v: [f64; 2],
+    pub a: [f64; 2],
+}
+
+impl Reference {
+    /// The desired trajectory of section 5 at time `t`:
+    /// x_d = [0.075 + 0.1 sin(pi t / 3), 0.55 + 0.1 cos(pi t / 3)] with the defaults.
+    pub fn at(&self, t: f64) -> DesiredTrajectory {
+        let (s, c) = (self.angular_rate * t).sin_cos();
+        let (a, w) = (self.amplitude, self.angular_rate);
+        DesiredTrajectory {
+            x: [self.centre[0] + a[0] * s, self.centre[1] + a[1] * c],
+            v: [a[0] * w * c, -a[1] * w * s],
+            a: [-a[0] * w * w * s, -a[1] * w * w * c],
+        }
+    }
+}
+
 /// How the robust term's gain W evolves, (35)-(36).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]

@@ -4,8 +4,8 @@ use ipc_types::ImpedanceProfile;
 use robot_config::Config;
 
 use crate::admittance::AdmittanceFilter;
-use crate::reference::Reference;
 use crate::robust::RobustTerm;
+use robot_config::Reference;
 
 /// One plant sample as the controller sees it.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -78,7 +78,7 @@ impl AdmittanceController {
     pub fn new(cfg: &Config) -> Self {
         let c = &cfg.controller;
         AdmittanceController {
-            reference: Reference::new(&cfg.reference),
+            reference: cfg.reference.clone(),
             m_bar: c.m_bar,
             k: c.k,
             k1: c.k1,

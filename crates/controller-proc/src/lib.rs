@@ -6,10 +6,9 @@
 
 pub mod admittance;
 pub mod control_law;
-pub mod reference;
 pub mod robust;
 
 pub use admittance::AdmittanceFilter;
 pub use control_law::{AdmittanceController, ControllerInput, ControllerOutput};
-pub use reference::{DesiredTrajectory, Reference};
+pub use robot_config::{DesiredTrajectory, Reference};
 pub use robust::RobustTerm;

@@ -58,6 +58,8 @@ pub struct PlantState {
     pub max_miss_streak: u32,
     /// Periods the plant woke later than one period (ticks integrated with the held command).
     pub overruns: u64,
+    /// States published so far, this one included (gaps seen by a reader are lost telemetry).
+    pub published: u64,
 }
 versioned!(PlantState, "PlantState");
 
@@ -93,6 +95,8 @@ pub struct ControlCommand {
     pub filtered_error: [f64; 2],
     /// Seq of the impedance profile in use (u64::MAX: none yet).
     pub impedance_seq: u64,
+    /// Commands published so far, this one included.
+    pub published: u64,
 }
 versioned!(ControlCommand, "ControlCommand");
 
@@ -158,6 +162,10 @@ pub struct Heartbeat {
     /// Loop iterations so far and overruns (deadline misses of the loop itself).
     pub iterations: u64,
     pub overruns: u64,
+    /// Heap allocations made by our code inside the hot loop so far (must stay 0).
+    pub hot_loop_allocations: u64,
+    /// Heap allocations made inside iceoryx2 calls of the hot loop so far (one per sample sent).
+    pub ipc_allocations: u64,
 }
 versioned!(Heartbeat, "Heartbeat");
 
@@ -184,6 +192,7 @@ impl PlantState {
             miss_streak: 0,
             max_miss_streak: 0,
             overruns: 0,
+            published: 0,
         }
     }
     /// Every physical value is finite.
@@ -224,6 +233,7 @@ impl ControlCommand {
             desired_force: [0.0; 2],
             filtered_error: [0.0; 2],
             impedance_seq: u64::MAX,
+            published: 0,
         }
     }
     /// Every value is finite.
@@ -314,6 +324,8 @@ impl Heartbeat {
             stamp_ns: 0,
             iterations: 0,
             overruns: 0,
+            hot_loop_allocations: 0,
+            ipc_allocations: 0,
         }
     }
 }
@@ -326,16 +338,16 @@ mod tests {
 
     #[test]
     fn layouts_are_fixed() {
-        assert_eq!(size_of::<PlantState>(), 168);
+        assert_eq!(size_of::<PlantState>(), 176);
         assert_eq!(offset_of!(PlantState, seq), 8);
         assert_eq!(offset_of!(PlantState, tick_ns), 104);
         assert_eq!(offset_of!(PlantState, overruns), 160);
-        assert_eq!(size_of::<ControlCommand>(), 184);
+        assert_eq!(size_of::<ControlCommand>(), 192);
         assert_eq!(offset_of!(ControlCommand, u), 16);
         assert_eq!(offset_of!(ControlCommand, impedance_seq), 176);
         assert_eq!(size_of::<ImpedanceProfile>(), 128);
         assert_eq!(size_of::<SupervisorCommand>(), 24);
-        assert_eq!(size_of::<Heartbeat>(), 48);
+        assert_eq!(size_of::<Heartbeat>(), 64);
         for a in [
             align_of::<PlantState>(),
             align_of::<ControlCommand>(),

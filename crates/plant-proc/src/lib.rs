@@ -3,6 +3,7 @@
 //!
 //! Pure: no I/O, no clocks, no threads. [`Plant::step`] integrates exactly one period.
 
+pub mod driver;
 pub mod dynamics;
 pub mod kinematics;
 pub mod plant;

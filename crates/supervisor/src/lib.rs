@@ -1,8 +1,15 @@
 //! The supervisor: the lockstep simulation of the three cores, and (in the binary) the launcher,
 //! monitor, safety triggers and latency/jitter report of the real-time multi-process stack.
 
+pub mod checks;
+pub mod launcher;
 pub mod lockstep;
+pub mod metrics;
+pub mod observer;
 pub mod plots;
+pub mod report;
+pub mod run;
+pub mod safety;
 pub mod simulate;
 pub mod summary;
 pub mod tde_monitor;

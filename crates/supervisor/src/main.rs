@@ -1,13 +1,22 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use clap::{Parser, Subcommand};
-use robot_config::{Config, Preset};
+use ipc_types::RunPrefix;
+use robot_config::{Config, Fault, FaultKind, Preset, Process};
+use supervisor::run::{RunOptions, run};
 
 /// Supervisor of the real-time adaptive robust admittance control stack (TDE, duality-principle
 /// impedance selection) for a simulated 2-DOF five-bar parallel robot.
+///
+/// `run` starts plant-proc, estimator-proc and controller-proc as separate processes over iceoryx2
+/// shared memory, watches every deadline, stops the robot safely on a fault, and reports loop latency
+/// and jitter. Exit codes: 0 the run ended as asked; 2 invalid usage or config, nothing started;
+/// 3 a safe stop was triggered; 1 an internal error.
 #[derive(Parser)]
-#[command(version, about, long_about = None)]
+#[command(version, about, long_about)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -15,6 +24,37 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Launch the three processes, run the paper's scenario in real time, print the latency/jitter
+    /// report (also written to the report directory as report.json and one .hlog per metric).
+    Run {
+        /// Parameter preset: `default` (stable at 1 kHz) or `paper` (the paper's literal values).
+        #[arg(long, default_value = "default")]
+        preset: Preset,
+        /// TOML file merged over the preset (see `print-config` for every field).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// How long to run after arming, s (Ctrl-C ends earlier, in order).
+        #[arg(long, default_value_t = 40.0)]
+        duration: f64,
+        /// Where the report goes.
+        #[arg(long, default_value = "report")]
+        report_dir: PathBuf,
+        /// The run's iceoryx2 name prefix ([A-Za-z0-9_-], default: rs<pid>); runs with different
+        /// prefixes never see each other.
+        #[arg(long)]
+        prefix: Option<String>,
+        /// Do not ask for SCHED_FIFO or mlockall.
+        #[arg(long)]
+        no_rt: bool,
+        /// Directory of plant-proc, controller-proc, estimator-proc (default: next to this binary).
+        #[arg(long)]
+        bin_dir: Option<PathBuf>,
+        /// Inject a fault: `kill:PROCESS@SECONDS`, `stop:PROCESS@SECONDS` (SIGKILL / SIGSTOP of plant,
+        /// controller or estimator), `nan-command@SECONDS` (the controller sends NaN), or
+        /// `wall@SECONDS` (a stiff wall at y = 0.62 m, 2e4 N/m, seen by the force sensor). Repeatable.
+        #[arg(long, value_name = "FAULT")]
+        inject: Vec<String>,
+    },
     /// Run the three cores in one process, in lockstep (deterministic, faster than real time), and
     /// write timeseries.csv, summary.json and the paper's Figures 3-8 as PNG.
     Simulate {
@@ -41,11 +81,56 @@ enum Command {
     },
 }
 
-fn load(preset: Preset, file: Option<&std::path::Path>) -> Result<Config, ExitCode> {
-    Config::load(preset, file).map_err(|e| {
-        eprintln!("error: {e}");
-        ExitCode::from(2)
-    })
+#[global_allocator]
+static ALLOC: rt::alloc_count::CountingAllocator = rt::alloc_count::CountingAllocator;
+
+fn usage_error(msg: impl std::fmt::Display) -> ExitCode {
+    eprintln!("error: {msg}");
+    ExitCode::from(2)
+}
+
+/// `kill:controller@3.5` and friends.
+fn parse_fault(s: &str, cfg: &mut Config) -> Result<(), String> {
+    let (what, at) = s
+        .rsplit_once('@')
+        .ok_or_else(|| format!("--inject '{s}': expected KIND[:PROCESS]@SECONDS"))?;
+    let at_s: f64 = at
+        .parse()
+        .ok()
+        .filter(|v: &f64| v.is_finite() && *v >= 0.0)
+        .ok_or_else(|| format!("--inject '{s}': '{at}' is not a time in seconds >= 0"))?;
+    let (kind, target) = match what.split_once(':') {
+        Some((k, t)) => (
+            k,
+            Some(
+                t.parse::<Process>()
+                    .map_err(|e| format!("--inject '{s}': {e}"))?,
+            ),
+        ),
+        None => (what, None),
+    };
+    let kind = match (kind, target) {
+        ("kill", Some(_)) => FaultKind::Kill,
+        ("stop", Some(_)) => FaultKind::Stop,
+        ("nan-command", None) => FaultKind::NanCommand,
+        ("wall", None) => {
+            cfg.scenario.wall = Some(robot_config::Wall {
+                at_s,
+                y: 0.62,
+                stiffness: 2e4,
+                damping: 0.0,
+                sensed: true,
+            });
+            return Ok(());
+        }
+        _ => {
+            return Err(format!(
+                "--inject '{s}': expected kill:PROCESS, stop:PROCESS, nan-command or wall"
+            ));
+        }
+    };
+    cfg.faults.inject.push(Fault { at_s, kind, target });
+    Ok(())
 }
 
 fn main() -> ExitCode {
@@ -62,19 +147,85 @@ fn main() -> ExitCode {
             out,
             no_plots,
         } => {
-            let cfg = match load(preset, config.as_deref()) {
+            let cfg = match Config::load(preset, config.as_deref()) {
                 Ok(c) => c,
-                Err(code) => return code,
+                Err(e) => return usage_error(e),
             };
             if !(duration.is_finite() && duration > 0.0) {
-                eprintln!("error: --duration must be a positive number of seconds");
-                return ExitCode::from(2);
+                return usage_error("--duration must be a positive number of seconds");
             }
             match supervisor::simulate::simulate(&cfg, duration, &out, !no_plots) {
                 Ok(s) => {
                     print!("{}", s.table());
                     println!("wrote {}", out.display());
                     ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("error: {e:#}");
+                    ExitCode::from(1)
+                }
+            }
+        }
+        Command::Run {
+            preset,
+            config,
+            duration,
+            report_dir,
+            prefix,
+            no_rt,
+            bin_dir,
+            inject,
+        } => {
+            // Everything is checked before any process starts.
+            let mut cfg = match Config::load(preset, config.as_deref()) {
+                Ok(c) => c,
+                Err(e) => return usage_error(e),
+            };
+            if !(duration.is_finite() && duration > 0.0) {
+                return usage_error("--duration must be a positive number of seconds");
+            }
+            for f in &inject {
+                if let Err(e) = parse_fault(f, &mut cfg) {
+                    return usage_error(e);
+                }
+            }
+            if let Err(e) = cfg.validate() {
+                return usage_error(e);
+            }
+            let prefix = match RunPrefix::new(
+                &prefix.unwrap_or_else(|| format!("rs{}", std::process::id())),
+            ) {
+                Ok(p) => p,
+                Err(e) => return usage_error(format!("--prefix: {e}")),
+            };
+            let bin_dir = match supervisor::launcher::binary_dir(bin_dir.as_deref())
+                .and_then(|d| supervisor::launcher::check_binaries(&d).map(|_| d))
+            {
+                Ok(d) => d,
+                Err(e) => return usage_error(e),
+            };
+            for w in supervisor::checks::stability_warnings(&cfg) {
+                eprintln!("supervisor: warning: {w}");
+            }
+            let interrupted = Arc::new(AtomicBool::new(false));
+            let flag = interrupted.clone();
+            if let Err(e) = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst)) {
+                eprintln!("error: cannot install the Ctrl-C handler: {e}");
+                return ExitCode::from(1);
+            }
+            let opts = RunOptions {
+                cfg,
+                duration_s: duration,
+                report_dir: report_dir.clone(),
+                prefix,
+                no_rt,
+                bin_dir,
+            };
+            match run(opts, interrupted) {
+                Ok(report) => {
+                    print!("{}", report.table());
+                    println!("report written to {}", report_dir.display());
+                    ExitCode::from(report.exit_code)
                 }
                 Err(e) => {
                     eprintln!("error: {e:#}");

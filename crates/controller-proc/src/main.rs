@@ -1,0 +1,159 @@
+//! controller-proc: the 1 kHz adaptive robust admittance controller (TDE) as a process. Paced by the
+//! plant's state notification: it answers each state with one command, computed from the newest
+//! impedance profile the estimator published.
+
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::{Result, anyhow};
+use clap::Parser;
+use controller_proc::{AdmittanceController, ControllerInput};
+use ipc_types::{
+    ChildState, ControlCommand, ImpedanceProfile, PlantState, ProcessId, SupervisorMode, Versioned,
+};
+use rt::child::{Child, ChildArgs, LinkHealth, exit_on_error};
+use rt::clock::monotonic_ns;
+use rt::ipc::{event_service, pubsub};
+
+#[global_allocator]
+static ALLOC: rt::alloc_count::CountingAllocator = rt::alloc_count::CountingAllocator;
+
+/// The adaptive robust admittance controller with time-delay estimation. Started by the supervisor.
+#[derive(Parser)]
+#[command(version, about)]
+struct Args {
+    #[command(flatten)]
+    child: ChildArgs,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    exit_on_error("controller-proc", run(&args))
+}
+
+fn run(args: &Args) -> Result<()> {
+    let mut ch = Child::start(ProcessId::Controller, &args.child, |c| {
+        (c.realtime.controller_priority, c.realtime.controller_cpu)
+    })?;
+    let cfg = ch.cfg.clone();
+    let state_sub = pubsub::<PlantState>(&ch.node, &ch.prefix.plant_state())?
+        .subscriber_builder()
+        .buffer_size(4)
+        .create()
+        .map_err(|e| anyhow!("state subscriber: {e:?}"))?;
+    let listener = event_service(&ch.node, &ch.prefix.plant_state())?
+        .listener_builder()
+        .create()
+        .map_err(|e| anyhow!("state listener: {e:?}"))?;
+    let profile_sub = pubsub::<ImpedanceProfile>(&ch.node, &ch.prefix.impedance_profile())?
+        .subscriber_builder()
+        .buffer_size(2)
+        .create()
+        .map_err(|e| anyhow!("impedance subscriber: {e:?}"))?;
+    let cmd_pub = pubsub::<ControlCommand>(&ch.node, &ch.prefix.control_command())?
+        .publisher_builder()
+        .create()
+        .map_err(|e| anyhow!("command publisher: {e:?}"))?;
+
+    let mut controller = AdmittanceController::new(&cfg);
+    let mut profile: Option<ImpedanceProfile> = None;
+    let mut refused_profiles = 0u64;
+    // Newest usable profile; the last one stays in force when the estimator is gone.
+    let mut drain_profiles = |profile: &mut Option<ImpedanceProfile>| {
+        while let Some(p) = rt::ipc::receive(&profile_sub) {
+            if p.check_version().is_ok() && p.is_usable() {
+                *profile = Some(p);
+            } else {
+                refused_profiles += 1;
+            }
+        }
+    };
+    let ready = ch.standby(|_| {
+        drain_profiles(&mut profile);
+        profile.is_some()
+    });
+    if !ready {
+        ch.heartbeat
+            .beat(monotonic_ns(), ChildState::Stopping, 0, 0, true);
+        return Ok(());
+    }
+
+    let wait = Duration::from_millis(2);
+    let mut last_answered: Option<u64> = None;
+    let (mut answered, mut refused_states) = (0u64, 0u64);
+    let mut cmd = ControlCommand::new();
+    rt::alloc_count::arm_this_thread();
+    loop {
+        let _ = listener.timed_wait(|_| {}, wait);
+        let wake = monotonic_ns();
+        let (view, health) = ch.supervisor.poll(wake);
+        if ch.stop_requested()
+            || health != LinkHealth::Alive
+            || view.mode == SupervisorMode::Shutdown
+        {
+            break;
+        }
+        drain_profiles(&mut profile);
+        let mut newest: Option<PlantState> = None;
+        while let Some(st) = rt::ipc::receive(&state_sub) {
+            if st.check_version().is_err() {
+                refused_states += 1;
+            } else if newest.is_none_or(|n| st.seq >= n.seq) {
+                newest = Some(st);
+            }
+        }
+        if let (Some(st), Some(p)) = (newest, profile.as_ref())
+            && last_answered.is_none_or(|l| st.seq > l)
+        {
+            last_answered = Some(st.seq);
+            let input = ControllerInput {
+                t: st.t,
+                x: st.x,
+                v: st.v,
+                f_h: st.f_sensor,
+            };
+            match controller.step(&input, p) {
+                // A state with a non-finite value gets no answer: the plant holds, then brakes.
+                None => refused_states += 1,
+                Some(out) => {
+                    cmd.seq = st.seq;
+                    cmd.u = if view.inject_nan_command {
+                        [f64::NAN; 2]
+                    } else {
+                        out.u
+                    };
+                    cmd.state_wake_ns = st.wake_ns;
+                    cmd.state_publish_ns = st.publish_ns;
+                    cmd.wake_ns = wake;
+                    cmd.tde_error = out.tde_error;
+                    cmd.adaptive_gain = out.adaptive_gain;
+                    cmd.admittance_error = out.admittance_error;
+                    cmd.admittance_trajectory = out.admittance_trajectory;
+                    cmd.desired_trajectory = out.desired_trajectory;
+                    cmd.desired_force = out.desired_force;
+                    cmd.filtered_error = out.filtered_error;
+                    cmd.impedance_seq = p.seq;
+                    answered += 1;
+                    cmd.published = answered;
+                    cmd.publish_ns = monotonic_ns();
+                    rt::ipc::send(&cmd_pub, cmd);
+                }
+            }
+        }
+        let state = if view.mode == SupervisorMode::Run {
+            ChildState::Running
+        } else {
+            ChildState::Stopping
+        };
+        ch.heartbeat.beat(monotonic_ns(), state, answered, 0, false);
+    }
+    rt::alloc_count::disarm_this_thread();
+    ch.heartbeat
+        .beat(monotonic_ns(), ChildState::Stopping, answered, 0, true);
+    eprintln!(
+        "controller-proc: stopped after {answered} commands; refused states {refused_states}, refused \
+         profiles {refused_profiles}, hot-loop allocations {}",
+        rt::alloc_count::hot_allocations()
+    );
+    Ok(())
+}

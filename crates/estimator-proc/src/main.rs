@@ -1,0 +1,131 @@
+//! estimator-proc: the environment-impedance estimator and duality-principle impedance selector as a
+//! process, on its own absolute-deadline clock (100 Hz default). Each period it integrates every plant
+//! state buffered since the last one, then publishes the newest impedance profile.
+
+use std::ops::ControlFlow;
+use std::process::ExitCode;
+
+use anyhow::{Result, anyhow};
+use clap::Parser;
+use estimator_proc::{EnvironmentEstimator, ImpedanceSelector};
+use ipc_types::{ChildState, ImpedanceProfile, PlantState, ProcessId, SupervisorMode, Versioned};
+use rt::child::{Child, ChildArgs, LinkHealth, exit_on_error};
+use rt::clock::monotonic_ns;
+use rt::ipc::{MAX_SUBSCRIBER_BUFFER, pubsub};
+
+#[global_allocator]
+static ALLOC: rt::alloc_count::CountingAllocator = rt::alloc_count::CountingAllocator;
+
+/// The environment-impedance estimator (projection gradient or RLS) and impedance selector.
+/// Started by the supervisor.
+#[derive(Parser)]
+#[command(version, about)]
+struct Args {
+    #[command(flatten)]
+    child: ChildArgs,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    exit_on_error("estimator-proc", run(&args))
+}
+
+fn run(args: &Args) -> Result<()> {
+    let mut ch = Child::start(ProcessId::Estimator, &args.child, |c| {
+        (c.realtime.estimator_priority, None)
+    })?;
+    let cfg = ch.cfg.clone();
+    // Room for every state of one period, with slack for a late wake-up.
+    let buffer = (4 * cfg.timing.estimator_decimation() as usize).clamp(16, MAX_SUBSCRIBER_BUFFER);
+    let state_sub = pubsub::<PlantState>(&ch.node, &ch.prefix.plant_state())?
+        .subscriber_builder()
+        .buffer_size(buffer)
+        .create()
+        .map_err(|e| anyhow!("state subscriber: {e:?}"))?;
+    let profile_pub = pubsub::<ImpedanceProfile>(&ch.node, &ch.prefix.impedance_profile())?
+        .publisher_builder()
+        .create()
+        .map_err(|e| anyhow!("impedance publisher: {e:?}"))?;
+
+    let mut estimator = EnvironmentEstimator::new(&cfg.estimator, cfg.timing.period_s());
+    let selector = ImpedanceSelector::new(&cfg.estimator);
+    let mut seq = 0u64;
+    let mut publish =
+        |est: &EnvironmentEstimator, samples: u32, t: f64, tick: u64, wake: u64, lost: u64| {
+            let mut p = selector.select(est.stiffness(), est.damping());
+            p.seq = seq;
+            p.samples = samples;
+            p.t = t;
+            p.tick_ns = tick;
+            p.wake_ns = wake;
+            p.lost_samples = lost;
+            seq += 1;
+            rt::ipc::send(&profile_pub, p);
+        };
+    // The initial profile (estimates at their lower bounds), until the controller has it.
+    let ready = ch.standby(|_| {
+        let now = monotonic_ns();
+        publish(&estimator, 0, 0.0, now, now, 0);
+        true
+    });
+    if !ready {
+        ch.heartbeat
+            .beat(monotonic_ns(), ChildState::Stopping, 0, 0, true);
+        return Ok(());
+    }
+
+    let period = cfg.timing.estimator_period_us as u64 * 1000;
+    let (mut last_seq, mut lost, mut t) = (None::<u64>, 0u64, 0.0);
+    let sched = rt::schedule::run_periodic(period, monotonic_ns() + period, |w, sched| {
+        let wake = w.tick_ns + w.latency_ns;
+        let (view, health) = ch.supervisor.poll(wake);
+        if ch.stop_requested()
+            || health != LinkHealth::Alive
+            || view.mode == SupervisorMode::Shutdown
+        {
+            return ControlFlow::Break(());
+        }
+        let mut samples = 0u32;
+        while let Some(st) = rt::ipc::receive(&state_sub) {
+            if st.check_version().is_err() || last_seq.is_some_and(|l| st.seq <= l) {
+                continue;
+            }
+            if let Some(l) = last_seq {
+                lost += st.seq - l - 1;
+            }
+            last_seq = Some(st.seq);
+            // Only the running robot's samples carry information about the environment.
+            if st.mode == ipc_types::DriveMode::Running.wire()
+                && estimator.update(st.x, st.v, st.f_sensor)
+            {
+                samples += 1;
+                t = st.t;
+            }
+        }
+        publish(&estimator, samples, t, w.tick_ns, wake, lost);
+        ch.heartbeat.beat(
+            monotonic_ns(),
+            ChildState::Running,
+            sched.wakes,
+            sched.overruns,
+            false,
+        );
+        ControlFlow::Continue(())
+    });
+    ch.heartbeat.beat(
+        monotonic_ns(),
+        ChildState::Stopping,
+        sched.wakes,
+        sched.overruns,
+        true,
+    );
+    eprintln!(
+        "estimator-proc: stopped after {} periods; k_hat {:?}, d_hat {:?}, lost samples {lost}, \
+         hot-loop allocations {}",
+        sched.wakes,
+        estimator.stiffness(),
+        estimator.damping(),
+        rt::alloc_count::hot_allocations()
+    );
+    Ok(())
+}

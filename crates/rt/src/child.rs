@@ -1,0 +1,288 @@
+//! What every child process does the same way: its command line, config loading, real-time set-up,
+//! shutdown flag, iceoryx2 node, heartbeat to the supervisor, and the supervisor's word and heartbeat.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use anyhow::{Context, Result, anyhow};
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use ipc_types::{
+    ChildState, Heartbeat, ProcessId, RunPrefix, SupervisorCommand, SupervisorMode, Versioned,
+};
+use robot_config::Config;
+
+use crate::clock::monotonic_ns;
+use crate::priority::{RtStatus, make_realtime};
+
+/// The command line every child takes (the supervisor passes it; users rarely do).
+#[derive(clap::Args, Debug, Clone)]
+pub struct ChildArgs {
+    /// The run's prefix (service names and iceoryx2 files).
+    #[arg(long)]
+    pub prefix: String,
+    /// The run's full configuration as TOML (the supervisor writes it); the defaults when absent.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// The run's private iceoryx2 root directory.
+    #[arg(long)]
+    pub ipc_root: PathBuf,
+    /// Do not ask for SCHED_FIFO or mlockall.
+    #[arg(long)]
+    pub no_rt: bool,
+}
+
+/// A child's start-up result: everything its loop needs.
+pub struct Child {
+    pub who: ProcessId,
+    pub cfg: Config,
+    pub prefix: RunPrefix,
+    pub node: Node<ipc::Service>,
+    pub rt: RtStatus,
+    /// Set by SIGINT/SIGTERM.
+    pub stop: Arc<AtomicBool>,
+    pub heartbeat: HeartbeatPublisher,
+    pub supervisor: SupervisorLink,
+}
+
+impl Child {
+    /// Parses nothing (the binary's clap does); loads the config, sets up real time with the given
+    /// priority, the signal flag and the node. Errors name what failed.
+    pub fn start(
+        who: ProcessId,
+        args: &ChildArgs,
+        priority: impl Fn(&Config) -> (u8, Option<usize>),
+    ) -> Result<Child> {
+        let name = who.name().to_ascii_lowercase();
+        let cfg = match &args.config {
+            Some(p) => {
+                let text = std::fs::read_to_string(p)
+                    .with_context(|| format!("reading config {}", p.display()))?;
+                Config::from_preset_and_toml(
+                    robot_config::Preset::Default,
+                    &text,
+                    &p.display().to_string(),
+                )?
+            }
+            None => Config::default(),
+        };
+        let prefix = RunPrefix::new(&args.prefix).map_err(|e| anyhow!(e))?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let s = stop.clone();
+        ctrlc::set_handler(move || s.store(true, Ordering::SeqCst))
+            .context("installing the SIGINT/SIGTERM handler")?;
+        let (prio, cpu) = priority(&cfg);
+        let rt = make_realtime(&name, cfg.realtime.enabled && !args.no_rt, prio, cpu);
+        let ipc_cfg = crate::ipc::ipc_config(&prefix, &args.ipc_root)?;
+        let node = crate::ipc::create_node(&ipc_cfg, &name)?;
+        let heartbeat = HeartbeatPublisher::new(&node, &prefix, who, rt)?;
+        let supervisor = SupervisorLink::new(&node, &prefix, &cfg)?;
+        Ok(Child {
+            who,
+            cfg,
+            prefix,
+            node,
+            rt,
+            stop,
+            heartbeat,
+            supervisor,
+        })
+    }
+
+    pub fn stop_requested(&self) -> bool {
+        self.stop.load(Ordering::Relaxed)
+    }
+
+    /// Waits, heartbeating, until the supervisor says Run (true), or the run ends first (false:
+    /// Shutdown, a signal, or the supervisor's heartbeat lost). `ready` is called every 2 ms and says
+    /// whether this child is ready to run.
+    pub fn standby(&mut self, mut ready: impl FnMut(&mut Self) -> bool) -> bool {
+        loop {
+            let now = monotonic_ns();
+            let (view, health) = self.supervisor.poll(now);
+            if self.stop_requested()
+                || health != LinkHealth::Alive
+                || matches!(
+                    view.mode,
+                    SupervisorMode::Shutdown | SupervisorMode::SafeStop
+                )
+            {
+                return false;
+            }
+            let is_ready = ready(self);
+            let state = if is_ready {
+                ChildState::Ready
+            } else {
+                ChildState::Starting
+            };
+            self.heartbeat.beat(now, state, 0, 0, false);
+            if is_ready && view.mode == SupervisorMode::Run {
+                return true;
+            }
+            crate::clock::sleep_until_ns(now + 2_000_000);
+        }
+    }
+}
+
+/// The child's heartbeat to the supervisor.
+pub struct HeartbeatPublisher {
+    publisher: Publisher<ipc::Service, Heartbeat, ()>,
+    msg: Heartbeat,
+    last_ns: u64,
+}
+
+/// Heartbeats are sent at least this often.
+pub const HEARTBEAT_PERIOD_NS: u64 = 5_000_000;
+
+impl HeartbeatPublisher {
+    fn new(
+        node: &Node<ipc::Service>,
+        prefix: &RunPrefix,
+        who: ProcessId,
+        rt: RtStatus,
+    ) -> Result<Self> {
+        let svc = crate::ipc::pubsub::<Heartbeat>(node, &prefix.heartbeat(who))?;
+        let publisher = svc
+            .publisher_builder()
+            .create()
+            .map_err(|e| anyhow!("heartbeat publisher: {e:?}"))?;
+        let mut msg = Heartbeat::new(who);
+        msg.fifo = rt.fifo as u8;
+        msg.mlocked = rt.mlocked as u8;
+        Ok(HeartbeatPublisher {
+            publisher,
+            msg,
+            last_ns: 0,
+        })
+    }
+
+    /// Sends a heartbeat when one is due (or `force`). Allocation-free; errors are counted, not raised.
+    pub fn beat(
+        &mut self,
+        now: u64,
+        state: ChildState,
+        iterations: u64,
+        overruns: u64,
+        force: bool,
+    ) {
+        if !force && now.saturating_sub(self.last_ns) < HEARTBEAT_PERIOD_NS {
+            return;
+        }
+        self.last_ns = now;
+        self.msg.seq += 1;
+        self.msg.stamp_ns = now;
+        self.msg.state = state.wire();
+        self.msg.iterations = iterations;
+        self.msg.overruns = overruns;
+        self.msg.hot_loop_allocations = crate::alloc_count::hot_allocations();
+        self.msg.ipc_allocations = crate::alloc_count::ipc_allocations();
+        crate::ipc::send(&self.publisher, self.msg);
+    }
+}
+
+/// The supervisor's newest word as this child last saw it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SupervisorView {
+    pub mode: SupervisorMode,
+    pub inject_nan_command: bool,
+    /// Local receive time of the newest supervisor message (its heartbeat), ns; 0: none yet.
+    pub last_heard_ns: u64,
+}
+
+/// What the supervisor's heartbeat says about the link.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LinkHealth {
+    /// Heard within the timeout (or still within the startup allowance).
+    Alive,
+    /// Silent for longer than the timeout: the supervisor is gone or hung.
+    Lost,
+    /// A message of another protocol version arrived.
+    Incompatible,
+}
+
+/// Receives the supervisor's mode and heartbeat.
+pub struct SupervisorLink {
+    subscriber: Subscriber<ipc::Service, SupervisorCommand, ()>,
+    view: SupervisorView,
+    created_ns: u64,
+    timeout_ns: u64,
+    startup_ns: u64,
+    incompatible: bool,
+}
+
+impl SupervisorLink {
+    fn new(node: &Node<ipc::Service>, prefix: &RunPrefix, cfg: &Config) -> Result<Self> {
+        let svc = crate::ipc::pubsub::<SupervisorCommand>(node, &prefix.supervisor_command())?;
+        let subscriber = svc
+            .subscriber_builder()
+            .buffer_size(16)
+            .create()
+            .map_err(|e| anyhow!("supervisor subscriber: {e:?}"))?;
+        Ok(SupervisorLink {
+            subscriber,
+            view: SupervisorView {
+                mode: SupervisorMode::Standby,
+                inject_nan_command: false,
+                last_heard_ns: 0,
+            },
+            created_ns: monotonic_ns(),
+            timeout_ns: cfg.safety.heartbeat_timeout_ms as u64 * 1_000_000,
+            startup_ns: cfg.safety.startup_timeout_ms as u64 * 1_000_000 * 3,
+            incompatible: false,
+        })
+    }
+
+    /// Drains the supervisor's messages (newest wins; SafeStop and Shutdown are latched).
+    pub fn poll(&mut self, now: u64) -> (SupervisorView, LinkHealth) {
+        loop {
+            match crate::ipc::receive(&self.subscriber) {
+                Some(m) => {
+                    if m.check_version().is_err() {
+                        self.incompatible = true;
+                        continue;
+                    }
+                    self.view.last_heard_ns = now;
+                    self.view.inject_nan_command = m.inject_nan_command != 0;
+                    if let Some(mode) = SupervisorMode::from_wire(m.mode) {
+                        // Latched modes never go back.
+                        let latched = matches!(
+                            self.view.mode,
+                            SupervisorMode::SafeStop | SupervisorMode::Shutdown
+                        );
+                        if !latched || mode == SupervisorMode::Shutdown {
+                            self.view.mode = mode;
+                        }
+                    }
+                }
+                None => break,
+            }
+        }
+        let health = if self.incompatible {
+            LinkHealth::Incompatible
+        } else if self.view.last_heard_ns == 0 {
+            if now.saturating_sub(self.created_ns) > self.startup_ns {
+                LinkHealth::Lost
+            } else {
+                LinkHealth::Alive
+            }
+        } else if now.saturating_sub(self.view.last_heard_ns) > self.timeout_ns {
+            LinkHealth::Lost
+        } else {
+            LinkHealth::Alive
+        };
+        (self.view, health)
+    }
+}
+
+/// Runs a child's `main`: prints the error chain and exits 1 on failure.
+pub fn exit_on_error(who: &str, r: Result<()>) -> std::process::ExitCode {
+    match r {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{who}: error: {e:#}");
+            std::process::ExitCode::from(1)
+        }
+    }
+}

@@ -1,0 +1,176 @@
+//! The run's iceoryx2 set-up, in one place: configuration (prefix, private root directory), node
+//! creation, and the settings of every service (all openers must agree on them).
+
+use std::fmt::Debug;
+use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, anyhow, bail};
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::{event, publish_subscribe};
+use ipc_types::RunPrefix;
+
+/// Largest subscriber buffer of any service (the estimator drains 10 states per period; the
+/// supervisor drains every state and command at 1 kHz with slack for a stalled monitor).
+pub const MAX_SUBSCRIBER_BUFFER: usize = 256;
+
+/// The iceoryx2 file-name prefix of a run: the run's prefix and a dot, so that run `a` never matches
+/// the files of run `ab`.
+pub fn shm_prefix(prefix: &RunPrefix) -> String {
+    format!("{prefix}.")
+}
+
+/// iceoryx2 configuration of one run: its prefix, its root directory.
+pub fn ipc_config(prefix: &RunPrefix, root: &Path) -> Result<Config> {
+    // iceoryx2's own warnings (e.g. "no config file loaded": we configure it here) are noise.
+    set_log_level(LogLevel::Error);
+    let mut c = Config::global_config().clone();
+    c.global.prefix = FileName::new(shm_prefix(prefix).as_bytes())
+        .map_err(|e| anyhow!("prefix '{prefix}' is not a valid iceoryx2 file name: {e:?}"))?;
+    let mut root_s = root.display().to_string();
+    if !root_s.ends_with('/') {
+        root_s.push('/');
+    }
+    let p = iceoryx2::prelude::Path::new(root_s.as_bytes())
+        .map_err(|e| anyhow!("root '{root_s}' is not a valid iceoryx2 path: {e:?}"))?;
+    c.global.set_root_path(&p);
+    Ok(c)
+}
+
+/// A node of the run, named `name`, with iceoryx2's own signal handling off (we handle signals).
+pub fn create_node(config: &Config, name: &str) -> Result<Node<ipc::Service>> {
+    let node_name = NodeName::new(name).map_err(|e| anyhow!("node name '{name}': {e:?}"))?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .config(config)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow!("cannot create iceoryx2 node '{name}': {e:?}"))
+}
+
+/// A publish-subscribe service of the run. Safe overflow stays on: newest wins, and a dead reader
+/// never stalls a writer.
+pub fn pubsub<T: ZeroCopySend + Debug + Copy + 'static>(
+    node: &Node<ipc::Service>,
+    name: &str,
+) -> Result<publish_subscribe::PortFactory<ipc::Service, T, ()>> {
+    node.service_builder(
+        &name
+            .try_into()
+            .map_err(|e| anyhow!("service name '{name}': {e:?}"))?,
+    )
+    .publish_subscribe::<T>()
+    .max_publishers(2)
+    .max_subscribers(8)
+    .history_size(1)
+    .subscriber_max_buffer_size(MAX_SUBSCRIBER_BUFFER)
+    .subscriber_max_borrowed_samples(2)
+    .enable_safe_overflow(true)
+    .open_or_create()
+    .map_err(|e| anyhow!("cannot open service '{name}': {e:?}"))
+}
+
+/// An event service of the run (the plant's state notification).
+pub fn event_service(
+    node: &Node<ipc::Service>,
+    name: &str,
+) -> Result<event::PortFactory<ipc::Service>> {
+    node.service_builder(
+        &name
+            .try_into()
+            .map_err(|e| anyhow!("service name '{name}': {e:?}"))?,
+    )
+    .event()
+    .max_notifiers(2)
+    .max_listeners(4)
+    .open_or_create()
+    .map_err(|e| anyhow!("cannot open event service '{name}': {e:?}"))
+}
+
+/// The directory holding every run's iceoryx2 files for this user: `<tmp>/robot-stack-<uid>`,
+/// mode 0700, owned by the user. When that path is taken by somebody else (or is not a private
+/// directory), a fresh private directory is made instead: nobody can block a run by creating it first.
+pub fn private_root() -> Result<PathBuf> {
+    // SAFETY: getuid cannot fail.
+    let uid = unsafe { libc::getuid() };
+    let base = std::env::temp_dir();
+    let stable = base.join(format!("robot-stack-{uid}"));
+    match std::fs::DirBuilder::new().mode(0o700).create(&stable) {
+        Ok(()) => return Ok(stable),
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+        Err(e) => return Err(e).with_context(|| format!("creating {}", stable.display())),
+    }
+    let md = std::fs::symlink_metadata(&stable)?;
+    if md.is_dir() && md.uid() == uid && md.permissions().mode() & 0o077 == 0 {
+        return Ok(stable);
+    }
+    eprintln!(
+        "supervisor: warning: {} exists but is not a private directory of uid {uid}; using a fresh one",
+        stable.display()
+    );
+    for i in 0..100u32 {
+        let p = base.join(format!("robot-stack-{uid}-{}-{i}", std::process::id()));
+        match std::fs::DirBuilder::new().mode(0o700).create(&p) {
+            Ok(()) => return Ok(p),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(e) => return Err(e).with_context(|| format!("creating {}", p.display())),
+        }
+    }
+    bail!("cannot create a private directory under {}", base.display())
+}
+
+/// Removes every shared-memory file of `prefix` owned by this user and the run's root entries.
+/// Only call with nothing of that prefix running.
+pub fn remove_run_files(prefix: &RunPrefix, root: &Path) -> usize {
+    // SAFETY: getuid cannot fail.
+    let uid = unsafe { libc::getuid() };
+    let mut n = 0;
+    if let Ok(rd) = std::fs::read_dir("/dev/shm") {
+        for e in rd.flatten() {
+            let name = e.file_name();
+            let name = name.to_string_lossy();
+            if name.starts_with(&shm_prefix(prefix))
+                && e.metadata().map(|m| m.uid() == uid).unwrap_or(false)
+                && std::fs::remove_file(e.path()).is_ok()
+            {
+                n += 1;
+            }
+        }
+    }
+    if root.exists() && std::fs::remove_dir_all(root).is_ok() {
+        n += 1;
+    }
+    n
+}
+
+/// Shared-memory files of `prefix` present now (for tests and the no-trace check).
+pub fn shm_files_of(prefix: &RunPrefix) -> Vec<String> {
+    let prefix = shm_prefix(prefix);
+    std::fs::read_dir("/dev/shm")
+        .map(|rd| {
+            rd.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with(&prefix))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Publishes a copy of `msg` (newest wins on overflow); false when it could not be sent.
+/// Allocations inside iceoryx2 are counted apart (see [`crate::alloc_count`]).
+pub fn send<T: ZeroCopySend + Debug + Copy + 'static>(
+    publisher: &iceoryx2::port::publisher::Publisher<ipc::Service, T, ()>,
+    msg: T,
+) -> bool {
+    crate::alloc_count::ipc_scope(|| publisher.send_copy(msg).is_ok())
+}
+
+/// The next message of a subscriber, copied out; `None` when there is none (or on a receive error).
+pub fn receive<T: ZeroCopySend + Debug + Copy + 'static>(
+    subscriber: &iceoryx2::port::subscriber::Subscriber<ipc::Service, T, ()>,
+) -> Option<T> {
+    crate::alloc_count::ipc_scope(|| match subscriber.receive() {
+        Ok(Some(s)) => Some(*s.payload()),
+        _ => None,
+    })
+}

@@ -1,0 +1,69 @@
+//! Finding and starting the child binaries.
+
+use std::os::unix::process::CommandExt as _;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+
+use anyhow::{Context, Result, bail};
+use robot_config::Process;
+
+/// Where the children's binaries are: `--bin-dir`, else the supervisor's own directory.
+pub fn binary_dir(explicit: Option<&Path>) -> Result<PathBuf> {
+    match explicit {
+        Some(p) => Ok(p.to_path_buf()),
+        None => {
+            let exe =
+                std::env::current_exe().context("locating the supervisor's own executable")?;
+            Ok(exe.parent().map(Path::to_path_buf).unwrap_or_default())
+        }
+    }
+}
+
+/// Every child binary exists in `dir`, or an error that says which is missing and how to build it.
+pub fn check_binaries(dir: &Path) -> Result<()> {
+    for p in Process::ALL {
+        let b = dir.join(p.binary());
+        if !b.is_file() {
+            bail!(
+                "cannot find the {} binary at {} (build every binary with `cargo build --release`, \
+                 or point --bin-dir at the directory that holds them)",
+                p.binary(),
+                b.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The arguments every child gets.
+pub struct ChildLaunch<'a> {
+    pub bin_dir: &'a Path,
+    pub prefix: &'a str,
+    pub config_file: &'a Path,
+    pub ipc_root: &'a Path,
+    pub no_rt: bool,
+}
+
+impl ChildLaunch<'_> {
+    /// Starts one child; its stderr goes to the supervisor's.
+    pub fn spawn(&self, p: Process) -> Result<Child> {
+        let mut c = Command::new(self.bin_dir.join(p.binary()));
+        c.arg("--prefix")
+            .arg(self.prefix)
+            .arg("--config")
+            .arg(self.config_file)
+            .arg("--ipc-root")
+            .arg(self.ipc_root)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit());
+        if self.no_rt {
+            c.arg("--no-rt");
+        }
+        // Their own process group: a terminal's Ctrl-C reaches only the supervisor, which then stops
+        // the robot in order.
+        c.process_group(0);
+        c.spawn()
+            .with_context(|| format!("starting {}", p.binary()))
+    }
+}

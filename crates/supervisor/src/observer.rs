@@ -1,0 +1,287 @@
+//! What the supervisor learns from the telemetry, pure: every histogram, the counts, the closed-loop
+//! figures, the data triggers, the plant's braking times, and the ring of the last cycles.
+//! Allocation-free after construction.
+
+use ipc_types::{ControlCommand, DriveMode, ImpedanceProfile, PlantState};
+use robot_config::Config;
+use serde::Serialize;
+
+use crate::metrics::{HistogramSet, Metric};
+use crate::safety::{SafetyMonitor, Trip};
+
+/// Counts of the run.
+#[derive(Clone, Copy, Debug, Default, Serialize, PartialEq)]
+pub struct Counts {
+    pub states_received: u64,
+    pub commands_received: u64,
+    pub profiles_received: u64,
+    /// From the plant: periods without a fresh command, the longest run of them, late wake-ups.
+    pub missed_commands: u64,
+    pub max_miss_streak: u32,
+    pub plant_overruns: u64,
+    /// Commands published after the plant's next tick (negative slack).
+    pub late_commands: u64,
+    /// Telemetry the supervisor did not receive (gaps in the publish counters).
+    pub lost_states: u64,
+    pub lost_commands: u64,
+    pub lost_profiles: u64,
+    /// Plant states the estimator did not get.
+    pub estimator_lost_samples: u64,
+    /// Messages refused for a protocol mismatch.
+    pub version_mismatches: u64,
+}
+
+/// Closed-loop figures from the commands and profiles.
+#[derive(Clone, Copy, Debug, Default, Serialize, PartialEq)]
+pub struct ControlFigures {
+    /// max |e_r| per axis after 2 s of simulated time, mm.
+    pub e_r_max_after_2s_mm: [f64; 2],
+    pub adaptive_gain_max: [f64; 2],
+    pub stiffness_estimate: [f64; 2],
+    pub damping_estimate: [f64; 2],
+    /// Simulated time of the newest state, s.
+    pub sim_time_s: f64,
+    /// Largest |tau| applied, N m.
+    pub max_abs_torque: f64,
+}
+
+/// One cycle of the ring dump.
+#[derive(Clone, Copy, Debug)]
+pub struct Cycle {
+    pub state: PlantState,
+    pub command: Option<ControlCommand>,
+}
+
+/// Fixed-size ring of the last cycles.
+pub struct Ring {
+    buf: Vec<Cycle>,
+    next: usize,
+    len: usize,
+}
+
+impl Ring {
+    pub fn new(n: usize) -> Self {
+        Ring {
+            buf: vec![
+                Cycle {
+                    state: PlantState::new(),
+                    command: None
+                };
+                n.max(1)
+            ],
+            next: 0,
+            len: 0,
+        }
+    }
+    fn push_state(&mut self, s: PlantState) {
+        self.buf[self.next] = Cycle {
+            state: s,
+            command: None,
+        };
+        self.next = (self.next + 1) % self.buf.len();
+        self.len = (self.len + 1).min(self.buf.len());
+    }
+    fn attach_command(&mut self, c: ControlCommand) {
+        // Commands answer one of the newest states: search back a few entries.
+        for back in 1..=self.len.min(8) {
+            let i = (self.next + self.buf.len() - back) % self.buf.len();
+            if self.buf[i].state.seq == c.seq {
+                self.buf[i].command = Some(c);
+                return;
+            }
+        }
+    }
+    /// Oldest first.
+    pub fn iter(&self) -> impl Iterator<Item = &Cycle> {
+        let start = (self.next + self.buf.len() - self.len) % self.buf.len();
+        (0..self.len).map(move |k| &self.buf[(start + k) % self.buf.len()])
+    }
+}
+
+/// The telemetry observer.
+pub struct Observer {
+    period_ns: u64,
+    pub total: HistogramSet,
+    pub interval: Box<HistogramSet>,
+    pub counts: Counts,
+    pub control: ControlFigures,
+    pub safety: SafetyMonitor,
+    pub ring: Ring,
+    /// Tick stamps of recent states, by seq modulo the length (to compute command slack).
+    ticks: [(u64, u64, f64); 64],
+    last_state: Option<PlantState>,
+    last_command_published: Option<u64>,
+    last_profile: Option<ImpedanceProfile>,
+    /// First state showing the drive braking / held, monotonic ns of its wake.
+    pub braking_ns: Option<u64>,
+    pub held_ns: Option<u64>,
+    pub plant_mode: u8,
+    pub plant_brake_cause: u8,
+    /// Worst wake latency in the current status window, ns.
+    pub window_worst_wake_ns: u64,
+    pub window_states: u64,
+}
+
+impl Observer {
+    pub fn new(cfg: &Config) -> Self {
+        Observer {
+            period_ns: cfg.timing.period_us as u64 * 1000,
+            total: HistogramSet::new(),
+            interval: Box::new(HistogramSet::new()),
+            counts: Counts::default(),
+            control: ControlFigures::default(),
+            safety: SafetyMonitor::new(cfg),
+            ring: Ring::new(cfg.safety.dump_cycles as usize),
+            ticks: [(u64::MAX, 0, 0.0); 64],
+            last_state: None,
+            last_command_published: None,
+            last_profile: None,
+            braking_ns: None,
+            held_ns: None,
+            plant_mode: DriveMode::Running.wire(),
+            plant_brake_cause: 0,
+            window_worst_wake_ns: 0,
+            window_states: 0,
+        }
+    }
+
+    fn record(&mut self, m: Metric, ns: u64) {
+        self.total.record(m, ns);
+        self.interval.record(m, ns);
+    }
+
+    pub fn on_state(&mut self, s: &PlantState) -> Option<Trip> {
+        self.counts.states_received += 1;
+        if let Some(prev) = self.last_state {
+            self.counts.lost_states += s.published.saturating_sub(prev.published + 1);
+            if s.published == prev.published + 1 {
+                self.record(Metric::PlantPeriod, s.wake_ns.saturating_sub(prev.wake_ns));
+            }
+        }
+        let lat = s.wake_ns.saturating_sub(s.tick_ns);
+        self.record(Metric::PlantWakeLatency, lat);
+        self.window_worst_wake_ns = self.window_worst_wake_ns.max(lat);
+        self.window_states += 1;
+        self.ticks[(s.seq % 64) as usize] = (s.seq, s.tick_ns, s.t);
+        self.counts.missed_commands = s.missed_commands;
+        self.counts.max_miss_streak = s.max_miss_streak;
+        self.counts.plant_overruns = s.overruns;
+        self.plant_mode = s.mode;
+        self.plant_brake_cause = s.brake_cause;
+        if s.mode != DriveMode::Running.wire() {
+            self.braking_ns.get_or_insert(s.wake_ns);
+        }
+        if s.mode == DriveMode::Held.wire() {
+            self.held_ns.get_or_insert(s.wake_ns);
+        }
+        self.control.sim_time_s = s.t;
+        for t in s.tau {
+            if t.is_finite() {
+                self.control.max_abs_torque = self.control.max_abs_torque.max(t.abs());
+            }
+        }
+        self.last_state = Some(*s);
+        self.ring.push_state(*s);
+        // While the drive is stopping, the deadline trigger has nothing left to protect.
+        if s.mode == DriveMode::Running.wire() {
+            self.safety.on_state(s)
+        } else if !s.is_finite() {
+            self.safety.on_state(s)
+        } else {
+            None
+        }
+    }
+
+    pub fn on_command(&mut self, c: &ControlCommand) -> Option<Trip> {
+        self.counts.commands_received += 1;
+        if let Some(prev) = self.last_command_published {
+            self.counts.lost_commands += c.published.saturating_sub(prev + 1);
+        }
+        self.last_command_published = Some(c.published);
+        self.record(
+            Metric::ControllerReaction,
+            c.wake_ns.saturating_sub(c.state_publish_ns),
+        );
+        self.record(
+            Metric::ControllerCompute,
+            c.publish_ns.saturating_sub(c.wake_ns),
+        );
+        self.record(
+            Metric::SenseToCommand,
+            c.publish_ns.saturating_sub(c.state_wake_ns),
+        );
+        let (seq, tick, answered_t) = self.ticks[(c.seq % 64) as usize];
+        let known = seq == c.seq;
+        if known {
+            let next_tick = tick + self.period_ns;
+            if c.publish_ns <= next_tick {
+                self.record(Metric::CommandSlack, next_tick - c.publish_ns);
+            } else {
+                self.counts.late_commands += 1;
+            }
+        }
+        self.ring.attach_command(*c);
+        let t = self.last_state.map(|s| s.t).unwrap_or(0.0);
+        if t >= 2.0 {
+            for i in 0..2 {
+                let e = c.admittance_error[i].abs() * 1e3;
+                if e.is_finite() {
+                    self.control.e_r_max_after_2s_mm[i] =
+                        self.control.e_r_max_after_2s_mm[i].max(e);
+                }
+            }
+        }
+        for i in 0..2 {
+            if c.adaptive_gain[i].is_finite() {
+                self.control.adaptive_gain_max[i] =
+                    self.control.adaptive_gain_max[i].max(c.adaptive_gain[i]);
+            }
+        }
+        // The answered state's simulated time arms the TDE trigger.
+        self.safety
+            .on_command(c, if known { answered_t } else { t })
+    }
+
+    pub fn on_profile(&mut self, p: &ImpedanceProfile) -> Option<Trip> {
+        self.counts.profiles_received += 1;
+        if let Some(prev) = self.last_profile {
+            if p.seq > prev.seq {
+                self.counts.lost_profiles += p.seq - prev.seq - 1;
+                self.record(
+                    Metric::EstimatorPeriod,
+                    p.wake_ns.saturating_sub(prev.wake_ns),
+                );
+            }
+        }
+        self.record(
+            Metric::EstimatorWakeLatency,
+            p.wake_ns.saturating_sub(p.tick_ns),
+        );
+        self.counts.estimator_lost_samples = p.lost_samples;
+        self.control.stiffness_estimate = p.stiffness_estimate;
+        self.control.damping_estimate = p.damping_estimate;
+        self.last_profile = Some(*p);
+        if !p.is_usable() {
+            return Some(Trip {
+                reason: ipc_types::StopReason::NonFiniteValue,
+                axis: None,
+                value: f64::NAN,
+                limit: 0.0,
+            });
+        }
+        None
+    }
+
+    /// A restarted estimator counts its profiles from 0 again.
+    pub fn estimator_restarted(&mut self) {
+        self.last_profile = None;
+    }
+
+    /// Starts a new status window (once a second).
+    pub fn take_window(&mut self) -> (u64, u64) {
+        let w = (self.window_states, self.window_worst_wake_ns);
+        self.window_states = 0;
+        self.window_worst_wake_ns = 0;
+        w
+    }
+}

@@ -1,0 +1,349 @@
+//! The run report: the table printed at the end, `report.json`, one `.hlog` interval log per metric,
+//! and the ring dump of the last cycles before a safe stop.
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use hdrhistogram::serialization::V2Serializer;
+use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
+use serde::Serialize;
+
+use crate::metrics::{HistogramSet, Metric, Percentiles};
+use crate::observer::{ControlFigures, Counts, Ring};
+use crate::safety::Warnings;
+
+/// Real-time privileges granted to one process.
+#[derive(Clone, Copy, Debug, Default, Serialize, PartialEq)]
+pub struct Privileges {
+    pub sched_fifo: bool,
+    pub memory_locked: bool,
+}
+
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+pub struct RealtimeReport {
+    pub supervisor_monitor: Privileges,
+    pub plant: Privileges,
+    pub controller: Privileges,
+    pub estimator: Privileges,
+    /// Every process had SCHED_FIFO and locked memory.
+    pub real_time: bool,
+}
+
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct SafeStopRecord {
+    pub reason: String,
+    pub axis: Option<usize>,
+    pub value: f64,
+    pub limit: f64,
+    /// Time of the trigger after arming, s.
+    pub at_s: f64,
+    /// Fault onset (or first missed deadline) to trigger, ms (null when the onset is unknown).
+    pub detection_latency_ms: Option<f64>,
+    /// Trigger to the first state showing the plant braking, and held, ms (0: braking already).
+    pub stop_latency_braking_ms: Option<f64>,
+    pub stop_latency_held_ms: Option<f64>,
+    pub plant_brake_cause: String,
+    pub plant_final_mode: String,
+    /// The CSV of the last cycles before the stop.
+    pub dump: Option<String>,
+}
+
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct RestartRecord {
+    /// When the estimator was seen dead, s after arming, and how long the controller ran on its last
+    /// profile before the new estimator's first one (null: never came).
+    pub died_at_s: f64,
+    pub degraded_s: Option<f64>,
+}
+
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct FaultRecord {
+    pub at_s: f64,
+    pub kind: String,
+    pub target: Option<String>,
+}
+
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+pub struct Allocations {
+    pub plant: u64,
+    pub controller: u64,
+    pub estimator: u64,
+    pub supervisor_monitor: u64,
+}
+
+/// Everything the run reports.
+#[derive(Clone, Debug, Serialize)]
+pub struct RunReport {
+    pub prefix: String,
+    pub preset: String,
+    pub requested_duration_s: f64,
+    /// From arming to the end of monitoring, s.
+    pub armed_duration_s: f64,
+    /// "completed", "interrupted" (Ctrl-C), or "safe-stop".
+    pub outcome: String,
+    pub exit_code: u8,
+    pub realtime: RealtimeReport,
+    pub metrics: BTreeMap<String, Percentiles>,
+    pub counts: Counts,
+    pub control: ControlFigures,
+    pub warnings: Warnings,
+    /// Heap allocations by our code in the 1 kHz loops (must be 0).
+    pub hot_loop_allocations: Allocations,
+    /// Heap allocations inside iceoryx2 0.10 calls in those loops (one per sample sent).
+    pub ipc_allocations: Allocations,
+    pub safe_stop: Option<SafeStopRecord>,
+    pub estimator_restarts: Vec<RestartRecord>,
+    pub faults_injected: Vec<FaultRecord>,
+    pub files: Vec<String>,
+}
+
+/// Percentiles of every metric of a set.
+pub fn percentiles(set: &HistogramSet) -> BTreeMap<String, Percentiles> {
+    Metric::ALL
+        .iter()
+        .map(|m| (m.name().to_string(), Percentiles::of(set.get(*m))))
+        .collect()
+}
+
+fn us(ns: u64) -> String {
+    format!("{:.1}", ns as f64 / 1000.0)
+}
+
+impl RunReport {
+    /// The table printed at the end of a run.
+    pub fn table(&self) -> String {
+        let mut s = String::new();
+        s += &format!(
+            "\nrun {} (preset {}): {} after {:.2} s armed, exit {}; {}\n",
+            self.prefix,
+            self.preset,
+            self.outcome,
+            self.armed_duration_s,
+            self.exit_code,
+            if self.realtime.real_time {
+                "real-time (SCHED_FIFO and locked memory in every process)"
+            } else {
+                "NOT real-time (SCHED_FIFO or mlockall refused somewhere; figures are best effort)"
+            }
+        );
+        s += &format!(
+            "{:<24} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}\n",
+            "metric (us)", "count", "min", "p50", "p90", "p99", "p99.9", "p99.99", "max"
+        );
+        for (name, p) in &self.metrics {
+            s += &format!(
+                "{:<24} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}\n",
+                name,
+                p.count,
+                us(p.min_ns),
+                us(p.p50_ns),
+                us(p.p90_ns),
+                us(p.p99_ns),
+                us(p.p99_9_ns),
+                us(p.p99_99_ns),
+                us(p.max_ns)
+            );
+        }
+        let c = &self.counts;
+        s += &format!(
+            "states {}  commands {}  profiles {}  missed commands {} (longest streak {})  plant overruns {}  late commands {}\n",
+            c.states_received,
+            c.commands_received,
+            c.profiles_received,
+            c.missed_commands,
+            c.max_miss_streak,
+            c.plant_overruns,
+            c.late_commands
+        );
+        s += &format!(
+            "lost telemetry: states {}  commands {}  profiles {}  estimator samples {}  version mismatches {}\n",
+            c.lost_states,
+            c.lost_commands,
+            c.lost_profiles,
+            c.estimator_lost_samples,
+            c.version_mismatches
+        );
+        let k = &self.control;
+        s += &format!(
+            "control: e_r max after 2 s [{:.3}, {:.3}] mm  W max [{:.3}, {:.3}]  k_hat [{:.3}, {:.3}]  d_hat [{:.3}, {:.3}]  sim time {:.2} s\n",
+            k.e_r_max_after_2s_mm[0],
+            k.e_r_max_after_2s_mm[1],
+            k.adaptive_gain_max[0],
+            k.adaptive_gain_max[1],
+            k.stiffness_estimate[0],
+            k.stiffness_estimate[1],
+            k.damping_estimate[0],
+            k.damping_estimate[1],
+            k.sim_time_s
+        );
+        let w = &self.warnings;
+        s += &format!(
+            "warnings: TDE error {} (worst 10 ms mean {:.3} m/s^2)  adaptive gain {} (worst W {:.3})\n",
+            w.tde_error_warnings,
+            w.worst_tde_error_mean,
+            w.adaptive_gain_warnings,
+            w.worst_adaptive_gain
+        );
+        let (a, i) = (&self.hot_loop_allocations, &self.ipc_allocations);
+        s += &format!(
+            "hot-loop allocations (ours): plant {}  controller {}  estimator {}  monitor {}; inside iceoryx2: {} {} {} {}\n",
+            a.plant,
+            a.controller,
+            a.estimator,
+            a.supervisor_monitor,
+            i.plant,
+            i.controller,
+            i.estimator,
+            i.supervisor_monitor
+        );
+        for r in &self.estimator_restarts {
+            s += &format!(
+                "estimator restarted: died at {:.3} s, degraded for {}\n",
+                r.died_at_s,
+                r.degraded_s
+                    .map(|d| format!("{d:.3} s"))
+                    .unwrap_or_else(|| "the rest of the run".into())
+            );
+        }
+        if let Some(st) = &self.safe_stop {
+            let ms = |v: Option<f64>| {
+                v.map(|x| format!("{x:.3} ms"))
+                    .unwrap_or_else(|| "n/a".into())
+            };
+            s += &format!(
+                "SAFE STOP: {} at {:.3} s (value {:.4}, limit {:.4}{})  detection {}  to braking {}  to held {}  plant: {} ({})\n",
+                st.reason,
+                st.at_s,
+                st.value,
+                st.limit,
+                st.axis
+                    .map(|a| format!(", axis {}", ["x", "y"][a]))
+                    .unwrap_or_default(),
+                ms(st.detection_latency_ms),
+                ms(st.stop_latency_braking_ms),
+                ms(st.stop_latency_held_ms),
+                st.plant_final_mode,
+                st.plant_brake_cause
+            );
+        }
+        s
+    }
+
+    pub fn write_json(&self, dir: &Path) -> Result<()> {
+        std::fs::write(dir.join("report.json"), serde_json::to_string_pretty(self)?)
+            .context("writing report.json")
+    }
+}
+
+/// The interval logs being written, one buffer per metric (filled by the report thread).
+pub struct IntervalLogs {
+    bufs: Vec<Vec<u8>>,
+    serializer: V2Serializer,
+    base_ns: u64,
+}
+
+impl IntervalLogs {
+    pub fn new(base_ns: u64) -> Self {
+        let mut serializer = V2Serializer::new();
+        let bufs = Metric::ALL
+            .iter()
+            .map(|m| {
+                let mut b = Vec::new();
+                let now = std::time::SystemTime::now();
+                let _ = IntervalLogWriterBuilder::new()
+                    .add_comment(&format!("robot-stack {} (ns), 1 s intervals", m.name()))
+                    .with_start_time(now)
+                    .with_base_time(now)
+                    .begin_log_with(&mut b, &mut serializer);
+                b
+            })
+            .collect();
+        IntervalLogs {
+            bufs,
+            serializer,
+            base_ns,
+        }
+    }
+
+    /// Appends one interval of every metric.
+    pub fn append(&mut self, set: &HistogramSet) {
+        let start = std::time::Duration::from_nanos(set.start_ns.saturating_sub(self.base_ns));
+        let dur = std::time::Duration::from_nanos(set.end_ns.saturating_sub(set.start_ns));
+        for (i, m) in Metric::ALL.iter().enumerate() {
+            if let Ok(mut w) = IntervalLogWriterBuilder::new()
+                .begin_log_with(&mut self.bufs[i], &mut self.serializer)
+            {
+                let _ = w.write_histogram(set.get(*m), start, dur, Tag::new(m.name()));
+            }
+        }
+    }
+
+    /// Writes `<metric>.hlog` files into `dir`; returns their names.
+    pub fn write(&self, dir: &Path) -> Result<Vec<String>> {
+        let mut names = Vec::new();
+        for (i, m) in Metric::ALL.iter().enumerate() {
+            let name = format!("{}.hlog", m.name());
+            std::fs::write(dir.join(&name), &self.bufs[i])
+                .with_context(|| format!("writing {name}"))?;
+            names.push(name);
+        }
+        Ok(names)
+    }
+}
+
+/// Writes the ring of the last cycles as CSV.
+pub fn write_dump(path: &Path, ring: &Ring) -> Result<()> {
+    let mut f = std::io::BufWriter::new(
+        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
+    );
+    writeln!(
+        f,
+        "seq,t,mode,brake_cause,x_x,x_y,v_x,v_y,f_x,f_y,tau_1,tau_2,u_applied_x,u_applied_y,tick_ns,wake_ns,missed_commands,miss_streak,\
+         cmd_u_x,cmd_u_y,tde_error_x,tde_error_y,w_x,w_y,e_r_x,e_r_y,cmd_publish_ns"
+    )?;
+    for c in ring.iter() {
+        let s = &c.state;
+        write!(
+            f,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            s.seq,
+            s.t,
+            s.mode,
+            s.brake_cause,
+            s.x[0],
+            s.x[1],
+            s.v[0],
+            s.v[1],
+            s.f_sensor[0],
+            s.f_sensor[1],
+            s.tau[0],
+            s.tau[1],
+            s.u_applied[0],
+            s.u_applied[1],
+            s.tick_ns,
+            s.wake_ns,
+            s.missed_commands,
+            s.miss_streak
+        )?;
+        match &c.command {
+            Some(k) => writeln!(
+                f,
+                ",{},{},{},{},{},{},{},{},{}",
+                k.u[0],
+                k.u[1],
+                k.tde_error[0],
+                k.tde_error[1],
+                k.adaptive_gain[0],
+                k.adaptive_gain[1],
+                k.admittance_error[0],
+                k.admittance_error[1],
+                k.publish_ns
+            )?,
+            None => writeln!(f, ",,,,,,,,,")?,
+        }
+    }
+    f.flush()?;
+    Ok(())
+}

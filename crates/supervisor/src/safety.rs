@@ -1,0 +1,206 @@
+//! The supervisor's safety triggers on the data, pure: TDE error saturated, adaptive gain saturated,
+//! no fresh command, non-finite values, warnings at the lower levels. Process faults (exit, hang) are
+//! decided in the monitor, which owns the children.
+
+use ipc_types::{ControlCommand, PlantState, StopReason};
+use robot_config::Config;
+
+use crate::tde_monitor::WindowedMean;
+
+/// A trigger that fired, with the values that tripped it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Trip {
+    pub reason: StopReason,
+    /// The axis (0 = x, 1 = y), when the trigger is per axis.
+    pub axis: Option<usize>,
+    /// The value that crossed, and its limit.
+    pub value: f64,
+    pub limit: f64,
+}
+
+/// Warnings seen (counts, and the worst values).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct Warnings {
+    pub tde_error_warnings: u64,
+    pub adaptive_gain_warnings: u64,
+    pub worst_tde_error_mean: f64,
+    pub worst_adaptive_gain: f64,
+}
+
+/// The data triggers.
+#[derive(Clone, Debug)]
+pub struct SafetyMonitor {
+    tde_limit: f64,
+    tde_warning: f64,
+    arm_after_s: f64,
+    gain_limit: f64,
+    gain_warning: f64,
+    timeout_ticks: u32,
+    tde_mean: [WindowedMean; 2],
+    tde_warned: [bool; 2],
+    gain_warned: [bool; 2],
+    pub warnings: Warnings,
+}
+
+impl SafetyMonitor {
+    pub fn new(cfg: &Config) -> Self {
+        let s = &cfg.safety;
+        let window = (s.tde_window_ms as u64 * 1000).div_ceil(cfg.timing.period_us as u64) as usize;
+        SafetyMonitor {
+            tde_limit: s.tde_error_limit,
+            tde_warning: s.tde_error_warning,
+            arm_after_s: s.tde_arm_delay_s,
+            gain_limit: s.gain_limit_ratio * cfg.controller.w_d,
+            gain_warning: s.gain_warning_ratio * cfg.controller.w_d,
+            timeout_ticks: (s.command_timeout_ms as u64 * 1000)
+                .div_ceil(cfg.timing.period_us as u64) as u32,
+            tde_mean: [WindowedMean::new(window), WindowedMean::new(window)],
+            tde_warned: [false; 2],
+            gain_warned: [false; 2],
+            warnings: Warnings::default(),
+        }
+    }
+
+    /// Checks one plant state.
+    pub fn on_state(&mut self, s: &PlantState) -> Option<Trip> {
+        if !s.is_finite() {
+            return Some(Trip {
+                reason: StopReason::NonFiniteValue,
+                axis: None,
+                value: f64::NAN,
+                limit: 0.0,
+            });
+        }
+        if s.miss_streak >= self.timeout_ticks {
+            return Some(Trip {
+                reason: StopReason::CommandDeadlineMissed,
+                axis: None,
+                value: s.miss_streak as f64,
+                limit: self.timeout_ticks as f64,
+            });
+        }
+        None
+    }
+
+    /// Checks one command; `t` is the simulated time of the state it answers.
+    pub fn on_command(&mut self, c: &ControlCommand, t: f64) -> Option<Trip> {
+        if !c.is_finite() {
+            return Some(Trip {
+                reason: StopReason::NonFiniteValue,
+                axis: None,
+                value: f64::NAN,
+                limit: 0.0,
+            });
+        }
+        for i in 0..2 {
+            // Causal 10 ms mean of |eps_i|, armed after the start-up transient.
+            let m = self.tde_mean[i].push(c.tde_error[i].abs());
+            let w = c.adaptive_gain[i];
+            self.warnings.worst_adaptive_gain = self.warnings.worst_adaptive_gain.max(w);
+            if w >= self.gain_warning {
+                self.warnings.adaptive_gain_warnings += !self.gain_warned[i] as u64;
+                self.gain_warned[i] = true;
+            } else {
+                self.gain_warned[i] = false;
+            }
+            if w >= self.gain_limit {
+                return Some(Trip {
+                    reason: StopReason::AdaptiveGainSaturated,
+                    axis: Some(i),
+                    value: w,
+                    limit: self.gain_limit,
+                });
+            }
+            if t < self.arm_after_s {
+                continue;
+            }
+            self.warnings.worst_tde_error_mean = self.warnings.worst_tde_error_mean.max(m);
+            if m > self.tde_warning {
+                self.warnings.tde_error_warnings += !self.tde_warned[i] as u64;
+                self.tde_warned[i] = true;
+            } else {
+                self.tde_warned[i] = false;
+            }
+            if m > self.tde_limit {
+                return Some(Trip {
+                    reason: StopReason::TdeErrorSaturated,
+                    axis: Some(i),
+                    value: m,
+                    limit: self.tde_limit,
+                });
+            }
+        }
+        None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cmd(eps: f64, w: f64) -> ControlCommand {
+        let mut c = ControlCommand::new();
+        c.tde_error = [eps, 0.0];
+        c.adaptive_gain = [w, 0.0];
+        c
+    }
+
+    #[test]
+    fn tde_trigger_is_a_windowed_mean_armed_after_the_delay() {
+        let cfg = Config::default();
+        let mut m = SafetyMonitor::new(&cfg);
+        // Before 2 s, even a huge error does not trip.
+        for _ in 0..20 {
+            assert!(m.on_command(&cmd(100.0, 0.0), 1.0).is_none());
+        }
+        let mut m = SafetyMonitor::new(&cfg);
+        // One spike of 20 in a 10 ms window of zeros: mean 2.0 < 2.5.
+        for k in 0..10 {
+            assert!(
+                m.on_command(&cmd(if k == 5 { 20.0 } else { 0.0 }, 0.0), 3.0)
+                    .is_none()
+            );
+        }
+        assert_eq!(m.warnings.tde_error_warnings, 1);
+        let mut tripped = None;
+        for _ in 0..10 {
+            tripped = tripped.or(m.on_command(&cmd(3.0, 0.0), 3.0));
+        }
+        let t = tripped.expect("sustained 3.0 trips");
+        assert_eq!(t.reason, StopReason::TdeErrorSaturated);
+        assert!(t.value > 2.5);
+    }
+
+    #[test]
+    fn gain_trigger_at_95_percent_of_w_d() {
+        let cfg = Config::default();
+        let mut m = SafetyMonitor::new(&cfg);
+        assert!(m.on_command(&cmd(0.0, 4.7), 0.5).is_none());
+        assert_eq!(m.warnings.adaptive_gain_warnings, 1);
+        let t = m.on_command(&cmd(0.0, 4.75), 0.5).unwrap();
+        assert_eq!(t.reason, StopReason::AdaptiveGainSaturated);
+    }
+
+    #[test]
+    fn deadline_and_non_finite_triggers() {
+        let cfg = Config::default();
+        let mut m = SafetyMonitor::new(&cfg);
+        let mut s = PlantState::new();
+        s.miss_streak = 19;
+        assert!(m.on_state(&s).is_none());
+        s.miss_streak = 20;
+        assert_eq!(
+            m.on_state(&s).unwrap().reason,
+            StopReason::CommandDeadlineMissed
+        );
+        s.miss_streak = 0;
+        s.x[1] = f64::INFINITY;
+        assert_eq!(m.on_state(&s).unwrap().reason, StopReason::NonFiniteValue);
+        let mut c = cmd(0.0, 0.0);
+        c.u[0] = f64::NAN;
+        assert_eq!(
+            m.on_command(&c, 5.0).unwrap().reason,
+            StopReason::NonFiniteValue
+        );
+    }
+}
