@@ -2,14 +2,16 @@
 
 use crate::ProcessId;
 
-/// The prefix of a run: `[A-Za-z0-9_-]`, 1 to 40 characters; also iceoryx2's `global.prefix`.
+/// The prefix of a run: `[A-Za-z0-9_-]`, 1 to 24 characters; also iceoryx2's `global.prefix`.
+/// (iceoryx2 names its event sockets after the prefix under the run's directory, which also bears the
+/// prefix, and a unix socket path holds at most 107 bytes.)
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RunPrefix(String);
 
 impl RunPrefix {
     pub fn new(s: &str) -> Result<RunPrefix, String> {
-        if s.is_empty() || s.len() > 40 {
-            return Err(format!("prefix '{s}' must have 1 to 40 characters"));
+        if s.is_empty() || s.len() > 24 {
+            return Err(format!("prefix '{s}' must have 1 to 24 characters"));
         }
         if !s
             .bytes()

@@ -236,27 +236,22 @@ impl SupervisorLink {
 
     /// Drains the supervisor's messages (newest wins; SafeStop and Shutdown are latched).
     pub fn poll(&mut self, now: u64) -> (SupervisorView, LinkHealth) {
-        loop {
-            match crate::ipc::receive(&self.subscriber) {
-                Some(m) => {
-                    if m.check_version().is_err() {
-                        self.incompatible = true;
-                        continue;
-                    }
-                    self.view.last_heard_ns = now;
-                    self.view.inject_nan_command = m.inject_nan_command != 0;
-                    if let Some(mode) = SupervisorMode::from_wire(m.mode) {
-                        // Latched modes never go back.
-                        let latched = matches!(
-                            self.view.mode,
-                            SupervisorMode::SafeStop | SupervisorMode::Shutdown
-                        );
-                        if !latched || mode == SupervisorMode::Shutdown {
-                            self.view.mode = mode;
-                        }
-                    }
+        while let Some(m) = crate::ipc::receive(&self.subscriber) {
+            if m.check_version().is_err() {
+                self.incompatible = true;
+                continue;
+            }
+            self.view.last_heard_ns = now;
+            self.view.inject_nan_command = m.inject_nan_command != 0;
+            if let Some(mode) = SupervisorMode::from_wire(m.mode) {
+                // Latched modes never go back.
+                let latched = matches!(
+                    self.view.mode,
+                    SupervisorMode::SafeStop | SupervisorMode::Shutdown
+                );
+                if !latched || mode == SupervisorMode::Shutdown {
+                    self.view.mode = mode;
                 }
-                None => break,
             }
         }
         let health = if self.incompatible {

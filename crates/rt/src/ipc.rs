@@ -31,6 +31,14 @@ pub fn ipc_config(prefix: &RunPrefix, root: &Path) -> Result<Config> {
     if !root_s.ends_with('/') {
         root_s.push('/');
     }
+    // iceoryx2's event sockets: <root><prefix>.<30 digits>.event
+    let socket_len = root_s.len() + shm_prefix(prefix).len() + 36;
+    if socket_len > 107 {
+        bail!(
+            "the run directory {root_s} with prefix '{prefix}' makes unix socket paths of {socket_len} bytes \
+             (at most 107): use a shorter --prefix or a shorter TMPDIR"
+        );
+    }
     let p = iceoryx2::prelude::Path::new(root_s.as_bytes())
         .map_err(|e| anyhow!("root '{root_s}' is not a valid iceoryx2 path: {e:?}"))?;
     c.global.set_root_path(&p);

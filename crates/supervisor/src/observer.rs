@@ -183,9 +183,7 @@ impl Observer {
         self.last_state = Some(*s);
         self.ring.push_state(*s);
         // While the drive is stopping, the deadline trigger has nothing left to protect.
-        if s.mode == DriveMode::Running.wire() {
-            self.safety.on_state(s)
-        } else if !s.is_finite() {
+        if s.mode == DriveMode::Running.wire() || !s.is_finite() {
             self.safety.on_state(s)
         } else {
             None
@@ -244,14 +242,14 @@ impl Observer {
 
     pub fn on_profile(&mut self, p: &ImpedanceProfile) -> Option<Trip> {
         self.counts.profiles_received += 1;
-        if let Some(prev) = self.last_profile {
-            if p.seq > prev.seq {
-                self.counts.lost_profiles += p.seq - prev.seq - 1;
-                self.record(
-                    Metric::EstimatorPeriod,
-                    p.wake_ns.saturating_sub(prev.wake_ns),
-                );
-            }
+        if let Some(prev) = self.last_profile
+            && p.seq > prev.seq
+        {
+            self.counts.lost_profiles += p.seq - prev.seq - 1;
+            self.record(
+                Metric::EstimatorPeriod,
+                p.wake_ns.saturating_sub(prev.wake_ns),
+            );
         }
         self.record(
             Metric::EstimatorWakeLatency,

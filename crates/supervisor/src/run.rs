@@ -2,6 +2,7 @@
 //! stop the robot in order (or safely), end the children, and report.
 
 use std::ops::ControlFlow;
+use std::os::unix::fs::DirBuilderExt as _;
 use std::path::{Path, PathBuf};
 use std::process::Child;
 use std::sync::Arc;
@@ -270,7 +271,10 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
             run_root.display()
         );
     }
-    std::fs::create_dir_all(run_root.join("iox")).context("creating the run directory")?;
+    std::fs::DirBuilder::new()
+        .mode(0o700)
+        .create(&run_root)
+        .context("creating the run directory")?;
     let files = RunFiles {
         prefix: prefix.clone(),
         root: run_root.clone(),
@@ -284,7 +288,7 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
     let config_file = opts.report_dir.join("config.toml");
     std::fs::write(&config_file, cfg.to_toml()).context("writing config.toml")?;
 
-    let ipc_root = run_root.join("iox");
+    let ipc_root = run_root.clone();
     let ipc_cfg = rt::ipc::ipc_config(prefix, &ipc_root)?;
     let node = rt::ipc::create_node(&ipc_cfg, "supervisor")?;
     let mut ports = Ports::open(&node, prefix)?;

@@ -1,0 +1,213 @@
+//! Shared helpers of the system tests: the binaries, unique prefixes, a supervisor that is always
+//! cleaned up, and the no-trace check.
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::{Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+/// One real-time system test at a time in a test binary (these machines have 2 cores).
+static SERIAL: Mutex<()> = Mutex::new(());
+
+pub fn serial() -> MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// `target/<profile>`: the directory of the binaries (cargo builds them before running the tests).
+pub fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    exe.parent().unwrap().parent().unwrap().to_path_buf()
+}
+
+pub fn supervisor_bin() -> PathBuf {
+    bin_dir().join("supervisor")
+}
+
+/// A prefix no other test or run uses.
+pub fn unique_prefix(tag: &str) -> String {
+    static N: AtomicU32 = AtomicU32::new(0);
+    let n = N.fetch_add(1, Ordering::SeqCst);
+    let tag: String = tag.chars().take(8).collect();
+    format!("t{}_{}_{}", std::process::id() % 100_000, n, tag)
+}
+
+/// A scratch directory for one test.
+pub fn scratch(prefix: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("robot-stack-test-{prefix}"));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Pids of live processes whose command line names `--prefix <prefix>`.
+pub fn processes_of(prefix: &str) -> Vec<i32> {
+    let mut v = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Some(pid) = e.file_name().to_str().and_then(|s| s.parse::<i32>().ok()) else {
+            continue;
+        };
+        let Ok(cmd) = std::fs::read(e.path().join("cmdline")) else {
+            continue;
+        };
+        let args: Vec<&[u8]> = cmd.split(|b| *b == 0).collect();
+        if args
+            .windows(2)
+            .any(|w| w[0] == b"--prefix" && w[1] == prefix.as_bytes())
+        {
+            // Zombies are not left behind processes of ours once reaped by their parent.
+            let stat = std::fs::read_to_string(e.path().join("stat")).unwrap_or_default();
+            if !stat.contains(") Z ") {
+                v.push(pid);
+            }
+        }
+    }
+    v
+}
+
+/// Shared-memory files and root entries of `prefix`.
+pub fn files_of(prefix: &str) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(&format!("{prefix}.")))
+        .collect();
+    for base in std::fs::read_dir(std::env::temp_dir()).unwrap().flatten() {
+        let name = base.file_name().to_string_lossy().into_owned();
+        if name.starts_with("robot-stack-") && !name.starts_with("robot-stack-test") {
+            let p = base.path().join(prefix);
+            if p.exists() {
+                v.push(p.display().to_string());
+            }
+        }
+    }
+    v
+}
+
+/// Waits up to `within` for every process and file of `prefix` to be gone; panics naming what is left.
+pub fn assert_no_trace(prefix: &str, within: Duration) {
+    let start = Instant::now();
+    loop {
+        let procs = processes_of(prefix);
+        let files = files_of(prefix);
+        if procs.is_empty() && files.is_empty() {
+            return;
+        }
+        if start.elapsed() > within {
+            panic!("left behind by run {prefix}: processes {procs:?}, files {files:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// A supervisor run; killed (with its children) when dropped, whatever the test did.
+pub struct Run {
+    pub prefix: String,
+    pub dir: PathBuf,
+    pub child: Option<Child>,
+}
+
+impl Run {
+    /// `supervisor run --prefix P --report-dir DIR/report <args>`.
+    pub fn start(prefix: &str, args: &[&str]) -> Run {
+        let dir = scratch(prefix);
+        let child = Command::new(supervisor_bin())
+            .arg("run")
+            .args(["--prefix", prefix])
+            .arg("--report-dir")
+            .arg(dir.join("report"))
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(std::fs::File::create(dir.join("stdout.txt")).unwrap())
+            .stderr(std::fs::File::create(dir.join("stderr.txt")).unwrap())
+            .spawn()
+            .expect("starting the supervisor");
+        Run {
+            prefix: prefix.to_string(),
+            dir,
+            child: Some(child),
+        }
+    }
+
+    pub fn pid(&self) -> i32 {
+        self.child.as_ref().unwrap().id() as i32
+    }
+
+    pub fn signal(&self, sig: i32) {
+        // SAFETY: signal to our own child.
+        unsafe { libc::kill(self.pid(), sig) };
+    }
+
+    /// Waits for the supervisor to exit, at most `limit`.
+    pub fn wait(&mut self, limit: Duration) -> ExitStatus {
+        let start = Instant::now();
+        let c = self.child.as_mut().unwrap();
+        loop {
+            if let Some(st) = c.try_wait().unwrap() {
+                return st;
+            }
+            if start.elapsed() > limit {
+                let _ = c.kill();
+                panic!(
+                    "supervisor of {} did not exit within {limit:?}\n{}",
+                    self.prefix,
+                    self.stderr()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    pub fn stdout(&self) -> String {
+        std::fs::read_to_string(self.dir.join("stdout.txt")).unwrap_or_default()
+    }
+    pub fn stderr(&self) -> String {
+        std::fs::read_to_string(self.dir.join("stderr.txt")).unwrap_or_default()
+    }
+    pub fn report_dir(&self) -> PathBuf {
+        self.dir.join("report")
+    }
+    pub fn report(&self) -> serde_json::Value {
+        let p = self.report_dir().join("report.json");
+        let text = std::fs::read_to_string(&p)
+            .unwrap_or_else(|e| panic!("{}: {e}\nstderr:\n{}", p.display(), self.stderr()));
+        serde_json::from_str(&text).unwrap()
+    }
+}
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        for pid in processes_of(&self.prefix) {
+            // SAFETY: processes of this test's own run.
+            unsafe { libc::kill(pid, libc::SIGKILL) };
+        }
+        // Last resort for files of a run that died without cleaning up.
+        for f in files_of(&self.prefix) {
+            let p = Path::new(&f);
+            if p.is_absolute() {
+                let _ = std::fs::remove_dir_all(p);
+            } else {
+                let _ = std::fs::remove_file(Path::new("/dev/shm").join(p));
+            }
+        }
+    }
+}
+
+pub fn f(v: &serde_json::Value, path: &str) -> f64 {
+    let mut x = v;
+    for k in path.split('.') {
+        x = match k.parse::<usize>() {
+            Ok(i) => &x[i],
+            Err(_) => &x[k],
+        };
+    }
+    x.as_f64()
+        .unwrap_or_else(|| panic!("{path} is not a number: {x}"))
+}

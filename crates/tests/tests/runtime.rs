@@ -1,0 +1,202 @@
+//! System tests of the real binaries: nominal run, isolation of parallel runs, Ctrl-C, bad input,
+//! and relaunch after a crash. Each: setup, action, expected outcome, and nothing left behind.
+
+mod common;
+
+use std::time::Duration;
+
+use common::*;
+
+const METRICS: [&str; 8] = [
+    "plant_wake_latency",
+    "plant_period",
+    "controller_reaction",
+    "controller_compute",
+    "sense_to_command",
+    "command_slack",
+    "estimator_wake_latency",
+    "estimator_period",
+];
+
+#[test]
+fn nominal_5_s_run_tracks_reports_every_metric_and_leaves_nothing() {
+    let _g = serial();
+    let prefix = unique_prefix("nominal");
+    let mut run = Run::start(&prefix, &["--duration", "5"]);
+    let st = run.wait(Duration::from_secs(60));
+    assert_eq!(st.code(), Some(0), "stderr:\n{}", run.stderr());
+    let r = run.report();
+    assert_eq!(r["outcome"], "completed");
+    assert!(r["safe_stop"].is_null(), "{}", r["safe_stop"]);
+    let states = f(&r, "counts.states_received");
+    let commands = f(&r, "counts.commands_received");
+    assert!((4500.0..=5600.0).contains(&states), "states {states}");
+    assert!((4500.0..=5600.0).contains(&commands), "commands {commands}");
+    for m in METRICS {
+        assert!(f(&r, &format!("metrics.{m}.count")) > 0.0, "{m} empty");
+    }
+    // The loop answers (almost) every state: a loaded 2-core machine may miss a few.
+    assert!(
+        f(&r, "counts.missed_commands") < 0.02 * states,
+        "{}",
+        r["counts"]
+    );
+    // Tracking as in the lockstep run.
+    for i in 0..2 {
+        let e = f(&r, &format!("control.e_r_max_after_2s_mm.{i}"));
+        assert!(e < 1.0, "e_r max after 2 s, axis {i}: {e} mm");
+    }
+    // Our code in the 1 kHz loops allocates nothing.
+    for p in ["plant", "controller", "estimator", "supervisor_monitor"] {
+        assert_eq!(
+            f(&r, &format!("hot_loop_allocations.{p}")),
+            0.0,
+            "{p} allocated"
+        );
+    }
+    let out = run.stdout();
+    assert!(
+        out.contains("plant_wake_latency") && out.contains("p99.9"),
+        "{out}"
+    );
+    for file in [
+        "report.json",
+        "config.toml",
+        "plant_wake_latency.hlog",
+        "command_slack.hlog",
+    ] {
+        assert!(run.report_dir().join(file).is_file(), "{file} missing");
+    }
+    let hlog = std::fs::read_to_string(run.report_dir().join("plant_period.hlog")).unwrap();
+    assert!(
+        hlog.lines()
+            .filter(|l| l.starts_with("Tag=plant_period"))
+            .count()
+            >= 4,
+        "{hlog}"
+    );
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+#[test]
+fn two_runs_with_different_prefixes_do_not_see_each_other() {
+    let _g = serial();
+    let (a, b) = (unique_prefix("para"), unique_prefix("parb"));
+    let mut ra = Run::start(&a, &["--duration", "3"]);
+    std::thread::sleep(Duration::from_millis(300));
+    let mut rb = Run::start(&b, &["--duration", "3"]);
+    assert_eq!(
+        ra.wait(Duration::from_secs(60)).code(),
+        Some(0),
+        "{}",
+        ra.stderr()
+    );
+    assert_eq!(
+        rb.wait(Duration::from_secs(60)).code(),
+        Some(0),
+        "{}",
+        rb.stderr()
+    );
+    for r in [&ra, &rb] {
+        let rep = r.report();
+        let states = f(&rep, "counts.states_received");
+        // One plant's states only: a run that saw the other's plant would count about twice as many.
+        assert!(
+            (2500.0..=3500.0).contains(&states),
+            "{}: {states} states",
+            r.prefix
+        );
+        assert_eq!(f(&rep, "counts.version_mismatches"), 0.0);
+        assert!(rep["safe_stop"].is_null());
+    }
+    assert_no_trace(&a, Duration::from_secs(2));
+    assert_no_trace(&b, Duration::from_secs(2));
+}
+
+#[test]
+fn sigint_stops_in_order_exits_0_and_writes_the_report() {
+    let _g = serial();
+    let prefix = unique_prefix("sigint");
+    let mut run = Run::start(&prefix, &["--duration", "60"]);
+    std::thread::sleep(Duration::from_secs(3));
+    run.signal(libc::SIGINT);
+    let st = run.wait(Duration::from_secs(20));
+    assert_eq!(st.code(), Some(0), "{}", run.stderr());
+    let r = run.report();
+    assert_eq!(r["outcome"], "interrupted");
+    assert!(f(&r, "armed_duration_s") < 30.0);
+    assert!(
+        run.stderr().contains("mode Held, brake cause Commanded"),
+        "{}",
+        run.stderr()
+    );
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+#[test]
+fn invalid_config_exits_2_naming_the_field_before_anything_starts() {
+    let prefix = unique_prefix("badcfg");
+    let dir = scratch(&format!("{prefix}cfg"));
+    let cfg = dir.join("bad.toml");
+    std::fs::write(&cfg, "[controller]\nmu = -0.5\n").unwrap();
+    let mut run = Run::start(&prefix, &["--config", cfg.to_str().unwrap()]);
+    let st = run.wait(Duration::from_secs(20));
+    assert_eq!(st.code(), Some(2));
+    let err = run.stderr();
+    assert!(
+        err.contains("controller.mu") && err.contains("positive"),
+        "{err}"
+    );
+    assert!(!run.report_dir().exists(), "nothing may start");
+    assert_no_trace(&prefix, Duration::from_millis(100));
+
+    let mut unknown = Run::start(&unique_prefix("badcfg2"), &["--duration", "0"]);
+    assert_eq!(unknown.wait(Duration::from_secs(20)).code(), Some(2));
+    assert!(unknown.stderr().contains("--duration"));
+}
+
+#[test]
+fn missing_binary_is_named_with_how_to_build_it() {
+    let prefix = unique_prefix("nobin");
+    let empty = scratch(&prefix).join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let mut run = Run::start(&prefix, &["--bin-dir", empty.to_str().unwrap()]);
+    assert_eq!(run.wait(Duration::from_secs(20)).code(), Some(2));
+    let err = run.stderr();
+    assert!(
+        err.contains("plant-proc") && err.contains("cargo build --release"),
+        "{err}"
+    );
+    assert_no_trace(&prefix, Duration::from_millis(100));
+}
+
+#[test]
+fn a_run_starts_at_once_after_the_previous_supervisor_was_sigkilled() {
+    let _g = serial();
+    let prefix = unique_prefix("relaunch");
+    let mut first = Run::start(&prefix, &["--duration", "60"]);
+    std::thread::sleep(Duration::from_secs(3));
+    first.signal(libc::SIGKILL);
+    first.wait(Duration::from_secs(5));
+    // Every child notices the missing heartbeat and exits within a second; the plant brakes first.
+    let t = std::time::Instant::now();
+    while !processes_of(&prefix).is_empty() {
+        assert!(
+            t.elapsed() < Duration::from_millis(1500),
+            "children still alive: {:?}",
+            processes_of(&prefix)
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!(
+        first.stderr().contains("brake cause HeartbeatLost"),
+        "the plant did not brake on the lost heartbeat:\n{}",
+        first.stderr()
+    );
+    // Same prefix, at once: the stale resources of the killed run do not block it.
+    let mut second = Run::start(&prefix, &["--duration", "2"]);
+    let st = second.wait(Duration::from_secs(30));
+    assert_eq!(st.code(), Some(0), "{}", second.stderr());
+    assert!(f(&second.report(), "counts.states_received") > 1500.0);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
