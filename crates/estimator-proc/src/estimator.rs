@@ -97,6 +97,21 @@ impl EnvironmentEstimator {
         true
     }
 
+    /// Continues from earlier estimates (a restart), clipped into the box.
+    pub fn resume_from(&mut self, stiffness: [f64; 2], damping: [f64; 2]) {
+        for i in 0..2 {
+            let w = [stiffness[i], damping[i]];
+            for j in 0..2 {
+                let v = if w[j].is_finite() {
+                    w[j]
+                } else {
+                    self.lower[j]
+                };
+                self.axes[i].w[j] = v.clamp(self.lower[j], self.upper[j]);
+            }
+        }
+    }
+
     /// k_hat_e per axis.
     pub fn stiffness(&self) -> [f64; 2] {
         [self.axes[0].w[0], self.axes[1].w[0]]

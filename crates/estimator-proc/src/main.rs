@@ -23,6 +23,24 @@ static ALLOC: rt::alloc_count::CountingAllocator = rt::alloc_count::CountingAllo
 struct Args {
     #[command(flatten)]
     child: ChildArgs,
+    /// Start from these estimates `k_x,k_y,d_x,d_y` (the supervisor passes the last ones on a restart);
+    /// clipped into the bounds.
+    #[arg(long, value_name = "K_X,K_Y,D_X,D_Y", value_parser = parse_estimate)]
+    resume_estimate: Option<[f64; 4]>,
+}
+
+fn parse_estimate(s: &str) -> Result<[f64; 4], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| e.to_string())?;
+    match v.as_slice() {
+        [a, b, c, d] if v.iter().all(|x| x.is_finite()) => Ok([*a, *b, *c, *d]),
+        _ => Err(format!(
+            "expected four finite numbers k_x,k_y,d_x,d_y, got '{s}'"
+        )),
+    }
 }
 
 fn main() -> ExitCode {
@@ -48,6 +66,9 @@ fn run(args: &Args) -> Result<()> {
         .map_err(|e| anyhow!("impedance publisher: {e:?}"))?;
 
     let mut estimator = EnvironmentEstimator::new(&cfg.estimator, cfg.timing.period_s());
+    if let Some(e) = args.resume_estimate {
+        estimator.resume_from([e[0], e[1]], [e[2], e[3]]);
+    }
     let selector = ImpedanceSelector::new(&cfg.estimator);
     let mut seq = 0u64;
     let mut publish =

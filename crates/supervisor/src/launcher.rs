@@ -47,6 +47,20 @@ pub struct ChildLaunch<'a> {
 impl ChildLaunch<'_> {
     /// Starts one child; its stderr goes to the supervisor's.
     pub fn spawn(&self, p: Process) -> Result<Child> {
+        self.spawn_with(p, &[])
+    }
+
+    /// Restarts the estimator from the last estimates (k_x, k_y) and (d_x, d_y), so the controller's
+    /// impedance does not jump back to the initial one.
+    pub fn spawn_estimator_resuming(&self, estimate: [[f64; 2]; 2]) -> Result<Child> {
+        let v = format!(
+            "{},{},{},{}",
+            estimate[0][0], estimate[0][1], estimate[1][0], estimate[1][1]
+        );
+        self.spawn_with(Process::Estimator, &["--resume-estimate", &v])
+    }
+
+    fn spawn_with(&self, p: Process, extra: &[&str]) -> Result<Child> {
         let mut c = Command::new(self.bin_dir.join(p.binary()));
         c.arg("--prefix")
             .arg(self.prefix)
@@ -60,6 +74,7 @@ impl ChildLaunch<'_> {
         if self.no_rt {
             c.arg("--no-rt");
         }
+        c.args(extra);
         // Their own process group: a terminal's Ctrl-C reaches only the supervisor, which then stops
         // the robot in order.
         c.process_group(0);

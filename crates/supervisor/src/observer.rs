@@ -182,12 +182,7 @@ impl Observer {
         }
         self.last_state = Some(*s);
         self.ring.push_state(*s);
-        // While the drive is stopping, the deadline trigger has nothing left to protect.
-        if s.mode == DriveMode::Running.wire() || !s.is_finite() {
-            self.safety.on_state(s)
-        } else {
-            None
-        }
+        self.safety.on_state(s)
     }
 
     pub fn on_command(&mut self, c: &ControlCommand) -> Option<Trip> {
@@ -260,12 +255,13 @@ impl Observer {
         self.control.damping_estimate = p.damping_estimate;
         self.last_profile = Some(*p);
         if !p.is_usable() {
-            return Some(Trip {
-                reason: ipc_types::StopReason::NonFiniteValue,
-                axis: None,
-                value: f64::NAN,
-                limit: 0.0,
-            });
+            return Some(
+                Trip::of(
+                    ipc_types::StopReason::NonFiniteValue,
+                    robot_config::Process::Estimator,
+                )
+                .values(f64::NAN, 0.0),
+            );
         }
         None
     }

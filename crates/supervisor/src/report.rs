@@ -34,6 +34,8 @@ pub struct RealtimeReport {
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct SafeStopRecord {
     pub reason: String,
+    /// The process the trigger is about, if any.
+    pub process: Option<String>,
     pub axis: Option<usize>,
     pub value: f64,
     pub limit: f64,
@@ -213,8 +215,12 @@ impl RunReport {
                     .unwrap_or_else(|| "n/a".into())
             };
             s += &format!(
-                "SAFE STOP: {} at {:.3} s (value {:.4}, limit {:.4}{})  detection {}  to braking {}  to held {}  plant: {} ({})\n",
+                "SAFE STOP: {}{} at {:.3} s (value {:.4}, limit {:.4}{})  detection {}  to braking {}  to held {}  plant: {} ({})\n",
                 st.reason,
+                st.process
+                    .as_ref()
+                    .map(|p| format!(" ({p})"))
+                    .unwrap_or_default(),
                 st.at_s,
                 st.value,
                 st.limit,

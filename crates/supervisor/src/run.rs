@@ -420,12 +420,12 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
             let st = &st;
             if st.check_version().is_err() {
                 obs.counts.version_mismatches += 1;
-                trip = trip.or(Some(Trip {
-                    reason: StopReason::ProtocolMismatch,
-                    axis: None,
-                    value: st.protocol_version as f64,
-                    limit: ipc_types::PROTOCOL_VERSION as f64,
-                }));
+                trip = trip.or(Some(
+                    Trip::of(StopReason::ProtocolMismatch, Process::Plant).values(
+                        st.protocol_version as f64,
+                        ipc_types::PROTOCOL_VERSION as f64,
+                    ),
+                ));
                 continue;
             }
             last_state_ns = now;
@@ -462,36 +462,26 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
             for p in Process::ALL {
                 if let Some(_status) = children.reap(p) {
                     match p {
-                        Process::Plant => {
-                            trip = trip.or(Some(Trip {
-                                reason: StopReason::PlantDied,
-                                axis: None,
-                                value: 0.0,
-                                limit: 0.0,
-                            }))
-                        }
+                        Process::Plant => trip = trip.or(Some(Trip::of(StopReason::PlantDied, p))),
                         Process::Controller => {
-                            trip = trip.or(Some(Trip {
-                                reason: StopReason::ControllerDied,
-                                axis: None,
-                                value: 0.0,
-                                limit: 0.0,
-                            }))
+                            trip = trip.or(Some(Trip::of(StopReason::ControllerDied, p)))
                         }
                         Process::Estimator if phase == Phase::Running => {
                             restarts.retain(|t| now.saturating_sub(*t) < restart_window_ns);
                             degraded_since.get_or_insert(now);
                             obs.estimator_restarted();
                             if restarts.len() as u32 >= cfg.safety.estimator_max_restarts {
-                                trip = trip.or(Some(Trip {
-                                    reason: StopReason::EstimatorRestartsExhausted,
-                                    axis: None,
-                                    value: restarts.len() as f64 + 1.0,
-                                    limit: cfg.safety.estimator_max_restarts as f64,
-                                }));
+                                trip = trip.or(Some(
+                                    Trip::of(StopReason::EstimatorRestartsExhausted, p).values(
+                                        restarts.len() as f64 + 1.0,
+                                        cfg.safety.estimator_max_restarts as f64,
+                                    ),
+                                ));
                             } else {
                                 restarts.push(now);
-                                match launch.spawn(p) {
+                                let resume =
+                                    [obs.control.stiffness_estimate, obs.control.damping_estimate];
+                                match launch.spawn_estimator_resuming(resume) {
                                     Ok(c) => {
                                         children.procs[p as usize] = Some(c);
                                         health[p as usize] = ChildHealth {
@@ -514,13 +504,10 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
                         children.signal(p, libc::SIGKILL);
                         health[p as usize].deadline_ns = u64::MAX;
                     } else if phase == Phase::Running {
-                        trip = trip.or(Some(Trip {
-                            reason: StopReason::ChildHung,
-                            axis: Some(p as usize),
-                            value: (now - health[p as usize].deadline_ns + hb_timeout_ns) as f64
-                                * 1e-6,
-                            limit: hb_timeout_ns as f64 * 1e-6,
-                        }));
+                        trip = trip.or(Some(Trip::of(StopReason::ChildHung, p).values(
+                            (now - health[p as usize].deadline_ns + hb_timeout_ns) as f64 * 1e-6,
+                            hb_timeout_ns as f64 * 1e-6,
+                        )));
                     }
                 }
             }
@@ -528,13 +515,24 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
                 && children.pid(Process::Plant).is_some()
                 && now.saturating_sub(last_state_ns) > output_timeout_ns
             {
-                trip = trip.or(Some(Trip {
-                    reason: StopReason::ChildHung,
-                    axis: Some(Process::Plant as usize),
-                    value: (now - last_state_ns) as f64 * 1e-6,
-                    limit: output_timeout_ns as f64 * 1e-6,
-                }));
+                trip = trip.or(Some(
+                    Trip::of(StopReason::ChildHung, Process::Plant).values(
+                        (now - last_state_ns) as f64 * 1e-6,
+                        output_timeout_ns as f64 * 1e-6,
+                    ),
+                ));
             }
+        }
+
+        // The plant braked by itself (invalid command, lost heartbeat, out of workspace) while we ran.
+        if phase == Phase::Running
+            && trip.is_none()
+            && obs.plant_brake_cause != ipc_types::BrakeCause::None.wire()
+        {
+            trip = Some(
+                Trip::of(StopReason::PlantBrakedOnItsOwn, Process::Plant)
+                    .values(obs.plant_brake_cause as f64, 0.0),
+            );
         }
 
         // Decisions.
@@ -663,6 +661,7 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
             let ms = |a: Option<u64>| a.map(|t| t.saturating_sub(s.at_ns) as f64 * 1e-6);
             Some(SafeStopRecord {
                 reason: s.trip.reason.name().to_string(),
+                process: s.trip.process.map(|p| p.name().to_string()),
                 axis: s.trip.axis,
                 value: s.trip.value,
                 limit: s.trip.limit,

@@ -13,9 +13,42 @@ pub struct Trip {
     pub reason: StopReason,
     /// The axis (0 = x, 1 = y), when the trigger is per axis.
     pub axis: Option<usize>,
+    /// The process, when the trigger is about one.
+    pub process: Option<robot_config::Process>,
     /// The value that crossed, and its limit.
     pub value: f64,
     pub limit: f64,
+}
+
+impl Trip {
+    pub fn new(reason: StopReason) -> Trip {
+        Trip {
+            reason,
+            axis: None,
+            process: None,
+            value: 0.0,
+            limit: 0.0,
+        }
+    }
+    pub fn of(reason: StopReason, process: robot_config::Process) -> Trip {
+        Trip {
+            process: Some(process),
+            ..Trip::new(reason)
+        }
+    }
+    pub fn values(self, value: f64, limit: f64) -> Trip {
+        Trip {
+            value,
+            limit,
+            ..self
+        }
+    }
+    pub fn on_axis(self, axis: usize) -> Trip {
+        Trip {
+            axis: Some(axis),
+            ..self
+        }
+    }
 }
 
 /// Warnings seen (counts, and the worst values).
@@ -64,20 +97,19 @@ impl SafetyMonitor {
     /// Checks one plant state.
     pub fn on_state(&mut self, s: &PlantState) -> Option<Trip> {
         if !s.is_finite() {
-            return Some(Trip {
-                reason: StopReason::NonFiniteValue,
-                axis: None,
-                value: f64::NAN,
-                limit: 0.0,
-            });
+            return Some(
+                Trip::of(StopReason::NonFiniteValue, robot_config::Process::Plant)
+                    .values(f64::NAN, 0.0),
+            );
         }
         if s.miss_streak >= self.timeout_ticks {
-            return Some(Trip {
-                reason: StopReason::CommandDeadlineMissed,
-                axis: None,
-                value: s.miss_streak as f64,
-                limit: self.timeout_ticks as f64,
-            });
+            return Some(
+                Trip::of(
+                    StopReason::CommandDeadlineMissed,
+                    robot_config::Process::Controller,
+                )
+                .values(s.miss_streak as f64, self.timeout_ticks as f64),
+            );
         }
         None
     }
@@ -85,12 +117,13 @@ impl SafetyMonitor {
     /// Checks one command; `t` is the simulated time of the state it answers.
     pub fn on_command(&mut self, c: &ControlCommand, t: f64) -> Option<Trip> {
         if !c.is_finite() {
-            return Some(Trip {
-                reason: StopReason::NonFiniteValue,
-                axis: None,
-                value: f64::NAN,
-                limit: 0.0,
-            });
+            return Some(
+                Trip::of(
+                    StopReason::NonFiniteValue,
+                    robot_config::Process::Controller,
+                )
+                .values(f64::NAN, 0.0),
+            );
         }
         for i in 0..2 {
             // Causal 10 ms mean of |eps_i|, armed after the start-up transient.
@@ -104,12 +137,11 @@ impl SafetyMonitor {
                 self.gain_warned[i] = false;
             }
             if w >= self.gain_limit {
-                return Some(Trip {
-                    reason: StopReason::AdaptiveGainSaturated,
-                    axis: Some(i),
-                    value: w,
-                    limit: self.gain_limit,
-                });
+                return Some(
+                    Trip::new(StopReason::AdaptiveGainSaturated)
+                        .on_axis(i)
+                        .values(w, self.gain_limit),
+                );
             }
             if t < self.arm_after_s {
                 continue;
@@ -122,12 +154,11 @@ impl SafetyMonitor {
                 self.tde_warned[i] = false;
             }
             if m > self.tde_limit {
-                return Some(Trip {
-                    reason: StopReason::TdeErrorSaturated,
-                    axis: Some(i),
-                    value: m,
-                    limit: self.tde_limit,
-                });
+                return Some(
+                    Trip::new(StopReason::TdeErrorSaturated)
+                        .on_axis(i)
+                        .values(m, self.tde_limit),
+                );
             }
         }
         None

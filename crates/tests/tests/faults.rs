@@ -1,0 +1,359 @@
+//! Fault injection through real paths: signals to the real processes, a NaN command on the wire, a
+//! stiff wall in the physics. Each test: setup, fault, expected outcome, invariant (nothing left
+//! behind, and a new run with the same prefix starts at once).
+
+mod common;
+
+use std::time::{Duration, Instant};
+
+use common::*;
+
+/// A new run of the same prefix starts at once and completes.
+fn assert_relaunch(prefix: &str) {
+    let mut again = Run::start(prefix, &["--duration", "1"]);
+    let st = again.wait(Duration::from_secs(30));
+    assert_eq!(
+        st.code(),
+        Some(0),
+        "relaunch after the fault failed:\n{}",
+        again.stderr()
+    );
+    drop(again);
+    assert_no_trace(prefix, Duration::from_secs(2));
+}
+
+/// Runs the supervisor with `args` to its end and returns (exit code, report).
+fn run_to_end(prefix: &str, args: &[&str]) -> (Option<i32>, serde_json::Value, Run) {
+    let mut run = Run::start(prefix, args);
+    let st = run.wait(Duration::from_secs(90));
+    let rep = run.report();
+    (st.code(), rep, run)
+}
+
+fn safe_stop_reason(rep: &serde_json::Value) -> String {
+    rep["safe_stop"]["reason"]
+        .as_str()
+        .unwrap_or("none")
+        .to_string()
+}
+
+/// Every applied torque in the dump of the last cycles is finite and within the motor limit.
+fn assert_dump_torques_finite(run: &Run) {
+    let dump =
+        std::fs::read_to_string(run.report_dir().join("last_cycles.csv")).expect("dump written");
+    let mut lines = dump.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let (i1, i2) = (
+        header.iter().position(|h| *h == "tau_1").unwrap(),
+        header.iter().position(|h| *h == "tau_2").unwrap(),
+    );
+    let mut rows = 0;
+    for l in lines {
+        let c: Vec<&str> = l.split(',').collect();
+        for i in [i1, i2] {
+            let t: f64 = c[i].parse().unwrap();
+            assert!(
+                t.is_finite() && t.abs() <= 20.0 + 1e-9,
+                "applied torque {t} in {l}"
+            );
+        }
+        rows += 1;
+    }
+    assert!(rows > 0 && rows <= 500, "{rows} rows in the dump");
+}
+
+#[test]
+fn sigkill_of_the_controller_is_a_safe_stop_with_the_plant_held() {
+    let _g = serial();
+    let prefix = unique_prefix("killctl");
+    let (code, rep, run) = run_to_end(
+        &prefix,
+        &["--duration", "6", "--inject", "kill:controller@2"],
+    );
+    assert_eq!(code, Some(3), "{}", run.stderr());
+    assert_eq!(safe_stop_reason(&rep), "ControllerDied");
+    assert_eq!(rep["safe_stop"]["plant_final_mode"], "Held");
+    assert!(
+        f(&rep, "safe_stop.detection_latency_ms") < 50.0,
+        "{}",
+        rep["safe_stop"]
+    );
+    assert_dump_torques_finite(&run);
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+    assert_relaunch(&prefix);
+}
+
+#[test]
+fn sigkill_of_the_plant_is_a_safe_stop_and_the_other_children_end() {
+    let _g = serial();
+    let prefix = unique_prefix("killplt");
+    let (code, rep, run) = run_to_end(&prefix, &["--duration", "6", "--inject", "kill:plant@2"]);
+    assert_eq!(code, Some(3), "{}", run.stderr());
+    assert_eq!(safe_stop_reason(&rep), "PlantDied");
+    let err = run.stderr();
+    assert!(
+        err.contains("controller-proc: stopped") && err.contains("estimator-proc: stopped"),
+        "{err}"
+    );
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+    assert_relaunch(&prefix);
+}
+
+#[test]
+fn a_killed_estimator_is_restarted_and_four_kills_in_10_s_stop_the_robot() {
+    let _g = serial();
+    let prefix = unique_prefix("killest");
+    let (code, rep, run) = run_to_end(
+        &prefix,
+        &["--duration", "5", "--inject", "kill:estimator@2"],
+    );
+    assert_eq!(
+        code,
+        Some(0),
+        "one restart is the documented recovery:\n{}",
+        run.stderr()
+    );
+    let restarts = rep["estimator_restarts"].as_array().unwrap();
+    assert_eq!(restarts.len(), 1, "{restarts:?}");
+    let degraded = restarts[0]["degraded_s"]
+        .as_f64()
+        .expect("the new estimator published");
+    assert!(
+        degraded > 0.0 && degraded < 2.0,
+        "degraded window {degraded} s"
+    );
+    assert!(
+        f(&rep, "control.e_r_max_after_2s_mm.0") < 1.0
+            && f(&rep, "control.e_r_max_after_2s_mm.1") < 1.0
+    );
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+
+    let mut args = vec!["--duration", "8"];
+    for t in ["1", "2", "3", "4"] {
+        args.push("--inject");
+        args.push(Box::leak(format!("kill:estimator@{t}").into_boxed_str()));
+    }
+    let (code, rep, run) = run_to_end(&prefix, &args);
+    assert_eq!(code, Some(3), "{}", run.stderr());
+    assert_eq!(safe_stop_reason(&rep), "EstimatorRestartsExhausted");
+    assert_eq!(rep["estimator_restarts"].as_array().unwrap().len(), 4);
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+    assert_relaunch(&prefix);
+}
+
+#[test]
+fn sigstop_of_the_controller_trips_the_deadline_after_the_command_timeout() {
+    let _g = serial();
+    let prefix = unique_prefix("stopctl");
+    let (code, rep, run) = run_to_end(
+        &prefix,
+        &["--duration", "6", "--inject", "stop:controller@2"],
+    );
+    assert_eq!(code, Some(3), "{}", run.stderr());
+    assert_eq!(safe_stop_reason(&rep), "CommandDeadlineMissed");
+    let det = f(&rep, "safe_stop.detection_latency_ms");
+    assert!(
+        (15.0..=40.0).contains(&det),
+        "detection {det} ms (command timeout 20 ms)"
+    );
+    assert_eq!(rep["safe_stop"]["plant_brake_cause"], "CommandTimeout");
+    assert_eq!(rep["safe_stop"]["plant_final_mode"], "Held");
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+    assert_relaunch(&prefix);
+}
+
+#[test]
+fn the_plant_brakes_by_itself_when_controller_and_supervisor_are_both_stopped() {
+    let _g = serial();
+    let prefix = unique_prefix("stopboth");
+    let mut run = Run::start(&prefix, &["--duration", "30"]);
+    // Wait for the run to be armed (the first status line).
+    let t0 = Instant::now();
+    while !run.stderr().contains("rate") {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "never armed:\n{}",
+            run.stderr()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let pids = processes_of(&prefix);
+    let ctl = pids
+        .iter()
+        .copied()
+        .find(|p| {
+            std::fs::read_to_string(format!("/proc/{p}/comm"))
+                .unwrap_or_default()
+                .trim()
+                == "controller-proc"
+        })
+        .expect("controller running");
+    // Fault: the supervisor and the controller hang at once.
+    run.signal(libc::SIGSTOP);
+    // SAFETY: our own run's process.
+    unsafe { libc::kill(ctl, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_millis(300));
+    // The controller comes back; the brake stays latched.
+    // SAFETY: as above.
+    unsafe { libc::kill(ctl, libc::SIGCONT) };
+    let t1 = Instant::now();
+    while !run.stderr().contains("plant-proc: stopped") {
+        assert!(
+            t1.elapsed() < Duration::from_secs(3),
+            "the plant did not stop:\n{}",
+            run.stderr()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let err = run.stderr();
+    assert!(
+        err.contains("mode Held, brake cause CommandTimeout"),
+        "{err}"
+    );
+    run.signal(libc::SIGCONT);
+    let st = run.wait(Duration::from_secs(20));
+    assert_eq!(st.code(), Some(3), "{}", run.stderr());
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+    assert_relaunch(&prefix);
+}
+
+#[test]
+fn a_nan_command_never_reaches_the_motors_and_stops_the_robot() {
+    let _g = serial();
+    let prefix = unique_prefix("nan");
+    let (code, rep, run) = run_to_end(&prefix, &["--duration", "6", "--inject", "nan-command@2"]);
+    assert_eq!(code, Some(3), "{}", run.stderr());
+    assert_eq!(safe_stop_reason(&rep), "NonFiniteValue");
+    assert_eq!(rep["safe_stop"]["plant_final_mode"], "Held");
+    assert!(f(&rep, "control.max_abs_torque").is_finite());
+    assert_dump_torques_finite(&run);
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+    assert_relaunch(&prefix);
+}
+
+#[test]
+fn a_stiff_wall_trips_the_tde_error_and_the_adaptive_gain_triggers() {
+    let _g = serial();
+    let prefix = unique_prefix("wall");
+    let (code, rep, run) = run_to_end(&prefix, &["--duration", "9", "--inject", "wall@2"]);
+    assert_eq!(code, Some(3), "{}", run.stderr());
+    assert_eq!(safe_stop_reason(&rep), "TdeErrorSaturated");
+    assert!(
+        f(&rep, "safe_stop.value") > 2.5 && f(&rep, "safe_stop.limit") == 2.5,
+        "{}",
+        rep["safe_stop"]
+    );
+    // Contact begins when x_d,y passes 0.62 m, at about 5.24 s.
+    assert!(f(&rep, "safe_stop.at_s") > 5.0, "{}", rep["safe_stop"]);
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+
+    // With the TDE trigger out of the way, a deeper wall drives W to its bound.
+    let dir = scratch(&format!("{prefix}c"));
+    let cfg = dir.join("wall.toml");
+    std::fs::write(
+        &cfg,
+        "[safety]\ntde_error_limit = 1000.0\ntde_error_warning = 1000.0\n\
+         [scenario.wall]\nat_s = 2.0\ny = 0.56\nstiffness = 20000.0\nsensed = true\n",
+    )
+    .unwrap();
+    let (code, rep, run) = run_to_end(
+        &prefix,
+        &["--duration", "12", "--config", cfg.to_str().unwrap()],
+    );
+    assert_eq!(code, Some(3), "{}", run.stderr());
+    assert_eq!(safe_stop_reason(&rep), "AdaptiveGainSaturated");
+    assert!(
+        f(&rep, "safe_stop.value") >= 0.95 * 5.0,
+        "{}",
+        rep["safe_stop"]
+    );
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+    assert_relaunch(&prefix);
+}
+
+#[test]
+fn a_30_s_nominal_run_trips_nothing_and_warns_nothing() {
+    let _g = serial();
+    let prefix = unique_prefix("nofalse");
+    let (code, rep, run) = run_to_end(&prefix, &["--duration", "30"]);
+    assert_eq!(code, Some(0), "{}", run.stderr());
+    assert!(rep["safe_stop"].is_null());
+    assert_eq!(
+        f(&rep, "warnings.tde_error_warnings"),
+        0.0,
+        "{}",
+        rep["warnings"]
+    );
+    assert_eq!(
+        f(&rep, "warnings.adaptive_gain_warnings"),
+        0.0,
+        "{}",
+        rep["warnings"]
+    );
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+/// A small deterministic generator for the campaign (seeded; the seed is printed on failure).
+struct Lcg(u64);
+impl Lcg {
+    fn next(&mut self) -> u64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        self.0 >> 33
+    }
+}
+
+#[test]
+fn a_seeded_random_campaign_of_faults_always_ends_safe() {
+    let _g = serial();
+    let seed = 20261213u64;
+    let mut rng = Lcg(seed);
+    for k in 0..10 {
+        let target = ["plant", "controller", "estimator"][(rng.next() % 3) as usize];
+        let kind = ["kill", "stop"][(rng.next() % 2) as usize];
+        let at = 1.0 + (rng.next() % 2000) as f64 / 1000.0;
+        let fault = format!("{kind}:{target}@{at:.3}");
+        let prefix = unique_prefix(&format!("camp{k}"));
+        let (code, rep, run) = run_to_end(&prefix, &["--duration", "4", "--inject", &fault]);
+        let ctx = format!("seed {seed}, fault {k}: {fault}\n{}", run.stderr());
+        if target == "estimator" {
+            // The documented recovery: restarted, the run goes on.
+            assert_eq!(code, Some(0), "{ctx}");
+            assert_eq!(
+                rep["estimator_restarts"].as_array().unwrap().len(),
+                1,
+                "{ctx}"
+            );
+        } else {
+            assert_eq!(code, Some(3), "{ctx}");
+            let reason = safe_stop_reason(&rep);
+            let expected: &[&str] = match (kind, target) {
+                ("kill", "plant") => &["PlantDied"],
+                ("kill", _) => &["ControllerDied"],
+                ("stop", "plant") => &["ChildHung"],
+                _ => &["CommandDeadlineMissed"],
+            };
+            assert!(
+                expected.contains(&reason.as_str()),
+                "{ctx}\nreason {reason}"
+            );
+            if target == "controller" {
+                assert_eq!(rep["safe_stop"]["plant_final_mode"], "Held", "{ctx}");
+            }
+        }
+        drop(run);
+        assert_no_trace(&prefix, Duration::from_secs(2));
+    }
+}
