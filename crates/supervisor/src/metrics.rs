@@ -52,7 +52,7 @@ impl Metric {
 /// One histogram per metric.
 #[derive(Clone, Debug)]
 pub struct HistogramSet {
-    pub h: [Histogram<u64>; 8],
+    pub h: [Histogram<u32>; 8],
     /// Monotonic start and end of the interval the set covers, ns.
     pub start_ns: u64,
     pub end_ns: u64,
@@ -63,19 +63,20 @@ const HIGHEST_NS: u64 = 60_000_000_000;
 
 impl HistogramSet {
     pub fn new() -> Self {
+        // 100 ns resolution floor (a clock read costs tens of ns), 32-bit counts: small enough to lock.
         let mk =
-            || Histogram::<u64>::new_with_bounds(1, HIGHEST_NS, 3).expect("fixed valid bounds");
+            || Histogram::<u32>::new_with_bounds(100, HIGHEST_NS, 3).expect("fixed valid bounds");
         HistogramSet {
             h: std::array::from_fn(|_| mk()),
             start_ns: 0,
             end_ns: 0,
         }
     }
-    /// Records one value, ns (0 is recorded as 1, the lowest bound). Never allocates.
+    /// Records one value, ns (values below 100 ns are not told apart). Never allocates.
     pub fn record(&mut self, m: Metric, ns: u64) {
         self.h[m as usize].saturating_record(ns.max(1));
     }
-    pub fn get(&self, m: Metric) -> &Histogram<u64> {
+    pub fn get(&self, m: Metric) -> &Histogram<u32> {
         &self.h[m as usize]
     }
     pub fn reset(&mut self) {
@@ -105,7 +106,7 @@ pub struct Percentiles {
 }
 
 impl Percentiles {
-    pub fn of(h: &Histogram<u64>) -> Percentiles {
+    pub fn of<T: hdrhistogram::Counter>(h: &Histogram<T>) -> Percentiles {
         let q = |p: f64| {
             if h.is_empty() {
                 0

@@ -57,6 +57,8 @@ pub struct Ring {
     buf: Vec<Cycle>,
     next: usize,
     len: usize,
+    /// States still taken before the ring freezes (None: never freezes).
+    remaining: Option<u32>,
 }
 
 impl Ring {
@@ -71,9 +73,19 @@ impl Ring {
             ],
             next: 0,
             len: 0,
+            remaining: None,
         }
     }
+    /// Keeps `n` more states, then stops recording (the dump shows the cycles before a stop).
+    pub fn freeze_after(&mut self, n: u32) {
+        self.remaining.get_or_insert(n);
+    }
     fn push_state(&mut self, s: PlantState) {
+        match &mut self.remaining {
+            Some(0) => return,
+            Some(n) => *n -= 1,
+            None => {}
+        }
         self.buf[self.next] = Cycle {
             state: s,
             command: None,

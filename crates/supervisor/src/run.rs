@@ -366,6 +366,8 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
     let armed_ns = monotonic_ns();
     let rep_thread = std::thread::Builder::new()
         .name("report".into())
+        // Memory is locked: keep the stack small, it is all resident.
+        .stack_size(256 * 1024)
         .spawn(move || reporter(rep_rx, empty_tx, armed_ns))?;
     obs.interval.start_ns = armed_ns;
     for h in health.iter_mut() {

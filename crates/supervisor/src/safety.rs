@@ -185,6 +185,9 @@ mod tests {
             assert!(m.on_command(&cmd(100.0, 0.0), 1.0).is_none());
         }
         let mut m = SafetyMonitor::new(&cfg);
+        for _ in 0..10 {
+            m.on_command(&cmd(0.0, 0.0), 3.0);
+        }
         // One spike of 20 in a 10 ms window of zeros: mean 2.0 < 2.5.
         for k in 0..10 {
             assert!(
