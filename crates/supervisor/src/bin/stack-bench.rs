@@ -90,10 +90,9 @@ fn cyclictest(duration: u64) -> Result<Histogram<u64>> {
         if let (Some(us), Some(n)) = (
             it.next().and_then(|v| v.parse::<u64>().ok()),
             it.next().and_then(|v| v.parse::<u64>().ok()),
-        ) {
-            if n > 0 {
-                h.record_n((us * 1000).max(1), n)?;
-            }
+        ) && n > 0
+        {
+            h.record_n((us * 1000).max(1), n)?;
         }
     }
     // Overflows (beyond the histogram) are reported as a count; record them at the max seen.
