@@ -77,6 +77,52 @@ pub fn run_periodic(
     s
 }
 
+/// [`run_periodic`] that also wakes at once when one of `fds` becomes readable (pidfds of children:
+/// readable when the child exits). `body` gets `Some(wake)` on a periodic tick and `None` on such an
+/// early wake, with the current time; the schedule's deadlines stay absolute either way. Negative fds
+/// are ignored.
+pub fn run_periodic_watching<const N: usize>(
+    period_ns: u64,
+    start_ns: u64,
+    fds: &[std::cell::Cell<i32>; N],
+    mut body: impl FnMut(Option<Wake>, u64, &Schedule) -> std::ops::ControlFlow<()>,
+) -> Schedule {
+    let mut s = Schedule::new(period_ns, start_ns);
+    crate::alloc_count::arm_this_thread();
+    loop {
+        let now = crate::clock::monotonic_ns();
+        let early = now < s.next_tick_ns && wait_readable(fds, s.next_tick_ns - now);
+        let now = crate::clock::monotonic_ns();
+        let flow = if early || now < s.next_tick_ns {
+            body(None, now, &s)
+        } else {
+            let w = s.on_wake(now);
+            body(Some(w), now, &s)
+        };
+        if flow.is_break() {
+            break;
+        }
+    }
+    crate::alloc_count::disarm_this_thread();
+    s
+}
+
+/// ppoll on `fds` for at most `timeout_ns`; true when one is readable.
+fn wait_readable<const N: usize>(fds: &[std::cell::Cell<i32>; N], timeout_ns: u64) -> bool {
+    let mut p: [libc::pollfd; N] = std::array::from_fn(|i| libc::pollfd {
+        fd: fds[i].get(),
+        events: libc::POLLIN,
+        revents: 0,
+    });
+    let ts = libc::timespec {
+        tv_sec: (timeout_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (timeout_ns % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: the pollfd array and timespec are ours and live across the call.
+    let n = unsafe { libc::ppoll(p.as_mut_ptr(), N as libc::nfds_t, &ts, std::ptr::null()) };
+    n > 0 && p.iter().any(|x| x.revents != 0)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -5,6 +5,8 @@ use std::ops::ControlFlow;
 use std::os::unix::fs::DirBuilderExt as _;
 use std::path::{Path, PathBuf};
 use std::process::Child;
+use std::cell::Cell;
+use std::rc::Rc;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
@@ -79,12 +81,31 @@ fn remove_stale_runs(base: &Path) -> usize {
     n
 }
 
-/// The children; any still alive when this is dropped is killed and reaped (no orphans).
+/// The children; any still alive when this is dropped is killed and reaped (no orphans). Each has a
+/// pidfd, readable when it exits, so the monitor wakes at once.
 struct Children {
     procs: [Option<Child>; 3],
+    pidfds: Rc<[Cell<i32>; 3]>,
 }
 
 impl Children {
+    fn new() -> Self {
+        Children { procs: [None, None, None], pidfds: Rc::new([Cell::new(-1), Cell::new(-1), Cell::new(-1)]) }
+    }
+    fn set(&mut self, p: Process, c: Child) {
+        // SAFETY: pidfd_open on our own child; -1 (no pidfd, older kernel) only loses the early wake.
+        let fd = unsafe { libc::syscall(libc::SYS_pidfd_open, c.id() as libc::pid_t, 0) } as i32;
+        self.close_pidfd(p);
+        self.pidfds[p as usize].set(fd);
+        self.procs[p as usize] = Some(c);
+    }
+    fn close_pidfd(&self, p: Process) {
+        let fd = self.pidfds[p as usize].replace(-1);
+        if fd >= 0 {
+            // SAFETY: our own fd.
+            unsafe { libc::close(fd) };
+        }
+    }
     fn pid(&self, p: Process) -> Option<i32> {
         self.procs[p as usize].as_ref().map(|c| c.id() as i32)
     }
@@ -100,6 +121,7 @@ impl Children {
         match c.try_wait() {
             Ok(Some(st)) => {
                 self.procs[p as usize] = None;
+                self.close_pidfd(p);
                 Some(st)
             }
             _ => None,
@@ -115,6 +137,9 @@ impl Drop for Children {
         for c in self.procs.iter_mut().flatten() {
             let _ = c.kill();
             let _ = c.wait();
+        }
+        for p in Process::ALL {
+            self.close_pidfd(p);
         }
     }
 }
@@ -299,9 +324,7 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
         ipc_root: &ipc_root,
         no_rt: opts.no_rt,
     };
-    let mut children = Children {
-        procs: [None, None, None],
-    };
+    let mut children = Children::new();
     let startup_ns = cfg.safety.startup_timeout_ms as u64 * 1_000_000;
     let hb_timeout_ns = cfg.safety.child_heartbeat_timeout_ms as u64 * 1_000_000;
     let mut health = [ChildHealth {
@@ -314,7 +337,7 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
         let child = launch
             .spawn(p)
             .map_err(|e| anyhow!("startup failed: {e:#}"))?;
-        children.procs[p as usize] = Some(child);
+        children.set(p, child);
         let deadline = monotonic_ns() + startup_ns;
         loop {
             let now = monotonic_ns();
@@ -399,9 +422,11 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
     let mut internal_error: Option<anyhow::Error> = None;
 
     ports.publish(mode, false, armed_ns);
-    rt::schedule::run_periodic(MONITOR_PERIOD_NS, armed_ns + MONITOR_PERIOD_NS, |w, _| {
-        let now = w.tick_ns + w.latency_ns;
-        tick += 1;
+    let pidfds = children.pidfds.clone();
+    // Every tick, and at once when a child exits (its pidfd becomes readable).
+    rt::schedule::run_periodic_watching(MONITOR_PERIOD_NS, armed_ns + MONITOR_PERIOD_NS, &pidfds, |w, now, _| {
+        let periodic = w.is_some();
+        tick += periodic as u64;
         let mut trip: Option<Trip> = None;
 
         // Faults due now, through real paths.
@@ -485,7 +510,7 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
                                     [obs.control.stiffness_estimate, obs.control.damping_estimate];
                                 match launch.spawn_estimator_resuming(resume) {
                                     Ok(c) => {
-                                        children.procs[p as usize] = Some(c);
+                                        children.set(p, c);
                                         health[p as usize] = ChildHealth {
                                             last: None,
                                             deadline_ns: now + startup_ns,
@@ -600,7 +625,7 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
         ports.publish(mode, inject_nan, now);
 
         // Once a second: the status line and the interval histograms.
-        if tick.is_multiple_of(1000) {
+        if periodic && tick.is_multiple_of(1000) {
             let (states, worst) = obs.take_window();
             let last = obs.ring.iter().last().and_then(|c| c.command);
             let _ = to_rep.try_send(ToReporter::Status(Status {
