@@ -131,18 +131,7 @@ mod tests {
         FiveBarDynamics::from_config(&r)
     }
 
-    fn points() -> Vec<V2> {
-        let mut v = Vec::new();
-        for i in 0..=12 {
-            for j in 0..=12 {
-                let p = V2::new(-0.075 + 0.3 * i as f64 / 12.0, 0.40 + 0.3 * j as f64 / 12.0);
-                if (p - V2::new(0.075, 0.55)).norm() <= 0.15 {
-                    v.push(p);
-                }
-            }
-        }
-        v
-    }
+    use crate::kinematics::tests::workspace_points as points;
 
     #[test]
     fn mass_matrix_is_symmetric_positive_definite() {

@@ -144,7 +144,7 @@ impl FiveBar {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     fn robot() -> FiveBar {

@@ -7,6 +7,7 @@ pub mod lockstep;
 pub mod metrics;
 pub mod observer;
 pub mod plots;
+pub mod procs;
 pub mod report;
 pub mod run;
 pub mod safety;

@@ -22,17 +22,36 @@ struct Cli {
     command: Command,
 }
 
+/// Where the parameters come from.
+#[derive(clap::Args)]
+struct ConfigArgs {
+    /// Parameter preset: `default` (stable at 1 kHz) or `paper` (the paper's literal values).
+    #[arg(long, default_value = "default")]
+    preset: Preset,
+    /// TOML file merged over the preset (see `print-config` for every field).
+    #[arg(long)]
+    config: Option<PathBuf>,
+}
+
+impl ConfigArgs {
+    /// The validated configuration, with the duration checked too; exit code 2 on any error.
+    fn load(&self, duration: f64) -> Result<Config, ExitCode> {
+        if !(duration.is_finite() && duration > 0.0) {
+            return Err(usage_error(
+                "--duration must be a positive number of seconds",
+            ));
+        }
+        Config::load(self.preset, self.config.as_deref()).map_err(usage_error)
+    }
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Launch the three processes, run the paper's scenario in real time, print the latency/jitter
     /// report (also written to the report directory as report.json and one .hlog per metric).
     Run {
-        /// Parameter preset: `default` (stable at 1 kHz) or `paper` (the paper's literal values).
-        #[arg(long, default_value = "default")]
-        preset: Preset,
-        /// TOML file merged over the preset (see `print-config` for every field).
-        #[arg(long)]
-        config: Option<PathBuf>,
+        #[command(flatten)]
+        params: ConfigArgs,
         /// How long to run after arming, s (Ctrl-C ends earlier, in order).
         #[arg(long, default_value_t = 40.0)]
         duration: f64,
@@ -58,12 +77,8 @@ enum Command {
     /// Run the three cores in one process, in lockstep (deterministic, faster than real time), and
     /// write timeseries.csv, summary.json and the paper's Figures 3-8 as PNG.
     Simulate {
-        /// Parameter preset: `default` (stable at 1 kHz) or `paper` (the paper's literal values).
-        #[arg(long, default_value = "default")]
-        preset: Preset,
-        /// TOML file merged over the preset (see `print-config` for every field).
-        #[arg(long)]
-        config: Option<PathBuf>,
+        #[command(flatten)]
+        params: ConfigArgs,
         /// Simulated duration, s.
         #[arg(long, default_value_t = 40.0)]
         duration: f64,
@@ -141,19 +156,15 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Command::Simulate {
-            preset,
-            config,
+            params,
             duration,
             out,
             no_plots,
         } => {
-            let cfg = match Config::load(preset, config.as_deref()) {
+            let cfg = match params.load(duration) {
                 Ok(c) => c,
-                Err(e) => return usage_error(e),
+                Err(code) => return code,
             };
-            if !(duration.is_finite() && duration > 0.0) {
-                return usage_error("--duration must be a positive number of seconds");
-            }
             match supervisor::simulate::simulate(&cfg, duration, &out, !no_plots) {
                 Ok(s) => {
                     print!("{}", s.table());
@@ -167,8 +178,7 @@ fn main() -> ExitCode {
             }
         }
         Command::Run {
-            preset,
-            config,
+            params,
             duration,
             report_dir,
             prefix,
@@ -177,13 +187,10 @@ fn main() -> ExitCode {
             inject,
         } => {
             // Everything is checked before any process starts.
-            let mut cfg = match Config::load(preset, config.as_deref()) {
+            let mut cfg = match params.load(duration) {
                 Ok(c) => c,
-                Err(e) => return usage_error(e),
+                Err(code) => return code,
             };
-            if !(duration.is_finite() && duration > 0.0) {
-                return usage_error("--duration must be a positive number of seconds");
-            }
             for f in &inject {
                 if let Err(e) = parse_fault(f, &mut cfg) {
                     return usage_error(e);

@@ -114,19 +114,19 @@ pub fn write_figures(
                 (
                     "stiffness (N/m)",
                     vec![
-                        s!("k_hat_e x", |r: &Record| r.k_hat_x),
-                        s!("k_hat_e y", |r: &Record| r.k_hat_y),
                         s!("k_e x (true)", move |_: &Record| k[0]),
                         s!("k_e y (true)", move |_: &Record| k[1]),
+                        s!("k_hat_e x", |r: &Record| r.k_hat_x),
+                        s!("k_hat_e y", |r: &Record| r.k_hat_y),
                     ],
                 ),
                 (
                     "damping (N s/m)",
                     vec![
-                        s!("d_hat_e x", |r: &Record| r.d_hat_x),
-                        s!("d_hat_e y", |r: &Record| r.d_hat_y),
                         s!("d_e x (true)", move |_: &Record| d[0]),
                         s!("d_e y (true)", move |_: &Record| d[1]),
+                        s!("d_hat_e x", |r: &Record| r.d_hat_x),
+                        s!("d_hat_e y", |r: &Record| r.d_hat_y),
                     ],
                 ),
             ],

@@ -1,11 +1,11 @@
 //! `supervisor run`: start the children one after another, arm them, monitor every deadline at 1 kHz,
 //! stop the robot in order (or safely), end the children, and report.
 
+use std::cell::Cell;
 use std::ops::ControlFlow;
 use std::os::unix::fs::DirBuilderExt as _;
 use std::path::{Path, PathBuf};
 use std::process::Child;
-use std::cell::Cell;
 use std::rc::Rc;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -90,7 +90,10 @@ struct Children {
 
 impl Children {
     fn new() -> Self {
-        Children { procs: [None, None, None], pidfds: Rc::new([Cell::new(-1), Cell::new(-1), Cell::new(-1)]) }
+        Children {
+            procs: [None, None, None],
+            pidfds: Rc::new([Cell::new(-1), Cell::new(-1), Cell::new(-1)]),
+        }
     }
     fn set(&mut self, p: Process, c: Child) {
         // SAFETY: pidfd_open on our own child; -1 (no pidfd, older kernel) only loses the early wake.
@@ -229,6 +232,7 @@ struct Status {
     armed_s: f64,
     states: u64,
     worst_wake_ns: u64,
+    worst_wake_so_far_ns: u64,
     missed: u64,
     k_hat: [f64; 2],
     d_hat: [f64; 2],
@@ -244,11 +248,12 @@ fn reporter(
     loop {
         match rx.try_recv() {
             Ok(ToReporter::Status(s)) => eprintln!(
-                "[{:6.1} s] rate {:4} Hz  missed {:3}  worst wake {:7.1} us  k_hat [{:.3}, {:.3}]  d_hat [{:.3}, {:.3}]  W [{:.3}, {:.3}]",
+                "[{:6.1} s] rate {:4} Hz  missed {:3}  worst wake {:7.1} us (so far {:7.1} us)  k_hat [{:.3}, {:.3}]  d_hat [{:.3}, {:.3}]  W [{:.3}, {:.3}]",
                 s.armed_s,
                 s.states,
                 s.missed,
                 s.worst_wake_ns as f64 / 1e3,
+                s.worst_wake_so_far_ns as f64 / 1e3,
                 s.k_hat[0],
                 s.k_hat[1],
                 s.d_hat[0],
@@ -424,151 +429,159 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
     ports.publish(mode, false, armed_ns);
     let pidfds = children.pidfds.clone();
     // Every tick, and at once when a child exits (its pidfd becomes readable).
-    rt::schedule::run_periodic_watching(MONITOR_PERIOD_NS, armed_ns + MONITOR_PERIOD_NS, &pidfds, |w, now, _| {
-        let periodic = w.is_some();
-        tick += periodic as u64;
-        let mut trip: Option<Trip> = None;
+    rt::schedule::run_periodic_watching(
+        MONITOR_PERIOD_NS,
+        armed_ns + MONITOR_PERIOD_NS,
+        &pidfds,
+        |w, now, _| {
+            let periodic = w.is_some();
+            tick += periodic as u64;
+            let mut trip: Option<Trip> = None;
 
-        // Faults due now, through real paths.
-        for f in faults.iter_mut().filter(|f| !f.2 && f.0 <= now) {
-            f.2 = true;
-            match (f.1.kind, f.1.target) {
-                (FaultKind::Kill, Some(t)) => children.signal(t, libc::SIGKILL),
-                (FaultKind::Stop, Some(t)) => children.signal(t, libc::SIGSTOP),
-                (FaultKind::NanCommand, _) => inject_nan = true,
-                _ => {}
+            // Faults due now, through real paths.
+            for f in faults.iter_mut().filter(|f| !f.2 && f.0 <= now) {
+                f.2 = true;
+                match (f.1.kind, f.1.target) {
+                    (FaultKind::Kill, Some(t)) => children.signal(t, libc::SIGKILL),
+                    (FaultKind::Stop, Some(t)) => children.signal(t, libc::SIGSTOP),
+                    (FaultKind::NanCommand, _) => inject_nan = true,
+                    _ => {}
+                }
+                last_onset = Some(now);
             }
-            last_onset = Some(now);
-        }
 
-        // Telemetry.
-        drain_heartbeats(&ports, &mut health, now, hb_timeout_ns);
-        while let Some(st) = rt::ipc::receive(&ports.states) {
-            let st = &st;
-            if st.check_version().is_err() {
-                obs.counts.version_mismatches += 1;
-                trip = trip.or(Some(
-                    Trip::of(StopReason::ProtocolMismatch, Process::Plant).values(
-                        st.protocol_version as f64,
-                        ipc_types::PROTOCOL_VERSION as f64,
-                    ),
-                ));
-                continue;
+            // Telemetry.
+            drain_heartbeats(&ports, &mut health, now, hb_timeout_ns);
+            while let Some(st) = rt::ipc::receive(&ports.states) {
+                let st = &st;
+                if st.check_version().is_err() {
+                    obs.counts.version_mismatches += 1;
+                    trip = trip.or(Some(
+                        Trip::of(StopReason::ProtocolMismatch, Process::Plant).values(
+                            st.protocol_version as f64,
+                            ipc_types::PROTOCOL_VERSION as f64,
+                        ),
+                    ));
+                    continue;
+                }
+                last_state_ns = now;
+                let t = obs.on_state(st);
+                trip = trip.or(t);
             }
-            last_state_ns = now;
-            let t = obs.on_state(st);
-            trip = trip.or(t);
-        }
-        while let Some(c) = rt::ipc::receive(&ports.commands) {
-            let c = &c;
-            if c.check_version().is_err() {
-                obs.counts.version_mismatches += 1;
-                continue;
+            while let Some(c) = rt::ipc::receive(&ports.commands) {
+                let c = &c;
+                if c.check_version().is_err() {
+                    obs.counts.version_mismatches += 1;
+                    continue;
+                }
+                let t = obs.on_command(c);
+                trip = trip.or(t);
             }
-            let t = obs.on_command(c);
-            trip = trip.or(t);
-        }
-        while let Some(p) = rt::ipc::receive(&ports.profiles) {
-            let p = &p;
-            if p.check_version().is_err() {
-                obs.counts.version_mismatches += 1;
-                continue;
+            while let Some(p) = rt::ipc::receive(&ports.profiles) {
+                let p = &p;
+                if p.check_version().is_err() {
+                    obs.counts.version_mismatches += 1;
+                    continue;
+                }
+                if let Some(since) = degraded_since.take() {
+                    restart_records.push(RestartRecord {
+                        died_at_s: (since - armed_ns) as f64 * 1e-9,
+                        degraded_s: Some((now - since) as f64 * 1e-9),
+                    });
+                }
+                let t = obs.on_profile(p);
+                trip = trip.or(t);
             }
-            if let Some(since) = degraded_since.take() {
-                restart_records.push(RestartRecord {
-                    died_at_s: (since - armed_ns) as f64 * 1e-9,
-                    degraded_s: Some((now - since) as f64 * 1e-9),
-                });
-            }
-            let t = obs.on_profile(p);
-            trip = trip.or(t);
-        }
 
-        // Process faults: exits (we are the parent: reaped at once) and hangs.
-        if !matches!(phase, Phase::ShuttingDown { .. }) {
-            for p in Process::ALL {
-                if let Some(_status) = children.reap(p) {
-                    match p {
-                        Process::Plant => trip = trip.or(Some(Trip::of(StopReason::PlantDied, p))),
-                        Process::Controller => {
-                            trip = trip.or(Some(Trip::of(StopReason::ControllerDied, p)))
-                        }
-                        Process::Estimator if phase == Phase::Running => {
-                            restarts.retain(|t| now.saturating_sub(*t) < restart_window_ns);
-                            degraded_since.get_or_insert(now);
-                            obs.estimator_restarted();
-                            if restarts.len() as u32 >= cfg.safety.estimator_max_restarts {
-                                trip = trip.or(Some(
-                                    Trip::of(StopReason::EstimatorRestartsExhausted, p).values(
-                                        restarts.len() as f64 + 1.0,
-                                        cfg.safety.estimator_max_restarts as f64,
-                                    ),
-                                ));
-                            } else {
-                                restarts.push(now);
-                                let resume =
-                                    [obs.control.stiffness_estimate, obs.control.damping_estimate];
-                                match launch.spawn_estimator_resuming(resume) {
-                                    Ok(c) => {
-                                        children.set(p, c);
-                                        health[p as usize] = ChildHealth {
-                                            last: None,
-                                            deadline_ns: now + startup_ns,
-                                        };
+            // Process faults: exits (we are the parent: reaped at once) and hangs.
+            if !matches!(phase, Phase::ShuttingDown { .. }) {
+                for p in Process::ALL {
+                    if let Some(_status) = children.reap(p) {
+                        match p {
+                            Process::Plant => {
+                                trip = trip.or(Some(Trip::of(StopReason::PlantDied, p)))
+                            }
+                            Process::Controller => {
+                                trip = trip.or(Some(Trip::of(StopReason::ControllerDied, p)))
+                            }
+                            Process::Estimator if phase == Phase::Running => {
+                                restarts.retain(|t| now.saturating_sub(*t) < restart_window_ns);
+                                degraded_since.get_or_insert(now);
+                                obs.estimator_restarted();
+                                if restarts.len() as u32 >= cfg.safety.estimator_max_restarts {
+                                    trip = trip.or(Some(
+                                        Trip::of(StopReason::EstimatorRestartsExhausted, p).values(
+                                            restarts.len() as f64 + 1.0,
+                                            cfg.safety.estimator_max_restarts as f64,
+                                        ),
+                                    ));
+                                } else {
+                                    restarts.push(now);
+                                    let resume = [
+                                        obs.control.stiffness_estimate,
+                                        obs.control.damping_estimate,
+                                    ];
+                                    match launch.spawn_estimator_resuming(resume) {
+                                        Ok(c) => {
+                                            children.set(p, c);
+                                            health[p as usize] = ChildHealth {
+                                                last: None,
+                                                deadline_ns: now + startup_ns,
+                                            };
+                                        }
+                                        Err(e) => internal_error = Some(e),
                                     }
-                                    Err(e) => internal_error = Some(e),
                                 }
                             }
+                            Process::Estimator => {}
                         }
-                        Process::Estimator => {}
                     }
                 }
-            }
-            for p in Process::ALL {
-                if children.pid(p).is_some() && now > health[p as usize].deadline_ns {
-                    if p == Process::Estimator {
-                        // Not safety-critical: a hung estimator is killed and restarted.
-                        children.signal(p, libc::SIGKILL);
-                        health[p as usize].deadline_ns = u64::MAX;
-                    } else if phase == Phase::Running {
-                        trip = trip.or(Some(Trip::of(StopReason::ChildHung, p).values(
-                            (now - health[p as usize].deadline_ns + hb_timeout_ns) as f64 * 1e-6,
-                            hb_timeout_ns as f64 * 1e-6,
-                        )));
+                for p in Process::ALL {
+                    if children.pid(p).is_some() && now > health[p as usize].deadline_ns {
+                        if p == Process::Estimator {
+                            // Not safety-critical: a hung estimator is killed and restarted.
+                            children.signal(p, libc::SIGKILL);
+                            health[p as usize].deadline_ns = u64::MAX;
+                        } else if phase == Phase::Running {
+                            trip = trip.or(Some(Trip::of(StopReason::ChildHung, p).values(
+                                (now - health[p as usize].deadline_ns + hb_timeout_ns) as f64
+                                    * 1e-6,
+                                hb_timeout_ns as f64 * 1e-6,
+                            )));
+                        }
                     }
                 }
+                if phase == Phase::Running
+                    && children.pid(Process::Plant).is_some()
+                    && now.saturating_sub(last_state_ns) > output_timeout_ns
+                {
+                    trip = trip.or(Some(
+                        Trip::of(StopReason::ChildHung, Process::Plant).values(
+                            (now - last_state_ns) as f64 * 1e-6,
+                            output_timeout_ns as f64 * 1e-6,
+                        ),
+                    ));
+                }
             }
+
+            // The plant braked by itself (invalid command, lost heartbeat, out of workspace) while we ran.
             if phase == Phase::Running
-                && children.pid(Process::Plant).is_some()
-                && now.saturating_sub(last_state_ns) > output_timeout_ns
+                && trip.is_none()
+                && obs.plant_brake_cause != ipc_types::BrakeCause::None.wire()
             {
-                trip = trip.or(Some(
-                    Trip::of(StopReason::ChildHung, Process::Plant).values(
-                        (now - last_state_ns) as f64 * 1e-6,
-                        output_timeout_ns as f64 * 1e-6,
-                    ),
-                ));
+                trip = Some(
+                    Trip::of(StopReason::PlantBrakedOnItsOwn, Process::Plant)
+                        .values(obs.plant_brake_cause as f64, 0.0),
+                );
             }
-        }
 
-        // The plant braked by itself (invalid command, lost heartbeat, out of workspace) while we ran.
-        if phase == Phase::Running
-            && trip.is_none()
-            && obs.plant_brake_cause != ipc_types::BrakeCause::None.wire()
-        {
-            trip = Some(
-                Trip::of(StopReason::PlantBrakedOnItsOwn, Process::Plant)
-                    .values(obs.plant_brake_cause as f64, 0.0),
-            );
-        }
-
-        // Decisions.
-        match phase {
-            Phase::Running => {
-                if let Some(t) = trip {
-                    // The onset of a deadline miss is its first missed period.
-                    let onset =
-                        match t.reason {
+            // Decisions.
+            match phase {
+                Phase::Running => {
+                    if let Some(t) = trip {
+                        // The onset of a deadline miss is its first missed period.
+                        let onset = match t.reason {
                             StopReason::CommandDeadlineMissed => Some(now.saturating_sub(
                                 (t.value as u64) * cfg.timing.period_us as u64 * 1000,
                             ))
@@ -576,76 +589,81 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
                             .map(|o| o.min(now)),
                             _ => last_onset,
                         };
-                    safe_stop = Some(SafeStop {
-                        trip: t,
-                        at_ns: now,
-                        onset_ns: onset,
-                    });
-                    outcome = "safe-stop";
-                    mode = SupervisorMode::SafeStop;
-                    phase = Phase::SafeStopping { since_ns: now };
-                } else if interrupted.load(Ordering::Relaxed)
-                    || now >= end_ns
-                    || internal_error.is_some()
-                {
-                    if interrupted.load(Ordering::Relaxed) {
-                        outcome = "interrupted";
+                        safe_stop = Some(SafeStop {
+                            trip: t,
+                            at_ns: now,
+                            onset_ns: onset,
+                        });
+                        outcome = "safe-stop";
+                        mode = SupervisorMode::SafeStop;
+                        phase = Phase::SafeStopping { since_ns: now };
+                    } else if interrupted.load(Ordering::Relaxed)
+                        || now >= end_ns
+                        || internal_error.is_some()
+                    {
+                        if interrupted.load(Ordering::Relaxed) {
+                            outcome = "interrupted";
+                        }
+                        mode = SupervisorMode::Shutdown;
+                        phase = Phase::ShuttingDown { since_ns: now };
                     }
-                    mode = SupervisorMode::Shutdown;
-                    phase = Phase::ShuttingDown { since_ns: now };
                 }
-            }
-            Phase::SafeStopping { since_ns } => {
-                let plant_gone = children.pid(Process::Plant).is_none();
-                if obs.held_ns.is_some() || plant_gone || now - since_ns > 2_000_000_000 {
-                    mode = SupervisorMode::Shutdown;
-                    phase = Phase::ShuttingDown { since_ns: now };
+                Phase::SafeStopping { since_ns } => {
+                    let plant_gone = children.pid(Process::Plant).is_none();
+                    if obs.held_ns.is_some() || plant_gone || now - since_ns > 2_000_000_000 {
+                        mode = SupervisorMode::Shutdown;
+                        phase = Phase::ShuttingDown { since_ns: now };
+                    }
                 }
-            }
-            Phase::ShuttingDown { since_ns } => {
-                if now - since_ns < 5_000_000 {
-                    // Let stopped children hear the end.
+                Phase::ShuttingDown { since_ns } => {
+                    if now - since_ns < 5_000_000 {
+                        // Let stopped children hear the end.
+                        for p in Process::ALL {
+                            children.signal(p, libc::SIGCONT);
+                        }
+                    }
                     for p in Process::ALL {
-                        children.signal(p, libc::SIGCONT);
+                        children.reap(p);
                     }
-                }
-                for p in Process::ALL {
-                    children.reap(p);
-                }
-                if children.all_gone() {
-                    return ControlFlow::Break(());
-                }
-                if now - since_ns > 3_000_000_000 {
-                    for p in Process::ALL {
-                        children.signal(p, libc::SIGKILL);
+                    if children.all_gone() {
+                        return ControlFlow::Break(());
+                    }
+                    if now - since_ns > 3_000_000_000 {
+                        for p in Process::ALL {
+                            children.signal(p, libc::SIGKILL);
+                        }
                     }
                 }
             }
-        }
-        ports.publish(mode, inject_nan, now);
+            ports.publish(mode, inject_nan, now);
 
-        // Once a second: the status line and the interval histograms.
-        if periodic && tick.is_multiple_of(1000) {
-            let (states, worst) = obs.take_window();
-            let last = obs.ring.iter().last().and_then(|c| c.command);
-            let _ = to_rep.try_send(ToReporter::Status(Status {
-                armed_s: (now - armed_ns) as f64 * 1e-9,
-                states,
-                worst_wake_ns: worst,
-                missed: obs.counts.missed_commands,
-                k_hat: obs.control.stiffness_estimate,
-                d_hat: obs.control.damping_estimate,
-                w: last.map(|c| c.adaptive_gain).unwrap_or([0.0; 2]),
-            }));
-            if let Ok(mut fresh) = empty_rx.try_recv() {
-                obs.interval.end_ns = now;
-                std::mem::swap(&mut obs.interval, &mut fresh);
-                obs.interval.start_ns = now;
-                let _ = to_rep.try_send(ToReporter::Interval(fresh));
+            // Once a second: the status line and the interval histograms.
+            if periodic && tick.is_multiple_of(1000) {
+                let (states, worst) = obs.take_window();
+                let last = obs.ring.iter().last().and_then(|c| c.command);
+                let _ = to_rep.try_send(ToReporter::Status(Status {
+                    armed_s: (now - armed_ns) as f64 * 1e-9,
+                    states,
+                    worst_wake_ns: worst,
+                    worst_wake_so_far_ns: obs
+                        .total
+                        .get(crate::metrics::Metric::PlantWakeLatency)
+                        .max(),
+                    missed: obs.counts.missed_commands,
+                    k_hat: obs.control.stiffness_estimate,
+                    d_hat: obs.control.damping_estimate,
+                    w: last.map(|c| c.adaptive_gain).unwrap_or([0.0; 2]),
+                }));
+                if let Ok(mut fresh) = empty_rx.try_recv() {
+                    obs.interval.end_ns = now;
+                    std::mem::swap(&mut obs.interval, &mut fresh);
+                    obs.interval.start_ns = now;
+                    let _ = to_rep.try_send(ToReporter::Interval(fresh));
+                }
             }
-        }
-        ControlFlow::Continue(())
-    });
+            ControlFlow::Continue(())
+        },
+    );
     let stopped_ns = monotonic_ns();
     // The last partial interval, then the report thread ends.
     obs.interval.end_ns = stopped_ns;

@@ -7,6 +7,7 @@ mod common;
 use std::time::{Duration, Instant};
 
 use common::*;
+use supervisor::procs::Lcg;
 
 /// A new run of the same prefix starts at once and completes.
 fn assert_relaunch(prefix: &str) {
@@ -182,16 +183,10 @@ fn the_plant_brakes_by_itself_when_controller_and_supervisor_are_both_stopped() 
         );
         std::thread::sleep(Duration::from_millis(50));
     }
-    let pids = processes_of(&prefix);
-    let ctl = pids
-        .iter()
-        .copied()
-        .find(|p| {
-            std::fs::read_to_string(format!("/proc/{p}/comm"))
-                .unwrap_or_default()
-                .trim()
-                == "controller-proc"
-        })
+    let ctl = supervisor::procs::processes_of(&prefix)
+        .into_iter()
+        .find(|(_, comm)| comm == "controller-proc")
+        .map(|(pid, _)| pid)
         .expect("controller running");
     // Fault: the supervisor and the controller hang at once.
     run.signal(libc::SIGSTOP);
@@ -303,27 +298,15 @@ fn a_30_s_nominal_run_trips_nothing_and_warns_nothing() {
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
 
-/// A small deterministic generator for the campaign (seeded; the seed is printed on failure).
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> u64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        self.0 >> 33
-    }
-}
-
 #[test]
 fn a_seeded_random_campaign_of_faults_always_ends_safe() {
     let _g = serial();
     let seed = 20261213u64;
     let mut rng = Lcg(seed);
     for k in 0..10 {
-        let target = ["plant", "controller", "estimator"][(rng.next() % 3) as usize];
-        let kind = ["kill", "stop"][(rng.next() % 2) as usize];
-        let at = 1.0 + (rng.next() % 2000) as f64 / 1000.0;
+        let target = ["plant", "controller", "estimator"][(rng.next_u64() % 3) as usize];
+        let kind = ["kill", "stop"][(rng.next_u64() % 2) as usize];
+        let at = 1.0 + (rng.next_u64() % 2000) as f64 / 1000.0;
         let fault = format!("{kind}:{target}@{at:.3}");
         let prefix = unique_prefix(&format!("camp{k}"));
         let (code, rep, run) = run_to_end(&prefix, &["--duration", "4", "--inject", &fault]);

@@ -14,6 +14,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use hdrhistogram::Histogram;
+use supervisor::procs::{Lcg, processes_of};
 
 #[derive(Parser)]
 #[command(about = "Benchmarks of the real-time stack (latency beside cyclictest; fault campaign)")]
@@ -122,30 +123,6 @@ fn cyclictest(duration: u64) -> Result<Histogram<u64>> {
     Ok(h)
 }
 
-fn proc_of(prefix: &str) -> Vec<(i32, String)> {
-    let mut v = Vec::new();
-    for e in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Some(pid) = e.file_name().to_str().and_then(|s| s.parse::<i32>().ok()) else {
-            continue;
-        };
-        let Ok(cmd) = std::fs::read(e.path().join("cmdline")) else {
-            continue;
-        };
-        let args: Vec<&[u8]> = cmd.split(|b| *b == 0).collect();
-        if args
-            .windows(2)
-            .any(|w| w[0] == b"--prefix" && w[1] == prefix.as_bytes())
-        {
-            let comm = std::fs::read_to_string(e.path().join("comm"))
-                .unwrap_or_default()
-                .trim()
-                .to_string();
-            v.push((pid, comm));
-        }
-    }
-    v
-}
-
 /// (utime + stime in clock ticks, VmRSS in kB) of a process.
 fn usage(pid: i32) -> Option<(u64, u64)> {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
@@ -185,7 +162,7 @@ fn stack_run(prefix: &str, duration: u64, dir: &Path) -> Result<StackRun> {
         .spawn()?;
     let start = Instant::now();
     std::thread::sleep(Duration::from_secs(3));
-    let mut pids = proc_of(prefix);
+    let mut pids = processes_of(prefix);
     pids.push((sup.id() as i32, "supervisor".into()));
     let t0 = Instant::now();
     let u0: Vec<_> = pids.iter().map(|(p, _)| usage(*p)).collect();
@@ -337,17 +314,6 @@ fn latency(duration: u64, out: &Path, only: Option<&str>) -> Result<()> {
     Ok(())
 }
 
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> u64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        self.0 >> 33
-    }
-}
-
 fn faults(count: u32, seed: u64, out: &Path) -> Result<()> {
     std::fs::create_dir_all(out)?;
     let mut rng = Lcg(seed);
@@ -356,14 +322,14 @@ fn faults(count: u32, seed: u64, out: &Path) -> Result<()> {
     let mut outcomes: BTreeMap<String, BTreeMap<String, u32>> = BTreeMap::new();
     let new_h = || Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).unwrap();
     for i in 0..count {
-        let kind = match rng.next() % 7 {
+        let kind = match rng.next_u64() % 7 {
             0 | 1 => "kill:controller",
             2 => "kill:plant",
             3 => "kill:estimator",
             4 | 5 => "stop:controller",
             _ => "nan-command",
         };
-        let at = 1.0 + (rng.next() % 1000) as f64 / 1000.0;
+        let at = 1.0 + (rng.next_u64() % 1000) as f64 / 1000.0;
         let prefix = format!("fc{}_{i}", std::process::id() % 100000);
         let dir = out.join(format!("run{i}"));
         let st = Command::new(bin_dir().join("supervisor"))

@@ -44,27 +44,10 @@ pub fn scratch(prefix: &str) -> PathBuf {
 
 /// Pids of live processes whose command line names `--prefix <prefix>`.
 pub fn processes_of(prefix: &str) -> Vec<i32> {
-    let mut v = Vec::new();
-    for e in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Some(pid) = e.file_name().to_str().and_then(|s| s.parse::<i32>().ok()) else {
-            continue;
-        };
-        let Ok(cmd) = std::fs::read(e.path().join("cmdline")) else {
-            continue;
-        };
-        let args: Vec<&[u8]> = cmd.split(|b| *b == 0).collect();
-        if args
-            .windows(2)
-            .any(|w| w[0] == b"--prefix" && w[1] == prefix.as_bytes())
-        {
-            // Zombies are not left behind processes of ours once reaped by their parent.
-            let stat = std::fs::read_to_string(e.path().join("stat")).unwrap_or_default();
-            if !stat.contains(") Z ") {
-                v.push(pid);
-            }
-        }
-    }
-    v
+    supervisor::procs::processes_of(prefix)
+        .into_iter()
+        .map(|(p, _)| p)
+        .collect()
 }
 
 /// Shared-memory files and root entries of `prefix`.
