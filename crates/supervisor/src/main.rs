@@ -165,6 +165,9 @@ fn main() -> ExitCode {
                 Ok(c) => c,
                 Err(code) => return code,
             };
+            for w in supervisor::checks::stability_warnings(&cfg) {
+                eprintln!("supervisor: warning: {w}");
+            }
             match supervisor::simulate::simulate(&cfg, duration, &out, !no_plots) {
                 Ok(s) => {
                     print!("{}", s.table());

@@ -200,3 +200,39 @@ fn a_run_starts_at_once_after_the_previous_supervisor_was_sigkilled() {
     assert!(f(&second.report(), "counts.states_received") > 1500.0);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
+
+#[test]
+fn without_real_time_privileges_the_run_works_and_says_it_was_not_real_time() {
+    let _g = serial();
+    let prefix = unique_prefix("nort");
+    let mut run = Run::start(&prefix, &["--duration", "2", "--no-rt"]);
+    assert_eq!(
+        run.wait(Duration::from_secs(60)).code(),
+        Some(0),
+        "{}",
+        run.stderr()
+    );
+    let r = run.report();
+    assert_eq!(r["realtime"]["real_time"], false);
+    assert_eq!(r["realtime"]["plant"]["sched_fifo"], false);
+    assert!(f(&r, "counts.states_received") > 1500.0);
+    assert!(run.stdout().contains("NOT real-time"), "{}", run.stdout());
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+#[test]
+fn the_paper_preset_warns_at_start_about_its_m_bar() {
+    let _g = serial();
+    let prefix = unique_prefix("paper");
+    let mut run = Run::start(&prefix, &["--duration", "1", "--preset", "paper"]);
+    let code = run.wait(Duration::from_secs(60)).code();
+    // It may trip a safe stop (its limit cycle saturates W), but it runs and it says why it is fragile.
+    assert!(matches!(code, Some(0) | Some(3)), "{}", run.stderr());
+    assert!(
+        run.stderr()
+            .contains("controller.m_bar[0] = 0.02 is outside the range"),
+        "{}",
+        run.stderr()
+    );
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}

@@ -23,7 +23,13 @@ pub fn bin_dir() -> PathBuf {
 }
 
 pub fn supervisor_bin() -> PathBuf {
-    bin_dir().join("supervisor")
+    let b = bin_dir().join("supervisor");
+    assert!(
+        b.is_file(),
+        "{} missing: `cargo test --release --workspace` builds it",
+        b.display()
+    );
+    b
 }
 
 /// A prefix no other test or run uses.
