@@ -85,8 +85,8 @@ fn run(args: &Args) -> Result<()> {
         };
     // The initial profile (estimates at their lower bounds), until the controller has it.
     let ready = ch.standby(|_| {
-        let now = monotonic_ns();
-        publish(&estimator, 0, 0.0, now, now, 0);
+        // Stand-by profiles carry no tick (tick 0): the supervisor does not time them.
+        publish(&estimator, 0, 0.0, 0, monotonic_ns(), 0);
         true
     });
     if !ready {

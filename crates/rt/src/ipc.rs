@@ -99,9 +99,13 @@ pub fn event_service(
 /// mode 0700, owned by the user. When that path is taken by somebody else (or is not a private
 /// directory), a fresh private directory is made instead: nobody can block a run by creating it first.
 pub fn private_root() -> Result<PathBuf> {
+    private_root_in(&std::env::temp_dir())
+}
+
+/// [`private_root`] under `base`.
+pub fn private_root_in(base: &Path) -> Result<PathBuf> {
     // SAFETY: getuid cannot fail.
     let uid = unsafe { libc::getuid() };
-    let base = std::env::temp_dir();
     let stable = base.join(format!("robot-stack-{uid}"));
     match std::fs::DirBuilder::new().mode(0o700).create(&stable) {
         Ok(()) => return Ok(stable),
@@ -181,4 +185,55 @@ pub fn receive<T: ZeroCopySend + Debug + Copy + 'static>(
         Ok(Some(s)) => Some(*s.payload()),
         _ => None,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn base(tag: &str) -> PathBuf {
+        let b = std::env::temp_dir().join(format!("rt-root-test-{}-{tag}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&b);
+        std::fs::create_dir_all(&b).unwrap();
+        b
+    }
+
+    #[test]
+    fn the_root_is_a_private_directory_of_this_user() {
+        let b = base("plain");
+        let r = private_root_in(&b).unwrap();
+        let md = std::fs::symlink_metadata(&r).unwrap();
+        assert!(md.is_dir());
+        assert_eq!(md.permissions().mode() & 0o777, 0o700);
+        // Asking again gives the same directory.
+        assert_eq!(private_root_in(&b).unwrap(), r);
+        let _ = std::fs::remove_dir_all(&b);
+    }
+
+    #[test]
+    fn a_path_taken_first_by_somebody_else_never_blocks_a_run() {
+        // SAFETY: getuid cannot fail.
+        let uid = unsafe { libc::getuid() };
+        for how in ["world-writable", "symlink", "file"] {
+            let b = base(how);
+            let stable = b.join(format!("robot-stack-{uid}"));
+            match how {
+                "world-writable" => {
+                    std::fs::create_dir(&stable).unwrap();
+                    std::fs::set_permissions(&stable, std::fs::Permissions::from_mode(0o777))
+                        .unwrap();
+                }
+                "symlink" => std::os::unix::fs::symlink("/", &stable).unwrap(),
+                _ => std::fs::write(&stable, b"x").unwrap(),
+            }
+            let r = private_root_in(&b).unwrap();
+            assert_ne!(r, stable, "{how}");
+            let md = std::fs::symlink_metadata(&r).unwrap();
+            assert!(
+                md.is_dir() && md.permissions().mode() & 0o777 == 0o700,
+                "{how}"
+            );
+            let _ = std::fs::remove_dir_all(&b);
+        }
+    }
 }

@@ -43,7 +43,12 @@ pub fn make_realtime(who: &str, enabled: bool, priority: u8, cpu: Option<usize>)
                 ThreadPriority::Crossplatform(v),
                 ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
             )
-            .map_err(|e| format!("{e:?}"))
+            .map_err(|e| match e {
+                thread_priority::Error::OS(code) => {
+                    std::io::Error::from_raw_os_error(code).to_string()
+                }
+                other => format!("{other:?}"),
+            })
         });
     match fifo {
         Ok(()) => st.fifo = true,

@@ -170,9 +170,12 @@ impl Observer {
                 self.record(Metric::PlantPeriod, s.wake_ns.saturating_sub(prev.wake_ns));
             }
         }
-        let lat = s.wake_ns.saturating_sub(s.tick_ns);
-        self.record(Metric::PlantWakeLatency, lat);
-        self.window_worst_wake_ns = self.window_worst_wake_ns.max(lat);
+        // The state of seq 0 is published at arming, not at a tick.
+        if s.seq > 0 {
+            let lat = s.wake_ns.saturating_sub(s.tick_ns);
+            self.record(Metric::PlantWakeLatency, lat);
+            self.window_worst_wake_ns = self.window_worst_wake_ns.max(lat);
+        }
         self.window_states += 1;
         self.ticks[(s.seq % 64) as usize] = (s.seq, s.tick_ns, s.t);
         self.counts.missed_commands = s.missed_commands;
@@ -253,15 +256,20 @@ impl Observer {
             && p.seq > prev.seq
         {
             self.counts.lost_profiles += p.seq - prev.seq - 1;
+            // Profiles of the estimator's stand-by (before its clock runs) carry no tick.
+            if prev.tick_ns != 0 && p.tick_ns != 0 {
+                self.record(
+                    Metric::EstimatorPeriod,
+                    p.wake_ns.saturating_sub(prev.wake_ns),
+                );
+            }
+        }
+        if p.tick_ns != 0 {
             self.record(
-                Metric::EstimatorPeriod,
-                p.wake_ns.saturating_sub(prev.wake_ns),
+                Metric::EstimatorWakeLatency,
+                p.wake_ns.saturating_sub(p.tick_ns),
             );
         }
-        self.record(
-            Metric::EstimatorWakeLatency,
-            p.wake_ns.saturating_sub(p.tick_ns),
-        );
         self.counts.estimator_lost_samples = p.lost_samples;
         self.control.stiffness_estimate = p.stiffness_estimate;
         self.control.damping_estimate = p.damping_estimate;

@@ -376,6 +376,7 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
     // Discard what was published before arming.
     while let Ok(Some(_)) = ports.states.receive() {}
     while let Ok(Some(_)) = ports.commands.receive() {}
+    while let Ok(Some(_)) = ports.profiles.receive() {}
 
     let rt_status = rt::priority::make_realtime(
         "supervisor",
