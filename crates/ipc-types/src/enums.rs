@@ -89,7 +89,6 @@ wire_enum!(
         ChildHung = 7,
         NonFiniteValue = 8,
         PlantBrakedOnItsOwn = 9,
-        StartupFailed = 10,
         ProtocolMismatch = 11,
     }
 );

@@ -155,19 +155,6 @@ pub fn remove_run_files(prefix: &RunPrefix, root: &Path) -> usize {
     n
 }
 
-/// Shared-memory files of `prefix` present now (for tests and the no-trace check).
-pub fn shm_files_of(prefix: &RunPrefix) -> Vec<String> {
-    let prefix = shm_prefix(prefix);
-    std::fs::read_dir("/dev/shm")
-        .map(|rd| {
-            rd.flatten()
-                .map(|e| e.file_name().to_string_lossy().into_owned())
-                .filter(|n| n.starts_with(&prefix))
-                .collect()
-        })
-        .unwrap_or_default()
-}
-
 /// Publishes a copy of `msg` (newest wins on overflow); false when it could not be sent.
 /// Allocations inside iceoryx2 are counted apart (see [`crate::alloc_count`]).
 pub fn send<T: ZeroCopySend + Debug + Copy + 'static>(

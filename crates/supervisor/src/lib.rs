@@ -2,13 +2,16 @@
 //! monitor, safety triggers and latency/jitter report of the real-time multi-process stack.
 
 pub mod checks;
+mod children;
 pub mod launcher;
 pub mod lockstep;
 pub mod metrics;
 pub mod observer;
 pub mod plots;
+mod ports;
 pub mod procs;
 pub mod report;
+mod reporter;
 pub mod run;
 pub mod safety;
 pub mod simulate;

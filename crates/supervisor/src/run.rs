@@ -1,34 +1,28 @@
 //! `supervisor run`: start the children one after another, arm them, monitor every deadline at 1 kHz,
 //! stop the robot in order (or safely), end the children, and report.
 
-use std::cell::Cell;
 use std::ops::ControlFlow;
 use std::os::unix::fs::DirBuilderExt as _;
-use std::path::{Path, PathBuf};
-use std::process::Child;
-use std::rc::Rc;
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
+use std::sync::mpsc::sync_channel;
 
 use anyhow::{Context, Result, anyhow, bail};
-use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::prelude::*;
-use ipc_types::{
-    ChildState, ControlCommand, DriveMode, Heartbeat, ImpedanceProfile, PlantState, ProcessId,
-    RunPrefix, StopReason, SupervisorCommand, SupervisorMode, Versioned,
-};
+use ipc_types::{ChildState, DriveMode, RunPrefix, StopReason, SupervisorMode, Versioned};
 use robot_config::{Config, FaultKind, Process};
 use rt::clock::monotonic_ns;
-use rt::ipc::pubsub;
 
+use crate::children::{Children, RunFiles, remove_stale_runs};
 use crate::launcher::ChildLaunch;
 use crate::metrics::HistogramSet;
 use crate::observer::Observer;
+use crate::ports::{ChildHealth, Ports, drain_heartbeats};
 use crate::report::{
-    Allocations, FaultRecord, IntervalLogs, Privileges, RealtimeReport, RestartRecord, RunReport,
-    SafeStopRecord, percentiles, write_dump,
+    Allocations, FaultRecord, Privileges, RealtimeReport, RestartRecord, RunReport, SafeStopRecord,
+    percentiles, write_dump,
 };
+use crate::reporter::{Status, ToReporter, reporter};
 use crate::safety::Trip;
 
 /// What `supervisor run` was asked to do.
@@ -42,235 +36,6 @@ pub struct RunOptions {
 }
 
 const MONITOR_PERIOD_NS: u64 = 1_000_000;
-
-/// The run's files (iceoryx2 root, shared memory); removed when dropped, whatever happened.
-struct RunFiles {
-    prefix: RunPrefix,
-    root: PathBuf,
-}
-
-impl Drop for RunFiles {
-    fn drop(&mut self) {
-        rt::ipc::remove_run_files(&self.prefix, &self.root);
-    }
-}
-
-/// Removes the files of earlier runs of this user whose supervisor is gone (SIGKILLed, crashed).
-fn remove_stale_runs(base: &Path) -> usize {
-    let mut n = 0;
-    let Ok(rd) = std::fs::read_dir(base) else {
-        return 0;
-    };
-    for e in rd.flatten() {
-        let dir = e.path();
-        let Some(name) = dir.file_name().and_then(|s| s.to_str()).map(str::to_string) else {
-            continue;
-        };
-        let Ok(prefix) = RunPrefix::new(&name) else {
-            continue;
-        };
-        let alive = std::fs::read_to_string(dir.join("supervisor.pid"))
-            .ok()
-            .and_then(|s| s.trim().parse::<i32>().ok())
-            // SAFETY: signal 0 only checks that the process exists.
-            .is_some_and(|pid| unsafe { libc::kill(pid, 0) } == 0);
-        if !alive {
-            n += rt::ipc::remove_run_files(&prefix, &dir);
-        }
-    }
-    n
-}
-
-/// The children; any still alive when this is dropped is killed and reaped (no orphans). Each has a
-/// pidfd, readable when it exits, so the monitor wakes at once.
-struct Children {
-    procs: [Option<Child>; 3],
-    pidfds: Rc<[Cell<i32>; 3]>,
-}
-
-impl Children {
-    fn new() -> Self {
-        Children {
-            procs: [None, None, None],
-            pidfds: Rc::new([Cell::new(-1), Cell::new(-1), Cell::new(-1)]),
-        }
-    }
-    fn set(&mut self, p: Process, c: Child) {
-        // SAFETY: pidfd_open on our own child; -1 (no pidfd, older kernel) only loses the early wake.
-        let fd = unsafe { libc::syscall(libc::SYS_pidfd_open, c.id() as libc::pid_t, 0) } as i32;
-        self.close_pidfd(p);
-        self.pidfds[p as usize].set(fd);
-        self.procs[p as usize] = Some(c);
-    }
-    fn close_pidfd(&self, p: Process) {
-        let fd = self.pidfds[p as usize].replace(-1);
-        if fd >= 0 {
-            // SAFETY: our own fd.
-            unsafe { libc::close(fd) };
-        }
-    }
-    fn pid(&self, p: Process) -> Option<i32> {
-        self.procs[p as usize].as_ref().map(|c| c.id() as i32)
-    }
-    fn signal(&self, p: Process, sig: i32) {
-        if let Some(pid) = self.pid(p) {
-            // SAFETY: plain syscall on our own child.
-            unsafe { libc::kill(pid, sig) };
-        }
-    }
-    /// Reaps `p` if it exited: its exit status.
-    fn reap(&mut self, p: Process) -> Option<std::process::ExitStatus> {
-        let c = self.procs[p as usize].as_mut()?;
-        match c.try_wait() {
-            Ok(Some(st)) => {
-                self.procs[p as usize] = None;
-                self.close_pidfd(p);
-                Some(st)
-            }
-            _ => None,
-        }
-    }
-    fn all_gone(&self) -> bool {
-        self.procs.iter().all(Option::is_none)
-    }
-}
-
-impl Drop for Children {
-    fn drop(&mut self) {
-        for c in self.procs.iter_mut().flatten() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-        for p in Process::ALL {
-            self.close_pidfd(p);
-        }
-    }
-}
-
-/// The supervisor's iceoryx2 ports.
-struct Ports {
-    command: iceoryx2::port::publisher::Publisher<ipc::Service, SupervisorCommand, ()>,
-    states: Subscriber<ipc::Service, PlantState, ()>,
-    commands: Subscriber<ipc::Service, ControlCommand, ()>,
-    profiles: Subscriber<ipc::Service, ImpedanceProfile, ()>,
-    heartbeats: [Subscriber<ipc::Service, Heartbeat, ()>; 3],
-    msg: SupervisorCommand,
-}
-
-impl Ports {
-    fn open(node: &Node<ipc::Service>, prefix: &RunPrefix) -> Result<Ports> {
-        let e = |what: &str| {
-            let what = what.to_string();
-            move |err: &dyn std::fmt::Debug| anyhow!("{what}: {err:?}")
-        };
-        let sub_err = e("subscriber");
-        let command = pubsub::<SupervisorCommand>(node, &prefix.supervisor_command())?
-            .publisher_builder()
-            .create()
-            .map_err(|x| e("supervisor publisher")(&x))?;
-        let big = rt::ipc::MAX_SUBSCRIBER_BUFFER;
-        let states = pubsub::<PlantState>(node, &prefix.plant_state())?
-            .subscriber_builder()
-            .buffer_size(big)
-            .create()
-            .map_err(|x| sub_err(&x))?;
-        let commands = pubsub::<ControlCommand>(node, &prefix.control_command())?
-            .subscriber_builder()
-            .buffer_size(big)
-            .create()
-            .map_err(|x| sub_err(&x))?;
-        let profiles = pubsub::<ImpedanceProfile>(node, &prefix.impedance_profile())?
-            .subscriber_builder()
-            .buffer_size(16)
-            .create()
-            .map_err(|x| sub_err(&x))?;
-        let hb = |p: ProcessId| -> Result<Subscriber<ipc::Service, Heartbeat, ()>> {
-            pubsub::<Heartbeat>(node, &prefix.heartbeat(p))?
-                .subscriber_builder()
-                .buffer_size(16)
-                .create()
-                .map_err(|x| anyhow!("heartbeat subscriber: {x:?}"))
-        };
-        Ok(Ports {
-            command,
-            states,
-            commands,
-            profiles,
-            heartbeats: [
-                hb(ProcessId::Plant)?,
-                hb(ProcessId::Controller)?,
-                hb(ProcessId::Estimator)?,
-            ],
-            msg: SupervisorCommand::new(SupervisorMode::Standby, 0, 0),
-        })
-    }
-
-    fn publish(&mut self, mode: SupervisorMode, inject_nan: bool, now: u64) {
-        self.msg.mode = mode.wire();
-        self.msg.inject_nan_command = inject_nan as u8;
-        self.msg.seq += 1;
-        self.msg.stamp_ns = now;
-        rt::ipc::send(&self.command, self.msg);
-    }
-}
-
-/// A child's newest heartbeat, and when it is due again.
-#[derive(Clone, Copy, Debug)]
-struct ChildHealth {
-    last: Option<Heartbeat>,
-    deadline_ns: u64,
-}
-
-/// Messages to the report thread (it polls; the monitor never blocks on it).
-enum ToReporter {
-    Status(Status),
-    Interval(Box<HistogramSet>),
-}
-
-#[derive(Clone, Copy, Debug)]
-struct Status {
-    armed_s: f64,
-    states: u64,
-    worst_wake_ns: u64,
-    worst_wake_so_far_ns: u64,
-    missed: u64,
-    k_hat: [f64; 2],
-    d_hat: [f64; 2],
-    w: [f64; 2],
-}
-
-fn reporter(
-    rx: Receiver<ToReporter>,
-    empty: SyncSender<Box<HistogramSet>>,
-    base_ns: u64,
-) -> IntervalLogs {
-    let mut logs = IntervalLogs::new(base_ns);
-    loop {
-        match rx.try_recv() {
-            Ok(ToReporter::Status(s)) => eprintln!(
-                "[{:6.1} s] rate {:4} Hz  missed {:3}  worst wake {:7.1} us (so far {:7.1} us)  k_hat [{:.3}, {:.3}]  d_hat [{:.3}, {:.3}]  W [{:.3}, {:.3}]",
-                s.armed_s,
-                s.states,
-                s.missed,
-                s.worst_wake_ns as f64 / 1e3,
-                s.worst_wake_so_far_ns as f64 / 1e3,
-                s.k_hat[0],
-                s.k_hat[1],
-                s.d_hat[0],
-                s.d_hat[1],
-                s.w[0],
-                s.w[1]
-            ),
-            Ok(ToReporter::Interval(mut set)) => {
-                logs.append(&set);
-                set.reset();
-                let _ = empty.try_send(set);
-            }
-            Err(TryRecvError::Empty) => std::thread::sleep(std::time::Duration::from_millis(20)),
-            Err(TryRecvError::Disconnected) => return logs,
-        }
-    }
-}
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Phase {
@@ -727,45 +492,7 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
             })
         }
     };
-    let priv_of = |p: Process| {
-        health[p as usize]
-            .last
-            .map(|h| Privileges {
-                sched_fifo: h.fifo != 0,
-                memory_locked: h.mlocked != 0,
-            })
-            .unwrap_or_default()
-    };
-    let mut realtime = RealtimeReport {
-        supervisor_monitor: Privileges {
-            sched_fifo: rt_status.fifo,
-            memory_locked: rt_status.mlocked,
-        },
-        plant: priv_of(Process::Plant),
-        controller: priv_of(Process::Controller),
-        estimator: priv_of(Process::Estimator),
-        real_time: false,
-    };
-    realtime.real_time = [
-        realtime.supervisor_monitor,
-        realtime.plant,
-        realtime.controller,
-        realtime.estimator,
-    ]
-    .iter()
-    .all(|p| p.sched_fifo && p.memory_locked);
-    let alloc_of = |p: Process| {
-        health[p as usize]
-            .last
-            .map(|h| h.hot_loop_allocations)
-            .unwrap_or(0)
-    };
-    let ipc_alloc_of = |p: Process| {
-        health[p as usize]
-            .last
-            .map(|h| h.ipc_allocations)
-            .unwrap_or(0)
-    };
+    let (realtime, hot_loop_allocations, ipc_allocations) = child_figures(&health, rt_status);
     files_written.insert(0, "report.json".into());
     files_written.insert(1, "config.toml".into());
     let report = RunReport {
@@ -780,18 +507,8 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
         counts: obs.counts,
         control: obs.control,
         warnings: obs.safety.warnings,
-        hot_loop_allocations: Allocations {
-            plant: alloc_of(Process::Plant),
-            controller: alloc_of(Process::Controller),
-            estimator: alloc_of(Process::Estimator),
-            supervisor_monitor: rt::alloc_count::hot_allocations(),
-        },
-        ipc_allocations: Allocations {
-            plant: ipc_alloc_of(Process::Plant),
-            controller: ipc_alloc_of(Process::Controller),
-            estimator: ipc_alloc_of(Process::Estimator),
-            supervisor_monitor: rt::alloc_count::ipc_allocations(),
-        },
+        hot_loop_allocations,
+        ipc_allocations,
         safe_stop: safe,
         estimator_restarts: restart_records,
         faults_injected: fault_records,
@@ -801,13 +518,51 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
     Ok(report)
 }
 
-fn drain_heartbeats(ports: &Ports, health: &mut [ChildHealth; 3], now: u64, timeout_ns: u64) {
-    for (i, sub) in ports.heartbeats.iter().enumerate() {
-        while let Some(h) = rt::ipc::receive(sub) {
-            if h.check_version().is_ok() {
-                health[i].last = Some(h);
-                health[i].deadline_ns = now + timeout_ns;
-            }
-        }
-    }
+/// What the children's last heartbeats say: privileges granted, and the allocations in their loops
+/// (with the supervisor monitor's own).
+fn child_figures(
+    health: &[ChildHealth; 3],
+    supervisor: rt::priority::RtStatus,
+) -> (RealtimeReport, Allocations, Allocations) {
+    let last = |p: Process| health[p as usize].last;
+    let privileges = |p: Process| {
+        last(p)
+            .map(|h| Privileges {
+                sched_fifo: h.fifo != 0,
+                memory_locked: h.mlocked != 0,
+            })
+            .unwrap_or_default()
+    };
+    let mut realtime = RealtimeReport {
+        supervisor_monitor: Privileges {
+            sched_fifo: supervisor.fifo,
+            memory_locked: supervisor.mlocked,
+        },
+        plant: privileges(Process::Plant),
+        controller: privileges(Process::Controller),
+        estimator: privileges(Process::Estimator),
+        real_time: false,
+    };
+    realtime.real_time = [
+        realtime.supervisor_monitor,
+        realtime.plant,
+        realtime.controller,
+        realtime.estimator,
+    ]
+    .iter()
+    .all(|p| p.sched_fifo && p.memory_locked);
+    let count = |f: fn(&ipc_types::Heartbeat) -> u64, monitor: u64| Allocations {
+        plant: last(Process::Plant).map(|h| f(&h)).unwrap_or(0),
+        controller: last(Process::Controller).map(|h| f(&h)).unwrap_or(0),
+        estimator: last(Process::Estimator).map(|h| f(&h)).unwrap_or(0),
+        supervisor_monitor: monitor,
+    };
+    (
+        realtime,
+        count(
+            |h| h.hot_loop_allocations,
+            rt::alloc_count::hot_allocations(),
+        ),
+        count(|h| h.ipc_allocations, rt::alloc_count::ipc_allocations()),
+    )
 }

@@ -1,0 +1,114 @@
+//! The run's children and files: started children are always killed and reaped, the run's files always
+//! removed, and the files of earlier runs whose supervisor is gone are cleaned before a new run.
+
+use std::cell::Cell;
+use std::path::{Path, PathBuf};
+use std::process::Child;
+use std::rc::Rc;
+
+use ipc_types::RunPrefix;
+use robot_config::Process;
+
+/// The run's files (iceoryx2 root, shared memory); removed when dropped, whatever happened.
+pub(crate) struct RunFiles {
+    pub(crate) prefix: RunPrefix,
+    pub(crate) root: PathBuf,
+}
+
+impl Drop for RunFiles {
+    fn drop(&mut self) {
+        rt::ipc::remove_run_files(&self.prefix, &self.root);
+    }
+}
+
+/// Removes the files of earlier runs of this user whose supervisor is gone (SIGKILLed, crashed).
+pub(crate) fn remove_stale_runs(base: &Path) -> usize {
+    let mut n = 0;
+    let Ok(rd) = std::fs::read_dir(base) else {
+        return 0;
+    };
+    for e in rd.flatten() {
+        let dir = e.path();
+        let Some(name) = dir.file_name().and_then(|s| s.to_str()).map(str::to_string) else {
+            continue;
+        };
+        let Ok(prefix) = RunPrefix::new(&name) else {
+            continue;
+        };
+        let alive = std::fs::read_to_string(dir.join("supervisor.pid"))
+            .ok()
+            .and_then(|s| s.trim().parse::<i32>().ok())
+            // SAFETY: signal 0 only checks that the process exists.
+            .is_some_and(|pid| unsafe { libc::kill(pid, 0) } == 0);
+        if !alive {
+            n += rt::ipc::remove_run_files(&prefix, &dir);
+        }
+    }
+    n
+}
+
+/// The children; any still alive when this is dropped is killed and reaped (no orphans). Each has a
+/// pidfd, readable when it exits, so the monitor wakes at once.
+pub(crate) struct Children {
+    pub(crate) procs: [Option<Child>; 3],
+    pub(crate) pidfds: Rc<[Cell<i32>; 3]>,
+}
+
+impl Children {
+    pub(crate) fn new() -> Self {
+        Children {
+            procs: [None, None, None],
+            pidfds: Rc::new([Cell::new(-1), Cell::new(-1), Cell::new(-1)]),
+        }
+    }
+    pub(crate) fn set(&mut self, p: Process, c: Child) {
+        // SAFETY: pidfd_open on our own child; -1 (no pidfd, older kernel) only loses the early wake.
+        let fd = unsafe { libc::syscall(libc::SYS_pidfd_open, c.id() as libc::pid_t, 0) } as i32;
+        self.close_pidfd(p);
+        self.pidfds[p as usize].set(fd);
+        self.procs[p as usize] = Some(c);
+    }
+    pub(crate) fn close_pidfd(&self, p: Process) {
+        let fd = self.pidfds[p as usize].replace(-1);
+        if fd >= 0 {
+            // SAFETY: our own fd.
+            unsafe { libc::close(fd) };
+        }
+    }
+    pub(crate) fn pid(&self, p: Process) -> Option<i32> {
+        self.procs[p as usize].as_ref().map(|c| c.id() as i32)
+    }
+    pub(crate) fn signal(&self, p: Process, sig: i32) {
+        if let Some(pid) = self.pid(p) {
+            // SAFETY: plain syscall on our own child.
+            unsafe { libc::kill(pid, sig) };
+        }
+    }
+    /// Reaps `p` if it exited: its exit status.
+    pub(crate) fn reap(&mut self, p: Process) -> Option<std::process::ExitStatus> {
+        let c = self.procs[p as usize].as_mut()?;
+        match c.try_wait() {
+            Ok(Some(st)) => {
+                self.procs[p as usize] = None;
+                self.close_pidfd(p);
+                Some(st)
+            }
+            _ => None,
+        }
+    }
+    pub(crate) fn all_gone(&self) -> bool {
+        self.procs.iter().all(Option::is_none)
+    }
+}
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        for c in self.procs.iter_mut().flatten() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        for p in Process::ALL {
+            self.close_pidfd(p);
+        }
+    }
+}

@@ -1,0 +1,100 @@
+//! The supervisor's iceoryx2 ports and the children's heartbeats.
+
+use anyhow::{Result, anyhow};
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use ipc_types::{
+    ControlCommand, Heartbeat, ImpedanceProfile, PlantState, ProcessId, RunPrefix,
+    SupervisorCommand, SupervisorMode, Versioned,
+};
+use rt::ipc::pubsub;
+
+/// The supervisor's iceoryx2 ports.
+pub(crate) struct Ports {
+    pub(crate) command: iceoryx2::port::publisher::Publisher<ipc::Service, SupervisorCommand, ()>,
+    pub(crate) states: Subscriber<ipc::Service, PlantState, ()>,
+    pub(crate) commands: Subscriber<ipc::Service, ControlCommand, ()>,
+    pub(crate) profiles: Subscriber<ipc::Service, ImpedanceProfile, ()>,
+    pub(crate) heartbeats: [Subscriber<ipc::Service, Heartbeat, ()>; 3],
+    pub(crate) msg: SupervisorCommand,
+}
+
+impl Ports {
+    pub(crate) fn open(node: &Node<ipc::Service>, prefix: &RunPrefix) -> Result<Ports> {
+        let e = |what: &str| {
+            let what = what.to_string();
+            move |err: &dyn std::fmt::Debug| anyhow!("{what}: {err:?}")
+        };
+        let sub_err = e("subscriber");
+        let command = pubsub::<SupervisorCommand>(node, &prefix.supervisor_command())?
+            .publisher_builder()
+            .create()
+            .map_err(|x| e("supervisor publisher")(&x))?;
+        let big = rt::ipc::MAX_SUBSCRIBER_BUFFER;
+        let states = pubsub::<PlantState>(node, &prefix.plant_state())?
+            .subscriber_builder()
+            .buffer_size(big)
+            .create()
+            .map_err(|x| sub_err(&x))?;
+        let commands = pubsub::<ControlCommand>(node, &prefix.control_command())?
+            .subscriber_builder()
+            .buffer_size(big)
+            .create()
+            .map_err(|x| sub_err(&x))?;
+        let profiles = pubsub::<ImpedanceProfile>(node, &prefix.impedance_profile())?
+            .subscriber_builder()
+            .buffer_size(16)
+            .create()
+            .map_err(|x| sub_err(&x))?;
+        let hb = |p: ProcessId| -> Result<Subscriber<ipc::Service, Heartbeat, ()>> {
+            pubsub::<Heartbeat>(node, &prefix.heartbeat(p))?
+                .subscriber_builder()
+                .buffer_size(16)
+                .create()
+                .map_err(|x| anyhow!("heartbeat subscriber: {x:?}"))
+        };
+        Ok(Ports {
+            command,
+            states,
+            commands,
+            profiles,
+            heartbeats: [
+                hb(ProcessId::Plant)?,
+                hb(ProcessId::Controller)?,
+                hb(ProcessId::Estimator)?,
+            ],
+            msg: SupervisorCommand::new(SupervisorMode::Standby, 0, 0),
+        })
+    }
+
+    pub(crate) fn publish(&mut self, mode: SupervisorMode, inject_nan: bool, now: u64) {
+        self.msg.mode = mode.wire();
+        self.msg.inject_nan_command = inject_nan as u8;
+        self.msg.seq += 1;
+        self.msg.stamp_ns = now;
+        rt::ipc::send(&self.command, self.msg);
+    }
+}
+
+/// A child's newest heartbeat, and when it is due again.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct ChildHealth {
+    pub(crate) last: Option<Heartbeat>,
+    pub(crate) deadline_ns: u64,
+}
+
+pub(crate) fn drain_heartbeats(
+    ports: &Ports,
+    health: &mut [ChildHealth; 3],
+    now: u64,
+    timeout_ns: u64,
+) {
+    for (i, sub) in ports.heartbeats.iter().enumerate() {
+        while let Some(h) = rt::ipc::receive(sub) {
+            if h.check_version().is_ok() {
+                health[i].last = Some(h);
+                health[i].deadline_ns = now + timeout_ns;
+            }
+        }
+    }
+}
