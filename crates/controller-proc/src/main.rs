@@ -2,7 +2,6 @@
 //! plant's state notification: it answers each state with one command, computed from the newest
 //! impedance profile the estimator published.
 
-use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::{Result, anyhow};
@@ -11,12 +10,9 @@ use controller_proc::{AdmittanceController, ControllerInput};
 use ipc_types::{
     ChildState, ControlCommand, ImpedanceProfile, PlantState, ProcessId, SupervisorMode, Versioned,
 };
-use rt::child::{Child, ChildArgs, LinkHealth, exit_on_error};
+use rt::child::{Child, ChildArgs, LinkHealth};
 use rt::clock::monotonic_ns;
 use rt::ipc::{event_service, pubsub};
-
-#[global_allocator]
-static ALLOC: rt::alloc_count::CountingAllocator = rt::alloc_count::CountingAllocator;
 
 /// The adaptive robust admittance controller with time-delay estimation. Started by the supervisor.
 #[derive(Parser)]
@@ -26,10 +22,7 @@ struct Args {
     child: ChildArgs,
 }
 
-fn main() -> ExitCode {
-    let args = Args::parse();
-    exit_on_error("controller-proc", run(&args))
-}
+rt::child_main!("controller-proc", Args, run);
 
 fn run(args: &Args) -> Result<()> {
     let mut ch = Child::start(ProcessId::Controller, &args.child, |c| {

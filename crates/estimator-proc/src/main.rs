@@ -3,18 +3,14 @@
 //! state buffered since the last one, then publishes the newest impedance profile.
 
 use std::ops::ControlFlow;
-use std::process::ExitCode;
 
 use anyhow::{Result, anyhow};
 use clap::Parser;
 use estimator_proc::{EnvironmentEstimator, ImpedanceSelector};
 use ipc_types::{ChildState, ImpedanceProfile, PlantState, ProcessId, SupervisorMode, Versioned};
-use rt::child::{Child, ChildArgs, LinkHealth, exit_on_error};
+use rt::child::{Child, ChildArgs, LinkHealth};
 use rt::clock::monotonic_ns;
 use rt::ipc::{MAX_SUBSCRIBER_BUFFER, pubsub};
-
-#[global_allocator]
-static ALLOC: rt::alloc_count::CountingAllocator = rt::alloc_count::CountingAllocator;
 
 /// The environment-impedance estimator (projection gradient or RLS) and impedance selector.
 /// Started by the supervisor.
@@ -43,10 +39,7 @@ fn parse_estimate(s: &str) -> Result<[f64; 4], String> {
     }
 }
 
-fn main() -> ExitCode {
-    let args = Args::parse();
-    exit_on_error("estimator-proc", run(&args))
-}
+rt::child_main!("estimator-proc", Args, run);
 
 fn run(args: &Args) -> Result<()> {
     let mut ch = Child::start(ProcessId::Estimator, &args.child, |c| {

@@ -4,7 +4,6 @@
 //! itself on command timeout, invalid command, the supervisor's word, or the supervisor's silence.
 
 use std::ops::ControlFlow;
-use std::process::ExitCode;
 
 use anyhow::{Result, anyhow};
 use clap::Parser;
@@ -13,12 +12,9 @@ use ipc_types::{
 };
 use plant_proc::driver::{CommandIn, PlantDriver, TickIn};
 use plant_proc::{BrakeCause, V2};
-use rt::child::{Child, ChildArgs, LinkHealth, exit_on_error};
+use rt::child::{Child, ChildArgs, LinkHealth};
 use rt::clock::monotonic_ns;
 use rt::ipc::{event_service, pubsub};
-
-#[global_allocator]
-static ALLOC: rt::alloc_count::CountingAllocator = rt::alloc_count::CountingAllocator;
 
 /// The simulated five-bar robot (Table 1), its friction and environment, at 1 kHz. Started by the
 /// supervisor.
@@ -29,10 +25,7 @@ struct Args {
     child: ChildArgs,
 }
 
-fn main() -> ExitCode {
-    let args = Args::parse();
-    exit_on_error("plant-proc", run(&args))
-}
+rt::child_main!("plant-proc", Args, run);
 
 fn run(args: &Args) -> Result<()> {
     let mut ch = Child::start(ProcessId::Plant, &args.child, |c| {

@@ -13,3 +13,22 @@ pub mod clock;
 pub mod ipc;
 pub mod priority;
 pub mod schedule;
+
+#[doc(hidden)]
+pub use clap as __clap;
+
+/// The `main` of a child binary, written once: installs the counting allocator, parses `$args`
+/// (a clap parser), runs `$run(&args)`, prints the error chain and exits 1 on failure.
+#[macro_export]
+macro_rules! child_main {
+    ($name:literal, $args:ty, $run:path) => {
+        #[global_allocator]
+        static ALLOC: $crate::alloc_count::CountingAllocator =
+            $crate::alloc_count::CountingAllocator;
+
+        fn main() -> std::process::ExitCode {
+            let args = <$args as $crate::__clap::Parser>::parse();
+            $crate::child::exit_on_error($name, $run(&args))
+        }
+    };
+}
