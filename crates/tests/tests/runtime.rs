@@ -236,3 +236,60 @@ fn the_paper_preset_warns_at_start_about_its_m_bar() {
     );
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
+
+/// A directory of stand-in child binaries: `plant` is the given shell script, the others are real.
+fn fake_bin_dir(prefix: &str, plant_script: &str) -> std::path::PathBuf {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = scratch(&format!("{prefix}b"));
+    for b in ["controller-proc", "estimator-proc"] {
+        std::os::unix::fs::symlink(bin_dir().join(b), dir.join(b)).unwrap();
+    }
+    let p = dir.join("plant-proc");
+    std::fs::write(&p, plant_script).unwrap();
+    std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o755)).unwrap();
+    dir
+}
+
+#[test]
+fn a_child_that_dies_at_start_up_is_named_and_nothing_is_left() {
+    let _g = serial();
+    let prefix = unique_prefix("diestart");
+    let bins = fake_bin_dir(
+        &prefix,
+        "#!/bin/sh\necho 'plant-proc: error: simulated start-up failure' >&2\nexit 1\n",
+    );
+    let mut run = Run::start(&prefix, &["--bin-dir", bins.to_str().unwrap()]);
+    assert_eq!(run.wait(Duration::from_secs(30)).code(), Some(1));
+    let err = run.stderr();
+    assert!(
+        err.contains("startup failed: plant-proc exited during start-up"),
+        "{err}"
+    );
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+#[test]
+fn a_child_that_never_gets_ready_is_named_after_the_startup_deadline() {
+    let _g = serial();
+    let prefix = unique_prefix("hangstart");
+    let bins = fake_bin_dir(&prefix, "#!/bin/sh\nwhile :; do sleep 1; done\n");
+    let cfg = scratch(&format!("{prefix}c")).join("fast.toml");
+    std::fs::write(&cfg, "[safety]\nstartup_timeout_ms = 400\n").unwrap();
+    let mut run = Run::start(
+        &prefix,
+        &[
+            "--bin-dir",
+            bins.to_str().unwrap(),
+            "--config",
+            cfg.to_str().unwrap(),
+        ],
+    );
+    assert_eq!(run.wait(Duration::from_secs(30)).code(), Some(1));
+    let err = run.stderr();
+    assert!(
+        err.contains("plant-proc did not report ready within 400 ms"),
+        "{err}"
+    );
+    // The hung stand-in was killed and reaped by the supervisor.
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
