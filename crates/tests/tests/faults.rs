@@ -278,8 +278,8 @@ fn a_stiff_wall_trips_the_tde_error_and_the_adaptive_gain_triggers() {
 #[test]
 fn a_30_s_nominal_run_trips_nothing_and_warns_nothing() {
     let _g = serial();
-    let prefix = unique_prefix("nofalse");
-    let (code, rep, run) = run_to_end(&prefix, &["--duration", "30"]);
+    let (run, code) = run_nominal("nofalse", &["--duration", "30"], Duration::from_secs(90));
+    let (prefix, rep) = (run.prefix.clone(), run.report());
     assert_eq!(code, Some(0), "{}", run.stderr());
     assert!(rep["safe_stop"].is_null());
     assert_eq!(

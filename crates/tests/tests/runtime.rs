@@ -21,10 +21,9 @@ const METRICS: [&str; 8] = [
 #[test]
 fn nominal_5_s_run_tracks_reports_every_metric_and_leaves_nothing() {
     let _g = serial();
-    let prefix = unique_prefix("nominal");
-    let mut run = Run::start(&prefix, &["--duration", "5"]);
-    let st = run.wait(Duration::from_secs(60));
-    assert_eq!(st.code(), Some(0), "stderr:\n{}", run.stderr());
+    let (run, code) = run_nominal("nominal", &["--duration", "5"], Duration::from_secs(60));
+    let prefix = run.prefix.clone();
+    assert_eq!(code, Some(0), "stderr:\n{}", run.stderr());
     let r = run.report();
     assert_eq!(r["outcome"], "completed");
     assert!(r["safe_stop"].is_null(), "{}", r["safe_stop"]);

@@ -200,3 +200,35 @@ pub fn f(v: &serde_json::Value, path: &str) -> f64 {
     x.as_f64()
         .unwrap_or_else(|| panic!("{path} is not a number: {x}"))
 }
+
+/// Whether a finished run was stopped because the machine itself stalled: a deadline trigger while the
+/// plant's own period exceeded the command timeout (the VM did not run the plant either), which no
+/// software in the stack can prevent. Such a stop is right, but it is not what a nominal test checks.
+pub fn stopped_by_machine_stall(report: &serde_json::Value) -> bool {
+    let reason = report["safe_stop"]["reason"].as_str().unwrap_or("");
+    let stalled = report["metrics"]["plant_period"]["max_ns"]
+        .as_f64()
+        .unwrap_or(0.0)
+        >= 15e6;
+    matches!(reason, "CommandDeadlineMissed" | "ChildHung") && stalled
+}
+
+/// Runs `supervisor run <args>` under a fresh prefix to its end; once more (saying so) when the first
+/// attempt was stopped by a machine stall. Returns the run (for its report and output) and its exit code.
+pub fn run_nominal(tag: &str, args: &[&str], limit: Duration) -> (Run, Option<i32>) {
+    for attempt in 0..2 {
+        let prefix = unique_prefix(tag);
+        let mut run = Run::start(&prefix, args);
+        let code = run.wait(limit).code();
+        if attempt == 0 && code == Some(3) && stopped_by_machine_stall(&run.report()) {
+            eprintln!(
+                "{tag}: the machine stalled longer than the command timeout; running once more"
+            );
+            drop(run);
+            assert_no_trace(&prefix, Duration::from_secs(2));
+            continue;
+        }
+        return (run, code);
+    }
+    unreachable!()
+}
