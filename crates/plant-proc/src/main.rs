@@ -57,7 +57,7 @@ fn run(args: &Args) -> Result<()> {
 
     let period = cfg.timing.period_us as u64 * 1000;
     // A run is over once the robot is held after the end was asked for; give up waiting after 1 s.
-    let mut ending_since: Option<u64> = None;
+    let (mut ending_since, mut held_since): (Option<u64>, Option<u64>) = (None, None);
     let mut published = 0u64;
     let mut bad_version = false;
     // The first state (the robot at rest), so the first tick has an answer to apply.
@@ -133,16 +133,17 @@ fn run(args: &Args) -> Result<()> {
             sched.overruns,
             false,
         );
-        if brake.is_some() && msg.mode == DriveMode::Held.wire() {
-            let since = *ending_since.get_or_insert(wake_ns);
-            // Publish the held state a little longer so every reader sees it.
-            if wake_ns.saturating_sub(since) > 20 * period {
-                return ControlFlow::Break(());
-            }
-        }
+        // The end: once held, publish the held state 20 periods more so every reader sees it; give up
+        // waiting for held 1 s after the brake began.
         if brake.is_some() {
-            let since = *ending_since.get_or_insert(wake_ns);
-            if wake_ns.saturating_sub(since) > 1_000_000_000 {
+            let braking_since = *ending_since.get_or_insert(wake_ns);
+            if msg.mode == DriveMode::Held.wire() {
+                let since = *held_since.get_or_insert(wake_ns);
+                if wake_ns.saturating_sub(since) > 20 * period {
+                    return ControlFlow::Break(());
+                }
+            }
+            if wake_ns.saturating_sub(braking_since) > 1_000_000_000 {
                 return ControlFlow::Break(());
             }
         }
