@@ -66,8 +66,7 @@ fn run(args: &Args) -> Result<()> {
         profile.is_some()
     });
     if !ready {
-        ch.heartbeat
-            .beat(monotonic_ns(), ChildState::Stopping, 0, 0, true);
+        ch.heartbeat.last_beat(0, 0);
         return Ok(());
     }
 
@@ -141,8 +140,7 @@ fn run(args: &Args) -> Result<()> {
         ch.heartbeat.beat(monotonic_ns(), state, answered, 0, false);
     }
     rt::alloc_count::disarm_this_thread();
-    ch.heartbeat
-        .beat(monotonic_ns(), ChildState::Stopping, answered, 0, true);
+    ch.heartbeat.last_beat(answered, 0);
     eprintln!(
         "controller-proc: stopped after {answered} commands; refused states {refused_states}, refused \
          profiles {refused_profiles}, hot-loop allocations {}",

@@ -83,8 +83,7 @@ fn run(args: &Args) -> Result<()> {
         true
     });
     if !ready {
-        ch.heartbeat
-            .beat(monotonic_ns(), ChildState::Stopping, 0, 0, true);
+        ch.heartbeat.last_beat(0, 0);
         return Ok(());
     }
 
@@ -126,13 +125,7 @@ fn run(args: &Args) -> Result<()> {
         );
         ControlFlow::Continue(())
     });
-    ch.heartbeat.beat(
-        monotonic_ns(),
-        ChildState::Stopping,
-        sched.wakes,
-        sched.overruns,
-        true,
-    );
+    ch.heartbeat.last_beat(sched.wakes, sched.overruns);
     eprintln!(
         "estimator-proc: stopped after {} periods; k_hat {:?}, d_hat {:?}, lost samples {lost}, \
          hot-loop allocations {}",

@@ -50,8 +50,7 @@ fn run(args: &Args) -> Result<()> {
     let x0 = cfg.reference.at(0.0).x;
     let mut driver = PlantDriver::new(&cfg, V2::new(x0[0], x0[1]));
     if !ch.standby(|_| true) {
-        ch.heartbeat
-            .beat(monotonic_ns(), ChildState::Stopping, 0, 0, true);
+        ch.heartbeat.last_beat(0, 0);
         return Ok(());
     }
 
@@ -149,13 +148,7 @@ fn run(args: &Args) -> Result<()> {
         }
         ControlFlow::Continue(())
     });
-    ch.heartbeat.beat(
-        monotonic_ns(),
-        ChildState::Stopping,
-        sched.wakes,
-        sched.overruns,
-        true,
-    );
+    ch.heartbeat.last_beat(sched.wakes, sched.overruns);
     let s = driver.state();
     eprintln!(
         "plant-proc: stopped after {} ticks: mode {}, brake cause {}, missed commands {}, overruns {}, \

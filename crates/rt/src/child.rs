@@ -158,7 +158,19 @@ impl HeartbeatPublisher {
         })
     }
 
-    /// Sends a heartbeat when one is due (or `force`). Allocation-free; errors are counted, not raised.
+    /// The last heartbeat of a child that is ending (always sent).
+    pub fn last_beat(&mut self, iterations: u64, overruns: u64) {
+        self.beat(
+            monotonic_ns(),
+            ChildState::Stopping,
+            iterations,
+            overruns,
+            true,
+        );
+    }
+
+    /// Sends a heartbeat when one is due (or `force`). Allocation-free; a failed send is not retried (the
+    /// supervisor sees the gap as a late heartbeat).
     pub fn beat(
         &mut self,
         now: u64,

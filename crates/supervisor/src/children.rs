@@ -84,6 +84,19 @@ impl Children {
             unsafe { libc::kill(pid, sig) };
         }
     }
+    /// Reaps `p` if it may have exited: only when `woken` by a readable pidfd, or when `p` has no
+    /// pidfd (then every call polls). Saves the monitor a waitpid per child and tick.
+    pub(crate) fn reap_on_wake(
+        &mut self,
+        p: Process,
+        woken: bool,
+    ) -> Option<std::process::ExitStatus> {
+        if !woken && self.pidfds[p as usize].get() >= 0 {
+            return None;
+        }
+        self.reap(p)
+    }
+
     /// Reaps `p` if it exited: its exit status.
     pub(crate) fn reap(&mut self, p: Process) -> Option<std::process::ExitStatus> {
         let c = self.procs[p as usize].as_mut()?;

@@ -103,6 +103,10 @@ impl Ring {
             }
         }
     }
+    /// The newest cycle.
+    pub fn last(&self) -> Option<&Cycle> {
+        (self.len > 0).then(|| &self.buf[(self.next + self.buf.len() - 1) % self.buf.len()])
+    }
     /// Oldest first.
     pub fn iter(&self) -> impl Iterator<Item = &Cycle> {
         let start = (self.next + self.buf.len() - self.len) % self.buf.len();

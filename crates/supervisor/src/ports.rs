@@ -67,6 +67,13 @@ impl Ports {
         })
     }
 
+    /// Drops what was published before arming (stand-by states, commands and profiles).
+    pub(crate) fn discard_pending(&self) {
+        while rt::ipc::receive(&self.states).is_some() {}
+        while rt::ipc::receive(&self.commands).is_some() {}
+        while rt::ipc::receive(&self.profiles).is_some() {}
+    }
+
     pub(crate) fn publish(&mut self, mode: SupervisorMode, inject_nan: bool, now: u64) {
         self.msg.mode = mode.wire();
         self.msg.inject_nan_command = inject_nan as u8;

@@ -139,9 +139,7 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
         }
     }
     // Discard what was published before arming.
-    while let Ok(Some(_)) = ports.states.receive() {}
-    while let Ok(Some(_)) = ports.commands.receive() {}
-    while let Ok(Some(_)) = ports.profiles.receive() {}
+    ports.discard_pending();
 
     let rt_status = rt::priority::make_realtime(
         "supervisor",
@@ -262,7 +260,7 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
             // Process faults: exits (we are the parent: reaped at once) and hangs.
             if !matches!(phase, Phase::ShuttingDown { .. }) {
                 for p in Process::ALL {
-                    if let Some(_status) = children.reap(p) {
+                    if let Some(_status) = children.reap_on_wake(p, !periodic) {
                         match p {
                             Process::Plant => {
                                 trip = trip.or(Some(Trip::of(StopReason::PlantDied, p)))
@@ -371,25 +369,19 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
                             outcome = "interrupted";
                         }
                         mode = SupervisorMode::Shutdown;
-                        phase = Phase::ShuttingDown { since_ns: now };
+                        phase = begin_shutdown(&children, now);
                     }
                 }
                 Phase::SafeStopping { since_ns } => {
                     let plant_gone = children.pid(Process::Plant).is_none();
                     if obs.held_ns.is_some() || plant_gone || now - since_ns > 2_000_000_000 {
                         mode = SupervisorMode::Shutdown;
-                        phase = Phase::ShuttingDown { since_ns: now };
+                        phase = begin_shutdown(&children, now);
                     }
                 }
                 Phase::ShuttingDown { since_ns } => {
-                    if now - since_ns < 5_000_000 {
-                        // Let stopped children hear the end.
-                        for p in Process::ALL {
-                            children.signal(p, libc::SIGCONT);
-                        }
-                    }
                     for p in Process::ALL {
-                        children.reap(p);
+                        children.reap_on_wake(p, !periodic);
                     }
                     if children.all_gone() {
                         return ControlFlow::Break(());
@@ -406,7 +398,7 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
             // Once a second: the status line and the interval histograms.
             if periodic && tick.is_multiple_of(1000) {
                 let (states, worst) = obs.take_window();
-                let last = obs.ring.iter().last().and_then(|c| c.command);
+                let last = obs.ring.last().and_then(|c| c.command);
                 let _ = to_rep.try_send(ToReporter::Status(Status {
                     armed_s: (now - armed_ns) as f64 * 1e-9,
                     states,
@@ -565,4 +557,12 @@ fn child_figures(
         ),
         count(|h| h.ipc_allocations, rt::alloc_count::ipc_allocations()),
     )
+}
+
+/// Enters the end of the run: stopped (SIGSTOPped) children are continued once, so they hear it.
+fn begin_shutdown(children: &Children, now: u64) -> Phase {
+    for p in Process::ALL {
+        children.signal(p, libc::SIGCONT);
+    }
+    Phase::ShuttingDown { since_ns: now }
 }
