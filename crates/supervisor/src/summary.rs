@@ -83,10 +83,10 @@ impl Summary {
             .round()
             .max(1.0) as usize;
         let axis = |i: usize| {
-            let pick = |_: &Record, a: [f64; 2]| a[i];
-            let e_r = |r: &Record| pick(r, [r.e_r_x, r.e_r_y]);
-            let u = |r: &Record| pick(r, [r.u_x, r.u_y]);
-            let eps = |r: &Record| pick(r, [r.tde_error_x, r.tde_error_y]);
+            let pick = |a: [f64; 2]| a[i];
+            let e_r = |r: &Record| pick([r.e_r_x, r.e_r_y]);
+            let u = |r: &Record| pick([r.u_x, r.u_y]);
+            let eps = |r: &Record| pick([r.tde_error_x, r.tde_error_y]);
             let rms = (half.iter().map(|r| e_r(r).powi(2)).sum::<f64>() / half.len().max(1) as f64)
                 .sqrt();
             let tv: f64 = half.windows(2).map(|w| (u(&w[1]) - u(&w[0])).abs()).sum();
@@ -99,52 +99,23 @@ impl Summary {
                 }
             }
             let (k_true, d_true) = (cfg.environment.stiffness[i], cfg.environment.damping[i]);
+            let k_hat = |r: &Record| [r.k_hat_x, r.k_hat_y][i];
+            let d_hat = |r: &Record| [r.d_hat_x, r.d_hat_y][i];
+            let k_alt = |r: &Record| [r.k_hat_alt_x, r.k_hat_alt_y][i];
+            let d_alt = |r: &Record| [r.d_hat_alt_x, r.d_hat_alt_y][i];
             AxisSummary {
                 e_r_rms_mm: rms * 1e3,
                 e_r_max_mm: half.iter().map(|r| e_r(r).abs()).fold(0.0, f64::max) * 1e3,
                 e_r_max_after_2s_mm: after2.clone().map(|r| e_r(r).abs()).fold(0.0, f64::max) * 1e3,
                 theorem2_bound_mm: cfg.controller.mu / cfg.controller.k[i] * 1e3,
-                k_settling_5pct_s: settling(
-                    records,
-                    |r| pick(r, [r.k_hat_x, r.k_hat_y]),
-                    k_true,
-                    0.05,
-                ),
-                k_settling_1pct_s: settling(
-                    records,
-                    |r| pick(r, [r.k_hat_x, r.k_hat_y]),
-                    k_true,
-                    0.01,
-                ),
-                d_settling_5pct_s: settling(
-                    records,
-                    |r| pick(r, [r.d_hat_x, r.d_hat_y]),
-                    d_true,
-                    0.05,
-                ),
-                d_settling_1pct_s: settling(
-                    records,
-                    |r| pick(r, [r.d_hat_x, r.d_hat_y]),
-                    d_true,
-                    0.01,
-                ),
-                alt_k_settling_5pct_s: settling(
-                    records,
-                    |r| pick(r, [r.k_hat_alt_x, r.k_hat_alt_y]),
-                    k_true,
-                    0.05,
-                ),
-                alt_d_settling_5pct_s: settling(
-                    records,
-                    |r| pick(r, [r.d_hat_alt_x, r.d_hat_alt_y]),
-                    d_true,
-                    0.05,
-                ),
+                k_settling_5pct_s: settling(records, k_hat, k_true, 0.05),
+                k_settling_1pct_s: settling(records, k_hat, k_true, 0.01),
+                d_settling_5pct_s: settling(records, d_hat, d_true, 0.05),
+                d_settling_1pct_s: settling(records, d_hat, d_true, 0.01),
+                alt_k_settling_5pct_s: settling(records, k_alt, k_true, 0.05),
+                alt_d_settling_5pct_s: settling(records, d_alt, d_true, 0.05),
                 u_total_variation_n_per_s: tv / half_dur,
-                final_w: records
-                    .last()
-                    .map(|r| pick(r, [r.w_x, r.w_y]))
-                    .unwrap_or(0.0),
+                final_w: records.last().map(|r| pick([r.w_x, r.w_y])).unwrap_or(0.0),
                 w_d: cfg.controller.w_d,
                 max_tde_error: records.iter().map(|r| eps(r).abs()).fold(0.0, f64::max),
                 max_tde_error_mean_armed: max_mean,
