@@ -32,6 +32,39 @@ pub struct Timing {
     pub rk4_substeps: u32,
     /// Estimator period in microseconds. Default 10000 (100 Hz).
     pub estimator_period_us: u32,
+    /// What the simulated robot does when the machine did not run the plant for a while (a wake-up
+    /// more than one period late). Default `pause`.
+    pub overrun: OverrunPolicy,
+}
+
+/// What the plant does with the periods a late wake-up missed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum OverrunPolicy {
+    /// The robot does not move while the machine does not run it: one late wake-up executes one tick,
+    /// and simulated time falls behind wall-clock time by the stall (the report gives the real-time
+    /// factor). A stall of the whole machine then trips nothing; every deadline counts executed ticks.
+    #[default]
+    Pause,
+    /// As on hardware, where the robot moves on while the computer stalls: the missed periods are
+    /// integrated with the held command and counted as executed ticks (and as missed commands).
+    CatchUp,
+}
+
+impl OverrunPolicy {
+    /// The ticks a wake-up that missed `missed_periods` periods executes.
+    pub fn ticks(self, missed_periods: u64) -> u64 {
+        match self {
+            OverrunPolicy::Pause => 1,
+            OverrunPolicy::CatchUp => 1 + missed_periods,
+        }
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            OverrunPolicy::Pause => "pause",
+            OverrunPolicy::CatchUp => "catch-up",
+        }
+    }
 }
 
 impl Default for Timing {
@@ -40,6 +73,7 @@ impl Default for Timing {
             period_us: 1000,
             rk4_substeps: 10,
             estimator_period_us: 10_000,
+            overrun: OverrunPolicy::Pause,
         }
     }
 }
@@ -48,6 +82,14 @@ impl Timing {
     /// The period in seconds.
     pub fn period_s(&self) -> f64 {
         self.period_us as f64 * 1e-6
+    }
+    /// The plant period, ns.
+    pub fn period_ns(&self) -> u64 {
+        self.period_us as u64 * 1000
+    }
+    /// The estimator period, ns.
+    pub fn estimator_period_ns(&self) -> u64 {
+        self.estimator_period_us as u64 * 1000
     }
     /// How many plant periods make one estimator period (at least 1).
     pub fn estimator_decimation(&self) -> u32 {
@@ -271,15 +313,21 @@ impl Default for EstimatorParams {
     }
 }
 
-/// Safety triggers and timeouts of DESIGN.md section 5.
+/// Safety triggers and timeouts (docs/DESIGN.md, "Safety model"). Every timeout counts the executed
+/// ticks of the loop that detects it (never wall-clock time read after a stall), so a stall of the
+/// whole machine trips nothing while one stopped process trips after the same number of ticks.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Safety {
-    /// The plant brakes when no fresh command arrived for this long, ms. Default 20.
+    /// The plant brakes after this many ms of its executed ticks without a fresh command, ms.
+    /// Default 20 (20 plant ticks at 1 kHz).
     pub command_timeout_ms: u32,
-    /// The children brake / exit when the supervisor's heartbeat is gone this long, ms. Default 50.
+    /// The plant brakes (and the other children exit) after this many ms of their executed ticks
+    /// without a new supervisor heartbeat, ms. Default 75: above the few tens of ms that one stalled
+    /// vCPU of a VM can take from the supervisor, below a stopped supervisor's 100 ms.
     pub heartbeat_timeout_ms: u32,
-    /// A child is hung when its heartbeat is older than this, ms. Default 50.
+    /// A child is hung after this many ms of the supervisor's monitor ticks without its heartbeat
+    /// (for the plant: without its heartbeat or a new state), ms. Default 75, for the same reason.
     pub child_heartbeat_timeout_ms: u32,
     /// Children must report ready within this, ms. Default 5000.
     pub startup_timeout_ms: u32,
@@ -309,8 +357,8 @@ impl Default for Safety {
     fn default() -> Self {
         Safety {
             command_timeout_ms: 20,
-            heartbeat_timeout_ms: 50,
-            child_heartbeat_timeout_ms: 50,
+            heartbeat_timeout_ms: 75,
+            child_heartbeat_timeout_ms: 75,
             startup_timeout_ms: 5000,
             tde_error_limit: 2.5,
             tde_error_warning: 1.0,
@@ -340,10 +388,38 @@ pub struct Realtime {
     pub monitor_priority: u8,
     /// SCHED_FIFO priority of the estimator loop. Default 60.
     pub estimator_priority: u8,
-    /// CPU of the plant loop, if pinned. Default none.
+    /// CPU of the plant loop, if pinned. Default none (placed by `auto_placement`).
     pub plant_cpu: Option<usize>,
-    /// CPU of the controller loop, if pinned. Default none.
+    /// CPU of the controller loop, if pinned. Default none (placed by `auto_placement`).
     pub controller_cpu: Option<usize>,
+    /// CPU of the estimator loop, if pinned. Default none (placed by `auto_placement`).
+    pub estimator_cpu: Option<usize>,
+    /// CPU of the supervisor's monitor, if pinned. Default none (placed by `auto_placement`).
+    pub monitor_cpu: Option<usize>,
+    /// Place the loops not pinned above: the plant and the controller together on the last CPU the
+    /// supervisor may use, the monitor and the estimator on the first. Then one stalled vCPU stalls
+    /// the plant and its controller together (the robot pauses, nothing trips), and the controller's
+    /// wake-up never crosses CPUs. Default true (no effect on a one-CPU machine).
+    pub auto_placement: bool,
+}
+
+impl Realtime {
+    /// The CPU of each loop (plant, controller, estimator, monitor), with `auto_placement` applied over
+    /// the CPUs in `allowed` (ascending).
+    pub fn placement(&self, allowed: &[usize]) -> [Option<usize>; 4] {
+        let pinned = [
+            self.plant_cpu,
+            self.controller_cpu,
+            self.estimator_cpu,
+            self.monitor_cpu,
+        ];
+        if !self.auto_placement || allowed.len() < 2 {
+            return pinned;
+        }
+        let (first, last) = (allowed[0], allowed[allowed.len() - 1]);
+        let auto = [last, last, first, first];
+        std::array::from_fn(|i| pinned[i].or(Some(auto[i])))
+    }
 }
 
 impl Default for Realtime {
@@ -356,6 +432,9 @@ impl Default for Realtime {
             estimator_priority: 60,
             plant_cpu: None,
             controller_cpu: None,
+            estimator_cpu: None,
+            monitor_cpu: None,
+            auto_placement: true,
         }
     }
 }
@@ -424,12 +503,18 @@ pub struct Faults {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Fault {
-    /// When, seconds after the children are armed.
+    /// When, s after arming, counted in the supervisor monitor's executed ticks (a stall of the
+    /// machine does not bring a fault forward).
     pub at_s: f64,
     pub kind: FaultKind,
     /// Which process (for kill, stop): plant, controller, estimator.
     #[serde(default)]
     pub target: Option<Process>,
+    /// For a stop: continue the process (SIGCONT) after this long, s, counted on the clock of the loop
+    /// that detects the stop: the plant's executed ticks for the controller, the monitor's for the
+    /// plant and the estimator. Absent: stopped until the run ends.
+    #[serde(default)]
+    pub for_s: Option<f64>,
 }
 
 /// What an injected fault does.

@@ -201,6 +201,19 @@ impl Config {
             }
         }
 
+        for (f, v) in [
+            ("realtime.plant_cpu", p.plant_cpu),
+            ("realtime.controller_cpu", p.controller_cpu),
+            ("realtime.estimator_cpu", p.estimator_cpu),
+            ("realtime.monitor_cpu", p.monitor_cpu),
+        ] {
+            if let Some(c) = v
+                && c >= 1024
+            {
+                return Err(err(f, format!("CPU index {c} is beyond 1023")));
+            }
+        }
+
         let sc = &self.scenario;
         if let Some(pl) = &sc.payload {
             non_negative("scenario.payload.at_s", pl.at_s)?;
@@ -233,6 +246,15 @@ impl Config {
                     ));
                 }
                 _ => {}
+            }
+            if let Some(d) = f.for_s {
+                positive(&format!("faults.inject[{i}].for_s"), d)?;
+                if f.kind != Stop {
+                    return Err(err(
+                        &format!("faults.inject[{i}].for_s"),
+                        "only a stop has a duration",
+                    ));
+                }
             }
         }
         Ok(())

@@ -71,6 +71,7 @@ fn run(args: &Args) -> Result<()> {
     }
 
     let wait = Duration::from_millis(2);
+    let period = cfg.timing.period_ns();
     let mut last_answered: Option<u64> = None;
     let (mut answered, mut refused_states) = (0u64, 0u64);
     let mut cmd = ControlCommand::new();
@@ -78,7 +79,9 @@ fn run(args: &Args) -> Result<()> {
     loop {
         let _ = listener.timed_wait(|_| {}, wait);
         let wake = monotonic_ns();
-        let (view, health) = ch.supervisor.poll(wake);
+        // Each wake-up stands for one plant period (it is paced by the plant's states; 2 ms waits
+        // when they stop): a stall of the machine does not count as the supervisor's silence.
+        let (view, health) = ch.supervisor.poll(period);
         if ch.stop_requested()
             || health != LinkHealth::Alive
             || view.mode == SupervisorMode::Shutdown

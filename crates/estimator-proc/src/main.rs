@@ -43,7 +43,7 @@ rt::child_main!("estimator-proc", Args, run);
 
 fn run(args: &Args) -> Result<()> {
     let mut ch = Child::start(ProcessId::Estimator, &args.child, |c| {
-        (c.realtime.estimator_priority, None)
+        (c.realtime.estimator_priority, c.realtime.estimator_cpu)
     })?;
     let cfg = ch.cfg.clone();
     // Room for every state of one period, with slack for a late wake-up.
@@ -87,11 +87,12 @@ fn run(args: &Args) -> Result<()> {
         return Ok(());
     }
 
-    let period = cfg.timing.estimator_period_us as u64 * 1000;
+    let period = cfg.timing.estimator_period_ns();
     let (mut last_seq, mut lost, mut t) = (None::<u64>, 0u64, 0.0);
     let sched = rt::schedule::run_periodic(period, monotonic_ns() + period, |w, sched| {
-        let wake = w.tick_ns + w.latency_ns;
-        let (view, health) = ch.supervisor.poll(wake);
+        let wake = w.wake_ns();
+        // One executed period per wake-up: a stall of the machine does not count as silence.
+        let (view, health) = ch.supervisor.poll(period);
         if ch.stop_requested()
             || health != LinkHealth::Alive
             || view.mode == SupervisorMode::Shutdown
@@ -115,7 +116,7 @@ fn run(args: &Args) -> Result<()> {
                 t = st.t;
             }
         }
-        publish(&estimator, samples, t, w.tick_ns, wake, lost);
+        publish(&estimator, samples, t, w.deadline_ns, wake, lost);
         ch.heartbeat.beat(
             monotonic_ns(),
             ChildState::Running,

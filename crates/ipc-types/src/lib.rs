@@ -13,7 +13,16 @@ pub use messages::*;
 pub use names::*;
 
 /// Version of this contract. Bump it on any change of a message's layout or meaning.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
+
+/// Every child sends a [`Heartbeat`] this often while its loop runs (and at once on the first
+/// iteration after a stall), ns. The supervisor's own heartbeat, [`SupervisorCommand`], goes out on
+/// every tick of its monitor, [`MONITOR_PERIOD_NS`].
+pub const HEARTBEAT_PERIOD_NS: u64 = 5_000_000;
+
+/// The period of the supervisor's monitor, and so of the supervisor's heartbeat, ns (1 kHz). Hang
+/// timeouts are counted in these ticks.
+pub const MONITOR_PERIOD_NS: u64 = 1_000_000;
 
 /// A message from a peer that speaks another version of the contract.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

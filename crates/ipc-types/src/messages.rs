@@ -40,7 +40,8 @@ pub struct PlantState {
     pub tau: [f64; 2],
     /// Cartesian force the motors applied, N.
     pub u_applied: [f64; 2],
-    /// Scheduled tick (absolute CLOCK_MONOTONIC deadline), ns.
+    /// The absolute CLOCK_MONOTONIC deadline the plant slept for, ns (wake minus it is the honest wake
+    /// latency, however late).
     pub tick_ns: u64,
     /// Actual wake-up, ns (the state is sampled here).
     pub wake_ns: u64,
@@ -56,10 +57,19 @@ pub struct PlantState {
     pub miss_streak: u32,
     /// Longest run of consecutive misses so far.
     pub max_miss_streak: u32,
-    /// Periods the plant woke later than one period (ticks integrated with the held command).
+    /// Wake-ups more than one period late (what became of the missed periods is `timing.overrun`).
     pub overruns: u64,
     /// States published so far, this one included (gaps seen by a reader are lost telemetry).
     pub published: u64,
+    /// The next deadline the plant sleeps for, ns: the tick a command answering this state must beat.
+    pub next_tick_ns: u64,
+    /// Seq of the tick at which the drive began to brake (u64::MAX: running).
+    pub brake_seq: u64,
+    /// The count that tripped the plant's own brake, in executed ticks: ticks without a fresh command
+    /// (CommandTimeout) or without a new supervisor heartbeat (HeartbeatLost); 0 for other causes.
+    pub brake_after_ticks: u32,
+    /// Plant wake-ups two periods or more late so far (stalls).
+    pub stalls: u32,
 }
 versioned!(PlantState, "PlantState");
 
@@ -142,7 +152,7 @@ pub struct SupervisorCommand {
 }
 versioned!(SupervisorCommand, "SupervisorCommand");
 
-/// A child's heartbeat (child -> supervisor), once per loop period or at least every 10 ms.
+/// A child's heartbeat (child -> supervisor), every [`crate::HEARTBEAT_PERIOD_NS`] while its loop runs.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("robot_stack::Heartbeat")]
 #[repr(C)]
@@ -193,6 +203,10 @@ impl PlantState {
             max_miss_streak: 0,
             overruns: 0,
             published: 0,
+            next_tick_ns: 0,
+            brake_seq: u64::MAX,
+            brake_after_ticks: 0,
+            stalls: 0,
         }
     }
     /// Every physical value is finite.
@@ -338,7 +352,9 @@ mod tests {
 
     #[test]
     fn layouts_are_fixed() {
-        assert_eq!(size_of::<PlantState>(), 176);
+        assert_eq!(size_of::<PlantState>(), 200);
+        assert_eq!(offset_of!(PlantState, next_tick_ns), 176);
+        assert_eq!(offset_of!(PlantState, stalls), 196);
         assert_eq!(offset_of!(PlantState, seq), 8);
         assert_eq!(offset_of!(PlantState, tick_ns), 104);
         assert_eq!(offset_of!(PlantState, overruns), 160);

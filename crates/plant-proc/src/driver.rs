@@ -1,6 +1,7 @@
 //! The plant process's per-tick decisions, pure: which command to apply (the fresh answer to the
 //! previous state, else the zero-order hold of the last good one, counted as a miss), the command
-//! timeout, catching up missed ticks, and the state message it publishes.
+//! timeout in executed ticks, the ticks a late wake-up executes (`timing.overrun`), and the state
+//! message it publishes.
 
 use ipc_types::PlantState;
 use robot_config::Config;
@@ -23,8 +24,10 @@ pub struct TickIn {
     pub command: Option<CommandIn>,
     /// Brake now, for this reason (supervisor's safe stop, lost heartbeat).
     pub brake: Option<BrakeCause>,
-    /// Periods since the previous tick (1 on time; more after a stall: the missed ones are integrated
-    /// with the held command).
+    /// Executed ticks since the newest supervisor heartbeat (recorded when the cause is HeartbeatLost).
+    pub supervisor_silent_ticks: u32,
+    /// Ticks to execute: 1, or after a late wake-up under `catch-up` 1 + the missed periods (they are
+    /// integrated with the held command).
     pub ticks: u64,
 }
 
@@ -65,7 +68,7 @@ impl PlantDriver {
     /// Advances by `input.ticks` periods and returns the new state to publish.
     pub fn tick(&mut self, input: TickIn) -> &PlantState {
         if let Some(cause) = input.brake {
-            self.plant.brake(cause);
+            self.brake(cause, input.supervisor_silent_ticks);
         }
         let fresh = input.command.filter(|c| c.seq == self.state.seq);
         let s = &mut self.state;
@@ -85,28 +88,43 @@ impl PlantDriver {
             None if self.plant.mode() == DriveMode::Running => self.miss(1),
             None => {}
         }
-        // Command timeout: no fresh command for `command_timeout`.
-        if self.since_fresh >= self.timeout_ticks && self.plant.mode() == DriveMode::Running {
-            self.plant.brake(BrakeCause::CommandTimeout);
-        }
+        self.check_command_timeout();
         let mut sample = self.plant.step(u);
-        let late = input.ticks.saturating_sub(1);
-        if late > 0 {
-            self.state.overruns += 1;
+        // Catch-up: the missed periods run with the held command, each a miss.
+        for _ in 1..input.ticks {
             if self.plant.mode() == DriveMode::Running {
-                self.miss(late);
+                self.miss(1);
             }
-            for _ in 0..late {
-                if self.since_fresh >= self.timeout_ticks && self.plant.mode() == DriveMode::Running
-                {
-                    self.plant.brake(BrakeCause::CommandTimeout);
-                }
-                sample = self.plant.step(self.held_command);
-            }
+            self.check_command_timeout();
+            sample = self.plant.step(self.held_command);
+        }
+        if self.plant.mode() != DriveMode::Running && self.state.brake_seq == u64::MAX {
+            // Braked inside the physics (invalid command, out of workspace).
+            self.state.brake_seq = self.state.seq;
         }
         self.state.seq += input.ticks.max(1);
         fill(&mut self.state, &sample, &self.plant);
         &self.state
+    }
+
+    /// Command timeout: `command_timeout` of executed ticks without a fresh command.
+    fn check_command_timeout(&mut self) {
+        if self.since_fresh >= self.timeout_ticks {
+            self.brake(BrakeCause::CommandTimeout, self.since_fresh as u32);
+        }
+    }
+
+    /// Starts the controlled stop; the first cause, its tick and the count that tripped it are kept.
+    fn brake(&mut self, cause: BrakeCause, after_ticks: u32) {
+        if self.plant.mode() != DriveMode::Running {
+            return;
+        }
+        self.plant.brake(cause);
+        self.state.brake_seq = self.state.seq;
+        self.state.brake_after_ticks = match cause {
+            BrakeCause::CommandTimeout | BrakeCause::HeartbeatLost => after_ticks,
+            _ => 0,
+        };
     }
 
     fn miss(&mut self, n: u64) {
@@ -145,6 +163,7 @@ fn fill(s: &mut PlantState, p: &crate::PlantSample, plant: &Plant) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use robot_config::OverrunPolicy;
 
     fn driver() -> PlantDriver {
         PlantDriver::new(&Config::default(), V2::new(0.075, 0.65))
@@ -165,6 +184,7 @@ mod tests {
         let s = *d.tick(TickIn {
             command: c,
             brake: None,
+            supervisor_silent_ticks: 0,
             ticks: 1,
         });
         assert_eq!(s.seq, 1);
@@ -178,6 +198,7 @@ mod tests {
                 publish_ns: 2,
             }),
             brake: None,
+            supervisor_silent_ticks: 0,
             ticks: 1,
         });
         assert_eq!(s.missed_commands, 1);
@@ -191,6 +212,7 @@ mod tests {
             d.tick(TickIn {
                 command: None,
                 brake: None,
+                supervisor_silent_ticks: 0,
                 ticks: 1,
             });
             assert_eq!(d.plant().mode(), DriveMode::Running, "tick {k}");
@@ -198,16 +220,21 @@ mod tests {
         d.tick(TickIn {
             command: None,
             brake: None,
+            supervisor_silent_ticks: 0,
             ticks: 1,
         });
         assert_eq!(d.plant().brake_cause(), Some(BrakeCause::CommandTimeout));
         assert_eq!(d.state().max_miss_streak, 20);
+        // Braked at the 20th executed tick without a fresh command, and it says so.
+        assert_eq!(d.state().brake_after_ticks, 20);
+        assert_eq!(d.state().brake_seq, 19);
         // Latched: fresh commands do not release it.
         for _ in 0..3000 {
             let c = answer(&d, [1.0, 1.0]);
             d.tick(TickIn {
                 command: c,
                 brake: None,
+                supervisor_silent_ticks: 0,
                 ticks: 1,
             });
         }
@@ -215,18 +242,63 @@ mod tests {
     }
 
     #[test]
-    fn a_stall_integrates_the_missed_ticks_so_simulated_time_keeps_up() {
+    fn catch_up_integrates_the_missed_ticks_so_simulated_time_keeps_up() {
         let mut d = driver();
         let c = answer(&d, [0.0, 0.0]);
         let s = *d.tick(TickIn {
             command: c,
             brake: None,
+            supervisor_silent_ticks: 0,
             ticks: 5,
         });
         assert_eq!(s.seq, 5);
         assert!((s.t - 0.005).abs() < 1e-12);
-        assert_eq!(s.overruns, 1);
         assert_eq!(s.missed_commands, 4);
+        // A catch-up of more than the command timeout brakes, counted in executed ticks.
+        let s = *d.tick(TickIn {
+            command: None,
+            brake: None,
+            supervisor_silent_ticks: 0,
+            ticks: 30,
+        });
+        assert_eq!(s.brake_cause, ipc_types::BrakeCause::CommandTimeout.wire());
+        assert_eq!(s.brake_after_ticks, 20);
+    }
+
+    #[test]
+    fn a_paused_stall_is_one_tick_and_misses_nothing() {
+        // Under `pause` a wake-up 100 periods late executes one tick: the controller answered the
+        // state before the machine stalled, so the command is fresh and the robot simply did not move.
+        let mut d = driver();
+        for _ in 0..3 {
+            let c = answer(&d, [0.5, 0.0]);
+            d.tick(TickIn {
+                command: c,
+                brake: None,
+                supervisor_silent_ticks: 0,
+                ticks: OverrunPolicy::Pause.ticks(100),
+            });
+        }
+        let s = d.state();
+        assert_eq!(s.seq, 3);
+        assert!((s.t - 0.003).abs() < 1e-12);
+        assert_eq!((s.missed_commands, s.brake_seq), (0, u64::MAX));
+        assert_eq!(OverrunPolicy::CatchUp.ticks(100), 101);
+    }
+
+    #[test]
+    fn a_lost_heartbeat_records_its_tick_count() {
+        let mut d = driver();
+        let c = answer(&d, [0.0, 0.0]);
+        d.tick(TickIn {
+            command: c,
+            brake: Some(BrakeCause::HeartbeatLost),
+            supervisor_silent_ticks: 75,
+            ticks: 1,
+        });
+        let s = d.state();
+        assert_eq!(s.brake_cause, ipc_types::BrakeCause::HeartbeatLost.wire());
+        assert_eq!((s.brake_after_ticks, s.brake_seq), (75, 0));
     }
 
     #[test]
@@ -236,6 +308,7 @@ mod tests {
         let s = *d.tick(TickIn {
             command: c,
             brake: None,
+            supervisor_silent_ticks: 0,
             ticks: 1,
         });
         assert!(s.tau.iter().all(|t| t.is_finite()));

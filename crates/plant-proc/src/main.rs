@@ -54,7 +54,7 @@ fn run(args: &Args) -> Result<()> {
         return Ok(());
     }
 
-    let period = cfg.timing.period_us as u64 * 1000;
+    let period = cfg.timing.period_ns();
     // A run is over once the robot is held after the end was asked for; give up waiting after 1 s.
     let (mut ending_since, mut held_since): (Option<u64>, Option<u64>) = (None, None);
     let mut published = 0u64;
@@ -72,8 +72,11 @@ fn run(args: &Args) -> Result<()> {
     rt::ipc::send(&state_pub, first);
     let _ = rt::alloc_count::ipc_scope(|| notifier.notify());
     let start = now + period;
+    let overrun = cfg.timing.overrun;
     let sched = rt::schedule::run_periodic(period, start, |w, sched| {
-        let (view, health) = ch.supervisor.poll(w.tick_ns + w.latency_ns);
+        let ticks = overrun.ticks(w.missed_periods);
+        // The heartbeat loss counts executed ticks, never the wall-clock time of a stall.
+        let (view, health) = ch.supervisor.poll(ticks * period);
         let mut brake = match (view.mode, health) {
             (_, LinkHealth::Lost) | (_, LinkHealth::Incompatible) => {
                 Some(BrakeCause::HeartbeatLost)
@@ -104,15 +107,19 @@ fn run(args: &Args) -> Result<()> {
         if bad_version {
             brake = Some(BrakeCause::InvalidCommand);
         }
-        let wake_ns = w.tick_ns + w.latency_ns;
+        let wake_ns = w.wake_ns();
         let state = driver.tick(TickIn {
             command,
             brake,
-            ticks: w.ticks,
+            supervisor_silent_ticks: (view.silent_ns / period).min(u32::MAX as u64) as u32,
+            ticks,
         });
         let mut msg = *state;
-        msg.tick_ns = w.tick_ns;
+        msg.tick_ns = w.deadline_ns;
         msg.wake_ns = wake_ns;
+        msg.next_tick_ns = sched.next_tick_ns;
+        msg.overruns = sched.overruns;
+        msg.stalls = sched.stalls.min(u32::MAX as u64) as u32;
         published += 1;
         msg.published = published;
         msg.publish_ns = monotonic_ns();
@@ -151,8 +158,8 @@ fn run(args: &Args) -> Result<()> {
     ch.heartbeat.last_beat(sched.wakes, sched.overruns);
     let s = driver.state();
     eprintln!(
-        "plant-proc: stopped after {} ticks: mode {}, brake cause {}, missed commands {}, overruns {}, \
-         hot-loop allocations {}",
+        "plant-proc: stopped after {} ticks: mode {}, brake cause {} (after {} ticks), missed commands {}, \
+         overruns {}, stalls {}, hot-loop allocations {}",
         s.seq,
         DriveMode::from_wire(s.mode)
             .map(|m| m.name())
@@ -160,8 +167,10 @@ fn run(args: &Args) -> Result<()> {
         ipc_types::BrakeCause::from_wire(s.brake_cause)
             .map(|m| m.name())
             .unwrap_or("?"),
+        s.brake_after_ticks,
         s.missed_commands,
-        s.overruns,
+        sched.overruns,
+        sched.stalls,
         rt::alloc_count::hot_allocations()
     );
     Ok(())

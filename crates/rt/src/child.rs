@@ -41,7 +41,7 @@ pub struct Child {
     pub prefix: RunPrefix,
     pub node: Node<ipc::Service>,
     pub rt: RtStatus,
-    /// Set by SIGINT/SIGTERM.
+    /// Set by SIGTERM (SIGINT is ignored: see [`Child::start`]).
     pub stop: Arc<AtomicBool>,
     pub heartbeat: HeartbeatPublisher,
     pub supervisor: SupervisorLink,
@@ -72,7 +72,11 @@ impl Child {
         let stop = Arc::new(AtomicBool::new(false));
         let s = stop.clone();
         ctrlc::set_handler(move || s.store(true, Ordering::SeqCst))
-            .context("installing the SIGINT/SIGTERM handler")?;
+            .context("installing the SIGTERM handler")?;
+        // A terminal's Ctrl-C reaches the whole process group; it is the supervisor's to handle (it
+        // stops the robot in order), so the children ignore SIGINT. SIGTERM still stops them.
+        // SAFETY: setting a signal's disposition to SIG_IGN is async-signal-safe and process-wide.
+        unsafe { libc::signal(libc::SIGINT, libc::SIG_IGN) };
         let (prio, cpu) = priority(&cfg);
         let rt = make_realtime(&name, cfg.realtime.enabled && !args.no_rt, prio, cpu);
         let ipc_cfg = crate::ipc::ipc_config(&prefix, &args.ipc_root)?;
@@ -101,7 +105,7 @@ impl Child {
     pub fn standby(&mut self, mut ready: impl FnMut(&mut Self) -> bool) -> bool {
         loop {
             let now = monotonic_ns();
-            let (view, health) = self.supervisor.poll(now);
+            let (view, health) = self.supervisor.poll(STANDBY_PERIOD_NS);
             if self.stop_requested()
                 || health != LinkHealth::Alive
                 || matches!(
@@ -121,10 +125,13 @@ impl Child {
             if is_ready && view.mode == SupervisorMode::Run {
                 return true;
             }
-            crate::clock::sleep_until_ns(now + 2_000_000);
+            crate::clock::sleep_until_ns(now + STANDBY_PERIOD_NS);
         }
     }
 }
+
+/// The period of a child's stand-by loop, ns.
+const STANDBY_PERIOD_NS: u64 = 2_000_000;
 
 /// The child's heartbeat to the supervisor.
 pub struct HeartbeatPublisher {
@@ -133,8 +140,9 @@ pub struct HeartbeatPublisher {
     last_ns: u64,
 }
 
-/// Heartbeats are sent at least this often.
-pub const HEARTBEAT_PERIOD_NS: u64 = 5_000_000;
+/// A child heartbeats at most this often, and at least this often while its loop runs (the first
+/// iteration after a stall beats at once). The contract of `ipc_types::Heartbeat`.
+pub const HEARTBEAT_PERIOD_NS: u64 = ipc_types::HEARTBEAT_PERIOD_NS;
 
 impl HeartbeatPublisher {
     fn new(
@@ -199,8 +207,10 @@ impl HeartbeatPublisher {
 pub struct SupervisorView {
     pub mode: SupervisorMode,
     pub inject_nan_command: bool,
-    /// Local receive time of the newest supervisor message (its heartbeat), ns; 0: none yet.
-    pub last_heard_ns: u64,
+    /// Loop time this child executed since the newest supervisor message, ns: the sum of the
+    /// `advance_ns` of every poll without one (never wall-clock time, so a stall of the whole machine
+    /// does not count).
+    pub silent_ns: u64,
 }
 
 /// What the supervisor's heartbeat says about the link.
@@ -218,7 +228,7 @@ pub enum LinkHealth {
 pub struct SupervisorLink {
     subscriber: Subscriber<ipc::Service, SupervisorCommand, ()>,
     view: SupervisorView,
-    created_ns: u64,
+    heard: bool,
     timeout_ns: u64,
     startup_ns: u64,
     incompatible: bool,
@@ -237,23 +247,27 @@ impl SupervisorLink {
             view: SupervisorView {
                 mode: SupervisorMode::Standby,
                 inject_nan_command: false,
-                last_heard_ns: 0,
+                silent_ns: 0,
             },
-            created_ns: monotonic_ns(),
+            heard: false,
             timeout_ns: cfg.safety.heartbeat_timeout_ms as u64 * 1_000_000,
             startup_ns: cfg.safety.startup_timeout_ms as u64 * 1_000_000 * 3,
             incompatible: false,
         })
     }
 
-    /// Drains the supervisor's messages (newest wins; SafeStop and Shutdown are latched).
-    pub fn poll(&mut self, now: u64) -> (SupervisorView, LinkHealth) {
+    /// Drains the supervisor's messages (newest wins; SafeStop and Shutdown are latched). `advance_ns`
+    /// is the loop time this call stands for: the caller's period times the ticks it executed since
+    /// the last poll. The link is lost once `heartbeat_timeout_ms` of such time passed without a new
+    /// message, however long the machine itself was stalled.
+    pub fn poll(&mut self, advance_ns: u64) -> (SupervisorView, LinkHealth) {
+        let mut fresh = false;
         while let Some(m) = crate::ipc::receive(&self.subscriber) {
             if m.check_version().is_err() {
                 self.incompatible = true;
                 continue;
             }
-            self.view.last_heard_ns = now;
+            fresh = true;
             self.view.inject_nan_command = m.inject_nan_command != 0;
             if let Some(mode) = SupervisorMode::from_wire(m.mode) {
                 // Latched modes never go back.
@@ -266,15 +280,20 @@ impl SupervisorLink {
                 }
             }
         }
+        if fresh {
+            self.heard = true;
+            self.view.silent_ns = 0;
+        } else {
+            self.view.silent_ns = self.view.silent_ns.saturating_add(advance_ns);
+        }
+        let limit = if self.heard {
+            self.timeout_ns
+        } else {
+            self.startup_ns
+        };
         let health = if self.incompatible {
             LinkHealth::Incompatible
-        } else if self.view.last_heard_ns == 0 {
-            if now.saturating_sub(self.created_ns) > self.startup_ns {
-                LinkHealth::Lost
-            } else {
-                LinkHealth::Alive
-            }
-        } else if now.saturating_sub(self.view.last_heard_ns) > self.timeout_ns {
+        } else if self.view.silent_ns >= limit {
             LinkHealth::Lost
         } else {
             LinkHealth::Alive

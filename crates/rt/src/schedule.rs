@@ -4,13 +4,34 @@
 /// What one wake-up was, relative to the schedule.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Wake {
-    /// The tick this wake-up serves (its absolute deadline), ns.
-    pub tick_ns: u64,
-    /// Wake-up minus that tick, ns (the cyclictest figure).
+    /// The deadline the loop slept for, ns.
+    pub deadline_ns: u64,
+    /// Wake-up minus that deadline, however late, ns (cyclictest's definition).
     pub latency_ns: u64,
-    /// Periods that passed since the previous wake-up's tick: 1 when on time, more when late by more
-    /// than a period (the missed ticks are to be caught up, not skipped in simulated time).
-    pub ticks: u64,
+    /// Whole periods the wake-up came late: 0 when on time. What a loop does with them is its
+    /// overrun policy (`OverrunPolicy::ticks`).
+    pub missed_periods: u64,
+}
+
+impl Wake {
+    /// The wake-up instant, ns.
+    pub fn wake_ns(&self) -> u64 {
+        self.deadline_ns + self.latency_ns
+    }
+}
+
+/// A stall: a wake-up two periods or more late (the machine, or this process, did not run).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Stall {
+    /// The deadline that was slept for, and the wake-up that came instead, ns.
+    pub deadline_ns: u64,
+    pub wake_ns: u64,
+}
+
+impl Stall {
+    pub fn length_ns(&self) -> u64 {
+        self.wake_ns - self.deadline_ns
+    }
 }
 
 /// A periodic schedule on absolute deadlines.
@@ -19,9 +40,12 @@ pub struct Schedule {
     pub period_ns: u64,
     /// The next deadline to sleep until, ns.
     pub next_tick_ns: u64,
-    /// Wake-ups so far, and those that came more than one period late.
+    /// Wake-ups so far, those that came more than one period late, and the stalls among them.
     pub wakes: u64,
     pub overruns: u64,
+    pub stalls: u64,
+    /// The newest stall, if any.
+    pub last_stall: Option<Stall>,
 }
 
 impl Schedule {
@@ -32,26 +56,39 @@ impl Schedule {
             next_tick_ns: start_ns,
             wakes: 0,
             overruns: 0,
+            stalls: 0,
+            last_stall: None,
         }
     }
 
+    /// Whether a lateness is a stall (two periods or more).
+    pub fn is_stall(&self, latency_ns: u64) -> bool {
+        latency_ns >= 2 * self.period_ns
+    }
+
     /// Accounts a wake-up at `now_ns` for the deadline `next_tick_ns`, and moves the deadline on to the
-    /// first tick after `now_ns` (never in the past, so a stall does not cause a burst of wake-ups).
+    /// first tick of the grid after `now_ns` (never in the past, so a stall does not cause a burst of
+    /// wake-ups; the grid keeps its phase).
     pub fn on_wake(&mut self, now_ns: u64) -> Wake {
-        let tick = self.next_tick_ns;
-        let late = now_ns.saturating_sub(tick);
-        let behind = late / self.period_ns;
+        let deadline = self.next_tick_ns;
+        let late = now_ns.saturating_sub(deadline);
+        let missed = late / self.period_ns;
         self.wakes += 1;
-        if behind > 0 {
+        if missed > 0 {
             self.overruns += 1;
         }
-        // The served tick is the newest one that is due; `ticks` counts the periods it advances.
-        let served = tick + behind * self.period_ns;
-        self.next_tick_ns = served + self.period_ns;
+        if self.is_stall(late) {
+            self.stalls += 1;
+            self.last_stall = Some(Stall {
+                deadline_ns: deadline,
+                wake_ns: now_ns,
+            });
+        }
+        self.next_tick_ns = deadline + (missed + 1) * self.period_ns;
         Wake {
-            tick_ns: served,
-            latency_ns: now_ns.saturating_sub(served),
-            ticks: 1 + behind,
+            deadline_ns: deadline,
+            latency_ns: late,
+            missed_periods: missed,
         }
     }
 }
@@ -134,29 +171,54 @@ mod tests {
         assert_eq!(
             w,
             Wake {
-                tick_ns: 10_000_000,
+                deadline_ns: 10_000_000,
                 latency_ns: 20_000,
-                ticks: 1
+                missed_periods: 0
             }
         );
         assert_eq!(s.next_tick_ns, 11_000_000);
         let w = s.on_wake(11_999_999);
-        assert_eq!(w.ticks, 1);
+        assert_eq!(w.missed_periods, 0);
         assert_eq!(w.latency_ns, 999_999);
-        assert_eq!(s.overruns, 0);
+        assert_eq!((s.overruns, s.stalls), (0, 0));
     }
 
     #[test]
-    fn a_stall_counts_one_overrun_and_catches_up_the_missed_ticks() {
+    fn the_latency_over_a_stall_of_many_periods_is_the_whole_lateness() {
         let mut s = Schedule::new(1_000_000, 0);
         s.on_wake(5_000);
-        let w = s.on_wake(4_300_000);
-        // deadline was 1 ms; woke at 4.3 ms: ticks 1, 2, 3, 4 are due, 4 is served.
-        assert_eq!(w.ticks, 4);
-        assert_eq!(w.tick_ns, 4_000_000);
-        assert_eq!(w.latency_ns, 300_000);
+        // Slept for 1 ms, woke at 53.9 ms: 52.9 ms late, not 0.9 ms.
+        let w = s.on_wake(53_900_000);
+        assert_eq!(w.deadline_ns, 1_000_000);
+        assert_eq!(w.latency_ns, 52_900_000);
+        assert_eq!(w.missed_periods, 52);
+        assert_eq!(w.wake_ns(), 53_900_000);
         assert_eq!(s.overruns, 1);
-        assert_eq!(s.next_tick_ns, 5_000_000);
+        // The next deadline is the next tick of the grid, in the future.
+        assert_eq!(s.next_tick_ns, 54_000_000);
+        let w = s.on_wake(54_010_000);
+        assert_eq!((w.latency_ns, w.missed_periods), (10_000, 0));
+    }
+
+    #[test]
+    fn a_stall_is_recorded_from_two_periods_late() {
+        let mut s = Schedule::new(1_000_000, 0);
+        // 1.9 periods late: an overrun, not a stall.
+        s.on_wake(1_900_000);
+        assert_eq!((s.overruns, s.stalls, s.last_stall), (1, 0, None));
+        // Deadline 2 ms; woke at 4 ms: exactly two periods late is a stall.
+        let w = s.on_wake(4_000_000);
+        assert_eq!(w.missed_periods, 2);
+        assert_eq!(s.stalls, 1);
+        let st = s.last_stall.unwrap();
+        assert_eq!(
+            st,
+            Stall {
+                deadline_ns: 2_000_000,
+                wake_ns: 4_000_000
+            }
+        );
+        assert_eq!(st.length_ns(), 2_000_000);
     }
 
     #[test]
@@ -164,6 +226,7 @@ mod tests {
         let mut s = Schedule::new(1_000_000, 2_000_000);
         let w = s.on_wake(1_999_000);
         assert_eq!(w.latency_ns, 0);
-        assert_eq!(w.ticks, 1);
+        assert_eq!(w.missed_periods, 0);
+        assert_eq!(s.next_tick_ns, 3_000_000);
     }
 }

@@ -1,6 +1,5 @@
 //! Finding and starting the child binaries.
 
-use std::os::unix::process::CommandExt as _;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 
@@ -75,9 +74,9 @@ impl ChildLaunch<'_> {
             c.arg("--no-rt");
         }
         c.args(extra);
-        // Their own process group: a terminal's Ctrl-C reaches only the supervisor, which then stops
-        // the robot in order.
-        c.process_group(0);
+        // The children stay in the supervisor's process group, so one signal to the group reaches the
+        // whole stack (a stall test stops and continues it at once). A terminal's Ctrl-C reaches them
+        // too, and they ignore SIGINT: the supervisor handles it and stops the robot in order.
         c.spawn()
             .with_context(|| format!("starting {}", p.binary()))
     }

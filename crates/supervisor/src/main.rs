@@ -68,9 +68,11 @@ enum Command {
         /// Directory of plant-proc, controller-proc, estimator-proc (default: next to this binary).
         #[arg(long)]
         bin_dir: Option<PathBuf>,
-        /// Inject a fault: `kill:PROCESS@SECONDS`, `stop:PROCESS@SECONDS` (SIGKILL / SIGSTOP of plant,
-        /// controller or estimator), `nan-command@SECONDS` (the controller sends NaN), or
-        /// `wall@SECONDS` (a stiff wall at y = 0.62 m, 2e4 N/m, seen by the force sensor). Repeatable.
+        /// Inject a fault: `kill:PROCESS@SECONDS`, `stop:PROCESS@SECONDS[+SECONDS]` (SIGKILL / SIGSTOP of
+        /// plant, controller or estimator; a stop with `+D` is continued after D s),
+        /// `nan-command@SECONDS` (the controller sends NaN), or `wall@SECONDS` (a stiff wall at
+        /// y = 0.62 m, 2e4 N/m, seen by the force sensor). Times count the stack's executed ticks, so a
+        /// stall of the machine neither brings a fault forward nor shortens a stop. Repeatable.
         #[arg(long, value_name = "FAULT")]
         inject: Vec<String>,
     },
@@ -106,14 +108,20 @@ fn usage_error(msg: impl std::fmt::Display) -> ExitCode {
 
 /// `kill:controller@3.5` and friends.
 fn parse_fault(s: &str, cfg: &mut Config) -> Result<(), String> {
-    let (what, at) = s
+    let (what, when) = s
         .rsplit_once('@')
-        .ok_or_else(|| format!("--inject '{s}': expected KIND[:PROCESS]@SECONDS"))?;
-    let at_s: f64 = at
-        .parse()
-        .ok()
-        .filter(|v: &f64| v.is_finite() && *v >= 0.0)
-        .ok_or_else(|| format!("--inject '{s}': '{at}' is not a time in seconds >= 0"))?;
+        .ok_or_else(|| format!("--inject '{s}': expected KIND[:PROCESS]@SECONDS[+SECONDS]"))?;
+    let seconds = |v: &str| {
+        v.parse()
+            .ok()
+            .filter(|v: &f64| v.is_finite() && *v >= 0.0)
+            .ok_or_else(|| format!("--inject '{s}': '{v}' is not a time in seconds >= 0"))
+    };
+    let (at, for_s) = match when.split_once('+') {
+        Some((at, d)) => (at, Some(seconds(d)?)),
+        None => (when, None),
+    };
+    let at_s: f64 = seconds(at)?;
     let (kind, target) = match what.split_once(':') {
         Some((k, t)) => (
             k,
@@ -144,7 +152,43 @@ fn parse_fault(s: &str, cfg: &mut Config) -> Result<(), String> {
             ));
         }
     };
-    cfg.faults.inject.push(Fault { at_s, kind, target });
+    cfg.faults.inject.push(Fault {
+        at_s,
+        kind,
+        target,
+        for_s,
+    });
+    Ok(())
+}
+
+/// Resolves `realtime.auto_placement` into the CPU of each loop, and checks every pinned CPU against
+/// the CPUs this process may use.
+fn place_loops(cfg: &mut Config) -> Result<(), String> {
+    let allowed = rt::priority::allowed_cpus();
+    let placed = cfg.realtime.placement(&allowed);
+    let names = [
+        "realtime.plant_cpu",
+        "realtime.controller_cpu",
+        "realtime.estimator_cpu",
+        "realtime.monitor_cpu",
+    ];
+    for (name, cpu) in names.iter().zip(placed) {
+        if let Some(c) = cpu
+            && !allowed.is_empty()
+            && !allowed.contains(&c)
+        {
+            return Err(format!(
+                "{name}: CPU {c} is not one this process may use (allowed: {allowed:?})"
+            ));
+        }
+    }
+    let r = &mut cfg.realtime;
+    [
+        r.plant_cpu,
+        r.controller_cpu,
+        r.estimator_cpu,
+        r.monitor_cpu,
+    ] = placed;
     Ok(())
 }
 
@@ -200,6 +244,9 @@ fn main() -> ExitCode {
                 }
             }
             if let Err(e) = cfg.validate() {
+                return usage_error(e);
+            }
+            if let Err(e) = place_loops(&mut cfg) {
                 return usage_error(e);
             }
             let prefix = match RunPrefix::new(

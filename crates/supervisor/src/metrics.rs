@@ -8,7 +8,7 @@ use serde::Serialize;
 /// Every histogram metric.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Metric {
-    /// Actual wake-up minus scheduled tick (the cyclictest figure).
+    /// Actual wake-up minus the deadline slept for, however late (cyclictest's definition).
     PlantWakeLatency,
     /// Wake-up k minus wake-up k-1.
     PlantPeriod,
@@ -22,10 +22,12 @@ pub enum Metric {
     CommandSlack,
     EstimatorWakeLatency,
     EstimatorPeriod,
+    /// Length of each host stall (a wake-up of the plant or the monitor two periods or more late).
+    HostStall,
 }
 
 impl Metric {
-    pub const ALL: [Metric; 8] = [
+    pub const ALL: [Metric; 9] = [
         Metric::PlantWakeLatency,
         Metric::PlantPeriod,
         Metric::ControllerReaction,
@@ -34,6 +36,7 @@ impl Metric {
         Metric::CommandSlack,
         Metric::EstimatorWakeLatency,
         Metric::EstimatorPeriod,
+        Metric::HostStall,
     ];
     pub fn name(self) -> &'static str {
         match self {
@@ -45,6 +48,7 @@ impl Metric {
             Metric::CommandSlack => "command_slack",
             Metric::EstimatorWakeLatency => "estimator_wake_latency",
             Metric::EstimatorPeriod => "estimator_period",
+            Metric::HostStall => "host_stall",
         }
     }
 }
@@ -52,7 +56,7 @@ impl Metric {
 /// One histogram per metric.
 #[derive(Clone, Debug)]
 pub struct HistogramSet {
-    pub h: [Histogram<u32>; 8],
+    pub h: [Histogram<u32>; 9],
     /// Monotonic start and end of the interval the set covers, ns.
     pub start_ns: u64,
     pub end_ns: u64,

@@ -15,10 +15,12 @@ pub struct Counts {
     pub states_received: u64,
     pub commands_received: u64,
     pub profiles_received: u64,
-    /// From the plant: periods without a fresh command, the longest run of them, late wake-ups.
+    /// From the plant: periods without a fresh command, the longest run of them, wake-ups more than a
+    /// period late, and stalls (two periods or more late) among them.
     pub missed_commands: u64,
     pub max_miss_streak: u32,
     pub plant_overruns: u64,
+    pub plant_stalls: u64,
     /// Commands published after the plant's next tick (negative slack).
     pub late_commands: u64,
     /// Telemetry the supervisor did not receive (gaps in the publish counters).
@@ -116,14 +118,14 @@ impl Ring {
 
 /// The telemetry observer.
 pub struct Observer {
-    period_ns: u64,
     pub total: HistogramSet,
     pub interval: Box<HistogramSet>,
     pub counts: Counts,
     pub control: ControlFigures,
     pub safety: SafetyMonitor,
     pub ring: Ring,
-    /// Tick stamps of recent states, by seq modulo the length (to compute command slack).
+    /// (seq, next deadline, simulated time) of recent states, by seq modulo the length (to compute
+    /// command slack).
     ticks: [(u64, u64, f64); 64],
     last_state: Option<PlantState>,
     last_command_published: Option<u64>,
@@ -141,7 +143,6 @@ pub struct Observer {
 impl Observer {
     pub fn new(cfg: &Config) -> Self {
         Observer {
-            period_ns: cfg.timing.period_us as u64 * 1000,
             total: HistogramSet::new(),
             interval: Box::new(HistogramSet::new()),
             counts: Counts::default(),
@@ -161,7 +162,7 @@ impl Observer {
         }
     }
 
-    fn record(&mut self, m: Metric, ns: u64) {
+    pub fn record(&mut self, m: Metric, ns: u64) {
         self.total.record(m, ns);
         self.interval.record(m, ns);
     }
@@ -181,10 +182,11 @@ impl Observer {
             self.window_worst_wake_ns = self.window_worst_wake_ns.max(lat);
         }
         self.window_states += 1;
-        self.ticks[(s.seq % 64) as usize] = (s.seq, s.tick_ns, s.t);
+        self.ticks[(s.seq % 64) as usize] = (s.seq, s.next_tick_ns, s.t);
         self.counts.missed_commands = s.missed_commands;
         self.counts.max_miss_streak = s.max_miss_streak;
         self.counts.plant_overruns = s.overruns;
+        self.counts.plant_stalls = s.stalls as u64;
         self.plant_mode = s.mode;
         self.plant_brake_cause = s.brake_cause;
         if s.mode != DriveMode::Running.wire() {
@@ -222,10 +224,9 @@ impl Observer {
             Metric::SenseToCommand,
             c.publish_ns.saturating_sub(c.state_wake_ns),
         );
-        let (seq, tick, answered_t) = self.ticks[(c.seq % 64) as usize];
+        let (seq, next_tick, answered_t) = self.ticks[(c.seq % 64) as usize];
         let known = seq == c.seq;
         if known {
-            let next_tick = tick + self.period_ns;
             if c.publish_ns <= next_tick {
                 self.record(Metric::CommandSlack, next_tick - c.publish_ns);
             } else {

@@ -9,6 +9,8 @@ use ipc_types::{
 };
 use rt::ipc::pubsub;
 
+use crate::health::{ChildHealth, HangLimits};
+
 /// The supervisor's iceoryx2 ports.
 pub(crate) struct Ports {
     pub(crate) command: iceoryx2::port::publisher::Publisher<ipc::Service, SupervisorCommand, ()>,
@@ -83,24 +85,12 @@ impl Ports {
     }
 }
 
-/// A child's newest heartbeat, and when it is due again.
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct ChildHealth {
-    pub(crate) last: Option<Heartbeat>,
-    pub(crate) deadline_ns: u64,
-}
-
-pub(crate) fn drain_heartbeats(
-    ports: &Ports,
-    health: &mut [ChildHealth; 3],
-    now: u64,
-    timeout_ns: u64,
-) {
+/// Drains every child's heartbeats into its health.
+pub(crate) fn drain_heartbeats(ports: &Ports, health: &mut [ChildHealth; 3], limits: HangLimits) {
     for (i, sub) in ports.heartbeats.iter().enumerate() {
         while let Some(h) = rt::ipc::receive(sub) {
             if h.check_version().is_ok() {
-                health[i].last = Some(h);
-                health[i].deadline_ns = now + timeout_ns;
+                health[i].on_heartbeat(h, limits);
             }
         }
     }

@@ -13,6 +13,7 @@ use serde::Serialize;
 use crate::metrics::{HistogramSet, Metric, Percentiles};
 use crate::observer::{ControlFigures, Counts, Ring};
 use crate::safety::Warnings;
+use crate::stall::StallKind;
 
 /// Real-time privileges granted to one process.
 #[derive(Clone, Copy, Debug, Default, Serialize, PartialEq)]
@@ -41,8 +42,18 @@ pub struct SafeStopRecord {
     pub limit: f64,
     /// Time of the trigger after arming, s.
     pub at_s: f64,
-    /// Fault onset (or first missed deadline) to trigger, ms (null when the onset is unknown).
+    /// Fault onset (or first missed deadline) to trigger, ms of wall-clock time (null when the onset
+    /// is unknown). A stall of the machine in between adds to it; `detection_ticks` does not.
     pub detection_latency_ms: Option<f64>,
+    /// Onset to trigger in executed ticks of the detecting loop: plant ticks without a fresh command
+    /// for CommandDeadlineMissed, else monitor ticks since the newest fault fired (null: no fault).
+    pub detection_ticks: Option<u64>,
+    /// The plant's own brake: at which tick it began, and the count that tripped it (ticks without a
+    /// fresh command or without the supervisor's heartbeat; 0 for other causes).
+    pub plant_brake_seq: Option<u64>,
+    pub plant_brake_after_ticks: u32,
+    /// The newest host stall that ended within 1 s before the trigger, if any.
+    pub stall_before: Option<StallRecord>,
     /// Trigger to the first state showing the plant braking, and held, ms (0: braking already).
     pub stop_latency_braking_ms: Option<f64>,
     pub stop_latency_held_ms: Option<f64>,
@@ -50,6 +61,79 @@ pub struct SafeStopRecord {
     pub plant_final_mode: String,
     /// The CSV of the last cycles before the stop.
     pub dump: Option<String>,
+}
+
+/// One host stall, classified.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct StallRecord {
+    /// The first late deadline, s after arming, and the stall's length, ms.
+    pub at_s: f64,
+    pub length_ms: f64,
+    /// How late the plant and the supervisor's monitor each were, ms (0: on time).
+    pub plant_late_ms: f64,
+    pub monitor_late_ms: f64,
+    pub kind: StallKind,
+    /// The CPU whose hypervisor steal time grew most over the stall, and by how much, ms.
+    pub steal_cpu: Option<usize>,
+    pub steal_ms: Option<f64>,
+    /// Nothing had tripped when the stall was seen.
+    pub while_running: bool,
+    /// A safe stop began within 1 s after the stall.
+    pub safe_stop_followed: bool,
+}
+
+/// Every host stall of the run.
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+pub struct StallSummary {
+    pub count: u64,
+    pub total_ms: f64,
+    pub longest_ms: f64,
+    pub whole_machine: u64,
+    pub one_vcpu: u64,
+    pub plant_only: u64,
+    pub supervisor_only: u64,
+    /// The first [`MAX_STALL_RECORDS`] stalls.
+    pub records: Vec<StallRecord>,
+}
+
+/// Stall records kept in the report (the counts cover them all).
+pub const MAX_STALL_RECORDS: usize = 1000;
+
+impl StallSummary {
+    pub fn of(all: &[StallRecord]) -> StallSummary {
+        let n = |k: StallKind| all.iter().filter(|r| r.kind == k).count() as u64;
+        StallSummary {
+            count: all.len() as u64,
+            total_ms: all.iter().map(|r| r.length_ms).sum(),
+            longest_ms: all.iter().map(|r| r.length_ms).fold(0.0, f64::max),
+            whole_machine: n(StallKind::WholeMachine),
+            one_vcpu: n(StallKind::OneVcpu),
+            plant_only: n(StallKind::PlantOnly),
+            supervisor_only: n(StallKind::SupervisorOnly),
+            records: all.iter().take(MAX_STALL_RECORDS).cloned().collect(),
+        }
+    }
+}
+
+/// How the run kept time.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct TimingReport {
+    /// `timing.overrun`: "pause" or "catch-up".
+    pub overrun: String,
+    /// Simulated time of the newest state, s, over the armed wall-clock time, s: below 1 by the
+    /// stalls under `pause`.
+    pub sim_time_s: f64,
+    pub real_time_factor: f64,
+    /// The CPU each loop was pinned to (null: not pinned).
+    pub cpu: CpuPlacement,
+}
+
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct CpuPlacement {
+    pub plant: Option<usize>,
+    pub controller: Option<usize>,
+    pub estimator: Option<usize>,
+    pub monitor: Option<usize>,
 }
 
 #[derive(Clone, Debug, Serialize, PartialEq)]
@@ -65,6 +149,10 @@ pub struct FaultRecord {
     pub at_s: f64,
     pub kind: String,
     pub target: Option<String>,
+    /// For a stop: continued after this long, s.
+    pub for_s: Option<f64>,
+    /// Whether it fired before the run ended.
+    pub fired: bool,
 }
 
 #[derive(Clone, Debug, Default, Serialize, PartialEq)]
@@ -87,7 +175,9 @@ pub struct RunReport {
     pub outcome: String,
     pub exit_code: u8,
     pub realtime: RealtimeReport,
+    pub timing: TimingReport,
     pub metrics: BTreeMap<String, Percentiles>,
+    pub stalls: StallSummary,
     pub counts: Counts,
     pub control: ControlFigures,
     pub warnings: Warnings,
@@ -167,6 +257,19 @@ impl RunReport {
             c.estimator_lost_samples,
             c.version_mismatches
         );
+        let st = &self.stalls;
+        s += &format!(
+            "host stalls: {} (total {:.1} ms, longest {:.1} ms; whole machine {}, one vCPU {}, plant only {}, supervisor only {})  overrun policy {}, real-time factor {:.4}\n",
+            st.count,
+            st.total_ms,
+            st.longest_ms,
+            st.whole_machine,
+            st.one_vcpu,
+            st.plant_only,
+            st.supervisor_only,
+            self.timing.overrun,
+            self.timing.real_time_factor
+        );
         let k = &self.control;
         s += &format!(
             "control: e_r max after 2 s [{:.3}, {:.3}] mm  W max [{:.3}, {:.3}]  k_hat [{:.3}, {:.3}]  d_hat [{:.3}, {:.3}]  sim time {:.2} s\n",
@@ -215,7 +318,7 @@ impl RunReport {
                     .unwrap_or_else(|| "n/a".into())
             };
             s += &format!(
-                "SAFE STOP: {}{} at {:.3} s (value {:.4}, limit {:.4}{})  detection {}  to braking {}  to held {}  plant: {} ({})\n",
+                "SAFE STOP: {}{} at {:.3} s (value {:.4}, limit {:.4}{})  detection {} ({} ticks)  to braking {}  to held {}  plant: {} ({}{})\n",
                 st.reason,
                 st.process
                     .as_ref()
@@ -228,11 +331,27 @@ impl RunReport {
                     .map(|a| format!(", axis {}", ["x", "y"][a]))
                     .unwrap_or_default(),
                 ms(st.detection_latency_ms),
+                st.detection_ticks
+                    .map(|t| t.to_string())
+                    .unwrap_or_else(|| "n/a".into()),
                 ms(st.stop_latency_braking_ms),
                 ms(st.stop_latency_held_ms),
                 st.plant_final_mode,
-                st.plant_brake_cause
+                st.plant_brake_cause,
+                if st.plant_brake_after_ticks > 0 {
+                    format!(" after {} ticks", st.plant_brake_after_ticks)
+                } else {
+                    String::new()
+                }
             );
+            if let Some(r) = &st.stall_before {
+                s += &format!(
+                    "  a host stall preceded it: {:.1} ms at {:.2} s, {}\n",
+                    r.length_ms,
+                    r.at_s,
+                    r.kind.describe()
+                );
+            }
         }
         s
     }

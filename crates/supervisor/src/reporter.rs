@@ -1,15 +1,22 @@
-//! The report thread: prints the status line once a second and writes the interval histograms into the
-//! `.hlog` buffers. It polls its channel, so the monitor's `try_send` never takes a lock it shares.
+//! The report thread (an ordinary thread, off the monitor): prints the status line once a second and
+//! each host stall as it happens, samples the hypervisor's steal time per CPU to tell a stalled vCPU
+//! from a process that did not run, and writes the interval histograms into the `.hlog` buffers. It
+//! polls its channel, so the monitor's `try_send` never takes a lock it shares.
 
+use std::collections::VecDeque;
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError};
 
 use crate::metrics::HistogramSet;
-use crate::report::IntervalLogs;
+use crate::report::{IntervalLogs, StallRecord};
+use crate::stall::{StallEvent, StealSample, classify_with_steal, parse_steal};
 
 /// Messages to the report thread (it polls; the monitor never blocks on it).
 pub(crate) enum ToReporter {
     Status(Status),
     Interval(Box<HistogramSet>),
+    Stall(StallEvent),
+    /// A safe stop began at this instant, ns.
+    SafeStop(u64),
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -24,35 +31,191 @@ pub(crate) struct Status {
     pub(crate) w: [f64; 2],
 }
 
+/// What the report thread hands back at the end.
+pub(crate) struct Reported {
+    pub(crate) logs: IntervalLogs,
+    pub(crate) stalls: Vec<StallRecord>,
+}
+
+/// How often steal time is sampled, and how long after a stall the sample that closes it is taken.
+const POLL_MS: u64 = 20;
+const STEAL_AFTER_NS: u64 = 30_000_000;
+/// Steal samples kept (about 4 s).
+const STEAL_KEPT: usize = 200;
+/// Stall lines printed per second at most; the others are counted in the next status line (the
+/// report lists them all).
+const STALL_LINES_PER_S: u32 = 5;
+
+fn steal_now(user_hz: u64) -> Option<StealSample> {
+    let text = std::fs::read_to_string("/proc/stat").ok()?;
+    Some(StealSample {
+        at_ns: rt::clock::monotonic_ns(),
+        steal_ns: parse_steal(&text, user_hz),
+    })
+}
+
+/// The newest sample at or before `t`, and the oldest at or after `t2`.
+fn bracket(
+    samples: &VecDeque<StealSample>,
+    t: u64,
+    t2: u64,
+) -> Option<(&StealSample, &StealSample)> {
+    let before = samples.iter().rev().find(|s| s.at_ns <= t)?;
+    let after = samples.iter().find(|s| s.at_ns >= t2)?;
+    Some((before, after))
+}
+
+fn classify(e: &StallEvent, samples: &VecDeque<StealSample>, base_ns: u64) -> StallRecord {
+    let (kind, steal) = match bracket(samples, e.start_ns, e.end_ns) {
+        Some((b, a)) => {
+            let (k, most) = classify_with_steal(e, b, a);
+            (k, most)
+        }
+        None => (e.kind, None),
+    };
+    StallRecord {
+        at_s: e.start_ns.saturating_sub(base_ns) as f64 * 1e-9,
+        length_ms: e.length_ns() as f64 * 1e-6,
+        plant_late_ms: e.plant_ns as f64 * 1e-6,
+        monitor_late_ms: e.monitor_ns as f64 * 1e-6,
+        kind,
+        steal_cpu: steal.map(|(c, _)| c),
+        steal_ms: steal.map(|(_, d)| d as f64 * 1e-6),
+        while_running: e.while_running,
+        safe_stop_followed: false,
+    }
+}
+
+/// Whether a safe stop began within 1 s after the stall ended.
+fn followed(e: &StallEvent, safe_stop_ns: Option<u64>) -> bool {
+    safe_stop_ns.is_some_and(|t| t + 1_000_000 >= e.end_ns && t <= e.end_ns + 1_000_000_000)
+}
+
+fn print_stall(r: &StallRecord) {
+    eprintln!(
+        "supervisor: stall {:.1} ms at {:.2} s, {}{}, {}",
+        r.length_ms,
+        r.at_s,
+        r.kind.describe(),
+        match (r.steal_cpu, r.steal_ms) {
+            (Some(c), Some(ms)) => format!(" (steal on cpu{c} +{ms:.0} ms)"),
+            _ => String::new(),
+        },
+        match (r.while_running, r.safe_stop_followed) {
+            (true, false) => "nothing tripped",
+            (true, true) => "a safe stop followed",
+            (false, _) => "during the stop",
+        }
+    );
+}
+
+/// Prints stall lines, at most [`STALL_LINES_PER_S`] per status second.
+#[derive(Default)]
+struct StallLines {
+    printed: u32,
+    unprinted: u32,
+}
+
+impl StallLines {
+    fn show(&mut self, r: &StallRecord) {
+        if self.printed < STALL_LINES_PER_S {
+            self.printed += 1;
+            print_stall(r);
+        } else {
+            self.unprinted += 1;
+        }
+    }
+    /// The note for the status line, and a new second.
+    fn take_note(&mut self) -> String {
+        let n = std::mem::take(&mut self.unprinted);
+        self.printed = 0;
+        if n > 0 {
+            format!("  (+{n} more stalls, in the report)")
+        } else {
+            String::new()
+        }
+    }
+}
+
+fn print_status(s: &Status, note: &str) {
+    eprintln!(
+        "[{:6.1} s] rate {:4} Hz  missed {:3}  worst wake {:7.1} us (so far {:7.1} us)  k_hat [{:.3}, {:.3}]  d_hat [{:.3}, {:.3}]  W [{:.3}, {:.3}]{note}",
+        s.armed_s,
+        s.states,
+        s.missed,
+        s.worst_wake_ns as f64 / 1e3,
+        s.worst_wake_so_far_ns as f64 / 1e3,
+        s.k_hat[0],
+        s.k_hat[1],
+        s.d_hat[0],
+        s.d_hat[1],
+        s.w[0],
+        s.w[1]
+    );
+}
+
 pub(crate) fn reporter(
     rx: Receiver<ToReporter>,
     empty: SyncSender<Box<HistogramSet>>,
     base_ns: u64,
-) -> IntervalLogs {
+    allowed_cpus: Vec<usize>,
+) -> Reported {
+    rt::priority::make_normal_thread(&allowed_cpus);
+    // SAFETY: sysconf is a plain query.
+    let user_hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as u64;
     let mut logs = IntervalLogs::new(base_ns);
+    let mut samples: VecDeque<StealSample> = VecDeque::with_capacity(STEAL_KEPT + 1);
+    let mut pending: Vec<StallEvent> = Vec::new();
+    let mut stalls = Vec::new();
+    let mut last_sample = 0u64;
+    let mut lines = StallLines::default();
+    let mut safe_stop_ns: Option<u64> = None;
     loop {
+        let now = rt::clock::monotonic_ns();
+        if now.saturating_sub(last_sample) >= POLL_MS * 1_000_000
+            && let Some(s) = steal_now(user_hz)
+        {
+            last_sample = s.at_ns;
+            samples.push_back(s);
+            if samples.len() > STEAL_KEPT {
+                samples.pop_front();
+            }
+        }
+        // Stalls are classified once a steal sample after them exists.
+        pending.retain(|e| {
+            if last_sample < e.end_ns + STEAL_AFTER_NS {
+                return true;
+            }
+            let mut r = classify(e, &samples, base_ns);
+            r.safe_stop_followed = followed(e, safe_stop_ns);
+            lines.show(&r);
+            stalls.push(r);
+            false
+        });
         match rx.try_recv() {
-            Ok(ToReporter::Status(s)) => eprintln!(
-                "[{:6.1} s] rate {:4} Hz  missed {:3}  worst wake {:7.1} us (so far {:7.1} us)  k_hat [{:.3}, {:.3}]  d_hat [{:.3}, {:.3}]  W [{:.3}, {:.3}]",
-                s.armed_s,
-                s.states,
-                s.missed,
-                s.worst_wake_ns as f64 / 1e3,
-                s.worst_wake_so_far_ns as f64 / 1e3,
-                s.k_hat[0],
-                s.k_hat[1],
-                s.d_hat[0],
-                s.d_hat[1],
-                s.w[0],
-                s.w[1]
-            ),
+            Ok(ToReporter::Status(s)) => print_status(&s, &lines.take_note()),
             Ok(ToReporter::Interval(mut set)) => {
                 logs.append(&set);
                 set.reset();
                 let _ = empty.try_send(set);
             }
-            Err(TryRecvError::Empty) => std::thread::sleep(std::time::Duration::from_millis(20)),
-            Err(TryRecvError::Disconnected) => return logs,
+            Ok(ToReporter::Stall(e)) => pending.push(e),
+            Ok(ToReporter::SafeStop(at_ns)) => safe_stop_ns = Some(at_ns),
+            Err(TryRecvError::Empty) => {
+                std::thread::sleep(std::time::Duration::from_millis(POLL_MS))
+            }
+            Err(TryRecvError::Disconnected) => {
+                if let Some(s) = steal_now(user_hz) {
+                    samples.push_back(s);
+                }
+                for e in &pending {
+                    let mut r = classify(e, &samples, base_ns);
+                    r.safe_stop_followed = followed(e, safe_stop_ns);
+                    lines.show(&r);
+                    stalls.push(r);
+                }
+                return Reported { logs, stalls };
+            }
         }
     }
 }

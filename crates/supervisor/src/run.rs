@@ -1,7 +1,6 @@
 //! `supervisor run`: start the children one after another, arm them, monitor every deadline at 1 kHz,
 //! stop the robot in order (or safely), end the children, and report.
 
-use std::ops::ControlFlow;
 use std::os::unix::fs::DirBuilderExt as _;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -9,21 +8,22 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::sync_channel;
 
 use anyhow::{Context, Result, anyhow, bail};
-use ipc_types::{ChildState, DriveMode, RunPrefix, StopReason, SupervisorMode, Versioned};
-use robot_config::{Config, FaultKind, Process};
+use ipc_types::{DriveMode, MONITOR_PERIOD_NS, RunPrefix, SupervisorMode};
+use robot_config::{Config, Process};
 use rt::clock::monotonic_ns;
 
 use crate::children::{Children, RunFiles, remove_stale_runs};
+use crate::health::ChildHealth;
 use crate::launcher::ChildLaunch;
 use crate::metrics::HistogramSet;
+use crate::monitor::{Monitor, ReportLink, SafeStop, hang_limits};
 use crate::observer::Observer;
-use crate::ports::{ChildHealth, Ports, drain_heartbeats};
+use crate::ports::{Ports, drain_heartbeats};
 use crate::report::{
-    Allocations, FaultRecord, Privileges, RealtimeReport, RestartRecord, RunReport, SafeStopRecord,
-    percentiles, write_dump,
+    Allocations, CpuPlacement, FaultRecord, Privileges, RealtimeReport, RunReport, SafeStopRecord,
+    StallRecord, StallSummary, TimingReport, percentiles, write_dump,
 };
-use crate::reporter::{Status, ToReporter, reporter};
-use crate::safety::Trip;
+use crate::reporter::{ToReporter, reporter};
 
 /// What `supervisor run` was asked to do.
 pub struct RunOptions {
@@ -33,21 +33,6 @@ pub struct RunOptions {
     pub prefix: RunPrefix,
     pub no_rt: bool,
     pub bin_dir: PathBuf,
-}
-
-const MONITOR_PERIOD_NS: u64 = 1_000_000;
-
-#[derive(Clone, Copy, Debug, PartialEq)]
-enum Phase {
-    Running,
-    SafeStopping { since_ns: u64 },
-    ShuttingDown { since_ns: u64 },
-}
-
-struct SafeStop {
-    trip: Trip,
-    at_ns: u64,
-    onset_ns: Option<u64>,
 }
 
 /// Runs the stack; the report says how it ended (exit code 0 or 3). Errors are internal (exit 1).
@@ -95,60 +80,25 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
         no_rt: opts.no_rt,
     };
     let mut children = Children::new();
-    let startup_ns = cfg.safety.startup_timeout_ms as u64 * 1_000_000;
-    let hb_timeout_ns = cfg.safety.child_heartbeat_timeout_ms as u64 * 1_000_000;
-    let mut health = [ChildHealth {
-        last: None,
-        deadline_ns: u64::MAX,
-    }; 3];
+    let limits = hang_limits(cfg);
+    let mut health = [ChildHealth::started(limits); 3];
 
     // Start the children one after another, each ready before the next.
     for p in [Process::Plant, Process::Estimator, Process::Controller] {
-        let child = launch
-            .spawn(p)
-            .map_err(|e| anyhow!("startup failed: {e:#}"))?;
-        children.set(p, child);
-        let deadline = monotonic_ns() + startup_ns;
-        loop {
-            let now = monotonic_ns();
-            ports.publish(SupervisorMode::Standby, false, now);
-            drain_heartbeats(&ports, &mut health, now, hb_timeout_ns);
-            if health[p as usize]
-                .last
-                .is_some_and(|h| h.state == ChildState::Ready.wire())
-            {
-                break;
-            }
-            if let Some(st) = children.reap(p) {
-                bail!(
-                    "startup failed: {} exited during start-up ({st}); see its message above",
-                    p.binary()
-                );
-            }
-            if interrupted.load(Ordering::SeqCst) {
-                bail!("interrupted during start-up");
-            }
-            if now > deadline {
-                bail!(
-                    "startup failed: {} did not report ready within {} ms",
-                    p.binary(),
-                    cfg.safety.startup_timeout_ms
-                );
-            }
-            rt::clock::sleep_until_ns(now + MONITOR_PERIOD_NS);
-        }
+        start_child(
+            p,
+            &launch,
+            &mut children,
+            &mut ports,
+            &mut health,
+            cfg,
+            &interrupted,
+        )?;
     }
     // Discard what was published before arming.
     ports.discard_pending();
 
-    let rt_status = rt::priority::make_realtime(
-        "supervisor",
-        cfg.realtime.enabled && !opts.no_rt,
-        cfg.realtime.monitor_priority,
-        None,
-    );
-    let mut obs = Observer::new(cfg);
-    let (to_rep, rep_rx) = sync_channel::<ToReporter>(64);
+    let (to_rep, rep_rx) = sync_channel::<ToReporter>(256);
     let (empty_tx, empty_rx) = sync_channel::<Box<HistogramSet>>(4);
     for _ in 0..2 {
         empty_tx
@@ -156,294 +106,76 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
             .expect("channel open");
     }
     let armed_ns = monotonic_ns();
+    let allowed = rt::priority::allowed_cpus();
     let rep_thread = std::thread::Builder::new()
         .name("report".into())
         // Memory is locked: keep the stack small, it is all resident.
         .stack_size(256 * 1024)
-        .spawn(move || reporter(rep_rx, empty_tx, armed_ns))?;
-    obs.interval.start_ns = armed_ns;
-    for h in health.iter_mut() {
-        h.deadline_ns = armed_ns + startup_ns;
-    }
+        .spawn(move || reporter(rep_rx, empty_tx, armed_ns, allowed))?;
+    let rt_status = rt::priority::make_realtime(
+        "supervisor",
+        cfg.realtime.enabled && !opts.no_rt,
+        cfg.realtime.monitor_priority,
+        cfg.realtime.monitor_cpu,
+    );
 
-    let mut faults: Vec<(u64, robot_config::Fault, bool)> = cfg
-        .faults
-        .inject
-        .iter()
-        .map(|f| (armed_ns + (f.at_s * 1e9) as u64, f.clone(), false))
-        .collect();
-    faults.sort_by_key(|f| f.0);
-    let mut fault_records = Vec::new();
-    let mut inject_nan = false;
-    let mut phase = Phase::Running;
-    let mut mode = SupervisorMode::Run;
-    let mut safe_stop: Option<SafeStop> = None;
-    let mut outcome = "completed";
-    let end_ns = armed_ns + (opts.duration_s * 1e9) as u64;
-    let mut restarts: Vec<u64> = Vec::new();
-    let mut restart_records: Vec<RestartRecord> = Vec::new();
-    let mut degraded_since: Option<u64> = None;
-    let mut last_state_ns = armed_ns;
-    let mut last_onset: Option<u64> = None;
-    let mut tick = 0u64;
-    let output_timeout_ns = cfg.safety.command_timeout_ms as u64 * 1_000_000;
-    let restart_window_ns = (cfg.safety.estimator_restart_window_s * 1e9) as u64;
-    let mut internal_error: Option<anyhow::Error> = None;
-
-    ports.publish(mode, false, armed_ns);
+    ports.publish(SupervisorMode::Run, false, armed_ns);
     let pidfds = children.pidfds.clone();
+    let mut mon = Monitor::new(
+        cfg,
+        ports,
+        children,
+        launch,
+        health,
+        armed_ns,
+        opts.duration_s,
+        interrupted,
+        ReportLink {
+            to: to_rep,
+            empty: empty_rx,
+        },
+    );
     // Every tick, and at once when a child exits (its pidfd becomes readable).
     rt::schedule::run_periodic_watching(
         MONITOR_PERIOD_NS,
         armed_ns + MONITOR_PERIOD_NS,
         &pidfds,
-        |w, now, _| {
-            let periodic = w.is_some();
-            tick += periodic as u64;
-            let mut trip: Option<Trip> = None;
-
-            // Faults due now, through real paths.
-            for f in faults.iter_mut().filter(|f| !f.2 && f.0 <= now) {
-                f.2 = true;
-                match (f.1.kind, f.1.target) {
-                    (FaultKind::Kill, Some(t)) => children.signal(t, libc::SIGKILL),
-                    (FaultKind::Stop, Some(t)) => children.signal(t, libc::SIGSTOP),
-                    (FaultKind::NanCommand, _) => inject_nan = true,
-                    _ => {}
-                }
-                last_onset = Some(now);
-            }
-
-            // Telemetry.
-            drain_heartbeats(&ports, &mut health, now, hb_timeout_ns);
-            while let Some(st) = rt::ipc::receive(&ports.states) {
-                let st = &st;
-                if st.check_version().is_err() {
-                    obs.counts.version_mismatches += 1;
-                    trip = trip.or(Some(
-                        Trip::of(StopReason::ProtocolMismatch, Process::Plant).values(
-                            st.protocol_version as f64,
-                            ipc_types::PROTOCOL_VERSION as f64,
-                        ),
-                    ));
-                    continue;
-                }
-                last_state_ns = now;
-                let t = obs.on_state(st);
-                trip = trip.or(t);
-            }
-            while let Some(c) = rt::ipc::receive(&ports.commands) {
-                let c = &c;
-                if c.check_version().is_err() {
-                    obs.counts.version_mismatches += 1;
-                    continue;
-                }
-                let t = obs.on_command(c);
-                trip = trip.or(t);
-            }
-            while let Some(p) = rt::ipc::receive(&ports.profiles) {
-                let p = &p;
-                if p.check_version().is_err() {
-                    obs.counts.version_mismatches += 1;
-                    continue;
-                }
-                if let Some(since) = degraded_since.take() {
-                    restart_records.push(RestartRecord {
-                        died_at_s: (since - armed_ns) as f64 * 1e-9,
-                        degraded_s: Some((now - since) as f64 * 1e-9),
-                    });
-                }
-                let t = obs.on_profile(p);
-                trip = trip.or(t);
-            }
-
-            // Process faults: exits (we are the parent: reaped at once) and hangs.
-            if !matches!(phase, Phase::ShuttingDown { .. }) {
-                for p in Process::ALL {
-                    if let Some(_status) = children.reap_on_wake(p, !periodic) {
-                        match p {
-                            Process::Plant => {
-                                trip = trip.or(Some(Trip::of(StopReason::PlantDied, p)))
-                            }
-                            Process::Controller => {
-                                trip = trip.or(Some(Trip::of(StopReason::ControllerDied, p)))
-                            }
-                            Process::Estimator if phase == Phase::Running => {
-                                restarts.retain(|t| now.saturating_sub(*t) < restart_window_ns);
-                                degraded_since.get_or_insert(now);
-                                obs.estimator_restarted();
-                                if restarts.len() as u32 >= cfg.safety.estimator_max_restarts {
-                                    trip = trip.or(Some(
-                                        Trip::of(StopReason::EstimatorRestartsExhausted, p).values(
-                                            restarts.len() as f64 + 1.0,
-                                            cfg.safety.estimator_max_restarts as f64,
-                                        ),
-                                    ));
-                                } else {
-                                    restarts.push(now);
-                                    let resume = [
-                                        obs.control.stiffness_estimate,
-                                        obs.control.damping_estimate,
-                                    ];
-                                    match launch.spawn_estimator_resuming(resume) {
-                                        Ok(c) => {
-                                            children.set(p, c);
-                                            health[p as usize] = ChildHealth {
-                                                last: None,
-                                                deadline_ns: now + startup_ns,
-                                            };
-                                        }
-                                        Err(e) => internal_error = Some(e),
-                                    }
-                                }
-                            }
-                            Process::Estimator => {}
-                        }
-                    }
-                }
-                for p in Process::ALL {
-                    if children.pid(p).is_some() && now > health[p as usize].deadline_ns {
-                        if p == Process::Estimator {
-                            // Not safety-critical: a hung estimator is killed and restarted.
-                            children.signal(p, libc::SIGKILL);
-                            health[p as usize].deadline_ns = u64::MAX;
-                        } else if phase == Phase::Running {
-                            trip = trip.or(Some(Trip::of(StopReason::ChildHung, p).values(
-                                (now - health[p as usize].deadline_ns + hb_timeout_ns) as f64
-                                    * 1e-6,
-                                hb_timeout_ns as f64 * 1e-6,
-                            )));
-                        }
-                    }
-                }
-                if phase == Phase::Running
-                    && children.pid(Process::Plant).is_some()
-                    && now.saturating_sub(last_state_ns) > output_timeout_ns
-                {
-                    trip = trip.or(Some(
-                        Trip::of(StopReason::ChildHung, Process::Plant).values(
-                            (now - last_state_ns) as f64 * 1e-6,
-                            output_timeout_ns as f64 * 1e-6,
-                        ),
-                    ));
-                }
-            }
-
-            // The plant braked by itself (invalid command, lost heartbeat, out of workspace) while we ran.
-            if phase == Phase::Running
-                && trip.is_none()
-                && obs.plant_brake_cause != ipc_types::BrakeCause::None.wire()
-            {
-                trip = Some(
-                    Trip::of(StopReason::PlantBrakedOnItsOwn, Process::Plant)
-                        .values(obs.plant_brake_cause as f64, 0.0),
-                );
-            }
-
-            // Decisions.
-            match phase {
-                Phase::Running => {
-                    if let Some(t) = trip {
-                        // The onset of a deadline miss is its first missed period.
-                        let onset = match t.reason {
-                            StopReason::CommandDeadlineMissed => Some(now.saturating_sub(
-                                (t.value as u64) * cfg.timing.period_us as u64 * 1000,
-                            ))
-                            .max(last_onset)
-                            .map(|o| o.min(now)),
-                            _ => last_onset,
-                        };
-                        safe_stop = Some(SafeStop {
-                            trip: t,
-                            at_ns: now,
-                            onset_ns: onset,
-                        });
-                        outcome = "safe-stop";
-                        mode = SupervisorMode::SafeStop;
-                        phase = Phase::SafeStopping { since_ns: now };
-                    } else if interrupted.load(Ordering::Relaxed)
-                        || now >= end_ns
-                        || internal_error.is_some()
-                    {
-                        if interrupted.load(Ordering::Relaxed) {
-                            outcome = "interrupted";
-                        }
-                        mode = SupervisorMode::Shutdown;
-                        phase = begin_shutdown(&children, now);
-                    }
-                }
-                Phase::SafeStopping { since_ns } => {
-                    let plant_gone = children.pid(Process::Plant).is_none();
-                    if obs.held_ns.is_some() || plant_gone || now - since_ns > 2_000_000_000 {
-                        mode = SupervisorMode::Shutdown;
-                        phase = begin_shutdown(&children, now);
-                    }
-                }
-                Phase::ShuttingDown { since_ns } => {
-                    for p in Process::ALL {
-                        children.reap_on_wake(p, !periodic);
-                    }
-                    if children.all_gone() {
-                        return ControlFlow::Break(());
-                    }
-                    if now - since_ns > 3_000_000_000 {
-                        for p in Process::ALL {
-                            children.signal(p, libc::SIGKILL);
-                        }
-                    }
-                }
-            }
-            ports.publish(mode, inject_nan, now);
-
-            // Once a second: the status line and the interval histograms.
-            if periodic && tick.is_multiple_of(1000) {
-                let (states, worst) = obs.take_window();
-                let last = obs.ring.last().and_then(|c| c.command);
-                let _ = to_rep.try_send(ToReporter::Status(Status {
-                    armed_s: (now - armed_ns) as f64 * 1e-9,
-                    states,
-                    worst_wake_ns: worst,
-                    worst_wake_so_far_ns: obs
-                        .total
-                        .get(crate::metrics::Metric::PlantWakeLatency)
-                        .max(),
-                    missed: obs.counts.missed_commands,
-                    k_hat: obs.control.stiffness_estimate,
-                    d_hat: obs.control.damping_estimate,
-                    w: last.map(|c| c.adaptive_gain).unwrap_or([0.0; 2]),
-                }));
-                if let Ok(mut fresh) = empty_rx.try_recv() {
-                    obs.interval.end_ns = now;
-                    std::mem::swap(&mut obs.interval, &mut fresh);
-                    obs.interval.start_ns = now;
-                    let _ = to_rep.try_send(ToReporter::Interval(fresh));
-                }
-            }
-            ControlFlow::Continue(())
-        },
+        |w, now, _| mon.on_wake(w, now),
     );
     let stopped_ns = monotonic_ns();
+    mon.close_records();
     // The last partial interval, then the report thread ends.
-    obs.interval.end_ns = stopped_ns;
-    let last = std::mem::replace(&mut obs.interval, Box::new(HistogramSet::new()));
-    let _ = to_rep.send(ToReporter::Interval(last));
-    drop(to_rep);
-    let logs = rep_thread
+    mon.obs.interval.end_ns = stopped_ns;
+    let last = std::mem::replace(&mut mon.obs.interval, Box::new(HistogramSet::new()));
+    let _ = mon.report.to.send(ToReporter::Interval(last));
+    let Monitor {
+        obs,
+        faults,
+        safe_stop,
+        health,
+        restart_records,
+        internal_error,
+        interrupted_seen,
+        ports,
+        children,
+        report: link,
+        ..
+    } = mon;
+    drop(link);
+    let reported = rep_thread
         .join()
         .map_err(|_| anyhow!("report thread panicked"))?;
-    for f in &faults {
-        fault_records.push(FaultRecord {
-            at_s: f.1.at_s,
-            kind: format!("{:?}", f.1.kind).to_lowercase(),
-            target: f.1.target.map(|t| t.name().to_string()),
-        });
-    }
-    if let Some(since) = degraded_since {
-        restart_records.push(RestartRecord {
-            died_at_s: (since - armed_ns) as f64 * 1e-9,
-            degraded_s: None,
-        });
-    }
+    let fault_records = faults
+        .faults()
+        .iter()
+        .map(|f| FaultRecord {
+            at_s: f.fault.at_s,
+            kind: format!("{:?}", f.fault.kind).to_lowercase(),
+            target: f.fault.target.map(|t| t.name().to_string()),
+            for_s: f.fault.for_s,
+            fired: f.fired_at_tick.is_some(),
+        })
+        .collect();
     drop(ports);
     drop(node);
     drop(children);
@@ -454,48 +186,47 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
 
     // The report.
     let dir = &opts.report_dir;
-    let mut files_written = logs.write(dir)?;
+    let mut files_written = reported.logs.write(dir)?;
     let safe = match &safe_stop {
         None => None,
         Some(s) => {
             let dump = "last_cycles.csv".to_string();
             write_dump(&dir.join(&dump), &obs.ring)?;
             files_written.push(dump.clone());
-            let ms = |a: Option<u64>| a.map(|t| t.saturating_sub(s.at_ns) as f64 * 1e-6);
-            Some(SafeStopRecord {
-                reason: s.trip.reason.name().to_string(),
-                process: s.trip.process.map(|p| p.name().to_string()),
-                axis: s.trip.axis,
-                value: s.trip.value,
-                limit: s.trip.limit,
-                at_s: (s.at_ns - armed_ns) as f64 * 1e-9,
-                detection_latency_ms: s.onset_ns.map(|o| s.at_ns.saturating_sub(o) as f64 * 1e-6),
-                stop_latency_braking_ms: ms(obs.braking_ns),
-                stop_latency_held_ms: ms(obs.held_ns),
-                plant_brake_cause: ipc_types::BrakeCause::from_wire(obs.plant_brake_cause)
-                    .map(|c| c.name())
-                    .unwrap_or("?")
-                    .to_string(),
-                plant_final_mode: DriveMode::from_wire(obs.plant_mode)
-                    .map(|m| m.name())
-                    .unwrap_or("?")
-                    .to_string(),
-                dump: Some(dump),
-            })
+            Some(safe_stop_record(s, &obs, armed_ns, &reported.stalls, dump))
         }
     };
     let (realtime, hot_loop_allocations, ipc_allocations) = child_figures(&health, rt_status);
     files_written.insert(0, "report.json".into());
     files_written.insert(1, "config.toml".into());
+    let armed_duration_s = (stopped_ns - armed_ns) as f64 * 1e-9;
+    let r = &cfg.realtime;
     let report = RunReport {
         prefix: prefix.to_string(),
         preset: cfg.preset.to_string(),
         requested_duration_s: opts.duration_s,
-        armed_duration_s: (stopped_ns - armed_ns) as f64 * 1e-9,
-        outcome: outcome.to_string(),
+        armed_duration_s,
+        outcome: match (&safe, interrupted_seen) {
+            (Some(_), _) => "safe-stop",
+            (None, true) => "interrupted",
+            (None, false) => "completed",
+        }
+        .to_string(),
         exit_code: if safe.is_some() { 3 } else { 0 },
         realtime,
+        timing: TimingReport {
+            overrun: cfg.timing.overrun.name().to_string(),
+            sim_time_s: obs.control.sim_time_s,
+            real_time_factor: obs.control.sim_time_s / armed_duration_s.max(1e-9),
+            cpu: CpuPlacement {
+                plant: r.plant_cpu,
+                controller: r.controller_cpu,
+                estimator: r.estimator_cpu,
+                monitor: r.monitor_cpu,
+            },
+        },
         metrics: percentiles(&obs.total),
+        stalls: StallSummary::of(&reported.stalls),
         counts: obs.counts,
         control: obs.control,
         warnings: obs.safety.warnings,
@@ -508,6 +239,93 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
     };
     report.write_json(dir)?;
     Ok(report)
+}
+
+/// Starts one child and waits, publishing Standby, until it reports ready.
+fn start_child(
+    p: Process,
+    launch: &ChildLaunch,
+    children: &mut Children,
+    ports: &mut Ports,
+    health: &mut [ChildHealth; 3],
+    cfg: &Config,
+    interrupted: &AtomicBool,
+) -> Result<()> {
+    let child = launch
+        .spawn(p)
+        .map_err(|e| anyhow!("startup failed: {e:#}"))?;
+    children.set(p, child);
+    let limits = hang_limits(cfg);
+    let deadline = monotonic_ns() + cfg.safety.startup_timeout_ms as u64 * 1_000_000;
+    loop {
+        let now = monotonic_ns();
+        ports.publish(SupervisorMode::Standby, false, now);
+        drain_heartbeats(ports, health, limits);
+        if health[p as usize].is_ready() {
+            return Ok(());
+        }
+        if let Some(st) = children.reap(p) {
+            bail!(
+                "startup failed: {} exited during start-up ({st}); see its message above",
+                p.binary()
+            );
+        }
+        if interrupted.load(Ordering::SeqCst) {
+            bail!("interrupted during start-up");
+        }
+        if now > deadline {
+            bail!(
+                "startup failed: {} did not report ready within {} ms",
+                p.binary(),
+                cfg.safety.startup_timeout_ms
+            );
+        }
+        rt::clock::sleep_until_ns(now + MONITOR_PERIOD_NS);
+    }
+}
+
+/// The safe-stop record of the report.
+fn safe_stop_record(
+    s: &SafeStop,
+    obs: &Observer,
+    armed_ns: u64,
+    stalls: &[StallRecord],
+    dump: String,
+) -> SafeStopRecord {
+    let ms = |a: Option<u64>| a.map(|t| t.saturating_sub(s.at_ns) as f64 * 1e-6);
+    let at_s = (s.at_ns - armed_ns) as f64 * 1e-9;
+    let last = obs.ring.last().map(|c| c.state);
+    SafeStopRecord {
+        reason: s.trip.reason.name().to_string(),
+        process: s.trip.process.map(|p| p.name().to_string()),
+        axis: s.trip.axis,
+        value: s.trip.value,
+        limit: s.trip.limit,
+        at_s,
+        detection_latency_ms: s.onset_ns.map(|o| s.at_ns.saturating_sub(o) as f64 * 1e-6),
+        detection_ticks: s.detection_ticks,
+        plant_brake_seq: last.map(|l| l.brake_seq).filter(|b| *b != u64::MAX),
+        plant_brake_after_ticks: last.map(|l| l.brake_after_ticks).unwrap_or(0),
+        stall_before: stalls
+            .iter()
+            .rev()
+            .find(|r| {
+                let end = r.at_s + r.length_ms * 1e-3;
+                end <= at_s + 0.05 && end >= at_s - 1.0
+            })
+            .cloned(),
+        stop_latency_braking_ms: ms(obs.braking_ns),
+        stop_latency_held_ms: ms(obs.held_ns),
+        plant_brake_cause: ipc_types::BrakeCause::from_wire(obs.plant_brake_cause)
+            .map(|c| c.name())
+            .unwrap_or("?")
+            .to_string(),
+        plant_final_mode: DriveMode::from_wire(obs.plant_mode)
+            .map(|m| m.name())
+            .unwrap_or("?")
+            .to_string(),
+        dump: Some(dump),
+    }
 }
 
 /// What the children's last heartbeats say: privileges granted, and the allocations in their loops
@@ -557,12 +375,4 @@ fn child_figures(
         ),
         count(|h| h.ipc_allocations, rt::alloc_count::ipc_allocations()),
     )
-}
-
-/// Enters the end of the run: stopped (SIGSTOPped) children are continued once, so they hear it.
-fn begin_shutdown(children: &Children, now: u64) -> Phase {
-    for p in Process::ALL {
-        children.signal(p, libc::SIGCONT);
-    }
-    Phase::ShuttingDown { since_ns: now }
 }

@@ -74,8 +74,9 @@ fn sigkill_of_the_controller_is_a_safe_stop_with_the_plant_held() {
     assert_eq!(code, Some(3), "{}", run.stderr());
     assert_eq!(safe_stop_reason(&rep), "ControllerDied");
     assert_eq!(rep["safe_stop"]["plant_final_mode"], "Held");
+    // The monitor wakes on the controller's pidfd: detected within a few of its ticks.
     assert!(
-        f(&rep, "safe_stop.detection_latency_ms") < 50.0,
+        f(&rep, "safe_stop.detection_ticks") <= 5.0,
         "{}",
         rep["safe_stop"]
     );
@@ -156,10 +157,10 @@ fn sigstop_of_the_controller_trips_the_deadline_after_the_command_timeout() {
     );
     assert_eq!(code, Some(3), "{}", run.stderr());
     assert_eq!(safe_stop_reason(&rep), "CommandDeadlineMissed");
-    let det = f(&rep, "safe_stop.detection_latency_ms");
+    let det = f(&rep, "safe_stop.detection_ticks");
     assert!(
-        (15.0..=40.0).contains(&det),
-        "detection {det} ms (command timeout 20 ms)"
+        (20.0..=21.0).contains(&det),
+        "detection after {det} plant ticks (command timeout 20 ms = 20 ticks)"
     );
     assert_eq!(rep["safe_stop"]["plant_brake_cause"], "CommandTimeout");
     assert_eq!(rep["safe_stop"]["plant_final_mode"], "Held");

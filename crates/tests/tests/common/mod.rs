@@ -3,6 +3,7 @@
 
 #![allow(dead_code)]
 
+use std::os::unix::process::CommandExt as _;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -100,10 +101,12 @@ pub struct Run {
 }
 
 impl Run {
-    /// `supervisor run --prefix P --report-dir DIR/report <args>`.
+    /// `supervisor run --prefix P --report-dir DIR/report <args>`, in a process group of its own (its
+    /// children join it), so a test can signal the whole stack at once without signalling itself.
     pub fn start(prefix: &str, args: &[&str]) -> Run {
         let dir = scratch(prefix);
         let child = Command::new(supervisor_bin())
+            .process_group(0)
             .arg("run")
             .args(["--prefix", prefix])
             .arg("--report-dir")
@@ -201,34 +204,41 @@ pub fn f(v: &serde_json::Value, path: &str) -> f64 {
         .unwrap_or_else(|| panic!("{path} is not a number: {x}"))
 }
 
-/// Whether a finished run was stopped because the machine itself stalled: a deadline trigger while the
-/// plant's own period exceeded the command timeout (the VM did not run the plant either), which no
-/// software in the stack can prevent. Such a stop is right, but it is not what a nominal test checks.
-pub fn stopped_by_machine_stall(report: &serde_json::Value) -> bool {
-    let reason = report["safe_stop"]["reason"].as_str().unwrap_or("");
-    let stalled = report["metrics"]["plant_period"]["max_ns"]
-        .as_f64()
-        .unwrap_or(0.0)
-        >= 15e6;
-    matches!(reason, "CommandDeadlineMissed" | "ChildHung") && stalled
+/// Runs `supervisor run <args>` under a fresh prefix to its end. Returns the run (for its report and
+/// output) and its exit code. No retry: under `timing.overrun = "pause"` a stall of the machine trips
+/// nothing, so a nominal run must pass through it.
+pub fn run_nominal(tag: &str, args: &[&str], limit: Duration) -> (Run, Option<i32>) {
+    let prefix = unique_prefix(tag);
+    let mut run = Run::start(&prefix, args);
+    let code = run.wait(limit).code();
+    (run, code)
 }
 
-/// Runs `supervisor run <args>` under a fresh prefix to its end; once more (saying so) when the first
-/// attempt was stopped by a machine stall. Returns the run (for its report and output) and its exit code.
-pub fn run_nominal(tag: &str, args: &[&str], limit: Duration) -> (Run, Option<i32>) {
-    for attempt in 0..2 {
-        let prefix = unique_prefix(tag);
-        let mut run = Run::start(&prefix, args);
-        let code = run.wait(limit).code();
-        if attempt == 0 && code == Some(3) && stopped_by_machine_stall(&run.report()) {
-            eprintln!(
-                "{tag}: the machine stalled longer than the command timeout; running once more"
-            );
-            drop(run);
-            assert_no_trace(&prefix, Duration::from_secs(2));
-            continue;
-        }
-        return (run, code);
+/// Waits until the run has printed `n` status lines (one per armed second), at most `limit`.
+pub fn wait_status_lines(run: &Run, n: usize, limit: Duration) {
+    let t0 = Instant::now();
+    while run.stderr().matches(" Hz ").count() < n {
+        assert!(
+            t0.elapsed() < limit,
+            "fewer than {n} status lines within {limit:?}:\n{}",
+            run.stderr()
+        );
+        std::thread::sleep(Duration::from_millis(10));
     }
-    unreachable!()
+}
+
+/// Sends `sig` to the run's whole process group (the supervisor and its children).
+pub fn signal_group(run: &Run, sig: i32) {
+    // SAFETY: the run's supervisor leads its own process group (see `Run::start`).
+    let rc = unsafe { libc::kill(-run.pid(), sig) };
+    assert_eq!(rc, 0, "kill(-{}, {sig})", run.pid());
+}
+
+/// The pid of one of the run's children, by binary name.
+pub fn child_pid(prefix: &str, binary: &str) -> i32 {
+    supervisor::procs::processes_of(prefix)
+        .into_iter()
+        .find(|(_, comm)| comm == binary)
+        .map(|(pid, _)| pid)
+        .unwrap_or_else(|| panic!("{binary} of {prefix} not running"))
 }

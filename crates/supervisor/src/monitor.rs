@@ -1,0 +1,412 @@
+//! The supervisor's 1 kHz monitor: wires the pure parts (fault schedule, child health, restart
+//! budget, stall tracker, phase machine, telemetry observer) to the ports and the children, one
+//! executed tick at a time. Every timeout counts executed ticks, so a stall of the whole machine
+//! trips nothing. Allocation-free in the loop (an estimator restart spawns a process: see
+//! [`Monitor::on_child_exit`]).
+
+use std::ops::ControlFlow;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender};
+
+use ipc_types::{MONITOR_PERIOD_NS, StopReason, Versioned};
+use robot_config::{Config, Process};
+use rt::schedule::{Stall, Wake};
+
+use crate::children::Children;
+use crate::fault_schedule::{FaultAction, FaultSchedule};
+use crate::health::{ChildHealth, HangLimits};
+use crate::launcher::ChildLaunch;
+use crate::metrics::{HistogramSet, Metric};
+use crate::observer::Observer;
+use crate::phase::{Phase, PhaseAction, PhaseInputs};
+use crate::ports::{Ports, drain_heartbeats};
+use crate::report::RestartRecord;
+use crate::reporter::{Status, ToReporter};
+use crate::restart::RestartBudget;
+use crate::safety::Trip;
+use crate::stall::{StallEvent, StallTracker};
+
+/// Monitor ticks a stall of the monitor waits for the plant's state that shows the same stall.
+const STALL_SETTLE_TICKS: u32 = 50;
+
+/// The trigger that stopped the run, and when.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct SafeStop {
+    pub(crate) trip: Trip,
+    pub(crate) at_ns: u64,
+    pub(crate) onset_ns: Option<u64>,
+    /// Onset to trigger, in ticks of the detecting loop.
+    pub(crate) detection_ticks: Option<u64>,
+}
+
+/// The channels to the report thread.
+pub(crate) struct ReportLink {
+    pub(crate) to: SyncSender<ToReporter>,
+    pub(crate) empty: Receiver<Box<HistogramSet>>,
+}
+
+pub(crate) struct Monitor<'a> {
+    pub(crate) cfg: &'a Config,
+    pub(crate) ports: Ports,
+    pub(crate) children: Children,
+    pub(crate) launch: ChildLaunch<'a>,
+    pub(crate) health: [ChildHealth; 3],
+    pub(crate) limits: HangLimits,
+    pub(crate) obs: Observer,
+    pub(crate) faults: FaultSchedule,
+    stalls: StallTracker,
+    restarts: RestartBudget,
+    phase: Phase,
+    pub(crate) safe_stop: Option<SafeStop>,
+    pub(crate) interrupted_seen: bool,
+    pub(crate) armed_ns: u64,
+    end_ns: u64,
+    /// Executed monitor ticks since arming, and the plant's newest executed tick.
+    tick: u64,
+    plant_tick: u64,
+    inject_nan: bool,
+    /// The newest fault's onset: (ns, monitor tick).
+    onset: Option<(u64, u64)>,
+    degraded_since: Option<u64>,
+    pub(crate) restart_records: Vec<RestartRecord>,
+    pub(crate) internal_error: Option<anyhow::Error>,
+    interrupted: Arc<AtomicBool>,
+    pub(crate) report: ReportLink,
+}
+
+impl<'a> Monitor<'a> {
+    /// A monitor armed at `armed_ns`, running for `duration_s` of wall-clock time.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn new(
+        cfg: &'a Config,
+        ports: Ports,
+        children: Children,
+        launch: ChildLaunch<'a>,
+        health: [ChildHealth; 3],
+        armed_ns: u64,
+        duration_s: f64,
+        interrupted: Arc<AtomicBool>,
+        report: ReportLink,
+    ) -> Self {
+        let limits = hang_limits(cfg);
+        let mut health = health;
+        for h in health.iter_mut() {
+            h.rearm(limits);
+        }
+        let mut obs = Observer::new(cfg);
+        obs.interval.start_ns = armed_ns;
+        Monitor {
+            cfg,
+            ports,
+            children,
+            launch,
+            health,
+            limits,
+            obs,
+            faults: FaultSchedule::new(
+                &cfg.faults.inject,
+                MONITOR_PERIOD_NS,
+                cfg.timing.period_ns(),
+            ),
+            stalls: StallTracker::new(STALL_SETTLE_TICKS),
+            restarts: RestartBudget::new(
+                cfg.safety.estimator_max_restarts,
+                (cfg.safety.estimator_restart_window_s * 1e9) as u64,
+            ),
+            phase: Phase::Running,
+            safe_stop: None,
+            interrupted_seen: false,
+            armed_ns,
+            end_ns: armed_ns.saturating_add((duration_s * 1e9) as u64),
+            tick: 0,
+            plant_tick: 0,
+            inject_nan: false,
+            onset: None,
+            degraded_since: None,
+            restart_records: Vec::with_capacity(64),
+            internal_error: None,
+            interrupted,
+            report,
+        }
+    }
+
+    /// One pass: `wake` is `Some` on a periodic tick, `None` on an early wake by a child's exit.
+    pub(crate) fn on_wake(&mut self, wake: Option<Wake>, now: u64) -> ControlFlow<()> {
+        let periodic = wake.is_some();
+        if let Some(w) = wake {
+            self.tick += 1;
+            for h in self.health.iter_mut() {
+                h.tick();
+            }
+            let own = (w.latency_ns >= 2 * MONITOR_PERIOD_NS).then_some(Stall {
+                deadline_ns: w.deadline_ns,
+                wake_ns: w.wake_ns(),
+            });
+            let running = self.phase == Phase::Running;
+            if let Some(e) = self.stalls.on_monitor_tick(own, running) {
+                self.on_stall(e);
+            }
+        }
+        self.inject_faults(now);
+        let mut trip = self.drain_telemetry(now);
+        if !matches!(self.phase, Phase::ShuttingDown { .. }) {
+            trip = trip.or(self.process_faults(now, periodic));
+        }
+        // The plant braked by itself (invalid command, lost heartbeat, out of workspace) while we ran.
+        if self.phase == Phase::Running
+            && trip.is_none()
+            && self.obs.plant_brake_cause != ipc_types::BrakeCause::None.wire()
+        {
+            trip = Some(
+                Trip::of(StopReason::PlantBrakedOnItsOwn, Process::Plant)
+                    .values(self.obs.plant_brake_cause as f64, 0.0),
+            );
+        }
+        let flow = self.decide(trip, now, periodic);
+        self.ports.publish(self.phase.mode(), self.inject_nan, now);
+        if periodic && self.tick.is_multiple_of(1000) {
+            self.status(now);
+        }
+        flow
+    }
+
+    fn on_stall(&mut self, e: StallEvent) {
+        self.obs.record(Metric::HostStall, e.length_ns());
+        let _ = self.report.to.try_send(ToReporter::Stall(e));
+    }
+
+    /// Faults due now, through real paths.
+    fn inject_faults(&mut self, now: u64) {
+        let children = &self.children;
+        let nan = &mut self.inject_nan;
+        let fired = self.faults.poll(self.tick, self.plant_tick, |a| match a {
+            FaultAction::Signal(p, sig) => children.signal(p, sig),
+            FaultAction::NanCommands => *nan = true,
+        });
+        if fired {
+            self.onset = Some((now, self.tick));
+        }
+    }
+
+    /// Heartbeats, states, commands and profiles; the first data trigger, if any.
+    fn drain_telemetry(&mut self, now: u64) -> Option<Trip> {
+        drain_heartbeats(&self.ports, &mut self.health, self.limits);
+        let mut trip = None;
+        let period = self.cfg.timing.period_ns();
+        while let Some(st) = rt::ipc::receive(&self.ports.states) {
+            if st.check_version().is_err() {
+                self.obs.counts.version_mismatches += 1;
+                trip = trip.or(Some(
+                    Trip::of(StopReason::ProtocolMismatch, Process::Plant).values(
+                        st.protocol_version as f64,
+                        ipc_types::PROTOCOL_VERSION as f64,
+                    ),
+                ));
+                continue;
+            }
+            self.health[Process::Plant as usize].on_output(self.limits);
+            self.plant_tick = st.seq;
+            if let Some(s) = crate::stall::of_plant_state(&st, period) {
+                let e = self.stalls.on_plant_stall(s, self.phase == Phase::Running);
+                self.on_stall(e);
+            }
+            trip = trip.or(self.obs.on_state(&st));
+        }
+        while let Some(c) = rt::ipc::receive(&self.ports.commands) {
+            if c.check_version().is_err() {
+                self.obs.counts.version_mismatches += 1;
+                continue;
+            }
+            trip = trip.or(self.obs.on_command(&c));
+        }
+        while let Some(p) = rt::ipc::receive(&self.ports.profiles) {
+            if p.check_version().is_err() {
+                self.obs.counts.version_mismatches += 1;
+                continue;
+            }
+            if let Some(since) = self.degraded_since.take() {
+                self.restart_records.push(RestartRecord {
+                    died_at_s: self.since_armed_s(since),
+                    degraded_s: Some((now - since) as f64 * 1e-9),
+                });
+            }
+            trip = trip.or(self.obs.on_profile(&p));
+        }
+        trip
+    }
+
+    /// Exits (we are the parent: reaped at once) and hangs.
+    fn process_faults(&mut self, now: u64, periodic: bool) -> Option<Trip> {
+        let mut trip = None;
+        for p in Process::ALL {
+            if self.children.reap_on_wake(p, !periodic).is_some() {
+                trip = trip.or(self.on_child_exit(p, now));
+            }
+        }
+        for p in Process::ALL {
+            if self.children.pid(p).is_none() {
+                continue;
+            }
+            let Some(silence) = self.health[p as usize].hung(p == Process::Plant) else {
+                continue;
+            };
+            if p == Process::Estimator {
+                // Not safety-critical: a hung estimator is killed, then restarted when reaped.
+                self.children.signal(p, libc::SIGKILL);
+                self.health[p as usize].watched = false;
+            } else if self.phase == Phase::Running {
+                let ms = |t: u64| (t * MONITOR_PERIOD_NS) as f64 * 1e-6;
+                trip = trip.or(Some(
+                    Trip::of(StopReason::ChildHung, p).values(ms(silence.ticks), ms(silence.limit)),
+                ));
+            }
+        }
+        trip
+    }
+
+    /// A child exited: the plant and the controller are a safe stop; the estimator is restarted from
+    /// its last estimates while the budget lasts. (The restart forks from this thread: the one
+    /// allocation-bearing path of the monitor, taken only after a fault.)
+    fn on_child_exit(&mut self, p: Process, now: u64) -> Option<Trip> {
+        match p {
+            Process::Plant => Some(Trip::of(StopReason::PlantDied, p)),
+            Process::Controller => Some(Trip::of(StopReason::ControllerDied, p)),
+            Process::Estimator if self.phase == Phase::Running => {
+                self.degraded_since.get_or_insert(now);
+                self.obs.estimator_restarted();
+                if let Err(n) = self.restarts.take(now) {
+                    return Some(
+                        Trip::of(StopReason::EstimatorRestartsExhausted, p)
+                            .values(n as f64, self.cfg.safety.estimator_max_restarts as f64),
+                    );
+                }
+                let resume = [
+                    self.obs.control.stiffness_estimate,
+                    self.obs.control.damping_estimate,
+                ];
+                match self.launch.spawn_estimator_resuming(resume) {
+                    Ok(c) => {
+                        self.children.set(p, c);
+                        self.health[p as usize] = ChildHealth::started(self.limits);
+                    }
+                    Err(e) => self.internal_error = Some(e),
+                }
+                None
+            }
+            Process::Estimator => None,
+        }
+    }
+
+    /// The phase machine's tick, and what it asks for.
+    fn decide(&mut self, trip: Option<Trip>, now: u64, periodic: bool) -> ControlFlow<()> {
+        let interrupted = self.interrupted.load(Ordering::Relaxed);
+        if matches!(self.phase, Phase::ShuttingDown { .. }) {
+            for p in Process::ALL {
+                self.children.reap_on_wake(p, !periodic);
+            }
+        }
+        let inputs = PhaseInputs {
+            now_ns: now,
+            tripped: trip.is_some(),
+            end_requested: interrupted || now >= self.end_ns || self.internal_error.is_some(),
+            plant_held_or_gone: self.obs.held_ns.is_some()
+                || self.children.pid(Process::Plant).is_none(),
+            children_gone: self.children.all_gone(),
+        };
+        let running = self.phase == Phase::Running;
+        match self.phase.step(inputs) {
+            PhaseAction::Nothing => {}
+            PhaseAction::BeginSafeStop => {
+                if let Some(t) = trip {
+                    self.safe_stop = Some(self.safe_stop_record(t, now));
+                    let _ = self.report.to.try_send(ToReporter::SafeStop(now));
+                }
+            }
+            PhaseAction::BeginShutdown => {
+                if running && interrupted {
+                    self.interrupted_seen = true;
+                }
+                // Stopped (SIGSTOPped) children are continued once, so they hear it.
+                for p in Process::ALL {
+                    self.children.signal(p, libc::SIGCONT);
+                }
+            }
+            PhaseAction::KillChildren => {
+                for p in Process::ALL {
+                    self.children.signal(p, libc::SIGKILL);
+                }
+            }
+            PhaseAction::Done => return ControlFlow::Break(()),
+        }
+        ControlFlow::Continue(())
+    }
+
+    /// The onset of a deadline miss is its first missed period, counted in plant ticks; of any other
+    /// trigger the newest fault, in monitor ticks.
+    fn safe_stop_record(&self, t: Trip, now: u64) -> SafeStop {
+        let fault_onset = self.onset.map(|(ns, _)| ns);
+        let (onset_ns, detection_ticks) = match t.reason {
+            StopReason::CommandDeadlineMissed => {
+                let streak = t.value as u64;
+                let first_miss = now.saturating_sub(streak * self.cfg.timing.period_ns());
+                (
+                    Some(first_miss).max(fault_onset).map(|o| o.min(now)),
+                    Some(streak),
+                )
+            }
+            _ => (fault_onset, self.onset.map(|(_, k)| self.tick - k)),
+        };
+        SafeStop {
+            trip: t,
+            at_ns: now,
+            onset_ns,
+            detection_ticks,
+        }
+    }
+
+    /// Once a second: the status line and the interval histograms.
+    fn status(&mut self, now: u64) {
+        let (states, worst) = self.obs.take_window();
+        let last = self.obs.ring.last().and_then(|c| c.command);
+        let _ = self.report.to.try_send(ToReporter::Status(Status {
+            armed_s: self.since_armed_s(now),
+            states,
+            worst_wake_ns: worst,
+            worst_wake_so_far_ns: self.obs.total.get(Metric::PlantWakeLatency).max(),
+            missed: self.obs.counts.missed_commands,
+            k_hat: self.obs.control.stiffness_estimate,
+            d_hat: self.obs.control.damping_estimate,
+            w: last.map(|c| c.adaptive_gain).unwrap_or([0.0; 2]),
+        }));
+        if let Ok(mut fresh) = self.report.empty.try_recv() {
+            self.obs.interval.end_ns = now;
+            std::mem::swap(&mut self.obs.interval, &mut fresh);
+            self.obs.interval.start_ns = now;
+            let _ = self.report.to.try_send(ToReporter::Interval(fresh));
+        }
+    }
+
+    pub(crate) fn since_armed_s(&self, t: u64) -> f64 {
+        t.saturating_sub(self.armed_ns) as f64 * 1e-9
+    }
+
+    /// After the loop: the estimator still degraded at the end.
+    pub(crate) fn close_records(&mut self) {
+        if let Some(since) = self.degraded_since.take() {
+            self.restart_records.push(RestartRecord {
+                died_at_s: self.since_armed_s(since),
+                degraded_s: None,
+            });
+        }
+    }
+}
+
+/// The hang limits of a config, in monitor ticks.
+pub(crate) fn hang_limits(cfg: &Config) -> HangLimits {
+    let ticks = |ms: u32| (ms as u64 * 1_000_000).div_ceil(MONITOR_PERIOD_NS);
+    HangLimits {
+        startup_ticks: ticks(cfg.safety.startup_timeout_ms),
+        hung_ticks: ticks(cfg.safety.child_heartbeat_timeout_ms),
+    }
+}
