@@ -22,9 +22,10 @@ pub struct CommandIn {
 pub struct TickIn {
     /// The newest command received since the last tick, if any.
     pub command: Option<CommandIn>,
-    /// Brake now, for this reason (supervisor's safe stop, lost heartbeat).
+    /// Brake now, for this reason (the supervisor's word, a signal, an invalid message).
     pub brake: Option<BrakeCause>,
-    /// Executed ticks since the newest supervisor heartbeat (recorded when the cause is HeartbeatLost).
+    /// Executed ticks without a new supervisor heartbeat, this wake-up's `ticks` included (0 when one
+    /// came). The drive brakes on HeartbeatLost at the tick where it reaches `heartbeat_timeout_ms`.
     pub supervisor_silent_ticks: u32,
     /// Ticks to execute: 1, or after a late wake-up under `catch-up` 1 + the missed periods (they are
     /// integrated with the held command).
@@ -38,6 +39,7 @@ pub struct PlantDriver {
     state: PlantState,
     since_fresh: u64,
     timeout_ticks: u64,
+    heartbeat_timeout_ticks: u64,
 }
 
 impl PlantDriver {
@@ -52,6 +54,8 @@ impl PlantDriver {
             state,
             since_fresh: 0,
             timeout_ticks: (cfg.safety.command_timeout_ms as u64 * 1000)
+                .div_ceil(cfg.timing.period_us as u64),
+            heartbeat_timeout_ticks: (cfg.safety.heartbeat_timeout_ms as u64 * 1000)
                 .div_ceil(cfg.timing.period_us as u64),
         }
     }
@@ -68,8 +72,12 @@ impl PlantDriver {
     /// Advances by `input.ticks` periods and returns the new state to publish.
     pub fn tick(&mut self, input: TickIn) -> &PlantState {
         if let Some(cause) = input.brake {
-            self.brake(cause, input.supervisor_silent_ticks);
+            self.brake(cause, 0);
         }
+        let n = input.ticks.max(1);
+        // The supervisor's silence at executed tick j of this wake-up (0-based).
+        let silence_at = |j: u64| (input.supervisor_silent_ticks as u64).saturating_sub(n - 1 - j);
+        self.check_heartbeat(silence_at(0));
         let fresh = input.command.filter(|c| c.seq == self.state.seq);
         let s = &mut self.state;
         let mut u = self.held_command;
@@ -91,7 +99,8 @@ impl PlantDriver {
         self.check_command_timeout();
         let mut sample = self.plant.step(u);
         // Catch-up: the missed periods run with the held command, each a miss.
-        for _ in 1..input.ticks {
+        for j in 1..n {
+            self.check_heartbeat(silence_at(j));
             if self.plant.mode() == DriveMode::Running {
                 self.miss(1);
             }
@@ -102,9 +111,16 @@ impl PlantDriver {
             // Braked inside the physics (invalid command, out of workspace).
             self.state.brake_seq = self.state.seq;
         }
-        self.state.seq += input.ticks.max(1);
+        self.state.seq += n;
         fill(&mut self.state, &sample, &self.plant);
         &self.state
+    }
+
+    /// Heartbeat loss: `heartbeat_timeout` of executed ticks without a new supervisor heartbeat.
+    fn check_heartbeat(&mut self, silent_ticks: u64) {
+        if silent_ticks >= self.heartbeat_timeout_ticks {
+            self.brake(BrakeCause::HeartbeatLost, silent_ticks as u32);
+        }
     }
 
     /// Command timeout: `command_timeout` of executed ticks without a fresh command.
@@ -292,13 +308,38 @@ mod tests {
         let c = answer(&d, [0.0, 0.0]);
         d.tick(TickIn {
             command: c,
-            brake: Some(BrakeCause::HeartbeatLost),
+            brake: None,
+            supervisor_silent_ticks: 74,
+            ticks: 1,
+        });
+        assert_eq!(d.plant().mode(), DriveMode::Running);
+        let c = answer(&d, [0.0, 0.0]);
+        d.tick(TickIn {
+            command: c,
+            brake: None,
             supervisor_silent_ticks: 75,
             ticks: 1,
         });
         let s = d.state();
         assert_eq!(s.brake_cause, ipc_types::BrakeCause::HeartbeatLost.wire());
-        assert_eq!((s.brake_after_ticks, s.brake_seq), (75, 0));
+        assert_eq!((s.brake_after_ticks, s.brake_seq), (75, 1));
+    }
+
+    #[test]
+    fn a_caught_up_stall_times_out_the_command_before_the_heartbeat() {
+        // Catch-up of a 100 ms stall of the whole machine: the supervisor was silent through it too,
+        // but the drive meets the command timeout (20 ticks) long before the heartbeat's (75).
+        let mut d = driver();
+        let c = answer(&d, [0.0, 0.0]);
+        let s = *d.tick(TickIn {
+            command: c,
+            brake: None,
+            supervisor_silent_ticks: 101,
+            ticks: 101,
+        });
+        assert_eq!(s.brake_cause, ipc_types::BrakeCause::CommandTimeout.wire());
+        assert_eq!(s.brake_after_ticks, 20);
+        assert_eq!(s.max_miss_streak, 20);
     }
 
     #[test]

@@ -75,12 +75,11 @@ fn run(args: &Args) -> Result<()> {
     let overrun = cfg.timing.overrun;
     let sched = rt::schedule::run_periodic(period, start, |w, sched| {
         let ticks = overrun.ticks(w.missed_periods);
-        // The heartbeat loss counts executed ticks, never the wall-clock time of a stall.
+        // The heartbeat loss counts executed ticks, never the wall-clock time of a stall; the drive
+        // decides it tick by tick (`PlantDriver::tick`).
         let (view, health) = ch.supervisor.poll(ticks * period);
         let mut brake = match (view.mode, health) {
-            (_, LinkHealth::Lost) | (_, LinkHealth::Incompatible) => {
-                Some(BrakeCause::HeartbeatLost)
-            }
+            (_, LinkHealth::Incompatible) => Some(BrakeCause::HeartbeatLost),
             (SupervisorMode::SafeStop, _) | (SupervisorMode::Shutdown, _) => {
                 Some(BrakeCause::Commanded)
             }

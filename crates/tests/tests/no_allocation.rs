@@ -1,32 +1,21 @@
 //! The step functions of the cores allocate nothing after construction (a counting global allocator).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-static ARMED: AtomicBool = AtomicBool::new(false);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if ARMED.load(Ordering::Relaxed) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        if ARMED.load(Ordering::Relaxed) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.realloc(p, l, n) }
-    }
-}
-
+// The one counting allocator of the project (`rt::alloc_count`): armed per thread, so the test
+// harness's own allocations on other threads are never counted.
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: rt::alloc_count::CountingAllocator = rt::alloc_count::CountingAllocator;
+
+/// The count is global: the tests of this file take turns.
+static TURN: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Allocations made by this thread while `f` runs.
+fn allocations_in(f: impl FnOnce()) -> u64 {
+    let before = rt::alloc_count::hot_allocations();
+    rt::alloc_count::arm_this_thread();
+    f();
+    rt::alloc_count::disarm_this_thread();
+    rt::alloc_count::hot_allocations() - before
+}
 
 use controller_proc::{AdmittanceController, ControllerInput};
 use estimator_proc::{EnvironmentEstimator, ImpedanceSelector};
@@ -35,6 +24,7 @@ use robot_config::Config;
 
 #[test]
 fn core_steps_allocate_nothing() {
+    let _turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
     let mut cfg = Config::default();
     cfg.scenario.noise = Some(robot_config::SensorNoise {
         force_std: 0.01,
@@ -55,29 +45,98 @@ fn core_steps_allocate_nothing() {
     let mut profile = sel.select(est.stiffness(), est.damping());
     let mut s = plant.sample_now();
 
-    ARMED.store(true, Ordering::SeqCst);
-    for k in 0..3000 {
-        let input = ControllerInput {
-            t: s.t,
-            x: [s.x.x, s.x.y],
-            v: [s.v.x, s.v.y],
-            f_h: [s.f_sensor.x, s.f_sensor.y],
-        };
-        let u = ctrl.step(&input, &profile).map(|o| o.u).unwrap_or([0.0; 2]);
-        est.update(input.x, input.v, input.f_h);
-        if k % 10 == 0 {
-            profile = sel.select(est.stiffness(), est.damping());
+    let n = allocations_in(|| {
+        for k in 0..3000 {
+            let input = ControllerInput {
+                t: s.t,
+                x: [s.x.x, s.x.y],
+                v: [s.v.x, s.v.y],
+                f_h: [s.f_sensor.x, s.f_sensor.y],
+            };
+            let u = ctrl.step(&input, &profile).map(|o| o.u).unwrap_or([0.0; 2]);
+            est.update(input.x, input.v, input.f_h);
+            if k % 10 == 0 {
+                profile = sel.select(est.stiffness(), est.damping());
+            }
+            s = plant.step(u);
+            if k == 2000 {
+                plant.brake(plant_proc::BrakeCause::Commanded);
+            }
         }
-        s = plant.step(u);
-        if k == 2000 {
-            plant.brake(plant_proc::BrakeCause::Commanded);
-        }
-    }
-    ARMED.store(false, Ordering::SeqCst);
-    assert_eq!(
-        ALLOCS.load(Ordering::SeqCst),
-        0,
-        "allocations in the step functions"
-    );
+    });
+    assert_eq!(n, 0, "allocations in the step functions");
     assert!(s.x.x.is_finite());
+}
+
+#[test]
+fn the_plant_driver_and_the_monitor_parts_allocate_nothing() {
+    let _turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
+    use ipc_types::{Heartbeat, ProcessId};
+    use plant_proc::driver::{CommandIn, PlantDriver, TickIn};
+    use supervisor::fault_schedule::FaultSchedule;
+    use supervisor::health::{ChildHealth, HangLimits};
+    use supervisor::observer::Observer;
+    use supervisor::phase::{Phase, PhaseInputs};
+    use supervisor::restart::RestartBudget;
+    use supervisor::stall::StallTracker;
+
+    let cfg = Config::default();
+    let mut driver = PlantDriver::new(&cfg, V2::new(0.075, 0.65));
+    let faults = [robot_config::Fault {
+        at_s: 0.5,
+        kind: robot_config::FaultKind::NanCommand,
+        target: None,
+        for_s: None,
+    }];
+    let mut schedule = FaultSchedule::new(&faults, 1_000_000, 1_000_000);
+    let limits = HangLimits {
+        startup_ticks: 5000,
+        hung_ticks: 75,
+    };
+    let mut health = ChildHealth::started(limits);
+    let mut obs = Observer::new(&cfg);
+    let mut tracker = StallTracker::new(50);
+    let mut budget = RestartBudget::new(3, 10_000_000_000);
+    let mut phase = Phase::Running;
+    let hb = Heartbeat::new(ProcessId::Plant);
+
+    let n = allocations_in(|| {
+        for k in 0..2000u64 {
+            let seq = driver.state().seq;
+            let mut st = *driver.tick(TickIn {
+                command: Some(CommandIn {
+                    seq,
+                    u: [0.1, 0.0],
+                    publish_ns: k,
+                }),
+                brake: None,
+                supervisor_silent_ticks: 0,
+                ticks: if k == 700 { 40 } else { 1 },
+            });
+            st.tick_ns = k * 1_000_000;
+            st.wake_ns = st.tick_ns + if k == 900 { 60_000_000 } else { 20_000 };
+            st.next_tick_ns = st.tick_ns + 1_000_000;
+            obs.on_state(&st);
+            let mut c = ipc_types::ControlCommand::new();
+            c.seq = st.seq;
+            obs.on_command(&c);
+            health.tick();
+            health.on_heartbeat(hb, limits);
+            health.on_output(limits);
+            let _ = health.hung(true);
+            schedule.poll(k, k, |_| {});
+            if let Some(s) = supervisor::stall::of_plant_state(&st, 1_000_000) {
+                tracker.on_plant_stall(s, true);
+            }
+            tracker.on_monitor_tick(None, true);
+            if k % 500 == 0 {
+                let _ = budget.take(k * 1_000_000);
+            }
+            phase.step(PhaseInputs {
+                now_ns: k,
+                ..Default::default()
+            });
+        }
+    });
+    assert_eq!(n, 0, "allocations in the driver or the monitor's parts");
 }

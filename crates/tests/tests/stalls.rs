@@ -15,14 +15,16 @@ fn config(prefix: &str, text: &str) -> String {
     p.display().to_string()
 }
 
-/// A 10 s run whose whole process group is stopped at 3 s and continued 100 ms later.
+/// A 10 s run whose whole process group is stopped at 3 s and continued 102 ms later: a loop's
+/// lateness counts from the deadline it slept for, which may fall up to one period after the stop
+/// began, so 102 ms of stop make every loop at least 100 ms late.
 fn stall_the_whole_stack(prefix: &str, extra: &[&str]) -> (Option<i32>, serde_json::Value, Run) {
     let mut args = vec!["--duration", "10"];
     args.extend_from_slice(extra);
     let mut run = Run::start(prefix, &args);
     wait_status_lines(&run, 3, Duration::from_secs(30));
     signal_group(&run, libc::SIGSTOP);
-    std::thread::sleep(Duration::from_millis(100));
+    std::thread::sleep(Duration::from_millis(102));
     signal_group(&run, libc::SIGCONT);
     let code = run.wait(Duration::from_secs(60)).code();
     let rep = run.report();

@@ -5,6 +5,8 @@
 //!   every process.
 //! - `stack-bench faults`: a seeded random campaign of faults (SIGKILL / SIGSTOP of a process at a random
 //!   time, NaN commands), with detection and stop latency per fault kind.
+//! - `stack-bench soak`: the nominal scenario again and again for a given time; counts safe stops,
+//!   warnings and host stalls (every stall accounted for by kind).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -36,6 +38,18 @@ enum Cmd {
         /// Only the idle half, or only the stress-ng half.
         #[arg(long, value_parser = ["idle", "stress"])]
         only: Option<String>,
+    },
+    /// The nominal scenario, run after run (each `--run-length` s, a fresh launch), for `--duration` s:
+    /// safe stops, warnings and host stalls.
+    Soak {
+        /// Total seconds.
+        #[arg(long, default_value_t = 1200)]
+        duration: u64,
+        /// Seconds per run (the paper's scenario is 40 s).
+        #[arg(long, default_value_t = 40)]
+        run_length: u64,
+        #[arg(long, default_value = "bench-out/soak")]
+        out: PathBuf,
     },
     /// A seeded random campaign of faults, with detection and stop latency per fault kind.
     Faults {
@@ -166,20 +180,35 @@ fn stack_run(prefix: &str, duration: u64, dir: &Path) -> Result<StackRun> {
     pids.push((sup.id() as i32, "supervisor".into()));
     let t0 = Instant::now();
     let u0: Vec<_> = pids.iter().map(|(p, _)| usage(*p)).collect();
-    std::thread::sleep(Duration::from_secs(duration.saturating_sub(6).max(1)));
-    let dt = t0.elapsed().as_secs_f64();
+    // Sampled every second while the run lasts, so a run that ends early (a safe stop) still has
+    // its figures: the newest sample of each process is kept.
+    let mut newest: Vec<Option<(Instant, (u64, u64))>> = vec![None; pids.len()];
+    let st = loop {
+        if let Some(st) = sup.try_wait()? {
+            break st;
+        }
+        for (i, (pid, _)) in pids.iter().enumerate() {
+            if let Some(u) = usage(*pid) {
+                newest[i] = Some((Instant::now(), u));
+            }
+        }
+        std::thread::sleep(Duration::from_secs(1));
+    };
     // SAFETY: sysconf is always safe.
     let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
     let mut usage_map = BTreeMap::new();
-    for ((pid, name), u0) in pids.iter().zip(u0) {
-        if let (Some((a, _)), Some((b, rss))) = (u0, usage(*pid)) {
+    for (((_, name), u0), last) in pids.iter().zip(u0).zip(newest) {
+        if let (Some((a, _)), Some((at, (b, rss)))) = (u0, last) {
+            let dt = at.duration_since(t0).as_secs_f64().max(1e-3);
             usage_map.insert(
                 name.clone(),
-                ((b - a) as f64 / hz / dt * 100.0, rss as f64 / 1024.0),
+                (
+                    b.saturating_sub(a) as f64 / hz / dt * 100.0,
+                    rss as f64 / 1024.0,
+                ),
             );
         }
     }
-    let st = sup.wait()?;
     if !matches!(st.code(), Some(0) | Some(3)) {
         bail!(
             "supervisor run {prefix} exited with {st} after {:?}",
@@ -237,6 +266,20 @@ fn print_latency(label: &str, cyc: Option<&Histogram<u64>>, run: &StackRun) {
             s["reason"], s["at_s"], s["value"], s["limit"]
         );
     }
+    let st = &run.report["stalls"];
+    println!(
+        "host stalls {} (total {:.1} ms, longest {:.1} ms; whole machine {}, one vCPU {}, plant only {}, supervisor only {})  real-time factor {:.4}",
+        st["count"],
+        st["total_ms"].as_f64().unwrap_or(0.0),
+        st["longest_ms"].as_f64().unwrap_or(0.0),
+        st["whole_machine"],
+        st["one_vcpu"],
+        st["plant_only"],
+        st["supervisor_only"],
+        run.report["timing"]["real_time_factor"]
+            .as_f64()
+            .unwrap_or(0.0)
+    );
     let c = &run.report["counts"];
     println!(
         "missed commands {}  longest streak {}  plant overruns {}  late commands {}  lost states {}  real-time {}",
@@ -416,8 +459,90 @@ fn faults(count: u32, seed: u64, out: &Path) -> Result<()> {
     Ok(())
 }
 
+/// What a soak counts.
+#[derive(Default)]
+struct SoakCounts {
+    runs: u32,
+    safe_stops: BTreeMap<String, u32>,
+    tde_warnings: f64,
+    gain_warnings: f64,
+    missed_commands: f64,
+    stalls: f64,
+    stall_ms: f64,
+    longest_ms: f64,
+    by_kind: BTreeMap<String, f64>,
+    armed_s: f64,
+}
+
+fn soak(duration: u64, run_length: u64, out: &Path) -> Result<()> {
+    std::fs::create_dir_all(out)?;
+    let start = Instant::now();
+    let mut c = SoakCounts::default();
+    while start.elapsed().as_secs() < duration {
+        let left = duration - start.elapsed().as_secs();
+        let len = run_length.min(left).max(1);
+        let prefix = format!("soak{}_{}", std::process::id() % 100000, c.runs);
+        let dir = out.join(format!("run{}", c.runs));
+        let st = Command::new(bin_dir().join("supervisor"))
+            .args(["run", "--prefix", &prefix, "--duration", &len.to_string()])
+            .arg("--report-dir")
+            .arg(&dir)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status()?;
+        let rep: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("report.json"))?)
+                .with_context(|| format!("run {} ended with {st} and no report", c.runs))?;
+        c.runs += 1;
+        if let Some(r) = rep["safe_stop"]["reason"].as_str() {
+            *c.safe_stops.entry(r.to_string()).or_default() += 1;
+            eprintln!(
+                "stack-bench: run {} ended in a safe stop: {}",
+                c.runs, rep["safe_stop"]
+            );
+        }
+        let g = |v: &serde_json::Value| v.as_f64().unwrap_or(0.0);
+        c.tde_warnings += g(&rep["warnings"]["tde_error_warnings"]);
+        c.gain_warnings += g(&rep["warnings"]["adaptive_gain_warnings"]);
+        c.missed_commands += g(&rep["counts"]["missed_commands"]);
+        c.armed_s += g(&rep["armed_duration_s"]);
+        let s = &rep["stalls"];
+        c.stalls += g(&s["count"]);
+        c.stall_ms += g(&s["total_ms"]);
+        c.longest_ms = c.longest_ms.max(g(&s["longest_ms"]));
+        for k in ["whole_machine", "one_vcpu", "plant_only", "supervisor_only"] {
+            *c.by_kind.entry(k.to_string()).or_default() += g(&s[k]);
+        }
+        eprintln!(
+            "stack-bench: run {} done ({:.0} of {duration} s)",
+            c.runs,
+            start.elapsed().as_secs_f64()
+        );
+    }
+    let stops: u32 = c.safe_stops.values().sum();
+    println!(
+        "soak: {} runs, {:.0} s armed; safe stops {stops} {:?}; warnings: TDE error {}, adaptive gain {}; missed commands {}",
+        c.runs, c.armed_s, c.safe_stops, c.tde_warnings, c.gain_warnings, c.missed_commands
+    );
+    let kinds: Vec<String> = c.by_kind.iter().map(|(k, n)| format!("{k} {n}")).collect();
+    let accounted: f64 = c.by_kind.values().sum();
+    println!(
+        "host stalls {} (total {:.1} ms, longest {:.1} ms): {}; accounted for by kind: {accounted}",
+        c.stalls,
+        c.stall_ms,
+        c.longest_ms,
+        kinds.join(", ")
+    );
+    Ok(())
+}
+
 fn main() -> Result<()> {
     match Cli::parse().cmd {
+        Cmd::Soak {
+            duration,
+            run_length,
+            out,
+        } => soak(duration, run_length, &out),
         Cmd::Latency {
             duration,
             out,
