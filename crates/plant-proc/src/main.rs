@@ -125,7 +125,10 @@ fn run(args: &Args) -> Result<()> {
         rt::ipc::send(&state_pub, msg);
         let _ = rt::alloc_count::ipc_scope(|| notifier.notify());
 
-        let running = brake.is_none();
+        // The run ends for the plant when it was told to brake, or when its supervisor is gone (the
+        // drive has braked on the same count of silent ticks).
+        let ending = brake.is_some() || health == LinkHealth::Lost;
+        let running = !ending;
         let child_state = if running {
             ChildState::Running
         } else {
@@ -140,7 +143,7 @@ fn run(args: &Args) -> Result<()> {
         );
         // The end: once held, publish the held state 20 periods more so every reader sees it; give up
         // waiting for held 1 s after the brake began.
-        if brake.is_some() {
+        if ending {
             let braking_since = *ending_since.get_or_insert(wake_ns);
             if msg.mode == DriveMode::Held.wire() {
                 let since = *held_since.get_or_insert(wake_ns);
