@@ -155,13 +155,13 @@ fn the_plant_stopped_for_100_ms_is_hung_after_75_monitor_ticks() {
     let s = &rep["safe_stop"];
     assert_eq!(s["reason"], "ChildHung", "{s}");
     assert_eq!(s["process"], "plant", "{s}");
-    // safety.child_heartbeat_timeout_ms = 75: 75 monitor ticks after its last state, within one tick
-    // of the stop (the plant may have been stopped just before or after publishing).
+    // safety.child_heartbeat_timeout_ms = 75: hung at exactly 75 monitor ticks without a state. From
+    // the stop that is at most one tick more (the last state may arrive a tick after it), and may be
+    // fewer: the plant's states stop when it stops, the monitor's count of ticks since the fault
+    // fired can lag behind it after a late wake-up of the monitor (it counts executed ticks).
+    assert_eq!(f(&rep, "safe_stop.value"), 75.0, "{s}");
     let ticks = f(&rep, "safe_stop.detection_ticks");
-    assert!(
-        (74.0..=76.0).contains(&ticks),
-        "detected after {ticks} ticks: {s}"
-    );
+    assert!(ticks <= 76.0, "detected {ticks} ticks after the stop: {s}");
     // Continued at 100 ms, the plant hears the safe stop and holds the robot.
     assert_eq!(s["plant_final_mode"], "Held", "{s}");
     drop(run);
