@@ -2,7 +2,7 @@
 //!
 //! Every parameter of the plant, the controller, the estimator, the safety monitor and the real-time
 //! set-up lives here, with its default. Defaults are the paper's (Sun et al., Appl. Sci. 2022, 12, 12222)
-//! where the paper gives a value, and the `default` preset of DESIGN.md section 6 where it does not or
+//! where the paper gives a value, and the `default` preset of docs/DESIGN.md section 7 where it does not or
 //! where the paper's value is unstable at a 1 kHz loop (see [`Preset`]).
 //!
 //! A configuration is built from a preset, then a TOML file is merged over it (only the fields it names
@@ -10,6 +10,7 @@
 
 mod merge;
 mod params;
+pub mod units;
 mod validate;
 
 pub use merge::{ConfigError, LoadError};
@@ -17,7 +18,7 @@ pub use params::*;
 
 use serde::{Deserialize, Serialize};
 
-/// The two parameter sets of DESIGN.md section 6.
+/// The two parameter sets of docs/DESIGN.md section 7.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum Preset {

@@ -3,6 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::Preset;
+pub use ipc_types::Process;
 
 /// The whole configuration of a run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
@@ -527,47 +528,4 @@ pub enum FaultKind {
     Stop,
     /// The controller publishes NaN commands from then on.
     NanCommand,
-}
-
-/// The three child processes.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Process {
-    Plant,
-    Controller,
-    Estimator,
-}
-
-impl Process {
-    pub const ALL: [Process; 3] = [Process::Plant, Process::Controller, Process::Estimator];
-    /// The binary's name.
-    pub fn binary(self) -> &'static str {
-        match self {
-            Process::Plant => "plant-proc",
-            Process::Controller => "controller-proc",
-            Process::Estimator => "estimator-proc",
-        }
-    }
-    /// Short name used in messages and CLI options.
-    pub fn name(self) -> &'static str {
-        match self {
-            Process::Plant => "plant",
-            Process::Controller => "controller",
-            Process::Estimator => "estimator",
-        }
-    }
-}
-
-impl std::str::FromStr for Process {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "plant" | "plant-proc" => Ok(Process::Plant),
-            "controller" | "controller-proc" => Ok(Process::Controller),
-            "estimator" | "estimator-proc" => Ok(Process::Estimator),
-            o => Err(format!(
-                "unknown process '{o}' (expected plant, controller or estimator)"
-            )),
-        }
-    }
 }

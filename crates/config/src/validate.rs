@@ -49,6 +49,20 @@ fn bounds(field: &str, b: [f64; 2]) -> Result<(), ConfigError> {
 impl Config {
     /// Checks every field; the error names the first one that is wrong.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        self.validate_timing()?;
+        self.validate_robot()?;
+        self.validate_environment()?;
+        self.validate_reference()?;
+        self.validate_controller()?;
+        self.validate_estimator()?;
+        self.validate_safety()?;
+        self.validate_realtime()?;
+        self.validate_scenario()?;
+        self.validate_faults()?;
+        Ok(())
+    }
+
+    fn validate_timing(&self) -> Result<(), ConfigError> {
         let t = &self.timing;
         if !(100..=100_000).contains(&t.period_us) {
             return Err(err(
@@ -69,6 +83,10 @@ impl Config {
                 ),
             ));
         }
+        Ok(())
+    }
+
+    fn validate_robot(&self) -> Result<(), ConfigError> {
         let r = &self.robot;
         positive("robot.base_width", r.base_width)?;
         for i in 0..4 {
@@ -83,7 +101,10 @@ impl Config {
         positive("robot.torque_limit", r.torque_limit)?;
         positive("robot.brake_damping", r.brake_damping)?;
         positive("robot.hold_speed", r.hold_speed)?;
+        Ok(())
+    }
 
+    fn validate_environment(&self) -> Result<(), ConfigError> {
         for i in 0..2 {
             non_negative(
                 &format!("environment.stiffness[{i}]"),
@@ -94,6 +115,11 @@ impl Config {
                 self.environment.damping[i],
             )?;
         }
+        Ok(())
+    }
+
+    fn validate_reference(&self) -> Result<(), ConfigError> {
+        let r = &self.robot;
         let rf = &self.reference;
         for i in 0..2 {
             if !rf.centre[i].is_finite() {
@@ -113,7 +139,10 @@ impl Config {
                 ),
             ));
         }
+        Ok(())
+    }
 
+    fn validate_controller(&self) -> Result<(), ConfigError> {
         let c = &self.controller;
         positive_axes("controller.m_bar", c.m_bar)?;
         positive_axes("controller.k", c.k)?;
@@ -122,7 +151,10 @@ impl Config {
         positive("controller.w_d", c.w_d)?;
         non_negative("controller.beta_w", c.beta_w)?;
         non_negative("controller.sign_gain", c.sign_gain)?;
+        Ok(())
+    }
 
+    fn validate_estimator(&self) -> Result<(), ConfigError> {
         let e = &self.estimator;
         positive_axes("estimator.gamma_stiffness", e.gamma_stiffness)?;
         positive_axes("estimator.gamma_damping", e.gamma_damping)?;
@@ -138,7 +170,11 @@ impl Config {
         positive("estimator.alpha1", e.alpha1)?;
         positive_axes("estimator.zeta", e.zeta)?;
         positive_axes("estimator.m_d", e.m_d)?;
+        Ok(())
+    }
 
+    fn validate_safety(&self) -> Result<(), ConfigError> {
+        let t = &self.timing;
         let s = &self.safety;
         if s.command_timeout_ms == 0 || s.command_timeout_ms as u64 * 1000 < 2 * t.period_us as u64
         {
@@ -188,7 +224,10 @@ impl Config {
         if s.dump_cycles == 0 || s.dump_cycles > 100_000 {
             return Err(err("safety.dump_cycles", "must be within 1..=100000"));
         }
+        Ok(())
+    }
 
+    fn validate_realtime(&self) -> Result<(), ConfigError> {
         let p = &self.realtime;
         for (f, v) in [
             ("realtime.plant_priority", p.plant_priority),
@@ -213,7 +252,10 @@ impl Config {
                 return Err(err(f, format!("CPU index {c} is beyond 1023")));
             }
         }
+        Ok(())
+    }
 
+    fn validate_scenario(&self) -> Result<(), ConfigError> {
         let sc = &self.scenario;
         if let Some(pl) = &sc.payload {
             non_negative("scenario.payload.at_s", pl.at_s)?;
@@ -235,6 +277,10 @@ impl Config {
             non_negative("scenario.noise.force_std", n.force_std)?;
             non_negative("scenario.noise.velocity_std", n.velocity_std)?;
         }
+        Ok(())
+    }
+
+    fn validate_faults(&self) -> Result<(), ConfigError> {
         for (i, f) in self.faults.inject.iter().enumerate() {
             non_negative(&format!("faults.inject[{i}].at_s"), f.at_s)?;
             use crate::FaultKind::*;

@@ -6,9 +6,9 @@ use std::time::Duration;
 
 use anyhow::{Result, anyhow};
 use clap::Parser;
-use controller_proc::{AdmittanceController, ControllerInput};
+use controller_proc::{AdmittanceController, ControllerInput, ControllerOutput};
 use ipc_types::{
-    ChildState, ControlCommand, ImpedanceProfile, PlantState, ProcessId, SupervisorMode, Versioned,
+    ChildState, ControlCommand, ImpedanceProfile, PlantState, Process, SupervisorMode, Versioned,
 };
 use rt::child::{Child, ChildArgs, LinkHealth};
 use rt::clock::monotonic_ns;
@@ -25,7 +25,7 @@ struct Args {
 rt::child_main!("controller-proc", Args, run);
 
 fn run(args: &Args) -> Result<()> {
-    let mut ch = Child::start(ProcessId::Controller, &args.child, |c| {
+    let mut ch = Child::start(Process::Controller, &args.child, |c| {
         (c.realtime.controller_priority, c.realtime.controller_cpu)
     })?;
     let cfg = ch.cfg.clone();
@@ -89,14 +89,7 @@ fn run(args: &Args) -> Result<()> {
             break;
         }
         drain_profiles(&mut profile);
-        let mut newest: Option<PlantState> = None;
-        while let Some(st) = rt::ipc::receive(&state_sub) {
-            if st.check_version().is_err() {
-                refused_states += 1;
-            } else if newest.is_none_or(|n| st.seq >= n.seq) {
-                newest = Some(st);
-            }
-        }
+        let newest = newest_state(&state_sub, &mut refused_states);
         if let (Some(st), Some(p)) = (newest, profile.as_ref())
             && last_answered.is_none_or(|l| st.seq > l)
         {
@@ -111,23 +104,10 @@ fn run(args: &Args) -> Result<()> {
                 // A state with a non-finite value gets no answer: the plant holds, then brakes.
                 None => refused_states += 1,
                 Some(out) => {
-                    cmd.seq = st.seq;
-                    cmd.u = if view.inject_nan_command {
-                        [f64::NAN; 2]
-                    } else {
-                        out.u
-                    };
-                    cmd.state_wake_ns = st.wake_ns;
-                    cmd.state_publish_ns = st.publish_ns;
-                    cmd.wake_ns = wake;
-                    cmd.tde_error = out.tde_error;
-                    cmd.adaptive_gain = out.adaptive_gain;
-                    cmd.admittance_error = out.admittance_error;
-                    cmd.admittance_trajectory = out.admittance_trajectory;
-                    cmd.desired_trajectory = out.desired_trajectory;
-                    cmd.desired_force = out.desired_force;
-                    cmd.filtered_error = out.filtered_error;
-                    cmd.impedance_seq = p.seq;
+                    fill_command(&mut cmd, &st, &out, p.seq, wake);
+                    if view.inject_nan_command {
+                        cmd.u = [f64::NAN; 2];
+                    }
                     answered += 1;
                     cmd.published = answered;
                     cmd.publish_ns = monotonic_ns();
@@ -150,4 +130,43 @@ fn run(args: &Args) -> Result<()> {
         rt::alloc_count::hot_allocations()
     );
     Ok(())
+}
+
+/// The newest plant state (largest seq) received since the last wake-up; refused ones are counted.
+fn newest_state(
+    sub: &iceoryx2::port::subscriber::Subscriber<iceoryx2::prelude::ipc::Service, PlantState, ()>,
+    refused: &mut u64,
+) -> Option<PlantState> {
+    let mut newest: Option<PlantState> = None;
+    while let Some(st) = rt::ipc::receive(sub) {
+        if st.check_version().is_err() {
+            *refused += 1;
+        } else if newest.is_none_or(|n| st.seq >= n.seq) {
+            newest = Some(st);
+        }
+    }
+    newest
+}
+
+/// The command answering `st`: the controller's output and the stamps the supervisor times it by.
+fn fill_command(
+    cmd: &mut ControlCommand,
+    st: &PlantState,
+    out: &ControllerOutput,
+    impedance_seq: u64,
+    wake_ns: u64,
+) {
+    cmd.seq = st.seq;
+    cmd.u = out.u;
+    cmd.state_wake_ns = st.wake_ns;
+    cmd.state_publish_ns = st.publish_ns;
+    cmd.wake_ns = wake_ns;
+    cmd.tde_error = out.tde_error;
+    cmd.adaptive_gain = out.adaptive_gain;
+    cmd.admittance_error = out.admittance_error;
+    cmd.admittance_trajectory = out.admittance_trajectory;
+    cmd.desired_trajectory = out.desired_trajectory;
+    cmd.desired_force = out.desired_force;
+    cmd.filtered_error = out.filtered_error;
+    cmd.impedance_seq = impedance_seq;
 }

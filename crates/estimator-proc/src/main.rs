@@ -7,7 +7,7 @@ use std::ops::ControlFlow;
 use anyhow::{Result, anyhow};
 use clap::Parser;
 use estimator_proc::{EnvironmentEstimator, ImpedanceSelector};
-use ipc_types::{ChildState, ImpedanceProfile, PlantState, ProcessId, SupervisorMode, Versioned};
+use ipc_types::{ChildState, ImpedanceProfile, PlantState, Process, SupervisorMode, Versioned};
 use rt::child::{Child, ChildArgs, LinkHealth};
 use rt::clock::monotonic_ns;
 use rt::ipc::{MAX_SUBSCRIBER_BUFFER, pubsub};
@@ -42,7 +42,7 @@ fn parse_estimate(s: &str) -> Result<[f64; 4], String> {
 rt::child_main!("estimator-proc", Args, run);
 
 fn run(args: &Args) -> Result<()> {
-    let mut ch = Child::start(ProcessId::Estimator, &args.child, |c| {
+    let mut ch = Child::start(Process::Estimator, &args.child, |c| {
         (c.realtime.estimator_priority, c.realtime.estimator_cpu)
     })?;
     let cfg = ch.cfg.clone();

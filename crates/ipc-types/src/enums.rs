@@ -67,14 +67,56 @@ wire_enum!(
     }
 );
 
-wire_enum!(
-    /// The three children.
-    ProcessId {
-        Plant = 0,
-        Controller = 1,
-        Estimator = 2,
+/// The three child processes: on the wire (the heartbeat's `process`), in service names, in the config
+/// (`faults.inject[].target`) and on the command line. The one enum of them; it indexes every
+/// per-process array (`process as usize`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+#[repr(u8)]
+pub enum Process {
+    Plant = 0,
+    Controller = 1,
+    Estimator = 2,
+}
+
+impl Process {
+    pub const ALL: [Process; 3] = [Process::Plant, Process::Controller, Process::Estimator];
+    /// The variant of a wire value, `None` for an unknown one.
+    pub fn from_wire(v: u8) -> Option<Self> {
+        Process::ALL.get(v as usize).copied()
     }
-);
+    pub fn wire(self) -> u8 {
+        self as u8
+    }
+    /// Short name: messages, service names, CLI options.
+    pub fn name(self) -> &'static str {
+        match self {
+            Process::Plant => "plant",
+            Process::Controller => "controller",
+            Process::Estimator => "estimator",
+        }
+    }
+    /// The binary's name.
+    pub fn binary(self) -> &'static str {
+        match self {
+            Process::Plant => "plant-proc",
+            Process::Controller => "controller-proc",
+            Process::Estimator => "estimator-proc",
+        }
+    }
+}
+
+impl std::str::FromStr for Process {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Process::ALL
+            .into_iter()
+            .find(|p| s == p.name() || s == p.binary())
+            .ok_or_else(|| {
+                format!("unknown process '{s}' (expected plant, controller or estimator)")
+            })
+    }
+}
 
 wire_enum!(
     /// Why a safe stop was triggered.

@@ -158,7 +158,7 @@ versioned!(SupervisorCommand, "SupervisorCommand");
 #[repr(C)]
 pub struct Heartbeat {
     pub protocol_version: u32,
-    /// `ProcessId` on the wire.
+    /// `Process` on the wire.
     pub process: u8,
     /// `ChildState` on the wire.
     pub state: u8,
@@ -325,7 +325,7 @@ impl SupervisorCommand {
 }
 
 impl Heartbeat {
-    pub fn new(process: crate::ProcessId) -> Self {
+    pub fn new(process: crate::Process) -> Self {
         Heartbeat {
             protocol_version: PROTOCOL_VERSION,
             process: process.wire(),
@@ -347,7 +347,7 @@ impl Heartbeat {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{ProcessId, SupervisorMode};
+    use crate::{Process, SupervisorMode};
     use std::mem::{align_of, offset_of, size_of};
 
     #[test]
@@ -389,7 +389,7 @@ mod tests {
         let mut c = SupervisorCommand::new(SupervisorMode::Run, 0, 0);
         c.protocol_version = 0;
         assert!(c.check_version().is_err());
-        assert!(Heartbeat::new(ProcessId::Plant).check_version().is_ok());
+        assert!(Heartbeat::new(Process::Plant).check_version().is_ok());
     }
 
     #[test]
@@ -415,8 +415,8 @@ mod tests {
         let p = crate::RunPrefix::new("run_1").unwrap();
         assert!(p.plant_state().starts_with("run_1/"));
         assert_ne!(
-            p.heartbeat(ProcessId::Plant),
-            p.heartbeat(ProcessId::Controller)
+            p.heartbeat(Process::Plant),
+            p.heartbeat(Process::Controller)
         );
     }
 

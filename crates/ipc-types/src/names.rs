@@ -1,6 +1,6 @@
 //! Service names under the run's prefix.
 
-use crate::ProcessId;
+use crate::Process;
 
 /// The prefix of a run: `[A-Za-z0-9_-]`, 1 to 24 characters; also iceoryx2's `global.prefix`.
 /// (iceoryx2 names its event sockets after the prefix under the run's directory, which also bears the
@@ -45,8 +45,8 @@ impl RunPrefix {
         format!("{}/supervisor/command", self.0)
     }
     /// A child's heartbeat to the supervisor.
-    pub fn heartbeat(&self, p: ProcessId) -> String {
-        format!("{}/heartbeat/{}", self.0, p.name().to_ascii_lowercase())
+    pub fn heartbeat(&self, p: Process) -> String {
+        format!("{}/heartbeat/{}", self.0, p.name())
     }
 }
 

@@ -5,6 +5,7 @@
 
 use ipc_types::PlantState;
 use robot_config::Config;
+use robot_config::units::ms_to_ticks;
 
 use crate::V2;
 use crate::plant::{BrakeCause, DriveMode, Plant};
@@ -53,10 +54,11 @@ impl PlantDriver {
             held_command: [0.0; 2],
             state,
             since_fresh: 0,
-            timeout_ticks: (cfg.safety.command_timeout_ms as u64 * 1000)
-                .div_ceil(cfg.timing.period_us as u64),
-            heartbeat_timeout_ticks: (cfg.safety.heartbeat_timeout_ms as u64 * 1000)
-                .div_ceil(cfg.timing.period_us as u64),
+            timeout_ticks: ms_to_ticks(cfg.safety.command_timeout_ms, cfg.timing.period_ns()),
+            heartbeat_timeout_ticks: ms_to_ticks(
+                cfg.safety.heartbeat_timeout_ms,
+                cfg.timing.period_ns(),
+            ),
         }
     }
 
@@ -159,21 +161,8 @@ fn fill(s: &mut PlantState, p: &crate::PlantSample, plant: &Plant) {
     s.f_sensor = [p.f_sensor.x, p.f_sensor.y];
     s.tau = p.tau;
     s.u_applied = [p.u_applied.x, p.u_applied.y];
-    s.mode = match p.mode {
-        DriveMode::Running => ipc_types::DriveMode::Running,
-        DriveMode::Braking => ipc_types::DriveMode::Braking,
-        DriveMode::Held => ipc_types::DriveMode::Held,
-    }
-    .wire();
-    s.brake_cause = match plant.brake_cause() {
-        None => ipc_types::BrakeCause::None,
-        Some(BrakeCause::Commanded) => ipc_types::BrakeCause::Commanded,
-        Some(BrakeCause::CommandTimeout) => ipc_types::BrakeCause::CommandTimeout,
-        Some(BrakeCause::InvalidCommand) => ipc_types::BrakeCause::InvalidCommand,
-        Some(BrakeCause::HeartbeatLost) => ipc_types::BrakeCause::HeartbeatLost,
-        Some(BrakeCause::OutOfWorkspace) => ipc_types::BrakeCause::OutOfWorkspace,
-    }
-    .wire();
+    s.mode = p.mode.wire();
+    s.brake_cause = plant.brake_cause().unwrap_or(BrakeCause::None).wire();
 }
 
 #[cfg(test)]

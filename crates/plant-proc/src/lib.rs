@@ -1,12 +1,20 @@
 //! The simulated robot: the 2-DOF five-bar parallel robot of Table 1, its joint friction, the
 //! environment it touches, its drive with torque limits and brake, and disturbance scenarios.
 //!
-//! Pure: no I/O, no clocks, no threads. [`Plant::step`] integrates exactly one period.
+//! Pure: no I/O, no clocks, no threads. [`Plant::step`] integrates exactly one period; one file per
+//! equation: `dynamics` (1), `kinematics`, `friction`, `environment` (3), `scenarios`, `drive`,
+//! `integrator` (RK4), and `driver` (the per-tick decisions of the plant process).
 
+pub mod checks;
+pub mod drive;
 pub mod driver;
 pub mod dynamics;
+pub mod environment;
+pub mod friction;
+pub mod integrator;
 pub mod kinematics;
 pub mod plant;
+pub mod scenarios;
 
 pub use dynamics::{DynamicTerms, FiveBarDynamics};
 pub use kinematics::{FiveBar, Pose};

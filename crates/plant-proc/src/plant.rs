@@ -1,38 +1,19 @@
-//! One period of the robot: drive (torque limits, brake), friction, environment, disturbances, RK4.
+//! One period of the robot: the drive's state (running, braking, held), wired to the equations in
+//! their own files: dynamics (1), friction, environment (3), scenarios, drive, RK4.
 
-use rand::SeedableRng;
-use rand::rngs::StdRng;
-use rand_distr::{Distribution, Normal};
 use robot_config::Config;
 
+use crate::drive::{brake_torque, command_is_valid, motor_torques};
 use crate::dynamics::FiveBarDynamics;
+use crate::environment::{environment_force, wall_force};
+use crate::friction::joint_friction;
+use crate::integrator::rk4;
+use crate::scenarios::{Noise, friction_factor_at, payload_at};
 use crate::{M2, V2};
 
-/// What the drive is doing.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum DriveMode {
-    /// Motors apply the commanded torque.
-    Running,
-    /// Controlled stop: joint damping torque within the motor limits.
-    Braking,
-    /// Joints still and held by the brake.
-    Held,
-}
-
-/// Why the drive brakes (latched until a new run).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum BrakeCause {
-    /// The supervisor said so.
-    Commanded,
-    /// No fresh command for `command_timeout`.
-    CommandTimeout,
-    /// A command that is not finite or out of range (never applied).
-    InvalidCommand,
-    /// The supervisor's heartbeat is gone.
-    HeartbeatLost,
-    /// The state left the workspace (IK has no solution): the robot is frozen.
-    OutOfWorkspace,
-}
+/// What the drive is doing, and why it brakes: the message contract's enums (one home), used here as
+/// they go on the wire. `BrakeCause::None` is the wire's "no cause"; the plant holds `Option<BrakeCause>`.
+pub use ipc_types::{BrakeCause, DriveMode};
 
 /// What the robot's sensors and drive report after one period.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -52,12 +33,6 @@ pub struct PlantSample {
     /// The Cartesian force the motors applied at the period's start, J_q^T tau, N.
     pub u_applied: V2,
     pub mode: DriveMode,
-}
-
-struct Noise {
-    rng: StdRng,
-    force: Normal<f64>,
-    velocity: Normal<f64>,
 }
 
 /// The simulated robot and the world it touches.
@@ -87,11 +62,7 @@ struct PlantParams {
 impl Plant {
     /// The robot at rest at `x0`.
     pub fn new(cfg: &Config, x0: V2) -> Plant {
-        let noise = cfg.scenario.noise.as_ref().map(|n| Noise {
-            rng: StdRng::seed_from_u64(n.seed),
-            force: Normal::new(0.0, n.force_std).expect("validated std"),
-            velocity: Normal::new(0.0, n.velocity_std).expect("validated std"),
-        });
+        let noise = cfg.scenario.noise.as_ref().map(Noise::new);
         Plant {
             model: FiveBarDynamics::from_config(&cfg.robot),
             cfg: PlantParams {
@@ -141,71 +112,31 @@ impl Plant {
 
     /// Whether a command may reach the motors: finite and within `max_command_force` on each axis.
     pub fn command_is_valid(&self, u: [f64; 2]) -> bool {
-        u.iter()
-            .all(|c| c.is_finite() && c.abs() <= self.cfg.max_command_force)
-    }
-
-    /// Payload mass at A0 at time `t`.
-    fn payload(&self, t: f64) -> f64 {
-        match &self.cfg.scenario.payload {
-            Some(p) if t >= p.at_s => p.mass_kg,
-            _ => 0.0,
-        }
-    }
-
-    fn friction_factor(&self, t: f64) -> f64 {
-        match &self.cfg.scenario.friction {
-            Some(f) if t >= f.at_s => f.factor,
-            _ => 1.0,
-        }
+        command_is_valid(u, self.cfg.max_command_force)
     }
 
     /// Environment force (3) and the wall's force at (x, v, t).
     fn contact(&self, x: V2, v: V2, t: f64) -> (V2, V2) {
-        let e = &self.cfg.env;
-        let env = V2::new(
-            -(e.stiffness[0] * x.x + e.damping[0] * v.x),
-            -(e.stiffness[1] * x.y + e.damping[1] * v.y),
-        );
         let wall = match &self.cfg.scenario.wall {
-            Some(w) if t >= w.at_s && x.y > w.y => {
-                V2::new(0.0, (-w.stiffness * (x.y - w.y) - w.damping * v.y).min(0.0))
-            }
-            _ => V2::zeros(),
+            Some(w) => wall_force(w, x, v, t),
+            None => V2::zeros(),
         };
-        (env, wall)
-    }
-
-    /// Joint friction torque 0.2 q' + 0.4 sgn(q'), with sgn smoothed as w / sqrt(w^2 + s^2)
-    /// (s = `coulomb_smoothing`: 71 % of the Coulomb torque at q' = s).
-    fn friction(&self, qd: V2, t: f64) -> V2 {
-        let r = &self.cfg.robot;
-        let k = self.friction_factor(t);
-        qd.map(|w| {
-            k * (r.viscous_friction * w
-                + r.coulomb_friction * w
-                    / (w * w + r.coulomb_smoothing * r.coulomb_smoothing).sqrt())
-        })
-    }
-
-    fn clip_torque(&self, tau: V2) -> V2 {
-        let lim = self.cfg.robot.torque_limit;
-        tau.map(|t| t.clamp(-lim, lim))
+        (environment_force(&self.cfg.env, x, v), wall)
     }
 
     /// Acceleration at (x, v, t) with motor torque `tau` (or the brake's damping when `tau` is None).
     fn acceleration(&self, x: V2, v: V2, t: f64, tau: Option<V2>) -> Option<V2> {
-        let terms = self.model.terms(x, v, self.payload(t))?;
+        let terms = self.model.terms(x, v, payload_at(&self.cfg.scenario, t))?;
         let jq: M2 = terms.pose.active_jacobian();
         let qd = jq * v;
+        let r = &self.cfg.robot;
         let tau = match tau {
             Some(t) => t,
-            None => self.clip_torque(-self.cfg.robot.brake_damping * qd),
+            None => brake_torque(qd, r.brake_damping, r.torque_limit),
         };
         let (env, wall) = self.contact(x, v, t);
-        let rhs = jq.transpose() * (tau - self.friction(qd, t)) + env + wall
-            - terms.coriolis
-            - terms.gravity;
+        let friction = joint_friction(r, friction_factor_at(&self.cfg.scenario, t), qd);
+        let rhs = jq.transpose() * (tau - friction) + env + wall - terms.coriolis - terms.gravity;
         // M is symmetric positive definite: solve the 2x2 system in closed form.
         let m = terms.mass;
         let det = m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)];
@@ -226,15 +157,9 @@ impl Plant {
         let mut u_applied = V2::zeros();
         let tau = match self.mode {
             DriveMode::Running => match self.model.geometry.inverse(self.x) {
-                // Motor torques tau = J^T u, J = dx/dq = J_q^-1, clipped to the motor limits.
                 Some(p) => {
-                    let jq = p.active_jacobian();
-                    let tau = jq
-                        .transpose()
-                        .try_inverse()
-                        .map(|jt_inv| self.clip_torque(jt_inv * V2::new(u[0], u[1])))
-                        .unwrap_or_else(V2::zeros);
-                    u_applied = jq.transpose() * tau;
+                    let (tau, applied) = motor_torques(&p, u, self.cfg.robot.torque_limit);
+                    u_applied = applied;
                     Some(tau)
                 }
                 None => {
@@ -294,22 +219,15 @@ impl Plant {
     }
 
     fn brake_torque(&self) -> [f64; 2] {
-        let t = self.clip_torque(-self.cfg.robot.brake_damping * self.joint_rates());
+        let r = &self.cfg.robot;
+        let t = brake_torque(self.joint_rates(), r.brake_damping, r.torque_limit);
         [t[0], t[1]]
     }
 
     fn rk4(&self, h: f64, tau: Option<V2>) -> Option<(V2, V2)> {
-        let (x, v, t) = (self.x, self.v, self.t);
-        let a1 = self.acceleration(x, v, t, tau)?;
-        let (x2, v2) = (x + 0.5 * h * v, v + 0.5 * h * a1);
-        let a2 = self.acceleration(x2, v2, t + 0.5 * h, tau)?;
-        let (x3, v3) = (x + 0.5 * h * v2, v + 0.5 * h * a2);
-        let a3 = self.acceleration(x3, v3, t + 0.5 * h, tau)?;
-        let (x4, v4) = (x + h * v3, v + h * a3);
-        let a4 = self.acceleration(x4, v4, t + h, tau)?;
-        let xn = x + h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4);
-        let vn = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4);
-        (xn.iter().chain(vn.iter()).all(|c| c.is_finite())).then_some((xn, vn))
+        rk4(self.x, self.v, self.t, h, |x, v, t| {
+            self.acceleration(x, v, t, tau)
+        })
     }
 
     /// What the sensors read now, without advancing time (the first state, at arming).
@@ -326,10 +244,7 @@ impl Plant {
         let mut f_sensor = env + sensed_wall;
         let mut v = self.v;
         if let Some(n) = &mut self.noise {
-            for i in 0..2 {
-                f_sensor[i] += n.force.sample(&mut n.rng);
-                v[i] += n.velocity.sample(&mut n.rng);
-            }
+            n.apply(&mut f_sensor, &mut v);
         }
         PlantSample {
             t: self.t,
@@ -345,7 +260,7 @@ impl Plant {
 
     /// Total mechanical energy (kinetic + gravity), J.
     pub fn energy(&self) -> f64 {
-        let p = self.payload(self.t);
+        let p = payload_at(&self.cfg.scenario, self.t);
         let terms = self
             .model
             .terms(self.x, self.v, p)

@@ -10,9 +10,10 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use ipc_types::{
-    ChildState, Heartbeat, ProcessId, RunPrefix, SupervisorCommand, SupervisorMode, Versioned,
+    ChildState, Heartbeat, Process, RunPrefix, SupervisorCommand, SupervisorMode, Versioned,
 };
 use robot_config::Config;
+use robot_config::units::ms_to_ns;
 
 use crate::clock::monotonic_ns;
 use crate::priority::{RtStatus, make_realtime};
@@ -34,9 +35,30 @@ pub struct ChildArgs {
     pub no_rt: bool,
 }
 
+impl ChildArgs {
+    /// The long option of each field, in order: the one spelling of the child command line.
+    pub const OPTIONS: [&'static str; 4] = ["--prefix", "--config", "--ipc-root", "--no-rt"];
+
+    /// These arguments as a command line (what the supervisor passes to a child).
+    pub fn to_args(&self) -> Vec<std::ffi::OsString> {
+        let [prefix, config, ipc_root, no_rt] = Self::OPTIONS;
+        let mut v: Vec<std::ffi::OsString> = vec![prefix.into(), self.prefix.clone().into()];
+        if let Some(c) = &self.config {
+            v.push(config.into());
+            v.push(c.clone().into());
+        }
+        v.push(ipc_root.into());
+        v.push(self.ipc_root.clone().into());
+        if self.no_rt {
+            v.push(no_rt.into());
+        }
+        v
+    }
+}
+
 /// A child's start-up result: everything its loop needs.
 pub struct Child {
-    pub who: ProcessId,
+    pub who: Process,
     pub cfg: Config,
     pub prefix: RunPrefix,
     pub node: Node<ipc::Service>,
@@ -51,11 +73,11 @@ impl Child {
     /// Parses nothing (the binary's clap does); loads the config, sets up real time with the given
     /// priority, the signal flag and the node. Errors name what failed.
     pub fn start(
-        who: ProcessId,
+        who: Process,
         args: &ChildArgs,
         priority: impl Fn(&Config) -> (u8, Option<usize>),
     ) -> Result<Child> {
-        let name = who.name().to_ascii_lowercase();
+        let name = who.name().to_string();
         let cfg = match &args.config {
             Some(p) => {
                 let text = std::fs::read_to_string(p)
@@ -75,8 +97,7 @@ impl Child {
             .context("installing the SIGTERM handler")?;
         // A terminal's Ctrl-C reaches the whole process group; it is the supervisor's to handle (it
         // stops the robot in order), so the children ignore SIGINT. SIGTERM still stops them.
-        // SAFETY: setting a signal's disposition to SIG_IGN is async-signal-safe and process-wide.
-        unsafe { libc::signal(libc::SIGINT, libc::SIG_IGN) };
+        crate::sys::ignore_sigint();
         let (prio, cpu) = priority(&cfg);
         let rt = make_realtime(&name, cfg.realtime.enabled && !args.no_rt, prio, cpu);
         let ipc_cfg = crate::ipc::ipc_config(&prefix, &args.ipc_root)?;
@@ -148,7 +169,7 @@ impl HeartbeatPublisher {
     fn new(
         node: &Node<ipc::Service>,
         prefix: &RunPrefix,
-        who: ProcessId,
+        who: Process,
         rt: RtStatus,
     ) -> Result<Self> {
         let svc = crate::ipc::pubsub::<Heartbeat>(node, &prefix.heartbeat(who))?;
@@ -250,8 +271,8 @@ impl SupervisorLink {
                 silent_ns: 0,
             },
             heard: false,
-            timeout_ns: cfg.safety.heartbeat_timeout_ms as u64 * 1_000_000,
-            startup_ns: cfg.safety.startup_timeout_ms as u64 * 1_000_000 * 3,
+            timeout_ns: ms_to_ns(cfg.safety.heartbeat_timeout_ms),
+            startup_ns: 3 * ms_to_ns(cfg.safety.startup_timeout_ms),
             incompatible: false,
         })
     }
@@ -324,7 +345,7 @@ pub fn check_cli_contract(bin: &str) {
         .expect("running --help");
     assert!(out.status.success());
     let text = String::from_utf8_lossy(&out.stdout);
-    for opt in ["--prefix", "--config", "--ipc-root", "--no-rt"] {
+    for opt in ChildArgs::OPTIONS {
         assert!(text.contains(opt), "{opt} missing from --help:\n{text}");
     }
     let out = Command::new(bin)
@@ -345,4 +366,33 @@ pub fn check_cli_contract(bin: &str) {
         .expect("running with a missing config");
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/x.toml"));
+}
+
+#[cfg(test)]
+mod args_tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        child: ChildArgs,
+    }
+
+    #[test]
+    fn the_command_line_round_trips_through_the_parser() {
+        let a = ChildArgs {
+            prefix: "run_1".into(),
+            config: Some(PathBuf::from("/run/x/config.toml")),
+            ipc_root: PathBuf::from("/tmp/robot-stack-0/run_1"),
+            no_rt: true,
+        };
+        let mut argv = vec![std::ffi::OsString::from("child")];
+        argv.extend(a.to_args());
+        let b = Cli::parse_from(argv).child;
+        assert_eq!(
+            (b.prefix, b.config, b.ipc_root, b.no_rt),
+            (a.prefix, a.config, a.ipc_root, a.no_rt)
+        );
+    }
 }

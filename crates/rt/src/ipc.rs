@@ -104,8 +104,7 @@ pub fn private_root() -> Result<PathBuf> {
 
 /// [`private_root`] under `base`.
 pub fn private_root_in(base: &Path) -> Result<PathBuf> {
-    // SAFETY: getuid cannot fail.
-    let uid = unsafe { libc::getuid() };
+    let uid = crate::sys::uid();
     let stable = base.join(format!("robot-stack-{uid}"));
     match std::fs::DirBuilder::new().mode(0o700).create(&stable) {
         Ok(()) => return Ok(stable),
@@ -134,8 +133,7 @@ pub fn private_root_in(base: &Path) -> Result<PathBuf> {
 /// Removes every shared-memory file of `prefix` owned by this user and the run's root entries.
 /// Only call with nothing of that prefix running.
 pub fn remove_run_files(prefix: &RunPrefix, root: &Path) -> usize {
-    // SAFETY: getuid cannot fail.
-    let uid = unsafe { libc::getuid() };
+    let uid = crate::sys::uid();
     let mut n = 0;
     if let Ok(rd) = std::fs::read_dir("/dev/shm") {
         for e in rd.flatten() {
@@ -199,8 +197,7 @@ mod tests {
 
     #[test]
     fn a_path_taken_first_by_somebody_else_never_blocks_a_run() {
-        // SAFETY: getuid cannot fail.
-        let uid = unsafe { libc::getuid() };
+        let uid = crate::sys::uid();
         for how in ["world-writable", "symlink", "file"] {
             let b = base(how);
             let stable = b.join(format!("robot-stack-{uid}"));

@@ -4,15 +4,19 @@
 //! - [`schedule`]: the period and overrun arithmetic, pure and tested without sleeping;
 //! - [`priority`]: SCHED_FIFO, mlockall and CPU affinity, with one clear warning when not permitted;
 //! - [`alloc_count`]: a counting global allocator that proves the hot loops allocate nothing;
+//! - [`sys`]: the one home of the libc calls, behind small safe functions;
 //! - [`ipc`]: the per-run iceoryx2 configuration (prefix, private root directory) and node creation;
-//! - [`child`]: the command line, config loading, shutdown flag and heartbeat of a child process.
+//! - [`child`]: the command line, config loading, shutdown flag and heartbeat of a child process;
+//! - [`cli`]: the config arguments and usage error every binary shares.
 
 pub mod alloc_count;
 pub mod child;
+pub mod cli;
 pub mod clock;
 pub mod ipc;
 pub mod priority;
 pub mod schedule;
+pub mod sys;
 
 #[doc(hidden)]
 pub use clap as __clap;

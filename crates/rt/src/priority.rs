@@ -26,14 +26,11 @@ pub fn make_realtime(who: &str, enabled: bool, priority: u8, cpu: Option<usize>)
         return RtStatus::default();
     }
     let mut st = RtStatus::default();
-    // SAFETY: plain syscall.
-    if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0 {
-        st.mlocked = true;
-    } else {
-        eprintln!(
-            "{who}: warning: mlockall refused ({}); memory is not locked, page faults may add latency",
-            std::io::Error::last_os_error()
-        );
+    match crate::sys::lock_all_memory() {
+        Ok(()) => st.mlocked = true,
+        Err(e) => eprintln!(
+            "{who}: warning: mlockall refused ({e}); memory is not locked, page faults may add latency"
+        ),
     }
     let fifo = ThreadPriorityValue::try_from(priority)
         .map_err(|e| format!("{e:?}"))
@@ -57,34 +54,17 @@ pub fn make_realtime(who: &str, enabled: bool, priority: u8, cpu: Option<usize>)
              this run is not real-time (run as root or grant CAP_SYS_NICE and an rtprio limit)"
         ),
     }
-    if let Some(c) = cpu {
-        // SAFETY: cpu_set_t is plain data; sched_setaffinity reads it.
-        unsafe {
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            libc::CPU_SET(c, &mut set);
-            if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
-                eprintln!(
-                    "{who}: warning: cannot pin to CPU {c} ({}); running unpinned",
-                    std::io::Error::last_os_error()
-                );
-            }
-        }
+    if let Some(c) = cpu
+        && let Err(e) = crate::sys::set_affinity(&[c])
+    {
+        eprintln!("{who}: warning: cannot pin to CPU {c} ({e}); running unpinned");
     }
     st
 }
 
 /// The CPUs this process may run on (its affinity mask), ascending.
 pub fn allowed_cpus() -> Vec<usize> {
-    // SAFETY: cpu_set_t is plain data; sched_getaffinity writes it.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
-            return Vec::new();
-        }
-        (0..libc::CPU_SETSIZE as usize)
-            .filter(|c| libc::CPU_ISSET(*c, &set))
-            .collect()
-    }
+    crate::sys::affinity()
 }
 
 /// Makes the calling thread an ordinary one again (SCHED_OTHER, every allowed CPU): for helper
@@ -95,16 +75,8 @@ pub fn make_normal_thread(allowed: &[usize]) {
         ThreadPriority::Crossplatform(ThreadPriorityValue::try_from(0u8).expect("0 is valid")),
         ThreadSchedulePolicy::Normal(thread_priority::NormalThreadSchedulePolicy::Other),
     );
-    if allowed.is_empty() {
-        return;
-    }
-    // SAFETY: cpu_set_t is plain data; sched_setaffinity reads it.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        for c in allowed {
-            libc::CPU_SET(*c, &mut set);
-        }
-        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+    if !allowed.is_empty() {
+        let _ = crate::sys::set_affinity(allowed);
     }
 }
 

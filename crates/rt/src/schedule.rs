@@ -128,7 +128,7 @@ pub fn run_periodic_watching<const N: usize>(
     crate::alloc_count::arm_this_thread();
     loop {
         let now = crate::clock::monotonic_ns();
-        let early = now < s.next_tick_ns && wait_readable(fds, s.next_tick_ns - now);
+        let early = now < s.next_tick_ns && crate::sys::wait_readable(fds, s.next_tick_ns - now);
         let now = crate::clock::monotonic_ns();
         let flow = if early || now < s.next_tick_ns {
             body(None, now, &s)
@@ -142,22 +142,6 @@ pub fn run_periodic_watching<const N: usize>(
     }
     crate::alloc_count::disarm_this_thread();
     s
-}
-
-/// ppoll on `fds` for at most `timeout_ns`; true when one is readable.
-fn wait_readable<const N: usize>(fds: &[std::cell::Cell<i32>; N], timeout_ns: u64) -> bool {
-    let mut p: [libc::pollfd; N] = std::array::from_fn(|i| libc::pollfd {
-        fd: fds[i].get(),
-        events: libc::POLLIN,
-        revents: 0,
-    });
-    let ts = libc::timespec {
-        tv_sec: (timeout_ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (timeout_ns % 1_000_000_000) as libc::c_long,
-    };
-    // SAFETY: the pollfd array and timespec are ours and live across the call.
-    let n = unsafe { libc::ppoll(p.as_mut_ptr(), N as libc::nfds_t, &ts, std::ptr::null()) };
-    n > 0 && p.iter().any(|x| x.revents != 0)
 }
 
 #[cfg(test)]

@@ -38,8 +38,7 @@ pub(crate) fn remove_stale_runs(base: &Path) -> usize {
         let alive = std::fs::read_to_string(dir.join("supervisor.pid"))
             .ok()
             .and_then(|s| s.trim().parse::<i32>().ok())
-            // SAFETY: signal 0 only checks that the process exists.
-            .is_some_and(|pid| unsafe { libc::kill(pid, 0) } == 0);
+            .is_some_and(rt::sys::process_exists);
         if !alive {
             n += rt::ipc::remove_run_files(&prefix, &dir);
         }
@@ -62,8 +61,8 @@ impl Children {
         }
     }
     pub(crate) fn set(&mut self, p: Process, c: Child) {
-        // SAFETY: pidfd_open on our own child; -1 (no pidfd, older kernel) only loses the early wake.
-        let fd = unsafe { libc::syscall(libc::SYS_pidfd_open, c.id() as libc::pid_t, 0) } as i32;
+        // No pidfd (an older kernel) only loses the early wake.
+        let fd = rt::sys::pidfd_open(c.id() as i32).unwrap_or(-1);
         self.close_pidfd(p);
         self.pidfds[p as usize].set(fd);
         self.procs[p as usize] = Some(c);
@@ -71,8 +70,7 @@ impl Children {
     pub(crate) fn close_pidfd(&self, p: Process) {
         let fd = self.pidfds[p as usize].replace(-1);
         if fd >= 0 {
-            // SAFETY: our own fd.
-            unsafe { libc::close(fd) };
+            rt::sys::close(fd);
         }
     }
     pub(crate) fn pid(&self, p: Process) -> Option<i32> {
@@ -80,8 +78,7 @@ impl Children {
     }
     pub(crate) fn signal(&self, p: Process, sig: i32) {
         if let Some(pid) = self.pid(p) {
-            // SAFETY: plain syscall on our own child.
-            unsafe { libc::kill(pid, sig) };
+            rt::sys::kill(pid, sig);
         }
     }
     /// Reaps `p` if it may have exited: only when `woken` by a readable pidfd, or when `p` has no

@@ -84,8 +84,8 @@ impl FaultSchedule {
                 f.fired_at_tick = Some(tick);
                 fired = true;
                 match (f.fault.kind, f.fault.target) {
-                    (FaultKind::Kill, Some(t)) => act(FaultAction::Signal(t, libc::SIGKILL)),
-                    (FaultKind::Stop, Some(t)) => act(FaultAction::Signal(t, libc::SIGSTOP)),
+                    (FaultKind::Kill, Some(t)) => act(FaultAction::Signal(t, rt::sys::SIGKILL)),
+                    (FaultKind::Stop, Some(t)) => act(FaultAction::Signal(t, rt::sys::SIGSTOP)),
                     (FaultKind::NanCommand, _) => act(FaultAction::NanCommands),
                     _ => {}
                 }
@@ -100,7 +100,7 @@ impl FaultSchedule {
                 let now = if r.on_plant_clock { plant_tick } else { tick };
                 if now.saturating_sub(from) >= r.after_ticks {
                     r.done = true;
-                    act(FaultAction::Signal(t, libc::SIGCONT));
+                    act(FaultAction::Signal(t, rt::sys::SIGCONT));
                 }
             }
         }
@@ -143,7 +143,7 @@ mod tests {
         assert_eq!(
             got,
             vec![
-                FaultAction::Signal(Process::Plant, libc::SIGKILL),
+                FaultAction::Signal(Process::Plant, rt::sys::SIGKILL),
                 FaultAction::NanCommands
             ]
         );
@@ -167,7 +167,7 @@ mod tests {
         s.poll(2000, 1990, |a| got.push(a));
         assert_eq!(
             got,
-            vec![FaultAction::Signal(Process::Controller, libc::SIGSTOP)]
+            vec![FaultAction::Signal(Process::Controller, rt::sys::SIGSTOP)]
         );
         // 100 monitor ticks pass but the plant was stalled: only 29 plant ticks. Not yet.
         s.poll(2100, 2019, |a| got.push(a));
@@ -175,7 +175,7 @@ mod tests {
         s.poll(2101, 2020, |a| got.push(a));
         assert_eq!(
             got[1],
-            FaultAction::Signal(Process::Controller, libc::SIGCONT)
+            FaultAction::Signal(Process::Controller, rt::sys::SIGCONT)
         );
         s.poll(2200, 2200, |a| got.push(a));
         assert_eq!(got.len(), 2);
@@ -193,6 +193,9 @@ mod tests {
         s.poll(1099, 1000, |a| got.push(a));
         assert_eq!(got.len(), 1);
         s.poll(1100, 1000, |a| got.push(a));
-        assert_eq!(got[1], FaultAction::Signal(Process::Plant, libc::SIGCONT));
+        assert_eq!(
+            got[1],
+            FaultAction::Signal(Process::Plant, rt::sys::SIGCONT)
+        );
     }
 }

@@ -100,7 +100,7 @@ impl ChildHealth {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ipc_types::ProcessId;
+    use ipc_types::Process;
 
     const L: HangLimits = HangLimits {
         startup_ticks: 5000,
@@ -110,7 +110,7 @@ mod tests {
     #[test]
     fn hung_after_exactly_k_ticks_without_a_heartbeat() {
         let mut h = ChildHealth::started(L);
-        h.on_heartbeat(Heartbeat::new(ProcessId::Controller), L);
+        h.on_heartbeat(Heartbeat::new(Process::Controller), L);
         for _ in 0..74 {
             h.tick();
             assert_eq!(h.hung(false), None);
@@ -124,7 +124,7 @@ mod tests {
             })
         );
         // A heartbeat clears it.
-        h.on_heartbeat(Heartbeat::new(ProcessId::Controller), L);
+        h.on_heartbeat(Heartbeat::new(Process::Controller), L);
         assert_eq!(h.hung(false), None);
     }
 
@@ -133,14 +133,14 @@ mod tests {
         // The monitor itself did not run for 100 ms: it executes one tick when it wakes, so a child
         // that heartbeats on its first iteration after the stall is never hung.
         let mut h = ChildHealth::started(L);
-        h.on_heartbeat(Heartbeat::new(ProcessId::Plant), L);
+        h.on_heartbeat(Heartbeat::new(Process::Plant), L);
         h.on_output(L);
         for _ in 0..60 {
             h.tick();
         }
         h.tick(); // the one tick of the wake-up 100 ms late
         assert_eq!(h.hung(true), None);
-        h.on_heartbeat(Heartbeat::new(ProcessId::Plant), L);
+        h.on_heartbeat(Heartbeat::new(Process::Plant), L);
         h.on_output(L);
         assert_eq!(h.hung(true), None);
     }
@@ -150,7 +150,7 @@ mod tests {
         let mut h = ChildHealth::started(L);
         h.on_output(L);
         for _ in 0..75 {
-            h.on_heartbeat(Heartbeat::new(ProcessId::Plant), L);
+            h.on_heartbeat(Heartbeat::new(Process::Plant), L);
             h.tick();
         }
         assert_eq!(h.hung(false), None);

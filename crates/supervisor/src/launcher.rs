@@ -60,20 +60,18 @@ impl ChildLaunch<'_> {
     }
 
     fn spawn_with(&self, p: Process, extra: &[&str]) -> Result<Child> {
+        let args = rt::child::ChildArgs {
+            prefix: self.prefix.to_string(),
+            config: Some(self.config_file.to_path_buf()),
+            ipc_root: self.ipc_root.to_path_buf(),
+            no_rt: self.no_rt,
+        };
         let mut c = Command::new(self.bin_dir.join(p.binary()));
-        c.arg("--prefix")
-            .arg(self.prefix)
-            .arg("--config")
-            .arg(self.config_file)
-            .arg("--ipc-root")
-            .arg(self.ipc_root)
+        c.args(args.to_args())
+            .args(extra)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::inherit());
-        if self.no_rt {
-            c.arg("--no-rt");
-        }
-        c.args(extra);
         // The children stay in the supervisor's process group, so one signal to the group reaches the
         // whole stack (a stall test stops and continues it at once). A terminal's Ctrl-C reaches them
         // too, and they ignore SIGINT: the supervisor handles it and stops the robot in order.

@@ -6,6 +6,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use clap::{Parser, Subcommand};
 use ipc_types::RunPrefix;
 use robot_config::{Config, Fault, FaultKind, Preset, Process};
+use rt::cli::{ConfigArgs, usage_error};
 use supervisor::run::{RunOptions, run};
 
 /// Supervisor of the real-time adaptive robust admittance control stack (TDE, duality-principle
@@ -20,29 +21,6 @@ use supervisor::run::{RunOptions, run};
 struct Cli {
     #[command(subcommand)]
     command: Command,
-}
-
-/// Where the parameters come from.
-#[derive(clap::Args)]
-struct ConfigArgs {
-    /// Parameter preset: `default` (stable at 1 kHz) or `paper` (the paper's literal values).
-    #[arg(long, default_value = "default")]
-    preset: Preset,
-    /// TOML file merged over the preset (see `print-config` for every field).
-    #[arg(long)]
-    config: Option<PathBuf>,
-}
-
-impl ConfigArgs {
-    /// The validated configuration, with the duration checked too; exit code 2 on any error.
-    fn load(&self, duration: f64) -> Result<Config, ExitCode> {
-        if !(duration.is_finite() && duration > 0.0) {
-            return Err(usage_error(
-                "--duration must be a positive number of seconds",
-            ));
-        }
-        Config::load(self.preset, self.config.as_deref()).map_err(usage_error)
-    }
 }
 
 #[derive(Subcommand)]
@@ -76,21 +54,6 @@ enum Command {
         #[arg(long, value_name = "FAULT")]
         inject: Vec<String>,
     },
-    /// Run the three cores in one process, in lockstep (deterministic, faster than real time), and
-    /// write timeseries.csv, summary.json and the paper's Figures 3-8 as PNG.
-    Simulate {
-        #[command(flatten)]
-        params: ConfigArgs,
-        /// Simulated duration, s.
-        #[arg(long, default_value_t = 40.0)]
-        duration: f64,
-        /// Output directory.
-        #[arg(long, default_value = "out/simulate")]
-        out: PathBuf,
-        /// Skip the PNG figures.
-        #[arg(long)]
-        no_plots: bool,
-    },
     /// Print the full configuration of a preset (every field, with its value) as TOML.
     PrintConfig {
         #[arg(long, default_value = "default")]
@@ -100,11 +63,6 @@ enum Command {
 
 #[global_allocator]
 static ALLOC: rt::alloc_count::CountingAllocator = rt::alloc_count::CountingAllocator;
-
-fn usage_error(msg: impl std::fmt::Display) -> ExitCode {
-    eprintln!("error: {msg}");
-    ExitCode::from(2)
-}
 
 /// `kill:controller@3.5` and friends.
 fn parse_fault(s: &str, cfg: &mut Config) -> Result<(), String> {
@@ -199,31 +157,6 @@ fn main() -> ExitCode {
             print!("{}", Config::preset(preset).to_toml());
             ExitCode::SUCCESS
         }
-        Command::Simulate {
-            params,
-            duration,
-            out,
-            no_plots,
-        } => {
-            let cfg = match params.load(duration) {
-                Ok(c) => c,
-                Err(code) => return code,
-            };
-            for w in supervisor::checks::stability_warnings(&cfg) {
-                eprintln!("supervisor: warning: {w}");
-            }
-            match supervisor::simulate::simulate(&cfg, duration, &out, !no_plots) {
-                Ok(s) => {
-                    print!("{}", s.table());
-                    println!("wrote {}", out.display());
-                    ExitCode::SUCCESS
-                }
-                Err(e) => {
-                    eprintln!("error: {e:#}");
-                    ExitCode::from(1)
-                }
-            }
-        }
         Command::Run {
             params,
             duration,
@@ -261,7 +194,7 @@ fn main() -> ExitCode {
                 Ok(d) => d,
                 Err(e) => return usage_error(e),
             };
-            for w in supervisor::checks::stability_warnings(&cfg) {
+            for w in plant_proc::checks::stability_warnings(&cfg) {
                 eprintln!("supervisor: warning: {w}");
             }
             let interrupted = Arc::new(AtomicBool::new(false));

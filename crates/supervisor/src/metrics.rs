@@ -1,9 +1,9 @@
-//! The latency and jitter metrics of DESIGN.md section 4, each an HdrHistogram in nanoseconds with
+//! The latency and jitter metrics of docs/DESIGN.md section 4, each an HdrHistogram in nanoseconds with
 //! fixed bounds and 3 significant digits (recording never allocates), for the whole run and for the
 //! current 1 s interval (handed to the report thread for the `.hlog` interval logs).
 
 use hdrhistogram::Histogram;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Every histogram metric.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -97,7 +97,7 @@ impl Default for HistogramSet {
 }
 
 /// The percentiles of one histogram, as reported.
-#[derive(Clone, Debug, Serialize, PartialEq)]
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct Percentiles {
     pub count: u64,
     pub min_ns: u64,

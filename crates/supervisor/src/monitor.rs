@@ -10,6 +10,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender};
 
 use ipc_types::{MONITOR_PERIOD_NS, StopReason, Versioned};
+use robot_config::units::{ms_to_ticks, ns_to_ms, ns_to_s, s_to_ns};
 use robot_config::{Config, Process};
 use rt::schedule::{Stall, Wake};
 
@@ -112,13 +113,13 @@ impl<'a> Monitor<'a> {
             stalls: StallTracker::new(STALL_SETTLE_TICKS),
             restarts: RestartBudget::new(
                 cfg.safety.estimator_max_restarts,
-                (cfg.safety.estimator_restart_window_s * 1e9) as u64,
+                s_to_ns(cfg.safety.estimator_restart_window_s),
             ),
             phase: Phase::Running,
             safe_stop: None,
             interrupted_seen: false,
             armed_ns,
-            end_ns: armed_ns.saturating_add((duration_s * 1e9) as u64),
+            end_ns: armed_ns.saturating_add(s_to_ns(duration_s)),
             tick: 0,
             plant_tick: 0,
             inject_nan: false,
@@ -228,7 +229,7 @@ impl<'a> Monitor<'a> {
             if let Some(since) = self.degraded_since.take() {
                 self.restart_records.push(RestartRecord {
                     died_at_s: self.since_armed_s(since),
-                    degraded_s: Some((now - since) as f64 * 1e-9),
+                    degraded_s: Some(ns_to_s(now - since)),
                 });
             }
             trip = trip.or(self.obs.on_profile(&p));
@@ -253,10 +254,10 @@ impl<'a> Monitor<'a> {
             };
             if p == Process::Estimator {
                 // Not safety-critical: a hung estimator is killed, then restarted when reaped.
-                self.children.signal(p, libc::SIGKILL);
+                self.children.signal(p, rt::sys::SIGKILL);
                 self.health[p as usize].watched = false;
             } else if self.phase == Phase::Running {
-                let ms = |t: u64| (t * MONITOR_PERIOD_NS) as f64 * 1e-6;
+                let ms = |t: u64| ns_to_ms(t * MONITOR_PERIOD_NS);
                 trip = trip.or(Some(
                     Trip::of(StopReason::ChildHung, p).values(ms(silence.ticks), ms(silence.limit)),
                 ));
@@ -329,12 +330,12 @@ impl<'a> Monitor<'a> {
                 }
                 // Stopped (SIGSTOPped) children are continued once, so they hear it.
                 for p in Process::ALL {
-                    self.children.signal(p, libc::SIGCONT);
+                    self.children.signal(p, rt::sys::SIGCONT);
                 }
             }
             PhaseAction::KillChildren => {
                 for p in Process::ALL {
-                    self.children.signal(p, libc::SIGKILL);
+                    self.children.signal(p, rt::sys::SIGKILL);
                 }
             }
             PhaseAction::Done => return ControlFlow::Break(()),
@@ -388,7 +389,7 @@ impl<'a> Monitor<'a> {
     }
 
     pub(crate) fn since_armed_s(&self, t: u64) -> f64 {
-        t.saturating_sub(self.armed_ns) as f64 * 1e-9
+        ns_to_s(t.saturating_sub(self.armed_ns))
     }
 
     /// After the loop: the estimator still degraded at the end.
@@ -404,9 +405,8 @@ impl<'a> Monitor<'a> {
 
 /// The hang limits of a config, in monitor ticks.
 pub(crate) fn hang_limits(cfg: &Config) -> HangLimits {
-    let ticks = |ms: u32| (ms as u64 * 1_000_000).div_ceil(MONITOR_PERIOD_NS);
     HangLimits {
-        startup_ticks: ticks(cfg.safety.startup_timeout_ms),
-        hung_ticks: ticks(cfg.safety.child_heartbeat_timeout_ms),
+        startup_ticks: ms_to_ticks(cfg.safety.startup_timeout_ms, MONITOR_PERIOD_NS),
+        hung_ticks: ms_to_ticks(cfg.safety.child_heartbeat_timeout_ms, MONITOR_PERIOD_NS),
     }
 }

@@ -4,13 +4,13 @@
 
 use ipc_types::{ControlCommand, DriveMode, ImpedanceProfile, PlantState};
 use robot_config::Config;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::metrics::{HistogramSet, Metric};
 use crate::safety::{SafetyMonitor, Trip};
 
 /// Counts of the run.
-#[derive(Clone, Copy, Debug, Default, Serialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct Counts {
     pub states_received: u64,
     pub commands_received: u64,
@@ -34,7 +34,7 @@ pub struct Counts {
 }
 
 /// Closed-loop figures from the commands and profiles.
-#[derive(Clone, Copy, Debug, Default, Serialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct ControlFigures {
     /// max |e_r| per axis after 2 s of simulated time, mm.
     pub e_r_max_after_2s_mm: [f64; 2],

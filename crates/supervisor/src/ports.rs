@@ -4,8 +4,8 @@ use anyhow::{Result, anyhow};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use ipc_types::{
-    ControlCommand, Heartbeat, ImpedanceProfile, PlantState, ProcessId, RunPrefix,
-    SupervisorCommand, SupervisorMode, Versioned,
+    ControlCommand, Heartbeat, ImpedanceProfile, PlantState, Process, RunPrefix, SupervisorCommand,
+    SupervisorMode, Versioned,
 };
 use rt::ipc::pubsub;
 
@@ -48,7 +48,7 @@ impl Ports {
             .buffer_size(16)
             .create()
             .map_err(|x| sub_err(&x))?;
-        let hb = |p: ProcessId| -> Result<Subscriber<ipc::Service, Heartbeat, ()>> {
+        let hb = |p: Process| -> Result<Subscriber<ipc::Service, Heartbeat, ()>> {
             pubsub::<Heartbeat>(node, &prefix.heartbeat(p))?
                 .subscriber_builder()
                 .buffer_size(16)
@@ -61,9 +61,9 @@ impl Ports {
             commands,
             profiles,
             heartbeats: [
-                hb(ProcessId::Plant)?,
-                hb(ProcessId::Controller)?,
-                hb(ProcessId::Estimator)?,
+                hb(Process::Plant)?,
+                hb(Process::Controller)?,
+                hb(Process::Estimator)?,
             ],
             msg: SupervisorCommand::new(SupervisorMode::Standby, 0, 0),
         })

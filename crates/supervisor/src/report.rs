@@ -8,7 +8,7 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use hdrhistogram::serialization::V2Serializer;
 use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::metrics::{HistogramSet, Metric, Percentiles};
 use crate::observer::{ControlFigures, Counts, Ring};
@@ -16,13 +16,13 @@ use crate::safety::Warnings;
 use crate::stall::StallKind;
 
 /// Real-time privileges granted to one process.
-#[derive(Clone, Copy, Debug, Default, Serialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct Privileges {
     pub sched_fifo: bool,
     pub memory_locked: bool,
 }
 
-#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct RealtimeReport {
     pub supervisor_monitor: Privileges,
     pub plant: Privileges,
@@ -32,7 +32,7 @@ pub struct RealtimeReport {
     pub real_time: bool,
 }
 
-#[derive(Clone, Debug, Serialize, PartialEq)]
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct SafeStopRecord {
     pub reason: String,
     /// The process the trigger is about, if any.
@@ -64,7 +64,7 @@ pub struct SafeStopRecord {
 }
 
 /// One host stall, classified.
-#[derive(Clone, Debug, Serialize, PartialEq)]
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct StallRecord {
     /// The first late deadline, s after arming, and the stall's length, ms.
     pub at_s: f64,
@@ -83,7 +83,7 @@ pub struct StallRecord {
 }
 
 /// Every host stall of the run.
-#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct StallSummary {
     pub count: u64,
     pub total_ms: f64,
@@ -116,7 +116,7 @@ impl StallSummary {
 }
 
 /// How the run kept time.
-#[derive(Clone, Debug, Serialize, PartialEq)]
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct TimingReport {
     /// `timing.overrun`: "pause" or "catch-up".
     pub overrun: String,
@@ -128,7 +128,7 @@ pub struct TimingReport {
     pub cpu: CpuPlacement,
 }
 
-#[derive(Clone, Debug, Serialize, PartialEq)]
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct CpuPlacement {
     pub plant: Option<usize>,
     pub controller: Option<usize>,
@@ -136,7 +136,7 @@ pub struct CpuPlacement {
     pub monitor: Option<usize>,
 }
 
-#[derive(Clone, Debug, Serialize, PartialEq)]
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct RestartRecord {
     /// When the estimator was seen dead, s after arming, and how long the controller ran on its last
     /// profile before the new estimator's first one (null: never came).
@@ -144,7 +144,7 @@ pub struct RestartRecord {
     pub degraded_s: Option<f64>,
 }
 
-#[derive(Clone, Debug, Serialize, PartialEq)]
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct FaultRecord {
     pub at_s: f64,
     pub kind: String,
@@ -155,7 +155,7 @@ pub struct FaultRecord {
     pub fired: bool,
 }
 
-#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct Allocations {
     pub plant: u64,
     pub controller: u64,
@@ -164,7 +164,7 @@ pub struct Allocations {
 }
 
 /// Everything the run reports.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct RunReport {
     pub prefix: String,
     pub preset: String,
@@ -206,6 +206,14 @@ fn us(ns: u64) -> String {
 impl RunReport {
     /// The table printed at the end of a run.
     pub fn table(&self) -> String {
+        let mut s = self.table_metrics();
+        s += &self.table_counts();
+        s += &self.table_events();
+        s
+    }
+
+    /// The run's first line and the latency/jitter table.
+    fn table_metrics(&self) -> String {
         let mut s = String::new();
         s += &format!(
             "\nrun {} (preset {}): {} after {:.2} s armed, exit {}; {}\n",
@@ -238,6 +246,12 @@ impl RunReport {
                 us(p.max_ns)
             );
         }
+        s
+    }
+
+    /// Counts, stalls, closed-loop figures, warnings and allocations.
+    fn table_counts(&self) -> String {
+        let mut s = String::new();
         let c = &self.counts;
         s += &format!(
             "states {}  commands {}  profiles {}  missed commands {} (longest streak {})  plant overruns {}  late commands {}\n",
@@ -303,6 +317,12 @@ impl RunReport {
             i.estimator,
             i.supervisor_monitor
         );
+        s
+    }
+
+    /// Estimator restarts and the safe stop.
+    fn table_events(&self) -> String {
+        let mut s = String::new();
         for r in &self.estimator_restarts {
             s += &format!(
                 "estimator restarted: died at {:.3} s, degraded for {}\n",

@@ -6,6 +6,8 @@
 use std::collections::VecDeque;
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError};
 
+use robot_config::units::{ns_to_ms, ns_to_s};
+
 use crate::metrics::HistogramSet;
 use crate::report::{IntervalLogs, StallRecord};
 use crate::stall::{StallEvent, StealSample, classify_with_steal, parse_steal};
@@ -74,13 +76,13 @@ fn classify(e: &StallEvent, samples: &VecDeque<StealSample>, base_ns: u64) -> St
         None => (e.kind, None),
     };
     StallRecord {
-        at_s: e.start_ns.saturating_sub(base_ns) as f64 * 1e-9,
-        length_ms: e.length_ns() as f64 * 1e-6,
-        plant_late_ms: e.plant_ns as f64 * 1e-6,
-        monitor_late_ms: e.monitor_ns as f64 * 1e-6,
+        at_s: ns_to_s(e.start_ns.saturating_sub(base_ns)),
+        length_ms: ns_to_ms(e.length_ns()),
+        plant_late_ms: ns_to_ms(e.plant_ns),
+        monitor_late_ms: ns_to_ms(e.monitor_ns),
         kind,
         steal_cpu: steal.map(|(c, _)| c),
-        steal_ms: steal.map(|(_, d)| d as f64 * 1e-6),
+        steal_ms: steal.map(|(_, d)| ns_to_ms(d)),
         while_running: e.while_running,
         safe_stop_followed: false,
     }
@@ -161,8 +163,7 @@ pub(crate) fn reporter(
     allowed_cpus: Vec<usize>,
 ) -> Reported {
     rt::priority::make_normal_thread(&allowed_cpus);
-    // SAFETY: sysconf is a plain query.
-    let user_hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as u64;
+    let user_hz = rt::sys::clock_ticks_per_s();
     let mut logs = IntervalLogs::new(base_ns);
     let mut samples: VecDeque<StealSample> = VecDeque::with_capacity(STEAL_KEPT + 1);
     let mut pending: Vec<StallEvent> = Vec::new();

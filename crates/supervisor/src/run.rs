@@ -9,10 +9,12 @@ use std::sync::mpsc::sync_channel;
 
 use anyhow::{Context, Result, anyhow, bail};
 use ipc_types::{DriveMode, MONITOR_PERIOD_NS, RunPrefix, SupervisorMode};
+use robot_config::units::{ms_to_ns, ns_to_ms, ns_to_s};
 use robot_config::{Config, Process};
 use rt::clock::monotonic_ns;
 
 use crate::children::{Children, RunFiles, remove_stale_runs};
+use crate::fault_schedule::ScheduledFault;
 use crate::health::ChildHealth;
 use crate::launcher::ChildLaunch;
 use crate::metrics::HistogramSet;
@@ -20,10 +22,10 @@ use crate::monitor::{Monitor, ReportLink, SafeStop, hang_limits};
 use crate::observer::Observer;
 use crate::ports::{Ports, drain_heartbeats};
 use crate::report::{
-    Allocations, CpuPlacement, FaultRecord, Privileges, RealtimeReport, RunReport, SafeStopRecord,
-    StallRecord, StallSummary, TimingReport, percentiles, write_dump,
+    Allocations, CpuPlacement, FaultRecord, Privileges, RealtimeReport, RestartRecord, RunReport,
+    SafeStopRecord, StallRecord, StallSummary, TimingReport, percentiles, write_dump,
 };
-use crate::reporter::{ToReporter, reporter};
+use crate::reporter::{Reported, ToReporter, reporter};
 
 /// What `supervisor run` was asked to do.
 pub struct RunOptions {
@@ -39,36 +41,8 @@ pub struct RunOptions {
 pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> {
     let cfg = &opts.cfg;
     let prefix = &opts.prefix;
-    let base = rt::ipc::private_root()?;
-    let stale = remove_stale_runs(&base);
-    if stale > 0 {
-        eprintln!("supervisor: removed {stale} stale iceoryx2 resources of earlier runs");
-    }
-    let run_root = base.join(prefix.as_str());
-    if run_root.exists() {
-        bail!(
-            "a run with prefix '{prefix}' is active ({}); choose another --prefix",
-            run_root.display()
-        );
-    }
-    std::fs::DirBuilder::new()
-        .mode(0o700)
-        .create(&run_root)
-        .context("creating the run directory")?;
-    let files = RunFiles {
-        prefix: prefix.clone(),
-        root: run_root.clone(),
-    };
-    std::fs::write(
-        run_root.join("supervisor.pid"),
-        std::process::id().to_string(),
-    )?;
-    std::fs::create_dir_all(&opts.report_dir)
-        .with_context(|| format!("creating report directory {}", opts.report_dir.display()))?;
-    let config_file = opts.report_dir.join("config.toml");
-    std::fs::write(&config_file, cfg.to_toml()).context("writing config.toml")?;
-
-    let ipc_root = run_root.clone();
+    let (files, config_file) = prepare_run(&opts)?;
+    let ipc_root = files.root.clone();
     let ipc_cfg = rt::ipc::ipc_config(prefix, &ipc_root)?;
     let node = rt::ipc::create_node(&ipc_cfg, "supervisor")?;
     let mut ports = Ports::open(&node, prefix)?;
@@ -80,9 +54,7 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
         no_rt: opts.no_rt,
     };
     let mut children = Children::new();
-    let limits = hang_limits(cfg);
-    let mut health = [ChildHealth::started(limits); 3];
-
+    let mut health = [ChildHealth::started(hang_limits(cfg)); 3];
     // Start the children one after another, each ready before the next.
     for p in [Process::Plant, Process::Estimator, Process::Controller] {
         start_child(
@@ -98,27 +70,14 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
     // Discard what was published before arming.
     ports.discard_pending();
 
-    let (to_rep, rep_rx) = sync_channel::<ToReporter>(256);
-    let (empty_tx, empty_rx) = sync_channel::<Box<HistogramSet>>(4);
-    for _ in 0..2 {
-        empty_tx
-            .send(Box::new(HistogramSet::new()))
-            .expect("channel open");
-    }
     let armed_ns = monotonic_ns();
-    let allowed = rt::priority::allowed_cpus();
-    let rep_thread = std::thread::Builder::new()
-        .name("report".into())
-        // Memory is locked: keep the stack small, it is all resident.
-        .stack_size(256 * 1024)
-        .spawn(move || reporter(rep_rx, empty_tx, armed_ns, allowed))?;
+    let (link, rep_thread) = spawn_reporter(armed_ns)?;
     let rt_status = rt::priority::make_realtime(
         "supervisor",
         cfg.realtime.enabled && !opts.no_rt,
         cfg.realtime.monitor_priority,
         cfg.realtime.monitor_cpu,
     );
-
     ports.publish(SupervisorMode::Run, false, armed_ns);
     let pidfds = children.pidfds.clone();
     let mut mon = Monitor::new(
@@ -130,10 +89,7 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
         armed_ns,
         opts.duration_s,
         interrupted,
-        ReportLink {
-            to: to_rep,
-            empty: empty_rx,
-        },
+        link,
     );
     // Every tick, and at once when a child exits (its pidfd becomes readable).
     rt::schedule::run_periodic_watching(
@@ -165,26 +121,11 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
     let reported = rep_thread
         .join()
         .map_err(|_| anyhow!("report thread panicked"))?;
-    let fault_records = faults
-        .faults()
-        .iter()
-        .map(|f| FaultRecord {
-            at_s: f.fault.at_s,
-            kind: format!("{:?}", f.fault.kind).to_lowercase(),
-            target: f.fault.target.map(|t| t.name().to_string()),
-            for_s: f.fault.for_s,
-            fired: f.fired_at_tick.is_some(),
-        })
-        .collect();
-    drop(ports);
-    drop(node);
-    drop(children);
-    drop(files);
+    // Nothing of the run is left when the report is written.
+    drop((ports, node, children, files));
     if let Some(e) = internal_error {
         return Err(e);
     }
-
-    // The report.
     let dir = &opts.report_dir;
     let mut files_written = reported.logs.write(dir)?;
     let safe = match &safe_stop {
@@ -196,49 +137,153 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
             Some(safe_stop_record(s, &obs, armed_ns, &reported.stalls, dump))
         }
     };
-    let (realtime, hot_loop_allocations, ipc_allocations) = child_figures(&health, rt_status);
-    files_written.insert(0, "report.json".into());
-    files_written.insert(1, "config.toml".into());
-    let armed_duration_s = (stopped_ns - armed_ns) as f64 * 1e-9;
-    let r = &cfg.realtime;
-    let report = RunReport {
-        prefix: prefix.to_string(),
-        preset: cfg.preset.to_string(),
-        requested_duration_s: opts.duration_s,
-        armed_duration_s,
-        outcome: match (&safe, interrupted_seen) {
-            (Some(_), _) => "safe-stop",
-            (None, true) => "interrupted",
-            (None, false) => "completed",
-        }
-        .to_string(),
-        exit_code: if safe.is_some() { 3 } else { 0 },
-        realtime,
-        timing: TimingReport {
-            overrun: cfg.timing.overrun.name().to_string(),
-            sim_time_s: obs.control.sim_time_s,
-            real_time_factor: obs.control.sim_time_s / armed_duration_s.max(1e-9),
-            cpu: CpuPlacement {
-                plant: r.plant_cpu,
-                controller: r.controller_cpu,
-                estimator: r.estimator_cpu,
-                monitor: r.monitor_cpu,
-            },
-        },
-        metrics: percentiles(&obs.total),
-        stalls: StallSummary::of(&reported.stalls),
-        counts: obs.counts,
-        control: obs.control,
-        warnings: obs.safety.warnings,
-        hot_loop_allocations,
-        ipc_allocations,
+    let report = RunReport::assemble(ReportParts {
+        opts: &opts,
+        armed_duration_s: ns_to_s(stopped_ns - armed_ns),
+        interrupted: interrupted_seen,
+        obs: &obs,
+        health: &health,
+        supervisor_rt: rt_status,
+        faults: faults.faults(),
+        stalls: &reported.stalls,
         safe_stop: safe,
-        estimator_restarts: restart_records,
-        faults_injected: fault_records,
+        restarts: restart_records,
         files: files_written,
-    };
+    });
     report.write_json(dir)?;
     Ok(report)
+}
+
+/// Before anything starts: stale runs cleaned, the run's private directory (refused when a run of this
+/// prefix is active), the report directory and the config the children read.
+fn prepare_run(opts: &RunOptions) -> Result<(RunFiles, PathBuf)> {
+    let prefix = &opts.prefix;
+    let base = rt::ipc::private_root()?;
+    let stale = remove_stale_runs(&base);
+    if stale > 0 {
+        eprintln!("supervisor: removed {stale} stale iceoryx2 resources of earlier runs");
+    }
+    let run_root = base.join(prefix.as_str());
+    if run_root.exists() {
+        bail!(
+            "a run with prefix '{prefix}' is active ({}); choose another --prefix",
+            run_root.display()
+        );
+    }
+    std::fs::DirBuilder::new()
+        .mode(0o700)
+        .create(&run_root)
+        .context("creating the run directory")?;
+    let files = RunFiles {
+        prefix: prefix.clone(),
+        root: run_root.clone(),
+    };
+    std::fs::write(
+        run_root.join("supervisor.pid"),
+        std::process::id().to_string(),
+    )?;
+    std::fs::create_dir_all(&opts.report_dir)
+        .with_context(|| format!("creating report directory {}", opts.report_dir.display()))?;
+    let config_file = opts.report_dir.join("config.toml");
+    std::fs::write(&config_file, opts.cfg.to_toml()).context("writing config.toml")?;
+    Ok((files, config_file))
+}
+
+/// The report thread (an ordinary thread) and the monitor's channels to it.
+fn spawn_reporter(armed_ns: u64) -> Result<(ReportLink, std::thread::JoinHandle<Reported>)> {
+    let (to_rep, rep_rx) = sync_channel::<ToReporter>(256);
+    let (empty_tx, empty_rx) = sync_channel::<Box<HistogramSet>>(4);
+    for _ in 0..2 {
+        empty_tx
+            .send(Box::new(HistogramSet::new()))
+            .expect("channel open");
+    }
+    let allowed = rt::priority::allowed_cpus();
+    let thread = std::thread::Builder::new()
+        .name("report".into())
+        // Memory is locked: keep the stack small, it is all resident.
+        .stack_size(256 * 1024)
+        .spawn(move || reporter(rep_rx, empty_tx, armed_ns, allowed))?;
+    Ok((
+        ReportLink {
+            to: to_rep,
+            empty: empty_rx,
+        },
+        thread,
+    ))
+}
+
+/// What a finished run's report is made of.
+struct ReportParts<'a> {
+    opts: &'a RunOptions,
+    armed_duration_s: f64,
+    interrupted: bool,
+    obs: &'a Observer,
+    health: &'a [ChildHealth; 3],
+    supervisor_rt: rt::priority::RtStatus,
+    faults: &'a [ScheduledFault],
+    stalls: &'a [StallRecord],
+    safe_stop: Option<SafeStopRecord>,
+    restarts: Vec<RestartRecord>,
+    files: Vec<String>,
+}
+
+impl RunReport {
+    /// The report of a finished run, from its parts.
+    fn assemble(p: ReportParts) -> RunReport {
+        let (cfg, obs) = (&p.opts.cfg, p.obs);
+        let (realtime, hot_loop_allocations, ipc_allocations) =
+            child_figures(p.health, p.supervisor_rt);
+        let mut files = vec!["report.json".to_string(), "config.toml".to_string()];
+        files.extend(p.files);
+        let r = &cfg.realtime;
+        RunReport {
+            prefix: p.opts.prefix.to_string(),
+            preset: cfg.preset.to_string(),
+            requested_duration_s: p.opts.duration_s,
+            armed_duration_s: p.armed_duration_s,
+            outcome: match (&p.safe_stop, p.interrupted) {
+                (Some(_), _) => "safe-stop",
+                (None, true) => "interrupted",
+                (None, false) => "completed",
+            }
+            .to_string(),
+            exit_code: if p.safe_stop.is_some() { 3 } else { 0 },
+            realtime,
+            timing: TimingReport {
+                overrun: cfg.timing.overrun.name().to_string(),
+                sim_time_s: obs.control.sim_time_s,
+                real_time_factor: obs.control.sim_time_s / p.armed_duration_s.max(1e-9),
+                cpu: CpuPlacement {
+                    plant: r.plant_cpu,
+                    controller: r.controller_cpu,
+                    estimator: r.estimator_cpu,
+                    monitor: r.monitor_cpu,
+                },
+            },
+            metrics: percentiles(&obs.total),
+            stalls: StallSummary::of(p.stalls),
+            counts: obs.counts,
+            control: obs.control,
+            warnings: obs.safety.warnings,
+            hot_loop_allocations,
+            ipc_allocations,
+            safe_stop: p.safe_stop,
+            estimator_restarts: p.restarts,
+            faults_injected: p.faults.iter().map(fault_record).collect(),
+            files,
+        }
+    }
+}
+
+fn fault_record(f: &ScheduledFault) -> FaultRecord {
+    FaultRecord {
+        at_s: f.fault.at_s,
+        kind: format!("{:?}", f.fault.kind).to_lowercase(),
+        target: f.fault.target.map(|t| t.name().to_string()),
+        for_s: f.fault.for_s,
+        fired: f.fired_at_tick.is_some(),
+    }
 }
 
 /// Starts one child and waits, publishing Standby, until it reports ready.
@@ -256,7 +301,7 @@ fn start_child(
         .map_err(|e| anyhow!("startup failed: {e:#}"))?;
     children.set(p, child);
     let limits = hang_limits(cfg);
-    let deadline = monotonic_ns() + cfg.safety.startup_timeout_ms as u64 * 1_000_000;
+    let deadline = monotonic_ns() + ms_to_ns(cfg.safety.startup_timeout_ms);
     loop {
         let now = monotonic_ns();
         ports.publish(SupervisorMode::Standby, false, now);
@@ -292,8 +337,8 @@ fn safe_stop_record(
     stalls: &[StallRecord],
     dump: String,
 ) -> SafeStopRecord {
-    let ms = |a: Option<u64>| a.map(|t| t.saturating_sub(s.at_ns) as f64 * 1e-6);
-    let at_s = (s.at_ns - armed_ns) as f64 * 1e-9;
+    let ms = |a: Option<u64>| a.map(|t| ns_to_ms(t.saturating_sub(s.at_ns)));
+    let at_s = ns_to_s(s.at_ns - armed_ns);
     let last = obs.ring.last().map(|c| c.state);
     SafeStopRecord {
         reason: s.trip.reason.name().to_string(),
@@ -302,7 +347,7 @@ fn safe_stop_record(
         value: s.trip.value,
         limit: s.trip.limit,
         at_s,
-        detection_latency_ms: s.onset_ns.map(|o| s.at_ns.saturating_sub(o) as f64 * 1e-6),
+        detection_latency_ms: s.onset_ns.map(|o| ns_to_ms(s.at_ns.saturating_sub(o))),
         detection_ticks: s.detection_ticks,
         plant_brake_seq: last.map(|l| l.brake_seq).filter(|b| *b != u64::MAX),
         plant_brake_after_ticks: last.map(|l| l.brake_after_ticks).unwrap_or(0),

@@ -4,8 +4,9 @@
 
 use ipc_types::{ControlCommand, PlantState, StopReason};
 use robot_config::Config;
+use robot_config::units::ms_to_ticks;
 
-use crate::tde_monitor::WindowedMean;
+use controller_proc::WindowedMean;
 
 /// A trigger that fired, with the values that tripped it.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -52,7 +53,7 @@ impl Trip {
 }
 
 /// Warnings seen (counts, and the worst values).
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Warnings {
     pub tde_error_warnings: u64,
     pub adaptive_gain_warnings: u64,
@@ -78,15 +79,15 @@ pub struct SafetyMonitor {
 impl SafetyMonitor {
     pub fn new(cfg: &Config) -> Self {
         let s = &cfg.safety;
-        let window = (s.tde_window_ms as u64 * 1000).div_ceil(cfg.timing.period_us as u64) as usize;
+        let period = cfg.timing.period_ns();
+        let window = ms_to_ticks(s.tde_window_ms, period) as usize;
         SafetyMonitor {
             tde_limit: s.tde_error_limit,
             tde_warning: s.tde_error_warning,
             arm_after_s: s.tde_arm_delay_s,
             gain_limit: s.gain_limit_ratio * cfg.controller.w_d,
             gain_warning: s.gain_warning_ratio * cfg.controller.w_d,
-            timeout_ticks: (s.command_timeout_ms as u64 * 1000)
-                .div_ceil(cfg.timing.period_us as u64) as u32,
+            timeout_ticks: ms_to_ticks(s.command_timeout_ms, period) as u32,
             tde_mean: [WindowedMean::new(window), WindowedMean::new(window)],
             tde_warned: [false; 2],
             gain_warned: [false; 2],

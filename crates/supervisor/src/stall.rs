@@ -4,10 +4,10 @@
 //! steal time per CPU (/proc/stat), one stalled vCPU from one process that did not run.
 
 use rt::schedule::Stall;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Who was late.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum StallKind {
     /// The plant and the supervisor's monitor were late together: every process, the whole machine.

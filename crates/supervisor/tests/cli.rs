@@ -10,7 +10,7 @@ fn help_lists_the_subcommands_and_exit_codes() {
     let out = Command::new(BIN).arg("--help").output().unwrap();
     assert!(out.status.success());
     let text = String::from_utf8_lossy(&out.stdout);
-    for w in ["run", "simulate", "print-config", "Exit codes"] {
+    for w in ["run", "print-config", "Exit codes"] {
         assert!(text.contains(w), "{w} missing:\n{text}");
     }
     let out = Command::new(BIN).args(["run", "--help"]).output().unwrap();
@@ -61,32 +61,4 @@ fn bad_usage_exits_2() {
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
-}
-
-#[test]
-fn simulate_writes_its_outputs() {
-    let dir = std::env::temp_dir().join(format!("robot-stack-test-sim-{}", std::process::id()));
-    let out = Command::new(BIN)
-        .args(["simulate", "--duration", "3", "--out"])
-        .arg(&dir)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    for f in [
-        "timeseries.csv",
-        "summary.json",
-        "fig3_estimation.png",
-        "fig8_desired_tracking_force.png",
-    ] {
-        assert!(dir.join(f).is_file(), "{f} missing");
-    }
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
-    assert_eq!(s["preset"], "default");
-    assert_eq!(s["periods"], 3000);
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -7,7 +7,7 @@ mod common;
 use std::time::{Duration, Instant};
 
 use common::*;
-use supervisor::procs::Lcg;
+use rand::Rng;
 
 /// A new run of the same prefix starts at once and completes.
 fn assert_relaunch(prefix: &str) {
@@ -24,18 +24,11 @@ fn assert_relaunch(prefix: &str) {
 }
 
 /// Runs the supervisor with `args` to its end and returns (exit code, report).
-fn run_to_end(prefix: &str, args: &[&str]) -> (Option<i32>, serde_json::Value, Run) {
+fn run_to_end(prefix: &str, args: &[&str]) -> (Option<i32>, RunReport, Run) {
     let mut run = Run::start(prefix, args);
     let st = run.wait(Duration::from_secs(90));
     let rep = run.report();
     (st.code(), rep, run)
-}
-
-fn safe_stop_reason(rep: &serde_json::Value) -> String {
-    rep["safe_stop"]["reason"]
-        .as_str()
-        .unwrap_or("none")
-        .to_string()
 }
 
 /// Every applied torque in the dump of the last cycles is finite and within the motor limit.
@@ -73,12 +66,12 @@ fn sigkill_of_the_controller_is_a_safe_stop_with_the_plant_held() {
     );
     assert_eq!(code, Some(3), "{}", run.stderr());
     assert_eq!(safe_stop_reason(&rep), "ControllerDied");
-    assert_eq!(rep["safe_stop"]["plant_final_mode"], "Held");
+    assert_eq!(safe_stop(&rep).plant_final_mode, "Held");
     // The monitor wakes on the controller's pidfd: detected within a few of its ticks.
     assert!(
-        f(&rep, "safe_stop.detection_ticks") <= 5.0,
-        "{}",
-        rep["safe_stop"]
+        safe_stop(&rep).detection_ticks.is_some_and(|t| t <= 5),
+        "{:?}",
+        rep.safe_stop
     );
     assert_dump_torques_finite(&run);
     drop(run);
@@ -117,18 +110,17 @@ fn a_killed_estimator_is_restarted_and_four_kills_in_10_s_stop_the_robot() {
         "one restart is the documented recovery:\n{}",
         run.stderr()
     );
-    let restarts = rep["estimator_restarts"].as_array().unwrap();
+    let restarts = &rep.estimator_restarts;
     assert_eq!(restarts.len(), 1, "{restarts:?}");
-    let degraded = restarts[0]["degraded_s"]
-        .as_f64()
-        .expect("the new estimator published");
+    let degraded = restarts[0].degraded_s.expect("the new estimator published");
     assert!(
         degraded > 0.0 && degraded < 2.0,
         "degraded window {degraded} s"
     );
     assert!(
-        f(&rep, "control.e_r_max_after_2s_mm.0") < 1.0
-            && f(&rep, "control.e_r_max_after_2s_mm.1") < 1.0
+        rep.control.e_r_max_after_2s_mm.iter().all(|e| *e < 1.0),
+        "{:?}",
+        rep.control
     );
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
@@ -141,7 +133,7 @@ fn a_killed_estimator_is_restarted_and_four_kills_in_10_s_stop_the_robot() {
     let (code, rep, run) = run_to_end(&prefix, &args);
     assert_eq!(code, Some(3), "{}", run.stderr());
     assert_eq!(safe_stop_reason(&rep), "EstimatorRestartsExhausted");
-    assert_eq!(rep["estimator_restarts"].as_array().unwrap().len(), 4);
+    assert_eq!(rep.estimator_restarts.len(), 4);
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
     assert_relaunch(&prefix);
@@ -157,13 +149,13 @@ fn sigstop_of_the_controller_trips_the_deadline_after_the_command_timeout() {
     );
     assert_eq!(code, Some(3), "{}", run.stderr());
     assert_eq!(safe_stop_reason(&rep), "CommandDeadlineMissed");
-    let det = f(&rep, "safe_stop.detection_ticks");
+    let det = safe_stop(&rep).detection_ticks.expect("counted");
     assert!(
-        (20.0..=21.0).contains(&det),
+        (20..=21).contains(&det),
         "detection after {det} plant ticks (command timeout 20 ms = 20 ticks)"
     );
-    assert_eq!(rep["safe_stop"]["plant_brake_cause"], "CommandTimeout");
-    assert_eq!(rep["safe_stop"]["plant_final_mode"], "Held");
+    assert_eq!(safe_stop(&rep).plant_brake_cause, "CommandTimeout");
+    assert_eq!(safe_stop(&rep).plant_final_mode, "Held");
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
     assert_relaunch(&prefix);
@@ -184,19 +176,17 @@ fn the_plant_brakes_by_itself_when_controller_and_supervisor_are_both_stopped() 
         );
         std::thread::sleep(Duration::from_millis(50));
     }
-    let ctl = supervisor::procs::processes_of(&prefix)
+    let ctl = tests::processes_of(&prefix)
         .into_iter()
         .find(|(_, comm)| comm == "controller-proc")
         .map(|(pid, _)| pid)
         .expect("controller running");
     // Fault: the supervisor and the controller hang at once.
-    run.signal(libc::SIGSTOP);
-    // SAFETY: our own run's process.
-    unsafe { libc::kill(ctl, libc::SIGSTOP) };
+    run.signal(rt::sys::SIGSTOP);
+    rt::sys::kill(ctl, rt::sys::SIGSTOP);
     std::thread::sleep(Duration::from_millis(300));
     // The controller comes back; the brake stays latched.
-    // SAFETY: as above.
-    unsafe { libc::kill(ctl, libc::SIGCONT) };
+    rt::sys::kill(ctl, rt::sys::SIGCONT);
     let t1 = Instant::now();
     while !run.stderr().contains("plant-proc: stopped") {
         assert!(
@@ -211,7 +201,7 @@ fn the_plant_brakes_by_itself_when_controller_and_supervisor_are_both_stopped() 
         err.contains("mode Held, brake cause CommandTimeout"),
         "{err}"
     );
-    run.signal(libc::SIGCONT);
+    run.signal(rt::sys::SIGCONT);
     let st = run.wait(Duration::from_secs(20));
     assert_eq!(st.code(), Some(3), "{}", run.stderr());
     drop(run);
@@ -226,8 +216,8 @@ fn a_nan_command_never_reaches_the_motors_and_stops_the_robot() {
     let (code, rep, run) = run_to_end(&prefix, &["--duration", "6", "--inject", "nan-command@2"]);
     assert_eq!(code, Some(3), "{}", run.stderr());
     assert_eq!(safe_stop_reason(&rep), "NonFiniteValue");
-    assert_eq!(rep["safe_stop"]["plant_final_mode"], "Held");
-    assert!(f(&rep, "control.max_abs_torque").is_finite());
+    assert_eq!(safe_stop(&rep).plant_final_mode, "Held");
+    assert!(rep.control.max_abs_torque.is_finite());
     assert_dump_torques_finite(&run);
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
@@ -242,12 +232,12 @@ fn a_stiff_wall_trips_the_tde_error_and_the_adaptive_gain_triggers() {
     assert_eq!(code, Some(3), "{}", run.stderr());
     assert_eq!(safe_stop_reason(&rep), "TdeErrorSaturated");
     assert!(
-        f(&rep, "safe_stop.value") > 2.5 && f(&rep, "safe_stop.limit") == 2.5,
-        "{}",
-        rep["safe_stop"]
+        safe_stop(&rep).value > 2.5 && safe_stop(&rep).limit == 2.5,
+        "{:?}",
+        rep.safe_stop
     );
     // Contact begins when x_d,y passes 0.62 m, at about 5.24 s.
-    assert!(f(&rep, "safe_stop.at_s") > 5.0, "{}", rep["safe_stop"]);
+    assert!(safe_stop(&rep).at_s > 5.0, "{:?}", rep.safe_stop);
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
 
@@ -266,11 +256,7 @@ fn a_stiff_wall_trips_the_tde_error_and_the_adaptive_gain_triggers() {
     );
     assert_eq!(code, Some(3), "{}", run.stderr());
     assert_eq!(safe_stop_reason(&rep), "AdaptiveGainSaturated");
-    assert!(
-        f(&rep, "safe_stop.value") >= 0.95 * 5.0,
-        "{}",
-        rep["safe_stop"]
-    );
+    assert!(safe_stop(&rep).value >= 0.95 * 5.0, "{:?}", rep.safe_stop);
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
     assert_relaunch(&prefix);
@@ -282,19 +268,9 @@ fn a_30_s_nominal_run_trips_nothing_and_warns_nothing() {
     let (run, code) = run_nominal("nofalse", &["--duration", "30"], Duration::from_secs(90));
     let (prefix, rep) = (run.prefix.clone(), run.report());
     assert_eq!(code, Some(0), "{}", run.stderr());
-    assert!(rep["safe_stop"].is_null());
-    assert_eq!(
-        f(&rep, "warnings.tde_error_warnings"),
-        0.0,
-        "{}",
-        rep["warnings"]
-    );
-    assert_eq!(
-        f(&rep, "warnings.adaptive_gain_warnings"),
-        0.0,
-        "{}",
-        rep["warnings"]
-    );
+    assert!(rep.safe_stop.is_none(), "{:?}", rep.safe_stop);
+    assert_eq!(rep.warnings.tde_error_warnings, 0, "{:?}", rep.warnings);
+    assert_eq!(rep.warnings.adaptive_gain_warnings, 0, "{:?}", rep.warnings);
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
@@ -303,11 +279,11 @@ fn a_30_s_nominal_run_trips_nothing_and_warns_nothing() {
 fn a_seeded_random_campaign_of_faults_always_ends_safe() {
     let _g = serial();
     let seed = 20261213u64;
-    let mut rng = Lcg(seed);
+    let mut rng = tests::campaign_rng(seed);
     for k in 0..10 {
-        let target = ["plant", "controller", "estimator"][(rng.next_u64() % 3) as usize];
-        let kind = ["kill", "stop"][(rng.next_u64() % 2) as usize];
-        let at = 1.0 + (rng.next_u64() % 2000) as f64 / 1000.0;
+        let target = ["plant", "controller", "estimator"][rng.random_range(0..3)];
+        let kind = ["kill", "stop"][rng.random_range(0..2)];
+        let at = 1.0 + rng.random_range(0..2000) as f64 / 1000.0;
         let fault = format!("{kind}:{target}@{at:.3}");
         let prefix = unique_prefix(&format!("camp{k}"));
         let (code, rep, run) = run_to_end(&prefix, &["--duration", "4", "--inject", &fault]);
@@ -315,11 +291,7 @@ fn a_seeded_random_campaign_of_faults_always_ends_safe() {
         if target == "estimator" {
             // The documented recovery: restarted, the run goes on.
             assert_eq!(code, Some(0), "{ctx}");
-            assert_eq!(
-                rep["estimator_restarts"].as_array().unwrap().len(),
-                1,
-                "{ctx}"
-            );
+            assert_eq!(rep.estimator_restarts.len(), 1, "{ctx}");
         } else {
             assert_eq!(code, Some(3), "{ctx}");
             let reason = safe_stop_reason(&rep);
@@ -329,12 +301,9 @@ fn a_seeded_random_campaign_of_faults_always_ends_safe() {
                 ("stop", "plant") => &["ChildHung"],
                 _ => &["CommandDeadlineMissed"],
             };
-            assert!(
-                expected.contains(&reason.as_str()),
-                "{ctx}\nreason {reason}"
-            );
+            assert!(expected.contains(&reason), "{ctx}\nreason {reason}");
             if target == "controller" {
-                assert_eq!(rep["safe_stop"]["plant_final_mode"], "Held", "{ctx}");
+                assert_eq!(safe_stop(&rep).plant_final_mode, "Held", "{ctx}");
             }
         }
         drop(run);

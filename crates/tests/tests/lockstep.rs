@@ -1,10 +1,10 @@
 //! Closed-loop tests of the pure cores in the deterministic lockstep simulation.
 
 use robot_config::{Config, Preset, RobustLaw};
-use supervisor::lockstep::Lockstep;
-use supervisor::summary::Summary;
+use sim::lockstep::Lockstep;
+use sim::summary::Summary;
 
-fn run(cfg: &Config, secs: f64) -> (Vec<supervisor::lockstep::Record>, Summary) {
+fn run(cfg: &Config, secs: f64) -> (Vec<sim::lockstep::Record>, Summary) {
     let r = Lockstep::run(cfg, secs);
     let s = Summary::of(cfg, &r);
     (r, s)

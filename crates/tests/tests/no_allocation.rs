@@ -71,7 +71,7 @@ fn core_steps_allocate_nothing() {
 #[test]
 fn the_plant_driver_and_the_monitor_parts_allocate_nothing() {
     let _turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
-    use ipc_types::{Heartbeat, ProcessId};
+    use ipc_types::{Heartbeat, Process};
     use plant_proc::driver::{CommandIn, PlantDriver, TickIn};
     use supervisor::fault_schedule::FaultSchedule;
     use supervisor::health::{ChildHealth, HangLimits};
@@ -98,7 +98,7 @@ fn the_plant_driver_and_the_monitor_parts_allocate_nothing() {
     let mut tracker = StallTracker::new(50);
     let mut budget = RestartBudget::new(3, 10_000_000_000);
     let mut phase = Phase::Running;
-    let hb = Heartbeat::new(ProcessId::Plant);
+    let hb = Heartbeat::new(Process::Plant);
 
     let n = allocations_in(|| {
         for k in 0..2000u64 {

@@ -25,34 +25,33 @@ fn nominal_5_s_run_tracks_reports_every_metric_and_leaves_nothing() {
     let prefix = run.prefix.clone();
     assert_eq!(code, Some(0), "stderr:\n{}", run.stderr());
     let r = run.report();
-    assert_eq!(r["outcome"], "completed");
-    assert!(r["safe_stop"].is_null(), "{}", r["safe_stop"]);
-    let states = f(&r, "counts.states_received");
-    let commands = f(&r, "counts.commands_received");
+    assert_eq!(r.outcome, "completed");
+    assert!(r.safe_stop.is_none(), "{:?}", r.safe_stop);
+    let states = r.counts.states_received as f64;
+    let commands = r.counts.commands_received as f64;
     assert!((4500.0..=5600.0).contains(&states), "states {states}");
     assert!((4500.0..=5600.0).contains(&commands), "commands {commands}");
     for m in METRICS {
-        assert!(f(&r, &format!("metrics.{m}.count")) > 0.0, "{m} empty");
+        assert!(r.metrics[m].count > 0, "{m} empty");
     }
     // The loop answers (almost) every state: a loaded 2-core machine may miss a few.
     assert!(
-        f(&r, "counts.missed_commands") < 0.02 * states,
-        "{}",
-        r["counts"]
+        (r.counts.missed_commands as f64) < 0.02 * states,
+        "{:?}",
+        r.counts
     );
     // Tracking as in the lockstep run.
     for i in 0..2 {
-        let e = f(&r, &format!("control.e_r_max_after_2s_mm.{i}"));
+        let e = r.control.e_r_max_after_2s_mm[i];
         assert!(e < 1.0, "e_r max after 2 s, axis {i}: {e} mm");
     }
     // Our code in the 1 kHz loops allocates nothing.
-    for p in ["plant", "controller", "estimator", "supervisor_monitor"] {
-        assert_eq!(
-            f(&r, &format!("hot_loop_allocations.{p}")),
-            0.0,
-            "{p} allocated"
-        );
-    }
+    let a = &r.hot_loop_allocations;
+    assert_eq!(
+        (a.plant, a.controller, a.estimator, a.supervisor_monitor),
+        (0, 0, 0, 0),
+        "allocations in the 1 kHz loops: {a:?}"
+    );
     let out = run.stdout();
     assert!(
         out.contains("plant_wake_latency") && out.contains("p99.9"),
@@ -98,15 +97,15 @@ fn two_runs_with_different_prefixes_do_not_see_each_other() {
     );
     for r in [&ra, &rb] {
         let rep = r.report();
-        let states = f(&rep, "counts.states_received");
+        let states = rep.counts.states_received as f64;
         // One plant's states only: a run that saw the other's plant would count about twice as many.
         assert!(
             (2500.0..=3500.0).contains(&states),
             "{}: {states} states",
             r.prefix
         );
-        assert_eq!(f(&rep, "counts.version_mismatches"), 0.0);
-        assert!(rep["safe_stop"].is_null());
+        assert_eq!(rep.counts.version_mismatches, 0);
+        assert!(rep.safe_stop.is_none());
     }
     assert_no_trace(&a, Duration::from_secs(2));
     assert_no_trace(&b, Duration::from_secs(2));
@@ -118,12 +117,12 @@ fn sigint_stops_in_order_exits_0_and_writes_the_report() {
     let prefix = unique_prefix("sigint");
     let mut run = Run::start(&prefix, &["--duration", "60"]);
     std::thread::sleep(Duration::from_secs(3));
-    run.signal(libc::SIGINT);
+    run.signal(rt::sys::SIGINT);
     let st = run.wait(Duration::from_secs(20));
     assert_eq!(st.code(), Some(0), "{}", run.stderr());
     let r = run.report();
-    assert_eq!(r["outcome"], "interrupted");
-    assert!(f(&r, "armed_duration_s") < 30.0);
+    assert_eq!(r.outcome, "interrupted");
+    assert!(r.armed_duration_s < 30.0);
     assert!(
         run.stderr().contains("mode Held, brake cause Commanded"),
         "{}",
@@ -175,7 +174,7 @@ fn a_run_starts_at_once_after_the_previous_supervisor_was_sigkilled() {
     let prefix = unique_prefix("relaunch");
     let mut first = Run::start(&prefix, &["--duration", "60"]);
     std::thread::sleep(Duration::from_secs(3));
-    first.signal(libc::SIGKILL);
+    first.signal(rt::sys::SIGKILL);
     first.wait(Duration::from_secs(5));
     // Every child notices the missing heartbeat and exits within a second; the plant brakes first.
     let t = std::time::Instant::now();
@@ -196,7 +195,7 @@ fn a_run_starts_at_once_after_the_previous_supervisor_was_sigkilled() {
     let mut second = Run::start(&prefix, &["--duration", "2"]);
     let st = second.wait(Duration::from_secs(30));
     assert_eq!(st.code(), Some(0), "{}", second.stderr());
-    assert!(f(&second.report(), "counts.states_received") > 1500.0);
+    assert!(second.report().counts.states_received > 1500);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
 
@@ -212,9 +211,9 @@ fn without_real_time_privileges_the_run_works_and_says_it_was_not_real_time() {
         run.stderr()
     );
     let r = run.report();
-    assert_eq!(r["realtime"]["real_time"], false);
-    assert_eq!(r["realtime"]["plant"]["sched_fifo"], false);
-    assert!(f(&r, "counts.states_received") > 1500.0);
+    assert!(!r.realtime.real_time);
+    assert!(!r.realtime.plant.sched_fifo);
+    assert!(r.counts.states_received > 1500);
     assert!(run.stdout().contains("NOT real-time"), "{}", run.stdout());
     assert_no_trace(&prefix, Duration::from_secs(2));
 }

@@ -7,6 +7,7 @@ mod common;
 use std::time::Duration;
 
 use common::*;
+use supervisor::stall::StallKind;
 
 /// Writes a config file for one test.
 fn config(prefix: &str, text: &str) -> String {
@@ -18,14 +19,14 @@ fn config(prefix: &str, text: &str) -> String {
 /// A 10 s run whose whole process group is stopped at 3 s and continued 102 ms later: a loop's
 /// lateness counts from the deadline it slept for, which may fall up to one period after the stop
 /// began, so 102 ms of stop make every loop at least 100 ms late.
-fn stall_the_whole_stack(prefix: &str, extra: &[&str]) -> (Option<i32>, serde_json::Value, Run) {
+fn stall_the_whole_stack(prefix: &str, extra: &[&str]) -> (Option<i32>, RunReport, Run) {
     let mut args = vec!["--duration", "10"];
     args.extend_from_slice(extra);
     let mut run = Run::start(prefix, &args);
     wait_status_lines(&run, 3, Duration::from_secs(30));
-    signal_group(&run, libc::SIGSTOP);
+    signal_group(&run, rt::sys::SIGSTOP);
     std::thread::sleep(Duration::from_millis(102));
-    signal_group(&run, libc::SIGCONT);
+    signal_group(&run, rt::sys::SIGCONT);
     let code = run.wait(Duration::from_secs(60)).code();
     let rep = run.report();
     (code, rep, run)
@@ -37,25 +38,25 @@ fn a_stall_of_the_whole_stack_trips_nothing_and_is_measured() {
     let prefix = unique_prefix("stallall");
     let (code, rep, run) = stall_the_whole_stack(&prefix, &[]);
     assert_eq!(code, Some(0), "{}", run.stderr());
-    assert!(rep["safe_stop"].is_null(), "{}", rep["safe_stop"]);
-    assert_eq!(rep["timing"]["overrun"], "pause");
+    assert!(rep.safe_stop.is_none(), "{:?}", rep.safe_stop);
+    assert_eq!(rep.timing.overrun, "pause");
     // The stall is counted, named, and in the honest wake latency (not folded into the newest tick).
-    assert!(f(&rep, "stalls.longest_ms") >= 100.0, "{}", rep["stalls"]);
-    let whole = rep["stalls"]["records"]
-        .as_array()
-        .unwrap()
+    assert!(rep.stalls.longest_ms >= 100.0, "{:?}", rep.stalls);
+    let whole = rep
+        .stalls
+        .records
         .iter()
-        .any(|r| r["kind"] == "whole-machine" && r["length_ms"].as_f64().unwrap() >= 100.0);
-    assert!(whole, "no whole-machine stall of 100 ms: {}", rep["stalls"]);
-    assert!(f(&rep, "metrics.plant_wake_latency.max_ns") >= 100e6);
-    assert!(f(&rep, "metrics.host_stall.max_ns") >= 100e6);
+        .any(|r| r.kind == StallKind::WholeMachine && r.length_ms >= 100.0);
+    assert!(whole, "no whole-machine stall of 100 ms: {:?}", rep.stalls);
+    assert!(rep.metrics["plant_wake_latency"].max_ns >= 100_000_000);
+    assert!(rep.metrics["host_stall"].max_ns >= 100_000_000);
     assert!(
         run.stderr().contains("every process late"),
         "{}",
         run.stderr()
     );
     // Simulated time fell behind wall-clock time by at least the stall.
-    assert!(f(&rep, "timing.real_time_factor") < 1.0 - 0.09 / 10.0);
+    assert!(rep.timing.real_time_factor < 1.0 - 0.09 / 10.0);
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
@@ -67,12 +68,9 @@ fn under_catch_up_a_stall_of_the_whole_stack_misses_the_command_deadline() {
     let cfg = config(&prefix, "[timing]\noverrun = \"catch-up\"\n");
     let (code, rep, run) = stall_the_whole_stack(&prefix, &["--config", &cfg]);
     assert_eq!(code, Some(3), "{}", run.stderr());
-    assert_eq!(
-        rep["safe_stop"]["reason"], "CommandDeadlineMissed",
-        "{}",
-        rep["safe_stop"]
-    );
-    assert_eq!(rep["safe_stop"]["plant_final_mode"], "Held");
+    let s = safe_stop(&rep);
+    assert_eq!(s.reason, "CommandDeadlineMissed", "{s:?}");
+    assert_eq!(s.plant_final_mode, "Held");
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
@@ -88,20 +86,20 @@ fn the_controller_stopped_for_30_ms_misses_the_deadline_after_20_plant_ticks() {
     let code = run.wait(Duration::from_secs(60)).code();
     let rep = run.report();
     assert_eq!(code, Some(3), "{}", run.stderr());
-    let s = &rep["safe_stop"];
-    assert_eq!(s["reason"], "CommandDeadlineMissed", "{s}");
+    let s = safe_stop(&rep);
+    assert_eq!(s.reason, "CommandDeadlineMissed", "{s:?}");
     // safety.command_timeout_ms = 20 at 1 kHz: detected at 20 plant ticks, within one tick.
-    let ticks = f(&rep, "safe_stop.detection_ticks");
+    let ticks = s.detection_ticks.expect("counted");
     assert!(
-        (20.0..=21.0).contains(&ticks),
-        "detected after {ticks} ticks: {s}"
+        (20..=21).contains(&ticks),
+        "detected after {ticks} ticks: {s:?}"
     );
-    assert_eq!(s["plant_brake_cause"], "CommandTimeout", "{s}");
-    assert_eq!(f(&rep, "safe_stop.plant_brake_after_ticks"), 20.0, "{s}");
-    assert_eq!(s["plant_final_mode"], "Held");
-    let fault = &rep["faults_injected"][0];
-    assert_eq!(fault["fired"], true, "{fault}");
-    assert_eq!(fault["for_s"], 0.03, "{fault}");
+    assert_eq!(s.plant_brake_cause, "CommandTimeout", "{s:?}");
+    assert_eq!(s.plant_brake_after_ticks, 20, "{s:?}");
+    assert_eq!(s.plant_final_mode, "Held");
+    let fault = &rep.faults_injected[0];
+    assert!(fault.fired, "{fault:?}");
+    assert_eq!(fault.for_s, Some(0.03), "{fault:?}");
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
@@ -112,7 +110,7 @@ fn the_supervisor_stopped_for_100_ms_makes_the_plant_brake_after_75_ticks() {
     let prefix = unique_prefix("stopsup");
     let mut run = Run::start(&prefix, &["--duration", "30"]);
     wait_status_lines(&run, 2, Duration::from_secs(30));
-    run.signal(libc::SIGSTOP);
+    run.signal(rt::sys::SIGSTOP);
     // At least 100 ms, and until the plant has braked and ended on its own (its message).
     std::thread::sleep(Duration::from_millis(100));
     let t0 = std::time::Instant::now();
@@ -124,7 +122,7 @@ fn the_supervisor_stopped_for_100_ms_makes_the_plant_brake_after_75_ticks() {
         );
         std::thread::sleep(Duration::from_millis(10));
     }
-    run.signal(libc::SIGCONT);
+    run.signal(rt::sys::SIGCONT);
     let code = run.wait(Duration::from_secs(30)).code();
     let err = run.stderr();
     // safety.heartbeat_timeout_ms = 75: braked after 75 executed plant ticks without a heartbeat.
@@ -134,9 +132,10 @@ fn the_supervisor_stopped_for_100_ms_makes_the_plant_brake_after_75_ticks() {
     );
     assert_eq!(code, Some(3), "{err}");
     let rep = run.report();
-    assert_eq!(rep["safe_stop"]["plant_brake_cause"], "HeartbeatLost");
-    assert_eq!(f(&rep, "safe_stop.plant_brake_after_ticks"), 75.0);
-    assert_eq!(rep["safe_stop"]["plant_final_mode"], "Held");
+    let s = safe_stop(&rep);
+    assert_eq!(s.plant_brake_cause, "HeartbeatLost");
+    assert_eq!(s.plant_brake_after_ticks, 75);
+    assert_eq!(s.plant_final_mode, "Held");
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
@@ -152,18 +151,18 @@ fn the_plant_stopped_for_100_ms_is_hung_after_75_monitor_ticks() {
     let code = run.wait(Duration::from_secs(60)).code();
     let rep = run.report();
     assert_eq!(code, Some(3), "{}", run.stderr());
-    let s = &rep["safe_stop"];
-    assert_eq!(s["reason"], "ChildHung", "{s}");
-    assert_eq!(s["process"], "plant", "{s}");
-    // safety.child_heartbeat_timeout_ms = 75: 75 monitor ticks after its last state, within one tick
-    // of the stop (the plant may have been stopped just before or after publishing).
-    let ticks = f(&rep, "safe_stop.detection_ticks");
-    assert!(
-        (74.0..=76.0).contains(&ticks),
-        "detected after {ticks} ticks: {s}"
-    );
+    let s = safe_stop(&rep);
+    assert_eq!(s.reason, "ChildHung", "{s:?}");
+    assert_eq!(s.process.as_deref(), Some("plant"), "{s:?}");
+    // safety.child_heartbeat_timeout_ms = 75: hung at exactly 75 monitor ticks without a state. From
+    // the stop that is at most one tick more (the last state may arrive a tick after it), and may be
+    // fewer: the plant's states stop when it stops, the monitor's count of ticks since the fault
+    // fired can lag behind it after a late wake-up of the monitor (it counts executed ticks).
+    assert_eq!(s.value, 75.0, "{s:?}");
+    let ticks = s.detection_ticks.expect("counted");
+    assert!(ticks <= 76, "detected {ticks} ticks after the stop: {s:?}");
     // Continued at 100 ms, the plant hears the safe stop and holds the robot.
-    assert_eq!(s["plant_final_mode"], "Held", "{s}");
+    assert_eq!(s.plant_final_mode, "Held", "{s:?}");
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }

@@ -10,6 +10,8 @@ use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
+pub use supervisor::report::{RunReport, SafeStopRecord};
+
 /// One real-time system test at a time in a test binary (these machines have 2 cores).
 static SERIAL: Mutex<()> = Mutex::new(());
 
@@ -51,7 +53,7 @@ pub fn scratch(prefix: &str) -> PathBuf {
 
 /// Pids of live processes whose command line names `--prefix <prefix>`.
 pub fn processes_of(prefix: &str) -> Vec<i32> {
-    supervisor::procs::processes_of(prefix)
+    tests::processes_of(prefix)
         .into_iter()
         .map(|(p, _)| p)
         .collect()
@@ -129,8 +131,7 @@ impl Run {
     }
 
     pub fn signal(&self, sig: i32) {
-        // SAFETY: signal to our own child.
-        unsafe { libc::kill(self.pid(), sig) };
+        rt::sys::kill(self.pid(), sig);
     }
 
     /// Waits for the supervisor to exit, at most `limit`.
@@ -162,11 +163,12 @@ impl Run {
     pub fn report_dir(&self) -> PathBuf {
         self.dir.join("report")
     }
-    pub fn report(&self) -> serde_json::Value {
+    /// The run's report.json, as the typed report the supervisor wrote.
+    pub fn report(&self) -> RunReport {
         let p = self.report_dir().join("report.json");
         let text = std::fs::read_to_string(&p)
             .unwrap_or_else(|e| panic!("{}: {e}\nstderr:\n{}", p.display(), self.stderr()));
-        serde_json::from_str(&text).unwrap()
+        serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}\n{text}", p.display()))
     }
 }
 
@@ -177,8 +179,7 @@ impl Drop for Run {
             let _ = c.wait();
         }
         for pid in processes_of(&self.prefix) {
-            // SAFETY: processes of this test's own run.
-            unsafe { libc::kill(pid, libc::SIGKILL) };
+            rt::sys::kill(pid, rt::sys::SIGKILL);
         }
         // Last resort for files of a run that died without cleaning up.
         for f in files_of(&self.prefix) {
@@ -192,16 +193,16 @@ impl Drop for Run {
     }
 }
 
-pub fn f(v: &serde_json::Value, path: &str) -> f64 {
-    let mut x = v;
-    for k in path.split('.') {
-        x = match k.parse::<usize>() {
-            Ok(i) => &x[i],
-            Err(_) => &x[k],
-        };
-    }
-    x.as_f64()
-        .unwrap_or_else(|| panic!("{path} is not a number: {x}"))
+/// The safe-stop record of a report, or a panic naming how the run ended instead.
+pub fn safe_stop(rep: &RunReport) -> &SafeStopRecord {
+    rep.safe_stop
+        .as_ref()
+        .unwrap_or_else(|| panic!("no safe stop: the run ended {}", rep.outcome))
+}
+
+/// The reason of a report's safe stop, "none" without one.
+pub fn safe_stop_reason(rep: &RunReport) -> &str {
+    rep.safe_stop.as_ref().map_or("none", |s| s.reason.as_str())
 }
 
 /// Runs `supervisor run <args>` under a fresh prefix to its end. Returns the run (for its report and
@@ -229,14 +230,17 @@ pub fn wait_status_lines(run: &Run, n: usize, limit: Duration) {
 
 /// Sends `sig` to the run's whole process group (the supervisor and its children).
 pub fn signal_group(run: &Run, sig: i32) {
-    // SAFETY: the run's supervisor leads its own process group (see `Run::start`).
-    let rc = unsafe { libc::kill(-run.pid(), sig) };
-    assert_eq!(rc, 0, "kill(-{}, {sig})", run.pid());
+    // The run's supervisor leads its own process group (see `Run::start`).
+    assert!(
+        rt::sys::kill(-run.pid(), sig),
+        "kill(-{}, {sig})",
+        run.pid()
+    );
 }
 
 /// The pid of one of the run's children, by binary name.
 pub fn child_pid(prefix: &str, binary: &str) -> i32 {
-    supervisor::procs::processes_of(prefix)
+    tests::processes_of(prefix)
         .into_iter()
         .find(|(_, comm)| comm == binary)
         .map(|(pid, _)| pid)

@@ -1,10 +1,10 @@
 //! Checks of a configuration that need the robot model: M_bar against what the sampled TDE loop holds.
 
-use plant_proc::{FiveBarDynamics, V2};
+use crate::{FiveBarDynamics, V2};
 use robot_config::Config;
 
 /// The range of M_bar the sampled TDE loop holds at period L: roughly K L lambda_max(M) to
-/// 2 lambda_min(M) over the trajectory (DESIGN.md section 6), and the eigenvalue extremes.
+/// 2 lambda_min(M) over the trajectory (docs/DESIGN.md section 7), and the eigenvalue extremes.
 pub fn m_bar_range(cfg: &Config) -> (f64, f64) {
     let m = FiveBarDynamics::from_config(&cfg.robot);
     let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);

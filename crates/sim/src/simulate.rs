@@ -1,4 +1,4 @@
-//! `supervisor simulate`: the lockstep run, its CSV, summary and figures.
+//! `simulate`: the lockstep run, its CSV, summary and figures.
 
 use std::path::Path;
 use std::time::Instant;

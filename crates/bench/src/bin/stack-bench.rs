@@ -16,7 +16,8 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use hdrhistogram::Histogram;
-use supervisor::procs::{Lcg, processes_of};
+use rand::Rng;
+use tests::{campaign_rng, processes_of};
 
 #[derive(Parser)]
 #[command(about = "Benchmarks of the real-time stack (latency beside cyclictest; fault campaign)")]
@@ -194,8 +195,7 @@ fn stack_run(prefix: &str, duration: u64, dir: &Path) -> Result<StackRun> {
         }
         std::thread::sleep(Duration::from_secs(1));
     };
-    // SAFETY: sysconf is always safe.
-    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+    let hz = rt::sys::clock_ticks_per_s() as f64;
     let mut usage_map = BTreeMap::new();
     for (((_, name), u0), last) in pids.iter().zip(u0).zip(newest) {
         if let (Some((a, _)), Some((at, (b, rss)))) = (u0, last) {
@@ -359,20 +359,20 @@ fn latency(duration: u64, out: &Path, only: Option<&str>) -> Result<()> {
 
 fn faults(count: u32, seed: u64, out: &Path) -> Result<()> {
     std::fs::create_dir_all(out)?;
-    let mut rng = Lcg(seed);
+    let mut rng = campaign_rng(seed);
     let mut det: BTreeMap<String, Histogram<u64>> = BTreeMap::new();
     let mut brk: BTreeMap<String, Histogram<u64>> = BTreeMap::new();
     let mut outcomes: BTreeMap<String, BTreeMap<String, u32>> = BTreeMap::new();
     let new_h = || Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).unwrap();
     for i in 0..count {
-        let kind = match rng.next_u64() % 7 {
+        let kind = match rng.random_range(0..7) {
             0 | 1 => "kill:controller",
             2 => "kill:plant",
             3 => "kill:estimator",
             4 | 5 => "stop:controller",
             _ => "nan-command",
         };
-        let at = 1.0 + (rng.next_u64() % 1000) as f64 / 1000.0;
+        let at = 1.0 + rng.random_range(0..1000) as f64 / 1000.0;
         let prefix = format!("fc{}_{i}", std::process::id() % 100000);
         let dir = out.join(format!("run{i}"));
         let st = Command::new(bin_dir().join("supervisor"))
@@ -416,6 +416,18 @@ fn faults(count: u32, seed: u64, out: &Path) -> Result<()> {
             eprintln!("stack-bench: {} of {count} faults", i + 1);
         }
     }
+    print_campaign(count, seed, &outcomes, &det, &brk);
+    Ok(())
+}
+
+/// The campaign's table: outcomes per fault kind, detection and brake latencies.
+fn print_campaign(
+    count: u32,
+    seed: u64,
+    outcomes: &BTreeMap<String, BTreeMap<String, u32>>,
+    det: &BTreeMap<String, Histogram<u64>>,
+    brk: &BTreeMap<String, Histogram<u64>>,
+) {
     println!("fault campaign: {count} faults, seed {seed}");
     println!(
         "{:<18} {:>6} {:>10} {:>10} {:>10}   {:>10} {:>10} {:>10}",
@@ -435,7 +447,7 @@ fn faults(count: u32, seed: u64, out: &Path) -> Result<()> {
         })
         .unwrap_or_else(|| "-".into())
     };
-    for (kind, o) in &outcomes {
+    for (kind, o) in outcomes {
         let n: u32 = o.values().sum();
         let (d, b) = (det.get(kind), brk.get(kind));
         println!(
@@ -456,7 +468,6 @@ fn faults(count: u32, seed: u64, out: &Path) -> Result<()> {
     println!(
         "(latencies in ms: detection = fault onset to trigger; brake = trigger to the first state showing the plant braking)"
     );
-    Ok(())
 }
 
 /// What a soak counts.

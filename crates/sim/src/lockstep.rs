@@ -1,12 +1,14 @@
-//! The deterministic in-process lockstep simulation: the plant, controller and estimator cores wired
-//! exactly as the processes are (same period, the command of state k applied over period k -> k+1, the
-//! estimator draining every buffered state at its own rate, the newest profile used from the next
-//! period on).
+//! The deterministic in-process lockstep simulation: the plant driver, controller and estimator cores
+//! wired exactly as the processes are (same period, the command answering state k applied over period
+//! k -> k+1 by the same `PlantDriver` as plant-proc, with its command hold, command timeout and miss
+//! counting; the estimator draining every buffered state at its own rate; the newest profile used from
+//! the next period on).
 
 use controller_proc::{AdmittanceController, ControllerInput, ControllerOutput};
 use estimator_proc::{EnvironmentEstimator, ImpedanceSelector};
-use ipc_types::ImpedanceProfile;
-use plant_proc::{Plant, PlantSample, V2};
+use ipc_types::{ImpedanceProfile, PlantState};
+use plant_proc::driver::{CommandIn, PlantDriver, TickIn};
+use plant_proc::{Plant, V2};
 use robot_config::{Config, EstimatorMethod};
 
 /// Every signal of one period (the columns of `timeseries.csv`).
@@ -54,15 +56,15 @@ pub struct Record {
 
 /// The three cores in lockstep.
 pub struct Lockstep {
-    plant: Plant,
+    driver: PlantDriver,
     controller: AdmittanceController,
     estimator: EnvironmentEstimator,
     shadow: EnvironmentEstimator,
     selector: ImpedanceSelector,
     profile: ImpedanceProfile,
-    pending: Vec<PlantSample>,
+    pending: Vec<PlantState>,
     decimation: usize,
-    sample: PlantSample,
+    state: PlantState,
     k: u64,
 }
 
@@ -71,7 +73,7 @@ impl Lockstep {
     pub fn new(cfg: &Config) -> Lockstep {
         let controller = AdmittanceController::new(cfg);
         let x0 = controller.reference().at(0.0).x;
-        let mut plant = Plant::new(cfg, V2::new(x0[0], x0[1]));
+        let driver = PlantDriver::new(cfg, V2::new(x0[0], x0[1]));
         let dt = cfg.timing.period_s();
         let estimator = EnvironmentEstimator::new(&cfg.estimator, dt);
         let mut alt = cfg.estimator.clone();
@@ -84,9 +86,9 @@ impl Lockstep {
         let profile = selector.select(estimator.stiffness(), estimator.damping());
         let decimation = cfg.timing.estimator_decimation() as usize;
         // The state the plant publishes at arming: the robot at rest, one sensor reading.
-        let sample = plant.sample_now();
+        let state = *driver.state();
         Lockstep {
-            plant,
+            driver,
             controller,
             estimator,
             shadow,
@@ -94,48 +96,56 @@ impl Lockstep {
             profile,
             pending: Vec::with_capacity(decimation),
             decimation,
-            sample,
+            state,
             k: 0,
         }
     }
 
     pub fn plant(&self) -> &Plant {
-        &self.plant
+        self.driver.plant()
     }
 
     /// One period: the controller answers the current state, the estimator runs when its period is
     /// due, the plant integrates the command over one period.
     pub fn step(&mut self) -> (Record, Option<ControllerOutput>) {
-        let s = self.sample;
+        let s = self.state;
         let input = ControllerInput {
             t: s.t,
-            x: [s.x.x, s.x.y],
-            v: [s.v.x, s.v.y],
-            f_h: [s.f_sensor.x, s.f_sensor.y],
+            x: s.x,
+            v: s.v,
+            f_h: s.f_sensor,
         };
         let out = self.controller.step(&input, &self.profile);
-        // A refused step sends no command: the plant holds the last (here: zero) and would time out.
-        let u = out.map(|o| o.u).unwrap_or([0.0; 2]);
+        // A refused step sends no command: the driver holds the last one, counts a miss, times out.
+        let command = out.map(|o| CommandIn {
+            seq: s.seq,
+            u: o.u,
+            publish_ns: 0,
+        });
         let rec = self.record(&s, out.as_ref());
 
         self.pending.push(s);
         if self.pending.len() >= self.decimation {
             for p in self.pending.drain(..) {
-                let (x, v, f) = ([p.x.x, p.x.y], [p.v.x, p.v.y], [p.f_sensor.x, p.f_sensor.y]);
-                self.estimator.update(x, v, f);
-                self.shadow.update(x, v, f);
+                self.estimator.update(p.x, p.v, p.f_sensor);
+                self.shadow.update(p.x, p.v, p.f_sensor);
             }
             self.profile = self
                 .selector
                 .select(self.estimator.stiffness(), self.estimator.damping());
             self.profile.seq = self.k;
         }
-        self.sample = self.plant.step(u);
+        self.state = *self.driver.tick(TickIn {
+            command,
+            brake: None,
+            supervisor_silent_ticks: 0,
+            ticks: 1,
+        });
         self.k += 1;
         (rec, out)
     }
 
-    fn record(&self, s: &PlantSample, o: Option<&ControllerOutput>) -> Record {
+    fn record(&self, s: &PlantState, o: Option<&ControllerOutput>) -> Record {
         let o = o.copied().unwrap_or_default();
         let p = &self.profile;
         Record {
@@ -144,16 +154,16 @@ impl Lockstep {
             x_d_y: o.desired_trajectory[1],
             x_r_x: o.admittance_trajectory[0],
             x_r_y: o.admittance_trajectory[1],
-            x_x: s.x.x,
-            x_y: s.x.y,
+            x_x: s.x[0],
+            x_y: s.x[1],
             e_r_x: o.admittance_error[0],
             e_r_y: o.admittance_error[1],
-            e_d_x: o.desired_trajectory[0] - s.x.x,
-            e_d_y: o.desired_trajectory[1] - s.x.y,
+            e_d_x: o.desired_trajectory[0] - s.x[0],
+            e_d_y: o.desired_trajectory[1] - s.x[1],
             u_x: o.u[0],
             u_y: o.u[1],
-            f_e_x: s.f_sensor.x,
-            f_e_y: s.f_sensor.y,
+            f_e_x: s.f_sensor[0],
+            f_e_y: s.f_sensor[1],
             f_d_x: o.desired_force[0],
             f_d_y: o.desired_force[1],
             k_hat_x: p.stiffness_estimate[0],
@@ -174,7 +184,7 @@ impl Lockstep {
             tde_error_y: o.tde_error[1],
             tau_1: s.tau[0],
             tau_2: s.tau[1],
-            mode: s.mode as u8,
+            mode: s.mode,
         }
     }
 

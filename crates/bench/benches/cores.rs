@@ -53,7 +53,7 @@ fn benches(c: &mut Criterion) {
         })
     });
 
-    let mut sim = supervisor::lockstep::Lockstep::new(&cfg);
+    let mut sim = sim::lockstep::Lockstep::new(&cfg);
     c.bench_function("lockstep period (all three cores)", |b| {
         b.iter(|| black_box(sim.step()))
     });

@@ -1,0 +1,36 @@
+//! The command-line pieces the stack's binaries share: where the parameters come from, and the usage
+//! error (exit code 2, nothing started).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use robot_config::{Config, Preset};
+
+/// Where the parameters come from.
+#[derive(clap::Args, Debug, Clone)]
+pub struct ConfigArgs {
+    /// Parameter preset: `default` (stable at 1 kHz) or `paper` (the paper's literal values).
+    #[arg(long, default_value = "default")]
+    pub preset: Preset,
+    /// TOML file merged over the preset (see `supervisor print-config` for every field).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+impl ConfigArgs {
+    /// The validated configuration, with the duration checked too; exit code 2 on any error.
+    pub fn load(&self, duration: f64) -> Result<Config, ExitCode> {
+        if !(duration.is_finite() && duration > 0.0) {
+            return Err(usage_error(
+                "--duration must be a positive number of seconds",
+            ));
+        }
+        Config::load(self.preset, self.config.as_deref()).map_err(usage_error)
+    }
+}
+
+/// Prints `error: msg` and gives exit code 2 (invalid usage or config, nothing started).
+pub fn usage_error(msg: impl std::fmt::Display) -> ExitCode {
+    eprintln!("error: {msg}");
+    ExitCode::from(2)
+}
