@@ -14,7 +14,7 @@ use robot_config::{Config, Process};
 use rt::clock::monotonic_ns;
 
 use crate::children::{Children, RunFiles, remove_stale_runs};
-use crate::fault_schedule::ScheduledFault;
+use crate::fault_schedule::{FaultSchedule, ScheduledFault};
 use crate::health::ChildHealth;
 use crate::launcher::ChildLaunch;
 use crate::metrics::HistogramSet;
@@ -126,28 +126,66 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
     if let Some(e) = internal_error {
         return Err(e);
     }
+    write_report(
+        &opts,
+        Finished {
+            obs,
+            faults,
+            safe_stop,
+            health,
+            restart_records,
+            interrupted: interrupted_seen,
+            armed_ns,
+            stopped_ns,
+            supervisor_rt: rt_status,
+        },
+        reported,
+    )
+}
+
+/// What the monitor left when it ended.
+struct Finished {
+    obs: Observer,
+    faults: FaultSchedule,
+    safe_stop: Option<SafeStop>,
+    health: [ChildHealth; 3],
+    restart_records: Vec<RestartRecord>,
+    interrupted: bool,
+    armed_ns: u64,
+    stopped_ns: u64,
+    supervisor_rt: rt::priority::RtStatus,
+}
+
+/// Writes the interval logs, the dump of a safe stop and report.json into the report directory.
+fn write_report(opts: &RunOptions, f: Finished, reported: Reported) -> Result<RunReport> {
     let dir = &opts.report_dir;
     let mut files_written = reported.logs.write(dir)?;
-    let safe = match &safe_stop {
+    let safe = match &f.safe_stop {
         None => None,
         Some(s) => {
             let dump = "last_cycles.csv".to_string();
-            write_dump(&dir.join(&dump), &obs.ring)?;
+            write_dump(&dir.join(&dump), &f.obs.ring)?;
             files_written.push(dump.clone());
-            Some(safe_stop_record(s, &obs, armed_ns, &reported.stalls, dump))
+            Some(safe_stop_record(
+                s,
+                &f.obs,
+                f.armed_ns,
+                &reported.stalls,
+                dump,
+            ))
         }
     };
     let report = RunReport::assemble(ReportParts {
-        opts: &opts,
-        armed_duration_s: ns_to_s(stopped_ns - armed_ns),
-        interrupted: interrupted_seen,
-        obs: &obs,
-        health: &health,
-        supervisor_rt: rt_status,
-        faults: faults.faults(),
+        opts,
+        armed_duration_s: ns_to_s(f.stopped_ns - f.armed_ns),
+        interrupted: f.interrupted,
+        obs: &f.obs,
+        health: &f.health,
+        supervisor_rt: f.supervisor_rt,
+        faults: f.faults.faults(),
         stalls: &reported.stalls,
         safe_stop: safe,
-        restarts: restart_records,
+        restarts: f.restart_records,
         files: files_written,
     });
     report.write_json(dir)?;
