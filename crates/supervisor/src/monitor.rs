@@ -368,18 +368,9 @@ impl<'a> Monitor<'a> {
 
     /// Once a second: the status line and the interval histograms.
     fn status(&mut self, now: u64) {
-        let (states, worst) = self.obs.take_window();
-        let last = self.obs.ring.last().and_then(|c| c.command);
-        let _ = self.report.to.try_send(ToReporter::Status(Status {
-            armed_s: self.since_armed_s(now),
-            states,
-            worst_wake_ns: worst,
-            worst_wake_so_far_ns: self.obs.total.get(Metric::PlantWakeLatency).max(),
-            missed: self.obs.counts.missed_commands,
-            k_hat: self.obs.control.stiffness_estimate,
-            d_hat: self.obs.control.damping_estimate,
-            w: last.map(|c| c.adaptive_gain).unwrap_or([0.0; 2]),
-        }));
+        let armed_s = self.since_armed_s(now);
+        let status = Status::of(&mut self.obs, armed_s);
+        let _ = self.report.to.try_send(ToReporter::Status(status));
         if let Ok(mut fresh) = self.report.empty.try_recv() {
             self.obs.interval.end_ns = now;
             std::mem::swap(&mut self.obs.interval, &mut fresh);

@@ -38,7 +38,11 @@ pub struct SafeStopRecord {
     /// The process the trigger is about, if any.
     pub process: Option<String>,
     pub axis: Option<usize>,
+    /// The value that crossed, and its limit. JSON has no NaN: a non-finite value is written as
+    /// null and read back as NaN.
+    #[serde(deserialize_with = "nan_if_null")]
     pub value: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub limit: f64,
     /// Time of the trigger after arming, s.
     pub at_s: f64,
@@ -61,6 +65,11 @@ pub struct SafeStopRecord {
     pub plant_final_mode: String,
     /// The CSV of the last cycles before the stop.
     pub dump: Option<String>,
+}
+
+/// Reads a number that serde_json wrote as null because it was not finite.
+fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// One host stall, classified.
@@ -491,4 +500,36 @@ pub fn write_dump(path: &Path, ring: &Ring) -> Result<()> {
     }
     f.flush()?;
     Ok(())
+}
+
+#[cfg(test)]
+mod schema_tests {
+    use super::*;
+
+    #[test]
+    fn a_non_finite_trigger_value_round_trips_through_json() {
+        let r = SafeStopRecord {
+            reason: "NonFiniteValue".into(),
+            process: Some("controller".into()),
+            axis: None,
+            value: f64::NAN,
+            limit: 0.0,
+            at_s: 2.0,
+            detection_latency_ms: None,
+            detection_ticks: None,
+            plant_brake_seq: None,
+            plant_brake_after_ticks: 0,
+            stall_before: None,
+            stop_latency_braking_ms: None,
+            stop_latency_held_ms: None,
+            plant_brake_cause: "InvalidCommand".into(),
+            plant_final_mode: "Held".into(),
+            dump: None,
+        };
+        let text = serde_json::to_string(&r).unwrap();
+        assert!(text.contains("\"value\":null"), "{text}");
+        let back: SafeStopRecord = serde_json::from_str(&text).unwrap();
+        assert!(back.value.is_nan());
+        assert_eq!(back.limit, 0.0);
+    }
 }

@@ -8,7 +8,8 @@ use std::sync::mpsc::{Receiver, SyncSender, TryRecvError};
 
 use robot_config::units::{ns_to_ms, ns_to_s};
 
-use crate::metrics::HistogramSet;
+use crate::metrics::{HistogramSet, Metric};
+use crate::observer::Observer;
 use crate::report::{IntervalLogs, StallRecord};
 use crate::stall::{StallEvent, StealSample, classify_with_steal, parse_steal};
 
@@ -31,6 +32,24 @@ pub(crate) struct Status {
     pub(crate) k_hat: [f64; 2],
     pub(crate) d_hat: [f64; 2],
     pub(crate) w: [f64; 2],
+}
+
+impl Status {
+    /// The status of the second that ends now (the observer's window starts again).
+    pub(crate) fn of(obs: &mut Observer, armed_s: f64) -> Status {
+        let (states, worst) = obs.take_window();
+        let last = obs.ring.last().and_then(|c| c.command);
+        Status {
+            armed_s,
+            states,
+            worst_wake_ns: worst,
+            worst_wake_so_far_ns: obs.total.get(Metric::PlantWakeLatency).max(),
+            missed: obs.counts.missed_commands,
+            k_hat: obs.control.stiffness_estimate,
+            d_hat: obs.control.damping_estimate,
+            w: last.map(|c| c.adaptive_gain).unwrap_or([0.0; 2]),
+        }
+    }
 }
 
 /// What the report thread hands back at the end.
@@ -218,5 +237,30 @@ pub(crate) fn reporter(
                 return Reported { logs, stalls };
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_status_of_a_second_counts_its_states_and_starts_a_new_window() {
+        let cfg = robot_config::Config::default();
+        let mut obs = Observer::new(&cfg);
+        for k in 1..=3u64 {
+            let mut s = ipc_types::PlantState::new();
+            s.seq = k;
+            s.tick_ns = k * 1_000_000;
+            s.wake_ns = s.tick_ns + 40_000 * k;
+            s.missed_commands = k;
+            obs.on_state(&s);
+        }
+        let st = Status::of(&mut obs, 1.0);
+        assert_eq!((st.states, st.worst_wake_ns, st.missed), (3, 120_000, 3));
+        assert!(st.worst_wake_so_far_ns >= 119_000);
+        let st = Status::of(&mut obs, 2.0);
+        assert_eq!((st.states, st.worst_wake_ns), (0, 0));
+        assert!(st.worst_wake_so_far_ns >= 119_000);
     }
 }
