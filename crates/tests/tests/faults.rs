@@ -4,7 +4,7 @@
 
 mod common;
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use common::*;
 use rand::Rng;
@@ -167,15 +167,7 @@ fn the_plant_brakes_by_itself_when_controller_and_supervisor_are_both_stopped() 
     let prefix = unique_prefix("stopboth");
     let mut run = Run::start(&prefix, &["--duration", "30"]);
     // Wait for the run to be armed (the first status line).
-    let t0 = Instant::now();
-    while !run.stderr().contains("rate") {
-        assert!(
-            t0.elapsed() < Duration::from_secs(20),
-            "never armed:\n{}",
-            run.stderr()
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_status_lines(&run, 1, Duration::from_secs(20));
     let ctl = tests::processes_of(&prefix)
         .into_iter()
         .find(|(_, comm)| comm == "controller-proc")
@@ -187,15 +179,7 @@ fn the_plant_brakes_by_itself_when_controller_and_supervisor_are_both_stopped() 
     std::thread::sleep(Duration::from_millis(300));
     // The controller comes back; the brake stays latched.
     rt::sys::kill(ctl, rt::sys::SIGCONT);
-    let t1 = Instant::now();
-    while !run.stderr().contains("plant-proc: stopped") {
-        assert!(
-            t1.elapsed() < Duration::from_secs(3),
-            "the plant did not stop:\n{}",
-            run.stderr()
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_stderr(&run, "plant-proc: stopped", 1, Duration::from_secs(3));
     let err = run.stderr();
     assert!(
         err.contains("mode Held, brake cause CommandTimeout"),

@@ -113,15 +113,7 @@ fn the_supervisor_stopped_for_100_ms_makes_the_plant_brake_after_75_ticks() {
     run.signal(rt::sys::SIGSTOP);
     // At least 100 ms, and until the plant has braked and ended on its own (its message).
     std::thread::sleep(Duration::from_millis(100));
-    let t0 = std::time::Instant::now();
-    while !run.stderr().contains("plant-proc: stopped") {
-        assert!(
-            t0.elapsed() < Duration::from_secs(5),
-            "the plant did not stop on its own:\n{}",
-            run.stderr()
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    wait_stderr(&run, "plant-proc: stopped", 1, Duration::from_secs(5));
     run.signal(rt::sys::SIGCONT);
     let code = run.wait(Duration::from_secs(30)).code();
     let err = run.stderr();

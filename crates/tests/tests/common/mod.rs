@@ -215,17 +215,22 @@ pub fn run_nominal(tag: &str, args: &[&str], limit: Duration) -> (Run, Option<i3
     (run, code)
 }
 
-/// Waits until the run has printed `n` status lines (one per armed second), at most `limit`.
-pub fn wait_status_lines(run: &Run, n: usize, limit: Duration) {
+/// Waits until the run's stderr holds `n` times `text`, at most `limit`; panics with the stderr.
+pub fn wait_stderr(run: &Run, text: &str, n: usize, limit: Duration) {
     let t0 = Instant::now();
-    while run.stderr().matches(" Hz ").count() < n {
+    while run.stderr().matches(text).count() < n {
         assert!(
             t0.elapsed() < limit,
-            "fewer than {n} status lines within {limit:?}:\n{}",
+            "fewer than {n} times '{text}' in stderr within {limit:?}:\n{}",
             run.stderr()
         );
         std::thread::sleep(Duration::from_millis(10));
     }
+}
+
+/// Waits until the run has printed `n` status lines (one per armed second), at most `limit`.
+pub fn wait_status_lines(run: &Run, n: usize, limit: Duration) {
+    wait_stderr(run, " Hz ", n, limit);
 }
 
 /// Sends `sig` to the run's whole process group (the supervisor and its children).
