@@ -170,6 +170,16 @@ mod tests {
     use super::*;
     use robot_config::OverrunPolicy;
 
+    /// A tick's input without a brake request, the supervisor heard.
+    fn on_time(command: Option<CommandIn>, ticks: u64) -> TickIn {
+        TickIn {
+            command,
+            brake: None,
+            supervisor_silent_ticks: 0,
+            ticks,
+        }
+    }
+
     fn driver() -> PlantDriver {
         PlantDriver::new(&Config::default(), V2::new(0.075, 0.65))
     }
@@ -186,12 +196,7 @@ mod tests {
     fn fresh_commands_are_applied_and_stale_ones_count_as_misses() {
         let mut d = driver();
         let c = answer(&d, [1.0, 0.0]);
-        let s = *d.tick(TickIn {
-            command: c,
-            brake: None,
-            supervisor_silent_ticks: 0,
-            ticks: 1,
-        });
+        let s = *d.tick(on_time(c, 1));
         assert_eq!(s.seq, 1);
         assert_eq!(s.missed_commands, 0);
         assert_eq!(s.applied_command_seq, 0);
@@ -214,20 +219,10 @@ mod tests {
     fn command_timeout_brakes_after_20_ms_without_a_fresh_command() {
         let mut d = driver();
         for k in 0..19 {
-            d.tick(TickIn {
-                command: None,
-                brake: None,
-                supervisor_silent_ticks: 0,
-                ticks: 1,
-            });
+            d.tick(on_time(None, 1));
             assert_eq!(d.plant().mode(), DriveMode::Running, "tick {k}");
         }
-        d.tick(TickIn {
-            command: None,
-            brake: None,
-            supervisor_silent_ticks: 0,
-            ticks: 1,
-        });
+        d.tick(on_time(None, 1));
         assert_eq!(d.plant().brake_cause(), Some(BrakeCause::CommandTimeout));
         assert_eq!(d.state().max_miss_streak, 20);
         // Braked at the 20th executed tick without a fresh command, and it says so.
@@ -236,12 +231,7 @@ mod tests {
         // Latched: fresh commands do not release it.
         for _ in 0..3000 {
             let c = answer(&d, [1.0, 1.0]);
-            d.tick(TickIn {
-                command: c,
-                brake: None,
-                supervisor_silent_ticks: 0,
-                ticks: 1,
-            });
+            d.tick(on_time(c, 1));
         }
         assert_eq!(d.plant().mode(), DriveMode::Held);
     }
@@ -250,22 +240,12 @@ mod tests {
     fn catch_up_integrates_the_missed_ticks_so_simulated_time_keeps_up() {
         let mut d = driver();
         let c = answer(&d, [0.0, 0.0]);
-        let s = *d.tick(TickIn {
-            command: c,
-            brake: None,
-            supervisor_silent_ticks: 0,
-            ticks: 5,
-        });
+        let s = *d.tick(on_time(c, 5));
         assert_eq!(s.seq, 5);
         assert!((s.t - 0.005).abs() < 1e-12);
         assert_eq!(s.missed_commands, 4);
         // A catch-up of more than the command timeout brakes, counted in executed ticks.
-        let s = *d.tick(TickIn {
-            command: None,
-            brake: None,
-            supervisor_silent_ticks: 0,
-            ticks: 30,
-        });
+        let s = *d.tick(on_time(None, 30));
         assert_eq!(s.brake_cause, ipc_types::BrakeCause::CommandTimeout.wire());
         assert_eq!(s.brake_after_ticks, 20);
     }
@@ -277,12 +257,7 @@ mod tests {
         let mut d = driver();
         for _ in 0..3 {
             let c = answer(&d, [0.5, 0.0]);
-            d.tick(TickIn {
-                command: c,
-                brake: None,
-                supervisor_silent_ticks: 0,
-                ticks: OverrunPolicy::Pause.ticks(100),
-            });
+            d.tick(on_time(c, OverrunPolicy::Pause.ticks(100)));
         }
         let s = d.state();
         assert_eq!(s.seq, 3);
@@ -335,12 +310,7 @@ mod tests {
     fn nan_command_never_reaches_the_motors() {
         let mut d = driver();
         let c = answer(&d, [f64::NAN, 1.0]);
-        let s = *d.tick(TickIn {
-            command: c,
-            brake: None,
-            supervisor_silent_ticks: 0,
-            ticks: 1,
-        });
+        let s = *d.tick(on_time(c, 1));
         assert!(s.tau.iter().all(|t| t.is_finite()));
         assert_eq!(s.u_applied, [0.0, 0.0]);
         assert_eq!(s.brake_cause, ipc_types::BrakeCause::InvalidCommand.wire());

@@ -18,6 +18,10 @@ impl Wake {
     pub fn wake_ns(&self) -> u64 {
         self.deadline_ns + self.latency_ns
     }
+    /// This wake-up's stall, if it was one, for a loop of period `period_ns`.
+    pub fn stall(&self, period_ns: u64) -> Option<Stall> {
+        Stall::of(self.deadline_ns, self.wake_ns(), period_ns)
+    }
 }
 
 /// A stall: a wake-up two periods or more late (the machine, or this process, did not run).
@@ -29,6 +33,15 @@ pub struct Stall {
 }
 
 impl Stall {
+    /// The stall of a loop of period `period_ns` that slept for `deadline_ns` and woke at `wake_ns`,
+    /// if it was one: two periods or more late. The one definition of a stall.
+    pub fn of(deadline_ns: u64, wake_ns: u64, period_ns: u64) -> Option<Stall> {
+        (wake_ns.saturating_sub(deadline_ns) >= 2 * period_ns).then_some(Stall {
+            deadline_ns,
+            wake_ns,
+        })
+    }
+
     pub fn length_ns(&self) -> u64 {
         self.wake_ns - self.deadline_ns
     }
@@ -61,11 +74,6 @@ impl Schedule {
         }
     }
 
-    /// Whether a lateness is a stall (two periods or more).
-    pub fn is_stall(&self, latency_ns: u64) -> bool {
-        latency_ns >= 2 * self.period_ns
-    }
-
     /// Accounts a wake-up at `now_ns` for the deadline `next_tick_ns`, and moves the deadline on to the
     /// first tick of the grid after `now_ns` (never in the past, so a stall does not cause a burst of
     /// wake-ups; the grid keeps its phase).
@@ -77,12 +85,9 @@ impl Schedule {
         if missed > 0 {
             self.overruns += 1;
         }
-        if self.is_stall(late) {
+        if let Some(stall) = Stall::of(deadline, now_ns, self.period_ns) {
             self.stalls += 1;
-            self.last_stall = Some(Stall {
-                deadline_ns: deadline,
-                wake_ns: now_ns,
-            });
+            self.last_stall = Some(stall);
         }
         self.next_tick_ns = deadline + (missed + 1) * self.period_ns;
         Wake {

@@ -12,7 +12,7 @@ use std::sync::mpsc::{Receiver, SyncSender};
 use ipc_types::{MONITOR_PERIOD_NS, StopReason, Versioned};
 use robot_config::units::{ms_to_ticks, ns_to_ms, ns_to_s, s_to_ns};
 use robot_config::{Config, Process};
-use rt::schedule::{Stall, Wake};
+use rt::schedule::Wake;
 
 use crate::children::Children;
 use crate::fault_schedule::{FaultAction, FaultSchedule};
@@ -140,10 +140,7 @@ impl<'a> Monitor<'a> {
             for h in self.health.iter_mut() {
                 h.tick();
             }
-            let own = (w.latency_ns >= 2 * MONITOR_PERIOD_NS).then_some(Stall {
-                deadline_ns: w.deadline_ns,
-                wake_ns: w.wake_ns(),
-            });
+            let own = w.stall(MONITOR_PERIOD_NS);
             let running = self.phase == Phase::Running;
             if let Some(e) = self.stalls.on_monitor_tick(own, running) {
                 self.on_stall(e);

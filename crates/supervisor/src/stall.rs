@@ -55,10 +55,8 @@ impl StallEvent {
 
 /// The stall a plant state shows, if its wake-up was two periods or more late.
 pub fn of_plant_state(s: &ipc_types::PlantState, period_ns: u64) -> Option<Stall> {
-    (s.seq > 0 && s.wake_ns.saturating_sub(s.tick_ns) >= 2 * period_ns).then_some(Stall {
-        deadline_ns: s.tick_ns,
-        wake_ns: s.wake_ns,
-    })
+    // The state of seq 0 is published at arming, not at a tick.
+    Stall::of(s.tick_ns, s.wake_ns, period_ns).filter(|_| s.seq > 0)
 }
 
 fn overlaps(a: Stall, b: Stall) -> bool {

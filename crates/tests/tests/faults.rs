@@ -23,14 +23,6 @@ fn assert_relaunch(prefix: &str) {
     assert_no_trace(prefix, Duration::from_secs(2));
 }
 
-/// Runs the supervisor with `args` to its end and returns (exit code, report).
-fn run_to_end(prefix: &str, args: &[&str]) -> (Option<i32>, RunReport, Run) {
-    let mut run = Run::start(prefix, args);
-    let st = run.wait(Duration::from_secs(90));
-    let rep = run.report();
-    (st.code(), rep, run)
-}
-
 /// Every applied torque in the dump of the last cycles is finite and within the motor limit.
 fn assert_dump_torques_finite(run: &Run) {
     let dump =
@@ -226,14 +218,12 @@ fn a_stiff_wall_trips_the_tde_error_and_the_adaptive_gain_triggers() {
     assert_no_trace(&prefix, Duration::from_secs(2));
 
     // With the TDE trigger out of the way, a deeper wall drives W to its bound.
-    let dir = scratch(&format!("{prefix}c"));
-    let cfg = dir.join("wall.toml");
-    std::fs::write(
-        &cfg,
+    let cfg = write_config(
+        &prefix,
+        "wall.toml",
         "[safety]\ntde_error_limit = 1000.0\ntde_error_warning = 1000.0\n\
          [scenario.wall]\nat_s = 2.0\ny = 0.56\nstiffness = 20000.0\nsensed = true\n",
-    )
-    .unwrap();
+    );
     let (code, rep, run) = run_to_end(
         &prefix,
         &["--duration", "12", "--config", cfg.to_str().unwrap()],

@@ -134,9 +134,7 @@ fn sigint_stops_in_order_exits_0_and_writes_the_report() {
 #[test]
 fn invalid_config_exits_2_naming_the_field_before_anything_starts() {
     let prefix = unique_prefix("badcfg");
-    let dir = scratch(&format!("{prefix}cfg"));
-    let cfg = dir.join("bad.toml");
-    std::fs::write(&cfg, "[controller]\nmu = -0.5\n").unwrap();
+    let cfg = write_config(&prefix, "bad.toml", "[controller]\nmu = -0.5\n");
     let mut run = Run::start(&prefix, &["--config", cfg.to_str().unwrap()]);
     let st = run.wait(Duration::from_secs(20));
     assert_eq!(st.code(), Some(2));
@@ -271,8 +269,7 @@ fn a_child_that_never_gets_ready_is_named_after_the_startup_deadline() {
     let _g = serial();
     let prefix = unique_prefix("hangstart");
     let bins = fake_bin_dir(&prefix, "#!/bin/sh\nwhile :; do sleep 1; done\n");
-    let cfg = scratch(&format!("{prefix}c")).join("fast.toml");
-    std::fs::write(&cfg, "[safety]\nstartup_timeout_ms = 400\n").unwrap();
+    let cfg = write_config(&prefix, "fast.toml", "[safety]\nstartup_timeout_ms = 400\n");
     let mut run = Run::start(
         &prefix,
         &[

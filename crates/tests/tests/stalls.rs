@@ -9,13 +9,6 @@ use std::time::Duration;
 use common::*;
 use supervisor::stall::StallKind;
 
-/// Writes a config file for one test.
-fn config(prefix: &str, text: &str) -> String {
-    let p = scratch(&format!("{prefix}c")).join("cfg.toml");
-    std::fs::write(&p, text).unwrap();
-    p.display().to_string()
-}
-
 /// A 10 s run whose whole process group is stopped at 3 s and continued 102 ms later: a loop's
 /// lateness counts from the deadline it slept for, which may fall up to one period after the stop
 /// began, so 102 ms of stop make every loop at least 100 ms late.
@@ -65,8 +58,8 @@ fn a_stall_of_the_whole_stack_trips_nothing_and_is_measured() {
 fn under_catch_up_a_stall_of_the_whole_stack_misses_the_command_deadline() {
     let _g = serial();
     let prefix = unique_prefix("stallcu");
-    let cfg = config(&prefix, "[timing]\noverrun = \"catch-up\"\n");
-    let (code, rep, run) = stall_the_whole_stack(&prefix, &["--config", &cfg]);
+    let cfg = write_config(&prefix, "cfg.toml", "[timing]\noverrun = \"catch-up\"\n");
+    let (code, rep, run) = stall_the_whole_stack(&prefix, &["--config", cfg.to_str().unwrap()]);
     assert_eq!(code, Some(3), "{}", run.stderr());
     let s = safe_stop(&rep);
     assert_eq!(s.reason, "CommandDeadlineMissed", "{s:?}");
@@ -79,12 +72,10 @@ fn under_catch_up_a_stall_of_the_whole_stack_misses_the_command_deadline() {
 fn the_controller_stopped_for_30_ms_misses_the_deadline_after_20_plant_ticks() {
     let _g = serial();
     let prefix = unique_prefix("stopc30");
-    let mut run = Run::start(
+    let (code, rep, run) = run_to_end(
         &prefix,
         &["--duration", "6", "--inject", "stop:controller@2+0.03"],
     );
-    let code = run.wait(Duration::from_secs(60)).code();
-    let rep = run.report();
     assert_eq!(code, Some(3), "{}", run.stderr());
     let s = safe_stop(&rep);
     assert_eq!(s.reason, "CommandDeadlineMissed", "{s:?}");
@@ -136,12 +127,10 @@ fn the_supervisor_stopped_for_100_ms_makes_the_plant_brake_after_75_ticks() {
 fn the_plant_stopped_for_100_ms_is_hung_after_75_monitor_ticks() {
     let _g = serial();
     let prefix = unique_prefix("stopplt");
-    let mut run = Run::start(
+    let (code, rep, run) = run_to_end(
         &prefix,
         &["--duration", "6", "--inject", "stop:plant@2+0.1"],
     );
-    let code = run.wait(Duration::from_secs(60)).code();
-    let rep = run.report();
     assert_eq!(code, Some(3), "{}", run.stderr());
     let s = safe_stop(&rep);
     assert_eq!(s.reason, "ChildHung", "{s:?}");

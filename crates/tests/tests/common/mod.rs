@@ -215,6 +215,21 @@ pub fn run_nominal(tag: &str, args: &[&str], limit: Duration) -> (Run, Option<i3
     (run, code)
 }
 
+/// Runs the supervisor with `args` to its end and returns (exit code, report, run).
+pub fn run_to_end(prefix: &str, args: &[&str]) -> (Option<i32>, RunReport, Run) {
+    let mut run = Run::start(prefix, args);
+    let st = run.wait(Duration::from_secs(90));
+    let rep = run.report();
+    (st.code(), rep, run)
+}
+
+/// Writes a config file `name` with `text` into a scratch directory of the test; its path.
+pub fn write_config(prefix: &str, name: &str, text: &str) -> PathBuf {
+    let p = scratch(&format!("{prefix}c")).join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
 /// Waits until the run's stderr holds `n` times `text`, at most `limit`; panics with the stderr.
 pub fn wait_stderr(run: &Run, text: &str, n: usize, limit: Duration) {
     let t0 = Instant::now();
