@@ -138,9 +138,9 @@ impl PlantLoop {
         msg.stalls = sched.stalls.min(u32::MAX as u64) as u32;
         self.published += 1;
         let msg = self.ports.publish(msg, self.published);
-        // The run ends for the plant when it was told to brake, or when its supervisor is gone: the
-        // drive's own decision (one count of silent ticks, in `PlantDriver::tick`).
-        let ending = brake.is_some() || msg.brake_cause == BrakeCause::HeartbeatLost.wire();
+        // The run ends for the plant when it was told to brake, or when its supervisor is gone (its
+        // silence reached the heartbeat timeout, whatever the drive braked for first).
+        let ending = brake.is_some() || health == LinkHealth::Lost;
         let child_state = if ending {
             ChildState::Stopping
         } else {
