@@ -20,6 +20,34 @@ fn positive(field: &str, v: f64) -> Result<(), ConfigError> {
     }
 }
 
+/// The longest time any field may state, s (about 116 days): every time in ns then fits a u64 with
+/// room to add, and a fault time or duration of 1e12 s is an error, not an overflow.
+pub const MAX_TIME_S: f64 = 1e7;
+
+/// A time in seconds: finite, >= 0 and at most [`MAX_TIME_S`].
+fn time_s(field: &str, v: f64) -> Result<(), ConfigError> {
+    if v.is_finite() && (0.0..=MAX_TIME_S).contains(&v) {
+        Ok(())
+    } else {
+        Err(err(
+            field,
+            format!("must be a time within 0..={MAX_TIME_S:e} s, got {v}"),
+        ))
+    }
+}
+
+/// A u32 of milliseconds within `lo..=hi`.
+fn ms_within(field: &str, v: u32, lo: u32, hi: u32) -> Result<(), ConfigError> {
+    if (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(err(
+            field,
+            format!("must be within {lo}..={hi} ms, got {v}"),
+        ))
+    }
+}
+
 fn non_negative(field: &str, v: f64) -> Result<(), ConfigError> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
@@ -47,6 +75,28 @@ fn bounds(field: &str, b: [f64; 2]) -> Result<(), ConfigError> {
 }
 
 impl Config {
+    /// Checks a run of `duration_s` seconds of this config: the duration, and every fault within it.
+    pub fn validate_run(&self, duration_s: f64) -> Result<(), ConfigError> {
+        if !(duration_s.is_finite() && duration_s > 0.0 && duration_s <= MAX_TIME_S) {
+            return Err(err(
+                "duration",
+                format!("must be within (0, {MAX_TIME_S:e}] s, got {duration_s}"),
+            ));
+        }
+        for (i, f) in self.faults.inject.iter().enumerate() {
+            if f.at_s >= duration_s {
+                return Err(err(
+                    &format!("faults.inject[{i}].at_s"),
+                    format!(
+                        "{} s is not before the end of the run ({duration_s} s): it would never fire",
+                        f.at_s
+                    ),
+                ));
+            }
+        }
+        self.validate()
+    }
+
     /// Checks every field; the error names the first one that is wrong.
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.validate_timing()?;
@@ -72,6 +122,12 @@ impl Config {
         }
         if !(1..=1000).contains(&t.rk4_substeps) {
             return Err(err("timing.rk4_substeps", "must be within 1..=1000"));
+        }
+        if t.estimator_period_us > 1_000_000 {
+            return Err(err(
+                "timing.estimator_period_us",
+                format!("must be at most 1000000 us, got {}", t.estimator_period_us),
+            ));
         }
         if t.estimator_period_us < t.period_us || !t.estimator_period_us.is_multiple_of(t.period_us)
         {
@@ -183,17 +239,36 @@ impl Config {
                 "must be at least two periods (the controller's deadline is 2T)",
             ));
         }
-        if s.heartbeat_timeout_ms < 5 {
-            return Err(err("safety.heartbeat_timeout_ms", "must be at least 5 ms"));
-        }
-        if s.child_heartbeat_timeout_ms < 5 {
+        ms_within("safety.command_timeout_ms", s.command_timeout_ms, 1, 10_000)?;
+        ms_within(
+            "safety.heartbeat_timeout_ms",
+            s.heartbeat_timeout_ms,
+            5,
+            10_000,
+        )?;
+        ms_within(
+            "safety.child_heartbeat_timeout_ms",
+            s.child_heartbeat_timeout_ms,
+            5,
+            10_000,
+        )?;
+        ms_within(
+            "safety.startup_timeout_ms",
+            s.startup_timeout_ms,
+            100,
+            600_000,
+        )?;
+        // The estimator heartbeats once per period: a period near the hang limit is a hang.
+        let est_ms = t.estimator_period_us as f64 / 1000.0;
+        if est_ms * 2.0 > s.child_heartbeat_timeout_ms as f64 {
             return Err(err(
-                "safety.child_heartbeat_timeout_ms",
-                "must be at least 5 ms",
+                "timing.estimator_period_us",
+                format!(
+                    "{} us is more than half of safety.child_heartbeat_timeout_ms ({} ms): the \
+                     estimator would be judged hung between two of its periods",
+                    t.estimator_period_us, s.child_heartbeat_timeout_ms
+                ),
             ));
-        }
-        if s.startup_timeout_ms < 100 {
-            return Err(err("safety.startup_timeout_ms", "must be at least 100 ms"));
         }
         positive("safety.tde_error_limit", s.tde_error_limit)?;
         positive("safety.tde_error_warning", s.tde_error_warning)?;
@@ -203,10 +278,8 @@ impl Config {
                 "must not exceed safety.tde_error_limit",
             ));
         }
-        if s.tde_window_ms == 0 {
-            return Err(err("safety.tde_window_ms", "must be at least 1 ms"));
-        }
-        non_negative("safety.tde_arm_delay_s", s.tde_arm_delay_s)?;
+        ms_within("safety.tde_window_ms", s.tde_window_ms, 1, 1_000)?;
+        time_s("safety.tde_arm_delay_s", s.tde_arm_delay_s)?;
         if !(s.gain_limit_ratio > 0.0 && s.gain_limit_ratio <= 1.0) {
             return Err(err("safety.gain_limit_ratio", "must be within (0, 1]"));
         }
@@ -221,6 +294,16 @@ impl Config {
             "safety.estimator_restart_window_s",
             s.estimator_restart_window_s,
         )?;
+        time_s(
+            "safety.estimator_restart_window_s",
+            s.estimator_restart_window_s,
+        )?;
+        if s.estimator_max_restarts > 1000 {
+            return Err(err(
+                "safety.estimator_max_restarts",
+                format!("must be at most 1000, got {}", s.estimator_max_restarts),
+            ));
+        }
         if s.dump_cycles == 0 || s.dump_cycles > 100_000 {
             return Err(err("safety.dump_cycles", "must be within 1..=100000"));
         }
@@ -258,15 +341,15 @@ impl Config {
     fn validate_scenario(&self) -> Result<(), ConfigError> {
         let sc = &self.scenario;
         if let Some(pl) = &sc.payload {
-            non_negative("scenario.payload.at_s", pl.at_s)?;
+            time_s("scenario.payload.at_s", pl.at_s)?;
             non_negative("scenario.payload.mass_kg", pl.mass_kg)?;
         }
         if let Some(fr) = &sc.friction {
-            non_negative("scenario.friction.at_s", fr.at_s)?;
+            time_s("scenario.friction.at_s", fr.at_s)?;
             non_negative("scenario.friction.factor", fr.factor)?;
         }
         if let Some(w) = &sc.wall {
-            non_negative("scenario.wall.at_s", w.at_s)?;
+            time_s("scenario.wall.at_s", w.at_s)?;
             positive("scenario.wall.stiffness", w.stiffness)?;
             non_negative("scenario.wall.damping", w.damping)?;
             if !w.y.is_finite() {
@@ -282,7 +365,7 @@ impl Config {
 
     fn validate_faults(&self) -> Result<(), ConfigError> {
         for (i, f) in self.faults.inject.iter().enumerate() {
-            non_negative(&format!("faults.inject[{i}].at_s"), f.at_s)?;
+            time_s(&format!("faults.inject[{i}].at_s"), f.at_s)?;
             use crate::FaultKind::*;
             match f.kind {
                 Kill | Stop if f.target.is_none() => {
@@ -291,10 +374,17 @@ impl Config {
                         "kill and stop need a target process",
                     ));
                 }
+                NanCommand if f.target.is_some() => {
+                    return Err(err(
+                        &format!("faults.inject[{i}].target"),
+                        "nan-command has no target (it is always the controller's command)",
+                    ));
+                }
                 _ => {}
             }
             if let Some(d) = f.for_s {
                 positive(&format!("faults.inject[{i}].for_s"), d)?;
+                time_s(&format!("faults.inject[{i}].for_s"), d)?;
                 if f.kind != Stop {
                     return Err(err(
                         &format!("faults.inject[{i}].for_s"),

@@ -29,21 +29,21 @@ fn run(args: &Args) -> Result<()> {
         (c.realtime.controller_priority, c.realtime.controller_cpu)
     })?;
     let cfg = ch.cfg.clone();
-    let state_sub = pubsub::<PlantState>(&ch.node, &ch.prefix.plant_state())?
+    let state_sub = pubsub::<PlantState>(&ch.node, &ch.run.plant_state())?
         .subscriber_builder()
         .buffer_size(4)
         .create()
         .map_err(|e| anyhow!("state subscriber: {e:?}"))?;
-    let listener = event_service(&ch.node, &ch.prefix.plant_state())?
+    let listener = event_service(&ch.node, &ch.run.plant_state())?
         .listener_builder()
         .create()
         .map_err(|e| anyhow!("state listener: {e:?}"))?;
-    let profile_sub = pubsub::<ImpedanceProfile>(&ch.node, &ch.prefix.impedance_profile())?
+    let profile_sub = pubsub::<ImpedanceProfile>(&ch.node, &ch.run.impedance_profile())?
         .subscriber_builder()
         .buffer_size(2)
         .create()
         .map_err(|e| anyhow!("impedance subscriber: {e:?}"))?;
-    let cmd_pub = pubsub::<ControlCommand>(&ch.node, &ch.prefix.control_command())?
+    let cmd_pub = pubsub::<ControlCommand>(&ch.node, &ch.run.control_command())?
         .publisher_builder()
         .create()
         .map_err(|e| anyhow!("command publisher: {e:?}"))?;
@@ -124,7 +124,7 @@ fn run(args: &Args) -> Result<()> {
     }
     rt::alloc_count::disarm_this_thread();
     ch.heartbeat.last_beat(answered, 0);
-    eprintln!(
+    rt::say!(
         "controller-proc: stopped after {answered} commands; refused states {refused_states}, refused \
          profiles {refused_profiles}, hot-loop allocations {}",
         rt::alloc_count::hot_allocations()

@@ -48,12 +48,12 @@ fn run(args: &Args) -> Result<()> {
     let cfg = ch.cfg.clone();
     // Room for every state of one period, with slack for a late wake-up.
     let buffer = (4 * cfg.timing.estimator_decimation() as usize).clamp(16, MAX_SUBSCRIBER_BUFFER);
-    let state_sub = pubsub::<PlantState>(&ch.node, &ch.prefix.plant_state())?
+    let state_sub = pubsub::<PlantState>(&ch.node, &ch.run.plant_state())?
         .subscriber_builder()
         .buffer_size(buffer)
         .create()
         .map_err(|e| anyhow!("state subscriber: {e:?}"))?;
-    let profile_pub = pubsub::<ImpedanceProfile>(&ch.node, &ch.prefix.impedance_profile())?
+    let profile_pub = pubsub::<ImpedanceProfile>(&ch.node, &ch.run.impedance_profile())?
         .publisher_builder()
         .create()
         .map_err(|e| anyhow!("impedance publisher: {e:?}"))?;
@@ -127,7 +127,7 @@ fn run(args: &Args) -> Result<()> {
         ControlFlow::Continue(())
     });
     ch.heartbeat.last_beat(sched.wakes, sched.overruns);
-    eprintln!(
+    rt::say!(
         "estimator-proc: stopped after {} periods; k_hat {:?}, d_hat {:?}, lost samples {lost}, \
          hot-loop allocations {}",
         sched.wakes,

@@ -412,8 +412,8 @@ mod tests {
     fn prefixes_are_checked_and_names_distinct() {
         assert!(crate::RunPrefix::new("a/b").is_err());
         assert!(crate::RunPrefix::new("").is_err());
-        let p = crate::RunPrefix::new("run_1").unwrap();
-        assert!(p.plant_state().starts_with("run_1/"));
+        let p = crate::RunId::new(crate::RunPrefix::new("run_1").unwrap(), 7);
+        assert!(p.plant_state().starts_with("run_1_00000007/"));
         assert_ne!(
             p.heartbeat(Process::Plant),
             p.heartbeat(Process::Controller)

@@ -26,32 +26,135 @@ impl RunPrefix {
     pub fn as_str(&self) -> &str {
         &self.0
     }
+}
+
+/// One run: the user's prefix and a random nonce, `<prefix>_<8 hex digits>`. It names the run's
+/// services and is iceoryx2's `global.prefix` (with a dot), so no other local user can predict the
+/// names of a run's shared-memory files and create them first, and a new run never meets the
+/// files or processes of an old run of the same prefix.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunId {
+    prefix: RunPrefix,
+    nonce: u32,
+    text: String,
+}
+
+impl RunId {
+    pub fn new(prefix: RunPrefix, nonce: u32) -> RunId {
+        let text = format!("{}_{nonce:08x}", prefix.0);
+        RunId {
+            prefix,
+            nonce,
+            text,
+        }
+    }
+
+    /// Parses `<prefix>_<8 hex digits>` (what a child gets as `--run-id`).
+    pub fn parse(s: &str) -> Result<RunId, String> {
+        let bad = || format!("run id '{s}' is not <prefix>_<8 hex digits>");
+        let (p, n) = s.rsplit_once('_').ok_or_else(bad)?;
+        if n.len() != 8
+            || !n
+                .bytes()
+                .all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
+        {
+            return Err(bad());
+        }
+        let nonce = u32::from_str_radix(n, 16).map_err(|_| bad())?;
+        Ok(RunId::new(RunPrefix::new(p)?, nonce))
+    }
+
+    pub fn prefix(&self) -> &RunPrefix {
+        &self.prefix
+    }
+    pub fn as_str(&self) -> &str {
+        &self.text
+    }
+    /// The run's private directory name: its nonce (kept short: iceoryx2's unix socket paths hold
+    /// the directory and the prefix, at most 107 bytes).
+    pub fn dir_name(&self) -> String {
+        format!("{:08x}", self.nonce)
+    }
+    /// iceoryx2's file-name prefix of the run: the run id and a dot.
+    pub fn file_prefix(&self) -> String {
+        format!("{}.", self.text)
+    }
+    /// Whether the shared-memory file `name` belongs to this run.
+    pub fn owns_file(&self, name: &str) -> bool {
+        name.starts_with(&self.file_prefix())
+    }
+    /// The run id of the shared-memory file `name` when it belongs to a run of `prefix`.
+    pub fn of_file(prefix: &RunPrefix, name: &str) -> Option<RunId> {
+        let rest = name.strip_prefix(prefix.as_str())?.strip_prefix('_')?;
+        let (nonce, _) = rest.split_once('.')?;
+        let id = RunId::parse(&format!("{}_{nonce}", prefix.as_str())).ok()?;
+        (id.prefix == *prefix).then_some(id)
+    }
 
     /// Plant state, published every period (publish-subscribe, and an event of the same name that
     /// wakes the controller).
     pub fn plant_state(&self) -> String {
-        format!("{}/plant/state", self.0)
+        format!("{}/plant/state", self.text)
     }
     /// Controller command, one per plant state.
     pub fn control_command(&self) -> String {
-        format!("{}/controller/command", self.0)
+        format!("{}/controller/command", self.text)
     }
     /// Newest impedance profile from the estimator (last value wins).
     pub fn impedance_profile(&self) -> String {
-        format!("{}/estimator/impedance", self.0)
+        format!("{}/estimator/impedance", self.text)
     }
     /// Supervisor's mode and heartbeat to every child.
     pub fn supervisor_command(&self) -> String {
-        format!("{}/supervisor/command", self.0)
+        format!("{}/supervisor/command", self.text)
     }
     /// A child's heartbeat to the supervisor.
     pub fn heartbeat(&self, p: Process) -> String {
-        format!("{}/heartbeat/{}", self.0, p.name())
+        format!("{}/heartbeat/{}", self.text, p.name())
+    }
+}
+
+impl std::fmt::Display for RunId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.text)
     }
 }
 
 impl std::fmt::Display for RunPrefix {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(&self.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn id(p: &str, n: u32) -> RunId {
+        RunId::new(RunPrefix::new(p).unwrap(), n)
+    }
+
+    #[test]
+    fn a_run_id_round_trips_and_names_its_files_only() {
+        let a = id("a", 0x1234abcd);
+        assert_eq!(a.as_str(), "a_1234abcd");
+        assert_eq!(RunId::parse(a.as_str()).unwrap(), a);
+        assert!(a.owns_file("a_1234abcd.xyz_node.global_mgmt"));
+        assert!(!a.owns_file("a_1234abcde.x"));
+        assert_eq!(RunId::of_file(a.prefix(), "a_1234abcd.x"), Some(a.clone()));
+        // Runs of the prefix `a_b`, or `a_1234abcd`, are not runs of `a`.
+        let pa = RunPrefix::new("a").unwrap();
+        assert_eq!(RunId::of_file(&pa, "a_b_1234abcd.x"), None);
+        assert_eq!(RunId::of_file(&pa, "a_1234abcd_deadbeef.x"), None);
+        assert_eq!(
+            RunId::of_file(
+                &RunPrefix::new("a_1234abcd").unwrap(),
+                "a_1234abcd_deadbeef.x"
+            ),
+            Some(id("a_1234abcd", 0xdeadbeef))
+        );
+        for bad in ["a", "a_123", "a_1234ABCD", "_1234abcd", "a_1234abcg"] {
+            assert!(RunId::parse(bad).is_err(), "{bad}");
+        }
     }
 }

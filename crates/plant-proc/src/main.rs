@@ -42,15 +42,15 @@ struct Ports {
 impl Ports {
     fn open(ch: &Child) -> Result<Ports> {
         Ok(Ports {
-            state_pub: pubsub::<PlantState>(&ch.node, &ch.prefix.plant_state())?
+            state_pub: pubsub::<PlantState>(&ch.node, &ch.run.plant_state())?
                 .publisher_builder()
                 .create()
                 .map_err(|e| anyhow!("state publisher: {e:?}"))?,
-            notifier: event_service(&ch.node, &ch.prefix.plant_state())?
+            notifier: event_service(&ch.node, &ch.run.plant_state())?
                 .notifier_builder()
                 .create()
                 .map_err(|e| anyhow!("state notifier: {e:?}"))?,
-            cmd_sub: pubsub::<ControlCommand>(&ch.node, &ch.prefix.control_command())?
+            cmd_sub: pubsub::<ControlCommand>(&ch.node, &ch.run.control_command())?
                 .subscriber_builder()
                 .buffer_size(8)
                 .create()
@@ -110,7 +110,7 @@ impl PlantLoop {
         // decides it tick by tick (`PlantDriver::tick`).
         let (view, health) = self.ch.supervisor.poll(ticks * self.period);
         let mut brake = match (view.mode, health) {
-            (_, LinkHealth::Incompatible) => Some(BrakeCause::HeartbeatLost),
+            (_, LinkHealth::Incompatible | LinkHealth::Orphaned) => Some(BrakeCause::HeartbeatLost),
             (SupervisorMode::SafeStop, _) | (SupervisorMode::Shutdown, _) => {
                 Some(BrakeCause::Commanded)
             }
@@ -140,7 +140,7 @@ impl PlantLoop {
         let msg = self.ports.publish(msg, self.published);
         // The run ends for the plant when it was told to brake, or when its supervisor is gone (its
         // silence reached the heartbeat timeout, whatever the drive braked for first).
-        let ending = brake.is_some() || health == LinkHealth::Lost;
+        let ending = brake.is_some() || matches!(health, LinkHealth::Lost | LinkHealth::Orphaned);
         let child_state = if ending {
             ChildState::Stopping
         } else {
@@ -186,6 +186,16 @@ fn run(args: &Args) -> Result<()> {
         ch.heartbeat.last_beat(0, 0);
         return Ok(());
     }
+    // Until now the plant died with its supervisor (SIGKILL, set by the launcher). From now on its
+    // supervisor's death continues it (SIGCONT: even a stopped plant wakes), and the plant sees at its
+    // next tick that it was orphaned, brakes and ends: the stand-in for a drive's own safe stop.
+    if let Err(e) = rt::sys::set_parent_death_signal(rt::sys::SIGCONT) {
+        rt::say!("plant-proc: warning: cannot set the parent-death signal: {e}");
+    }
+    if rt::sys::parent_pid() != ch.supervisor.parent() {
+        ch.heartbeat.last_beat(0, 0);
+        return Ok(());
+    }
     let period = cfg.timing.period_ns();
     // The first state (the robot at rest), so the first tick has an answer to apply.
     let now = monotonic_ns();
@@ -206,7 +216,7 @@ fn run(args: &Args) -> Result<()> {
     let sched = rt::schedule::run_periodic(period, now + period, |w, sched| lp.tick(w, sched));
     lp.ch.heartbeat.last_beat(sched.wakes, sched.overruns);
     let s = lp.driver.state();
-    eprintln!(
+    rt::say!(
         "plant-proc: stopped after {} ticks: mode {}, brake cause {} (after {} ticks), missed commands {}, \
          overruns {}, stalls {}, hot-loop allocations {}",
         s.seq,

@@ -55,7 +55,7 @@ fn count() {
     let n = HOT_ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
     if n < 3 && std::env::var_os("RT_ALLOC_TRACE").is_some() {
         ARMED.with(|a| a.set(false));
-        eprintln!(
+        crate::say!(
             "hot-loop allocation {n}:\n{}",
             std::backtrace::Backtrace::force_capture()
         );

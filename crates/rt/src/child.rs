@@ -10,7 +10,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use ipc_types::{
-    ChildState, Heartbeat, Process, RunPrefix, SupervisorCommand, SupervisorMode, Versioned,
+    ChildState, Heartbeat, Process, RunId, SupervisorCommand, SupervisorMode, Versioned,
 };
 use robot_config::Config;
 use robot_config::units::ms_to_ns;
@@ -21,10 +21,11 @@ use crate::priority::{RtStatus, make_realtime};
 /// The command line every child takes (the supervisor passes it; users rarely do).
 #[derive(clap::Args, Debug, Clone)]
 pub struct ChildArgs {
-    /// The run's prefix (service names and iceoryx2 files).
+    /// The run's id, `<prefix>_<8 hex digits>` (service names and iceoryx2 files).
     #[arg(long)]
-    pub prefix: String,
-    /// The run's full configuration as TOML (the supervisor writes it); the defaults when absent.
+    pub run_id: String,
+    /// The run's full configuration as TOML (the supervisor writes it into the run's private
+    /// directory); the defaults when absent.
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// The run's private iceoryx2 root directory.
@@ -37,12 +38,12 @@ pub struct ChildArgs {
 
 impl ChildArgs {
     /// The long option of each field, in order: the one spelling of the child command line.
-    pub const OPTIONS: [&'static str; 4] = ["--prefix", "--config", "--ipc-root", "--no-rt"];
+    pub const OPTIONS: [&'static str; 4] = ["--run-id", "--config", "--ipc-root", "--no-rt"];
 
     /// These arguments as a command line (what the supervisor passes to a child).
     pub fn to_args(&self) -> Vec<std::ffi::OsString> {
-        let [prefix, config, ipc_root, no_rt] = Self::OPTIONS;
-        let mut v: Vec<std::ffi::OsString> = vec![prefix.into(), self.prefix.clone().into()];
+        let [run_id, config, ipc_root, no_rt] = Self::OPTIONS;
+        let mut v: Vec<std::ffi::OsString> = vec![run_id.into(), self.run_id.clone().into()];
         if let Some(c) = &self.config {
             v.push(config.into());
             v.push(c.clone().into());
@@ -60,7 +61,7 @@ impl ChildArgs {
 pub struct Child {
     pub who: Process,
     pub cfg: Config,
-    pub prefix: RunPrefix,
+    pub run: RunId,
     pub node: Node<ipc::Service>,
     pub rt: RtStatus,
     /// Set by SIGTERM (SIGINT is ignored: see [`Child::start`]).
@@ -90,7 +91,7 @@ impl Child {
             }
             None => Config::default(),
         };
-        let prefix = RunPrefix::new(&args.prefix).map_err(|e| anyhow!(e))?;
+        let run = RunId::parse(&args.run_id).map_err(|e| anyhow!(e))?;
         let stop = Arc::new(AtomicBool::new(false));
         let s = stop.clone();
         ctrlc::set_handler(move || s.store(true, Ordering::SeqCst))
@@ -100,14 +101,14 @@ impl Child {
         crate::sys::ignore_sigint();
         let (prio, cpu) = priority(&cfg);
         let rt = make_realtime(&name, cfg.realtime.enabled && !args.no_rt, prio, cpu);
-        let ipc_cfg = crate::ipc::ipc_config(&prefix, &args.ipc_root)?;
+        let ipc_cfg = crate::ipc::ipc_config(&run, &args.ipc_root)?;
         let node = crate::ipc::create_node(&ipc_cfg, &name)?;
-        let heartbeat = HeartbeatPublisher::new(&node, &prefix, who, rt)?;
-        let supervisor = SupervisorLink::new(&node, &prefix, &cfg)?;
+        let heartbeat = HeartbeatPublisher::new(&node, &run, who, rt)?;
+        let supervisor = SupervisorLink::new(&node, &run, &cfg)?;
         Ok(Child {
             who,
             cfg,
-            prefix,
+            run,
             node,
             rt,
             stop,
@@ -166,13 +167,8 @@ pub struct HeartbeatPublisher {
 pub const HEARTBEAT_PERIOD_NS: u64 = ipc_types::HEARTBEAT_PERIOD_NS;
 
 impl HeartbeatPublisher {
-    fn new(
-        node: &Node<ipc::Service>,
-        prefix: &RunPrefix,
-        who: Process,
-        rt: RtStatus,
-    ) -> Result<Self> {
-        let svc = crate::ipc::pubsub::<Heartbeat>(node, &prefix.heartbeat(who))?;
+    fn new(node: &Node<ipc::Service>, run: &RunId, who: Process, rt: RtStatus) -> Result<Self> {
+        let svc = crate::ipc::pubsub::<Heartbeat>(node, &run.heartbeat(who))?;
         let publisher = svc
             .publisher_builder()
             .create()
@@ -243,6 +239,9 @@ pub enum LinkHealth {
     Lost,
     /// A message of another protocol version arrived.
     Incompatible,
+    /// The supervisor process is gone: this child was handed to another parent (seen at once, by
+    /// `getppid`, whatever the heartbeat says).
+    Orphaned,
 }
 
 /// Receives the supervisor's mode and heartbeat.
@@ -253,11 +252,13 @@ pub struct SupervisorLink {
     timeout_ns: u64,
     startup_ns: u64,
     incompatible: bool,
+    /// The supervisor's pid when this child started.
+    parent: i32,
 }
 
 impl SupervisorLink {
-    fn new(node: &Node<ipc::Service>, prefix: &RunPrefix, cfg: &Config) -> Result<Self> {
-        let svc = crate::ipc::pubsub::<SupervisorCommand>(node, &prefix.supervisor_command())?;
+    fn new(node: &Node<ipc::Service>, run: &RunId, cfg: &Config) -> Result<Self> {
+        let svc = crate::ipc::pubsub::<SupervisorCommand>(node, &run.supervisor_command())?;
         let subscriber = svc
             .subscriber_builder()
             .buffer_size(16)
@@ -274,7 +275,13 @@ impl SupervisorLink {
             timeout_ns: ms_to_ns(cfg.safety.heartbeat_timeout_ms),
             startup_ns: 3 * ms_to_ns(cfg.safety.startup_timeout_ms),
             incompatible: false,
+            parent: crate::sys::parent_pid(),
         })
+    }
+
+    /// The supervisor's pid when this child started.
+    pub fn parent(&self) -> i32 {
+        self.parent
     }
 
     /// Drains the supervisor's messages (newest wins; SafeStop and Shutdown are latched). `advance_ns`
@@ -312,7 +319,9 @@ impl SupervisorLink {
         } else {
             self.startup_ns
         };
-        let health = if self.incompatible {
+        let health = if crate::sys::parent_pid() != self.parent {
+            LinkHealth::Orphaned
+        } else if self.incompatible {
             LinkHealth::Incompatible
         } else if self.view.silent_ns >= limit {
             LinkHealth::Lost
@@ -328,7 +337,7 @@ pub fn exit_on_error(who: &str, r: Result<()>) -> std::process::ExitCode {
     match r {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("{who}: error: {e:#}");
+            crate::say!("{who}: error: {e:#}");
             std::process::ExitCode::from(1)
         }
     }
@@ -352,11 +361,11 @@ pub fn check_cli_contract(bin: &str) {
         .output()
         .expect("running without arguments");
     assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--prefix"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--run-id"));
     let out = Command::new(bin)
         .args([
-            "--prefix",
-            "cli_test",
+            "--run-id",
+            "cli_test_00000000",
             "--ipc-root",
             "/nonexistent",
             "--config",
@@ -382,7 +391,7 @@ mod args_tests {
     #[test]
     fn the_command_line_round_trips_through_the_parser() {
         let a = ChildArgs {
-            prefix: "run_1".into(),
+            run_id: "run_1_0000abcd".into(),
             config: Some(PathBuf::from("/run/x/config.toml")),
             ipc_root: PathBuf::from("/tmp/robot-stack-0/run_1"),
             no_rt: true,
@@ -391,8 +400,8 @@ mod args_tests {
         argv.extend(a.to_args());
         let b = Cli::parse_from(argv).child;
         assert_eq!(
-            (b.prefix, b.config, b.ipc_root, b.no_rt),
-            (a.prefix, a.config, a.ipc_root, a.no_rt)
+            (b.run_id, b.config, b.ipc_root, b.no_rt),
+            (a.run_id, a.config, a.ipc_root, a.no_rt)
         );
     }
 }

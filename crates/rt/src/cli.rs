@@ -20,10 +20,11 @@ pub struct ConfigArgs {
 impl ConfigArgs {
     /// The validated configuration, with the duration checked too; exit code 2 on any error.
     pub fn load(&self, duration: f64) -> Result<Config, ExitCode> {
-        if !(duration.is_finite() && duration > 0.0) {
-            return Err(usage_error(
-                "--duration must be a positive number of seconds",
-            ));
+        let max = robot_config::MAX_TIME_S;
+        if !(duration.is_finite() && duration > 0.0 && duration <= max) {
+            return Err(usage_error(format!(
+                "--duration must be a number of seconds within (0, {max:e}], got {duration}"
+            )));
         }
         Config::load(self.preset, self.config.as_deref()).map_err(usage_error)
     }
@@ -31,6 +32,6 @@ impl ConfigArgs {
 
 /// Prints `error: msg` and gives exit code 2 (invalid usage or config, nothing started).
 pub fn usage_error(msg: impl std::fmt::Display) -> ExitCode {
-    eprintln!("error: {msg}");
+    crate::say!("error: {msg}");
     ExitCode::from(2)
 }

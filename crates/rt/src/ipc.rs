@@ -8,34 +8,31 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, anyhow, bail};
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
-use ipc_types::RunPrefix;
+use ipc_types::RunId;
 
 /// Largest subscriber buffer of any service (the estimator drains 10 states per period; the
 /// supervisor drains every state and command at 1 kHz with slack for a stalled monitor).
 pub const MAX_SUBSCRIBER_BUFFER: usize = 256;
 
-/// The iceoryx2 file-name prefix of a run: the run's prefix and a dot, so that run `a` never matches
-/// the files of run `ab`.
-pub fn shm_prefix(prefix: &RunPrefix) -> String {
-    format!("{prefix}.")
-}
+/// Where POSIX shared memory lives (iceoryx2's data segments and management files).
+pub const SHM_DIR: &str = "/dev/shm";
 
 /// iceoryx2 configuration of one run: its prefix, its root directory.
-pub fn ipc_config(prefix: &RunPrefix, root: &Path) -> Result<Config> {
+pub fn ipc_config(run: &RunId, root: &Path) -> Result<Config> {
     // iceoryx2's own warnings (e.g. "no config file loaded": we configure it here) are noise.
     set_log_level(LogLevel::Error);
     let mut c = Config::global_config().clone();
-    c.global.prefix = FileName::new(shm_prefix(prefix).as_bytes())
-        .map_err(|e| anyhow!("prefix '{prefix}' is not a valid iceoryx2 file name: {e:?}"))?;
+    c.global.prefix = FileName::new(run.file_prefix().as_bytes())
+        .map_err(|e| anyhow!("run id '{run}' is not a valid iceoryx2 file name: {e:?}"))?;
     let mut root_s = root.display().to_string();
     if !root_s.ends_with('/') {
         root_s.push('/');
     }
     // iceoryx2's event sockets: <root><prefix>.<30 digits>.event
-    let socket_len = root_s.len() + shm_prefix(prefix).len() + 36;
+    let socket_len = root_s.len() + run.file_prefix().len() + 36;
     if socket_len > 107 {
         bail!(
-            "the run directory {root_s} with prefix '{prefix}' makes unix socket paths of {socket_len} bytes \
+            "the run directory {root_s} with run id '{run}' makes unix socket paths of {socket_len} bytes \
              (at most 107): use a shorter --prefix or a shorter TMPDIR"
         );
     }
@@ -95,34 +92,66 @@ pub fn event_service(
     .map_err(|e| anyhow!("cannot open event service '{name}': {e:?}"))
 }
 
-/// The directory holding every run's iceoryx2 files for this user: `<tmp>/robot-stack-<uid>`,
+/// The directory holding the private directories of this user's runs: `<tmp>/robot-stack-<uid>`,
 /// mode 0700, owned by the user. When that path is taken by somebody else (or is not a private
-/// directory), a fresh private directory is made instead: nobody can block a run by creating it first.
-pub fn private_root() -> Result<PathBuf> {
+/// directory), a fresh private directory with an unpredictable name is made instead, and removed
+/// when the run ends (`PrivateRoot::fallback`): nobody can block a run by creating a path first.
+pub struct PrivateRoot {
+    pub path: PathBuf,
+    /// A one-run directory of its own (remove it when the run ends).
+    pub fallback: bool,
+}
+
+impl PrivateRoot {
+    /// Removes a fallback root (and whatever is left in it); the shared one stays.
+    pub fn remove_if_fallback(&self) {
+        if self.fallback {
+            let _ = std::fs::remove_dir_all(&self.path);
+        }
+    }
+}
+
+/// [`PrivateRoot`] under the system's temporary directory.
+pub fn private_root() -> Result<PrivateRoot> {
     private_root_in(&std::env::temp_dir())
 }
 
+/// Whether `md` is a private directory of this user (not a symlink, mode 0700 or narrower).
+fn is_private_dir(md: &std::fs::Metadata) -> bool {
+    md.is_dir() && md.uid() == crate::sys::euid() && md.permissions().mode() & 0o077 == 0
+}
+
 /// [`private_root`] under `base`.
-pub fn private_root_in(base: &Path) -> Result<PathBuf> {
-    let uid = crate::sys::uid();
+pub fn private_root_in(base: &Path) -> Result<PrivateRoot> {
+    let uid = crate::sys::euid();
     let stable = base.join(format!("robot-stack-{uid}"));
     match std::fs::DirBuilder::new().mode(0o700).create(&stable) {
-        Ok(()) => return Ok(stable),
+        Ok(()) => {}
         Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
         Err(e) => return Err(e).with_context(|| format!("creating {}", stable.display())),
     }
-    let md = std::fs::symlink_metadata(&stable)?;
-    if md.is_dir() && md.uid() == uid && md.permissions().mode() & 0o077 == 0 {
-        return Ok(stable);
+    if std::fs::symlink_metadata(&stable).is_ok_and(|md| is_private_dir(&md)) {
+        return Ok(PrivateRoot {
+            path: stable,
+            fallback: false,
+        });
     }
-    eprintln!(
+    crate::say!(
         "supervisor: warning: {} exists but is not a private directory of uid {uid}; using a fresh one",
         stable.display()
     );
-    for i in 0..100u32 {
-        let p = base.join(format!("robot-stack-{uid}-{}-{i}", std::process::id()));
+    for _ in 0..16 {
+        let p = base.join(format!(
+            "robot-stack-{uid}-{:016x}",
+            crate::sys::random_u64().context("random name")?
+        ));
         match std::fs::DirBuilder::new().mode(0o700).create(&p) {
-            Ok(()) => return Ok(p),
+            Ok(()) => {
+                return Ok(PrivateRoot {
+                    path: p,
+                    fallback: true,
+                });
+            }
             Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
             Err(e) => return Err(e).with_context(|| format!("creating {}", p.display())),
         }
@@ -130,24 +159,65 @@ pub fn private_root_in(base: &Path) -> Result<PathBuf> {
     bail!("cannot create a private directory under {}", base.display())
 }
 
-/// Removes every shared-memory file of `prefix` owned by this user and the run's root entries.
-/// Only call with nothing of that prefix running.
-pub fn remove_run_files(prefix: &RunPrefix, root: &Path) -> usize {
-    let uid = crate::sys::uid();
+/// The shared-memory files of `run`: (path, owner uid).
+pub fn run_files(run: &RunId) -> Vec<(PathBuf, u32)> {
+    let Ok(rd) = std::fs::read_dir(SHM_DIR) else {
+        return Vec::new();
+    };
+    rd.flatten()
+        .filter(|e| run.owns_file(&e.file_name().to_string_lossy()))
+        .filter_map(|e| Some((e.path(), std::fs::symlink_metadata(e.path()).ok()?.uid())))
+        .collect()
+}
+
+/// Before a run's first node: no shared-memory file of `run` exists. A run id is fresh and random,
+/// so any file there was planted; it is never opened, and the error names it and its owner.
+pub fn check_fresh(run: &RunId) -> Result<()> {
+    if let Some((path, uid)) = run_files(run).into_iter().next() {
+        bail!(
+            "{} exists before the run created it (owner uid {uid}); refusing to open it",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+/// iceoryx2 0.10 creates its global management segment (`<prefix>.<hash>_node.<version>.global_mgmt`)
+/// readable and writable by everybody (mode 0666, hard-coded). Right after the run's first node
+/// exists, every file of the run is restricted to its owner (0600): the processes of a run share one
+/// user. Returns how many files were changed.
+pub fn restrict_run_files(run: &RunId) -> Result<usize> {
     let mut n = 0;
-    if let Ok(rd) = std::fs::read_dir("/dev/shm") {
-        for e in rd.flatten() {
-            let name = e.file_name();
-            let name = name.to_string_lossy();
-            if name.starts_with(&shm_prefix(prefix))
-                && e.metadata().map(|m| m.uid() == uid).unwrap_or(false)
-                && std::fs::remove_file(e.path()).is_ok()
-            {
-                n += 1;
-            }
+    for (path, uid) in run_files(run) {
+        if uid != crate::sys::euid() {
+            bail!(
+                "{} is owned by uid {uid}, not by this run; refusing to use it",
+                path.display()
+            );
+        }
+        let mode = std::fs::symlink_metadata(&path)?.permissions().mode();
+        if mode & 0o077 != 0 {
+            crate::sys::restrict_mode_nofollow(&path, 0o600)
+                .with_context(|| format!("restricting {}", path.display()))?;
+            n += 1;
         }
     }
-    if root.exists() && std::fs::remove_dir_all(root).is_ok() {
+    Ok(n)
+}
+
+/// Removes every shared-memory file of `run` owned by this user and the run's directory.
+/// Only call with nothing of the run running.
+pub fn remove_run_files(run: &RunId, root: &Path) -> usize {
+    let uid = crate::sys::euid();
+    let mut n = 0;
+    for (path, owner) in run_files(run) {
+        if owner == uid && std::fs::remove_file(path).is_ok() {
+            n += 1;
+        }
+    }
+    if std::fs::symlink_metadata(root).is_ok_and(|m| m.is_dir())
+        && std::fs::remove_dir_all(root).is_ok()
+    {
         n += 1;
     }
     n
@@ -187,17 +257,18 @@ mod tests {
     fn the_root_is_a_private_directory_of_this_user() {
         let b = base("plain");
         let r = private_root_in(&b).unwrap();
-        let md = std::fs::symlink_metadata(&r).unwrap();
+        assert!(!r.fallback);
+        let md = std::fs::symlink_metadata(&r.path).unwrap();
         assert!(md.is_dir());
         assert_eq!(md.permissions().mode() & 0o777, 0o700);
         // Asking again gives the same directory.
-        assert_eq!(private_root_in(&b).unwrap(), r);
+        assert_eq!(private_root_in(&b).unwrap().path, r.path);
         let _ = std::fs::remove_dir_all(&b);
     }
 
     #[test]
     fn a_path_taken_first_by_somebody_else_never_blocks_a_run() {
-        let uid = crate::sys::uid();
+        let uid = crate::sys::euid();
         for how in ["world-writable", "symlink", "file"] {
             let b = base(how);
             let stable = b.join(format!("robot-stack-{uid}"));
@@ -211,12 +282,18 @@ mod tests {
                 _ => std::fs::write(&stable, b"x").unwrap(),
             }
             let r = private_root_in(&b).unwrap();
-            assert_ne!(r, stable, "{how}");
-            let md = std::fs::symlink_metadata(&r).unwrap();
+            assert_ne!(r.path, stable, "{how}");
+            assert!(r.fallback, "{how}");
+            let md = std::fs::symlink_metadata(&r.path).unwrap();
             assert!(
                 md.is_dir() && md.permissions().mode() & 0o777 == 0o700,
                 "{how}"
             );
+            // Two runs never get the same fallback, and it can be removed.
+            let r2 = private_root_in(&b).unwrap();
+            assert_ne!(r2.path, r.path, "{how}");
+            r.remove_if_fallback();
+            assert!(!r.path.exists(), "{how}");
             let _ = std::fs::remove_dir_all(&b);
         }
     }

@@ -21,6 +21,25 @@ pub mod sys;
 #[doc(hidden)]
 pub use clap as __clap;
 
+/// `eprintln!` that never panics: a closed or broken stderr (`2>&1 | head -c 10`) drops the line
+/// instead of killing the process that writes it.
+#[macro_export]
+macro_rules! say {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($t)*);
+    }};
+}
+
+/// `print!` that never panics: a closed stdout (`supervisor run | true`) drops the text.
+#[macro_export]
+macro_rules! out {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = write!(std::io::stdout(), $($t)*).and_then(|_| std::io::stdout().flush());
+    }};
+}
+
 /// The `main` of a child binary, written once: installs the counting allocator, parses `$args`
 /// (a clap parser), runs `$run(&args)`, prints the error chain and exits 1 on failure.
 #[macro_export]

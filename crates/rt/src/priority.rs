@@ -28,7 +28,7 @@ pub fn make_realtime(who: &str, enabled: bool, priority: u8, cpu: Option<usize>)
     let mut st = RtStatus::default();
     match crate::sys::lock_all_memory() {
         Ok(()) => st.mlocked = true,
-        Err(e) => eprintln!(
+        Err(e) => crate::say!(
             "{who}: warning: mlockall refused ({e}); memory is not locked, page faults may add latency"
         ),
     }
@@ -49,7 +49,7 @@ pub fn make_realtime(who: &str, enabled: bool, priority: u8, cpu: Option<usize>)
         });
     match fifo {
         Ok(()) => st.fifo = true,
-        Err(e) => eprintln!(
+        Err(e) => crate::say!(
             "{who}: warning: SCHED_FIFO priority {priority} refused ({e}); running at normal priority, \
              this run is not real-time (run as root or grant CAP_SYS_NICE and an rtprio limit)"
         ),
@@ -57,7 +57,7 @@ pub fn make_realtime(who: &str, enabled: bool, priority: u8, cpu: Option<usize>)
     if let Some(c) = cpu
         && let Err(e) = crate::sys::set_affinity(&[c])
     {
-        eprintln!("{who}: warning: cannot pin to CPU {c} ({e}); running unpinned");
+        crate::say!("{who}: warning: cannot pin to CPU {c} ({e}); running unpinned");
     }
     st
 }

@@ -134,8 +134,190 @@ pub fn clock_ticks_per_s() -> u64 {
     (unsafe { libc::sysconf(libc::_SC_CLK_TCK) }).max(1) as u64
 }
 
+/// The parent process id of this process (it changes to a reaper when the parent dies).
+pub fn parent_pid() -> i32 {
+    // SAFETY: getppid cannot fail.
+    unsafe { libc::getppid() }
+}
+
+/// Asks the kernel to send `sig` to this process when its parent (the thread that started it)
+/// dies.
+pub fn set_parent_death_signal(sig: i32) -> std::io::Result<()> {
+    // SAFETY: plain prctl with integer arguments.
+    if unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, sig as libc::c_ulong, 0, 0, 0) } == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
+/// Makes the child that `cmd` starts die (SIGKILL) with the thread that starts it: set between fork
+/// and exec, and the child exits at once when its parent is already gone by then. A child cannot
+/// outlive its supervisor, not even during start-up.
+pub fn die_with_parent(cmd: &mut std::process::Command) {
+    use std::os::unix::process::CommandExt;
+    // SAFETY: getpid before the fork; after it only async-signal-safe calls (prctl, getppid, _exit).
+    let parent = unsafe { libc::getpid() };
+    unsafe {
+        cmd.pre_exec(move || {
+            if libc::prctl(
+                libc::PR_SET_PDEATHSIG,
+                libc::SIGKILL as libc::c_ulong,
+                0,
+                0,
+                0,
+            ) != 0
+            {
+                return Err(std::io::Error::last_os_error());
+            }
+            if libc::getppid() != parent {
+                libc::_exit(1);
+            }
+            Ok(())
+        })
+    };
+}
+
+/// 64 bits from the kernel's random number generator (getrandom), for names nobody can predict.
+pub fn random_u64() -> std::io::Result<u64> {
+    let mut b = [0u8; 8];
+    // SAFETY: getrandom writes at most 8 bytes into the buffer we own.
+    let n = unsafe { libc::getrandom(b.as_mut_ptr().cast(), b.len(), 0) };
+    if n == 8 {
+        Ok(u64::from_ne_bytes(b))
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
+/// This process's effective user id (the owner of every file it creates).
+pub fn euid() -> u32 {
+    // SAFETY: geteuid cannot fail.
+    unsafe { libc::geteuid() }
+}
+
+/// Owner and mode of an open fd.
+pub fn fd_owner_mode(fd: std::os::fd::BorrowedFd) -> std::io::Result<(u32, u32)> {
+    use std::os::fd::AsRawFd;
+    // SAFETY: fstat writes into the stat we own.
+    let mut st: libc::stat = unsafe { std::mem::zeroed() };
+    if unsafe { libc::fstat(fd.as_raw_fd(), &mut st) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok((st.st_uid, st.st_mode))
+}
+
+fn cstr(s: &str) -> std::io::Result<std::ffi::CString> {
+    std::ffi::CString::new(s).map_err(|_| std::io::Error::from(std::io::ErrorKind::InvalidInput))
+}
+
+fn owned(fd: i32) -> std::io::Result<std::os::fd::OwnedFd> {
+    use std::os::fd::FromRawFd;
+    if fd < 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    // SAFETY: a fresh fd that nothing else owns.
+    Ok(unsafe { std::os::fd::OwnedFd::from_raw_fd(fd) })
+}
+
+/// Opens `path` as a directory without following a symlink at its last component.
+pub fn open_dir_nofollow(path: &std::path::Path) -> std::io::Result<std::os::fd::OwnedFd> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = std::ffi::CString::new(path.as_os_str().as_bytes())
+        .map_err(|_| std::io::Error::from(std::io::ErrorKind::InvalidInput))?;
+    // SAFETY: plain open of a NUL-terminated path.
+    owned(unsafe {
+        libc::open(
+            c.as_ptr(),
+            libc::O_RDONLY | libc::O_DIRECTORY | libc::O_NOFOLLOW | libc::O_CLOEXEC,
+        )
+    })
+}
+
+/// Creates `name` in the directory `dir` for writing: never follows a symlink, never opens a file
+/// that exists (O_CREAT | O_EXCL | O_NOFOLLOW), mode `mode`.
+pub fn create_new_at(
+    dir: std::os::fd::BorrowedFd,
+    name: &str,
+    mode: u32,
+) -> std::io::Result<std::fs::File> {
+    use std::os::fd::AsRawFd;
+    let c = cstr(name)?;
+    // SAFETY: openat on a directory fd we borrow and a NUL-terminated name.
+    let fd = owned(unsafe {
+        libc::openat(
+            dir.as_raw_fd(),
+            c.as_ptr(),
+            libc::O_WRONLY | libc::O_CREAT | libc::O_EXCL | libc::O_NOFOLLOW | libc::O_CLOEXEC,
+            mode as libc::c_uint,
+        )
+    })?;
+    Ok(std::fs::File::from(fd))
+}
+
+/// Renames `from` to `to` inside the directory `dir` (atomic; replaces `to`, never follows it).
+pub fn rename_at(dir: std::os::fd::BorrowedFd, from: &str, to: &str) -> std::io::Result<()> {
+    use std::os::fd::AsRawFd;
+    let (f, t) = (cstr(from)?, cstr(to)?);
+    // SAFETY: renameat inside one directory fd we borrow, NUL-terminated names.
+    if unsafe { libc::renameat(dir.as_raw_fd(), f.as_ptr(), dir.as_raw_fd(), t.as_ptr()) } == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
+/// Removes the entry `name` of the directory `dir` (a symlink itself, never its target); a missing
+/// entry is not an error.
+pub fn unlink_at(dir: std::os::fd::BorrowedFd, name: &str) -> std::io::Result<()> {
+    use std::os::fd::AsRawFd;
+    let c = cstr(name)?;
+    // SAFETY: unlinkat inside a directory fd we borrow.
+    if unsafe { libc::unlinkat(dir.as_raw_fd(), c.as_ptr(), 0) } == 0 {
+        return Ok(());
+    }
+    let e = std::io::Error::last_os_error();
+    if e.kind() == std::io::ErrorKind::NotFound {
+        Ok(())
+    } else {
+        Err(e)
+    }
+}
+
+/// Restricts the file at `path` to mode `mode`, without following a symlink, and only when this
+/// process owns it; its owner and old mode otherwise.
+pub fn restrict_mode_nofollow(path: &std::path::Path, mode: u32) -> std::io::Result<()> {
+    use std::os::fd::{AsFd, AsRawFd};
+    use std::os::unix::ffi::OsStrExt;
+    let c = std::ffi::CString::new(path.as_os_str().as_bytes())
+        .map_err(|_| std::io::Error::from(std::io::ErrorKind::InvalidInput))?;
+    // SAFETY: plain open of a NUL-terminated path (O_PATH is not enough for fchmod).
+    let fd = owned(unsafe {
+        libc::open(
+            c.as_ptr(),
+            libc::O_RDONLY | libc::O_NOFOLLOW | libc::O_NONBLOCK | libc::O_CLOEXEC,
+        )
+    })?;
+    let (uid, _) = fd_owner_mode(fd.as_fd())?;
+    if uid != euid() {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::PermissionDenied,
+            format!("owned by uid {uid}"),
+        ));
+    }
+    // SAFETY: fchmod on an fd we own.
+    if unsafe { libc::fchmod(fd.as_raw_fd(), mode as libc::mode_t) } == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
+/// open(2)'s flag that refuses a symlink at the last component.
+pub const O_NOFOLLOW: i32 = libc::O_NOFOLLOW;
+
 /// The signal numbers the stack sends.
-pub use libc::{SIGCONT, SIGINT, SIGKILL, SIGSTOP, SIGTERM};
+pub use libc::{SIGCONT, SIGINT, SIGKILL, SIGPIPE, SIGSTOP, SIGTERM};
 
 #[cfg(test)]
 mod tests {

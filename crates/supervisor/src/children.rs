@@ -1,50 +1,10 @@
-//! The run's children and files: started children are always killed and reaped, the run's files always
-//! removed, and the files of earlier runs whose supervisor is gone are cleaned before a new run.
+//! The run's children: started children are always killed and reaped.
 
 use std::cell::Cell;
-use std::path::{Path, PathBuf};
 use std::process::Child;
 use std::rc::Rc;
 
-use ipc_types::RunPrefix;
 use robot_config::Process;
-
-/// The run's files (iceoryx2 root, shared memory); removed when dropped, whatever happened.
-pub(crate) struct RunFiles {
-    pub(crate) prefix: RunPrefix,
-    pub(crate) root: PathBuf,
-}
-
-impl Drop for RunFiles {
-    fn drop(&mut self) {
-        rt::ipc::remove_run_files(&self.prefix, &self.root);
-    }
-}
-
-/// Removes the files of earlier runs of this user whose supervisor is gone (SIGKILLed, crashed).
-pub(crate) fn remove_stale_runs(base: &Path) -> usize {
-    let mut n = 0;
-    let Ok(rd) = std::fs::read_dir(base) else {
-        return 0;
-    };
-    for e in rd.flatten() {
-        let dir = e.path();
-        let Some(name) = dir.file_name().and_then(|s| s.to_str()).map(str::to_string) else {
-            continue;
-        };
-        let Ok(prefix) = RunPrefix::new(&name) else {
-            continue;
-        };
-        let alive = std::fs::read_to_string(dir.join("supervisor.pid"))
-            .ok()
-            .and_then(|s| s.trim().parse::<i32>().ok())
-            .is_some_and(rt::sys::process_exists);
-        if !alive {
-            n += rt::ipc::remove_run_files(&prefix, &dir);
-        }
-    }
-    n
-}
 
 /// The children; any still alive when this is dropped is killed and reaped (no orphans). Each has a
 /// pidfd, readable when it exits, so the monitor wakes at once.

@@ -1,7 +1,9 @@
-//! Finding and starting the child binaries.
+//! Finding and starting the child binaries, and the restart thread that starts an estimator again
+//! off the 1 kHz monitor.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
 
 use anyhow::{Context, Result, bail};
 use robot_config::Process;
@@ -35,16 +37,20 @@ pub fn check_binaries(dir: &Path) -> Result<()> {
 }
 
 /// The arguments every child gets.
-pub struct ChildLaunch<'a> {
-    pub bin_dir: &'a Path,
-    pub prefix: &'a str,
-    pub config_file: &'a Path,
-    pub ipc_root: &'a Path,
+#[derive(Clone, Debug)]
+pub struct ChildLaunch {
+    pub bin_dir: PathBuf,
+    pub run_id: String,
+    /// In the run's private directory: nobody else can write or swap it.
+    pub config_file: PathBuf,
+    pub ipc_root: PathBuf,
     pub no_rt: bool,
+    /// The run's process record, where every started child is added.
+    pub record: PathBuf,
 }
 
-impl ChildLaunch<'_> {
-    /// Starts one child; its stderr goes to the supervisor's.
+impl ChildLaunch {
+    /// Starts one child; its stderr goes to the supervisor's. It dies with the thread that starts it.
     pub fn spawn(&self, p: Process) -> Result<Child> {
         self.spawn_with(p, &[])
     }
@@ -61,9 +67,9 @@ impl ChildLaunch<'_> {
 
     fn spawn_with(&self, p: Process, extra: &[&str]) -> Result<Child> {
         let args = rt::child::ChildArgs {
-            prefix: self.prefix.to_string(),
-            config: Some(self.config_file.to_path_buf()),
-            ipc_root: self.ipc_root.to_path_buf(),
+            run_id: self.run_id.clone(),
+            config: Some(self.config_file.clone()),
+            ipc_root: self.ipc_root.clone(),
             no_rt: self.no_rt,
         };
         let mut c = Command::new(self.bin_dir.join(p.binary()));
@@ -72,10 +78,83 @@ impl ChildLaunch<'_> {
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::inherit());
+        // A child never outlives the thread that starts it (PR_SET_PDEATHSIG, checked against a
+        // parent that died before the child got there).
+        rt::sys::die_with_parent(&mut c);
         // The children stay in the supervisor's process group, so one signal to the group reaches the
         // whole stack (a stall test stops and continues it at once). A terminal's Ctrl-C reaches them
         // too, and they ignore SIGINT: the supervisor handles it and stops the robot in order.
-        c.spawn()
-            .with_context(|| format!("starting {}", p.binary()))
+        let child = c
+            .spawn()
+            .with_context(|| format!("starting {}", p.binary()))?;
+        if let Err(e) = crate::run_dir::append_record(&self.record, p.name(), child.id() as i32) {
+            rt::say!(
+                "supervisor: warning: cannot record {} in the run's record: {e}",
+                p.name()
+            );
+        }
+        Ok(child)
+    }
+}
+
+/// The thread that restarts the estimator: forking and exec'ing allocate, so the 1 kHz monitor only
+/// asks (a bounded, preallocated channel) and takes the started child when it is there. The thread
+/// lives as long as the run: its children die with it.
+pub struct Restarter {
+    ask: Option<SyncSender<[[f64; 2]; 2]>>,
+    started: Option<Receiver<Result<Child>>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Restarter {
+    pub fn spawn(launch: ChildLaunch) -> Result<Restarter> {
+        let (ask, asked) = sync_channel::<[[f64; 2]; 2]>(4);
+        let (give, started) = sync_channel::<Result<Child>>(4);
+        let thread = std::thread::Builder::new()
+            .name("restart".into())
+            .spawn(move || {
+                while let Ok(resume) = asked.recv() {
+                    if give.send(launch.spawn_estimator_resuming(resume)).is_err() {
+                        return;
+                    }
+                }
+            })
+            .context("starting the restart thread")?;
+        Ok(Restarter {
+            ask: Some(ask),
+            started: Some(started),
+            thread: Some(thread),
+        })
+    }
+
+    /// Asks for an estimator started from `resume`; false when the thread is busy or gone.
+    /// Allocation-free.
+    pub fn ask(&self, resume: [[f64; 2]; 2]) -> bool {
+        self.ask
+            .as_ref()
+            .is_some_and(|a| a.try_send(resume).is_ok())
+    }
+
+    /// The started estimator, once it is there. Allocation-free.
+    pub fn take(&self) -> Option<Result<Child>> {
+        match self.started.as_ref()?.try_recv() {
+            Ok(r) => Some(r),
+            Err(TryRecvError::Empty) => None,
+            Err(TryRecvError::Disconnected) => {
+                Some(Err(anyhow::anyhow!("the restart thread ended")))
+            }
+        }
+    }
+}
+
+impl Drop for Restarter {
+    /// Ends the thread (after the run's children are gone: they die with it).
+    fn drop(&mut self) {
+        // Both channels closed: the thread ends whether it waits to be asked or to give.
+        self.ask = None;
+        self.started = None;
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
     }
 }

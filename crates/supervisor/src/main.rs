@@ -7,15 +7,17 @@ use clap::{Parser, Subcommand};
 use ipc_types::RunPrefix;
 use robot_config::{Config, Fault, FaultKind, Preset, Process};
 use rt::cli::{ConfigArgs, usage_error};
-use supervisor::run::{RunOptions, run};
+use supervisor::run::{RunError, RunOptions, run};
 
 /// Supervisor of the real-time adaptive robust admittance control stack (TDE, duality-principle
 /// impedance selection) for a simulated 2-DOF five-bar parallel robot.
 ///
 /// `run` starts plant-proc, estimator-proc and controller-proc as separate processes over iceoryx2
 /// shared memory, watches every deadline, stops the robot safely on a fault, and reports loop latency
-/// and jitter. Exit codes: 0 the run ended as asked; 2 invalid usage or config, nothing started;
-/// 3 a safe stop was triggered; 1 an internal error.
+/// and jitter. Exit codes: 0 the run ended as asked (Ctrl-C included, at any moment); 2 invalid
+/// usage, config or report directory, or a run's resource refused: nothing started; 3 a safe stop
+/// was triggered (even when the report could not be written: it then goes to stderr); 1 an internal
+/// error, or a report that could not be written.
 #[derive(Parser)]
 #[command(version, about, long_about)]
 struct Cli {
@@ -33,11 +35,13 @@ enum Command {
         /// How long to run after arming, s (Ctrl-C ends earlier, in order).
         #[arg(long, default_value_t = 40.0)]
         duration: f64,
-        /// Where the report goes.
+        /// Where the report goes: a directory of this user that nobody else can write (refused
+        /// otherwise, exit 2). The files of an earlier run there are replaced.
         #[arg(long, default_value = "report")]
         report_dir: PathBuf,
-        /// The run's iceoryx2 name prefix ([A-Za-z0-9_-], default: rs<pid>); runs with different
-        /// prefixes never see each other.
+        /// The run's name prefix ([A-Za-z0-9_-], 1-24 characters, default: rs<pid>). Each run adds a
+        /// random nonce to it for its iceoryx2 names (`<prefix>_<8 hex digits>`), so runs never see
+        /// each other and nobody can create a run's files first. One live run per prefix.
         #[arg(long)]
         prefix: Option<String>,
         /// Do not ask for SCHED_FIFO or mlockall.
@@ -154,7 +158,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::PrintConfig { preset } => {
-            print!("{}", Config::preset(preset).to_toml());
+            rt::out!("{}", Config::preset(preset).to_toml());
             ExitCode::SUCCESS
         }
         Command::Run {
@@ -176,7 +180,7 @@ fn main() -> ExitCode {
                     return usage_error(e);
                 }
             }
-            if let Err(e) = cfg.validate() {
+            if let Err(e) = cfg.validate_run(duration) {
                 return usage_error(e);
             }
             if let Err(e) = place_loops(&mut cfg) {
@@ -194,32 +198,42 @@ fn main() -> ExitCode {
                 Ok(d) => d,
                 Err(e) => return usage_error(e),
             };
+            let report = match supervisor::report_dir::ReportDir::open(&report_dir) {
+                Ok(r) => r,
+                Err(e) => return usage_error(format!("--report-dir: {e:#}")),
+            };
             for w in plant_proc::checks::stability_warnings(&cfg) {
-                eprintln!("supervisor: warning: {w}");
+                rt::say!("supervisor: warning: {w}");
             }
             let interrupted = Arc::new(AtomicBool::new(false));
             let flag = interrupted.clone();
             if let Err(e) = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst)) {
-                eprintln!("error: cannot install the Ctrl-C handler: {e}");
+                rt::say!("error: cannot install the Ctrl-C handler: {e}");
                 return ExitCode::from(1);
             }
             let opts = RunOptions {
                 cfg,
                 duration_s: duration,
-                report_dir: report_dir.clone(),
+                report,
                 prefix,
                 no_rt,
                 bin_dir,
             };
             match run(opts, interrupted) {
                 Ok(report) => {
-                    print!("{}", report.table());
-                    println!("report written to {}", report_dir.display());
+                    rt::out!("{}", report.table());
+                    if !report.files.is_empty() {
+                        rt::out!("report written to {}\n", report_dir.display());
+                    }
                     ExitCode::from(report.exit_code)
                 }
+                Err(RunError::InterruptedDuringStartup) => {
+                    rt::say!("supervisor: {}", RunError::InterruptedDuringStartup);
+                    ExitCode::SUCCESS
+                }
                 Err(e) => {
-                    eprintln!("error: {e:#}");
-                    ExitCode::from(1)
+                    rt::say!("error: {e}");
+                    ExitCode::from(e.exit_code())
                 }
             }
         }

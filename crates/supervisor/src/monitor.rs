@@ -1,8 +1,8 @@
 //! The supervisor's 1 kHz monitor: wires the pure parts (fault schedule, child health, restart
 //! budget, stall tracker, phase machine, telemetry observer) to the ports and the children, one
 //! executed tick at a time. Every timeout counts executed ticks, so a stall of the whole machine
-//! trips nothing. Allocation-free in the loop (an estimator restart spawns a process: see
-//! [`Monitor::on_child_exit`]).
+//! trips nothing. Allocation-free in the loop: an estimator restart is started by the restart thread
+//! ([`Restarter`]), off this one.
 
 use std::ops::ControlFlow;
 use std::sync::Arc;
@@ -17,7 +17,7 @@ use rt::schedule::Wake;
 use crate::children::Children;
 use crate::fault_schedule::{FaultAction, FaultSchedule};
 use crate::health::{ChildHealth, HangLimits};
-use crate::launcher::ChildLaunch;
+use crate::launcher::Restarter;
 use crate::metrics::{HistogramSet, Metric};
 use crate::observer::Observer;
 use crate::phase::{Phase, PhaseAction, PhaseInputs};
@@ -51,7 +51,9 @@ pub(crate) struct Monitor<'a> {
     pub(crate) cfg: &'a Config,
     pub(crate) ports: Ports,
     pub(crate) children: Children,
-    pub(crate) launch: ChildLaunch<'a>,
+    pub(crate) restarter: Restarter,
+    /// An estimator restart was asked for and is not there yet.
+    restart_pending: bool,
     pub(crate) health: [ChildHealth; 3],
     pub(crate) limits: HangLimits,
     pub(crate) obs: Observer,
@@ -83,7 +85,7 @@ impl<'a> Monitor<'a> {
         cfg: &'a Config,
         ports: Ports,
         children: Children,
-        launch: ChildLaunch<'a>,
+        restarter: Restarter,
         health: [ChildHealth; 3],
         armed_ns: u64,
         duration_s: f64,
@@ -101,7 +103,8 @@ impl<'a> Monitor<'a> {
             cfg,
             ports,
             children,
-            launch,
+            restarter,
+            restart_pending: false,
             health,
             limits,
             obs,
@@ -236,6 +239,7 @@ impl<'a> Monitor<'a> {
 
     /// Exits (we are the parent: reaped at once) and hangs.
     fn process_faults(&mut self, now: u64, periodic: bool) -> Option<Trip> {
+        self.take_restarted();
         let mut trip = None;
         for p in Process::ALL {
             if self.children.reap_on_wake(p, !periodic).is_some() {
@@ -264,8 +268,7 @@ impl<'a> Monitor<'a> {
     }
 
     /// A child exited: the plant and the controller are a safe stop; the estimator is restarted from
-    /// its last estimates while the budget lasts. (The restart forks from this thread: the one
-    /// allocation-bearing path of the monitor, taken only after a fault.)
+    /// its last estimates while the budget lasts (by the restart thread: see [`Self::take_restarted`]).
     fn on_child_exit(&mut self, p: Process, now: u64) -> Option<Trip> {
         match p {
             Process::Plant => Some(Trip::of(StopReason::PlantDied, p)),
@@ -283,16 +286,33 @@ impl<'a> Monitor<'a> {
                     self.obs.control.stiffness_estimate,
                     self.obs.control.damping_estimate,
                 ];
-                match self.launch.spawn_estimator_resuming(resume) {
-                    Ok(c) => {
-                        self.children.set(p, c);
-                        self.health[p as usize] = ChildHealth::started(self.limits);
-                    }
-                    Err(e) => self.internal_error = Some(e),
+                if self.restarter.ask(resume) {
+                    self.restart_pending = true;
+                } else {
+                    self.internal_error = Some(anyhow::anyhow!("the restart thread is gone"));
                 }
                 None
             }
             Process::Estimator => None,
+        }
+    }
+
+    /// The estimator the restart thread started, once it is there.
+    fn take_restarted(&mut self) {
+        if !self.restart_pending {
+            return;
+        }
+        match self.restarter.take() {
+            None => {}
+            Some(Ok(c)) => {
+                self.restart_pending = false;
+                self.children.set(Process::Estimator, c);
+                self.health[Process::Estimator as usize] = ChildHealth::started(self.limits);
+            }
+            Some(Err(e)) => {
+                self.restart_pending = false;
+                self.internal_error = Some(e);
+            }
         }
     }
 

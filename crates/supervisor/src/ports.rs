@@ -4,7 +4,7 @@ use anyhow::{Result, anyhow};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use ipc_types::{
-    ControlCommand, Heartbeat, ImpedanceProfile, PlantState, Process, RunPrefix, SupervisorCommand,
+    ControlCommand, Heartbeat, ImpedanceProfile, PlantState, Process, RunId, SupervisorCommand,
     SupervisorMode, Versioned,
 };
 use rt::ipc::pubsub;
@@ -22,34 +22,34 @@ pub(crate) struct Ports {
 }
 
 impl Ports {
-    pub(crate) fn open(node: &Node<ipc::Service>, prefix: &RunPrefix) -> Result<Ports> {
+    pub(crate) fn open(node: &Node<ipc::Service>, run: &RunId) -> Result<Ports> {
         let e = |what: &str| {
             let what = what.to_string();
             move |err: &dyn std::fmt::Debug| anyhow!("{what}: {err:?}")
         };
         let sub_err = e("subscriber");
-        let command = pubsub::<SupervisorCommand>(node, &prefix.supervisor_command())?
+        let command = pubsub::<SupervisorCommand>(node, &run.supervisor_command())?
             .publisher_builder()
             .create()
             .map_err(|x| e("supervisor publisher")(&x))?;
         let big = rt::ipc::MAX_SUBSCRIBER_BUFFER;
-        let states = pubsub::<PlantState>(node, &prefix.plant_state())?
+        let states = pubsub::<PlantState>(node, &run.plant_state())?
             .subscriber_builder()
             .buffer_size(big)
             .create()
             .map_err(|x| sub_err(&x))?;
-        let commands = pubsub::<ControlCommand>(node, &prefix.control_command())?
+        let commands = pubsub::<ControlCommand>(node, &run.control_command())?
             .subscriber_builder()
             .buffer_size(big)
             .create()
             .map_err(|x| sub_err(&x))?;
-        let profiles = pubsub::<ImpedanceProfile>(node, &prefix.impedance_profile())?
+        let profiles = pubsub::<ImpedanceProfile>(node, &run.impedance_profile())?
             .subscriber_builder()
             .buffer_size(16)
             .create()
             .map_err(|x| sub_err(&x))?;
         let hb = |p: Process| -> Result<Subscriber<ipc::Service, Heartbeat, ()>> {
-            pubsub::<Heartbeat>(node, &prefix.heartbeat(p))?
+            pubsub::<Heartbeat>(node, &run.heartbeat(p))?
                 .subscriber_builder()
                 .buffer_size(16)
                 .create()

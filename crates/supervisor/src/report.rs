@@ -1,17 +1,16 @@
 //! The run report: the table printed at the end, `report.json`, one `.hlog` interval log per metric,
 //! and the ring dump of the last cycles before a safe stop.
 
-use std::collections::BTreeMap;
-use std::io::Write;
-use std::path::Path;
-
-use anyhow::{Context, Result};
+use anyhow::Result;
 use hdrhistogram::serialization::V2Serializer;
 use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::io::Write;
 
 use crate::metrics::{HistogramSet, Metric, Percentiles};
 use crate::observer::{ControlFigures, Counts, Ring};
+use crate::report_dir::ReportDir;
 use crate::safety::Warnings;
 use crate::stall::StallKind;
 
@@ -176,6 +175,8 @@ pub struct Allocations {
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct RunReport {
     pub prefix: String,
+    /// The run's id: the prefix and the run's random nonce (its iceoryx2 names).
+    pub run_id: String,
     pub preset: String,
     pub requested_duration_s: f64,
     /// From arming to the end of monitoring, s.
@@ -385,9 +386,11 @@ impl RunReport {
         s
     }
 
-    pub fn write_json(&self, dir: &Path) -> Result<()> {
-        std::fs::write(dir.join("report.json"), serde_json::to_string_pretty(self)?)
-            .context("writing report.json")
+    pub fn write_json(&self, dir: &ReportDir) -> Result<()> {
+        dir.write(
+            "report.json",
+            serde_json::to_string_pretty(self)?.as_bytes(),
+        )
     }
 }
 
@@ -435,12 +438,11 @@ impl IntervalLogs {
     }
 
     /// Writes `<metric>.hlog` files into `dir`; returns their names.
-    pub fn write(&self, dir: &Path) -> Result<Vec<String>> {
+    pub fn write(&self, dir: &ReportDir) -> Result<Vec<String>> {
         let mut names = Vec::new();
         for (i, m) in Metric::ALL.iter().enumerate() {
             let name = format!("{}.hlog", m.name());
-            std::fs::write(dir.join(&name), &self.bufs[i])
-                .with_context(|| format!("writing {name}"))?;
+            dir.write(&name, &self.bufs[i])?;
             names.push(name);
         }
         Ok(names)
@@ -448,10 +450,7 @@ impl IntervalLogs {
 }
 
 /// Writes the ring of the last cycles as CSV.
-pub fn write_dump(path: &Path, ring: &Ring) -> Result<()> {
-    let mut f = std::io::BufWriter::new(
-        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
-    );
+pub fn write_dump(f: &mut impl Write, ring: &Ring) -> std::io::Result<()> {
     writeln!(
         f,
         "seq,t,mode,brake_cause,x_x,x_y,v_x,v_y,f_x,f_y,tau_1,tau_2,u_applied_x,u_applied_y,tick_ns,wake_ns,missed_commands,miss_streak,\
@@ -498,7 +497,6 @@ pub fn write_dump(path: &Path, ring: &Ring) -> Result<()> {
             None => writeln!(f, ",,,,,,,,,")?,
         }
     }
-    f.flush()?;
     Ok(())
 }
 

@@ -113,7 +113,7 @@ fn followed(e: &StallEvent, safe_stop_ns: Option<u64>) -> bool {
 }
 
 fn print_stall(r: &StallRecord) {
-    eprintln!(
+    rt::say!(
         "supervisor: stall {:.1} ms at {:.2} s, {}{}, {}",
         r.length_ms,
         r.at_s,
@@ -159,7 +159,7 @@ impl StallLines {
 }
 
 fn print_status(s: &Status, note: &str) {
-    eprintln!(
+    rt::say!(
         "[{:6.1} s] rate {:4} Hz  missed {:3}  worst wake {:7.1} us (so far {:7.1} us)  k_hat [{:.3}, {:.3}]  d_hat [{:.3}, {:.3}]  W [{:.3}, {:.3}]{note}",
         s.armed_s,
         s.states,

@@ -1,22 +1,22 @@
 //! `supervisor run`: start the children one after another, arm them, monitor every deadline at 1 kHz,
 //! stop the robot in order (or safely), end the children, and report.
 
-use std::os::unix::fs::DirBuilderExt as _;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::sync_channel;
+use std::time::Duration;
 
-use anyhow::{Context, Result, anyhow, bail};
-use ipc_types::{DriveMode, MONITOR_PERIOD_NS, RunPrefix, SupervisorMode};
+use anyhow::{Context, Result, anyhow};
+use ipc_types::{DriveMode, MONITOR_PERIOD_NS, RunId, RunPrefix, SupervisorMode};
 use robot_config::units::{ms_to_ns, ns_to_ms, ns_to_s};
 use robot_config::{Config, Process};
 use rt::clock::monotonic_ns;
 
-use crate::children::{Children, RunFiles, remove_stale_runs};
+use crate::children::Children;
 use crate::fault_schedule::{FaultSchedule, ScheduledFault};
 use crate::health::ChildHealth;
-use crate::launcher::ChildLaunch;
+use crate::launcher::{ChildLaunch, Restarter};
 use crate::metrics::HistogramSet;
 use crate::monitor::{Monitor, ReportLink, SafeStop, hang_limits};
 use crate::observer::Observer;
@@ -25,34 +25,81 @@ use crate::report::{
     Allocations, CpuPlacement, FaultRecord, Privileges, RealtimeReport, RestartRecord, RunReport,
     SafeStopRecord, StallRecord, StallSummary, TimingReport, percentiles, write_dump,
 };
+use crate::report_dir::ReportDir;
 use crate::reporter::{Reported, ToReporter, reporter};
+use crate::run_dir::RunDir;
+use crate::watchdog::Watchdog;
 
 /// What `supervisor run` was asked to do.
 pub struct RunOptions {
     pub cfg: Config,
     pub duration_s: f64,
-    pub report_dir: PathBuf,
+    /// Opened (and checked) before anything starts.
+    pub report: ReportDir,
     pub prefix: RunPrefix,
     pub no_rt: bool,
     pub bin_dir: PathBuf,
 }
 
-/// Runs the stack; the report says how it ended (exit code 0 or 3). Errors are internal (exit 1).
-pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> {
+/// How a run that produced no report ended.
+#[derive(Debug)]
+pub enum RunError {
+    /// Refused before any process started (exit 2): the error names what and why.
+    Refused(anyhow::Error),
+    /// Ctrl-C during start-up: everything started was stopped and removed (exit 0).
+    InterruptedDuringStartup,
+    /// Anything else (exit 1).
+    Internal(anyhow::Error),
+}
+
+impl From<anyhow::Error> for RunError {
+    fn from(e: anyhow::Error) -> Self {
+        RunError::Internal(e)
+    }
+}
+
+impl RunError {
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            RunError::Refused(_) => 2,
+            RunError::InterruptedDuringStartup => 0,
+            RunError::Internal(_) => 1,
+        }
+    }
+}
+
+impl std::fmt::Display for RunError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RunError::Refused(e) | RunError::Internal(e) => write!(f, "{e:#}"),
+            RunError::InterruptedDuringStartup => {
+                f.write_str("interrupted during start-up: every process stopped, nothing ran")
+            }
+        }
+    }
+}
+
+/// Runs the stack; the report says how it ended (exit code 0 or 3).
+pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, RunError> {
     let cfg = &opts.cfg;
-    let prefix = &opts.prefix;
-    let (files, config_file) = prepare_run(&opts)?;
-    let ipc_root = files.root.clone();
-    let ipc_cfg = rt::ipc::ipc_config(prefix, &ipc_root)?;
+    let (dir, launch) = prepare_run(&opts).map_err(RunError::Refused)?;
+    let run_id = dir.run.clone();
+    let run_name = run_id.to_string();
+    // No iceoryx2 call may hold the supervisor beyond the start-up timeout.
+    let (wd_run, wd_path) = (run_id.clone(), dir.path.clone());
+    let watchdog = Watchdog::arm(
+        Duration::from_millis(cfg.safety.startup_timeout_ms as u64),
+        "creating the supervisor's iceoryx2 node and ports",
+        move || {
+            rt::ipc::remove_run_files(&wd_run, &wd_path);
+        },
+    )
+    .context("arming the start-up watchdog")?;
+    let ipc_cfg = rt::ipc::ipc_config(&run_id, &dir.path)?;
     let node = rt::ipc::create_node(&ipc_cfg, "supervisor")?;
-    let mut ports = Ports::open(&node, prefix)?;
-    let launch = ChildLaunch {
-        bin_dir: &opts.bin_dir,
-        prefix: prefix.as_str(),
-        config_file: &config_file,
-        ipc_root: &ipc_root,
-        no_rt: opts.no_rt,
-    };
+    rt::ipc::restrict_run_files(&run_id)?;
+    let mut ports = Ports::open(&node, &run_id)?;
+    drop(watchdog);
     let mut children = Children::new();
     let mut health = [ChildHealth::started(hang_limits(cfg)); 3];
     // Start the children one after another, each ready before the next.
@@ -67,8 +114,11 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
             &interrupted,
         )?;
     }
+    // iceoryx2 files the children created.
+    rt::ipc::restrict_run_files(&run_id)?;
     // Discard what was published before arming.
     ports.discard_pending();
+    let restarter = Restarter::spawn(launch)?;
 
     let armed_ns = monotonic_ns();
     let (link, rep_thread) = spawn_reporter(armed_ns)?;
@@ -84,7 +134,7 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
         cfg,
         ports,
         children,
-        launch,
+        restarter,
         health,
         armed_ns,
         opts.duration_s,
@@ -114,6 +164,7 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
         interrupted_seen,
         ports,
         children,
+        restarter,
         report: link,
         ..
     } = mon;
@@ -121,12 +172,13 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
     let reported = rep_thread
         .join()
         .map_err(|_| anyhow!("report thread panicked"))?;
-    // Nothing of the run is left when the report is written.
-    drop((ports, node, children, files));
+    // Nothing of the run is left when the report is written (the restart thread ends after the
+    // children: they die with it).
+    drop((ports, node, children, restarter, dir));
     if let Some(e) = internal_error {
-        return Err(e);
+        return Err(e.into());
     }
-    write_report(
+    Ok(write_report(
         &opts,
         Finished {
             obs,
@@ -138,9 +190,10 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport> 
             armed_ns,
             stopped_ns,
             supervisor_rt: rt_status,
+            run_id: run_name,
         },
         reported,
-    )
+    ))
 }
 
 /// What the monitor left when it ended.
@@ -154,29 +207,33 @@ struct Finished {
     armed_ns: u64,
     stopped_ns: u64,
     supervisor_rt: rt::priority::RtStatus,
+    run_id: String,
 }
 
 /// Writes the interval logs, the dump of a safe stop and report.json into the report directory.
-fn write_report(opts: &RunOptions, f: Finished, reported: Reported) -> Result<RunReport> {
-    let dir = &opts.report_dir;
-    let mut files_written = reported.logs.write(dir)?;
-    let safe = match &f.safe_stop {
-        None => None,
-        Some(s) => {
-            let dump = "last_cycles.csv".to_string();
-            write_dump(&dir.join(&dump), &f.obs.ring)?;
-            files_written.push(dump.clone());
-            Some(safe_stop_record(
-                s,
-                &f.obs,
-                f.armed_ns,
-                &reported.stalls,
-                dump,
-            ))
+/// A report that cannot be written is not lost: the error and the whole report go to stderr, and a
+/// safe stop still exits 3.
+fn write_report(opts: &RunOptions, f: Finished, reported: Reported) -> RunReport {
+    let dir = &opts.report;
+    let mut failures: Vec<anyhow::Error> = Vec::new();
+    let mut files_written = match reported.logs.write(dir) {
+        Ok(names) => names,
+        Err(e) => {
+            failures.push(e);
+            Vec::new()
         }
     };
-    let report = RunReport::assemble(ReportParts {
+    let safe = f.safe_stop.as_ref().map(|s| {
+        let dump = "last_cycles.csv".to_string();
+        match dir.write_with(&dump, |w| write_dump(w, &f.obs.ring)) {
+            Ok(()) => files_written.push(dump.clone()),
+            Err(e) => failures.push(e),
+        }
+        safe_stop_record(s, &f.obs, f.armed_ns, &reported.stalls, dump)
+    });
+    let mut report = RunReport::assemble(ReportParts {
         opts,
+        run_id: f.run_id.clone(),
         armed_duration_s: ns_to_s(f.stopped_ns - f.armed_ns),
         interrupted: f.interrupted,
         obs: &f.obs,
@@ -188,43 +245,55 @@ fn write_report(opts: &RunOptions, f: Finished, reported: Reported) -> Result<Ru
         restarts: f.restart_records,
         files: files_written,
     });
-    report.write_json(dir)?;
-    Ok(report)
+    if let Err(e) = report.write_json(dir) {
+        failures.push(e);
+    }
+    if !failures.is_empty() {
+        for e in &failures {
+            rt::say!("error: the report is incomplete: {e:#}");
+        }
+        report.files.clear();
+        rt::say!(
+            "supervisor: the report, on stderr instead:\n{}",
+            serde_json::to_string_pretty(&report).unwrap_or_default()
+        );
+        if report.exit_code == 0 {
+            report.exit_code = 1;
+        }
+    }
+    report
 }
 
-/// Before anything starts: stale runs cleaned, the run's private directory (refused when a run of this
-/// prefix is active), the report directory and the config the children read.
-fn prepare_run(opts: &RunOptions) -> Result<(RunFiles, PathBuf)> {
-    let prefix = &opts.prefix;
-    let base = rt::ipc::private_root()?;
-    let stale = remove_stale_runs(&base);
-    if stale > 0 {
-        eprintln!("supervisor: removed {stale} stale iceoryx2 resources of earlier runs");
-    }
-    let run_root = base.join(prefix.as_str());
-    if run_root.exists() {
-        bail!(
-            "a run with prefix '{prefix}' is active ({}); choose another --prefix",
-            run_root.display()
+/// Before anything starts: stale runs cleaned (refused when a run of this prefix is active), a fresh
+/// run id whose files nobody created first, the run's private directory with the config the
+/// children read, and the earlier run's files in the report directory removed.
+fn prepare_run(opts: &RunOptions) -> Result<(RunDir, ChildLaunch)> {
+    let root = rt::ipc::private_root()?;
+    let swept = crate::run_dir::sweep(&root.path, &opts.prefix)?;
+    if swept.stale_runs > 0 {
+        rt::say!(
+            "supervisor: cleaned {} stale runs of earlier supervisors ({} leftover processes killed)",
+            swept.stale_runs,
+            swept.killed
         );
     }
-    std::fs::DirBuilder::new()
-        .mode(0o700)
-        .create(&run_root)
-        .context("creating the run directory")?;
-    let files = RunFiles {
-        prefix: prefix.clone(),
-        root: run_root.clone(),
+    let nonce = rt::sys::random_u64().context("random run id")? as u32;
+    let run = RunId::new(opts.prefix.clone(), nonce);
+    rt::ipc::check_fresh(&run)?;
+    let dir = RunDir::create(root, run)?;
+    let toml = opts.cfg.to_toml();
+    let config_file = dir.write_config(&toml)?;
+    opts.report.clear_run_files()?;
+    opts.report.write("config.toml", toml.as_bytes())?;
+    let launch = ChildLaunch {
+        bin_dir: opts.bin_dir.clone(),
+        run_id: dir.run.to_string(),
+        config_file,
+        ipc_root: dir.path.clone(),
+        no_rt: opts.no_rt,
+        record: dir.processes_path(),
     };
-    std::fs::write(
-        run_root.join("supervisor.pid"),
-        std::process::id().to_string(),
-    )?;
-    std::fs::create_dir_all(&opts.report_dir)
-        .with_context(|| format!("creating report directory {}", opts.report_dir.display()))?;
-    let config_file = opts.report_dir.join("config.toml");
-    std::fs::write(&config_file, opts.cfg.to_toml()).context("writing config.toml")?;
-    Ok((files, config_file))
+    Ok((dir, launch))
 }
 
 /// The report thread (an ordinary thread) and the monitor's channels to it.
@@ -254,6 +323,7 @@ fn spawn_reporter(armed_ns: u64) -> Result<(ReportLink, std::thread::JoinHandle<
 /// What a finished run's report is made of.
 struct ReportParts<'a> {
     opts: &'a RunOptions,
+    run_id: String,
     armed_duration_s: f64,
     interrupted: bool,
     obs: &'a Observer,
@@ -277,6 +347,7 @@ impl RunReport {
         let r = &cfg.realtime;
         RunReport {
             prefix: p.opts.prefix.to_string(),
+            run_id: p.run_id,
             preset: cfg.preset.to_string(),
             requested_duration_s: p.opts.duration_s,
             armed_duration_s: p.armed_duration_s,
@@ -324,7 +395,8 @@ fn fault_record(f: &ScheduledFault) -> FaultRecord {
     }
 }
 
-/// Starts one child and waits, publishing Standby, until it reports ready.
+/// Starts one child and waits, publishing Standby, until it reports ready. An estimator that exits
+/// during start-up is started again (it is not safety-critical), up to the restart budget.
 fn start_child(
     p: Process,
     launch: &ChildLaunch,
@@ -333,35 +405,69 @@ fn start_child(
     health: &mut [ChildHealth; 3],
     cfg: &Config,
     interrupted: &AtomicBool,
-) -> Result<()> {
+) -> Result<(), RunError> {
+    let attempts = match p {
+        Process::Estimator => 1 + cfg.safety.estimator_max_restarts,
+        _ => 1,
+    };
+    for attempt in 1..=attempts {
+        match wait_ready(p, launch, children, ports, health, cfg, interrupted)? {
+            None => return Ok(()),
+            Some(st) if attempt < attempts => {
+                rt::say!(
+                    "supervisor: {} exited during start-up ({st}); starting it again",
+                    p.binary()
+                );
+            }
+            Some(st) => {
+                return Err(RunError::Internal(anyhow!(
+                    "startup failed: {} exited during start-up ({st}); see its message above",
+                    p.binary()
+                )));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// One start of `p`: None once it is ready, its exit status when it exited first.
+fn wait_ready(
+    p: Process,
+    launch: &ChildLaunch,
+    children: &mut Children,
+    ports: &mut Ports,
+    health: &mut [ChildHealth; 3],
+    cfg: &Config,
+    interrupted: &AtomicBool,
+) -> Result<Option<std::process::ExitStatus>, RunError> {
     let child = launch
         .spawn(p)
         .map_err(|e| anyhow!("startup failed: {e:#}"))?;
     children.set(p, child);
     let limits = hang_limits(cfg);
+    health[p as usize] = ChildHealth::started(limits);
     let deadline = monotonic_ns() + ms_to_ns(cfg.safety.startup_timeout_ms);
     loop {
         let now = monotonic_ns();
         ports.publish(SupervisorMode::Standby, false, now);
         drain_heartbeats(ports, health, limits);
         if health[p as usize].is_ready() {
-            return Ok(());
+            return Ok(None);
         }
         if let Some(st) = children.reap(p) {
-            bail!(
-                "startup failed: {} exited during start-up ({st}); see its message above",
-                p.binary()
-            );
+            return Ok(Some(st));
         }
         if interrupted.load(Ordering::SeqCst) {
-            bail!("interrupted during start-up");
+            // Every started child hears Shutdown, then the children are killed when dropped.
+            ports.publish(SupervisorMode::Shutdown, false, now);
+            return Err(RunError::InterruptedDuringStartup);
         }
         if now > deadline {
-            bail!(
+            return Err(RunError::Internal(anyhow!(
                 "startup failed: {} did not report ready within {} ms",
                 p.binary(),
                 cfg.safety.startup_timeout_ms
-            );
+            )));
         }
         rt::clock::sleep_until_ns(now + MONITOR_PERIOD_NS);
     }

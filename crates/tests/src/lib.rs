@@ -1,10 +1,66 @@
 //! Support for the system tests and the stack benchmarks: the processes of a run, and the seeded
 //! generator of fault campaigns. The tests themselves live in tests/.
 
+use ipc_types::{RunId, RunPrefix};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 
-/// Live processes whose command line holds `--prefix <prefix>`: (pid, comm). Zombies are left out.
+/// Whether a command line (NUL-separated) belongs to a run of `prefix`: the supervisor's
+/// `--prefix <prefix>`, or a child's `--run-id <prefix>_<nonce>`.
+fn cmdline_of_prefix(cmd: &[u8], prefix: &str) -> bool {
+    let args: Vec<&[u8]> = cmd.split(|b| *b == 0).collect();
+    args.windows(2).any(|w| {
+        (w[0] == b"--prefix" && w[1] == prefix.as_bytes())
+            || (w[0] == b"--run-id"
+                && std::str::from_utf8(w[1])
+                    .ok()
+                    .and_then(|s| RunId::parse(s).ok())
+                    .is_some_and(|r| r.prefix().as_str() == prefix))
+    })
+}
+
+/// Shared-memory files of every run of `prefix`, and the private run directories of its runs (under
+/// `<tmp>/robot-stack-*`).
+pub fn files_of(prefix: &str) -> Vec<String> {
+    let Ok(p) = RunPrefix::new(prefix) else {
+        return Vec::new();
+    };
+    let mut v: Vec<String> = std::fs::read_dir("/dev/shm")
+        .map(|rd| {
+            rd.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| RunId::of_file(&p, n).is_some())
+                .collect()
+        })
+        .unwrap_or_default();
+    let Ok(tmp) = std::fs::read_dir(std::env::temp_dir()) else {
+        return v;
+    };
+    for base in tmp.flatten() {
+        let name = base.file_name().to_string_lossy().into_owned();
+        if !name.starts_with("robot-stack-") || name.starts_with("robot-stack-test") {
+            continue;
+        }
+        let Ok(runs) = std::fs::read_dir(base.path()) else {
+            continue;
+        };
+        for r in runs.flatten() {
+            let first = std::fs::read_to_string(r.path().join("processes")).unwrap_or_default();
+            let of_prefix = first
+                .lines()
+                .next()
+                .and_then(|l| l.strip_prefix("run "))
+                .and_then(|id| RunId::parse(id).ok())
+                .is_some_and(|id| id.prefix() == &p);
+            if of_prefix {
+                v.push(r.path().display().to_string());
+            }
+        }
+    }
+    v
+}
+
+/// Live processes of a run of `prefix` (see `cmdline_of_prefix`): (pid, comm). Zombies are left out.
 pub fn processes_of(prefix: &str) -> Vec<(i32, String)> {
     let mut v = Vec::new();
     let Ok(rd) = std::fs::read_dir("/proc") else {
@@ -17,11 +73,7 @@ pub fn processes_of(prefix: &str) -> Vec<(i32, String)> {
         let Ok(cmd) = std::fs::read(e.path().join("cmdline")) else {
             continue;
         };
-        let args: Vec<&[u8]> = cmd.split(|b| *b == 0).collect();
-        if !args
-            .windows(2)
-            .any(|w| w[0] == b"--prefix" && w[1] == prefix.as_bytes())
-        {
+        if !cmdline_of_prefix(&cmd, prefix) {
             continue;
         }
         let stat = std::fs::read_to_string(e.path().join("stat")).unwrap_or_default();

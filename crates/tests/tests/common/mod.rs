@@ -59,24 +59,9 @@ pub fn processes_of(prefix: &str) -> Vec<i32> {
         .collect()
 }
 
-/// Shared-memory files and root entries of `prefix`.
+/// Shared-memory files and run directories of `prefix`.
 pub fn files_of(prefix: &str) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir("/dev/shm")
-        .unwrap()
-        .flatten()
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n.starts_with(&format!("{prefix}.")))
-        .collect();
-    for base in std::fs::read_dir(std::env::temp_dir()).unwrap().flatten() {
-        let name = base.file_name().to_string_lossy().into_owned();
-        if name.starts_with("robot-stack-") && !name.starts_with("robot-stack-test") {
-            let p = base.path().join(prefix);
-            if p.exists() {
-                v.push(p.display().to_string());
-            }
-        }
-    }
-    v
+    tests::files_of(prefix)
 }
 
 /// Waits up to `within` for every process and file of `prefix` to be gone; panics naming what is left.

@@ -1,0 +1,167 @@
+//! The report directory, opened once before anything starts and written through its fd only: no
+//! file the supervisor writes there follows a symlink or opens a file that exists. Each file is
+//! created under a fresh name (O_CREAT | O_EXCL | O_NOFOLLOW) and renamed into place, so a planted
+//! `report.json -> /etc/shadow` is replaced, never written through, and a directory swapped for a
+//! symlink after the check is never entered.
+
+use std::io::Write as _;
+use std::os::fd::{AsFd, OwnedFd};
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+
+use crate::metrics::Metric;
+
+/// An open report directory of this user, writable by nobody else.
+pub struct ReportDir {
+    path: PathBuf,
+    fd: OwnedFd,
+}
+
+impl ReportDir {
+    /// Creates `path` (and its parents) if it is missing (mode 0755), then opens it without following a symlink. It is
+    /// refused when it is a symlink, not a directory, owned by another user, or writable by its group
+    /// or by others: anybody who can write there could replace what the run writes.
+    pub fn open(path: &Path) -> Result<ReportDir> {
+        use std::os::unix::fs::DirBuilderExt;
+        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent)
+                .with_context(|| format!("creating report directory {}", path.display()))?;
+        }
+        match std::fs::DirBuilder::new().mode(0o755).create(path) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+            Err(e) => {
+                return Err(e)
+                    .with_context(|| format!("creating report directory {}", path.display()));
+            }
+        }
+        let fd = rt::sys::open_dir_nofollow(path).map_err(|e| {
+            let what = if std::fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_symlink())
+            {
+                "is a symlink (refused: it could send the report anywhere)".to_string()
+            } else {
+                format!("cannot be opened as a directory: {e}")
+            };
+            anyhow::anyhow!("report directory {} {what}", path.display())
+        })?;
+        let (uid, mode) = rt::sys::fd_owner_mode(fd.as_fd())?;
+        let me = rt::sys::euid();
+        if uid != me {
+            bail!(
+                "report directory {} is owned by uid {uid}, not by this user (uid {me}): refused",
+                path.display()
+            );
+        }
+        if mode & 0o022 != 0 {
+            bail!(
+                "report directory {} is writable by its group or by others (mode {:o}): refused",
+                path.display(),
+                mode & 0o7777
+            );
+        }
+        Ok(ReportDir {
+            path: path.to_path_buf(),
+            fd,
+        })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Removes the files an earlier run wrote here (by name, never following a symlink), so no file
+    /// of an earlier run is mistaken for one of this run.
+    pub fn clear_run_files(&self) -> Result<()> {
+        let mut names = vec![
+            "report.json".to_string(),
+            "config.toml".to_string(),
+            "last_cycles.csv".to_string(),
+        ];
+        names.extend(Metric::ALL.iter().map(|m| format!("{}.hlog", m.name())));
+        for n in names {
+            rt::sys::unlink_at(self.fd.as_fd(), &n)
+                .with_context(|| format!("removing the old {} in {}", n, self.path.display()))?;
+        }
+        Ok(())
+    }
+
+    /// Writes `name` with `write` into a fresh file, then renames it over `name`.
+    pub fn write_with(
+        &self,
+        name: &str,
+        write: impl FnOnce(&mut std::io::BufWriter<std::fs::File>) -> std::io::Result<()>,
+    ) -> Result<()> {
+        let tmp = format!(
+            ".{name}.{:016x}.tmp",
+            rt::sys::random_u64().context("random name")?
+        );
+        let ctx = || format!("writing {} in {}", name, self.path.display());
+        let file = rt::sys::create_new_at(self.fd.as_fd(), &tmp, 0o644).with_context(ctx)?;
+        let mut w = std::io::BufWriter::new(file);
+        let written = write(&mut w)
+            .and_then(|_| w.flush())
+            .and_then(|_| w.get_ref().sync_all());
+        if let Err(e) = written {
+            let _ = rt::sys::unlink_at(self.fd.as_fd(), &tmp);
+            return Err(e).with_context(ctx);
+        }
+        rt::sys::rename_at(self.fd.as_fd(), &tmp, name).with_context(ctx)
+    }
+
+    /// Writes `bytes` as `name`.
+    pub fn write(&self, name: &str, bytes: &[u8]) -> Result<()> {
+        self.write_with(name, |w| w.write_all(bytes))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::os::unix::fs::PermissionsExt;
+
+    fn scratch(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("report-dir-test-{}-{tag}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    #[test]
+    fn a_planted_symlink_is_replaced_never_written_through() {
+        let d = scratch("plant");
+        let victim = d.join("victim");
+        std::fs::write(&victim, b"precious").unwrap();
+        let rep = d.join("report");
+        std::fs::create_dir(&rep).unwrap();
+        std::os::unix::fs::symlink(&victim, rep.join("report.json")).unwrap();
+        let r = ReportDir::open(&rep).unwrap();
+        r.write("report.json", b"{}").unwrap();
+        assert_eq!(std::fs::read(&victim).unwrap(), b"precious");
+        let md = std::fs::symlink_metadata(rep.join("report.json")).unwrap();
+        assert!(md.is_file());
+        assert_eq!(std::fs::read(rep.join("report.json")).unwrap(), b"{}");
+        // An old file of the run's is removed by name; the symlink's target stays.
+        std::os::unix::fs::symlink(&victim, rep.join("last_cycles.csv")).unwrap();
+        r.clear_run_files().unwrap();
+        assert!(!rep.join("last_cycles.csv").exists());
+        assert!(!rep.join("report.json").exists());
+        assert_eq!(std::fs::read(&victim).unwrap(), b"precious");
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn a_symlinked_or_shared_directory_is_refused() {
+        let d = scratch("refuse");
+        let real = d.join("real");
+        std::fs::create_dir(&real).unwrap();
+        std::os::unix::fs::symlink(&real, d.join("link")).unwrap();
+        let e = ReportDir::open(&d.join("link")).err().unwrap().to_string();
+        assert!(e.contains("symlink"), "{e}");
+        std::fs::set_permissions(&real, std::fs::Permissions::from_mode(0o777)).unwrap();
+        let e = ReportDir::open(&real).err().unwrap().to_string();
+        assert!(e.contains("writable by its group or by others"), "{e}");
+        assert!(ReportDir::open(&d.join("new/nested")).is_ok());
+        let _ = std::fs::remove_dir_all(&d);
+    }
+}
