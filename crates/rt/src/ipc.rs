@@ -142,8 +142,8 @@ pub fn private_root_in(base: &Path) -> Result<PrivateRoot> {
     );
     for _ in 0..16 {
         let p = base.join(format!(
-            "robot-stack-{uid}-{:016x}",
-            crate::sys::random_u64().context("random name")?
+            "robot-stack-{uid}-{:08x}",
+            crate::sys::random_u64().context("random name")? as u32
         ));
         match std::fs::DirBuilder::new().mode(0o700).create(&p) {
             Ok(()) => {

@@ -272,7 +272,7 @@ fn prepare_run(opts: &RunOptions) -> Result<(RunDir, ChildLaunch)> {
     let swept = crate::run_dir::sweep(&root.path, &opts.prefix)?;
     if swept.stale_runs > 0 {
         rt::say!(
-            "supervisor: cleaned {} stale runs of earlier supervisors ({} leftover processes killed)",
+            "supervisor: cleaned {} stale run(s) of earlier supervisors ({} leftover processes ended)",
             swept.stale_runs,
             swept.killed
         );

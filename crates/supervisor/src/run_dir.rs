@@ -140,7 +140,7 @@ fn parse_record(text: &str) -> Option<(RunId, Vec<Recorded>)> {
 pub(crate) struct Sweep {
     /// Runs whose supervisor was gone, cleaned.
     pub(crate) stale_runs: usize,
-    /// Their processes still alive, killed.
+    /// Their processes still alive (given [`GRACE`] to end, then killed).
     pub(crate) killed: usize,
 }
 
@@ -190,11 +190,19 @@ pub(crate) fn sweep(root: &Path, prefix: &RunPrefix) -> Result<Sweep> {
     Ok(out)
 }
 
-/// SIGKILLs every recorded process that is still the one recorded, and waits (up to 2 s) until each
-/// is gone; how many were alive.
+/// Processes of a dead run end by themselves (the plant brakes to held first): they get this long
+/// before they are killed.
+const GRACE: Duration = Duration::from_millis(1500);
+
+/// Waits (up to [`GRACE`]) for every recorded process that is still the one recorded to end, then
+/// SIGKILLs the rest and waits (up to 2 s) until each is gone; how many were alive at first.
 fn kill_survivors(procs: &[Recorded]) -> usize {
     let alive: Vec<&Recorded> = procs.iter().filter(|p| p.alive()).collect();
-    for p in &alive {
+    let t = std::time::Instant::now();
+    while t.elapsed() < GRACE && alive.iter().any(|p| p.alive()) {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    for p in alive.iter().filter(|p| p.alive()) {
         rt::sys::kill(p.pid, rt::sys::SIGKILL);
     }
     for _ in 0..200 {

@@ -114,6 +114,12 @@ fn a_killed_estimator_is_restarted_and_four_kills_in_10_s_stop_the_robot() {
         "{:?}",
         rep.control
     );
+    // The restart is started off the 1 kHz monitor: the monitor allocated nothing.
+    assert_eq!(
+        rep.hot_loop_allocations.supervisor_monitor, 0,
+        "{:?}",
+        rep.hot_loop_allocations
+    );
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
 

@@ -91,13 +91,30 @@ impl Run {
     /// `supervisor run --prefix P --report-dir DIR/report <args>`, in a process group of its own (its
     /// children join it), so a test can signal the whole stack at once without signalling itself.
     pub fn start(prefix: &str, args: &[&str]) -> Run {
+        Self::start_with_env(prefix, args, &[])
+    }
+
+    /// [`Run::start`] with environment variables set for the supervisor.
+    pub fn start_with_env(prefix: &str, args: &[&str], env: &[(&str, &str)]) -> Run {
+        Self::start_full(prefix, args, env, None)
+    }
+
+    /// [`Run::start`] with environment variables and, when given, another report directory.
+    pub fn start_full(
+        prefix: &str,
+        args: &[&str],
+        env: &[(&str, &str)],
+        report: Option<&Path>,
+    ) -> Run {
         let dir = scratch(prefix);
+        let report = report.map_or_else(|| dir.join("report"), Path::to_path_buf);
         let child = Command::new(supervisor_bin())
+            .envs(env.iter().copied())
             .process_group(0)
             .arg("run")
             .args(["--prefix", prefix])
             .arg("--report-dir")
-            .arg(dir.join("report"))
+            .arg(report)
             .args(args)
             .stdin(Stdio::null())
             .stdout(std::fs::File::create(dir.join("stdout.txt")).unwrap())

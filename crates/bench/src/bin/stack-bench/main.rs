@@ -5,6 +5,8 @@
 //!   every process.
 //! - `stack-bench faults`: a seeded random campaign of faults (SIGKILL / SIGSTOP of a process at a random
 //!   time, NaN commands), with detection and stop latency per fault kind.
+//! - `stack-bench faults --external`: a seeded campaign of external signals to every process and the
+//!   supervisor, each followed by a relaunch: orphans, stale files, relaunch failures.
 //! - `stack-bench soak`: the nominal scenario again and again for a given time; counts safe stops,
 //!   warnings and host stalls (every stall accounted for by kind).
 
@@ -18,6 +20,8 @@ use clap::{Parser, Subcommand};
 use hdrhistogram::Histogram;
 use rand::Rng;
 use tests::{campaign_rng, processes_of};
+
+mod external;
 
 #[derive(Parser)]
 #[command(about = "Benchmarks of the real-time stack (latency beside cyclictest; fault campaign)")]
@@ -52,10 +56,15 @@ enum Cmd {
         #[arg(long, default_value = "bench-out/soak")]
         out: PathBuf,
     },
-    /// A seeded random campaign of faults, with detection and stop latency per fault kind.
+    /// A seeded random campaign of faults, with detection and stop latency per fault kind; with
+    /// `--external`, of signals from outside (SIGKILL, SIGSTOP, SIGTERM, SIGINT to each process and
+    /// the supervisor, each followed by a relaunch): orphans, stale files, relaunch failures.
     Faults {
         #[arg(long, default_value_t = 200)]
         count: u32,
+        /// External signals instead of injected faults.
+        #[arg(long)]
+        external: bool,
         #[arg(long, default_value_t = 1)]
         seed: u64,
         #[arg(long, default_value = "bench-out/faults")]
@@ -559,6 +568,17 @@ fn main() -> Result<()> {
             out,
             only,
         } => latency(duration, &out, only.as_deref()),
-        Cmd::Faults { count, seed, out } => faults(count, seed, &out),
+        Cmd::Faults {
+            count,
+            seed,
+            out,
+            external: false,
+        } => faults(count, seed, &out),
+        Cmd::Faults {
+            count,
+            seed,
+            out,
+            external: true,
+        } => external::campaign(count, seed, &out),
     }
 }

@@ -1,0 +1,364 @@
+//! `stack-bench faults --external`: a seeded campaign of external signals (SIGKILL, SIGSTOP, SIGTERM,
+//! SIGINT) sent to each child and to the supervisor, in start-up, steady state and shutdown, plus the
+//! double faults (controller stopped then supervisor killed; estimator killed 4 times; plant stopped
+//! then continued). Each fault is followed at once by a relaunch with the same prefix. Per fault
+//! kind: outcomes, orphans (a process of the faulted run alive 1 s after its supervisor ended),
+//! stale files (any file of the prefix after the relaunch ended) and relaunch failures.
+
+use std::collections::BTreeMap;
+use std::os::unix::process::CommandExt as _;
+use std::path::Path;
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::Result;
+use rand::Rng;
+use rand::rngs::StdRng;
+use tests::{campaign_rng, files_of, processes_of};
+
+const SIGNALS: [(&str, i32); 4] = [
+    ("SIGKILL", rt::sys::SIGKILL),
+    ("SIGSTOP", rt::sys::SIGSTOP),
+    ("SIGTERM", rt::sys::SIGTERM),
+    ("SIGINT", rt::sys::SIGINT),
+];
+const TARGETS: [&str; 4] = [
+    "supervisor",
+    "plant-proc",
+    "controller-proc",
+    "estimator-proc",
+];
+const PHASES: [&str; 3] = ["start-up", "steady", "shutdown"];
+const DOUBLES: [&str; 3] = [
+    "controller stopped, then supervisor killed",
+    "estimator killed 4 times",
+    "plant stopped, then continued",
+];
+
+/// What one fault did.
+#[derive(Default)]
+struct Tally {
+    n: u32,
+    outcomes: BTreeMap<String, u32>,
+    orphans: u32,
+    stale_files: u32,
+    relaunch_failures: u32,
+}
+
+fn spawn(prefix: &str, duration: &str, dir: &Path) -> Result<Child> {
+    Ok(Command::new(crate::bin_dir().join("supervisor"))
+        .process_group(0)
+        .args([
+            "run",
+            "--prefix",
+            prefix,
+            "--duration",
+            duration,
+            "--report-dir",
+        ])
+        .arg(dir)
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(dir.with_extension("stderr"))?)
+        .spawn()?)
+}
+
+fn pid_of(prefix: &str, who: &str, sup: &Child) -> Option<i32> {
+    if who == "supervisor" {
+        return Some(sup.id() as i32);
+    }
+    processes_of(prefix)
+        .into_iter()
+        .find(|(_, c)| c == who)
+        .map(|(p, _)| p)
+}
+
+/// Waits up to `limit` for `who` of the run to exist; its pid.
+fn wait_for(prefix: &str, who: &str, sup: &Child, limit: Duration) -> Option<i32> {
+    let t = Instant::now();
+    loop {
+        if let Some(p) = pid_of(prefix, who, sup) {
+            return Some(p);
+        }
+        if t.elapsed() > limit {
+            return None;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+/// Waits until the run armed (its first status line), at most 30 s.
+fn wait_armed(dir: &Path) {
+    let t = Instant::now();
+    while t.elapsed() < Duration::from_secs(30) {
+        let err = std::fs::read_to_string(dir.with_extension("stderr")).unwrap_or_default();
+        if err.contains(" Hz ") {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+fn describe(st: Option<ExitStatus>) -> String {
+    use std::os::unix::process::ExitStatusExt as _;
+    match st {
+        None => "supervisor still running after 60 s".into(),
+        Some(s) => match (s.code(), s.signal()) {
+            (Some(c), _) => format!("exit {c}"),
+            (None, Some(9)) => "supervisor killed (SIGKILL)".into(),
+            (None, Some(n)) => format!("supervisor ended by signal {n}"),
+            _ => format!("{s}"),
+        },
+    }
+}
+
+fn wait_exit(sup: &mut Child, limit: Duration) -> Option<ExitStatus> {
+    let t = Instant::now();
+    while t.elapsed() < limit {
+        if let Ok(Some(st)) = sup.try_wait() {
+            return Some(st);
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    None
+}
+
+/// Delivers one fault to a fresh run; the supervisor's end.
+fn deliver(
+    kind: &str,
+    prefix: &str,
+    sup: &mut Child,
+    dir: &Path,
+    rng: &mut StdRng,
+) -> Option<ExitStatus> {
+    let sig = |pid: Option<i32>, s: i32| {
+        if let Some(p) = pid {
+            rt::sys::kill(p, s);
+        }
+    };
+    let long = Duration::from_secs(10);
+    let mut missed = false;
+    match kind {
+        k if k == DOUBLES[0] => {
+            wait_armed(dir);
+            sig(pid_of(prefix, "controller-proc", sup), rt::sys::SIGSTOP);
+            std::thread::sleep(Duration::from_millis(rng.random_range(0..30)));
+            sig(Some(sup.id() as i32), rt::sys::SIGKILL);
+        }
+        k if k == DOUBLES[1] => {
+            wait_armed(dir);
+            for _ in 0..4 {
+                sig(
+                    wait_for(prefix, "estimator-proc", sup, long),
+                    rt::sys::SIGKILL,
+                );
+                std::thread::sleep(Duration::from_millis(400));
+            }
+        }
+        k if k == DOUBLES[2] => {
+            wait_armed(dir);
+            let p = pid_of(prefix, "plant-proc", sup);
+            sig(p, rt::sys::SIGSTOP);
+            std::thread::sleep(Duration::from_millis(rng.random_range(20..300)));
+            sig(p, rt::sys::SIGCONT);
+        }
+        _ => {
+            let (phase, rest) = kind.split_once(' ').unwrap();
+            let (signame, who) = rest.split_once(" to ").unwrap();
+            let s = SIGNALS.iter().find(|(n, _)| *n == signame).unwrap().1;
+            match phase {
+                "start-up" => std::thread::sleep(Duration::from_millis(rng.random_range(0..600))),
+                "steady" => {
+                    wait_armed(dir);
+                    std::thread::sleep(Duration::from_millis(rng.random_range(0..400)));
+                }
+                _ => {
+                    // The run lasts 1.5 s: its ordered stop begins 0.5 s after the first status line.
+                    wait_armed(dir);
+                    std::thread::sleep(Duration::from_millis(rng.random_range(480..580)));
+                }
+            }
+            // In start-up the target may not exist yet; in the shutdown it may be gone already.
+            let within = match phase {
+                "start-up" => long,
+                "steady" => Duration::from_secs(1),
+                _ => Duration::from_millis(100),
+            };
+            let pid = wait_for(prefix, who, sup, within);
+            missed = pid.is_none();
+            sig(pid, s);
+            if s == rt::sys::SIGSTOP {
+                // A stopped process is continued after a while, as an operator would.
+                std::thread::sleep(Duration::from_millis(rng.random_range(100..400)));
+                sig(pid, rt::sys::SIGCONT);
+            }
+        }
+    }
+    (wait_exit(sup, Duration::from_secs(60)), missed)
+}
+
+/// One fault and the relaunch after it.
+fn trial(kind: &str, prefix: &str, out: &Path, rng: &mut StdRng, t: &mut Tally) -> Result<()> {
+    let dir = out.join(prefix);
+    // The estimator's four deaths need 1.6 s of run; the others 1.5 s.
+    let duration = if kind == DOUBLES[1] { "6" } else { "1.5" };
+    let mut sup = spawn(prefix, duration, &dir)?;
+    let started = Instant::now();
+    let mut pids: Vec<i32> = Vec::new();
+    let (st, missed) = std::thread::scope(|s| {
+        // Every process the faulted run ever had, sampled while it lives.
+        let watch = s.spawn(|| {
+            let mut seen = Vec::new();
+            while started.elapsed() < Duration::from_secs(60) {
+                for (p, _) in processes_of(prefix) {
+                    if !seen.contains(&p) {
+                        seen.push(p);
+                    }
+                }
+                if std::fs::read_to_string(dir.with_extension("done")).is_ok() {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(3));
+            }
+            seen
+        });
+        let r = deliver(kind, prefix, &mut sup, &dir, rng);
+        let _ = std::fs::write(dir.with_extension("done"), "");
+        pids = watch.join().unwrap_or_default();
+        r
+    });
+    if st.is_none() {
+        let _ = sup.kill();
+        let _ = sup.wait();
+    }
+    // The relaunch, at once.
+    let re_dir = out.join(format!("{prefix}-relaunch"));
+    let mut re = spawn(prefix, "0.5", &re_dir)?;
+    let re_st = wait_exit(&mut re, Duration::from_secs(60));
+    let ok = re_st.is_some_and(|s| s.success());
+    if !ok {
+        t.relaunch_failures += 1;
+        let _ = re.kill();
+        let _ = re.wait();
+        eprintln!(
+            "stack-bench: relaunch after '{kind}' failed ({}):\n{}",
+            describe(re_st),
+            std::fs::read_to_string(re_dir.with_extension("stderr")).unwrap_or_default()
+        );
+    }
+    // Orphans: a process of the faulted run still alive now, 1 s and more after its supervisor ended.
+    std::thread::sleep(Duration::from_millis(100));
+    let orphans: Vec<i32> = pids
+        .iter()
+        .copied()
+        .filter(|p| {
+            std::fs::read_to_string(format!("/proc/{p}/stat")).is_ok_and(|s| !s.contains(") Z "))
+        })
+        .filter(|p| processes_of(prefix).iter().any(|(q, _)| q == p))
+        .collect();
+    if !orphans.is_empty() {
+        t.orphans += 1;
+        eprintln!("stack-bench: orphans after '{kind}': {orphans:?}");
+        for p in orphans {
+            rt::sys::kill(p, rt::sys::SIGKILL);
+        }
+    }
+    let stale = files_of(prefix);
+    if !stale.is_empty() {
+        t.stale_files += 1;
+        eprintln!("stack-bench: stale files after '{kind}': {stale:?}");
+    }
+    t.n += 1;
+    let outcome = if missed {
+        format!("{} (target gone: no signal)", describe(st))
+    } else {
+        describe(st)
+    };
+    *t.outcomes.entry(outcome).or_default() += 1;
+    for d in [&dir, &re_dir] {
+        let _ = std::fs::remove_dir_all(d);
+        for ext in ["stderr", "done"] {
+            let _ = std::fs::remove_file(d.with_extension(ext));
+        }
+    }
+    Ok(())
+}
+
+/// Every fault kind of the campaign.
+fn kinds() -> Vec<String> {
+    let mut v = Vec::new();
+    for phase in PHASES {
+        for (s, _) in SIGNALS {
+            for who in TARGETS {
+                v.push(format!("{phase} {s} to {who}"));
+            }
+        }
+    }
+    v.extend(DOUBLES.iter().map(|d| d.to_string()));
+    v
+}
+
+pub fn campaign(count: u32, seed: u64, out: &Path) -> Result<()> {
+    std::fs::create_dir_all(out)?;
+    let mut rng = campaign_rng(seed);
+    let all = kinds();
+    let mut tallies: BTreeMap<String, Tally> = BTreeMap::new();
+    let t0 = Instant::now();
+    for i in 0..count {
+        // Every kind once before any twice, then at random.
+        let kind = if (i as usize) < all.len() {
+            all[i as usize].clone()
+        } else {
+            all[rng.random_range(0..all.len())].clone()
+        };
+        let prefix = format!("fx{}_{i}", std::process::id() % 100_000);
+        trial(
+            &kind,
+            &prefix,
+            out,
+            &mut rng,
+            tallies.entry(kind.clone()).or_default(),
+        )?;
+        if (i + 1) % 10 == 0 {
+            eprintln!(
+                "stack-bench: {} of {count} external faults ({:.0} s)",
+                i + 1,
+                t0.elapsed().as_secs_f64()
+            );
+        }
+    }
+    print(count, seed, &tallies);
+    Ok(())
+}
+
+fn print(count: u32, seed: u64, tallies: &BTreeMap<String, Tally>) {
+    println!("external fault campaign: {count} faults, seed {seed}");
+    println!(
+        "{:<50} {:>4} {:>8} {:>6} {:>9}   outcomes (the faulted supervisor's end)",
+        "fault", "n", "orphans", "stale", "relaunch"
+    );
+    let mut total = Tally::default();
+    for (k, t) in tallies {
+        let o: Vec<String> = t
+            .outcomes
+            .iter()
+            .map(|(o, n)| format!("{n} x {o}"))
+            .collect();
+        println!(
+            "{:<50} {:>4} {:>8} {:>6} {:>9}   {}",
+            k,
+            t.n,
+            t.orphans,
+            t.stale_files,
+            t.relaunch_failures,
+            o.join(", ")
+        );
+        total.n += t.n;
+        total.orphans += t.orphans;
+        total.stale_files += t.stale_files;
+        total.relaunch_failures += t.relaunch_failures;
+    }
+    println!(
+        "total: {} faults, {} with orphans, {} with stale files, {} relaunch failures",
+        total.n, total.orphans, total.stale_files, total.relaunch_failures
+    );
+}

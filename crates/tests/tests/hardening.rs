@@ -1,0 +1,603 @@
+//! Hardening: no other local user, crash or bad input can redirect, hang or corrupt a run. One test
+//! per finding of the hardening issue, each reproducing it. The other user is uid 65534 (`nobody`),
+//! acted as with `setpriv`; these tests need root to do that (they run as root here).
+
+mod common;
+
+use std::os::unix::fs::{MetadataExt, PermissionsExt};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::*;
+
+const NOBODY: u32 = 65534;
+
+/// Runs `script` with `sh -c` as uid/gid 65534; whether it succeeded.
+fn as_nobody(script: &str) -> bool {
+    assert_eq!(
+        rt::sys::euid(),
+        0,
+        "these tests act as another user: run them as root"
+    );
+    Command::new("setpriv")
+        .args([
+            "--reuid=65534",
+            "--regid=65534",
+            "--clear-groups",
+            "sh",
+            "-c",
+            script,
+        ])
+        .stderr(Stdio::null())
+        .status()
+        .expect("setpriv")
+        .success()
+}
+
+fn chown_nobody(p: &Path) {
+    std::os::unix::fs::lchown(p, Some(NOBODY), Some(NOBODY)).unwrap();
+}
+
+/// The config path on a running child's command line.
+fn child_config_path(prefix: &str, binary: &str) -> PathBuf {
+    let pid = child_pid(prefix, binary);
+    let cmd = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap();
+    let args: Vec<String> = cmd
+        .split(|b| *b == 0)
+        .map(|a| String::from_utf8_lossy(a).into_owned())
+        .collect();
+    let i = args.iter().position(|a| a == "--config").unwrap();
+    PathBuf::from(&args[i + 1])
+}
+
+fn wait_gone(pids: &[i32], within: Duration) {
+    let t = Instant::now();
+    while pids.iter().any(|p| rt::sys::process_exists(*p)) {
+        let alive: Vec<_> = pids
+            .iter()
+            .filter(|p| {
+                // A zombie is gone for our purpose (reaped by whoever is its parent).
+                std::fs::read_to_string(format!("/proc/{p}/stat"))
+                    .is_ok_and(|s| !s.contains(") Z "))
+            })
+            .collect();
+        if alive.is_empty() {
+            return;
+        }
+        assert!(
+            t.elapsed() < within,
+            "still alive after {within:?}: {alive:?}"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+// Finding 1: symlinks in the report directory, and the children's config.
+
+#[test]
+fn a_planted_report_symlink_is_replaced_and_its_target_never_written() {
+    let _g = serial();
+    let prefix = unique_prefix("symlink");
+    let base = scratch(&format!("{prefix}s"));
+    let victim = base.join("victim");
+    std::fs::write(&victim, "precious").unwrap();
+    let rep = base.join("report");
+    std::fs::create_dir(&rep).unwrap();
+    for name in [
+        "report.json",
+        "last_cycles.csv",
+        "plant_period.hlog",
+        "config.toml",
+    ] {
+        std::os::unix::fs::symlink(&victim, rep.join(name)).unwrap();
+    }
+    let mut run = Run::start_full(
+        &prefix,
+        &["--duration", "3", "--inject", "kill:controller@1"],
+        &[],
+        Some(&rep),
+    );
+    assert_eq!(
+        run.wait(Duration::from_secs(60)).code(),
+        Some(3),
+        "{}",
+        run.stderr()
+    );
+    assert_eq!(std::fs::read_to_string(&victim).unwrap(), "precious");
+    for name in [
+        "report.json",
+        "last_cycles.csv",
+        "plant_period.hlog",
+        "config.toml",
+    ] {
+        let md = std::fs::symlink_metadata(rep.join(name)).unwrap();
+        assert!(md.is_file(), "{name} is not a regular file");
+    }
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+#[test]
+fn a_report_directory_that_is_a_symlink_foreign_or_shared_is_refused_with_exit_2() {
+    let _g = serial();
+    let prefix = unique_prefix("repdir");
+    let base = scratch(&format!("{prefix}s"));
+    let real = base.join("real");
+    std::fs::create_dir(&real).unwrap();
+    let link = base.join("link");
+    std::os::unix::fs::symlink(&real, &link).unwrap();
+    let foreign = base.join("foreign");
+    std::fs::create_dir(&foreign).unwrap();
+    chown_nobody(&foreign);
+    let shared = base.join("shared");
+    std::fs::create_dir(&shared).unwrap();
+    std::fs::set_permissions(&shared, std::fs::Permissions::from_mode(0o1777)).unwrap();
+    let file = base.join("file");
+    std::fs::write(&file, "x").unwrap();
+    for (dir, says) in [
+        (&link, "is a symlink"),
+        (&foreign, "owned by uid 65534"),
+        (&shared, "writable by its group or by others"),
+        (&file, "cannot be opened as a directory"),
+    ] {
+        let mut run = Run::start_full(&prefix, &["--duration", "1"], &[], Some(dir));
+        assert_eq!(
+            run.wait(Duration::from_secs(20)).code(),
+            Some(2),
+            "{}",
+            run.stderr()
+        );
+        let err = run.stderr();
+        assert!(
+            err.contains("--report-dir") && err.contains(says),
+            "{says}: {err}"
+        );
+        assert_no_trace(&prefix, Duration::from_millis(200));
+    }
+    assert!(std::fs::read_dir(&real).unwrap().next().is_none());
+}
+
+#[test]
+fn children_read_their_config_from_the_private_run_directory_and_die_with_the_supervisor() {
+    let _g = serial();
+    let prefix = unique_prefix("privcfg");
+    let mut run = Run::start(&prefix, &["--duration", "30"]);
+    wait_status_lines(&run, 1, Duration::from_secs(30));
+    for b in ["plant-proc", "controller-proc", "estimator-proc"] {
+        let cfg = child_config_path(&prefix, b);
+        assert!(!cfg.starts_with(run.report_dir()), "{}", cfg.display());
+        let dir = std::fs::symlink_metadata(cfg.parent().unwrap()).unwrap();
+        assert!(
+            dir.is_dir() && dir.uid() == rt::sys::euid(),
+            "{}",
+            cfg.display()
+        );
+        assert_eq!(dir.mode() & 0o077, 0, "{} is not private", cfg.display());
+        let f = std::fs::symlink_metadata(&cfg).unwrap();
+        assert!(f.is_file() && f.mode() & 0o077 == 0, "{}", cfg.display());
+    }
+    // Swapping the report directory's copy changes nothing the children read.
+    let hostile = run.report_dir().join("hostile.toml");
+    std::fs::write(&hostile, "[safety]\nheartbeat_timeout_ms = 600000\n").unwrap();
+    std::fs::rename(&hostile, run.report_dir().join("config.toml")).unwrap();
+    let pids = processes_of(&prefix);
+    assert_eq!(pids.len(), 4, "{pids:?}");
+    run.signal(rt::sys::SIGKILL);
+    run.wait(Duration::from_secs(5));
+    // Without their supervisor the children end at once (the plant brakes first).
+    wait_gone(&pids, Duration::from_secs(1));
+    assert!(
+        run.stderr().contains("brake cause HeartbeatLost"),
+        "{}",
+        run.stderr()
+    );
+    // The killed supervisor's files are the next run's to clean.
+    let mut next = Run::start(&prefix, &["--duration", "1"]);
+    assert_eq!(
+        next.wait(Duration::from_secs(30)).code(),
+        Some(0),
+        "{}",
+        next.stderr()
+    );
+    assert_no_trace(&prefix, Duration::from_secs(3));
+}
+
+// Finding 2: iceoryx2's 0666 management file and predictable names.
+
+/// Mode and owner of every shared-memory file of the runs of `prefix`.
+fn shm_modes(prefix: &str) -> Vec<(String, u32, u32)> {
+    files_of(prefix)
+        .into_iter()
+        .filter(|f| !f.starts_with('/'))
+        .filter_map(|f| {
+            let md = std::fs::symlink_metadata(Path::new("/dev/shm").join(&f)).ok()?;
+            Some((f, md.mode() & 0o777, md.uid()))
+        })
+        .collect()
+}
+
+#[test]
+fn a_runs_shared_memory_is_private_unpredictable_and_squatting_blocks_nothing() {
+    let _g = serial();
+    let prefix = unique_prefix("squat");
+    // Another user plants what used to block a run: a 0-byte management file under the prefix's
+    // old, predictable name, and files under the new naming scheme with a guessed nonce.
+    let planted = [
+        format!(
+            "/dev/shm/{prefix}.9204dd183d1c4d8e1ff592a30766ffa6765aa8b5_node.0_10_0.global_mgmt"
+        ),
+        format!(
+            "/dev/shm/{prefix}_00000000.9204dd183d1c4d8e1ff592a30766ffa6765aa8b5_node.0_10_0.global_mgmt"
+        ),
+    ];
+    for p in &planted {
+        assert!(as_nobody(&format!("umask 0; : > {p}")), "planting {p}");
+    }
+    let mut run = Run::start(&prefix, &["--duration", "3"]);
+    wait_status_lines(&run, 1, Duration::from_secs(30));
+    let mine: Vec<_> = shm_modes(&prefix)
+        .into_iter()
+        .filter(|(_, _, uid)| *uid == rt::sys::euid())
+        .collect();
+    assert!(
+        mine.iter().any(|(f, _, _)| f.ends_with(".global_mgmt")),
+        "{mine:?}"
+    );
+    for (f, mode, _) in &mine {
+        assert_eq!(mode & 0o077, 0, "{f} has mode {mode:o}");
+        // The other user cannot write garbage into it.
+        assert!(
+            !as_nobody(&format!("printf garbage >> /dev/shm/{f}")),
+            "uid 65534 wrote into {f}"
+        );
+    }
+    assert_eq!(
+        run.wait(Duration::from_secs(30)).code(),
+        Some(0),
+        "{}",
+        run.stderr()
+    );
+    let first = run.report().run_id;
+    // The same prefix again: another run id.
+    let mut again = Run::start(&prefix, &["--duration", "1"]);
+    assert_eq!(
+        again.wait(Duration::from_secs(30)).code(),
+        Some(0),
+        "{}",
+        again.stderr()
+    );
+    let second = again.report().run_id;
+    assert_ne!(first, second);
+    assert!(first.starts_with(&format!("{prefix}_")), "{first}");
+    for p in &planted {
+        assert!(
+            Path::new(p).exists(),
+            "the other user's file was removed: {p}"
+        );
+        std::fs::remove_file(p).unwrap();
+    }
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+#[test]
+fn a_squatted_private_root_falls_back_to_an_unpredictable_directory_that_is_removed() {
+    let _g = serial();
+    // A short prefix and base: iceoryx2's socket paths hold both (at most 107 bytes).
+    let prefix = format!("fb{}", std::process::id() % 10_000);
+    let base = PathBuf::from(format!("/tmp/fb{}", std::process::id() % 10_000));
+    let _ = std::fs::remove_dir_all(&base);
+    std::fs::create_dir(&base).unwrap();
+    let stable = base.join(format!("robot-stack-{}", rt::sys::euid()));
+    std::fs::create_dir(&stable).unwrap();
+    chown_nobody(&stable);
+    let mut run = Run::start_with_env(
+        &prefix,
+        &["--duration", "1"],
+        &[("TMPDIR", base.to_str().unwrap())],
+    );
+    assert_eq!(
+        run.wait(Duration::from_secs(30)).code(),
+        Some(0),
+        "{}",
+        run.stderr()
+    );
+    assert!(
+        run.stderr().contains("is not a private directory"),
+        "{}",
+        run.stderr()
+    );
+    let left: Vec<_> = std::fs::read_dir(&base)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(
+        left,
+        vec![format!("robot-stack-{}", rt::sys::euid())],
+        "fallback left behind"
+    );
+    let _ = std::fs::remove_dir_all(&base);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+// Finding 3: relaunching after a supervisor crash.
+
+#[test]
+fn a_relaunch_right_after_a_supervisor_crash_with_a_stopped_controller_always_works() {
+    let _g = serial();
+    let prefix = unique_prefix("crash");
+    for i in 0..3 {
+        let mut old = Run::start(&prefix, &["--duration", "60"]);
+        wait_status_lines(&old, 1, Duration::from_secs(30));
+        let pids = processes_of(&prefix);
+        rt::sys::kill(child_pid(&prefix, "controller-proc"), rt::sys::SIGSTOP);
+        old.signal(rt::sys::SIGKILL);
+        old.wait(Duration::from_secs(5));
+        // At once, the same prefix.
+        let mut new = Run::start(&prefix, &["--duration", "1.5"]);
+        let code = new.wait(Duration::from_secs(60)).code();
+        assert_eq!(code, Some(0), "relaunch {i}: {}", new.stderr());
+        assert!(new.report().counts.states_received > 1000, "relaunch {i}");
+        // Nothing of the old run survived it, the stopped controller included.
+        wait_gone(&pids, Duration::from_secs(1));
+    }
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+#[test]
+fn a_supervisor_killed_during_start_up_leaves_no_child_behind() {
+    let _g = serial();
+    let prefix = unique_prefix("killstart");
+    for delay_ms in [30, 150, 400] {
+        let mut run = Run::start(&prefix, &["--duration", "30"]);
+        std::thread::sleep(Duration::from_millis(delay_ms));
+        let pids = processes_of(&prefix);
+        run.signal(rt::sys::SIGKILL);
+        run.wait(Duration::from_secs(5));
+        let t = Instant::now();
+        wait_gone(&pids, Duration::from_secs(1));
+        // And none was being started at that moment either.
+        std::thread::sleep(Duration::from_millis(100));
+        assert!(
+            processes_of(&prefix).is_empty(),
+            "killed after {delay_ms} ms: {:?} alive {:?} later",
+            processes_of(&prefix),
+            t.elapsed()
+        );
+    }
+    // A new run cleans what the killed ones left.
+    let mut run = Run::start(&prefix, &["--duration", "1"]);
+    assert_eq!(
+        run.wait(Duration::from_secs(30)).code(),
+        Some(0),
+        "{}",
+        run.stderr()
+    );
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+// Finding 4: numbers.
+
+#[test]
+fn numbers_the_code_cannot_hold_are_refused_before_anything_starts() {
+    let _g = serial();
+    let prefix = unique_prefix("numbers");
+    let cases: &[(&str, &[&str], &str)] = &[
+        ("", &["--duration", "1e12"], "--duration"),
+        (
+            "",
+            &["--duration", "5", "--inject", "kill:controller@1e12"],
+            "faults.inject[0].at_s",
+        ),
+        (
+            "",
+            &["--duration", "5", "--inject", "kill:controller@6"],
+            "faults.inject[0].at_s",
+        ),
+        (
+            "[safety]\ncommand_timeout_ms = 4294967295\n",
+            &[],
+            "safety.command_timeout_ms",
+        ),
+        (
+            "[safety]\ntde_window_ms = 4294967295\n",
+            &[],
+            "safety.tde_window_ms",
+        ),
+        ("[realtime]\nplant_cpu = 5000\n", &[], "realtime.plant_cpu"),
+        (
+            "[realtime]\ncontroller_cpu = 64\n",
+            &[],
+            "realtime.controller_cpu",
+        ),
+        (
+            "[timing]\nestimator_period_us = 100000\n",
+            &[],
+            "timing.estimator_period_us",
+        ),
+        (
+            "[safety]\nestimator_max_restarts = 4294967295\n",
+            &[],
+            "safety.estimator_max_restarts",
+        ),
+        (
+            "[[faults.inject]]\nat_s = 1.0\nkind = \"nan-command\"\ntarget = \"plant\"\n",
+            &[],
+            "faults.inject[0].target",
+        ),
+        ("", &["--inject", "nan-command:plant@1"], "nan-command"),
+    ];
+    for (toml, args, field) in cases {
+        let mut a: Vec<&str> = args.to_vec();
+        let cfg;
+        if !toml.is_empty() {
+            cfg = write_config(&prefix, "bad.toml", toml);
+            a.extend(["--config", cfg.to_str().unwrap()]);
+        }
+        let mut run = Run::start(&prefix, &a);
+        let code = run.wait(Duration::from_secs(20)).code();
+        let err = run.stderr();
+        assert_eq!(code, Some(2), "{field}: {err}");
+        assert!(err.contains(field), "{field} not named: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+        assert_no_trace(&prefix, Duration::from_millis(200));
+    }
+}
+
+// Finding 5: exit codes and lost reports.
+
+/// A directory of stand-in binaries: the scripts given by name, the real binaries otherwise.
+fn stand_in_bins(prefix: &str, scripts: &[(&str, String)]) -> PathBuf {
+    let dir = scratch(&format!("{prefix}b"));
+    for b in ["plant-proc", "controller-proc", "estimator-proc"] {
+        match scripts.iter().find(|(n, _)| *n == b) {
+            Some((_, s)) => {
+                let p = dir.join(b);
+                std::fs::write(&p, s).unwrap();
+                std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o755)).unwrap();
+            }
+            None => std::os::unix::fs::symlink(bin_dir().join(b), dir.join(b)).unwrap(),
+        }
+    }
+    dir
+}
+
+#[test]
+fn ctrl_c_during_start_up_exits_0_and_leaves_nothing() {
+    let _g = serial();
+    let prefix = unique_prefix("intstart");
+    // A plant that never gets ready keeps the supervisor in its start-up for sure.
+    let bins = stand_in_bins(
+        &prefix,
+        &[(
+            "plant-proc",
+            "#!/bin/sh\nwhile :; do sleep 1; done\n".into(),
+        )],
+    );
+    let mut run = Run::start(&prefix, &["--bin-dir", bins.to_str().unwrap()]);
+    std::thread::sleep(Duration::from_millis(500));
+    run.signal(rt::sys::SIGINT);
+    assert_eq!(
+        run.wait(Duration::from_secs(10)).code(),
+        Some(0),
+        "{}",
+        run.stderr()
+    );
+    assert!(
+        run.stderr().contains("interrupted during start-up"),
+        "{}",
+        run.stderr()
+    );
+    assert_no_trace(&prefix, Duration::from_secs(2));
+    // With the real children, at an arbitrary moment of their start-up.
+    let mut run = Run::start(&prefix, &[]);
+    std::thread::sleep(Duration::from_millis(150));
+    run.signal(rt::sys::SIGINT);
+    assert_eq!(
+        run.wait(Duration::from_secs(10)).code(),
+        Some(0),
+        "{}",
+        run.stderr()
+    );
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+#[test]
+fn an_estimator_that_dies_during_start_up_is_started_again() {
+    let _g = serial();
+    let prefix = unique_prefix("eststart");
+    let marker = scratch(&format!("{prefix}m")).join("once");
+    let real = bin_dir().join("estimator-proc");
+    let script = format!(
+        "#!/bin/sh\nif [ ! -e {m} ]; then : > {m}; echo 'estimator-proc: error: simulated' >&2; exit 1; fi\nexec {r} \"$@\"\n",
+        m = marker.display(),
+        r = real.display()
+    );
+    let bins = stand_in_bins(&prefix, &[("estimator-proc", script)]);
+    let mut run = Run::start(
+        &prefix,
+        &["--duration", "2", "--bin-dir", bins.to_str().unwrap()],
+    );
+    assert_eq!(
+        run.wait(Duration::from_secs(60)).code(),
+        Some(0),
+        "{}",
+        run.stderr()
+    );
+    assert!(
+        run.stderr()
+            .contains("estimator-proc exited during start-up")
+            && run.stderr().contains("starting it again"),
+        "{}",
+        run.stderr()
+    );
+    assert!(run.report().counts.profiles_received > 100);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+#[test]
+fn a_safe_stop_whose_report_cannot_be_written_exits_3_and_prints_the_record() {
+    let _g = serial();
+    let prefix = unique_prefix("noreport");
+    let mut run = Run::start(
+        &prefix,
+        &["--duration", "10", "--inject", "kill:controller@2"],
+    );
+    wait_status_lines(&run, 1, Duration::from_secs(30));
+    // The report directory disappears under the run (as a full or failed disk would refuse it).
+    std::fs::remove_dir_all(run.report_dir()).unwrap();
+    assert_eq!(
+        run.wait(Duration::from_secs(30)).code(),
+        Some(3),
+        "{}",
+        run.stderr()
+    );
+    let err = run.stderr();
+    assert!(err.contains("the report is incomplete"), "{err}");
+    assert!(err.contains("\"reason\": \"ControllerDied\""), "{err}");
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+#[test]
+fn a_closed_stdout_and_stderr_never_panic_and_never_lose_the_report() {
+    use std::os::unix::process::CommandExt as _;
+    let _g = serial();
+    let prefix = unique_prefix("pipes");
+    let dir = scratch(&prefix);
+    // `supervisor run 2>&1 | head -c 0`: both ends closed before the first line.
+    let mut child = Command::new(supervisor_bin())
+        .process_group(0)
+        .args([
+            "run",
+            "--duration",
+            "2",
+            "--prefix",
+            &prefix,
+            "--report-dir",
+        ])
+        .arg(dir.join("report"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    drop(child.stderr.take());
+    let guard = Run {
+        prefix: prefix.clone(),
+        dir: dir.clone(),
+        child: None,
+    };
+    let t = Instant::now();
+    let st = loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            break st;
+        }
+        assert!(t.elapsed() < Duration::from_secs(60), "no exit");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert_eq!(st.code(), Some(0), "exit {st:?} (101 is a panic)");
+    let rep = guard.report();
+    assert_eq!(rep.outcome, "completed");
+    drop(guard);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
