@@ -122,14 +122,15 @@ fn wait_exit(sup: &mut Child, limit: Duration) -> Option<ExitStatus> {
     None
 }
 
-/// Delivers one fault to a fresh run; the supervisor's end.
+/// Delivers one fault to a fresh run: the supervisor's end, and whether the target was gone (or not
+/// there yet) so that no signal was sent.
 fn deliver(
     kind: &str,
     prefix: &str,
     sup: &mut Child,
     dir: &Path,
     rng: &mut StdRng,
-) -> Option<ExitStatus> {
+) -> (Option<ExitStatus>, bool) {
     let sig = |pid: Option<i32>, s: i32| {
         if let Some(p) = pid {
             rt::sys::kill(p, s);
