@@ -25,6 +25,7 @@ fn benches(c: &mut Criterion) {
                 x: [0.075 + 1e-4 * (t * 7.0).sin(), 0.65],
                 v: [0.1, 1e-4 * t.cos()],
                 f_h: [-0.1, -0.52],
+                u_applied: [0.1, 0.52],
             };
             black_box(ctrl.step(black_box(&input), &profile))
         })

@@ -27,8 +27,12 @@ pub enum Preset {
     #[default]
     Default,
     /// The paper's literal values: M_bar = 0.02 I, beta = 1, literal W law. Unstable at 1 kHz
-    /// (an 8-9 Hz limit cycle in u with W at its bound); it is stable at 10 kHz.
+    /// (a limit cycle of about 7 Hz in u with W at its bound); it is stable at 10 kHz.
     Paper,
+    /// The `default` preset in the vertical plane: gravity along -y, and M_bar = 0.5 I (closer to the
+    /// robot's inertia, still inside the range the sampled TDE loop holds), which keeps e_r RMS
+    /// under 0.3 mm against the gravity load.
+    Vertical,
 }
 
 impl std::str::FromStr for Preset {
@@ -37,8 +41,9 @@ impl std::str::FromStr for Preset {
         match s {
             "default" => Ok(Preset::Default),
             "paper" => Ok(Preset::Paper),
+            "vertical" => Ok(Preset::Vertical),
             other => Err(format!(
-                "unknown preset '{other}' (expected 'default' or 'paper')"
+                "unknown preset '{other}' (expected 'default', 'paper' or 'vertical')"
             )),
         }
     }
@@ -49,6 +54,7 @@ impl std::fmt::Display for Preset {
         f.write_str(match self {
             Preset::Default => "default",
             Preset::Paper => "paper",
+            Preset::Vertical => "vertical",
         })
     }
 }
@@ -65,8 +71,13 @@ impl Config {
             c.controller.w_d = 10.0;
             c.controller.beta_w = 100.0;
             c.controller.robust_law = RobustLaw::Literal;
+            c.controller.desired_force = DesiredForce::Model;
             c.estimator.gamma_stiffness = [1.0, 1.0];
             c.estimator.gamma_damping = [1.0, 1.0];
+        }
+        if preset == Preset::Vertical {
+            c.robot.gravity = true;
+            c.controller.m_bar = [0.5, 0.5];
         }
         c
     }

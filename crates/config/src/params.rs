@@ -118,9 +118,12 @@ pub struct Robot {
     pub viscous_friction: f64,
     /// Coulomb joint friction, N m. Default 0.4 (paper section 5).
     pub coulomb_friction: f64,
-    /// Joint speed s of the smooth sign q'/sqrt(q'^2 + s^2) (71 % at q' = s), rad/s. Default 0.01.
+    /// Joint speed s of the smooth sign q'/sqrt(q'^2 + s^2) (71 % at q' = s), rad/s. Default 1e-4:
+    /// faithful to a sign() friction (ten times smaller changes TV(u) and the TDE error over
+    /// 20-40 s by under 2 %; the earlier 0.01 flattered the controller by 20-60 %).
     pub coulomb_smoothing: f64,
-    /// Motor torque limit, N m, each motor. Default 20.
+    /// Motor torque limit, N m, each motor. Default 50: the paper's trajectory needs peaks of about
+    /// 31 and 37 N m in the vertical plane (a 750 W servo, 2.4 N m rated, through a 20:1 reducer).
     pub torque_limit: f64,
     /// Joint damping of the controlled stop, N m s/rad (then clipped to the torque limit). Default 20.
     pub brake_damping: f64,
@@ -139,8 +142,8 @@ impl Default for Robot {
             g: 9.81,
             viscous_friction: 0.2,
             coulomb_friction: 0.4,
-            coulomb_smoothing: 0.01,
-            torque_limit: 20.0,
+            coulomb_smoothing: 1e-4,
+            torque_limit: 50.0,
             brake_damping: 20.0,
             hold_speed: 0.01,
         }
@@ -244,6 +247,19 @@ pub struct ControllerParams {
     pub robust_law: RobustLaw,
     /// Gain of the sign() baseline, m/s^2. Default 1.
     pub sign_gain: f64,
+    /// Where f_d of (5) takes K_e and D_e from. Default estimated (what a real robot knows); the
+    /// `paper` preset uses model (the paper's (5) as printed).
+    pub desired_force: DesiredForce,
+}
+
+/// Where the desired force f_d = -(K_e x_d + D_e x_d') of (5) takes the environment from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DesiredForce {
+    /// The configured environment (`environment.stiffness`, `environment.damping`): (5) as printed.
+    Model,
+    /// The estimator's newest estimates.
+    Estimated,
 }
 
 impl Default for ControllerParams {
@@ -257,6 +273,7 @@ impl Default for ControllerParams {
             beta_w: 100.0,
             robust_law: RobustLaw::FrozenInBoundaryLayer,
             sign_gain: 1.0,
+            desired_force: DesiredForce::Estimated,
         }
     }
 }

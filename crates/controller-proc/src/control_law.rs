@@ -1,7 +1,7 @@
 //! The TDE adaptive robust admittance control law (30)-(31) and the one-step-late TDE error (33).
 
 use ipc_types::ImpedanceProfile;
-use robot_config::Config;
+use robot_config::{Config, DesiredForce};
 
 use crate::admittance::AdmittanceFilter;
 use crate::robust::RobustTerm;
@@ -16,6 +16,9 @@ pub struct ControllerInput {
     pub v: [f64; 2],
     /// Measured interaction force f_h (= f_e), N.
     pub f_h: [f64; 2],
+    /// The Cartesian force the drive applied over the period that ended at this sample (the
+    /// previous command after the torque limit; the holding force in the first sample), N.
+    pub u_applied: [f64; 2],
 }
 
 impl ControllerInput {
@@ -24,6 +27,7 @@ impl ControllerInput {
             .chain(&self.x)
             .chain(&self.v)
             .chain(&self.f_h)
+            .chain(&self.u_applied)
             .all(|v| v.is_finite())
     }
 }
@@ -49,9 +53,14 @@ pub struct ControllerOutput {
     pub desired_force: [f64; 2],
     /// The bracket of (30), x_r'' + K e_r' + K_1 r + rho, m/s^2.
     pub commanded_acceleration: [f64; 2],
+    /// The impedance error (Fig. 7), e_im = M_d e_d'' + D_d e_d' + K_d e_d + (f_e - f_d) with
+    /// e_d = x - x_d and e_d'' by the same backward difference as the TDE, N. Zero when the robot
+    /// realises the target impedance exactly.
+    pub impedance_error: [f64; 2],
 }
 
-/// The time-delay line of (31): the previous period's command, force, velocity and bracket.
+/// The time-delay line of (31): the previous period's applied force, measured force, velocity and
+/// bracket.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct DelayLine {
     u: [f64; 2],
@@ -69,6 +78,9 @@ pub struct AdmittanceController {
     k: [f64; 2],
     k1: [f64; 2],
     period: f64,
+    desired_force: DesiredForce,
+    /// The configured environment (K_e, D_e), for f_d by the model.
+    environment: ([f64; 2], [f64; 2]),
     admittance: [AdmittanceFilter; 2],
     robust: [RobustTerm; 2],
     delay: DelayLine,
@@ -83,6 +95,8 @@ impl AdmittanceController {
             k: c.k,
             k1: c.k1,
             period: cfg.timing.period_s(),
+            desired_force: c.desired_force,
+            environment: (cfg.environment.stiffness, cfg.environment.damping),
             admittance: [AdmittanceFilter::default(); 2],
             robust: [RobustTerm::new(c); 2],
             delay: DelayLine {
@@ -110,22 +124,33 @@ impl AdmittanceController {
             return None;
         }
         if !self.delay.primed {
-            // Seed the delay line as if the robot had been held at rest: N_hat(0) = 0.
+            // Seed the delay line with the robot held at rest before arming: u(-L) is the drive's
+            // holding force G(x0) - f_h(x0), x''(-L) = 0, so N_hat(0) = G(x0).
             self.delay = DelayLine {
-                u: input.f_h.map(|f| -f),
+                u: input.u_applied,
                 f_h: input.f_h,
                 v: input.v,
                 a_cmd: [0.0; 2],
                 primed: true,
             };
+        } else {
+            // (31) remembers what the drive applied, not what was asked: a torque limit then never
+            // winds the estimate up.
+            self.delay.u = input.u_applied;
         }
         let l = self.period;
         let xd = self.reference.at(input.t);
         let mut out = ControllerOutput::default();
         for i in 0..2 {
-            // (5): f_d = -(K_e x_d + D_e x_d') with the estimated environment.
-            let f_d =
-                -(profile.stiffness_estimate[i] * xd.x[i] + profile.damping_estimate[i] * xd.v[i]);
+            // (5): f_d = -(K_e x_d + D_e x_d'), with the configured environment (as printed) or
+            // with its estimates (what a real robot knows).
+            let (ke, de) = match self.desired_force {
+                DesiredForce::Model => (self.environment.0[i], self.environment.1[i]),
+                DesiredForce::Estimated => {
+                    (profile.stiffness_estimate[i], profile.damping_estimate[i])
+                }
+            };
+            let f_d = -(ke * xd.x[i] + de * xd.v[i]);
             // (23)-(24)
             let xr = self.admittance[i].step(
                 (xd.x[i], xd.v[i], xd.a[i]),
@@ -149,6 +174,14 @@ impl AdmittanceController {
             let u = self.m_bar[i] * a_cmd + n_hat - input.f_h[i];
             // (33), measurable one step late
             out.tde_error[i] = self.delay.a_cmd[i] - acc_measured;
+            // Fig. 7's impedance error, with the profile in force.
+            let e_d = input.x[i] - xd.x[i];
+            let e_d_dot = input.v[i] - xd.v[i];
+            let e_d_ddot = acc_measured - xd.a[i];
+            out.impedance_error[i] = profile.desired_mass[i] * e_d_ddot
+                + profile.desired_damping[i] * e_d_dot
+                + profile.desired_stiffness[i] * e_d
+                + (input.f_h[i] - f_d);
 
             out.u[i] = u;
             out.adaptive_gain[i] = self.robust[i].adaptive_gain;
@@ -182,35 +215,122 @@ mod tests {
         p
     }
 
-    /// On a pure double integrator M_bar x'' = u + f_h, TDE is exact: eps = 0 after the first step.
-    #[test]
-    fn tde_error_vanishes_on_the_nominal_model() {
+    /// A point mass `mass` x'' = u + f_h with the force held over each period (exact integration),
+    /// f_h of the environment sampled at the start of the period; the controller in the loop.
+    /// Returns per step: the controller's output and the plant's acceleration over the period.
+    fn run_point_mass(mass: [f64; 2], steps: usize) -> Vec<(ControllerOutput, [f64; 2])> {
         let cfg = Config::default();
         let mut c = AdmittanceController::new(&cfg);
-        let m = cfg.controller.m_bar;
-        let (mut x, mut v) = ([0.075, 0.65], [0.0, 0.0]);
         let l = cfg.timing.period_s();
-        for k in 0..2000 {
-            let f_h = [-0.8 * x[0] - 0.5 * v[0], -0.8 * x[1] - 0.5 * v[1]];
+        let (mut x, mut v) = ([0.075, 0.65], [0.0, 0.0]);
+        let f_env = |x: [f64; 2], v: [f64; 2]| [-0.8 * x[0] - 0.5 * v[0], -0.8 * x[1] - 0.5 * v[1]];
+        // Held at rest before arming: the holding force balances the environment.
+        let mut applied = f_env(x, v).map(|f| -f);
+        let mut out = Vec::with_capacity(steps);
+        for k in 0..steps {
+            let f_h = f_env(x, v);
             let inp = ControllerInput {
                 t: k as f64 * l,
                 x,
                 v,
                 f_h,
+                u_applied: applied,
             };
-            let out = c.step(&inp, &profile()).unwrap();
-            if k > 1 {
-                for i in 0..2 {
-                    assert!(out.tde_error[i].abs() < 1e-6, "k {k}: {:?}", out.tde_error);
-                }
-            }
+            let o = c.step(&inp, &profile()).unwrap();
+            let mut acc = [0.0; 2];
             for i in 0..2 {
-                // Force held over the period; f_h sampled (as the TDE assumes).
-                let a = (out.u[i] + f_h[i]) / m[i];
-                x[i] += v[i] * l + 0.5 * a * l * l;
-                v[i] += a * l;
+                acc[i] = (o.u[i] + f_h[i]) / mass[i];
+                x[i] += v[i] * l + 0.5 * acc[i] * l * l;
+                v[i] += acc[i] * l;
+            }
+            applied = o.u;
+            out.push((o, acc));
+        }
+        out
+    }
+
+    /// On the nominal model M_bar x'' = u + f_h, TDE is exact: eps = 0 from the first step on.
+    #[test]
+    fn tde_error_vanishes_on_the_nominal_model() {
+        let m = Config::default().controller.m_bar;
+        for (k, (o, _)) in run_point_mass(m, 2000).iter().enumerate() {
+            assert!(
+                o.tde_error.iter().all(|e| e.abs() < 1e-9),
+                "k {k}: {:?}",
+                o.tde_error
+            );
+        }
+    }
+
+    /// With a plant 5x heavier than M_bar the TDE is not exact: N = (m - M_bar) x'', and (33) says
+    /// eps_k = a_cmd(k-1) - x''(k-1) = (N(k-1) - N(k-2)) / M_bar = (m / M_bar - 1)(x''(k-1) - x''(k-2)).
+    #[test]
+    fn tde_error_under_a_model_mismatch_is_the_change_of_n_over_one_period() {
+        let m_bar = Config::default().controller.m_bar;
+        let mass = [5.0 * m_bar[0], 5.0 * m_bar[1]];
+        let run = run_point_mass(mass, 3000);
+        let mut largest: f64 = 0.0;
+        for k in 2..run.len() {
+            for i in 0..2 {
+                let expected = (mass[i] / m_bar[i] - 1.0) * (run[k - 1].1[i] - run[k - 2].1[i]);
+                let eps = run[k].0.tde_error[i];
+                assert!(
+                    (eps - expected).abs() <= 1e-9 * (1.0 + expected.abs()),
+                    "k {k} axis {i}: eps {eps}, (33) says {expected}"
+                );
+                largest = largest.max(eps.abs());
             }
         }
+        assert!(largest > 1e-3, "the mismatch left no TDE error ({largest})");
+    }
+
+    /// Under a force limit the drive applies less than was asked. A TDE that remembers what was
+    /// applied keeps its estimate N_hat exact on the nominal model (N = 0) while saturated; one that
+    /// remembered the command would take the clipped part for a disturbance and wind up (the bug
+    /// this guards against). N_hat = u + f_h - M_bar a_cmd by (30).
+    #[test]
+    fn the_tde_remembers_the_applied_force_not_the_command() {
+        let cfg = Config::default();
+        let m = cfg.controller.m_bar;
+        let l = cfg.timing.period_s();
+        let limit = 0.05;
+        let run = |feed_command: bool| {
+            let mut c = AdmittanceController::new(&cfg);
+            let (mut x, mut v) = ([0.075, 0.65], [0.0, 0.0]);
+            let (mut applied, mut asked) = ([0.0; 2], [0.0; 2]);
+            let (mut clipped, mut worst) = (0, 0.0f64);
+            for k in 0..3000 {
+                let inp = ControllerInput {
+                    t: k as f64 * l,
+                    x,
+                    v,
+                    f_h: [0.0; 2],
+                    u_applied: if feed_command { asked } else { applied },
+                };
+                let o = c.step(&inp, &profile()).unwrap();
+                for i in 0..2 {
+                    let n_hat = o.u[i] - m[i] * o.commanded_acceleration[i];
+                    worst = worst.max(n_hat.abs());
+                }
+                asked = o.u;
+                applied = o.u.map(|u| u.clamp(-limit, limit));
+                clipped += usize::from(applied != asked);
+                for i in 0..2 {
+                    let a = applied[i] / m[i];
+                    x[i] += v[i] * l + 0.5 * a * l * l;
+                    v[i] += a * l;
+                }
+            }
+            (clipped, worst)
+        };
+        let (clipped, worst) = run(false);
+        assert!(clipped > 10, "the limit never clipped ({clipped})");
+        assert!(worst < 1e-9, "N_hat under clipping reached {worst} N");
+        let (_, worst_cmd) = run(true);
+        assert!(
+            worst_cmd > 1e-2,
+            "feeding the command changed nothing ({worst_cmd} N)"
+        );
     }
 
     #[test]
@@ -222,6 +342,7 @@ mod tests {
             x: [f64::NAN, 0.5],
             v: [0.0; 2],
             f_h: [0.0; 2],
+            u_applied: [0.0; 2],
         };
         assert!(c.step(&bad, &profile()).is_none());
         let mut p = profile();

@@ -99,6 +99,7 @@ fn run(args: &Args) -> Result<()> {
                 x: st.x,
                 v: st.v,
                 f_h: st.f_sensor,
+                u_applied: st.u_applied,
             };
             match controller.step(&input, p) {
                 // A state with a non-finite value gets no answer: the plant holds, then brakes.

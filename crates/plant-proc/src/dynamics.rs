@@ -179,6 +179,74 @@ mod tests {
         }
     }
 
+    /// M(x) at the trajectory's centre (0.075, 0.55), derived a second way from Table 1 and not from
+    /// the code under test: the elbows by circle intersection written out here, every link's centre
+    /// of mass and angle from them, velocities by central differences in time, the kinetic energy
+    /// T = sum m |v_c|^2 / 2 + I w^2 / 2 = x'^T M x' / 2, and M by polarisation.
+    #[test]
+    fn the_mass_matrix_matches_an_independent_derivation_from_table_1() {
+        let (l, base) = (0.5_f64, 0.15_f64);
+        let m = [4.859, 4.859, 1.423, 4.053];
+        let inertia = [0.128, 0.128, 0.0327, 0.093];
+        // Link centres (x, y) and angles: [link 1, link 2, link 3, link 4] at end point p.
+        let links = |p: (f64, f64)| -> [(f64, f64, f64); 4] {
+            let elbow = |b: (f64, f64), side: f64| {
+                let (dx, dy) = (p.0 - b.0, p.1 - b.1);
+                let d = dx.hypot(dy);
+                let along = d / 2.0; // equal link lengths
+                let h = (l * l - along * along).sqrt();
+                let (ux, uy) = (dx / d, dy / d);
+                (
+                    b.0 + along * ux - side * h * uy,
+                    b.1 + along * uy + side * h * ux,
+                )
+            };
+            let a3 = elbow((0.0, 0.0), 1.0);
+            let a4 = elbow((base, 0.0), -1.0);
+            let link = |from: (f64, f64), to: (f64, f64)| {
+                (
+                    (from.0 + to.0) / 2.0,
+                    (from.1 + to.1) / 2.0,
+                    (to.1 - from.1).atan2(to.0 - from.0),
+                )
+            };
+            [
+                link((0.0, 0.0), a3),
+                link((base, 0.0), a4),
+                link(a3, p),
+                link(a4, p),
+            ]
+        };
+        let kinetic = |v: (f64, f64)| {
+            let h = 1e-6;
+            let (x0, y0) = (0.075, 0.55);
+            let fwd = links((x0 + h * v.0, y0 + h * v.1));
+            let back = links((x0 - h * v.0, y0 - h * v.1));
+            (0..4)
+                .map(|k| {
+                    let vx = (fwd[k].0 - back[k].0) / (2.0 * h);
+                    let vy = (fwd[k].1 - back[k].1) / (2.0 * h);
+                    let w = (fwd[k].2 - back[k].2) / (2.0 * h);
+                    0.5 * m[k] * (vx * vx + vy * vy) + 0.5 * inertia[k] * w * w
+                })
+                .sum::<f64>()
+        };
+        let (t1, t2, t12) = (
+            kinetic((1.0, 0.0)),
+            kinetic((0.0, 1.0)),
+            kinetic((1.0, 1.0)),
+        );
+        let expected = M2::new(2.0 * t1, t12 - t1 - t2, t12 - t1 - t2, 2.0 * t2);
+        let got = model(false)
+            .terms(V2::new(0.075, 0.55), V2::zeros(), 0.0)
+            .unwrap()
+            .mass;
+        assert!(
+            (got - expected).abs().max() < 1e-6,
+            "M(x0) = {got} but Table 1 gives {expected}"
+        );
+    }
+
     #[test]
     fn gravity_is_gradient_of_potential() {
         let m = model(true);

@@ -230,9 +230,25 @@ impl Plant {
         })
     }
 
-    /// What the sensors read now, without advancing time (the first state, at arming).
+    /// What the sensors read now, without advancing time (the first state, at arming). The drive
+    /// holds the robot at rest until then, so the force it applies is the holding force.
     pub fn sample_now(&mut self) -> PlantSample {
-        self.sample(V2::zeros())
+        let hold = self.holding_force();
+        self.sample(hold)
+    }
+
+    /// The Cartesian force that holds the robot at rest where it is: G(x) - f_e(x) by (1) with
+    /// x' = x'' = 0 (zero in the horizontal plane without contact). What the drive applies while
+    /// the robot waits to be armed, and the TDE's u(-L).
+    pub fn holding_force(&self) -> V2 {
+        let Some(terms) =
+            self.model
+                .terms(self.x, V2::zeros(), payload_at(&self.cfg.scenario, self.t))
+        else {
+            return V2::zeros();
+        };
+        let (env, wall) = self.contact(self.x, V2::zeros(), self.t);
+        terms.gravity - env - wall
     }
 
     fn sample(&mut self, u_applied: V2) -> PlantSample {

@@ -9,7 +9,8 @@ use robot_config::{Config, Preset};
 /// Where the parameters come from.
 #[derive(clap::Args, Debug, Clone)]
 pub struct ConfigArgs {
-    /// Parameter preset: `default` (stable at 1 kHz) or `paper` (the paper's literal values).
+    /// Parameter preset: `default` (stable at 1 kHz, horizontal plane), `paper` (the paper's literal
+    /// values) or `vertical` (`default` in the vertical plane, with gravity).
     #[arg(long, default_value = "default")]
     pub preset: Preset,
     /// TOML file merged over the preset (see `supervisor print-config` for every field).

@@ -267,6 +267,24 @@ mod tests {
     }
 
     #[test]
+    fn a_file_at_a_fresh_runs_names_is_refused_naming_it_and_its_owner() {
+        let run = RunId::new(
+            ipc_types::RunPrefix::new("rt_fresh").unwrap(),
+            std::process::id(),
+        );
+        check_fresh(&run).unwrap();
+        let planted = Path::new(SHM_DIR).join(format!("{}planted", run.file_prefix()));
+        std::fs::write(&planted, b"").unwrap();
+        let e = check_fresh(&run).unwrap_err().to_string();
+        let _ = std::fs::remove_file(&planted);
+        assert!(e.contains(&planted.display().to_string()), "{e}");
+        assert!(
+            e.contains(&format!("owner uid {}", crate::sys::euid())),
+            "{e}"
+        );
+    }
+
+    #[test]
     fn a_path_taken_first_by_somebody_else_never_blocks_a_run() {
         let uid = crate::sys::euid();
         for how in ["world-writable", "symlink", "file"] {

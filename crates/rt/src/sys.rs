@@ -92,12 +92,6 @@ pub fn affinity() -> Vec<usize> {
     }
 }
 
-/// This process's real user id.
-pub fn uid() -> u32 {
-    // SAFETY: getuid cannot fail.
-    unsafe { libc::getuid() }
-}
-
 /// Sends `sig` to process `pid` (a negative pid: to its process group); whether it was delivered.
 pub fn kill(pid: i32, sig: i32) -> bool {
     // SAFETY: plain syscall; no memory is shared.

@@ -48,6 +48,9 @@ pub struct Record {
     pub w_y: f64,
     pub tde_error_x: f64,
     pub tde_error_y: f64,
+    /// Impedance error e_im (Fig. 7), N.
+    pub e_im_x: f64,
+    pub e_im_y: f64,
     pub tau_1: f64,
     pub tau_2: f64,
     /// 0 running, 1 braking, 2 held.
@@ -114,6 +117,7 @@ impl Lockstep {
             x: s.x,
             v: s.v,
             f_h: s.f_sensor,
+            u_applied: s.u_applied,
         };
         let out = self.controller.step(&input, &self.profile);
         // A refused step sends no command: the driver holds the last one, counts a miss, times out.
@@ -182,6 +186,8 @@ impl Lockstep {
             w_y: o.adaptive_gain[1],
             tde_error_x: o.tde_error[0],
             tde_error_y: o.tde_error[1],
+            e_im_x: o.impedance_error[0],
+            e_im_y: o.impedance_error[1],
             tau_1: s.tau[0],
             tau_2: s.tau[1],
             mode: s.mode,

@@ -33,6 +33,11 @@ pub struct AxisSummary {
     pub max_tde_error_mean_armed: f64,
     /// Largest |u_i|, N.
     pub max_abs_u: f64,
+    /// RMS of eps_i over the second half, m/s^2.
+    pub tde_error_rms: f64,
+    /// Impedance error e_im (Fig. 7) RMS and max over the second half, N.
+    pub e_im_rms_n: f64,
+    pub e_im_max_n: f64,
 }
 
 /// The whole summary.
@@ -87,8 +92,11 @@ impl Summary {
             let e_r = |r: &Record| pick([r.e_r_x, r.e_r_y]);
             let u = |r: &Record| pick([r.u_x, r.u_y]);
             let eps = |r: &Record| pick([r.tde_error_x, r.tde_error_y]);
-            let rms = (half.iter().map(|r| e_r(r).powi(2)).sum::<f64>() / half.len().max(1) as f64)
-                .sqrt();
+            let rms_of = |f: &dyn Fn(&Record) -> f64| {
+                (half.iter().map(|r| f(r).powi(2)).sum::<f64>() / half.len().max(1) as f64).sqrt()
+            };
+            let e_im = |r: &Record| pick([r.e_im_x, r.e_im_y]);
+            let rms = rms_of(&e_r);
             let tv: f64 = half.windows(2).map(|w| (u(&w[1]) - u(&w[0])).abs()).sum();
             let mut mean = WindowedMean::new(window);
             let mut max_mean: f64 = 0.0;
@@ -120,6 +128,9 @@ impl Summary {
                 max_tde_error: records.iter().map(|r| eps(r).abs()).fold(0.0, f64::max),
                 max_tde_error_mean_armed: max_mean,
                 max_abs_u: records.iter().map(|r| u(r).abs()).fold(0.0, f64::max),
+                tde_error_rms: rms_of(&eps),
+                e_im_rms_n: rms_of(&e_im),
+                e_im_max_n: half.iter().map(|r| e_im(r).abs()).fold(0.0, f64::max),
             }
         };
         let all_finite = records.iter().all(|r| {
@@ -174,7 +185,7 @@ impl Summary {
         );
         s += &format!("{:<38} {:>12} {:>12}\n", "", "x", "y");
         type Row<'a> = (&'a str, Box<dyn Fn(&AxisSummary) -> String>);
-        let rows: [Row; 11] = [
+        let rows: [Row; 13] = [
             (
                 "e_r RMS, second half (mm)",
                 Box::new(|a| format!("{:.4}", a.e_r_rms_mm)),
@@ -221,6 +232,14 @@ impl Summary {
             (
                 "max 10 ms mean |eps|, armed (m/s^2)",
                 Box::new(|a| format!("{:.3}", a.max_tde_error_mean_armed)),
+            ),
+            (
+                "eps RMS, second half (m/s^2)",
+                Box::new(|a| format!("{:.4}", a.tde_error_rms)),
+            ),
+            (
+                "e_im RMS / max, second half (N)",
+                Box::new(|a| format!("{:.4}/{:.3}", a.e_im_rms_n, a.e_im_max_n)),
             ),
         ];
         for (name, g) in rows.iter() {

@@ -103,16 +103,16 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, 
     let mut children = Children::new();
     let mut health = [ChildHealth::started(hang_limits(cfg)); 3];
     // Start the children one after another, each ready before the next.
+    let mut startup = Startup {
+        launch: &launch,
+        children: &mut children,
+        ports: &mut ports,
+        health: &mut health,
+        cfg,
+        interrupted: &interrupted,
+    };
     for p in [Process::Plant, Process::Estimator, Process::Controller] {
-        start_child(
-            p,
-            &launch,
-            &mut children,
-            &mut ports,
-            &mut health,
-            cfg,
-            &interrupted,
-        )?;
+        startup.start_child(p)?;
     }
     // iceoryx2 files the children created.
     rt::ipc::restrict_run_files(&run_id)?;
@@ -395,81 +395,76 @@ fn fault_record(f: &ScheduledFault) -> FaultRecord {
     }
 }
 
-/// Starts one child and waits, publishing Standby, until it reports ready. An estimator that exits
-/// during start-up is started again (it is not safety-critical), up to the restart budget.
-fn start_child(
-    p: Process,
-    launch: &ChildLaunch,
-    children: &mut Children,
-    ports: &mut Ports,
-    health: &mut [ChildHealth; 3],
-    cfg: &Config,
-    interrupted: &AtomicBool,
-) -> Result<(), RunError> {
-    let attempts = match p {
-        Process::Estimator => 1 + cfg.safety.estimator_max_restarts,
-        _ => 1,
-    };
-    for attempt in 1..=attempts {
-        match wait_ready(p, launch, children, ports, health, cfg, interrupted)? {
-            None => return Ok(()),
-            Some(st) if attempt < attempts => {
-                rt::say!(
-                    "supervisor: {} exited during start-up ({st}); starting it again",
-                    p.binary()
-                );
-            }
-            Some(st) => {
+/// What starting the children works on.
+struct Startup<'a> {
+    launch: &'a ChildLaunch,
+    children: &'a mut Children,
+    ports: &'a mut Ports,
+    health: &'a mut [ChildHealth; 3],
+    cfg: &'a Config,
+    interrupted: &'a AtomicBool,
+}
+
+impl Startup<'_> {
+    /// Starts one child and waits, publishing Standby, until it reports ready. An estimator that
+    /// exits during start-up is started again (it is not safety-critical), up to the restart budget.
+    fn start_child(&mut self, p: Process) -> Result<(), RunError> {
+        let attempts = match p {
+            Process::Estimator => 1 + self.cfg.safety.estimator_max_restarts,
+            _ => 1,
+        };
+        for attempt in 1..=attempts {
+            let Some(st) = self.wait_ready(p)? else {
+                return Ok(());
+            };
+            if attempt == attempts {
                 return Err(RunError::Internal(anyhow!(
                     "startup failed: {} exited during start-up ({st}); see its message above",
                     p.binary()
                 )));
             }
+            rt::say!(
+                "supervisor: {} exited during start-up ({st}); starting it again",
+                p.binary()
+            );
         }
+        Ok(())
     }
-    Ok(())
-}
 
-/// One start of `p`: None once it is ready, its exit status when it exited first.
-fn wait_ready(
-    p: Process,
-    launch: &ChildLaunch,
-    children: &mut Children,
-    ports: &mut Ports,
-    health: &mut [ChildHealth; 3],
-    cfg: &Config,
-    interrupted: &AtomicBool,
-) -> Result<Option<std::process::ExitStatus>, RunError> {
-    let child = launch
-        .spawn(p)
-        .map_err(|e| anyhow!("startup failed: {e:#}"))?;
-    children.set(p, child);
-    let limits = hang_limits(cfg);
-    health[p as usize] = ChildHealth::started(limits);
-    let deadline = monotonic_ns() + ms_to_ns(cfg.safety.startup_timeout_ms);
-    loop {
-        let now = monotonic_ns();
-        ports.publish(SupervisorMode::Standby, false, now);
-        drain_heartbeats(ports, health, limits);
-        if health[p as usize].is_ready() {
-            return Ok(None);
+    /// One start of `p`: None once it is ready, its exit status when it exited first.
+    fn wait_ready(&mut self, p: Process) -> Result<Option<std::process::ExitStatus>, RunError> {
+        let child = self
+            .launch
+            .spawn(p)
+            .map_err(|e| anyhow!("startup failed: {e:#}"))?;
+        self.children.set(p, child);
+        let limits = hang_limits(self.cfg);
+        self.health[p as usize] = ChildHealth::started(limits);
+        let deadline = monotonic_ns() + ms_to_ns(self.cfg.safety.startup_timeout_ms);
+        loop {
+            let now = monotonic_ns();
+            self.ports.publish(SupervisorMode::Standby, false, now);
+            drain_heartbeats(self.ports, self.health, limits);
+            if self.health[p as usize].is_ready() {
+                return Ok(None);
+            }
+            if let Some(st) = self.children.reap(p) {
+                return Ok(Some(st));
+            }
+            if self.interrupted.load(Ordering::SeqCst) {
+                // Every started child hears Shutdown, then the children are killed when dropped.
+                self.ports.publish(SupervisorMode::Shutdown, false, now);
+                return Err(RunError::InterruptedDuringStartup);
+            }
+            if now > deadline {
+                return Err(RunError::Internal(anyhow!(
+                    "startup failed: {} did not report ready within {} ms",
+                    p.binary(),
+                    self.cfg.safety.startup_timeout_ms
+                )));
+            }
+            rt::clock::sleep_until_ns(now + MONITOR_PERIOD_NS);
         }
-        if let Some(st) = children.reap(p) {
-            return Ok(Some(st));
-        }
-        if interrupted.load(Ordering::SeqCst) {
-            // Every started child hears Shutdown, then the children are killed when dropped.
-            ports.publish(SupervisorMode::Shutdown, false, now);
-            return Err(RunError::InterruptedDuringStartup);
-        }
-        if now > deadline {
-            return Err(RunError::Internal(anyhow!(
-                "startup failed: {} did not report ready within {} ms",
-                p.binary(),
-                cfg.safety.startup_timeout_ms
-            )));
-        }
-        rt::clock::sleep_until_ns(now + MONITOR_PERIOD_NS);
     }
 }
 

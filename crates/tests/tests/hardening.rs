@@ -98,12 +98,7 @@ fn a_planted_report_symlink_is_replaced_and_its_target_never_written() {
         &[],
         Some(&rep),
     );
-    assert_eq!(
-        run.wait(Duration::from_secs(60)).code(),
-        Some(3),
-        "{}",
-        run.stderr()
-    );
+    run.expect_exit(3, Duration::from_secs(60));
     assert_eq!(std::fs::read_to_string(&victim).unwrap(), "precious");
     for name in [
         "report.json",
@@ -141,12 +136,7 @@ fn a_report_directory_that_is_a_symlink_foreign_or_shared_is_refused_with_exit_2
         (&file, "cannot be opened as a directory"),
     ] {
         let mut run = Run::start_full(&prefix, &["--duration", "1"], &[], Some(dir));
-        assert_eq!(
-            run.wait(Duration::from_secs(20)).code(),
-            Some(2),
-            "{}",
-            run.stderr()
-        );
+        run.expect_exit(2, Duration::from_secs(20));
         let err = run.stderr();
         assert!(
             err.contains("--report-dir") && err.contains(says),
@@ -193,12 +183,7 @@ fn children_read_their_config_from_the_private_run_directory_and_die_with_the_su
     );
     // The killed supervisor's files are the next run's to clean.
     let mut next = Run::start(&prefix, &["--duration", "1"]);
-    assert_eq!(
-        next.wait(Duration::from_secs(30)).code(),
-        Some(0),
-        "{}",
-        next.stderr()
-    );
+    next.expect_exit(0, Duration::from_secs(30));
     assert_no_trace(&prefix, Duration::from_secs(3));
 }
 
@@ -251,21 +236,11 @@ fn a_runs_shared_memory_is_private_unpredictable_and_squatting_blocks_nothing() 
             "uid 65534 wrote into {f}"
         );
     }
-    assert_eq!(
-        run.wait(Duration::from_secs(30)).code(),
-        Some(0),
-        "{}",
-        run.stderr()
-    );
+    run.expect_exit(0, Duration::from_secs(30));
     let first = run.report().run_id;
     // The same prefix again: another run id.
     let mut again = Run::start(&prefix, &["--duration", "1"]);
-    assert_eq!(
-        again.wait(Duration::from_secs(30)).code(),
-        Some(0),
-        "{}",
-        again.stderr()
-    );
+    again.expect_exit(0, Duration::from_secs(30));
     let second = again.report().run_id;
     assert_ne!(first, second);
     assert!(first.starts_with(&format!("{prefix}_")), "{first}");
@@ -295,12 +270,7 @@ fn a_squatted_private_root_falls_back_to_an_unpredictable_directory_that_is_remo
         &["--duration", "1"],
         &[("TMPDIR", base.to_str().unwrap())],
     );
-    assert_eq!(
-        run.wait(Duration::from_secs(30)).code(),
-        Some(0),
-        "{}",
-        run.stderr()
-    );
+    run.expect_exit(0, Duration::from_secs(30));
     assert!(
         run.stderr().contains("is not a private directory"),
         "{}",
@@ -367,12 +337,7 @@ fn a_supervisor_killed_during_start_up_leaves_no_child_behind() {
     }
     // A new run cleans what the killed ones left.
     let mut run = Run::start(&prefix, &["--duration", "1"]);
-    assert_eq!(
-        run.wait(Duration::from_secs(30)).code(),
-        Some(0),
-        "{}",
-        run.stderr()
-    );
+    run.expect_exit(0, Duration::from_secs(30));
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
 
@@ -446,22 +411,6 @@ fn numbers_the_code_cannot_hold_are_refused_before_anything_starts() {
 
 // Finding 5: exit codes and lost reports.
 
-/// A directory of stand-in binaries: the scripts given by name, the real binaries otherwise.
-fn stand_in_bins(prefix: &str, scripts: &[(&str, String)]) -> PathBuf {
-    let dir = scratch(&format!("{prefix}b"));
-    for b in ["plant-proc", "controller-proc", "estimator-proc"] {
-        match scripts.iter().find(|(n, _)| *n == b) {
-            Some((_, s)) => {
-                let p = dir.join(b);
-                std::fs::write(&p, s).unwrap();
-                std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o755)).unwrap();
-            }
-            None => std::os::unix::fs::symlink(bin_dir().join(b), dir.join(b)).unwrap(),
-        }
-    }
-    dir
-}
-
 #[test]
 fn ctrl_c_during_start_up_exits_0_and_leaves_nothing() {
     let _g = serial();
@@ -477,12 +426,7 @@ fn ctrl_c_during_start_up_exits_0_and_leaves_nothing() {
     let mut run = Run::start(&prefix, &["--bin-dir", bins.to_str().unwrap()]);
     std::thread::sleep(Duration::from_millis(500));
     run.signal(rt::sys::SIGINT);
-    assert_eq!(
-        run.wait(Duration::from_secs(10)).code(),
-        Some(0),
-        "{}",
-        run.stderr()
-    );
+    run.expect_exit(0, Duration::from_secs(10));
     assert!(
         run.stderr().contains("interrupted during start-up"),
         "{}",
@@ -493,12 +437,7 @@ fn ctrl_c_during_start_up_exits_0_and_leaves_nothing() {
     let mut run = Run::start(&prefix, &[]);
     std::thread::sleep(Duration::from_millis(150));
     run.signal(rt::sys::SIGINT);
-    assert_eq!(
-        run.wait(Duration::from_secs(10)).code(),
-        Some(0),
-        "{}",
-        run.stderr()
-    );
+    run.expect_exit(0, Duration::from_secs(10));
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
 
@@ -518,12 +457,7 @@ fn an_estimator_that_dies_during_start_up_is_started_again() {
         &prefix,
         &["--duration", "2", "--bin-dir", bins.to_str().unwrap()],
     );
-    assert_eq!(
-        run.wait(Duration::from_secs(60)).code(),
-        Some(0),
-        "{}",
-        run.stderr()
-    );
+    run.expect_exit(0, Duration::from_secs(60));
     assert!(
         run.stderr()
             .contains("estimator-proc exited during start-up")
@@ -546,12 +480,7 @@ fn a_safe_stop_whose_report_cannot_be_written_exits_3_and_prints_the_record() {
     wait_status_lines(&run, 1, Duration::from_secs(30));
     // The report directory disappears under the run (as a full or failed disk would refuse it).
     std::fs::remove_dir_all(run.report_dir()).unwrap();
-    assert_eq!(
-        run.wait(Duration::from_secs(30)).code(),
-        Some(3),
-        "{}",
-        run.stderr()
-    );
+    run.expect_exit(3, Duration::from_secs(30));
     let err = run.stderr();
     assert!(err.contains("the report is incomplete"), "{err}");
     assert!(err.contains("\"reason\": \"ControllerDied\""), "{err}");

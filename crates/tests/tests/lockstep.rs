@@ -100,3 +100,206 @@ fn paper_preset_runs_finite_and_shows_its_limit_cycle() {
     );
     assert!(s.axes[0].u_total_variation_n_per_s > 5.0 * d.axes[0].u_total_variation_n_per_s);
 }
+
+/// The figures of merit one preset is guarded at, per axis: e_r RMS and max (mm), TV(u) (N/s),
+/// final W (m/s^2), k_hat and d_hat settling to 5 % (s; None: never, not guarded), e_im RMS (N).
+struct Figures {
+    e_r_rms_mm: f64,
+    e_r_max_mm: f64,
+    tv: f64,
+    final_w: f64,
+    k5: Option<f64>,
+    d5: Option<f64>,
+    e_im_rms: f64,
+}
+
+/// Every guarded figure of `s` is at most 1.2x the measured one (plus a floor for figures that are
+/// 0): a regression of 20 % fails.
+fn assert_guarded(name: &str, s: &Summary, measured: [Figures; 2]) {
+    for (i, m) in measured.iter().enumerate() {
+        let a = &s.axes[i];
+        let check = |what: &str, got: f64, was: f64, floor: f64| {
+            assert!(
+                got <= 1.2 * was + floor,
+                "{name} axis {i}: {what} {got} is more than 1.2x the measured {was}"
+            );
+        };
+        check("e_r RMS (mm)", a.e_r_rms_mm, m.e_r_rms_mm, 0.0);
+        check("e_r max (mm)", a.e_r_max_mm, m.e_r_max_mm, 0.0);
+        check("TV(u) (N/s)", a.u_total_variation_n_per_s, m.tv, 0.0);
+        check("final W", a.final_w, m.final_w, 1e-3);
+        check("e_im RMS (N)", a.e_im_rms_n, m.e_im_rms, 0.0);
+        for (what, got, was) in [
+            ("k_hat 5 % settling (s)", a.k_settling_5pct_s, m.k5),
+            ("d_hat 5 % settling (s)", a.d_settling_5pct_s, m.d5),
+        ] {
+            if let Some(was) = was {
+                let got = got.unwrap_or_else(|| panic!("{name} axis {i}: {what} never"));
+                check(what, got, was, 0.0);
+            }
+        }
+    }
+}
+
+/// Measured with `simulate --preset <p>` (40 s) at the commit that added these guards.
+#[test]
+fn the_figures_of_every_preset_are_guarded_at_1_2x_of_their_measured_values() {
+    let f = |e_r_rms_mm, e_r_max_mm, tv, final_w, k5, d5, e_im_rms| Figures {
+        e_r_rms_mm,
+        e_r_max_mm,
+        tv,
+        final_w,
+        k5,
+        d5,
+        e_im_rms,
+    };
+    let cases = [
+        (
+            Preset::Default,
+            [
+                f(
+                    0.0366,
+                    0.1330,
+                    3.339,
+                    0.7396,
+                    Some(2.19),
+                    Some(5.66),
+                    0.0188,
+                ),
+                f(0.0919, 0.3015, 1.125, 0.0, Some(3.24), Some(6.85), 0.0145),
+            ],
+        ),
+        (
+            Preset::Paper,
+            [
+                f(0.1292, 0.6199, 81.33, 10.0, None, None, 0.2475),
+                f(0.0506, 0.1790, 27.53, 7.542, Some(10.19), None, 0.1487),
+            ],
+        ),
+        (
+            Preset::Vertical,
+            [
+                f(
+                    0.0608,
+                    0.1202,
+                    6.828,
+                    0.5285,
+                    Some(2.19),
+                    Some(5.65),
+                    0.0118,
+                ),
+                f(0.1303, 0.2723, 3.368, 0.0, Some(3.24), Some(6.83), 0.0085),
+            ],
+        ),
+    ];
+    for (preset, measured) in cases {
+        let (_, s) = run(&Config::preset(preset), 40.0);
+        assert!(s.all_finite, "{preset}");
+        assert_guarded(&preset.to_string(), &s, measured);
+    }
+}
+
+#[test]
+fn the_vertical_plane_holds_the_robot_against_gravity_within_theorem_2() {
+    let cfg = Config::preset(Preset::Vertical);
+    assert!(cfg.robot.gravity);
+    let (records, s) = run(&cfg, 40.0);
+    let bound = cfg.controller.mu / cfg.controller.k[0];
+    let limit = cfg.robot.torque_limit;
+    for r in &records {
+        assert_eq!(r.mode, 0, "t {}: the drive braked", r.t);
+        // The torque limit is never reached (the commanded torque is never clipped).
+        assert!(
+            r.tau_1.abs() < 0.9 * limit && r.tau_2.abs() < 0.9 * limit,
+            "t {}: torques {} {}",
+            r.t,
+            r.tau_1,
+            r.tau_2
+        );
+        if r.t >= 2.0 {
+            assert!(
+                r.e_r_x.abs() < bound && r.e_r_y.abs() < bound,
+                "t {}: e_r [{}, {}] outside mu/k",
+                r.t,
+                r.e_r_x,
+                r.e_r_y
+            );
+        }
+    }
+    for a in &s.axes {
+        assert!(
+            a.e_r_rms_mm < 0.3,
+            "e_r RMS over 20-40 s {} mm",
+            a.e_r_rms_mm
+        );
+        // No trigger: the TDE error and the adaptive gain stay below their limits.
+        assert!(a.max_tde_error_mean_armed < cfg.safety.tde_error_limit);
+        assert!(a.final_w < cfg.safety.gain_limit_ratio * cfg.controller.w_d);
+    }
+    // Gravity is really there: the y axis carries the robot's weight.
+    assert!(
+        s.axes[1].max_abs_u > 30.0,
+        "max |u_y| {}",
+        s.axes[1].max_abs_u
+    );
+}
+
+/// The default Coulomb friction is faithful to sign(): a smoothing ten times smaller changes TV(u)
+/// and the TDE error over 20-40 s by under 5 %.
+#[test]
+fn the_default_friction_is_faithful_to_a_sign() {
+    let cfg = Config::preset(Preset::Default);
+    let mut sharper = cfg.clone();
+    sharper.robot.coulomb_smoothing = cfg.robot.coulomb_smoothing / 10.0;
+    let (_, a) = run(&cfg, 40.0);
+    let (_, b) = run(&sharper, 40.0);
+    for i in 0..2 {
+        let rel = |x: f64, y: f64| (x - y).abs() / y.abs().max(1e-12);
+        let tv = rel(
+            a.axes[i].u_total_variation_n_per_s,
+            b.axes[i].u_total_variation_n_per_s,
+        );
+        let eps = rel(a.axes[i].tde_error_rms, b.axes[i].tde_error_rms);
+        assert!(tv < 0.05, "axis {i}: TV(u) changes by {:.1} %", tv * 100.0);
+        assert!(
+            eps < 0.05,
+            "axis {i}: eps RMS changes by {:.1} %",
+            eps * 100.0
+        );
+    }
+}
+
+/// The frequency of the largest spectral peak of `u` above 2 Hz over t in [20, 40] s, Hz.
+fn dominant_frequency(
+    records: &[sim::lockstep::Record],
+    u: impl Fn(&sim::lockstep::Record) -> f64,
+) -> f64 {
+    let w: Vec<(f64, f64)> = records
+        .iter()
+        .filter(|r| r.t >= 20.0)
+        .map(|r| (r.t, u(r)))
+        .collect();
+    let mean = w.iter().map(|p| p.1).sum::<f64>() / w.len() as f64;
+    let power = |f: f64| {
+        let (mut c, mut s) = (0.0, 0.0);
+        for (t, v) in &w {
+            let ph = 2.0 * std::f64::consts::PI * f * t;
+            c += (v - mean) * ph.cos();
+            s += (v - mean) * ph.sin();
+        }
+        c * c + s * s
+    };
+    (40..=600)
+        .map(|k| k as f64 * 0.05)
+        .max_by(|a, b| power(*a).total_cmp(&power(*b)))
+        .unwrap()
+}
+
+/// Measured at 6.85 Hz (with the sign()-faithful friction; 8-9 Hz with the old 0.01 rad/s smoothing).
+#[test]
+fn the_paper_preset_limit_cycles_near_7_hz() {
+    let cfg = Config::preset(Preset::Paper);
+    let (records, _) = run(&cfg, 40.0);
+    let f = dominant_frequency(&records, |r| r.u_x);
+    assert!((6.0..=8.0).contains(&f), "u_x peaks at {f} Hz");
+}

@@ -24,8 +24,25 @@ use robot_config::Config;
 
 #[test]
 fn core_steps_allocate_nothing() {
+    use robot_config::{EstimatorMethod, RobustLaw};
+    // Every law and estimator the cores hold: the default, the literal W law, sign(), and RLS.
+    for (law, method) in [
+        (RobustLaw::FrozenInBoundaryLayer, EstimatorMethod::Gradient),
+        (RobustLaw::Literal, EstimatorMethod::Rls),
+        (RobustLaw::Sign, EstimatorMethod::Gradient),
+    ] {
+        core_steps_allocate_nothing_with(law, method);
+    }
+}
+
+fn core_steps_allocate_nothing_with(
+    law: robot_config::RobustLaw,
+    method: robot_config::EstimatorMethod,
+) {
     let _turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
     let mut cfg = Config::default();
+    cfg.controller.robust_law = law;
+    cfg.estimator.method = method;
     cfg.scenario.noise = Some(robot_config::SensorNoise {
         force_std: 0.01,
         velocity_std: 1e-4,
@@ -52,6 +69,7 @@ fn core_steps_allocate_nothing() {
                 x: [s.x.x, s.x.y],
                 v: [s.v.x, s.v.y],
                 f_h: [s.f_sensor.x, s.f_sensor.y],
+                u_applied: [s.u_applied.x, s.u_applied.y],
             };
             let u = ctrl.step(&input, &profile).map(|o| o.u).unwrap_or([0.0; 2]);
             est.update(input.x, input.v, input.f_h);
@@ -64,8 +82,32 @@ fn core_steps_allocate_nothing() {
             }
         }
     });
-    assert_eq!(n, 0, "allocations in the step functions");
+    assert_eq!(
+        n, 0,
+        "allocations in the step functions ({law:?}, {method:?})"
+    );
     assert!(s.x.x.is_finite());
+}
+
+#[test]
+fn a_whole_lockstep_run_allocates_nothing_after_construction() {
+    let _turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
+    for preset in [
+        robot_config::Preset::Default,
+        robot_config::Preset::Paper,
+        robot_config::Preset::Vertical,
+    ] {
+        let cfg = Config::preset(preset);
+        let mut sim = sim::lockstep::Lockstep::new(&cfg);
+        let mut last = 0.0;
+        let n = allocations_in(|| {
+            for _ in 0..5000 {
+                last = sim.step().0.x_y;
+            }
+        });
+        assert_eq!(n, 0, "allocations in a lockstep run of {preset}");
+        assert!(last.is_finite());
+    }
 }
 
 #[test]

@@ -226,7 +226,7 @@ fn the_paper_preset_warns_at_start_about_its_m_bar() {
     assert!(matches!(code, Some(0) | Some(3)), "{}", run.stderr());
     assert!(
         run.stderr()
-            .contains("controller.m_bar[0] = 0.02 is outside the range"),
+            .contains("controller.m_bar[0] = 0.02 is below K L lambda_max"),
         "{}",
         run.stderr()
     );
@@ -235,15 +235,7 @@ fn the_paper_preset_warns_at_start_about_its_m_bar() {
 
 /// A directory of stand-in child binaries: `plant` is the given shell script, the others are real.
 fn fake_bin_dir(prefix: &str, plant_script: &str) -> std::path::PathBuf {
-    use std::os::unix::fs::PermissionsExt;
-    let dir = scratch(&format!("{prefix}b"));
-    for b in ["controller-proc", "estimator-proc"] {
-        std::os::unix::fs::symlink(bin_dir().join(b), dir.join(b)).unwrap();
-    }
-    let p = dir.join("plant-proc");
-    std::fs::write(&p, plant_script).unwrap();
-    std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o755)).unwrap();
-    dir
+    stand_in_bins(prefix, &[("plant-proc", plant_script.to_string())])
 }
 
 #[test]

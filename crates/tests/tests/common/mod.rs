@@ -156,6 +156,13 @@ impl Run {
         }
     }
 
+    /// Waits for the supervisor to exit (at most `limit`) and asserts its exit code, showing its
+    /// stderr when it differs.
+    pub fn expect_exit(&mut self, code: i32, limit: Duration) {
+        let got = self.wait(limit).code();
+        assert_eq!(got, Some(code), "{}", self.stderr());
+    }
+
     pub fn stdout(&self) -> String {
         std::fs::read_to_string(self.dir.join("stdout.txt")).unwrap_or_default()
     }
@@ -267,4 +274,24 @@ pub fn child_pid(prefix: &str, binary: &str) -> i32 {
         .find(|(_, comm)| comm == binary)
         .map(|(pid, _)| pid)
         .unwrap_or_else(|| panic!("{binary} of {prefix} not running"))
+}
+
+/// A directory of stand-in binaries: the scripts given by name, the real binaries otherwise.
+pub fn stand_in_bins(prefix: &str, scripts: &[(&str, String)]) -> PathBuf {
+    let dir = scratch(&format!("{prefix}b"));
+    for b in ["plant-proc", "controller-proc", "estimator-proc"] {
+        match scripts.iter().find(|(n, _)| *n == b) {
+            Some((_, s)) => {
+                let p = dir.join(b);
+                std::fs::write(&p, s).unwrap();
+                std::fs::set_permissions(
+                    &p,
+                    <std::fs::Permissions as std::os::unix::fs::PermissionsExt>::from_mode(0o755),
+                )
+                .unwrap();
+            }
+            None => std::os::unix::fs::symlink(bin_dir().join(b), dir.join(b)).unwrap(),
+        }
+    }
+    dir
 }
