@@ -1,17 +1,64 @@
 //! PNG figures of a lockstep run that reproduce the paper's Figures 3 to 8 (pure-Rust rendering with an
 //! embedded font: no system font library needed).
+//!
+//! Every sample counts: each series is drawn as its min/max envelope per pixel column, so a one-period
+//! spike is never lost. Each panel has two plots: the start-up (the first 2 s) with its own y range,
+//! and the rest of the run with a y range chosen for the steady state (a start-up transient does not
+//! flatten a 0.1 mm steady state). Bounds and limits are lines; legends sit outside the data.
 
 use std::path::Path;
 
 use anyhow::{Context, Result};
+use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::{FontStyle, register_font};
+use robot_config::Config;
 
 use crate::lockstep::Record;
 
-type Series<'a> = (&'a str, Box<dyn Fn(&Record) -> f64 + 'a>);
+/// A series: its legend, its value, whether it is a bound or a limit (drawn thin and dark), and
+/// whether the y range must hold it.
+struct Series<'a> {
+    name: String,
+    value: Box<dyn Fn(&Record) -> f64 + 'a>,
+    bound: bool,
+    scales: bool,
+}
+
+fn s<'a>(name: &str, f: impl Fn(&Record) -> f64 + 'a) -> Series<'a> {
+    Series {
+        name: name.to_string(),
+        value: Box::new(f),
+        bound: false,
+        scales: true,
+    }
+}
+
+/// A constant bound or true value; its legend gives its value. The y range is chosen for the data:
+/// a bound far from it is left out of the plot (not of the legend).
+fn line<'a>(name: &str, v: f64) -> Series<'a> {
+    Series {
+        name: format!("{name} = {v:.3}"),
+        value: Box::new(move |_| v),
+        bound: true,
+        scales: false,
+    }
+}
+
+/// A constant limit the y range always holds (the point of the figure is how close the data come).
+fn limit<'a>(name: &str, v: f64) -> Series<'a> {
+    Series {
+        scales: true,
+        ..line(name, v)
+    }
+}
+
 /// A panel: its y label and its series.
 type Panel<'a> = (&'a str, Vec<Series<'a>>);
+
+/// Where the start-up plot ends and the steady-state plot begins, s.
+const STARTUP_S: f64 = 2.0;
+const WIDTH: u32 = 1200;
 
 fn ensure_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();
@@ -25,87 +72,199 @@ fn ensure_font() {
     });
 }
 
-/// One figure: stacked panels, each with its own series.
+fn color(i: usize, bound: bool) -> RGBAColor {
+    if bound {
+        RGBAColor(60, 60, 60, 0.9)
+    } else {
+        Palette99::pick(i).to_rgba()
+    }
+}
+
+/// The min/max envelope of `f` over `records` in `columns` columns of time from `t0` to `t1`: a
+/// polyline through each column's min and max, so every sample is inside what is drawn.
+fn envelope(
+    records: &[Record],
+    f: &dyn Fn(&Record) -> f64,
+    (t0, t1): (f64, f64),
+    columns: usize,
+) -> Vec<(f64, f64)> {
+    let mut cols: Vec<Option<(f64, f64)>> = vec![None; columns];
+    let width = (t1 - t0).max(1e-12);
+    for r in records.iter().filter(|r| r.t >= t0 && r.t <= t1) {
+        let v = f(r);
+        if !v.is_finite() {
+            continue;
+        }
+        let c = (((r.t - t0) / width) * columns as f64) as usize;
+        let c = c.min(columns - 1);
+        cols[c] = Some(match cols[c] {
+            None => (v, v),
+            Some((lo, hi)) => (lo.min(v), hi.max(v)),
+        });
+    }
+    let mut pts = Vec::with_capacity(2 * columns);
+    for (c, mm) in cols.iter().enumerate() {
+        if let Some((lo, hi)) = mm {
+            let t = t0 + (c as f64 + 0.5) / columns as f64 * width;
+            pts.push((t, *lo));
+            pts.push((t, *hi));
+        }
+    }
+    pts
+}
+
+/// The y range of the series that scale it over t in [t0, t1], padded.
+fn y_range(records: &[Record], series: &[Series], (t0, t1): (f64, f64)) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for sr in series.iter().filter(|s| s.scales) {
+        for r in records.iter().filter(|r| r.t >= t0 && r.t <= t1) {
+            let v = (sr.value)(r);
+            if v.is_finite() {
+                lo = lo.min(v);
+                hi = hi.max(v);
+            }
+        }
+    }
+    if !lo.is_finite() {
+        return (-1.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.08).max(1e-9 * (1.0 + hi.abs()));
+    (lo - pad, hi + pad)
+}
+
+/// One plot of a panel: every series over [t0, t1].
+fn plot(
+    area: &DrawingArea<BitMapBackend, Shift>,
+    records: &[Record],
+    (ylabel, series): (&str, &[Series]),
+    span: (f64, f64),
+    caption: &str,
+) -> Result<()> {
+    let (lo, hi) = y_range(records, series, span);
+    let mut chart = ChartBuilder::on(area)
+        .margin(10)
+        .caption(caption, ("sans-serif", 15))
+        .x_label_area_size(36)
+        .y_label_area_size(72)
+        .build_cartesian_2d(span.0..span.1, lo..hi)?;
+    chart
+        .configure_mesh()
+        .x_labels(if span.1 - span.0 <= STARTUP_S { 5 } else { 10 })
+        .x_desc("t (s)")
+        .y_desc(ylabel)
+        .label_style(("sans-serif", 14))
+        .draw()?;
+    let columns = (area.dim_in_pixel().0 as usize).max(10);
+    // The data first, the bounds and true values on top (thin and dark, never hidden under data).
+    let order = series
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| !s.bound)
+        .chain(series.iter().enumerate().filter(|(_, s)| s.bound));
+    for (i, sr) in order {
+        let c = color(i, sr.bound);
+        // A bound beyond the data's range is not drawn there (its value is in the legend).
+        if sr.bound
+            && records
+                .first()
+                .is_some_and(|r| !(lo..=hi).contains(&(sr.value)(r)))
+        {
+            continue;
+        }
+        let pts: Vec<(f64, f64)> = envelope(records, &sr.value, span, columns)
+            .into_iter()
+            // Outside the steady-state range: drawn at its edge, as a clipped line would be.
+            .map(|(t, v)| (t, v.clamp(lo, hi)))
+            .collect();
+        chart.draw_series(LineSeries::new(pts, c.stroke_width(1)))?;
+    }
+    Ok(())
+}
+
+/// The legend of a panel, in its own strip beside the plots.
+fn legend(area: &DrawingArea<BitMapBackend, Shift>, series: &[Series]) -> Result<()> {
+    for (i, sr) in series.iter().enumerate() {
+        let y = 30 + 22 * i as i32;
+        let c = color(i, sr.bound);
+        area.draw(&PathElement::new(
+            vec![(8, y), (30, y)],
+            c.stroke_width(if sr.bound { 1 } else { 3 }),
+        ))?;
+        area.draw(&Text::new(
+            sr.name.clone(),
+            (36, y - 8),
+            ("sans-serif", 13).into_font(),
+        ))?;
+    }
+    Ok(())
+}
+
+/// One figure: stacked panels, each a start-up plot, a steady-state plot and a legend.
 fn figure(
     path: &Path,
     title: &str,
-    panels: Vec<(&str, Vec<Series>)>,
+    panels: Vec<Panel>,
     records: &[Record],
+    t_end: f64,
 ) -> Result<()> {
     ensure_font();
-    let step = (records.len() / 2000).max(1);
-    let pts: Vec<&Record> = records.iter().step_by(step).collect();
-    let root = BitMapBackend::new(path, (1000, 360 * panels.len() as u32)).into_drawing_area();
+    let root = BitMapBackend::new(path, (WIDTH, 340 * panels.len() as u32)).into_drawing_area();
     root.fill(&WHITE)?;
-    let root = root.titled(title, ("sans-serif", 26))?;
+    let root = root.titled(title, ("sans-serif", 24))?;
     let areas = root.split_evenly((panels.len(), 1));
-    let t_end = pts.last().map(|r| r.t).unwrap_or(1.0).max(1e-3);
+    let startup_end = STARTUP_S.min(t_end);
     for (area, (ylabel, series)) in areas.iter().zip(panels) {
-        let mut lo = f64::INFINITY;
-        let mut hi = f64::NEG_INFINITY;
-        for (_, f) in &series {
-            for r in &pts {
-                let v = f(r);
-                if v.is_finite() {
-                    lo = lo.min(v);
-                    hi = hi.max(v);
-                }
-            }
-        }
-        if !lo.is_finite() {
-            lo = -1.0;
-            hi = 1.0;
-        }
-        let pad = ((hi - lo) * 0.08).max(1e-9);
-        let mut chart = ChartBuilder::on(area)
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(80)
-            .build_cartesian_2d(0.0..t_end, (lo - pad)..(hi + pad))?;
-        chart
-            .configure_mesh()
-            .x_desc("t (s)")
-            .y_desc(ylabel)
-            .label_style(("sans-serif", 15))
-            .draw()?;
-        for (i, (name, f)) in series.iter().enumerate() {
-            let color = Palette99::pick(i).to_rgba();
-            chart
-                .draw_series(LineSeries::new(
-                    pts.iter().map(|r| (r.t, f(r))).filter(|p| p.1.is_finite()),
-                    color.stroke_width(2),
-                ))?
-                .label(*name)
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                });
-        }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 15))
-            .draw()?;
+        let w = WIDTH as i32;
+        let (left, rest) = area.split_horizontally(w * 22 / 100);
+        let (mid, right) = rest.split_horizontally(w * 56 / 100);
+        plot(
+            &left,
+            records,
+            (ylabel, &series),
+            (0.0, startup_end),
+            "start-up",
+        )?;
+        plot(
+            &mid,
+            records,
+            (ylabel, &series),
+            (startup_end, t_end.max(startup_end + 1e-3)),
+            "steady state (every sample: min/max per pixel column)",
+        )?;
+        legend(&right, &series)?;
     }
     root.present()
         .with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }
 
-macro_rules! s {
-    ($name:expr, $f:expr) => {
-        ($name, Box::new($f) as Box<dyn Fn(&Record) -> f64>)
+/// Writes the figures (fig3..fig8, and the TDE error of Fig. 7 on its own) into `dir`.
+pub fn write_figures(dir: &Path, cfg: &Config, r: &[Record]) -> Result<Vec<String>> {
+    let preset = cfg.preset.to_string();
+    let (k, d) = (cfg.environment.stiffness, cfg.environment.damping);
+    let bound_mm = [0, 1].map(|i| cfg.controller.mu / cfg.controller.k[i] * 1e3);
+    let w_d = cfg.controller.w_d;
+    let eps_limit = cfg.safety.tde_error_limit;
+    let t_end = r.len() as f64 * cfg.timing.period_s();
+    // The estimator method not in the loop, run on the same samples.
+    let other = match cfg.estimator.method {
+        robot_config::EstimatorMethod::Gradient => "RLS",
+        robot_config::EstimatorMethod::Rls => "gradient",
     };
-}
-
-/// Writes fig3..fig8 PNGs into `dir`, each titled with the preset.
-pub fn write_figures(
-    dir: &Path,
-    preset: &str,
-    truth: ([f64; 2], [f64; 2]),
-    r: &[Record],
-) -> Result<Vec<String>> {
-    let (k, d) = truth;
+    let truth = |name: &str, v: [f64; 2]| -> Vec<Series> {
+        if v[0] == v[1] {
+            vec![line(&format!("{name} (true, x and y)"), v[0])]
+        } else {
+            vec![
+                line(&format!("{name} x (true)"), v[0]),
+                line(&format!("{name} y (true)"), v[1]),
+            ]
+        }
+    };
+    let with = |mut a: Vec<Series<'static>>, b: Vec<Series<'static>>| {
+        a.extend(b);
+        a
+    };
     let figs: Vec<(&str, String, Vec<Panel>)> = vec![
         (
             "fig3_estimation.png",
@@ -113,21 +272,27 @@ pub fn write_figures(
             vec![
                 (
                     "stiffness (N/m)",
-                    vec![
-                        s!("k_e x (true)", move |_: &Record| k[0]),
-                        s!("k_e y (true)", move |_: &Record| k[1]),
-                        s!("k_hat_e x", |r: &Record| r.k_hat_x),
-                        s!("k_hat_e y", |r: &Record| r.k_hat_y),
-                    ],
+                    with(
+                        truth("k_e", k),
+                        vec![
+                            s("k_hat_e x", |r| r.k_hat_x),
+                            s("k_hat_e y", |r| r.k_hat_y),
+                            s(&format!("{other} x (open loop)"), |r| r.k_hat_alt_x),
+                            s(&format!("{other} y (open loop)"), |r| r.k_hat_alt_y),
+                        ],
+                    ),
                 ),
                 (
                     "damping (N s/m)",
-                    vec![
-                        s!("d_e x (true)", move |_: &Record| d[0]),
-                        s!("d_e y (true)", move |_: &Record| d[1]),
-                        s!("d_hat_e x", |r: &Record| r.d_hat_x),
-                        s!("d_hat_e y", |r: &Record| r.d_hat_y),
-                    ],
+                    with(
+                        truth("d_e", d),
+                        vec![
+                            s("d_hat_e x", |r| r.d_hat_x),
+                            s("d_hat_e y", |r| r.d_hat_y),
+                            s(&format!("{other} x (open loop)"), |r| r.d_hat_alt_x),
+                            s(&format!("{other} y (open loop)"), |r| r.d_hat_alt_y),
+                        ],
+                    ),
                 ),
             ],
         ),
@@ -137,27 +302,18 @@ pub fn write_figures(
             vec![
                 (
                     "k_d (N/m)",
-                    vec![
-                        s!("k_d x", |r: &Record| r.k_d_x),
-                        s!("k_d y", |r: &Record| r.k_d_y),
-                    ],
+                    vec![s("k_d x", |r| r.k_d_x), s("k_d y", |r| r.k_d_y)],
                 ),
                 (
                     "d_d (N s/m)",
-                    vec![
-                        s!("d_d x", |r: &Record| r.d_d_x),
-                        s!("d_d y", |r: &Record| r.d_d_y),
-                    ],
+                    vec![s("d_d x", |r| r.d_d_x), s("d_d y", |r| r.d_d_y)],
                 ),
             ],
         ),
         (
             "fig5_control.png",
             format!("Fig. 5 - control force u of (30) (preset {preset})"),
-            vec![(
-                "u (N)",
-                vec![s!("u x", |r: &Record| r.u_x), s!("u y", |r: &Record| r.u_y)],
-            )],
+            vec![("u (N)", vec![s("u x", |r| r.u_x), s("u y", |r| r.u_y)])],
         ),
         (
             "fig6_adaptive_gain.png",
@@ -165,30 +321,45 @@ pub fn write_figures(
             vec![(
                 "W (m/s^2)",
                 vec![
-                    s!("w_11", |r: &Record| r.w_x),
-                    s!("w_22", |r: &Record| r.w_y),
+                    s("w_11", |r| r.w_x),
+                    s("w_22", |r| r.w_y),
+                    limit("w_d (bound)", w_d),
                 ],
             )],
         ),
         (
             "fig7_admittance_tracking.png",
-            format!("Fig. 7 - admittance trajectory tracking error e_r (preset {preset})"),
+            format!(
+                "Fig. 7 - admittance tracking error e_r and impedance error e_im (preset {preset})"
+            ),
             vec![
                 (
                     "e_r (mm)",
                     vec![
-                        s!("e_r x", |r: &Record| r.e_r_x * 1e3),
-                        s!("e_r y", |r: &Record| r.e_r_y * 1e3),
+                        s("e_r x", |r| r.e_r_x * 1e3),
+                        s("e_r y", |r| r.e_r_y * 1e3),
+                        line("+mu/k (Theorem 2)", bound_mm[0]),
+                        line("-mu/k", -bound_mm[0]),
                     ],
                 ),
                 (
-                    "TDE error (m/s^2)",
-                    vec![
-                        s!("eps x", |r: &Record| r.tde_error_x),
-                        s!("eps y", |r: &Record| r.tde_error_y),
-                    ],
+                    "e_im (N)",
+                    vec![s("e_im x", |r| r.e_im_x), s("e_im y", |r| r.e_im_y)],
                 ),
             ],
+        ),
+        (
+            "fig7b_tde_error.png",
+            format!("TDE error eps of (33) (preset {preset})"),
+            vec![(
+                "eps (m/s^2)",
+                vec![
+                    s("eps x", |r| r.tde_error_x),
+                    s("eps y", |r| r.tde_error_y),
+                    limit("trigger limit (10 ms mean)", eps_limit),
+                    limit("-limit", -eps_limit),
+                ],
+            )],
         ),
         (
             "fig8_desired_tracking_force.png",
@@ -198,25 +369,38 @@ pub fn write_figures(
             vec![
                 (
                     "e_d (mm)",
-                    vec![
-                        s!("e_d x", |r: &Record| r.e_d_x * 1e3),
-                        s!("e_d y", |r: &Record| r.e_d_y * 1e3),
-                    ],
+                    vec![s("e_d x", |r| r.e_d_x * 1e3), s("e_d y", |r| r.e_d_y * 1e3)],
                 ),
                 (
                     "f_e - f_d (N)",
-                    vec![
-                        s!("x", |r: &Record| r.f_e_x - r.f_d_x),
-                        s!("y", |r: &Record| r.f_e_y - r.f_d_y),
-                    ],
+                    vec![s("x", |r| r.f_e_x - r.f_d_x), s("y", |r| r.f_e_y - r.f_d_y)],
                 ),
             ],
         ),
     ];
     let mut names = Vec::new();
     for (file, title, panels) in figs {
-        figure(&dir.join(file), &title, panels, r)?;
+        figure(&dir.join(file), &title, panels, r, t_end)?;
         names.push(file.to_string());
     }
     Ok(names)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_envelope_keeps_a_one_sample_spike() {
+        let mut rs: Vec<Record> = (0..40_000)
+            .map(|k| Record {
+                t: k as f64 * 1e-3,
+                ..Default::default()
+            })
+            .collect();
+        rs[12_345].u_x = 7.0;
+        let pts = envelope(&rs, &|r: &Record| r.u_x, (0.0, 40.0), 500);
+        assert!(pts.iter().any(|p| p.1 == 7.0));
+        assert!(pts.len() <= 1000);
+    }
 }

@@ -24,12 +24,7 @@ pub fn simulate(cfg: &Config, duration: f64, out: &Path, plots: bool) -> Result<
     )
     .context("writing summary.json")?;
     if plots {
-        crate::plots::write_figures(
-            out,
-            &cfg.preset.to_string(),
-            (cfg.environment.stiffness, cfg.environment.damping),
-            &records,
-        )?;
+        crate::plots::write_figures(out, cfg, &records)?;
     }
     Ok(summary)
 }

@@ -21,6 +21,8 @@ fn simulate_writes_its_outputs() {
         "timeseries.csv",
         "summary.json",
         "fig3_estimation.png",
+        "fig7_admittance_tracking.png",
+        "fig7b_tde_error.png",
         "fig8_desired_tracking_force.png",
     ] {
         assert!(dir.join(f).is_file(), "{f} missing");
@@ -29,6 +31,11 @@ fn simulate_writes_its_outputs() {
         serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     assert_eq!(s["preset"], "default");
     assert_eq!(s["periods"], 3000);
+    assert!(
+        s["axes"][0]["e_im_rms_n"]
+            .as_f64()
+            .is_some_and(f64::is_finite)
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -114,7 +114,12 @@ impl Restarter {
             .name("restart".into())
             .spawn(move || {
                 while let Ok(resume) = asked.recv() {
-                    if give.send(launch.spawn_estimator_resuming(resume)).is_err() {
+                    if let Err(std::sync::mpsc::SendError(Ok(mut c))) =
+                        give.send(launch.spawn_estimator_resuming(resume))
+                    {
+                        // Nobody takes it any more: it does not outlive the run.
+                        let _ = c.kill();
+                        let _ = c.wait();
                         return;
                     }
                 }
@@ -148,13 +153,30 @@ impl Restarter {
 }
 
 impl Drop for Restarter {
-    /// Ends the thread (after the run's children are gone: they die with it).
+    /// Ends the thread, and kills and reaps every estimator it started that the monitor did not take
+    /// (a restart still under way when the run ended): none outlives the run. (Its death signal
+    /// alone is not enough: a child that sets it after the thread ended never gets it.)
     fn drop(&mut self) {
-        // Both channels closed: the thread ends whether it waits to be asked or to give.
         self.ask = None;
-        self.started = None;
+        let kill_handed_over = |started: &Option<Receiver<Result<Child>>>| {
+            if let Some(rx) = started {
+                while let Ok(r) = rx.try_recv() {
+                    if let Ok(mut c) = r {
+                        let _ = c.kill();
+                        let _ = c.wait();
+                    }
+                }
+            }
+        };
         if let Some(t) = self.thread.take() {
+            // The thread ends once it has handed over what it was asked for.
+            while !t.is_finished() {
+                kill_handed_over(&self.started);
+                std::thread::sleep(std::time::Duration::from_millis(1));
+            }
             let _ = t.join();
         }
+        kill_handed_over(&self.started);
+        self.started = None;
     }
 }

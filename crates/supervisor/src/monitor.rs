@@ -243,7 +243,8 @@ impl<'a> Monitor<'a> {
         let mut trip = None;
         for p in Process::ALL {
             if self.children.reap_on_wake(p, !periodic).is_some() {
-                trip = trip.or(self.on_child_exit(p, now));
+                let ending = trip.is_some();
+                trip = trip.or(self.on_child_exit(p, now, ending));
             }
         }
         for p in Process::ALL {
@@ -269,11 +270,12 @@ impl<'a> Monitor<'a> {
 
     /// A child exited: the plant and the controller are a safe stop; the estimator is restarted from
     /// its last estimates while the budget lasts (by the restart thread: see [`Self::take_restarted`]).
-    fn on_child_exit(&mut self, p: Process, now: u64) -> Option<Trip> {
+    /// Not when the run is `ending` (another child's exit tripped in the same tick).
+    fn on_child_exit(&mut self, p: Process, now: u64, ending: bool) -> Option<Trip> {
         match p {
             Process::Plant => Some(Trip::of(StopReason::PlantDied, p)),
             Process::Controller => Some(Trip::of(StopReason::ControllerDied, p)),
-            Process::Estimator if self.phase == Phase::Running => {
+            Process::Estimator if self.phase == Phase::Running && !ending => {
                 self.degraded_since.get_or_insert(now);
                 self.obs.estimator_restarted();
                 if let Err(n) = self.restarts.take(now) {

@@ -149,6 +149,10 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, 
         |w, now, _| mon.on_wake(w, now),
     );
     let stopped_ns = monotonic_ns();
+    // The rest is ordinary work: at SCHED_FIFO, removing the run's directory while a process of the
+    // run still used it on the same CPU livelocked in the kernel (rmdir's dentry shrink spinning
+    // against the preempted user: priority inversion). Back to SCHED_OTHER on every allowed CPU.
+    rt::priority::make_normal_thread(&rt::priority::allowed_cpus());
     mon.close_records();
     // The last partial interval, then the report thread ends.
     mon.obs.interval.end_ns = stopped_ns;

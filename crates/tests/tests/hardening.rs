@@ -530,3 +530,40 @@ fn a_closed_stdout_and_stderr_never_panic_and_never_lose_the_report() {
     drop(guard);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
+
+// An estimator restart still under way when the run ends.
+
+#[test]
+fn an_estimator_restart_under_way_when_the_run_ends_leaves_no_process() {
+    let _g = serial();
+    let prefix = unique_prefix("latere");
+    let bins = stand_in_bins(
+        &prefix,
+        &[(
+            "estimator-proc",
+            "#!/bin/sh\nwhile :; do sleep 1; done\n".into(),
+        )],
+    );
+    let dir = scratch(&format!("{prefix}r"));
+    let record = dir.join("processes");
+    std::fs::write(&record, "").unwrap();
+    for delay_ms in [0, 5, 50] {
+        let r = supervisor::launcher::Restarter::spawn(supervisor::launcher::ChildLaunch {
+            bin_dir: bins.clone(),
+            run_id: format!("{prefix}_0000abcd"),
+            config_file: dir.join("config.toml"),
+            ipc_root: dir.clone(),
+            no_rt: true,
+            record: record.clone(),
+        })
+        .unwrap();
+        assert!(r.ask([[0.8, 0.8], [0.5, 0.5]]));
+        std::thread::sleep(Duration::from_millis(delay_ms));
+        drop(r);
+        assert!(
+            processes_of(&prefix).is_empty(),
+            "after {delay_ms} ms: {:?}",
+            processes_of(&prefix)
+        );
+    }
+}
