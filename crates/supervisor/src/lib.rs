@@ -3,9 +3,12 @@
 //! observer and data triggers), and the latency/jitter report.
 
 mod children;
+pub mod dump;
 pub mod fault_schedule;
 pub mod health;
+pub mod hlog;
 pub mod launcher;
+pub mod metadata;
 pub mod metrics;
 mod monitor;
 pub mod observer;

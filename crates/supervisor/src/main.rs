@@ -212,6 +212,7 @@ fn main() -> ExitCode {
                 return ExitCode::from(1);
             }
             let opts = RunOptions {
+                metadata: supervisor::metadata::RunMetadata::now(),
                 cfg,
                 duration_s: duration,
                 report,

@@ -23,7 +23,7 @@ use crate::observer::Observer;
 use crate::phase::{Phase, PhaseAction, PhaseInputs};
 use crate::ports::{Ports, drain_heartbeats};
 use crate::report::RestartRecord;
-use crate::reporter::{Status, ToReporter};
+use crate::reporter::{Event, Status, ToReporter};
 use crate::restart::RestartBudget;
 use crate::safety::Trip;
 use crate::stall::{StallEvent, StallTracker};
@@ -181,9 +181,13 @@ impl<'a> Monitor<'a> {
     fn inject_faults(&mut self, now: u64) {
         let children = &self.children;
         let nan = &mut self.inject_nan;
-        let fired = self.faults.poll(self.tick, self.plant_tick, |a| match a {
-            FaultAction::Signal(p, sig) => children.signal(p, sig),
-            FaultAction::NanCommands => *nan = true,
+        let to = &self.report.to;
+        let fired = self.faults.poll(self.tick, self.plant_tick, |a| {
+            match a {
+                FaultAction::Signal(p, sig) => children.signal(p, sig),
+                FaultAction::NanCommands => *nan = true,
+            }
+            let _ = to.try_send(ToReporter::Event(now, Event::FaultFired(a)));
         });
         if fired {
             self.onset = Some((now, self.tick));
@@ -242,7 +246,11 @@ impl<'a> Monitor<'a> {
         self.take_restarted();
         let mut trip = None;
         for p in Process::ALL {
-            if self.children.reap_on_wake(p, !periodic).is_some() {
+            if let Some(st) = self.children.reap_on_wake(p, !periodic) {
+                let _ = self
+                    .report
+                    .to
+                    .try_send(ToReporter::Event(now, Event::ChildExited(p, st)));
                 let ending = trip.is_some();
                 trip = trip.or(self.on_child_exit(p, now, ending));
             }
@@ -290,6 +298,10 @@ impl<'a> Monitor<'a> {
                 ];
                 if self.restarter.ask(resume) {
                     self.restart_pending = true;
+                    let _ = self
+                        .report
+                        .to
+                        .try_send(ToReporter::Event(now, Event::EstimatorRestart));
                 } else {
                     self.internal_error = Some(anyhow::anyhow!("the restart thread is gone"));
                 }
@@ -340,7 +352,10 @@ impl<'a> Monitor<'a> {
             PhaseAction::BeginSafeStop => {
                 if let Some(t) = trip {
                     self.safe_stop = Some(self.safe_stop_record(t, now));
-                    let _ = self.report.to.try_send(ToReporter::SafeStop(now));
+                    // The dump keeps four fifths of its cycles from before the trigger's row.
+                    let after = (self.cfg.safety.dump_cycles / 5).saturating_sub(1);
+                    self.obs.ring.freeze_after(after);
+                    let _ = self.report.to.try_send(ToReporter::SafeStop(now, t));
                 }
             }
             PhaseAction::BeginShutdown => {

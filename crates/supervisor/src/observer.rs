@@ -61,6 +61,8 @@ pub struct Ring {
     len: usize,
     /// States still taken before the ring freezes (None: never freezes).
     remaining: Option<u32>,
+    /// The newest state's seq when the ring was told to freeze (the trigger's cycle).
+    trigger_seq: Option<u64>,
 }
 
 impl Ring {
@@ -76,11 +78,20 @@ impl Ring {
             next: 0,
             len: 0,
             remaining: None,
+            trigger_seq: None,
         }
     }
-    /// Keeps `n` more states, then stops recording (the dump shows the cycles before a stop).
+    /// Marks the newest cycle as the trigger's, keeps `n` more states, then stops recording: however
+    /// long the stop takes, the cycles before the trigger stay in the ring.
     pub fn freeze_after(&mut self, n: u32) {
+        if self.remaining.is_none() {
+            self.trigger_seq = self.last().map(|c| c.state.seq);
+        }
         self.remaining.get_or_insert(n);
+    }
+    /// The seq of the trigger's cycle, once frozen.
+    pub fn trigger_seq(&self) -> Option<u64> {
+        self.trigger_seq
     }
     fn push_state(&mut self, s: PlantState) {
         match &mut self.remaining {

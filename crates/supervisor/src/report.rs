@@ -2,14 +2,11 @@
 //! and the ring dump of the last cycles before a safe stop.
 
 use anyhow::Result;
-use hdrhistogram::serialization::V2Serializer;
-use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use std::io::Write;
 
 use crate::metrics::{HistogramSet, Metric, Percentiles};
-use crate::observer::{ControlFigures, Counts, Ring};
+use crate::observer::{ControlFigures, Counts};
 use crate::report_dir::ReportDir;
 use crate::safety::Warnings;
 use crate::stall::StallKind;
@@ -174,6 +171,8 @@ pub struct Allocations {
 /// Everything the run reports.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct RunReport {
+    /// The run and its machine (schema version first: see `metadata::REPORT_SCHEMA_VERSION`).
+    pub metadata: crate::metadata::RunMetadata,
     pub prefix: String,
     /// The run's id: the prefix and the run's random nonce (its iceoryx2 names).
     pub run_id: String,
@@ -392,112 +391,6 @@ impl RunReport {
             serde_json::to_string_pretty(self)?.as_bytes(),
         )
     }
-}
-
-/// The interval logs being written, one buffer per metric (filled by the report thread).
-pub struct IntervalLogs {
-    bufs: Vec<Vec<u8>>,
-    serializer: V2Serializer,
-    base_ns: u64,
-}
-
-impl IntervalLogs {
-    pub fn new(base_ns: u64) -> Self {
-        let mut serializer = V2Serializer::new();
-        let bufs = Metric::ALL
-            .iter()
-            .map(|m| {
-                let mut b = Vec::new();
-                let now = std::time::SystemTime::now();
-                let _ = IntervalLogWriterBuilder::new()
-                    .add_comment(&format!("robot-stack {} (ns), 1 s intervals", m.name()))
-                    .with_start_time(now)
-                    .with_base_time(now)
-                    .begin_log_with(&mut b, &mut serializer);
-                b
-            })
-            .collect();
-        IntervalLogs {
-            bufs,
-            serializer,
-            base_ns,
-        }
-    }
-
-    /// Appends one interval of every metric.
-    pub fn append(&mut self, set: &HistogramSet) {
-        let start = std::time::Duration::from_nanos(set.start_ns.saturating_sub(self.base_ns));
-        let dur = std::time::Duration::from_nanos(set.end_ns.saturating_sub(set.start_ns));
-        for (i, m) in Metric::ALL.iter().enumerate() {
-            if let Ok(mut w) = IntervalLogWriterBuilder::new()
-                .begin_log_with(&mut self.bufs[i], &mut self.serializer)
-            {
-                let _ = w.write_histogram(set.get(*m), start, dur, Tag::new(m.name()));
-            }
-        }
-    }
-
-    /// Writes `<metric>.hlog` files into `dir`; returns their names.
-    pub fn write(&self, dir: &ReportDir) -> Result<Vec<String>> {
-        let mut names = Vec::new();
-        for (i, m) in Metric::ALL.iter().enumerate() {
-            let name = format!("{}.hlog", m.name());
-            dir.write(&name, &self.bufs[i])?;
-            names.push(name);
-        }
-        Ok(names)
-    }
-}
-
-/// Writes the ring of the last cycles as CSV.
-pub fn write_dump(f: &mut impl Write, ring: &Ring) -> std::io::Result<()> {
-    writeln!(
-        f,
-        "seq,t,mode,brake_cause,x_x,x_y,v_x,v_y,f_x,f_y,tau_1,tau_2,u_applied_x,u_applied_y,tick_ns,wake_ns,missed_commands,miss_streak,\
-         cmd_u_x,cmd_u_y,tde_error_x,tde_error_y,w_x,w_y,e_r_x,e_r_y,cmd_publish_ns"
-    )?;
-    for c in ring.iter() {
-        let s = &c.state;
-        write!(
-            f,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            s.seq,
-            s.t,
-            s.mode,
-            s.brake_cause,
-            s.x[0],
-            s.x[1],
-            s.v[0],
-            s.v[1],
-            s.f_sensor[0],
-            s.f_sensor[1],
-            s.tau[0],
-            s.tau[1],
-            s.u_applied[0],
-            s.u_applied[1],
-            s.tick_ns,
-            s.wake_ns,
-            s.missed_commands,
-            s.miss_streak
-        )?;
-        match &c.command {
-            Some(k) => writeln!(
-                f,
-                ",{},{},{},{},{},{},{},{},{}",
-                k.u[0],
-                k.u[1],
-                k.tde_error[0],
-                k.tde_error[1],
-                k.adaptive_gain[0],
-                k.adaptive_gain[1],
-                k.admittance_error[0],
-                k.admittance_error[1],
-                k.publish_ns
-            )?,
-            None => writeln!(f, ",,,,,,,,,")?,
-        }
-    }
-    Ok(())
 }
 
 #[cfg(test)]

@@ -78,7 +78,10 @@ impl ReportDir {
             "config.toml".to_string(),
             "last_cycles.csv".to_string(),
         ];
-        names.extend(Metric::ALL.iter().map(|m| format!("{}.hlog", m.name())));
+        for m in Metric::ALL {
+            names.push(format!("{}.hlog", m.name()));
+            names.push(format!("{}.hgrm", m.name()));
+        }
         for n in names {
             rt::sys::unlink_at(self.fd.as_fd(), &n)
                 .with_context(|| format!("removing the old {} in {}", n, self.path.display()))?;

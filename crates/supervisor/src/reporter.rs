@@ -8,18 +8,83 @@ use std::sync::mpsc::{Receiver, SyncSender, TryRecvError};
 
 use robot_config::units::{ns_to_ms, ns_to_s};
 
+use crate::fault_schedule::FaultAction;
+use crate::hlog::IntervalLogs;
 use crate::metrics::{HistogramSet, Metric};
 use crate::observer::Observer;
-use crate::report::{IntervalLogs, StallRecord};
+use crate::report::StallRecord;
+use crate::safety::Trip;
 use crate::stall::{StallEvent, StealSample, classify_with_steal, parse_steal};
+use robot_config::Process;
 
 /// Messages to the report thread (it polls; the monitor never blocks on it).
 pub(crate) enum ToReporter {
     Status(Status),
     Interval(Box<HistogramSet>),
     Stall(StallEvent),
-    /// A safe stop began at this instant, ns.
-    SafeStop(u64),
+    /// A safe stop began at this instant, ns, on this trigger.
+    SafeStop(u64, Trip),
+    /// Something worth a line at once (at this instant, ns).
+    Event(u64, Event),
+}
+
+/// What the monitor reports as it happens (printed by the report thread, never by the monitor).
+#[derive(Clone, Copy, Debug)]
+pub(crate) enum Event {
+    /// A child exited: its exit status (code or signal).
+    ChildExited(Process, std::process::ExitStatus),
+    /// A fault of the schedule fired.
+    FaultFired(FaultAction),
+    /// An estimator restart was asked for.
+    EstimatorRestart,
+}
+
+/// How a child ended, in words: "exit status 1", "killed by signal 9 (SIGKILL)".
+pub(crate) fn describe_exit(st: &std::process::ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt as _;
+    match (st.code(), st.signal()) {
+        (Some(c), _) => format!("exit status {c}"),
+        (None, Some(sig)) => format!("killed by signal {sig} ({})", signal_name(sig)),
+        _ => format!("{st}"),
+    }
+}
+
+fn signal_name(sig: i32) -> &'static str {
+    match sig {
+        s if s == rt::sys::SIGKILL => "SIGKILL",
+        s if s == rt::sys::SIGTERM => "SIGTERM",
+        s if s == rt::sys::SIGINT => "SIGINT",
+        s if s == rt::sys::SIGSTOP => "SIGSTOP",
+        s if s == rt::sys::SIGPIPE => "SIGPIPE",
+        6 => "SIGABRT",
+        11 => "SIGSEGV",
+        _ => "another signal",
+    }
+}
+
+fn print_event(at_s: f64, e: &Event) {
+    match e {
+        Event::ChildExited(p, st) => {
+            rt::say!(
+                "supervisor: {} exited at {at_s:.3} s: {}",
+                p.binary(),
+                describe_exit(st)
+            )
+        }
+        Event::FaultFired(FaultAction::Signal(p, sig)) => rt::say!(
+            "supervisor: fault at {at_s:.3} s: {} sent to {}",
+            signal_name(*sig),
+            p.binary()
+        ),
+        Event::FaultFired(FaultAction::NanCommands) => {
+            rt::say!(
+                "supervisor: fault at {at_s:.3} s: the controller sends NaN commands from now on"
+            )
+        }
+        Event::EstimatorRestart => {
+            rt::say!("supervisor: restarting estimator-proc at {at_s:.3} s from its last estimates")
+        }
+    }
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -220,7 +285,22 @@ pub(crate) fn reporter(
                 let _ = empty.try_send(set);
             }
             Ok(ToReporter::Stall(e)) => pending.push(e),
-            Ok(ToReporter::SafeStop(at_ns)) => safe_stop_ns = Some(at_ns),
+            Ok(ToReporter::SafeStop(at_ns, t)) => {
+                safe_stop_ns = Some(at_ns);
+                rt::say!(
+                    "supervisor: SAFE STOP at {:.3} s: {}{} (value {}, limit {})",
+                    ns_to_s(at_ns.saturating_sub(base_ns)),
+                    t.reason.name(),
+                    t.process
+                        .map(|p| format!(" of {}", p.name()))
+                        .unwrap_or_default(),
+                    t.value,
+                    t.limit
+                );
+            }
+            Ok(ToReporter::Event(at_ns, e)) => {
+                print_event(ns_to_s(at_ns.saturating_sub(base_ns)), &e)
+            }
             Err(TryRecvError::Empty) => {
                 std::thread::sleep(std::time::Duration::from_millis(POLL_MS))
             }

@@ -23,7 +23,7 @@ use crate::observer::Observer;
 use crate::ports::{Ports, drain_heartbeats};
 use crate::report::{
     Allocations, CpuPlacement, FaultRecord, Privileges, RealtimeReport, RestartRecord, RunReport,
-    SafeStopRecord, StallRecord, StallSummary, TimingReport, percentiles, write_dump,
+    SafeStopRecord, StallRecord, StallSummary, TimingReport, percentiles,
 };
 use crate::report_dir::ReportDir;
 use crate::reporter::{Reported, ToReporter, reporter};
@@ -39,6 +39,8 @@ pub struct RunOptions {
     pub prefix: RunPrefix,
     pub no_rt: bool,
     pub bin_dir: PathBuf,
+    /// Read before anything starts.
+    pub metadata: crate::metadata::RunMetadata,
 }
 
 /// How a run that produced no report ended.
@@ -220,16 +222,21 @@ struct Finished {
 fn write_report(opts: &RunOptions, f: Finished, reported: Reported) -> RunReport {
     let dir = &opts.report;
     let mut failures: Vec<anyhow::Error> = Vec::new();
-    let mut files_written = match reported.logs.write(dir) {
-        Ok(names) => names,
-        Err(e) => {
-            failures.push(e);
-            Vec::new()
+    let mut files_written = Vec::new();
+    for written in [
+        reported.logs.write(dir),
+        crate::hlog::write_distributions(dir, &f.obs.total),
+    ] {
+        match written {
+            Ok(names) => files_written.extend(names),
+            Err(e) => failures.push(e),
         }
-    };
+    }
     let safe = f.safe_stop.as_ref().map(|s| {
         let dump = "last_cycles.csv".to_string();
-        match dir.write_with(&dump, |w| write_dump(w, &f.obs.ring)) {
+        match dir.write_with(&dump, |w| {
+            crate::dump::write_dump(w, &f.obs.ring, f.armed_ns)
+        }) {
             Ok(()) => files_written.push(dump.clone()),
             Err(e) => failures.push(e),
         }
@@ -350,6 +357,7 @@ impl RunReport {
         files.extend(p.files);
         let r = &cfg.realtime;
         RunReport {
+            metadata: p.opts.metadata.clone(),
             prefix: p.opts.prefix.to_string(),
             run_id: p.run_id,
             preset: cfg.preset.to_string(),

@@ -23,29 +23,66 @@ fn assert_relaunch(prefix: &str) {
     assert_no_trace(prefix, Duration::from_secs(2));
 }
 
-/// Every applied torque in the dump of the last cycles is finite and within the motor limit.
-fn assert_dump_torques_finite(run: &Run) {
+/// The dump of the last cycles: every applied torque finite and within the motor limit, named modes,
+/// times exact to their printed decimals (whole periods of simulated time), and the trigger's row
+/// preceded by at least four fifths of the cycles however long the stop took. Returns the rows.
+fn assert_dump_sound(run: &Run) -> usize {
     let dump =
         std::fs::read_to_string(run.report_dir().join("last_cycles.csv")).expect("dump written");
     let mut lines = dump.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let (i1, i2) = (
-        header.iter().position(|h| *h == "tau_1").unwrap(),
-        header.iter().position(|h| *h == "tau_2").unwrap(),
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .unwrap_or_else(|| panic!("no column {name} in {header:?}"))
+    };
+    let (i1, i2, it, im, ie) = (
+        col("tau_1_nm"),
+        col("tau_2_nm"),
+        col("t_s"),
+        col("mode"),
+        col("event"),
     );
-    let mut rows = 0;
+    let limit = robot_config::Robot::default().torque_limit;
+    let (mut rows, mut before_trigger, mut trigger) = (0, 0, None);
     for l in lines {
         let c: Vec<&str> = l.split(',').collect();
         for i in [i1, i2] {
             let t: f64 = c[i].parse().unwrap();
             assert!(
-                t.is_finite() && t.abs() <= 20.0 + 1e-9,
+                t.is_finite() && t.abs() <= limit + 1e-9,
                 "applied torque {t} in {l}"
             );
+        }
+        assert!(
+            ["Running", "Braking", "Held"].contains(&c[im]),
+            "mode {} in {l}",
+            c[im]
+        );
+        let (_, decimals) = c[it].split_once('.').unwrap();
+        assert_eq!(decimals.len(), 6, "{l}");
+        let micros: f64 = c[it].parse::<f64>().unwrap() * 1e6;
+        assert!(
+            (micros - micros.round()).abs() < 1e-3 && micros.round() as u64 % 1000 == 0,
+            "t {} is not a whole period",
+            c[it]
+        );
+        if c[ie] == "trigger" {
+            assert!(trigger.is_none(), "two trigger rows");
+            trigger = Some(rows);
+        } else if trigger.is_none() {
+            before_trigger += 1;
         }
         rows += 1;
     }
     assert!(rows > 0 && rows <= 500, "{rows} rows in the dump");
+    assert!(trigger.is_some(), "no trigger row");
+    assert!(
+        before_trigger >= 400,
+        "only {before_trigger} cycles before the trigger"
+    );
+    rows
 }
 
 #[test]
@@ -65,7 +102,7 @@ fn sigkill_of_the_controller_is_a_safe_stop_with_the_plant_held() {
         "{:?}",
         rep.safe_stop
     );
-    assert_dump_torques_finite(&run);
+    assert_dump_sound(&run);
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
     assert_relaunch(&prefix);
@@ -200,7 +237,7 @@ fn a_nan_command_never_reaches_the_motors_and_stops_the_robot() {
     assert_eq!(safe_stop_reason(&rep), "NonFiniteValue");
     assert_eq!(safe_stop(&rep).plant_final_mode, "Held");
     assert!(rep.control.max_abs_torque.is_finite());
-    assert_dump_torques_finite(&run);
+    assert_dump_sound(&run);
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
     assert_relaunch(&prefix);

@@ -65,13 +65,39 @@ fn nominal_5_s_run_tracks_reports_every_metric_and_leaves_nothing() {
     ] {
         assert!(run.report_dir().join(file).is_file(), "{file} missing");
     }
+    // HdrHistogram's tools read the logs: untagged intervals of compressed V2 histograms.
     let hlog = std::fs::read_to_string(run.report_dir().join("plant_period.hlog")).unwrap();
-    assert!(
-        hlog.lines()
-            .filter(|l| l.starts_with("Tag=plant_period"))
-            .count()
-            >= 4,
-        "{hlog}"
+    assert!(!hlog.contains("Tag="), "{hlog}");
+    let mut intervals = 0;
+    let mut recorded = 0;
+    for line in hlog
+        .lines()
+        .filter(|l| l.starts_with(|c: char| c.is_ascii_digit()))
+    {
+        use base64::Engine as _;
+        use hdrhistogram::serialization::Deserializer;
+        let b64 = line.split(',').nth(3).unwrap();
+        let bytes = base64::engine::general_purpose::STANDARD
+            .decode(b64)
+            .unwrap();
+        assert_eq!(&bytes[..4], &0x1c84_9314u32.to_be_bytes(), "{line}");
+        let h: hdrhistogram::Histogram<u64> = Deserializer::new()
+            .deserialize(&mut std::io::Cursor::new(&bytes))
+            .unwrap();
+        intervals += 1;
+        recorded += h.len();
+    }
+    assert!(intervals >= 4, "{hlog}");
+    let rep = run.report();
+    assert_eq!(
+        recorded, rep.metrics["plant_period"].count,
+        "intervals vs report"
+    );
+    let hgrm = std::fs::read_to_string(run.report_dir().join("plant_period.hgrm")).unwrap();
+    assert!(hgrm.starts_with("       Value     Percentile TotalCount 1/(1-Percentile)"));
+    assert_eq!(
+        rep.metadata.schema_version,
+        supervisor::metadata::REPORT_SCHEMA_VERSION
     );
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
@@ -278,5 +304,23 @@ fn a_child_that_never_gets_ready_is_named_after_the_startup_deadline() {
         "{err}"
     );
     // The hung stand-in was killed and reaped by the supervisor.
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+#[test]
+fn the_vertical_preset_holds_the_robot_against_gravity_in_real_time() {
+    let _g = serial();
+    let prefix = unique_prefix("vertical");
+    let (code, rep, run) = run_to_end(&prefix, &["--duration", "5", "--preset", "vertical"]);
+    assert_eq!(code, Some(0), "{}", run.stderr());
+    assert_eq!(rep.preset, "vertical");
+    assert!(rep.safe_stop.is_none());
+    // Theorem 2's bound mu/k = 3.3 mm after the start-up, with gravity pulling on the y axis.
+    assert!(
+        rep.control.e_r_max_after_2s_mm.iter().all(|e| *e < 3.3),
+        "{:?}",
+        rep.control
+    );
+    drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }

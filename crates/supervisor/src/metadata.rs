@@ -1,0 +1,85 @@
+//! What a report says about the run and the machine it ran on: schema and program version, when and
+//! how it was started, the kernel and the CPUs. Read once before the run starts (never in a loop).
+
+use serde::{Deserialize, Serialize};
+
+/// The version of report.json's layout; raised when a field changes meaning or goes away.
+pub const REPORT_SCHEMA_VERSION: u32 = 2;
+
+/// The run and its machine.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RunMetadata {
+    pub schema_version: u32,
+    /// The program's version, with the git commit when built from a checkout.
+    pub program_version: String,
+    /// When the supervisor started, UTC, RFC 3339.
+    pub started_utc: String,
+    pub command_line: Vec<String>,
+    /// `uname -r`, and whether the kernel is PREEMPT_RT.
+    pub kernel_release: String,
+    pub preempt_rt: bool,
+    pub cpu_count: usize,
+    pub cpu_model: String,
+    /// cpufreq's governor of CPU 0 (None: no cpufreq, as in most VMs).
+    pub cpu_governor: Option<String>,
+    /// The kernel's isolated CPUs (`isolcpus`), as the kernel lists them ("" for none).
+    pub isolated_cpus: String,
+}
+
+fn read(path: &str) -> Option<String> {
+    std::fs::read_to_string(path)
+        .ok()
+        .map(|s| s.trim().to_string())
+}
+
+impl RunMetadata {
+    /// This run, now.
+    pub fn now() -> RunMetadata {
+        let commit = env!("ROBOT_STACK_GIT_COMMIT");
+        let version = env!("CARGO_PKG_VERSION");
+        let cpuinfo = read("/proc/cpuinfo").unwrap_or_default();
+        RunMetadata {
+            schema_version: REPORT_SCHEMA_VERSION,
+            program_version: if commit.is_empty() {
+                version.to_string()
+            } else {
+                format!("{version} (git {commit})")
+            },
+            started_utc: humantime::format_rfc3339_seconds(std::time::SystemTime::now())
+                .to_string(),
+            command_line: std::env::args().collect(),
+            kernel_release: read("/proc/sys/kernel/osrelease").unwrap_or_default(),
+            preempt_rt: read("/sys/kernel/realtime").as_deref() == Some("1")
+                || read("/proc/sys/kernel/version").is_some_and(|v| v.contains("PREEMPT_RT")),
+            cpu_count: std::thread::available_parallelism().map_or(0, |n| n.get()),
+            cpu_model: cpuinfo
+                .lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, m)| m.trim().to_string())
+                .unwrap_or_default(),
+            cpu_governor: read("/sys/devices/system/cpu/cpu0/cpufreq/scaling_governor"),
+            isolated_cpus: read("/sys/devices/system/cpu/isolated").unwrap_or_default(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_metadata_of_this_machine_is_filled() {
+        let m = RunMetadata::now();
+        assert_eq!(m.schema_version, REPORT_SCHEMA_VERSION);
+        assert!(m.program_version.starts_with(env!("CARGO_PKG_VERSION")));
+        assert!(
+            m.started_utc.ends_with('Z') && m.started_utc.len() == 20,
+            "{}",
+            m.started_utc
+        );
+        assert!(!m.kernel_release.is_empty());
+        assert!(m.cpu_count >= 1);
+        assert!(!m.command_line.is_empty());
+    }
+}
