@@ -64,7 +64,7 @@ fn assert_dump_sound(run: &Run) -> usize {
         assert_eq!(decimals.len(), 6, "{l}");
         let micros: f64 = c[it].parse::<f64>().unwrap() * 1e6;
         assert!(
-            (micros - micros.round()).abs() < 1e-3 && micros.round() as u64 % 1000 == 0,
+            (micros - micros.round()).abs() < 1e-3 && (micros.round() as u64).is_multiple_of(1000),
             "t {} is not a whole period",
             c[it]
         );
