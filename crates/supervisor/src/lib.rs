@@ -3,6 +3,7 @@
 //! observer and data triggers), and the latency/jitter report.
 
 mod children;
+pub mod compare;
 pub mod dump;
 pub mod fault_schedule;
 pub mod health;

@@ -58,6 +58,18 @@ enum Command {
         #[arg(long, value_name = "FAULT")]
         inject: Vec<String>,
     },
+    /// Two reports side by side: every metric's percentiles and the ratio B / A. Exit code 1 when a
+    /// `--fail-if` threshold is crossed (for CI regression checks), 2 when a report cannot be read.
+    Compare {
+        /// The report directory of the reference run.
+        a: PathBuf,
+        /// The report directory of the run compared with it.
+        b: PathBuf,
+        /// Fail when B / A of METRIC at PERCENTILE (min, p50, p90, p99, p99.9, p99.99, max) is
+        /// above RATIO, e.g. `plant_wake_latency:p99>1.2`. Repeatable.
+        #[arg(long = "fail-if", value_name = "METRIC:PERCENTILE>RATIO")]
+        fail_if: Vec<supervisor::compare::Threshold>,
+    },
     /// Print the full configuration of a preset (every field, with its value) as TOML.
     PrintConfig {
         #[arg(long, default_value = "default")]
@@ -154,9 +166,42 @@ fn place_loops(cfg: &mut Config) -> Result<(), String> {
     Ok(())
 }
 
+/// `supervisor compare`.
+fn compare(
+    a: &std::path::Path,
+    b: &std::path::Path,
+    fail_if: &[supervisor::compare::Threshold],
+) -> ExitCode {
+    use supervisor::compare::{crossed, ratios, read_report, table};
+    let (ra, rb) = match (read_report(a), read_report(b)) {
+        (Ok(x), Ok(y)) => (x, y),
+        (Err(e), _) | (_, Err(e)) => return usage_error(format!("{e:#}")),
+    };
+    let r = ratios(&ra, &rb);
+    rt::out!(
+        "A: {} ({})\nB: {} ({})\n{}",
+        a.display(),
+        ra.run_id,
+        b.display(),
+        rb.run_id,
+        table(&r)
+    );
+    match crossed(&r, fail_if) {
+        Err(e) => usage_error(format!("{e:#}")),
+        Ok(c) if c.is_empty() => ExitCode::SUCCESS,
+        Ok(c) => {
+            for line in c {
+                rt::say!("compare: threshold crossed: {line}");
+            }
+            ExitCode::from(1)
+        }
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
+        Command::Compare { a, b, fail_if } => compare(&a, &b, &fail_if),
         Command::PrintConfig { preset } => {
             rt::out!("{}", Config::preset(preset).to_toml());
             ExitCode::SUCCESS

@@ -171,10 +171,13 @@ pub struct Allocations {
 /// Everything the run reports.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct RunReport {
-    /// The run and its machine (schema version first: see `metadata::REPORT_SCHEMA_VERSION`).
+    /// The run and its machine (schema version first: see `metadata::REPORT_SCHEMA_VERSION`; absent,
+    /// so defaulted, in reports of schema 1).
+    #[serde(default)]
     pub metadata: crate::metadata::RunMetadata,
     pub prefix: String,
     /// The run's id: the prefix and the run's random nonce (its iceoryx2 names).
+    #[serde(default)]
     pub run_id: String,
     pub preset: String,
     pub requested_duration_s: f64,

@@ -10,7 +10,7 @@ fn help_lists_the_subcommands_and_exit_codes() {
     let out = Command::new(BIN).arg("--help").output().unwrap();
     assert!(out.status.success());
     let text = String::from_utf8_lossy(&out.stdout);
-    for w in ["run", "print-config", "Exit codes"] {
+    for w in ["run", "compare", "print-config", "Exit codes"] {
         assert!(text.contains(w), "{w} missing:\n{text}");
     }
     let out = Command::new(BIN).args(["run", "--help"]).output().unwrap();
@@ -61,4 +61,56 @@ fn bad_usage_exits_2() {
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
+}
+
+#[test]
+fn compare_gives_the_ratios_of_two_reports_and_fails_on_a_crossed_threshold() {
+    let base = std::env::temp_dir().join(format!("compare-test-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    let fixture: serde_json::Value =
+        serde_json::from_str(include_str!("report_fixture.json")).unwrap();
+    let (a, b) = (base.join("a"), base.join("b"));
+    for (dir, p99) in [(&a, 100_000u64), (&b, 150_000)] {
+        std::fs::create_dir_all(dir).unwrap();
+        let mut r = fixture.clone();
+        r["metrics"]["plant_wake_latency"]["p99_ns"] = p99.into();
+        std::fs::write(dir.join("report.json"), r.to_string()).unwrap();
+    }
+    let run = |extra: &[&str]| {
+        Command::new(BIN)
+            .arg("compare")
+            .arg(&a)
+            .arg(&b)
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let out = run(&[]);
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    let row = text
+        .lines()
+        .find(|l| l.starts_with("plant_wake_latency") && l.split_whitespace().nth(1) == Some("p99"))
+        .unwrap_or_else(|| panic!("{text}"));
+    assert!(row.ends_with("1.500"), "{row}");
+    assert_eq!(
+        run(&["--fail-if", "plant_wake_latency:p99>1.4"])
+            .status
+            .code(),
+        Some(1)
+    );
+    assert_eq!(
+        run(&["--fail-if", "plant_wake_latency:p99>1.6"])
+            .status
+            .code(),
+        Some(0)
+    );
+    let out = Command::new(BIN)
+        .args(["compare", "/nonexistent/a"])
+        .arg(&b)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/a/report.json"));
+    let _ = std::fs::remove_dir_all(&base);
 }
