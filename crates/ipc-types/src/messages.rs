@@ -16,7 +16,7 @@ macro_rules! versioned {
 }
 
 /// The plant's state after one period, with the stamps of that period (plant -> all).
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
 #[type_name("robot_stack::PlantState")]
 #[repr(C)]
 pub struct PlantState {
@@ -74,7 +74,7 @@ pub struct PlantState {
 versioned!(PlantState, "PlantState");
 
 /// The controller's answer to one plant state (controller -> plant, supervisor).
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
 #[type_name("robot_stack::ControlCommand")]
 #[repr(C)]
 pub struct ControlCommand {
@@ -111,7 +111,7 @@ pub struct ControlCommand {
 versioned!(ControlCommand, "ControlCommand");
 
 /// The estimator's newest environment estimate and the impedance chosen from it (estimator -> all).
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
 #[type_name("robot_stack::ImpedanceProfile")]
 #[repr(C)]
 pub struct ImpedanceProfile {
@@ -137,7 +137,7 @@ pub struct ImpedanceProfile {
 versioned!(ImpedanceProfile, "ImpedanceProfile");
 
 /// The supervisor's word to every child, and its heartbeat (supervisor -> all).
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
 #[type_name("robot_stack::SupervisorCommand")]
 #[repr(C)]
 pub struct SupervisorCommand {
@@ -153,7 +153,7 @@ pub struct SupervisorCommand {
 versioned!(SupervisorCommand, "SupervisorCommand");
 
 /// A child's heartbeat (child -> supervisor), every [`crate::HEARTBEAT_PERIOD_NS`] while its loop runs.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
 #[type_name("robot_stack::Heartbeat")]
 #[repr(C)]
 pub struct Heartbeat {

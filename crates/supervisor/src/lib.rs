@@ -15,6 +15,7 @@ mod monitor;
 pub mod observer;
 pub mod phase;
 mod ports;
+pub mod recorder;
 pub mod report;
 pub mod report_dir;
 mod reporter;

@@ -47,6 +47,9 @@ enum Command {
         /// Do not ask for SCHED_FIFO or mlockall.
         #[arg(long)]
         no_rt: bool,
+        /// Do not record every message to run.mcap in the report directory.
+        #[arg(long)]
+        no_record: bool,
         /// Directory of plant-proc, controller-proc, estimator-proc (default: next to this binary).
         #[arg(long)]
         bin_dir: Option<PathBuf>,
@@ -212,6 +215,7 @@ fn main() -> ExitCode {
             report_dir,
             prefix,
             no_rt,
+            no_record,
             bin_dir,
             inject,
         } => {
@@ -258,6 +262,7 @@ fn main() -> ExitCode {
             }
             let opts = RunOptions {
                 metadata: supervisor::metadata::RunMetadata::now(),
+                record: !no_record,
                 cfg,
                 duration_s: duration,
                 report,

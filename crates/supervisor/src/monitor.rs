@@ -22,6 +22,7 @@ use crate::metrics::{HistogramSet, Metric};
 use crate::observer::Observer;
 use crate::phase::{Phase, PhaseAction, PhaseInputs};
 use crate::ports::{Ports, drain_heartbeats};
+use crate::recorder::{Rec, RecordLink};
 use crate::report::RestartRecord;
 use crate::reporter::{Event, Status, ToReporter};
 use crate::restart::RestartBudget;
@@ -76,6 +77,7 @@ pub(crate) struct Monitor<'a> {
     pub(crate) internal_error: Option<anyhow::Error>,
     interrupted: Arc<AtomicBool>,
     pub(crate) report: ReportLink,
+    pub(crate) record: RecordLink,
 }
 
 impl<'a> Monitor<'a> {
@@ -90,7 +92,7 @@ impl<'a> Monitor<'a> {
         armed_ns: u64,
         duration_s: f64,
         interrupted: Arc<AtomicBool>,
-        report: ReportLink,
+        (report, record): (ReportLink, RecordLink),
     ) -> Self {
         let limits = hang_limits(cfg);
         let mut health = health;
@@ -132,6 +134,7 @@ impl<'a> Monitor<'a> {
             internal_error: None,
             interrupted,
             report,
+            record,
         }
     }
 
@@ -196,7 +199,10 @@ impl<'a> Monitor<'a> {
 
     /// Heartbeats, states, commands and profiles; the first data trigger, if any.
     fn drain_telemetry(&mut self, now: u64) -> Option<Trip> {
-        drain_heartbeats(&self.ports, &mut self.health, self.limits);
+        let record = &mut self.record;
+        drain_heartbeats(&self.ports, &mut self.health, self.limits, |h| {
+            record.record(Rec::Heartbeat(now, *h))
+        });
         let mut trip = None;
         let period = self.cfg.timing.period_ns();
         while let Some(st) = rt::ipc::receive(&self.ports.states) {
@@ -216,6 +222,7 @@ impl<'a> Monitor<'a> {
                 let e = self.stalls.on_plant_stall(s, self.phase == Phase::Running);
                 self.on_stall(e);
             }
+            self.record.record(Rec::State(now, st));
             trip = trip.or(self.obs.on_state(&st));
         }
         while let Some(c) = rt::ipc::receive(&self.ports.commands) {
@@ -223,6 +230,7 @@ impl<'a> Monitor<'a> {
                 self.obs.counts.version_mismatches += 1;
                 continue;
             }
+            self.record.record(Rec::Command(now, c));
             trip = trip.or(self.obs.on_command(&c));
         }
         while let Some(p) = rt::ipc::receive(&self.ports.profiles) {
@@ -236,6 +244,7 @@ impl<'a> Monitor<'a> {
                     degraded_s: Some(ns_to_s(now - since)),
                 });
             }
+            self.record.record(Rec::Profile(now, p));
             trip = trip.or(self.obs.on_profile(&p));
         }
         trip

@@ -86,11 +86,18 @@ impl Ports {
 }
 
 /// Drains every child's heartbeats into its health.
-pub(crate) fn drain_heartbeats(ports: &Ports, health: &mut [ChildHealth; 3], limits: HangLimits) {
+/// Drains every child's heartbeats into its health; each is handed to `seen` (the recorder).
+pub(crate) fn drain_heartbeats(
+    ports: &Ports,
+    health: &mut [ChildHealth; 3],
+    limits: HangLimits,
+    mut seen: impl FnMut(&Heartbeat),
+) {
     for (i, sub) in ports.heartbeats.iter().enumerate() {
         while let Some(h) = rt::ipc::receive(sub) {
             if h.check_version().is_ok() {
                 health[i].on_heartbeat(h, limits);
+                seen(&h);
             }
         }
     }

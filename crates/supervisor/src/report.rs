@@ -171,6 +171,9 @@ pub struct Allocations {
 /// Everything the run reports.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct RunReport {
+    /// What run.mcap holds (None: `--no-record`, or the recording failed).
+    #[serde(default)]
+    pub recording: Option<crate::recorder::RecordingReport>,
     /// The run and its machine (schema version first: see `metadata::REPORT_SCHEMA_VERSION`; absent,
     /// so defaulted, in reports of schema 1).
     #[serde(default)]

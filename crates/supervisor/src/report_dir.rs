@@ -77,6 +77,7 @@ impl ReportDir {
             "report.json".to_string(),
             "config.toml".to_string(),
             "last_cycles.csv".to_string(),
+            "run.mcap".to_string(),
         ];
         for m in Metric::ALL {
             names.push(format!("{}.hlog", m.name()));
@@ -110,6 +111,29 @@ impl ReportDir {
             return Err(e).with_context(ctx);
         }
         rt::sys::rename_at(self.fd.as_fd(), &tmp, name).with_context(ctx)
+    }
+
+    /// A fresh file for `name`, written over time (the recorder's): the file and its temporary name;
+    /// [`Self::committer`] renames it into place.
+    pub fn create_temp(&self, name: &str) -> Result<(std::fs::File, String)> {
+        let tmp = format!(
+            ".{name}.{:016x}.tmp",
+            rt::sys::random_u64().context("random name")?
+        );
+        let f = rt::sys::create_new_at(self.fd.as_fd(), &tmp, 0o644)
+            .with_context(|| format!("creating {} in {}", name, self.path.display()))?;
+        Ok((f, tmp))
+    }
+
+    /// What renames the temporary file `tmp` to `name` in this directory, for another thread.
+    pub fn committer(&self, name: &str, tmp: String) -> impl FnOnce() -> Result<()> + Send + use<> {
+        let fd = self.fd.try_clone();
+        let (name, path) = (name.to_string(), self.path.clone());
+        move || {
+            let fd = fd.context("duplicating the report directory's fd")?;
+            rt::sys::rename_at(fd.as_fd(), &tmp, &name)
+                .with_context(|| format!("writing {} in {}", name, path.display()))
+        }
     }
 
     /// Writes `bytes` as `name`.

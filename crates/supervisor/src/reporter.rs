@@ -62,27 +62,35 @@ fn signal_name(sig: i32) -> &'static str {
     }
 }
 
-fn print_event(at_s: f64, e: &Event) {
+impl Event {
+    fn kind(&self) -> &'static str {
+        match self {
+            Event::ChildExited(..) => "child-exited",
+            Event::FaultFired(_) => "fault",
+            Event::EstimatorRestart => "restart",
+        }
+    }
+}
+
+fn describe_event(at_s: f64, e: &Event) -> String {
     match e {
         Event::ChildExited(p, st) => {
-            rt::say!(
-                "supervisor: {} exited at {at_s:.3} s: {}",
+            format!(
+                "{} exited at {at_s:.3} s: {}",
                 p.binary(),
                 describe_exit(st)
             )
         }
-        Event::FaultFired(FaultAction::Signal(p, sig)) => rt::say!(
-            "supervisor: fault at {at_s:.3} s: {} sent to {}",
+        Event::FaultFired(FaultAction::Signal(p, sig)) => format!(
+            "fault at {at_s:.3} s: {} sent to {}",
             signal_name(*sig),
             p.binary()
         ),
         Event::FaultFired(FaultAction::NanCommands) => {
-            rt::say!(
-                "supervisor: fault at {at_s:.3} s: the controller sends NaN commands from now on"
-            )
+            format!("fault at {at_s:.3} s: the controller sends NaN commands from now on")
         }
         Event::EstimatorRestart => {
-            rt::say!("supervisor: restarting estimator-proc at {at_s:.3} s from its last estimates")
+            format!("restarting estimator-proc at {at_s:.3} s from its last estimates")
         }
     }
 }
@@ -245,7 +253,19 @@ pub(crate) fn reporter(
     empty: SyncSender<Box<HistogramSet>>,
     base_ns: u64,
     allowed_cpus: Vec<usize>,
+    record: Option<SyncSender<crate::recorder::Rec>>,
 ) -> Reported {
+    // Every event also goes to the recording's events channel (a dropped one is the recorder's loss).
+    let event = |at_ns: u64, kind: &str, text: String| {
+        if let Some(r) = &record {
+            let json = serde_json::json!({
+                "at_s": ns_to_s(at_ns.saturating_sub(base_ns)),
+                "kind": kind,
+                "text": text,
+            });
+            let _ = r.try_send(crate::recorder::Rec::Event(at_ns, json.to_string()));
+        }
+    };
     rt::priority::make_normal_thread(&allowed_cpus);
     let user_hz = rt::sys::clock_ticks_per_s();
     let mut logs = IntervalLogs::new(base_ns);
@@ -287,8 +307,8 @@ pub(crate) fn reporter(
             Ok(ToReporter::Stall(e)) => pending.push(e),
             Ok(ToReporter::SafeStop(at_ns, t)) => {
                 safe_stop_ns = Some(at_ns);
-                rt::say!(
-                    "supervisor: SAFE STOP at {:.3} s: {}{} (value {}, limit {})",
+                let text = format!(
+                    "SAFE STOP at {:.3} s: {}{} (value {}, limit {})",
                     ns_to_s(at_ns.saturating_sub(base_ns)),
                     t.reason.name(),
                     t.process
@@ -297,9 +317,13 @@ pub(crate) fn reporter(
                     t.value,
                     t.limit
                 );
+                rt::say!("supervisor: {text}");
+                event(at_ns, "safe-stop", text);
             }
             Ok(ToReporter::Event(at_ns, e)) => {
-                print_event(ns_to_s(at_ns.saturating_sub(base_ns)), &e)
+                let text = describe_event(ns_to_s(at_ns.saturating_sub(base_ns)), &e);
+                rt::say!("supervisor: {text}");
+                event(at_ns, e.kind(), text);
             }
             Err(TryRecvError::Empty) => {
                 std::thread::sleep(std::time::Duration::from_millis(POLL_MS))

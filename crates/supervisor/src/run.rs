@@ -21,6 +21,7 @@ use crate::metrics::HistogramSet;
 use crate::monitor::{Monitor, ReportLink, SafeStop, hang_limits};
 use crate::observer::Observer;
 use crate::ports::{Ports, drain_heartbeats};
+use crate::recorder::{RecordLink, RecordingReport};
 use crate::report::{
     Allocations, CpuPlacement, FaultRecord, Privileges, RealtimeReport, RestartRecord, RunReport,
     SafeStopRecord, StallRecord, StallSummary, TimingReport, percentiles,
@@ -41,6 +42,8 @@ pub struct RunOptions {
     pub bin_dir: PathBuf,
     /// Read before anything starts.
     pub metadata: crate::metadata::RunMetadata,
+    /// Record every message to run.mcap (`--no-record` turns it off).
+    pub record: bool,
 }
 
 /// How a run that produced no report ended.
@@ -122,8 +125,14 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, 
     ports.discard_pending();
     let restarter = Restarter::spawn(launch)?;
 
+    let (record, rec_thread) = if opts.record {
+        let (l, t) = crate::recorder::spawn(&opts.report)?;
+        (l, Some(t))
+    } else {
+        (RecordLink::off(), None)
+    };
     let armed_ns = monotonic_ns();
-    let (link, rep_thread) = spawn_reporter(armed_ns)?;
+    let (link, rep_thread) = spawn_reporter(armed_ns, record.events())?;
     let rt_status = rt::priority::make_realtime(
         "supervisor",
         cfg.realtime.enabled && !opts.no_rt,
@@ -141,7 +150,7 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, 
         armed_ns,
         opts.duration_s,
         interrupted,
-        link,
+        (link, record),
     );
     // Every tick, and at once when a child exits (its pidfd becomes readable).
     rt::schedule::run_periodic_watching(
@@ -172,12 +181,15 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, 
         children,
         restarter,
         report: link,
+        mut record,
         ..
     } = mon;
     drop(link);
     let reported = rep_thread
         .join()
         .map_err(|_| anyhow!("report thread panicked"))?;
+    record.close();
+    let recording = finish_recording(rec_thread, &record);
     // Nothing of the run is left when the report is written (the restart thread ends after the
     // children: they die with it).
     drop((ports, node, children, restarter, dir));
@@ -197,9 +209,33 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, 
             stopped_ns,
             supervisor_rt: rt_status,
             run_id: run_name,
+            recording,
         },
         reported,
     ))
+}
+
+/// The recorder's report, with what the monitor dropped; an error of the recorder is reported, not
+/// fatal (the run's report is worth more than its recording).
+fn finish_recording(
+    thread: Option<std::thread::JoinHandle<Result<RecordingReport>>>,
+    link: &RecordLink,
+) -> Option<RecordingReport> {
+    let mut r = match thread?.join() {
+        Ok(Ok(r)) => r,
+        Ok(Err(e)) => {
+            rt::say!("error: the recording failed: {e:#}");
+            return None;
+        }
+        Err(_) => {
+            rt::say!("error: the recorder thread panicked");
+            return None;
+        }
+    };
+    for (c, n) in crate::recorder::CHANNELS.iter().zip(link.dropped) {
+        r.dropped.insert(c.to_string(), n);
+    }
+    Some(r)
 }
 
 /// What the monitor left when it ended.
@@ -214,6 +250,7 @@ struct Finished {
     stopped_ns: u64,
     supervisor_rt: rt::priority::RtStatus,
     run_id: String,
+    recording: Option<RecordingReport>,
 }
 
 /// Writes the interval logs, the dump of a safe stop and report.json into the report directory.
@@ -255,6 +292,7 @@ fn write_report(opts: &RunOptions, f: Finished, reported: Reported) -> RunReport
         safe_stop: safe,
         restarts: f.restart_records,
         files: files_written,
+        recording: f.recording.clone(),
     });
     if let Err(e) = report.write_json(dir) {
         failures.push(e);
@@ -308,7 +346,10 @@ fn prepare_run(opts: &RunOptions) -> Result<(RunDir, ChildLaunch)> {
 }
 
 /// The report thread (an ordinary thread) and the monitor's channels to it.
-fn spawn_reporter(armed_ns: u64) -> Result<(ReportLink, std::thread::JoinHandle<Reported>)> {
+fn spawn_reporter(
+    armed_ns: u64,
+    record: Option<std::sync::mpsc::SyncSender<crate::recorder::Rec>>,
+) -> Result<(ReportLink, std::thread::JoinHandle<Reported>)> {
     let (to_rep, rep_rx) = sync_channel::<ToReporter>(256);
     let (empty_tx, empty_rx) = sync_channel::<Box<HistogramSet>>(4);
     for _ in 0..2 {
@@ -321,7 +362,7 @@ fn spawn_reporter(armed_ns: u64) -> Result<(ReportLink, std::thread::JoinHandle<
         .name("report".into())
         // Memory is locked: keep the stack small, it is all resident.
         .stack_size(256 * 1024)
-        .spawn(move || reporter(rep_rx, empty_tx, armed_ns, allowed))?;
+        .spawn(move || reporter(rep_rx, empty_tx, armed_ns, allowed, record))?;
     Ok((
         ReportLink {
             to: to_rep,
@@ -345,6 +386,7 @@ struct ReportParts<'a> {
     safe_stop: Option<SafeStopRecord>,
     restarts: Vec<RestartRecord>,
     files: Vec<String>,
+    recording: Option<RecordingReport>,
 }
 
 impl RunReport {
@@ -355,6 +397,7 @@ impl RunReport {
             child_figures(p.health, p.supervisor_rt);
         let mut files = vec!["report.json".to_string(), "config.toml".to_string()];
         files.extend(p.files);
+        files.extend(p.recording.as_ref().map(|r| r.file.clone()));
         let r = &cfg.realtime;
         RunReport {
             metadata: p.opts.metadata.clone(),
@@ -393,6 +436,7 @@ impl RunReport {
             estimator_restarts: p.restarts,
             faults_injected: p.faults.iter().map(fault_record).collect(),
             files,
+            recording: p.recording,
         }
     }
 }
@@ -456,7 +500,7 @@ impl Startup<'_> {
         loop {
             let now = monotonic_ns();
             self.ports.publish(SupervisorMode::Standby, false, now);
-            drain_heartbeats(self.ports, self.health, limits);
+            drain_heartbeats(self.ports, self.health, limits, |_| {});
             if self.health[p as usize].is_ready() {
                 return Ok(None);
             }

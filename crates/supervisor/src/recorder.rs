@@ -1,0 +1,271 @@
+//! `run.mcap`: every message of the run, recorded for Foxglove (and any MCAP reader) by a thread of
+//! its own, off the 1 kHz paths. The monitor hands each message it receives over a bounded,
+//! preallocated channel (`try_send`: it never blocks, never allocates, and takes no lock: this thread
+//! polls); what did not fit is counted per channel, not hidden. One channel per stream, JSON messages
+//! with a JSON Schema each, in zstd-compressed chunks.
+
+use std::collections::BTreeMap;
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError, sync_channel};
+
+use anyhow::{Context, Result};
+use ipc_types::{ControlCommand, Heartbeat, ImpedanceProfile, PlantState};
+use serde::{Deserialize, Serialize};
+use serde_json::{Value, json};
+
+use crate::report_dir::ReportDir;
+
+/// One recorded message, with the supervisor's receive time (CLOCK_MONOTONIC, ns).
+#[derive(Debug)]
+pub(crate) enum Rec {
+    State(u64, PlantState),
+    Command(u64, ControlCommand),
+    Profile(u64, ImpedanceProfile),
+    Heartbeat(u64, Heartbeat),
+    /// A supervisor event (from the report thread, which may allocate): its JSON.
+    Event(u64, String),
+}
+
+/// The recorded streams, in channel order.
+pub const CHANNELS: [&str; 5] = [
+    "/plant/state",
+    "/controller/command",
+    "/estimator/impedance",
+    "/heartbeats",
+    "/supervisor/events",
+];
+
+impl Rec {
+    fn channel(&self) -> usize {
+        match self {
+            Rec::State(..) => 0,
+            Rec::Command(..) => 1,
+            Rec::Profile(..) => 2,
+            Rec::Heartbeat(..) => 3,
+            Rec::Event(..) => 4,
+        }
+    }
+}
+
+/// How many messages of the channel the recorder can hold before the monitor drops: about 3 s of
+/// the 1 kHz streams.
+const CAPACITY: usize = 8192;
+const POLL_MS: u64 = 5;
+
+/// The monitor's end: hands messages over, counts what it had to drop.
+pub(crate) struct RecordLink {
+    tx: Option<SyncSender<Rec>>,
+    pub(crate) dropped: [u64; 5],
+}
+
+impl RecordLink {
+    /// A link that records nothing (`--no-record`).
+    pub(crate) fn off() -> RecordLink {
+        RecordLink {
+            tx: None,
+            dropped: [0; 5],
+        }
+    }
+
+    /// Hands `r` to the recorder; allocation-free, never blocks.
+    pub(crate) fn record(&mut self, r: Rec) {
+        let Some(tx) = &self.tx else { return };
+        let ch = r.channel();
+        if let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) = tx.try_send(r) {
+            self.dropped[ch] += 1;
+        }
+    }
+
+    /// A sender for the report thread's events (None when not recording).
+    pub(crate) fn events(&self) -> Option<SyncSender<Rec>> {
+        self.tx.clone()
+    }
+
+    /// Ends recording (the thread writes the file's summary and ends).
+    pub(crate) fn close(&mut self) {
+        self.tx = None;
+    }
+}
+
+/// What the recording holds, in the report.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RecordingReport {
+    pub file: String,
+    /// Messages written per channel.
+    pub messages: BTreeMap<String, u64>,
+    /// Messages the monitor had to drop per channel (the recorder fell behind).
+    pub dropped: BTreeMap<String, u64>,
+    pub bytes: u64,
+}
+
+/// The JSON Schema of a message, from the shape of its JSON.
+fn schema_of(v: &Value) -> Value {
+    match v {
+        Value::Object(m) => json!({
+            "type": "object",
+            "properties": m.iter().map(|(k, v)| (k.clone(), schema_of(v))).collect::<serde_json::Map<_, _>>(),
+        }),
+        Value::Array(a) => {
+            json!({"type": "array", "items": a.first().map(schema_of).unwrap_or(json!({}))})
+        }
+        Value::Number(n) if n.is_f64() => json!({"type": ["number", "null"]}),
+        Value::Number(_) => json!({"type": "integer"}),
+        Value::Bool(_) => json!({"type": "boolean"}),
+        Value::String(_) => json!({"type": "string"}),
+        Value::Null => json!({"type": ["number", "null"]}),
+    }
+}
+
+/// A float-typed sample of each channel's message, so the schema calls floats numbers.
+fn samples() -> [Value; 5] {
+    let mut st = PlantState::new();
+    st.t = 0.5;
+    st.x = [0.5; 2];
+    st.v = [0.5; 2];
+    st.f_sensor = [0.5; 2];
+    st.tau = [0.5; 2];
+    st.u_applied = [0.5; 2];
+    let mut c = ControlCommand::new();
+    for a in [
+        &mut c.u,
+        &mut c.tde_error,
+        &mut c.adaptive_gain,
+        &mut c.admittance_error,
+        &mut c.admittance_trajectory,
+        &mut c.desired_trajectory,
+        &mut c.desired_force,
+        &mut c.filtered_error,
+    ] {
+        *a = [0.5; 2];
+    }
+    let mut p = ImpedanceProfile::new();
+    p.t = 0.5;
+    for a in [
+        &mut p.stiffness_estimate,
+        &mut p.damping_estimate,
+        &mut p.desired_stiffness,
+        &mut p.desired_damping,
+        &mut p.desired_mass,
+    ] {
+        *a = [0.5; 2];
+    }
+    [
+        serde_json::to_value(st).unwrap_or_default(),
+        serde_json::to_value(c).unwrap_or_default(),
+        serde_json::to_value(p).unwrap_or_default(),
+        serde_json::to_value(Heartbeat::new(ipc_types::Process::Plant)).unwrap_or_default(),
+        json!({"at_s": 0.5, "kind": "", "text": ""}),
+    ]
+}
+
+/// The recorder thread and the monitor's link to it.
+pub(crate) fn spawn(
+    dir: &ReportDir,
+) -> Result<(RecordLink, std::thread::JoinHandle<Result<RecordingReport>>)> {
+    let (file, tmp) = dir.create_temp("run.mcap")?;
+    let (tx, rx) = sync_channel::<Rec>(CAPACITY);
+    let commit = dir.committer("run.mcap", tmp);
+    let allowed = rt::priority::allowed_cpus();
+    let thread = std::thread::Builder::new()
+        .name("record".into())
+        .spawn(move || {
+            rt::priority::make_normal_thread(&allowed);
+            let r = record(rx, file);
+            match r {
+                Ok(rep) => commit().map(|_| rep),
+                Err(e) => Err(e),
+            }
+        })
+        .context("starting the recorder thread")?;
+    Ok((
+        RecordLink {
+            tx: Some(tx),
+            dropped: [0; 5],
+        },
+        thread,
+    ))
+}
+
+/// CLOCK_REALTIME minus CLOCK_MONOTONIC, ns: MCAP times are wall-clock times.
+fn realtime_offset_ns() -> u64 {
+    let wall = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
+    wall.saturating_sub(rt::clock::monotonic_ns())
+}
+
+fn record(rx: Receiver<Rec>, file: std::fs::File) -> Result<RecordingReport> {
+    let mut w = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .profile("")
+        .create(std::io::BufWriter::new(file))
+        .context("starting run.mcap")?;
+    let mut ids = [0u16; 5];
+    for (i, (topic, sample)) in CHANNELS.iter().zip(samples()).enumerate() {
+        let schema = serde_json::to_vec(&schema_of(&sample))?;
+        let sid = w.add_schema(&topic[1..].replace('/', "."), "jsonschema", &schema)?;
+        ids[i] = w.add_channel(sid, topic, "json", &BTreeMap::new())?;
+    }
+    let offset = realtime_offset_ns();
+    let mut counts = [0u64; 5];
+    let mut bytes = Vec::with_capacity(2048);
+    loop {
+        let r = match rx.try_recv() {
+            Ok(r) => r,
+            Err(TryRecvError::Empty) => {
+                std::thread::sleep(std::time::Duration::from_millis(POLL_MS));
+                continue;
+            }
+            Err(TryRecvError::Disconnected) => break,
+        };
+        bytes.clear();
+        // Serializing plain numbers into a Vec cannot fail.
+        let at = match &r {
+            Rec::State(at, m) => serde_json::to_writer(&mut bytes, m).map(|_| *at),
+            Rec::Command(at, m) => serde_json::to_writer(&mut bytes, m).map(|_| *at),
+            Rec::Profile(at, m) => serde_json::to_writer(&mut bytes, m).map(|_| *at),
+            Rec::Heartbeat(at, m) => serde_json::to_writer(&mut bytes, m).map(|_| *at),
+            Rec::Event(at, text) => {
+                bytes.extend_from_slice(text.as_bytes());
+                Ok(*at)
+            }
+        }?;
+        let ch = r.channel();
+        counts[ch] += 1;
+        w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: ids[ch],
+                sequence: counts[ch] as u32,
+                log_time: at + offset,
+                publish_time: at + offset,
+            },
+            &bytes,
+        )?;
+    }
+    w.finish().context("finishing run.mcap")?;
+    let inner = w.into_inner();
+    let size = inner.get_ref().metadata().map_or(0, |m| m.len());
+    Ok(RecordingReport {
+        file: "run.mcap".into(),
+        messages: CHANNELS
+            .iter()
+            .zip(counts)
+            .map(|(c, n)| (c.to_string(), n))
+            .collect(),
+        dropped: BTreeMap::new(),
+        bytes: size,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_schema_describes_its_messages_fields() {
+        let s = schema_of(&samples()[0]);
+        assert_eq!(s["type"], "object");
+        assert_eq!(s["properties"]["seq"]["type"], "integer");
+        assert_eq!(s["properties"]["x"]["type"], "array");
+        assert_eq!(s["properties"]["x"]["items"]["type"][0], "number");
+    }
+}
