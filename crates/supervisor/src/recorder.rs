@@ -157,18 +157,19 @@ fn samples() -> [Value; 5] {
     ]
 }
 
-/// The recorder thread and the monitor's link to it.
+/// The recorder thread and the monitor's link to it; `cpus`: where it may run (away from the plant
+/// and the controller when there is a CPU to spare).
 pub(crate) fn spawn(
     dir: &ReportDir,
+    cpus: Vec<usize>,
 ) -> Result<(RecordLink, std::thread::JoinHandle<Result<RecordingReport>>)> {
     let (file, tmp) = dir.create_temp("run.mcap")?;
     let (tx, rx) = sync_channel::<Rec>(CAPACITY);
     let commit = dir.committer("run.mcap", tmp);
-    let allowed = rt::priority::allowed_cpus();
     let thread = std::thread::Builder::new()
         .name("record".into())
         .spawn(move || {
-            rt::priority::make_normal_thread(&allowed);
+            rt::priority::make_normal_thread(&cpus);
             let r = record(rx, file);
             match r {
                 Ok(rep) => commit().map(|_| rep),

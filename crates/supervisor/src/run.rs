@@ -126,13 +126,13 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, 
     let restarter = Restarter::spawn(launch)?;
 
     let (record, rec_thread) = if opts.record {
-        let (l, t) = crate::recorder::spawn(&opts.report)?;
+        let (l, t) = crate::recorder::spawn(&opts.report, housekeeping_cpus(cfg))?;
         (l, Some(t))
     } else {
         (RecordLink::off(), None)
     };
     let armed_ns = monotonic_ns();
-    let (link, rep_thread) = spawn_reporter(armed_ns, record.events())?;
+    let (link, rep_thread) = spawn_reporter(armed_ns, record.events(), housekeeping_cpus(cfg))?;
     let rt_status = rt::priority::make_realtime(
         "supervisor",
         cfg.realtime.enabled && !opts.no_rt,
@@ -346,9 +346,23 @@ fn prepare_run(opts: &RunOptions) -> Result<(RunDir, ChildLaunch)> {
 }
 
 /// The report thread (an ordinary thread) and the monitor's channels to it.
+/// The CPUs the supervisor's ordinary threads (report, recorder) use: every allowed CPU but the plant's
+/// and the controller's, when one is left; else every allowed CPU.
+fn housekeeping_cpus(cfg: &Config) -> Vec<usize> {
+    let allowed = rt::priority::allowed_cpus();
+    let busy = [cfg.realtime.plant_cpu, cfg.realtime.controller_cpu];
+    let spare: Vec<usize> = allowed
+        .iter()
+        .copied()
+        .filter(|c| !busy.contains(&Some(*c)))
+        .collect();
+    if spare.is_empty() { allowed } else { spare }
+}
+
 fn spawn_reporter(
     armed_ns: u64,
     record: Option<std::sync::mpsc::SyncSender<crate::recorder::Rec>>,
+    cpus: Vec<usize>,
 ) -> Result<(ReportLink, std::thread::JoinHandle<Reported>)> {
     let (to_rep, rep_rx) = sync_channel::<ToReporter>(256);
     let (empty_tx, empty_rx) = sync_channel::<Box<HistogramSet>>(4);
@@ -357,12 +371,11 @@ fn spawn_reporter(
             .send(Box::new(HistogramSet::new()))
             .expect("channel open");
     }
-    let allowed = rt::priority::allowed_cpus();
     let thread = std::thread::Builder::new()
         .name("report".into())
         // Memory is locked: keep the stack small, it is all resident.
         .stack_size(256 * 1024)
-        .spawn(move || reporter(rep_rx, empty_tx, armed_ns, allowed, record))?;
+        .spawn(move || reporter(rep_rx, empty_tx, armed_ns, cpus, record))?;
     Ok((
         ReportLink {
             to: to_rep,
