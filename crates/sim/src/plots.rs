@@ -238,20 +238,20 @@ fn figure(
     Ok(())
 }
 
-/// Writes the figures (fig3..fig8, and the TDE error of Fig. 7 on its own) into `dir`.
-pub fn write_figures(dir: &Path, cfg: &Config, r: &[Record]) -> Result<Vec<String>> {
+/// A figure: its file, its title, its panels.
+type Figure = (&'static str, String, Vec<Panel<'static>>);
+
+/// Figures 3 to 6: the estimates, the desired impedance, the control force, the adaptive gains.
+fn estimation_and_control_figures(cfg: &Config) -> Vec<Figure> {
     let preset = cfg.preset.to_string();
     let (k, d) = (cfg.environment.stiffness, cfg.environment.damping);
-    let bound_mm = [0, 1].map(|i| cfg.controller.mu / cfg.controller.k[i] * 1e3);
     let w_d = cfg.controller.w_d;
-    let eps_limit = cfg.safety.tde_error_limit;
-    let t_end = r.len() as f64 * cfg.timing.period_s();
     // The estimator method not in the loop, run on the same samples.
     let other = match cfg.estimator.method {
         robot_config::EstimatorMethod::Gradient => "RLS",
         robot_config::EstimatorMethod::Rls => "gradient",
     };
-    let truth = |name: &str, v: [f64; 2]| -> Vec<Series> {
+    let truth = |name: &str, v: [f64; 2]| -> Vec<Series<'static>> {
         if v[0] == v[1] {
             vec![line(&format!("{name} (true, x and y)"), v[0])]
         } else {
@@ -265,7 +265,7 @@ pub fn write_figures(dir: &Path, cfg: &Config, r: &[Record]) -> Result<Vec<Strin
         a.extend(b);
         a
     };
-    let figs: Vec<(&str, String, Vec<Panel>)> = vec![
+    vec![
         (
             "fig3_estimation.png",
             format!("Fig. 3 - environment stiffness and damping estimates (preset {preset})"),
@@ -327,6 +327,15 @@ pub fn write_figures(dir: &Path, cfg: &Config, r: &[Record]) -> Result<Vec<Strin
                 ],
             )],
         ),
+    ]
+}
+
+/// Figures 7 and 8 and the TDE error: tracking, impedance and force errors, with their bounds.
+fn tracking_figures(cfg: &Config) -> Vec<Figure> {
+    let preset = cfg.preset.to_string();
+    let bound_mm = [0, 1].map(|i| cfg.controller.mu / cfg.controller.k[i] * 1e3);
+    let eps_limit = cfg.safety.tde_error_limit;
+    vec![
         (
             "fig7_admittance_tracking.png",
             format!(
@@ -377,7 +386,14 @@ pub fn write_figures(dir: &Path, cfg: &Config, r: &[Record]) -> Result<Vec<Strin
                 ),
             ],
         ),
-    ];
+    ]
+}
+
+/// Writes the figures (fig3..fig8, and the TDE error of Fig. 7 on its own) into `dir`.
+pub fn write_figures(dir: &Path, cfg: &Config, r: &[Record]) -> Result<Vec<String>> {
+    let t_end = r.len() as f64 * cfg.timing.period_s();
+    let mut figs = estimation_and_control_figures(cfg);
+    figs.extend(tracking_figures(cfg));
     let mut names = Vec::new();
     for (file, title, panels) in figs {
         figure(&dir.join(file), &title, panels, r, t_end)?;

@@ -84,12 +84,22 @@ impl std::fmt::Display for RunError {
     }
 }
 
-/// Runs the stack; the report says how it ended (exit code 0 or 3).
-pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, RunError> {
+/// A started stack, ready to arm: its directory, the supervisor's node and ports, the children.
+struct Stack {
+    dir: RunDir,
+    node: iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
+    ports: Ports,
+    children: Children,
+    health: [ChildHealth; 3],
+    launch: ChildLaunch,
+}
+
+/// Everything before arming: the run's files, the supervisor's node and ports (under the start-up
+/// watchdog), the children one after another, each ready before the next.
+fn start_stack(opts: &RunOptions, interrupted: &AtomicBool) -> Result<Stack, RunError> {
     let cfg = &opts.cfg;
-    let (dir, launch) = prepare_run(&opts).map_err(RunError::Refused)?;
+    let (dir, launch) = prepare_run(opts).map_err(RunError::Refused)?;
     let run_id = dir.run.clone();
-    let run_name = run_id.to_string();
     // No iceoryx2 call may hold the supervisor beyond the start-up timeout.
     let (wd_run, wd_path) = (run_id.clone(), dir.path.clone());
     let watchdog = Watchdog::arm(
@@ -107,14 +117,13 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, 
     drop(watchdog);
     let mut children = Children::new();
     let mut health = [ChildHealth::started(hang_limits(cfg)); 3];
-    // Start the children one after another, each ready before the next.
     let mut startup = Startup {
         launch: &launch,
         children: &mut children,
         ports: &mut ports,
         health: &mut health,
         cfg,
-        interrupted: &interrupted,
+        interrupted,
     };
     for p in [Process::Plant, Process::Estimator, Process::Controller] {
         startup.start_child(p)?;
@@ -123,6 +132,28 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, 
     rt::ipc::restrict_run_files(&run_id)?;
     // Discard what was published before arming.
     ports.discard_pending();
+    Ok(Stack {
+        dir,
+        node,
+        ports,
+        children,
+        health,
+        launch,
+    })
+}
+
+/// Runs the stack; the report says how it ended (exit code 0 or 3).
+pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, RunError> {
+    let cfg = &opts.cfg;
+    let Stack {
+        dir,
+        node,
+        mut ports,
+        children,
+        health,
+        launch,
+    } = start_stack(&opts, &interrupted)?;
+    let run_name = dir.run.to_string();
     let restarter = Restarter::spawn(launch)?;
 
     let (record, rec_thread) = if opts.record {
