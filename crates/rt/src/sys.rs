@@ -147,7 +147,8 @@ pub fn set_parent_death_signal(sig: i32) -> std::io::Result<()> {
 
 /// Makes the child that `cmd` starts die (SIGKILL) with the thread that starts it: set between fork
 /// and exec, and the child exits at once when its parent is already gone by then. A child cannot
-/// outlive its supervisor, not even during start-up.
+/// outlive its supervisor, not even during start-up. It also ignores SIGINT from its first
+/// instruction on (the disposition survives exec): a terminal's Ctrl-C is the supervisor's.
 pub fn die_with_parent(cmd: &mut std::process::Command) {
     use std::os::unix::process::CommandExt;
     // SAFETY: getpid before the fork; after it only async-signal-safe calls (prctl, getppid, _exit).
@@ -167,6 +168,7 @@ pub fn die_with_parent(cmd: &mut std::process::Command) {
             if libc::getppid() != parent {
                 libc::_exit(1);
             }
+            libc::signal(libc::SIGINT, libc::SIG_IGN);
             Ok(())
         })
     };
