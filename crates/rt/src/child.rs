@@ -314,7 +314,10 @@ impl SupervisorLink {
         } else {
             self.view.silent_ns = self.view.silent_ns.saturating_add(advance_ns);
         }
-        let limit = if self.heard {
+        // Until the supervisor says Run nothing moves, and arming (threads, locking memory) may keep
+        // it silent for a while on a loaded machine: the start-up allowance holds until then. (Its
+        // death is seen at once anyway: `Orphaned`.)
+        let limit = if self.heard && self.view.mode != SupervisorMode::Standby {
             self.timeout_ns
         } else {
             self.startup_ns
