@@ -69,6 +69,22 @@ pub fn allowed_cpus() -> Vec<usize> {
 
 /// Makes the calling thread an ordinary one again (SCHED_OTHER, every allowed CPU): for helper
 /// threads spawned by a real-time thread, which inherit its policy and pinning.
+/// A housekeeping thread of a real-time process (report, recorder): SCHED_FIFO 1 when `fifo` and
+/// permitted, else ordinary, on `allowed`. It shares the process's kernel locks (the address
+/// space's mmap lock above all) with the real-time threads, so an ordinary thread preempted by
+/// unrelated load while holding one would stall them (priority inversion seen under stress-ng):
+/// at FIFO 1 it runs before every ordinary task and after every real-time loop.
+pub fn make_housekeeping_thread(allowed: &[usize], fifo: bool) {
+    make_normal_thread(allowed);
+    if fifo {
+        let _ = set_thread_priority_and_policy(
+            thread_native_id(),
+            ThreadPriority::Crossplatform(ThreadPriorityValue::try_from(1u8).expect("1 is valid")),
+            ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
+        );
+    }
+}
+
 pub fn make_normal_thread(allowed: &[usize]) {
     let _ = set_thread_priority_and_policy(
         thread_native_id(),

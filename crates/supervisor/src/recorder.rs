@@ -159,18 +159,22 @@ fn samples() -> [Value; 5] {
 
 /// The recorder thread and the monitor's link to it; `cpus`: where it may run (away from the plant
 /// and the controller when there is a CPU to spare).
+/// The writer, its channels and its first (empty) chunk are made here, before arming, so the
+/// recorder's large allocations never happen next to the armed monitor.
 pub(crate) fn spawn(
     dir: &ReportDir,
     cpus: Vec<usize>,
+    fifo: bool,
 ) -> Result<(RecordLink, std::thread::JoinHandle<Result<RecordingReport>>)> {
     let (file, tmp) = dir.create_temp("run.mcap")?;
+    let (w, ids) = start_file(file)?;
     let (tx, rx) = sync_channel::<Rec>(CAPACITY);
     let commit = dir.committer("run.mcap", tmp);
     let thread = std::thread::Builder::new()
         .name("record".into())
         .spawn(move || {
-            rt::priority::make_normal_thread(&cpus);
-            let r = record(rx, file);
+            rt::priority::make_housekeeping_thread(&cpus, fifo);
+            let r = record(rx, w, ids);
             match r {
                 Ok(rep) => commit().map(|_| rep),
                 Err(e) => Err(e),
@@ -194,7 +198,10 @@ fn realtime_offset_ns() -> u64 {
     wall.saturating_sub(rt::clock::monotonic_ns())
 }
 
-fn record(rx: Receiver<Rec>, file: std::fs::File) -> Result<RecordingReport> {
+type McapWriter = mcap::Writer<std::io::BufWriter<std::fs::File>>;
+
+/// The writer with every channel and its schema, its first chunk written.
+fn start_file(file: std::fs::File) -> Result<(McapWriter, [u16; 5])> {
     let mut w = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
         .profile("")
@@ -206,6 +213,11 @@ fn record(rx: Receiver<Rec>, file: std::fs::File) -> Result<RecordingReport> {
         let sid = w.add_schema(&topic[1..].replace('/', "."), "jsonschema", &schema)?;
         ids[i] = w.add_channel(sid, topic, "json", &BTreeMap::new())?;
     }
+    w.flush().context("writing run.mcap")?;
+    Ok((w, ids))
+}
+
+fn record(rx: Receiver<Rec>, mut w: McapWriter, ids: [u16; 5]) -> Result<RecordingReport> {
     let offset = realtime_offset_ns();
     let mut counts = [0u64; 5];
     let mut bytes = Vec::with_capacity(2048);

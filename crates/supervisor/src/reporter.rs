@@ -252,7 +252,7 @@ pub(crate) fn reporter(
     rx: Receiver<ToReporter>,
     empty: SyncSender<Box<HistogramSet>>,
     base_ns: u64,
-    allowed_cpus: Vec<usize>,
+    (allowed_cpus, fifo): (Vec<usize>, bool),
     record: Option<SyncSender<crate::recorder::Rec>>,
 ) -> Reported {
     // Every event also goes to the recording's events channel (a dropped one is the recorder's loss).
@@ -266,7 +266,7 @@ pub(crate) fn reporter(
             let _ = r.try_send(crate::recorder::Rec::Event(at_ns, json.to_string()));
         }
     };
-    rt::priority::make_normal_thread(&allowed_cpus);
+    rt::priority::make_housekeeping_thread(&allowed_cpus, fifo);
     let user_hz = rt::sys::clock_ticks_per_s();
     let mut logs = IntervalLogs::new(base_ns);
     let mut samples: VecDeque<StealSample> = VecDeque::with_capacity(STEAL_KEPT + 1);

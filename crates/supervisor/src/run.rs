@@ -157,13 +157,21 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, 
     let restarter = Restarter::spawn(launch)?;
 
     let (record, rec_thread) = if opts.record {
-        let (l, t) = crate::recorder::spawn(&opts.report, housekeeping_cpus(cfg))?;
+        let (l, t) = crate::recorder::spawn(
+            &opts.report,
+            housekeeping_cpus(cfg),
+            fifo_housekeeping(&opts),
+        )?;
         (l, Some(t))
     } else {
         (RecordLink::off(), None)
     };
     let armed_ns = monotonic_ns();
-    let (link, rep_thread) = spawn_reporter(armed_ns, record.events(), housekeeping_cpus(cfg))?;
+    let (link, rep_thread) = spawn_reporter(
+        armed_ns,
+        record.events(),
+        (housekeeping_cpus(cfg), fifo_housekeeping(&opts)),
+    )?;
     let rt_status = rt::priority::make_realtime(
         "supervisor",
         cfg.realtime.enabled && !opts.no_rt,
@@ -390,10 +398,15 @@ fn housekeeping_cpus(cfg: &Config) -> Vec<usize> {
     if spare.is_empty() { allowed } else { spare }
 }
 
+/// Whether the housekeeping threads run at SCHED_FIFO 1 (when the run is real-time).
+fn fifo_housekeeping(opts: &RunOptions) -> bool {
+    opts.cfg.realtime.enabled && !opts.no_rt
+}
+
 fn spawn_reporter(
     armed_ns: u64,
     record: Option<std::sync::mpsc::SyncSender<crate::recorder::Rec>>,
-    cpus: Vec<usize>,
+    cpus: (Vec<usize>, bool),
 ) -> Result<(ReportLink, std::thread::JoinHandle<Reported>)> {
     let (to_rep, rep_rx) = sync_channel::<ToReporter>(256);
     let (empty_tx, empty_rx) = sync_channel::<Box<HistogramSet>>(4);
