@@ -189,12 +189,9 @@ fn run(args: &Args) -> Result<()> {
     // Until now the plant died with its supervisor (SIGKILL, set by the launcher). From now on its
     // supervisor's death continues it (SIGCONT: even a stopped plant wakes), and the plant sees at its
     // next tick that it was orphaned, brakes and ends: the stand-in for a drive's own safe stop.
+    // (A supervisor already gone by now is `Orphaned` at the first tick.)
     if let Err(e) = rt::sys::set_parent_death_signal(rt::sys::SIGCONT) {
         rt::say!("plant-proc: warning: cannot set the parent-death signal: {e}");
-    }
-    if rt::sys::parent_pid() != ch.supervisor.parent() {
-        ch.heartbeat.last_beat(0, 0);
-        return Ok(());
     }
     let period = cfg.timing.period_ns();
     // The first state (the robot at rest), so the first tick has an answer to apply.

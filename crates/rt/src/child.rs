@@ -279,11 +279,6 @@ impl SupervisorLink {
         })
     }
 
-    /// The supervisor's pid when this child started.
-    pub fn parent(&self) -> i32 {
-        self.parent
-    }
-
     /// Drains the supervisor's messages (newest wins; SafeStop and Shutdown are latched). `advance_ns`
     /// is the loop time this call stands for: the caller's period times the ticks it executed since
     /// the last poll. The link is lost once `heartbeat_timeout_ms` of such time passed without a new

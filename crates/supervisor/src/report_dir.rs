@@ -96,12 +96,8 @@ impl ReportDir {
         name: &str,
         write: impl FnOnce(&mut std::io::BufWriter<std::fs::File>) -> std::io::Result<()>,
     ) -> Result<()> {
-        let tmp = format!(
-            ".{name}.{:016x}.tmp",
-            rt::sys::random_u64().context("random name")?
-        );
         let ctx = || format!("writing {} in {}", name, self.path.display());
-        let file = rt::sys::create_new_at(self.fd.as_fd(), &tmp, 0o644).with_context(ctx)?;
+        let (file, tmp) = self.create_temp(name)?;
         let mut w = std::io::BufWriter::new(file);
         let written = write(&mut w)
             .and_then(|_| w.flush())
@@ -113,7 +109,9 @@ impl ReportDir {
         rt::sys::rename_at(self.fd.as_fd(), &tmp, name).with_context(ctx)
     }
 
-    /// A fresh file for `name`, written over time (the recorder's): the file and its temporary name;
+    /// A fresh file for `name` under a temporary name (O_CREAT | O_EXCL | O_NOFOLLOW): the file and that
+    /// name; [`Self::write_with`] renames it into place, or (for a file written over time, the
+    /// recorder's)
     /// [`Self::committer`] renames it into place.
     pub fn create_temp(&self, name: &str) -> Result<(std::fs::File, String)> {
         let tmp = format!(

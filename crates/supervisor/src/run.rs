@@ -155,23 +155,16 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, 
     } = start_stack(&opts, &interrupted)?;
     let run_name = dir.run.to_string();
     let restarter = Restarter::spawn(launch)?;
-
+    // The supervisor's ordinary threads: their CPUs, and whether they run at SCHED_FIFO 1.
+    let housekeeping = (housekeeping_cpus(cfg), fifo_housekeeping(&opts));
     let (record, rec_thread) = if opts.record {
-        let (l, t) = crate::recorder::spawn(
-            &opts.report,
-            housekeeping_cpus(cfg),
-            fifo_housekeeping(&opts),
-        )?;
+        let (l, t) = crate::recorder::spawn(&opts.report, housekeeping.0.clone(), housekeeping.1)?;
         (l, Some(t))
     } else {
         (RecordLink::off(), None)
     };
     let armed_ns = monotonic_ns();
-    let (link, rep_thread) = spawn_reporter(
-        armed_ns,
-        record.events(),
-        (housekeeping_cpus(cfg), fifo_housekeeping(&opts)),
-    )?;
+    let (link, rep_thread) = spawn_reporter(armed_ns, record.events(), housekeeping)?;
     let rt_status = rt::priority::make_realtime(
         "supervisor",
         cfg.realtime.enabled && !opts.no_rt,

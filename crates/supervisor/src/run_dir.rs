@@ -50,9 +50,7 @@ impl RunDir {
 
     /// Records a started process of the run.
     pub(crate) fn record(&self, name: &str, pid: i32) -> Result<()> {
-        let start = start_time(pid).unwrap_or(0);
-        writeln!(self.open_processes(false)?, "{name} {pid} {start}")
-            .context("writing the run's process record")
+        append_record(&self.processes_path(), name, pid).context("writing the run's process record")
     }
 
     /// Where the run's config is written for its children (nobody else can write there).
