@@ -54,16 +54,38 @@ fn a_stall_of_the_whole_stack_trips_nothing_and_is_measured() {
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
 
+/// Under `catch-up` any stall of the controller for the command timeout (20 ms) trips, so a natural
+/// whole-machine stall of this VM may end the run before the test stops the group. Either way the
+/// contract checked is the same: the stall is recorded and the run ends in a CommandDeadlineMissed
+/// safe stop with the plant held.
 #[test]
 fn under_catch_up_a_stall_of_the_whole_stack_misses_the_command_deadline() {
     let _g = serial();
     let prefix = unique_prefix("stallcu");
     let cfg = write_config(&prefix, "cfg.toml", "[timing]\noverrun = \"catch-up\"\n");
-    let (code, rep, run) = stall_the_whole_stack(&prefix, &["--config", cfg.to_str().unwrap()]);
+    let mut run = Run::start(
+        &prefix,
+        &["--duration", "10", "--config", cfg.to_str().unwrap()],
+    );
+    let injected = wait_status_lines_or_exit(&mut run, 3, Duration::from_secs(30));
+    if injected {
+        signal_group(&run, rt::sys::SIGSTOP);
+        std::thread::sleep(Duration::from_millis(102));
+        signal_group(&run, rt::sys::SIGCONT);
+    }
+    let code = run.wait(Duration::from_secs(60)).code();
     assert_eq!(code, Some(3), "{}", run.stderr());
+    let rep = run.report();
     let s = safe_stop(&rep);
     assert_eq!(s.reason, "CommandDeadlineMissed", "{s:?}");
     assert_eq!(s.plant_final_mode, "Held");
+    let longest = if injected { 100.0 } else { 10.0 };
+    assert!(
+        rep.stalls.longest_ms >= longest,
+        "injected {injected}: {:?}\n{}",
+        rep.stalls,
+        run.stderr()
+    );
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }

@@ -156,6 +156,11 @@ impl Run {
         }
     }
 
+    /// Whether the supervisor has already exited (its status stays for [`Run::wait`]).
+    pub fn has_exited(&mut self) -> bool {
+        self.child.as_mut().unwrap().try_wait().unwrap().is_some()
+    }
+
     /// Waits for the supervisor to exit (at most `limit`) and asserts its exit code, showing its
     /// stderr when it differs.
     pub fn expect_exit(&mut self, code: i32, limit: Duration) {
@@ -255,6 +260,24 @@ pub fn wait_stderr(run: &Run, text: &str, n: usize, limit: Duration) {
 /// Waits until the run has printed `n` status lines (one per armed second), at most `limit`.
 pub fn wait_status_lines(run: &Run, n: usize, limit: Duration) {
     wait_stderr(run, " Hz ", n, limit);
+}
+
+/// Waits until the run has printed `n` status lines or has ended, at most `limit`; true when it is
+/// still running. For runs in which a stall of the machine itself may end the run early.
+pub fn wait_status_lines_or_exit(run: &mut Run, n: usize, limit: Duration) -> bool {
+    let t0 = Instant::now();
+    while run.stderr().matches(" Hz ").count() < n {
+        if run.has_exited() {
+            return false;
+        }
+        assert!(
+            t0.elapsed() < limit,
+            "fewer than {n} status lines in stderr within {limit:?}:\n{}",
+            run.stderr()
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    !run.has_exited()
 }
 
 /// Sends `sig` to the run's whole process group (the supervisor and its children).
