@@ -9,9 +9,9 @@
 use std::path::Path;
 
 use anyhow::{Context, Result};
+use latency_plot::ensure_font;
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use plotters::style::{FontStyle, register_font};
 use robot_config::Config;
 
 use crate::lockstep::Record;
@@ -59,18 +59,6 @@ type Panel<'a> = (&'a str, Vec<Series<'a>>);
 /// Where the start-up plot ends and the steady-state plot begins, s.
 const STARTUP_S: f64 = 2.0;
 const WIDTH: u32 = 1200;
-
-fn ensure_font() {
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    ONCE.call_once(|| {
-        // Ubuntu Light, embedded; registered under the family name plotters asks for by default.
-        let _ = register_font(
-            "sans-serif",
-            FontStyle::Normal,
-            epaint_default_fonts::UBUNTU_LIGHT,
-        );
-    });
-}
 
 fn color(i: usize, bound: bool) -> RGBAColor {
     if bound {

@@ -131,6 +131,23 @@ pub fn crossed(r: &Ratios, thresholds: &[Threshold]) -> Result<Vec<String>> {
     Ok(out)
 }
 
+/// Writes the comparison's plot to `path` (a path the user named): created or truncated, never
+/// through a symlink.
+pub fn write_plot(path: &Path, png: &[u8]) -> Result<()> {
+    use std::io::Write as _;
+    use std::os::unix::fs::OpenOptionsExt as _;
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .mode(0o644)
+        .custom_flags(rt::sys::O_NOFOLLOW)
+        .open(path)
+        .with_context(|| format!("writing {}", path.display()))?;
+    f.write_all(png)
+        .with_context(|| format!("writing {}", path.display()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

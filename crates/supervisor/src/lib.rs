@@ -5,6 +5,7 @@
 mod children;
 pub mod compare;
 pub mod dump;
+mod events;
 pub mod fault_schedule;
 pub mod health;
 pub mod hlog;
@@ -14,6 +15,7 @@ pub mod metrics;
 mod monitor;
 pub mod observer;
 pub mod phase;
+pub mod plot;
 mod ports;
 pub mod recorder;
 pub mod report;

@@ -72,6 +72,10 @@ enum Command {
         /// above RATIO, e.g. `plant_wake_latency:p99>1.2`. Repeatable.
         #[arg(long = "fail-if", value_name = "METRIC:PERCENTILE>RATIO")]
         fail_if: Vec<supervisor::compare::Threshold>,
+        /// Also draw both runs' percentile distributions, one panel per metric, into this PNG file
+        /// (created or replaced; a symlink there is refused).
+        #[arg(long, value_name = "FILE")]
+        plot: Option<PathBuf>,
     },
     /// Print the full configuration of a preset (every field, with its value) as TOML.
     PrintConfig {
@@ -174,6 +178,7 @@ fn compare(
     a: &std::path::Path,
     b: &std::path::Path,
     fail_if: &[supervisor::compare::Threshold],
+    plot: Option<&std::path::Path>,
 ) -> ExitCode {
     use supervisor::compare::{crossed, ratios, read_report, table};
     let (ra, rb) = match (read_report(a), read_report(b)) {
@@ -189,6 +194,14 @@ fn compare(
         rb.run_id,
         table(&r)
     );
+    if let Some(p) = plot {
+        let drawn = supervisor::plot::compare_png(a, b)
+            .and_then(|png| supervisor::compare::write_plot(p, &png));
+        if let Err(e) = drawn {
+            return usage_error(format!("{e:#}"));
+        }
+        rt::out!("plot: {}", p.display());
+    }
     match crossed(&r, fail_if) {
         Err(e) => usage_error(format!("{e:#}")),
         Ok(c) if c.is_empty() => ExitCode::SUCCESS,
@@ -204,7 +217,12 @@ fn compare(
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
-        Command::Compare { a, b, fail_if } => compare(&a, &b, &fail_if),
+        Command::Compare {
+            a,
+            b,
+            fail_if,
+            plot,
+        } => compare(&a, &b, &fail_if, plot.as_deref()),
         Command::PrintConfig { preset } => {
             rt::out!("{}", Config::preset(preset).to_toml());
             ExitCode::SUCCESS

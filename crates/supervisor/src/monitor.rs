@@ -175,6 +175,16 @@ impl<'a> Monitor<'a> {
         flow
     }
 
+    /// The triggers' warnings and missed-command streaks, to the report thread.
+    fn forward_notices(&mut self, now: u64) {
+        while let Some(n) = self.obs.safety.take_notice() {
+            let _ = self
+                .report
+                .to
+                .try_send(ToReporter::Event(now, Event::Notice(n)));
+        }
+    }
+
     fn on_stall(&mut self, e: StallEvent) {
         self.obs.record(Metric::HostStall, e.length_ns());
         let _ = self.report.to.try_send(ToReporter::Stall(e));
@@ -224,6 +234,7 @@ impl<'a> Monitor<'a> {
             }
             self.record.record(Rec::State(now, st));
             trip = trip.or(self.obs.on_state(&st));
+            self.forward_notices(now);
         }
         while let Some(c) = rt::ipc::receive(&self.ports.commands) {
             if c.check_version().is_err() {
@@ -232,6 +243,7 @@ impl<'a> Monitor<'a> {
             }
             self.record.record(Rec::Command(now, c));
             trip = trip.or(self.obs.on_command(&c));
+            self.forward_notices(now);
         }
         while let Some(p) = rt::ipc::receive(&self.ports.profiles) {
             if p.check_version().is_err() {
@@ -371,12 +383,20 @@ impl<'a> Monitor<'a> {
                 if running && interrupted {
                     self.interrupted_seen = true;
                 }
+                let _ = self
+                    .report
+                    .to
+                    .try_send(ToReporter::Event(now, Event::ShutdownBegan));
                 // Stopped (SIGSTOPped) children are continued once, so they hear it.
                 for p in Process::ALL {
                     self.children.signal(p, rt::sys::SIGCONT);
                 }
             }
             PhaseAction::KillChildren => {
+                let _ = self
+                    .report
+                    .to
+                    .try_send(ToReporter::Event(now, Event::ChildrenKilled));
                 for p in Process::ALL {
                     self.children.signal(p, rt::sys::SIGKILL);
                 }

@@ -78,6 +78,8 @@ impl ReportDir {
             "config.toml".to_string(),
             "last_cycles.csv".to_string(),
             "run.mcap".to_string(),
+            "latency.png".to_string(),
+            "events.jsonl".to_string(),
         ];
         for m in Metric::ALL {
             names.push(format!("{}.hlog", m.name()));
@@ -132,6 +134,14 @@ impl ReportDir {
             rt::sys::rename_at(fd.as_fd(), &tmp, &name)
                 .with_context(|| format!("writing {} in {}", name, path.display()))
         }
+    }
+
+    /// A file written over the run under its final name (`events.jsonl`, so a supervisor that dies
+    /// keeps it): created fresh (O_CREAT | O_EXCL | O_NOFOLLOW) after [`Self::clear_run_files`]
+    /// removed an earlier run's.
+    pub fn create_new(&self, name: &str) -> Result<std::fs::File> {
+        rt::sys::create_new_at(self.fd.as_fd(), name, 0o644)
+            .with_context(|| format!("creating {} in {}", name, self.path.display()))
     }
 
     /// Writes `bytes` as `name`.

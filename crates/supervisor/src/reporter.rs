@@ -8,12 +8,13 @@ use std::sync::mpsc::{Receiver, SyncSender, TryRecvError};
 
 use robot_config::units::{ns_to_ms, ns_to_s};
 
+use crate::events::EventLog;
 use crate::fault_schedule::FaultAction;
 use crate::hlog::IntervalLogs;
 use crate::metrics::{HistogramSet, Metric};
 use crate::observer::Observer;
 use crate::report::StallRecord;
-use crate::safety::Trip;
+use crate::safety::{Notice, Trip};
 use crate::stall::{StallEvent, StealSample, classify_with_steal, parse_steal};
 use robot_config::Process;
 
@@ -37,6 +38,12 @@ pub(crate) enum Event {
     FaultFired(FaultAction),
     /// An estimator restart was asked for.
     EstimatorRestart,
+    /// A warning of the data triggers, or a missed-command streak that ended.
+    Notice(Notice),
+    /// The shutdown began (the end of the run, Ctrl-C or after a safe stop).
+    ShutdownBegan,
+    /// The children did not exit in time and were killed.
+    ChildrenKilled,
 }
 
 /// How a child ended, in words: "exit status 1", "killed by signal 9 (SIGKILL)".
@@ -55,6 +62,7 @@ fn signal_name(sig: i32) -> &'static str {
         s if s == rt::sys::SIGTERM => "SIGTERM",
         s if s == rt::sys::SIGINT => "SIGINT",
         s if s == rt::sys::SIGSTOP => "SIGSTOP",
+        s if s == rt::sys::SIGCONT => "SIGCONT",
         s if s == rt::sys::SIGPIPE => "SIGPIPE",
         6 => "SIGABRT",
         11 => "SIGSEGV",
@@ -68,9 +76,44 @@ impl Event {
             Event::ChildExited(..) => "child-exited",
             Event::FaultFired(_) => "fault",
             Event::EstimatorRestart => "restart",
+            Event::Notice(Notice::MissedCommandStreak { .. }) => "missed-commands",
+            Event::Notice(_) => "warning",
+            Event::ShutdownBegan | Event::ChildrenKilled => "phase",
+        }
+    }
+
+    /// The event's figures, for tools.
+    fn fields(&self) -> serde_json::Value {
+        use std::os::unix::process::ExitStatusExt as _;
+        match self {
+            Event::ChildExited(p, st) => serde_json::json!({
+                "process": p.name(), "exit_code": st.code(), "signal": st.signal(),
+            }),
+            Event::FaultFired(FaultAction::Signal(p, sig)) => {
+                serde_json::json!({"process": p.name(), "signal": sig})
+            }
+            Event::FaultFired(FaultAction::NanCommands) => {
+                serde_json::json!({"process": "controller", "fault": "nan-command"})
+            }
+            Event::Notice(Notice::TdeErrorWarning { axis, value, level }) => serde_json::json!({
+                "warning": "tde_error", "axis": axis, "value": value, "level": level,
+            }),
+            Event::Notice(Notice::AdaptiveGainWarning { axis, value, level }) => {
+                serde_json::json!({
+                    "warning": "adaptive_gain", "axis": axis, "value": value, "level": level,
+                })
+            }
+            Event::Notice(Notice::MissedCommandStreak { ticks }) => {
+                serde_json::json!({"plant_ticks": ticks})
+            }
+            Event::EstimatorRestart | Event::ShutdownBegan | Event::ChildrenKilled => {
+                serde_json::Value::Null
+            }
         }
     }
 }
+
+const AXES: [&str; 2] = ["x", "y"];
 
 fn describe_event(at_s: f64, e: &Event) -> String {
     match e {
@@ -92,6 +135,22 @@ fn describe_event(at_s: f64, e: &Event) -> String {
         Event::EstimatorRestart => {
             format!("restarting estimator-proc at {at_s:.3} s from its last estimates")
         }
+        Event::Notice(Notice::TdeErrorWarning { axis, value, level }) => format!(
+            "warning at {at_s:.3} s: TDE error on {} at {value:.3} m/s^2 (10 ms mean), above {level}",
+            AXES[*axis]
+        ),
+        Event::Notice(Notice::AdaptiveGainWarning { axis, value, level }) => format!(
+            "warning at {at_s:.3} s: adaptive gain W on {} at {value:.3}, above {level:.3}",
+            AXES[*axis]
+        ),
+        Event::Notice(Notice::MissedCommandStreak { ticks }) => {
+            format!("the plant ran {ticks} ticks in a row on a stale command, until {at_s:.3} s")
+        }
+        Event::ShutdownBegan => format!("shutting down at {at_s:.3} s"),
+        Event::ChildrenKilled => format!(
+            "children still running {:.1} s into the shutdown at {at_s:.3} s: killed",
+            crate::phase::SHUTDOWN_KILL_AFTER_NS as f64 / 1e9
+        ),
     }
 }
 
@@ -129,6 +188,8 @@ impl Status {
 pub(crate) struct Reported {
     pub(crate) logs: IntervalLogs,
     pub(crate) stalls: Vec<StallRecord>,
+    /// The events written to `events.jsonl`; None when it could not be written to the end.
+    pub(crate) events_written: Option<u64>,
 }
 
 /// How often steal time is sampled, and how long after a stall the sample that closes it is taken.
@@ -136,10 +197,6 @@ const POLL_MS: u64 = 20;
 const STEAL_AFTER_NS: u64 = 30_000_000;
 /// Steal samples kept (about 4 s).
 const STEAL_KEPT: usize = 200;
-/// Stall lines printed per second at most; the others are counted in the next status line (the
-/// report lists them all).
-const STALL_LINES_PER_S: u32 = 5;
-
 fn steal_now(user_hz: u64) -> Option<StealSample> {
     let text = std::fs::read_to_string("/proc/stat").ok()?;
     Some(StealSample {
@@ -185,9 +242,9 @@ fn followed(e: &StallEvent, safe_stop_ns: Option<u64>) -> bool {
     safe_stop_ns.is_some_and(|t| t + 1_000_000 >= e.end_ns && t <= e.end_ns + 1_000_000_000)
 }
 
-fn print_stall(r: &StallRecord) {
-    rt::say!(
-        "supervisor: stall {:.1} ms at {:.2} s, {}{}, {}",
+fn describe_stall(r: &StallRecord) -> String {
+    format!(
+        "stall {:.1} ms at {:.2} s, {}{}, {}",
         r.length_ms,
         r.at_s,
         r.kind.describe(),
@@ -200,35 +257,18 @@ fn print_stall(r: &StallRecord) {
             (true, true) => "a safe stop followed",
             (false, _) => "during the stop",
         }
-    );
+    )
 }
 
-/// Prints stall lines, at most [`STALL_LINES_PER_S`] per status second.
-#[derive(Default)]
-struct StallLines {
-    printed: u32,
-    unprinted: u32,
-}
-
-impl StallLines {
-    fn show(&mut self, r: &StallRecord) {
-        if self.printed < STALL_LINES_PER_S {
-            self.printed += 1;
-            print_stall(r);
-        } else {
-            self.unprinted += 1;
+fn stall_event(events: &mut EventLog, r: &StallRecord, at_ns: u64) {
+    let mut fields = serde_json::to_value(r).unwrap_or_default();
+    if let Some(f) = fields.as_object_mut() {
+        f.remove("at_s");
+        if let Some(k) = f.remove("kind") {
+            f.insert("stall_kind".into(), k);
         }
     }
-    /// The note for the status line, and a new second.
-    fn take_note(&mut self) -> String {
-        let n = std::mem::take(&mut self.unprinted);
-        self.printed = 0;
-        if n > 0 {
-            format!("  (+{n} more stalls, in the report)")
-        } else {
-            String::new()
-        }
-    }
+    events.emit(at_ns, "stall", &describe_stall(r), fields);
 }
 
 fn print_status(s: &Status, note: &str) {
@@ -253,27 +293,21 @@ pub(crate) fn reporter(
     empty: SyncSender<Box<HistogramSet>>,
     base_ns: u64,
     (allowed_cpus, fifo): (Vec<usize>, bool),
-    record: Option<SyncSender<crate::recorder::Rec>>,
+    mut events: EventLog,
 ) -> Reported {
-    // Every event also goes to the recording's events channel (a dropped one is the recorder's loss).
-    let event = |at_ns: u64, kind: &str, text: String| {
-        if let Some(r) = &record {
-            let json = serde_json::json!({
-                "at_s": ns_to_s(at_ns.saturating_sub(base_ns)),
-                "kind": kind,
-                "text": text,
-            });
-            let _ = r.try_send(crate::recorder::Rec::Event(at_ns, json.to_string()));
-        }
-    };
     rt::priority::make_housekeeping_thread(&allowed_cpus, fifo);
+    events.emit(
+        base_ns,
+        "phase",
+        "armed: the run begins",
+        serde_json::Value::Null,
+    );
     let user_hz = rt::sys::clock_ticks_per_s();
     let mut logs = IntervalLogs::new(base_ns);
     let mut samples: VecDeque<StealSample> = VecDeque::with_capacity(STEAL_KEPT + 1);
     let mut pending: Vec<StallEvent> = Vec::new();
     let mut stalls = Vec::new();
     let mut last_sample = 0u64;
-    let mut lines = StallLines::default();
     let mut safe_stop_ns: Option<u64> = None;
     loop {
         let now = rt::clock::monotonic_ns();
@@ -293,12 +327,12 @@ pub(crate) fn reporter(
             }
             let mut r = classify(e, &samples, base_ns);
             r.safe_stop_followed = followed(e, safe_stop_ns);
-            lines.show(&r);
+            stall_event(&mut events, &r, e.start_ns);
             stalls.push(r);
             false
         });
         match rx.try_recv() {
-            Ok(ToReporter::Status(s)) => print_status(&s, &lines.take_note()),
+            Ok(ToReporter::Status(s)) => print_status(&s, &events.take_note()),
             Ok(ToReporter::Interval(mut set)) => {
                 logs.append(&set);
                 set.reset();
@@ -317,13 +351,18 @@ pub(crate) fn reporter(
                     t.value,
                     t.limit
                 );
-                rt::say!("supervisor: {text}");
-                event(at_ns, "safe-stop", text);
+                let fields = serde_json::json!({
+                    "reason": t.reason.name(),
+                    "process": t.process.map(|p| p.name()),
+                    "axis": t.axis,
+                    "value": t.value,
+                    "limit": t.limit,
+                });
+                events.emit(at_ns, "safe-stop", &text, fields);
             }
             Ok(ToReporter::Event(at_ns, e)) => {
                 let text = describe_event(ns_to_s(at_ns.saturating_sub(base_ns)), &e);
-                rt::say!("supervisor: {text}");
-                event(at_ns, e.kind(), text);
+                events.emit(at_ns, e.kind(), &text, e.fields());
             }
             Err(TryRecvError::Empty) => {
                 std::thread::sleep(std::time::Duration::from_millis(POLL_MS))
@@ -335,10 +374,18 @@ pub(crate) fn reporter(
                 for e in &pending {
                     let mut r = classify(e, &samples, base_ns);
                     r.safe_stop_followed = followed(e, safe_stop_ns);
-                    lines.show(&r);
+                    stall_event(&mut events, &r, e.start_ns);
                     stalls.push(r);
                 }
-                return Reported { logs, stalls };
+                let note = events.take_note();
+                if !note.is_empty() {
+                    rt::say!("supervisor:{note}");
+                }
+                return Reported {
+                    logs,
+                    stalls,
+                    events_written: events.file_ok().then_some(events.written),
+                };
             }
         }
     }

@@ -164,7 +164,9 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, 
         (RecordLink::off(), None)
     };
     let armed_ns = monotonic_ns();
-    let (link, rep_thread) = spawn_reporter(armed_ns, record.events(), housekeeping)?;
+    let events_file = opts.report.create_new("events.jsonl")?;
+    let events = crate::events::EventLog::new(armed_ns, Some(events_file), record.events());
+    let (link, rep_thread) = spawn_reporter(armed_ns, events, housekeeping)?;
     let rt_status = rt::priority::make_realtime(
         "supervisor",
         cfg.realtime.enabled && !opts.no_rt,
@@ -292,6 +294,9 @@ fn write_report(opts: &RunOptions, f: Finished, reported: Reported) -> RunReport
     let dir = &opts.report;
     let mut failures: Vec<anyhow::Error> = Vec::new();
     let mut files_written = Vec::new();
+    if reported.events_written.is_some() {
+        files_written.push("events.jsonl".to_string());
+    }
     for written in [
         reported.logs.write(dir),
         crate::hlog::write_distributions(dir, &f.obs.total),
@@ -300,6 +305,16 @@ fn write_report(opts: &RunOptions, f: Finished, reported: Reported) -> RunReport
             Ok(names) => files_written.extend(names),
             Err(e) => failures.push(e),
         }
+    }
+    let title = format!(
+        "{} ({} preset): latency percentiles",
+        f.run_id, opts.cfg.preset
+    );
+    match crate::plot::latency_png(&f.obs.total, &title)
+        .and_then(|png| dir.write("latency.png", &png))
+    {
+        Ok(()) => files_written.push("latency.png".to_string()),
+        Err(e) => failures.push(e),
     }
     let safe = f.safe_stop.as_ref().map(|s| {
         let dump = "last_cycles.csv".to_string();
@@ -398,7 +413,7 @@ fn fifo_housekeeping(opts: &RunOptions) -> bool {
 
 fn spawn_reporter(
     armed_ns: u64,
-    record: Option<std::sync::mpsc::SyncSender<crate::recorder::Rec>>,
+    events: crate::events::EventLog,
     cpus: (Vec<usize>, bool),
 ) -> Result<(ReportLink, std::thread::JoinHandle<Reported>)> {
     let (to_rep, rep_rx) = sync_channel::<ToReporter>(256);
@@ -412,7 +427,7 @@ fn spawn_reporter(
         .name("report".into())
         // Memory is locked: keep the stack small, it is all resident.
         .stack_size(256 * 1024)
-        .spawn(move || reporter(rep_rx, empty_tx, armed_ns, cpus, record))?;
+        .spawn(move || reporter(rep_rx, empty_tx, armed_ns, cpus, events))?;
     Ok((
         ReportLink {
             to: to_rep,

@@ -59,7 +59,28 @@ pub struct Warnings {
     pub adaptive_gain_warnings: u64,
     pub worst_tde_error_mean: f64,
     pub worst_adaptive_gain: f64,
+    /// Warnings and missed-command streaks not forwarded as events (the queue was full).
+    #[serde(default)]
+    pub notices_dropped: u64,
 }
+
+/// A missed-command streak at least this long is a notice when it ends (shorter ones happen on any
+/// late wake-up of the controller and are only counted).
+pub const MISS_STREAK_NOTICE_TICKS: u32 = 3;
+
+/// Something the triggers saw that is worth a line as it happens, not a stop.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Notice {
+    /// The causal 10 ms mean of |eps| on `axis` rose above its warning `level`.
+    TdeErrorWarning { axis: usize, value: f64, level: f64 },
+    /// The adaptive gain W on `axis` rose above its warning `level`.
+    AdaptiveGainWarning { axis: usize, value: f64, level: f64 },
+    /// The plant ran `ticks` ticks in a row on a stale command, then got a fresh one.
+    MissedCommandStreak { ticks: u32 },
+}
+
+/// Notices not yet taken, at most this many (the monitor takes them every tick; more are counted).
+const NOTICES_KEPT: usize = 8;
 
 /// The data triggers.
 #[derive(Clone, Debug)]
@@ -73,6 +94,9 @@ pub struct SafetyMonitor {
     tde_mean: [WindowedMean; 2],
     tde_warned: [bool; 2],
     gain_warned: [bool; 2],
+    /// The miss streak of the newest state.
+    miss_streak: u32,
+    notices: [Option<Notice>; NOTICES_KEPT],
     pub warnings: Warnings,
 }
 
@@ -91,8 +115,24 @@ impl SafetyMonitor {
             tde_mean: [WindowedMean::new(window), WindowedMean::new(window)],
             tde_warned: [false; 2],
             gain_warned: [false; 2],
+            miss_streak: 0,
+            notices: [None; NOTICES_KEPT],
             warnings: Warnings::default(),
         }
+    }
+
+    fn notice(&mut self, n: Notice) {
+        match self.notices.iter_mut().find(|s| s.is_none()) {
+            Some(slot) => *slot = Some(n),
+            None => self.warnings.notices_dropped += 1,
+        }
+    }
+
+    /// The oldest notice not yet taken.
+    pub fn take_notice(&mut self) -> Option<Notice> {
+        let n = self.notices[0].take()?;
+        self.notices.rotate_left(1);
+        Some(n)
     }
 
     /// Checks one plant state.
@@ -103,6 +143,12 @@ impl SafetyMonitor {
                     .values(f64::NAN, 0.0),
             );
         }
+        if s.miss_streak < self.miss_streak && self.miss_streak >= MISS_STREAK_NOTICE_TICKS {
+            self.notice(Notice::MissedCommandStreak {
+                ticks: self.miss_streak,
+            });
+        }
+        self.miss_streak = s.miss_streak;
         if s.miss_streak >= self.timeout_ticks {
             return Some(
                 Trip::of(
@@ -132,7 +178,14 @@ impl SafetyMonitor {
             let w = c.adaptive_gain[i];
             self.warnings.worst_adaptive_gain = self.warnings.worst_adaptive_gain.max(w);
             if w >= self.gain_warning {
-                self.warnings.adaptive_gain_warnings += !self.gain_warned[i] as u64;
+                if !self.gain_warned[i] {
+                    self.warnings.adaptive_gain_warnings += 1;
+                    self.notice(Notice::AdaptiveGainWarning {
+                        axis: i,
+                        value: w,
+                        level: self.gain_warning,
+                    });
+                }
                 self.gain_warned[i] = true;
             } else {
                 self.gain_warned[i] = false;
@@ -149,7 +202,14 @@ impl SafetyMonitor {
             }
             self.warnings.worst_tde_error_mean = self.warnings.worst_tde_error_mean.max(m);
             if m > self.tde_warning {
-                self.warnings.tde_error_warnings += !self.tde_warned[i] as u64;
+                if !self.tde_warned[i] {
+                    self.warnings.tde_error_warnings += 1;
+                    self.notice(Notice::TdeErrorWarning {
+                        axis: i,
+                        value: m,
+                        level: self.tde_warning,
+                    });
+                }
                 self.tde_warned[i] = true;
             } else {
                 self.tde_warned[i] = false;
@@ -237,5 +297,35 @@ mod tests {
             m.on_command(&c, 5.0).unwrap().reason,
             StopReason::NonFiniteValue
         );
+    }
+
+    #[test]
+    fn a_warning_is_one_notice_per_rise_and_a_long_miss_streak_one_when_it_ends() {
+        let cfg = Config::default();
+        let mut m = SafetyMonitor::new(&cfg);
+        for w in [4.7, 4.71, 0.0, 4.72] {
+            assert!(m.on_command(&cmd(0.0, w), 0.5).is_none());
+        }
+        let gain = |n| matches!(n, Some(Notice::AdaptiveGainWarning { axis: 0, .. }));
+        assert!(gain(m.take_notice()));
+        assert!(gain(m.take_notice()));
+        assert_eq!(m.take_notice(), None);
+        let mut s = PlantState::new();
+        for streak in [1, 2, 0, 1, 2, 3, 4, 0, 0] {
+            s.miss_streak = streak;
+            assert!(m.on_state(&s).is_none());
+        }
+        assert_eq!(
+            m.take_notice(),
+            Some(Notice::MissedCommandStreak { ticks: 4 })
+        );
+        assert_eq!(m.take_notice(), None);
+        // A full queue counts what it cannot keep (the gain falls first: the last rise is over).
+        m.on_command(&cmd(0.0, 0.0), 0.5);
+        for _ in 0..(NOTICES_KEPT + 2) {
+            m.on_command(&cmd(0.0, 4.7), 0.5);
+            m.on_command(&cmd(0.0, 0.0), 0.5);
+        }
+        assert_eq!(m.warnings.notices_dropped, 2);
     }
 }

@@ -105,6 +105,36 @@ fn compare_gives_the_ratios_of_two_reports_and_fails_on_a_crossed_threshold() {
             .code(),
         Some(0)
     );
+    // The overlaid plot, from each report's .hgrm distributions; never through a symlink.
+    for (dir, scale) in [(&a, 1.0), (&b, 1.5)] {
+        for m in supervisor::metrics::Metric::ALL {
+            let text = format!(
+                "       Value     Percentile TotalCount 1/(1-Percentile)\n\n\
+                 {:12.3} 0.000000000000          1           1.00\n\
+                 {:12.3} 0.990000000000         99         100.00\n\
+                 {:12.3} 1.000000000000        100\n",
+                10.0 * scale,
+                50.0 * scale,
+                400.0 * scale
+            );
+            std::fs::write(dir.join(format!("{}.hgrm", m.name())), text).unwrap();
+        }
+    }
+    let png = base.join("cmp.png");
+    let out = run(&["--plot", png.to_str().unwrap()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(&std::fs::read(&png).unwrap()[..8], b"\x89PNG\r\n\x1a\n");
+    let victim = base.join("victim");
+    std::fs::write(&victim, "precious").unwrap();
+    let link = base.join("link.png");
+    std::os::unix::fs::symlink(&victim, &link).unwrap();
+    let out = run(&["--plot", link.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    assert_eq!(std::fs::read_to_string(&victim).unwrap(), "precious");
     let out = Command::new(BIN)
         .args(["compare", "/nonexistent/a"])
         .arg(&b)

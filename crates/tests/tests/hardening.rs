@@ -89,6 +89,8 @@ fn a_planted_report_symlink_is_replaced_and_its_target_never_written() {
         "last_cycles.csv",
         "plant_period.hlog",
         "config.toml",
+        "events.jsonl",
+        "latency.png",
     ] {
         std::os::unix::fs::symlink(&victim, rep.join(name)).unwrap();
     }
@@ -105,6 +107,8 @@ fn a_planted_report_symlink_is_replaced_and_its_target_never_written() {
         "last_cycles.csv",
         "plant_period.hlog",
         "config.toml",
+        "events.jsonl",
+        "latency.png",
     ] {
         let md = std::fs::symlink_metadata(rep.join(name)).unwrap();
         assert!(md.is_file(), "{name} is not a regular file");

@@ -1,0 +1,59 @@
+//! Reading a `.hgrm` percentile distribution (HdrHistogram's `outputPercentileDistribution` text,
+//! values in microseconds) back into a curve.
+
+use anyhow::{Result, bail};
+
+use crate::{Curve, nines};
+
+/// The curve of a `.hgrm` text: every line of value, percentile and total count; headers and `#`
+/// lines are skipped. An error when no line is one (an empty histogram prints none).
+pub fn parse_hgrm(label: &str, text: &str) -> Result<Curve> {
+    let mut rows = Vec::new();
+    for line in text.lines() {
+        let f: Vec<&str> = line.split_whitespace().collect();
+        if f.len() < 3 || line.trim_start().starts_with('#') {
+            continue;
+        }
+        let (Ok(v), Ok(q), Ok(n)) = (
+            f[0].parse::<f64>(),
+            f[1].parse::<f64>(),
+            f[2].parse::<u64>(),
+        ) else {
+            continue;
+        };
+        if !(v.is_finite() && (0.0..=1.0).contains(&q)) {
+            bail!("{label}: a row out of range: {line}");
+        }
+        rows.push((q, v, n));
+    }
+    let Some(total) = rows.iter().map(|r| r.2).max() else {
+        bail!("{label}: no percentile rows");
+    };
+    Ok(Curve {
+        label: label.to_string(),
+        points: rows.iter().map(|&(q, v, _)| (nines(q, total), v)).collect(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_rows_of_a_distribution_become_points_on_the_nines_axis() {
+        let text = "       Value     Percentile TotalCount 1/(1-Percentile)\n\n\
+              16.447 0.000000000000          1           1.00\n\
+              49.471 0.500000000000        603           2.00\n\
+             116.095 0.990000000000       1190         100.00\n\
+             900.000 1.000000000000       1200\n\
+            #[Mean    =       60.000, StdDeviation   =       10.000]\n\
+            #[Max     =      900.000, Total count    =         1200]\n";
+        let c = parse_hgrm("w", text).unwrap();
+        assert_eq!(c.points.len(), 4);
+        assert_eq!(c.points[0], (0.0, 16.447));
+        assert!((c.points[2].0 - 2.0).abs() < 1e-9);
+        assert!((c.points[3].0 - 1200f64.log10()).abs() < 1e-12);
+        assert!(parse_hgrm("e", "# nothing\n").is_err());
+        assert!(parse_hgrm("bad", "1.0 1.5 3\n").is_err());
+    }
+}
