@@ -36,6 +36,13 @@ pub struct Timing {
     /// What the simulated robot does when the machine did not run the plant for a while (a wake-up
     /// more than one period late). Default `pause`.
     pub overrun: OverrunPolicy,
+    /// When the supervisor's monitor wakes, as a fraction of the plant period after the plant's tick
+    /// (every loop's deadlines are on one grid from the arming instant). Default 0.5: half a period
+    /// away from the plant, so no two timers of the run fire at once.
+    pub monitor_phase: f64,
+    /// When the estimator wakes, as a fraction of the plant period after the plant's tick. Default
+    /// 0.25 (not 0.5: the estimator shares its CPU with the monitor under `auto_placement`).
+    pub estimator_phase: f64,
 }
 
 /// What the plant does with the periods a late wake-up missed.
@@ -75,11 +82,21 @@ impl Default for Timing {
             rk4_substeps: 10,
             estimator_period_us: 10_000,
             overrun: OverrunPolicy::Pause,
+            monitor_phase: 0.5,
+            estimator_phase: 0.25,
         }
     }
 }
 
 impl Timing {
+    /// The monitor's offset after the plant's tick, ns.
+    pub fn monitor_phase_ns(&self) -> u64 {
+        (self.monitor_phase * self.period_ns() as f64) as u64
+    }
+    /// The estimator's offset after the plant's tick, ns.
+    pub fn estimator_phase_ns(&self) -> u64 {
+        (self.estimator_phase * self.period_ns() as f64) as u64
+    }
     /// The period in seconds.
     pub fn period_s(&self) -> f64 {
         self.period_us as f64 * 1e-6
@@ -414,17 +431,20 @@ pub struct Realtime {
     pub estimator_cpu: Option<usize>,
     /// CPU of the supervisor's monitor, if pinned. Default none (placed by `auto_placement`).
     pub monitor_cpu: Option<usize>,
-    /// Place the loops not pinned above: the plant and the controller together on the last CPU the
-    /// supervisor may use, the monitor and the estimator on the first. Then one stalled vCPU stalls
-    /// the plant and its controller together (the robot pauses, nothing trips), and the controller's
-    /// wake-up never crosses CPUs. Default true (no effect on a one-CPU machine).
+    /// Place the loops not pinned above: the plant and the controller together on one CPU (the last
+    /// isolated CPU the supervisor may use, if the kernel isolates any, else the last it may use), the
+    /// monitor and the estimator together on another (the first it may use that is not isolated).
+    /// Then the controller's wake-up never crosses CPUs, and one stalled vCPU stalls the plant and
+    /// its controller together (the robot pauses, nothing trips). Default true (no effect on a
+    /// one-CPU machine).
     pub auto_placement: bool,
 }
 
 impl Realtime {
-    /// The CPU of each loop (plant, controller, estimator, monitor), with `auto_placement` applied over
-    /// the CPUs in `allowed` (ascending).
-    pub fn placement(&self, allowed: &[usize]) -> [Option<usize>; 4] {
+    /// The CPU of each loop (plant, controller, estimator, monitor): the pinned ones as given, the
+    /// others placed by `auto_placement` over the CPUs in `allowed` (ascending), of which those in
+    /// `isolated` are kept for the plant and the controller.
+    pub fn placement(&self, allowed: &[usize], isolated: &[usize]) -> [Option<usize>; 4] {
         let pinned = [
             self.plant_cpu,
             self.controller_cpu,
@@ -434,9 +454,19 @@ impl Realtime {
         if !self.auto_placement || allowed.len() < 2 {
             return pinned;
         }
-        let (first, last) = (allowed[0], allowed[allowed.len() - 1]);
-        let auto = [last, last, first, first];
-        std::array::from_fn(|i| pinned[i].or(Some(auto[i])))
+        let fast = allowed
+            .iter()
+            .rev()
+            .find(|c| isolated.contains(c))
+            .or(allowed.last())
+            .copied();
+        let slow = allowed
+            .iter()
+            .find(|c| !isolated.contains(c) && Some(**c) != fast)
+            .or_else(|| allowed.iter().find(|c| Some(**c) != fast))
+            .copied();
+        let auto = [fast, fast, slow, slow];
+        std::array::from_fn(|i| pinned[i].or(auto[i]))
     }
 }
 

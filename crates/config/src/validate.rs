@@ -120,6 +120,17 @@ impl Config {
                 format!("must be within 100..=100000 us, got {}", t.period_us),
             ));
         }
+        for (field, v) in [
+            ("timing.monitor_phase", t.monitor_phase),
+            ("timing.estimator_phase", t.estimator_phase),
+        ] {
+            if !(0.0..1.0).contains(&v) {
+                return Err(err(
+                    field,
+                    format!("must be a fraction of the period in [0, 1), got {v}"),
+                ));
+            }
+        }
         if !(1..=1000).contains(&t.rk4_substeps) {
             return Err(err("timing.rk4_substeps", "must be within 1..=1000"));
         }

@@ -89,7 +89,14 @@ fn run(args: &Args) -> Result<()> {
 
     let period = cfg.timing.estimator_period_ns();
     let (mut last_seq, mut lost, mut t) = (None::<u64>, 0u64, 0.0);
-    let sched = rt::schedule::run_periodic(period, monotonic_ns() + period, |w, sched| {
+    // On the run's grid, `timing.estimator_phase` of a plant period after the plant's tick.
+    let start = rt::schedule::first_deadline(
+        ch.supervisor.armed_ns(),
+        period,
+        cfg.timing.estimator_phase_ns(),
+        monotonic_ns(),
+    );
+    let sched = rt::schedule::run_periodic(period, start, |w, sched| {
         let wake = w.wake_ns();
         // One executed period per wake-up: a stall of the machine does not count as silence.
         let (view, health) = ch.supervisor.poll(period);

@@ -149,6 +149,9 @@ pub struct SupervisorCommand {
     pub _pad: [u8; 2],
     pub seq: u64,
     pub stamp_ns: u64,
+    /// The arming instant (CLOCK_MONOTONIC, ns; 0 before): the origin of every loop's deadline grid,
+    /// so each loop keeps its configured phase after the plant's tick.
+    pub armed_ns: u64,
 }
 versioned!(SupervisorCommand, "SupervisorCommand");
 
@@ -320,6 +323,7 @@ impl SupervisorCommand {
             _pad: [0; 2],
             seq,
             stamp_ns,
+            armed_ns: 0,
         }
     }
 }

@@ -195,9 +195,11 @@ fn run(args: &Args) -> Result<()> {
     }
     let period = cfg.timing.period_ns();
     // The first state (the robot at rest), so the first tick has an answer to apply.
+    // Its ticks are on the run's grid, phase 0: every other loop's phase is counted from them.
     let now = monotonic_ns();
+    let start = rt::schedule::first_deadline(ch.supervisor.armed_ns(), period, 0, now);
     let mut first = *driver.state();
-    (first.tick_ns, first.wake_ns, first.next_tick_ns) = (now, now, now + period);
+    (first.tick_ns, first.wake_ns, first.next_tick_ns) = (now, now, start);
     ports.publish(first, 1);
     let mut lp = PlantLoop {
         ch,
@@ -210,7 +212,7 @@ fn run(args: &Args) -> Result<()> {
         ending_since: None,
         held_since: None,
     };
-    let sched = rt::schedule::run_periodic(period, now + period, |w, sched| lp.tick(w, sched));
+    let sched = rt::schedule::run_periodic(period, start, |w, sched| lp.tick(w, sched));
     lp.ch.heartbeat.last_beat(sched.wakes, sched.overruns);
     let s = lp.driver.state();
     rt::say!(

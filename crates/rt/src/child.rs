@@ -228,6 +228,8 @@ pub struct SupervisorView {
     /// `advance_ns` of every poll without one (never wall-clock time, so a stall of the whole machine
     /// does not count).
     pub silent_ns: u64,
+    /// The supervisor's arming instant (0 before it armed): the origin of the deadline grid.
+    pub armed_ns: u64,
 }
 
 /// What the supervisor's heartbeat says about the link.
@@ -270,6 +272,7 @@ impl SupervisorLink {
                 mode: SupervisorMode::Standby,
                 inject_nan_command: false,
                 silent_ns: 0,
+                armed_ns: 0,
             },
             heard: false,
             timeout_ns: ms_to_ns(cfg.safety.heartbeat_timeout_ms),
@@ -283,6 +286,11 @@ impl SupervisorLink {
     /// is the loop time this call stands for: the caller's period times the ticks it executed since
     /// the last poll. The link is lost once `heartbeat_timeout_ms` of such time passed without a new
     /// message, however long the machine itself was stalled.
+    /// The supervisor's arming instant as last heard (0 before it armed).
+    pub fn armed_ns(&self) -> u64 {
+        self.view.armed_ns
+    }
+
     pub fn poll(&mut self, advance_ns: u64) -> (SupervisorView, LinkHealth) {
         let mut fresh = false;
         while let Some(m) = crate::ipc::receive(&self.subscriber) {
@@ -292,6 +300,9 @@ impl SupervisorLink {
             }
             fresh = true;
             self.view.inject_nan_command = m.inject_nan_command != 0;
+            if m.armed_ns != 0 {
+                self.view.armed_ns = m.armed_ns;
+            }
             if let Some(mode) = SupervisorMode::from_wire(m.mode) {
                 // Latched modes never go back.
                 let latched = matches!(

@@ -107,3 +107,41 @@ mod tests {
         assert!(cpus.windows(2).all(|w| w[0] < w[1]));
     }
 }
+
+/// A kernel CPU list ("0-2,5", as in /sys/devices/system/cpu/isolated), ascending; what does not
+/// parse is left out.
+pub fn parse_cpu_list(text: &str) -> Vec<usize> {
+    let mut cpus = Vec::new();
+    for part in text.trim().split(',').filter(|p| !p.is_empty()) {
+        let mut ends = part.splitn(2, '-').map(|n| n.trim().parse::<usize>());
+        match (ends.next(), ends.next()) {
+            (Some(Ok(a)), None) => cpus.push(a),
+            // At most 4096 CPUs in one range: a hostile range never allocates without bound.
+            (Some(Ok(a)), Some(Ok(b))) if a <= b && b - a < 4096 => cpus.extend(a..=b),
+            _ => {}
+        }
+    }
+    cpus.sort_unstable();
+    cpus.dedup();
+    cpus
+}
+
+/// The CPUs the kernel isolates from the scheduler (`isolcpus`); empty when none or unreadable.
+pub fn isolated_cpus() -> Vec<usize> {
+    std::fs::read_to_string("/sys/devices/system/cpu/isolated")
+        .map(|t| parse_cpu_list(&t))
+        .unwrap_or_default()
+}
+
+#[cfg(test)]
+mod cpu_list_tests {
+    use super::parse_cpu_list;
+
+    #[test]
+    fn a_kernel_cpu_list_is_read_as_the_kernel_writes_it() {
+        assert_eq!(parse_cpu_list("0-2,5\n"), vec![0, 1, 2, 5]);
+        assert_eq!(parse_cpu_list("\n"), Vec::<usize>::new());
+        assert_eq!(parse_cpu_list("3,1,3"), vec![1, 3]);
+        assert_eq!(parse_cpu_list("x,2-1,0-99999999,7"), vec![7]);
+    }
+}

@@ -98,6 +98,21 @@ impl Schedule {
     }
 }
 
+/// The first deadline of a loop of period `period_ns` on the run's grid: the earliest
+/// `armed_ns + phase_ns + n * period_ns` (n >= 0) after `now_ns`. Every loop's grid starts at the
+/// arming instant, so its phase after the plant's tick is what the configuration says, whenever the
+/// loop itself started. Without an arming instant (0), one period from now.
+pub fn first_deadline(armed_ns: u64, period_ns: u64, phase_ns: u64, now_ns: u64) -> u64 {
+    if armed_ns == 0 || period_ns == 0 {
+        return now_ns + period_ns;
+    }
+    let origin = armed_ns + phase_ns;
+    if now_ns < origin {
+        return origin;
+    }
+    origin + ((now_ns - origin) / period_ns + 1) * period_ns
+}
+
 /// The periodic loop of the plant and the estimator, written once: sleeps until each absolute
 /// CLOCK_MONOTONIC deadline, accounts the wake-up, runs `body` until it breaks. The allocation counter
 /// is armed for the whole loop.
@@ -217,5 +232,25 @@ mod tests {
         assert_eq!(w.latency_ns, 0);
         assert_eq!(w.missed_periods, 0);
         assert_eq!(s.next_tick_ns, 3_000_000);
+    }
+
+    #[test]
+    fn the_first_deadline_is_on_the_runs_grid_with_its_phase() {
+        let (armed, p) = (1_000_000_000u64, 1_000_000u64);
+        // A loop that starts 2.3 periods after arming, in phase 0 and in phase 0.5.
+        let now = armed + 2_300_000;
+        assert_eq!(first_deadline(armed, p, 0, now), armed + 3 * p);
+        assert_eq!(first_deadline(armed, p, p / 2, now), armed + 2 * p + p / 2);
+        // Right at arming: one period on, or the phase; never in the past.
+        assert_eq!(first_deadline(armed, p, 0, armed), armed + p);
+        assert_eq!(first_deadline(armed, p, p / 2, armed), armed + p / 2);
+        for now in [armed, armed + 1, armed + p - 1, armed + 5 * p + 7] {
+            for phase in [0, p / 4, p / 2] {
+                let d = first_deadline(armed, p, phase, now);
+                assert!(d > now && d <= now + p, "{now} {phase} {d}");
+                assert_eq!((d - armed) % p, phase);
+            }
+        }
+        assert_eq!(first_deadline(0, p, p / 2, 42), 42 + p);
     }
 }

@@ -146,7 +146,9 @@ fn parse_fault(s: &str, cfg: &mut Config) -> Result<(), String> {
 /// the CPUs this process may use.
 fn place_loops(cfg: &mut Config) -> Result<(), String> {
     let allowed = rt::priority::allowed_cpus();
-    let placed = cfg.realtime.placement(&allowed);
+    let placed = cfg
+        .realtime
+        .placement(&allowed, &rt::priority::isolated_cpus());
     let names = [
         "realtime.plant_cpu",
         "realtime.controller_cpu",

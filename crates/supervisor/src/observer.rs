@@ -138,7 +138,7 @@ pub struct Observer {
     /// (seq, next deadline, simulated time) of recent states, by seq modulo the length (to compute
     /// command slack).
     ticks: [(u64, u64, f64); 64],
-    last_state: Option<PlantState>,
+    pub last_state: Option<PlantState>,
     last_command_published: Option<u64>,
     last_profile: Option<ImpedanceProfile>,
     /// First state showing the drive braking / held, monotonic ns of its wake.

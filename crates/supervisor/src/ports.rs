@@ -76,7 +76,12 @@ impl Ports {
         while rt::ipc::receive(&self.profiles).is_some() {}
     }
 
+    /// Publishes the supervisor's word; the first `Run` is the arming instant every loop's deadline
+    /// grid starts from.
     pub(crate) fn publish(&mut self, mode: SupervisorMode, inject_nan: bool, now: u64) {
+        if mode == SupervisorMode::Run && self.msg.armed_ns == 0 {
+            self.msg.armed_ns = now;
+        }
         self.msg.mode = mode.wire();
         self.msg.inject_nan_command = inject_nan as u8;
         self.msg.seq += 1;

@@ -131,6 +131,22 @@ pub struct TimingReport {
     pub real_time_factor: f64,
     /// The CPU each loop was pinned to (null: not pinned).
     pub cpu: CpuPlacement,
+    /// The plant period, us.
+    #[serde(default)]
+    pub period_us: f64,
+    /// Where each loop wakes after the plant's tick, us.
+    #[serde(default)]
+    pub phase_us: LoopPhases,
+}
+
+/// Each periodic loop's offset after the plant's tick on the run's deadline grid, us: the plant's
+/// measured (its newest tick's distance from the grid, 0 when on it), the others as configured
+/// (`timing.monitor_phase`, `timing.estimator_phase`).
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct LoopPhases {
+    pub plant: Option<f64>,
+    pub monitor: f64,
+    pub estimator: f64,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -298,6 +314,21 @@ impl RunReport {
             st.supervisor_only,
             self.timing.overrun,
             self.timing.real_time_factor
+        );
+        let (t, cpu) = (&self.timing, &self.timing.cpu);
+        let c = |x: Option<usize>| x.map_or("any".to_string(), |c| c.to_string());
+        s += &format!(
+            "loops: period {} us; CPU plant {} controller {} estimator {} monitor {}; phase after the plant's tick: plant {} us, monitor {:.0} us, estimator {:.0} us\n",
+            t.period_us,
+            c(cpu.plant),
+            c(cpu.controller),
+            c(cpu.estimator),
+            c(cpu.monitor),
+            t.phase_us
+                .plant
+                .map_or("-".to_string(), |p| format!("{p:.0}")),
+            t.phase_us.monitor,
+            t.phase_us.estimator
         );
         let k = &self.control;
         s += &format!(

@@ -23,8 +23,8 @@ use crate::observer::Observer;
 use crate::ports::{Ports, drain_heartbeats};
 use crate::recorder::{RecordLink, RecordingReport};
 use crate::report::{
-    Allocations, CpuPlacement, FaultRecord, Privileges, RealtimeReport, RestartRecord, RunReport,
-    SafeStopRecord, StallRecord, StallSummary, TimingReport, percentiles,
+    Allocations, CpuPlacement, FaultRecord, LoopPhases, Privileges, RealtimeReport, RestartRecord,
+    RunReport, SafeStopRecord, StallRecord, StallSummary, TimingReport, percentiles,
 };
 use crate::report_dir::ReportDir;
 use crate::reporter::{Reported, ToReporter, reporter};
@@ -186,13 +186,17 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, 
         interrupted,
         (link, record),
     );
-    // Every tick, and at once when a child exits (its pidfd becomes readable).
-    rt::schedule::run_periodic_watching(
+    // Every tick, `timing.monitor_phase` of a plant period after the plant's tick, and at once when a
+    // child exits (its pidfd becomes readable).
+    let first = rt::schedule::first_deadline(
+        armed_ns,
         MONITOR_PERIOD_NS,
-        armed_ns + MONITOR_PERIOD_NS,
-        &pidfds,
-        |w, now, _| mon.on_wake(w, now),
+        cfg.timing.monitor_phase_ns(),
+        armed_ns,
     );
+    rt::schedule::run_periodic_watching(MONITOR_PERIOD_NS, first, &pidfds, |w, now, _| {
+        mon.on_wake(w, now)
+    });
     let stopped_ns = monotonic_ns();
     // The rest is ordinary work: at SCHED_FIFO, removing the run's directory while a process of the
     // run still used it on the same CPU livelocked in the kernel (rmdir's dentry shrink spinning
@@ -330,6 +334,7 @@ fn write_report(opts: &RunOptions, f: Finished, reported: Reported) -> RunReport
         opts,
         run_id: f.run_id.clone(),
         armed_duration_s: ns_to_s(f.stopped_ns - f.armed_ns),
+        armed_ns: f.armed_ns,
         interrupted: f.interrupted,
         obs: &f.obs,
         health: &f.health,
@@ -442,6 +447,7 @@ struct ReportParts<'a> {
     opts: &'a RunOptions,
     run_id: String,
     armed_duration_s: f64,
+    armed_ns: u64,
     interrupted: bool,
     obs: &'a Observer,
     health: &'a [ChildHealth; 3],
@@ -488,6 +494,15 @@ impl RunReport {
                     controller: r.controller_cpu,
                     estimator: r.estimator_cpu,
                     monitor: r.monitor_cpu,
+                },
+                period_us: cfg.timing.period_us as f64,
+                phase_us: LoopPhases {
+                    plant: obs.last_state.filter(|s| s.seq > 0).map(|s| {
+                        let period = cfg.timing.period_ns();
+                        (s.tick_ns.saturating_sub(p.armed_ns) % period) as f64 / 1e3
+                    }),
+                    monitor: cfg.timing.monitor_phase_ns() as f64 / 1e3,
+                    estimator: cfg.timing.estimator_phase_ns() as f64 / 1e3,
                 },
             },
             metrics: percentiles(&obs.total),
