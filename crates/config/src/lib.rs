@@ -19,7 +19,7 @@ pub use params::*;
 
 use serde::{Deserialize, Serialize};
 
-/// The two parameter sets of docs/DESIGN.md section 7.
+/// The parameter sets of docs/DESIGN.md section 7.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum Preset {
@@ -29,6 +29,12 @@ pub enum Preset {
     /// The paper's literal values: M_bar = 0.02 I, beta = 1, literal W law. Unstable at 1 kHz
     /// (a limit cycle of about 7 Hz in u with W at its bound); it is stable at 10 kHz.
     Paper,
+    /// The paper's literal values at the rate they need: a 10 kHz plant and controller
+    /// (`period_us = 100`, one RK4 step per period: the same 100 us integration step as at 1 kHz),
+    /// the estimator at its own 100 Hz. At this rate M_bar = 0.02 is inside the stable range of the
+    /// sampled TDE loop: no limit cycle.
+    #[serde(rename = "paper-10k")]
+    Paper10k,
     /// The `default` preset in the vertical plane: gravity along -y, and M_bar = 0.5 I (closer to the
     /// robot's inertia, still inside the range the sampled TDE loop holds), which keeps e_r RMS
     /// under 0.3 mm against the gravity load.
@@ -41,9 +47,10 @@ impl std::str::FromStr for Preset {
         match s {
             "default" => Ok(Preset::Default),
             "paper" => Ok(Preset::Paper),
+            "paper-10k" => Ok(Preset::Paper10k),
             "vertical" => Ok(Preset::Vertical),
             other => Err(format!(
-                "unknown preset '{other}' (expected 'default', 'paper' or 'vertical')"
+                "unknown preset '{other}' (expected 'default', 'paper', 'paper-10k' or 'vertical')"
             )),
         }
     }
@@ -54,6 +61,7 @@ impl std::fmt::Display for Preset {
         f.write_str(match self {
             Preset::Default => "default",
             Preset::Paper => "paper",
+            Preset::Paper10k => "paper-10k",
             Preset::Vertical => "vertical",
         })
     }
@@ -66,7 +74,7 @@ impl Config {
             preset,
             ..Config::default()
         };
-        if preset == Preset::Paper {
+        if matches!(preset, Preset::Paper | Preset::Paper10k) {
             c.controller.m_bar = [0.02, 0.02];
             c.controller.w_d = 10.0;
             c.controller.beta_w = 100.0;
@@ -74,6 +82,11 @@ impl Config {
             c.controller.desired_force = DesiredForce::Model;
             c.estimator.gamma_stiffness = [1.0, 1.0];
             c.estimator.gamma_damping = [1.0, 1.0];
+        }
+        if preset == Preset::Paper10k {
+            c.timing.period_us = 100;
+            c.timing.rk4_substeps = 1;
+            c.timing.estimator_period_us = 10_000;
         }
         if preset == Preset::Vertical {
             c.robot.gravity = true;

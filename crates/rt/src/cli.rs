@@ -10,7 +10,8 @@ use robot_config::{Config, Preset};
 #[derive(clap::Args, Debug, Clone)]
 pub struct ConfigArgs {
     /// Parameter preset: `default` (stable at 1 kHz, horizontal plane), `paper` (the paper's literal
-    /// values) or `vertical` (`default` in the vertical plane, with gravity).
+    /// values at 1 kHz, where they limit-cycle), `paper-10k` (the paper's values at the 10 kHz they
+    /// need) or `vertical` (`default` in the vertical plane, with gravity).
     #[arg(long, default_value = "default")]
     pub preset: Preset,
     /// TOML file merged over the preset (see `supervisor print-config` for every field).

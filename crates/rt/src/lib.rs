@@ -26,9 +26,22 @@ pub use clap as __clap;
 #[macro_export]
 macro_rules! say {
     ($($t:tt)*) => {{
-        use std::io::Write as _;
-        let _ = writeln!(std::io::stderr(), $($t)*);
+        $crate::say_line(format_args!($($t)*));
     }};
+}
+
+/// One line on stderr in one write (so lines of processes that share the terminal never interleave),
+/// formatted on the stack (nothing allocated); a line longer than 4 KiB is written in pieces.
+pub fn say_line(args: std::fmt::Arguments) {
+    use std::io::Write as _;
+    let mut buf = [0u8; 4096];
+    let mut cur = std::io::Cursor::new(&mut buf[..]);
+    if writeln!(cur, "{args}").is_ok() {
+        let n = cur.position() as usize;
+        let _ = std::io::stderr().write_all(&buf[..n]);
+    } else {
+        let _ = writeln!(std::io::stderr(), "{args}");
+    }
 }
 
 /// `print!` that never panics: a closed stdout (`supervisor run | true`) drops the text.

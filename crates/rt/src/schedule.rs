@@ -24,7 +24,13 @@ impl Wake {
     }
 }
 
-/// A stall: a wake-up two periods or more late (the machine, or this process, did not run).
+/// A stall is at least this late, ns, whatever the period: a pause of the machine or of a process
+/// (10-50 ms on these VMs), not the latency of a fast loop (a 10 kHz plant woken 200 us late is not
+/// stalled). Equal to two periods at 1 kHz.
+pub const STALL_MIN_NS: u64 = 2_000_000;
+
+/// A stall: a wake-up two periods or more late, and at least [`STALL_MIN_NS`] (the machine, or this
+/// process, did not run).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Stall {
     /// The deadline that was slept for, and the wake-up that came instead, ns.
@@ -34,9 +40,11 @@ pub struct Stall {
 
 impl Stall {
     /// The stall of a loop of period `period_ns` that slept for `deadline_ns` and woke at `wake_ns`,
-    /// if it was one: two periods or more late. The one definition of a stall.
+    /// if it was one: two periods or more late, and at least [`STALL_MIN_NS`]. The one definition of
+    /// a stall.
     pub fn of(deadline_ns: u64, wake_ns: u64, period_ns: u64) -> Option<Stall> {
-        (wake_ns.saturating_sub(deadline_ns) >= 2 * period_ns).then_some(Stall {
+        let late = wake_ns.saturating_sub(deadline_ns);
+        (late >= (2 * period_ns).max(STALL_MIN_NS)).then_some(Stall {
             deadline_ns,
             wake_ns,
         })

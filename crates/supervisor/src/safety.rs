@@ -64,9 +64,10 @@ pub struct Warnings {
     pub notices_dropped: u64,
 }
 
-/// A missed-command streak at least this long is a notice when it ends (shorter ones happen on any
-/// late wake-up of the controller and are only counted).
-pub const MISS_STREAK_NOTICE_TICKS: u32 = 3;
+/// A missed-command streak at least this long, ns of plant ticks, is a notice when it ends (shorter
+/// ones happen on any late wake-up of the controller and are only counted): 3 ticks at 1 kHz, 30 at
+/// 10 kHz.
+pub const MISS_STREAK_NOTICE_NS: u64 = 3_000_000;
 
 /// Something the triggers saw that is worth a line as it happens, not a stop.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -94,8 +95,9 @@ pub struct SafetyMonitor {
     tde_mean: [WindowedMean; 2],
     tde_warned: [bool; 2],
     gain_warned: [bool; 2],
-    /// The miss streak of the newest state.
+    /// The miss streak of the newest state, and the one worth a notice, plant ticks.
     miss_streak: u32,
+    notice_streak: u32,
     notices: [Option<Notice>; NOTICES_KEPT],
     pub warnings: Warnings,
 }
@@ -116,6 +118,7 @@ impl SafetyMonitor {
             tde_warned: [false; 2],
             gain_warned: [false; 2],
             miss_streak: 0,
+            notice_streak: (MISS_STREAK_NOTICE_NS / period).max(1) as u32,
             notices: [None; NOTICES_KEPT],
             warnings: Warnings::default(),
         }
@@ -143,7 +146,7 @@ impl SafetyMonitor {
                     .values(f64::NAN, 0.0),
             );
         }
-        if s.miss_streak < self.miss_streak && self.miss_streak >= MISS_STREAK_NOTICE_TICKS {
+        if s.miss_streak < self.miss_streak && self.miss_streak >= self.notice_streak {
             self.notice(Notice::MissedCommandStreak {
                 ticks: self.miss_streak,
             });

@@ -31,7 +31,13 @@ fn help_lists_the_subcommands_and_exit_codes() {
 
 #[test]
 fn print_config_is_the_full_preset_as_toml() {
-    for preset in [robot_config::Preset::Default, robot_config::Preset::Paper] {
+    use robot_config::Preset;
+    for preset in [
+        Preset::Default,
+        Preset::Paper,
+        Preset::Paper10k,
+        Preset::Vertical,
+    ] {
         let out = Command::new(BIN)
             .args(["print-config", "--preset", &preset.to_string()])
             .output()

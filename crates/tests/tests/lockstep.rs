@@ -303,3 +303,56 @@ fn the_paper_preset_limit_cycles_near_7_hz() {
     let f = dominant_frequency(&records, |r| r.u_x);
     assert!((6.0..=8.0).contains(&f), "u_x peaks at {f} Hz");
 }
+
+/// The paper's own parameters at the rate they need (`paper-10k`): no limit cycle, and over 20-40 s
+/// e_r RMS under 0.2 mm and TV(u) under 10 N/s per axis, W below its bound. (Measured: e_r RMS
+/// about 0.03 / 0.05 mm, TV(u) 3.5 / 1.2 N/s, W at most 0.85 of w_d = 10.)
+#[test]
+fn the_paper_preset_at_10_khz_tracks_without_a_limit_cycle() {
+    let cfg = Config::preset(Preset::Paper10k);
+    assert_eq!((cfg.timing.period_us, cfg.timing.rk4_substeps), (100, 1));
+    assert_eq!(cfg.controller.m_bar, [0.02, 0.02]);
+    let (records, s) = run(&cfg, 40.0);
+    assert!(s.all_finite && s.ended_running, "{s:?}");
+    let late: Vec<&sim::lockstep::Record> = records.iter().filter(|r| r.t >= 20.0).collect();
+    for (axis, e, u, w) in [
+        (
+            "x",
+            &(|r: &sim::lockstep::Record| r.e_r_x) as &dyn Fn(&sim::lockstep::Record) -> f64,
+            &(|r: &sim::lockstep::Record| r.u_x) as &dyn Fn(&sim::lockstep::Record) -> f64,
+            &(|r: &sim::lockstep::Record| r.w_x) as &dyn Fn(&sim::lockstep::Record) -> f64,
+        ),
+        ("y", &|r| r.e_r_y, &|r| r.u_y, &|r| r.w_y),
+    ] {
+        let rms_mm =
+            1e3 * (late.iter().map(|r| e(r).powi(2)).sum::<f64>() / late.len() as f64).sqrt();
+        let span = late.last().unwrap().t - late[0].t;
+        let tv = late
+            .windows(2)
+            .map(|p| (u(p[1]) - u(p[0])).abs())
+            .sum::<f64>()
+            / span;
+        let w_max = records.iter().map(|r| w(r)).fold(0.0, f64::max);
+        assert!(rms_mm < 0.2, "{axis}: e_r RMS {rms_mm} mm over 20-40 s");
+        assert!(tv < 10.0, "{axis}: TV(u) {tv} N/s over 20-40 s");
+        assert!(
+            w_max < 0.95 * cfg.controller.w_d,
+            "{axis}: W reached {w_max}"
+        );
+    }
+    // The 1 kHz paper preset's 7 Hz limit cycle is gone: u varies at least 5x less than there.
+    let (records_1k, _) = run(&Config::preset(Preset::Paper), 40.0);
+    let tv_of = |rs: &[sim::lockstep::Record]| {
+        rs.windows(2)
+            .filter(|p| p[0].t >= 20.0)
+            .map(|p| (p[1].u_x - p[0].u_x).abs())
+            .sum::<f64>()
+            / 20.0
+    };
+    assert!(
+        tv_of(&records) * 5.0 < tv_of(&records_1k),
+        "10 kHz TV(u) {} against 1 kHz {}",
+        tv_of(&records),
+        tv_of(&records_1k)
+    );
+}
