@@ -332,7 +332,7 @@ fn the_paper_preset_at_10_khz_tracks_without_a_limit_cycle() {
             .map(|p| (u(p[1]) - u(p[0])).abs())
             .sum::<f64>()
             / span;
-        let w_max = records.iter().map(|r| w(r)).fold(0.0, f64::max);
+        let w_max = records.iter().map(w).fold(0.0, f64::max);
         assert!(rms_mm < 0.2, "{axis}: e_r RMS {rms_mm} mm over 20-40 s");
         assert!(tv < 10.0, "{axis}: TV(u) {tv} N/s over 20-40 s");
         assert!(
