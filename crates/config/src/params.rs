@@ -415,6 +415,11 @@ impl Default for Safety {
 pub struct Realtime {
     /// Ask for SCHED_FIFO and mlockall (without privilege: one warning, normal priority). Default true.
     pub enabled: bool,
+    /// Hold the machine's idle-state exit latency at this many microseconds while the run lasts
+    /// (`/dev/cpu_dma_latency`, as cyclictest does; needs root); -1 leaves the machine's setting.
+    /// Default 0: an idle CPU polls instead of halting, so a timer wake-up does not pay its way
+    /// back from a halted vCPU.
+    pub cpu_dma_latency_us: i32,
     /// SCHED_FIFO priority of the plant loop. Default 80.
     pub plant_priority: u8,
     /// SCHED_FIFO priority of the controller loop. Default 79.
@@ -474,6 +479,7 @@ impl Default for Realtime {
     fn default() -> Self {
         Realtime {
             enabled: true,
+            cpu_dma_latency_us: 0,
             plant_priority: 80,
             controller_priority: 79,
             monitor_priority: 70,

@@ -323,6 +323,15 @@ impl Config {
 
     fn validate_realtime(&self) -> Result<(), ConfigError> {
         let p = &self.realtime;
+        if !(-1..=1_000_000).contains(&p.cpu_dma_latency_us) {
+            return Err(err(
+                "realtime.cpu_dma_latency_us",
+                format!(
+                    "must be -1 (leave the machine's setting) or within 0..=1000000 us, got {}",
+                    p.cpu_dma_latency_us
+                ),
+            ));
+        }
         for (f, v) in [
             ("realtime.plant_priority", p.plant_priority),
             ("realtime.controller_priority", p.controller_priority),

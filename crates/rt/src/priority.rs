@@ -145,3 +145,27 @@ mod cpu_list_tests {
         assert_eq!(parse_cpu_list("x,2-1,0-99999999,7"), vec![7]);
     }
 }
+
+/// Holds the machine's idle-state exit latency at `us` microseconds while the returned file is open
+/// (the kernel's PM QoS interface `/dev/cpu_dma_latency`, as cyclictest does: without it an idle
+/// vCPU halts and each timer wake-up pays the way back, 50-70 us instead of about 20 here). None,
+/// said once on stderr naming `who`, when it cannot be held.
+pub fn hold_cpu_dma_latency(who: &str, us: u32) -> Option<std::fs::File> {
+    use std::io::Write as _;
+    use std::os::unix::fs::OpenOptionsExt as _;
+    let held = std::fs::OpenOptions::new()
+        .write(true)
+        .custom_flags(crate::sys::O_NOFOLLOW)
+        .open("/dev/cpu_dma_latency")
+        .and_then(|mut f| f.write_all(&(us as i32).to_ne_bytes()).map(|_| f));
+    match held {
+        Ok(f) => Some(f),
+        Err(e) => {
+            crate::say!(
+                "{who}: warning: cannot hold /dev/cpu_dma_latency at {us} us ({e}); idle CPUs may \
+                 add tens of microseconds to each wake-up"
+            );
+            None
+        }
+    }
+}

@@ -26,6 +26,10 @@ pub struct RealtimeReport {
     pub estimator: Privileges,
     /// Every process had SCHED_FIFO and locked memory.
     pub real_time: bool,
+    /// The idle-state exit latency held through `/dev/cpu_dma_latency` during the run, us (null:
+    /// not held, by configuration or for want of privilege).
+    #[serde(default)]
+    pub cpu_dma_latency_us: Option<u32>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -247,7 +251,7 @@ impl RunReport {
     fn table_metrics(&self) -> String {
         let mut s = String::new();
         s += &format!(
-            "\nrun {} (preset {}): {} after {:.2} s armed, exit {}; {}\n",
+            "\nrun {} (preset {}): {} after {:.2} s armed, exit {}; {}; {}\n",
             self.prefix,
             self.preset,
             self.outcome,
@@ -257,6 +261,10 @@ impl RunReport {
                 "real-time (SCHED_FIFO and locked memory in every process)"
             } else {
                 "NOT real-time (SCHED_FIFO or mlockall refused somewhere; figures are best effort)"
+            },
+            match self.realtime.cpu_dma_latency_us {
+                Some(us) => format!("cpu_dma_latency held at {us} us"),
+                None => "cpu_dma_latency not held".to_string(),
             }
         );
         s += &format!(

@@ -163,6 +163,14 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, 
     } else {
         (RecordLink::off(), None)
     };
+    // Idle CPUs poll instead of halting while the run lasts (the file holds it; dropped at the end).
+    let want_dma = cfg.realtime.enabled && !opts.no_rt && cfg.realtime.cpu_dma_latency_us >= 0;
+    let dma = want_dma
+        .then(|| {
+            let us = cfg.realtime.cpu_dma_latency_us as u32;
+            rt::priority::hold_cpu_dma_latency("supervisor", us).map(|f| (f, us))
+        })
+        .flatten();
     let armed_ns = monotonic_ns();
     let events_file = opts.report.create_new("events.jsonl")?;
     let events = crate::events::EventLog::new(armed_ns, Some(events_file), record.events());
@@ -245,6 +253,7 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, 
             interrupted: interrupted_seen,
             armed_ns,
             stopped_ns,
+            cpu_dma_latency_us: dma.as_ref().map(|(_, us)| *us),
             supervisor_rt: rt_status,
             run_id: run_name,
             recording,
@@ -286,6 +295,7 @@ struct Finished {
     interrupted: bool,
     armed_ns: u64,
     stopped_ns: u64,
+    cpu_dma_latency_us: Option<u32>,
     supervisor_rt: rt::priority::RtStatus,
     run_id: String,
     recording: Option<RecordingReport>,
@@ -335,6 +345,7 @@ fn write_report(opts: &RunOptions, f: Finished, reported: Reported) -> RunReport
         run_id: f.run_id.clone(),
         armed_duration_s: ns_to_s(f.stopped_ns - f.armed_ns),
         armed_ns: f.armed_ns,
+        cpu_dma_latency_us: f.cpu_dma_latency_us,
         interrupted: f.interrupted,
         obs: &f.obs,
         health: &f.health,
@@ -448,6 +459,7 @@ struct ReportParts<'a> {
     run_id: String,
     armed_duration_s: f64,
     armed_ns: u64,
+    cpu_dma_latency_us: Option<u32>,
     interrupted: bool,
     obs: &'a Observer,
     health: &'a [ChildHealth; 3],
@@ -466,6 +478,8 @@ impl RunReport {
         let (cfg, obs) = (&p.opts.cfg, p.obs);
         let (realtime, hot_loop_allocations, ipc_allocations) =
             child_figures(p.health, p.supervisor_rt);
+        let mut realtime = realtime;
+        realtime.cpu_dma_latency_us = p.cpu_dma_latency_us;
         let mut files = vec!["report.json".to_string(), "config.toml".to_string()];
         files.extend(p.files);
         files.extend(p.recording.as_ref().map(|r| r.file.clone()));
@@ -672,6 +686,7 @@ fn child_figures(
         controller: privileges(Process::Controller),
         estimator: privileges(Process::Estimator),
         real_time: false,
+        cpu_dma_latency_us: None,
     };
     realtime.real_time = [
         realtime.supervisor_monitor,

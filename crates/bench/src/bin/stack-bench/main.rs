@@ -12,16 +12,17 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::process::{Command, Stdio};
+use std::time::Instant;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use hdrhistogram::Histogram;
 use rand::Rng;
-use tests::{campaign_rng, processes_of};
+use tests::campaign_rng;
 
 mod external;
+mod latency;
 
 #[derive(Parser)]
 #[command(about = "Benchmarks of the real-time stack (latency beside cyclictest; fault campaign)")]
@@ -32,7 +33,9 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
-    /// The stack's latency percentiles beside cyclictest, idle and under stress-ng --cpu 2.
+    /// The stack's latency percentiles beside the machine's limit measured back to back (cyclictest,
+    /// and ipc-ping: raw iceoryx2 between two processes on one CPU and across CPUs), idle and under
+    /// stress-ng --cpu 2, with the ratios and one percentile plot per half.
     Latency {
         /// Seconds per measurement.
         #[arg(long, default_value_t = 60)]
@@ -43,6 +46,10 @@ enum Cmd {
         /// Only the idle half, or only the stress-ng half.
         #[arg(long, value_parser = ["idle", "stress"])]
         only: Option<String>,
+        /// The stack's preset; its period sets cyclictest's interval and ipc-ping's (`paper-10k`:
+        /// 100 us).
+        #[arg(long, default_value = "default")]
+        preset: robot_config::Preset,
     },
     /// The nominal scenario, run after run (each `--run-length` s, a fresh launch), for `--duration` s:
     /// safe stops, warnings and host stalls.
@@ -87,283 +94,6 @@ fn have(tool: &str) -> bool {
         .stdout(Stdio::null())
         .status()
         .is_ok_and(|s| s.success())
-}
-
-/// cyclictest's histogram (1 us bins) as an HdrHistogram in ns.
-fn cyclictest(duration: u64) -> Result<Histogram<u64>> {
-    let out = Command::new("cyclictest")
-        .args([
-            "-m",
-            "-p",
-            "80",
-            "--policy=fifo",
-            "-i",
-            "1000",
-            "-t",
-            "1",
-            "-q",
-            "-h",
-            "20000",
-        ])
-        .arg(format!("-D{duration}"))
-        .output()
-        .context("running cyclictest")?;
-    let text = String::from_utf8_lossy(&out.stdout);
-    let mut h = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)?;
-    for l in text.lines().filter(|l| !l.starts_with('#')) {
-        let mut it = l.split_whitespace();
-        if let (Some(us), Some(n)) = (
-            it.next().and_then(|v| v.parse::<u64>().ok()),
-            it.next().and_then(|v| v.parse::<u64>().ok()),
-        ) && n > 0
-        {
-            h.record_n((us * 1000).max(1), n)?;
-        }
-    }
-    // Overflows (beyond the histogram) are reported as a count; record them at the max seen.
-    for l in text.lines() {
-        if let Some(rest) = l.strip_prefix("# Histogram Overflows:") {
-            let n: u64 = rest
-                .split_whitespace()
-                .next()
-                .and_then(|v| v.parse().ok())
-                .unwrap_or(0);
-            let max: u64 = text
-                .lines()
-                .find_map(|l| l.strip_prefix("# Max Latencies:"))
-                .and_then(|r| r.split_whitespace().next()?.parse().ok())
-                .unwrap_or(20000);
-            if n > 0 {
-                h.record_n(max * 1000, n)?;
-            }
-        }
-    }
-    if h.is_empty() {
-        bail!(
-            "cyclictest printed no histogram:\n{text}\n{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-    }
-    Ok(h)
-}
-
-/// (utime + stime in clock ticks, VmRSS in kB) of a process.
-fn usage(pid: i32) -> Option<(u64, u64)> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    let after = &stat[stat.rfind(')')? + 2..];
-    let f: Vec<&str> = after.split_whitespace().collect();
-    let ticks = f.get(11)?.parse::<u64>().ok()? + f.get(12)?.parse::<u64>().ok()?;
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    let rss = status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))?
-        .split_whitespace()
-        .next()?
-        .parse()
-        .ok()?;
-    Some((ticks, rss))
-}
-
-struct StackRun {
-    report: serde_json::Value,
-    /// process -> (CPU % of one core, RSS MB)
-    usage: BTreeMap<String, (f64, f64)>,
-}
-
-fn stack_run(prefix: &str, duration: u64, dir: &Path) -> Result<StackRun> {
-    let mut sup = Command::new(bin_dir().join("supervisor"))
-        .args([
-            "run",
-            "--prefix",
-            prefix,
-            "--duration",
-            &duration.to_string(),
-            "--report-dir",
-        ])
-        .arg(dir)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()?;
-    let start = Instant::now();
-    std::thread::sleep(Duration::from_secs(3));
-    let mut pids = processes_of(prefix);
-    pids.push((sup.id() as i32, "supervisor".into()));
-    let t0 = Instant::now();
-    let u0: Vec<_> = pids.iter().map(|(p, _)| usage(*p)).collect();
-    // Sampled every second while the run lasts, so a run that ends early (a safe stop) still has
-    // its figures: the newest sample of each process is kept.
-    let mut newest: Vec<Option<(Instant, (u64, u64))>> = vec![None; pids.len()];
-    let st = loop {
-        if let Some(st) = sup.try_wait()? {
-            break st;
-        }
-        for (i, (pid, _)) in pids.iter().enumerate() {
-            if let Some(u) = usage(*pid) {
-                newest[i] = Some((Instant::now(), u));
-            }
-        }
-        std::thread::sleep(Duration::from_secs(1));
-    };
-    let hz = rt::sys::clock_ticks_per_s() as f64;
-    let mut usage_map = BTreeMap::new();
-    for (((_, name), u0), last) in pids.iter().zip(u0).zip(newest) {
-        if let (Some((a, _)), Some((at, (b, rss)))) = (u0, last) {
-            let dt = at.duration_since(t0).as_secs_f64().max(1e-3);
-            usage_map.insert(
-                name.clone(),
-                (
-                    b.saturating_sub(a) as f64 / hz / dt * 100.0,
-                    rss as f64 / 1024.0,
-                ),
-            );
-        }
-    }
-    if !matches!(st.code(), Some(0) | Some(3)) {
-        bail!(
-            "supervisor run {prefix} exited with {st} after {:?}",
-            start.elapsed()
-        );
-    }
-    let report = serde_json::from_str(&std::fs::read_to_string(dir.join("report.json"))?)?;
-    Ok(StackRun {
-        report,
-        usage: usage_map,
-    })
-}
-
-fn pct(h: &Histogram<u64>, q: f64) -> f64 {
-    h.value_at_quantile(q) as f64 / 1000.0
-}
-
-fn print_latency(label: &str, cyc: Option<&Histogram<u64>>, run: &StackRun) {
-    println!("\n== {label}");
-    println!(
-        "{:<26} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10}",
-        "metric (us)", "p50", "p90", "p99", "p99.9", "max", "count"
-    );
-    if let Some(h) = cyc {
-        println!(
-            "{:<26} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>10}",
-            "cyclictest (1 kHz, FIFO 80)",
-            pct(h, 0.5),
-            pct(h, 0.9),
-            pct(h, 0.99),
-            pct(h, 0.999),
-            h.max() as f64 / 1000.0,
-            h.len()
-        );
-    }
-    if let Some(m) = run.report["metrics"].as_object() {
-        for (name, p) in m {
-            let g = |k: &str| p[k].as_f64().unwrap_or(0.0) / 1000.0;
-            println!(
-                "{:<26} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>10}",
-                name,
-                g("p50_ns"),
-                g("p90_ns"),
-                g("p99_ns"),
-                g("p99_9_ns"),
-                g("max_ns"),
-                p["count"]
-            );
-        }
-    }
-    if !run.report["safe_stop"].is_null() {
-        let s = &run.report["safe_stop"];
-        println!(
-            "SAFE STOP during the measurement: {} at {} s (value {}, limit {})",
-            s["reason"], s["at_s"], s["value"], s["limit"]
-        );
-    }
-    let st = &run.report["stalls"];
-    println!(
-        "host stalls {} (total {:.1} ms, longest {:.1} ms; whole machine {}, one vCPU {}, plant only {}, supervisor only {})  real-time factor {:.4}",
-        st["count"],
-        st["total_ms"].as_f64().unwrap_or(0.0),
-        st["longest_ms"].as_f64().unwrap_or(0.0),
-        st["whole_machine"],
-        st["one_vcpu"],
-        st["plant_only"],
-        st["supervisor_only"],
-        run.report["timing"]["real_time_factor"]
-            .as_f64()
-            .unwrap_or(0.0)
-    );
-    let c = &run.report["counts"];
-    println!(
-        "missed commands {}  longest streak {}  plant overruns {}  late commands {}  lost states {}  real-time {}",
-        c["missed_commands"],
-        c["max_miss_streak"],
-        c["plant_overruns"],
-        c["late_commands"],
-        c["lost_states"],
-        run.report["realtime"]["real_time"]
-    );
-    let total: f64 = run.usage.values().map(|u| u.0).sum();
-    let per: Vec<String> = run
-        .usage
-        .iter()
-        .map(|(n, (c, r))| format!("{n} {c:.1} % / {r:.1} MB"))
-        .collect();
-    println!(
-        "CPU (one core) / RSS: {}  | total CPU {total:.1} %",
-        per.join(", ")
-    );
-}
-
-fn latency(duration: u64, out: &Path, only: Option<&str>) -> Result<()> {
-    std::fs::create_dir_all(out)?;
-    let cyc_ok = have("cyclictest");
-    if !cyc_ok {
-        eprintln!(
-            "stack-bench: cyclictest not found (apt-get install rt-tests); reporting the stack alone"
-        );
-    }
-    let stress_ok = have("stress-ng");
-    for stressed in [false, true] {
-        if only.is_some_and(|o| (o == "stress") != stressed) {
-            continue;
-        }
-        if stressed && !stress_ok {
-            eprintln!(
-                "stack-bench: stress-ng not found (apt-get install stress-ng); skipping the loaded half"
-            );
-            continue;
-        }
-        let mut stress: Option<Child> = None;
-        if stressed {
-            stress = Some(
-                Command::new("stress-ng")
-                    .args(["--cpu", "2", "--timeout", &format!("{}", 2 * duration + 30)])
-                    .stdout(Stdio::null())
-                    .stderr(Stdio::null())
-                    .spawn()?,
-            );
-            std::thread::sleep(Duration::from_secs(2));
-        }
-        let label = if stressed {
-            "with stress-ng --cpu 2"
-        } else {
-            "idle"
-        };
-        let cyc = if cyc_ok {
-            Some(cyclictest(duration)?)
-        } else {
-            None
-        };
-        let dir = out.join(if stressed { "stress" } else { "idle" });
-        let run = stack_run(
-            &format!("bench{}", std::process::id() % 100000),
-            duration,
-            &dir,
-        );
-        if let Some(mut s) = stress {
-            let _ = s.kill();
-            let _ = s.wait();
-        }
-        print_latency(&format!("{label}, {duration} s"), cyc.as_ref(), &run?);
-    }
-    Ok(())
 }
 
 fn faults(count: u32, seed: u64, out: &Path) -> Result<()> {
@@ -567,7 +297,8 @@ fn main() -> Result<()> {
             duration,
             out,
             only,
-        } => latency(duration, &out, only.as_deref()),
+            preset,
+        } => latency::latency(duration, &out, only.as_deref(), &preset),
         Cmd::Faults {
             count,
             seed,

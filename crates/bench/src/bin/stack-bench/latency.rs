@@ -1,0 +1,473 @@
+//! `stack-bench latency`: the stack's latency beside the machine's limit, measured back to back in
+//! the same session (cyclictest; ipc-ping on one CPU and across CPUs), idle and under
+//! `stress-ng --cpu 2`; every stack metric with its limit row and the ratio; CPU and RSS of every
+//! process sampled during the run; one percentile plot per half.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use hdrhistogram::Histogram;
+use latency_plot::{Curve, Panel, curve_of, parse_hgrm, render_png};
+use robot_config::{Config, Preset};
+use supervisor::metrics::Percentiles;
+use tests::processes_of;
+
+use crate::{bin_dir, have};
+
+/// cyclictest's histogram (1 us bins) as an HdrHistogram in ns.
+fn cyclictest(duration: u64, interval_us: u32, cpu: Option<usize>) -> Result<Histogram<u64>> {
+    let mut cmd = Command::new("cyclictest");
+    cmd.args([
+        "-m",
+        "-p",
+        "80",
+        "--policy=fifo",
+        "-t",
+        "1",
+        "-q",
+        "-h",
+        "20000",
+    ])
+    .arg(format!("-i{interval_us}"))
+    .arg(format!("-D{duration}"));
+    if let Some(c) = cpu {
+        cmd.arg(format!("-a{c}"));
+    }
+    let out = cmd.output().context("running cyclictest")?;
+    let text = String::from_utf8_lossy(&out.stdout);
+    let mut h = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3)?;
+    for l in text.lines().filter(|l| !l.starts_with('#')) {
+        let mut it = l.split_whitespace();
+        if let (Some(us), Some(n)) = (
+            it.next().and_then(|v| v.parse::<u64>().ok()),
+            it.next().and_then(|v| v.parse::<u64>().ok()),
+        ) && n > 0
+        {
+            h.record_n((us * 1000).max(1), n)?;
+        }
+    }
+    // Overflows (beyond the histogram) are reported as a count; record them at the max seen.
+    for l in text.lines() {
+        if let Some(rest) = l.strip_prefix("# Histogram Overflows:") {
+            let n: u64 = rest
+                .split_whitespace()
+                .next()
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(0);
+            let max: u64 = text
+                .lines()
+                .find_map(|l| l.strip_prefix("# Max Latencies:"))
+                .and_then(|r| r.split_whitespace().next()?.parse().ok())
+                .unwrap_or(20000);
+            if n > 0 {
+                h.record_n(max * 1000, n)?;
+            }
+        }
+    }
+    if h.is_empty() {
+        bail!(
+            "cyclictest printed no histogram:\n{text}\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    Ok(h)
+}
+
+/// (utime + stime in clock ticks, VmRSS in kB) of a process.
+fn usage(pid: i32) -> Option<(u64, u64)> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    let after = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = after.split_whitespace().collect();
+    let ticks = f.get(11)?.parse::<u64>().ok()? + f.get(12)?.parse::<u64>().ok()?;
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let rss = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()?;
+    Some((ticks, rss))
+}
+
+struct StackRun {
+    report: serde_json::Value,
+    /// process -> (CPU % of one core, RSS MB)
+    usage: BTreeMap<String, (f64, f64)>,
+}
+
+fn stack_run(prefix: &str, duration: u64, dir: &Path, preset: Preset) -> Result<StackRun> {
+    let mut sup = Command::new(bin_dir().join("supervisor"))
+        .args([
+            "run",
+            "--prefix",
+            prefix,
+            "--preset",
+            &preset.to_string(),
+            "--duration",
+            &duration.to_string(),
+            "--report-dir",
+        ])
+        .arg(dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()?;
+    let start = Instant::now();
+    std::thread::sleep(Duration::from_secs(3));
+    let mut pids = processes_of(prefix);
+    pids.push((sup.id() as i32, "supervisor".into()));
+    let t0 = Instant::now();
+    let u0: Vec<_> = pids.iter().map(|(p, _)| usage(*p)).collect();
+    // Sampled every second while the run lasts, so a run that ends early (a safe stop) still has
+    // its figures: the newest sample of each process is kept.
+    let mut newest: Vec<Option<(Instant, (u64, u64))>> = vec![None; pids.len()];
+    let st = loop {
+        if let Some(st) = sup.try_wait()? {
+            break st;
+        }
+        for (i, (pid, _)) in pids.iter().enumerate() {
+            if let Some(u) = usage(*pid) {
+                newest[i] = Some((Instant::now(), u));
+            }
+        }
+        std::thread::sleep(Duration::from_secs(1));
+    };
+    let hz = rt::sys::clock_ticks_per_s() as f64;
+    let mut usage_map = BTreeMap::new();
+    for (((_, name), u0), last) in pids.iter().zip(u0).zip(newest) {
+        if let (Some((a, _)), Some((at, (b, rss)))) = (u0, last) {
+            let dt = at.duration_since(t0).as_secs_f64().max(1e-3);
+            usage_map.insert(
+                name.clone(),
+                (
+                    b.saturating_sub(a) as f64 / hz / dt * 100.0,
+                    rss as f64 / 1024.0,
+                ),
+            );
+        }
+    }
+    if !matches!(st.code(), Some(0) | Some(3)) {
+        bail!(
+            "supervisor run {prefix} exited with {st} after {:?}",
+            start.elapsed()
+        );
+    }
+    let report = serde_json::from_str(&std::fs::read_to_string(dir.join("report.json"))?)?;
+    Ok(StackRun {
+        report,
+        usage: usage_map,
+    })
+}
+
+/// The limit rows of one half: cyclictest, and ipc-ping's reaction on the plant's CPU and across.
+struct Limits {
+    cyclictest: Option<Histogram<u64>>,
+    ping_same: Option<Percentiles>,
+    ping_cross: Option<Percentiles>,
+    /// Where ipc-ping wrote its .hgrm files.
+    ping_dirs: [Option<std::path::PathBuf>; 2],
+}
+
+/// ipc-ping between `cpus` (publisher, subscriber) at `period_us`: its reaction percentiles (its
+/// .hgrm files go to `dir`).
+fn ipc_ping(
+    duration: u64,
+    period_us: u32,
+    cpus: (usize, usize),
+    dir: &Path,
+) -> Result<Percentiles> {
+    let out = Command::new(bin_dir().join("ipc-ping"))
+        .args([
+            format!("--pub-cpu={}", cpus.0),
+            format!("--sub-cpu={}", cpus.1),
+            format!("--period-us={period_us}"),
+            format!("--duration={duration}"),
+        ])
+        .arg("--out")
+        .arg(dir)
+        .output()
+        .context("running ipc-ping (cargo build --release builds it)")?;
+    if !out.status.success() {
+        bail!("ipc-ping failed: {}", String::from_utf8_lossy(&out.stderr));
+    }
+    let text = std::fs::read_to_string(dir.join("percentiles.json"))?;
+    Ok(serde_json::from_str::<BTreeMap<String, Percentiles>>(&text)?["reaction"].clone())
+}
+
+fn us(ns: u64) -> f64 {
+    ns as f64 / 1e3
+}
+
+fn pct_row(name: &str, p: &Percentiles) {
+    println!(
+        "{:<34} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>10}",
+        name,
+        us(p.p50_ns),
+        us(p.p90_ns),
+        us(p.p99_ns),
+        us(p.p99_9_ns),
+        us(p.max_ns),
+        p.count
+    );
+}
+
+/// `a / b`, or "-" without b.
+fn ratio(a: u64, b: Option<u64>) -> String {
+    match b {
+        Some(b) if b > 0 => format!("{:.2}x", a as f64 / b as f64),
+        _ => "-".to_string(),
+    }
+}
+
+fn print_latency(label: &str, period_us: u32, limits: &Limits, run: &StackRun) {
+    println!("\n== {label}");
+    println!(
+        "{:<34} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10}",
+        "metric (us)", "p50", "p90", "p99", "p99.9", "max", "count"
+    );
+    let cyc = limits.cyclictest.as_ref().map(Percentiles::of);
+    if let Some(p) = &cyc {
+        pct_row(&format!("limit: cyclictest ({period_us} us, FIFO 80)"), p);
+    }
+    if let Some(p) = &limits.ping_same {
+        pct_row("limit: ipc-ping, one CPU", p);
+    }
+    if let Some(p) = &limits.ping_cross {
+        pct_row("limit: ipc-ping, across CPUs", p);
+    }
+    let metrics: BTreeMap<String, Percentiles> =
+        serde_json::from_value(run.report["metrics"].clone()).unwrap_or_default();
+    for (name, p) in &metrics {
+        pct_row(name, p);
+    }
+    // Each stack metric over its limit: the plant's wake-up over cyclictest; the controller's
+    // reaction over ipc-ping on one CPU (the plan puts them on one); sense-to-command over ipc-ping
+    // plus the controller's compute (percentile by percentile: an upper bound of the sum's).
+    let same = limits.ping_same.as_ref();
+    let compute = metrics.get("controller_compute");
+    let sum = |f: fn(&Percentiles) -> u64| same.zip(compute).map(|(a, b)| f(a) + f(b));
+    let rows: [(&str, Option<&Percentiles>, Option<u64>, Option<u64>); 3] = [
+        (
+            "plant_wake_latency / cyclictest",
+            metrics.get("plant_wake_latency"),
+            cyc.as_ref().map(|c| c.p50_ns),
+            cyc.as_ref().map(|c| c.p99_ns),
+        ),
+        (
+            "controller_reaction / ipc-ping one CPU",
+            metrics.get("controller_reaction"),
+            same.map(|c| c.p50_ns),
+            same.map(|c| c.p99_ns),
+        ),
+        (
+            "sense_to_command / (ipc-ping + compute)",
+            metrics.get("sense_to_command"),
+            sum(|p| p.p50_ns),
+            sum(|p| p.p99_ns),
+        ),
+    ];
+    println!("{:<42} {:>9} {:>9}", "ratio to the limit", "p50", "p99");
+    for (name, m, l50, l99) in rows {
+        if let Some(m) = m {
+            println!(
+                "{:<42} {:>9} {:>9}",
+                name,
+                ratio(m.p50_ns, l50),
+                ratio(m.p99_ns, l99)
+            );
+        }
+    }
+    if !run.report["safe_stop"].is_null() {
+        let s = &run.report["safe_stop"];
+        println!(
+            "SAFE STOP during the measurement: {} at {} s (value {}, limit {})",
+            s["reason"], s["at_s"], s["value"], s["limit"]
+        );
+    }
+    let st = &run.report["stalls"];
+    println!(
+        "host stalls {} (total {:.1} ms, longest {:.1} ms; whole machine {}, one vCPU {}, plant only {}, supervisor only {})  real-time factor {:.4}",
+        st["count"],
+        st["total_ms"].as_f64().unwrap_or(0.0),
+        st["longest_ms"].as_f64().unwrap_or(0.0),
+        st["whole_machine"],
+        st["one_vcpu"],
+        st["plant_only"],
+        st["supervisor_only"],
+        run.report["timing"]["real_time_factor"]
+            .as_f64()
+            .unwrap_or(0.0)
+    );
+    let c = &run.report["counts"];
+    let states = c["states_received"].as_f64().unwrap_or(0.0).max(1.0);
+    let per_10k = |k: &str| c[k].as_f64().unwrap_or(0.0) / states * 1e4;
+    println!(
+        "missed commands {} ({:.1} per 10 000 periods)  longest streak {}  plant overruns {} ({:.1} per 10 000)  late commands {}  lost states {}  real-time {}",
+        c["missed_commands"],
+        per_10k("missed_commands"),
+        c["max_miss_streak"],
+        c["plant_overruns"],
+        per_10k("plant_overruns"),
+        c["late_commands"],
+        c["lost_states"],
+        run.report["realtime"]["real_time"]
+    );
+    let t = &run.report["timing"];
+    println!(
+        "loops: CPU {}  phase after the plant's tick (us) {}",
+        t["cpu"], t["phase_us"]
+    );
+    let total: f64 = run.usage.values().map(|u| u.0).sum();
+    let per: Vec<String> = run
+        .usage
+        .iter()
+        .map(|(n, (c, r))| format!("{n} {c:.1} % / {r:.1} MB"))
+        .collect();
+    println!(
+        "CPU (one core) / RSS: {}  | total CPU {total:.1} %",
+        per.join(", ")
+    );
+}
+
+/// `latency-<half>.png`: the stack's metrics and the limit rows on one nines axis.
+fn plot(out: &Path, half: &str, label: &str, limits: &Limits, run_dir: &Path) -> Result<()> {
+    let mut curves: Vec<Curve> = Vec::new();
+    for m in [
+        "plant_wake_latency",
+        "controller_reaction",
+        "sense_to_command",
+    ] {
+        if let Ok(text) = std::fs::read_to_string(run_dir.join(format!("{m}.hgrm")))
+            && let Ok(c) = parse_hgrm(&format!("stack: {m}"), &text)
+        {
+            curves.push(c);
+        }
+    }
+    if let Some(c) = limits
+        .cyclictest
+        .as_ref()
+        .and_then(|h| curve_of("limit: cyclictest", h))
+    {
+        curves.push(c);
+    }
+    for (dir, name) in limits.ping_dirs.iter().zip(["one CPU", "across CPUs"]) {
+        if let Some(d) = dir
+            && let Ok(text) = std::fs::read_to_string(d.join("reaction.hgrm"))
+            && let Ok(c) = parse_hgrm(&format!("limit: ipc-ping reaction, {name}"), &text)
+        {
+            curves.push(c);
+        }
+    }
+    let png = render_png(
+        &format!("stack-bench latency, {label}"),
+        &[Panel {
+            title: "the stack beside the machine's limit".into(),
+            curves,
+        }],
+        1,
+    )?;
+    let p = out.join(format!("latency-{half}.png"));
+    std::fs::write(&p, png).with_context(|| format!("writing {}", p.display()))?;
+    println!("plot: {}", p.display());
+    Ok(())
+}
+
+/// The limit rows, measured now: cyclictest on the plant's CPU, ipc-ping on it and across.
+fn measure_limits(duration: u64, period_us: u32, cfg: &Config, dir: &Path) -> Result<Limits> {
+    let allowed = rt::priority::allowed_cpus();
+    let plan = cfg
+        .realtime
+        .placement(&allowed, &rt::priority::isolated_cpus());
+    let cyclictest = if have("cyclictest") {
+        Some(cyclictest(duration, period_us, plan[0])?)
+    } else {
+        None
+    };
+    let (mut same, mut cross, mut dirs) = (None, None, [None, None]);
+    if let (Some(fast), Some(slow)) = (plan[0], plan[3]) {
+        let d = dir.join("ipc-ping-one-cpu");
+        same = Some(ipc_ping(duration, period_us, (fast, fast), &d)?);
+        dirs[0] = Some(d);
+        let d = dir.join("ipc-ping-across");
+        cross = Some(ipc_ping(duration, period_us, (fast, slow), &d)?);
+        dirs[1] = Some(d);
+    } else {
+        eprintln!("stack-bench: one CPU: no ipc-ping rows (they need two CPUs to compare)");
+    }
+    Ok(Limits {
+        cyclictest,
+        ping_same: same,
+        ping_cross: cross,
+        ping_dirs: dirs,
+    })
+}
+
+pub(crate) fn latency(
+    duration: u64,
+    out: &Path,
+    only: Option<&str>,
+    preset: &Preset,
+) -> Result<()> {
+    std::fs::create_dir_all(out)?;
+    let cfg = Config::preset(*preset);
+    let period_us = cfg.timing.period_us;
+    if !have("cyclictest") {
+        eprintln!(
+            "stack-bench: cyclictest not found (apt-get install rt-tests); no cyclictest row"
+        );
+    }
+    let stress_ok = have("stress-ng");
+    for stressed in [false, true] {
+        if only.is_some_and(|o| (o == "stress") != stressed) {
+            continue;
+        }
+        if stressed && !stress_ok {
+            eprintln!(
+                "stack-bench: stress-ng not found (apt-get install stress-ng); skipping the loaded half"
+            );
+            continue;
+        }
+        let mut stress: Option<Child> = None;
+        if stressed {
+            stress = Some(
+                Command::new("stress-ng")
+                    .args(["--cpu", "2", "--timeout", &format!("{}", 4 * duration + 60)])
+                    .stdout(Stdio::null())
+                    .stderr(Stdio::null())
+                    .spawn()?,
+            );
+            std::thread::sleep(Duration::from_secs(2));
+        }
+        let half = if stressed { "stress" } else { "idle" };
+        let label = format!(
+            "{}, preset {preset}, {duration} s",
+            if stressed {
+                "with stress-ng --cpu 2"
+            } else {
+                "idle"
+            }
+        );
+        let dir = out.join(half);
+        let measured = measure_limits(duration, period_us, &cfg, &dir).and_then(|limits| {
+            let run_dir = dir.join("stack");
+            let run = stack_run(
+                &format!("bench{}", std::process::id() % 100000),
+                duration,
+                &run_dir,
+                *preset,
+            )?;
+            Ok((limits, run, run_dir))
+        });
+        if let Some(mut s) = stress {
+            let _ = s.kill();
+            let _ = s.wait();
+        }
+        let (limits, run, run_dir) = measured?;
+        print_latency(&label, period_us, &limits, &run);
+        plot(out, half, &label, &limits, &run_dir)?;
+    }
+    Ok(())
+}
