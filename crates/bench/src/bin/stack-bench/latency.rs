@@ -222,6 +222,9 @@ fn ratio(a: u64, b: Option<u64>) -> String {
     }
 }
 
+/// A ratio row: its name, the stack metric, the limit at p50 and at p99.
+type RatioRow<'a> = (&'a str, Option<&'a Percentiles>, Option<u64>, Option<u64>);
+
 fn print_latency(label: &str, period_us: u32, limits: &Limits, run: &StackRun) {
     println!("\n== {label}");
     println!(
@@ -249,7 +252,7 @@ fn print_latency(label: &str, period_us: u32, limits: &Limits, run: &StackRun) {
     let same = limits.ping_same.as_ref();
     let compute = metrics.get("controller_compute");
     let sum = |f: fn(&Percentiles) -> u64| same.zip(compute).map(|(a, b)| f(a) + f(b));
-    let rows: [(&str, Option<&Percentiles>, Option<u64>, Option<u64>); 3] = [
+    let rows: [RatioRow; 3] = [
         (
             "plant_wake_latency / cyclictest",
             metrics.get("plant_wake_latency"),
