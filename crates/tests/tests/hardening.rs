@@ -380,6 +380,21 @@ fn numbers_the_code_cannot_hold_are_refused_before_anything_starts() {
             "realtime.controller_cpu",
         ),
         (
+            "[realtime]\ncpu_dma_latency_us = -2\n",
+            &[],
+            "realtime.cpu_dma_latency_us",
+        ),
+        (
+            "[timing]\nmonitor_phase = 1.0\n",
+            &[],
+            "timing.monitor_phase",
+        ),
+        (
+            "[timing]\nestimator_phase = nan\n",
+            &[],
+            "timing.estimator_phase",
+        ),
+        (
             "[timing]\nestimator_period_us = 100000\n",
             &[],
             "timing.estimator_period_us",
