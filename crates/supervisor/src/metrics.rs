@@ -12,6 +12,9 @@ pub enum Metric {
     PlantWakeLatency,
     /// Wake-up k minus wake-up k-1.
     PlantPeriod,
+    /// State publish minus plant wake-up: the plant's tick before the state is out (the supervisor's
+    /// word, the newest command, the integration).
+    PlantCompute,
     /// Controller wake-up minus state publish.
     ControllerReaction,
     /// Command publish minus controller wake-up.
@@ -27,9 +30,10 @@ pub enum Metric {
 }
 
 impl Metric {
-    pub const ALL: [Metric; 9] = [
+    pub const ALL: [Metric; 10] = [
         Metric::PlantWakeLatency,
         Metric::PlantPeriod,
+        Metric::PlantCompute,
         Metric::ControllerReaction,
         Metric::ControllerCompute,
         Metric::SenseToCommand,
@@ -42,6 +46,7 @@ impl Metric {
         match self {
             Metric::PlantWakeLatency => "plant_wake_latency",
             Metric::PlantPeriod => "plant_period",
+            Metric::PlantCompute => "plant_compute",
             Metric::ControllerReaction => "controller_reaction",
             Metric::ControllerCompute => "controller_compute",
             Metric::SenseToCommand => "sense_to_command",
@@ -56,7 +61,7 @@ impl Metric {
 /// One histogram per metric.
 #[derive(Clone, Debug)]
 pub struct HistogramSet {
-    pub h: [Histogram<u32>; 9],
+    pub h: [Histogram<u32>; Metric::ALL.len()],
     /// Monotonic start and end of the interval the set covers, ns.
     pub start_ns: u64,
     pub end_ns: u64,

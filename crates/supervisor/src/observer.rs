@@ -190,6 +190,7 @@ impl Observer {
         if s.seq > 0 {
             let lat = s.wake_ns.saturating_sub(s.tick_ns);
             self.record(Metric::PlantWakeLatency, lat);
+            self.record(Metric::PlantCompute, s.publish_ns.saturating_sub(s.wake_ns));
             self.window_worst_wake_ns = self.window_worst_wake_ns.max(lat);
         }
         self.window_states += 1;

@@ -9,8 +9,9 @@ use latency_plot::{Curve, Panel, curve_of, parse_hgrm, render_png};
 use crate::metrics::{HistogramSet, Metric};
 
 /// The metrics that are latencies (one panel), and the periods and stalls (another).
-const LATENCIES: [Metric; 6] = [
+const LATENCIES: [Metric; 7] = [
     Metric::PlantWakeLatency,
+    Metric::PlantCompute,
     Metric::ControllerReaction,
     Metric::ControllerCompute,
     Metric::SenseToCommand,

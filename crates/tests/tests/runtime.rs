@@ -7,9 +7,10 @@ use std::time::Duration;
 
 use common::*;
 
-const METRICS: [&str; 8] = [
+const METRICS: [&str; 9] = [
     "plant_wake_latency",
     "plant_period",
+    "plant_compute",
     "controller_reaction",
     "controller_compute",
     "sense_to_command",
@@ -346,5 +347,44 @@ fn the_vertical_preset_holds_the_robot_against_gravity_in_real_time() {
         rep.control
     );
     drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+/// The paper's own values at the 10 kHz they need (`paper-10k`), in real time: no safe stop, every
+/// period counted, misses counted and few, tracking as in the lockstep run.
+#[test]
+fn the_paper_preset_runs_in_real_time_at_10_khz() {
+    let _g = serial();
+    let (run, code) = run_nominal(
+        "p10k",
+        &["--preset", "paper-10k", "--duration", "5"],
+        Duration::from_secs(60),
+    );
+    let prefix = run.prefix.clone();
+    assert_eq!(code, Some(0), "stderr:\n{}", run.stderr());
+    let r = run.report();
+    assert!(r.safe_stop.is_none(), "{:?}", r.safe_stop);
+    assert_eq!(r.timing.period_us, 100.0);
+    assert_eq!(r.timing.phase_us.monitor, 50.0);
+    // One state per executed 100 us tick (a stall of the machine pauses the robot: fewer ticks, and
+    // simulated time behind by as much), and none lost on the way.
+    let states = r.counts.states_received as f64;
+    assert!(
+        (states - r.timing.sim_time_s * 1e4).abs() < 50.0,
+        "{states} states for {} s",
+        r.timing.sim_time_s
+    );
+    assert!(r.timing.sim_time_s > 2.5, "{:?}", r.timing);
+    assert_eq!(r.counts.lost_states, 0);
+    // Misses are counted, and few (measured 0.5 %).
+    assert!(
+        (r.counts.missed_commands as f64) < 0.1 * states,
+        "{:?}",
+        r.counts
+    );
+    for i in 0..2 {
+        let e = r.control.e_r_max_after_2s_mm[i];
+        assert!(e < 1.0, "e_r max after 2 s, axis {i}: {e} mm");
+    }
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
