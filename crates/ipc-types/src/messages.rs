@@ -366,7 +366,8 @@ mod tests {
         assert_eq!(offset_of!(ControlCommand, u), 16);
         assert_eq!(offset_of!(ControlCommand, impedance_seq), 176);
         assert_eq!(size_of::<ImpedanceProfile>(), 128);
-        assert_eq!(size_of::<SupervisorCommand>(), 24);
+        assert_eq!(size_of::<SupervisorCommand>(), 32);
+        assert_eq!(offset_of!(SupervisorCommand, armed_ns), 24);
         assert_eq!(size_of::<Heartbeat>(), 64);
         for a in [
             align_of::<PlantState>(),
