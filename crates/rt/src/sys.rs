@@ -52,6 +52,15 @@ pub fn wait_readable<const N: usize>(fds: &[std::cell::Cell<i32>; N], timeout_ns
 
 /// Locks every current and future page of the process in memory.
 pub fn lock_all_memory() -> std::io::Result<()> {
+    // With memory locked, glibc must neither hand memory back (trim) nor map large blocks of their
+    // own: each such block would be mapped, faulted in and locked, then unmapped, on every
+    // allocation (the recorder's chunk buffers cost 3.5 % of a core in system time that way). The
+    // usual real-time set-up: no trimming, no mmap'ed blocks; freed memory is reused.
+    // SAFETY: mallopt takes plain integers; unknown parameters are ignored by glibc.
+    unsafe {
+        libc::mallopt(libc::M_TRIM_THRESHOLD, -1);
+        libc::mallopt(libc::M_MMAP_MAX, 0);
+    }
     // SAFETY: plain syscall.
     if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0 {
         Ok(())
