@@ -12,7 +12,7 @@ use ipc_types::{
 };
 use rt::child::{Child, ChildArgs, LinkHealth};
 use rt::clock::monotonic_ns;
-use rt::ipc::{event_service, pubsub};
+use rt::ipc::{event_service, pubsub, pubsub_sized, telemetry_buffer};
 
 /// The adaptive robust admittance controller with time-delay estimation. Started by the supervisor.
 #[derive(Parser)]
@@ -29,7 +29,8 @@ fn run(args: &Args) -> Result<()> {
         (c.realtime.controller_priority, c.realtime.controller_cpu)
     })?;
     let cfg = ch.cfg.clone();
-    let state_sub = pubsub::<PlantState>(&ch.node, &ch.run.plant_state())?
+    let max = telemetry_buffer(cfg.timing.period_ns());
+    let state_sub = pubsub_sized::<PlantState>(&ch.node, &ch.run.plant_state(), max)?
         .subscriber_builder()
         .buffer_size(4)
         .create()
@@ -43,7 +44,7 @@ fn run(args: &Args) -> Result<()> {
         .buffer_size(2)
         .create()
         .map_err(|e| anyhow!("impedance subscriber: {e:?}"))?;
-    let cmd_pub = pubsub::<ControlCommand>(&ch.node, &ch.run.control_command())?
+    let cmd_pub = pubsub_sized::<ControlCommand>(&ch.node, &ch.run.control_command(), max)?
         .publisher_builder()
         .create()
         .map_err(|e| anyhow!("command publisher: {e:?}"))?;

@@ -10,7 +10,7 @@ use estimator_proc::{EnvironmentEstimator, ImpedanceSelector};
 use ipc_types::{ChildState, ImpedanceProfile, PlantState, Process, SupervisorMode, Versioned};
 use rt::child::{Child, ChildArgs, LinkHealth};
 use rt::clock::monotonic_ns;
-use rt::ipc::{MAX_SUBSCRIBER_BUFFER, pubsub};
+use rt::ipc::{pubsub, pubsub_sized, telemetry_buffer};
 
 /// The environment-impedance estimator (projection gradient or RLS) and impedance selector.
 /// Started by the supervisor.
@@ -47,8 +47,9 @@ fn run(args: &Args) -> Result<()> {
     })?;
     let cfg = ch.cfg.clone();
     // Room for every state of one period, with slack for a late wake-up.
-    let buffer = (4 * cfg.timing.estimator_decimation() as usize).clamp(16, MAX_SUBSCRIBER_BUFFER);
-    let state_sub = pubsub::<PlantState>(&ch.node, &ch.run.plant_state())?
+    let max = telemetry_buffer(cfg.timing.period_ns());
+    let buffer = (4 * cfg.timing.estimator_decimation() as usize).clamp(16, max);
+    let state_sub = pubsub_sized::<PlantState>(&ch.node, &ch.run.plant_state(), max)?
         .subscriber_builder()
         .buffer_size(buffer)
         .create()

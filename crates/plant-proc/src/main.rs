@@ -18,7 +18,7 @@ use plant_proc::driver::{CommandIn, PlantDriver, TickIn};
 use plant_proc::{BrakeCause, V2};
 use rt::child::{Child, ChildArgs, LinkHealth};
 use rt::clock::monotonic_ns;
-use rt::ipc::{event_service, pubsub};
+use rt::ipc::{event_service, pubsub_sized, telemetry_buffer};
 use rt::schedule::{Schedule, Wake};
 
 /// The simulated five-bar robot (Table 1), its friction and environment, at 1 kHz. Started by the
@@ -41,8 +41,9 @@ struct Ports {
 
 impl Ports {
     fn open(ch: &Child) -> Result<Ports> {
+        let max = telemetry_buffer(ch.cfg.timing.period_ns());
         Ok(Ports {
-            state_pub: pubsub::<PlantState>(&ch.node, &ch.run.plant_state())?
+            state_pub: pubsub_sized::<PlantState>(&ch.node, &ch.run.plant_state(), max)?
                 .publisher_builder()
                 .create()
                 .map_err(|e| anyhow!("state publisher: {e:?}"))?,
@@ -50,7 +51,7 @@ impl Ports {
                 .notifier_builder()
                 .create()
                 .map_err(|e| anyhow!("state notifier: {e:?}"))?,
-            cmd_sub: pubsub::<ControlCommand>(&ch.node, &ch.run.control_command())?
+            cmd_sub: pubsub_sized::<ControlCommand>(&ch.node, &ch.run.control_command(), max)?
                 .subscriber_builder()
                 .buffer_size(8)
                 .create()

@@ -10,9 +10,19 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use ipc_types::RunId;
 
-/// Largest subscriber buffer of any service (the estimator drains 10 states per period; the
-/// supervisor drains every state and command at 1 kHz with slack for a stalled monitor).
+/// Largest subscriber buffer of the small services (heartbeats, the supervisor's word, profiles).
 pub const MAX_SUBSCRIBER_BUFFER: usize = 256;
+
+/// How much of the plant's telemetry (states, commands) a reader may fall behind by before it loses
+/// any, ns: the supervisor's slack for a stalled monitor, whatever the period.
+pub const TELEMETRY_SLACK_NS: u64 = 256_000_000;
+
+/// The subscriber buffer of the states and commands services at plant period `period_ns`:
+/// [`TELEMETRY_SLACK_NS`] of periods (256 at 1 kHz, 2560 at 10 kHz), at most 4096. Every opener of
+/// those services passes the same value (iceoryx2 requires them to agree); it follows from the config.
+pub fn telemetry_buffer(period_ns: u64) -> usize {
+    ((TELEMETRY_SLACK_NS / period_ns.max(1)) as usize).clamp(MAX_SUBSCRIBER_BUFFER, 4096)
+}
 
 /// Where POSIX shared memory lives (iceoryx2's data segments and management files).
 pub const SHM_DIR: &str = "/dev/shm";
@@ -59,6 +69,16 @@ pub fn pubsub<T: ZeroCopySend + Debug + Copy + 'static>(
     node: &Node<ipc::Service>,
     name: &str,
 ) -> Result<publish_subscribe::PortFactory<ipc::Service, T, ()>> {
+    pubsub_sized(node, name, MAX_SUBSCRIBER_BUFFER)
+}
+
+/// [`pubsub`] whose subscribers may buffer up to `max_buffer` samples (the telemetry services:
+/// [`telemetry_buffer`]).
+pub fn pubsub_sized<T: ZeroCopySend + Debug + Copy + 'static>(
+    node: &Node<ipc::Service>,
+    name: &str,
+    max_buffer: usize,
+) -> Result<publish_subscribe::PortFactory<ipc::Service, T, ()>> {
     node.service_builder(
         &name
             .try_into()
@@ -68,7 +88,7 @@ pub fn pubsub<T: ZeroCopySend + Debug + Copy + 'static>(
     .max_publishers(2)
     .max_subscribers(8)
     .history_size(1)
-    .subscriber_max_buffer_size(MAX_SUBSCRIBER_BUFFER)
+    .subscriber_max_buffer_size(max_buffer)
     .subscriber_max_borrowed_samples(2)
     .enable_safe_overflow(true)
     .open_or_create()
@@ -244,6 +264,14 @@ pub fn receive<T: ZeroCopySend + Debug + Copy + 'static>(
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn the_telemetry_buffer_holds_256_ms_of_periods() {
+        assert_eq!(telemetry_buffer(1_000_000), 256);
+        assert_eq!(telemetry_buffer(100_000), 2560);
+        assert_eq!(telemetry_buffer(10_000), 4096);
+        assert_eq!(telemetry_buffer(100_000_000), MAX_SUBSCRIBER_BUFFER);
+    }
     use super::*;
 
     fn base(tag: &str) -> PathBuf {

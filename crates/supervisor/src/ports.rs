@@ -22,7 +22,9 @@ pub(crate) struct Ports {
 }
 
 impl Ports {
-    pub(crate) fn open(node: &Node<ipc::Service>, run: &RunId) -> Result<Ports> {
+    /// The supervisor's ports; its states and commands subscribers hold
+    /// [`rt::ipc::TELEMETRY_SLACK_NS`] of periods of `period_ns`.
+    pub(crate) fn open(node: &Node<ipc::Service>, run: &RunId, period_ns: u64) -> Result<Ports> {
         let e = |what: &str| {
             let what = what.to_string();
             move |err: &dyn std::fmt::Debug| anyhow!("{what}: {err:?}")
@@ -32,13 +34,13 @@ impl Ports {
             .publisher_builder()
             .create()
             .map_err(|x| e("supervisor publisher")(&x))?;
-        let big = rt::ipc::MAX_SUBSCRIBER_BUFFER;
-        let states = pubsub::<PlantState>(node, &run.plant_state())?
+        let big = rt::ipc::telemetry_buffer(period_ns);
+        let states = rt::ipc::pubsub_sized::<PlantState>(node, &run.plant_state(), big)?
             .subscriber_builder()
             .buffer_size(big)
             .create()
             .map_err(|x| sub_err(&x))?;
-        let commands = pubsub::<ControlCommand>(node, &run.control_command())?
+        let commands = rt::ipc::pubsub_sized::<ControlCommand>(node, &run.control_command(), big)?
             .subscriber_builder()
             .buffer_size(big)
             .create()

@@ -113,7 +113,7 @@ fn start_stack(opts: &RunOptions, interrupted: &AtomicBool) -> Result<Stack, Run
     let ipc_cfg = rt::ipc::ipc_config(&run_id, &dir.path)?;
     let node = rt::ipc::create_node(&ipc_cfg, "supervisor")?;
     rt::ipc::restrict_run_files(&run_id)?;
-    let mut ports = Ports::open(&node, &run_id)?;
+    let mut ports = Ports::open(&node, &run_id, cfg.timing.period_ns())?;
     drop(watchdog);
     let mut children = Children::new();
     let mut health = [ChildHealth::started(hang_limits(cfg)); 3];
