@@ -40,8 +40,7 @@ pub struct Timing {
     /// (every loop's deadlines are on one grid from the arming instant). Default 0.5: half a period
     /// away from the plant, so no two timers of the run fire at once.
     pub monitor_phase: f64,
-    /// When the estimator wakes, as a fraction of the plant period after the plant's tick. Default
-    /// 0.25 (not 0.5: the estimator shares its CPU with the monitor under `auto_placement`).
+    /// When the estimator wakes, as a fraction of the plant period after the plant's tick. Default 0.5.
     pub estimator_phase: f64,
 }
 
@@ -83,7 +82,7 @@ impl Default for Timing {
             estimator_period_us: 10_000,
             overrun: OverrunPolicy::Pause,
             monitor_phase: 0.5,
-            estimator_phase: 0.25,
+            estimator_phase: 0.5,
         }
     }
 }
@@ -436,11 +435,14 @@ pub struct Realtime {
     pub estimator_cpu: Option<usize>,
     /// CPU of the supervisor's monitor, if pinned. Default none (placed by `auto_placement`).
     pub monitor_cpu: Option<usize>,
-    /// Place the loops not pinned above: the plant and the controller together on one CPU (the last
-    /// isolated CPU the supervisor may use, if the kernel isolates any, else the last it may use), the
-    /// monitor and the estimator together on another (the first it may use that is not isolated).
-    /// Then the controller's wake-up never crosses CPUs, and one stalled vCPU stalls the plant and
-    /// its controller together (the robot pauses, nothing trips). Default true (no effect on a
+    /// Place the loops not pinned above: the plant, the controller and the supervisor's monitor
+    /// together on one CPU (the last isolated CPU the supervisor may use, if the kernel isolates any,
+    /// else the last it may use), the estimator on another (the first it may use that is not
+    /// isolated), where the supervisor's report and recorder threads run too. Then the controller's
+    /// wake-up never crosses CPUs, and a stalled vCPU stalls every loop that watches another
+    /// together: the robot pauses and nothing trips (with the monitor elsewhere, a 100 ms steal of
+    /// either CPU tripped a heartbeat or hang timeout). The monitor wakes half a period after the
+    /// plant (`timing.monitor_phase`) and below the pair's priorities. Default true (no effect on a
     /// one-CPU machine).
     pub auto_placement: bool,
 }
@@ -470,7 +472,7 @@ impl Realtime {
             .find(|c| !isolated.contains(c) && Some(**c) != fast)
             .or_else(|| allowed.iter().find(|c| Some(**c) != fast))
             .copied();
-        let auto = [fast, fast, slow, slow];
+        let auto = [fast, fast, slow, fast];
         std::array::from_fn(|i| pinned[i].or(auto[i]))
     }
 }

@@ -175,12 +175,20 @@ pub fn classify_with_steal(
         .enumerate()
         .max_by_key(|(_, d)| *d)
         .filter(|(_, d)| *d > 0);
+    // CPUs whose steal accounts for at least half the stall.
+    let stolen = before
+        .steal_ns
+        .iter()
+        .zip(&after.steal_ns)
+        .filter(|(b, a)| a.saturating_sub(**b) * 2 >= e.length_ns())
+        .count();
     let kind = match (e.kind, most) {
-        (StallKind::PlantOnly | StallKind::SupervisorOnly, Some((_, d)))
-            if d * 2 >= e.length_ns() =>
-        {
-            StallKind::OneVcpu
-        }
+        // One side late alone, or both late together (the monitor shares the plant's CPU under
+        // `auto_placement`), with one CPU's steal accounting for it: that vCPU was stalled.
+        (
+            StallKind::PlantOnly | StallKind::SupervisorOnly | StallKind::WholeMachine,
+            Some((_, d)),
+        ) if d * 2 >= e.length_ns() && stolen == 1 => StallKind::OneVcpu,
         (k, _) => k,
     };
     (kind, most)
@@ -267,13 +275,26 @@ mod tests {
             classify_with_steal(&e, &before, &before).0,
             StallKind::PlantOnly
         );
-        // A whole-machine stall stays one.
+        // Both late together with one CPU's steal: that vCPU (the plant and the monitor share it);
+        // without steal, or with steal on every CPU, the whole machine.
         let w = StallEvent {
             kind: StallKind::WholeMachine,
             ..e
         };
         assert_eq!(
             classify_with_steal(&w, &before, &after).0,
+            StallKind::OneVcpu
+        );
+        assert_eq!(
+            classify_with_steal(&w, &before, &before).0,
+            StallKind::WholeMachine
+        );
+        let both = StealSample {
+            at_ns: 60 * MS,
+            steal_ns: vec![60 * MS, 1030 * MS],
+        };
+        assert_eq!(
+            classify_with_steal(&w, &before, &both).0,
             StallKind::WholeMachine
         );
     }

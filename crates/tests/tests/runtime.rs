@@ -101,7 +101,7 @@ fn nominal_5_s_run_tracks_reports_every_metric_and_leaves_nothing() {
         supervisor::metadata::REPORT_SCHEMA_VERSION
     );
     // The report states each loop's CPU, as the placement plan of this machine says: on two CPUs
-    // or more the plant and the controller share one, the monitor and the estimator another.
+    // or more the plant, the controller and the monitor share one, the estimator runs on another.
     let plan = robot_config::Realtime::default().placement(
         &rt::priority::allowed_cpus(),
         &rt::priority::isolated_cpus(),
@@ -116,14 +116,18 @@ fn nominal_5_s_run_tracks_reports_every_metric_and_leaves_nothing() {
             cpu.plant.is_some() && cpu.plant == cpu.controller,
             "{cpu:?}"
         );
-        assert!(cpu.monitor.is_some() && cpu.monitor != cpu.plant, "{cpu:?}");
+        assert!(cpu.monitor.is_some() && cpu.monitor == cpu.plant, "{cpu:?}");
+        assert!(
+            cpu.estimator.is_some() && cpu.estimator != cpu.plant,
+            "{cpu:?}"
+        );
     }
-    // Every loop on the run's deadline grid: the plant's ticks on it, the monitor half a period
-    // and the estimator a quarter of a period after them.
+    // Every loop on the run's deadline grid: the plant's ticks on it, the monitor and the estimator
+    // half a period after them.
     let ph = &rep.timing.phase_us;
     assert_eq!(ph.plant, Some(0.0), "{ph:?}");
-    assert_eq!((ph.monitor, ph.estimator), (500.0, 250.0));
-    assert!(out.contains("monitor 500 us, estimator 250 us"), "{out}");
+    assert_eq!((ph.monitor, ph.estimator), (500.0, 500.0));
+    assert!(out.contains("monitor 500 us, estimator 500 us"), "{out}");
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
 
