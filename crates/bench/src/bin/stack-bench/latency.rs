@@ -390,7 +390,7 @@ fn measure_limits(duration: u64, period_us: u32, cfg: &Config, dir: &Path) -> Re
         None
     };
     let (mut same, mut cross, mut dirs) = (None, None, [None, None]);
-    if let (Some(fast), Some(slow)) = (plan[0], plan[3]) {
+    if let (Some(fast), Some(slow)) = (plan[0], plan[2]) {
         let d = dir.join("ipc-ping-one-cpu");
         same = Some(ipc_ping(duration, period_us, (fast, fast), &d)?);
         dirs[0] = Some(d);
