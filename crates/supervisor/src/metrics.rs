@@ -42,6 +42,15 @@ impl Metric {
         Metric::EstimatorPeriod,
         Metric::HostStall,
     ];
+    /// A period or a stall length (around the loop's period, or milliseconds), not a latency:
+    /// plotted apart from the latencies.
+    pub fn is_period_or_stall(self) -> bool {
+        matches!(
+            self,
+            Metric::PlantPeriod | Metric::EstimatorPeriod | Metric::HostStall
+        )
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             Metric::PlantWakeLatency => "plant_wake_latency",

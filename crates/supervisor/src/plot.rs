@@ -8,27 +8,13 @@ use latency_plot::{Curve, Panel, curve_of, parse_hgrm, render_png};
 
 use crate::metrics::{HistogramSet, Metric};
 
-/// The metrics that are latencies (one panel), and the periods and stalls (another).
-const LATENCIES: [Metric; 7] = [
-    Metric::PlantWakeLatency,
-    Metric::PlantCompute,
-    Metric::ControllerReaction,
-    Metric::ControllerCompute,
-    Metric::SenseToCommand,
-    Metric::CommandSlack,
-    Metric::EstimatorWakeLatency,
-];
-const PERIODS: [Metric; 3] = [
-    Metric::PlantPeriod,
-    Metric::EstimatorPeriod,
-    Metric::HostStall,
-];
-
-fn panel(title: &str, total: &HistogramSet, metrics: &[Metric]) -> Panel {
+/// The panel of the metrics that are periods or stalls (`periods`), or of the latencies.
+fn panel(title: &str, total: &HistogramSet, periods: bool) -> Panel {
     Panel {
         title: title.to_string(),
-        curves: metrics
+        curves: Metric::ALL
             .iter()
+            .filter(|m| m.is_period_or_stall() == periods)
             .filter_map(|m| curve_of(m.name(), total.get(*m)))
             .collect(),
     }
@@ -39,8 +25,8 @@ pub fn latency_png(total: &HistogramSet, title: &str) -> Result<Vec<u8>> {
     render_png(
         title,
         &[
-            panel("latencies", total, &LATENCIES),
-            panel("periods and host stalls", total, &PERIODS),
+            panel("latencies", total, false),
+            panel("periods and host stalls", total, true),
         ],
         2,
     )
@@ -56,10 +42,10 @@ fn hgrm_curve(dir: &Path, m: Metric, label: &str) -> Result<Option<Curve>> {
 /// The overlaid plot of two report directories: one panel per metric, A and B in it.
 pub fn compare_png(a: &Path, b: &Path) -> Result<Vec<u8>> {
     let mut panels = Vec::new();
-    for m in LATENCIES.iter().chain(&PERIODS) {
+    for m in Metric::ALL {
         let curves = [(a, "A"), (b, "B")]
             .into_iter()
-            .map(|(d, l)| hgrm_curve(d, *m, &format!("{l}: {}", d.display())))
+            .map(|(d, l)| hgrm_curve(d, m, &format!("{l}: {}", d.display())))
             .collect::<Result<Vec<_>>>()?;
         panels.push(Panel {
             title: m.name().to_string(),

@@ -188,8 +188,8 @@ impl Status {
 pub(crate) struct Reported {
     pub(crate) logs: IntervalLogs,
     pub(crate) stalls: Vec<StallRecord>,
-    /// The events written to `events.jsonl`; None when it could not be written to the end.
-    pub(crate) events_written: Option<u64>,
+    /// Whether `events.jsonl` was written to the end.
+    pub(crate) events_complete: bool,
 }
 
 /// How often steal time is sampled, and how long after a stall the sample that closes it is taken.
@@ -384,7 +384,7 @@ pub(crate) fn reporter(
                 return Reported {
                     logs,
                     stalls,
-                    events_written: events.file_ok().then_some(events.written),
+                    events_complete: events.file_ok(),
                 };
             }
         }

@@ -308,7 +308,7 @@ fn write_report(opts: &RunOptions, f: Finished, reported: Reported) -> RunReport
     let dir = &opts.report;
     let mut failures: Vec<anyhow::Error> = Vec::new();
     let mut files_written = Vec::new();
-    if reported.events_written.is_some() {
+    if reported.events_complete {
         files_written.push("events.jsonl".to_string());
     }
     for written in [
@@ -477,9 +477,7 @@ impl RunReport {
     fn assemble(p: ReportParts) -> RunReport {
         let (cfg, obs) = (&p.opts.cfg, p.obs);
         let (realtime, hot_loop_allocations, ipc_allocations) =
-            child_figures(p.health, p.supervisor_rt);
-        let mut realtime = realtime;
-        realtime.cpu_dma_latency_us = p.cpu_dma_latency_us;
+            child_figures(p.health, p.supervisor_rt, p.cpu_dma_latency_us);
         let mut files = vec!["report.json".to_string(), "config.toml".to_string()];
         files.extend(p.files);
         files.extend(p.recording.as_ref().map(|r| r.file.clone()));
@@ -662,11 +660,12 @@ fn safe_stop_record(
     }
 }
 
-/// What the children's last heartbeats say: privileges granted, and the allocations in their loops
-/// (with the supervisor monitor's own).
+/// What the children's last heartbeats say: privileges granted (with the supervisor's own and the
+/// idle-state latency it held), and the allocations in their loops (with the supervisor monitor's own).
 fn child_figures(
     health: &[ChildHealth; 3],
     supervisor: rt::priority::RtStatus,
+    cpu_dma_latency_us: Option<u32>,
 ) -> (RealtimeReport, Allocations, Allocations) {
     let last = |p: Process| health[p as usize].last;
     let privileges = |p: Process| {
@@ -686,7 +685,7 @@ fn child_figures(
         controller: privileges(Process::Controller),
         estimator: privileges(Process::Estimator),
         real_time: false,
-        cpu_dma_latency_us: None,
+        cpu_dma_latency_us,
     };
     realtime.real_time = [
         realtime.supervisor_monitor,

@@ -167,21 +167,20 @@ pub fn classify_with_steal(
     before: &StealSample,
     after: &StealSample,
 ) -> (StallKind, Option<(usize, u64)>) {
-    let most = before
+    let steal: Vec<u64> = before
         .steal_ns
         .iter()
         .zip(&after.steal_ns)
         .map(|(b, a)| a.saturating_sub(*b))
+        .collect();
+    let most = steal
+        .iter()
+        .copied()
         .enumerate()
         .max_by_key(|(_, d)| *d)
         .filter(|(_, d)| *d > 0);
     // CPUs whose steal accounts for at least half the stall.
-    let stolen = before
-        .steal_ns
-        .iter()
-        .zip(&after.steal_ns)
-        .filter(|(b, a)| a.saturating_sub(**b) * 2 >= e.length_ns())
-        .count();
+    let stolen = steal.iter().filter(|d| **d * 2 >= e.length_ns()).count();
     let kind = match (e.kind, most) {
         // One side late alone, or both late together (the monitor shares the plant's CPU under
         // `auto_placement`), with one CPU's steal accounting for it: that vCPU was stalled.

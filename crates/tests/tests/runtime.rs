@@ -19,6 +19,20 @@ const METRICS: [&str; 9] = [
     "estimator_period",
 ];
 
+/// Fewer missed commands than `fraction` of the states, and e_r within 1 mm on both axes after 2 s.
+fn assert_few_misses_and_tracks(r: &supervisor::report::RunReport, fraction: f64) {
+    let states = r.counts.states_received as f64;
+    assert!(
+        (r.counts.missed_commands as f64) < fraction * states,
+        "{:?}",
+        r.counts
+    );
+    for i in 0..2 {
+        let e = r.control.e_r_max_after_2s_mm[i];
+        assert!(e < 1.0, "e_r max after 2 s, axis {i}: {e} mm");
+    }
+}
+
 #[test]
 fn nominal_5_s_run_tracks_reports_every_metric_and_leaves_nothing() {
     let _g = serial();
@@ -35,17 +49,9 @@ fn nominal_5_s_run_tracks_reports_every_metric_and_leaves_nothing() {
     for m in METRICS {
         assert!(r.metrics[m].count > 0, "{m} empty");
     }
-    // The loop answers (almost) every state: a loaded 2-core machine may miss a few.
-    assert!(
-        (r.counts.missed_commands as f64) < 0.02 * states,
-        "{:?}",
-        r.counts
-    );
-    // Tracking as in the lockstep run.
-    for i in 0..2 {
-        let e = r.control.e_r_max_after_2s_mm[i];
-        assert!(e < 1.0, "e_r max after 2 s, axis {i}: {e} mm");
-    }
+    // The loop answers (almost) every state: a loaded 2-core machine may miss a few. Tracking as in
+    // the lockstep run.
+    assert_few_misses_and_tracks(&r, 0.02);
     // Our code in the 1 kHz loops allocates nothing.
     let a = &r.hot_loop_allocations;
     assert_eq!(
@@ -381,14 +387,6 @@ fn the_paper_preset_runs_in_real_time_at_10_khz() {
     assert!(r.timing.sim_time_s > 2.5, "{:?}", r.timing);
     assert_eq!(r.counts.lost_states, 0);
     // Misses are counted, and few (measured 0.5 %).
-    assert!(
-        (r.counts.missed_commands as f64) < 0.1 * states,
-        "{:?}",
-        r.counts
-    );
-    for i in 0..2 {
-        let e = r.control.e_r_max_after_2s_mm[i];
-        assert!(e < 1.0, "e_r max after 2 s, axis {i}: {e} mm");
-    }
+    assert_few_misses_and_tracks(&r, 0.1);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
