@@ -560,7 +560,10 @@ fn an_estimator_restart_under_way_when_the_run_ends_leaves_no_process() {
         &prefix,
         &[(
             "estimator-proc",
-            "#!/bin/sh\nwhile :; do sleep 1; done\n".into(),
+            // Perl (Debian's perl-base is essential) sleeps without forking: a shell loop forks
+            // `sleep`, and that fork, a copy with the run id on its command line until it execs,
+            // outlives the killed shell for a moment (seen once under stress-ng).
+            "#!/usr/bin/perl\nsleep 1000;\n".into(),
         )],
     );
     let dir = scratch(&format!("{prefix}r"));
