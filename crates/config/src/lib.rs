@@ -12,7 +12,7 @@ mod merge;
 mod params;
 pub mod units;
 mod validate;
-pub use validate::MAX_TIME_S;
+pub use validate::{MAX_STEAL_S, MAX_TIME_S};
 
 pub use merge::{ConfigError, LoadError};
 pub use params::*;

@@ -360,9 +360,16 @@ pub struct Safety {
     /// without a new supervisor heartbeat, ms. Default 75: above the few tens of ms that one stalled
     /// vCPU of a VM can take from the supervisor, below a stopped supervisor's 100 ms.
     pub heartbeat_timeout_ms: u32,
-    /// A child is hung after this many ms of the supervisor's monitor ticks without its heartbeat
-    /// (for the plant: without its heartbeat or a new state), ms. Default 75, for the same reason.
+    /// The plant or the controller is hung after this many ms of the supervisor's monitor ticks
+    /// without its heartbeat (for the plant: without its heartbeat or a new state), ms. Default 75,
+    /// for the same reason: they share the monitor's CPU, so a stall of that CPU stalls the judge too.
     pub child_heartbeat_timeout_ms: u32,
+    /// The estimator is hung (killed, then restarted) after this many ms of the monitor's ticks without
+    /// its heartbeat, ms. Default 1000: the estimator runs on another CPU than the monitor, and one
+    /// stalled CPU (100-160 ms seen on these VMs, up to 900 ms rehearsed by `steal:cpuN@AT+FOR`) must
+    /// not cost a restart; a hung estimator costs nothing meanwhile (the controller keeps its last
+    /// profile).
+    pub estimator_hang_timeout_ms: u32,
     /// Children must report ready within this, ms. Default 5000.
     pub startup_timeout_ms: u32,
     /// TDE-error trigger: causal mean of |eps_i| over `tde_window_ms`, m/s^2. Default 2.5.
@@ -393,6 +400,7 @@ impl Default for Safety {
             command_timeout_ms: 20,
             heartbeat_timeout_ms: 75,
             child_heartbeat_timeout_ms: 75,
+            estimator_hang_timeout_ms: 1000,
             startup_timeout_ms: 5000,
             tde_error_limit: 2.5,
             tde_error_warning: 1.0,
@@ -566,9 +574,13 @@ pub struct Fault {
     /// Which process (for kill, stop): plant, controller, estimator.
     #[serde(default)]
     pub target: Option<Process>,
+    /// Which CPU (for steal).
+    #[serde(default)]
+    pub cpu: Option<usize>,
     /// For a stop: continue the process (SIGCONT) after this long, s, counted on the clock of the loop
     /// that detects the stop: the plant's executed ticks for the controller, the monitor's for the
-    /// plant and the estimator. Absent: stopped until the run ends.
+    /// plant and the estimator. Absent: stopped until the run ends. For a steal (required): how long
+    /// the CPU is taken, s of wall-clock time (at most 0.9).
     #[serde(default)]
     pub for_s: Option<f64>,
 }
@@ -583,4 +595,7 @@ pub enum FaultKind {
     Stop,
     /// The controller publishes NaN commands from then on.
     NanCommand,
+    /// A SCHED_FIFO 99 busy loop of the supervisor pinned to `cpu` for `for_s`: what a hypervisor that
+    /// takes one vCPU away does to everything on it (needs a real-time run).
+    Steal,
 }

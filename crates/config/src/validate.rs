@@ -24,6 +24,10 @@ fn positive(field: &str, v: f64) -> Result<(), ConfigError> {
 /// room to add, and a fault time or duration of 1e12 s is an error, not an overflow.
 pub const MAX_TIME_S: f64 = 1e7;
 
+/// The longest steal fault, s: below the kernel's real-time throttling (real-time tasks get 0.95 s of
+/// every second of a CPU by default), with room for the stack's own loops on that CPU.
+pub const MAX_STEAL_S: f64 = 0.9;
+
 /// A time in seconds: finite, >= 0 and at most [`MAX_TIME_S`].
 fn time_s(field: &str, v: f64) -> Result<(), ConfigError> {
     if v.is_finite() && (0.0..=MAX_TIME_S).contains(&v) {
@@ -269,15 +273,21 @@ impl Config {
             100,
             600_000,
         )?;
+        ms_within(
+            "safety.estimator_hang_timeout_ms",
+            s.estimator_hang_timeout_ms,
+            5,
+            60_000,
+        )?;
         // The estimator heartbeats once per period: a period near the hang limit is a hang.
         let est_ms = t.estimator_period_us as f64 / 1000.0;
-        if est_ms * 2.0 > s.child_heartbeat_timeout_ms as f64 {
+        if est_ms * 2.0 > s.estimator_hang_timeout_ms as f64 {
             return Err(err(
                 "timing.estimator_period_us",
                 format!(
-                    "{} us is more than half of safety.child_heartbeat_timeout_ms ({} ms): the \
+                    "{} us is more than half of safety.estimator_hang_timeout_ms ({} ms): the \
                      estimator would be judged hung between two of its periods",
-                    t.estimator_period_us, s.child_heartbeat_timeout_ms
+                    t.estimator_period_us, s.estimator_hang_timeout_ms
                 ),
             ));
         }
@@ -385,30 +395,52 @@ impl Config {
 
     fn validate_faults(&self) -> Result<(), ConfigError> {
         for (i, f) in self.faults.inject.iter().enumerate() {
-            time_s(&format!("faults.inject[{i}].at_s"), f.at_s)?;
+            let field = |name: &str| format!("faults.inject[{i}].{name}");
+            time_s(&field("at_s"), f.at_s)?;
             use crate::FaultKind::*;
             match f.kind {
                 Kill | Stop if f.target.is_none() => {
+                    return Err(err(&field("target"), "kill and stop need a target process"));
+                }
+                NanCommand | Steal if f.target.is_some() => {
                     return Err(err(
-                        &format!("faults.inject[{i}].target"),
-                        "kill and stop need a target process",
+                        &field("target"),
+                        "only kill and stop have a target process (nan-command is always the \
+                         controller's command; a steal takes a cpu)",
                     ));
                 }
-                NanCommand if f.target.is_some() => {
-                    return Err(err(
-                        &format!("faults.inject[{i}].target"),
-                        "nan-command has no target (it is always the controller's command)",
-                    ));
+                Steal if f.cpu.is_none() => {
+                    return Err(err(&field("cpu"), "a steal needs the CPU it takes"));
+                }
+                Steal if f.for_s.is_none() => {
+                    return Err(err(&field("for_s"), "a steal needs its duration"));
+                }
+                Kill | Stop | NanCommand if f.cpu.is_some() => {
+                    return Err(err(&field("cpu"), "only a steal takes a cpu"));
                 }
                 _ => {}
             }
+            if let Some(c) = f.cpu
+                && c >= 1024
+            {
+                return Err(err(&field("cpu"), format!("CPU index {c} is beyond 1023")));
+            }
             if let Some(d) = f.for_s {
-                positive(&format!("faults.inject[{i}].for_s"), d)?;
-                time_s(&format!("faults.inject[{i}].for_s"), d)?;
-                if f.kind != Stop {
+                positive(&field("for_s"), d)?;
+                time_s(&field("for_s"), d)?;
+                if !matches!(f.kind, Stop | Steal) {
                     return Err(err(
-                        &format!("faults.inject[{i}].for_s"),
-                        "only a stop has a duration",
+                        &field("for_s"),
+                        "only a stop and a steal have a duration",
+                    ));
+                }
+                if f.kind == Steal && d > MAX_STEAL_S {
+                    return Err(err(
+                        &field("for_s"),
+                        format!(
+                            "a steal lasts at most {MAX_STEAL_S} s (the kernel throttles real-time \
+                             tasks after 0.95 s of every second), got {d}"
+                        ),
                     ));
                 }
             }
@@ -440,6 +472,51 @@ mod tests {
         )
         .unwrap_err();
         assert!(e.to_string().contains("estimator.stiffness_bounds"), "{e}");
+    }
+
+    #[test]
+    fn a_steal_needs_a_cpu_and_a_duration_of_at_most_0_9_s() {
+        let steal = |extra: &str| {
+            let text = format!("[[faults.inject]]\nat_s = 1.0\nkind = \"steal\"\n{extra}");
+            Config::from_preset_and_toml(Preset::Default, &text, "t")
+        };
+        let ok = steal("cpu = 1\nfor_s = 0.25\n").unwrap();
+        assert_eq!(ok.faults.inject[0].cpu, Some(1));
+        for (extra, field, words) in [
+            ("for_s = 0.25\n", "faults.inject[0].cpu", "needs the CPU"),
+            ("cpu = 1\n", "faults.inject[0].for_s", "needs its duration"),
+            (
+                "cpu = 1\nfor_s = 1.5\n",
+                "faults.inject[0].for_s",
+                "at most 0.9 s",
+            ),
+            (
+                "cpu = 5000\nfor_s = 0.1\n",
+                "faults.inject[0].cpu",
+                "beyond 1023",
+            ),
+            (
+                "cpu = 1\nfor_s = 0.1\ntarget = \"plant\"\n",
+                "faults.inject[0].target",
+                "a steal takes a cpu",
+            ),
+        ] {
+            let e = steal(extra).unwrap_err().to_string();
+            assert!(e.contains(field) && e.contains(words), "{extra}: {e}");
+        }
+        let text = "[[faults.inject]]\nat_s = 1.0\nkind = \"kill\"\ntarget = \"plant\"\ncpu = 0\n";
+        let e = Config::from_preset_and_toml(Preset::Default, text, "t").unwrap_err();
+        assert!(e.to_string().contains("only a steal takes a cpu"), "{e}");
+    }
+
+    #[test]
+    fn the_estimators_period_is_checked_against_its_own_hang_limit() {
+        let text = "[safety]\nestimator_hang_timeout_ms = 15\n";
+        let e = Config::from_preset_and_toml(Preset::Default, text, "t").unwrap_err();
+        assert!(e.to_string().contains("timing.estimator_period_us"), "{e}");
+        // The plant's and the controller's 75 ms do not bound the estimator's period any more.
+        let text = "[timing]\nestimator_period_us = 100000\n";
+        Config::from_preset_and_toml(Preset::Default, text, "t").unwrap();
     }
 
     #[test]

@@ -102,11 +102,17 @@ fn holds(c: &Config) {
     assert!(c.safety.dump_cycles <= 100_000);
     assert!(c.safety.estimator_max_restarts <= 1000);
     assert!(
-        c.timing.estimator_period_us as u64 * 2
-            <= c.safety.child_heartbeat_timeout_ms as u64 * 1000
+        c.timing.estimator_period_us as u64 * 2 <= c.safety.estimator_hang_timeout_ms as u64 * 1000
     );
     for f in &c.faults.inject {
         assert!(f.at_s.is_finite() && f.at_s <= MAX_TIME_S);
+        if f.kind == robot_config::FaultKind::Steal {
+            assert!(f.cpu.is_some_and(|c| c < 1024));
+            assert!(
+                f.for_s
+                    .is_some_and(|d| d > 0.0 && d <= robot_config::MAX_STEAL_S)
+            );
+        }
     }
     for cpu in [
         c.realtime.plant_cpu,

@@ -8,9 +8,10 @@ use anyhow::{Result, anyhow};
 use clap::Parser;
 use controller_proc::{AdmittanceController, ControllerInput, ControllerOutput};
 use ipc_types::{
-    ChildState, ControlCommand, ImpedanceProfile, PlantState, Process, SupervisorMode, Versioned,
+    ChildState, ControlCommand, EndCause, ImpedanceProfile, PlantState, Process, SupervisorMode,
+    Versioned,
 };
-use rt::child::{Child, ChildArgs, LinkHealth};
+use rt::child::{Child, ChildArgs, EndsOn};
 use rt::clock::monotonic_ns;
 use rt::ipc::{event_service, pubsub, pubsub_sized, telemetry_buffer};
 
@@ -66,8 +67,8 @@ fn run(args: &Args) -> Result<()> {
         drain_profiles(&mut profile);
         profile.is_some()
     });
-    if !ready {
-        ch.heartbeat.last_beat(0, 0);
+    if let Err(cause) = ready {
+        ch.last_beat(0, 0, cause);
         return Ok(());
     }
 
@@ -76,6 +77,7 @@ fn run(args: &Args) -> Result<()> {
     let mut last_answered: Option<u64> = None;
     let (mut answered, mut refused_states) = (0u64, 0u64);
     let mut cmd = ControlCommand::new();
+    let end: EndCause;
     rt::alloc_count::arm_this_thread();
     loop {
         let _ = listener.timed_wait(|_| {}, wait);
@@ -83,10 +85,8 @@ fn run(args: &Args) -> Result<()> {
         // Each wake-up stands for one plant period (it is paced by the plant's states; 2 ms waits
         // when they stop): a stall of the machine does not count as the supervisor's silence.
         let (view, health) = ch.supervisor.poll(period);
-        if ch.stop_requested()
-            || health != LinkHealth::Alive
-            || view.mode == SupervisorMode::Shutdown
-        {
+        if let Some(cause) = ch.end_cause(&view, health, EndsOn::SupervisorSilence) {
+            end = cause;
             break;
         }
         drain_profiles(&mut profile);
@@ -125,7 +125,7 @@ fn run(args: &Args) -> Result<()> {
         ch.heartbeat.beat(monotonic_ns(), state, answered, 0, false);
     }
     rt::alloc_count::disarm_this_thread();
-    ch.heartbeat.last_beat(answered, 0);
+    ch.last_beat(answered, 0, end);
     rt::say!(
         "controller-proc: stopped after {answered} commands; refused states {refused_states}, refused \
          profiles {refused_profiles}, hot-loop allocations {}",

@@ -7,8 +7,8 @@ use std::ops::ControlFlow;
 use anyhow::{Result, anyhow};
 use clap::Parser;
 use estimator_proc::{EnvironmentEstimator, ImpedanceSelector};
-use ipc_types::{ChildState, ImpedanceProfile, PlantState, Process, SupervisorMode, Versioned};
-use rt::child::{Child, ChildArgs, LinkHealth};
+use ipc_types::{ChildState, EndCause, ImpedanceProfile, PlantState, Process, Versioned};
+use rt::child::{Child, ChildArgs, EndsOn};
 use rt::clock::monotonic_ns;
 use rt::ipc::{pubsub, pubsub_sized, telemetry_buffer};
 
@@ -46,12 +46,12 @@ fn run(args: &Args) -> Result<()> {
         (c.realtime.estimator_priority, c.realtime.estimator_cpu)
     })?;
     let cfg = ch.cfg.clone();
-    // Room for every state of one period, with slack for a late wake-up.
+    // Room for the states of 256 ms (the service's most): a stalled estimator CPU loses none of
+    // them in a steal of up to that long (the loss of a longer one is counted, `lost_samples`).
     let max = telemetry_buffer(cfg.timing.period_ns());
-    let buffer = (4 * cfg.timing.estimator_decimation() as usize).clamp(16, max);
     let state_sub = pubsub_sized::<PlantState>(&ch.node, &ch.run.plant_state(), max)?
         .subscriber_builder()
-        .buffer_size(buffer)
+        .buffer_size(max)
         .create()
         .map_err(|e| anyhow!("state subscriber: {e:?}"))?;
     let profile_pub = pubsub::<ImpedanceProfile>(&ch.node, &ch.run.impedance_profile())?
@@ -83,8 +83,8 @@ fn run(args: &Args) -> Result<()> {
         publish(&estimator, 0, 0.0, 0, monotonic_ns(), 0);
         true
     });
-    if !ready {
-        ch.heartbeat.last_beat(0, 0);
+    if let Err(cause) = ready {
+        ch.last_beat(0, 0, cause);
         return Ok(());
     }
 
@@ -97,14 +97,14 @@ fn run(args: &Args) -> Result<()> {
         cfg.timing.estimator_phase_ns(),
         monotonic_ns(),
     );
+    let mut end = EndCause::Shutdown;
     let sched = rt::schedule::run_periodic(period, start, |w, sched| {
         let wake = w.wake_ns();
-        // One executed period per wake-up: a stall of the machine does not count as silence.
+        // One executed period per wake-up. The supervisor's silence does not end the estimator (its
+        // death does, and the plant keeps the robot safe): a stalled CPU must not cost a restart.
         let (view, health) = ch.supervisor.poll(period);
-        if ch.stop_requested()
-            || health != LinkHealth::Alive
-            || view.mode == SupervisorMode::Shutdown
-        {
+        if let Some(cause) = ch.end_cause(&view, health, EndsOn::SupervisorWordOrDeath) {
+            end = cause;
             return ControlFlow::Break(());
         }
         let mut samples = 0u32;
@@ -134,7 +134,7 @@ fn run(args: &Args) -> Result<()> {
         );
         ControlFlow::Continue(())
     });
-    ch.heartbeat.last_beat(sched.wakes, sched.overruns);
+    ch.last_beat(sched.wakes, sched.overruns, end);
     rt::say!(
         "estimator-proc: stopped after {} periods; k_hat {:?}, d_hat {:?}, lost samples {lost}, \
          hot-loop allocations {}",

@@ -57,6 +57,28 @@ wire_enum!(
 );
 
 wire_enum!(
+    /// Why a child ended its run, in its last heartbeat (`Heartbeat::end_cause`), so the supervisor can
+    /// say who ended it and why.
+    EndCause {
+        /// Still running (every heartbeat but the last).
+        Running = 0,
+        /// The supervisor said Shutdown.
+        Shutdown = 1,
+        /// SIGTERM.
+        Terminated = 2,
+        /// The supervisor's heartbeat was silent for the heartbeat timeout of this child's own loop
+        /// ticks (`Heartbeat::supervisor_silent_ns` says how long).
+        SupervisorLost = 3,
+        /// The supervisor process is gone (this child was handed to another parent).
+        Orphaned = 4,
+        /// The supervisor speaks another protocol version.
+        ProtocolMismatch = 5,
+        /// The plant braked and held the robot (for the cause in its state), and ended.
+        Braked = 6,
+    }
+);
+
+wire_enum!(
     /// A child's life-cycle state, in its heartbeat.
     ChildState {
         Starting = 0,

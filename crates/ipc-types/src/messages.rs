@@ -169,7 +169,9 @@ pub struct Heartbeat {
     pub fifo: u8,
     pub mlocked: u8,
     pub pid: u32,
-    pub _pad: u32,
+    /// `EndCause` on the wire: why the child ended (its last heartbeat; `Running` before).
+    pub end_cause: u8,
+    pub _pad: [u8; 3],
     pub seq: u64,
     pub stamp_ns: u64,
     /// Loop iterations so far and overruns (deadline misses of the loop itself).
@@ -179,6 +181,9 @@ pub struct Heartbeat {
     pub hot_loop_allocations: u64,
     /// Heap allocations made inside iceoryx2 calls of the hot loop so far (one per sample sent).
     pub ipc_allocations: u64,
+    /// The child's own loop time since the supervisor's newest message, ns (how long it had been
+    /// silent when an `EndCause::SupervisorLost` child ended).
+    pub supervisor_silent_ns: u64,
 }
 versioned!(Heartbeat, "Heartbeat");
 
@@ -337,13 +342,15 @@ impl Heartbeat {
             fifo: 0,
             mlocked: 0,
             pid: std::process::id(),
-            _pad: 0,
+            end_cause: crate::EndCause::Running.wire(),
+            _pad: [0; 3],
             seq: 0,
             stamp_ns: 0,
             iterations: 0,
             overruns: 0,
             hot_loop_allocations: 0,
             ipc_allocations: 0,
+            supervisor_silent_ns: 0,
         }
     }
 }
@@ -368,7 +375,9 @@ mod tests {
         assert_eq!(size_of::<ImpedanceProfile>(), 128);
         assert_eq!(size_of::<SupervisorCommand>(), 32);
         assert_eq!(offset_of!(SupervisorCommand, armed_ns), 24);
-        assert_eq!(size_of::<Heartbeat>(), 64);
+        assert_eq!(size_of::<Heartbeat>(), 72);
+        assert_eq!(offset_of!(Heartbeat, end_cause), 12);
+        assert_eq!(offset_of!(Heartbeat, supervisor_silent_ns), 64);
         for a in [
             align_of::<PlantState>(),
             align_of::<ControlCommand>(),

@@ -12,11 +12,11 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use ipc_types::{
-    ChildState, ControlCommand, DriveMode, PlantState, Process, SupervisorMode, Versioned,
+    ChildState, ControlCommand, DriveMode, EndCause, PlantState, Process, SupervisorMode, Versioned,
 };
 use plant_proc::driver::{CommandIn, PlantDriver, TickIn};
 use plant_proc::{BrakeCause, V2};
-use rt::child::{Child, ChildArgs, LinkHealth};
+use rt::child::{Child, ChildArgs, EndsOn, LinkHealth};
 use rt::clock::monotonic_ns;
 use rt::ipc::{event_service, pubsub_sized, telemetry_buffer};
 use rt::schedule::{Schedule, Wake};
@@ -101,6 +101,8 @@ struct PlantLoop {
     /// A run is over once the robot is held after the end was asked for; give up waiting after 1 s.
     ending_since: Option<u64>,
     held_since: Option<u64>,
+    /// Why the run ends, from the first tick that said so.
+    end: Option<EndCause>,
 }
 
 impl PlantLoop {
@@ -142,6 +144,10 @@ impl PlantLoop {
         // The run ends for the plant when it was told to brake, or when its supervisor is gone (its
         // silence reached the heartbeat timeout, whatever the drive braked for first).
         let ending = brake.is_some() || matches!(health, LinkHealth::Lost | LinkHealth::Orphaned);
+        if ending && self.end.is_none() {
+            let cause = self.ch.end_cause(&view, health, EndsOn::SupervisorSilence);
+            self.end = Some(cause.unwrap_or(EndCause::Braked));
+        }
         let child_state = if ending {
             ChildState::Stopping
         } else {
@@ -183,8 +189,8 @@ fn run(args: &Args) -> Result<()> {
     // The robot starts at rest at x_d(0).
     let x0 = cfg.reference.at(0.0).x;
     let driver = PlantDriver::new(&cfg, V2::new(x0[0], x0[1]));
-    if !ch.standby(|_| true) {
-        ch.heartbeat.last_beat(0, 0);
+    if let Err(cause) = ch.standby(|_| true) {
+        ch.last_beat(0, 0, cause);
         return Ok(());
     }
     // Until now the plant died with its supervisor (SIGKILL, set by the launcher). From now on its
@@ -212,9 +218,11 @@ fn run(args: &Args) -> Result<()> {
         bad_version: false,
         ending_since: None,
         held_since: None,
+        end: None,
     };
     let sched = rt::schedule::run_periodic(period, start, |w, sched| lp.tick(w, sched));
-    lp.ch.heartbeat.last_beat(sched.wakes, sched.overruns);
+    let end = lp.end.unwrap_or(EndCause::Braked);
+    lp.ch.last_beat(sched.wakes, sched.overruns, end);
     let s = lp.driver.state();
     rt::say!(
         "plant-proc: stopped after {} ticks: mode {}, brake cause {} (after {} ticks), missed commands {}, \

@@ -10,7 +10,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use ipc_types::{
-    ChildState, Heartbeat, Process, RunId, SupervisorCommand, SupervisorMode, Versioned,
+    ChildState, EndCause, Heartbeat, Process, RunId, SupervisorCommand, SupervisorMode, Versioned,
 };
 use robot_config::Config;
 use robot_config::units::ms_to_ns;
@@ -121,21 +121,50 @@ impl Child {
         self.stop.load(Ordering::Relaxed)
     }
 
-    /// Waits, heartbeating, until the supervisor says Run (true), or the run ends first (false:
-    /// Shutdown, a signal, or the supervisor's heartbeat lost). `ready` is called every 2 ms and says
-    /// whether this child is ready to run.
-    pub fn standby(&mut self, mut ready: impl FnMut(&mut Self) -> bool) -> bool {
+    /// Whether this child's run ends now, and why: SIGTERM, the supervisor's Shutdown, its death, or
+    /// another protocol version; and its silence for the heartbeat timeout when `on` says this child
+    /// ends on it (the estimator does not: the robot's safety is the plant's, and the supervisor's
+    /// death ends it anyway). The one stop condition of every child loop.
+    pub fn end_cause(
+        &self,
+        view: &SupervisorView,
+        health: LinkHealth,
+        on: EndsOn,
+    ) -> Option<EndCause> {
+        if self.stop_requested() {
+            return Some(EndCause::Terminated);
+        }
+        match health {
+            LinkHealth::Orphaned => return Some(EndCause::Orphaned),
+            LinkHealth::Incompatible => return Some(EndCause::ProtocolMismatch),
+            LinkHealth::Lost if on == EndsOn::SupervisorSilence => {
+                return Some(EndCause::SupervisorLost);
+            }
+            _ => {}
+        }
+        (view.mode == SupervisorMode::Shutdown).then_some(EndCause::Shutdown)
+    }
+
+    /// The last heartbeat, saying why the child ends (always sent).
+    pub fn last_beat(&mut self, iterations: u64, overruns: u64, cause: EndCause) {
+        let silent = self.supervisor.view.silent_ns;
+        self.heartbeat
+            .last_beat(iterations, overruns, cause, silent);
+    }
+
+    /// Waits, heartbeating, until the supervisor says Run (`Ok`), or the run ends first (`Err`, why:
+    /// Shutdown or SafeStop, a signal, the supervisor's heartbeat lost within the start-up
+    /// allowance). `ready` is called every 2 ms and says whether this child is ready to run.
+    pub fn standby(&mut self, mut ready: impl FnMut(&mut Self) -> bool) -> Result<(), EndCause> {
         loop {
             let now = monotonic_ns();
             let (view, health) = self.supervisor.poll(STANDBY_PERIOD_NS);
-            if self.stop_requested()
-                || health != LinkHealth::Alive
-                || matches!(
-                    view.mode,
-                    SupervisorMode::Shutdown | SupervisorMode::SafeStop
-                )
+            let safe_stop = (view.mode == SupervisorMode::SafeStop).then_some(EndCause::Shutdown);
+            if let Some(cause) = self
+                .end_cause(&view, health, EndsOn::SupervisorSilence)
+                .or(safe_stop)
             {
-                return false;
+                return Err(cause);
             }
             let is_ready = ready(self);
             let state = if is_ready {
@@ -145,11 +174,23 @@ impl Child {
             };
             self.heartbeat.beat(now, state, 0, 0, false);
             if is_ready && view.mode == SupervisorMode::Run {
-                return true;
+                return Ok(());
             }
             crate::clock::sleep_until_ns(now + STANDBY_PERIOD_NS);
         }
     }
+}
+
+/// Whether a child ends its run when its supervisor goes silent (it always ends when the supervisor is
+/// gone, says Shutdown, or speaks another protocol).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EndsOn {
+    /// Silent for the heartbeat timeout of this child's own loop ticks: the controller (the plant
+    /// brakes on it, and decides itself).
+    SupervisorSilence,
+    /// Only on the supervisor's word or death: the estimator, which is not safety-critical and has
+    /// nothing to protect; a supervisor that comes back finds it running.
+    SupervisorWordOrDeath,
 }
 
 /// The period of a child's stand-by loop, ns.
@@ -183,8 +224,11 @@ impl HeartbeatPublisher {
         })
     }
 
-    /// The last heartbeat of a child that is ending (always sent).
-    pub fn last_beat(&mut self, iterations: u64, overruns: u64) {
+    /// The last heartbeat of a child that is ending (always sent): why, and how long the supervisor
+    /// had been silent, ns of this child's loop time.
+    pub fn last_beat(&mut self, iterations: u64, overruns: u64, cause: EndCause, silent_ns: u64) {
+        self.msg.end_cause = cause.wire();
+        self.msg.supervisor_silent_ns = silent_ns;
         self.beat(
             monotonic_ns(),
             ChildState::Stopping,

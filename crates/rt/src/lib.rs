@@ -7,6 +7,7 @@
 //! - [`sys`]: the one home of the libc calls, behind small safe functions;
 //! - [`ipc`]: the per-run iceoryx2 configuration (prefix, private root directory) and node creation;
 //! - [`child`]: the command line, config loading, shutdown flag and heartbeat of a child process;
+//! - [`steal`]: the steal injector, a SCHED_FIFO 99 busy loop pinned to one CPU (a stolen vCPU);
 //! - [`cli`]: the config arguments and usage error every binary shares.
 
 pub mod alloc_count;
@@ -16,6 +17,7 @@ pub mod clock;
 pub mod ipc;
 pub mod priority;
 pub mod schedule;
+pub mod steal;
 pub mod sys;
 
 #[doc(hidden)]

@@ -19,9 +19,16 @@ impl RtStatus {
     }
 }
 
-/// Makes the calling thread real-time: memory locked, SCHED_FIFO at `priority`, pinned to `cpu`.
-/// `enabled = false` asks for nothing. Each refusal is reported once on stderr, naming `who`.
+/// Makes the calling thread real-time: pinned to `cpu`, memory locked, SCHED_FIFO at `priority`.
+/// `enabled = false` asks for neither priority nor locked memory, but the thread is still pinned: the
+/// placement is what keeps the loops that judge each other on one CPU, real-time or not (and pinning
+/// needs no privilege). Each refusal is reported once on stderr, naming `who`.
 pub fn make_realtime(who: &str, enabled: bool, priority: u8, cpu: Option<usize>) -> RtStatus {
+    if let Some(c) = cpu
+        && let Err(e) = crate::sys::set_affinity(&[c])
+    {
+        crate::say!("{who}: warning: cannot pin to CPU {c} ({e}); running unpinned");
+    }
     if !enabled {
         return RtStatus::default();
     }
@@ -54,12 +61,26 @@ pub fn make_realtime(who: &str, enabled: bool, priority: u8, cpu: Option<usize>)
              this run is not real-time (run as root or grant CAP_SYS_NICE and an rtprio limit)"
         ),
     }
-    if let Some(c) = cpu
-        && let Err(e) = crate::sys::set_affinity(&[c])
-    {
-        crate::say!("{who}: warning: cannot pin to CPU {c} ({e}); running unpinned");
-    }
     st
+}
+
+/// Makes the calling thread SCHED_FIFO at `priority` pinned to `cpu`, or says why not (no privilege, a
+/// CPU it may not use). For a thread that must not run otherwise (the steal injector).
+pub fn make_fifo_pinned(priority: u8, cpu: usize) -> Result<(), String> {
+    crate::sys::set_affinity(&[cpu]).map_err(|e| format!("cannot pin to CPU {cpu}: {e}"))?;
+    let v = ThreadPriorityValue::try_from(priority).map_err(|e| format!("{e:?}"))?;
+    set_thread_priority_and_policy(
+        thread_native_id(),
+        ThreadPriority::Crossplatform(v),
+        ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
+    )
+    .map_err(|e| match e {
+        thread_priority::Error::OS(code) => format!(
+            "SCHED_FIFO {priority} refused: {} (needs root or CAP_SYS_NICE)",
+            std::io::Error::from_raw_os_error(code)
+        ),
+        other => format!("SCHED_FIFO {priority} refused: {other:?}"),
+    })
 }
 
 /// The CPUs this process may run on (its affinity mask), ascending.

@@ -142,28 +142,33 @@ pub fn run_periodic(
     s
 }
 
+/// One pass of [`run_periodic_watching`]'s loop.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Watched {
+    /// The periodic tick, when its deadline has passed (even if an fd woke the loop too: a wake-up
+    /// after a stall is a tick, with its lateness, whatever else is ready).
+    pub tick: Option<Wake>,
+    /// One of the fds is readable (woke the loop, or was found readable at a tick).
+    pub readable: bool,
+}
+
 /// [`run_periodic`] that also wakes at once when one of `fds` becomes readable (pidfds of children:
-/// readable when the child exits). `body` gets `Some(wake)` on a periodic tick and `None` on such an
-/// early wake, with the current time; the schedule's deadlines stay absolute either way. Negative fds
-/// are ignored.
+/// readable when the child exits). `body` gets the pass ([`Watched`]) and the current time; the
+/// schedule's deadlines stay absolute either way. Negative fds are ignored.
 pub fn run_periodic_watching<const N: usize>(
     period_ns: u64,
     start_ns: u64,
     fds: &[std::cell::Cell<i32>; N],
-    mut body: impl FnMut(Option<Wake>, u64, &Schedule) -> std::ops::ControlFlow<()>,
+    mut body: impl FnMut(Watched, u64, &Schedule) -> std::ops::ControlFlow<()>,
 ) -> Schedule {
     let mut s = Schedule::new(period_ns, start_ns);
     crate::alloc_count::arm_this_thread();
     loop {
         let now = crate::clock::monotonic_ns();
-        let early = now < s.next_tick_ns && crate::sys::wait_readable(fds, s.next_tick_ns - now);
+        let readable = crate::sys::wait_readable(fds, s.next_tick_ns.saturating_sub(now));
         let now = crate::clock::monotonic_ns();
-        let flow = if early || now < s.next_tick_ns {
-            body(None, now, &s)
-        } else {
-            let w = s.on_wake(now);
-            body(Some(w), now, &s)
-        };
+        let tick = (now >= s.next_tick_ns).then(|| s.on_wake(now));
+        let flow = body(Watched { tick, readable }, now, &s);
         if flow.is_break() {
             break;
         }

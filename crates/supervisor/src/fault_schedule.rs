@@ -13,6 +13,11 @@ use robot_config::{Fault, FaultKind, Process};
 pub enum FaultAction {
     Signal(Process, i32),
     NanCommands,
+    /// Take this CPU for this long, ns (the supervisor's stealer of that CPU).
+    Steal {
+        cpu: usize,
+        for_ns: u64,
+    },
 }
 
 /// One scheduled fault and its progress.
@@ -87,6 +92,14 @@ impl FaultSchedule {
                     (FaultKind::Kill, Some(t)) => act(FaultAction::Signal(t, rt::sys::SIGKILL)),
                     (FaultKind::Stop, Some(t)) => act(FaultAction::Signal(t, rt::sys::SIGSTOP)),
                     (FaultKind::NanCommand, _) => act(FaultAction::NanCommands),
+                    (FaultKind::Steal, _) => {
+                        if let (Some(cpu), Some(d)) = (f.fault.cpu, f.fault.for_s) {
+                            act(FaultAction::Steal {
+                                cpu,
+                                for_ns: (d * 1e9) as u64,
+                            });
+                        }
+                    }
                     _ => {}
                 }
                 if let Some(r) = f.resume.as_mut() {
@@ -107,6 +120,18 @@ impl FaultSchedule {
         fired
     }
 
+    /// `p` exited: a stop of it that fired is over (its successor, if restarted, was never stopped).
+    pub fn on_exit(&mut self, p: Process) {
+        for f in &mut self.faults {
+            if f.fault.target == Some(p)
+                && f.fired_at_tick.is_some()
+                && let Some(r) = f.resume.as_mut()
+            {
+                r.done = true;
+            }
+        }
+    }
+
     pub fn faults(&self) -> &[ScheduledFault] {
         &self.faults
     }
@@ -121,6 +146,7 @@ mod tests {
             at_s,
             kind,
             target,
+            cpu: None,
             for_s,
         }
     }
@@ -179,6 +205,45 @@ mod tests {
         );
         s.poll(2200, 2200, |a| got.push(a));
         assert_eq!(got.len(), 2);
+    }
+
+    #[test]
+    fn a_stopped_process_that_exits_is_not_continued() {
+        let mut s = FaultSchedule::new(
+            &[fault(
+                FaultKind::Stop,
+                Some(Process::Estimator),
+                1.0,
+                Some(2.0),
+            )],
+            1_000_000,
+            1_000_000,
+        );
+        let mut got = Vec::new();
+        s.poll(1000, 1000, |a| got.push(a));
+        s.on_exit(Process::Estimator);
+        s.poll(3000, 3000, |a| got.push(a));
+        assert_eq!(
+            got,
+            vec![FaultAction::Signal(Process::Estimator, rt::sys::SIGSTOP)]
+        );
+    }
+
+    #[test]
+    fn a_steal_fires_once_with_its_cpu_and_duration() {
+        let mut f = fault(FaultKind::Steal, None, 1.0, Some(0.25));
+        f.cpu = Some(1);
+        let mut s = FaultSchedule::new(&[f], 1_000_000, 1_000_000);
+        let mut got = Vec::new();
+        s.poll(1000, 1000, |a| got.push(a));
+        s.poll(1300, 1300, |a| got.push(a));
+        assert_eq!(
+            got,
+            vec![FaultAction::Steal {
+                cpu: 1,
+                for_ns: 250_000_000
+            }]
+        );
     }
 
     #[test]

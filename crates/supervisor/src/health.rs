@@ -1,7 +1,9 @@
 //! Child health and hang detection, pure: a child is hung after K of the supervisor's own executed
-//! monitor ticks without its heartbeat (for the plant: without its heartbeat or without a new state).
-//! Counting ticks, never wall-clock time, makes a stall of the whole machine (the monitor late too)
-//! trip nothing, while one stopped child trips after the same K ticks.
+//! monitor ticks without its heartbeat (for the plant: without its heartbeat or without a new state),
+//! K of its own (75 ms for the plant and the controller, which share the monitor's CPU; 1 s for the
+//! estimator, which does not). Counting ticks, never wall-clock time, makes a stall of the whole
+//! machine, or of the monitor's CPU (the monitor late too), trip nothing, while one stopped child
+//! trips after the same K ticks.
 
 use ipc_types::{ChildState, Heartbeat};
 
@@ -41,6 +43,8 @@ pub struct ChildHealth {
     pub output: Silence,
     /// Whether the child is watched at all (not between its death and its restart).
     pub watched: bool,
+    /// Its limits.
+    pub limits: HangLimits,
 }
 
 /// Hang limits in monitor ticks.
@@ -60,14 +64,15 @@ impl ChildHealth {
             heartbeat: Silence::new(limits.startup_ticks),
             output: Silence::new(limits.startup_ticks),
             watched: true,
+            limits,
         }
     }
-    pub fn on_heartbeat(&mut self, h: Heartbeat, limits: HangLimits) {
+    pub fn on_heartbeat(&mut self, h: Heartbeat) {
         self.last = Some(h);
-        self.heartbeat.heard(limits.hung_ticks);
+        self.heartbeat.heard(self.limits.hung_ticks);
     }
-    pub fn on_output(&mut self, limits: HangLimits) {
-        self.output.heard(limits.hung_ticks);
+    pub fn on_output(&mut self) {
+        self.output.heard(self.limits.hung_ticks);
     }
     /// One executed monitor tick.
     pub fn tick(&mut self) {
@@ -75,9 +80,9 @@ impl ChildHealth {
         self.output.tick();
     }
     /// Re-arms both counts with the start-up allowance (at arming, when the loops begin).
-    pub fn rearm(&mut self, limits: HangLimits) {
-        self.heartbeat = Silence::new(limits.startup_ticks);
-        self.output = Silence::new(limits.startup_ticks);
+    pub fn rearm(&mut self) {
+        self.heartbeat = Silence::new(self.limits.startup_ticks);
+        self.output = Silence::new(self.limits.startup_ticks);
     }
     /// Whether the child said it is ready.
     pub fn is_ready(&self) -> bool {
@@ -110,7 +115,7 @@ mod tests {
     #[test]
     fn hung_after_exactly_k_ticks_without_a_heartbeat() {
         let mut h = ChildHealth::started(L);
-        h.on_heartbeat(Heartbeat::new(Process::Controller), L);
+        h.on_heartbeat(Heartbeat::new(Process::Controller));
         for _ in 0..74 {
             h.tick();
             assert_eq!(h.hung(false), None);
@@ -124,7 +129,7 @@ mod tests {
             })
         );
         // A heartbeat clears it.
-        h.on_heartbeat(Heartbeat::new(Process::Controller), L);
+        h.on_heartbeat(Heartbeat::new(Process::Controller));
         assert_eq!(h.hung(false), None);
     }
 
@@ -133,24 +138,24 @@ mod tests {
         // The monitor itself did not run for 100 ms: it executes one tick when it wakes, so a child
         // that heartbeats on its first iteration after the stall is never hung.
         let mut h = ChildHealth::started(L);
-        h.on_heartbeat(Heartbeat::new(Process::Plant), L);
-        h.on_output(L);
+        h.on_heartbeat(Heartbeat::new(Process::Plant));
+        h.on_output();
         for _ in 0..60 {
             h.tick();
         }
         h.tick(); // the one tick of the wake-up 100 ms late
         assert_eq!(h.hung(true), None);
-        h.on_heartbeat(Heartbeat::new(Process::Plant), L);
-        h.on_output(L);
+        h.on_heartbeat(Heartbeat::new(Process::Plant));
+        h.on_output();
         assert_eq!(h.hung(true), None);
     }
 
     #[test]
     fn the_plant_is_hung_when_its_states_stop_even_if_it_heartbeats() {
         let mut h = ChildHealth::started(L);
-        h.on_output(L);
+        h.on_output();
         for _ in 0..75 {
-            h.on_heartbeat(Heartbeat::new(Process::Plant), L);
+            h.on_heartbeat(Heartbeat::new(Process::Plant));
             h.tick();
         }
         assert_eq!(h.hung(false), None);

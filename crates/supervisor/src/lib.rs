@@ -6,6 +6,7 @@ mod children;
 pub mod compare;
 pub mod dump;
 mod events;
+pub mod exits;
 pub mod fault_schedule;
 pub mod health;
 pub mod hlog;

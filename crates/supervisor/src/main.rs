@@ -55,6 +55,8 @@ enum Command {
         bin_dir: Option<PathBuf>,
         /// Inject a fault: `kill:PROCESS@SECONDS`, `stop:PROCESS@SECONDS[+SECONDS]` (SIGKILL / SIGSTOP of
         /// plant, controller or estimator; a stop with `+D` is continued after D s),
+        /// `steal:cpuN@SECONDS+SECONDS` (a SCHED_FIFO 99 busy loop pinned to CPU N for D s, at most
+        /// 0.9: what a hypervisor that takes one vCPU away does; needs a real-time run),
         /// `nan-command@SECONDS` (the controller sends NaN), or `wall@SECONDS` (a stiff wall at
         /// y = 0.62 m, 2e4 N/m, seen by the force sensor). Times count the stack's executed ticks, so a
         /// stall of the machine neither brings a fault forward nor shortens a stop. Repeatable.
@@ -103,6 +105,25 @@ fn parse_fault(s: &str, cfg: &mut Config) -> Result<(), String> {
         None => (when, None),
     };
     let at_s: f64 = seconds(at)?;
+    if let Some(cpu) = what.strip_prefix("steal:") {
+        let cpu = cpu
+            .strip_prefix("cpu")
+            .and_then(|n| n.parse::<usize>().ok())
+            .ok_or_else(|| format!("--inject '{s}': expected steal:cpuN@SECONDS+SECONDS"))?;
+        if for_s.is_none() {
+            return Err(format!(
+                "--inject '{s}': a steal needs its duration: steal:cpu{cpu}@{at}+SECONDS"
+            ));
+        }
+        cfg.faults.inject.push(Fault {
+            at_s,
+            kind: FaultKind::Steal,
+            target: None,
+            cpu: Some(cpu),
+            for_s,
+        });
+        return Ok(());
+    }
     let (kind, target) = match what.split_once(':') {
         Some((k, t)) => (
             k,
@@ -129,7 +150,7 @@ fn parse_fault(s: &str, cfg: &mut Config) -> Result<(), String> {
         }
         _ => {
             return Err(format!(
-                "--inject '{s}': expected kill:PROCESS, stop:PROCESS, nan-command or wall"
+                "--inject '{s}': expected kill:PROCESS, stop:PROCESS, steal:cpuN, nan-command or wall"
             ));
         }
     };
@@ -137,6 +158,7 @@ fn parse_fault(s: &str, cfg: &mut Config) -> Result<(), String> {
         at_s,
         kind,
         target,
+        cpu: None,
         for_s,
     });
     Ok(())
@@ -155,7 +177,14 @@ fn place_loops(cfg: &mut Config) -> Result<(), String> {
         "realtime.estimator_cpu",
         "realtime.monitor_cpu",
     ];
-    for (name, cpu) in names.iter().zip(placed) {
+    let steals = cfg
+        .faults
+        .inject
+        .iter()
+        .enumerate()
+        .filter_map(|(i, f)| f.cpu.map(|c| (format!("faults.inject[{i}].cpu"), Some(c))));
+    let loops = names.iter().map(|n| n.to_string()).zip(placed);
+    for (name, cpu) in loops.chain(steals) {
         if let Some(c) = cpu
             && !allowed.is_empty()
             && !allowed.contains(&c)

@@ -12,9 +12,11 @@ use std::sync::mpsc::{Receiver, SyncSender};
 use ipc_types::{MONITOR_PERIOD_NS, StopReason, Versioned};
 use robot_config::units::{ms_to_ticks, ns_to_ms, ns_to_s, s_to_ns};
 use robot_config::{Config, Process};
-use rt::schedule::Wake;
+use rt::schedule::Watched;
+use rt::steal::Stealer;
 
 use crate::children::Children;
+use crate::exits::{ExitCause, Sent, exit_cause};
 use crate::fault_schedule::{FaultAction, FaultSchedule};
 use crate::health::{ChildHealth, HangLimits};
 use crate::launcher::Restarter;
@@ -23,11 +25,10 @@ use crate::observer::Observer;
 use crate::phase::{Phase, PhaseAction, PhaseInputs};
 use crate::ports::{Ports, drain_heartbeats};
 use crate::recorder::{Rec, RecordLink};
-use crate::report::RestartRecord;
 use crate::reporter::{Event, Status, ToReporter};
 use crate::restart::RestartBudget;
 use crate::safety::Trip;
-use crate::stall::{StallEvent, StallTracker};
+use crate::stall::{LATE_NS, Source, StallEvent, StallTracker};
 
 /// Monitor ticks a stall of the monitor waits for the plant's state that shows the same stall.
 const STALL_SETTLE_TICKS: u32 = 50;
@@ -40,6 +41,16 @@ pub(crate) struct SafeStop {
     pub(crate) onset_ns: Option<u64>,
     /// Onset to trigger, in ticks of the detecting loop.
     pub(crate) detection_ticks: Option<u64>,
+}
+
+/// One estimator death and the degraded window that followed (the monitor's record: plain data,
+/// allocation-free; the report's `RestartRecord` is made from it).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Restart {
+    pub(crate) died_ns: u64,
+    /// When the new estimator's first profile came (None: never).
+    pub(crate) back_ns: Option<u64>,
+    pub(crate) cause: ExitCause,
 }
 
 /// The channels to the report thread.
@@ -56,7 +67,10 @@ pub(crate) struct Monitor<'a> {
     /// An estimator restart was asked for and is not there yet.
     restart_pending: bool,
     pub(crate) health: [ChildHealth; 3],
-    pub(crate) limits: HangLimits,
+    /// The fatal signal the monitor last sent each child, and why (to say who ended it).
+    sent: [Option<Sent>; 3],
+    /// The stealers of the `steal:cpuN` faults, one per CPU.
+    stealers: Vec<Stealer>,
     pub(crate) obs: Observer,
     pub(crate) faults: FaultSchedule,
     stalls: StallTracker,
@@ -72,8 +86,9 @@ pub(crate) struct Monitor<'a> {
     inject_nan: bool,
     /// The newest fault's onset: (ns, monitor tick).
     onset: Option<(u64, u64)>,
-    degraded_since: Option<u64>,
-    pub(crate) restart_records: Vec<RestartRecord>,
+    /// Every estimator death; the newest is degraded until its successor's first profile.
+    pub(crate) restarts_seen: Vec<Restart>,
+    degraded: bool,
     pub(crate) internal_error: Option<anyhow::Error>,
     interrupted: Arc<AtomicBool>,
     pub(crate) report: ReportLink,
@@ -89,15 +104,15 @@ impl<'a> Monitor<'a> {
         children: Children,
         restarter: Restarter,
         health: [ChildHealth; 3],
+        stealers: Vec<Stealer>,
         armed_ns: u64,
         duration_s: f64,
         interrupted: Arc<AtomicBool>,
         (report, record): (ReportLink, RecordLink),
     ) -> Self {
-        let limits = hang_limits(cfg);
         let mut health = health;
         for h in health.iter_mut() {
-            h.rearm(limits);
+            h.rearm();
         }
         let mut obs = Observer::new(cfg);
         obs.interval.start_ns = armed_ns;
@@ -108,7 +123,8 @@ impl<'a> Monitor<'a> {
             restarter,
             restart_pending: false,
             health,
-            limits,
+            sent: [None; 3],
+            stealers,
             obs,
             faults: FaultSchedule::new(
                 &cfg.faults.inject,
@@ -129,8 +145,8 @@ impl<'a> Monitor<'a> {
             plant_tick: 0,
             inject_nan: false,
             onset: None,
-            degraded_since: None,
-            restart_records: Vec::with_capacity(64),
+            restarts_seen: Vec::with_capacity(64),
+            degraded: false,
             internal_error: None,
             interrupted,
             report,
@@ -138,24 +154,27 @@ impl<'a> Monitor<'a> {
         }
     }
 
-    /// One pass: `wake` is `Some` on a periodic tick, `None` on an early wake by a child's exit.
-    pub(crate) fn on_wake(&mut self, wake: Option<Wake>, now: u64) -> ControlFlow<()> {
-        let periodic = wake.is_some();
-        if let Some(w) = wake {
+    /// One pass: a periodic tick (`w.tick`), a child's exit (`w.readable`: its pidfd), or both.
+    pub(crate) fn on_wake(&mut self, w: Watched, now: u64) -> ControlFlow<()> {
+        let periodic = w.tick.is_some();
+        if let Some(t) = w.tick {
             self.tick += 1;
             for h in self.health.iter_mut() {
                 h.tick();
             }
-            let own = w.stall(MONITOR_PERIOD_NS);
+            let own = t.stall(MONITOR_PERIOD_NS);
             let running = self.phase == Phase::Running;
-            if let Some(e) = self.stalls.on_monitor_tick(own, running) {
+            if let Some(e) = self
+                .stalls
+                .on_monitor_tick(t.deadline_ns, t.wake_ns(), own, running)
+            {
                 self.on_stall(e);
             }
         }
         self.inject_faults(now);
         let mut trip = self.drain_telemetry(now);
         if !matches!(self.phase, Phase::ShuttingDown { .. }) {
-            trip = trip.or(self.process_faults(now, periodic));
+            trip = trip.or(self.process_faults(now, w.readable));
         }
         // The plant braked by itself (invalid command, lost heartbeat, out of workspace) while we ran.
         if self.phase == Phase::Running
@@ -167,7 +186,7 @@ impl<'a> Monitor<'a> {
                     .values(self.obs.plant_brake_cause as f64, 0.0),
             );
         }
-        let flow = self.decide(trip, now, periodic);
+        let flow = self.decide(trip, now, w.readable);
         self.ports.publish(self.phase.mode(), self.inject_nan, now);
         if periodic && self.tick.is_multiple_of(1000) {
             self.status(now);
@@ -194,13 +213,26 @@ impl<'a> Monitor<'a> {
     fn inject_faults(&mut self, now: u64) {
         let children = &self.children;
         let nan = &mut self.inject_nan;
+        let sent = &mut self.sent;
+        let stealers = &self.stealers;
         let to = &self.report.to;
         let fired = self.faults.poll(self.tick, self.plant_tick, |a| {
-            match a {
-                FaultAction::Signal(p, sig) => children.signal(p, sig),
-                FaultAction::NanCommands => *nan = true,
-            }
+            // The event first: a steal of this CPU holds the monitor until it ends.
             let _ = to.try_send(ToReporter::Event(now, Event::FaultFired(a)));
+            match a {
+                FaultAction::Signal(p, sig) => {
+                    if sig == rt::sys::SIGKILL {
+                        sent[p as usize] = Some(Sent::Fault);
+                    }
+                    children.signal(p, sig)
+                }
+                FaultAction::NanCommands => *nan = true,
+                FaultAction::Steal { cpu, for_ns } => {
+                    if let Some(s) = stealers.iter().find(|s| s.cpu() == cpu) {
+                        s.fire(for_ns);
+                    }
+                }
+            }
         });
         if fired {
             self.onset = Some((now, self.tick));
@@ -210,11 +242,12 @@ impl<'a> Monitor<'a> {
     /// Heartbeats, states, commands and profiles; the first data trigger, if any.
     fn drain_telemetry(&mut self, now: u64) -> Option<Trip> {
         let record = &mut self.record;
-        drain_heartbeats(&self.ports, &mut self.health, self.limits, |h| {
+        drain_heartbeats(&self.ports, &mut self.health, |h| {
             record.record(Rec::Heartbeat(now, *h))
         });
         let mut trip = None;
         let period = self.cfg.timing.period_ns();
+        let running = self.phase == Phase::Running;
         while let Some(st) = rt::ipc::receive(&self.ports.states) {
             if st.check_version().is_err() {
                 self.obs.counts.version_mismatches += 1;
@@ -226,11 +259,16 @@ impl<'a> Monitor<'a> {
                 ));
                 continue;
             }
-            self.health[Process::Plant as usize].on_output(self.limits);
+            self.health[Process::Plant as usize].on_output();
             self.plant_tick = st.seq;
-            if let Some(s) = crate::stall::of_plant_state(&st, period) {
-                let e = self.stalls.on_plant_stall(s, self.phase == Phase::Running);
-                self.on_stall(e);
+            if st.seq > 0 {
+                let late = crate::stall::of_plant_state(&st, period).is_some();
+                let obs = self
+                    .stalls
+                    .observe(Source::Plant, st.tick_ns, st.wake_ns, late, running);
+                if let Some(e) = obs {
+                    self.on_stall(e);
+                }
             }
             self.record.record(Rec::State(now, st));
             trip = trip.or(self.obs.on_state(&st));
@@ -250,11 +288,21 @@ impl<'a> Monitor<'a> {
                 self.obs.counts.version_mismatches += 1;
                 continue;
             }
-            if let Some(since) = self.degraded_since.take() {
-                self.restart_records.push(RestartRecord {
-                    died_at_s: self.since_armed_s(since),
-                    degraded_s: Some(ns_to_s(now - since)),
-                });
+            if self.degraded
+                && let Some(r) = self.restarts_seen.last_mut()
+            {
+                self.degraded = false;
+                r.back_ns = Some(now);
+            }
+            // Stand-by profiles carry no tick: they are not timed.
+            if p.tick_ns != 0 {
+                let late = p.wake_ns.saturating_sub(p.tick_ns) >= LATE_NS;
+                let obs =
+                    self.stalls
+                        .observe(Source::Estimator, p.tick_ns, p.wake_ns, late, running);
+                if let Some(e) = obs {
+                    self.on_stall(e);
+                }
             }
             self.record.record(Rec::Profile(now, p));
             trip = trip.or(self.obs.on_profile(&p));
@@ -263,17 +311,20 @@ impl<'a> Monitor<'a> {
     }
 
     /// Exits (we are the parent: reaped at once) and hangs.
-    fn process_faults(&mut self, now: u64, periodic: bool) -> Option<Trip> {
+    fn process_faults(&mut self, now: u64, readable: bool) -> Option<Trip> {
         self.take_restarted();
         let mut trip = None;
         for p in Process::ALL {
-            if let Some(st) = self.children.reap_on_wake(p, !periodic) {
+            if let Some(st) = self.children.reap_on_wake(p, readable) {
+                let i = p as usize;
+                let cause = exit_cause(st, self.sent[i].take(), self.health[i].last);
+                self.faults.on_exit(p);
                 let _ = self
                     .report
                     .to
-                    .try_send(ToReporter::Event(now, Event::ChildExited(p, st)));
+                    .try_send(ToReporter::Event(now, Event::ChildExited(p, st, cause)));
                 let ending = trip.is_some();
-                trip = trip.or(self.on_child_exit(p, now, ending));
+                trip = trip.or(self.on_child_exit(p, now, ending, cause));
             }
         }
         for p in Process::ALL {
@@ -283,14 +334,25 @@ impl<'a> Monitor<'a> {
             let Some(silence) = self.health[p as usize].hung(p == Process::Plant) else {
                 continue;
             };
+            let ms = |t: u64| ns_to_ms(t * MONITOR_PERIOD_NS);
+            let (silent_ms, limit_ms) = (ms(silence.ticks), ms(silence.limit));
             if p == Process::Estimator {
                 // Not safety-critical: a hung estimator is killed, then restarted when reaped.
                 self.children.signal(p, rt::sys::SIGKILL);
+                self.sent[p as usize] = Some(Sent::Hung {
+                    silent_ms,
+                    limit_ms,
+                });
                 self.health[p as usize].watched = false;
+                let hung = Event::KilledAsHung {
+                    process: p,
+                    silent_ms,
+                    limit_ms,
+                };
+                let _ = self.report.to.try_send(ToReporter::Event(now, hung));
             } else if self.phase == Phase::Running {
-                let ms = |t: u64| ns_to_ms(t * MONITOR_PERIOD_NS);
                 trip = trip.or(Some(
-                    Trip::of(StopReason::ChildHung, p).values(ms(silence.ticks), ms(silence.limit)),
+                    Trip::of(StopReason::ChildHung, p).values(silent_ms, limit_ms),
                 ));
             }
         }
@@ -300,12 +362,25 @@ impl<'a> Monitor<'a> {
     /// A child exited: the plant and the controller are a safe stop; the estimator is restarted from
     /// its last estimates while the budget lasts (by the restart thread: see [`Self::take_restarted`]).
     /// Not when the run is `ending` (another child's exit tripped in the same tick).
-    fn on_child_exit(&mut self, p: Process, now: u64, ending: bool) -> Option<Trip> {
+    fn on_child_exit(
+        &mut self,
+        p: Process,
+        now: u64,
+        ending: bool,
+        cause: ExitCause,
+    ) -> Option<Trip> {
         match p {
             Process::Plant => Some(Trip::of(StopReason::PlantDied, p)),
             Process::Controller => Some(Trip::of(StopReason::ControllerDied, p)),
             Process::Estimator if self.phase == Phase::Running && !ending => {
-                self.degraded_since.get_or_insert(now);
+                if !self.degraded {
+                    self.degraded = true;
+                    self.restarts_seen.push(Restart {
+                        died_ns: now,
+                        back_ns: None,
+                        cause,
+                    });
+                }
                 self.obs.estimator_restarted();
                 if let Err(n) = self.restarts.take(now) {
                     return Some(
@@ -342,7 +417,8 @@ impl<'a> Monitor<'a> {
             Some(Ok(c)) => {
                 self.restart_pending = false;
                 self.children.set(Process::Estimator, c);
-                self.health[Process::Estimator as usize] = ChildHealth::started(self.limits);
+                let limits = hang_limits(self.cfg, Process::Estimator);
+                self.health[Process::Estimator as usize] = ChildHealth::started(limits);
             }
             Some(Err(e)) => {
                 self.restart_pending = false;
@@ -352,11 +428,16 @@ impl<'a> Monitor<'a> {
     }
 
     /// The phase machine's tick, and what it asks for.
-    fn decide(&mut self, trip: Option<Trip>, now: u64, periodic: bool) -> ControlFlow<()> {
+    fn decide(&mut self, trip: Option<Trip>, now: u64, readable: bool) -> ControlFlow<()> {
         let interrupted = self.interrupted.load(Ordering::Relaxed);
         if matches!(self.phase, Phase::ShuttingDown { .. }) {
             for p in Process::ALL {
-                self.children.reap_on_wake(p, !periodic);
+                if let Some(st) = self.children.reap_on_wake(p, readable) {
+                    let i = p as usize;
+                    let cause = exit_cause(st, self.sent[i].take(), self.health[i].last);
+                    let ev = Event::ChildExited(p, st, cause);
+                    let _ = self.report.to.try_send(ToReporter::Event(now, ev));
+                }
             }
         }
         let inputs = PhaseInputs {
@@ -398,6 +479,9 @@ impl<'a> Monitor<'a> {
                     .to
                     .try_send(ToReporter::Event(now, Event::ChildrenKilled));
                 for p in Process::ALL {
+                    if self.children.pid(p).is_some() {
+                        self.sent[p as usize] = Some(Sent::Shutdown);
+                    }
                     self.children.signal(p, rt::sys::SIGKILL);
                 }
             }
@@ -445,22 +529,18 @@ impl<'a> Monitor<'a> {
     pub(crate) fn since_armed_s(&self, t: u64) -> f64 {
         ns_to_s(t.saturating_sub(self.armed_ns))
     }
-
-    /// After the loop: the estimator still degraded at the end.
-    pub(crate) fn close_records(&mut self) {
-        if let Some(since) = self.degraded_since.take() {
-            self.restart_records.push(RestartRecord {
-                died_at_s: self.since_armed_s(since),
-                degraded_s: None,
-            });
-        }
-    }
 }
 
-/// The hang limits of a config, in monitor ticks.
-pub(crate) fn hang_limits(cfg: &Config) -> HangLimits {
+/// The hang limits of process `p` under a config, in monitor ticks: the estimator's own
+/// (`safety.estimator_hang_timeout_ms`: it does not share the monitor's CPU), the others'
+/// `safety.child_heartbeat_timeout_ms`.
+pub(crate) fn hang_limits(cfg: &Config, p: Process) -> HangLimits {
+    let hung_ms = match p {
+        Process::Estimator => cfg.safety.estimator_hang_timeout_ms,
+        Process::Plant | Process::Controller => cfg.safety.child_heartbeat_timeout_ms,
+    };
     HangLimits {
         startup_ticks: ms_to_ticks(cfg.safety.startup_timeout_ms, MONITOR_PERIOD_NS),
-        hung_ticks: ms_to_ticks(cfg.safety.child_heartbeat_timeout_ms, MONITOR_PERIOD_NS),
+        hung_ticks: ms_to_ticks(hung_ms, MONITOR_PERIOD_NS),
     }
 }

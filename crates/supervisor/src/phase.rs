@@ -12,8 +12,14 @@ pub const SHUTDOWN_KILL_AFTER_NS: u64 = 3_000_000_000;
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Phase {
     Running,
-    SafeStopping { since_ns: u64 },
-    ShuttingDown { since_ns: u64 },
+    SafeStopping {
+        since_ns: u64,
+    },
+    /// `killed`: the children that did not exit in time were killed (once).
+    ShuttingDown {
+        since_ns: u64,
+        killed: bool,
+    },
 }
 
 /// What the monitor saw this tick.
@@ -69,10 +75,14 @@ impl Phase {
                     PhaseAction::Nothing
                 }
             }
-            Phase::ShuttingDown { since_ns } => {
+            Phase::ShuttingDown { since_ns, killed } => {
                 if i.children_gone {
                     PhaseAction::Done
-                } else if i.now_ns.saturating_sub(since_ns) > SHUTDOWN_KILL_AFTER_NS {
+                } else if !killed && i.now_ns.saturating_sub(since_ns) > SHUTDOWN_KILL_AFTER_NS {
+                    *self = Phase::ShuttingDown {
+                        since_ns,
+                        killed: true,
+                    };
                     PhaseAction::KillChildren
                 } else {
                     PhaseAction::Nothing
@@ -82,7 +92,10 @@ impl Phase {
     }
 
     fn shut_down(&mut self, now_ns: u64) -> PhaseAction {
-        *self = Phase::ShuttingDown { since_ns: now_ns };
+        *self = Phase::ShuttingDown {
+            since_ns: now_ns,
+            killed: false,
+        };
         PhaseAction::BeginShutdown
     }
 }
@@ -117,7 +130,13 @@ mod tests {
             ..at(20)
         };
         assert_eq!(p.step(held), PhaseAction::BeginShutdown);
-        assert_eq!(p, Phase::ShuttingDown { since_ns: 20 });
+        assert_eq!(
+            p,
+            Phase::ShuttingDown {
+                since_ns: 20,
+                killed: false
+            }
+        );
     }
 
     #[test]
@@ -138,6 +157,8 @@ mod tests {
         assert_eq!(p.mode(), SupervisorMode::Shutdown);
         assert_eq!(p.step(at(3 * S)), PhaseAction::Nothing);
         assert_eq!(p.step(at(3 * S + 6)), PhaseAction::KillChildren);
+        // Killed once: a child that cannot die at once (its CPU held) is not killed every tick.
+        assert_eq!(p.step(at(3 * S + 7)), PhaseAction::Nothing);
         let gone = PhaseInputs {
             children_gone: true,
             ..at(3 * S + 7)

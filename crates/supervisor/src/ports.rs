@@ -9,7 +9,7 @@ use ipc_types::{
 };
 use rt::ipc::pubsub;
 
-use crate::health::{ChildHealth, HangLimits};
+use crate::health::ChildHealth;
 
 /// The supervisor's iceoryx2 ports.
 pub(crate) struct Ports {
@@ -92,18 +92,16 @@ impl Ports {
     }
 }
 
-/// Drains every child's heartbeats into its health.
 /// Drains every child's heartbeats into its health; each is handed to `seen` (the recorder).
 pub(crate) fn drain_heartbeats(
     ports: &Ports,
     health: &mut [ChildHealth; 3],
-    limits: HangLimits,
     mut seen: impl FnMut(&Heartbeat),
 ) {
     for (i, sub) in ports.heartbeats.iter().enumerate() {
         while let Some(h) = rt::ipc::receive(sub) {
             if h.check_version().is_ok() {
-                health[i].on_heartbeat(h, limits);
+                health[i].on_heartbeat(h);
                 seen(&h);
             }
         }

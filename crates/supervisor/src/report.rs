@@ -78,10 +78,15 @@ pub struct StallRecord {
     /// The first late deadline, s after arming, and the stall's length, ms.
     pub at_s: f64,
     pub length_ms: f64,
-    /// How late the plant and the supervisor's monitor each were, ms (0: on time).
+    /// How late the plant, the supervisor's monitor and the estimator each were, ms (0: on time).
     pub plant_late_ms: f64,
     pub monitor_late_ms: f64,
+    #[serde(default)]
+    pub estimator_late_ms: f64,
     pub kind: StallKind,
+    /// The stalled CPU of a `one-cpu` stall.
+    #[serde(default)]
+    pub cpu: Option<usize>,
     /// The CPU whose hypervisor steal time grew most over the stall, and by how much, ms.
     pub steal_cpu: Option<usize>,
     pub steal_ms: Option<f64>,
@@ -98,9 +103,13 @@ pub struct StallSummary {
     pub total_ms: f64,
     pub longest_ms: f64,
     pub whole_machine: u64,
-    pub one_vcpu: u64,
+    /// Stalls of one CPU (`one_vcpu` in reports of schema 1 and 2, which counted the hypervisor's only).
+    #[serde(alias = "one_vcpu")]
+    pub one_cpu: u64,
     pub plant_only: u64,
     pub supervisor_only: u64,
+    #[serde(default)]
+    pub estimator_only: u64,
     /// The first [`MAX_STALL_RECORDS`] stalls.
     pub records: Vec<StallRecord>,
 }
@@ -116,9 +125,10 @@ impl StallSummary {
             total_ms: all.iter().map(|r| r.length_ms).sum(),
             longest_ms: all.iter().map(|r| r.length_ms).fold(0.0, f64::max),
             whole_machine: n(StallKind::WholeMachine),
-            one_vcpu: n(StallKind::OneVcpu),
+            one_cpu: n(StallKind::OneCpu),
             plant_only: n(StallKind::PlantOnly),
             supervisor_only: n(StallKind::SupervisorOnly),
+            estimator_only: n(StallKind::EstimatorOnly),
             records: all.iter().take(MAX_STALL_RECORDS).cloned().collect(),
         }
     }
@@ -167,6 +177,12 @@ pub struct RestartRecord {
     /// profile before the new estimator's first one (null: never came).
     pub died_at_s: f64,
     pub degraded_s: Option<f64>,
+    /// Who ended it (`killed-as-hung`, `killed-by-fault`, `signal-from-outside`, `ended-...`,
+    /// `failed`, `exited`: `exits::ExitCause::kind`), and in words.
+    #[serde(default)]
+    pub cause: String,
+    #[serde(default)]
+    pub why: String,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -174,7 +190,10 @@ pub struct FaultRecord {
     pub at_s: f64,
     pub kind: String,
     pub target: Option<String>,
-    /// For a stop: continued after this long, s.
+    /// For a steal: the CPU taken.
+    #[serde(default)]
+    pub cpu: Option<usize>,
+    /// For a stop: continued after this long, s; for a steal: how long the CPU was taken.
     pub for_s: Option<f64>,
     /// Whether it fired before the run ended.
     pub fired: bool,
@@ -312,14 +331,15 @@ impl RunReport {
         );
         let st = &self.stalls;
         s += &format!(
-            "host stalls: {} (total {:.1} ms, longest {:.1} ms; whole machine {}, one vCPU {}, plant only {}, supervisor only {})  overrun policy {}, real-time factor {:.4}\n",
+            "host stalls: {} (total {:.1} ms, longest {:.1} ms; whole machine {}, one CPU {}, plant only {}, supervisor only {}, estimator only {})  overrun policy {}, real-time factor {:.4}\n",
             st.count,
             st.total_ms,
             st.longest_ms,
             st.whole_machine,
-            st.one_vcpu,
+            st.one_cpu,
             st.plant_only,
             st.supervisor_only,
+            st.estimator_only,
             self.timing.overrun,
             self.timing.real_time_factor
         );
@@ -379,8 +399,9 @@ impl RunReport {
         let mut s = String::new();
         for r in &self.estimator_restarts {
             s += &format!(
-                "estimator restarted: died at {:.3} s, degraded for {}\n",
+                "estimator restarted: died at {:.3} s ({}), degraded for {}\n",
                 r.died_at_s,
+                r.why,
                 r.degraded_s
                     .map(|d| format!("{d:.3} s"))
                     .unwrap_or_else(|| "the rest of the run".into())

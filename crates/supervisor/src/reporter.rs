@@ -1,7 +1,8 @@
 //! The report thread (an ordinary thread, off the monitor): prints the status line once a second and
-//! each host stall as it happens, samples the hypervisor's steal time per CPU to tell a stalled vCPU
-//! from a process that did not run, and writes the interval histograms into the `.hlog` buffers. It
-//! polls its channel, so the monitor's `try_send` never takes a lock it shares.
+//! every event as it happens, classifies each host stall (from where every loop runs, its own
+//! lateness, which is the sentinel of its CPU, and the hypervisor's steal time per CPU), and writes
+//! the interval histograms into the `.hlog` buffers. It polls its channel every 5 ms on absolute
+//! deadlines, so the monitor's `try_send` never takes a lock it shares.
 
 use std::collections::VecDeque;
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError};
@@ -9,13 +10,14 @@ use std::sync::mpsc::{Receiver, SyncSender, TryRecvError};
 use robot_config::units::{ns_to_ms, ns_to_s};
 
 use crate::events::EventLog;
+use crate::exits::{ExitCause, signal_name};
 use crate::fault_schedule::FaultAction;
 use crate::hlog::IntervalLogs;
 use crate::metrics::{HistogramSet, Metric};
 use crate::observer::Observer;
 use crate::report::StallRecord;
 use crate::safety::{Notice, Trip};
-use crate::stall::{StallEvent, StealSample, classify_with_steal, parse_steal};
+use crate::stall::{Placement, Seen, StallEvent, StallKind, StealSample, classify, parse_steal};
 use robot_config::Process;
 
 /// Messages to the report thread (it polls; the monitor never blocks on it).
@@ -32,8 +34,14 @@ pub(crate) enum ToReporter {
 /// What the monitor reports as it happens (printed by the report thread, never by the monitor).
 #[derive(Clone, Copy, Debug)]
 pub(crate) enum Event {
-    /// A child exited: its exit status (code or signal).
-    ChildExited(Process, std::process::ExitStatus),
+    /// A child exited: its exit status, who ended it, and why.
+    ChildExited(Process, std::process::ExitStatus, ExitCause),
+    /// The monitor found a child hung and killed it (the estimator: it is restarted once reaped).
+    KilledAsHung {
+        process: Process,
+        silent_ms: f64,
+        limit_ms: f64,
+    },
     /// A fault of the schedule fired.
     FaultFired(FaultAction),
     /// An estimator restart was asked for.
@@ -46,34 +54,11 @@ pub(crate) enum Event {
     ChildrenKilled,
 }
 
-/// How a child ended, in words: "exit status 1", "killed by signal 9 (SIGKILL)".
-pub(crate) fn describe_exit(st: &std::process::ExitStatus) -> String {
-    use std::os::unix::process::ExitStatusExt as _;
-    match (st.code(), st.signal()) {
-        (Some(c), _) => format!("exit status {c}"),
-        (None, Some(sig)) => format!("killed by signal {sig} ({})", signal_name(sig)),
-        _ => format!("{st}"),
-    }
-}
-
-fn signal_name(sig: i32) -> &'static str {
-    match sig {
-        s if s == rt::sys::SIGKILL => "SIGKILL",
-        s if s == rt::sys::SIGTERM => "SIGTERM",
-        s if s == rt::sys::SIGINT => "SIGINT",
-        s if s == rt::sys::SIGSTOP => "SIGSTOP",
-        s if s == rt::sys::SIGCONT => "SIGCONT",
-        s if s == rt::sys::SIGPIPE => "SIGPIPE",
-        6 => "SIGABRT",
-        11 => "SIGSEGV",
-        _ => "another signal",
-    }
-}
-
 impl Event {
     fn kind(&self) -> &'static str {
         match self {
             Event::ChildExited(..) => "child-exited",
+            Event::KilledAsHung { .. } => "hung",
             Event::FaultFired(_) => "fault",
             Event::EstimatorRestart => "restart",
             Event::Notice(Notice::MissedCommandStreak { .. }) => "missed-commands",
@@ -84,16 +69,29 @@ impl Event {
 
     /// The event's figures, for tools.
     fn fields(&self) -> serde_json::Value {
-        use std::os::unix::process::ExitStatusExt as _;
         match self {
-            Event::ChildExited(p, st) => serde_json::json!({
-                "process": p.name(), "exit_code": st.code(), "signal": st.signal(),
+            Event::ChildExited(p, st, c) => {
+                use std::os::unix::process::ExitStatusExt as _;
+                serde_json::json!({
+                    "process": p.name(), "exit_code": st.code(), "signal": st.signal(),
+                    "cause": c.kind(),
+                })
+            }
+            Event::KilledAsHung {
+                process,
+                silent_ms,
+                limit_ms,
+            } => serde_json::json!({
+                "process": process.name(), "silent_ms": silent_ms, "limit_ms": limit_ms,
             }),
             Event::FaultFired(FaultAction::Signal(p, sig)) => {
                 serde_json::json!({"process": p.name(), "signal": sig})
             }
             Event::FaultFired(FaultAction::NanCommands) => {
                 serde_json::json!({"process": "controller", "fault": "nan-command"})
+            }
+            Event::FaultFired(FaultAction::Steal { cpu, for_ns }) => {
+                serde_json::json!({"fault": "steal", "cpu": cpu, "for_ms": *for_ns as f64 / 1e6})
             }
             Event::Notice(Notice::TdeErrorWarning { axis, value, level }) => serde_json::json!({
                 "warning": "tde_error", "axis": axis, "value": value, "level": level,
@@ -117,13 +115,17 @@ const AXES: [&str; 2] = ["x", "y"];
 
 fn describe_event(at_s: f64, e: &Event) -> String {
     match e {
-        Event::ChildExited(p, st) => {
-            format!(
-                "{} exited at {at_s:.3} s: {}",
-                p.binary(),
-                describe_exit(st)
-            )
+        Event::ChildExited(p, _, cause) => {
+            format!("{} exited at {at_s:.3} s: {}", p.binary(), cause.describe())
         }
+        Event::KilledAsHung {
+            process,
+            silent_ms,
+            limit_ms,
+        } => format!(
+            "{} silent for {silent_ms:.0} ms (limit {limit_ms:.0} ms) at {at_s:.3} s: killed as hung",
+            process.binary()
+        ),
         Event::FaultFired(FaultAction::Signal(p, sig)) => format!(
             "fault at {at_s:.3} s: {} sent to {}",
             signal_name(*sig),
@@ -132,6 +134,10 @@ fn describe_event(at_s: f64, e: &Event) -> String {
         Event::FaultFired(FaultAction::NanCommands) => {
             format!("fault at {at_s:.3} s: the controller sends NaN commands from now on")
         }
+        Event::FaultFired(FaultAction::Steal { cpu, for_ns }) => format!(
+            "fault at {at_s:.3} s: CPU {cpu} stolen for {:.0} ms (a SCHED_FIFO 99 busy loop)",
+            *for_ns as f64 / 1e6
+        ),
         Event::EstimatorRestart => {
             format!("restarting estimator-proc at {at_s:.3} s from its last estimates")
         }
@@ -192,11 +198,15 @@ pub(crate) struct Reported {
     pub(crate) events_complete: bool,
 }
 
-/// How often steal time is sampled, and how long after a stall the sample that closes it is taken.
-const POLL_MS: u64 = 20;
+/// How often the report thread polls its channel, ns (on absolute deadlines: its own lateness is the
+/// sentinel of its CPU), how often it samples the steal time, and how long after a stall the sample
+/// that closes it is taken.
+const POLL_NS: u64 = 5_000_000;
+const STEAL_EVERY_NS: u64 = 20_000_000;
 const STEAL_AFTER_NS: u64 = 30_000_000;
-/// Steal samples kept (about 4 s).
-const STEAL_KEPT: usize = 200;
+/// What is kept of the steal samples and of the sentinel's wake-ups, ns of history.
+const KEPT_NS: u64 = 4_000_000_000;
+
 fn steal_now(user_hz: u64) -> Option<StealSample> {
     let text = std::fs::read_to_string("/proc/stat").ok()?;
     Some(StealSample {
@@ -205,35 +215,129 @@ fn steal_now(user_hz: u64) -> Option<StealSample> {
     })
 }
 
-/// The newest sample at or before `t`, and the oldest at or after `t2`.
-fn bracket(
-    samples: &VecDeque<StealSample>,
-    t: u64,
-    t2: u64,
-) -> Option<(&StealSample, &StealSample)> {
-    let before = samples.iter().rev().find(|s| s.at_ns <= t)?;
-    let after = samples.iter().find(|s| s.at_ns >= t2)?;
-    Some((before, after))
+/// The report thread's book of stalls: the steal samples, its own wake-ups (the sentinel of its
+/// CPU), where every loop runs, and the stalls waiting for the steal sample that closes them.
+pub(crate) struct StallBook {
+    placement: Placement,
+    base_ns: u64,
+    user_hz: u64,
+    samples: VecDeque<StealSample>,
+    /// The report thread's own wake-ups: (deadline, wake), ns.
+    sentinel: VecDeque<(u64, u64)>,
+    pending: Vec<StallEvent>,
+    pub(crate) stalls: Vec<StallRecord>,
+    pub(crate) safe_stop_ns: Option<u64>,
 }
 
-fn classify(e: &StallEvent, samples: &VecDeque<StealSample>, base_ns: u64) -> StallRecord {
-    let (kind, steal) = match bracket(samples, e.start_ns, e.end_ns) {
-        Some((b, a)) => {
-            let (k, most) = classify_with_steal(e, b, a);
-            (k, most)
+impl StallBook {
+    pub(crate) fn new(placement: Placement, base_ns: u64) -> Self {
+        StallBook {
+            placement,
+            base_ns,
+            user_hz: rt::sys::clock_ticks_per_s(),
+            samples: VecDeque::new(),
+            sentinel: VecDeque::new(),
+            pending: Vec::new(),
+            stalls: Vec::new(),
+            safe_stop_ns: None,
         }
-        None => (e.kind, None),
-    };
-    StallRecord {
-        at_s: ns_to_s(e.start_ns.saturating_sub(base_ns)),
-        length_ms: ns_to_ms(e.length_ns()),
-        plant_late_ms: ns_to_ms(e.plant_ns),
-        monitor_late_ms: ns_to_ms(e.monitor_ns),
-        kind,
-        steal_cpu: steal.map(|(c, _)| c),
-        steal_ms: steal.map(|(_, d)| ns_to_ms(d)),
-        while_running: e.while_running,
-        safe_stop_followed: false,
+    }
+
+    /// A wake-up of the report thread for `deadline_ns` at `wake_ns`; takes a steal sample when due.
+    fn on_wake(&mut self, deadline_ns: u64, wake_ns: u64) {
+        self.sentinel.push_back((deadline_ns, wake_ns));
+        while self
+            .sentinel
+            .front()
+            .is_some_and(|(d, _)| d + KEPT_NS < wake_ns)
+        {
+            self.sentinel.pop_front();
+        }
+        let last = self.samples.back().map_or(0, |s| s.at_ns);
+        if wake_ns.saturating_sub(last) >= STEAL_EVERY_NS {
+            self.sample();
+        }
+    }
+
+    fn sample(&mut self) {
+        if let Some(s) = steal_now(self.user_hz) {
+            let at = s.at_ns;
+            self.samples.push_back(s);
+            while self.samples.front().is_some_and(|f| f.at_ns + KEPT_NS < at) {
+                self.samples.pop_front();
+            }
+        }
+    }
+
+    /// What the report thread's own wake-ups show over a stall.
+    fn sentinel_over(&self, e: &StallEvent) -> Seen {
+        let (lo, hi) = e.core();
+        let overlaps = |d: u64, w: u64| d < e.end_ns && w > e.start_ns;
+        Seen {
+            late_ns: self
+                .sentinel
+                .iter()
+                .filter(|(d, w)| w - d >= crate::stall::LATE_NS && overlaps(*d, *w))
+                .map(|(d, w)| w - d)
+                .max()
+                .unwrap_or(0),
+            on_time: self
+                .sentinel
+                .iter()
+                .any(|(d, w)| w - d < crate::stall::LATE_NS && *d >= lo && *d <= hi),
+        }
+    }
+
+    /// The steal of each CPU over a stall: from the newest sample before it to the oldest after it.
+    fn steal_over(&self, e: &StallEvent) -> Vec<u64> {
+        let before = self.samples.iter().rev().find(|s| s.at_ns <= e.start_ns);
+        let after = self.samples.iter().find(|s| s.at_ns >= e.end_ns);
+        match (before, after) {
+            (Some(b), Some(a)) => b.delta(a),
+            _ => Vec::new(),
+        }
+    }
+
+    fn record(&self, e: &StallEvent) -> StallRecord {
+        let c = classify(
+            e,
+            &self.placement,
+            self.sentinel_over(e),
+            &self.steal_over(e),
+        );
+        let ms = |s: crate::stall::Source| ns_to_ms(e.late(s));
+        StallRecord {
+            at_s: ns_to_s(e.start_ns.saturating_sub(self.base_ns)),
+            length_ms: ns_to_ms(e.length_ns()),
+            plant_late_ms: ms(crate::stall::Source::Plant),
+            monitor_late_ms: ms(crate::stall::Source::Monitor),
+            estimator_late_ms: ms(crate::stall::Source::Estimator),
+            kind: c.kind,
+            cpu: c.cpu,
+            steal_cpu: c.steal.map(|(c, _)| c),
+            steal_ms: c.steal.map(|(_, d)| ns_to_ms(d)),
+            while_running: e.while_running,
+            safe_stop_followed: followed(e, self.safe_stop_ns),
+        }
+    }
+
+    /// Classifies the stalls whose closing steal sample exists (all of them when `all`), and writes
+    /// each as an event.
+    fn settle(&mut self, events: &mut EventLog, all: bool) {
+        if all {
+            self.sample();
+        }
+        let last = self.samples.back().map_or(0, |s| s.at_ns);
+        let (done, wait): (Vec<StallEvent>, Vec<StallEvent>) = self
+            .pending
+            .drain(..)
+            .partition(|e| all || last >= e.end_ns + STEAL_AFTER_NS);
+        self.pending = wait;
+        for e in done {
+            let r = self.record(&e);
+            stall_event(events, &r, e.start_ns);
+            self.stalls.push(r);
+        }
     }
 }
 
@@ -243,15 +347,22 @@ fn followed(e: &StallEvent, safe_stop_ns: Option<u64>) -> bool {
 }
 
 fn describe_stall(r: &StallRecord) -> String {
+    let what = match (r.kind, r.cpu, r.steal_cpu, r.steal_ms) {
+        (StallKind::OneCpu, Some(c), Some(s), Some(ms)) if s == c && ms * 2.0 >= r.length_ms => {
+            format!("CPU {c} stalled: the hypervisor took it (steal +{ms:.0} ms)")
+        }
+        (StallKind::OneCpu, Some(c), _, _) => {
+            format!("CPU {c} stalled: a task above the loops held it (no steal)")
+        }
+        (k, _, Some(s), Some(ms)) if ms >= 1.0 => {
+            format!("{} (steal on cpu{s} +{ms:.0} ms)", k.describe())
+        }
+        (k, _, _, _) => k.describe().to_string(),
+    };
     format!(
-        "stall {:.1} ms at {:.2} s, {}{}, {}",
+        "stall {:.1} ms at {:.2} s, {what}, {}",
         r.length_ms,
         r.at_s,
-        r.kind.describe(),
-        match (r.steal_cpu, r.steal_ms) {
-            (Some(c), Some(ms)) => format!(" (steal on cpu{c} +{ms:.0} ms)"),
-            _ => String::new(),
-        },
         match (r.while_running, r.safe_stop_followed) {
             (true, false) => "nothing tripped",
             (true, true) => "a safe stop followed",
@@ -294,6 +405,7 @@ pub(crate) fn reporter(
     base_ns: u64,
     (allowed_cpus, fifo): (Vec<usize>, bool),
     mut events: EventLog,
+    placement: Placement,
 ) -> Reported {
     rt::priority::make_housekeeping_thread(&allowed_cpus, fifo);
     events.emit(
@@ -302,35 +414,11 @@ pub(crate) fn reporter(
         "armed: the run begins",
         serde_json::Value::Null,
     );
-    let user_hz = rt::sys::clock_ticks_per_s();
     let mut logs = IntervalLogs::new(base_ns);
-    let mut samples: VecDeque<StealSample> = VecDeque::with_capacity(STEAL_KEPT + 1);
-    let mut pending: Vec<StallEvent> = Vec::new();
-    let mut stalls = Vec::new();
-    let mut last_sample = 0u64;
-    let mut safe_stop_ns: Option<u64> = None;
+    let mut book = StallBook::new(placement, base_ns);
+    let mut deadline = rt::clock::monotonic_ns();
     loop {
-        let now = rt::clock::monotonic_ns();
-        if now.saturating_sub(last_sample) >= POLL_MS * 1_000_000
-            && let Some(s) = steal_now(user_hz)
-        {
-            last_sample = s.at_ns;
-            samples.push_back(s);
-            if samples.len() > STEAL_KEPT {
-                samples.pop_front();
-            }
-        }
-        // Stalls are classified once a steal sample after them exists.
-        pending.retain(|e| {
-            if last_sample < e.end_ns + STEAL_AFTER_NS {
-                return true;
-            }
-            let mut r = classify(e, &samples, base_ns);
-            r.safe_stop_followed = followed(e, safe_stop_ns);
-            stall_event(&mut events, &r, e.start_ns);
-            stalls.push(r);
-            false
-        });
+        book.settle(&mut events, false);
         match rx.try_recv() {
             Ok(ToReporter::Status(s)) => print_status(&s, &events.take_note()),
             Ok(ToReporter::Interval(mut set)) => {
@@ -338,57 +426,61 @@ pub(crate) fn reporter(
                 set.reset();
                 let _ = empty.try_send(set);
             }
-            Ok(ToReporter::Stall(e)) => pending.push(e),
+            Ok(ToReporter::Stall(e)) => book.pending.push(e),
             Ok(ToReporter::SafeStop(at_ns, t)) => {
-                safe_stop_ns = Some(at_ns);
-                let text = format!(
-                    "SAFE STOP at {:.3} s: {}{} (value {}, limit {})",
-                    ns_to_s(at_ns.saturating_sub(base_ns)),
-                    t.reason.name(),
-                    t.process
-                        .map(|p| format!(" of {}", p.name()))
-                        .unwrap_or_default(),
-                    t.value,
-                    t.limit
-                );
-                let fields = serde_json::json!({
-                    "reason": t.reason.name(),
-                    "process": t.process.map(|p| p.name()),
-                    "axis": t.axis,
-                    "value": t.value,
-                    "limit": t.limit,
-                });
-                events.emit(at_ns, "safe-stop", &text, fields);
+                book.safe_stop_ns = Some(at_ns);
+                safe_stop_event(&mut events, base_ns, at_ns, &t);
             }
             Ok(ToReporter::Event(at_ns, e)) => {
                 let text = describe_event(ns_to_s(at_ns.saturating_sub(base_ns)), &e);
                 events.emit(at_ns, e.kind(), &text, e.fields());
             }
             Err(TryRecvError::Empty) => {
-                std::thread::sleep(std::time::Duration::from_millis(POLL_MS))
+                // On absolute deadlines: a late wake-up is this CPU's stall, seen by the sentinel.
+                let now = rt::clock::monotonic_ns();
+                deadline = if deadline + POLL_NS > now {
+                    deadline + POLL_NS
+                } else {
+                    now + POLL_NS
+                };
+                rt::clock::sleep_until_ns(deadline);
+                book.on_wake(deadline, rt::clock::monotonic_ns());
             }
             Err(TryRecvError::Disconnected) => {
-                if let Some(s) = steal_now(user_hz) {
-                    samples.push_back(s);
-                }
-                for e in &pending {
-                    let mut r = classify(e, &samples, base_ns);
-                    r.safe_stop_followed = followed(e, safe_stop_ns);
-                    stall_event(&mut events, &r, e.start_ns);
-                    stalls.push(r);
-                }
+                book.settle(&mut events, true);
                 let note = events.take_note();
                 if !note.is_empty() {
                     rt::say!("supervisor:{note}");
                 }
                 return Reported {
                     logs,
-                    stalls,
+                    stalls: book.stalls,
                     events_complete: events.file_ok(),
                 };
             }
         }
     }
+}
+
+fn safe_stop_event(events: &mut EventLog, base_ns: u64, at_ns: u64, t: &Trip) {
+    let text = format!(
+        "SAFE STOP at {:.3} s: {}{} (value {}, limit {})",
+        ns_to_s(at_ns.saturating_sub(base_ns)),
+        t.reason.name(),
+        t.process
+            .map(|p| format!(" of {}", p.name()))
+            .unwrap_or_default(),
+        t.value,
+        t.limit
+    );
+    let fields = serde_json::json!({
+        "reason": t.reason.name(),
+        "process": t.process.map(|p| p.name()),
+        "axis": t.axis,
+        "value": t.value,
+        "limit": t.limit,
+    });
+    events.emit(at_ns, "safe-stop", &text, fields);
 }
 
 #[cfg(test)]

@@ -18,7 +18,7 @@ use crate::fault_schedule::{FaultSchedule, ScheduledFault};
 use crate::health::ChildHealth;
 use crate::launcher::{ChildLaunch, Restarter};
 use crate::metrics::HistogramSet;
-use crate::monitor::{Monitor, ReportLink, SafeStop, hang_limits};
+use crate::monitor::{Monitor, ReportLink, Restart, SafeStop, hang_limits};
 use crate::observer::Observer;
 use crate::ports::{Ports, drain_heartbeats};
 use crate::recorder::{RecordLink, RecordingReport};
@@ -116,7 +116,8 @@ fn start_stack(opts: &RunOptions, interrupted: &AtomicBool) -> Result<Stack, Run
     let mut ports = Ports::open(&node, &run_id, cfg.timing.period_ns())?;
     drop(watchdog);
     let mut children = Children::new();
-    let mut health = [ChildHealth::started(hang_limits(cfg)); 3];
+    let mut health: [ChildHealth; 3] =
+        std::array::from_fn(|i| ChildHealth::started(hang_limits(cfg, Process::ALL[i])));
     let mut startup = Startup {
         launch: &launch,
         children: &mut children,
@@ -142,9 +143,47 @@ fn start_stack(opts: &RunOptions, interrupted: &AtomicBool) -> Result<Stack, Run
     })
 }
 
+/// The stealers of the config's `steal` faults, one per CPU, ready before anything starts: refused
+/// (nothing started) when the run is not real-time or SCHED_FIFO 99 is not permitted.
+fn spawn_stealers(opts: &RunOptions) -> Result<Vec<rt::steal::Stealer>> {
+    let mut cpus: Vec<usize> = opts
+        .cfg
+        .faults
+        .inject
+        .iter()
+        .filter(|f| f.kind == robot_config::FaultKind::Steal)
+        .filter_map(|f| f.cpu)
+        .collect();
+    cpus.sort_unstable();
+    cpus.dedup();
+    if !cpus.is_empty() && (opts.no_rt || !opts.cfg.realtime.enabled) {
+        anyhow::bail!(
+            "faults.inject: a steal needs a real-time run (its SCHED_FIFO 99 busy loop stands for \
+             the hypervisor): drop --no-rt and realtime.enabled = false"
+        );
+    }
+    cpus.into_iter()
+        .map(|c| rt::steal::Stealer::spawn(c).map_err(|e| anyhow!("faults.inject: steal of {e}")))
+        .collect()
+}
+
+/// Where each source of lateness runs, for the stall classifier: the plant, the monitor and the
+/// estimator, and the report thread when it has one CPU of its own.
+fn stall_placement(cfg: &Config, housekeeping: &[usize]) -> crate::stall::Placement {
+    let r = &cfg.realtime;
+    crate::stall::Placement {
+        loops: [r.plant_cpu, r.monitor_cpu, r.estimator_cpu],
+        sentinel: match housekeeping {
+            [c] => Some(*c),
+            _ => None,
+        },
+    }
+}
+
 /// Runs the stack; the report says how it ended (exit code 0 or 3).
 pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, RunError> {
     let cfg = &opts.cfg;
+    let stealers = spawn_stealers(&opts).map_err(RunError::Refused)?;
     let Stack {
         dir,
         node,
@@ -174,7 +213,8 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, 
     let armed_ns = monotonic_ns();
     let events_file = opts.report.create_new("events.jsonl")?;
     let events = crate::events::EventLog::new(armed_ns, Some(events_file), record.events());
-    let (link, rep_thread) = spawn_reporter(armed_ns, events, housekeeping)?;
+    let placement = stall_placement(cfg, &housekeeping.0);
+    let (link, rep_thread) = spawn_reporter(armed_ns, events, housekeeping, placement)?;
     let rt_status = rt::priority::make_realtime(
         "supervisor",
         cfg.realtime.enabled && !opts.no_rt,
@@ -189,6 +229,7 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, 
         children,
         restarter,
         health,
+        stealers,
         armed_ns,
         opts.duration_s,
         interrupted,
@@ -210,7 +251,6 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, 
     // run still used it on the same CPU livelocked in the kernel (rmdir's dentry shrink spinning
     // against the preempted user: priority inversion). Back to SCHED_OTHER on every allowed CPU.
     rt::priority::make_normal_thread(&rt::priority::allowed_cpus());
-    mon.close_records();
     // The last partial interval, then the report thread ends.
     mon.obs.interval.end_ns = stopped_ns;
     let last = std::mem::replace(&mut mon.obs.interval, Box::new(HistogramSet::new()));
@@ -220,7 +260,7 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, 
         faults,
         safe_stop,
         health,
-        restart_records,
+        restarts_seen,
         internal_error,
         interrupted_seen,
         ports,
@@ -249,7 +289,7 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, 
             faults,
             safe_stop,
             health,
-            restart_records,
+            restarts: restarts_seen,
             interrupted: interrupted_seen,
             armed_ns,
             stopped_ns,
@@ -291,7 +331,7 @@ struct Finished {
     faults: FaultSchedule,
     safe_stop: Option<SafeStop>,
     health: [ChildHealth; 3],
-    restart_records: Vec<RestartRecord>,
+    restarts: Vec<Restart>,
     interrupted: bool,
     armed_ns: u64,
     stopped_ns: u64,
@@ -353,7 +393,11 @@ fn write_report(opts: &RunOptions, f: Finished, reported: Reported) -> RunReport
         faults: f.faults.faults(),
         stalls: &reported.stalls,
         safe_stop: safe,
-        restarts: f.restart_records,
+        restarts: f
+            .restarts
+            .iter()
+            .map(|r| restart_record(r, f.armed_ns))
+            .collect(),
         files: files_written,
         recording: f.recording.clone(),
     });
@@ -431,6 +475,7 @@ fn spawn_reporter(
     armed_ns: u64,
     events: crate::events::EventLog,
     cpus: (Vec<usize>, bool),
+    placement: crate::stall::Placement,
 ) -> Result<(ReportLink, std::thread::JoinHandle<Reported>)> {
     let (to_rep, rep_rx) = sync_channel::<ToReporter>(256);
     let (empty_tx, empty_rx) = sync_channel::<Box<HistogramSet>>(4);
@@ -443,7 +488,7 @@ fn spawn_reporter(
         .name("report".into())
         // Memory is locked: keep the stack small, it is all resident.
         .stack_size(256 * 1024)
-        .spawn(move || reporter(rep_rx, empty_tx, armed_ns, cpus, events))?;
+        .spawn(move || reporter(rep_rx, empty_tx, armed_ns, cpus, events, placement))?;
     Ok((
         ReportLink {
             to: to_rep,
@@ -533,11 +578,22 @@ impl RunReport {
     }
 }
 
+/// The report's record of one estimator death.
+fn restart_record(r: &Restart, armed_ns: u64) -> RestartRecord {
+    RestartRecord {
+        died_at_s: ns_to_s(r.died_ns.saturating_sub(armed_ns)),
+        degraded_s: r.back_ns.map(|b| ns_to_s(b.saturating_sub(r.died_ns))),
+        cause: r.cause.kind().to_string(),
+        why: r.cause.describe(),
+    }
+}
+
 fn fault_record(f: &ScheduledFault) -> FaultRecord {
     FaultRecord {
         at_s: f.fault.at_s,
         kind: format!("{:?}", f.fault.kind).to_lowercase(),
         target: f.fault.target.map(|t| t.name().to_string()),
+        cpu: f.fault.cpu,
         for_s: f.fault.for_s,
         fired: f.fired_at_tick.is_some(),
     }
@@ -586,13 +642,12 @@ impl Startup<'_> {
             .spawn(p)
             .map_err(|e| anyhow!("startup failed: {e:#}"))?;
         self.children.set(p, child);
-        let limits = hang_limits(self.cfg);
-        self.health[p as usize] = ChildHealth::started(limits);
+        self.health[p as usize] = ChildHealth::started(hang_limits(self.cfg, p));
         let deadline = monotonic_ns() + ms_to_ns(self.cfg.safety.startup_timeout_ms);
         loop {
             let now = monotonic_ns();
             self.ports.publish(SupervisorMode::Standby, false, now);
-            drain_heartbeats(self.ports, self.health, limits, |_| {});
+            drain_heartbeats(self.ports, self.health, |_| {});
             if self.health[p as usize].is_ready() {
                 return Ok(None);
             }

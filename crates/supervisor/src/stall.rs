@@ -1,36 +1,64 @@
-//! Host stalls, pure: a wake-up two periods or more late, of the plant (seen in its states) or of the
-//! supervisor's own monitor. The tracker tells a stall of the whole machine (both late over the same
-//! interval) from a stall of one of them; [`classify_with_steal`] then tells, from the hypervisor's
-//! steal time per CPU (/proc/stat), one stalled vCPU from one process that did not run.
+//! Host stalls, pure. A loop that wakes at least 2 ms (and for the 1 kHz loops two periods) after its
+//! deadline did not run meanwhile. The monitor's [`StallTracker`] gathers the late wake-ups of the
+//! plant (from its states), of the monitor itself and of the estimator (from its profiles) that
+//! overlap into one [`StallEvent`], and remembers when each of them was seen on time. [`classify`]
+//! then says what stalled, CPU by CPU: each CPU's loops (and the report thread, the sentinel of the
+//! housekeeping CPU) all late, or its hypervisor steal time grown by the stall, is a stalled CPU;
+//! every CPU stalled is the whole machine; one late loop whose CPU ran is that process alone.
 
-use rt::schedule::Stall;
+use rt::schedule::{STALL_MIN_NS, Stall};
 use serde::{Deserialize, Serialize};
 
-/// Who was late.
+/// What stalled.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum StallKind {
-    /// The plant and the supervisor's monitor were late together: every process, the whole machine.
+    /// Every CPU of the stack stalled together: the whole machine (or the whole process group).
     WholeMachine,
-    /// One vCPU of the VM was stalled by the hypervisor (its steal time grew by the stall) while the
-    /// other ran: the processes on that CPU were late together.
-    OneVcpu,
-    /// Only the plant was late, and no CPU's steal time accounts for it (preempted or stopped).
+    /// One CPU stalled while the others ran: its loops were late together (the hypervisor took that
+    /// vCPU, or a task above the loops held it); the record names the CPU and its steal.
+    #[serde(alias = "one-vcpu")]
+    OneCpu,
+    /// Only the plant was late; its CPU ran (the plant was stopped or preempted).
     PlantOnly,
-    /// Only the supervisor's monitor was late, and no CPU's steal time accounts for it.
+    /// Only the supervisor's monitor was late; its CPU ran.
     SupervisorOnly,
+    /// Only the estimator was late; its CPU ran (the report thread there was on time).
+    EstimatorOnly,
 }
 
 impl StallKind {
-    /// The words of the status line.
+    /// The words of the event line (the CPU, when there is one, follows).
     pub fn describe(self) -> &'static str {
         match self {
             StallKind::WholeMachine => "every process late (the whole machine)",
-            StallKind::OneVcpu => "one vCPU stalled by the hypervisor",
+            StallKind::OneCpu => "one CPU stalled",
             StallKind::PlantOnly => "the plant alone late",
             StallKind::SupervisorOnly => "the supervisor alone late",
+            StallKind::EstimatorOnly => "the estimator alone late",
         }
     }
+}
+
+/// A loop whose lateness the supervisor sees.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Source {
+    Plant = 0,
+    Monitor = 1,
+    Estimator = 2,
+}
+
+impl Source {
+    pub const ALL: [Source; 3] = [Source::Plant, Source::Monitor, Source::Estimator];
+}
+
+/// What one loop showed over a stall.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Seen {
+    /// How late it woke inside the stall, ns (0: not late).
+    pub late_ns: u64,
+    /// Whether it woke on time for a deadline inside the stall's core (so its CPU ran).
+    pub on_time: bool,
 }
 
 /// One stall as the monitor saw it.
@@ -39,17 +67,26 @@ pub struct StallEvent {
     /// The earliest late deadline, and the latest late wake-up, ns.
     pub start_ns: u64,
     pub end_ns: u64,
-    /// The plant's and the monitor's own lateness in this stall, ns (0: that one was on time).
-    pub plant_ns: u64,
-    pub monitor_ns: u64,
-    pub kind: StallKind,
+    /// Per [`Source`]: plant, monitor, estimator.
+    pub seen: [Seen; 3],
     /// Whether the run was still running normally when the stall was seen (nothing had tripped).
     pub while_running: bool,
 }
 
 impl StallEvent {
     pub fn length_ns(&self) -> u64 {
-        self.plant_ns.max(self.monitor_ns)
+        self.seen.iter().map(|s| s.late_ns).max().unwrap_or(0)
+    }
+    pub fn late(&self, s: Source) -> u64 {
+        self.seen[s as usize].late_ns
+    }
+    /// The part of the stall every late loop shares, less 2 ms at each end: a loop of a stalled CPU
+    /// has no on-time deadline in there.
+    pub fn core(&self) -> (u64, u64) {
+        (
+            self.start_ns + STALL_MIN_NS,
+            self.end_ns.saturating_sub(STALL_MIN_NS),
+        )
     }
 }
 
@@ -59,82 +96,284 @@ pub fn of_plant_state(s: &ipc_types::PlantState, period_ns: u64) -> Option<Stall
     Stall::of(s.tick_ns, s.wake_ns, period_ns).filter(|_| s.seq > 0)
 }
 
-fn overlaps(a: Stall, b: Stall) -> bool {
-    let lo = a.deadline_ns.max(b.deadline_ns);
-    let hi = a.wake_ns.min(b.wake_ns);
-    let shorter = a.length_ns().min(b.length_ns());
-    hi > lo && (hi - lo) * 2 >= shorter
+/// Slots of [`OnTime`], 1 ms each: about 2 s of history, longer than the longest steal (0.9 s) and
+/// the settle time together.
+const SLOTS: u64 = 2048;
+const SLOT_NS: u64 = 1_000_000;
+
+/// The ms slots in which a loop woke on time, over the last [`SLOTS`] ms; fixed size, no allocation.
+#[derive(Clone, Debug)]
+pub struct OnTime {
+    bits: [u64; (SLOTS / 64) as usize],
+    /// The newest slot marked or cleared (absolute ms).
+    upto: u64,
 }
 
-/// Pairs the plant's stalls with the monitor's own. A monitor stall waits `settle_ticks` monitor ticks
-/// for the plant's state that shows the same stall (the plant's state arrives after the monitor has
-/// resumed); a plant stall is matched at once against the monitor's recent ones.
+impl Default for OnTime {
+    fn default() -> Self {
+        OnTime {
+            bits: [0; (SLOTS / 64) as usize],
+            upto: 0,
+        }
+    }
+}
+
+impl OnTime {
+    fn slot(ms: u64) -> (usize, u64) {
+        let i = ms % SLOTS;
+        ((i / 64) as usize, 1 << (i % 64))
+    }
+    /// A wake-up on time for a deadline at `deadline_ns`.
+    pub fn mark(&mut self, deadline_ns: u64) {
+        let ms = deadline_ns / SLOT_NS;
+        if ms > self.upto {
+            // The slots from the newest one to this one are older than the ring: cleared.
+            for m in (self.upto + 1).max(ms.saturating_sub(SLOTS - 1))..ms {
+                let (w, b) = Self::slot(m);
+                self.bits[w] &= !b;
+            }
+            let (w, b) = Self::slot(ms);
+            self.bits[w] &= !b;
+            self.upto = ms;
+        }
+        if ms + SLOTS > self.upto {
+            let (w, b) = Self::slot(ms);
+            self.bits[w] |= b;
+        }
+    }
+    /// Whether a deadline in `[from_ns, to_ns]` was met on time (within the ring's history).
+    pub fn any_in(&self, from_ns: u64, to_ns: u64) -> bool {
+        let (lo, hi) = (from_ns / SLOT_NS, (to_ns / SLOT_NS).min(self.upto));
+        let lo = lo.max(self.upto.saturating_sub(SLOTS - 1));
+        (lo..=hi).any(|m| {
+            let (w, b) = Self::slot(m);
+            hi >= lo && self.bits[w] & b != 0
+        })
+    }
+}
+
+/// A stall being gathered.
+#[derive(Clone, Copy, Debug)]
+struct Cluster {
+    start_ns: u64,
+    end_ns: u64,
+    late: [u64; 3],
+    /// Monitor ticks since it last grew.
+    waited: u32,
+    running: bool,
+}
+
+/// Gathers the late wake-ups of the plant, the monitor and the estimator into stalls. A stall is
+/// emitted `settle_ticks` monitor ticks after it last grew (the late loops' messages come after they
+/// resumed, the estimator's up to one of its periods later). Allocation-free.
 pub struct StallTracker {
     settle_ticks: u32,
-    pending: Option<(Stall, u32)>,
-    /// The newest monitor stall already emitted alone (a late plant state may still pair with it).
-    recent: Option<Stall>,
+    open: Option<Cluster>,
+    on_time: [OnTime; 3],
 }
 
 impl StallTracker {
     pub fn new(settle_ticks: u32) -> Self {
         StallTracker {
             settle_ticks,
-            pending: None,
-            recent: None,
+            open: None,
+            on_time: Default::default(),
         }
     }
 
-    /// Each executed monitor tick, with the monitor's own stall of this wake-up if it was one.
-    /// Returns a monitor stall that no plant stall matched within the settle time.
-    pub fn on_monitor_tick(&mut self, own: Option<Stall>, running: bool) -> Option<StallEvent> {
-        let mut out = None;
-        if let Some((s, waited)) = self.pending.as_mut() {
-            *waited += 1;
-            if *waited > self.settle_ticks || own.is_some() {
-                let s = *s;
-                self.pending = None;
-                self.recent = Some(s);
-                out = Some(StallEvent {
-                    start_ns: s.deadline_ns,
-                    end_ns: s.wake_ns,
-                    plant_ns: 0,
-                    monitor_ns: s.length_ns(),
-                    kind: StallKind::SupervisorOnly,
-                    while_running: running,
-                });
+    /// A wake-up of `source` for `deadline_ns` at `wake_ns`; `late` is whether it counts as a stall of
+    /// that loop. Returns a stall it closes (a new one that does not overlap the open one).
+    pub fn observe(
+        &mut self,
+        source: Source,
+        deadline_ns: u64,
+        wake_ns: u64,
+        late: bool,
+        running: bool,
+    ) -> Option<StallEvent> {
+        if !late {
+            self.on_time[source as usize].mark(deadline_ns);
+            return None;
+        }
+        let length = wake_ns.saturating_sub(deadline_ns);
+        let mut closed = None;
+        if let Some(c) = &self.open
+            && (deadline_ns > c.end_ns || wake_ns < c.start_ns)
+        {
+            closed = self.close();
+        }
+        let c = self.open.get_or_insert(Cluster {
+            start_ns: deadline_ns,
+            end_ns: wake_ns,
+            late: [0; 3],
+            waited: 0,
+            running,
+        });
+        c.start_ns = c.start_ns.min(deadline_ns);
+        c.end_ns = c.end_ns.max(wake_ns);
+        let l = &mut c.late[source as usize];
+        *l = (*l).max(length);
+        c.waited = 0;
+        c.running &= running;
+        closed
+    }
+
+    /// The monitor's own wake-up (one executed tick); returns the stall that settled, if any.
+    pub fn on_monitor_tick(
+        &mut self,
+        deadline_ns: u64,
+        wake_ns: u64,
+        own: Option<Stall>,
+        running: bool,
+    ) -> Option<StallEvent> {
+        let closed = self.observe(
+            Source::Monitor,
+            deadline_ns,
+            wake_ns,
+            own.is_some(),
+            running,
+        );
+        if closed.is_some() {
+            return closed;
+        }
+        let c = self.open.as_mut()?;
+        c.waited += 1;
+        if c.waited > self.settle_ticks {
+            return self.close();
+        }
+        None
+    }
+
+    fn close(&mut self) -> Option<StallEvent> {
+        let c = self.open.take()?;
+        let mut e = StallEvent {
+            start_ns: c.start_ns,
+            end_ns: c.end_ns,
+            seen: [Seen::default(); 3],
+            while_running: c.running,
+        };
+        let (lo, hi) = e.core();
+        for s in Source::ALL {
+            e.seen[s as usize] = Seen {
+                late_ns: c.late[s as usize],
+                on_time: hi >= lo && self.on_time[s as usize].any_in(lo, hi),
+            };
+        }
+        Some(e)
+    }
+}
+
+/// The lateness at which the estimator (or the report thread) counts as not having run, ns.
+pub const LATE_NS: u64 = STALL_MIN_NS;
+
+/// Where each source of lateness runs: the CPU of the plant, the monitor and the estimator (in
+/// [`Source`] order), and the one CPU of the report thread (the sentinel of the housekeeping CPU),
+/// each None when not pinned to one CPU.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Placement {
+    pub loops: [Option<usize>; 3],
+    pub sentinel: Option<usize>,
+}
+
+/// A classified stall.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Classified {
+    pub kind: StallKind,
+    /// The stalled CPU of a [`StallKind::OneCpu`] stall.
+    pub cpu: Option<usize>,
+    /// The CPU whose steal time grew most over the stall, and by how much, ns.
+    pub steal: Option<(usize, u64)>,
+}
+
+/// What each CPU did over a stall, for loops pinned to one CPU each: `(cpu, stalled, ran)`.
+fn cpu_verdicts(
+    e: &StallEvent,
+    loops: [usize; 3],
+    at: &Placement,
+    sentinel: Seen,
+    steal_ns: &[u64],
+) -> Vec<(usize, bool, bool)> {
+    let mut sources: Vec<(usize, Seen)> = Source::ALL
+        .iter()
+        .map(|s| (loops[*s as usize], e.seen[*s as usize]))
+        .collect();
+    if let Some(c) = at.sentinel {
+        sources.push((c, sentinel));
+    }
+    let mut cpus: Vec<usize> = sources.iter().map(|(c, _)| *c).collect();
+    cpus.sort_unstable();
+    cpus.dedup();
+    let half = (e.length_ns() / 2).max(1);
+    cpus.into_iter()
+        .map(|cpu| {
+            let mine = || sources.iter().filter(|(c, _)| *c == cpu).map(|(_, s)| s);
+            let late = mine().any(|s| s.late_ns > 0);
+            let ran = mine().any(|s| s.on_time);
+            let stolen = steal_ns.get(cpu).is_some_and(|d| *d >= half);
+            (cpu, (late && !ran) || stolen, ran && !stolen)
+        })
+        .collect()
+}
+
+/// What stalled, from the lateness of every loop, the report thread's own (`sentinel`), where each of
+/// them runs, and the hypervisor's steal time of each CPU over the stall (`steal_ns`). A CPU is
+/// stalled when its loops were all late, none on time, or when its steal time grew by half the stall.
+/// One stalled CPU is named when another CPU is seen to have run meanwhile, or when its steal alone
+/// accounts for the stall; every CPU stalled (or no evidence either way) is the whole machine; no CPU
+/// stalled is the one late process alone. Loops not pinned to a CPU are told apart by the steal time
+/// only.
+pub fn classify(e: &StallEvent, at: &Placement, sentinel: Seen, steal_ns: &[u64]) -> Classified {
+    let steal = steal_ns
+        .iter()
+        .copied()
+        .enumerate()
+        .max_by_key(|(_, d)| *d)
+        .filter(|(_, d)| *d > 0);
+    let half = (e.length_ns() / 2).max(1);
+    let stolen: Vec<usize> = (0..steal_ns.len())
+        .filter(|c| steal_ns[*c] >= half)
+        .collect();
+    let stolen_alone = match stolen.as_slice() {
+        [c] if steal_ns.len() > 1 => Some(*c),
+        _ => None,
+    };
+    let (kind, cpu) = match at.loops {
+        [Some(p), Some(m), Some(es)] => {
+            let verdicts = cpu_verdicts(e, [p, m, es], at, sentinel, steal_ns);
+            let stalled: Vec<usize> = verdicts
+                .iter()
+                .filter(|(_, s, _)| *s)
+                .map(|(c, _, _)| *c)
+                .collect();
+            let another_ran = |c: usize| verdicts.iter().any(|(o, _, ran)| *o != c && *ran);
+            match stalled.as_slice() {
+                [] => (alone(e), None),
+                [c] if another_ran(*c) || stolen_alone == Some(*c) => (StallKind::OneCpu, Some(*c)),
+                _ => (StallKind::WholeMachine, None),
             }
         }
-        if let Some(s) = own {
-            self.pending = Some((s, 0));
+        _ => {
+            let late = Source::ALL.iter().filter(|s| e.late(**s) > 0).count();
+            match (stolen_alone, late) {
+                (Some(c), _) => (StallKind::OneCpu, Some(c)),
+                (None, 0 | 1) => (alone(e), None),
+                _ => (StallKind::WholeMachine, None),
+            }
         }
-        out
-    }
+    };
+    Classified { kind, cpu, steal }
+}
 
-    /// A plant state that shows a stall.
-    pub fn on_plant_stall(&mut self, p: Stall, running: bool) -> StallEvent {
-        let with = |m: Stall, kind| StallEvent {
-            start_ns: p.deadline_ns.min(m.deadline_ns),
-            end_ns: p.wake_ns.max(m.wake_ns),
-            plant_ns: p.length_ns(),
-            monitor_ns: m.length_ns(),
-            kind,
-            while_running: running,
-        };
-        if let Some((m, _)) = self.pending
-            && overlaps(p, m)
-        {
-            self.pending = None;
-            return with(m, StallKind::WholeMachine);
-        }
-        StallEvent {
-            start_ns: p.deadline_ns,
-            end_ns: p.wake_ns,
-            plant_ns: p.length_ns(),
-            monitor_ns: 0,
-            kind: StallKind::PlantOnly,
-            while_running: running,
-        }
+/// The process that was late alone: the latest of them.
+fn alone(e: &StallEvent) -> StallKind {
+    let most = Source::ALL
+        .into_iter()
+        .max_by_key(|s| e.late(*s))
+        .unwrap_or(Source::Plant);
+    match most {
+        Source::Plant => StallKind::PlantOnly,
+        Source::Monitor => StallKind::SupervisorOnly,
+        Source::Estimator => StallKind::EstimatorOnly,
     }
 }
 
@@ -143,6 +382,17 @@ impl StallTracker {
 pub struct StealSample {
     pub at_ns: u64,
     pub steal_ns: Vec<u64>,
+}
+
+impl StealSample {
+    /// The steal of each CPU from `self` to `later`, ns.
+    pub fn delta(&self, later: &StealSample) -> Vec<u64> {
+        self.steal_ns
+            .iter()
+            .zip(&later.steal_ns)
+            .map(|(b, a)| a.saturating_sub(*b))
+            .collect()
+    }
 }
 
 /// Parses the per-CPU steal column of /proc/stat (USER_HZ ticks) into ns.
@@ -160,141 +410,191 @@ pub fn parse_steal(proc_stat: &str, user_hz: u64) -> Vec<u64> {
         .collect()
 }
 
-/// A stall of one side is a stalled vCPU when one CPU's steal time grew by at least half the stall
-/// between the samples that bracket it. Returns the kind and the CPU with the most steal (if any).
-pub fn classify_with_steal(
-    e: &StallEvent,
-    before: &StealSample,
-    after: &StealSample,
-) -> (StallKind, Option<(usize, u64)>) {
-    let steal: Vec<u64> = before
-        .steal_ns
-        .iter()
-        .zip(&after.steal_ns)
-        .map(|(b, a)| a.saturating_sub(*b))
-        .collect();
-    let most = steal
-        .iter()
-        .copied()
-        .enumerate()
-        .max_by_key(|(_, d)| *d)
-        .filter(|(_, d)| *d > 0);
-    // CPUs whose steal accounts for at least half the stall.
-    let stolen = steal.iter().filter(|d| **d * 2 >= e.length_ns()).count();
-    let kind = match (e.kind, most) {
-        // One side late alone, or both late together (the monitor shares the plant's CPU under
-        // `auto_placement`), with one CPU's steal accounting for it: that vCPU was stalled.
-        (
-            StallKind::PlantOnly | StallKind::SupervisorOnly | StallKind::WholeMachine,
-            Some((_, d)),
-        ) if d * 2 >= e.length_ns() && stolen == 1 => StallKind::OneVcpu,
-        (k, _) => k,
-    };
-    (kind, most)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     const MS: u64 = 1_000_000;
 
-    fn st(from_ms: u64, to_ms: u64) -> Stall {
-        Stall {
-            deadline_ns: from_ms * MS,
-            wake_ns: to_ms * MS,
+    /// Feeds `ms` milliseconds of 1 kHz ticks of the plant and the monitor (the monitor half a period
+    /// after the plant) and 100 Hz wakes of the estimator, each late over `[from, to)` ms when its
+    /// flag says so; returns every stall emitted.
+    fn run(ms: u64, from: u64, to: u64, late: [bool; 3]) -> Vec<StallEvent> {
+        let mut t = StallTracker::new(50);
+        let mut out = Vec::new();
+        let wake = |d: u64, s: Source| {
+            if late[s as usize] && d >= from * MS && d < to * MS {
+                to * MS + 100_000
+            } else {
+                d + 20_000
+            }
+        };
+        let mut skip = [0u64; 3];
+        for k in 1..ms {
+            for s in Source::ALL {
+                let d = match s {
+                    Source::Plant => k * MS,
+                    Source::Monitor => k * MS + MS / 2,
+                    Source::Estimator if k % 10 == 0 => k * MS + MS / 2,
+                    Source::Estimator => continue,
+                };
+                // A late loop wakes once for the first deadline it missed; the others are skipped.
+                if d < skip[s as usize] {
+                    continue;
+                }
+                let w = wake(d, s);
+                if w - d > MS {
+                    skip[s as usize] = w;
+                }
+                let is_late = w - d >= 2 * MS;
+                let got = match s {
+                    Source::Monitor => {
+                        let own = is_late.then_some(Stall {
+                            deadline_ns: d,
+                            wake_ns: w,
+                        });
+                        t.on_monitor_tick(d, w, own, true)
+                    }
+                    _ => t.observe(s, d, w, is_late, true),
+                };
+                out.extend(got);
+            }
         }
+        out
     }
 
-    #[test]
-    fn the_plant_and_the_monitor_late_together_is_the_whole_machine() {
-        let mut t = StallTracker::new(20);
-        // The monitor wakes first, 100 ms late; the plant's state with the same stall comes a tick later.
-        assert_eq!(t.on_monitor_tick(Some(st(3000, 3101)), true), None);
-        assert_eq!(t.on_monitor_tick(None, true), None);
-        let e = t.on_plant_stall(st(3000, 3100), true);
-        assert_eq!(e.kind, StallKind::WholeMachine);
-        assert_eq!((e.plant_ns, e.monitor_ns), (100 * MS, 101 * MS));
-        assert_eq!(e.length_ns(), 101 * MS);
-        // Nothing is left pending.
-        for _ in 0..30 {
-            assert_eq!(t.on_monitor_tick(None, true), None);
-        }
+    fn only(v: &[StallEvent]) -> StallEvent {
+        assert_eq!(v.len(), 1, "{v:?}");
+        v[0]
     }
 
+    const TWO_CPUS: Placement = Placement {
+        loops: [Some(1), Some(1), Some(0)],
+        sentinel: Some(0),
+    };
+    const ON_TIME: Seen = Seen {
+        late_ns: 0,
+        on_time: true,
+    };
+    const LATE: Seen = Seen {
+        late_ns: 150 * MS,
+        on_time: false,
+    };
+
     #[test]
-    fn one_side_late_alone_is_named_for_it() {
-        let mut t = StallTracker::new(20);
-        let e = t.on_plant_stall(st(1000, 1030), true);
-        assert_eq!(e.kind, StallKind::PlantOnly);
-        assert_eq!(t.on_monitor_tick(Some(st(2000, 2040)), false), None);
-        let mut out = None;
-        for _ in 0..21 {
-            out = out.or(t.on_monitor_tick(None, false));
-        }
-        let e = out.expect("emitted after the settle time");
-        assert_eq!(e.kind, StallKind::SupervisorOnly);
-        assert_eq!(e.monitor_ns, 40 * MS);
-        assert!(!e.while_running);
-        // Disjoint intervals do not pair.
-        t.on_monitor_tick(Some(st(5000, 5050)), true);
+    fn a_stall_of_the_plants_cpu_is_one_stall_of_that_cpu() {
+        // The plant and the monitor (CPU 1) late 150 ms together, the estimator (CPU 0) on time.
+        let e = only(&run(1000, 300, 450, [true, true, false]));
+        assert!(e.late(Source::Plant) >= 149 * MS && e.late(Source::Monitor) >= 149 * MS);
+        assert_eq!(e.late(Source::Estimator), 0);
+        assert!(e.seen[Source::Estimator as usize].on_time);
+        let c = classify(&e, &TWO_CPUS, ON_TIME, &[0, 0]);
+        assert_eq!((c.kind, c.cpu), (StallKind::OneCpu, Some(1)));
+        // With the hypervisor's steal of CPU 1, the same; the steal is reported.
+        let c = classify(&e, &TWO_CPUS, ON_TIME, &[0, 150 * MS]);
         assert_eq!(
-            t.on_plant_stall(st(5100, 5150), true).kind,
-            StallKind::PlantOnly
+            (c.kind, c.cpu, c.steal),
+            (StallKind::OneCpu, Some(1), Some((1, 150 * MS)))
         );
     }
 
     #[test]
-    fn steal_time_on_one_cpu_names_a_stalled_vcpu() {
+    fn a_stall_of_the_estimators_cpu_is_a_stall_of_that_cpu_unless_the_sentinel_ran() {
+        let e = only(&run(1000, 300, 450, [false, false, true]));
+        assert!(e.late(Source::Estimator) >= 140 * MS, "{e:?}");
+        assert!(e.seen[Source::Plant as usize].on_time && e.seen[Source::Monitor as usize].on_time);
+        let c = classify(&e, &TWO_CPUS, LATE, &[0, 0]);
+        assert_eq!((c.kind, c.cpu), (StallKind::OneCpu, Some(0)));
+        // The report thread on that CPU ran: the estimator alone (stopped).
+        let c = classify(&e, &TWO_CPUS, ON_TIME, &[0, 0]);
+        assert_eq!((c.kind, c.cpu), (StallKind::EstimatorOnly, None));
+    }
+
+    #[test]
+    fn every_cpu_late_together_is_the_whole_machine() {
+        let e = only(&run(1000, 300, 400, [true, true, true]));
+        let c = classify(&e, &TWO_CPUS, LATE, &[0, 0]);
+        assert_eq!(c.kind, StallKind::WholeMachine);
+        // A VM paused whole: the steal of both CPUs says so even without the estimator's evidence.
+        let mut short = only(&run(1000, 300, 306, [true, true, false]));
+        short.seen[Source::Estimator as usize] = Seen::default();
+        let c = classify(&short, &TWO_CPUS, Seen::default(), &[6 * MS, 6 * MS]);
+        assert_eq!(c.kind, StallKind::WholeMachine);
+    }
+
+    #[test]
+    fn one_late_loop_whose_cpu_ran_is_that_process_alone() {
+        let e = only(&run(1000, 300, 350, [true, false, false]));
+        let c = classify(&e, &TWO_CPUS, ON_TIME, &[0, 0]);
+        assert_eq!(c.kind, StallKind::PlantOnly);
+        let e = only(&run(1000, 300, 350, [false, true, false]));
+        assert_eq!(
+            classify(&e, &TWO_CPUS, ON_TIME, &[0, 0]).kind,
+            StallKind::SupervisorOnly
+        );
+    }
+
+    #[test]
+    fn unpinned_loops_are_named_by_the_steal_time() {
+        let free = Placement::default();
+        let e = only(&run(1000, 300, 350, [true, true, false]));
+        let c = classify(&e, &free, Seen::default(), &[0, 50 * MS]);
+        assert_eq!((c.kind, c.cpu), (StallKind::OneCpu, Some(1)));
+        let c = classify(&e, &free, Seen::default(), &[0, 0]);
+        assert_eq!(c.kind, StallKind::WholeMachine);
+    }
+
+    #[test]
+    fn two_stalls_apart_are_two_events_and_nothing_is_left_pending() {
+        let v = run(2000, 300, 350, [true, true, false]);
+        assert_eq!(v.len(), 1);
+        let mut t = StallTracker::new(5);
+        let st = |a: u64, b: u64| Stall {
+            deadline_ns: a * MS,
+            wake_ns: b * MS,
+        };
+        assert!(
+            t.on_monitor_tick(100 * MS, 140 * MS, Some(st(100, 140)), true)
+                .is_none()
+        );
+        // A plant stall that does not overlap closes the first one at once.
+        let first = t
+            .observe(Source::Plant, 200 * MS, 230 * MS, true, true)
+            .unwrap();
+        assert_eq!(first.late(Source::Monitor), 40 * MS);
+        let mut second = None;
+        for k in 0..10 {
+            second = second.or(t.on_monitor_tick((231 + k) * MS, (231 + k) * MS, None, true));
+        }
+        assert_eq!(second.unwrap().late(Source::Plant), 30 * MS);
+        assert!(t.on_monitor_tick(300 * MS, 300 * MS, None, true).is_none());
+    }
+
+    #[test]
+    fn the_on_time_ring_forgets_what_is_older_than_it() {
+        let mut r = OnTime::default();
+        r.mark(5 * MS);
+        assert!(r.any_in(5 * MS, 5 * MS) && !r.any_in(6 * MS, 9 * MS));
+        r.mark(5 * MS + SLOTS * MS);
+        assert!(!r.any_in(5 * MS, 5 * MS + 10));
+        assert!(r.any_in(5 * MS + SLOTS * MS, 5 * MS + SLOTS * MS));
+        r.mark(4 * MS);
+        assert!(!r.any_in(4 * MS, 4 * MS), "older than the ring: ignored");
+    }
+
+    #[test]
+    fn steal_time_is_read_per_cpu() {
         let text =
             "cpu  1 2 3 4 5 6 7 8 0 0\ncpu0 1 0 0 0 0 0 0 3 0 0\ncpu1 1 0 0 0 0 0 0 100 0 0\n";
         assert_eq!(parse_steal(text, 100), vec![30 * MS, 1000 * MS]);
-        let e = StallEvent {
-            start_ns: 0,
-            end_ns: 40 * MS,
-            plant_ns: 40 * MS,
-            monitor_ns: 0,
-            kind: StallKind::PlantOnly,
-            while_running: true,
-        };
-        let before = StealSample {
+        let a = StealSample {
             at_ns: 0,
             steal_ns: vec![30 * MS, 1000 * MS],
         };
-        let after = StealSample {
-            at_ns: 60 * MS,
+        let b = StealSample {
+            at_ns: 1,
             steal_ns: vec![30 * MS, 1030 * MS],
         };
-        assert_eq!(
-            classify_with_steal(&e, &before, &after),
-            (StallKind::OneVcpu, Some((1, 30 * MS)))
-        );
-        // No steal: the plant alone.
-        assert_eq!(
-            classify_with_steal(&e, &before, &before).0,
-            StallKind::PlantOnly
-        );
-        // Both late together with one CPU's steal: that vCPU (the plant and the monitor share it);
-        // without steal, or with steal on every CPU, the whole machine.
-        let w = StallEvent {
-            kind: StallKind::WholeMachine,
-            ..e
-        };
-        assert_eq!(
-            classify_with_steal(&w, &before, &after).0,
-            StallKind::OneVcpu
-        );
-        assert_eq!(
-            classify_with_steal(&w, &before, &before).0,
-            StallKind::WholeMachine
-        );
-        let both = StealSample {
-            at_ns: 60 * MS,
-            steal_ns: vec![60 * MS, 1030 * MS],
-        };
-        assert_eq!(
-            classify_with_steal(&w, &before, &both).0,
-            StallKind::WholeMachine
-        );
+        assert_eq!(a.delta(&b), vec![0, 30 * MS]);
     }
 }

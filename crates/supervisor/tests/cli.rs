@@ -70,6 +70,43 @@ fn bad_usage_exits_2() {
 }
 
 #[test]
+fn a_steal_is_refused_before_anything_starts_unless_it_can_run() {
+    let dir = std::env::temp_dir().join(format!("steal-cli-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let report = dir.join("report");
+    let refused = |extra: &[&str], words: &str| {
+        let out = Command::new(BIN)
+            .args([
+                "run",
+                "--duration",
+                "2",
+                "--prefix",
+                "clisteal",
+                "--report-dir",
+            ])
+            .arg(&report)
+            .args(extra)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{extra:?}: {err}");
+        assert!(err.contains(words), "{extra:?}: {err}");
+    };
+    refused(&["--inject", "steal:cpu0@1"], "a steal needs its duration");
+    refused(&["--inject", "steal:0@1+0.1"], "expected steal:cpuN");
+    refused(&["--inject", "steal:cpu0@1+1.5"], "at most 0.9 s");
+    refused(
+        &["--inject", "steal:cpu999@1+0.1"],
+        "faults.inject[0].cpu: CPU 999 is not one this process may use",
+    );
+    refused(
+        &["--no-rt", "--inject", "steal:cpu0@1+0.1"],
+        "a steal needs a real-time run",
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn compare_gives_the_ratios_of_two_reports_and_fails_on_a_crossed_threshold() {
     let base = std::env::temp_dir().join(format!("compare-test-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&base);

@@ -141,6 +141,7 @@ fn a_killed_estimator_is_restarted_and_four_kills_in_10_s_stop_the_robot() {
     );
     let restarts = &rep.estimator_restarts;
     assert_eq!(restarts.len(), 1, "{restarts:?}");
+    assert_eq!(restarts[0].cause, "killed-by-fault", "{restarts:?}");
     let degraded = restarts[0].degraded_s.expect("the new estimator published");
     assert!(
         degraded > 0.0 && degraded < 2.0,

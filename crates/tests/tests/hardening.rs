@@ -395,7 +395,7 @@ fn numbers_the_code_cannot_hold_are_refused_before_anything_starts() {
             "timing.estimator_phase",
         ),
         (
-            "[timing]\nestimator_period_us = 100000\n",
+            "[timing]\nestimator_period_us = 600000\n",
             &[],
             "timing.estimator_period_us",
         ),

@@ -120,7 +120,7 @@ fn the_plant_driver_and_the_monitor_parts_allocate_nothing() {
     use supervisor::observer::Observer;
     use supervisor::phase::{Phase, PhaseInputs};
     use supervisor::restart::RestartBudget;
-    use supervisor::stall::StallTracker;
+    use supervisor::stall::{Source, StallTracker};
 
     let cfg = Config::default();
     let mut driver = PlantDriver::new(&cfg, V2::new(0.075, 0.65));
@@ -128,6 +128,7 @@ fn the_plant_driver_and_the_monitor_parts_allocate_nothing() {
         at_s: 0.5,
         kind: robot_config::FaultKind::NanCommand,
         target: None,
+        cpu: None,
         for_s: None,
     }];
     let mut schedule = FaultSchedule::new(&faults, 1_000_000, 1_000_000);
@@ -163,14 +164,22 @@ fn the_plant_driver_and_the_monitor_parts_allocate_nothing() {
             c.seq = st.seq;
             obs.on_command(&c);
             health.tick();
-            health.on_heartbeat(hb, limits);
-            health.on_output(limits);
+            health.on_heartbeat(hb);
+            health.on_output();
             let _ = health.hung(true);
             schedule.poll(k, k, |_| {});
-            if let Some(s) = supervisor::stall::of_plant_state(&st, 1_000_000) {
-                tracker.on_plant_stall(s, true);
+            let late = supervisor::stall::of_plant_state(&st, 1_000_000).is_some();
+            tracker.observe(Source::Plant, st.tick_ns, st.wake_ns, late, true);
+            if k % 10 == 0 {
+                let d = st.tick_ns + 500_000;
+                tracker.observe(Source::Estimator, d, d + 30_000, false, true);
             }
-            tracker.on_monitor_tick(None, true);
+            let d = st.tick_ns + 500_000;
+            let own = (k == 900).then_some(rt::schedule::Stall {
+                deadline_ns: d,
+                wake_ns: d + 60_000_000,
+            });
+            tracker.on_monitor_tick(d, d + 20_000, own, true);
             if k % 500 == 0 {
                 let _ = budget.take(k * 1_000_000);
             }

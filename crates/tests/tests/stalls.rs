@@ -123,10 +123,18 @@ fn the_supervisor_stopped_for_100_ms_makes_the_plant_brake_after_75_ticks() {
     let prefix = unique_prefix("stopsup");
     let mut run = Run::start(&prefix, &["--duration", "30"]);
     wait_status_lines(&run, 2, Duration::from_secs(30));
+    let estimator = child_pid(&prefix, "estimator-proc");
     run.signal(rt::sys::SIGSTOP);
     // At least 100 ms, and until the plant has braked and ended on its own (its message).
     std::thread::sleep(Duration::from_millis(100));
     wait_stderr(&run, "plant-proc: stopped", 1, Duration::from_secs(5));
+    // The estimator does not end on the supervisor's silence: a supervisor that comes back finds it.
+    std::thread::sleep(Duration::from_millis(200));
+    assert!(
+        processes_of(&prefix).contains(&estimator),
+        "the estimator ended while its supervisor was stopped:\n{}",
+        run.stderr()
+    );
     run.signal(rt::sys::SIGCONT);
     let code = run.wait(Duration::from_secs(30)).code();
     let err = run.stderr();
@@ -141,6 +149,16 @@ fn the_supervisor_stopped_for_100_ms_makes_the_plant_brake_after_75_ticks() {
     assert_eq!(s.plant_brake_cause, "HeartbeatLost");
     assert_eq!(s.plant_brake_after_ticks, 75);
     assert_eq!(s.plant_final_mode, "Held");
+    // Each child's end says why: the plant and the controller lost the supervisor; the estimator ran
+    // on until the shutdown that followed.
+    assert!(
+        err.contains("plant-proc exited at") && err.contains("it lost the supervisor"),
+        "{err}"
+    );
+    assert!(
+        err.contains("estimator-proc exited at") && err.contains("ended on the supervisor's word"),
+        "{err}"
+    );
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }

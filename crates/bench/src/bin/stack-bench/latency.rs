@@ -290,16 +290,27 @@ fn print_latency(label: &str, period_us: u32, limits: &Limits, run: &StackRun) {
             s["reason"], s["at_s"], s["value"], s["limit"]
         );
     }
+    for r in run.report["estimator_restarts"]
+        .as_array()
+        .into_iter()
+        .flatten()
+    {
+        println!(
+            "ESTIMATOR RESTART during the measurement at {} s: {}",
+            r["died_at_s"], r["why"]
+        );
+    }
     let st = &run.report["stalls"];
     println!(
-        "host stalls {} (total {:.1} ms, longest {:.1} ms; whole machine {}, one vCPU {}, plant only {}, supervisor only {})  real-time factor {:.4}",
+        "host stalls {} (total {:.1} ms, longest {:.1} ms; whole machine {}, one CPU {}, plant only {}, supervisor only {}, estimator only {})  real-time factor {:.4}",
         st["count"],
         st["total_ms"].as_f64().unwrap_or(0.0),
         st["longest_ms"].as_f64().unwrap_or(0.0),
         st["whole_machine"],
-        st["one_vcpu"],
+        st["one_cpu"],
         st["plant_only"],
         st["supervisor_only"],
+        st["estimator_only"],
         run.report["timing"]["real_time_factor"]
             .as_f64()
             .unwrap_or(0.0)

@@ -7,15 +7,16 @@
 //!   time, NaN commands), with detection and stop latency per fault kind.
 //! - `stack-bench faults --external`: a seeded campaign of external signals to every process and the
 //!   supervisor, each followed by a relaunch: orphans, stale files, relaunch failures.
-//! - `stack-bench soak`: the nominal scenario again and again for a given time; counts safe stops,
-//!   warnings and host stalls (every stall accounted for by kind).
+//! - `stack-bench soak`: the nominal scenario again and again for a given time (with `--steal`, while a
+//!   random CPU is stolen for 50-300 ms every 2-10 s); counts safe stops, restarts by cause, warnings
+//!   and host stalls (every stall accounted for by kind).
+//! - `stack-bench steal`: that steal generator alone (run it beside the test suite).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::{Parser, Subcommand};
 use hdrhistogram::Histogram;
 use rand::Rng;
@@ -23,9 +24,14 @@ use tests::campaign_rng;
 
 mod external;
 mod latency;
+mod soak;
+mod steal;
 
 #[derive(Parser)]
-#[command(about = "Benchmarks of the real-time stack (latency beside cyclictest; fault campaign)")]
+#[command(
+    version,
+    about = "Benchmarks of the real-time stack (latency beside cyclictest, soak, fault campaign, steal generator)"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -52,7 +58,7 @@ enum Cmd {
         preset: robot_config::Preset,
     },
     /// The nominal scenario, run after run (each `--run-length` s, a fresh launch), for `--duration` s:
-    /// safe stops, warnings and host stalls.
+    /// safe stops, estimator restarts by cause, warnings and host stalls by kind.
     Soak {
         /// Total seconds.
         #[arg(long, default_value_t = 1200)]
@@ -62,6 +68,21 @@ enum Cmd {
         run_length: u64,
         #[arg(long, default_value = "bench-out/soak")]
         out: PathBuf,
+        /// Steal a random CPU the whole time (as `stack-bench steal`; needs root).
+        #[arg(long)]
+        steal: bool,
+        #[command(flatten)]
+        steals: steal::StealArgs,
+    },
+    /// Steal a random CPU (a SCHED_FIFO 99 busy loop pinned to it) for 50-300 ms every 2-10 s: what
+    /// this VM's hypervisor does. Run it beside the test suite or a run to rehearse a noisy host.
+    /// Needs root (or CAP_SYS_NICE).
+    Steal {
+        /// Seconds to run; 0 until Ctrl-C.
+        #[arg(long, default_value_t = 0)]
+        duration: u64,
+        #[command(flatten)]
+        steals: steal::StealArgs,
     },
     /// A seeded random campaign of faults, with detection and stop latency per fault kind; with
     /// `--external`, of signals from outside (SIGKILL, SIGSTOP, SIGTERM, SIGINT to each process and
@@ -209,90 +230,16 @@ fn print_campaign(
     );
 }
 
-/// What a soak counts.
-#[derive(Default)]
-struct SoakCounts {
-    runs: u32,
-    safe_stops: BTreeMap<String, u32>,
-    tde_warnings: f64,
-    gain_warnings: f64,
-    missed_commands: f64,
-    stalls: f64,
-    stall_ms: f64,
-    longest_ms: f64,
-    by_kind: BTreeMap<String, f64>,
-    armed_s: f64,
-}
-
-fn soak(duration: u64, run_length: u64, out: &Path) -> Result<()> {
-    std::fs::create_dir_all(out)?;
-    let start = Instant::now();
-    let mut c = SoakCounts::default();
-    while start.elapsed().as_secs() < duration {
-        let left = duration - start.elapsed().as_secs();
-        let len = run_length.min(left).max(1);
-        let prefix = format!("soak{}_{}", std::process::id() % 100000, c.runs);
-        let dir = out.join(format!("run{}", c.runs));
-        let st = Command::new(bin_dir().join("supervisor"))
-            .args(["run", "--prefix", &prefix, "--duration", &len.to_string()])
-            .arg("--report-dir")
-            .arg(&dir)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .status()?;
-        let rep: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(dir.join("report.json"))?)
-                .with_context(|| format!("run {} ended with {st} and no report", c.runs))?;
-        c.runs += 1;
-        if let Some(r) = rep["safe_stop"]["reason"].as_str() {
-            *c.safe_stops.entry(r.to_string()).or_default() += 1;
-            eprintln!(
-                "stack-bench: run {} ended in a safe stop: {}",
-                c.runs, rep["safe_stop"]
-            );
-        }
-        let g = |v: &serde_json::Value| v.as_f64().unwrap_or(0.0);
-        c.tde_warnings += g(&rep["warnings"]["tde_error_warnings"]);
-        c.gain_warnings += g(&rep["warnings"]["adaptive_gain_warnings"]);
-        c.missed_commands += g(&rep["counts"]["missed_commands"]);
-        c.armed_s += g(&rep["armed_duration_s"]);
-        let s = &rep["stalls"];
-        c.stalls += g(&s["count"]);
-        c.stall_ms += g(&s["total_ms"]);
-        c.longest_ms = c.longest_ms.max(g(&s["longest_ms"]));
-        for k in ["whole_machine", "one_vcpu", "plant_only", "supervisor_only"] {
-            *c.by_kind.entry(k.to_string()).or_default() += g(&s[k]);
-        }
-        eprintln!(
-            "stack-bench: run {} done ({:.0} of {duration} s)",
-            c.runs,
-            start.elapsed().as_secs_f64()
-        );
-    }
-    let stops: u32 = c.safe_stops.values().sum();
-    println!(
-        "soak: {} runs, {:.0} s armed; safe stops {stops} {:?}; warnings: TDE error {}, adaptive gain {}; missed commands {}",
-        c.runs, c.armed_s, c.safe_stops, c.tde_warnings, c.gain_warnings, c.missed_commands
-    );
-    let kinds: Vec<String> = c.by_kind.iter().map(|(k, n)| format!("{k} {n}")).collect();
-    let accounted: f64 = c.by_kind.values().sum();
-    println!(
-        "host stalls {} (total {:.1} ms, longest {:.1} ms): {}; accounted for by kind: {accounted}",
-        c.stalls,
-        c.stall_ms,
-        c.longest_ms,
-        kinds.join(", ")
-    );
-    Ok(())
-}
-
 fn main() -> Result<()> {
     match Cli::parse().cmd {
         Cmd::Soak {
             duration,
             run_length,
             out,
-        } => soak(duration, run_length, &out),
+            steal,
+            steals,
+        } => soak::soak(duration, run_length, &out, steal.then_some(&steals)),
+        Cmd::Steal { duration, steals } => steal::run(&steals, duration),
         Cmd::Latency {
             duration,
             out,

@@ -1,0 +1,193 @@
+//! One stalled CPU trips nothing. These VMs' hypervisor takes one vCPU away for 100 ms slices while the
+//! other runs on; the supervisor's `steal:cpuN@AT+FOR` fault rehearses it (a SCHED_FIFO 99 busy loop
+//! pinned to that CPU). Every liveness judgment of the stack is made on the judged loop's own CPU, or
+//! with a limit longer than any steal (the estimator's 1 s), so a steal of either CPU pauses the robot
+//! and is recorded as a stall of that CPU, while a real hang or real deaths are still caught.
+//! Each test: setup, fault, expected outcome, invariant (nothing left behind).
+
+mod common;
+
+use std::time::Duration;
+
+use common::*;
+use rand::Rng;
+use supervisor::stall::StallKind;
+
+/// The CPUs of this machine's placement plan: the plant's (with the controller and the monitor) and
+/// the estimator's. On one CPU, that CPU twice.
+fn planned_cpus() -> (usize, usize) {
+    let allowed = rt::priority::allowed_cpus();
+    let plan =
+        robot_config::Realtime::default().placement(&allowed, &rt::priority::isolated_cpus());
+    let first = allowed[0];
+    (plan[0].unwrap_or(first), plan[2].unwrap_or(first))
+}
+
+/// The estimator restarts of a report, with their causes.
+fn restarts(rep: &RunReport) -> Vec<(String, String)> {
+    rep.estimator_restarts
+        .iter()
+        .map(|r| (r.cause.clone(), r.why.clone()))
+        .collect()
+}
+
+/// The events of a run (events.jsonl), as JSON values.
+fn events(run: &Run) -> Vec<serde_json::Value> {
+    let text = std::fs::read_to_string(run.report_dir().join("events.jsonl")).unwrap_or_default();
+    text.lines()
+        .map(|l| serde_json::from_str(l).expect("an event is one JSON line"))
+        .collect()
+}
+
+#[test]
+fn a_250_ms_steal_of_each_cpu_trips_nothing_and_is_a_stall_of_that_cpu() {
+    let _g = serial();
+    let (plant_cpu, estimator_cpu) = planned_cpus();
+    let prefix = unique_prefix("steal250");
+    let (e, p) = (
+        format!("steal:cpu{estimator_cpu}@3+0.25"),
+        format!("steal:cpu{plant_cpu}@6+0.25"),
+    );
+    let (code, rep, run) = run_to_end(
+        &prefix,
+        &["--duration", "9", "--inject", &e, "--inject", &p],
+    );
+    let err = run.stderr();
+    assert_eq!(code, Some(0), "{err}");
+    assert!(rep.safe_stop.is_none(), "{:?}", rep.safe_stop);
+    assert_eq!(restarts(&rep), Vec::<(String, String)>::new(), "{err}");
+    assert!(
+        rep.faults_injected.iter().all(|f| f.fired),
+        "{:?}",
+        rep.faults_injected
+    );
+    let two_cpus = plant_cpu != estimator_cpu;
+    for (cpu, at_s) in [(estimator_cpu, 3.0), (plant_cpu, 6.0)] {
+        let stall = rep
+            .stalls
+            .records
+            .iter()
+            .filter(|r| r.length_ms >= 200.0 && (r.at_s - at_s).abs() < 0.2)
+            .max_by(|a, b| a.length_ms.total_cmp(&b.length_ms))
+            .unwrap_or_else(|| panic!("no stall of 200 ms at {at_s} s: {:?}\n{err}", rep.stalls));
+        if two_cpus {
+            assert_eq!(stall.kind, StallKind::OneCpu, "{stall:?}\n{err}");
+            assert_eq!(stall.cpu, Some(cpu), "{stall:?}");
+            assert!(err.contains(&format!("CPU {cpu} stalled")), "{err}");
+        } else {
+            assert_eq!(stall.kind, StallKind::WholeMachine, "{stall:?}");
+        }
+        assert!(
+            stall.while_running && !stall.safe_stop_followed,
+            "{stall:?}"
+        );
+    }
+    // Exactly one record per steal: the plant's and the monitor's lateness are paired on their CPU.
+    let long = rep
+        .stalls
+        .records
+        .iter()
+        .filter(|r| r.length_ms >= 200.0)
+        .count();
+    assert_eq!(long, 2, "{:?}", rep.stalls);
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+#[test]
+fn a_hung_estimator_is_killed_as_hung_after_1_s_and_restarted() {
+    let _g = serial();
+    let prefix = unique_prefix("hungest");
+    let (code, rep, run) = run_to_end(
+        &prefix,
+        &["--duration", "6", "--inject", "stop:estimator@2+2"],
+    );
+    let err = run.stderr();
+    assert_eq!(code, Some(0), "{err}");
+    let r = restarts(&rep);
+    assert_eq!(r.len(), 1, "{r:?}\n{err}");
+    assert_eq!(r[0].0, "killed-as-hung", "{r:?}");
+    // safety.estimator_hang_timeout_ms = 1000: killed 1 s of the monitor's ticks after it stopped
+    // (a stall of the machine in between only delays it).
+    let died = rep.estimator_restarts[0].died_at_s;
+    assert!((2.9..3.6).contains(&died), "killed at {died} s\n{err}");
+    assert!(
+        rep.estimator_restarts[0].degraded_s.is_some(),
+        "{:?}",
+        rep.estimator_restarts
+    );
+    assert!(
+        err.contains("estimator-proc silent for 1000 ms (limit 1000 ms)")
+            && err.contains("killed as hung"),
+        "{err}"
+    );
+    let ev = events(&run);
+    let hung = ev
+        .iter()
+        .find(|e| e["kind"] == "hung")
+        .expect("a hung event");
+    assert_eq!(hung["process"], "estimator");
+    assert_eq!(hung["limit_ms"], 1000.0);
+    let exited = ev
+        .iter()
+        .find(|e| e["kind"] == "child-exited" && e["process"] == "estimator")
+        .expect("the estimator's exit event");
+    assert_eq!(exited["cause"], "killed-as-hung", "{exited}");
+    // The stopped estimator was killed: the stop's SIGCONT is not sent to its successor.
+    assert!(!err.contains("SIGCONT sent"), "{err}");
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+#[test]
+fn four_real_kills_of_the_estimator_stop_the_robot_while_cpus_are_stolen() {
+    let _g = serial();
+    let prefix = unique_prefix("killsteal");
+    let cpus = rt::priority::allowed_cpus();
+    let mut rng = tests::campaign_rng(20261215);
+    let mut args: Vec<String> = ["--duration", "9"].map(String::from).to_vec();
+    for t in [1, 2, 3, 4] {
+        args.extend(["--inject".into(), format!("kill:estimator@{t}")]);
+    }
+    // 150 ms steals of a random CPU every 3 s, from 0.5 s on.
+    for at in [0.5, 3.5, 6.5] {
+        let cpu = cpus[rng.random_range(0..cpus.len())];
+        args.extend(["--inject".into(), format!("steal:cpu{cpu}@{at}+0.15")]);
+    }
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let (code, rep, run) = run_to_end(&prefix, &args);
+    let err = run.stderr();
+    assert_eq!(code, Some(3), "{err}");
+    assert_eq!(
+        safe_stop_reason(&rep),
+        "EstimatorRestartsExhausted",
+        "{err}"
+    );
+    let r = restarts(&rep);
+    assert_eq!(r.len(), 4, "{r:?}\n{err}");
+    assert!(r.iter().all(|(c, _)| c == "killed-by-fault"), "{r:?}");
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+#[test]
+fn a_kill_from_outside_the_run_is_named_so() {
+    let _g = serial();
+    let prefix = unique_prefix("outside");
+    let mut run = Run::start(&prefix, &["--duration", "5"]);
+    wait_status_lines(&run, 2, Duration::from_secs(30));
+    rt::sys::kill(child_pid(&prefix, "estimator-proc"), rt::sys::SIGKILL);
+    let code = run.wait(Duration::from_secs(30)).code();
+    let err = run.stderr();
+    assert_eq!(code, Some(0), "{err}");
+    let rep = run.report();
+    let r = restarts(&rep);
+    assert_eq!(r.len(), 1, "{r:?}");
+    assert_eq!(r[0].0, "signal-from-outside", "{r:?}");
+    assert!(
+        err.contains("killed by signal 9 (SIGKILL) from outside the run"),
+        "{err}"
+    );
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
