@@ -201,7 +201,31 @@ fn place_loops(cfg: &mut Config) -> Result<(), String> {
         r.estimator_cpu,
         r.monitor_cpu,
     ] = placed;
+    if let Some(w) = placement_warning(placed, allowed.len()) {
+        rt::say!("supervisor: warning: {w}");
+    }
     Ok(())
+}
+
+/// The plant, the controller and the monitor judge each other within 75 ms: on several CPUs they must
+/// share one, or a stall of one CPU (a hypervisor steal) trips a heartbeat or hang timeout.
+fn placement_warning(placed: [Option<usize>; 4], cpus: usize) -> Option<String> {
+    let [plant, controller, _, monitor] = placed;
+    let together = plant.is_some() && plant == controller && plant == monitor;
+    (cpus >= 2 && !together).then(|| {
+        format!(
+            "the plant, the controller and the monitor are not pinned to one CPU (plant {}, \
+             controller {}, monitor {}): a stall of one CPU may trip their 75 ms heartbeat and hang \
+             timeouts (realtime.auto_placement pins them together)",
+            cpu_name(plant),
+            cpu_name(controller),
+            cpu_name(monitor)
+        )
+    })
+}
+
+fn cpu_name(c: Option<usize>) -> String {
+    c.map_or_else(|| "unpinned".into(), |c| format!("CPU {c}"))
 }
 
 /// `supervisor compare`.

@@ -210,17 +210,19 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, 
             rt::priority::hold_cpu_dma_latency("supervisor", us).map(|f| (f, us))
         })
         .flatten();
-    let armed_ns = monotonic_ns();
-    let events_file = opts.report.create_new("events.jsonl")?;
-    let events = crate::events::EventLog::new(armed_ns, Some(events_file), record.events());
-    let placement = stall_placement(cfg, &housekeeping.0);
-    let (link, rep_thread) = spawn_reporter(armed_ns, events, housekeeping, placement)?;
+    // Memory locked (tens of ms for the supervisor's address space) before the arming instant, so the
+    // monitor's first deadline is not already past when its loop begins.
     let rt_status = rt::priority::make_realtime(
         "supervisor",
         cfg.realtime.enabled && !opts.no_rt,
         cfg.realtime.monitor_priority,
         cfg.realtime.monitor_cpu,
     );
+    let armed_ns = monotonic_ns();
+    let events_file = opts.report.create_new("events.jsonl")?;
+    let events = crate::events::EventLog::new(armed_ns, Some(events_file), record.events());
+    let placement = stall_placement(cfg, &housekeeping.0);
+    let (link, rep_thread) = spawn_reporter(armed_ns, events, housekeeping, placement)?;
     ports.publish(SupervisorMode::Run, false, armed_ns);
     let pidfds = children.pidfds.clone();
     let mut mon = Monitor::new(

@@ -80,13 +80,10 @@ impl StallEvent {
     pub fn late(&self, s: Source) -> u64 {
         self.seen[s as usize].late_ns
     }
-    /// The part of the stall every late loop shares, less 2 ms at each end: a loop of a stalled CPU
-    /// has no on-time deadline in there.
+    /// Where a loop of a stalled CPU cannot have woken on time: from the first late deadline to 2 ms
+    /// before the last late wake-up (a deadline there is woken at least 2 ms late).
     pub fn core(&self) -> (u64, u64) {
-        (
-            self.start_ns + STALL_MIN_NS,
-            self.end_ns.saturating_sub(STALL_MIN_NS),
-        )
+        (self.start_ns, self.end_ns.saturating_sub(STALL_MIN_NS))
     }
 }
 

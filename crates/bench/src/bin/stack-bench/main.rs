@@ -68,6 +68,9 @@ enum Cmd {
         run_length: u64,
         #[arg(long, default_value = "bench-out/soak")]
         out: PathBuf,
+        /// A config file each run takes over the defaults (as `supervisor run --config`).
+        #[arg(long)]
+        config: Option<PathBuf>,
         /// Steal a random CPU the whole time (as `stack-bench steal`; needs root).
         #[arg(long)]
         steal: bool,
@@ -236,9 +239,15 @@ fn main() -> Result<()> {
             duration,
             run_length,
             out,
+            config,
             steal,
             steals,
-        } => soak::soak(duration, run_length, &out, steal.then_some(&steals)),
+        } => soak::soak(
+            (duration, run_length),
+            &out,
+            config.as_deref(),
+            steal.then_some(&steals),
+        ),
         Cmd::Steal { duration, steals } => steal::run(&steals, duration),
         Cmd::Latency {
             duration,

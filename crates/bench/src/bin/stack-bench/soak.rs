@@ -117,10 +117,14 @@ impl SoakCounts {
     }
 }
 
-/// One run of the nominal scenario, `len` s; its report.
-fn one_run(prefix: &str, len: u64, dir: &Path) -> Result<Value> {
-    let st = Command::new(crate::bin_dir().join("supervisor"))
-        .args(["run", "--prefix", prefix, "--duration", &len.to_string()])
+/// One run of the nominal scenario, `len` s (with `config` over the defaults); its report.
+fn one_run(prefix: &str, len: u64, dir: &Path, config: Option<&Path>) -> Result<Value> {
+    let mut cmd = Command::new(crate::bin_dir().join("supervisor"));
+    cmd.args(["run", "--prefix", prefix, "--duration", &len.to_string()]);
+    if let Some(c) = config {
+        cmd.arg("--config").arg(c);
+    }
+    let st = cmd
         .arg("--report-dir")
         .arg(dir)
         .stdout(Stdio::null())
@@ -131,9 +135,14 @@ fn one_run(prefix: &str, len: u64, dir: &Path) -> Result<Value> {
     Ok(serde_json::from_str(&text)?)
 }
 
-/// `stack-bench soak`: runs of `run_length` s for `duration` s; with `steal`, the steal generator
-/// runs beside them the whole time.
-pub fn soak(duration: u64, run_length: u64, out: &Path, steal: Option<&StealArgs>) -> Result<()> {
+/// `stack-bench soak`: runs of `run_length` s for `duration` s (with `config` over the defaults); with
+/// `steal`, the steal generator runs beside them the whole time.
+pub fn soak(
+    (duration, run_length): (u64, u64),
+    out: &Path,
+    config: Option<&Path>,
+    steal: Option<&StealArgs>,
+) -> Result<()> {
     std::fs::create_dir_all(out)?;
     if let Some(a) = steal {
         a.check()?;
@@ -150,7 +159,7 @@ pub fn soak(duration: u64, run_length: u64, out: &Path, steal: Option<&StealArgs
         let left = duration - start.elapsed().as_secs();
         let len = run_length.min(left).max(1);
         let prefix = format!("soak{}_{}", std::process::id() % 100000, c.runs);
-        match one_run(&prefix, len, &out.join(format!("run{}", c.runs))) {
+        match one_run(&prefix, len, &out.join(format!("run{}", c.runs)), config) {
             Ok(rep) => c.add(&rep),
             Err(e) => {
                 failed = Some(e);
