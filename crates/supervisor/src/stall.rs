@@ -61,12 +61,23 @@ pub struct Seen {
     pub on_time: bool,
 }
 
+/// One loop's late wake-ups in a stall: its first late deadline and its last late wake-up, ns.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+struct Late {
+    from_ns: u64,
+    to_ns: u64,
+    longest_ns: u64,
+}
+
 /// One stall as the monitor saw it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StallEvent {
     /// The earliest late deadline, and the latest late wake-up, ns.
     pub start_ns: u64,
     pub end_ns: u64,
+    /// Where every late loop was late together, less 2 ms at its end: a loop of a stalled CPU cannot
+    /// wake on time for a deadline in there (empty, `from > to`, when they did not overlap so long).
+    pub core_ns: (u64, u64),
     /// Per [`Source`]: plant, monitor, estimator.
     pub seen: [Seen; 3],
     /// Whether the run was still running normally when the stall was seen (nothing had tripped).
@@ -80,10 +91,11 @@ impl StallEvent {
     pub fn late(&self, s: Source) -> u64 {
         self.seen[s as usize].late_ns
     }
-    /// Where a loop of a stalled CPU cannot have woken on time: from the first late deadline to 2 ms
-    /// before the last late wake-up (a deadline there is woken at least 2 ms late).
+    /// Where a loop of a stalled CPU cannot have woken on time: see `core_ns`. (The loops of one
+    /// process group stop a moment apart when it is stopped, so the union of the late intervals would
+    /// hold on-time wake-ups of a loop that stopped a little later.)
     pub fn core(&self) -> (u64, u64) {
-        (self.start_ns, self.end_ns.saturating_sub(STALL_MIN_NS))
+        self.core_ns
     }
 }
 
@@ -154,7 +166,7 @@ impl OnTime {
 struct Cluster {
     start_ns: u64,
     end_ns: u64,
-    late: [u64; 3],
+    late: [Option<Late>; 3],
     /// Monitor ticks since it last grew.
     waited: u32,
     running: bool,
@@ -202,14 +214,20 @@ impl StallTracker {
         let c = self.open.get_or_insert(Cluster {
             start_ns: deadline_ns,
             end_ns: wake_ns,
-            late: [0; 3],
+            late: [None; 3],
             waited: 0,
             running,
         });
         c.start_ns = c.start_ns.min(deadline_ns);
         c.end_ns = c.end_ns.max(wake_ns);
-        let l = &mut c.late[source as usize];
-        *l = (*l).max(length);
+        let l = c.late[source as usize].get_or_insert(Late {
+            from_ns: deadline_ns,
+            to_ns: wake_ns,
+            longest_ns: 0,
+        });
+        l.from_ns = l.from_ns.min(deadline_ns);
+        l.to_ns = l.to_ns.max(wake_ns);
+        l.longest_ns = l.longest_ns.max(length);
         c.waited = 0;
         c.running &= running;
         closed
@@ -243,16 +261,20 @@ impl StallTracker {
 
     fn close(&mut self) -> Option<StallEvent> {
         let c = self.open.take()?;
+        let late = || c.late.iter().flatten();
+        let from = late().map(|l| l.from_ns).max().unwrap_or(c.start_ns);
+        let to = late().map(|l| l.to_ns).min().unwrap_or(c.end_ns);
+        let (lo, hi) = (from, to.saturating_sub(STALL_MIN_NS));
         let mut e = StallEvent {
             start_ns: c.start_ns,
             end_ns: c.end_ns,
+            core_ns: (lo, hi),
             seen: [Seen::default(); 3],
             while_running: c.running,
         };
-        let (lo, hi) = e.core();
         for s in Source::ALL {
             e.seen[s as usize] = Seen {
-                late_ns: c.late[s as usize],
+                late_ns: c.late[s as usize].map_or(0, |l| l.longest_ns),
                 on_time: hi >= lo && self.on_time[s as usize].any_in(lo, hi),
             };
         }
@@ -517,6 +539,41 @@ mod tests {
         short.seen[Source::Estimator as usize] = Seen::default();
         let c = classify(&short, &TWO_CPUS, Seen::default(), &[6 * MS, 6 * MS]);
         assert_eq!(c.kind, StallKind::WholeMachine);
+    }
+
+    #[test]
+    fn a_process_group_stopped_a_moment_apart_is_still_the_whole_machine() {
+        // SIGSTOP of the group: the monitor stops at 300 ms, the plant 2 ms later (it woke on time
+        // twice more), the estimator with them; all resume at 400 ms.
+        let mut t = StallTracker::new(50);
+        let mut out = Vec::new();
+        for k in 290..300u64 {
+            t.observe(Source::Plant, k * MS, k * MS + 20_000, false, true);
+            out.extend(t.on_monitor_tick(k * MS + MS / 2, k * MS + MS / 2 + 20_000, None, true));
+        }
+        for k in [300u64, 301] {
+            t.observe(Source::Plant, k * MS, k * MS + 20_000, false, true);
+        }
+        let st = |d: u64, w: u64| Stall {
+            deadline_ns: d,
+            wake_ns: w,
+        };
+        out.extend(t.observe(Source::Plant, 302 * MS, 400 * MS, true, true));
+        out.extend(t.on_monitor_tick(
+            300 * MS + MS / 2,
+            400 * MS,
+            Some(st(300 * MS + MS / 2, 400 * MS)),
+            true,
+        ));
+        out.extend(t.observe(Source::Estimator, 305 * MS, 401 * MS, true, true));
+        for k in 401..460u64 {
+            t.observe(Source::Plant, k * MS, k * MS + 20_000, false, true);
+            out.extend(t.on_monitor_tick(k * MS + MS / 2, k * MS + MS / 2 + 20_000, None, true));
+        }
+        let e = only(&out);
+        assert!(!e.seen[Source::Plant as usize].on_time, "{e:?}");
+        let c = classify(&e, &TWO_CPUS, LATE, &[0, 0]);
+        assert_eq!(c.kind, StallKind::WholeMachine, "{e:?}");
     }
 
     #[test]
