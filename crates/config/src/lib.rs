@@ -10,6 +10,8 @@
 
 mod merge;
 mod params;
+pub mod processes;
+pub mod silence;
 pub mod units;
 mod validate;
 pub use validate::{MAX_STEAL_S, MAX_TIME_S};

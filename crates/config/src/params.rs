@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::Preset;
-pub use ipc_types::Process;
+pub use ipc_types::{Loop, PerLoop, PerProcess, Process};
 
 /// The whole configuration of a run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
@@ -88,13 +88,23 @@ impl Default for Timing {
 }
 
 impl Timing {
+    /// Where a loop wakes after the plant's tick on the run's grid, ns: the plant at 0, the monitor and
+    /// the estimator at their configured phase; the controller has no clock of its own (0).
+    pub fn phase_ns(&self, l: Loop) -> u64 {
+        let fraction = match l {
+            Loop::Plant | Loop::Controller => 0.0,
+            Loop::Monitor => self.monitor_phase,
+            Loop::Estimator => self.estimator_phase,
+        };
+        (fraction * self.period_ns() as f64) as u64
+    }
     /// The monitor's offset after the plant's tick, ns.
     pub fn monitor_phase_ns(&self) -> u64 {
-        (self.monitor_phase * self.period_ns() as f64) as u64
+        self.phase_ns(Loop::Monitor)
     }
     /// The estimator's offset after the plant's tick, ns.
     pub fn estimator_phase_ns(&self) -> u64 {
-        (self.estimator_phase * self.period_ns() as f64) as u64
+        self.phase_ns(Loop::Estimator)
     }
     /// The period in seconds.
     pub fn period_s(&self) -> f64 {
@@ -456,16 +466,44 @@ pub struct Realtime {
 }
 
 impl Realtime {
-    /// The CPU of each loop (plant, controller, estimator, monitor): the pinned ones as given, the
-    /// others placed by `auto_placement` over the CPUs in `allowed` (ascending), of which those in
-    /// `isolated` are kept for the plant and the controller.
-    pub fn placement(&self, allowed: &[usize], isolated: &[usize]) -> [Option<usize>; 4] {
-        let pinned = [
-            self.plant_cpu,
-            self.controller_cpu,
-            self.estimator_cpu,
-            self.monitor_cpu,
-        ];
+    /// The SCHED_FIFO priority of a loop (`realtime.<loop>_priority`).
+    pub fn priority(&self, l: Loop) -> u8 {
+        match l {
+            Loop::Plant => self.plant_priority,
+            Loop::Controller => self.controller_priority,
+            Loop::Estimator => self.estimator_priority,
+            Loop::Monitor => self.monitor_priority,
+        }
+    }
+    /// The CPU a loop is pinned to (`realtime.<loop>_cpu`).
+    pub fn cpu(&self, l: Loop) -> Option<usize> {
+        match l {
+            Loop::Plant => self.plant_cpu,
+            Loop::Controller => self.controller_cpu,
+            Loop::Estimator => self.estimator_cpu,
+            Loop::Monitor => self.monitor_cpu,
+        }
+    }
+    /// Pins a loop to a CPU.
+    pub fn set_cpu(&mut self, l: Loop, cpu: Option<usize>) {
+        let c = match l {
+            Loop::Plant => &mut self.plant_cpu,
+            Loop::Controller => &mut self.controller_cpu,
+            Loop::Estimator => &mut self.estimator_cpu,
+            Loop::Monitor => &mut self.monitor_cpu,
+        };
+        *c = cpu;
+    }
+    /// The config field of a loop's setting `what` (`priority`, `cpu`): `realtime.plant_cpu`.
+    pub fn field(l: Loop, what: &str) -> String {
+        format!("realtime.{}_{what}", l.name())
+    }
+
+    /// The CPU of each loop: the pinned ones as given, the others placed by `auto_placement` over the
+    /// CPUs in `allowed` (ascending), of which those in `isolated` are kept for the control CPU's loops
+    /// (`processes::on_control_cpu`: the plant, the controller and the monitor).
+    pub fn placement(&self, allowed: &[usize], isolated: &[usize]) -> PerLoop<Option<usize>> {
+        let pinned = PerLoop::from_fn(|l| self.cpu(l));
         if !self.auto_placement || allowed.len() < 2 {
             return pinned;
         }
@@ -480,8 +518,14 @@ impl Realtime {
             .find(|c| !isolated.contains(c) && Some(**c) != fast)
             .or_else(|| allowed.iter().find(|c| Some(**c) != fast))
             .copied();
-        let auto = [fast, fast, slow, fast];
-        std::array::from_fn(|i| pinned[i].or(auto[i]))
+        PerLoop::from_fn(|l| {
+            let auto = if crate::processes::on_control_cpu(l) {
+                fast
+            } else {
+                slow
+            };
+            pinned[l].or(auto)
+        })
     }
 }
 

@@ -1,6 +1,6 @@
 //! Validation: the first field that is wrong, and why.
 
-use crate::{Config, ConfigError};
+use crate::{Config, ConfigError, Loop, Realtime};
 
 fn err(field: &str, reason: impl Into<String>) -> ConfigError {
     ConfigError {
@@ -83,8 +83,8 @@ impl Config {
     pub fn validate_run(&self, duration_s: f64) -> Result<(), ConfigError> {
         if !(duration_s.is_finite() && duration_s > 0.0 && duration_s <= MAX_TIME_S) {
             return Err(err(
-                "duration",
-                format!("must be within (0, {MAX_TIME_S:e}] s, got {duration_s}"),
+                "--duration",
+                format!("must be a number of seconds within (0, {MAX_TIME_S:e}], got {duration_s}"),
             ));
         }
         for (i, f) in self.faults.inject.iter().enumerate() {
@@ -342,27 +342,47 @@ impl Config {
                 ),
             ));
         }
-        for (f, v) in [
-            ("realtime.plant_priority", p.plant_priority),
-            ("realtime.controller_priority", p.controller_priority),
-            ("realtime.monitor_priority", p.monitor_priority),
-            ("realtime.estimator_priority", p.estimator_priority),
-        ] {
+        for l in Loop::ALL {
+            let v = p.priority(l);
             if !(1..=99).contains(&v) {
-                return Err(err(f, format!("SCHED_FIFO priorities are 1..=99, got {v}")));
+                return Err(err(
+                    &Realtime::field(l, "priority"),
+                    format!("SCHED_FIFO priorities are 1..=99, got {v}"),
+                ));
             }
-        }
-
-        for (f, v) in [
-            ("realtime.plant_cpu", p.plant_cpu),
-            ("realtime.controller_cpu", p.controller_cpu),
-            ("realtime.estimator_cpu", p.estimator_cpu),
-            ("realtime.monitor_cpu", p.monitor_cpu),
-        ] {
-            if let Some(c) = v
+            if let Some(c) = p.cpu(l)
                 && c >= 1024
             {
-                return Err(err(f, format!("CPU index {c} is beyond 1023")));
+                return Err(err(
+                    &Realtime::field(l, "cpu"),
+                    format!("CPU index {c} is beyond 1023"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Checks every CPU the run will pin something to (each loop's, each steal's) against the CPUs this
+    /// process may use (`allowed`, ascending; empty when unknown: nothing is checked).
+    pub fn validate_cpus(&self, allowed: &[usize]) -> Result<(), ConfigError> {
+        let loops = Loop::ALL
+            .into_iter()
+            .map(|l| (Realtime::field(l, "cpu"), self.realtime.cpu(l)));
+        let steals = self
+            .faults
+            .inject
+            .iter()
+            .enumerate()
+            .map(|(i, f)| (format!("faults.inject[{i}].cpu"), f.cpu));
+        for (field, cpu) in loops.chain(steals) {
+            if let Some(c) = cpu
+                && !allowed.is_empty()
+                && !allowed.contains(&c)
+            {
+                return Err(err(
+                    &field,
+                    format!("CPU {c} is not one this process may use (allowed: {allowed:?})"),
+                ));
             }
         }
         Ok(())

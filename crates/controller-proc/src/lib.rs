@@ -7,10 +7,8 @@
 pub mod admittance;
 pub mod control_law;
 pub mod robust;
-pub mod tde_window;
 
 pub use admittance::AdmittanceFilter;
 pub use control_law::{AdmittanceController, ControllerInput, ControllerOutput};
 pub use robot_config::{DesiredTrajectory, Reference};
 pub use robust::RobustTerm;
-pub use tde_window::WindowedMean;

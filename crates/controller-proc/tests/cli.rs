@@ -1,6 +1,7 @@
-//! The binary keeps the children's command-line contract (see `rt::child::check_cli_contract`).
+//! The binary keeps the children's command-line contract (`tests::check_cli_contract`). (Its presence
+//! also makes `cargo test` build the binary, which the system tests in `crates/tests` start.)
 
 #[test]
 fn keeps_the_child_command_line_contract() {
-    rt::child::check_cli_contract(env!("CARGO_BIN_EXE_controller-proc"));
+    tests::check_cli_contract(env!("CARGO_BIN_EXE_controller-proc"));
 }

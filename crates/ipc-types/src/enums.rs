@@ -90,9 +90,11 @@ wire_enum!(
 );
 
 /// The three child processes: on the wire (the heartbeat's `process`), in service names, in the config
-/// (`faults.inject[].target`) and on the command line. The one enum of them; it indexes every
-/// per-process array (`process as usize`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+/// (`faults.inject[].target`) and on the command line. The one enum of them; [`PerProcess`] holds one
+/// value of each, and the process table (`robot_config::processes`) every fact about them.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize,
+)]
 #[serde(rename_all = "kebab-case")]
 #[repr(u8)]
 pub enum Process {
@@ -101,8 +103,17 @@ pub enum Process {
     Estimator = 2,
 }
 
+/// Each process's short name (messages, service names, CLI options, report keys) and binary.
+const PROCESS_NAMES: [(&str, &str); Process::COUNT] = [
+    ("plant", "plant-proc"),
+    ("controller", "controller-proc"),
+    ("estimator", "estimator-proc"),
+];
+
 impl Process {
-    pub const ALL: [Process; 3] = [Process::Plant, Process::Controller, Process::Estimator];
+    pub const COUNT: usize = 3;
+    pub const ALL: [Process; Process::COUNT] =
+        [Process::Plant, Process::Controller, Process::Estimator];
     /// The variant of a wire value, `None` for an unknown one.
     pub fn from_wire(v: u8) -> Option<Self> {
         Process::ALL.get(v as usize).copied()
@@ -112,19 +123,11 @@ impl Process {
     }
     /// Short name: messages, service names, CLI options.
     pub fn name(self) -> &'static str {
-        match self {
-            Process::Plant => "plant",
-            Process::Controller => "controller",
-            Process::Estimator => "estimator",
-        }
+        PROCESS_NAMES[self as usize].0
     }
     /// The binary's name.
     pub fn binary(self) -> &'static str {
-        match self {
-            Process::Plant => "plant-proc",
-            Process::Controller => "controller-proc",
-            Process::Estimator => "estimator-proc",
-        }
+        PROCESS_NAMES[self as usize].1
     }
 }
 
@@ -135,24 +138,137 @@ impl std::str::FromStr for Process {
             .into_iter()
             .find(|p| s == p.name() || s == p.binary())
             .ok_or_else(|| {
-                format!("unknown process '{s}' (expected plant, controller or estimator)")
+                let names: Vec<&str> = Process::ALL.iter().map(|p| p.name()).collect();
+                format!(
+                    "unknown process '{s}' (expected one of {})",
+                    names.join(", ")
+                )
             })
     }
 }
 
-wire_enum!(
-    /// Why a safe stop was triggered.
-    StopReason {
-        None = 0,
-        TdeErrorSaturated = 1,
-        AdaptiveGainSaturated = 2,
-        CommandDeadlineMissed = 3,
-        PlantDied = 4,
-        ControllerDied = 5,
-        EstimatorRestartsExhausted = 6,
-        ChildHung = 7,
-        NonFiniteValue = 8,
-        PlantBrakedOnItsOwn = 9,
-        ProtocolMismatch = 11,
+/// The stack's periodic and paced loops: each child's, and the supervisor's monitor. CPU placement and
+/// priorities are per loop ([`PerLoop`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Loop {
+    Plant = 0,
+    Controller = 1,
+    Estimator = 2,
+    /// The supervisor's 1 kHz monitor.
+    Monitor = 3,
+}
+
+impl Loop {
+    pub const COUNT: usize = 4;
+    pub const ALL: [Loop; Loop::COUNT] = [
+        Loop::Plant,
+        Loop::Controller,
+        Loop::Estimator,
+        Loop::Monitor,
+    ];
+    /// The loop of a child process.
+    pub fn of(p: Process) -> Loop {
+        Loop::ALL[p as usize]
     }
+    /// The child process whose loop this is (None: the monitor).
+    pub fn process(self) -> Option<Process> {
+        Process::ALL.get(self as usize).copied()
+    }
+    /// Short name: the config's `realtime.<name>_priority`, `realtime.<name>_cpu`, and report keys.
+    pub fn name(self) -> &'static str {
+        self.process().map_or("monitor", Process::name)
+    }
+}
+
+macro_rules! per {
+    ($(#[$m:meta])* $per:ident, $key:ident, $n:expr, $($alias:literal => $canon:literal),*) => {
+        $(#[$m])*
+        #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+        pub struct $per<T>(pub [T; $n]);
+
+        impl<T> $per<T> {
+            /// One value per key, from `f`.
+            pub fn from_fn(mut f: impl FnMut($key) -> T) -> Self {
+                $per(std::array::from_fn(|i| f($key::ALL[i])))
+            }
+            /// One value per key, from `f`, or its first error.
+            pub fn try_from_fn<E>(mut f: impl FnMut($key) -> Result<T, E>) -> Result<Self, E> {
+                let mut v = Vec::with_capacity($n);
+                for k in $key::ALL {
+                    v.push(f(k)?);
+                }
+                match v.try_into() {
+                    Ok(a) => Ok($per(a)),
+                    Err(_) => unreachable!("one value per key"),
+                }
+            }
+            pub fn iter(&self) -> impl Iterator<Item = ($key, &T)> {
+                $key::ALL.into_iter().zip(self.0.iter())
+            }
+            pub fn iter_mut(&mut self) -> impl Iterator<Item = ($key, &mut T)> {
+                $key::ALL.into_iter().zip(self.0.iter_mut())
+            }
+            pub fn values(&self) -> impl Iterator<Item = &T> {
+                self.0.iter()
+            }
+            pub fn map<U>(self, f: impl FnMut(T) -> U) -> $per<U> {
+                $per(self.0.map(f))
+            }
+        }
+
+        impl<T> std::ops::Index<$key> for $per<T> {
+            type Output = T;
+            fn index(&self, k: $key) -> &T {
+                &self.0[k as usize]
+            }
+        }
+
+        impl<T> std::ops::IndexMut<$key> for $per<T> {
+            fn index_mut(&mut self, k: $key) -> &mut T {
+                &mut self.0[k as usize]
+            }
+        }
+
+        /// A map keyed by name (`{"plant": ..., ...}`).
+        impl<T: serde::Serialize> serde::Serialize for $per<T> {
+            fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+                use serde::ser::SerializeMap as _;
+                let mut m = s.serialize_map(Some($n))?;
+                for (k, v) in self.iter() {
+                    m.serialize_entry(k.name(), v)?;
+                }
+                m.end()
+            }
+        }
+
+        /// A map keyed by name; a key that is missing takes its default, an unknown one is refused.
+        impl<'de, T: serde::Deserialize<'de> + Default> serde::Deserialize<'de> for $per<T> {
+            fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+                let m = std::collections::BTreeMap::<String, T>::deserialize(d)?;
+                let mut out = $per::<T>::default();
+                for (k, v) in m {
+                    let k = match k.as_str() {
+                        $($alias => $canon,)*
+                        other => other,
+                    };
+                    let key = $key::ALL
+                        .into_iter()
+                        .find(|x| x.name() == k)
+                        .ok_or_else(|| serde::de::Error::custom(format!("unknown key '{k}'")))?;
+                    out[key] = v;
+                }
+                Ok(out)
+            }
+        }
+    };
+}
+
+per!(
+    /// One value per child process, indexed by [`Process`]: the one shape of every per-process array.
+    PerProcess, Process, Process::COUNT,
+);
+per!(
+    /// One value per loop, indexed by [`Loop`] (reports of schema 3 and older named the monitor
+    /// `supervisor_monitor`: read as `monitor`).
+    PerLoop, Loop, Loop::COUNT, "supervisor_monitor" => "monitor"
 );

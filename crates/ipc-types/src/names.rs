@@ -91,26 +91,58 @@ impl RunId {
         (id.prefix == *prefix).then_some(id)
     }
 
+    /// The name of one of the run's services: `<run id>/<service>`.
+    pub fn service(&self, s: Service) -> String {
+        format!("{}/{}", self.text, s.path())
+    }
     /// Plant state, published every period (publish-subscribe, and an event of the same name that
     /// wakes the controller).
     pub fn plant_state(&self) -> String {
-        format!("{}/plant/state", self.text)
+        self.service(Service::PlantState)
     }
     /// Controller command, one per plant state.
     pub fn control_command(&self) -> String {
-        format!("{}/controller/command", self.text)
+        self.service(Service::ControlCommand)
     }
     /// Newest impedance profile from the estimator (last value wins).
     pub fn impedance_profile(&self) -> String {
-        format!("{}/estimator/impedance", self.text)
+        self.service(Service::ImpedanceProfile)
     }
     /// Supervisor's mode and heartbeat to every child.
     pub fn supervisor_command(&self) -> String {
-        format!("{}/supervisor/command", self.text)
+        self.service(Service::SupervisorCommand)
     }
     /// A child's heartbeat to the supervisor.
     pub fn heartbeat(&self, p: Process) -> String {
-        format!("{}/heartbeat/{}", self.text, p.name())
+        self.service(Service::Heartbeat(p))
+    }
+}
+
+/// The run's services (each under the run id: [`RunId::service`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Service {
+    /// `PlantState`, every plant period; also the event that wakes the controller.
+    PlantState,
+    /// `ControlCommand`, one per plant state.
+    ControlCommand,
+    /// `ImpedanceProfile`, newest wins.
+    ImpedanceProfile,
+    /// `SupervisorCommand`: the supervisor's word and heartbeat.
+    SupervisorCommand,
+    /// A child's `Heartbeat`.
+    Heartbeat(Process),
+}
+
+impl Service {
+    /// The path under the run id.
+    pub fn path(self) -> String {
+        match self {
+            Service::PlantState => "plant/state".into(),
+            Service::ControlCommand => "controller/command".into(),
+            Service::ImpedanceProfile => "estimator/impedance".into(),
+            Service::SupervisorCommand => "supervisor/command".into(),
+            Service::Heartbeat(p) => format!("heartbeat/{}", p.name()),
+        }
     }
 }
 

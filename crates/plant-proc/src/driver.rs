@@ -5,6 +5,7 @@
 
 use ipc_types::PlantState;
 use robot_config::Config;
+use robot_config::silence::Silence;
 use robot_config::units::ms_to_ticks;
 
 use crate::V2;
@@ -25,9 +26,10 @@ pub struct TickIn {
     pub command: Option<CommandIn>,
     /// Brake now, for this reason (the supervisor's word, a signal, an invalid message).
     pub brake: Option<BrakeCause>,
-    /// Executed ticks without a new supervisor heartbeat, this wake-up's `ticks` included (0 when one
-    /// came). The drive brakes on HeartbeatLost at the tick where it reaches `heartbeat_timeout_ms`.
-    pub supervisor_silent_ticks: u32,
+    /// The supervisor's silence as the link judged it: executed ticks without a new heartbeat, this
+    /// wake-up's `ticks` included, against the heartbeat timeout in ticks. The drive brakes on
+    /// HeartbeatLost at the tick where it is over.
+    pub supervisor: Silence,
     /// Ticks to execute: 1, or after a late wake-up under `catch-up` 1 + the missed periods (they are
     /// integrated with the held command).
     pub ticks: u64,
@@ -40,7 +42,6 @@ pub struct PlantDriver {
     state: PlantState,
     since_fresh: u64,
     timeout_ticks: u64,
-    heartbeat_timeout_ticks: u64,
 }
 
 impl PlantDriver {
@@ -55,10 +56,6 @@ impl PlantDriver {
             state,
             since_fresh: 0,
             timeout_ticks: ms_to_ticks(cfg.safety.command_timeout_ms, cfg.timing.period_ns()),
-            heartbeat_timeout_ticks: ms_to_ticks(
-                cfg.safety.heartbeat_timeout_ms,
-                cfg.timing.period_ns(),
-            ),
         }
     }
 
@@ -78,7 +75,7 @@ impl PlantDriver {
         }
         let n = input.ticks.max(1);
         // The supervisor's silence at executed tick j of this wake-up (0-based).
-        let silence_at = |j: u64| (input.supervisor_silent_ticks as u64).saturating_sub(n - 1 - j);
+        let silence_at = |j: u64| input.supervisor.before(n - 1 - j);
         self.check_heartbeat(silence_at(0));
         let fresh = input.command.filter(|c| c.seq == self.state.seq);
         let s = &mut self.state;
@@ -119,9 +116,12 @@ impl PlantDriver {
     }
 
     /// Heartbeat loss: `heartbeat_timeout` of executed ticks without a new supervisor heartbeat.
-    fn check_heartbeat(&mut self, silent_ticks: u64) {
-        if silent_ticks >= self.heartbeat_timeout_ticks {
-            self.brake(BrakeCause::HeartbeatLost, silent_ticks as u32);
+    fn check_heartbeat(&mut self, silence: Silence) {
+        if silence.is_over() {
+            self.brake(
+                BrakeCause::HeartbeatLost,
+                silence.ticks.min(u32::MAX as u64) as u32,
+            );
         }
     }
 
@@ -165,17 +165,82 @@ fn fill(s: &mut PlantState, p: &crate::PlantSample, plant: &Plant) {
     s.brake_cause = plant.brake_cause().unwrap_or(BrakeCause::None).wire();
 }
 
+/// The brake a tick asks for: another protocol version on the commands (never applied), SIGTERM, the
+/// supervisor gone or speaking another protocol, or its word (SafeStop, Shutdown). The drive also brakes
+/// by itself on a lost heartbeat and a command timeout ([`PlantDriver::tick`]).
+pub fn brake_for(
+    mode: ipc_types::SupervisorMode,
+    supervisor_gone: bool,
+    stop_requested: bool,
+    bad_version: bool,
+) -> Option<BrakeCause> {
+    use ipc_types::SupervisorMode::{SafeStop, Shutdown};
+    match mode {
+        _ if bad_version => Some(BrakeCause::InvalidCommand),
+        _ if stop_requested => Some(BrakeCause::Commanded),
+        _ if supervisor_gone => Some(BrakeCause::HeartbeatLost),
+        SafeStop | Shutdown => Some(BrakeCause::Commanded),
+        _ => None,
+    }
+}
+
+impl PlantDriver {
+    /// The plant's last line: ticks, final mode and brake, misses, and the loop's `overruns` and
+    /// `stalls`.
+    pub fn describe_end(&self, overruns: u64, stalls: u64, hot_allocations: u64) -> String {
+        let s = &self.state;
+        let name = |m: Option<&'static str>| m.unwrap_or("?");
+        format!(
+            "stopped after {} ticks: mode {}, brake cause {} (after {} ticks), missed commands {}, \
+             overruns {overruns}, stalls {stalls}, hot-loop allocations {hot_allocations}",
+            s.seq,
+            name(DriveMode::from_wire(s.mode).map(|m| m.name())),
+            name(BrakeCause::from_wire(s.brake_cause).map(|m| m.name())),
+            s.brake_after_ticks,
+            s.missed_commands,
+        )
+    }
+}
+
+/// When a plant told to end is done: once the robot is held, the held state is published for 20
+/// periods more so every reader sees it; it gives up waiting for held 1 s after the brake began.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct EndOfRun {
+    braking_since: Option<u64>,
+    held_since: Option<u64>,
+}
+
+impl EndOfRun {
+    /// With the state `msg` just published by a plant that is ending (period `period_ns`): whether it
+    /// is done.
+    pub fn reached(&mut self, msg: &PlantState, period_ns: u64) -> bool {
+        let braking_since = *self.braking_since.get_or_insert(msg.wake_ns);
+        if msg.mode == DriveMode::Held.wire() {
+            let since = *self.held_since.get_or_insert(msg.wake_ns);
+            if msg.wake_ns.saturating_sub(since) > 20 * period_ns {
+                return true;
+            }
+        }
+        msg.wake_ns.saturating_sub(braking_since) > 1_000_000_000
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use robot_config::OverrunPolicy;
+
+    /// The supervisor silent for `ticks`, against the default heartbeat timeout (75 ms = 75 ticks).
+    fn silent(ticks: u64) -> Silence {
+        Silence { ticks, limit: 75 }
+    }
 
     /// A tick's input without a brake request, the supervisor heard.
     fn on_time(command: Option<CommandIn>, ticks: u64) -> TickIn {
         TickIn {
             command,
             brake: None,
-            supervisor_silent_ticks: 0,
+            supervisor: silent(0),
             ticks,
         }
     }
@@ -208,7 +273,7 @@ mod tests {
                 publish_ns: 2,
             }),
             brake: None,
-            supervisor_silent_ticks: 0,
+            supervisor: silent(0),
             ticks: 1,
         });
         assert_eq!(s.missed_commands, 1);
@@ -273,7 +338,7 @@ mod tests {
         d.tick(TickIn {
             command: c,
             brake: None,
-            supervisor_silent_ticks: 74,
+            supervisor: silent(74),
             ticks: 1,
         });
         assert_eq!(d.plant().mode(), DriveMode::Running);
@@ -281,7 +346,7 @@ mod tests {
         d.tick(TickIn {
             command: c,
             brake: None,
-            supervisor_silent_ticks: 75,
+            supervisor: silent(75),
             ticks: 1,
         });
         let s = d.state();
@@ -298,12 +363,34 @@ mod tests {
         let s = *d.tick(TickIn {
             command: c,
             brake: None,
-            supervisor_silent_ticks: 101,
+            supervisor: silent(101),
             ticks: 101,
         });
         assert_eq!(s.brake_cause, ipc_types::BrakeCause::CommandTimeout.wire());
         assert_eq!(s.brake_after_ticks, 20);
         assert_eq!(s.max_miss_streak, 20);
+    }
+
+    #[test]
+    fn the_brake_a_tick_asks_for_puts_a_bad_command_first() {
+        use ipc_types::SupervisorMode::*;
+        assert_eq!(brake_for(Run, false, false, false), None);
+        assert_eq!(
+            brake_for(SafeStop, false, false, false),
+            Some(BrakeCause::Commanded)
+        );
+        assert_eq!(
+            brake_for(Run, true, false, false),
+            Some(BrakeCause::HeartbeatLost)
+        );
+        assert_eq!(
+            brake_for(Run, true, true, false),
+            Some(BrakeCause::Commanded)
+        );
+        assert_eq!(
+            brake_for(Shutdown, true, true, true),
+            Some(BrakeCause::InvalidCommand)
+        );
     }
 
     #[test]

@@ -1,21 +1,22 @@
 //! What every child process does the same way: its command line, config loading, real-time set-up,
 //! shutdown flag, iceoryx2 node, heartbeat to the supervisor, and the supervisor's word and heartbeat.
+//! The loop around them is [`crate::task`].
 
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use anyhow::{Context, Result, anyhow};
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use ipc_types::{
-    ChildState, EndCause, Heartbeat, Process, RunId, SupervisorCommand, SupervisorMode, Versioned,
+    ChildState, EndCause, Heartbeat, Loop, Process, RunId, SupervisorCommand, SupervisorMode,
+    Versioned,
 };
 use robot_config::Config;
-use robot_config::units::ms_to_ns;
+use robot_config::processes::OnSupervisorSilence;
+use robot_config::silence::Silence;
 
 use crate::clock::monotonic_ns;
+use crate::ipc::IpcError;
 use crate::priority::{RtStatus, make_realtime};
 
 /// The command line every child takes (the supervisor passes it; users rarely do).
@@ -57,6 +58,81 @@ impl ChildArgs {
     }
 }
 
+/// The estimates a restarted estimator starts from: stiffness (k_x, k_y) and damping (d_x, d_y),
+/// written `k_x,k_y,d_x,d_y`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ResumeEstimate {
+    pub stiffness: [f64; 2],
+    pub damping: [f64; 2],
+}
+
+impl std::str::FromStr for ResumeEstimate {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let v: Vec<f64> = s
+            .split(',')
+            .map(|x| x.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|e| format!("'{s}': {e}"))?;
+        match v.as_slice() {
+            [a, b, c, d] if v.iter().all(|x| x.is_finite()) => Ok(ResumeEstimate {
+                stiffness: [*a, *b],
+                damping: [*c, *d],
+            }),
+            _ => Err(format!(
+                "expected four finite numbers k_x,k_y,d_x,d_y, got '{s}'"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for ResumeEstimate {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let ([a, b], [c, d]) = (self.stiffness, self.damping);
+        write!(f, "{a},{b},{c},{d}")
+    }
+}
+
+/// The estimator's command line: every child's, and where a restart resumes from. Declared once: the
+/// supervisor writes it with [`EstimatorArgs::to_args`], the estimator parses it.
+#[derive(clap::Args, Debug, Clone)]
+pub struct EstimatorArgs {
+    #[command(flatten)]
+    pub child: ChildArgs,
+    /// Start from these estimates `k_x,k_y,d_x,d_y` (the supervisor passes the last ones on a restart);
+    /// clipped into the bounds.
+    #[arg(long, value_name = "K_X,K_Y,D_X,D_Y")]
+    pub resume_estimate: Option<ResumeEstimate>,
+}
+
+impl EstimatorArgs {
+    pub const RESUME_ESTIMATE: &'static str = "--resume-estimate";
+
+    pub fn to_args(&self) -> Vec<std::ffi::OsString> {
+        let mut v = self.child.to_args();
+        if let Some(r) = &self.resume_estimate {
+            v.push(Self::RESUME_ESTIMATE.into());
+            v.push(r.to_string().into());
+        }
+        v
+    }
+}
+
+/// What failed when a child started.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    #[error("reading config {path}: {cause}")]
+    ReadConfig { path: String, cause: std::io::Error },
+    #[error(transparent)]
+    Config(#[from] robot_config::LoadError),
+    #[error("--run-id: {0}")]
+    RunId(String),
+    #[error("installing the SIGTERM handler: {0}")]
+    Signal(#[from] ctrlc::Error),
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+}
+
 /// A child's start-up result: everything its loop needs.
 pub struct Child {
     pub who: Process,
@@ -71,36 +147,35 @@ pub struct Child {
 }
 
 impl Child {
-    /// Parses nothing (the binary's clap does); loads the config, sets up real time with the given
-    /// priority, the signal flag and the node. Errors name what failed.
-    pub fn start(
-        who: Process,
-        args: &ChildArgs,
-        priority: impl Fn(&Config) -> (u8, Option<usize>),
-    ) -> Result<Child> {
+    /// Parses nothing (the binary's clap does); loads the config, sets up real time with the loop's
+    /// priority and CPU, the signal flag and the node. Errors name what failed.
+    pub fn start(who: Process, args: &ChildArgs) -> Result<Child, StartError> {
         let name = who.name().to_string();
         let cfg = match &args.config {
             Some(p) => {
-                let text = std::fs::read_to_string(p)
-                    .with_context(|| format!("reading config {}", p.display()))?;
-                Config::from_preset_and_toml(
-                    robot_config::Preset::Default,
-                    &text,
-                    &p.display().to_string(),
-                )?
+                let text = std::fs::read_to_string(p).map_err(|cause| StartError::ReadConfig {
+                    path: p.display().to_string(),
+                    cause,
+                })?;
+                let origin = p.display().to_string();
+                Config::from_preset_and_toml(robot_config::Preset::Default, &text, &origin)?
             }
             None => Config::default(),
         };
-        let run = RunId::parse(&args.run_id).map_err(|e| anyhow!(e))?;
+        let run = RunId::parse(&args.run_id).map_err(StartError::RunId)?;
         let stop = Arc::new(AtomicBool::new(false));
         let s = stop.clone();
-        ctrlc::set_handler(move || s.store(true, Ordering::SeqCst))
-            .context("installing the SIGTERM handler")?;
+        ctrlc::set_handler(move || s.store(true, Ordering::SeqCst))?;
         // A terminal's Ctrl-C reaches the whole process group; it is the supervisor's to handle (it
         // stops the robot in order), so the children ignore SIGINT. SIGTERM still stops them.
         crate::sys::ignore_sigint();
-        let (prio, cpu) = priority(&cfg);
-        let rt = make_realtime(&name, cfg.realtime.enabled && !args.no_rt, prio, cpu);
+        let l = Loop::of(who);
+        let rt = make_realtime(
+            &name,
+            cfg.realtime.enabled && !args.no_rt,
+            cfg.realtime.priority(l),
+            cfg.realtime.cpu(l),
+        );
         let ipc_cfg = crate::ipc::ipc_config(&run, &args.ipc_root)?;
         let node = crate::ipc::create_node(&ipc_cfg, &name)?;
         let heartbeat = HeartbeatPublisher::new(&node, &run, who, rt)?;
@@ -122,14 +197,13 @@ impl Child {
     }
 
     /// Whether this child's run ends now, and why: SIGTERM, the supervisor's Shutdown, its death, or
-    /// another protocol version; and its silence for the heartbeat timeout when `on` says this child
-    /// ends on it (the estimator does not: the robot's safety is the plant's, and the supervisor's
-    /// death ends it anyway). The one stop condition of every child loop.
+    /// another protocol version; and its silence for the heartbeat timeout when the process table says
+    /// this child ends on it. The one stop condition of every child loop.
     pub fn end_cause(
         &self,
         view: &SupervisorView,
         health: LinkHealth,
-        on: EndsOn,
+        on_silence: OnSupervisorSilence,
     ) -> Option<EndCause> {
         if self.stop_requested() {
             return Some(EndCause::Terminated);
@@ -137,7 +211,7 @@ impl Child {
         match health {
             LinkHealth::Orphaned => return Some(EndCause::Orphaned),
             LinkHealth::Incompatible => return Some(EndCause::ProtocolMismatch),
-            LinkHealth::Lost if on == EndsOn::SupervisorSilence => {
+            LinkHealth::Lost if on_silence == OnSupervisorSilence::End => {
                 return Some(EndCause::SupervisorLost);
             }
             _ => {}
@@ -147,9 +221,9 @@ impl Child {
 
     /// The last heartbeat, saying why the child ends (always sent).
     pub fn last_beat(&mut self, iterations: u64, overruns: u64, cause: EndCause) {
-        let silent = self.supervisor.view.silent_ns;
+        let silent_ns = self.supervisor.silent_ns();
         self.heartbeat
-            .last_beat(iterations, overruns, cause, silent);
+            .last_beat(iterations, overruns, cause, silent_ns);
     }
 
     /// Waits, heartbeating, until the supervisor says Run (`Ok`), or the run ends first (`Err`, why:
@@ -158,10 +232,10 @@ impl Child {
     pub fn standby(&mut self, mut ready: impl FnMut(&mut Self) -> bool) -> Result<(), EndCause> {
         loop {
             let now = monotonic_ns();
-            let (view, health) = self.supervisor.poll(STANDBY_PERIOD_NS);
+            let (view, health) = self.supervisor.poll(1);
             let safe_stop = (view.mode == SupervisorMode::SafeStop).then_some(EndCause::Shutdown);
             if let Some(cause) = self
-                .end_cause(&view, health, EndsOn::SupervisorSilence)
+                .end_cause(&view, health, OnSupervisorSilence::End)
                 .or(safe_stop)
             {
                 return Err(cause);
@@ -181,24 +255,12 @@ impl Child {
     }
 }
 
-/// Whether a child ends its run when its supervisor goes silent (it always ends when the supervisor is
-/// gone, says Shutdown, or speaks another protocol).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum EndsOn {
-    /// Silent for the heartbeat timeout of this child's own loop ticks: the controller (the plant
-    /// brakes on it, and decides itself).
-    SupervisorSilence,
-    /// Only on the supervisor's word or death: the estimator, which is not safety-critical and has
-    /// nothing to protect; a supervisor that comes back finds it running.
-    SupervisorWordOrDeath,
-}
-
 /// The period of a child's stand-by loop, ns.
-const STANDBY_PERIOD_NS: u64 = 2_000_000;
+pub const STANDBY_PERIOD_NS: u64 = 2_000_000;
 
 /// The child's heartbeat to the supervisor.
 pub struct HeartbeatPublisher {
-    publisher: Publisher<ipc::Service, Heartbeat, ()>,
+    publisher: crate::ipc::Pub<Heartbeat>,
     msg: Heartbeat,
     last_ns: u64,
 }
@@ -208,12 +270,15 @@ pub struct HeartbeatPublisher {
 pub const HEARTBEAT_PERIOD_NS: u64 = ipc_types::HEARTBEAT_PERIOD_NS;
 
 impl HeartbeatPublisher {
-    fn new(node: &Node<ipc::Service>, run: &RunId, who: Process, rt: RtStatus) -> Result<Self> {
-        let svc = crate::ipc::pubsub::<Heartbeat>(node, &run.heartbeat(who))?;
-        let publisher = svc
-            .publisher_builder()
-            .create()
-            .map_err(|e| anyhow!("heartbeat publisher: {e:?}"))?;
+    fn new(
+        node: &Node<ipc::Service>,
+        run: &RunId,
+        who: Process,
+        rt: RtStatus,
+    ) -> Result<Self, IpcError> {
+        let name = run.heartbeat(who);
+        let publisher =
+            crate::ipc::publisher::<Heartbeat>(node, &name, crate::ipc::MAX_SUBSCRIBER_BUFFER)?;
         let mut msg = Heartbeat::new(who);
         msg.fifo = rt.fifo as u8;
         msg.mlocked = rt.mlocked as u8;
@@ -268,10 +333,9 @@ impl HeartbeatPublisher {
 pub struct SupervisorView {
     pub mode: SupervisorMode,
     pub inject_nan_command: bool,
-    /// Loop time this child executed since the newest supervisor message, ns: the sum of the
-    /// `advance_ns` of every poll without one (never wall-clock time, so a stall of the whole machine
-    /// does not count).
-    pub silent_ns: u64,
+    /// This child's executed loop ticks since the newest supervisor message, against the heartbeat
+    /// timeout in those ticks (never wall-clock time: a stall of the machine is one tick).
+    pub silence: Silence,
     /// The supervisor's arming instant (0 before it armed): the origin of the deadline grid.
     pub armed_ns: u64,
 }
@@ -290,52 +354,65 @@ pub enum LinkHealth {
     Orphaned,
 }
 
-/// Receives the supervisor's mode and heartbeat.
+/// Receives the supervisor's mode and heartbeat, and judges its silence in the child's own loop ticks.
 pub struct SupervisorLink {
-    subscriber: Subscriber<ipc::Service, SupervisorCommand, ()>,
+    subscriber: crate::ipc::Sub<SupervisorCommand>,
     view: SupervisorView,
-    heard: bool,
-    timeout_ns: u64,
-    startup_ns: u64,
+    /// The loop's period and the heartbeat timeout in its ticks, once the loop runs.
+    run: Option<(u64, u64)>,
+    heartbeat_timeout_ms: u32,
+    /// The start-up allowance, in stand-by ticks.
+    startup_ticks: u64,
     incompatible: bool,
     /// The supervisor's pid when this child started.
     parent: i32,
 }
 
 impl SupervisorLink {
-    fn new(node: &Node<ipc::Service>, run: &RunId, cfg: &Config) -> Result<Self> {
-        let svc = crate::ipc::pubsub::<SupervisorCommand>(node, &run.supervisor_command())?;
-        let subscriber = svc
-            .subscriber_builder()
-            .buffer_size(16)
-            .create()
-            .map_err(|e| anyhow!("supervisor subscriber: {e:?}"))?;
+    fn new(node: &Node<ipc::Service>, run: &RunId, cfg: &Config) -> Result<Self, IpcError> {
+        let name = run.supervisor_command();
+        let max = crate::ipc::MAX_SUBSCRIBER_BUFFER;
+        let subscriber = crate::ipc::subscriber::<SupervisorCommand>(node, &name, max, 16)?;
+        let startup = 3 * robot_config::units::ms_to_ns(cfg.safety.startup_timeout_ms);
+        let startup_ticks = startup / STANDBY_PERIOD_NS;
         Ok(SupervisorLink {
             subscriber,
             view: SupervisorView {
                 mode: SupervisorMode::Standby,
                 inject_nan_command: false,
-                silent_ns: 0,
+                silence: Silence::new(startup_ticks),
                 armed_ns: 0,
             },
-            heard: false,
-            timeout_ns: ms_to_ns(cfg.safety.heartbeat_timeout_ms),
-            startup_ns: 3 * ms_to_ns(cfg.safety.startup_timeout_ms),
+            run: None,
+            heartbeat_timeout_ms: cfg.safety.heartbeat_timeout_ms,
+            startup_ticks,
             incompatible: false,
             parent: crate::sys::parent_pid(),
         })
     }
 
-    /// Drains the supervisor's messages (newest wins; SafeStop and Shutdown are latched). `advance_ns`
-    /// is the loop time this call stands for: the caller's period times the ticks it executed since
-    /// the last poll. The link is lost once `heartbeat_timeout_ms` of such time passed without a new
-    /// message, however long the machine itself was stalled.
+    /// The loop begins, of period `period_ns`: from now on the supervisor is lost after
+    /// `safety.heartbeat_timeout_ms` of its ticks (until the supervisor says Run, and while it is still
+    /// silent, the start-up allowance holds: arming may keep it silent on a loaded machine).
+    pub fn begin_loop(&mut self, period_ns: u64) {
+        let limit = Silence::of_ms(self.heartbeat_timeout_ms, period_ns).limit;
+        self.run = Some((period_ns, limit));
+    }
+
     /// The supervisor's arming instant as last heard (0 before it armed).
     pub fn armed_ns(&self) -> u64 {
         self.view.armed_ns
     }
 
-    pub fn poll(&mut self, advance_ns: u64) -> (SupervisorView, LinkHealth) {
+    /// The supervisor's silence in ns of this child's loop time.
+    pub fn silent_ns(&self) -> u64 {
+        let period = self.run.map_or(STANDBY_PERIOD_NS, |(p, _)| p);
+        self.view.silence.ticks.saturating_mul(period)
+    }
+
+    /// Drains the supervisor's messages (newest wins; SafeStop and Shutdown are latched). `ticks` is
+    /// the loop time this call stands for, in the caller's executed ticks since the last poll.
+    pub fn poll(&mut self, ticks: u64) -> (SupervisorView, LinkHealth) {
         let mut fresh = false;
         while let Some(m) = crate::ipc::receive(&self.subscriber) {
             if m.check_version().is_err() {
@@ -343,91 +420,59 @@ impl SupervisorLink {
                 continue;
             }
             fresh = true;
-            self.view.inject_nan_command = m.inject_nan_command != 0;
-            if m.armed_ns != 0 {
-                self.view.armed_ns = m.armed_ns;
-            }
-            if let Some(mode) = SupervisorMode::from_wire(m.mode) {
-                // Latched modes never go back.
-                let latched = matches!(
-                    self.view.mode,
-                    SupervisorMode::SafeStop | SupervisorMode::Shutdown
-                );
-                if !latched || mode == SupervisorMode::Shutdown {
-                    self.view.mode = mode;
-                }
-            }
+            self.take(&m);
         }
-        if fresh {
-            self.heard = true;
-            self.view.silent_ns = 0;
-        } else {
-            self.view.silent_ns = self.view.silent_ns.saturating_add(advance_ns);
-        }
-        // Until the supervisor says Run nothing moves, and arming (threads, locking memory) may keep
-        // it silent for a while on a loaded machine: the start-up allowance holds until then. (Its
+        // Until the supervisor says Run nothing moves: the start-up allowance holds until then. (Its
         // death is seen at once anyway: `Orphaned`.)
-        let limit = if self.heard && self.view.mode != SupervisorMode::Standby {
-            self.timeout_ns
-        } else {
-            self.startup_ns
+        let limit = match self.run {
+            Some((_, limit)) if self.view.mode != SupervisorMode::Standby => limit,
+            _ => self.startup_ticks,
         };
+        if fresh {
+            self.view.silence.heard(limit);
+        } else {
+            self.view.silence.limit = limit;
+            self.view.silence.pass(ticks);
+        }
         let health = if crate::sys::parent_pid() != self.parent {
             LinkHealth::Orphaned
         } else if self.incompatible {
             LinkHealth::Incompatible
-        } else if self.view.silent_ns >= limit {
+        } else if self.view.silence.is_over() {
             LinkHealth::Lost
         } else {
             LinkHealth::Alive
         };
         (self.view, health)
     }
-}
 
-/// Runs a child's `main`: prints the error chain and exits 1 on failure.
-pub fn exit_on_error(who: &str, r: Result<()>) -> std::process::ExitCode {
-    match r {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            crate::say!("{who}: error: {e:#}");
-            std::process::ExitCode::from(1)
+    fn take(&mut self, m: &SupervisorCommand) {
+        self.view.inject_nan_command = m.inject_nan_command != 0;
+        if m.armed_ns != 0 {
+            self.view.armed_ns = m.armed_ns;
+        }
+        if let Some(mode) = SupervisorMode::from_wire(m.mode) {
+            // Latched modes never go back.
+            let latched = matches!(
+                self.view.mode,
+                SupervisorMode::SafeStop | SupervisorMode::Shutdown
+            );
+            if !latched || mode == SupervisorMode::Shutdown {
+                self.view.mode = mode;
+            }
         }
     }
 }
 
-/// The command-line contract every child binary keeps, checked by each child's `tests/cli.rs`:
-/// `--help` names every shared option, a missing `--prefix` is a usage error (exit 2), and an
-/// unreadable config is refused naming its path (exit 1).
-pub fn check_cli_contract(bin: &str) {
-    use std::process::Command;
-    let out = Command::new(bin)
-        .arg("--help")
-        .output()
-        .expect("running --help");
-    assert!(out.status.success());
-    let text = String::from_utf8_lossy(&out.stdout);
-    for opt in ChildArgs::OPTIONS {
-        assert!(text.contains(opt), "{opt} missing from --help:\n{text}");
+/// Runs a child's `main`: prints the error (it names what failed and why) and exits 1 on failure.
+pub fn exit_on_error(who: &str, r: Result<(), StartError>) -> std::process::ExitCode {
+    match r {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            crate::say!("{who}: error: {e}");
+            std::process::ExitCode::from(1)
+        }
     }
-    let out = Command::new(bin)
-        .output()
-        .expect("running without arguments");
-    assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--run-id"));
-    let out = Command::new(bin)
-        .args([
-            "--run-id",
-            "cli_test_00000000",
-            "--ipc-root",
-            "/nonexistent",
-            "--config",
-            "/nonexistent/x.toml",
-        ])
-        .output()
-        .expect("running with a missing config");
-    assert_eq!(out.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/x.toml"));
 }
 
 #[cfg(test)]
@@ -438,23 +483,43 @@ mod args_tests {
     #[derive(Parser)]
     struct Cli {
         #[command(flatten)]
-        child: ChildArgs,
+        est: EstimatorArgs,
     }
 
     #[test]
     fn the_command_line_round_trips_through_the_parser() {
-        let a = ChildArgs {
-            run_id: "run_1_0000abcd".into(),
-            config: Some(PathBuf::from("/run/x/config.toml")),
-            ipc_root: PathBuf::from("/tmp/robot-stack-0/run_1"),
-            no_rt: true,
+        let a = EstimatorArgs {
+            child: ChildArgs {
+                run_id: "run_1_0000abcd".into(),
+                config: Some(PathBuf::from("/run/x/config.toml")),
+                ipc_root: PathBuf::from("/tmp/robot-stack-0/run_1"),
+                no_rt: true,
+            },
+            resume_estimate: Some(ResumeEstimate {
+                stiffness: [0.8, 0.75],
+                damping: [0.5, 0.125],
+            }),
         };
         let mut argv = vec![std::ffi::OsString::from("child")];
         argv.extend(a.to_args());
-        let b = Cli::parse_from(argv).child;
+        let b = Cli::parse_from(argv).est;
         assert_eq!(
-            (b.run_id, b.config, b.ipc_root, b.no_rt),
-            (a.run_id, a.config, a.ipc_root, a.no_rt)
+            (
+                b.child.run_id,
+                b.child.config,
+                b.child.ipc_root,
+                b.child.no_rt
+            ),
+            (
+                a.child.run_id,
+                a.child.config,
+                a.child.ipc_root,
+                a.child.no_rt
+            )
         );
+        assert_eq!(b.resume_estimate, a.resume_estimate);
+        for bad in ["1,2,3", "1,2,3,nan", "a,b,c,d"] {
+            assert!(bad.parse::<ResumeEstimate>().is_err(), "{bad}");
+        }
     }
 }

@@ -20,15 +20,12 @@ pub struct ConfigArgs {
 }
 
 impl ConfigArgs {
-    /// The validated configuration, with the duration checked too; exit code 2 on any error.
+    /// The validated configuration of a run of `duration` s (`Config::validate_run`); exit code 2 on
+    /// any error.
     pub fn load(&self, duration: f64) -> Result<Config, ExitCode> {
-        let max = robot_config::MAX_TIME_S;
-        if !(duration.is_finite() && duration > 0.0 && duration <= max) {
-            return Err(usage_error(format!(
-                "--duration must be a number of seconds within (0, {max:e}], got {duration}"
-            )));
-        }
-        Config::load(self.preset, self.config.as_deref()).map_err(usage_error)
+        let cfg = Config::load(self.preset, self.config.as_deref()).map_err(usage_error)?;
+        cfg.validate_run(duration).map_err(usage_error)?;
+        Ok(cfg)
     }
 }
 

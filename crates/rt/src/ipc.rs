@@ -5,10 +5,65 @@ use std::fmt::Debug;
 use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, anyhow, bail};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use ipc_types::RunId;
+
+/// What failed in setting up the run's iceoryx2 resources, with iceoryx2's own cause.
+#[derive(Debug, thiserror::Error)]
+pub enum IpcError {
+    #[error("run id '{run}' cannot be iceoryx2's prefix: {cause}")]
+    Prefix { run: String, cause: String },
+    #[error(
+        "the run directory {root} with run id '{run}' makes unix socket paths of {len} bytes (at \
+         most 107): use a shorter --prefix or a shorter TMPDIR"
+    )]
+    PathTooLong {
+        root: String,
+        run: String,
+        len: usize,
+    },
+    #[error("'{root}' cannot be iceoryx2's root path: {cause}")]
+    Root { root: String, cause: String },
+    #[error("cannot create iceoryx2 node '{name}': {cause}")]
+    Node { name: String, cause: String },
+    #[error("cannot open service '{service}': {cause}")]
+    Service { service: String, cause: String },
+    #[error("cannot create the {port} of service '{service}': {cause}")]
+    Port {
+        port: &'static str,
+        service: String,
+        cause: String,
+    },
+    #[error("{what} {path}: {cause}")]
+    File {
+        what: &'static str,
+        path: String,
+        cause: std::io::Error,
+    },
+    #[error("{path} exists before the run created it (owner uid {uid}); refusing to open it")]
+    Planted { path: String, uid: u32 },
+    #[error("{path} is owned by uid {uid}, not by this run; refusing to use it")]
+    NotOurs { path: String, uid: u32 },
+    #[error("cannot create a private directory under {0}")]
+    NoPrivateDir(String),
+}
+
+type Result<T, E = IpcError> = std::result::Result<T, E>;
+
+/// The run's ports, by what they carry.
+pub type Pub<T> = Publisher<ipc::Service, T, ()>;
+pub type Sub<T> = Subscriber<ipc::Service, T, ()>;
+pub type EventNotifier = Notifier<ipc::Service>;
+pub type EventListener = Listener<ipc::Service>;
+
+fn cause(e: impl Debug) -> String {
+    format!("{e:?}")
+}
 
 /// Largest subscriber buffer of the small services (heartbeats, the supervisor's word, profiles).
 pub const MAX_SUBSCRIBER_BUFFER: usize = 256;
@@ -32,8 +87,11 @@ pub fn ipc_config(run: &RunId, root: &Path) -> Result<Config> {
     // iceoryx2's own warnings (e.g. "no config file loaded": we configure it here) are noise.
     set_log_level(LogLevel::Error);
     let mut c = Config::global_config().clone();
-    c.global.prefix = FileName::new(run.file_prefix().as_bytes())
-        .map_err(|e| anyhow!("run id '{run}' is not a valid iceoryx2 file name: {e:?}"))?;
+    c.global.prefix =
+        FileName::new(run.file_prefix().as_bytes()).map_err(|e| IpcError::Prefix {
+            run: run.to_string(),
+            cause: cause(e),
+        })?;
     let mut root_s = root.display().to_string();
     if !root_s.ends_with('/') {
         root_s.push('/');
@@ -41,26 +99,40 @@ pub fn ipc_config(run: &RunId, root: &Path) -> Result<Config> {
     // iceoryx2's event sockets: <root><prefix>.<30 digits>.event
     let socket_len = root_s.len() + run.file_prefix().len() + 36;
     if socket_len > 107 {
-        bail!(
-            "the run directory {root_s} with run id '{run}' makes unix socket paths of {socket_len} bytes \
-             (at most 107): use a shorter --prefix or a shorter TMPDIR"
-        );
+        return Err(IpcError::PathTooLong {
+            root: root_s,
+            run: run.to_string(),
+            len: socket_len,
+        });
     }
-    let p = iceoryx2::prelude::Path::new(root_s.as_bytes())
-        .map_err(|e| anyhow!("root '{root_s}' is not a valid iceoryx2 path: {e:?}"))?;
+    let p = iceoryx2::prelude::Path::new(root_s.as_bytes()).map_err(|e| IpcError::Root {
+        root: root_s.clone(),
+        cause: cause(e),
+    })?;
     c.global.set_root_path(&p);
     Ok(c)
 }
 
 /// A node of the run, named `name`, with iceoryx2's own signal handling off (we handle signals).
 pub fn create_node(config: &Config, name: &str) -> Result<Node<ipc::Service>> {
-    let node_name = NodeName::new(name).map_err(|e| anyhow!("node name '{name}': {e:?}"))?;
+    let err = |e: &dyn Debug| IpcError::Node {
+        name: name.to_string(),
+        cause: cause(e),
+    };
+    let node_name = NodeName::new(name).map_err(|e| err(&e))?;
     NodeBuilder::new()
         .name(&node_name)
         .config(config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
-        .map_err(|e| anyhow!("cannot create iceoryx2 node '{name}': {e:?}"))
+        .map_err(|e| err(&e))
+}
+
+fn service_name(name: &str) -> Result<ServiceName> {
+    name.try_into().map_err(|e| IpcError::Service {
+        service: name.to_string(),
+        cause: cause(e),
+    })
 }
 
 /// A publish-subscribe service of the run. Safe overflow stays on: newest wins, and a dead reader
@@ -79,20 +151,19 @@ pub fn pubsub_sized<T: ZeroCopySend + Debug + Copy + 'static>(
     name: &str,
     max_buffer: usize,
 ) -> Result<publish_subscribe::PortFactory<ipc::Service, T, ()>> {
-    node.service_builder(
-        &name
-            .try_into()
-            .map_err(|e| anyhow!("service name '{name}': {e:?}"))?,
-    )
-    .publish_subscribe::<T>()
-    .max_publishers(2)
-    .max_subscribers(8)
-    .history_size(1)
-    .subscriber_max_buffer_size(max_buffer)
-    .subscriber_max_borrowed_samples(2)
-    .enable_safe_overflow(true)
-    .open_or_create()
-    .map_err(|e| anyhow!("cannot open service '{name}': {e:?}"))
+    node.service_builder(&service_name(name)?)
+        .publish_subscribe::<T>()
+        .max_publishers(2)
+        .max_subscribers(8)
+        .history_size(1)
+        .subscriber_max_buffer_size(max_buffer)
+        .subscriber_max_borrowed_samples(2)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| IpcError::Service {
+            service: name.to_string(),
+            cause: cause(e),
+        })
 }
 
 /// An event service of the run (the plant's state notification).
@@ -100,16 +171,65 @@ pub fn event_service(
     node: &Node<ipc::Service>,
     name: &str,
 ) -> Result<event::PortFactory<ipc::Service>> {
-    node.service_builder(
-        &name
-            .try_into()
-            .map_err(|e| anyhow!("service name '{name}': {e:?}"))?,
-    )
-    .event()
-    .max_notifiers(2)
-    .max_listeners(4)
-    .open_or_create()
-    .map_err(|e| anyhow!("cannot open event service '{name}': {e:?}"))
+    node.service_builder(&service_name(name)?)
+        .event()
+        .max_notifiers(2)
+        .max_listeners(4)
+        .open_or_create()
+        .map_err(|e| IpcError::Service {
+            service: name.to_string(),
+            cause: cause(e),
+        })
+}
+
+fn port_err(port: &'static str, service: &str, e: impl Debug) -> IpcError {
+    IpcError::Port {
+        port,
+        service: service.to_string(),
+        cause: cause(e),
+    }
+}
+
+/// The publisher of `name`, whose subscribers may buffer up to `max_buffer` samples.
+pub fn publisher<T: ZeroCopySend + Debug + Copy + 'static>(
+    node: &Node<ipc::Service>,
+    name: &str,
+    max_buffer: usize,
+) -> Result<Pub<T>> {
+    pubsub_sized::<T>(node, name, max_buffer)?
+        .publisher_builder()
+        .create()
+        .map_err(|e| port_err("publisher", name, e))
+}
+
+/// A subscriber of `name` buffering `buffer` samples (`max_buffer`: see [`publisher`]).
+pub fn subscriber<T: ZeroCopySend + Debug + Copy + 'static>(
+    node: &Node<ipc::Service>,
+    name: &str,
+    max_buffer: usize,
+    buffer: usize,
+) -> Result<Sub<T>> {
+    pubsub_sized::<T>(node, name, max_buffer)?
+        .subscriber_builder()
+        .buffer_size(buffer)
+        .create()
+        .map_err(|e| port_err("subscriber", name, e))
+}
+
+/// The notifier of the event service `name`.
+pub fn notifier(node: &Node<ipc::Service>, name: &str) -> Result<EventNotifier> {
+    event_service(node, name)?
+        .notifier_builder()
+        .create()
+        .map_err(|e| port_err("notifier", name, e))
+}
+
+/// A listener of the event service `name`.
+pub fn listener(node: &Node<ipc::Service>, name: &str) -> Result<EventListener> {
+    event_service(node, name)?
+        .listener_builder()
+        .create()
+        .map_err(|e| port_err("listener", name, e))
 }
 
 /// The directory holding the private directories of this user's runs: `<tmp>/robot-stack-<uid>`,
@@ -145,10 +265,18 @@ fn is_private_dir(md: &std::fs::Metadata) -> bool {
 pub fn private_root_in(base: &Path) -> Result<PrivateRoot> {
     let uid = crate::sys::euid();
     let stable = base.join(format!("robot-stack-{uid}"));
+    let creating = |p: &Path| {
+        let path = p.display().to_string();
+        move |cause| IpcError::File {
+            what: "creating",
+            path,
+            cause,
+        }
+    };
     match std::fs::DirBuilder::new().mode(0o700).create(&stable) {
         Ok(()) => {}
         Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
-        Err(e) => return Err(e).with_context(|| format!("creating {}", stable.display())),
+        Err(e) => return Err(creating(&stable)(e)),
     }
     if std::fs::symlink_metadata(&stable).is_ok_and(|md| is_private_dir(&md)) {
         return Ok(PrivateRoot {
@@ -161,10 +289,12 @@ pub fn private_root_in(base: &Path) -> Result<PrivateRoot> {
         stable.display()
     );
     for _ in 0..16 {
-        let p = base.join(format!(
-            "robot-stack-{uid}-{:08x}",
-            crate::sys::random_u64().context("random name")? as u32
-        ));
+        let nonce = crate::sys::random_u64().map_err(|cause| IpcError::File {
+            what: "drawing a random name for a directory under",
+            path: base.display().to_string(),
+            cause,
+        })?;
+        let p = base.join(format!("robot-stack-{uid}-{:08x}", nonce as u32));
         match std::fs::DirBuilder::new().mode(0o700).create(&p) {
             Ok(()) => {
                 return Ok(PrivateRoot {
@@ -173,10 +303,10 @@ pub fn private_root_in(base: &Path) -> Result<PrivateRoot> {
                 });
             }
             Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
-            Err(e) => return Err(e).with_context(|| format!("creating {}", p.display())),
+            Err(e) => return Err(creating(&p)(e)),
         }
     }
-    bail!("cannot create a private directory under {}", base.display())
+    Err(IpcError::NoPrivateDir(base.display().to_string()))
 }
 
 /// The shared-memory files of `run`: (path, owner uid).
@@ -194,10 +324,10 @@ pub fn run_files(run: &RunId) -> Vec<(PathBuf, u32)> {
 /// so any file there was planted; it is never opened, and the error names it and its owner.
 pub fn check_fresh(run: &RunId) -> Result<()> {
     if let Some((path, uid)) = run_files(run).into_iter().next() {
-        bail!(
-            "{} exists before the run created it (owner uid {uid}); refusing to open it",
-            path.display()
-        );
+        return Err(IpcError::Planted {
+            path: path.display().to_string(),
+            uid,
+        });
     }
     Ok(())
 }
@@ -209,16 +339,22 @@ pub fn check_fresh(run: &RunId) -> Result<()> {
 pub fn restrict_run_files(run: &RunId) -> Result<usize> {
     let mut n = 0;
     for (path, uid) in run_files(run) {
+        let file = |what| {
+            let path = path.display().to_string();
+            move |cause| IpcError::File { what, path, cause }
+        };
         if uid != crate::sys::euid() {
-            bail!(
-                "{} is owned by uid {uid}, not by this run; refusing to use it",
-                path.display()
-            );
+            return Err(IpcError::NotOurs {
+                path: path.display().to_string(),
+                uid,
+            });
         }
-        let mode = std::fs::symlink_metadata(&path)?.permissions().mode();
+        let mode = std::fs::symlink_metadata(&path)
+            .map_err(file("reading"))?
+            .permissions()
+            .mode();
         if mode & 0o077 != 0 {
-            crate::sys::restrict_mode_nofollow(&path, 0o600)
-                .with_context(|| format!("restricting {}", path.display()))?;
+            crate::sys::restrict_mode_nofollow(&path, 0o600).map_err(file("restricting"))?;
             n += 1;
         }
     }
@@ -245,17 +381,12 @@ pub fn remove_run_files(run: &RunId, root: &Path) -> usize {
 
 /// Publishes a copy of `msg` (newest wins on overflow); false when it could not be sent.
 /// Allocations inside iceoryx2 are counted apart (see [`crate::alloc_count`]).
-pub fn send<T: ZeroCopySend + Debug + Copy + 'static>(
-    publisher: &iceoryx2::port::publisher::Publisher<ipc::Service, T, ()>,
-    msg: T,
-) -> bool {
+pub fn send<T: ZeroCopySend + Debug + Copy + 'static>(publisher: &Pub<T>, msg: T) -> bool {
     crate::alloc_count::ipc_scope(|| publisher.send_copy(msg).is_ok())
 }
 
 /// The next message of a subscriber, copied out; `None` when there is none (or on a receive error).
-pub fn receive<T: ZeroCopySend + Debug + Copy + 'static>(
-    subscriber: &iceoryx2::port::subscriber::Subscriber<ipc::Service, T, ()>,
-) -> Option<T> {
+pub fn receive<T: ZeroCopySend + Debug + Copy + 'static>(subscriber: &Sub<T>) -> Option<T> {
     crate::alloc_count::ipc_scope(|| match subscriber.receive() {
         Ok(Some(s)) => Some(*s.payload()),
         _ => None,

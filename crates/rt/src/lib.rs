@@ -7,6 +7,7 @@
 //! - [`sys`]: the one home of the libc calls, behind small safe functions;
 //! - [`ipc`]: the per-run iceoryx2 configuration (prefix, private root directory) and node creation;
 //! - [`child`]: the command line, config loading, shutdown flag and heartbeat of a child process;
+//! - [`task`]: the one child skeleton (open, stand by, loop, step, finish) every child runs;
 //! - [`steal`]: the steal injector, a SCHED_FIFO 99 busy loop pinned to one CPU (a stolen vCPU);
 //! - [`cli`]: the config arguments and usage error every binary shares.
 
@@ -19,6 +20,7 @@ pub mod priority;
 pub mod schedule;
 pub mod steal;
 pub mod sys;
+pub mod task;
 
 #[doc(hidden)]
 pub use clap as __clap;
@@ -55,18 +57,21 @@ macro_rules! out {
     }};
 }
 
-/// The `main` of a child binary, written once: installs the counting allocator, parses `$args`
-/// (a clap parser), runs `$run(&args)`, prints the error chain and exits 1 on failure.
+/// The `main` of a child binary, written once: installs the counting allocator, parses the task's
+/// command line (`Task::Args`), and runs the task with [`task::run`]; prints the error chain and
+/// exits 1 on failure.
 #[macro_export]
 macro_rules! child_main {
-    ($name:literal, $args:ty, $run:path) => {
+    ($task:ty) => {
         #[global_allocator]
         static ALLOC: $crate::alloc_count::CountingAllocator =
             $crate::alloc_count::CountingAllocator;
 
         fn main() -> std::process::ExitCode {
-            let args = <$args as $crate::__clap::Parser>::parse();
-            $crate::child::exit_on_error($name, $run(&args))
+            use $crate::task::Task as _;
+            let args = <<$task as $crate::task::Task>::Args as $crate::__clap::Parser>::parse();
+            let who = <$task>::PROCESS.binary();
+            $crate::child::exit_on_error(who, $crate::task::run::<$task>(&args))
         }
     };
 }

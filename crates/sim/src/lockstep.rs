@@ -142,7 +142,7 @@ impl Lockstep {
         self.state = *self.driver.tick(TickIn {
             command,
             brake: None,
-            supervisor_silent_ticks: 0,
+            supervisor: robot_config::silence::Silence::never(),
             ticks: 1,
         });
         self.k += 1;

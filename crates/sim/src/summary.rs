@@ -4,7 +4,7 @@ use robot_config::Config;
 use serde::Serialize;
 
 use crate::lockstep::Record;
-use controller_proc::WindowedMean;
+use triggers::WindowedMean;
 
 /// Per-axis figures.
 #[derive(Clone, Debug, Serialize, PartialEq)]

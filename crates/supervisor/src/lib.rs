@@ -1,30 +1,21 @@
-//! The supervisor of the real-time multi-process stack: launcher, 1 kHz monitor (wired from small pure
-//! parts: fault schedule, child health, restart budget, stall tracker, phase machine, telemetry
-//! observer and data triggers), and the latency/jitter report.
+//! The supervisor of the real-time multi-process stack, a folder per job:
+//!
+//! - [`launch`]: finding and starting the children one after another, the run's private directory and
+//!   its process record (and the sweep of dead runs), the start-up watchdog, the restart thread;
+//! - [`monitor`]: the 1 kHz monitor, wired from small pure parts (fault schedule, child health, restart
+//!   budget, stall tracker, phase machine, telemetry observer; the data triggers are the `triggers`
+//!   crate's), which asks the process table what a death, a hang or a silence means;
+//! - [`report`]: the report's own types, made from the monitor's records by one function
+//!   (`report::assemble`), the report thread (status and event lines, stall classification), events,
+//!   `.hlog`/`.hgrm`, the safe-stop dump, the report directory's safe writes;
+//! - [`record`]: `run.mcap`, every message recorded off the monitor;
+//! - [`tools`]: `compare` (the percentile plots are the `stack-plot` tool's, so this binary links no
+//!   plotting);
+//! - [`run`]: one run from start to report.
 
-mod children;
-pub mod compare;
-pub mod dump;
-mod events;
-pub mod exits;
-pub mod fault_schedule;
-pub mod health;
-pub mod hlog;
-pub mod launcher;
-pub mod metadata;
-pub mod metrics;
-mod monitor;
-pub mod observer;
-pub mod phase;
-pub mod plot;
-mod ports;
-pub mod recorder;
+pub mod launch;
+pub mod monitor;
+pub mod record;
 pub mod report;
-pub mod report_dir;
-mod reporter;
-pub mod restart;
 pub mod run;
-mod run_dir;
-pub mod safety;
-pub mod stall;
-mod watchdog;
+pub mod tools;

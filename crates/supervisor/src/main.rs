@@ -1,10 +1,10 @@
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use clap::{Parser, Subcommand};
-use ipc_types::RunPrefix;
+use ipc_types::{Loop, PerLoop, RunPrefix};
 use robot_config::{Config, Fault, FaultKind, Preset, Process};
 use rt::cli::{ConfigArgs, usage_error};
 use supervisor::run::{RunError, RunOptions, run};
@@ -73,7 +73,7 @@ enum Command {
         /// Fail when B / A of METRIC at PERCENTILE (min, p50, p90, p99, p99.9, p99.99, max) is
         /// above RATIO, e.g. `plant_wake_latency:p99>1.2`. Repeatable.
         #[arg(long = "fail-if", value_name = "METRIC:PERCENTILE>RATIO")]
-        fail_if: Vec<supervisor::compare::Threshold>,
+        fail_if: Vec<supervisor::tools::compare::Threshold>,
         /// Also draw both runs' percentile distributions, one panel per metric, into this PNG file
         /// (created or replaced; a symlink there is refused).
         #[arg(long, value_name = "FILE")]
@@ -164,81 +164,57 @@ fn parse_fault(s: &str, cfg: &mut Config) -> Result<(), String> {
     Ok(())
 }
 
-/// Resolves `realtime.auto_placement` into the CPU of each loop, and checks every pinned CPU against
-/// the CPUs this process may use.
+/// Resolves `realtime.auto_placement` into the CPU of each loop, and checks every CPU the run will
+/// pin something to against the CPUs this process may use (`Config::validate_cpus`).
 fn place_loops(cfg: &mut Config) -> Result<(), String> {
     let allowed = rt::priority::allowed_cpus();
     let placed = cfg
         .realtime
         .placement(&allowed, &rt::priority::isolated_cpus());
-    let names = [
-        "realtime.plant_cpu",
-        "realtime.controller_cpu",
-        "realtime.estimator_cpu",
-        "realtime.monitor_cpu",
-    ];
-    let steals = cfg
-        .faults
-        .inject
-        .iter()
-        .enumerate()
-        .filter_map(|(i, f)| f.cpu.map(|c| (format!("faults.inject[{i}].cpu"), Some(c))));
-    let loops = names.iter().map(|n| n.to_string()).zip(placed);
-    for (name, cpu) in loops.chain(steals) {
-        if let Some(c) = cpu
-            && !allowed.is_empty()
-            && !allowed.contains(&c)
-        {
-            return Err(format!(
-                "{name}: CPU {c} is not one this process may use (allowed: {allowed:?})"
-            ));
-        }
+    for (l, cpu) in placed.iter() {
+        cfg.realtime.set_cpu(l, *cpu);
     }
-    let r = &mut cfg.realtime;
-    [
-        r.plant_cpu,
-        r.controller_cpu,
-        r.estimator_cpu,
-        r.monitor_cpu,
-    ] = placed;
-    if let Some(w) = placement_warning(placed, allowed.len()) {
+    cfg.validate_cpus(&allowed).map_err(|e| e.to_string())?;
+    if let Some(w) = placement_warning(&placed, allowed.len()) {
         rt::say!("supervisor: warning: {w}");
     }
     Ok(())
 }
 
-/// The plant, the controller and the monitor judge each other within 75 ms: on several CPUs they must
-/// share one, or a stall of one CPU (a hypervisor steal) trips a heartbeat or hang timeout.
-fn placement_warning(placed: [Option<usize>; 4], cpus: usize) -> Option<String> {
-    let [plant, controller, _, monitor] = placed;
-    let together = plant.is_some() && plant == controller && plant == monitor;
+/// The loops on the control CPU judge each other within 75 ms: on several CPUs they must share one,
+/// or a stall of one CPU (a hypervisor steal) trips a heartbeat or hang timeout.
+fn placement_warning(placed: &PerLoop<Option<usize>>, cpus: usize) -> Option<String> {
+    let control: Vec<(Loop, Option<usize>)> = (placed.iter())
+        .filter(|(l, _)| robot_config::processes::on_control_cpu(*l))
+        .map(|(l, c)| (l, *c))
+        .collect();
+    let together = control
+        .iter()
+        .all(|(_, c)| c.is_some() && *c == control[0].1);
     (cpus >= 2 && !together).then(|| {
+        let named: Vec<String> = (control.iter())
+            .map(|(l, c)| format!("{} {}", l.name(), c.map_or("unpinned".into(), |c| format!("CPU {c}"))))
+            .collect();
         format!(
-            "the plant, the controller and the monitor are not pinned to one CPU (plant {}, \
-             controller {}, monitor {}): a stall of one CPU may trip their 75 ms heartbeat and hang \
-             timeouts (realtime.auto_placement pins them together)",
-            cpu_name(plant),
-            cpu_name(controller),
-            cpu_name(monitor)
+            "the loops that judge each other within 75 ms are not pinned to one CPU ({}): a stall of \
+             one CPU may trip their heartbeat and hang timeouts (realtime.auto_placement pins them \
+             together)",
+            named.join(", ")
         )
     })
-}
-
-fn cpu_name(c: Option<usize>) -> String {
-    c.map_or_else(|| "unpinned".into(), |c| format!("CPU {c}"))
 }
 
 /// `supervisor compare`.
 fn compare(
     a: &std::path::Path,
     b: &std::path::Path,
-    fail_if: &[supervisor::compare::Threshold],
+    fail_if: &[supervisor::tools::compare::Threshold],
     plot: Option<&std::path::Path>,
 ) -> ExitCode {
-    use supervisor::compare::{crossed, ratios, read_report, table};
+    use supervisor::tools::compare::{crossed, ratios, read_report, table};
     let (ra, rb) = match (read_report(a), read_report(b)) {
         (Ok(x), Ok(y)) => (x, y),
-        (Err(e), _) | (_, Err(e)) => return usage_error(format!("{e:#}")),
+        (Err(e), _) | (_, Err(e)) => return usage_error(e),
     };
     let r = ratios(&ra, &rb);
     rt::out!(
@@ -250,15 +226,13 @@ fn compare(
         table(&r)
     );
     if let Some(p) = plot {
-        let drawn = supervisor::plot::compare_png(a, b)
-            .and_then(|png| supervisor::compare::write_plot(p, &png));
-        if let Err(e) = drawn {
-            return usage_error(format!("{e:#}"));
+        if let Err(e) = draw_compare_plot(a, b, p) {
+            return usage_error(e);
         }
         rt::out!("plot: {}", p.display());
     }
     match crossed(&r, fail_if) {
-        Err(e) => usage_error(format!("{e:#}")),
+        Err(e) => usage_error(e),
         Ok(c) if c.is_empty() => ExitCode::SUCCESS,
         Ok(c) => {
             for line in c {
@@ -267,6 +241,28 @@ fn compare(
             ExitCode::from(1)
         }
     }
+}
+
+/// Both runs' distributions into `file`, drawn by `stack-plot` next to this binary (the supervisor
+/// links no plotting).
+fn draw_compare_plot(a: &Path, b: &Path, file: &Path) -> Result<(), String> {
+    let bin = supervisor::launch::launcher::binary_dir(None)
+        .map_err(|e| e.to_string())?
+        .join("stack-plot");
+    let status = std::process::Command::new(&bin)
+        .arg("compare")
+        .args([a, b, file])
+        .status()
+        .map_err(|e| {
+            format!(
+                "running {}: {e} (cargo build --release builds it)",
+                bin.display()
+            )
+        })?;
+    status
+        .success()
+        .then_some(())
+        .ok_or_else(|| format!("{} ended with {status}", bin.display()))
 }
 
 fn main() -> ExitCode {
@@ -314,13 +310,13 @@ fn main() -> ExitCode {
                 Ok(p) => p,
                 Err(e) => return usage_error(format!("--prefix: {e}")),
             };
-            let bin_dir = match supervisor::launcher::binary_dir(bin_dir.as_deref())
-                .and_then(|d| supervisor::launcher::check_binaries(&d).map(|_| d))
+            let bin_dir = match supervisor::launch::launcher::binary_dir(bin_dir.as_deref())
+                .and_then(|d| supervisor::launch::launcher::check_binaries(&d).map(|_| d))
             {
                 Ok(d) => d,
                 Err(e) => return usage_error(e),
             };
-            let report = match supervisor::report_dir::ReportDir::open(&report_dir) {
+            let report = match supervisor::report::dir::ReportDir::open(&report_dir) {
                 Ok(r) => r,
                 Err(e) => return usage_error(format!("--report-dir: {e:#}")),
             };
@@ -334,7 +330,7 @@ fn main() -> ExitCode {
                 return ExitCode::from(1);
             }
             let opts = RunOptions {
-                metadata: supervisor::metadata::RunMetadata::now(),
+                metadata: supervisor::report::metadata::RunMetadata::now(),
                 record: !no_record,
                 cfg,
                 duration_s: duration,

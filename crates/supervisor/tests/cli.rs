@@ -95,9 +95,10 @@ fn a_steal_is_refused_before_anything_starts_unless_it_can_run() {
     refused(&["--inject", "steal:cpu0@1"], "a steal needs its duration");
     refused(&["--inject", "steal:0@1+0.1"], "expected steal:cpuN");
     refused(&["--inject", "steal:cpu0@1+1.5"], "at most 0.9 s");
+    refused(&["--inject", "steal:cpu999@1+0.1"], "faults.inject[0].cpu");
     refused(
         &["--inject", "steal:cpu999@1+0.1"],
-        "faults.inject[0].cpu: CPU 999 is not one this process may use",
+        "CPU 999 is not one this process may use",
     );
     refused(
         &["--no-rt", "--inject", "steal:cpu0@1+0.1"],
@@ -150,7 +151,7 @@ fn compare_gives_the_ratios_of_two_reports_and_fails_on_a_crossed_threshold() {
     );
     // The overlaid plot, from each report's .hgrm distributions; never through a symlink.
     for (dir, scale) in [(&a, 1.0), (&b, 1.5)] {
-        for m in supervisor::metrics::Metric::ALL {
+        for m in supervisor::monitor::metrics::Metric::ALL {
             let text = format!(
                 "       Value     Percentile TotalCount 1/(1-Percentile)\n\n\
                  {:12.3} 0.000000000000          1           1.00\n\

@@ -93,3 +93,37 @@ pub fn processes_of(prefix: &str) -> Vec<(i32, String)> {
 pub fn campaign_rng(seed: u64) -> StdRng {
     StdRng::seed_from_u64(seed)
 }
+
+/// The command-line contract every child binary keeps (checked by each child's `tests/cli.rs`):
+/// `--help` names every shared option, a missing `--run-id` is a usage error (exit 2), and an
+/// unreadable config is refused naming its path (exit 1).
+pub fn check_cli_contract(bin: &str) {
+    use std::process::Command;
+    let out = Command::new(bin)
+        .arg("--help")
+        .output()
+        .expect("running --help");
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    for opt in rt::child::ChildArgs::OPTIONS {
+        assert!(text.contains(opt), "{opt} missing from --help:\n{text}");
+    }
+    let out = Command::new(bin)
+        .output()
+        .expect("running without arguments");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--run-id"));
+    let out = Command::new(bin)
+        .args([
+            "--run-id",
+            "cli_test_00000000",
+            "--ipc-root",
+            "/nonexistent",
+            "--config",
+            "/nonexistent/x.toml",
+        ])
+        .output()
+        .expect("running with a missing config");
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/x.toml"));
+}

@@ -7,6 +7,7 @@ mod common;
 use std::time::Duration;
 
 use common::*;
+use ipc_types::Loop;
 use rand::Rng;
 
 /// A new run of the same prefix starts at once and completes.
@@ -154,7 +155,8 @@ fn a_killed_estimator_is_restarted_and_four_kills_in_10_s_stop_the_robot() {
     );
     // The restart is started off the 1 kHz monitor: the monitor allocated nothing.
     assert_eq!(
-        rep.hot_loop_allocations.supervisor_monitor, 0,
+        rep.hot_loop_allocations[Loop::Monitor],
+        0,
         "{:?}",
         rep.hot_loop_allocations
     );

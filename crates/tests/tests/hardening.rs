@@ -570,16 +570,21 @@ fn an_estimator_restart_under_way_when_the_run_ends_leaves_no_process() {
     let record = dir.join("processes");
     std::fs::write(&record, "").unwrap();
     for delay_ms in [0, 5, 50] {
-        let r = supervisor::launcher::Restarter::spawn(supervisor::launcher::ChildLaunch {
-            bin_dir: bins.clone(),
-            run_id: format!("{prefix}_0000abcd"),
-            config_file: dir.join("config.toml"),
-            ipc_root: dir.clone(),
-            no_rt: true,
-            record: record.clone(),
-        })
+        let r = supervisor::launch::launcher::Restarter::spawn(
+            supervisor::launch::launcher::ChildLaunch {
+                bin_dir: bins.clone(),
+                run_id: format!("{prefix}_0000abcd"),
+                config_file: dir.join("config.toml"),
+                ipc_root: dir.clone(),
+                no_rt: true,
+                record: record.clone(),
+            },
+        )
         .unwrap();
-        assert!(r.ask([[0.8, 0.8], [0.5, 0.5]]));
+        assert!(r.ask(rt::child::ResumeEstimate {
+            stiffness: [0.8, 0.8],
+            damping: [0.5, 0.5],
+        }));
         std::thread::sleep(Duration::from_millis(delay_ms));
         drop(r);
         assert!(

@@ -113,14 +113,15 @@ fn a_whole_lockstep_run_allocates_nothing_after_construction() {
 #[test]
 fn the_plant_driver_and_the_monitor_parts_allocate_nothing() {
     let _turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
+    use ipc_types::Loop;
     use ipc_types::{Heartbeat, Process};
     use plant_proc::driver::{CommandIn, PlantDriver, TickIn};
-    use supervisor::fault_schedule::FaultSchedule;
-    use supervisor::health::{ChildHealth, HangLimits};
-    use supervisor::observer::Observer;
-    use supervisor::phase::{Phase, PhaseInputs};
-    use supervisor::restart::RestartBudget;
-    use supervisor::stall::{Source, StallTracker};
+    use supervisor::monitor::fault_schedule::FaultSchedule;
+    use supervisor::monitor::health::{ChildHealth, HangLimits};
+    use supervisor::monitor::observer::Observer;
+    use supervisor::monitor::phase::{Phase, PhaseInputs};
+    use supervisor::monitor::restart::RestartBudget;
+    use supervisor::monitor::stall::StallTracker;
 
     let cfg = Config::default();
     let mut driver = PlantDriver::new(&cfg, V2::new(0.075, 0.65));
@@ -153,7 +154,7 @@ fn the_plant_driver_and_the_monitor_parts_allocate_nothing() {
                     publish_ns: k,
                 }),
                 brake: None,
-                supervisor_silent_ticks: 0,
+                supervisor: robot_config::silence::Silence::never(),
                 ticks: if k == 700 { 40 } else { 1 },
             });
             st.tick_ns = k * 1_000_000;
@@ -168,11 +169,11 @@ fn the_plant_driver_and_the_monitor_parts_allocate_nothing() {
             health.on_output();
             let _ = health.hung(true);
             schedule.poll(k, k, |_| {});
-            let late = supervisor::stall::of_plant_state(&st, 1_000_000).is_some();
-            tracker.observe(Source::Plant, st.tick_ns, st.wake_ns, late, true);
+            let late = supervisor::monitor::stall::of_plant_state(&st, 1_000_000).is_some();
+            tracker.observe(Loop::Plant, st.tick_ns, st.wake_ns, late, true);
             if k % 10 == 0 {
                 let d = st.tick_ns + 500_000;
-                tracker.observe(Source::Estimator, d, d + 30_000, false, true);
+                tracker.observe(Loop::Estimator, d, d + 30_000, false, true);
             }
             let d = st.tick_ns + 500_000;
             let own = (k == 900).then_some(rt::schedule::Stall {

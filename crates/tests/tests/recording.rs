@@ -8,6 +8,7 @@ mod common;
 use std::time::Duration;
 
 use common::*;
+use ipc_types::Loop;
 
 #[test]
 fn a_5_s_runs_mcap_holds_every_state_with_every_channels_schema() {
@@ -46,7 +47,7 @@ fn a_5_s_runs_mcap_holds_every_state_with_every_channels_schema() {
     // The estimator's death and restart are events of the recording.
     assert!(per_topic["/supervisor/events"] >= 3, "{per_topic:?}");
     // Handing messages to the recorder allocates nothing in the monitor.
-    assert_eq!(rep.hot_loop_allocations.supervisor_monitor, 0);
+    assert_eq!(rep.hot_loop_allocations[Loop::Monitor], 0);
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
 
@@ -96,11 +97,18 @@ fn events_are_written_as_they_happen_to_stderr_events_jsonl_and_the_recording() 
     assert_eq!(died["signal"], 9);
     assert!(first("fault") < first("child-exited"));
     assert!(first("child-exited") <= first("restart"));
-    let streak = &events[first("missed-commands")];
+    // The streak of stale commands the controller's stop caused is the first one after that stop's
+    // event (a host that steals a CPU may cause a short one of its own earlier).
+    let stop = (events.iter())
+        .position(|e| e["kind"] == "fault" && e["signal"] == rt::sys::SIGSTOP)
+        .unwrap_or_else(|| panic!("no stop event: {kinds:?}"));
+    let streak = (events[stop..].iter())
+        .find(|e| e["kind"] == "missed-commands")
+        .unwrap_or_else(|| panic!("no stale commands after the stop: {kinds:?}"));
     let ticks = streak["plant_ticks"].as_u64().unwrap();
     // Stopped 8 ms at 1 kHz: about 8 stale ticks; fewer than the 20 that trip.
     assert!((3..20).contains(&ticks), "{streak}");
-    assert!(first("restart") < first("missed-commands"));
+    assert!(first("restart") < stop, "{kinds:?}");
     // The shutdown is the last phase event (a stall may still be classified after it).
     let shutdown = events.iter().rposition(|e| e["kind"] == "phase").unwrap();
     assert!(

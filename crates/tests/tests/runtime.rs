@@ -6,6 +6,7 @@ mod common;
 use std::time::Duration;
 
 use common::*;
+use ipc_types::Loop;
 
 const METRICS: [&str; 9] = [
     "plant_wake_latency",
@@ -55,7 +56,12 @@ fn nominal_5_s_run_tracks_reports_every_metric_and_leaves_nothing() {
     // Our code in the 1 kHz loops allocates nothing.
     let a = &r.hot_loop_allocations;
     assert_eq!(
-        (a.plant, a.controller, a.estimator, a.supervisor_monitor),
+        (
+            a[Loop::Plant],
+            a[Loop::Controller],
+            a[Loop::Estimator],
+            a[Loop::Monitor]
+        ),
         (0, 0, 0, 0),
         "allocations in the 1 kHz loops: {a:?}"
     );
@@ -104,7 +110,7 @@ fn nominal_5_s_run_tracks_reports_every_metric_and_leaves_nothing() {
     assert!(hgrm.starts_with("       Value     Percentile TotalCount 1/(1-Percentile)"));
     assert_eq!(
         rep.metadata.schema_version,
-        supervisor::metadata::REPORT_SCHEMA_VERSION
+        supervisor::report::metadata::REPORT_SCHEMA_VERSION
     );
     // The report states each loop's CPU, as the placement plan of this machine says: on two CPUs
     // or more the plant, the controller and the monitor share one, the estimator runs on another.
@@ -113,18 +119,18 @@ fn nominal_5_s_run_tracks_reports_every_metric_and_leaves_nothing() {
         &rt::priority::isolated_cpus(),
     );
     let cpu = &rep.timing.cpu;
-    assert_eq!(
-        [cpu.plant, cpu.controller, cpu.estimator, cpu.monitor],
-        plan
-    );
+    assert_eq!(*cpu, plan);
     if rt::priority::allowed_cpus().len() >= 2 {
         assert!(
-            cpu.plant.is_some() && cpu.plant == cpu.controller,
+            cpu[Loop::Plant].is_some() && cpu[Loop::Plant] == cpu[Loop::Controller],
             "{cpu:?}"
         );
-        assert!(cpu.monitor.is_some() && cpu.monitor == cpu.plant, "{cpu:?}");
         assert!(
-            cpu.estimator.is_some() && cpu.estimator != cpu.plant,
+            cpu[Loop::Monitor].is_some() && cpu[Loop::Monitor] == cpu[Loop::Plant],
+            "{cpu:?}"
+        );
+        assert!(
+            cpu[Loop::Estimator].is_some() && cpu[Loop::Estimator] != cpu[Loop::Plant],
             "{cpu:?}"
         );
     }
@@ -271,7 +277,7 @@ fn without_real_time_privileges_the_run_works_and_says_it_was_not_real_time() {
     );
     let r = run.report();
     assert!(!r.realtime.real_time);
-    assert!(!r.realtime.plant.sched_fifo);
+    assert!(!r.realtime.loops[Loop::Plant].sched_fifo);
     assert!(r.counts.states_received > 1500);
     assert!(run.stdout().contains("NOT real-time"), "{}", run.stdout());
     assert_no_trace(&prefix, Duration::from_secs(2));

@@ -7,7 +7,7 @@ mod common;
 use std::time::Duration;
 
 use common::*;
-use supervisor::stall::StallKind;
+use supervisor::monitor::stall::StallKind;
 
 /// A 10 s run whose whole process group is stopped at 3 s and continued 102 ms later: a loop's
 /// lateness counts from the deadline it slept for, which may fall up to one period after the stop

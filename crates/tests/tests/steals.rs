@@ -11,7 +11,7 @@ use std::time::Duration;
 
 use common::*;
 use rand::Rng;
-use supervisor::stall::StallKind;
+use supervisor::monitor::stall::StallKind;
 
 /// The CPUs of this machine's placement plan: the plant's (with the controller and the monitor) and
 /// the estimator's. On one CPU, that CPU twice.
@@ -20,7 +20,8 @@ fn planned_cpus() -> (usize, usize) {
     let plan =
         robot_config::Realtime::default().placement(&allowed, &rt::priority::isolated_cpus());
     let first = allowed[0];
-    (plan[0].unwrap_or(first), plan[2].unwrap_or(first))
+    let at = |l| plan[l].unwrap_or(first);
+    (at(ipc_types::Loop::Plant), at(ipc_types::Loop::Estimator))
 }
 
 /// The estimator restarts of a report, with their causes.
@@ -62,34 +63,48 @@ fn a_250_ms_steal_of_each_cpu_trips_nothing_and_is_a_stall_of_that_cpu() {
         rep.faults_injected
     );
     let two_cpus = plant_cpu != estimator_cpu;
-    for (cpu, at_s) in [(estimator_cpu, 3.0), (plant_cpu, 6.0)] {
-        let stall = rep
-            .stalls
-            .records
+    // Each steal fired when the monitor's executed ticks reached its time (its event says when: a
+    // stall of the machine before it delays it), and is one stall of at least 200 ms from then on.
+    let ev = events(&run);
+    for cpu in [estimator_cpu, plant_cpu] {
+        let fired = ev
             .iter()
-            .filter(|r| r.length_ms >= 200.0 && (r.at_s - at_s).abs() < 0.2)
-            .max_by(|a, b| a.length_ms.total_cmp(&b.length_ms))
-            .unwrap_or_else(|| panic!("no stall of 200 ms at {at_s} s: {:?}\n{err}", rep.stalls));
-        if two_cpus {
-            assert_eq!(stall.kind, StallKind::OneCpu, "{stall:?}\n{err}");
-            assert_eq!(stall.cpu, Some(cpu), "{stall:?}");
-            assert!(err.contains(&format!("CPU {cpu} stalled")), "{err}");
-        } else {
-            assert_eq!(stall.kind, StallKind::WholeMachine, "{stall:?}");
-        }
+            .find(|e| e["kind"] == "fault" && e["fault"] == "steal" && e["cpu"] == cpu)
+            .and_then(|e| e["at_s"].as_f64())
+            .unwrap_or_else(|| panic!("no steal of CPU {cpu} fired\n{err}"));
+        let long: Vec<_> = (rep.stalls.records.iter())
+            .filter(|r| r.length_ms >= 200.0 && (r.at_s - fired).abs() < 0.05)
+            .collect();
+        assert_eq!(
+            long.len(),
+            1,
+            "steal of CPU {cpu} at {fired} s: {:?}\n{err}",
+            rep.stalls
+        );
+        let stall = long[0];
         assert!(
             stall.while_running && !stall.safe_stop_followed,
             "{stall:?}"
         );
+        if !two_cpus {
+            assert_eq!(stall.kind, StallKind::WholeMachine, "{stall:?}");
+            continue;
+        }
+        // The stall of that CPU; or, when the other CPU stalled in the same moment too (a host that
+        // steals on its own), the whole machine, with the other CPU's loops late in the record.
+        let other_late = match cpu == plant_cpu {
+            true => stall.estimator_late_ms > 0.0,
+            false => stall.plant_late_ms > 0.0 || stall.monitor_late_ms > 0.0,
+        };
+        match stall.kind {
+            StallKind::OneCpu => {
+                assert_eq!(stall.cpu, Some(cpu), "{stall:?}");
+                assert!(err.contains(&format!("CPU {cpu} stalled")), "{err}");
+            }
+            StallKind::WholeMachine => assert!(other_late, "{stall:?}"),
+            other => panic!("steal of CPU {cpu} recorded as {other:?}: {stall:?}"),
+        }
     }
-    // Exactly one record per steal: the plant's and the monitor's lateness are paired on their CPU.
-    let long = rep
-        .stalls
-        .records
-        .iter()
-        .filter(|r| r.length_ms >= 200.0)
-        .count();
-    assert_eq!(long, 2, "{:?}", rep.stalls);
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
@@ -107,10 +122,20 @@ fn a_hung_estimator_is_killed_as_hung_after_1_s_and_restarted() {
     let r = restarts(&rep);
     assert_eq!(r.len(), 1, "{r:?}\n{err}");
     assert_eq!(r[0].0, "killed-as-hung", "{r:?}");
-    // safety.estimator_hang_timeout_ms = 1000: killed 1 s of the monitor's ticks after it stopped
-    // (a stall of the machine in between only delays it).
+    // safety.estimator_hang_timeout_ms = 1000: killed after 1000 of the monitor's ticks without a
+    // heartbeat from the stop on, so at least 1 s of wall-clock time after it (a stall of the machine
+    // in between only delays it, never brings it forward).
+    let ev = events(&run);
+    let stopped = ev
+        .iter()
+        .find(|e| e["kind"] == "fault" && e["signal"] == rt::sys::SIGSTOP)
+        .and_then(|e| e["at_s"].as_f64())
+        .expect("the stop's event");
     let died = rep.estimator_restarts[0].died_at_s;
-    assert!((2.9..3.6).contains(&died), "killed at {died} s\n{err}");
+    assert!(
+        (0.99..2.5).contains(&(died - stopped)),
+        "stopped at {stopped} s, killed at {died} s\n{err}"
+    );
     assert!(
         rep.estimator_restarts[0].degraded_s.is_some(),
         "{:?}",
@@ -121,7 +146,6 @@ fn a_hung_estimator_is_killed_as_hung_after_1_s_and_restarted() {
             && err.contains("killed as hung"),
         "{err}"
     );
-    let ev = events(&run);
     let hung = ev
         .iter()
         .find(|e| e["kind"] == "hung")

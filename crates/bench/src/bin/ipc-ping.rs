@@ -70,7 +70,7 @@ fn node_of(
     name: &str,
 ) -> Result<iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>> {
     let cfg = rt::ipc::ipc_config(run, root)?;
-    rt::ipc::create_node(&cfg, name)
+    Ok(rt::ipc::create_node(&cfg, name)?)
 }
 
 /// The subscriber: waits on the event, records wake-up minus publish stamp, and at the end writes
@@ -149,13 +149,13 @@ fn publisher(args: &Args) -> Result<()> {
     if let Some(out) = &args.out {
         std::fs::create_dir_all(out)?;
         let json = serde_json::json!({
-            "reaction": supervisor::metrics::Percentiles::of(&reaction),
-            "wake": supervisor::metrics::Percentiles::of(&wake),
+            "reaction": supervisor::monitor::metrics::Percentiles::of(&reaction),
+            "wake": supervisor::monitor::metrics::Percentiles::of(&wake),
         });
         std::fs::write(out.join("percentiles.json"), json.to_string())?;
         for (name, h) in [("reaction", &reaction), ("wake", &wake)] {
             let p = out.join(format!("{name}.hgrm"));
-            std::fs::write(&p, supervisor::hlog::percentile_distribution(h))
+            std::fs::write(&p, supervisor::report::hlog::percentile_distribution(h))
                 .with_context(|| format!("writing {}", p.display()))?;
         }
     }

@@ -10,9 +10,10 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use hdrhistogram::Histogram;
+use ipc_types::Loop;
 use latency_plot::{Curve, Panel, curve_of, parse_hgrm, render_png};
 use robot_config::{Config, Preset};
-use supervisor::metrics::Percentiles;
+use supervisor::monitor::metrics::Percentiles;
 use tests::processes_of;
 
 use crate::{bin_dir, have};
@@ -396,12 +397,12 @@ fn measure_limits(duration: u64, period_us: u32, cfg: &Config, dir: &Path) -> Re
         .realtime
         .placement(&allowed, &rt::priority::isolated_cpus());
     let cyclictest = if have("cyclictest") {
-        Some(cyclictest(duration, period_us, plan[0])?)
+        Some(cyclictest(duration, period_us, plan[Loop::Plant])?)
     } else {
         None
     };
     let (mut same, mut cross, mut dirs) = (None, None, [None, None]);
-    if let (Some(fast), Some(slow)) = (plan[0], plan[2]) {
+    if let (Some(fast), Some(slow)) = (plan[Loop::Plant], plan[Loop::Estimator]) {
         let d = dir.join("ipc-ping-one-cpu");
         same = Some(ipc_ping(duration, period_us, (fast, fast), &d)?);
         dirs[0] = Some(d);

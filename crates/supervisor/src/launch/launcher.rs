@@ -5,16 +5,19 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
 
-use anyhow::{Context, Result, bail};
 use robot_config::Process;
+use rt::child::{ChildArgs, EstimatorArgs, ResumeEstimate};
+
+use super::LaunchError;
+
+type Result<T> = std::result::Result<T, LaunchError>;
 
 /// Where the children's binaries are: `--bin-dir`, else the supervisor's own directory.
 pub fn binary_dir(explicit: Option<&Path>) -> Result<PathBuf> {
     match explicit {
         Some(p) => Ok(p.to_path_buf()),
         None => {
-            let exe =
-                std::env::current_exe().context("locating the supervisor's own executable")?;
+            let exe = std::env::current_exe().map_err(LaunchError::OwnExecutable)?;
             Ok(exe.parent().map(Path::to_path_buf).unwrap_or_default())
         }
     }
@@ -25,12 +28,10 @@ pub fn check_binaries(dir: &Path) -> Result<()> {
     for p in Process::ALL {
         let b = dir.join(p.binary());
         if !b.is_file() {
-            bail!(
-                "cannot find the {} binary at {} (build every binary with `cargo build --release`, \
-                 or point --bin-dir at the directory that holds them)",
-                p.binary(),
-                b.display()
-            );
+            return Err(LaunchError::MissingBinary {
+                binary: p.binary(),
+                path: b.display().to_string(),
+            });
         }
     }
     Ok(())
@@ -50,31 +51,33 @@ pub struct ChildLaunch {
 }
 
 impl ChildLaunch {
-    /// Starts one child; its stderr goes to the supervisor's. It dies with the thread that starts it.
-    pub fn spawn(&self, p: Process) -> Result<Child> {
-        self.spawn_with(p, &[])
-    }
-
-    /// Restarts the estimator from the last estimates (k_x, k_y) and (d_x, d_y), so the controller's
-    /// impedance does not jump back to the initial one.
-    pub fn spawn_estimator_resuming(&self, estimate: [[f64; 2]; 2]) -> Result<Child> {
-        let v = format!(
-            "{},{},{},{}",
-            estimate[0][0], estimate[0][1], estimate[1][0], estimate[1][1]
-        );
-        self.spawn_with(Process::Estimator, &["--resume-estimate", &v])
-    }
-
-    fn spawn_with(&self, p: Process, extra: &[&str]) -> Result<Child> {
-        let args = rt::child::ChildArgs {
+    fn child_args(&self) -> ChildArgs {
+        ChildArgs {
             run_id: self.run_id.clone(),
             config: Some(self.config_file.clone()),
             ipc_root: self.ipc_root.clone(),
             no_rt: self.no_rt,
+        }
+    }
+
+    /// Starts one child; its stderr goes to the supervisor's. It dies with the thread that starts it.
+    pub fn spawn(&self, p: Process) -> Result<Child> {
+        self.spawn_with(p, self.child_args().to_args())
+    }
+
+    /// Restarts the estimator from its last estimates, so the controller's impedance does not jump
+    /// back to the initial one.
+    pub fn spawn_estimator_resuming(&self, estimate: ResumeEstimate) -> Result<Child> {
+        let args = EstimatorArgs {
+            child: self.child_args(),
+            resume_estimate: Some(estimate),
         };
+        self.spawn_with(Process::Estimator, args.to_args())
+    }
+
+    fn spawn_with(&self, p: Process, args: Vec<std::ffi::OsString>) -> Result<Child> {
         let mut c = Command::new(self.bin_dir.join(p.binary()));
-        c.args(args.to_args())
-            .args(extra)
+        c.args(args)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::inherit());
@@ -84,10 +87,11 @@ impl ChildLaunch {
         // The children stay in the supervisor's process group, so one signal to the group reaches the
         // whole stack (a stall test stops and continues it at once). A terminal's Ctrl-C reaches them
         // too, and they ignore SIGINT: the supervisor handles it and stops the robot in order.
-        let child = c
-            .spawn()
-            .with_context(|| format!("starting {}", p.binary()))?;
-        if let Err(e) = crate::run_dir::append_record(&self.record, p.name(), child.id() as i32) {
+        let child = c.spawn().map_err(|cause| LaunchError::Spawn {
+            binary: p.binary(),
+            cause,
+        })?;
+        if let Err(e) = super::run_dir::append_record(&self.record, p.name(), child.id() as i32) {
             rt::say!(
                 "supervisor: warning: cannot record {} in the run's record: {e}",
                 p.name()
@@ -101,14 +105,14 @@ impl ChildLaunch {
 /// asks (a bounded, preallocated channel) and takes the started child when it is there. The thread
 /// lives as long as the run: its children die with it.
 pub struct Restarter {
-    ask: Option<SyncSender<[[f64; 2]; 2]>>,
+    ask: Option<SyncSender<ResumeEstimate>>,
     started: Option<Receiver<Result<Child>>>,
     thread: Option<std::thread::JoinHandle<()>>,
 }
 
 impl Restarter {
     pub fn spawn(launch: ChildLaunch) -> Result<Restarter> {
-        let (ask, asked) = sync_channel::<[[f64; 2]; 2]>(4);
+        let (ask, asked) = sync_channel::<ResumeEstimate>(4);
         let (give, started) = sync_channel::<Result<Child>>(4);
         let thread = std::thread::Builder::new()
             .name("restart".into())
@@ -124,7 +128,7 @@ impl Restarter {
                     }
                 }
             })
-            .context("starting the restart thread")?;
+            .map_err(|e| LaunchError::Thread("restart", e))?;
         Ok(Restarter {
             ask: Some(ask),
             started: Some(started),
@@ -134,7 +138,7 @@ impl Restarter {
 
     /// Asks for an estimator started from `resume`; false when the thread is busy or gone.
     /// Allocation-free.
-    pub fn ask(&self, resume: [[f64; 2]; 2]) -> bool {
+    pub fn ask(&self, resume: ResumeEstimate) -> bool {
         self.ask
             .as_ref()
             .is_some_and(|a| a.try_send(resume).is_ok())
@@ -145,9 +149,7 @@ impl Restarter {
         match self.started.as_ref()?.try_recv() {
             Ok(r) => Some(r),
             Err(TryRecvError::Empty) => None,
-            Err(TryRecvError::Disconnected) => {
-                Some(Err(anyhow::anyhow!("the restart thread ended")))
-            }
+            Err(TryRecvError::Disconnected) => Some(Err(LaunchError::RestartThreadGone)),
         }
     }
 }

@@ -9,26 +9,39 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender};
 
-use ipc_types::{MONITOR_PERIOD_NS, StopReason, Versioned};
+pub mod exits;
+pub mod fault_schedule;
+pub mod health;
+pub mod metrics;
+pub mod observer;
+pub mod phase;
+pub(crate) mod ports;
+pub mod restart;
+pub mod stall;
+
+use ipc_types::{Loop, MONITOR_PERIOD_NS, PerProcess, Versioned};
+use robot_config::processes::{OnDeath, OnHang, spec};
 use robot_config::units::{ms_to_ticks, ns_to_ms, ns_to_s, s_to_ns};
 use robot_config::{Config, Process};
+use rt::child::ResumeEstimate;
 use rt::schedule::Watched;
 use rt::steal::Stealer;
+use triggers::{StopReason, Trip};
 
-use crate::children::Children;
-use crate::exits::{ExitCause, Sent, exit_cause};
-use crate::fault_schedule::{FaultAction, FaultSchedule};
-use crate::health::{ChildHealth, HangLimits};
-use crate::launcher::Restarter;
-use crate::metrics::{HistogramSet, Metric};
-use crate::observer::Observer;
-use crate::phase::{Phase, PhaseAction, PhaseInputs};
-use crate::ports::{Ports, drain_heartbeats};
-use crate::recorder::{Rec, RecordLink};
-use crate::reporter::{Event, Status, ToReporter};
-use crate::restart::RestartBudget;
-use crate::safety::Trip;
-use crate::stall::{LATE_NS, Source, StallEvent, StallTracker};
+use crate::launch::LaunchError;
+use crate::launch::children::Children;
+use crate::launch::launcher::Restarter;
+use crate::record::{Rec, RecordLink};
+use crate::report::thread::{Event, Status, ToReporter};
+use exits::{ExitCause, Sent, exit_cause};
+use fault_schedule::{FaultAction, FaultSchedule};
+use health::{ChildHealth, HangLimits};
+use metrics::{HistogramSet, Metric};
+use observer::Observer;
+use phase::{Phase, PhaseAction, PhaseInputs};
+use ports::{Ports, drain_heartbeats};
+use restart::RestartBudget;
+use stall::{LATE_NS, StallEvent, StallTracker};
 
 /// Monitor ticks a stall of the monitor waits for the plant's state that shows the same stall.
 const STALL_SETTLE_TICKS: u32 = 50;
@@ -64,11 +77,11 @@ pub(crate) struct Monitor<'a> {
     pub(crate) ports: Ports,
     pub(crate) children: Children,
     pub(crate) restarter: Restarter,
-    /// An estimator restart was asked for and is not there yet.
-    restart_pending: bool,
-    pub(crate) health: [ChildHealth; 3],
+    /// A restart was asked for (of this process) and is not there yet.
+    restart_pending: Option<Process>,
+    pub(crate) health: PerProcess<ChildHealth>,
     /// The fatal signal the monitor last sent each child, and why (to say who ended it).
-    sent: [Option<Sent>; 3],
+    sent: PerProcess<Option<Sent>>,
     /// The stealers of the `steal:cpuN` faults, one per CPU.
     stealers: Vec<Stealer>,
     pub(crate) obs: Observer,
@@ -89,7 +102,7 @@ pub(crate) struct Monitor<'a> {
     /// Every estimator death; the newest is degraded until its successor's first profile.
     pub(crate) restarts_seen: Vec<Restart>,
     degraded: bool,
-    pub(crate) internal_error: Option<anyhow::Error>,
+    pub(crate) internal_error: Option<LaunchError>,
     interrupted: Arc<AtomicBool>,
     pub(crate) report: ReportLink,
     pub(crate) record: RecordLink,
@@ -103,7 +116,7 @@ impl<'a> Monitor<'a> {
         ports: Ports,
         children: Children,
         restarter: Restarter,
-        health: [ChildHealth; 3],
+        health: PerProcess<ChildHealth>,
         stealers: Vec<Stealer>,
         armed_ns: u64,
         duration_s: f64,
@@ -111,7 +124,7 @@ impl<'a> Monitor<'a> {
         (report, record): (ReportLink, RecordLink),
     ) -> Self {
         let mut health = health;
-        for h in health.iter_mut() {
+        for (_, h) in health.iter_mut() {
             h.rearm();
         }
         let mut obs = Observer::new(cfg);
@@ -121,9 +134,9 @@ impl<'a> Monitor<'a> {
             ports,
             children,
             restarter,
-            restart_pending: false,
+            restart_pending: None,
             health,
-            sent: [None; 3],
+            sent: PerProcess::default(),
             stealers,
             obs,
             faults: FaultSchedule::new(
@@ -159,7 +172,7 @@ impl<'a> Monitor<'a> {
         let periodic = w.tick.is_some();
         if let Some(t) = w.tick {
             self.tick += 1;
-            for h in self.health.iter_mut() {
+            for (_, h) in self.health.iter_mut() {
                 h.tick();
             }
             let own = t.stall(MONITOR_PERIOD_NS);
@@ -222,7 +235,7 @@ impl<'a> Monitor<'a> {
             match a {
                 FaultAction::Signal(p, sig) => {
                     if sig == rt::sys::SIGKILL {
-                        sent[p as usize] = Some(Sent::Fault);
+                        sent[p] = Some(Sent::Fault);
                     }
                     children.signal(p, sig)
                 }
@@ -259,13 +272,13 @@ impl<'a> Monitor<'a> {
                 ));
                 continue;
             }
-            self.health[Process::Plant as usize].on_output();
+            self.health[Process::Plant].on_output();
             self.plant_tick = st.seq;
             if st.seq > 0 {
-                let late = crate::stall::of_plant_state(&st, period).is_some();
+                let late = crate::monitor::stall::of_plant_state(&st, period).is_some();
                 let obs = self
                     .stalls
-                    .observe(Source::Plant, st.tick_ns, st.wake_ns, late, running);
+                    .observe(Loop::Plant, st.tick_ns, st.wake_ns, late, running);
                 if let Some(e) = obs {
                     self.on_stall(e);
                 }
@@ -297,9 +310,9 @@ impl<'a> Monitor<'a> {
             // Stand-by profiles carry no tick: they are not timed.
             if p.tick_ns != 0 {
                 let late = p.wake_ns.saturating_sub(p.tick_ns) >= LATE_NS;
-                let obs =
-                    self.stalls
-                        .observe(Source::Estimator, p.tick_ns, p.wake_ns, late, running);
+                let obs = self
+                    .stalls
+                    .observe(Loop::Estimator, p.tick_ns, p.wake_ns, late, running);
                 if let Some(e) = obs {
                     self.on_stall(e);
                 }
@@ -316,8 +329,7 @@ impl<'a> Monitor<'a> {
         let mut trip = None;
         for p in Process::ALL {
             if let Some(st) = self.children.reap_on_wake(p, readable) {
-                let i = p as usize;
-                let cause = exit_cause(st, self.sent[i].take(), self.health[i].last);
+                let cause = exit_cause(st, self.sent[p].take(), self.health[p].last);
                 self.faults.on_exit(p);
                 let _ = self
                     .report
@@ -331,37 +343,40 @@ impl<'a> Monitor<'a> {
             if self.children.pid(p).is_none() {
                 continue;
             }
-            let Some(silence) = self.health[p as usize].hung(p == Process::Plant) else {
+            let Some(silence) = self.health[p].hung(spec(p).output_watched) else {
                 continue;
             };
             let ms = |t: u64| ns_to_ms(t * MONITOR_PERIOD_NS);
             let (silent_ms, limit_ms) = (ms(silence.ticks), ms(silence.limit));
-            if p == Process::Estimator {
-                // Not safety-critical: a hung estimator is killed, then restarted when reaped.
-                self.children.signal(p, rt::sys::SIGKILL);
-                self.sent[p as usize] = Some(Sent::Hung {
-                    silent_ms,
-                    limit_ms,
-                });
-                self.health[p as usize].watched = false;
-                let hung = Event::KilledAsHung {
-                    process: p,
-                    silent_ms,
-                    limit_ms,
-                };
-                let _ = self.report.to.try_send(ToReporter::Event(now, hung));
-            } else if self.phase == Phase::Running {
-                trip = trip.or(Some(
-                    Trip::of(StopReason::ChildHung, p).values(silent_ms, limit_ms),
-                ));
+            match spec(p).policy.on_hang {
+                // Killed; its death is handled when it is reaped (the estimator: restarted).
+                OnHang::Kill => {
+                    self.children.signal(p, rt::sys::SIGKILL);
+                    self.sent[p] = Some(Sent::Hung {
+                        silent_ms,
+                        limit_ms,
+                    });
+                    self.health[p].watched = false;
+                    let hung = Event::KilledAsHung {
+                        process: p,
+                        silent_ms,
+                        limit_ms,
+                    };
+                    let _ = self.report.to.try_send(ToReporter::Event(now, hung));
+                }
+                OnHang::SafeStop if self.phase == Phase::Running => {
+                    let t = Trip::of(StopReason::ChildHung, p).values(silent_ms, limit_ms);
+                    trip = trip.or(Some(t));
+                }
+                OnHang::SafeStop => {}
             }
         }
         trip
     }
 
-    /// A child exited: the plant and the controller are a safe stop; the estimator is restarted from
-    /// its last estimates while the budget lasts (by the restart thread: see [`Self::take_restarted`]).
-    /// Not when the run is `ending` (another child's exit tripped in the same tick).
+    /// A child exited: what its death means is its process table policy. A safe stop, or a restart from
+    /// its last estimates while the budget lasts (by the restart thread: see [`Self::take_restarted`];
+    /// not when the run is `ending`: another child's exit tripped in the same tick).
     fn on_child_exit(
         &mut self,
         p: Process,
@@ -369,10 +384,9 @@ impl<'a> Monitor<'a> {
         ending: bool,
         cause: ExitCause,
     ) -> Option<Trip> {
-        match p {
-            Process::Plant => Some(Trip::of(StopReason::PlantDied, p)),
-            Process::Controller => Some(Trip::of(StopReason::ControllerDied, p)),
-            Process::Estimator if self.phase == Phase::Running && !ending => {
+        match spec(p).policy.on_death {
+            OnDeath::SafeStop => Some(Trip::of(StopReason::ChildDied, p)),
+            OnDeath::Restart if self.phase == Phase::Running && !ending => {
                 if !self.degraded {
                     self.degraded = true;
                     self.restarts_seen.push(Restart {
@@ -384,44 +398,43 @@ impl<'a> Monitor<'a> {
                 self.obs.estimator_restarted();
                 if let Err(n) = self.restarts.take(now) {
                     return Some(
-                        Trip::of(StopReason::EstimatorRestartsExhausted, p)
+                        Trip::of(StopReason::RestartsExhausted, p)
                             .values(n as f64, self.cfg.safety.estimator_max_restarts as f64),
                     );
                 }
-                let resume = [
-                    self.obs.control.stiffness_estimate,
-                    self.obs.control.damping_estimate,
-                ];
+                let resume = ResumeEstimate {
+                    stiffness: self.obs.control.stiffness_estimate,
+                    damping: self.obs.control.damping_estimate,
+                };
                 if self.restarter.ask(resume) {
-                    self.restart_pending = true;
+                    self.restart_pending = Some(p);
                     let _ = self
                         .report
                         .to
                         .try_send(ToReporter::Event(now, Event::EstimatorRestart));
                 } else {
-                    self.internal_error = Some(anyhow::anyhow!("the restart thread is gone"));
+                    self.internal_error = Some(LaunchError::RestartThreadGone);
                 }
                 None
             }
-            Process::Estimator => None,
+            OnDeath::Restart => None,
         }
     }
 
     /// The estimator the restart thread started, once it is there.
     fn take_restarted(&mut self) {
-        if !self.restart_pending {
+        let Some(p) = self.restart_pending else {
             return;
-        }
+        };
         match self.restarter.take() {
             None => {}
             Some(Ok(c)) => {
-                self.restart_pending = false;
-                self.children.set(Process::Estimator, c);
-                let limits = hang_limits(self.cfg, Process::Estimator);
-                self.health[Process::Estimator as usize] = ChildHealth::started(limits);
+                self.restart_pending = None;
+                self.children.set(p, c);
+                self.health[p] = ChildHealth::started(hang_limits(self.cfg, p));
             }
             Some(Err(e)) => {
-                self.restart_pending = false;
+                self.restart_pending = None;
                 self.internal_error = Some(e);
             }
         }
@@ -433,8 +446,7 @@ impl<'a> Monitor<'a> {
         if matches!(self.phase, Phase::ShuttingDown { .. }) {
             for p in Process::ALL {
                 if let Some(st) = self.children.reap_on_wake(p, readable) {
-                    let i = p as usize;
-                    let cause = exit_cause(st, self.sent[i].take(), self.health[i].last);
+                    let cause = exit_cause(st, self.sent[p].take(), self.health[p].last);
                     let ev = Event::ChildExited(p, st, cause);
                     let _ = self.report.to.try_send(ToReporter::Event(now, ev));
                 }
@@ -480,7 +492,7 @@ impl<'a> Monitor<'a> {
                     .try_send(ToReporter::Event(now, Event::ChildrenKilled));
                 for p in Process::ALL {
                     if self.children.pid(p).is_some() {
-                        self.sent[p as usize] = Some(Sent::Shutdown);
+                        self.sent[p] = Some(Sent::Shutdown);
                     }
                     self.children.signal(p, rt::sys::SIGKILL);
                 }
@@ -531,14 +543,11 @@ impl<'a> Monitor<'a> {
     }
 }
 
-/// The hang limits of process `p` under a config, in monitor ticks: the estimator's own
-/// (`safety.estimator_hang_timeout_ms`: it does not share the monitor's CPU), the others'
-/// `safety.child_heartbeat_timeout_ms`.
+/// The hang limits of process `p` under a config, in monitor ticks: its own (the process table's
+/// `hang_limit`: the estimator's is longer than any stall of one CPU; the loops that share the
+/// monitor's CPU have 75 ms).
 pub(crate) fn hang_limits(cfg: &Config, p: Process) -> HangLimits {
-    let hung_ms = match p {
-        Process::Estimator => cfg.safety.estimator_hang_timeout_ms,
-        Process::Plant | Process::Controller => cfg.safety.child_heartbeat_timeout_ms,
-    };
+    let hung_ms = spec(p).hang_limit.ms(&cfg.safety);
     HangLimits {
         startup_ticks: ms_to_ticks(cfg.safety.startup_timeout_ms, MONITOR_PERIOD_NS),
         hung_ticks: ms_to_ticks(hung_ms, MONITOR_PERIOD_NS),

@@ -6,6 +6,7 @@
 //! housekeeping CPU) all late, or its hypervisor steal time grown by the stall, is a stalled CPU;
 //! every CPU stalled is the whole machine; one late loop whose CPU ran is that process alone.
 
+use ipc_types::{Loop, PerLoop};
 use rt::schedule::{STALL_MIN_NS, Stall};
 use serde::{Deserialize, Serialize};
 
@@ -40,17 +41,9 @@ impl StallKind {
     }
 }
 
-/// A loop whose lateness the supervisor sees.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Source {
-    Plant = 0,
-    Monitor = 1,
-    Estimator = 2,
-}
-
-impl Source {
-    pub const ALL: [Source; 3] = [Source::Plant, Source::Monitor, Source::Estimator];
-}
+/// The loops whose lateness the supervisor sees: the plant (its states' stamps), the monitor (its
+/// own) and the estimator (its profiles' stamps). The controller has no clock of its own.
+pub const SOURCES: [Loop; 3] = [Loop::Plant, Loop::Monitor, Loop::Estimator];
 
 /// What one loop showed over a stall.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -78,18 +71,18 @@ pub struct StallEvent {
     /// Where every late loop was late together, less 2 ms at its end: a loop of a stalled CPU cannot
     /// wake on time for a deadline in there (empty, `from > to`, when they did not overlap so long).
     pub core_ns: (u64, u64),
-    /// Per [`Source`]: plant, monitor, estimator.
-    pub seen: [Seen; 3],
+    /// Per loop of [`SOURCES`] (the controller's stays empty).
+    pub seen: PerLoop<Seen>,
     /// Whether the run was still running normally when the stall was seen (nothing had tripped).
     pub while_running: bool,
 }
 
 impl StallEvent {
     pub fn length_ns(&self) -> u64 {
-        self.seen.iter().map(|s| s.late_ns).max().unwrap_or(0)
+        self.seen.values().map(|s| s.late_ns).max().unwrap_or(0)
     }
-    pub fn late(&self, s: Source) -> u64 {
-        self.seen[s as usize].late_ns
+    pub fn late(&self, l: Loop) -> u64 {
+        self.seen[l].late_ns
     }
     /// Where a loop of a stalled CPU cannot have woken on time: see `core_ns`. (The loops of one
     /// process group stop a moment apart when it is stopped, so the union of the late intervals would
@@ -166,7 +159,7 @@ impl OnTime {
 struct Cluster {
     start_ns: u64,
     end_ns: u64,
-    late: [Option<Late>; 3],
+    late: PerLoop<Option<Late>>,
     /// Monitor ticks since it last grew.
     waited: u32,
     running: bool,
@@ -178,7 +171,7 @@ struct Cluster {
 pub struct StallTracker {
     settle_ticks: u32,
     open: Option<Cluster>,
-    on_time: [OnTime; 3],
+    on_time: PerLoop<OnTime>,
 }
 
 impl StallTracker {
@@ -194,14 +187,14 @@ impl StallTracker {
     /// that loop. Returns a stall it closes (a new one that does not overlap the open one).
     pub fn observe(
         &mut self,
-        source: Source,
+        source: Loop,
         deadline_ns: u64,
         wake_ns: u64,
         late: bool,
         running: bool,
     ) -> Option<StallEvent> {
         if !late {
-            self.on_time[source as usize].mark(deadline_ns);
+            self.on_time[source].mark(deadline_ns);
             return None;
         }
         let length = wake_ns.saturating_sub(deadline_ns);
@@ -214,13 +207,13 @@ impl StallTracker {
         let c = self.open.get_or_insert(Cluster {
             start_ns: deadline_ns,
             end_ns: wake_ns,
-            late: [None; 3],
+            late: PerLoop::default(),
             waited: 0,
             running,
         });
         c.start_ns = c.start_ns.min(deadline_ns);
         c.end_ns = c.end_ns.max(wake_ns);
-        let l = c.late[source as usize].get_or_insert(Late {
+        let l = c.late[source].get_or_insert(Late {
             from_ns: deadline_ns,
             to_ns: wake_ns,
             longest_ns: 0,
@@ -241,13 +234,7 @@ impl StallTracker {
         own: Option<Stall>,
         running: bool,
     ) -> Option<StallEvent> {
-        let closed = self.observe(
-            Source::Monitor,
-            deadline_ns,
-            wake_ns,
-            own.is_some(),
-            running,
-        );
+        let closed = self.observe(Loop::Monitor, deadline_ns, wake_ns, own.is_some(), running);
         if closed.is_some() {
             return closed;
         }
@@ -261,7 +248,7 @@ impl StallTracker {
 
     fn close(&mut self) -> Option<StallEvent> {
         let c = self.open.take()?;
-        let late = || c.late.iter().flatten();
+        let late = || c.late.values().flatten();
         let from = late().map(|l| l.from_ns).max().unwrap_or(c.start_ns);
         let to = late().map(|l| l.to_ns).min().unwrap_or(c.end_ns);
         let (lo, hi) = (from, to.saturating_sub(STALL_MIN_NS));
@@ -269,13 +256,13 @@ impl StallTracker {
             start_ns: c.start_ns,
             end_ns: c.end_ns,
             core_ns: (lo, hi),
-            seen: [Seen::default(); 3],
+            seen: PerLoop::default(),
             while_running: c.running,
         };
-        for s in Source::ALL {
-            e.seen[s as usize] = Seen {
-                late_ns: c.late[s as usize].map_or(0, |l| l.longest_ns),
-                on_time: hi >= lo && self.on_time[s as usize].any_in(lo, hi),
+        for l in SOURCES {
+            e.seen[l] = Seen {
+                late_ns: c.late[l].map_or(0, |x| x.longest_ns),
+                on_time: hi >= lo && self.on_time[l].any_in(lo, hi),
             };
         }
         Some(e)
@@ -285,12 +272,11 @@ impl StallTracker {
 /// The lateness at which the estimator (or the report thread) counts as not having run, ns.
 pub const LATE_NS: u64 = STALL_MIN_NS;
 
-/// Where each source of lateness runs: the CPU of the plant, the monitor and the estimator (in
-/// [`Source`] order), and the one CPU of the report thread (the sentinel of the housekeeping CPU),
-/// each None when not pinned to one CPU.
+/// Where each source of lateness runs: the CPU of each loop, and the one CPU of the report thread
+/// (the sentinel of the housekeeping CPU), each None when not pinned to one CPU.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Placement {
-    pub loops: [Option<usize>; 3],
+    pub loops: PerLoop<Option<usize>>,
     pub sentinel: Option<usize>,
 }
 
@@ -312,10 +298,8 @@ fn cpu_verdicts(
     sentinel: Seen,
     steal_ns: &[u64],
 ) -> Vec<(usize, bool, bool)> {
-    let mut sources: Vec<(usize, Seen)> = Source::ALL
-        .iter()
-        .map(|s| (loops[*s as usize], e.seen[*s as usize]))
-        .collect();
+    let mut sources: Vec<(usize, Seen)> =
+        loops.into_iter().zip(SOURCES.map(|l| e.seen[l])).collect();
     if let Some(c) = at.sentinel {
         sources.push((c, sentinel));
     }
@@ -356,7 +340,7 @@ pub fn classify(e: &StallEvent, at: &Placement, sentinel: Seen, steal_ns: &[u64]
         [c] if steal_ns.len() > 1 => Some(*c),
         _ => None,
     };
-    let (kind, cpu) = match at.loops {
+    let (kind, cpu) = match SOURCES.map(|l| at.loops[l]) {
         [Some(p), Some(m), Some(es)] => {
             let verdicts = cpu_verdicts(e, [p, m, es], at, sentinel, steal_ns);
             let stalled: Vec<usize> = verdicts
@@ -372,7 +356,7 @@ pub fn classify(e: &StallEvent, at: &Placement, sentinel: Seen, steal_ns: &[u64]
             }
         }
         _ => {
-            let late = Source::ALL.iter().filter(|s| e.late(**s) > 0).count();
+            let late = SOURCES.iter().filter(|l| e.late(**l) > 0).count();
             match (stolen_alone, late) {
                 (Some(c), _) => (StallKind::OneCpu, Some(c)),
                 (None, 0 | 1) => (alone(e), None),
@@ -385,14 +369,14 @@ pub fn classify(e: &StallEvent, at: &Placement, sentinel: Seen, steal_ns: &[u64]
 
 /// The process that was late alone: the latest of them.
 fn alone(e: &StallEvent) -> StallKind {
-    let most = Source::ALL
+    let most = SOURCES
         .into_iter()
-        .max_by_key(|s| e.late(*s))
-        .unwrap_or(Source::Plant);
+        .max_by_key(|l| e.late(*l))
+        .unwrap_or(Loop::Plant);
     match most {
-        Source::Plant => StallKind::PlantOnly,
-        Source::Monitor => StallKind::SupervisorOnly,
-        Source::Estimator => StallKind::EstimatorOnly,
+        Loop::Monitor => StallKind::SupervisorOnly,
+        Loop::Estimator => StallKind::EstimatorOnly,
+        Loop::Plant | Loop::Controller => StallKind::PlantOnly,
     }
 }
 
@@ -441,33 +425,36 @@ mod tests {
     fn run(ms: u64, from: u64, to: u64, late: [bool; 3]) -> Vec<StallEvent> {
         let mut t = StallTracker::new(50);
         let mut out = Vec::new();
-        let wake = |d: u64, s: Source| {
-            if late[s as usize] && d >= from * MS && d < to * MS {
+        let wake = |d: u64, s: Loop| {
+            if late[SOURCES.iter().position(|x| *x == s).unwrap_or(0)]
+                && d >= from * MS
+                && d < to * MS
+            {
                 to * MS + 100_000
             } else {
                 d + 20_000
             }
         };
-        let mut skip = [0u64; 3];
+        let mut skip = PerLoop::<u64>::default();
         for k in 1..ms {
-            for s in Source::ALL {
+            for s in SOURCES {
                 let d = match s {
-                    Source::Plant => k * MS,
-                    Source::Monitor => k * MS + MS / 2,
-                    Source::Estimator if k % 10 == 0 => k * MS + MS / 2,
-                    Source::Estimator => continue,
+                    Loop::Plant => k * MS,
+                    Loop::Monitor => k * MS + MS / 2,
+                    Loop::Estimator if k % 10 == 0 => k * MS + MS / 2,
+                    Loop::Estimator | Loop::Controller => continue,
                 };
                 // A late loop wakes once for the first deadline it missed; the others are skipped.
-                if d < skip[s as usize] {
+                if d < skip[s] {
                     continue;
                 }
                 let w = wake(d, s);
                 if w - d > MS {
-                    skip[s as usize] = w;
+                    skip[s] = w;
                 }
                 let is_late = w - d >= 2 * MS;
                 let got = match s {
-                    Source::Monitor => {
+                    Loop::Monitor => {
                         let own = is_late.then_some(Stall {
                             deadline_ns: d,
                             wake_ns: w,
@@ -488,7 +475,7 @@ mod tests {
     }
 
     const TWO_CPUS: Placement = Placement {
-        loops: [Some(1), Some(1), Some(0)],
+        loops: PerLoop([Some(1), Some(1), Some(0), Some(1)]),
         sentinel: Some(0),
     };
     const ON_TIME: Seen = Seen {
@@ -504,9 +491,9 @@ mod tests {
     fn a_stall_of_the_plants_cpu_is_one_stall_of_that_cpu() {
         // The plant and the monitor (CPU 1) late 150 ms together, the estimator (CPU 0) on time.
         let e = only(&run(1000, 300, 450, [true, true, false]));
-        assert!(e.late(Source::Plant) >= 149 * MS && e.late(Source::Monitor) >= 149 * MS);
-        assert_eq!(e.late(Source::Estimator), 0);
-        assert!(e.seen[Source::Estimator as usize].on_time);
+        assert!(e.late(Loop::Plant) >= 149 * MS && e.late(Loop::Monitor) >= 149 * MS);
+        assert_eq!(e.late(Loop::Estimator), 0);
+        assert!(e.seen[Loop::Estimator].on_time);
         let c = classify(&e, &TWO_CPUS, ON_TIME, &[0, 0]);
         assert_eq!((c.kind, c.cpu), (StallKind::OneCpu, Some(1)));
         // With the hypervisor's steal of CPU 1, the same; the steal is reported.
@@ -520,8 +507,8 @@ mod tests {
     #[test]
     fn a_stall_of_the_estimators_cpu_is_a_stall_of_that_cpu_unless_the_sentinel_ran() {
         let e = only(&run(1000, 300, 450, [false, false, true]));
-        assert!(e.late(Source::Estimator) >= 140 * MS, "{e:?}");
-        assert!(e.seen[Source::Plant as usize].on_time && e.seen[Source::Monitor as usize].on_time);
+        assert!(e.late(Loop::Estimator) >= 140 * MS, "{e:?}");
+        assert!(e.seen[Loop::Plant].on_time && e.seen[Loop::Monitor].on_time);
         let c = classify(&e, &TWO_CPUS, LATE, &[0, 0]);
         assert_eq!((c.kind, c.cpu), (StallKind::OneCpu, Some(0)));
         // The report thread on that CPU ran: the estimator alone (stopped).
@@ -536,7 +523,7 @@ mod tests {
         assert_eq!(c.kind, StallKind::WholeMachine);
         // A VM paused whole: the steal of both CPUs says so even without the estimator's evidence.
         let mut short = only(&run(1000, 300, 306, [true, true, false]));
-        short.seen[Source::Estimator as usize] = Seen::default();
+        short.seen[Loop::Estimator] = Seen::default();
         let c = classify(&short, &TWO_CPUS, Seen::default(), &[6 * MS, 6 * MS]);
         assert_eq!(c.kind, StallKind::WholeMachine);
     }
@@ -548,30 +535,30 @@ mod tests {
         let mut t = StallTracker::new(50);
         let mut out = Vec::new();
         for k in 290..300u64 {
-            t.observe(Source::Plant, k * MS, k * MS + 20_000, false, true);
+            t.observe(Loop::Plant, k * MS, k * MS + 20_000, false, true);
             out.extend(t.on_monitor_tick(k * MS + MS / 2, k * MS + MS / 2 + 20_000, None, true));
         }
         for k in [300u64, 301] {
-            t.observe(Source::Plant, k * MS, k * MS + 20_000, false, true);
+            t.observe(Loop::Plant, k * MS, k * MS + 20_000, false, true);
         }
         let st = |d: u64, w: u64| Stall {
             deadline_ns: d,
             wake_ns: w,
         };
-        out.extend(t.observe(Source::Plant, 302 * MS, 400 * MS, true, true));
+        out.extend(t.observe(Loop::Plant, 302 * MS, 400 * MS, true, true));
         out.extend(t.on_monitor_tick(
             300 * MS + MS / 2,
             400 * MS,
             Some(st(300 * MS + MS / 2, 400 * MS)),
             true,
         ));
-        out.extend(t.observe(Source::Estimator, 305 * MS, 401 * MS, true, true));
+        out.extend(t.observe(Loop::Estimator, 305 * MS, 401 * MS, true, true));
         for k in 401..460u64 {
-            t.observe(Source::Plant, k * MS, k * MS + 20_000, false, true);
+            t.observe(Loop::Plant, k * MS, k * MS + 20_000, false, true);
             out.extend(t.on_monitor_tick(k * MS + MS / 2, k * MS + MS / 2 + 20_000, None, true));
         }
         let e = only(&out);
-        assert!(!e.seen[Source::Plant as usize].on_time, "{e:?}");
+        assert!(!e.seen[Loop::Plant].on_time, "{e:?}");
         let c = classify(&e, &TWO_CPUS, LATE, &[0, 0]);
         assert_eq!(c.kind, StallKind::WholeMachine, "{e:?}");
     }
@@ -613,14 +600,14 @@ mod tests {
         );
         // A plant stall that does not overlap closes the first one at once.
         let first = t
-            .observe(Source::Plant, 200 * MS, 230 * MS, true, true)
+            .observe(Loop::Plant, 200 * MS, 230 * MS, true, true)
             .unwrap();
-        assert_eq!(first.late(Source::Monitor), 40 * MS);
+        assert_eq!(first.late(Loop::Monitor), 40 * MS);
         let mut second = None;
         for k in 0..10 {
             second = second.or(t.on_monitor_tick((231 + k) * MS, (231 + k) * MS, None, true));
         }
-        assert_eq!(second.unwrap().late(Source::Plant), 30 * MS);
+        assert_eq!(second.unwrap().late(Loop::Plant), 30 * MS);
         assert!(t.on_monitor_tick(300 * MS, 300 * MS, None, true).is_none());
     }
 

@@ -7,12 +7,19 @@
 use std::collections::BTreeMap;
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError, sync_channel};
 
-use anyhow::{Context, Result};
+use crate::report::ReportError;
+
+type Result<T> = std::result::Result<T, ReportError>;
+
+/// An MCAP or JSON error of the recording.
+fn mcap_err(e: impl std::fmt::Display) -> ReportError {
+    ReportError::encode("run.mcap")(&e)
+}
 use ipc_types::{ControlCommand, Heartbeat, ImpedanceProfile, PlantState};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
-use crate::report_dir::ReportDir;
+use crate::report::dir::ReportDir;
 
 /// One recorded message, with the supervisor's receive time (CLOCK_MONOTONIC, ns).
 #[derive(Debug)]
@@ -180,7 +187,10 @@ pub(crate) fn spawn(
                 Err(e) => Err(e),
             }
         })
-        .context("starting the recorder thread")?;
+        .map_err(ReportError::io(
+            "starting the recorder thread for",
+            "run.mcap".into(),
+        ))?;
     Ok((
         RecordLink {
             tx: Some(tx),
@@ -206,14 +216,17 @@ fn start_file(file: std::fs::File) -> Result<(McapWriter, [u16; 5])> {
         .compression(Some(mcap::Compression::Zstd))
         .profile("")
         .create(std::io::BufWriter::new(file))
-        .context("starting run.mcap")?;
+        .map_err(mcap_err)?;
     let mut ids = [0u16; 5];
     for (i, (topic, sample)) in CHANNELS.iter().zip(samples()).enumerate() {
-        let schema = serde_json::to_vec(&schema_of(&sample))?;
-        let sid = w.add_schema(&topic[1..].replace('/', "."), "jsonschema", &schema)?;
-        ids[i] = w.add_channel(sid, topic, "json", &BTreeMap::new())?;
+        let schema = serde_json::to_vec(&schema_of(&sample)).map_err(mcap_err)?;
+        let sid = (w.add_schema(&topic[1..].replace('/', "."), "jsonschema", &schema))
+            .map_err(mcap_err)?;
+        ids[i] = w
+            .add_channel(sid, topic, "json", &BTreeMap::new())
+            .map_err(mcap_err)?;
     }
-    w.flush().context("writing run.mcap")?;
+    w.flush().map_err(mcap_err)?;
     Ok((w, ids))
 }
 
@@ -241,7 +254,8 @@ fn record(rx: Receiver<Rec>, mut w: McapWriter, ids: [u16; 5]) -> Result<Recordi
                 bytes.extend_from_slice(text.as_bytes());
                 Ok(*at)
             }
-        }?;
+        }
+        .map_err(mcap_err)?;
         let ch = r.channel();
         counts[ch] += 1;
         w.write_to_known_channel(
@@ -252,9 +266,10 @@ fn record(rx: Receiver<Rec>, mut w: McapWriter, ids: [u16; 5]) -> Result<Recordi
                 publish_time: at + offset,
             },
             &bytes,
-        )?;
+        )
+        .map_err(mcap_err)?;
     }
-    w.finish().context("finishing run.mcap")?;
+    w.finish().map_err(mcap_err)?;
     let inner = w.into_inner();
     let size = inner.get_ref().metadata().map_or(0, |m| m.len());
     Ok(RecordingReport {

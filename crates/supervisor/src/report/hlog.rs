@@ -5,13 +5,13 @@
 
 use std::fmt::Write as _;
 
-use anyhow::Result;
 use hdrhistogram::Histogram;
 use hdrhistogram::serialization::V2DeflateSerializer;
 use hdrhistogram::serialization::interval_log::IntervalLogWriterBuilder;
 
-use crate::metrics::{HistogramSet, Metric};
-use crate::report_dir::ReportDir;
+use crate::monitor::metrics::{HistogramSet, Metric};
+use crate::report::ReportError;
+use crate::report::dir::ReportDir;
 
 /// Values are ns (Interval_Max too); the percentile distributions show us.
 const NS_PER_US: f64 = 1e3;
@@ -66,7 +66,7 @@ impl IntervalLogs {
     }
 
     /// Writes `<metric>.hlog` files into `dir`; returns their names.
-    pub fn write(&self, dir: &ReportDir) -> Result<Vec<String>> {
+    pub fn write(&self, dir: &ReportDir) -> Result<Vec<String>, ReportError> {
         let mut names = Vec::new();
         for (i, m) in Metric::ALL.iter().enumerate() {
             let name = format!("{}.hlog", m.name());
@@ -128,7 +128,10 @@ pub fn percentile_distribution<T: hdrhistogram::Counter>(h: &Histogram<T>) -> St
 }
 
 /// Writes `<metric>.hgrm` for every metric of `total` into `dir`; returns their names.
-pub fn write_distributions(dir: &ReportDir, total: &HistogramSet) -> Result<Vec<String>> {
+pub fn write_distributions(
+    dir: &ReportDir,
+    total: &HistogramSet,
+) -> Result<Vec<String>, ReportError> {
     let mut names = Vec::new();
     for m in Metric::ALL {
         let name = format!("{}.hgrm", m.name());

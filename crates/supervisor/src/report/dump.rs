@@ -6,7 +6,7 @@ use std::io::Write;
 
 use ipc_types::{BrakeCause, DriveMode};
 
-use crate::observer::Ring;
+use crate::monitor::observer::Ring;
 
 /// The header: every column with its unit.
 pub const HEADER: &str = "seq,t_s,mode,brake_cause,x_x_m,x_y_m,v_x_m_per_s,v_y_m_per_s,f_x_n,f_y_n,\

@@ -8,9 +8,10 @@ use std::io::Write as _;
 use std::os::fd::{AsFd, OwnedFd};
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use super::ReportError;
+use crate::monitor::metrics::Metric;
 
-use crate::metrics::Metric;
+type Result<T> = std::result::Result<T, ReportError>;
 
 /// An open report directory of this user, writable by nobody else.
 pub struct ReportDir {
@@ -19,46 +20,49 @@ pub struct ReportDir {
 }
 
 impl ReportDir {
-    /// Creates `path` (and its parents) if it is missing (mode 0755), then opens it without following a symlink. It is
-    /// refused when it is a symlink, not a directory, owned by another user, or writable by its group
-    /// or by others: anybody who can write there could replace what the run writes.
+    /// Creates `path` (and its parents) if it is missing (mode 0755), then opens it without following
+    /// a symlink. It is refused when it is a symlink, not a directory, owned by another user, or
+    /// writable by its group or by others: anybody who can write there could replace what the run
+    /// writes.
     pub fn open(path: &Path) -> Result<ReportDir> {
         use std::os::unix::fs::DirBuilderExt;
+        let creating = || ReportError::io("creating report directory", path.display().to_string());
         if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(parent)
-                .with_context(|| format!("creating report directory {}", path.display()))?;
+            std::fs::create_dir_all(parent).map_err(creating())?;
         }
         match std::fs::DirBuilder::new().mode(0o755).create(path) {
             Ok(()) => {}
             Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
-            Err(e) => {
-                return Err(e)
-                    .with_context(|| format!("creating report directory {}", path.display()));
-            }
+            Err(e) => return Err(creating()(e)),
         }
+        let refused = |why: String| ReportError::Refused {
+            path: path.display().to_string(),
+            why,
+        };
         let fd = rt::sys::open_dir_nofollow(path).map_err(|e| {
-            let what = if std::fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_symlink())
-            {
-                "is a symlink (refused: it could send the report anywhere)".to_string()
-            } else {
-                format!("cannot be opened as a directory: {e}")
-            };
-            anyhow::anyhow!("report directory {} {what}", path.display())
+            refused(
+                if std::fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_symlink()) {
+                    "is a symlink (refused: it could send the report anywhere)".to_string()
+                } else {
+                    format!("cannot be opened as a directory: {e}")
+                },
+            )
         })?;
-        let (uid, mode) = rt::sys::fd_owner_mode(fd.as_fd())?;
+        let (uid, mode) = rt::sys::fd_owner_mode(fd.as_fd()).map_err(ReportError::io(
+            "reading the owner of",
+            path.display().to_string(),
+        ))?;
         let me = rt::sys::euid();
         if uid != me {
-            bail!(
-                "report directory {} is owned by uid {uid}, not by this user (uid {me}): refused",
-                path.display()
-            );
+            return Err(refused(format!(
+                "is owned by uid {uid}, not by this user (uid {me}): refused"
+            )));
         }
         if mode & 0o022 != 0 {
-            bail!(
-                "report directory {} is writable by its group or by others (mode {:o}): refused",
-                path.display(),
+            return Err(refused(format!(
+                "is writable by its group or by others (mode {:o}): refused",
                 mode & 0o7777
-            );
+            )));
         }
         Ok(ReportDir {
             path: path.to_path_buf(),
@@ -68,6 +72,11 @@ impl ReportDir {
 
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    /// `what` on the file `name` of this directory.
+    fn err(&self, what: &'static str, name: &str) -> impl FnOnce(std::io::Error) -> ReportError {
+        ReportError::io(what, self.path.join(name).display().to_string())
     }
 
     /// Removes the files an earlier run wrote here (by name, never following a symlink), so no file
@@ -86,8 +95,7 @@ impl ReportDir {
             names.push(format!("{}.hgrm", m.name()));
         }
         for n in names {
-            rt::sys::unlink_at(self.fd.as_fd(), &n)
-                .with_context(|| format!("removing the old {} in {}", n, self.path.display()))?;
+            rt::sys::unlink_at(self.fd.as_fd(), &n).map_err(self.err("removing the old", &n))?;
         }
         Ok(())
     }
@@ -98,7 +106,6 @@ impl ReportDir {
         name: &str,
         write: impl FnOnce(&mut std::io::BufWriter<std::fs::File>) -> std::io::Result<()>,
     ) -> Result<()> {
-        let ctx = || format!("writing {} in {}", name, self.path.display());
         let (file, tmp) = self.create_temp(name)?;
         let mut w = std::io::BufWriter::new(file);
         let written = write(&mut w)
@@ -106,33 +113,34 @@ impl ReportDir {
             .and_then(|_| w.get_ref().sync_all());
         if let Err(e) = written {
             let _ = rt::sys::unlink_at(self.fd.as_fd(), &tmp);
-            return Err(e).with_context(ctx);
+            return Err(self.err("writing", name)(e));
         }
-        rt::sys::rename_at(self.fd.as_fd(), &tmp, name).with_context(ctx)
+        rt::sys::rename_at(self.fd.as_fd(), &tmp, name).map_err(self.err("writing", name))
     }
 
     /// A fresh file for `name` under a temporary name (O_CREAT | O_EXCL | O_NOFOLLOW): the file and that
     /// name; [`Self::write_with`] renames it into place, or (for a file written over time, the
-    /// recorder's)
-    /// [`Self::committer`] renames it into place.
+    /// recorder's) [`Self::committer`] renames it into place.
     pub fn create_temp(&self, name: &str) -> Result<(std::fs::File, String)> {
-        let tmp = format!(
-            ".{name}.{:016x}.tmp",
-            rt::sys::random_u64().context("random name")?
-        );
+        let nonce =
+            rt::sys::random_u64().map_err(self.err("drawing a temporary name for", name))?;
+        let tmp = format!(".{name}.{nonce:016x}.tmp");
         let f = rt::sys::create_new_at(self.fd.as_fd(), &tmp, 0o644)
-            .with_context(|| format!("creating {} in {}", name, self.path.display()))?;
+            .map_err(self.err("creating", name))?;
         Ok((f, tmp))
     }
 
     /// What renames the temporary file `tmp` to `name` in this directory, for another thread.
     pub fn committer(&self, name: &str, tmp: String) -> impl FnOnce() -> Result<()> + Send + use<> {
         let fd = self.fd.try_clone();
-        let (name, path) = (name.to_string(), self.path.clone());
+        let (name, path) = (name.to_string(), self.path.join(name));
         move || {
-            let fd = fd.context("duplicating the report directory's fd")?;
+            let fd = fd.map_err(ReportError::io(
+                "duplicating the fd of",
+                path.display().to_string(),
+            ))?;
             rt::sys::rename_at(fd.as_fd(), &tmp, &name)
-                .with_context(|| format!("writing {} in {}", name, path.display()))
+                .map_err(ReportError::io("writing", path.display().to_string()))
         }
     }
 
@@ -140,8 +148,7 @@ impl ReportDir {
     /// keeps it): created fresh (O_CREAT | O_EXCL | O_NOFOLLOW) after [`Self::clear_run_files`]
     /// removed an earlier run's.
     pub fn create_new(&self, name: &str) -> Result<std::fs::File> {
-        rt::sys::create_new_at(self.fd.as_fd(), name, 0o644)
-            .with_context(|| format!("creating {} in {}", name, self.path.display()))
+        rt::sys::create_new_at(self.fd.as_fd(), name, 0o644).map_err(self.err("creating", name))
     }
 
     /// Writes `bytes` as `name`.

@@ -6,31 +6,7 @@
 //! trips after the same K ticks.
 
 use ipc_types::{ChildState, Heartbeat};
-
-/// Executed monitor ticks since something was last seen, against a limit.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Silence {
-    pub ticks: u64,
-    pub limit: u64,
-}
-
-impl Silence {
-    pub fn new(limit: u64) -> Self {
-        Silence { ticks: 0, limit }
-    }
-    /// One executed monitor tick without news.
-    pub fn tick(&mut self) {
-        self.ticks = self.ticks.saturating_add(1);
-    }
-    /// News: the count starts again, against `limit` from now on.
-    pub fn heard(&mut self, limit: u64) {
-        self.ticks = 0;
-        self.limit = limit;
-    }
-    pub fn is_over(&self) -> bool {
-        self.ticks >= self.limit
-    }
-}
+pub use robot_config::silence::Silence;
 
 /// What the supervisor knows of one child's liveness.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -76,8 +52,8 @@ impl ChildHealth {
     }
     /// One executed monitor tick.
     pub fn tick(&mut self) {
-        self.heartbeat.tick();
-        self.output.tick();
+        self.heartbeat.pass(1);
+        self.output.pass(1);
     }
     /// Re-arms both counts with the start-up allowance (at arming, when the loops begin).
     pub fn rearm(&mut self) {

@@ -6,8 +6,8 @@ use ipc_types::{ControlCommand, DriveMode, ImpedanceProfile, PlantState};
 use robot_config::Config;
 use serde::{Deserialize, Serialize};
 
-use crate::metrics::{HistogramSet, Metric};
-use crate::safety::{SafetyMonitor, Trip};
+use crate::monitor::metrics::{HistogramSet, Metric};
+use triggers::{SafetyMonitor, Trip};
 
 /// Counts of the run.
 #[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq)]
@@ -294,7 +294,7 @@ impl Observer {
         if !p.is_usable() {
             return Some(
                 Trip::of(
-                    ipc_types::StopReason::NonFiniteValue,
+                    triggers::StopReason::NonFiniteValue,
                     robot_config::Process::Estimator,
                 )
                 .values(f64::NAN, 0.0),

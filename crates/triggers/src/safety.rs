@@ -1,12 +1,12 @@
-//! The supervisor's safety triggers on the data, pure: TDE error saturated, adaptive gain saturated,
+//! The safety triggers on the data, pure: TDE error saturated, adaptive gain saturated,
 //! no fresh command, non-finite values, warnings at the lower levels. Process faults (exit, hang) are
 //! decided in the monitor, which owns the children.
 
-use ipc_types::{ControlCommand, PlantState, StopReason};
+use ipc_types::{ControlCommand, PlantState};
 use robot_config::Config;
 use robot_config::units::ms_to_ticks;
 
-use controller_proc::WindowedMean;
+use crate::{StopReason, WindowedMean};
 
 /// A trigger that fired, with the values that tripped it.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -22,6 +22,10 @@ pub struct Trip {
 }
 
 impl Trip {
+    /// The reason's name in the report (`PlantDied`: see [`StopReason::name`]).
+    pub fn reason_name(&self) -> String {
+        self.reason.name(self.process)
+    }
     pub fn new(reason: StopReason) -> Trip {
         Trip {
             reason,

@@ -123,7 +123,7 @@ impl ExitCause {
             }
             ExitCause::KilledAtShutdown => format!(
                 "killed by the supervisor: still running {:.1} s into the shutdown",
-                crate::phase::SHUTDOWN_KILL_AFTER_NS as f64 / 1e9
+                crate::monitor::phase::SHUTDOWN_KILL_AFTER_NS as f64 / 1e9
             ),
             ExitCause::SignalFromOutside { signal } => format!(
                 "killed by signal {signal} ({}) from outside the run",

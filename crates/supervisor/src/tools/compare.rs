@@ -4,10 +4,8 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use anyhow::{Context, Result, bail};
-
-use crate::metrics::Percentiles;
-use crate::report::RunReport;
+use crate::monitor::metrics::Percentiles;
+use crate::report::{ReportError, RunReport};
 
 /// The percentiles a comparison shows, by the name `--fail-if` uses.
 pub const PERCENTILES: [&str; 7] = ["min", "p50", "p90", "p99", "p99.9", "p99.99", "max"];
@@ -64,11 +62,14 @@ impl std::str::FromStr for Threshold {
 }
 
 /// Reads a report directory's report.json.
-pub fn read_report(dir: &Path) -> Result<RunReport> {
+pub fn read_report(dir: &Path) -> Result<RunReport, ReportError> {
     let p = dir.join("report.json");
-    let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
-    serde_json::from_str(&text)
-        .with_context(|| format!("{} is not a report of this stack", p.display()))
+    let text =
+        std::fs::read_to_string(&p).map_err(ReportError::io("reading", p.display().to_string()))?;
+    serde_json::from_str(&text).map_err(|e| ReportError::NotAReport {
+        path: p.display().to_string(),
+        cause: e.to_string(),
+    })
 }
 
 /// B / A per metric and percentile (None when A is 0).
@@ -110,15 +111,15 @@ pub fn table(r: &Ratios) -> String {
 }
 
 /// The thresholds crossed, each as a sentence; an error for a metric neither report has.
-pub fn crossed(r: &Ratios, thresholds: &[Threshold]) -> Result<Vec<String>> {
+pub fn crossed(r: &Ratios, thresholds: &[Threshold]) -> Result<Vec<String>, ReportError> {
     let mut out = Vec::new();
     for t in thresholds {
         let Some(row) = r.get(&t.metric) else {
-            bail!(
+            return Err(ReportError::Threshold(format!(
                 "--fail-if: no metric '{}' in both reports (they have: {})",
                 t.metric,
                 r.keys().cloned().collect::<Vec<_>>().join(", ")
-            );
+            )));
         };
         let (_, _, ratio) = row[t.percentile.as_str()];
         if let Some(x) = ratio.filter(|x| *x > t.ratio) {
@@ -129,23 +130,6 @@ pub fn crossed(r: &Ratios, thresholds: &[Threshold]) -> Result<Vec<String>> {
         }
     }
     Ok(out)
-}
-
-/// Writes the comparison's plot to `path` (a path the user named): created or truncated, never
-/// through a symlink.
-pub fn write_plot(path: &Path, png: &[u8]) -> Result<()> {
-    use std::io::Write as _;
-    use std::os::unix::fs::OpenOptionsExt as _;
-    let mut f = std::fs::OpenOptions::new()
-        .write(true)
-        .create(true)
-        .truncate(true)
-        .mode(0o644)
-        .custom_flags(rt::sys::O_NOFOLLOW)
-        .open(path)
-        .with_context(|| format!("writing {}", path.display()))?;
-    f.write_all(png)
-        .with_context(|| format!("writing {}", path.display()))
 }
 
 #[cfg(test)]
@@ -169,7 +153,7 @@ mod tests {
     fn ratios_are_those_of_the_json_figures_and_thresholds_fail_when_crossed() {
         let report = |p50, p99| {
             let mut r: RunReport =
-                serde_json::from_str(include_str!("../tests/report_fixture.json")).unwrap();
+                serde_json::from_str(include_str!("../../tests/report_fixture.json")).unwrap();
             r.metrics.insert("plant_wake_latency".into(), pct(p50, p99));
             r
         };

@@ -1,15 +1,56 @@
 //! The run report: the table printed at the end, `report.json`, one `.hlog` interval log per metric,
 //! and the ring dump of the last cycles before a safe stop.
 
-use anyhow::Result;
+pub mod assemble;
+pub mod dir;
+pub mod dump;
+pub mod events;
+pub mod hlog;
+pub mod metadata;
+pub(crate) mod thread;
+
+use ipc_types::PerLoop;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
+use triggers::Warnings;
 
-use crate::metrics::{HistogramSet, Metric, Percentiles};
-use crate::observer::{ControlFigures, Counts};
-use crate::report_dir::ReportDir;
-use crate::safety::Warnings;
-use crate::stall::StallKind;
+use crate::monitor::metrics::{HistogramSet, Metric, Percentiles};
+use crate::monitor::observer::{ControlFigures, Counts};
+use crate::monitor::stall::StallKind;
+use dir::ReportDir;
+
+/// What failed in writing (or reading) a report, or refused its directory.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    #[error("{what} {path}: {cause}")]
+    Io {
+        what: &'static str,
+        path: String,
+        cause: std::io::Error,
+    },
+    #[error("report directory {path} {why}")]
+    Refused { path: String, why: String },
+    #[error("{path} is not a report of this stack: {cause}")]
+    NotAReport { path: String, cause: String },
+    #[error("{what}: {cause}")]
+    Encode { what: &'static str, cause: String },
+    #[error("{0}")]
+    Threshold(String),
+}
+
+impl ReportError {
+    /// The error of `what` on `path`, from its I/O error.
+    pub fn io(what: &'static str, path: String) -> impl FnOnce(std::io::Error) -> Self {
+        move |cause| ReportError::Io { what, path, cause }
+    }
+    /// An encoding error (JSON, MCAP) of `what`.
+    pub fn encode(what: &'static str) -> impl FnOnce(&dyn std::fmt::Display) -> Self {
+        move |cause| ReportError::Encode {
+            what,
+            cause: cause.to_string(),
+        }
+    }
+}
 
 /// Real-time privileges granted to one process.
 #[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq)]
@@ -20,10 +61,9 @@ pub struct Privileges {
 
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct RealtimeReport {
-    pub supervisor_monitor: Privileges,
-    pub plant: Privileges,
-    pub controller: Privileges,
-    pub estimator: Privileges,
+    /// What each loop was granted (`plant`, `controller`, `estimator`, `monitor`).
+    #[serde(flatten)]
+    pub loops: PerLoop<Privileges>,
     /// Every process had SCHED_FIFO and locked memory.
     pub real_time: bool,
     /// The idle-state exit latency held through `/dev/cpu_dma_latency` during the run, us (null:
@@ -144,7 +184,7 @@ pub struct TimingReport {
     pub sim_time_s: f64,
     pub real_time_factor: f64,
     /// The CPU each loop was pinned to (null: not pinned).
-    pub cpu: CpuPlacement,
+    pub cpu: PerLoop<Option<usize>>,
     /// The plant period, us.
     #[serde(default)]
     pub period_us: f64,
@@ -161,14 +201,6 @@ pub struct LoopPhases {
     pub plant: Option<f64>,
     pub monitor: f64,
     pub estimator: f64,
-}
-
-#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
-pub struct CpuPlacement {
-    pub plant: Option<usize>,
-    pub controller: Option<usize>,
-    pub estimator: Option<usize>,
-    pub monitor: Option<usize>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -199,24 +231,16 @@ pub struct FaultRecord {
     pub fired: bool,
 }
 
-#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
-pub struct Allocations {
-    pub plant: u64,
-    pub controller: u64,
-    pub estimator: u64,
-    pub supervisor_monitor: u64,
-}
-
 /// Everything the run reports.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct RunReport {
     /// What run.mcap holds (None: `--no-record`, or the recording failed).
     #[serde(default)]
-    pub recording: Option<crate::recorder::RecordingReport>,
+    pub recording: Option<crate::record::RecordingReport>,
     /// The run and its machine (schema version first: see `metadata::REPORT_SCHEMA_VERSION`; absent,
     /// so defaulted, in reports of schema 1).
     #[serde(default)]
-    pub metadata: crate::metadata::RunMetadata,
+    pub metadata: crate::report::metadata::RunMetadata,
     pub prefix: String,
     /// The run's id: the prefix and the run's random nonce (its iceoryx2 names).
     #[serde(default)]
@@ -235,10 +259,10 @@ pub struct RunReport {
     pub counts: Counts,
     pub control: ControlFigures,
     pub warnings: Warnings,
-    /// Heap allocations by our code in the 1 kHz loops (must be 0).
-    pub hot_loop_allocations: Allocations,
+    /// Heap allocations by our code in the 1 kHz loops, per loop (must be 0).
+    pub hot_loop_allocations: PerLoop<u64>,
     /// Heap allocations inside iceoryx2 0.10 calls in those loops (one per sample sent).
-    pub ipc_allocations: Allocations,
+    pub ipc_allocations: PerLoop<u64>,
     pub safe_stop: Option<SafeStopRecord>,
     pub estimator_restarts: Vec<RestartRecord>,
     pub faults_injected: Vec<FaultRecord>,
@@ -343,15 +367,16 @@ impl RunReport {
             self.timing.overrun,
             self.timing.real_time_factor
         );
-        let (t, cpu) = (&self.timing, &self.timing.cpu);
-        let c = |x: Option<usize>| x.map_or("any".to_string(), |c| c.to_string());
+        let t = &self.timing;
+        let cpus: Vec<String> = t
+            .cpu
+            .iter()
+            .map(|(l, c)| format!("{} {}", l.name(), c.map_or("any".into(), |c| c.to_string())))
+            .collect();
         s += &format!(
-            "loops: period {} us; CPU plant {} controller {} estimator {} monitor {}; phase after the plant's tick: plant {} us, monitor {:.0} us, estimator {:.0} us\n",
+            "loops: period {} us; CPU {}; phase after the plant's tick: plant {} us, monitor {:.0} us, estimator {:.0} us\n",
             t.period_us,
-            c(cpu.plant),
-            c(cpu.controller),
-            c(cpu.estimator),
-            c(cpu.monitor),
+            cpus.join(" "),
             t.phase_us
                 .plant
                 .map_or("-".to_string(), |p| format!("{p:.0}")),
@@ -379,17 +404,14 @@ impl RunReport {
             w.adaptive_gain_warnings,
             w.worst_adaptive_gain
         );
-        let (a, i) = (&self.hot_loop_allocations, &self.ipc_allocations);
+        let ours: Vec<String> = (self.hot_loop_allocations.iter())
+            .map(|(l, n)| format!("{} {n}", l.name()))
+            .collect();
+        let ipc: Vec<String> = self.ipc_allocations.values().map(u64::to_string).collect();
         s += &format!(
-            "hot-loop allocations (ours): plant {}  controller {}  estimator {}  monitor {}; inside iceoryx2: {} {} {} {}\n",
-            a.plant,
-            a.controller,
-            a.estimator,
-            a.supervisor_monitor,
-            i.plant,
-            i.controller,
-            i.estimator,
-            i.supervisor_monitor
+            "hot-loop allocations (ours): {}; inside iceoryx2: {}\n",
+            ours.join("  "),
+            ipc.join(" ")
         );
         s
     }
@@ -451,11 +473,10 @@ impl RunReport {
         s
     }
 
-    pub fn write_json(&self, dir: &ReportDir) -> Result<()> {
-        dir.write(
-            "report.json",
-            serde_json::to_string_pretty(self)?.as_bytes(),
-        )
+    pub fn write_json(&self, dir: &ReportDir) -> Result<(), ReportError> {
+        let text = serde_json::to_string_pretty(self)
+            .map_err(|e| ReportError::encode("report.json")(&e))?;
+        dir.write("report.json", text.as_bytes())
     }
 }
 

@@ -9,16 +9,18 @@ use std::sync::mpsc::{Receiver, SyncSender, TryRecvError};
 
 use robot_config::units::{ns_to_ms, ns_to_s};
 
-use crate::events::EventLog;
-use crate::exits::{ExitCause, signal_name};
-use crate::fault_schedule::FaultAction;
-use crate::hlog::IntervalLogs;
-use crate::metrics::{HistogramSet, Metric};
-use crate::observer::Observer;
+use crate::monitor::exits::{ExitCause, signal_name};
+use crate::monitor::fault_schedule::FaultAction;
+use crate::monitor::metrics::{HistogramSet, Metric};
+use crate::monitor::observer::Observer;
+use crate::monitor::stall::{
+    Placement, Seen, StallEvent, StallKind, StealSample, classify, parse_steal,
+};
 use crate::report::StallRecord;
-use crate::safety::{Notice, Trip};
-use crate::stall::{Placement, Seen, StallEvent, StallKind, StealSample, classify, parse_steal};
+use crate::report::events::EventLog;
+use crate::report::hlog::IntervalLogs;
 use robot_config::Process;
+use triggers::{Notice, Trip};
 
 /// Messages to the report thread (it polls; the monitor never blocks on it).
 pub(crate) enum ToReporter {
@@ -155,7 +157,7 @@ fn describe_event(at_s: f64, e: &Event) -> String {
         Event::ShutdownBegan => format!("shutting down at {at_s:.3} s"),
         Event::ChildrenKilled => format!(
             "children still running {:.1} s into the shutdown at {at_s:.3} s: killed",
-            crate::phase::SHUTDOWN_KILL_AFTER_NS as f64 / 1e9
+            crate::monitor::phase::SHUTDOWN_KILL_AFTER_NS as f64 / 1e9
         ),
     }
 }
@@ -277,14 +279,14 @@ impl StallBook {
             late_ns: self
                 .sentinel
                 .iter()
-                .filter(|(d, w)| w - d >= crate::stall::LATE_NS && overlaps(*d, *w))
+                .filter(|(d, w)| w - d >= crate::monitor::stall::LATE_NS && overlaps(*d, *w))
                 .map(|(d, w)| w - d)
                 .max()
                 .unwrap_or(0),
             on_time: self
                 .sentinel
                 .iter()
-                .any(|(d, w)| w - d < crate::stall::LATE_NS && *d >= lo && *d <= hi),
+                .any(|(d, w)| w - d < crate::monitor::stall::LATE_NS && *d >= lo && *d <= hi),
         }
     }
 
@@ -305,13 +307,13 @@ impl StallBook {
             self.sentinel_over(e),
             &self.steal_over(e),
         );
-        let ms = |s: crate::stall::Source| ns_to_ms(e.late(s));
+        let ms = |s: ipc_types::Loop| ns_to_ms(e.late(s));
         StallRecord {
             at_s: ns_to_s(e.start_ns.saturating_sub(self.base_ns)),
             length_ms: ns_to_ms(e.length_ns()),
-            plant_late_ms: ms(crate::stall::Source::Plant),
-            monitor_late_ms: ms(crate::stall::Source::Monitor),
-            estimator_late_ms: ms(crate::stall::Source::Estimator),
+            plant_late_ms: ms(ipc_types::Loop::Plant),
+            monitor_late_ms: ms(ipc_types::Loop::Monitor),
+            estimator_late_ms: ms(ipc_types::Loop::Estimator),
             kind: c.kind,
             cpu: c.cpu,
             steal_cpu: c.steal.map(|(c, _)| c),
@@ -466,7 +468,7 @@ fn safe_stop_event(events: &mut EventLog, base_ns: u64, at_ns: u64, t: &Trip) {
     let text = format!(
         "SAFE STOP at {:.3} s: {}{} (value {}, limit {})",
         ns_to_s(at_ns.saturating_sub(base_ns)),
-        t.reason.name(),
+        t.reason_name(),
         t.process
             .map(|p| format!(" of {}", p.name()))
             .unwrap_or_default(),
@@ -474,7 +476,7 @@ fn safe_stop_event(events: &mut EventLog, base_ns: u64, at_ns: u64, t: &Trip) {
         t.limit
     );
     let fields = serde_json::json!({
-        "reason": t.reason.name(),
+        "reason": t.reason_name(),
         "process": t.process.map(|p| p.name()),
         "axis": t.axis,
         "value": t.value,

@@ -11,7 +11,7 @@ use std::sync::mpsc::SyncSender;
 use robot_config::units::ns_to_s;
 use serde_json::{Map, Value, json};
 
-use crate::recorder::Rec;
+use crate::record::Rec;
 
 /// Lines per kind and status second on stderr.
 pub const LINES_PER_S: u32 = 5;

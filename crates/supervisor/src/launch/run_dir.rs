@@ -9,11 +9,38 @@ use std::os::unix::fs::{DirBuilderExt, OpenOptionsExt};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use anyhow::{Context, Result, bail};
 use ipc_types::{RunId, RunPrefix};
 use rt::ipc::PrivateRoot;
 
 const PROCESSES: &str = "processes";
+
+/// What failed with a run's private directory.
+#[derive(Debug, thiserror::Error)]
+pub enum RunDirError {
+    #[error("{what} {path}: {cause}")]
+    Io {
+        what: &'static str,
+        path: String,
+        cause: std::io::Error,
+    },
+    #[error(
+        "a run with prefix '{prefix}' is active (run {run}, supervisor pid {pid}); choose another \
+         --prefix"
+    )]
+    Active {
+        prefix: String,
+        run: String,
+        pid: i32,
+    },
+}
+
+type Result<T> = std::result::Result<T, RunDirError>;
+
+/// The error of `what` on `path`.
+fn io(what: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> RunDirError {
+    let path = path.display().to_string();
+    move |cause| RunDirError::Io { what, path, cause }
+}
 
 /// The private directory of one run.
 pub(crate) struct RunDir {
@@ -29,10 +56,11 @@ impl RunDir {
         std::fs::DirBuilder::new()
             .mode(0o700)
             .create(&path)
-            .with_context(|| format!("creating the run directory {}", path.display()))?;
+            .map_err(io("creating the run directory", &path))?;
         let d = RunDir { run, path, root };
         let mut f = d.open_processes(true)?;
-        writeln!(f, "run {}", d.run)?;
+        writeln!(f, "run {}", d.run)
+            .map_err(io("writing the run's record", &d.processes_path()))?;
         drop(f);
         d.record("supervisor", std::process::id() as i32)?;
         Ok(d)
@@ -45,12 +73,18 @@ impl RunDir {
             .mode(0o600)
             .custom_flags(rt::sys::O_NOFOLLOW)
             .open(self.path.join(PROCESSES))
-            .context("opening the run's process record")
+            .map_err(io(
+                "opening the run's process record",
+                &self.processes_path(),
+            ))
     }
 
     /// Records a started process of the run.
     pub(crate) fn record(&self, name: &str, pid: i32) -> Result<()> {
-        append_record(&self.processes_path(), name, pid).context("writing the run's process record")
+        append_record(&self.processes_path(), name, pid).map_err(io(
+            "writing the run's process record",
+            &self.processes_path(),
+        ))
     }
 
     /// Where the run's config is written for its children (nobody else can write there).
@@ -63,7 +97,7 @@ impl RunDir {
             .custom_flags(rt::sys::O_NOFOLLOW)
             .open(&p)
             .and_then(|mut f| f.write_all(toml.as_bytes()))
-            .context("writing the run's config")?;
+            .map_err(io("writing the run's config", &p))?;
         Ok(p)
     }
 
@@ -174,10 +208,11 @@ pub(crate) fn sweep(root: &Path, prefix: &RunPrefix) -> Result<Sweep> {
         if supervisor_alive {
             if run.prefix() == prefix {
                 let pid = procs.first().map(|p| p.pid).unwrap_or(0);
-                bail!(
-                    "a run with prefix '{prefix}' is active (run {run}, supervisor pid {pid}); choose \
-                     another --prefix"
-                );
+                return Err(RunDirError::Active {
+                    prefix: prefix.to_string(),
+                    run: run.to_string(),
+                    pid,
+                });
             }
             continue;
         }

@@ -1,0 +1,112 @@
+//! stack-plot: the percentile plots of the stack's reports, on HdrHistogram's nines axis, from their
+//! `.hgrm` files (drawn by `latency-plot`). `supervisor run` runs `stack-plot run` after every child
+//! has ended, and `supervisor compare --plot` runs `stack-plot compare`, so the supervisor's real-time
+//! binary links no plotting.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+use latency_plot::{Curve, Panel, parse_hgrm, render_png};
+use supervisor::monitor::metrics::Metric;
+use supervisor::report::dir::ReportDir;
+
+/// The percentile plots of the stack's reports (from their .hgrm files).
+#[derive(Parser)]
+#[command(version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Draw DIR/latency.png: every metric of one report directory, latencies in one panel, periods and
+    /// host stalls in another (written through the report directory's safe writes).
+    Run {
+        dir: PathBuf,
+        /// The plot's title.
+        #[arg(long, default_value = "latency percentiles")]
+        title: String,
+    },
+    /// Draw two report directories A and B overlaid, one panel per metric, into FILE (created or
+    /// replaced; a symlink there is refused).
+    Compare {
+        a: PathBuf,
+        b: PathBuf,
+        file: PathBuf,
+    },
+}
+
+/// The curve of one metric from a report directory's `.hgrm`; None when it has no samples or no file.
+fn hgrm_curve(dir: &Path, m: Metric, label: &str) -> Option<Curve> {
+    let text = std::fs::read_to_string(dir.join(format!("{}.hgrm", m.name()))).ok()?;
+    parse_hgrm(label, &text).ok()
+}
+
+/// `latency.png` of a report directory.
+fn run_png(dir: &Path, title: &str) -> Result<Vec<u8>> {
+    let panel = |name: &str, periods: bool| Panel {
+        title: name.to_string(),
+        curves: Metric::ALL
+            .iter()
+            .filter(|m| m.is_period_or_stall() == periods)
+            .filter_map(|m| hgrm_curve(dir, *m, m.name()))
+            .collect(),
+    };
+    let panels = [
+        panel("latencies", false),
+        panel("periods and host stalls", true),
+    ];
+    render_png(title, &panels, 2)
+}
+
+/// The overlaid plot of two report directories: one panel per metric, A and B in it.
+fn compare_png(a: &Path, b: &Path) -> Result<Vec<u8>> {
+    let panels: Vec<Panel> = Metric::ALL
+        .iter()
+        .map(|m| Panel {
+            title: m.name().to_string(),
+            curves: [(a, "A"), (b, "B")]
+                .into_iter()
+                .filter_map(|(d, l)| hgrm_curve(d, *m, &format!("{l}: {}", d.display())))
+                .collect(),
+        })
+        .collect();
+    render_png("A against B", &panels, 3)
+}
+
+/// Writes a plot to `path` (a path the user named): created or truncated, never through a symlink.
+fn write_file(path: &Path, png: &[u8]) -> Result<()> {
+    use std::io::Write as _;
+    use std::os::unix::fs::OpenOptionsExt as _;
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .mode(0o644)
+        .custom_flags(rt::sys::O_NOFOLLOW)
+        .open(path)
+        .and_then(|mut f| f.write_all(png))
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+fn main() -> ExitCode {
+    let done = match Cli::parse().command {
+        Command::Run { dir, title } => run_png(&dir, &title).and_then(|png| {
+            let d = ReportDir::open(&dir)?;
+            Ok(d.write("latency.png", &png)?)
+        }),
+        Command::Compare { a, b, file } => {
+            compare_png(&a, &b).and_then(|png| write_file(&file, &png))
+        }
+    };
+    match done {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            rt::say!("stack-plot: error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}

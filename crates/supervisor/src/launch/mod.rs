@@ -1,0 +1,246 @@
+//! Starting the stack: the run's private directory and its files, the supervisor's node and ports under
+//! the start-up watchdog, and the children one after another in the process table's order, each ready
+//! before the next (a child restarted on its death is started again when it dies in start-up).
+
+pub mod children;
+pub mod launcher;
+pub(crate) mod run_dir;
+mod watchdog;
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use ipc_types::{MONITOR_PERIOD_NS, PerProcess, RunId, SupervisorMode};
+use robot_config::processes::{OnDeath, spec, start_order};
+use robot_config::units::ms_to_ns;
+use robot_config::{Config, Process};
+use rt::clock::monotonic_ns;
+use rt::ipc::IpcError;
+
+use crate::monitor::hang_limits;
+use crate::monitor::health::ChildHealth;
+use crate::monitor::ports::{Ports, drain_heartbeats};
+use crate::report::ReportError;
+use crate::run::{RunError, RunOptions};
+use children::Children;
+use launcher::ChildLaunch;
+use run_dir::{RunDir, RunDirError};
+use watchdog::Watchdog;
+
+/// What failed in starting the children or the supervisor's own threads.
+#[derive(Debug, thiserror::Error)]
+pub enum LaunchError {
+    #[error(
+        "cannot find the {binary} binary at {path} (build every binary with `cargo build \
+         --release`, or point --bin-dir at the directory that holds them)"
+    )]
+    MissingBinary { binary: &'static str, path: String },
+    #[error("locating the supervisor's own executable: {0}")]
+    OwnExecutable(std::io::Error),
+    #[error("startup failed: starting {binary}: {cause}")]
+    Spawn {
+        binary: &'static str,
+        cause: std::io::Error,
+    },
+    #[error("startup failed: {binary} exited during start-up ({status}); see its message above")]
+    ExitedAtStart {
+        binary: &'static str,
+        status: std::process::ExitStatus,
+    },
+    #[error("startup failed: {binary} did not report ready within {ms} ms")]
+    NotReady { binary: &'static str, ms: u32 },
+    #[error("starting the {0} thread: {1}")]
+    Thread(&'static str, std::io::Error),
+    #[error("the restart thread ended")]
+    RestartThreadGone,
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+}
+
+/// A started stack, ready to arm: its directory, the supervisor's node and ports, the children.
+pub(crate) struct Stack {
+    pub(crate) dir: RunDir,
+    pub(crate) node: iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
+    pub(crate) ports: Ports,
+    pub(crate) children: Children,
+    pub(crate) health: PerProcess<ChildHealth>,
+    pub(crate) launch: ChildLaunch,
+}
+
+/// Everything before arming: the run's files, the supervisor's node and ports (under the start-up
+/// watchdog), the children one after another, each ready before the next.
+pub(crate) fn start_stack(opts: &RunOptions, interrupted: &AtomicBool) -> Result<Stack, RunError> {
+    let cfg = &opts.cfg;
+    let (dir, launch) = prepare_run(opts).map_err(RunError::Refused)?;
+    let run_id = dir.run.clone();
+    let (node, mut ports) = open_ports(cfg, &dir).map_err(RunError::internal)?;
+    let mut children = Children::new();
+    let mut health = PerProcess::from_fn(|p| ChildHealth::started(hang_limits(cfg, p)));
+    let mut startup = Startup {
+        launch: &launch,
+        children: &mut children,
+        ports: &mut ports,
+        health: &mut health,
+        cfg,
+        interrupted,
+    };
+    for p in start_order() {
+        startup.start_child(p)?;
+    }
+    // iceoryx2 files the children created.
+    rt::ipc::restrict_run_files(&run_id).map_err(RunError::internal)?;
+    // Discard what was published before arming.
+    ports.discard_pending();
+    Ok(Stack {
+        dir,
+        node,
+        ports,
+        children,
+        health,
+        launch,
+    })
+}
+
+/// The supervisor's node and ports; no iceoryx2 call may hold the supervisor beyond the start-up
+/// timeout (the watchdog removes the run's files and ends it).
+fn open_ports(
+    cfg: &Config,
+    dir: &RunDir,
+) -> Result<
+    (
+        iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
+        Ports,
+    ),
+    LaunchError,
+> {
+    let (wd_run, wd_path) = (dir.run.clone(), dir.path.clone());
+    let watchdog = Watchdog::arm(
+        Duration::from_millis(cfg.safety.startup_timeout_ms as u64),
+        "creating the supervisor's iceoryx2 node and ports",
+        move || {
+            rt::ipc::remove_run_files(&wd_run, &wd_path);
+        },
+    )
+    .map_err(|e| LaunchError::Thread("start-up watchdog", e))?;
+    let ipc_cfg = rt::ipc::ipc_config(&dir.run, &dir.path)?;
+    let node = rt::ipc::create_node(&ipc_cfg, "supervisor")?;
+    rt::ipc::restrict_run_files(&dir.run)?;
+    let ports = Ports::open(&node, &dir.run, cfg.timing.period_ns())?;
+    drop(watchdog);
+    Ok((node, ports))
+}
+
+/// Why a run was refused before any process started.
+#[derive(Debug, thiserror::Error)]
+pub enum Refusal {
+    #[error(transparent)]
+    RunDir(#[from] RunDirError),
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    #[error(transparent)]
+    Report(#[from] ReportError),
+    #[error("drawing the run's random id: {0}")]
+    Random(std::io::Error),
+    #[error("faults.inject: {0}")]
+    Steal(String),
+}
+
+/// Before anything starts: stale runs cleaned (refused when a run of this prefix is active), a fresh
+/// run id whose files nobody created first, the run's private directory with the config the
+/// children read, and the earlier run's files in the report directory removed.
+fn prepare_run(opts: &RunOptions) -> Result<(RunDir, ChildLaunch), Refusal> {
+    let root = rt::ipc::private_root()?;
+    let swept = run_dir::sweep(&root.path, &opts.prefix)?;
+    if swept.stale_runs > 0 {
+        rt::say!(
+            "supervisor: cleaned {} stale run(s) of earlier supervisors ({} leftover processes ended)",
+            swept.stale_runs,
+            swept.killed
+        );
+    }
+    let nonce = rt::sys::random_u64().map_err(Refusal::Random)? as u32;
+    let run = RunId::new(opts.prefix.clone(), nonce);
+    rt::ipc::check_fresh(&run)?;
+    let dir = RunDir::create(root, run)?;
+    let toml = opts.cfg.to_toml();
+    let config_file = dir.write_config(&toml)?;
+    opts.report.clear_run_files()?;
+    opts.report.write("config.toml", toml.as_bytes())?;
+    let launch = ChildLaunch {
+        bin_dir: opts.bin_dir.clone(),
+        run_id: dir.run.to_string(),
+        config_file,
+        ipc_root: dir.path.clone(),
+        no_rt: opts.no_rt,
+        record: dir.processes_path(),
+    };
+    Ok((dir, launch))
+}
+
+/// What starting the children works on.
+struct Startup<'a> {
+    launch: &'a ChildLaunch,
+    children: &'a mut Children,
+    ports: &'a mut Ports,
+    health: &'a mut PerProcess<ChildHealth>,
+    cfg: &'a Config,
+    interrupted: &'a AtomicBool,
+}
+
+impl Startup<'_> {
+    /// Starts one child and waits, publishing Standby, until it reports ready. A child whose death
+    /// is a restart (the process table) is started again when it exits during start-up, up to the
+    /// restart budget.
+    fn start_child(&mut self, p: Process) -> Result<(), RunError> {
+        let attempts = match spec(p).policy.on_death {
+            OnDeath::Restart => 1 + self.cfg.safety.estimator_max_restarts,
+            OnDeath::SafeStop => 1,
+        };
+        for attempt in 1..=attempts {
+            let Some(status) = self.wait_ready(p)? else {
+                return Ok(());
+            };
+            if attempt == attempts {
+                let binary = p.binary();
+                return Err(RunError::internal(LaunchError::ExitedAtStart {
+                    binary,
+                    status,
+                }));
+            }
+            rt::say!(
+                "supervisor: {} exited during start-up ({status}); starting it again",
+                p.binary()
+            );
+        }
+        Ok(())
+    }
+
+    /// One start of `p`: None once it is ready, its exit status when it exited first.
+    fn wait_ready(&mut self, p: Process) -> Result<Option<std::process::ExitStatus>, RunError> {
+        let child = self.launch.spawn(p).map_err(RunError::internal)?;
+        self.children.set(p, child);
+        self.health[p] = ChildHealth::started(hang_limits(self.cfg, p));
+        let deadline = monotonic_ns() + ms_to_ns(self.cfg.safety.startup_timeout_ms);
+        loop {
+            let now = monotonic_ns();
+            self.ports.publish(SupervisorMode::Standby, false, now);
+            drain_heartbeats(self.ports, self.health, |_| {});
+            if self.health[p].is_ready() {
+                return Ok(None);
+            }
+            if let Some(st) = self.children.reap(p) {
+                return Ok(Some(st));
+            }
+            if self.interrupted.load(Ordering::SeqCst) {
+                // Every started child hears Shutdown, then the children are killed when dropped.
+                self.ports.publish(SupervisorMode::Shutdown, false, now);
+                return Err(RunError::InterruptedDuringStartup);
+            }
+            if now > deadline {
+                let (binary, ms) = (p.binary(), self.cfg.safety.startup_timeout_ms);
+                return Err(RunError::internal(LaunchError::NotReady { binary, ms }));
+            }
+            rt::clock::sleep_until_ns(now + MONITOR_PERIOD_NS);
+        }
+    }
+}

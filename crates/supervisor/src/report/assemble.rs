@@ -1,0 +1,281 @@
+//! The report of a finished run, made from the monitor's records by one function ([`assemble`]), and
+//! its files written into the report directory ([`write_report`]). A report that cannot be written is
+//! not lost: the error and the whole report go to stderr, and a safe stop still exits 3.
+
+use ipc_types::{DriveMode, Heartbeat, Loop, PerLoop, PerProcess};
+use robot_config::units::{ns_to_ms, ns_to_s};
+
+use super::{
+    FaultRecord, LoopPhases, Privileges, RealtimeReport, ReportError, RestartRecord, RunReport,
+    SafeStopRecord, StallRecord, StallSummary, TimingReport, percentiles,
+};
+use crate::monitor::fault_schedule::ScheduledFault;
+use crate::monitor::health::ChildHealth;
+use crate::monitor::observer::Observer;
+use crate::monitor::{Restart, SafeStop};
+use crate::record::RecordingReport;
+use crate::report::thread::Reported;
+use crate::run::RunOptions;
+
+/// What the monitor left when it ended: its records.
+pub(crate) struct Finished {
+    pub(crate) obs: Observer,
+    pub(crate) faults: Vec<ScheduledFault>,
+    pub(crate) safe_stop: Option<SafeStop>,
+    pub(crate) health: PerProcess<ChildHealth>,
+    pub(crate) restarts: Vec<Restart>,
+    pub(crate) interrupted: bool,
+    pub(crate) armed_ns: u64,
+    pub(crate) stopped_ns: u64,
+    pub(crate) cpu_dma_latency_us: Option<u32>,
+    pub(crate) supervisor_rt: rt::priority::RtStatus,
+    pub(crate) run_id: String,
+    pub(crate) recording: Option<RecordingReport>,
+}
+
+/// Writes the interval logs, the distributions, `latency.png`, the dump of a safe stop and
+/// report.json into the report directory; the report.
+pub(crate) fn write_report(opts: &RunOptions, f: Finished, reported: Reported) -> RunReport {
+    let dir = &opts.report;
+    let mut failures: Vec<ReportError> = Vec::new();
+    let mut files = Vec::new();
+    if reported.events_complete {
+        files.push("events.jsonl".to_string());
+    }
+    for written in [
+        reported.logs.write(dir),
+        super::hlog::write_distributions(dir, &f.obs.total),
+    ] {
+        match written {
+            Ok(names) => files.extend(names),
+            Err(e) => failures.push(e),
+        }
+    }
+    let title = format!(
+        "{} ({} preset): latency percentiles",
+        f.run_id, opts.cfg.preset
+    );
+    match draw_latency_png(opts, &title) {
+        Ok(true) => files.push("latency.png".to_string()),
+        Ok(false) => {}
+        Err(e) => failures.push(e),
+    }
+    let safe = f.safe_stop.as_ref().map(|s| {
+        let dump = "last_cycles.csv".to_string();
+        let written = dir.write_with(&dump, |w| {
+            super::dump::write_dump(w, &f.obs.ring, f.armed_ns)
+        });
+        match written {
+            Ok(()) => files.push(dump.clone()),
+            Err(e) => failures.push(e),
+        }
+        safe_stop_record(s, &f.obs, f.armed_ns, &reported.stalls, dump)
+    });
+    let mut report = assemble(opts, &f, &reported.stalls, safe, files);
+    if let Err(e) = report.write_json(dir) {
+        failures.push(e);
+    }
+    if !failures.is_empty() {
+        for e in &failures {
+            rt::say!("error: the report is incomplete: {e}");
+        }
+        report.files.clear();
+        rt::say!(
+            "supervisor: the report, on stderr instead:\n{}",
+            serde_json::to_string_pretty(&report).unwrap_or_default()
+        );
+        if report.exit_code == 0 {
+            report.exit_code = 1;
+        }
+    }
+    report
+}
+
+/// `latency.png`, drawn by `stack-plot` (next to the supervisor) from the `.hgrm` files just written:
+/// the supervisor links no plotting. Whether it was drawn; a missing `stack-plot` is a warning.
+fn draw_latency_png(opts: &RunOptions, title: &str) -> Result<bool, ReportError> {
+    let bin = opts.bin_dir.join("stack-plot");
+    if !bin.is_file() {
+        rt::say!(
+            "supervisor: warning: latency.png not drawn: {} is missing (cargo build --release builds it)",
+            bin.display()
+        );
+        return Ok(false);
+    }
+    let status = std::process::Command::new(&bin)
+        .arg("run")
+        .arg(opts.report.path())
+        .args(["--title", title])
+        .stdin(std::process::Stdio::null())
+        .status()
+        .map_err(ReportError::io("running", bin.display().to_string()))?;
+    if !status.success() {
+        return Err(ReportError::Encode {
+            what: "latency.png",
+            cause: format!("{} ended with {status}", bin.display()),
+        });
+    }
+    Ok(true)
+}
+
+/// The report of a finished run, from the monitor's records: the one place the report's types are
+/// made.
+pub(crate) fn assemble(
+    opts: &RunOptions,
+    f: &Finished,
+    stalls: &[StallRecord],
+    safe_stop: Option<SafeStopRecord>,
+    written: Vec<String>,
+) -> RunReport {
+    let (cfg, obs) = (&opts.cfg, &f.obs);
+    let armed_duration_s = ns_to_s(f.stopped_ns - f.armed_ns);
+    let mut files = vec!["report.json".to_string(), "config.toml".to_string()];
+    files.extend(written);
+    files.extend(f.recording.as_ref().map(|r| r.file.clone()));
+    let last = |p| f.health[p].last;
+    let count = |g: fn(&Heartbeat) -> u64, monitor: u64| {
+        PerLoop::from_fn(|l| {
+            l.process()
+                .map_or(monitor, |p| last(p).map_or(0, |h| g(&h)))
+        })
+    };
+    RunReport {
+        metadata: opts.metadata.clone(),
+        prefix: opts.prefix.to_string(),
+        run_id: f.run_id.clone(),
+        preset: cfg.preset.to_string(),
+        requested_duration_s: opts.duration_s,
+        armed_duration_s,
+        outcome: match (&safe_stop, f.interrupted) {
+            (Some(_), _) => "safe-stop",
+            (None, true) => "interrupted",
+            (None, false) => "completed",
+        }
+        .to_string(),
+        exit_code: if safe_stop.is_some() { 3 } else { 0 },
+        realtime: realtime(f),
+        timing: timing(opts, f, armed_duration_s),
+        metrics: percentiles(&obs.total),
+        stalls: StallSummary::of(stalls),
+        counts: obs.counts,
+        control: obs.control,
+        warnings: obs.safety.warnings,
+        hot_loop_allocations: count(
+            |h| h.hot_loop_allocations,
+            rt::alloc_count::hot_allocations(),
+        ),
+        ipc_allocations: count(|h| h.ipc_allocations, rt::alloc_count::ipc_allocations()),
+        safe_stop,
+        estimator_restarts: f
+            .restarts
+            .iter()
+            .map(|r| restart_record(r, f.armed_ns))
+            .collect(),
+        faults_injected: f.faults.iter().map(fault_record).collect(),
+        files,
+        recording: f.recording.clone(),
+    }
+}
+
+/// The privileges each loop was granted (the children's last heartbeats, the supervisor's own), and
+/// the idle-state latency held.
+fn realtime(f: &Finished) -> RealtimeReport {
+    let loops = PerLoop::from_fn(|l| match l.process() {
+        Some(p) => f.health[p]
+            .last
+            .map_or_else(Privileges::default, |h| Privileges {
+                sched_fifo: h.fifo != 0,
+                memory_locked: h.mlocked != 0,
+            }),
+        None => Privileges {
+            sched_fifo: f.supervisor_rt.fifo,
+            memory_locked: f.supervisor_rt.mlocked,
+        },
+    });
+    RealtimeReport {
+        real_time: loops.values().all(|p| p.sched_fifo && p.memory_locked),
+        loops,
+        cpu_dma_latency_us: f.cpu_dma_latency_us,
+    }
+}
+
+/// How the run kept time: the overrun policy, the real-time factor, where each loop ran and its phase.
+fn timing(opts: &RunOptions, f: &Finished, armed_duration_s: f64) -> TimingReport {
+    let (cfg, obs) = (&opts.cfg, &f.obs);
+    let period = cfg.timing.period_ns();
+    TimingReport {
+        overrun: cfg.timing.overrun.name().to_string(),
+        sim_time_s: obs.control.sim_time_s,
+        real_time_factor: obs.control.sim_time_s / armed_duration_s.max(1e-9),
+        cpu: PerLoop::from_fn(|l| cfg.realtime.cpu(l)),
+        period_us: cfg.timing.period_us as f64,
+        phase_us: LoopPhases {
+            plant: (obs.last_state.filter(|s| s.seq > 0))
+                .map(|s| (s.tick_ns.saturating_sub(f.armed_ns) % period) as f64 / 1e3),
+            monitor: cfg.timing.phase_ns(Loop::Monitor) as f64 / 1e3,
+            estimator: cfg.timing.phase_ns(Loop::Estimator) as f64 / 1e3,
+        },
+    }
+}
+
+/// The report's record of one estimator death.
+fn restart_record(r: &Restart, armed_ns: u64) -> RestartRecord {
+    RestartRecord {
+        died_at_s: ns_to_s(r.died_ns.saturating_sub(armed_ns)),
+        degraded_s: r.back_ns.map(|b| ns_to_s(b.saturating_sub(r.died_ns))),
+        cause: r.cause.kind().to_string(),
+        why: r.cause.describe(),
+    }
+}
+
+fn fault_record(f: &ScheduledFault) -> FaultRecord {
+    FaultRecord {
+        at_s: f.fault.at_s,
+        kind: format!("{:?}", f.fault.kind).to_lowercase(),
+        target: f.fault.target.map(|t| t.name().to_string()),
+        cpu: f.fault.cpu,
+        for_s: f.fault.for_s,
+        fired: f.fired_at_tick.is_some(),
+    }
+}
+
+/// The safe-stop record of the report.
+fn safe_stop_record(
+    s: &SafeStop,
+    obs: &Observer,
+    armed_ns: u64,
+    stalls: &[StallRecord],
+    dump: String,
+) -> SafeStopRecord {
+    let ms = |a: Option<u64>| a.map(|t| ns_to_ms(t.saturating_sub(s.at_ns)));
+    let at_s = ns_to_s(s.at_ns - armed_ns);
+    let last = obs.ring.last().map(|c| c.state);
+    let name = |n: Option<&'static str>| n.unwrap_or("?").to_string();
+    SafeStopRecord {
+        reason: s.trip.reason_name(),
+        process: s.trip.process.map(|p| p.name().to_string()),
+        axis: s.trip.axis,
+        value: s.trip.value,
+        limit: s.trip.limit,
+        at_s,
+        detection_latency_ms: s.onset_ns.map(|o| ns_to_ms(s.at_ns.saturating_sub(o))),
+        detection_ticks: s.detection_ticks,
+        plant_brake_seq: last.map(|l| l.brake_seq).filter(|b| *b != u64::MAX),
+        plant_brake_after_ticks: last.map(|l| l.brake_after_ticks).unwrap_or(0),
+        stall_before: stalls
+            .iter()
+            .rev()
+            .find(|r| {
+                let end = r.at_s + r.length_ms * 1e-3;
+                end <= at_s + 0.05 && end >= at_s - 1.0
+            })
+            .cloned(),
+        stop_latency_braking_ms: ms(obs.braking_ns),
+        stop_latency_held_ms: ms(obs.held_ns),
+        plant_brake_cause: name(
+            ipc_types::BrakeCause::from_wire(obs.plant_brake_cause).map(|c| c.name()),
+        ),
+        plant_final_mode: name(DriveMode::from_wire(obs.plant_mode).map(|m| m.name())),
+        dump: Some(dump),
+    }
+}

@@ -1,0 +1,3 @@
+//! The supervisor's tools beside the run: `compare` (two reports side by side, thresholds for CI).
+
+pub mod compare;
