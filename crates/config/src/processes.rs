@@ -18,6 +18,9 @@ pub enum OnDeath {
     /// Started again from its last estimates, at most `safety.estimator_max_restarts` times within
     /// `safety.estimator_restart_window_s` (then a safe stop); also when it dies during start-up.
     Restart,
+    /// Nothing: its exit is reported, the run goes on without it (a process nothing depends on, such as
+    /// a logger).
+    Ignore,
 }
 
 /// What the supervisor does with a hung child (silent for its hang limit of monitor ticks).

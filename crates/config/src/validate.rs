@@ -244,6 +244,7 @@ impl Config {
         Ok(())
     }
 
+    /// The timeouts, and the estimator's period against its hang limit.
     fn validate_safety(&self) -> Result<(), ConfigError> {
         let t = &self.timing;
         let s = &self.safety;
@@ -291,6 +292,12 @@ impl Config {
                 ),
             ));
         }
+        self.validate_triggers()
+    }
+
+    /// The data triggers, their warning levels, and the sizes their buffers take.
+    fn validate_triggers(&self) -> Result<(), ConfigError> {
+        let s = &self.safety;
         positive("safety.tde_error_limit", s.tde_error_limit)?;
         positive("safety.tde_error_warning", s.tde_error_warning)?;
         if s.tde_error_warning > s.tde_error_limit {

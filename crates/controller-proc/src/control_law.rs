@@ -123,9 +123,20 @@ impl AdmittanceController {
         if !input.is_finite() || !profile.is_usable() {
             return None;
         }
+        self.remember_applied(input);
+        let xd = self.reference.at(input.t);
+        let mut out = ControllerOutput::default();
+        for i in 0..2 {
+            self.axis(i, input, profile, &xd, &mut out);
+        }
+        Some(out)
+    }
+
+    /// The delay line of (31): what the drive applied in the last period (at the first step, the robot
+    /// held at rest before arming: u(-L) is the drive's holding force G(x0) - f_h(x0), x''(-L) = 0, so
+    /// N_hat(0) = G(x0)).
+    fn remember_applied(&mut self, input: &ControllerInput) {
         if !self.delay.primed {
-            // Seed the delay line with the robot held at rest before arming: u(-L) is the drive's
-            // holding force G(x0) - f_h(x0), x''(-L) = 0, so N_hat(0) = G(x0).
             self.delay = DelayLine {
                 u: input.u_applied,
                 f_h: input.f_h,
@@ -138,66 +149,70 @@ impl AdmittanceController {
             // winds the estimate up.
             self.delay.u = input.u_applied;
         }
+    }
+
+    /// Axis `i` of (5), (23)-(26), (30)-(36), the TDE error (33) and Fig. 7's impedance error.
+    fn axis(
+        &mut self,
+        i: usize,
+        input: &ControllerInput,
+        profile: &ImpedanceProfile,
+        xd: &robot_config::DesiredTrajectory,
+        out: &mut ControllerOutput,
+    ) {
         let l = self.period;
-        let xd = self.reference.at(input.t);
-        let mut out = ControllerOutput::default();
-        for i in 0..2 {
-            // (5): f_d = -(K_e x_d + D_e x_d'), with the configured environment (as printed) or
-            // with its estimates (what a real robot knows).
-            let (ke, de) = match self.desired_force {
-                DesiredForce::Model => (self.environment.0[i], self.environment.1[i]),
-                DesiredForce::Estimated => {
-                    (profile.stiffness_estimate[i], profile.damping_estimate[i])
-                }
-            };
-            let f_d = -(ke * xd.x[i] + de * xd.v[i]);
-            // (23)-(24)
-            let xr = self.admittance[i].step(
-                (xd.x[i], xd.v[i], xd.a[i]),
-                f_d - input.f_h[i],
-                profile.desired_mass[i],
-                profile.desired_damping[i],
-                profile.desired_stiffness[i],
-                l,
-            );
-            // (25)-(26)
-            let e_r = xr.x - input.x[i];
-            let e_r_dot = xr.v - input.v[i];
-            let r = e_r_dot + self.k[i] * e_r;
-            // (35)-(36)
-            let rho = self.robust[i].step(r, l);
-            // (30): bracket in acceleration units
-            let a_cmd = xr.a + self.k[i] * e_r_dot + self.k1[i] * r + rho;
-            // (31): N_hat = u(t-L) + f_h(t-L) - M_bar x''(t-L), x'' by backward difference
-            let acc_measured = (input.v[i] - self.delay.v[i]) / l;
-            let n_hat = self.delay.u[i] + self.delay.f_h[i] - self.m_bar[i] * acc_measured;
-            let u = self.m_bar[i] * a_cmd + n_hat - input.f_h[i];
-            // (33), measurable one step late
-            out.tde_error[i] = self.delay.a_cmd[i] - acc_measured;
-            // Fig. 7's impedance error, with the profile in force.
-            let e_d = input.x[i] - xd.x[i];
-            let e_d_dot = input.v[i] - xd.v[i];
-            let e_d_ddot = acc_measured - xd.a[i];
-            out.impedance_error[i] = profile.desired_mass[i] * e_d_ddot
-                + profile.desired_damping[i] * e_d_dot
-                + profile.desired_stiffness[i] * e_d
-                + (input.f_h[i] - f_d);
+        // (5): f_d = -(K_e x_d + D_e x_d'), with the configured environment (as printed) or
+        // with its estimates (what a real robot knows).
+        let (ke, de) = match self.desired_force {
+            DesiredForce::Model => (self.environment.0[i], self.environment.1[i]),
+            DesiredForce::Estimated => (profile.stiffness_estimate[i], profile.damping_estimate[i]),
+        };
+        let f_d = -(ke * xd.x[i] + de * xd.v[i]);
+        // (23)-(24)
+        let xr = self.admittance[i].step(
+            (xd.x[i], xd.v[i], xd.a[i]),
+            f_d - input.f_h[i],
+            profile.desired_mass[i],
+            profile.desired_damping[i],
+            profile.desired_stiffness[i],
+            l,
+        );
+        // (25)-(26)
+        let e_r = xr.x - input.x[i];
+        let e_r_dot = xr.v - input.v[i];
+        let r = e_r_dot + self.k[i] * e_r;
+        // (35)-(36)
+        let rho = self.robust[i].step(r, l);
+        // (30): bracket in acceleration units
+        let a_cmd = xr.a + self.k[i] * e_r_dot + self.k1[i] * r + rho;
+        // (31): N_hat = u(t-L) + f_h(t-L) - M_bar x''(t-L), x'' by backward difference
+        let acc_measured = (input.v[i] - self.delay.v[i]) / l;
+        let n_hat = self.delay.u[i] + self.delay.f_h[i] - self.m_bar[i] * acc_measured;
+        let u = self.m_bar[i] * a_cmd + n_hat - input.f_h[i];
+        // (33), measurable one step late
+        out.tde_error[i] = self.delay.a_cmd[i] - acc_measured;
+        // Fig. 7's impedance error, with the profile in force.
+        let e_d = input.x[i] - xd.x[i];
+        let e_d_dot = input.v[i] - xd.v[i];
+        let e_d_ddot = acc_measured - xd.a[i];
+        out.impedance_error[i] = profile.desired_mass[i] * e_d_ddot
+            + profile.desired_damping[i] * e_d_dot
+            + profile.desired_stiffness[i] * e_d
+            + (input.f_h[i] - f_d);
 
-            out.u[i] = u;
-            out.adaptive_gain[i] = self.robust[i].adaptive_gain;
-            out.admittance_error[i] = e_r;
-            out.filtered_error[i] = r;
-            out.admittance_trajectory[i] = xr.x;
-            out.desired_trajectory[i] = xd.x[i];
-            out.desired_force[i] = f_d;
-            out.commanded_acceleration[i] = a_cmd;
+        out.u[i] = u;
+        out.adaptive_gain[i] = self.robust[i].adaptive_gain;
+        out.admittance_error[i] = e_r;
+        out.filtered_error[i] = r;
+        out.admittance_trajectory[i] = xr.x;
+        out.desired_trajectory[i] = xd.x[i];
+        out.desired_force[i] = f_d;
+        out.commanded_acceleration[i] = a_cmd;
 
-            self.delay.u[i] = u;
-            self.delay.f_h[i] = input.f_h[i];
-            self.delay.v[i] = input.v[i];
-            self.delay.a_cmd[i] = a_cmd;
-        }
-        Some(out)
+        self.delay.u[i] = u;
+        self.delay.f_h[i] = input.f_h[i];
+        self.delay.v[i] = input.v[i];
+        self.delay.a_cmd[i] = a_cmd;
     }
 }
 

@@ -32,7 +32,7 @@ impl Task for EstimatorProcess {
         // them in a steal of up to that long (the loss of a longer one is counted, `lost_samples`).
         let (node, max) = (&ch.node, telemetry_buffer(ch.cfg.timing.period_ns()));
         let mut estimator = EnvironmentEstimator::new(&ch.cfg.estimator, ch.cfg.timing.period_s());
-        if let Some(e) = args.est.resume_estimate {
+        if let Some(e) = args.args.resume_estimate {
             estimator.resume_from(e.stiffness, e.damping);
         }
         Ok(EstimatorProcess {

@@ -1,13 +1,11 @@
 //! Reading a `.hgrm` percentile distribution (HdrHistogram's `outputPercentileDistribution` text,
 //! values in microseconds) back into a curve.
 
-use anyhow::{Result, bail};
-
-use crate::{Curve, nines};
+use crate::{Curve, PlotError, nines};
 
 /// The curve of a `.hgrm` text: every line of value, percentile and total count; headers and `#`
 /// lines are skipped. An error when no line is one (an empty histogram prints none).
-pub fn parse_hgrm(label: &str, text: &str) -> Result<Curve> {
+pub fn parse_hgrm(label: &str, text: &str) -> Result<Curve, PlotError> {
     let mut rows = Vec::new();
     for line in text.lines() {
         let f: Vec<&str> = line.split_whitespace().collect();
@@ -22,12 +20,14 @@ pub fn parse_hgrm(label: &str, text: &str) -> Result<Curve> {
             continue;
         };
         if !(v.is_finite() && (0.0..=1.0).contains(&q)) {
-            bail!("{label}: a row out of range: {line}");
+            return Err(PlotError::Hgrm(format!(
+                "{label}: a row out of range: {line}"
+            )));
         }
         rows.push((q, v, n));
     }
     let Some(total) = rows.iter().map(|r| r.2).max() else {
-        bail!("{label}: no percentile rows");
+        return Err(PlotError::Hgrm(format!("{label}: no percentile rows")));
     };
     Ok(Curve {
         label: label.to_string(),

@@ -8,7 +8,6 @@ mod hgrm;
 
 pub use hgrm::parse_hgrm;
 
-use anyhow::{Context, Result, anyhow};
 use hdrhistogram::{Counter, Histogram};
 use plotters::coord::combinators::IntoLogRange;
 use plotters::prelude::*;
@@ -98,9 +97,20 @@ const COLOURS: [RGBColor; 10] = [
 const PANEL_W: u32 = 760;
 const PANEL_H: u32 = 520;
 
+/// What failed in drawing a plot.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    #[error("not a percentile distribution: {0}")]
+    Hgrm(String),
+    #[error("drawing: {0}")]
+    Draw(String),
+    #[error("encoding the PNG: {0}")]
+    Png(String),
+}
+
 /// Renders `panels` in a grid of `columns` under `title`; the PNG bytes. Empty panels are drawn with
 /// a note, so every metric keeps its place.
-pub fn render_png(title: &str, panels: &[Panel], columns: usize) -> Result<Vec<u8>> {
+pub fn render_png(title: &str, panels: &[Panel], columns: usize) -> Result<Vec<u8>, PlotError> {
     ensure_font();
     let columns = columns.clamp(1, panels.len().max(1));
     let rows = panels.len().div_ceil(columns).max(1);
@@ -110,12 +120,12 @@ pub fn render_png(title: &str, panels: &[Panel], columns: usize) -> Result<Vec<u
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
         let root = root
             .titled(title, ("sans-serif", 24))
-            .map_err(|e| anyhow!("{e}"))?;
+            .map_err(|e| PlotError::Draw(e.to_string()))?;
         let areas = root.split_evenly((rows, columns));
         for (area, panel) in areas.iter().zip(panels) {
-            draw_panel(area, panel).map_err(|e| anyhow!("{e}"))?;
+            draw_panel(area, panel).map_err(|e| PlotError::Draw(e.to_string()))?;
         }
-        root.present().map_err(|e| anyhow!("{e}"))?;
+        root.present().map_err(|e| PlotError::Draw(e.to_string()))?;
     }
     let mut png = Vec::new();
     image::ImageEncoder::write_image(
@@ -125,7 +135,7 @@ pub fn render_png(title: &str, panels: &[Panel], columns: usize) -> Result<Vec<u
         h,
         image::ColorType::Rgb8,
     )
-    .context("encoding the PNG")?;
+    .map_err(|e| PlotError::Png(e.to_string()))?;
     Ok(png)
 }
 

@@ -4,25 +4,10 @@
 //! itself on command timeout, invalid command, the supervisor's word, or its silence. The loop, the
 //! supervisor's word and the heartbeat are `rt::task`'s; `process` wires the pure `PlantDriver` to
 //! them and to its `ports`.
-
 mod ports;
 mod process;
 
-use rt::child::ChildArgs;
-
-/// The simulated five-bar robot (Table 1), its friction and environment, at 1 kHz. Started by the
-/// supervisor.
-#[derive(clap::Parser)]
-#[command(version, about)]
-struct Args {
-    #[command(flatten)]
-    child: ChildArgs,
-}
-
-impl AsRef<ChildArgs> for Args {
-    fn as_ref(&self) -> &ChildArgs {
-        &self.child
-    }
-}
-
-rt::child_main!(process::PlantProcess);
+rt::child_binary!(
+    process::PlantProcess,
+    "The simulated five-bar robot (Table 1), its friction and environment, at 1 kHz. Started by the supervisor."
+);

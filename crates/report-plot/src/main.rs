@@ -59,7 +59,7 @@ fn run_png(dir: &Path, title: &str) -> Result<Vec<u8>> {
         panel("latencies", false),
         panel("periods and host stalls", true),
     ];
-    render_png(title, &panels, 2)
+    Ok(render_png(title, &panels, 2)?)
 }
 
 /// The overlaid plot of two report directories: one panel per metric, A and B in it.
@@ -74,7 +74,7 @@ fn compare_png(a: &Path, b: &Path) -> Result<Vec<u8>> {
                 .collect(),
         })
         .collect();
-    render_png("A against B", &panels, 3)
+    Ok(render_png("A against B", &panels, 3)?)
 }
 
 /// Writes a plot to `path` (a path the user named): created or truncated, never through a symlink.

@@ -58,6 +58,12 @@ impl ChildArgs {
     }
 }
 
+impl AsRef<ChildArgs> for ChildArgs {
+    fn as_ref(&self) -> &ChildArgs {
+        self
+    }
+}
+
 /// The estimates a restarted estimator starts from: stiffness (k_x, k_y) and damping (d_x, d_y),
 /// written `k_x,k_y,d_x,d_y`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -103,6 +109,12 @@ pub struct EstimatorArgs {
     /// clipped into the bounds.
     #[arg(long, value_name = "K_X,K_Y,D_X,D_Y")]
     pub resume_estimate: Option<ResumeEstimate>,
+}
+
+impl AsRef<ChildArgs> for EstimatorArgs {
+    fn as_ref(&self) -> &ChildArgs {
+        &self.child
+    }
 }
 
 impl EstimatorArgs {

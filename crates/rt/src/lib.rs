@@ -48,6 +48,15 @@ pub fn say_line(args: std::fmt::Arguments) {
     }
 }
 
+/// `println!` that never panics: a closed stdout (`stack-bench ... | head`) drops the line.
+#[macro_export]
+macro_rules! outln {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($t)*);
+    }};
+}
+
 /// `print!` that never panics: a closed stdout (`supervisor run | true`) drops the text.
 #[macro_export]
 macro_rules! out {
@@ -73,5 +82,30 @@ macro_rules! child_main {
             let who = <$task>::PROCESS.binary();
             $crate::child::exit_on_error(who, $crate::task::run::<$task>(&args))
         }
+    };
+}
+
+/// A child binary, written once: its command line (every child's options, or `$args`, which holds
+/// them), `--help`'s text `$about`, and [`child_main!`] running the task `$task`.
+#[macro_export]
+macro_rules! child_binary {
+    ($task:ty, $about:literal) => {
+        $crate::child_binary!($task, $about, $crate::child::ChildArgs);
+    };
+    ($task:ty, $about:literal, $args:ty) => {
+        #[derive($crate::__clap::Parser)]
+        #[command(version, about = $about)]
+        pub(crate) struct Args {
+            #[command(flatten)]
+            pub(crate) args: $args,
+        }
+
+        impl AsRef<$crate::child::ChildArgs> for Args {
+            fn as_ref(&self) -> &$crate::child::ChildArgs {
+                self.args.as_ref()
+            }
+        }
+
+        $crate::child_main!($task);
     };
 }

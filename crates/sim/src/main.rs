@@ -33,16 +33,16 @@ fn main() -> ExitCode {
         Err(code) => return code,
     };
     for w in plant_proc::checks::stability_warnings(&cfg) {
-        eprintln!("simulate: warning: {w}");
+        rt::say!("simulate: warning: {w}");
     }
     match sim::simulate::simulate(&cfg, cli.duration, &cli.out, !cli.no_plots) {
         Ok(s) => {
             print!("{}", s.table());
-            println!("wrote {}", cli.out.display());
+            rt::outln!("wrote {}", cli.out.display());
             ExitCode::SUCCESS
         }
         Err(e) => {
-            eprintln!("error: {e:#}");
+            rt::say!("error: {e:#}");
             ExitCode::from(1)
         }
     }

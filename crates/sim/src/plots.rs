@@ -8,7 +8,14 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use crate::simulate::{SimError, io};
+
+type Result<T> = std::result::Result<T, SimError>;
+
+/// A drawing error of plotters.
+fn drawing(e: impl std::fmt::Display) -> SimError {
+    SimError::Plot(latency_plot::PlotError::Draw(e.to_string()))
+}
 use latency_plot::ensure_font;
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -134,14 +141,16 @@ fn plot(
         .caption(caption, ("sans-serif", 15))
         .x_label_area_size(36)
         .y_label_area_size(72)
-        .build_cartesian_2d(span.0..span.1, lo..hi)?;
+        .build_cartesian_2d(span.0..span.1, lo..hi)
+        .map_err(drawing)?;
     chart
         .configure_mesh()
         .x_labels(if span.1 - span.0 <= STARTUP_S { 5 } else { 10 })
         .x_desc("t (s)")
         .y_desc(ylabel)
         .label_style(("sans-serif", 14))
-        .draw()?;
+        .draw()
+        .map_err(drawing)?;
     let columns = (area.dim_in_pixel().0 as usize).max(10);
     // The data first, the bounds and true values on top (thin and dark, never hidden under data).
     let order = series
@@ -164,7 +173,9 @@ fn plot(
             // Outside the steady-state range: drawn at its edge, as a clipped line would be.
             .map(|(t, v)| (t, v.clamp(lo, hi)))
             .collect();
-        chart.draw_series(LineSeries::new(pts, c.stroke_width(1)))?;
+        chart
+            .draw_series(LineSeries::new(pts, c.stroke_width(1)))
+            .map_err(drawing)?;
     }
     Ok(())
 }
@@ -177,12 +188,14 @@ fn legend(area: &DrawingArea<BitMapBackend, Shift>, series: &[Series]) -> Result
         area.draw(&PathElement::new(
             vec![(8, y), (30, y)],
             c.stroke_width(if sr.bound { 1 } else { 3 }),
-        ))?;
+        ))
+        .map_err(drawing)?;
         area.draw(&Text::new(
             sr.name.clone(),
             (36, y - 8),
             ("sans-serif", 13).into_font(),
-        ))?;
+        ))
+        .map_err(drawing)?;
     }
     Ok(())
 }
@@ -197,8 +210,8 @@ fn figure(
 ) -> Result<()> {
     ensure_font();
     let root = BitMapBackend::new(path, (WIDTH, 340 * panels.len() as u32)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let root = root.titled(title, ("sans-serif", 24))?;
+    root.fill(&WHITE).map_err(drawing)?;
+    let root = root.titled(title, ("sans-serif", 24)).map_err(drawing)?;
     let areas = root.split_evenly((panels.len(), 1));
     let startup_end = STARTUP_S.min(t_end);
     for (area, (ylabel, series)) in areas.iter().zip(panels) {
@@ -211,18 +224,19 @@ fn figure(
             (ylabel, &series),
             (0.0, startup_end),
             "start-up",
-        )?;
+        )
+        .map_err(drawing)?;
         plot(
             &mid,
             records,
             (ylabel, &series),
             (startup_end, t_end.max(startup_end + 1e-3)),
             "steady state (every sample: min/max per pixel column)",
-        )?;
-        legend(&right, &series)?;
+        )
+        .map_err(drawing)?;
+        legend(&right, &series).map_err(drawing)?;
     }
-    root.present()
-        .with_context(|| format!("writing {}", path.display()))?;
+    root.present().map_err(|e| io("writing", path)(&e))?;
     Ok(())
 }
 
@@ -231,9 +245,15 @@ type Figure = (&'static str, String, Vec<Panel<'static>>);
 
 /// Figures 3 to 6: the estimates, the desired impedance, the control force, the adaptive gains.
 fn estimation_and_control_figures(cfg: &Config) -> Vec<Figure> {
+    let mut v = vec![estimation_figure(cfg)];
+    v.extend(control_figures(cfg));
+    v
+}
+
+/// Fig. 3: the estimates against the true environment, and the other estimator run open loop.
+fn estimation_figure(cfg: &Config) -> Figure {
     let preset = cfg.preset.to_string();
     let (k, d) = (cfg.environment.stiffness, cfg.environment.damping);
-    let w_d = cfg.controller.w_d;
     // The estimator method not in the loop, run on the same samples.
     let other = match cfg.estimator.method {
         robot_config::EstimatorMethod::Gradient => "RLS",
@@ -253,37 +273,43 @@ fn estimation_and_control_figures(cfg: &Config) -> Vec<Figure> {
         a.extend(b);
         a
     };
+    (
+        "fig3_estimation.png",
+        format!("Fig. 3 - environment stiffness and damping estimates (preset {preset})"),
+        vec![
+            (
+                "stiffness (N/m)",
+                with(
+                    truth("k_e", k),
+                    vec![
+                        s("k_hat_e x", |r| r.k_hat_x),
+                        s("k_hat_e y", |r| r.k_hat_y),
+                        s(&format!("{other} x (open loop)"), |r| r.k_hat_alt_x),
+                        s(&format!("{other} y (open loop)"), |r| r.k_hat_alt_y),
+                    ],
+                ),
+            ),
+            (
+                "damping (N s/m)",
+                with(
+                    truth("d_e", d),
+                    vec![
+                        s("d_hat_e x", |r| r.d_hat_x),
+                        s("d_hat_e y", |r| r.d_hat_y),
+                        s(&format!("{other} x (open loop)"), |r| r.d_hat_alt_x),
+                        s(&format!("{other} y (open loop)"), |r| r.d_hat_alt_y),
+                    ],
+                ),
+            ),
+        ],
+    )
+}
+
+/// Figures 4-6: the impedance the selector chose, the control force, the adaptive gains.
+fn control_figures(cfg: &Config) -> Vec<Figure> {
+    let preset = cfg.preset.to_string();
+    let w_d = cfg.controller.w_d;
     vec![
-        (
-            "fig3_estimation.png",
-            format!("Fig. 3 - environment stiffness and damping estimates (preset {preset})"),
-            vec![
-                (
-                    "stiffness (N/m)",
-                    with(
-                        truth("k_e", k),
-                        vec![
-                            s("k_hat_e x", |r| r.k_hat_x),
-                            s("k_hat_e y", |r| r.k_hat_y),
-                            s(&format!("{other} x (open loop)"), |r| r.k_hat_alt_x),
-                            s(&format!("{other} y (open loop)"), |r| r.k_hat_alt_y),
-                        ],
-                    ),
-                ),
-                (
-                    "damping (N s/m)",
-                    with(
-                        truth("d_e", d),
-                        vec![
-                            s("d_hat_e x", |r| r.d_hat_x),
-                            s("d_hat_e y", |r| r.d_hat_y),
-                            s(&format!("{other} x (open loop)"), |r| r.d_hat_alt_x),
-                            s(&format!("{other} y (open loop)"), |r| r.d_hat_alt_y),
-                        ],
-                    ),
-                ),
-            ],
-        ),
         (
             "fig4_desired_impedance.png",
             format!("Fig. 4 - desired robot stiffness and damping (preset {preset})"),
@@ -384,7 +410,7 @@ pub fn write_figures(dir: &Path, cfg: &Config, r: &[Record]) -> Result<Vec<Strin
     figs.extend(tracking_figures(cfg));
     let mut names = Vec::new();
     for (file, title, panels) in figs {
-        figure(&dir.join(file), &title, panels, r, t_end)?;
+        figure(&dir.join(file), &title, panels, r, t_end).map_err(drawing)?;
         names.push(file.to_string());
     }
     Ok(names)

@@ -3,26 +3,51 @@
 use std::path::Path;
 use std::time::Instant;
 
-use anyhow::{Context, Result};
 use robot_config::Config;
+
+/// What failed in writing the lockstep run's files.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error("{what} {path}: {cause}")]
+    Io {
+        what: &'static str,
+        path: String,
+        cause: String,
+    },
+    #[error(transparent)]
+    Plot(#[from] latency_plot::PlotError),
+}
+
+type Result<T> = std::result::Result<T, SimError>;
+
+/// The error of `what` on `path`.
+pub(crate) fn io(
+    what: &'static str,
+    path: &Path,
+) -> impl FnOnce(&dyn std::fmt::Display) -> SimError {
+    let path = path.display().to_string();
+    move |e| SimError::Io {
+        what,
+        path,
+        cause: e.to_string(),
+    }
+}
 
 use crate::lockstep::{Lockstep, Record};
 use crate::summary::Summary;
 
 /// Runs the lockstep simulation and writes `timeseries.csv`, `summary.json` and the figures into `out`.
 pub fn simulate(cfg: &Config, duration: f64, out: &Path, plots: bool) -> Result<Summary> {
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    std::fs::create_dir_all(out).map_err(|e| io("creating", out)(&e))?;
     let start = Instant::now();
     let records = Lockstep::run(cfg, duration);
     let wall = start.elapsed().as_secs_f64();
     let mut summary = Summary::of(cfg, &records);
     summary.real_time_factor = Some(duration / wall.max(1e-9));
     write_csv(&out.join("timeseries.csv"), &records)?;
-    std::fs::write(
-        out.join("summary.json"),
-        serde_json::to_string_pretty(&summary)?,
-    )
-    .context("writing summary.json")?;
+    let json = out.join("summary.json");
+    let text = serde_json::to_string_pretty(&summary).map_err(|e| io("encoding", &json)(&e))?;
+    std::fs::write(&json, text).map_err(|e| io("writing", &json)(&e))?;
     if plots {
         crate::plots::write_figures(out, cfg, &records)?;
     }
@@ -30,11 +55,11 @@ pub fn simulate(cfg: &Config, duration: f64, out: &Path, plots: bool) -> Result<
 }
 
 fn write_csv(path: &Path, records: &[Record]) -> Result<()> {
-    let mut w =
-        csv::Writer::from_path(path).with_context(|| format!("creating {}", path.display()))?;
+    let err = |e: &dyn std::fmt::Display| io("writing", path)(e);
+    let mut w = csv::Writer::from_path(path).map_err(|e| err(&e))?;
     for r in records {
-        w.serialize(r)?;
+        w.serialize(r).map_err(|e| err(&e))?;
     }
-    w.flush()?;
+    w.flush().map_err(|e| err(&e))?;
     Ok(())
 }

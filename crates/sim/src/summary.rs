@@ -79,100 +79,25 @@ fn settling(
 impl Summary {
     pub fn of(cfg: &Config, records: &[Record]) -> Summary {
         let n = records.len();
-        let half = &records[n / 2..];
-        let after2 = records.iter().filter(|r| r.t >= 2.0);
         let dur = records.last().map(|r| r.t).unwrap_or(0.0)
             - records.first().map(|r| r.t).unwrap_or(0.0);
-        let half_dur = (half.len().max(1)) as f64 * cfg.timing.period_s();
-        let window = (cfg.safety.tde_window_ms as f64 * 1e-3 / cfg.timing.period_s())
-            .round()
-            .max(1.0) as usize;
-        let axis = |i: usize| {
-            let pick = |a: [f64; 2]| a[i];
-            let e_r = |r: &Record| pick([r.e_r_x, r.e_r_y]);
-            let u = |r: &Record| pick([r.u_x, r.u_y]);
-            let eps = |r: &Record| pick([r.tde_error_x, r.tde_error_y]);
-            let rms_of = |f: &dyn Fn(&Record) -> f64| {
-                (half.iter().map(|r| f(r).powi(2)).sum::<f64>() / half.len().max(1) as f64).sqrt()
-            };
-            let e_im = |r: &Record| pick([r.e_im_x, r.e_im_y]);
-            let rms = rms_of(&e_r);
-            let tv: f64 = half.windows(2).map(|w| (u(&w[1]) - u(&w[0])).abs()).sum();
-            let mut mean = WindowedMean::new(window);
-            let mut max_mean: f64 = 0.0;
-            for r in records {
-                let m = mean.push(eps(r).abs());
-                if r.t >= cfg.safety.tde_arm_delay_s {
-                    max_mean = max_mean.max(m);
-                }
-            }
-            let (k_true, d_true) = (cfg.environment.stiffness[i], cfg.environment.damping[i]);
-            let k_hat = |r: &Record| [r.k_hat_x, r.k_hat_y][i];
-            let d_hat = |r: &Record| [r.d_hat_x, r.d_hat_y][i];
-            let k_alt = |r: &Record| [r.k_hat_alt_x, r.k_hat_alt_y][i];
-            let d_alt = |r: &Record| [r.d_hat_alt_x, r.d_hat_alt_y][i];
-            AxisSummary {
-                e_r_rms_mm: rms * 1e3,
-                e_r_max_mm: half.iter().map(|r| e_r(r).abs()).fold(0.0, f64::max) * 1e3,
-                e_r_max_after_2s_mm: after2.clone().map(|r| e_r(r).abs()).fold(0.0, f64::max) * 1e3,
-                theorem2_bound_mm: cfg.controller.mu / cfg.controller.k[i] * 1e3,
-                k_settling_5pct_s: settling(records, k_hat, k_true, 0.05),
-                k_settling_1pct_s: settling(records, k_hat, k_true, 0.01),
-                d_settling_5pct_s: settling(records, d_hat, d_true, 0.05),
-                d_settling_1pct_s: settling(records, d_hat, d_true, 0.01),
-                alt_k_settling_5pct_s: settling(records, k_alt, k_true, 0.05),
-                alt_d_settling_5pct_s: settling(records, d_alt, d_true, 0.05),
-                u_total_variation_n_per_s: tv / half_dur,
-                final_w: records.last().map(|r| pick([r.w_x, r.w_y])).unwrap_or(0.0),
-                w_d: cfg.controller.w_d,
-                max_tde_error: records.iter().map(|r| eps(r).abs()).fold(0.0, f64::max),
-                max_tde_error_mean_armed: max_mean,
-                max_abs_u: records.iter().map(|r| u(r).abs()).fold(0.0, f64::max),
-                tde_error_rms: rms_of(&eps),
-                e_im_rms_n: rms_of(&e_im),
-                e_im_max_n: half.iter().map(|r| e_im(r).abs()).fold(0.0, f64::max),
-            }
-        };
-        let all_finite = records.iter().all(|r| {
-            [
-                r.x_x,
-                r.x_y,
-                r.u_x,
-                r.u_y,
-                r.e_r_x,
-                r.e_r_y,
-                r.w_x,
-                r.w_y,
-                r.tde_error_x,
-                r.tde_error_y,
-                r.k_hat_x,
-                r.k_hat_y,
-                r.d_hat_x,
-                r.d_hat_y,
-                r.tau_1,
-                r.tau_2,
-            ]
-            .iter()
-            .all(|v| v.is_finite())
-        });
         Summary {
             preset: cfg.preset.to_string(),
             estimator: format!("{:?}", cfg.estimator.method).to_lowercase(),
             duration_s: dur,
             periods: n,
-            all_finite,
+            all_finite: all_finite(records),
             ended_running: records.last().map(|r| r.mode == 0).unwrap_or(false),
-            axes: [axis(0), axis(1)],
+            axes: [
+                AxisSummary::of(cfg, records, 0),
+                AxisSummary::of(cfg, records, 1),
+            ],
             real_time_factor: None,
         }
     }
 
     /// A short table for the terminal.
     pub fn table(&self) -> String {
-        let f = |o: Option<f64>| {
-            o.map(|v| format!("{v:.2}"))
-                .unwrap_or_else(|| "never".into())
-        };
         let mut s = format!(
             "lockstep run: preset {}, estimator {}, {:.1} s, {} periods{}\n",
             self.preset,
@@ -184,65 +109,7 @@ impl Summary {
                 .unwrap_or_default()
         );
         s += &format!("{:<38} {:>12} {:>12}\n", "", "x", "y");
-        type Row<'a> = (&'a str, Box<dyn Fn(&AxisSummary) -> String>);
-        let rows: [Row; 13] = [
-            (
-                "e_r RMS, second half (mm)",
-                Box::new(|a| format!("{:.4}", a.e_r_rms_mm)),
-            ),
-            (
-                "e_r max, second half (mm)",
-                Box::new(|a| format!("{:.4}", a.e_r_max_mm)),
-            ),
-            (
-                "e_r max after 2 s / bound mu/k (mm)",
-                Box::new(|a| format!("{:.2}/{:.2}", a.e_r_max_after_2s_mm, a.theorem2_bound_mm)),
-            ),
-            (
-                "k_hat settles to 5 % / 1 % (s)",
-                Box::new(move |a| format!("{}/{}", f(a.k_settling_5pct_s), f(a.k_settling_1pct_s))),
-            ),
-            (
-                "d_hat settles to 5 % / 1 % (s)",
-                Box::new(move |a| format!("{}/{}", f(a.d_settling_5pct_s), f(a.d_settling_1pct_s))),
-            ),
-            (
-                "other estimator k/d to 5 % (s)",
-                Box::new(move |a| {
-                    format!(
-                        "{}/{}",
-                        f(a.alt_k_settling_5pct_s),
-                        f(a.alt_d_settling_5pct_s)
-                    )
-                }),
-            ),
-            (
-                "total variation of u (N/s)",
-                Box::new(|a| format!("{:.2}", a.u_total_variation_n_per_s)),
-            ),
-            ("max |u| (N)", Box::new(|a| format!("{:.2}", a.max_abs_u))),
-            (
-                "final W / w_d (m/s^2)",
-                Box::new(|a| format!("{:.3}/{:.1}", a.final_w, a.w_d)),
-            ),
-            (
-                "max |eps| (m/s^2)",
-                Box::new(|a| format!("{:.3}", a.max_tde_error)),
-            ),
-            (
-                "max 10 ms mean |eps|, armed (m/s^2)",
-                Box::new(|a| format!("{:.3}", a.max_tde_error_mean_armed)),
-            ),
-            (
-                "eps RMS, second half (m/s^2)",
-                Box::new(|a| format!("{:.4}", a.tde_error_rms)),
-            ),
-            (
-                "e_im RMS / max, second half (N)",
-                Box::new(|a| format!("{:.4}/{:.3}", a.e_im_rms_n, a.e_im_max_n)),
-            ),
-        ];
-        for (name, g) in rows.iter() {
+        for (name, g) in ROWS.iter() {
             s += &format!(
                 "{:<38} {:>12} {:>12}\n",
                 name,
@@ -256,4 +123,146 @@ impl Summary {
         );
         s
     }
+}
+/// A settling time in words.
+fn settled(o: Option<f64>) -> String {
+    o.map(|v| format!("{v:.2}"))
+        .unwrap_or_else(|| "never".into())
+}
+
+/// One row of the table: its name, and an axis's figure in words.
+type Row = (&'static str, fn(&AxisSummary) -> String);
+
+/// The rows of the table, in order.
+const ROWS: [Row; 13] = [
+    ("e_r RMS, second half (mm)", |a| {
+        format!("{:.4}", a.e_r_rms_mm)
+    }),
+    ("e_r max, second half (mm)", |a| {
+        format!("{:.4}", a.e_r_max_mm)
+    }),
+    ("e_r max after 2 s / bound mu/k (mm)", |a| {
+        format!("{:.2}/{:.2}", a.e_r_max_after_2s_mm, a.theorem2_bound_mm)
+    }),
+    ("k_hat settles to 5 % / 1 % (s)", |a| {
+        format!(
+            "{}/{}",
+            settled(a.k_settling_5pct_s),
+            settled(a.k_settling_1pct_s)
+        )
+    }),
+    ("d_hat settles to 5 % / 1 % (s)", |a| {
+        format!(
+            "{}/{}",
+            settled(a.d_settling_5pct_s),
+            settled(a.d_settling_1pct_s)
+        )
+    }),
+    ("other estimator k/d to 5 % (s)", |a| {
+        format!(
+            "{}/{}",
+            settled(a.alt_k_settling_5pct_s),
+            settled(a.alt_d_settling_5pct_s)
+        )
+    }),
+    ("total variation of u (N/s)", |a| {
+        format!("{:.2}", a.u_total_variation_n_per_s)
+    }),
+    ("max |u| (N)", |a| format!("{:.2}", a.max_abs_u)),
+    ("final W / w_d (m/s^2)", |a| {
+        format!("{:.3}/{:.1}", a.final_w, a.w_d)
+    }),
+    ("max |eps| (m/s^2)", |a| format!("{:.3}", a.max_tde_error)),
+    ("max 10 ms mean |eps|, armed (m/s^2)", |a| {
+        format!("{:.3}", a.max_tde_error_mean_armed)
+    }),
+    ("eps RMS, second half (m/s^2)", |a| {
+        format!("{:.4}", a.tde_error_rms)
+    }),
+    ("e_im RMS / max, second half (N)", |a| {
+        format!("{:.4}/{:.3}", a.e_im_rms_n, a.e_im_max_n)
+    }),
+];
+
+impl AxisSummary {
+    /// The figures of axis `i` (0 = x, 1 = y): over the second half of the run unless said.
+    fn of(cfg: &Config, records: &[Record], i: usize) -> AxisSummary {
+        let n = records.len();
+        let half = &records[n / 2..];
+        let after2 = records.iter().filter(|r| r.t >= 2.0);
+        let half_dur = (half.len().max(1)) as f64 * cfg.timing.period_s();
+        let window = (cfg.safety.tde_window_ms as f64 * 1e-3 / cfg.timing.period_s())
+            .round()
+            .max(1.0) as usize;
+        let pick = |a: [f64; 2]| a[i];
+        let e_r = |r: &Record| pick([r.e_r_x, r.e_r_y]);
+        let u = |r: &Record| pick([r.u_x, r.u_y]);
+        let eps = |r: &Record| pick([r.tde_error_x, r.tde_error_y]);
+        let rms_of = |f: &dyn Fn(&Record) -> f64| {
+            (half.iter().map(|r| f(r).powi(2)).sum::<f64>() / half.len().max(1) as f64).sqrt()
+        };
+        let e_im = |r: &Record| pick([r.e_im_x, r.e_im_y]);
+        let rms = rms_of(&e_r);
+        let tv: f64 = half.windows(2).map(|w| (u(&w[1]) - u(&w[0])).abs()).sum();
+        let mut mean = WindowedMean::new(window);
+        let mut max_mean: f64 = 0.0;
+        for r in records {
+            let m = mean.push(eps(r).abs());
+            if r.t >= cfg.safety.tde_arm_delay_s {
+                max_mean = max_mean.max(m);
+            }
+        }
+        let (k_true, d_true) = (cfg.environment.stiffness[i], cfg.environment.damping[i]);
+        let k_hat = |r: &Record| [r.k_hat_x, r.k_hat_y][i];
+        let d_hat = |r: &Record| [r.d_hat_x, r.d_hat_y][i];
+        let k_alt = |r: &Record| [r.k_hat_alt_x, r.k_hat_alt_y][i];
+        let d_alt = |r: &Record| [r.d_hat_alt_x, r.d_hat_alt_y][i];
+        AxisSummary {
+            e_r_rms_mm: rms * 1e3,
+            e_r_max_mm: half.iter().map(|r| e_r(r).abs()).fold(0.0, f64::max) * 1e3,
+            e_r_max_after_2s_mm: after2.clone().map(|r| e_r(r).abs()).fold(0.0, f64::max) * 1e3,
+            theorem2_bound_mm: cfg.controller.mu / cfg.controller.k[i] * 1e3,
+            k_settling_5pct_s: settling(records, k_hat, k_true, 0.05),
+            k_settling_1pct_s: settling(records, k_hat, k_true, 0.01),
+            d_settling_5pct_s: settling(records, d_hat, d_true, 0.05),
+            d_settling_1pct_s: settling(records, d_hat, d_true, 0.01),
+            alt_k_settling_5pct_s: settling(records, k_alt, k_true, 0.05),
+            alt_d_settling_5pct_s: settling(records, d_alt, d_true, 0.05),
+            u_total_variation_n_per_s: tv / half_dur,
+            final_w: records.last().map(|r| pick([r.w_x, r.w_y])).unwrap_or(0.0),
+            w_d: cfg.controller.w_d,
+            max_tde_error: records.iter().map(|r| eps(r).abs()).fold(0.0, f64::max),
+            max_tde_error_mean_armed: max_mean,
+            max_abs_u: records.iter().map(|r| u(r).abs()).fold(0.0, f64::max),
+            tde_error_rms: rms_of(&eps),
+            e_im_rms_n: rms_of(&e_im),
+            e_im_max_n: half.iter().map(|r| e_im(r).abs()).fold(0.0, f64::max),
+        }
+    }
+}
+
+/// Every value of every record is finite.
+fn all_finite(records: &[Record]) -> bool {
+    records.iter().all(|r| {
+        [
+            r.x_x,
+            r.x_y,
+            r.u_x,
+            r.u_y,
+            r.e_r_x,
+            r.e_r_y,
+            r.w_x,
+            r.w_y,
+            r.tde_error_x,
+            r.tde_error_y,
+            r.k_hat_x,
+            r.k_hat_y,
+            r.d_hat_x,
+            r.d_hat_y,
+            r.tau_1,
+            r.tau_2,
+        ]
+        .iter()
+        .all(|v| v.is_finite())
+    })
 }

@@ -29,40 +29,7 @@ struct Cli {
 enum Command {
     /// Launch the three processes, run the paper's scenario in real time, print the latency/jitter
     /// report (also written to the report directory as report.json and one .hlog per metric).
-    Run {
-        #[command(flatten)]
-        params: ConfigArgs,
-        /// How long to run after arming, s (Ctrl-C ends earlier, in order).
-        #[arg(long, default_value_t = 40.0)]
-        duration: f64,
-        /// Where the report goes: a directory of this user that nobody else can write (refused
-        /// otherwise, exit 2). The files of an earlier run there are replaced.
-        #[arg(long, default_value = "report")]
-        report_dir: PathBuf,
-        /// The run's name prefix ([A-Za-z0-9_-], 1-24 characters, default: rs<pid>). Each run adds a
-        /// random nonce to it for its iceoryx2 names (`<prefix>_<8 hex digits>`), so runs never see
-        /// each other and nobody can create a run's files first. One live run per prefix.
-        #[arg(long)]
-        prefix: Option<String>,
-        /// Do not ask for SCHED_FIFO or mlockall.
-        #[arg(long)]
-        no_rt: bool,
-        /// Do not record every message to run.mcap in the report directory.
-        #[arg(long)]
-        no_record: bool,
-        /// Directory of plant-proc, controller-proc, estimator-proc (default: next to this binary).
-        #[arg(long)]
-        bin_dir: Option<PathBuf>,
-        /// Inject a fault: `kill:PROCESS@SECONDS`, `stop:PROCESS@SECONDS[+SECONDS]` (SIGKILL / SIGSTOP of
-        /// plant, controller or estimator; a stop with `+D` is continued after D s),
-        /// `steal:cpuN@SECONDS+SECONDS` (a SCHED_FIFO 99 busy loop pinned to CPU N for D s, at most
-        /// 0.9: what a hypervisor that takes one vCPU away does; needs a real-time run),
-        /// `nan-command@SECONDS` (the controller sends NaN), or `wall@SECONDS` (a stiff wall at
-        /// y = 0.62 m, 2e4 N/m, seen by the force sensor). Times count the stack's executed ticks, so a
-        /// stall of the machine neither brings a fault forward nor shortens a stop. Repeatable.
-        #[arg(long, value_name = "FAULT")]
-        inject: Vec<String>,
-    },
+    Run(RunArgs),
     /// Two reports side by side: every metric's percentiles and the ratio B / A. Exit code 1 when a
     /// `--fail-if` threshold is crossed (for CI regression checks), 2 when a report cannot be read.
     Compare {
@@ -84,6 +51,43 @@ enum Command {
         #[arg(long, default_value = "default")]
         preset: Preset,
     },
+}
+
+/// `supervisor run`'s arguments.
+#[derive(clap::Args)]
+struct RunArgs {
+    #[command(flatten)]
+    params: ConfigArgs,
+    /// How long to run after arming, s (Ctrl-C ends earlier, in order).
+    #[arg(long, default_value_t = 40.0)]
+    duration: f64,
+    /// Where the report goes: a directory of this user that nobody else can write (refused
+    /// otherwise, exit 2). The files of an earlier run there are replaced.
+    #[arg(long, default_value = "report")]
+    report_dir: PathBuf,
+    /// The run's name prefix ([A-Za-z0-9_-], 1-24 characters, default: rs<pid>). Each run adds a
+    /// random nonce to it for its iceoryx2 names (`<prefix>_<8 hex digits>`), so runs never see
+    /// each other and nobody can create a run's files first. One live run per prefix.
+    #[arg(long)]
+    prefix: Option<String>,
+    /// Do not ask for SCHED_FIFO or mlockall.
+    #[arg(long)]
+    no_rt: bool,
+    /// Do not record every message to run.mcap in the report directory.
+    #[arg(long)]
+    no_record: bool,
+    /// Directory of plant-proc, controller-proc, estimator-proc (default: next to this binary).
+    #[arg(long)]
+    bin_dir: Option<PathBuf>,
+    /// Inject a fault: `kill:PROCESS@SECONDS`, `stop:PROCESS@SECONDS[+SECONDS]` (SIGKILL / SIGSTOP of
+    /// plant, controller or estimator; a stop with `+D` is continued after D s),
+    /// `steal:cpuN@SECONDS+SECONDS` (a SCHED_FIFO 99 busy loop pinned to CPU N for D s, at most
+    /// 0.9: what a hypervisor that takes one vCPU away does; needs a real-time run),
+    /// `nan-command@SECONDS` (the controller sends NaN), or `wall@SECONDS` (a stiff wall at
+    /// y = 0.62 m, 2e4 N/m, seen by the force sensor). Times count the stack's executed ticks, so a
+    /// stall of the machine neither brings a fault forward nor shortens a stop. Repeatable.
+    #[arg(long, value_name = "FAULT")]
+    inject: Vec<String>,
 }
 
 #[global_allocator]
@@ -265,9 +269,73 @@ fn draw_compare_plot(a: &Path, b: &Path, file: &Path) -> Result<(), String> {
         .ok_or_else(|| format!("{} ended with {status}", bin.display()))
 }
 
+/// Everything of a run, checked before any process starts (the error: exit 2).
+fn run_options(a: RunArgs) -> Result<(RunOptions, PathBuf), ExitCode> {
+    let mut cfg = a.params.load(a.duration)?;
+    for f in &a.inject {
+        parse_fault(f, &mut cfg).map_err(usage_error)?;
+    }
+    cfg.validate_run(a.duration).map_err(usage_error)?;
+    place_loops(&mut cfg).map_err(usage_error)?;
+    let prefix = RunPrefix::new(
+        &a.prefix
+            .unwrap_or_else(|| format!("rs{}", std::process::id())),
+    )
+    .map_err(|e| usage_error(format!("--prefix: {e}")))?;
+    let bin_dir = supervisor::launch::launcher::binary_dir(a.bin_dir.as_deref())
+        .and_then(|d| supervisor::launch::launcher::check_binaries(&d).map(|_| d))
+        .map_err(usage_error)?;
+    let report = supervisor::report::dir::ReportDir::open(&a.report_dir)
+        .map_err(|e| usage_error(format!("--report-dir: {e}")))?;
+    for w in plant_proc::checks::stability_warnings(&cfg) {
+        rt::say!("supervisor: warning: {w}");
+    }
+    let opts = RunOptions {
+        metadata: supervisor::report::metadata::RunMetadata::now(),
+        record: !a.no_record,
+        cfg,
+        duration_s: a.duration,
+        report,
+        prefix,
+        no_rt: a.no_rt,
+        bin_dir,
+    };
+    Ok((opts, a.report_dir))
+}
+
+/// `supervisor run`: the run, its report table, its exit code.
+fn run_command(a: RunArgs) -> ExitCode {
+    let (opts, report_dir) = match run_options(a) {
+        Ok(o) => o,
+        Err(code) => return code,
+    };
+    let interrupted = Arc::new(AtomicBool::new(false));
+    let flag = interrupted.clone();
+    if let Err(e) = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst)) {
+        rt::say!("error: cannot install the Ctrl-C handler: {e}");
+        return ExitCode::from(1);
+    }
+    match run(opts, interrupted) {
+        Ok(report) => {
+            rt::out!("{}", report.table());
+            if !report.files.is_empty() {
+                rt::out!("report written to {}\n", report_dir.display());
+            }
+            ExitCode::from(report.exit_code)
+        }
+        Err(RunError::InterruptedDuringStartup) => {
+            rt::say!("supervisor: {}", RunError::InterruptedDuringStartup);
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            rt::say!("error: {e}");
+            ExitCode::from(e.exit_code())
+        }
+    }
+}
+
 fn main() -> ExitCode {
-    let cli = Cli::parse();
-    match cli.command {
+    match Cli::parse().command {
         Command::Compare {
             a,
             b,
@@ -278,84 +346,6 @@ fn main() -> ExitCode {
             rt::out!("{}", Config::preset(preset).to_toml());
             ExitCode::SUCCESS
         }
-        Command::Run {
-            params,
-            duration,
-            report_dir,
-            prefix,
-            no_rt,
-            no_record,
-            bin_dir,
-            inject,
-        } => {
-            // Everything is checked before any process starts.
-            let mut cfg = match params.load(duration) {
-                Ok(c) => c,
-                Err(code) => return code,
-            };
-            for f in &inject {
-                if let Err(e) = parse_fault(f, &mut cfg) {
-                    return usage_error(e);
-                }
-            }
-            if let Err(e) = cfg.validate_run(duration) {
-                return usage_error(e);
-            }
-            if let Err(e) = place_loops(&mut cfg) {
-                return usage_error(e);
-            }
-            let prefix = match RunPrefix::new(
-                &prefix.unwrap_or_else(|| format!("rs{}", std::process::id())),
-            ) {
-                Ok(p) => p,
-                Err(e) => return usage_error(format!("--prefix: {e}")),
-            };
-            let bin_dir = match supervisor::launch::launcher::binary_dir(bin_dir.as_deref())
-                .and_then(|d| supervisor::launch::launcher::check_binaries(&d).map(|_| d))
-            {
-                Ok(d) => d,
-                Err(e) => return usage_error(e),
-            };
-            let report = match supervisor::report::dir::ReportDir::open(&report_dir) {
-                Ok(r) => r,
-                Err(e) => return usage_error(format!("--report-dir: {e:#}")),
-            };
-            for w in plant_proc::checks::stability_warnings(&cfg) {
-                rt::say!("supervisor: warning: {w}");
-            }
-            let interrupted = Arc::new(AtomicBool::new(false));
-            let flag = interrupted.clone();
-            if let Err(e) = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst)) {
-                rt::say!("error: cannot install the Ctrl-C handler: {e}");
-                return ExitCode::from(1);
-            }
-            let opts = RunOptions {
-                metadata: supervisor::report::metadata::RunMetadata::now(),
-                record: !no_record,
-                cfg,
-                duration_s: duration,
-                report,
-                prefix,
-                no_rt,
-                bin_dir,
-            };
-            match run(opts, interrupted) {
-                Ok(report) => {
-                    rt::out!("{}", report.table());
-                    if !report.files.is_empty() {
-                        rt::out!("report written to {}\n", report_dir.display());
-                    }
-                    ExitCode::from(report.exit_code)
-                }
-                Err(RunError::InterruptedDuringStartup) => {
-                    rt::say!("supervisor: {}", RunError::InterruptedDuringStartup);
-                    ExitCode::SUCCESS
-                }
-                Err(e) => {
-                    rt::say!("error: {e}");
-                    ExitCode::from(e.exit_code())
-                }
-            }
-        }
+        Command::Run(a) => run_command(a),
     }
 }

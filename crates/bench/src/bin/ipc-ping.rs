@@ -90,7 +90,7 @@ fn subscriber(args: &Args, run: &str) -> Result<()> {
         .map_err(|e| anyhow!("listener: {e:?}"))?;
     let _rt = rt::priority::make_realtime("ipc-ping subscriber", true, 79, args.sub_cpu);
     let mut h = histogram();
-    println!("ready");
+    rt::outln!("ready");
     std::io::stdout().flush()?;
     'wait: loop {
         let _ = listener.timed_wait(|_| {}, std::time::Duration::from_millis(100));
@@ -129,7 +129,7 @@ fn publisher(args: &Args) -> Result<()> {
     root.remove_if_fallback();
     let (reaction, wake) = result?;
     let period = args.period_us;
-    println!(
+    rt::outln!(
         "ipc-ping {} us, publisher CPU {:?}, subscriber CPU {:?}: {} samples",
         period,
         args.pub_cpu,
@@ -137,7 +137,7 @@ fn publisher(args: &Args) -> Result<()> {
         reaction.len()
     );
     for (name, h) in [("reaction", &reaction), ("wake", &wake)] {
-        println!(
+        rt::outln!(
             "{name:<9} p50 {:8.1}  p90 {:8.1}  p99 {:8.1}  p99.9 {:8.1}  max {:8.1} us",
             h.value_at_quantile(0.5) as f64 / 1e3,
             h.value_at_quantile(0.9) as f64 / 1e3,

@@ -194,7 +194,7 @@ impl Startup<'_> {
     fn start_child(&mut self, p: Process) -> Result<(), RunError> {
         let attempts = match spec(p).policy.on_death {
             OnDeath::Restart => 1 + self.cfg.safety.estimator_max_restarts,
-            OnDeath::SafeStop => 1,
+            OnDeath::SafeStop | OnDeath::Ignore => 1,
         };
         for attempt in 1..=attempts {
             let Some(status) = self.wait_ready(p)? else {

@@ -258,35 +258,50 @@ impl<'a> Monitor<'a> {
         drain_heartbeats(&self.ports, &mut self.health, |h| {
             record.record(Rec::Heartbeat(now, *h))
         });
-        let mut trip = None;
-        let period = self.cfg.timing.period_ns();
+        let trip = self.drain_states(now);
+        trip.or(self.drain_commands(now))
+            .or(self.drain_profiles(now))
+    }
+
+    /// A wake-up of loop `l` for `deadline_ns` at `wake_ns`, to the stall tracker.
+    fn observe(&mut self, l: Loop, deadline_ns: u64, wake_ns: u64, late: bool) {
         let running = self.phase == Phase::Running;
+        if let Some(e) = self.stalls.observe(l, deadline_ns, wake_ns, late, running) {
+            self.on_stall(e);
+        }
+    }
+
+    /// The plant's states: its output, its stalls, the observer's triggers.
+    fn drain_states(&mut self, now: u64) -> Option<Trip> {
+        let (mut trip, period) = (None, self.cfg.timing.period_ns());
         while let Some(st) = rt::ipc::receive(&self.ports.states) {
             if st.check_version().is_err() {
                 self.obs.counts.version_mismatches += 1;
-                trip = trip.or(Some(
-                    Trip::of(StopReason::ProtocolMismatch, Process::Plant).values(
-                        st.protocol_version as f64,
-                        ipc_types::PROTOCOL_VERSION as f64,
-                    ),
-                ));
+                let (got, ours) = (
+                    st.protocol_version as f64,
+                    ipc_types::PROTOCOL_VERSION as f64,
+                );
+                let t = Trip::of(StopReason::ProtocolMismatch, Process::Plant).values(got, ours);
+                trip = trip.or(Some(t));
                 continue;
             }
             self.health[Process::Plant].on_output();
             self.plant_tick = st.seq;
+            // The state of seq 0 is published at arming, not at a tick.
             if st.seq > 0 {
-                let late = crate::monitor::stall::of_plant_state(&st, period).is_some();
-                let obs = self
-                    .stalls
-                    .observe(Loop::Plant, st.tick_ns, st.wake_ns, late, running);
-                if let Some(e) = obs {
-                    self.on_stall(e);
-                }
+                let late = stall::of_plant_state(&st, period).is_some();
+                self.observe(Loop::Plant, st.tick_ns, st.wake_ns, late);
             }
             self.record.record(Rec::State(now, st));
             trip = trip.or(self.obs.on_state(&st));
             self.forward_notices(now);
         }
+        trip
+    }
+
+    /// The controller's commands: the observer's triggers.
+    fn drain_commands(&mut self, now: u64) -> Option<Trip> {
+        let mut trip = None;
         while let Some(c) = rt::ipc::receive(&self.ports.commands) {
             if c.check_version().is_err() {
                 self.obs.counts.version_mismatches += 1;
@@ -296,6 +311,12 @@ impl<'a> Monitor<'a> {
             trip = trip.or(self.obs.on_command(&c));
             self.forward_notices(now);
         }
+        trip
+    }
+
+    /// The estimator's profiles: the end of a degraded window, its stalls, the observer's checks.
+    fn drain_profiles(&mut self, now: u64) -> Option<Trip> {
+        let mut trip = None;
         while let Some(p) = rt::ipc::receive(&self.ports.profiles) {
             if p.check_version().is_err() {
                 self.obs.counts.version_mismatches += 1;
@@ -310,12 +331,7 @@ impl<'a> Monitor<'a> {
             // Stand-by profiles carry no tick: they are not timed.
             if p.tick_ns != 0 {
                 let late = p.wake_ns.saturating_sub(p.tick_ns) >= LATE_NS;
-                let obs = self
-                    .stalls
-                    .observe(Loop::Estimator, p.tick_ns, p.wake_ns, late, running);
-                if let Some(e) = obs {
-                    self.on_stall(e);
-                }
+                self.observe(Loop::Estimator, p.tick_ns, p.wake_ns, late);
             }
             self.record.record(Rec::Profile(now, p));
             trip = trip.or(self.obs.on_profile(&p));
@@ -417,7 +433,7 @@ impl<'a> Monitor<'a> {
                 }
                 None
             }
-            OnDeath::Restart => None,
+            OnDeath::Restart | OnDeath::Ignore => None,
         }
     }
 

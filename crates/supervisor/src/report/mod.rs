@@ -333,6 +333,11 @@ impl RunReport {
 
     /// Counts, stalls, closed-loop figures, warnings and allocations.
     fn table_counts(&self) -> String {
+        self.table_telemetry() + &self.table_stalls_and_loops() + &self.table_control()
+    }
+
+    /// The counts of the telemetry: messages, misses, overruns, losses.
+    fn table_telemetry(&self) -> String {
         let mut s = String::new();
         let c = &self.counts;
         s += &format!(
@@ -353,6 +358,12 @@ impl RunReport {
             c.estimator_lost_samples,
             c.version_mismatches
         );
+        s
+    }
+
+    /// Host stalls by kind, and where and when each loop ran.
+    fn table_stalls_and_loops(&self) -> String {
+        let mut s = String::new();
         let st = &self.stalls;
         s += &format!(
             "host stalls: {} (total {:.1} ms, longest {:.1} ms; whole machine {}, one CPU {}, plant only {}, supervisor only {}, estimator only {})  overrun policy {}, real-time factor {:.4}\n",
@@ -383,6 +394,12 @@ impl RunReport {
             t.phase_us.monitor,
             t.phase_us.estimator
         );
+        s
+    }
+
+    /// The closed-loop figures, warnings and allocations.
+    fn table_control(&self) -> String {
+        let mut s = String::new();
         let k = &self.control;
         s += &format!(
             "control: e_r max after 2 s [{:.3}, {:.3}] mm  W max [{:.3}, {:.3}]  k_hat [{:.3}, {:.3}]  d_hat [{:.3}, {:.3}]  sim time {:.2} s\n",

@@ -7,7 +7,7 @@
 
 use std::collections::BTreeMap;
 use std::os::unix::process::CommandExt as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
@@ -200,9 +200,36 @@ fn deliver(
 /// One fault and the relaunch after it.
 fn trial(kind: &str, prefix: &str, out: &Path, rng: &mut StdRng, t: &mut Tally) -> Result<()> {
     let dir = out.join(prefix);
+    let (st, missed, pids) = faulted_run(kind, prefix, &dir, rng)?;
+    let re_dir = relaunch(kind, prefix, out, t)?;
+    count_leftovers(kind, prefix, &pids, t);
+    t.n += 1;
+    let outcome = if missed {
+        format!("{} (target gone: no signal)", describe(st))
+    } else {
+        describe(st)
+    };
+    *t.outcomes.entry(outcome).or_default() += 1;
+    for d in [&dir, &re_dir] {
+        let _ = std::fs::remove_dir_all(d);
+        for ext in ["stderr", "done"] {
+            let _ = std::fs::remove_file(d.with_extension(ext));
+        }
+    }
+    Ok(())
+}
+
+/// The faulted run: its exit status (None: it did not end and was killed), whether the target was
+/// gone before the fault, and every process it ever had.
+fn faulted_run(
+    kind: &str,
+    prefix: &str,
+    dir: &Path,
+    rng: &mut StdRng,
+) -> Result<(Option<ExitStatus>, bool, Vec<i32>)> {
     // The estimator's four deaths need 1.6 s of run; the others 1.5 s.
     let duration = if kind == DOUBLES[1] { "6" } else { "1.5" };
-    let mut sup = spawn(prefix, duration, &dir)?;
+    let mut sup = spawn(prefix, duration, dir)?;
     let started = Instant::now();
     let mut pids: Vec<i32> = Vec::new();
     let (st, missed) = std::thread::scope(|s| {
@@ -222,7 +249,7 @@ fn trial(kind: &str, prefix: &str, out: &Path, rng: &mut StdRng, t: &mut Tally) 
             }
             seen
         });
-        let r = deliver(kind, prefix, &mut sup, &dir, rng);
+        let r = deliver(kind, prefix, &mut sup, dir, rng);
         let _ = std::fs::write(dir.with_extension("done"), "");
         pids = watch.join().unwrap_or_default();
         r
@@ -231,7 +258,11 @@ fn trial(kind: &str, prefix: &str, out: &Path, rng: &mut StdRng, t: &mut Tally) 
         let _ = sup.kill();
         let _ = sup.wait();
     }
-    // The relaunch, at once.
+    Ok((st, missed, pids))
+}
+
+/// A relaunch with the same prefix, at once; its directory. A failed one is counted and shown.
+fn relaunch(kind: &str, prefix: &str, out: &Path, t: &mut Tally) -> Result<PathBuf> {
     let re_dir = out.join(format!("{prefix}-relaunch"));
     let mut re = spawn(prefix, "0.5", &re_dir)?;
     let re_st = wait_exit(&mut re, Duration::from_secs(60));
@@ -240,12 +271,17 @@ fn trial(kind: &str, prefix: &str, out: &Path, rng: &mut StdRng, t: &mut Tally) 
         t.relaunch_failures += 1;
         let _ = re.kill();
         let _ = re.wait();
-        eprintln!(
+        rt::say!(
             "stack-bench: relaunch after '{kind}' failed ({}):\n{}",
             describe(re_st),
             std::fs::read_to_string(re_dir.with_extension("stderr")).unwrap_or_default()
         );
     }
+    Ok(re_dir)
+}
+
+/// Orphans and stale files of the faulted run, counted (and the orphans killed).
+fn count_leftovers(kind: &str, prefix: &str, pids: &[i32], t: &mut Tally) {
     // Orphans: a process of the faulted run still alive now, 1 s and more after its supervisor ended.
     std::thread::sleep(Duration::from_millis(100));
     let orphans: Vec<i32> = pids
@@ -258,7 +294,7 @@ fn trial(kind: &str, prefix: &str, out: &Path, rng: &mut StdRng, t: &mut Tally) 
         .collect();
     if !orphans.is_empty() {
         t.orphans += 1;
-        eprintln!("stack-bench: orphans after '{kind}': {orphans:?}");
+        rt::say!("stack-bench: orphans after '{kind}': {orphans:?}");
         for p in orphans {
             rt::sys::kill(p, rt::sys::SIGKILL);
         }
@@ -266,22 +302,8 @@ fn trial(kind: &str, prefix: &str, out: &Path, rng: &mut StdRng, t: &mut Tally) 
     let stale = files_of(prefix);
     if !stale.is_empty() {
         t.stale_files += 1;
-        eprintln!("stack-bench: stale files after '{kind}': {stale:?}");
+        rt::say!("stack-bench: stale files after '{kind}': {stale:?}");
     }
-    t.n += 1;
-    let outcome = if missed {
-        format!("{} (target gone: no signal)", describe(st))
-    } else {
-        describe(st)
-    };
-    *t.outcomes.entry(outcome).or_default() += 1;
-    for d in [&dir, &re_dir] {
-        let _ = std::fs::remove_dir_all(d);
-        for ext in ["stderr", "done"] {
-            let _ = std::fs::remove_file(d.with_extension(ext));
-        }
-    }
-    Ok(())
 }
 
 /// Every fault kind of the campaign.
@@ -320,7 +342,7 @@ pub fn campaign(count: u32, seed: u64, out: &Path) -> Result<()> {
             tallies.entry(kind.clone()).or_default(),
         )?;
         if (i + 1) % 10 == 0 {
-            eprintln!(
+            rt::say!(
                 "stack-bench: {} of {count} external faults ({:.0} s)",
                 i + 1,
                 t0.elapsed().as_secs_f64()
@@ -332,10 +354,14 @@ pub fn campaign(count: u32, seed: u64, out: &Path) -> Result<()> {
 }
 
 fn print(count: u32, seed: u64, tallies: &BTreeMap<String, Tally>) {
-    println!("external fault campaign: {count} faults, seed {seed}");
-    println!(
+    rt::outln!("external fault campaign: {count} faults, seed {seed}");
+    rt::outln!(
         "{:<50} {:>4} {:>8} {:>6} {:>9}   outcomes (the faulted supervisor's end)",
-        "fault", "n", "orphans", "stale", "relaunch"
+        "fault",
+        "n",
+        "orphans",
+        "stale",
+        "relaunch"
     );
     let mut total = Tally::default();
     for (k, t) in tallies {
@@ -344,7 +370,7 @@ fn print(count: u32, seed: u64, tallies: &BTreeMap<String, Tally>) {
             .iter()
             .map(|(o, n)| format!("{n} x {o}"))
             .collect();
-        println!(
+        rt::outln!(
             "{:<50} {:>4} {:>8} {:>6} {:>9}   {}",
             k,
             t.n,
@@ -358,8 +384,11 @@ fn print(count: u32, seed: u64, tallies: &BTreeMap<String, Tally>) {
         total.stale_files += t.stale_files;
         total.relaunch_failures += t.relaunch_failures;
     }
-    println!(
+    rt::outln!(
         "total: {} faults, {} with orphans, {} with stale files, {} relaunch failures",
-        total.n, total.orphans, total.stale_files, total.relaunch_failures
+        total.n,
+        total.orphans,
+        total.stale_files,
+        total.relaunch_failures
     );
 }

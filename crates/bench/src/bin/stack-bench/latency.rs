@@ -203,7 +203,7 @@ fn us(ns: u64) -> f64 {
 }
 
 fn pct_row(name: &str, p: &Percentiles) {
-    println!(
+    rt::outln!(
         "{:<34} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>10}",
         name,
         us(p.p50_ns),
@@ -227,10 +227,29 @@ fn ratio(a: u64, b: Option<u64>) -> String {
 type RatioRow<'a> = (&'a str, Option<&'a Percentiles>, Option<u64>, Option<u64>);
 
 fn print_latency(label: &str, period_us: u32, limits: &Limits, run: &StackRun) {
-    println!("\n== {label}");
-    println!(
+    let (metrics, cyc) = print_percentiles(label, period_us, limits, run);
+    print_ratios(limits, &metrics, cyc.as_ref());
+    print_events_and_stalls(run);
+    print_counts_and_usage(run);
+}
+
+/// The limit rows and every metric of the run, p50 to max: the run's metrics, and cyclictest's.
+fn print_percentiles(
+    label: &str,
+    period_us: u32,
+    limits: &Limits,
+    run: &StackRun,
+) -> (BTreeMap<String, Percentiles>, Option<Percentiles>) {
+    rt::outln!("\n== {label}");
+    rt::outln!(
         "{:<34} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10}",
-        "metric (us)", "p50", "p90", "p99", "p99.9", "max", "count"
+        "metric (us)",
+        "p50",
+        "p90",
+        "p99",
+        "p99.9",
+        "max",
+        "count"
     );
     let cyc = limits.cyclictest.as_ref().map(Percentiles::of);
     if let Some(p) = &cyc {
@@ -247,6 +266,15 @@ fn print_latency(label: &str, period_us: u32, limits: &Limits, run: &StackRun) {
     for (name, p) in &metrics {
         pct_row(name, p);
     }
+    (metrics, cyc)
+}
+
+/// Each stack metric over its limit.
+fn print_ratios(
+    limits: &Limits,
+    metrics: &BTreeMap<String, Percentiles>,
+    cyc: Option<&Percentiles>,
+) {
     // Each stack metric over its limit: the plant's wake-up over cyclictest; the controller's
     // reaction over ipc-ping on one CPU (the plan puts them on one); sense-to-command over ipc-ping
     // plus the controller's compute (percentile by percentile: an upper bound of the sum's).
@@ -257,8 +285,8 @@ fn print_latency(label: &str, period_us: u32, limits: &Limits, run: &StackRun) {
         (
             "plant_wake_latency / cyclictest",
             metrics.get("plant_wake_latency"),
-            cyc.as_ref().map(|c| c.p50_ns),
-            cyc.as_ref().map(|c| c.p99_ns),
+            cyc.map(|c| c.p50_ns),
+            cyc.map(|c| c.p99_ns),
         ),
         (
             "controller_reaction / ipc-ping one CPU",
@@ -273,10 +301,10 @@ fn print_latency(label: &str, period_us: u32, limits: &Limits, run: &StackRun) {
             sum(|p| p.p99_ns),
         ),
     ];
-    println!("{:<42} {:>9} {:>9}", "ratio to the limit", "p50", "p99");
+    rt::outln!("{:<42} {:>9} {:>9}", "ratio to the limit", "p50", "p99");
     for (name, m, l50, l99) in rows {
         if let Some(m) = m {
-            println!(
+            rt::outln!(
                 "{:<42} {:>9} {:>9}",
                 name,
                 ratio(m.p50_ns, l50),
@@ -284,11 +312,18 @@ fn print_latency(label: &str, period_us: u32, limits: &Limits, run: &StackRun) {
             );
         }
     }
+}
+
+/// A safe stop or a restart during the measurement (it is then not nominal), and the host stalls.
+fn print_events_and_stalls(run: &StackRun) {
     if !run.report["safe_stop"].is_null() {
         let s = &run.report["safe_stop"];
-        println!(
+        rt::outln!(
             "SAFE STOP during the measurement: {} at {} s (value {}, limit {})",
-            s["reason"], s["at_s"], s["value"], s["limit"]
+            s["reason"],
+            s["at_s"],
+            s["value"],
+            s["limit"]
         );
     }
     for r in run.report["estimator_restarts"]
@@ -296,13 +331,14 @@ fn print_latency(label: &str, period_us: u32, limits: &Limits, run: &StackRun) {
         .into_iter()
         .flatten()
     {
-        println!(
+        rt::outln!(
             "ESTIMATOR RESTART during the measurement at {} s: {}",
-            r["died_at_s"], r["why"]
+            r["died_at_s"],
+            r["why"]
         );
     }
     let st = &run.report["stalls"];
-    println!(
+    rt::outln!(
         "host stalls {} (total {:.1} ms, longest {:.1} ms; whole machine {}, one CPU {}, plant only {}, supervisor only {}, estimator only {})  real-time factor {:.4}",
         st["count"],
         st["total_ms"].as_f64().unwrap_or(0.0),
@@ -316,10 +352,14 @@ fn print_latency(label: &str, period_us: u32, limits: &Limits, run: &StackRun) {
             .as_f64()
             .unwrap_or(0.0)
     );
+}
+
+/// Misses, overruns, where the loops ran, CPU and memory of each process.
+fn print_counts_and_usage(run: &StackRun) {
     let c = &run.report["counts"];
     let states = c["states_received"].as_f64().unwrap_or(0.0).max(1.0);
     let per_10k = |k: &str| c[k].as_f64().unwrap_or(0.0) / states * 1e4;
-    println!(
+    rt::outln!(
         "missed commands {} ({:.1} per 10 000 periods)  longest streak {}  plant overruns {} ({:.1} per 10 000)  late commands {}  lost states {}  real-time {}",
         c["missed_commands"],
         per_10k("missed_commands"),
@@ -331,9 +371,10 @@ fn print_latency(label: &str, period_us: u32, limits: &Limits, run: &StackRun) {
         run.report["realtime"]["real_time"]
     );
     let t = &run.report["timing"];
-    println!(
+    rt::outln!(
         "loops: CPU {}  phase after the plant's tick (us) {}",
-        t["cpu"], t["phase_us"]
+        t["cpu"],
+        t["phase_us"]
     );
     let total: f64 = run.usage.values().map(|u| u.0).sum();
     let per: Vec<String> = run
@@ -341,7 +382,7 @@ fn print_latency(label: &str, period_us: u32, limits: &Limits, run: &StackRun) {
         .iter()
         .map(|(n, (c, r))| format!("{n} {c:.1} % / {r:.1} MB"))
         .collect();
-    println!(
+    rt::outln!(
         "CPU (one core) / RSS: {}  | total CPU {total:.1} %",
         per.join(", ")
     );
@@ -386,7 +427,7 @@ fn plot(out: &Path, half: &str, label: &str, limits: &Limits, run_dir: &Path) ->
     )?;
     let p = out.join(format!("latency-{half}.png"));
     std::fs::write(&p, png).with_context(|| format!("writing {}", p.display()))?;
-    println!("plot: {}", p.display());
+    rt::outln!("plot: {}", p.display());
     Ok(())
 }
 
@@ -410,7 +451,7 @@ fn measure_limits(duration: u64, period_us: u32, cfg: &Config, dir: &Path) -> Re
         cross = Some(ipc_ping(duration, period_us, (fast, slow), &d)?);
         dirs[1] = Some(d);
     } else {
-        eprintln!("stack-bench: one CPU: no ipc-ping rows (they need two CPUs to compare)");
+        rt::say!("stack-bench: one CPU: no ipc-ping rows (they need two CPUs to compare)");
     }
     Ok(Limits {
         cyclictest,
@@ -430,9 +471,7 @@ pub(crate) fn latency(
     let cfg = Config::preset(*preset);
     let period_us = cfg.timing.period_us;
     if !have("cyclictest") {
-        eprintln!(
-            "stack-bench: cyclictest not found (apt-get install rt-tests); no cyclictest row"
-        );
+        rt::say!("stack-bench: cyclictest not found (apt-get install rt-tests); no cyclictest row");
     }
     let stress_ok = have("stress-ng");
     for stressed in [false, true] {
@@ -440,7 +479,7 @@ pub(crate) fn latency(
             continue;
         }
         if stressed && !stress_ok {
-            eprintln!(
+            rt::say!(
                 "stack-bench: stress-ng not found (apt-get install stress-ng); skipping the loaded half"
             );
             continue;

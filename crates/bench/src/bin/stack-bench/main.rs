@@ -176,7 +176,7 @@ fn faults(count: u32, seed: u64, out: &Path) -> Result<()> {
         }
         let _ = std::fs::remove_dir_all(&dir);
         if (i + 1) % 20 == 0 {
-            eprintln!("stack-bench: {} of {count} faults", i + 1);
+            rt::say!("stack-bench: {} of {count} faults", i + 1);
         }
     }
     print_campaign(count, seed, &outcomes, &det, &brk);
@@ -191,10 +191,17 @@ fn print_campaign(
     det: &BTreeMap<String, Histogram<u64>>,
     brk: &BTreeMap<String, Histogram<u64>>,
 ) {
-    println!("fault campaign: {count} faults, seed {seed}");
-    println!(
+    rt::outln!("fault campaign: {count} faults, seed {seed}");
+    rt::outln!(
         "{:<18} {:>6} {:>10} {:>10} {:>10}   {:>10} {:>10} {:>10}",
-        "fault", "n", "det p50", "det p99", "det max", "brake p50", "brake p99", "brake max"
+        "fault",
+        "n",
+        "det p50",
+        "det p99",
+        "det max",
+        "brake p50",
+        "brake p99",
+        "brake max"
     );
     let ms = |h: Option<&Histogram<u64>>, q: f64| {
         h.map(|h| {
@@ -213,7 +220,7 @@ fn print_campaign(
     for (kind, o) in outcomes {
         let n: u32 = o.values().sum();
         let (d, b) = (det.get(kind), brk.get(kind));
-        println!(
+        rt::outln!(
             "{:<18} {:>6} {:>10} {:>10} {:>10}   {:>10} {:>10} {:>10}",
             kind,
             n,
@@ -225,10 +232,10 @@ fn print_campaign(
             ms(b, 1.0)
         );
         for (r, c) in o {
-            println!("    {c:>4} x {r}");
+            rt::outln!("    {c:>4} x {r}");
         }
     }
-    println!(
+    rt::outln!(
         "(latencies in ms: detection = fault onset to trigger; brake = trigger to the first state showing the plant braking)"
     );
 }

@@ -47,16 +47,18 @@ impl SoakCounts {
     fn add(&mut self, rep: &Value) {
         if let Some(r) = rep["safe_stop"]["reason"].as_str() {
             *self.safe_stops.entry(r.to_string()).or_default() += 1;
-            eprintln!(
+            rt::say!(
                 "stack-bench: run {} ended in a safe stop: {}",
-                self.runs, rep["safe_stop"]
+                self.runs,
+                rep["safe_stop"]
             );
         }
         for r in rep["estimator_restarts"].as_array().into_iter().flatten() {
             let cause = r["cause"].as_str().unwrap_or("unknown").to_string();
-            eprintln!(
+            rt::say!(
                 "stack-bench: run {}: estimator restarted: {}",
-                self.runs, r["why"]
+                self.runs,
+                r["why"]
             );
             *self.restarts.entry(cause).or_default() += 1;
         }
@@ -82,7 +84,7 @@ impl SoakCounts {
     fn print(&self, stolen: Option<Stolen>) {
         let stops: u32 = self.safe_stops.values().sum();
         let restarts: u32 = self.restarts.values().sum();
-        println!(
+        rt::outln!(
             "soak: {} runs, {:.0} s armed; safe stops {stops} {:?}; estimator restarts {restarts} \
              {:?}; warnings: TDE error {}, adaptive gain {}; missed commands {}",
             self.runs,
@@ -94,9 +96,10 @@ impl SoakCounts {
             self.missed_commands
         );
         if let Some(s) = stolen {
-            println!(
+            rt::outln!(
                 "steals injected: {} ({} ms in all; a random CPU, 50-300 ms, every 2-10 s)",
-                s.steals, s.total_ms
+                s.steals,
+                s.total_ms
             );
         }
         let kinds: Vec<String> = self
@@ -105,7 +108,7 @@ impl SoakCounts {
             .map(|(k, n)| format!("{k} {n}"))
             .collect();
         let accounted: f64 = self.by_kind.values().sum();
-        println!(
+        rt::outln!(
             "host stalls {} (total {:.1} ms, longest {:.1} ms): {}; one CPU by CPU {:?} (of the \
              records kept); accounted for by kind: {accounted}",
             self.stalls,
@@ -167,7 +170,7 @@ pub fn soak(
             }
         }
         c.runs += 1;
-        eprintln!(
+        rt::say!(
             "stack-bench: run {} done ({:.0} of {duration} s)",
             c.runs,
             start.elapsed().as_secs_f64()

@@ -80,7 +80,7 @@ pub fn generate(
         let cpu = cpus[rng.random_range(0..cpus.len())];
         let ms = rng.random_range(a.min_ms..=a.max_ms);
         if verbose {
-            eprintln!(
+            rt::say!(
                 "stack-bench steal: cpu{cpu} for {ms} ms at {:.1} s",
                 t0.elapsed().as_secs_f64()
             );
@@ -99,9 +99,10 @@ pub fn run(a: &StealArgs, duration_s: u64) -> Result<()> {
     ctrlc::set_handler(move || s.store(true, Ordering::SeqCst))?;
     let d = (duration_s > 0).then(|| Duration::from_secs(duration_s));
     let done = generate(a, d, &stop, true)?;
-    println!(
+    rt::outln!(
         "stack-bench steal: {} steals, {} ms stolen in all",
-        done.steals, done.total_ms
+        done.steals,
+        done.total_ms
     );
     Ok(())
 }

@@ -1,0 +1,129 @@
+//! The process table is whole and consistent: every process has a row with a policy, ports, a hang
+//! limit, a placement, a start and report entries; every service a process reads has one writer.
+
+use ipc_types::{Loop, PerLoop, PerProcess, Process, Service};
+use robot_config::processes::{
+    OnDeath, OnHang, OnSupervisorSilence, PROCESSES, Port, spec, start_order,
+};
+use robot_config::{Config, Realtime};
+
+/// Who publishes each service: one process, or the supervisor (None).
+fn writers(s: Service) -> Vec<Option<Process>> {
+    let mut w: Vec<Option<Process>> = (Process::ALL.into_iter())
+        .filter(|p| spec(*p).ports.contains(&Port::Publishes(s)))
+        .map(Some)
+        .collect();
+    if s == Service::SupervisorCommand {
+        w.push(None);
+    }
+    w
+}
+
+#[test]
+fn every_process_has_a_row_with_a_policy_ports_and_a_hang_limit() {
+    let cfg = Config::default();
+    for p in Process::ALL {
+        let row = spec(p);
+        assert_eq!(row.process, p, "the row of {p:?} is in its place");
+        // It heartbeats, hears the supervisor, and is judged hung within a configured limit.
+        assert!(
+            row.ports.contains(&Port::Publishes(Service::Heartbeat(p))),
+            "{p:?}"
+        );
+        assert!(
+            row.ports.contains(&Port::Reads(Service::SupervisorCommand)),
+            "{p:?}"
+        );
+        let hang_ms = row.hang_limit.ms(&cfg.safety);
+        assert!(hang_ms >= cfg.safety.child_heartbeat_timeout_ms, "{p:?}");
+        // A process that is killed when hung must not be one whose death stops the robot (the kill
+        // would be a safe stop by another name); only such a process runs on when its supervisor goes
+        // silent.
+        let critical = row.policy.on_death == OnDeath::SafeStop;
+        if row.policy.on_hang == OnHang::Kill {
+            assert!(!critical, "{p:?}");
+        }
+        if row.policy.on_supervisor_silence == OnSupervisorSilence::RunOn {
+            assert!(!critical, "{p:?}");
+        }
+        assert!(row.topic.starts_with('/'), "{p:?}");
+    }
+    let topics: Vec<&str> = PROCESSES.values().map(|r| r.topic).collect();
+    let mut unique = topics.clone();
+    unique.sort_unstable();
+    unique.dedup();
+    assert_eq!(
+        unique.len(),
+        topics.len(),
+        "recording topics are distinct: {topics:?}"
+    );
+}
+
+#[test]
+fn every_service_a_process_reads_or_listens_to_has_exactly_one_writer() {
+    for p in Process::ALL {
+        for port in spec(p).ports {
+            let s = match port {
+                Port::Reads(s) | Port::Listens(s) => *s,
+                Port::Publishes(_) | Port::Notifies(_) => continue,
+            };
+            assert_eq!(writers(s).len(), 1, "{s:?}, read by {p:?}");
+            if let Port::Listens(s) = port {
+                let notified = (Process::ALL.into_iter())
+                    .filter(|q| spec(*q).ports.contains(&Port::Notifies(*s)))
+                    .count();
+                assert_eq!(notified, 1, "the event {s:?} {p:?} waits on");
+            }
+        }
+    }
+}
+
+#[test]
+fn the_start_order_starts_each_process_once_after_those_it_needs() {
+    let order = start_order();
+    assert_eq!(order.len(), Process::COUNT);
+    for p in Process::ALL {
+        let at = order.iter().position(|x| *x == p).expect("started");
+        for needed in spec(p).starts_after {
+            assert!(
+                order.iter().position(|x| x == needed).unwrap() < at,
+                "{p:?} after {needed:?}"
+            );
+        }
+    }
+    assert_eq!(
+        order,
+        vec![Process::Plant, Process::Estimator, Process::Controller]
+    );
+}
+
+#[test]
+fn every_loop_has_its_settings_a_placement_and_report_entries() {
+    let r = Realtime::default();
+    let plan = r.placement(&[0, 1], &[]);
+    for l in Loop::ALL {
+        // Its priority and CPU fields, by the names validation uses.
+        assert!((1..=99).contains(&r.priority(l)), "{l:?}");
+        let field = Realtime::field(l, "cpu");
+        let toml = format!(
+            "[realtime]\n{} = 5000\n",
+            field.trim_start_matches("realtime.")
+        );
+        let e =
+            Config::from_preset_and_toml(robot_config::Preset::Default, &toml, "t").unwrap_err();
+        assert!(e.to_string().contains(&field), "{e}");
+        // Placed on two CPUs, and in the report under its name.
+        assert!(plan[l].is_some(), "{l:?}");
+    }
+    // The loops that judge each other within 75 ms share the control CPU; the others do not.
+    for l in Loop::ALL {
+        let control = robot_config::processes::on_control_cpu(l);
+        assert_eq!(plan[l] == plan[Loop::Plant], control, "{l:?}");
+    }
+    let json = serde_json::to_value(PerLoop::from_fn(|l| l as u8)).unwrap();
+    for l in Loop::ALL {
+        assert_eq!(json[l.name()], l as u8, "{json}");
+    }
+    let json = serde_json::to_value(PerProcess::from_fn(|p| p.name())).unwrap();
+    assert_eq!(json.as_object().unwrap().len(), Process::COUNT, "{json}");
+}
