@@ -54,7 +54,7 @@ fn benches(c: &mut Criterion) {
         })
     });
 
-    let mut sim = sim::lockstep::Lockstep::new(&cfg);
+    let mut sim = sim::lockstep::Lockstep::new(&cfg, sim::lockstep::OnTrip::RunOn);
     c.bench_function("lockstep period (all three cores)", |b| {
         b.iter(|| black_box(sim.step()))
     });

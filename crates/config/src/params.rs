@@ -144,13 +144,19 @@ pub struct Robot {
     pub viscous_friction: f64,
     /// Coulomb joint friction, N m. Default 0.4 (paper section 5).
     pub coulomb_friction: f64,
-    /// Joint speed s of the smooth sign q'/sqrt(q'^2 + s^2) (71 % at q' = s), rad/s. Default 1e-4:
-    /// faithful to a sign() friction (ten times smaller changes TV(u) and the TDE error over
-    /// 20-40 s by under 2 %; the earlier 0.01 flattered the controller by 20-60 %).
-    pub coulomb_smoothing: f64,
-    /// Motor torque limit, N m, each motor. Default 50: the paper's trajectory needs peaks of about
-    /// 31 and 37 N m in the vertical plane (a 750 W servo, 2.4 N m rated, through a 20:1 reducer).
+    /// Motor torque limit, N m, each motor: a drive's current limit (a 750 W servo, 2.4 N m rated,
+    /// through a 20:1 reducer). Default 50: enough for the paper's trajectory in nominal runs (peaks
+    /// of about 31 and 37 N m in the vertical plane); an unsensed wall or a 2 kg payload in the
+    /// vertical plane saturate it (docs/RESULTS.md).
     pub torque_limit: f64,
+    /// Whether the motors stop at `torque_limit`. false: they apply any torque asked, as the paper's
+    /// simulation does (the brake stays within `torque_limit` still, and a command beyond
+    /// `safety.max_command_force` is still never applied). Default true.
+    pub torque_limited: bool,
+    /// What the drive holds constant over a period: `torque` (the motor torques computed at the
+    /// period's start, J^T u at that pose: what a drive's current loop holds) or `force` (the
+    /// Cartesian force u, the torques following the pose within the period). Default `torque`.
+    pub drive_hold: DriveHold,
     /// Joint damping of the controlled stop, N m s/rad (then clipped to the torque limit). Default 20.
     pub brake_damping: f64,
     /// Joint speed below which the braking robot is held, rad/s. Default 0.01.
@@ -168,10 +174,33 @@ impl Default for Robot {
             g: 9.81,
             viscous_friction: 0.2,
             coulomb_friction: 0.4,
-            coulomb_smoothing: 1e-4,
             torque_limit: 50.0,
+            torque_limited: true,
+            drive_hold: DriveHold::Torque,
             brake_damping: 20.0,
             hold_speed: 0.01,
+        }
+    }
+}
+
+/// What the drive holds constant over one period (`robot.drive_hold`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum DriveHold {
+    /// The motor torques of the period's start.
+    #[default]
+    Torque,
+    /// The Cartesian force u (the torques J^T u follow the pose within the period).
+    Force,
+}
+
+impl Robot {
+    /// The torque each motor can give, N m (infinite when `torque_limited` is false).
+    pub fn drive_limit(&self) -> f64 {
+        if self.torque_limited {
+            self.torque_limit
+        } else {
+            f64::INFINITY
         }
     }
 }
@@ -396,6 +425,9 @@ pub struct Safety {
     pub gain_warning_ratio: f64,
     /// Largest command force accepted by the plant, N (larger is out of range: never applied). Default 200.
     pub max_command_force: f64,
+    /// A motor at its torque limit this long without a break is a warning (the drive cannot give
+    /// what the controller asks; not a stop), ms. Default 100.
+    pub saturation_warning_ms: u32,
     /// Estimator restarts allowed within `estimator_restart_window_s` before a safe stop. Default 3.
     pub estimator_max_restarts: u32,
     /// Window of the restart budget, s. Default 10.
@@ -419,6 +451,7 @@ impl Default for Safety {
             gain_limit_ratio: 0.95,
             gain_warning_ratio: 0.8,
             max_command_force: 200.0,
+            saturation_warning_ms: 100,
             estimator_max_restarts: 3,
             estimator_restart_window_s: 10.0,
             dump_cycles: 500,

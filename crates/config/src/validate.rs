@@ -168,7 +168,6 @@ impl Config {
         non_negative("robot.g", r.g)?;
         non_negative("robot.viscous_friction", r.viscous_friction)?;
         non_negative("robot.coulomb_friction", r.coulomb_friction)?;
-        positive("robot.coulomb_smoothing", r.coulomb_smoothing)?;
         positive("robot.torque_limit", r.torque_limit)?;
         positive("robot.brake_damping", r.brake_damping)?;
         positive("robot.hold_speed", r.hold_speed)?;
@@ -307,6 +306,12 @@ impl Config {
             ));
         }
         ms_within("safety.tde_window_ms", s.tde_window_ms, 1, 1_000)?;
+        ms_within(
+            "safety.saturation_warning_ms",
+            s.saturation_warning_ms,
+            1,
+            60_000,
+        )?;
         time_s("safety.tde_arm_delay_s", s.tde_arm_delay_s)?;
         if !(s.gain_limit_ratio > 0.0 && s.gain_limit_ratio <= 1.0) {
             return Err(err("safety.gain_limit_ratio", "must be within (0, 1]"));

@@ -53,10 +53,22 @@ pub struct ControllerOutput {
     pub desired_force: [f64; 2],
     /// The bracket of (30), x_r'' + K e_r' + K_1 r + rho, m/s^2.
     pub commanded_acceleration: [f64; 2],
-    /// The impedance error (Fig. 7), e_im = M_d e_d'' + D_d e_d' + K_d e_d + (f_e - f_d) with
-    /// e_d = x - x_d and e_d'' by the same backward difference as the TDE, N. Zero when the robot
-    /// realises the target impedance exactly.
+    /// The impedance error of Remark 4 (Fig. 7), e_im = M_d e_d'' + D_d e_d' + K_d e_d + (f_e - f_d)
+    /// with the desired trajectory tracking error e_d = x_d - x of (6) and e_d'' by the same backward
+    /// difference as the TDE, N. Zero when the robot realises the target impedance (6) exactly.
     pub impedance_error: [f64; 2],
+}
+
+impl ControllerOutput {
+    /// The command's control fields (u and every signal the supervisor watches) set from this output;
+    /// seq, stamps and counters are the caller's.
+    pub fn write_to(&self, c: &mut ipc_types::ControlCommand) {
+        (c.u, c.tde_error, c.adaptive_gain) = (self.u, self.tde_error, self.adaptive_gain);
+        (c.admittance_error, c.admittance_trajectory) =
+            (self.admittance_error, self.admittance_trajectory);
+        (c.desired_trajectory, c.desired_force) = (self.desired_trajectory, self.desired_force);
+        c.filtered_error = self.filtered_error;
+    }
 }
 
 /// The time-delay line of (31): the previous period's applied force, measured force, velocity and
@@ -191,14 +203,17 @@ impl AdmittanceController {
         let u = self.m_bar[i] * a_cmd + n_hat - input.f_h[i];
         // (33), measurable one step late
         out.tde_error[i] = self.delay.a_cmd[i] - acc_measured;
-        // Fig. 7's impedance error, with the profile in force.
-        let e_d = input.x[i] - xd.x[i];
-        let e_d_dot = input.v[i] - xd.v[i];
-        let e_d_ddot = acc_measured - xd.a[i];
-        out.impedance_error[i] = profile.desired_mass[i] * e_d_ddot
-            + profile.desired_damping[i] * e_d_dot
-            + profile.desired_stiffness[i] * e_d
-            + (input.f_h[i] - f_d);
+        // Remark 4's impedance error, with the profile in force.
+        out.impedance_error[i] = impedance_error(
+            (
+                profile.desired_mass[i],
+                profile.desired_damping[i],
+                profile.desired_stiffness[i],
+            ),
+            (xd.x[i], xd.v[i], xd.a[i]),
+            (input.x[i], input.v[i], acc_measured),
+            input.f_h[i] - f_d,
+        );
 
         out.u[i] = u;
         out.adaptive_gain[i] = self.robust[i].adaptive_gain;
@@ -214,6 +229,23 @@ impl AdmittanceController {
         self.delay.v[i] = input.v[i];
         self.delay.a_cmd[i] = a_cmd;
     }
+}
+
+/// Remark 4's impedance error of one axis, e_im = M_d e_d'' + D_d e_d' + K_d e_d + (f_e - f_d), with
+/// e_d = x_d - x (6), N: zero where the robot realises the target impedance
+/// M_d e_d'' + D_d e_d' + K_d e_d = -(f_e - f_d). `impedance` is (M_d, D_d, K_d), `desired` and
+/// `actual` are (position, velocity, acceleration) of x_d and x.
+pub fn impedance_error(
+    impedance: (f64, f64, f64),
+    desired: (f64, f64, f64),
+    actual: (f64, f64, f64),
+    force_error: f64,
+) -> f64 {
+    let (m_d, d_d, k_d) = impedance;
+    let e_d = desired.0 - actual.0;
+    let e_d_dot = desired.1 - actual.1;
+    let e_d_ddot = desired.2 - actual.2;
+    m_d * e_d_ddot + d_d * e_d_dot + k_d * e_d + force_error
 }
 
 #[cfg(test)]
@@ -346,6 +378,69 @@ mod tests {
             worst_cmd > 1e-2,
             "feeding the command changed nothing ({worst_cmd} N)"
         );
+    }
+
+    /// Remark 4: where the robot realises the target impedance (6) exactly, e_im is zero. The robot is
+    /// driven along x = x_d - e_d with e_d = A sin(w t), and the sensor reads the force that makes (6)
+    /// hold with the controller's own derivatives (e_d' from the measured velocity, e_d'' from its
+    /// backward difference): e_im = 0 to round-off. With e_d = x - x_d (the flipped sign) the same
+    /// run gives 2 (f_e - f_d), which this also fails on.
+    #[test]
+    fn the_impedance_error_vanishes_where_the_target_impedance_holds() {
+        let mut cfg = Config::default();
+        cfg.controller.desired_force = DesiredForce::Model;
+        let (ke, de) = (cfg.environment.stiffness, cfg.environment.damping);
+        let mut c = AdmittanceController::new(&cfg);
+        let p = profile();
+        let l = cfg.timing.period_s();
+        let (amp, w) = ([0.004, -0.003], [2.0, 3.0]);
+        let mut v_prev: Option<[f64; 2]> = None;
+        let mut largest_force_error: f64 = 0.0;
+        for k in 0..3000 {
+            let t = k as f64 * l;
+            let xd = c.reference().at(t);
+            let mut inp = ControllerInput {
+                t,
+                x: [0.0; 2],
+                v: [0.0; 2],
+                f_h: [0.0; 2],
+                u_applied: [0.0; 2],
+            };
+            let mut f_d = [0.0; 2];
+            for i in 0..2 {
+                let e = amp[i] * (w[i] * t).sin();
+                let e_dot = amp[i] * w[i] * (w[i] * t).cos();
+                inp.x[i] = xd.x[i] - e;
+                inp.v[i] = xd.v[i] - e_dot;
+                let acc = v_prev.map_or(0.0, |vp| (inp.v[i] - vp[i]) / l);
+                let e_ddot = xd.a[i] - acc;
+                f_d[i] = -(ke[i] * xd.x[i] + de[i] * xd.v[i]);
+                let (m_d, d_d, k_d) = (
+                    p.desired_mass[i],
+                    p.desired_damping[i],
+                    p.desired_stiffness[i],
+                );
+                // (6): M_d e_d'' + D_d e_d' + K_d e_d = -(f_e - f_d)
+                inp.f_h[i] = f_d[i] - (m_d * e_ddot + d_d * e_dot + k_d * e);
+                largest_force_error = largest_force_error.max((inp.f_h[i] - f_d[i]).abs());
+            }
+            v_prev = Some(inp.v);
+            let o = c.step(&inp, &p).unwrap();
+            for i in 0..2 {
+                assert!(
+                    (o.desired_force[i] - f_d[i]).abs() < 1e-12,
+                    "f_d of axis {i}"
+                );
+                assert!(
+                    o.impedance_error[i].abs() < 1e-9,
+                    "k {k} axis {i}: e_im {} where (6) holds (f_e - f_d = {})",
+                    o.impedance_error[i],
+                    inp.f_h[i] - f_d[i]
+                );
+            }
+        }
+        // Not vacuous: the force error the flipped sign would double is there.
+        assert!(largest_force_error > 0.03, "{largest_force_error}");
     }
 
     #[test]

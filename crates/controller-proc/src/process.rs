@@ -132,14 +132,10 @@ impl ControllerProcess {
         it: &Iteration,
     ) {
         let c = &mut self.cmd;
-        (c.seq, c.u, c.impedance_seq) = (st.seq, out.u, impedance_seq);
+        out.write_to(c);
+        (c.seq, c.impedance_seq) = (st.seq, impedance_seq);
         (c.state_wake_ns, c.state_publish_ns, c.wake_ns) =
             (st.wake_ns, st.publish_ns, it.wake.deadline_ns);
-        (c.tde_error, c.adaptive_gain, c.filtered_error) =
-            (out.tde_error, out.adaptive_gain, out.filtered_error);
-        (c.admittance_error, c.admittance_trajectory) =
-            (out.admittance_error, out.admittance_trajectory);
-        (c.desired_trajectory, c.desired_force) = (out.desired_trajectory, out.desired_force);
         if it.view.inject_nan_command {
             c.u = [f64::NAN; 2];
         }

@@ -70,6 +70,10 @@ pub struct PlantState {
     pub brake_after_ticks: u32,
     /// Plant wake-ups two periods or more late so far (stalls).
     pub stalls: u32,
+    /// Ticks each motor spent at its torque limit (its torque clipped), total.
+    pub saturated_ticks: [u64; 2],
+    /// Current run of consecutive ticks each motor is at its limit (0: not at it now).
+    pub saturation_streak: [u32; 2],
 }
 versioned!(PlantState, "PlantState");
 
@@ -215,6 +219,8 @@ impl PlantState {
             brake_seq: u64::MAX,
             brake_after_ticks: 0,
             stalls: 0,
+            saturated_ticks: [0; 2],
+            saturation_streak: [0; 2],
         }
     }
     /// Every physical value is finite.
@@ -363,9 +369,11 @@ mod tests {
 
     #[test]
     fn layouts_are_fixed() {
-        assert_eq!(size_of::<PlantState>(), 200);
+        assert_eq!(size_of::<PlantState>(), 224);
         assert_eq!(offset_of!(PlantState, next_tick_ns), 176);
         assert_eq!(offset_of!(PlantState, stalls), 196);
+        assert_eq!(offset_of!(PlantState, saturated_ticks), 200);
+        assert_eq!(offset_of!(PlantState, saturation_streak), 216);
         assert_eq!(offset_of!(PlantState, seq), 8);
         assert_eq!(offset_of!(PlantState, tick_ns), 104);
         assert_eq!(offset_of!(PlantState, overruns), 160);

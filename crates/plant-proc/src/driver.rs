@@ -97,6 +97,7 @@ impl PlantDriver {
         }
         self.check_command_timeout();
         let mut sample = self.plant.step(u);
+        self.count_saturation(sample.saturated);
         // Catch-up: the missed periods run with the held command, each a miss.
         for j in 1..n {
             self.check_heartbeat(silence_at(j));
@@ -105,6 +106,7 @@ impl PlantDriver {
             }
             self.check_command_timeout();
             sample = self.plant.step(self.held_command);
+            self.count_saturation(sample.saturated);
         }
         if self.plant.mode() != DriveMode::Running && self.state.brake_seq == u64::MAX {
             // Braked inside the physics (invalid command, out of workspace).
@@ -143,6 +145,19 @@ impl PlantDriver {
             BrakeCause::CommandTimeout | BrakeCause::HeartbeatLost => after_ticks,
             _ => 0,
         };
+    }
+
+    /// One executed tick's torque saturation, per motor: the total and the current run.
+    fn count_saturation(&mut self, saturated: [bool; 2]) {
+        let s = &mut self.state;
+        for (i, at_limit) in saturated.into_iter().enumerate() {
+            s.saturated_ticks[i] += u64::from(at_limit);
+            s.saturation_streak[i] = if at_limit {
+                s.saturation_streak[i].saturating_add(1)
+            } else {
+                0
+            };
+        }
     }
 
     fn miss(&mut self, n: u64) {

@@ -3,7 +3,7 @@
 //!
 //! Pure: no I/O, no clocks, no threads. [`Plant::step`] integrates exactly one period; one file per
 //! equation: `dynamics` (1), `kinematics`, `friction`, `environment` (3), `scenarios`, `drive`,
-//! `integrator` (RK4), and `driver` (the per-tick decisions of the plant process).
+//! `integrator` (RK4), `time_step` (RK4 with the set-valued Coulomb friction), and `driver` (the per-tick decisions of the plant process).
 
 pub mod checks;
 pub mod drive;
@@ -15,6 +15,7 @@ pub mod integrator;
 pub mod kinematics;
 pub mod plant;
 pub mod scenarios;
+pub mod time_step;
 
 pub use dynamics::{DynamicTerms, FiveBarDynamics};
 pub use kinematics::{FiveBar, Pose};

@@ -3,12 +3,12 @@
 
 use robot_config::Config;
 
-use crate::drive::{brake_torque, command_is_valid, motor_torques};
+use crate::drive::{brake_torque, command_is_valid, holding_torque, motor_torques};
 use crate::dynamics::FiveBarDynamics;
 use crate::environment::{environment_force, wall_force};
-use crate::friction::joint_friction;
-use crate::integrator::rk4;
+use crate::friction::viscous_friction;
 use crate::scenarios::{Noise, friction_factor_at, payload_at};
+use crate::time_step::{self, Dynamics, Frame};
 use crate::{M2, V2};
 
 /// What the drive is doing, and why it brakes: the message contract's enums (one home), used here as
@@ -28,11 +28,25 @@ pub struct PlantSample {
     pub f_sensor: V2,
     /// The true total contact force on the robot, N.
     pub f_contact: V2,
-    /// Motor torques applied over the period, N m.
+    /// Motor torques applied over the period (at its start when the drive holds the force), N m.
     pub tau: [f64; 2],
+    /// Whether motor i was at its torque limit over the period (its torque clipped).
+    pub saturated: [bool; 2],
     /// The Cartesian force the motors applied at the period's start, J_q^T tau, N.
     pub u_applied: V2,
     pub mode: DriveMode,
+}
+
+/// What drives the joints over one integration step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Actuation {
+    /// These motor torques, held (`robot.drive_hold = torque`).
+    Torque(V2),
+    /// This Cartesian force, held: the torques J^T u of each pose, within the limit
+    /// (`robot.drive_hold = force`).
+    Force(V2),
+    /// The controlled stop's joint damping.
+    Brake,
 }
 
 /// The simulated robot and the world it touches.
@@ -45,6 +59,7 @@ pub struct Plant {
     mode: DriveMode,
     cause: Option<BrakeCause>,
     tau: [f64; 2],
+    saturated: [bool; 2],
     noise: Option<Noise>,
 }
 
@@ -57,6 +72,8 @@ struct PlantParams {
     env: robot_config::Environment,
     scenario: robot_config::Scenario,
     max_command_force: f64,
+    /// The torque each motor can give (infinite for an unlimited drive), N m.
+    drive_limit: f64,
 }
 
 impl Plant {
@@ -72,6 +89,7 @@ impl Plant {
                 env: cfg.environment.clone(),
                 scenario: cfg.scenario.clone(),
                 max_command_force: cfg.safety.max_command_force,
+                drive_limit: cfg.robot.drive_limit(),
             },
             t: 0.0,
             x: x0,
@@ -79,6 +97,7 @@ impl Plant {
             mode: DriveMode::Running,
             cause: None,
             tau: [0.0; 2],
+            saturated: [false; 2],
             noise,
         }
     }
@@ -124,28 +143,26 @@ impl Plant {
         (environment_force(&self.cfg.env, x, v), wall)
     }
 
-    /// Acceleration at (x, v, t) with motor torque `tau` (or the brake's damping when `tau` is None).
-    fn acceleration(&self, x: V2, v: V2, t: f64, tau: Option<V2>) -> Option<V2> {
+    /// Acceleration at (x, v, t) under `act`, with the viscous friction (the Coulomb friction is
+    /// the step's impulse: `time_step`).
+    fn acceleration(&self, x: V2, v: V2, t: f64, act: Actuation) -> Option<V2> {
         let terms = self.model.terms(x, v, payload_at(&self.cfg.scenario, t))?;
         let jq: M2 = terms.pose.active_jacobian();
         let qd = jq * v;
         let r = &self.cfg.robot;
-        let tau = match tau {
-            Some(t) => t,
-            None => brake_torque(qd, r.brake_damping, r.torque_limit),
+        let tau = match act {
+            Actuation::Torque(t) => t,
+            Actuation::Force(u) => motor_torques(&terms.pose, [u.x, u.y], self.cfg.drive_limit).tau,
+            Actuation::Brake => {
+                let hold = holding_torque(&terms.pose, terms.gravity);
+                brake_torque(qd, r.brake_damping, r.torque_limit, hold)
+            }
         };
         let (env, wall) = self.contact(x, v, t);
-        let friction = joint_friction(r, friction_factor_at(&self.cfg.scenario, t), qd);
+        let friction = viscous_friction(r, friction_factor_at(&self.cfg.scenario, t), qd);
         let rhs = jq.transpose() * (tau - friction) + env + wall - terms.coriolis - terms.gravity;
-        // M is symmetric positive definite: solve the 2x2 system in closed form.
-        let m = terms.mass;
-        let det = m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)];
-        (det > 0.0).then(|| {
-            V2::new(
-                (m[(1, 1)] * rhs.x - m[(0, 1)] * rhs.y) / det,
-                (m[(0, 0)] * rhs.y - m[(1, 0)] * rhs.x) / det,
-            )
-        })
+        let m_inv = inverse_spd(terms.mass)?;
+        Some(m_inv * rhs)
     }
 
     /// Integrates one period with the Cartesian force command `u` (when running), and returns what the
@@ -155,12 +172,18 @@ impl Plant {
             self.brake(BrakeCause::InvalidCommand);
         }
         let mut u_applied = V2::zeros();
-        let tau = match self.mode {
+        let mut saturated = [false; 2];
+        let act = match self.mode {
             DriveMode::Running => match self.model.geometry.inverse(self.x) {
                 Some(p) => {
-                    let (tau, applied) = motor_torques(&p, u, self.cfg.robot.torque_limit);
-                    u_applied = applied;
-                    Some(tau)
+                    let m = motor_torques(&p, u, self.cfg.drive_limit);
+                    (u_applied, saturated) = (m.applied, m.saturated);
+                    Some(match self.cfg.robot.drive_hold {
+                        robot_config::DriveHold::Torque => (Actuation::Torque(m.tau), m.tau),
+                        robot_config::DriveHold::Force => {
+                            (Actuation::Force(V2::new(u[0], u[1])), m.tau)
+                        }
+                    })
                 }
                 None => {
                     self.brake(BrakeCause::OutOfWorkspace);
@@ -171,20 +194,10 @@ impl Plant {
         };
         let t_end = self.t + self.cfg.period;
         if self.mode != DriveMode::Held {
-            let h = self.cfg.period / self.cfg.substeps as f64;
-            for _ in 0..self.cfg.substeps {
-                match self.rk4(h, tau) {
-                    Some((x, v)) => {
-                        self.x = x;
-                        self.v = v;
-                        self.t += h;
-                    }
-                    None => {
-                        self.brake(BrakeCause::OutOfWorkspace);
-                        self.hold();
-                        break;
-                    }
-                }
+            let drive = act.map_or(Actuation::Brake, |a| a.0);
+            if self.integrate_period(drive).is_none() {
+                self.brake(BrakeCause::OutOfWorkspace);
+                self.hold();
             }
             if self.mode == DriveMode::Braking && self.joints_still() {
                 self.hold();
@@ -192,12 +205,36 @@ impl Plant {
         }
         // Simulated time advances by exactly one period, held or not.
         self.t = t_end;
-        self.tau = match (self.mode, tau) {
-            (DriveMode::Running, Some(t)) => [t[0], t[1]],
+        self.tau = match (self.mode, act) {
+            (DriveMode::Running, Some((_, t))) => [t[0], t[1]],
             (DriveMode::Held, _) => [0.0, 0.0],
             _ => self.brake_torque(),
         };
+        self.saturated = if self.mode == DriveMode::Running {
+            saturated
+        } else {
+            [false; 2]
+        };
         self.sample(u_applied)
+    }
+
+    /// The period's integration steps under `act` (None: the robot left the workspace; the state is
+    /// that of the last step inside).
+    fn integrate_period(&mut self, act: Actuation) -> Option<()> {
+        let h = self.cfg.period / self.cfg.substeps as f64;
+        let robot = Actuated { plant: self, act };
+        let mut frame = robot.frame(self.x, self.t)?;
+        let (mut x, mut v, mut t) = (self.x, self.v, self.t);
+        for _ in 0..self.cfg.substeps {
+            let Some(s) = time_step::step(&robot, x, v, t, h, frame) else {
+                (self.x, self.v, self.t) = (x, v, t);
+                return None;
+            };
+            (x, v, frame) = s;
+            t += h;
+        }
+        (self.x, self.v, self.t) = (x, v, t);
+        Some(())
     }
 
     fn hold(&mut self) {
@@ -220,14 +257,13 @@ impl Plant {
 
     fn brake_torque(&self) -> [f64; 2] {
         let r = &self.cfg.robot;
-        let t = brake_torque(self.joint_rates(), r.brake_damping, r.torque_limit);
+        let payload = payload_at(&self.cfg.scenario, self.t);
+        let hold = self
+            .model
+            .terms(self.x, V2::zeros(), payload)
+            .map_or_else(V2::zeros, |t| holding_torque(&t.pose, t.gravity));
+        let t = brake_torque(self.joint_rates(), r.brake_damping, r.torque_limit, hold);
         [t[0], t[1]]
-    }
-
-    fn rk4(&self, h: f64, tau: Option<V2>) -> Option<(V2, V2)> {
-        rk4(self.x, self.v, self.t, h, |x, v, t| {
-            self.acceleration(x, v, t, tau)
-        })
     }
 
     /// What the sensors read now, without advancing time (the first state, at arming). The drive
@@ -269,6 +305,7 @@ impl Plant {
             f_sensor,
             f_contact: env + wall,
             tau: self.tau,
+            saturated: self.saturated,
             u_applied,
             mode: self.mode,
         }
@@ -291,10 +328,41 @@ impl Plant {
     }
 }
 
+/// The plant under one actuation, as an integration step sees it.
+struct Actuated<'a> {
+    plant: &'a Plant,
+    act: Actuation,
+}
+
+impl Dynamics for Actuated<'_> {
+    fn acceleration(&self, x: V2, v: V2, t: f64) -> Option<V2> {
+        self.plant.acceleration(x, v, t, self.act)
+    }
+    fn frame(&self, x: V2, t: f64) -> Option<Frame> {
+        let p = self.plant;
+        let terms = p
+            .model
+            .terms(x, V2::zeros(), payload_at(&p.cfg.scenario, t))?;
+        Some(Frame {
+            jq: terms.pose.active_jacobian(),
+            m_inv: inverse_spd(terms.mass)?,
+        })
+    }
+    fn coulomb_level(&self, t: f64) -> f64 {
+        let p = self.plant;
+        friction_factor_at(&p.cfg.scenario, t) * p.cfg.robot.coulomb_friction
+    }
+}
+
+/// The inverse of a symmetric positive definite 2x2 matrix in closed form (None when it is not).
+fn inverse_spd(m: M2) -> Option<M2> {
+    let det = m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)];
+    (det > 0.0).then(|| M2::new(m[(1, 1)], -m[(0, 1)], -m[(1, 0)], m[(0, 0)]) / det)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-
     fn free_config(gravity: bool) -> Config {
         let mut c = Config::default();
         c.robot.gravity = gravity;

@@ -59,6 +59,12 @@ fn run_png(dir: &Path, title: &str) -> Result<Vec<u8>> {
         panel("latencies", false),
         panel("periods and host stalls", true),
     ];
+    if panels.iter().all(|p| p.curves.is_empty()) {
+        anyhow::bail!(
+            "{}: no report there (no .hgrm file with samples)",
+            dir.display()
+        );
+    }
     Ok(render_png(title, &panels, 2)?)
 }
 

@@ -2,14 +2,36 @@
 //! wired exactly as the processes are (same period, the command answering state k applied over period
 //! k -> k+1 by the same `PlantDriver` as plant-proc, with its command hold, command timeout and miss
 //! counting; the estimator draining every buffered state at its own rate; the newest profile used from
-//! the next period on).
+//! the next period on), watched by the supervisor's own data triggers (`triggers::SafetyMonitor` on
+//! every state and command, and the plant's own brake): the first trigger is the run's `trip`, and the
+//! plant brakes on it as the real stack's would, unless the run is told to run on for study.
 
 use controller_proc::{AdmittanceController, ControllerInput, ControllerOutput};
 use estimator_proc::{EnvironmentEstimator, ImpedanceSelector};
-use ipc_types::{ImpedanceProfile, PlantState};
+use ipc_types::{BrakeCause, ControlCommand, DriveMode, ImpedanceProfile, PlantState};
 use plant_proc::driver::{CommandIn, PlantDriver, TickIn};
 use plant_proc::{Plant, V2};
 use robot_config::{Config, EstimatorMethod};
+use triggers::{SafetyMonitor, Trip, Warnings};
+
+/// What the run does when a trigger trips.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OnTrip {
+    /// As the real stack: the plant brakes (commanded) and the run ends once it is held.
+    Stop,
+    /// The trip is recorded and the run goes on, the plant driven as before (for study).
+    RunOn,
+}
+
+/// A whole lockstep run.
+#[derive(Clone, Debug)]
+pub struct Run {
+    pub records: Vec<Record>,
+    /// The first trigger that tripped (with the simulated time of its data), if any.
+    pub trip: Option<Trip>,
+    /// The triggers' warnings over the run.
+    pub warnings: Warnings,
+}
 
 /// Every signal of one period (the columns of `timeseries.csv`).
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
@@ -53,6 +75,9 @@ pub struct Record {
     pub e_im_y: f64,
     pub tau_1: f64,
     pub tau_2: f64,
+    /// 1 when motor 1 / 2 was at its torque limit over the period.
+    pub saturated_1: u8,
+    pub saturated_2: u8,
     /// 0 running, 1 braking, 2 held.
     pub mode: u8,
 }
@@ -69,11 +94,15 @@ pub struct Lockstep {
     decimation: usize,
     state: PlantState,
     k: u64,
+    triggers: SafetyMonitor,
+    on_trip: OnTrip,
+    trip: Option<Trip>,
+    command: ControlCommand,
 }
 
 impl Lockstep {
     /// The robot at rest at x_d(0), estimates at their lower bounds.
-    pub fn new(cfg: &Config) -> Lockstep {
+    pub fn new(cfg: &Config, on_trip: OnTrip) -> Lockstep {
         let controller = AdmittanceController::new(cfg);
         let x0 = controller.reference().at(0.0).x;
         let driver = PlantDriver::new(cfg, V2::new(x0[0], x0[1]));
@@ -101,7 +130,32 @@ impl Lockstep {
             decimation,
             state,
             k: 0,
+            triggers: SafetyMonitor::new(cfg),
+            on_trip,
+            trip: None,
+            command: ControlCommand::new(),
         }
+    }
+
+    /// The first trigger that tripped, if any.
+    pub fn trip(&self) -> Option<Trip> {
+        self.trip
+    }
+
+    /// The supervisor's data triggers on this period's state and command (the first trip is kept;
+    /// the warnings go on counting).
+    fn watch(&mut self, s: &PlantState, out: Option<&ControllerOutput>) {
+        let mut trip = self.triggers.on_state(s);
+        if let Some(o) = out {
+            o.write_to(&mut self.command);
+            self.command.seq = s.seq;
+            trip = trip.or(self.triggers.on_command(&self.command, s.t));
+        }
+        if self.trip.is_none() {
+            trip = trip.or(triggers::plant_braked_on_its_own(s.brake_cause, s.t));
+        }
+        while self.triggers.take_notice().is_some() {}
+        self.trip = self.trip.or(trip);
     }
 
     pub fn plant(&self) -> &Plant {
@@ -127,6 +181,11 @@ impl Lockstep {
             publish_ns: 0,
         });
         let rec = self.record(&s, out.as_ref());
+        self.watch(&s, out.as_ref());
+        let brake = match (self.trip, self.on_trip) {
+            (Some(_), OnTrip::Stop) => Some(BrakeCause::Commanded),
+            _ => None,
+        };
 
         self.pending.push(s);
         if self.pending.len() >= self.decimation {
@@ -141,7 +200,7 @@ impl Lockstep {
         }
         self.state = *self.driver.tick(TickIn {
             command,
-            brake: None,
+            brake,
             supervisor: robot_config::silence::Silence::never(),
             ticks: 1,
         });
@@ -190,18 +249,29 @@ impl Lockstep {
             e_im_y: o.impedance_error[1],
             tau_1: s.tau[0],
             tau_2: s.tau[1],
+            saturated_1: u8::from(s.saturation_streak[0] > 0),
+            saturated_2: u8::from(s.saturation_streak[1] > 0),
             mode: s.mode,
         }
     }
 
-    /// Runs `duration` seconds and returns every period's record.
-    pub fn run(cfg: &Config, duration: f64) -> Vec<Record> {
-        let mut sim = Lockstep::new(cfg);
+    /// Runs `duration` seconds (under [`OnTrip::Stop`], until the plant is held after a trip) and
+    /// returns every period's record, the trip and the warnings.
+    pub fn run(cfg: &Config, duration: f64, on_trip: OnTrip) -> Run {
+        let mut sim = Lockstep::new(cfg, on_trip);
         let n = (duration / cfg.timing.period_s()).round() as usize;
-        let mut out = Vec::with_capacity(n);
+        let mut records = Vec::with_capacity(n);
         for _ in 0..n {
-            out.push(sim.step().0);
+            let (r, _) = sim.step();
+            records.push(r);
+            if on_trip == OnTrip::Stop && r.mode == DriveMode::Held.wire() {
+                break;
+            }
         }
-        out
+        Run {
+            records,
+            trip: sim.trip,
+            warnings: sim.triggers.warnings,
+        }
     }
 }

@@ -8,8 +8,12 @@ use clap::Parser;
 use rt::cli::ConfigArgs;
 
 /// Run the plant driver, the controller and the estimator of the real-time stack in one process, in
-/// lockstep (deterministic, faster than real time), and write timeseries.csv, summary.json and the
-/// paper's Figures 3-8 as PNG. Exit codes: 0 done; 2 invalid usage or config; 1 an error writing.
+/// lockstep (deterministic, faster than real time), watched by the supervisor's own safety triggers,
+/// and write timeseries.csv, summary.json and the paper's Figures 3-8 as PNG. The first trigger that
+/// trips brakes the plant, as in the real stack, and ends the run once it is held (`--no-stop`: it is
+/// only reported). Exit codes: 0 done, no trigger tripped; 3 a trigger tripped (summary.json
+/// `would_trip` says which and when; also with --no-stop); 2 invalid usage or config; 1 an error
+/// writing.
 #[derive(Parser)]
 #[command(version, about, long_about)]
 struct Cli {
@@ -24,6 +28,10 @@ struct Cli {
     /// Skip the PNG figures.
     #[arg(long)]
     no_plots: bool,
+    /// Run on after a trigger trips (it is reported, the plant is not braked): for studying a
+    /// scenario that the real stack would stop.
+    #[arg(long)]
+    no_stop: bool,
 }
 
 fn main() -> ExitCode {
@@ -35,11 +43,20 @@ fn main() -> ExitCode {
     for w in plant_proc::checks::stability_warnings(&cfg) {
         rt::say!("simulate: warning: {w}");
     }
-    match sim::simulate::simulate(&cfg, cli.duration, &cli.out, !cli.no_plots) {
+    let on_trip = if cli.no_stop {
+        sim::lockstep::OnTrip::RunOn
+    } else {
+        sim::lockstep::OnTrip::Stop
+    };
+    match sim::simulate::simulate(&cfg, cli.duration, on_trip, &cli.out, !cli.no_plots) {
         Ok(s) => {
             print!("{}", s.table());
             rt::outln!("wrote {}", cli.out.display());
-            ExitCode::SUCCESS
+            if s.would_trip.is_some() {
+                ExitCode::from(3)
+            } else {
+                ExitCode::SUCCESS
+            }
         }
         Err(e) => {
             rt::say!("error: {e:#}");

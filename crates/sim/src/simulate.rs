@@ -33,23 +33,31 @@ pub(crate) fn io(
     }
 }
 
-use crate::lockstep::{Lockstep, Record};
+use crate::lockstep::{Lockstep, OnTrip, Record};
 use crate::summary::Summary;
 
 /// Runs the lockstep simulation and writes `timeseries.csv`, `summary.json` and the figures into `out`.
-pub fn simulate(cfg: &Config, duration: f64, out: &Path, plots: bool) -> Result<Summary> {
+pub fn simulate(
+    cfg: &Config,
+    duration: f64,
+    on_trip: OnTrip,
+    out: &Path,
+    plots: bool,
+) -> Result<Summary> {
     std::fs::create_dir_all(out).map_err(|e| io("creating", out)(&e))?;
     let start = Instant::now();
-    let records = Lockstep::run(cfg, duration);
+    let run = Lockstep::run(cfg, duration, on_trip);
     let wall = start.elapsed().as_secs_f64();
-    let mut summary = Summary::of(cfg, &records);
-    summary.real_time_factor = Some(duration / wall.max(1e-9));
-    write_csv(&out.join("timeseries.csv"), &records)?;
+    let mut summary = Summary::of(cfg, &run);
+    let simulated = run.records.len() as f64 * cfg.timing.period_s();
+    summary.real_time_factor = Some(simulated / wall.max(1e-9));
+    let records = &run.records;
+    write_csv(&out.join("timeseries.csv"), records)?;
     let json = out.join("summary.json");
     let text = serde_json::to_string_pretty(&summary).map_err(|e| io("encoding", &json)(&e))?;
     std::fs::write(&json, text).map_err(|e| io("writing", &json)(&e))?;
     if plots {
-        crate::plots::write_figures(out, cfg, &records)?;
+        crate::plots::write_figures(out, cfg, records)?;
     }
     Ok(summary)
 }

@@ -3,8 +3,8 @@
 use robot_config::Config;
 use serde::Serialize;
 
-use crate::lockstep::Record;
-use triggers::WindowedMean;
+use crate::lockstep::{Record, Run};
+use triggers::{Trip, Warnings, WindowedMean};
 
 /// Per-axis figures.
 #[derive(Clone, Debug, Serialize, PartialEq)]
@@ -38,6 +38,35 @@ pub struct AxisSummary {
     /// Impedance error e_im (Fig. 7) RMS and max over the second half, N.
     pub e_im_rms_n: f64,
     pub e_im_max_n: f64,
+    /// Desired trajectory tracking error e_d = x_d - x (Fig. 8) RMS over the second half, mm.
+    pub e_d_rms_mm: f64,
+    /// Force tracking error f_e - f_d (Fig. 8) RMS over the second half, N.
+    pub force_error_rms_n: f64,
+}
+
+/// The first trigger of the supervisor's that the run tripped: the real stack would have stopped here.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct WouldTrip {
+    /// The stop reason as the supervisor's report names it (`TdeErrorSaturated`, ...).
+    pub reason: String,
+    /// Simulated time of the data that tripped it, s.
+    pub at_s: f64,
+    pub axis: Option<usize>,
+    /// The value that crossed, and its limit.
+    pub value: f64,
+    pub limit: f64,
+}
+
+impl WouldTrip {
+    fn of(t: &Trip) -> WouldTrip {
+        WouldTrip {
+            reason: t.reason_name(),
+            at_s: t.sim_time_s.unwrap_or(f64::NAN),
+            axis: t.axis,
+            value: t.value,
+            limit: t.limit,
+        }
+    }
 }
 
 /// The whole summary.
@@ -51,6 +80,15 @@ pub struct Summary {
     pub all_finite: bool,
     /// The drive ended running (not braking or held).
     pub ended_running: bool,
+    /// The first of the supervisor's triggers the run tripped (null: none). Unless the run was
+    /// told to run on (`simulate --no-stop`), the plant braked there and the run ended once held.
+    pub would_trip: Option<WouldTrip>,
+    /// Whether the run went on after a trip (`--no-stop`).
+    pub ran_on_after_trip: bool,
+    /// The triggers' warnings (TDE error, adaptive gain, drive saturation), as the supervisor counts.
+    pub warnings: Warnings,
+    /// Time motor 1 / 2 spent at its torque limit, s.
+    pub saturated_s: [f64; 2],
     pub axes: [AxisSummary; 2],
     /// Simulated seconds per wall-clock second (filled by the caller, who owns the clock).
     pub real_time_factor: Option<f64>,
@@ -77,8 +115,12 @@ fn settling(
 }
 
 impl Summary {
-    pub fn of(cfg: &Config, records: &[Record]) -> Summary {
+    pub fn of(cfg: &Config, run: &Run) -> Summary {
+        let records = &run.records[..];
         let n = records.len();
+        let dt = cfg.timing.period_s();
+        let saturated =
+            |f: fn(&Record) -> u8| records.iter().map(|r| f64::from(f(r))).sum::<f64>() * dt;
         let dur = records.last().map(|r| r.t).unwrap_or(0.0)
             - records.first().map(|r| r.t).unwrap_or(0.0);
         Summary {
@@ -88,6 +130,10 @@ impl Summary {
             periods: n,
             all_finite: all_finite(records),
             ended_running: records.last().map(|r| r.mode == 0).unwrap_or(false),
+            would_trip: run.trip.as_ref().map(WouldTrip::of),
+            ran_on_after_trip: run.trip.is_some() && records.last().is_some_and(|r| r.mode == 0),
+            warnings: run.warnings,
+            saturated_s: [saturated(|r| r.saturated_1), saturated(|r| r.saturated_2)],
             axes: [
                 AxisSummary::of(cfg, records, 0),
                 AxisSummary::of(cfg, records, 1),
@@ -118,6 +164,32 @@ impl Summary {
             );
         }
         s += &format!(
+            "time at the torque limit: motor 1 {:.3} s, motor 2 {:.3} s; warnings: TDE error {}, \
+             adaptive gain {}, drive saturated {}\n",
+            self.saturated_s[0],
+            self.saturated_s[1],
+            self.warnings.tde_error_warnings,
+            self.warnings.adaptive_gain_warnings,
+            self.warnings.drive_saturation_warnings
+        );
+        s += &match &self.would_trip {
+            None => "the supervisor's triggers: none tripped\n".to_string(),
+            Some(t) => format!(
+                "the supervisor's triggers: {} at {:.3} s{} (value {:.3}, limit {:.3}){}\n",
+                t.reason,
+                t.at_s,
+                t.axis
+                    .map_or(String::new(), |a| format!(" on {}", ["x", "y"][a])),
+                t.value,
+                t.limit,
+                if self.ran_on_after_trip {
+                    "; run on (--no-stop)"
+                } else {
+                    "; the plant braked there, as in the real stack"
+                }
+            ),
+        };
+        s += &format!(
             "all values finite: {}; drive ended running: {}\n",
             self.all_finite, self.ended_running
         );
@@ -134,7 +206,7 @@ fn settled(o: Option<f64>) -> String {
 type Row = (&'static str, fn(&AxisSummary) -> String);
 
 /// The rows of the table, in order.
-const ROWS: [Row; 13] = [
+const ROWS: [Row; 14] = [
     ("e_r RMS, second half (mm)", |a| {
         format!("{:.4}", a.e_r_rms_mm)
     }),
@@ -182,6 +254,9 @@ const ROWS: [Row; 13] = [
     ("e_im RMS / max, second half (N)", |a| {
         format!("{:.4}/{:.3}", a.e_im_rms_n, a.e_im_max_n)
     }),
+    ("e_d (mm) / f_e - f_d (N), RMS 2nd half", |a| {
+        format!("{:.4}/{:.4}", a.e_d_rms_mm, a.force_error_rms_n)
+    }),
 ];
 
 impl AxisSummary {
@@ -202,6 +277,8 @@ impl AxisSummary {
             (half.iter().map(|r| f(r).powi(2)).sum::<f64>() / half.len().max(1) as f64).sqrt()
         };
         let e_im = |r: &Record| pick([r.e_im_x, r.e_im_y]);
+        let e_d = |r: &Record| pick([r.e_d_x, r.e_d_y]);
+        let force_error = |r: &Record| pick([r.f_e_x - r.f_d_x, r.f_e_y - r.f_d_y]);
         let rms = rms_of(&e_r);
         let tv: f64 = half.windows(2).map(|w| (u(&w[1]) - u(&w[0])).abs()).sum();
         let mut mean = WindowedMean::new(window);
@@ -237,6 +314,8 @@ impl AxisSummary {
             tde_error_rms: rms_of(&eps),
             e_im_rms_n: rms_of(&e_im),
             e_im_max_n: half.iter().map(|r| e_im(r).abs()).fold(0.0, f64::max),
+            e_d_rms_mm: rms_of(&e_d) * 1e3,
+            force_error_rms_n: rms_of(&force_error),
         }
     }
 }

@@ -5,6 +5,22 @@ use ipc_types::{RunId, RunPrefix};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 
+/// The path of `configs/<name>.toml`: the repository's named scenarios, which the README's
+/// commands and the tests share.
+pub fn scenario_path(name: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../configs")
+        .join(format!("{name}.toml"))
+}
+
+/// The configuration of the scenario `name`: its file over the default preset (or the preset it
+/// names), validated.
+pub fn scenario(name: &str) -> robot_config::Config {
+    let path = scenario_path(name);
+    robot_config::Config::load(robot_config::Preset::Default, Some(&path))
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
 /// Whether a command line (NUL-separated) belongs to a run of `prefix`: the supervisor's
 /// `--prefix <prefix>`, or a child's `--run-id <prefix>_<nonce>`.
 fn cmdline_of_prefix(cmd: &[u8], prefix: &str) -> bool {

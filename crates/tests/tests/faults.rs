@@ -282,6 +282,81 @@ fn a_stiff_wall_trips_the_tde_error_and_the_adaptive_gain_triggers() {
     assert_relaunch(&prefix);
 }
 
+/// The lockstep runs the supervisor's own triggers: on a wall the force sensor does not see, the real
+/// stack stops on the trigger `simulate` names, at the same simulated time within 50 ms.
+#[test]
+fn the_unsensed_wall_stops_the_real_stack_where_the_lockstep_says() {
+    let _g = serial();
+    let cfg = tests::scenario("wall-unsensed");
+    let lockstep = sim::lockstep::Lockstep::run(&cfg, 9.0, sim::lockstep::OnTrip::Stop);
+    let expected = lockstep.trip.expect("the lockstep trips");
+    let at = expected.sim_time_s.unwrap();
+    let prefix = unique_prefix("unsensed");
+    let path = tests::scenario_path("wall-unsensed");
+    let (code, rep, run) = run_to_end(
+        &prefix,
+        &["--duration", "9", "--config", path.to_str().unwrap()],
+    );
+    assert_eq!(code, Some(3), "{}", run.stderr());
+    let stop = safe_stop(&rep);
+    assert_eq!(stop.reason, expected.reason_name(), "{stop:?}");
+    assert_eq!(stop.axis, expected.axis);
+    let sim_time = stop.sim_time_s.expect("the trigger's simulated time");
+    assert!(
+        (sim_time - at).abs() <= 0.05,
+        "the real stack tripped at {sim_time} s of simulated time, the lockstep at {at} s"
+    );
+    assert_eq!(stop.plant_final_mode, "Held");
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+/// A motor held at its torque limit is a warning event, and the report says how long each motor
+/// spent there: the unsensed wall with the TDE-error trigger out of the way drives motor 1 into its
+/// limit before the adaptive gain saturates (lockstep: 0.26 s and 0.10 s by 5.76 s).
+#[test]
+fn a_motor_at_its_torque_limit_is_a_warning_event_and_its_time_is_reported() {
+    let _g = serial();
+    let prefix = unique_prefix("saturated");
+    let wall = std::fs::read_to_string(tests::scenario_path("wall-unsensed")).unwrap();
+    let cfg = write_config(
+        &prefix,
+        "saturated.toml",
+        &format!("{wall}\n[safety]\ntde_error_limit = 1000.0\ntde_error_warning = 1000.0\n"),
+    );
+    let (code, rep, run) = run_to_end(
+        &prefix,
+        &["--duration", "12", "--config", cfg.to_str().unwrap()],
+    );
+    assert_eq!(code, Some(3), "{}", run.stderr());
+    assert_eq!(safe_stop_reason(&rep), "AdaptiveGainSaturated");
+    assert!(
+        rep.warnings.drive_saturation_warnings >= 1,
+        "{:?}",
+        rep.warnings
+    );
+    assert!(
+        rep.control.saturated_s[0] >= 0.1,
+        "{:?}",
+        rep.control.saturated_s
+    );
+    let events = std::fs::read_to_string(run.report_dir().join("events.jsonl")).unwrap();
+    let saturated: Vec<serde_json::Value> = (events.lines())
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|e| e["warning"] == "drive_saturated")
+        .collect();
+    assert!(!saturated.is_empty(), "no drive_saturated event:\n{events}");
+    // At least the configured 100 ms at the limit, in plant ticks (1 kHz).
+    assert!(saturated[0]["plant_ticks"].as_u64().unwrap() >= 100);
+    assert!(
+        run.stderr().contains("at its torque limit"),
+        "{}",
+        run.stderr()
+    );
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
 #[test]
 fn a_30_s_nominal_run_trips_nothing_and_warns_nothing() {
     let _g = serial();

@@ -1,13 +1,14 @@
 //! Closed-loop tests of the pure cores in the deterministic lockstep simulation.
 
 use robot_config::{Config, Preset, RobustLaw};
-use sim::lockstep::Lockstep;
+use sim::lockstep::{Lockstep, OnTrip};
 use sim::summary::Summary;
 
+/// A run for study: the triggers are watched, and the run goes on after one trips.
 fn run(cfg: &Config, secs: f64) -> (Vec<sim::lockstep::Record>, Summary) {
-    let r = Lockstep::run(cfg, secs);
+    let r = Lockstep::run(cfg, secs, OnTrip::RunOn);
     let s = Summary::of(cfg, &r);
-    (r, s)
+    (r.records, s)
 }
 
 #[test]
@@ -51,7 +52,7 @@ fn default_preset_tracks_within_theorem_2_and_does_not_chatter() {
 #[test]
 fn every_estimate_is_within_5_percent_of_the_truth_by_10_s() {
     let cfg = Config::preset(Preset::Default);
-    let records = Lockstep::run(&cfg, 12.0);
+    let (records, _) = run(&cfg, 12.0);
     for r in records.iter().filter(|r| r.t >= 10.0) {
         for (v, truth) in [
             (r.k_hat_x, 0.8),
@@ -87,10 +88,7 @@ fn paper_preset_runs_finite_and_shows_its_limit_cycle() {
     let cfg = Config::preset(Preset::Paper);
     let (_, s) = run(&cfg, 40.0);
     assert!(s.all_finite, "non-finite value in the paper preset");
-    let d = Summary::of(
-        &Config::preset(Preset::Default),
-        &Lockstep::run(&Config::preset(Preset::Default), 40.0),
-    );
+    let (_, d) = run(&Config::preset(Preset::Default), 40.0);
     // M_bar = 0.02 is on the unstable side at 1 kHz: W runs to its bound on one axis at least, and u
     // varies far more than in the default preset.
     assert!(
@@ -113,15 +111,15 @@ struct Figures {
     e_im_rms: f64,
 }
 
-/// Every guarded figure of `s` is at most 1.2x the measured one (plus a floor for figures that are
-/// 0): a regression of 20 % fails.
+/// Every guarded figure of `s` is within 0.8x-1.2x of the measured one (within a floor of it for
+/// figures that are 0): a change of 20 % either way fails, a figure that collapses too.
 fn assert_guarded(name: &str, s: &Summary, measured: [Figures; 2]) {
     for (i, m) in measured.iter().enumerate() {
         let a = &s.axes[i];
         let check = |what: &str, got: f64, was: f64, floor: f64| {
             assert!(
-                got <= 1.2 * was + floor,
-                "{name} axis {i}: {what} {got} is more than 1.2x the measured {was}"
+                got <= 1.2 * was + floor && got >= 0.8 * was - floor,
+                "{name} axis {i}: {what} {got} is outside 0.8x-1.2x of the measured {was}"
             );
         };
         check("e_r RMS (mm)", a.e_r_rms_mm, m.e_r_rms_mm, 0.0);
@@ -133,17 +131,18 @@ fn assert_guarded(name: &str, s: &Summary, measured: [Figures; 2]) {
             ("k_hat 5 % settling (s)", a.k_settling_5pct_s, m.k5),
             ("d_hat 5 % settling (s)", a.d_settling_5pct_s, m.d5),
         ] {
-            if let Some(was) = was {
-                let got = got.unwrap_or_else(|| panic!("{name} axis {i}: {what} never"));
-                check(what, got, was, 0.0);
+            match (got, was) {
+                (Some(got), Some(was)) => check(what, got, was, 0.0),
+                (None, None) => {}
+                (got, was) => panic!("{name} axis {i}: {what} {got:?}, measured {was:?}"),
             }
         }
     }
 }
 
-/// Measured with `simulate --preset <p>` (40 s) at the commit that added these guards.
+/// Measured with `simulate --preset <p> --no-stop` (40 s) at the commit that set these guards.
 #[test]
-fn the_figures_of_every_preset_are_guarded_at_1_2x_of_their_measured_values() {
+fn the_figures_of_every_preset_are_guarded_within_20_percent_either_way() {
     let f = |e_r_rms_mm, e_r_max_mm, tv, final_w, k5, d5, e_im_rms| Figures {
         e_r_rms_mm,
         e_r_max_mm,
@@ -158,22 +157,22 @@ fn the_figures_of_every_preset_are_guarded_at_1_2x_of_their_measured_values() {
             Preset::Default,
             [
                 f(
-                    0.0366,
-                    0.1330,
-                    3.339,
-                    0.7396,
+                    0.03664,
+                    0.1336,
+                    3.372,
+                    0.7398,
                     Some(2.19),
                     Some(5.66),
-                    0.0188,
+                    0.01928,
                 ),
-                f(0.0919, 0.3015, 1.125, 0.0, Some(3.24), Some(6.85), 0.0145),
+                f(0.0919, 0.3019, 1.131, 0.0, Some(3.24), Some(6.85), 0.01492),
             ],
         ),
         (
             Preset::Paper,
             [
-                f(0.1292, 0.6199, 81.33, 10.0, None, None, 0.2475),
-                f(0.0506, 0.1790, 27.53, 7.542, Some(10.19), None, 0.1487),
+                f(0.1048, 0.5424, 68.7, 10.0, None, None, 0.209),
+                f(0.04777, 0.2076, 24.36, 7.378, Some(10.19), None, 0.1332),
             ],
         ),
         (
@@ -181,14 +180,21 @@ fn the_figures_of_every_preset_are_guarded_at_1_2x_of_their_measured_values() {
             [
                 f(
                     0.0608,
-                    0.1202,
-                    6.828,
+                    0.1204,
+                    6.847,
                     0.5285,
                     Some(2.19),
                     Some(5.65),
-                    0.0118,
+                    0.01222,
                 ),
-                f(0.1303, 0.2723, 3.368, 0.0, Some(3.24), Some(6.83), 0.0085),
+                f(0.1303, 0.2723, 3.379, 0.0, Some(3.24), Some(6.83), 0.00895),
+            ],
+        ),
+        (
+            Preset::Paper10k,
+            [
+                f(0.03329, 0.1249, 3.496, 0.8525, None, None, 0.01939),
+                f(0.05523, 0.2215, 1.232, 0.1331, Some(10.19), None, 0.01487),
             ],
         ),
     ];
@@ -244,28 +250,35 @@ fn the_vertical_plane_holds_the_robot_against_gravity_within_theorem_2() {
     );
 }
 
-/// The default Coulomb friction is faithful to sign(): a smoothing ten times smaller changes TV(u)
-/// and the TDE error over 20-40 s by under 5 %.
+/// The set-valued Coulomb friction is integrated faithfully in `default` and in `paper` (where the
+/// joints reverse at the 7 Hz limit cycle): ten times more integration steps change TV(u), the TDE
+/// error and e_d over 20-40 s by under 2 % (measured: under 0.2 %).
 #[test]
-fn the_default_friction_is_faithful_to_a_sign() {
-    let cfg = Config::preset(Preset::Default);
-    let mut sharper = cfg.clone();
-    sharper.robot.coulomb_smoothing = cfg.robot.coulomb_smoothing / 10.0;
-    let (_, a) = run(&cfg, 40.0);
-    let (_, b) = run(&sharper, 40.0);
-    for i in 0..2 {
-        let rel = |x: f64, y: f64| (x - y).abs() / y.abs().max(1e-12);
-        let tv = rel(
-            a.axes[i].u_total_variation_n_per_s,
-            b.axes[i].u_total_variation_n_per_s,
-        );
-        let eps = rel(a.axes[i].tde_error_rms, b.axes[i].tde_error_rms);
-        assert!(tv < 0.05, "axis {i}: TV(u) changes by {:.1} %", tv * 100.0);
-        assert!(
-            eps < 0.05,
-            "axis {i}: eps RMS changes by {:.1} %",
-            eps * 100.0
-        );
+fn the_friction_is_integrated_faithfully_in_default_and_paper() {
+    for preset in [Preset::Default, Preset::Paper] {
+        let cfg = Config::preset(preset);
+        let mut finer = cfg.clone();
+        finer.timing.rk4_substeps = cfg.timing.rk4_substeps * 10;
+        let (_, a) = run(&cfg, 40.0);
+        let (_, b) = run(&finer, 40.0);
+        for i in 0..2 {
+            let rel = |x: f64, y: f64| (x - y).abs() / y.abs().max(1e-12);
+            let (p, q) = (&a.axes[i], &b.axes[i]);
+            for (what, change) in [
+                (
+                    "TV(u)",
+                    rel(p.u_total_variation_n_per_s, q.u_total_variation_n_per_s),
+                ),
+                ("eps RMS", rel(p.tde_error_rms, q.tde_error_rms)),
+                ("e_d RMS", rel(p.e_d_rms_mm, q.e_d_rms_mm)),
+            ] {
+                assert!(
+                    change < 0.02,
+                    "{preset} axis {i}: {what} changes by {:.2} % with 10x the steps",
+                    change * 100.0
+                );
+            }
+        }
     }
 }
 
@@ -295,7 +308,8 @@ fn dominant_frequency(
         .unwrap()
 }
 
-/// Measured at 6.85 Hz (with the sign()-faithful friction; 8-9 Hz with the old 0.01 rad/s smoothing).
+/// Measured at 7.2 Hz with the set-valued Coulomb friction (6.85 Hz with the 1e-4 rad/s smoothing before it,
+/// 8-9 Hz with the 0.01 rad/s smoothing before that).
 #[test]
 fn the_paper_preset_limit_cycles_near_7_hz() {
     let cfg = Config::preset(Preset::Paper);

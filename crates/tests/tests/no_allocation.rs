@@ -98,7 +98,7 @@ fn a_whole_lockstep_run_allocates_nothing_after_construction() {
         robot_config::Preset::Vertical,
     ] {
         let cfg = Config::preset(preset);
-        let mut sim = sim::lockstep::Lockstep::new(&cfg);
+        let mut sim = sim::lockstep::Lockstep::new(&cfg, sim::lockstep::OnTrip::RunOn);
         let mut last = 0.0;
         let n = allocations_in(|| {
             for _ in 0..5000 {

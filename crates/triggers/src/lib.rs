@@ -9,7 +9,9 @@
 pub mod safety;
 mod windowed_mean;
 
-pub use safety::{MISS_STREAK_NOTICE_NS, Notice, SafetyMonitor, Trip, Warnings};
+pub use safety::{
+    MISS_STREAK_NOTICE_NS, Notice, SafetyMonitor, Trip, Warnings, plant_braked_on_its_own,
+};
 pub use windowed_mean::WindowedMean;
 
 use ipc_types::Process;

@@ -19,6 +19,8 @@ pub struct Trip {
     /// The value that crossed, and its limit.
     pub value: f64,
     pub limit: f64,
+    /// The simulated time of the data that tripped it, s (None: not a data trigger).
+    pub sim_time_s: Option<f64>,
 }
 
 impl Trip {
@@ -33,6 +35,7 @@ impl Trip {
             process: None,
             value: 0.0,
             limit: 0.0,
+            sim_time_s: None,
         }
     }
     pub fn of(reason: StopReason, process: robot_config::Process) -> Trip {
@@ -54,6 +57,25 @@ impl Trip {
             ..self
         }
     }
+    pub fn at_sim_time(self, t: f64) -> Trip {
+        Trip {
+            sim_time_s: Some(t),
+            ..self
+        }
+    }
+}
+
+/// The plant braked by itself (invalid command, lost heartbeat, command timeout, out of the
+/// workspace) while the run was running: `brake_cause` is the state's `BrakeCause` on the wire.
+pub fn plant_braked_on_its_own(brake_cause: u8, sim_time_s: f64) -> Option<Trip> {
+    (brake_cause != ipc_types::BrakeCause::None.wire()).then(|| {
+        Trip::of(
+            StopReason::PlantBrakedOnItsOwn,
+            robot_config::Process::Plant,
+        )
+        .values(f64::from(brake_cause), 0.0)
+        .at_sim_time(sim_time_s)
+    })
 }
 
 /// Warnings seen (counts, and the worst values).
@@ -66,6 +88,9 @@ pub struct Warnings {
     /// Warnings and missed-command streaks not forwarded as events (the queue was full).
     #[serde(default)]
     pub notices_dropped: u64,
+    /// Times a motor stayed at its torque limit longer than `safety.saturation_warning_ms`.
+    #[serde(default)]
+    pub drive_saturation_warnings: u64,
 }
 
 /// A missed-command streak at least this long, ns of plant ticks, is a notice when it ends (shorter
@@ -82,6 +107,9 @@ pub enum Notice {
     AdaptiveGainWarning { axis: usize, value: f64, level: f64 },
     /// The plant ran `ticks` ticks in a row on a stale command, then got a fresh one.
     MissedCommandStreak { ticks: u32 },
+    /// Motor `motor` (0 = motor 1) has been at its torque limit for `ticks` plant ticks
+    /// (`safety.saturation_warning_ms` or more): the drive cannot give what the controller asks.
+    DriveSaturated { motor: usize, ticks: u32 },
 }
 
 /// Notices not yet taken, at most this many (the monitor takes them every tick; more are counted).
@@ -99,6 +127,8 @@ pub struct SafetyMonitor {
     tde_mean: [WindowedMean; 2],
     tde_warned: [bool; 2],
     gain_warned: [bool; 2],
+    saturation_ticks: u32,
+    saturation_warned: [bool; 2],
     /// The miss streak of the newest state, and the one worth a notice, plant ticks.
     miss_streak: u32,
     notice_streak: u32,
@@ -121,6 +151,8 @@ impl SafetyMonitor {
             tde_mean: [WindowedMean::new(window), WindowedMean::new(window)],
             tde_warned: [false; 2],
             gain_warned: [false; 2],
+            saturation_ticks: ms_to_ticks(s.saturation_warning_ms, period).max(1) as u32,
+            saturation_warned: [false; 2],
             miss_streak: 0,
             notice_streak: (MISS_STREAK_NOTICE_NS / period).max(1) as u32,
             notices: [None; NOTICES_KEPT],
@@ -150,6 +182,7 @@ impl SafetyMonitor {
                     .values(f64::NAN, 0.0),
             );
         }
+        self.check_saturation(s);
         if s.miss_streak < self.miss_streak && self.miss_streak >= self.notice_streak {
             self.notice(Notice::MissedCommandStreak {
                 ticks: self.miss_streak,
@@ -162,10 +195,28 @@ impl SafetyMonitor {
                     StopReason::CommandDeadlineMissed,
                     robot_config::Process::Controller,
                 )
-                .values(s.miss_streak as f64, self.timeout_ticks as f64),
+                .values(s.miss_streak as f64, self.timeout_ticks as f64)
+                .at_sim_time(s.t),
             );
         }
         None
+    }
+
+    /// A motor at its torque limit for `saturation_warning_ms` is one warning, until it leaves it.
+    fn check_saturation(&mut self, s: &PlantState) {
+        for motor in 0..2 {
+            let streak = s.saturation_streak[motor];
+            if streak >= self.saturation_ticks && !self.saturation_warned[motor] {
+                self.saturation_warned[motor] = true;
+                self.warnings.drive_saturation_warnings += 1;
+                self.notice(Notice::DriveSaturated {
+                    motor,
+                    ticks: streak,
+                });
+            } else if streak == 0 {
+                self.saturation_warned[motor] = false;
+            }
+        }
     }
 
     /// Checks one command; `t` is the simulated time of the state it answers.
@@ -201,7 +252,8 @@ impl SafetyMonitor {
                 return Some(
                     Trip::new(StopReason::AdaptiveGainSaturated)
                         .on_axis(i)
-                        .values(w, self.gain_limit),
+                        .values(w, self.gain_limit)
+                        .at_sim_time(t),
                 );
             }
             if t < self.arm_after_s {
@@ -225,7 +277,8 @@ impl SafetyMonitor {
                 return Some(
                     Trip::new(StopReason::TdeErrorSaturated)
                         .on_axis(i)
-                        .values(m, self.tde_limit),
+                        .values(m, self.tde_limit)
+                        .at_sim_time(t),
                 );
             }
         }

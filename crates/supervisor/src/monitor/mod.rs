@@ -190,13 +190,10 @@ impl<'a> Monitor<'a> {
             trip = trip.or(self.process_faults(now, w.readable));
         }
         // The plant braked by itself (invalid command, lost heartbeat, out of workspace) while we ran.
-        if self.phase == Phase::Running
-            && trip.is_none()
-            && self.obs.plant_brake_cause != ipc_types::BrakeCause::None.wire()
-        {
-            trip = Some(
-                Trip::of(StopReason::PlantBrakedOnItsOwn, Process::Plant)
-                    .values(self.obs.plant_brake_cause as f64, 0.0),
+        if self.phase == Phase::Running && trip.is_none() {
+            trip = triggers::plant_braked_on_its_own(
+                self.obs.plant_brake_cause,
+                self.obs.control.sim_time_s,
             );
         }
         let flow = self.decide(trip, now, w.readable);
@@ -533,8 +530,10 @@ impl<'a> Monitor<'a> {
             }
             _ => (fault_onset, self.onset.map(|(_, k)| self.tick - k)),
         };
+        // A trigger on a process (death, hang) happens at the newest state's simulated time.
+        let sim_time_s = t.sim_time_s.unwrap_or(self.obs.control.sim_time_s);
         SafeStop {
-            trip: t,
+            trip: t.at_sim_time(sim_time_s),
             at_ns: now,
             onset_ns,
             detection_ticks,

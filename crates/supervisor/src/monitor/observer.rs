@@ -45,6 +45,9 @@ pub struct ControlFigures {
     pub sim_time_s: f64,
     /// Largest |tau| applied, N m.
     pub max_abs_torque: f64,
+    /// Time each motor spent at its torque limit (the plant's count), s.
+    #[serde(default)]
+    pub saturated_s: [f64; 2],
 }
 
 /// One cycle of the ring dump.
@@ -149,6 +152,7 @@ pub struct Observer {
     /// Worst wake latency in the current status window, ns.
     pub window_worst_wake_ns: u64,
     pub window_states: u64,
+    period_s: f64,
 }
 
 impl Observer {
@@ -170,6 +174,7 @@ impl Observer {
             plant_brake_cause: 0,
             window_worst_wake_ns: 0,
             window_states: 0,
+            period_s: cfg.timing.period_s(),
         }
     }
 
@@ -208,6 +213,7 @@ impl Observer {
             self.held_ns.get_or_insert(s.wake_ns);
         }
         self.control.sim_time_s = s.t;
+        self.control.saturated_s = s.saturated_ticks.map(|n| n as f64 * self.period_s);
         for t in s.tau {
             if t.is_finite() {
                 self.control.max_abs_torque = self.control.max_abs_torque.max(t.abs());

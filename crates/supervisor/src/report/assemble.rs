@@ -258,6 +258,7 @@ fn safe_stop_record(
         value: s.trip.value,
         limit: s.trip.limit,
         at_s,
+        sim_time_s: s.trip.sim_time_s,
         detection_latency_ms: s.onset_ns.map(|o| ns_to_ms(s.at_ns.saturating_sub(o))),
         detection_ticks: s.detection_ticks,
         plant_brake_seq: last.map(|l| l.brake_seq).filter(|b| *b != u64::MAX),

@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 /// The version of report.json's layout; raised when a field changes meaning or goes away. 3: the
 /// monitor's entries of `realtime` and of the allocations are `monitor` (was `supervisor_monitor`),
 /// stalls have `one_cpu` (was `one_vcpu`) with their CPU, restarts their cause.
-pub const REPORT_SCHEMA_VERSION: u32 = 3;
+pub const REPORT_SCHEMA_VERSION: u32 = 4;
 
 /// The run and its machine.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]

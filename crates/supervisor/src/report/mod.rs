@@ -86,6 +86,10 @@ pub struct SafeStopRecord {
     pub limit: f64,
     /// Time of the trigger after arming, s.
     pub at_s: f64,
+    /// Simulated time of the data that tripped it (of the newest state, for a process trigger), s:
+    /// what `simulate` reports as `would_trip.at_s` for the same scenario.
+    #[serde(default)]
+    pub sim_time_s: Option<f64>,
     /// Fault onset (or first missed deadline) to trigger, ms of wall-clock time (null when the onset
     /// is unknown). A stall of the machine in between adds to it; `detection_ticks` does not.
     pub detection_latency_ms: Option<f64>,
@@ -413,13 +417,18 @@ impl RunReport {
             k.damping_estimate[1],
             k.sim_time_s
         );
+        s += &format!(
+            "drive: max |tau| {:.2} N m; at the torque limit: motor 1 {:.3} s, motor 2 {:.3} s\n",
+            k.max_abs_torque, k.saturated_s[0], k.saturated_s[1]
+        );
         let w = &self.warnings;
         s += &format!(
-            "warnings: TDE error {} (worst 10 ms mean {:.3} m/s^2)  adaptive gain {} (worst W {:.3})\n",
+            "warnings: TDE error {} (worst 10 ms mean {:.3} m/s^2)  adaptive gain {} (worst W {:.3})  drive saturated {}\n",
             w.tde_error_warnings,
             w.worst_tde_error_mean,
             w.adaptive_gain_warnings,
-            w.worst_adaptive_gain
+            w.worst_adaptive_gain,
+            w.drive_saturation_warnings
         );
         let ours: Vec<String> = (self.hot_loop_allocations.iter())
             .map(|(l, n)| format!("{} {n}", l.name()))
@@ -510,6 +519,7 @@ mod schema_tests {
             value: f64::NAN,
             limit: 0.0,
             at_s: 2.0,
+            sim_time_s: Some(2.5),
             detection_latency_ms: None,
             detection_ticks: None,
             plant_brake_seq: None,

@@ -106,6 +106,9 @@ impl Event {
             Event::Notice(Notice::MissedCommandStreak { ticks }) => {
                 serde_json::json!({"plant_ticks": ticks})
             }
+            Event::Notice(Notice::DriveSaturated { motor, ticks }) => serde_json::json!({
+                "warning": "drive_saturated", "motor": motor + 1, "plant_ticks": ticks,
+            }),
             Event::EstimatorRestart | Event::ShutdownBegan | Event::ChildrenKilled => {
                 serde_json::Value::Null
             }
@@ -154,6 +157,11 @@ fn describe_event(at_s: f64, e: &Event) -> String {
         Event::Notice(Notice::MissedCommandStreak { ticks }) => {
             format!("the plant ran {ticks} ticks in a row on a stale command, until {at_s:.3} s")
         }
+        Event::Notice(Notice::DriveSaturated { motor, ticks }) => format!(
+            "warning at {at_s:.3} s: motor {} at its torque limit for {ticks} plant ticks: the \
+             drive cannot give what the controller asks",
+            motor + 1
+        ),
         Event::ShutdownBegan => format!("shutting down at {at_s:.3} s"),
         Event::ChildrenKilled => format!(
             "children still running {:.1} s into the shutdown at {at_s:.3} s: killed",
