@@ -11,8 +11,10 @@
 mod merge;
 mod params;
 pub mod processes;
+mod ranges;
 pub mod silence;
 pub mod units;
+pub mod untrusted;
 mod validate;
 pub use validate::{MAX_STEAL_S, MAX_TIME_S};
 

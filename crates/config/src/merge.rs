@@ -64,10 +64,12 @@ impl Config {
                 Ok(c)
             }
             Some(p) => {
-                let text = std::fs::read_to_string(p).map_err(|source| LoadError::Read {
-                    path: p.display().to_string(),
-                    source,
-                })?;
+                let text = crate::untrusted::read_text(p, crate::untrusted::CONFIG_LIMIT).map_err(
+                    |source| LoadError::Read {
+                        path: p.display().to_string(),
+                        source,
+                    },
+                )?;
                 Config::from_preset_and_toml(preset, &text, &p.display().to_string())
             }
         }

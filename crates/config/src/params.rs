@@ -428,6 +428,15 @@ pub struct Safety {
     /// A motor at its torque limit this long without a break is a warning (the drive cannot give
     /// what the controller asks; not a stop), ms. Default 100.
     pub saturation_warning_ms: u32,
+    /// Window of the missed-command rate: the share of the plant's periods that ran on a stale
+    /// command over the newest window, ms. Default 1000.
+    pub missed_rate_window_ms: u32,
+    /// A missed-command rate above this is a warning (one period in 20). Default 0.05.
+    pub missed_rate_warning: f64,
+    /// A missed-command rate above this is a safe stop, `CommandRateLow` (one period in 4: a
+    /// controller starved this much is not controlling the robot, though no streak reaches
+    /// `command_timeout_ms`). Default 0.25.
+    pub missed_rate_limit: f64,
     /// Estimator restarts allowed within `estimator_restart_window_s` before a safe stop. Default 3.
     pub estimator_max_restarts: u32,
     /// Window of the restart budget, s. Default 10.
@@ -452,6 +461,9 @@ impl Default for Safety {
             gain_warning_ratio: 0.8,
             max_command_force: 200.0,
             saturation_warning_ms: 100,
+            missed_rate_window_ms: 1000,
+            missed_rate_warning: 0.05,
+            missed_rate_limit: 0.25,
             estimator_max_restarts: 3,
             estimator_restart_window_s: 10.0,
             dump_cycles: 500,

@@ -113,7 +113,7 @@ impl Config {
         self.validate_realtime()?;
         self.validate_scenario()?;
         self.validate_faults()?;
-        Ok(())
+        self.validate_ranges()
     }
 
     fn validate_timing(&self) -> Result<(), ConfigError> {
@@ -312,6 +312,21 @@ impl Config {
             1,
             60_000,
         )?;
+        ms_within(
+            "safety.missed_rate_window_ms",
+            s.missed_rate_window_ms,
+            100,
+            60_000,
+        )?;
+        if !(s.missed_rate_limit > 0.0 && s.missed_rate_limit <= 1.0) {
+            return Err(err("safety.missed_rate_limit", "must be within (0, 1]"));
+        }
+        if !(s.missed_rate_warning > 0.0 && s.missed_rate_warning <= s.missed_rate_limit) {
+            return Err(err(
+                "safety.missed_rate_warning",
+                "must be within (0, safety.missed_rate_limit]",
+            ));
+        }
         time_s("safety.tde_arm_delay_s", s.tde_arm_delay_s)?;
         if !(s.gain_limit_ratio > 0.0 && s.gain_limit_ratio <= 1.0) {
             return Err(err("safety.gain_limit_ratio", "must be within (0, 1]"));

@@ -41,7 +41,9 @@ enum Command {
 
 /// The curve of one metric from a report directory's `.hgrm`; None when it has no samples or no file.
 fn hgrm_curve(dir: &Path, m: Metric, label: &str) -> Option<Curve> {
-    let text = std::fs::read_to_string(dir.join(format!("{}.hgrm", m.name()))).ok()?;
+    let path = dir.join(format!("{}.hgrm", m.name()));
+    let text =
+        robot_config::untrusted::read_text(&path, robot_config::untrusted::REPORT_LIMIT).ok()?;
     parse_hgrm(label, &text).ok()
 }
 
@@ -92,9 +94,17 @@ fn write_file(path: &Path, png: &[u8]) -> Result<()> {
         .create(true)
         .truncate(true)
         .mode(0o644)
-        .custom_flags(rt::sys::O_NOFOLLOW)
+        .custom_flags(rt::sys::O_NOFOLLOW | rt::sys::O_NONBLOCK)
         .open(path)
-        .and_then(|mut f| f.write_all(png))
+        .and_then(|mut f| {
+            if !f.metadata()?.is_file() {
+                return Err(std::io::Error::new(
+                    std::io::ErrorKind::InvalidInput,
+                    "not a regular file (a FIFO or a device is refused)",
+                ));
+            }
+            f.write_all(png)
+        })
         .with_context(|| format!("writing {}", path.display()))
 }
 

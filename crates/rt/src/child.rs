@@ -165,10 +165,12 @@ impl Child {
         let name = who.name().to_string();
         let cfg = match &args.config {
             Some(p) => {
-                let text = std::fs::read_to_string(p).map_err(|cause| StartError::ReadConfig {
-                    path: p.display().to_string(),
-                    cause,
-                })?;
+                let text =
+                    robot_config::untrusted::read_text(p, robot_config::untrusted::CONFIG_LIMIT)
+                        .map_err(|cause| StartError::ReadConfig {
+                            path: p.display().to_string(),
+                            cause,
+                        })?;
                 let origin = p.display().to_string();
                 Config::from_preset_and_toml(robot_config::Preset::Default, &text, &origin)?
             }
@@ -178,9 +180,10 @@ impl Child {
         let stop = Arc::new(AtomicBool::new(false));
         let s = stop.clone();
         ctrlc::set_handler(move || s.store(true, Ordering::SeqCst))?;
-        // A terminal's Ctrl-C reaches the whole process group; it is the supervisor's to handle (it
-        // stops the robot in order), so the children ignore SIGINT. SIGTERM still stops them.
-        crate::sys::ignore_sigint();
+        // A terminal's Ctrl-C (or its Ctrl-\, a hang-up, a user's USR1/USR2) reaches the whole process
+        // group; it is the supervisor's to handle (it stops the robot in order, the plant braking
+        // first), so the children ignore them. SIGTERM still stops a child (the plant brakes first).
+        crate::sys::ignore_group_signals();
         let l = Loop::of(who);
         let rt = make_realtime(
             &name,

@@ -125,10 +125,22 @@ pub fn close(fd: i32) {
     unsafe { libc::close(fd) };
 }
 
-/// Ignores SIGINT for the whole process from now on.
-pub fn ignore_sigint() {
-    // SAFETY: setting a signal's disposition to SIG_IGN is async-signal-safe and process-wide.
-    unsafe { libc::signal(libc::SIGINT, libc::SIG_IGN) };
+/// The signals a terminal or a user sends to a whole process group that the supervisor handles
+/// for the stack (an ordered stop, the plant braking first): a child ignores them.
+pub const GROUP_SIGNALS: [i32; 5] = [
+    libc::SIGINT,
+    libc::SIGQUIT,
+    libc::SIGHUP,
+    libc::SIGUSR1,
+    libc::SIGUSR2,
+];
+
+/// Ignores the [`GROUP_SIGNALS`] for the whole process from now on.
+pub fn ignore_group_signals() {
+    for sig in GROUP_SIGNALS {
+        // SAFETY: setting a signal's disposition to SIG_IGN is async-signal-safe and process-wide.
+        unsafe { libc::signal(sig, libc::SIG_IGN) };
+    }
 }
 
 /// Clock ticks per second of /proc's CPU times (USER_HZ).
@@ -239,6 +251,67 @@ pub fn open_dir_nofollow(path: &std::path::Path) -> std::io::Result<std::os::fd:
     })
 }
 
+/// Opens the directory entry `name` (one path component) of `dir` (None: the working directory) as a
+/// directory, never following a symlink.
+pub fn open_dir_at_nofollow(
+    dir: Option<std::os::fd::BorrowedFd>,
+    name: &std::ffi::OsStr,
+) -> std::io::Result<std::os::fd::OwnedFd> {
+    use std::os::fd::AsRawFd;
+    use std::os::unix::ffi::OsStrExt;
+    let c = std::ffi::CString::new(name.as_bytes())
+        .map_err(|_| std::io::Error::from(std::io::ErrorKind::InvalidInput))?;
+    let d = dir.map_or(libc::AT_FDCWD, |d| d.as_raw_fd());
+    // SAFETY: openat on a directory fd we borrow (or the working directory), NUL-terminated name.
+    owned(unsafe {
+        libc::openat(
+            d,
+            c.as_ptr(),
+            libc::O_RDONLY | libc::O_DIRECTORY | libc::O_NOFOLLOW | libc::O_CLOEXEC,
+        )
+    })
+}
+
+/// Creates the directory `name` (one path component) in `dir` (None: the working directory), mode
+/// `mode`; one that exists already is not an error.
+pub fn mkdir_at(
+    dir: Option<std::os::fd::BorrowedFd>,
+    name: &std::ffi::OsStr,
+    mode: u32,
+) -> std::io::Result<()> {
+    use std::os::fd::AsRawFd;
+    use std::os::unix::ffi::OsStrExt;
+    let c = std::ffi::CString::new(name.as_bytes())
+        .map_err(|_| std::io::Error::from(std::io::ErrorKind::InvalidInput))?;
+    let d = dir.map_or(libc::AT_FDCWD, |d| d.as_raw_fd());
+    // SAFETY: mkdirat in a directory fd we borrow (or the working directory), NUL-terminated name.
+    if unsafe { libc::mkdirat(d, c.as_ptr(), mode as libc::mode_t) } == 0 {
+        return Ok(());
+    }
+    let e = std::io::Error::last_os_error();
+    if e.kind() == std::io::ErrorKind::AlreadyExists {
+        Ok(())
+    } else {
+        Err(e)
+    }
+}
+
+/// Tries to take an exclusive `flock` of the open file `fd` without waiting: Ok(true) taken (held
+/// until every fd of this open file is closed, or the process dies), Ok(false) another holds it.
+pub fn try_lock_exclusive(fd: std::os::fd::BorrowedFd) -> std::io::Result<bool> {
+    use std::os::fd::AsRawFd;
+    // SAFETY: flock on an fd we borrow.
+    if unsafe { libc::flock(fd.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } == 0 {
+        return Ok(true);
+    }
+    let e = std::io::Error::last_os_error();
+    if e.raw_os_error() == Some(libc::EWOULDBLOCK) {
+        Ok(false)
+    } else {
+        Err(e)
+    }
+}
+
 /// Creates `name` in the directory `dir` for writing: never follows a symlink, never opens a file
 /// that exists (O_CREAT | O_EXCL | O_NOFOLLOW), mode `mode`.
 pub fn create_new_at(
@@ -320,9 +393,13 @@ pub fn restrict_mode_nofollow(path: &std::path::Path, mode: u32) -> std::io::Res
 
 /// open(2)'s flag that refuses a symlink at the last component.
 pub const O_NOFOLLOW: i32 = libc::O_NOFOLLOW;
+/// open(2)'s flag that never waits (a FIFO without a reader or writer).
+pub const O_NONBLOCK: i32 = libc::O_NONBLOCK;
 
 /// The signal numbers the stack sends.
-pub use libc::{SIGCONT, SIGINT, SIGKILL, SIGPIPE, SIGSTOP, SIGTERM};
+pub use libc::{
+    SIGCONT, SIGHUP, SIGINT, SIGKILL, SIGPIPE, SIGQUIT, SIGSTOP, SIGTERM, SIGUSR1, SIGUSR2,
+};
 
 #[cfg(test)]
 mod tests {

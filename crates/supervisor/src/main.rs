@@ -315,6 +315,14 @@ fn run_command(a: RunArgs) -> ExitCode {
         rt::say!("error: cannot install the Ctrl-C handler: {e}");
         return ExitCode::from(1);
     }
+    // Every other catchable signal that would end the supervisor brakes first too: the same ordered
+    // stop as Ctrl-C (ctrlc takes INT, TERM and HUP).
+    for sig in [rt::sys::SIGQUIT, rt::sys::SIGUSR1, rt::sys::SIGUSR2] {
+        if let Err(e) = signal_hook::flag::register(sig, interrupted.clone()) {
+            rt::say!("error: cannot install the handler of signal {sig}: {e}");
+            return ExitCode::from(1);
+        }
+    }
     match run(opts, interrupted) {
         Ok(report) => {
             rt::out!("{}", report.table());

@@ -188,3 +188,72 @@ fn compare_gives_the_ratios_of_two_reports_and_fails_on_a_crossed_threshold() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/a/report.json"));
     let _ = std::fs::remove_dir_all(&base);
 }
+
+/// A config or a report that another user could plant is read as hostile input: a symlink, a FIFO, a
+/// device and a huge file are each refused at once (exit 2, naming the file and why), before anything
+/// starts; nothing blocks and nothing large is read.
+#[test]
+fn hostile_config_and_report_files_are_refused_at_once() {
+    use std::time::{Duration, Instant};
+    let base = std::env::temp_dir().join(format!("hostile-files-test-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    std::fs::create_dir_all(base.join("fifo-report")).unwrap();
+    let good = base.join("good.toml");
+    std::fs::write(&good, "[safety]\ntde_error_limit = 3.0\n").unwrap();
+    let link = base.join("link.toml");
+    std::os::unix::fs::symlink(&good, &link).unwrap();
+    let mkfifo = |p: &std::path::Path| {
+        let c = std::ffi::CString::new(p.to_str().unwrap()).unwrap();
+        // SAFETY: mkfifo of a NUL-terminated path.
+        assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+    };
+    let fifo = base.join("fifo.toml");
+    mkfifo(&fifo);
+    mkfifo(&base.join("fifo-report").join("report.json"));
+    let big = base.join("big.toml");
+    std::fs::File::create(&big)
+        .unwrap()
+        .set_len(1 << 30)
+        .unwrap();
+    let zero = std::path::PathBuf::from("/dev/zero");
+    for (file, why) in [
+        (&link, "symlink"),
+        (&fifo, "not a regular file"),
+        (&zero, "not a regular file"),
+        (&big, "bytes, more than"),
+    ] {
+        let t0 = Instant::now();
+        let out = Command::new(BIN)
+            .args([
+                "run",
+                "--duration",
+                "1",
+                "--prefix",
+                "hostilecfg",
+                "--config",
+            ])
+            .arg(file)
+            .arg("--report-dir")
+            .arg(base.join("report"))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{}: {err}", file.display());
+        assert!(
+            err.contains(file.to_str().unwrap()) && err.contains(why),
+            "{err}"
+        );
+        assert!(t0.elapsed() < Duration::from_secs(1), "{}", file.display());
+    }
+    let t0 = Instant::now();
+    let out = Command::new(BIN)
+        .arg("compare")
+        .args([base.join("fifo-report"), base.join("fifo-report")])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("not a regular file"), "{err}");
+    assert!(t0.elapsed() < Duration::from_secs(1));
+    let _ = std::fs::remove_dir_all(&base);
+}

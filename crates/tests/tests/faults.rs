@@ -4,7 +4,7 @@
 
 mod common;
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use common::*;
 use ipc_types::Loop;
@@ -357,6 +357,35 @@ fn a_motor_at_its_torque_limit_is_a_warning_event_and_its_time_is_reported() {
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
 
+/// A controller stopped 5 ms of every 10 ms never misses 20 periods in a row (the command deadline),
+/// but it misses about half of them: the missed-command rate stops the robot (issue 18).
+#[test]
+fn a_controller_starved_half_the_time_trips_the_missed_command_rate() {
+    let _g = serial();
+    let prefix = unique_prefix("starve");
+    let mut run = Run::start(&prefix, &["--duration", "12"]);
+    wait_status_lines(&run, 1, Duration::from_secs(20));
+    let ctl = child_pid(&prefix, "controller-proc");
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(4) && !run.has_exited() {
+        rt::sys::kill(ctl, rt::sys::SIGSTOP);
+        std::thread::sleep(Duration::from_millis(5));
+        rt::sys::kill(ctl, rt::sys::SIGCONT);
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    rt::sys::kill(ctl, rt::sys::SIGCONT);
+    run.expect_exit(3, Duration::from_secs(30));
+    let rep = run.report();
+    assert_eq!(safe_stop_reason(&rep), "CommandRateLow", "{}", run.stderr());
+    let stop = safe_stop(&rep);
+    assert!(stop.value > 0.25 && stop.value <= 1.0, "{stop:?}");
+    assert_eq!(stop.plant_final_mode, "Held");
+    // The rate rises through the warning level as the window fills with the starvation.
+    assert!(rep.warnings.missed_rate_warnings >= 1, "{:?}", rep.warnings);
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
 #[test]
 fn a_30_s_nominal_run_trips_nothing_and_warns_nothing() {
     let _g = serial();
@@ -366,6 +395,7 @@ fn a_30_s_nominal_run_trips_nothing_and_warns_nothing() {
     assert!(rep.safe_stop.is_none(), "{:?}", rep.safe_stop);
     assert_eq!(rep.warnings.tde_error_warnings, 0, "{:?}", rep.warnings);
     assert_eq!(rep.warnings.adaptive_gain_warnings, 0, "{:?}", rep.warnings);
+    assert_eq!(rep.warnings.missed_rate_warnings, 0, "{:?}", rep.warnings);
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }

@@ -488,6 +488,47 @@ fn an_estimator_that_dies_during_start_up_is_started_again() {
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
 
+/// Start-up watches every child already started, not only the one starting: an estimator SIGKILLed
+/// while the controller starts (a stand-in that waits 3 s, then runs the real controller) is started
+/// again, and the run completes.
+#[test]
+fn an_estimator_killed_while_the_controller_starts_is_started_again() {
+    let _g = serial();
+    let prefix = unique_prefix("estctl");
+    let real = bin_dir().join("controller-proc");
+    let script = format!("#!/bin/sh\nsleep 3\nexec {} \"$@\"\n", real.display());
+    let bins = stand_in_bins(&prefix, &[("controller-proc", script)]);
+    let mut run = Run::start(
+        &prefix,
+        &["--duration", "2", "--bin-dir", bins.to_str().unwrap()],
+    );
+    let t0 = std::time::Instant::now();
+    let est = loop {
+        if let Some((pid, _)) = tests::processes_of(&prefix)
+            .into_iter()
+            .find(|(_, comm)| comm == "estimator-proc")
+        {
+            break pid;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(10), "{}", run.stderr());
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    // The estimator is up; the controller's stand-in sleeps until 3 s after its start.
+    std::thread::sleep(Duration::from_millis(1000));
+    rt::sys::kill(est, rt::sys::SIGKILL);
+    run.expect_exit(0, Duration::from_secs(60));
+    assert!(
+        run.stderr()
+            .contains("estimator-proc exited during start-up")
+            && run.stderr().contains("starting it again"),
+        "{}",
+        run.stderr()
+    );
+    assert_eq!(run.report().outcome, "completed");
+    assert!(run.report().counts.profiles_received > 100);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
 #[test]
 fn a_safe_stop_whose_report_cannot_be_written_exits_3_and_prints_the_record() {
     let _g = serial();

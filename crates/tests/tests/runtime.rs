@@ -143,6 +143,41 @@ fn nominal_5_s_run_tracks_reports_every_metric_and_leaves_nothing() {
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
 
+/// Stacks started at the same instant never sweep each other (a run is alive while its supervisor
+/// holds the lock on its record, taken before the record has its name): with different prefixes
+/// every run completes, and with the same prefix each run either completes or is refused as the
+/// other's twin before anything starts (exit 2, "is active"), never anything else.
+#[test]
+fn stacks_started_at_the_same_instant_never_remove_each_other() {
+    let _g = serial();
+    for pair in 0..6 {
+        let same = pair % 2 == 1;
+        let a = unique_prefix("twin");
+        let b = if same {
+            a.clone()
+        } else {
+            unique_prefix("twin")
+        };
+        let mut ra = Run::start(&a, &["--duration", "1.5"]);
+        let mut rb = Run::start_twin(&b, &["--duration", "1.5"]);
+        for r in [&mut ra, &mut rb] {
+            let code = r.wait(Duration::from_secs(60)).code();
+            let refused_twin = same && code == Some(2) && r.stderr().contains("is active");
+            assert!(
+                code == Some(0) || refused_twin,
+                "pair {pair} (same prefix: {same}): exit {code:?}\n{}",
+                r.stderr()
+            );
+            if code == Some(0) {
+                assert_eq!(r.report().outcome, "completed", "{}", r.stderr());
+            }
+        }
+        drop((ra, rb));
+        assert_no_trace(&a, Duration::from_secs(2));
+        assert_no_trace(&b, Duration::from_secs(2));
+    }
+}
+
 #[test]
 fn two_runs_with_different_prefixes_do_not_see_each_other() {
     let _g = serial();
@@ -196,6 +231,40 @@ fn sigint_stops_in_order_exits_0_and_writes_the_report() {
         run.stderr()
     );
     assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+/// Every catchable signal that would end the stack brakes first: QUIT, HUP and USR2 to the whole
+/// process group (a terminal's Ctrl-\, a hang-up, a user) and USR1 to the supervisor alone each end
+/// in the same ordered stop as Ctrl-C: the plant held by a commanded brake, the report written, exit
+/// 0, nothing left behind.
+#[test]
+fn every_catchable_signal_brakes_first_and_writes_the_report() {
+    let _g = serial();
+    for (sig, group) in [
+        (rt::sys::SIGQUIT, true),
+        (rt::sys::SIGHUP, true),
+        (rt::sys::SIGUSR2, true),
+        (rt::sys::SIGUSR1, false),
+    ] {
+        let prefix = unique_prefix("signals");
+        let mut run = Run::start(&prefix, &["--duration", "60"]);
+        wait_status_lines(&run, 1, Duration::from_secs(20));
+        if group {
+            signal_group(&run, sig);
+        } else {
+            run.signal(sig);
+        }
+        let st = run.wait(Duration::from_secs(20));
+        assert_eq!(st.code(), Some(0), "signal {sig}: {}", run.stderr());
+        assert_eq!(run.report().outcome, "interrupted", "signal {sig}");
+        assert!(
+            run.stderr().contains("mode Held, brake cause Commanded"),
+            "signal {sig}: {}",
+            run.stderr()
+        );
+        drop(run);
+        assert_no_trace(&prefix, Duration::from_secs(2));
+    }
 }
 
 #[test]

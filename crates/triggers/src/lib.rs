@@ -3,12 +3,15 @@
 //!
 //! - [`safety`]: TDE error saturated (a causal windowed mean), adaptive gain saturated, missed commands,
 //!   non-finite values, and the warnings at the lower levels;
+//! - [`CommandRate`]: the missed-command rate over a sliding window;
 //! - [`WindowedMean`]: the causal moving mean of the TDE-error trigger (and of the lockstep summary);
 //! - [`StopReason`]: why a safe stop was triggered.
 
+mod command_rate;
 pub mod safety;
 mod windowed_mean;
 
+pub use command_rate::CommandRate;
 pub use safety::{
     MISS_STREAK_NOTICE_NS, Notice, SafetyMonitor, Trip, Warnings, plant_braked_on_its_own,
 };
@@ -22,6 +25,9 @@ pub enum StopReason {
     TdeErrorSaturated,
     AdaptiveGainSaturated,
     CommandDeadlineMissed,
+    /// Too many periods on a stale command over a window (`safety.missed_rate_limit`), without a
+    /// streak long enough for the deadline: a starved controller.
+    CommandRateLow,
     /// A child whose death is a safe stop (its process table policy) exited or was killed.
     ChildDied,
     /// A child restarted on its death died once more than its budget allows.
@@ -49,6 +55,7 @@ impl StopReason {
             StopReason::TdeErrorSaturated => "TdeErrorSaturated".into(),
             StopReason::AdaptiveGainSaturated => "AdaptiveGainSaturated".into(),
             StopReason::CommandDeadlineMissed => "CommandDeadlineMissed".into(),
+            StopReason::CommandRateLow => "CommandRateLow".into(),
             StopReason::ChildHung => "ChildHung".into(),
             StopReason::NonFiniteValue => "NonFiniteValue".into(),
             StopReason::PlantBrakedOnItsOwn => "PlantBrakedOnItsOwn".into(),

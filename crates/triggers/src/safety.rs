@@ -6,7 +6,7 @@ use ipc_types::{ControlCommand, PlantState};
 use robot_config::Config;
 use robot_config::units::ms_to_ticks;
 
-use crate::{StopReason, WindowedMean};
+use crate::{CommandRate, StopReason, WindowedMean};
 
 /// A trigger that fired, with the values that tripped it.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -91,6 +91,12 @@ pub struct Warnings {
     /// Times a motor stayed at its torque limit longer than `safety.saturation_warning_ms`.
     #[serde(default)]
     pub drive_saturation_warnings: u64,
+    /// Times the missed-command rate rose above `safety.missed_rate_warning`.
+    #[serde(default)]
+    pub missed_rate_warnings: u64,
+    /// The highest missed-command rate of a full window (0 to 1).
+    #[serde(default)]
+    pub worst_missed_rate: f64,
 }
 
 /// A missed-command streak at least this long, ns of plant ticks, is a notice when it ends (shorter
@@ -110,6 +116,9 @@ pub enum Notice {
     /// Motor `motor` (0 = motor 1) has been at its torque limit for `ticks` plant ticks
     /// (`safety.saturation_warning_ms` or more): the drive cannot give what the controller asks.
     DriveSaturated { motor: usize, ticks: u32 },
+    /// The share of periods the plant ran on a stale command over `safety.missed_rate_window_ms`
+    /// rose above its warning `level`.
+    MissedRateWarning { rate: f64, level: f64 },
 }
 
 /// Notices not yet taken, at most this many (the monitor takes them every tick; more are counted).
@@ -129,6 +138,10 @@ pub struct SafetyMonitor {
     gain_warned: [bool; 2],
     saturation_ticks: u32,
     saturation_warned: [bool; 2],
+    command_rate: CommandRate,
+    missed_rate_limit: f64,
+    missed_rate_warning: f64,
+    missed_rate_warned: bool,
     /// The miss streak of the newest state, and the one worth a notice, plant ticks.
     miss_streak: u32,
     notice_streak: u32,
@@ -153,6 +166,10 @@ impl SafetyMonitor {
             gain_warned: [false; 2],
             saturation_ticks: ms_to_ticks(s.saturation_warning_ms, period).max(1) as u32,
             saturation_warned: [false; 2],
+            command_rate: CommandRate::new(ms_to_ticks(s.missed_rate_window_ms, period)),
+            missed_rate_limit: s.missed_rate_limit,
+            missed_rate_warning: s.missed_rate_warning,
+            missed_rate_warned: false,
             miss_streak: 0,
             notice_streak: (MISS_STREAK_NOTICE_NS / period).max(1) as u32,
             notices: [None; NOTICES_KEPT],
@@ -198,6 +215,35 @@ impl SafetyMonitor {
                 .values(s.miss_streak as f64, self.timeout_ticks as f64)
                 .at_sim_time(s.t),
             );
+        }
+        self.check_missed_rate(s)
+    }
+
+    /// The missed-command rate over a window: a warning above `missed_rate_warning` (one notice per
+    /// rise), a stop above `missed_rate_limit`.
+    fn check_missed_rate(&mut self, s: &PlantState) -> Option<Trip> {
+        let rate = self.command_rate.push(s.seq, s.missed_commands)?;
+        let w = &mut self.warnings;
+        w.worst_missed_rate = w.worst_missed_rate.max(rate);
+        if rate > self.missed_rate_limit {
+            return Some(
+                Trip::of(
+                    StopReason::CommandRateLow,
+                    robot_config::Process::Controller,
+                )
+                .values(rate, self.missed_rate_limit)
+                .at_sim_time(s.t),
+            );
+        }
+        if rate <= self.missed_rate_warning {
+            self.missed_rate_warned = false;
+        } else if !self.missed_rate_warned {
+            self.missed_rate_warned = true;
+            w.missed_rate_warnings += 1;
+            self.notice(Notice::MissedRateWarning {
+                rate,
+                level: self.missed_rate_warning,
+            });
         }
         None
     }
@@ -357,6 +403,37 @@ mod tests {
             m.on_command(&c, 5.0).unwrap().reason,
             StopReason::NonFiniteValue
         );
+    }
+
+    #[test]
+    fn a_starved_controller_is_a_warning_then_a_stop_without_any_long_streak() {
+        let cfg = Config::default();
+        let mut m = SafetyMonitor::new(&cfg);
+        let mut s = PlantState::new();
+        // One period in 10 missed, never two in a row: a warning, once, no stop.
+        for k in 1..=3000u64 {
+            s.seq = k;
+            s.missed_commands += u64::from(k % 10 == 0);
+            s.miss_streak = u32::from(k % 10 == 0);
+            assert!(m.on_state(&s).is_none(), "tick {k}");
+        }
+        assert_eq!(m.warnings.missed_rate_warnings, 1);
+        assert!(matches!(
+            std::iter::from_fn(|| m.take_notice()).last(),
+            Some(Notice::MissedRateWarning { level: 0.05, .. })
+        ));
+        // Five of each ten missed, a streak of 5 at most: the rate trips within a window.
+        let mut trip = None;
+        for k in 3001..=5000u64 {
+            s.seq = k;
+            let missed = k % 10 < 5;
+            s.missed_commands += u64::from(missed);
+            s.miss_streak = if missed { s.miss_streak + 1 } else { 0 };
+            trip = trip.or(m.on_state(&s));
+        }
+        let t = trip.expect("a 50 % miss rate stops the robot");
+        assert_eq!(t.reason, StopReason::CommandRateLow);
+        assert!(t.value > 0.25 && t.value < 0.5, "{t:?}");
     }
 
     #[test]

@@ -83,6 +83,8 @@ pub(crate) fn start_stack(opts: &RunOptions, interrupted: &AtomicBool) -> Result
         health: &mut health,
         cfg,
         interrupted,
+        started: PerProcess::from_fn(|_| false),
+        restarts: PerProcess::from_fn(|_| 0),
     };
     for p in start_order() {
         startup.start_child(p)?;
@@ -185,51 +187,36 @@ struct Startup<'a> {
     health: &'a mut PerProcess<ChildHealth>,
     cfg: &'a Config,
     interrupted: &'a AtomicBool,
+    /// Which children this start-up has spawned, and how often each was started again.
+    started: PerProcess<bool>,
+    restarts: PerProcess<u32>,
 }
 
 impl Startup<'_> {
-    /// Starts one child and waits, publishing Standby, until it reports ready. A child whose death
-    /// is a restart (the process table) is started again when it exits during start-up, up to the
-    /// restart budget.
+    /// Starts one child and waits, publishing Standby, until it and every child started before it
+    /// are ready. Every started child is watched meanwhile, not only the one starting: one that exits
+    /// (an estimator that dies while the controller starts) is started again when its death is a
+    /// restart (the process table), within the restart budget; otherwise the start-up fails naming
+    /// it.
     fn start_child(&mut self, p: Process) -> Result<(), RunError> {
-        let attempts = match spec(p).policy.on_death {
-            OnDeath::Restart => 1 + self.cfg.safety.estimator_max_restarts,
-            OnDeath::SafeStop | OnDeath::Ignore => 1,
-        };
-        for attempt in 1..=attempts {
-            let Some(status) = self.wait_ready(p)? else {
-                return Ok(());
-            };
-            if attempt == attempts {
-                let binary = p.binary();
-                return Err(RunError::internal(LaunchError::ExitedAtStart {
-                    binary,
-                    status,
-                }));
-            }
-            rt::say!(
-                "supervisor: {} exited during start-up ({status}); starting it again",
-                p.binary()
-            );
-        }
-        Ok(())
-    }
-
-    /// One start of `p`: None once it is ready, its exit status when it exited first.
-    fn wait_ready(&mut self, p: Process) -> Result<Option<std::process::ExitStatus>, RunError> {
-        let child = self.launch.spawn(p).map_err(RunError::internal)?;
-        self.children.set(p, child);
-        self.health[p] = ChildHealth::started(hang_limits(self.cfg, p));
-        let deadline = monotonic_ns() + ms_to_ns(self.cfg.safety.startup_timeout_ms);
+        self.spawn(p)?;
+        let timeout_ns = ms_to_ns(self.cfg.safety.startup_timeout_ms);
+        let mut deadline = monotonic_ns() + timeout_ns;
         loop {
             let now = monotonic_ns();
             self.ports.publish(SupervisorMode::Standby, false, now);
             drain_heartbeats(self.ports, self.health, |_| {});
-            if self.health[p].is_ready() {
-                return Ok(None);
-            }
-            if let Some(st) = self.children.reap(p) {
-                return Ok(Some(st));
+            let waiting = Process::ALL
+                .into_iter()
+                .find(|&q| self.started[q] && !self.health[q].is_ready());
+            let Some(waiting) = waiting else {
+                return Ok(());
+            };
+            for q in Process::ALL {
+                if let Some(status) = self.started[q].then(|| self.children.reap(q)).flatten() {
+                    self.start_again(q, status)?;
+                    deadline = deadline.max(monotonic_ns() + timeout_ns);
+                }
             }
             if self.interrupted.load(Ordering::SeqCst) {
                 // Every started child hears Shutdown, then the children are killed when dropped.
@@ -237,10 +224,44 @@ impl Startup<'_> {
                 return Err(RunError::InterruptedDuringStartup);
             }
             if now > deadline {
-                let (binary, ms) = (p.binary(), self.cfg.safety.startup_timeout_ms);
+                let (binary, ms) = (waiting.binary(), self.cfg.safety.startup_timeout_ms);
                 return Err(RunError::internal(LaunchError::NotReady { binary, ms }));
             }
             rt::clock::sleep_until_ns(now + MONITOR_PERIOD_NS);
         }
+    }
+
+    fn spawn(&mut self, p: Process) -> Result<(), RunError> {
+        let child = self.launch.spawn(p).map_err(RunError::internal)?;
+        self.children.set(p, child);
+        self.health[p] = ChildHealth::started(hang_limits(self.cfg, p));
+        self.started[p] = true;
+        Ok(())
+    }
+
+    /// `q` exited during the start-up with `status`: started again when its death is a restart and
+    /// its budget allows, the start-up's failure otherwise.
+    fn start_again(
+        &mut self,
+        q: Process,
+        status: std::process::ExitStatus,
+    ) -> Result<(), RunError> {
+        let budget = match spec(q).policy.on_death {
+            OnDeath::Restart => self.cfg.safety.estimator_max_restarts,
+            OnDeath::SafeStop | OnDeath::Ignore => 0,
+        };
+        if self.restarts[q] >= budget {
+            let binary = q.binary();
+            return Err(RunError::internal(LaunchError::ExitedAtStart {
+                binary,
+                status,
+            }));
+        }
+        self.restarts[q] += 1;
+        rt::say!(
+            "supervisor: {} exited during start-up ({status}); starting it again",
+            q.binary()
+        );
+        self.spawn(q)
     }
 }

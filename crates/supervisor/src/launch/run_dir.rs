@@ -1,8 +1,11 @@
 //! A run's private directory, `<private root>/<nonce>` (mode 0700): the iceoryx2 root of the run,
 //! the config its children read, and `processes`, the record of every process of the run (name, pid,
-//! start time). A run is alive while its supervisor is; the processes of a dead run are killed
-//! (pid and start time both match, so a reused pid is never touched) and its files removed before
-//! a new run starts. Removed with its shared memory when dropped, whatever happened.
+//! start time) and of the boot it ran in. A run is alive while its supervisor holds the exclusive
+//! `flock` it took on the record before the record had its name (the kernel drops it when the
+//! supervisor dies, however it dies): liveness is never judged from a half-written file. The
+//! processes of a dead run are killed only when each is still the one recorded (the same boot, pid,
+//! start time, owner, and a command line naming the run), and its files removed before a new run
+//! starts. Removed with its shared memory when dropped, whatever happened.
 
 use std::io::Write as _;
 use std::os::unix::fs::{DirBuilderExt, OpenOptionsExt};
@@ -47,44 +50,50 @@ pub(crate) struct RunDir {
     pub(crate) run: RunId,
     pub(crate) path: PathBuf,
     root: PrivateRoot,
+    /// The record, opened and locked: the run is alive while this is open.
+    _lock: std::fs::File,
 }
 
 impl RunDir {
-    /// Creates the directory of `run` under `root` and records the supervisor in it.
+    /// Creates the directory of `run` under `root` and records the supervisor in it: the record is
+    /// written and locked under a temporary name, then renamed into place, so whoever finds it under
+    /// its name finds it locked.
     pub(crate) fn create(root: PrivateRoot, run: RunId) -> Result<RunDir> {
+        use std::os::fd::AsFd as _;
         let path = root.path.join(run.dir_name());
         std::fs::DirBuilder::new()
             .mode(0o700)
             .create(&path)
             .map_err(io("creating the run directory", &path))?;
-        let d = RunDir { run, path, root };
-        let mut f = d.open_processes(true)?;
-        writeln!(f, "run {}", d.run)
-            .map_err(io("writing the run's record", &d.processes_path()))?;
-        drop(f);
-        d.record("supervisor", std::process::id() as i32)?;
-        Ok(d)
-    }
-
-    fn open_processes(&self, create: bool) -> Result<std::fs::File> {
-        std::fs::OpenOptions::new()
+        let tmp = path.join(".processes.tmp");
+        let record = path.join(PROCESSES);
+        let mut f = std::fs::OpenOptions::new()
             .append(true)
-            .create_new(create)
+            .create_new(true)
             .mode(0o600)
             .custom_flags(rt::sys::O_NOFOLLOW)
-            .open(self.path.join(PROCESSES))
-            .map_err(io(
-                "opening the run's process record",
-                &self.processes_path(),
-            ))
-    }
-
-    /// Records a started process of the run.
-    pub(crate) fn record(&self, name: &str, pid: i32) -> Result<()> {
-        append_record(&self.processes_path(), name, pid).map_err(io(
-            "writing the run's process record",
-            &self.processes_path(),
-        ))
+            .open(&tmp)
+            .map_err(io("creating the run's process record", &tmp))?;
+        match rt::sys::try_lock_exclusive(f.as_fd()) {
+            Ok(true) => {}
+            Ok(false) => return Err(io("locking", &tmp)(std::io::ErrorKind::WouldBlock.into())),
+            Err(e) => return Err(io("locking", &tmp)(e)),
+        }
+        let me = std::process::id() as i32;
+        write!(
+            f,
+            "run {run}\nboot {}\nsupervisor {me} {}\n",
+            boot_id(),
+            start_time(me).unwrap_or(0)
+        )
+        .map_err(io("writing the run's record", &tmp))?;
+        std::fs::rename(&tmp, &record).map_err(io("naming the run's record", &record))?;
+        Ok(RunDir {
+            run,
+            path,
+            root,
+            _lock: f,
+        })
     }
 
     /// Where the run's config is written for its children (nobody else can write there).
@@ -136,6 +145,34 @@ fn start_time(pid: i32) -> Option<u64> {
     f.nth(18)?.parse().ok()
 }
 
+/// This boot's id (`/proc/sys/kernel/random/boot_id`); empty when unknown.
+fn boot_id() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/random/boot_id")
+        .map(|s| s.trim().to_string())
+        .unwrap_or_default()
+}
+
+/// The effective uid of process `pid` (`Uid:` of /proc/<pid>/status).
+fn owner(pid: i32) -> Option<u32> {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = s.lines().find(|l| l.starts_with("Uid:"))?;
+    line.split_whitespace().nth(2)?.parse().ok()
+}
+
+/// Whether the command line of process `pid` names run `run` (`--run-id <run>`, as every child's).
+fn names_run(pid: i32, run: &RunId) -> bool {
+    let Ok(cmd) = std::fs::read(format!("/proc/{pid}/cmdline")) else {
+        return false;
+    };
+    let mut args = cmd.split(|b| *b == 0);
+    while let Some(a) = args.next() {
+        if a == b"--run-id" {
+            return args.next() == Some(run.as_str().as_bytes());
+        }
+    }
+    false
+}
+
 /// One process of a recorded run.
 #[derive(Debug, Clone, PartialEq)]
 struct Recorded {
@@ -145,15 +182,40 @@ struct Recorded {
 }
 
 impl Recorded {
+    /// The recorded process still runs: its pid with the recorded start time (a reused pid has
+    /// another).
     fn alive(&self) -> bool {
         self.start != 0 && start_time(self.pid) == Some(self.start)
     }
+
+    /// The recorded process still runs and is certainly the run's: the same boot, pid and start
+    /// time, this user's, and its command line names the run. Only such a process is ever killed.
+    fn is_of(&self, record: &Record) -> bool {
+        !record.boot.is_empty()
+            && record.boot == boot_id()
+            && self.alive()
+            && owner(self.pid) == Some(rt::sys::euid())
+            && names_run(self.pid, &record.run)
+    }
 }
 
-/// Parses a process record: the run id and its processes.
-fn parse_record(text: &str) -> Option<(RunId, Vec<Recorded>)> {
-    let mut lines = text.lines();
+/// A parsed process record.
+#[derive(Debug)]
+struct Record {
+    run: RunId,
+    /// The boot it was written in (empty in a record without one: nothing of it is killed).
+    boot: String,
+    procs: Vec<Recorded>,
+}
+
+/// Parses a process record: the run id, its boot and its processes.
+fn parse_record(text: &str) -> Option<Record> {
+    let mut lines = text.lines().peekable();
     let run = RunId::parse(lines.next()?.strip_prefix("run ")?).ok()?;
+    let boot = lines
+        .next_if(|l| l.starts_with("boot "))
+        .map(|l| l["boot ".len()..].trim().to_string())
+        .unwrap_or_default();
     let procs = lines
         .filter_map(|l| {
             let mut f = l.split_whitespace();
@@ -164,7 +226,23 @@ fn parse_record(text: &str) -> Option<(RunId, Vec<Recorded>)> {
             })
         })
         .collect();
-    Some((run, procs))
+    Some(Record { run, boot, procs })
+}
+
+/// A run directory's record, opened (never through a symlink), and whether its supervisor is gone
+/// (its lock could be taken: it stays taken while the record is swept).
+fn open_record(dir: &Path) -> Option<(Record, bool, std::fs::File)> {
+    use std::io::Read as _;
+    use std::os::fd::AsFd as _;
+    let mut f = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(rt::sys::O_NOFOLLOW | rt::sys::O_NONBLOCK)
+        .open(dir.join(PROCESSES))
+        .ok()?;
+    let gone = rt::sys::try_lock_exclusive(f.as_fd()).ok()?;
+    let mut text = String::new();
+    (&mut f).take(1 << 20).read_to_string(&mut text).ok()?;
+    Some((parse_record(&text)?, gone, f))
 }
 
 /// What [`sweep`] found.
@@ -190,10 +268,7 @@ pub(crate) fn sweep(root: &Path, prefix: &RunPrefix) -> Result<Sweep> {
         if !is_run_dir || !e.file_type().is_ok_and(|t| t.is_dir()) {
             continue;
         }
-        let Some((run, procs)) = std::fs::read_to_string(dir.join(PROCESSES))
-            .ok()
-            .and_then(|t| parse_record(&t))
-        else {
+        let Some((record, gone, _lock)) = open_record(&dir) else {
             // A run between its mkdir and its record, or a wreck: wreck once it is old.
             let old = e
                 .metadata()
@@ -204,20 +279,19 @@ pub(crate) fn sweep(root: &Path, prefix: &RunPrefix) -> Result<Sweep> {
             }
             continue;
         };
-        let supervisor_alive = procs.iter().any(|p| p.name == "supervisor" && p.alive());
-        if supervisor_alive {
-            if run.prefix() == prefix {
-                let pid = procs.first().map(|p| p.pid).unwrap_or(0);
+        if !gone {
+            if record.run.prefix() == prefix {
+                let pid = record.procs.first().map(|p| p.pid).unwrap_or(0);
                 return Err(RunDirError::Active {
                     prefix: prefix.to_string(),
-                    run: run.to_string(),
+                    run: record.run.to_string(),
                     pid,
                 });
             }
             continue;
         }
-        out.killed += kill_survivors(&procs);
-        rt::ipc::remove_run_files(&run, &dir);
+        out.killed += kill_survivors(&record);
+        rt::ipc::remove_run_files(&record.run, &dir);
         out.stale_runs += 1;
     }
     Ok(out)
@@ -227,15 +301,18 @@ pub(crate) fn sweep(root: &Path, prefix: &RunPrefix) -> Result<Sweep> {
 /// before they are killed.
 const GRACE: Duration = Duration::from_millis(1500);
 
-/// Waits (up to [`GRACE`]) for every recorded process that is still the one recorded to end, then
-/// SIGKILLs the rest and waits (up to 2 s) until each is gone; how many were alive at first.
-fn kill_survivors(procs: &[Recorded]) -> usize {
-    let alive: Vec<&Recorded> = procs.iter().filter(|p| p.alive()).collect();
+/// Waits (up to [`GRACE`]) for every recorded process that is still certainly the run's to end,
+/// then SIGKILLs the rest and waits (up to 2 s) until each is gone; how many were alive at first.
+/// Its supervisor (dead: its lock was free) is never among them.
+fn kill_survivors(record: &Record) -> usize {
+    let alive: Vec<&Recorded> = (record.procs.iter())
+        .filter(|p| p.name != "supervisor" && p.is_of(record))
+        .collect();
     let t = std::time::Instant::now();
     while t.elapsed() < GRACE && alive.iter().any(|p| p.alive()) {
         std::thread::sleep(Duration::from_millis(10));
     }
-    for p in alive.iter().filter(|p| p.alive()) {
+    for p in alive.iter().filter(|p| p.is_of(record)) {
         rt::sys::kill(p.pid, rt::sys::SIGKILL);
     }
     for _ in 0..200 {
@@ -250,61 +327,136 @@ fn kill_survivors(procs: &[Recorded]) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::os::fd::AsFd as _;
+    use std::os::unix::process::ExitStatusExt as _;
 
     #[test]
     fn a_record_parses_and_names_live_processes_only() {
         let me = std::process::id() as i32;
         let start = start_time(me).unwrap();
-        let text = format!("run a_0000beef\nsupervisor {me} {start}\nplant 999999999 5\n");
-        let (run, procs) = parse_record(&text).unwrap();
-        assert_eq!(run.as_str(), "a_0000beef");
-        assert_eq!(procs.len(), 2);
-        assert!(procs[0].alive());
-        assert!(!procs[1].alive());
+        let text =
+            format!("run a_0000beef\nboot b-1\nsupervisor {me} {start}\nplant 999999999 5\n");
+        let r = parse_record(&text).unwrap();
+        assert_eq!(r.run.as_str(), "a_0000beef");
+        assert_eq!(r.boot, "b-1");
+        assert_eq!(r.procs.len(), 2);
+        assert!(r.procs[0].alive());
+        assert!(!r.procs[1].alive());
         // The same pid with another start time is another process.
         let reused = Recorded {
             start: start + 1,
-            ..procs[0].clone()
+            ..r.procs[0].clone()
         };
         assert!(!reused.alive());
         assert!(parse_record("garbage").is_none());
     }
 
-    #[test]
-    fn a_dead_run_is_swept_and_a_live_one_of_the_same_prefix_refused() {
-        let root = std::env::temp_dir().join(format!("run-dir-test-{}", std::process::id()));
+    fn scratch(tag: &str) -> PathBuf {
+        let root = std::env::temp_dir().join(format!("run-dir-test-{tag}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&root);
         std::fs::create_dir_all(&root).unwrap();
-        let dead = root.join("0000dead");
-        std::fs::create_dir(&dead).unwrap();
-        std::fs::write(
-            dead.join(PROCESSES),
+        root
+    }
+
+    /// A record at `root/<dir>/processes`; locked (as a live supervisor holds it) when `locked`.
+    fn plant_record(root: &Path, dir: &str, text: &str, locked: bool) -> Option<std::fs::File> {
+        let d = root.join(dir);
+        std::fs::create_dir(&d).unwrap();
+        std::fs::write(d.join(PROCESSES), text).unwrap();
+        locked.then(|| {
+            let f = std::fs::File::open(d.join(PROCESSES)).unwrap();
+            assert!(rt::sys::try_lock_exclusive(f.as_fd()).unwrap());
+            f
+        })
+    }
+
+    #[test]
+    fn a_dead_run_is_swept_and_a_locked_one_of_the_same_prefix_refused() {
+        let root = scratch("sweep");
+        plant_record(
+            &root,
+            "0000dead",
             "run t_0000dead\nsupervisor 999999999 7\n",
-        )
-        .unwrap();
+            false,
+        );
         let p = RunPrefix::new("t").unwrap();
         let s = sweep(&root, &p).unwrap();
         assert_eq!(s.stale_runs, 1);
-        assert!(!dead.exists());
-        let live = root.join("0000beef");
-        std::fs::create_dir(&live).unwrap();
-        let me = std::process::id() as i32;
-        let start = start_time(me).unwrap();
-        std::fs::write(
-            live.join(PROCESSES),
-            format!("run t_0000beef\nsupervisor {me} {start}\n"),
-        )
-        .unwrap();
+        assert!(!root.join("0000dead").exists());
+        // Live: its supervisor holds the record's lock (whatever the record says).
+        let _held = plant_record(&root, "0000beef", "run t_0000beef\n", true);
         let e = sweep(&root, &p).unwrap_err().to_string();
         assert!(e.contains("is active"), "{e}");
         // Another prefix's live run is left alone.
-        assert_eq!(
-            sweep(&root, &RunPrefix::new("u").unwrap())
+        let other = sweep(&root, &RunPrefix::new("u").unwrap()).unwrap();
+        assert_eq!(other.stale_runs, 0);
+        assert!(root.join("0000beef").exists());
+        let _ = std::fs::remove_dir_all(&root);
+    }
+
+    #[test]
+    fn a_stale_record_kills_only_what_is_certainly_its_own() {
+        let root = scratch("identity");
+        let spawn = |run: &str| {
+            std::process::Command::new("/bin/sh")
+                .args(["-c", "sleep 30; :", "--run-id", run])
+                .spawn()
                 .unwrap()
-                .stale_runs,
-            0
+        };
+        let (mut ours, mut other_boot, mut unnamed) = (
+            spawn("t_00000001"),
+            spawn("t_00000002"),
+            spawn("t_99999999"),
         );
-        assert!(live.exists());
+        std::thread::sleep(Duration::from_millis(50));
+        let line = |c: &std::process::Child| {
+            let pid = c.id() as i32;
+            format!("plant {pid} {}\n", start_time(pid).unwrap())
+        };
+        let boot = boot_id();
+        // The run's own child, this boot: killed.
+        plant_record(
+            &root,
+            "00000001",
+            &format!("run t_00000001\nboot {boot}\n{}", line(&ours)),
+            false,
+        );
+        // A record of another boot naming a live process: nothing killed.
+        plant_record(
+            &root,
+            "00000002",
+            &format!("run t_00000002\nboot another\n{}", line(&other_boot)),
+            false,
+        );
+        // A live process whose command line names another run: nothing killed.
+        plant_record(
+            &root,
+            "00000003",
+            &format!("run t_00000003\nboot {boot}\n{}", line(&unnamed)),
+            false,
+        );
+        // The test process itself, recorded as a supervisor: never killed.
+        let me = std::process::id() as i32;
+        plant_record(
+            &root,
+            "00000004",
+            &format!(
+                "run t_00000004\nboot {boot}\nsupervisor {me} {}\n",
+                start_time(me).unwrap()
+            ),
+            false,
+        );
+        let s = sweep(&root, &RunPrefix::new("t").unwrap()).unwrap();
+        assert_eq!((s.stale_runs, s.killed), (4, 1));
+        assert!(ours.wait().unwrap().signal().is_some());
+        for c in [&mut other_boot, &mut unnamed] {
+            assert!(
+                c.try_wait().unwrap().is_none(),
+                "an unrelated process was killed"
+            );
+            let _ = c.kill();
+            let _ = c.wait();
+        }
         let _ = std::fs::remove_dir_all(&root);
     }
 }

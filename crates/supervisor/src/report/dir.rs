@@ -20,34 +20,18 @@ pub struct ReportDir {
 }
 
 impl ReportDir {
-    /// Creates `path` (and its parents) if it is missing (mode 0755), then opens it without following
-    /// a symlink. It is refused when it is a symlink, not a directory, owned by another user, or
-    /// writable by its group or by others: anybody who can write there could replace what the run
-    /// writes.
+    /// Opens `path` component by component, never following a symlink anywhere in it (each directory
+    /// is opened relative to the one before, O_NOFOLLOW), creating what is missing (mode 0755). A
+    /// component that is a symlink, or that another user could write without the sticky bit (as
+    /// OpenSSH's StrictModes), is refused, naming it: whoever can write a parent can swap what is
+    /// below it. The directory itself must be this user's and writable by nobody else: anybody who can
+    /// write there could replace what the run writes.
     pub fn open(path: &Path) -> Result<ReportDir> {
-        use std::os::unix::fs::DirBuilderExt;
-        let creating = || ReportError::io("creating report directory", path.display().to_string());
-        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(parent).map_err(creating())?;
-        }
-        match std::fs::DirBuilder::new().mode(0o755).create(path) {
-            Ok(()) => {}
-            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
-            Err(e) => return Err(creating()(e)),
-        }
+        let fd = open_components(path)?;
         let refused = |why: String| ReportError::Refused {
             path: path.display().to_string(),
             why,
         };
-        let fd = rt::sys::open_dir_nofollow(path).map_err(|e| {
-            refused(
-                if std::fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_symlink()) {
-                    "is a symlink (refused: it could send the report anywhere)".to_string()
-                } else {
-                    format!("cannot be opened as a directory: {e}")
-                },
-            )
-        })?;
         let (uid, mode) = rt::sys::fd_owner_mode(fd.as_fd()).map_err(ReportError::io(
             "reading the owner of",
             path.display().to_string(),
@@ -94,10 +78,40 @@ impl ReportDir {
             names.push(format!("{}.hlog", m.name()));
             names.push(format!("{}.hgrm", m.name()));
         }
+        for n in self.temporaries_of(&names) {
+            rt::sys::unlink_at(self.fd.as_fd(), &n).map_err(self.err("removing the old", &n))?;
+        }
         for n in names {
             rt::sys::unlink_at(self.fd.as_fd(), &n).map_err(self.err("removing the old", &n))?;
         }
         Ok(())
+    }
+
+    /// The temporary files (`.<name>.<16 hex>.tmp`, see [`Self::create_temp`]) of the run files
+    /// `names` that a supervisor which died left here (listed through this directory's fd, so the
+    /// path swapped meanwhile changes nothing).
+    fn temporaries_of(&self, names: &[String]) -> Vec<String> {
+        use std::os::fd::AsRawFd;
+        let listing = std::fs::read_dir(format!("/proc/self/fd/{}", self.fd.as_raw_fd()));
+        let is_temporary = |entry: &str| {
+            names.iter().any(|n| {
+                entry
+                    .strip_prefix('.')
+                    .and_then(|e| e.strip_prefix(n.as_str()))
+                    .and_then(|e| e.strip_prefix('.'))
+                    .and_then(|e| e.strip_suffix(".tmp"))
+                    .is_some_and(|hex| {
+                        hex.len() == 16 && hex.bytes().all(|b| b.is_ascii_hexdigit())
+                    })
+            })
+        };
+        listing
+            .into_iter()
+            .flatten()
+            .flatten()
+            .filter_map(|e| e.file_name().into_string().ok())
+            .filter(|e| is_temporary(e))
+            .collect()
     }
 
     /// Writes `name` with `write` into a fresh file, then renames it over `name`.
@@ -157,6 +171,94 @@ impl ReportDir {
     }
 }
 
+/// Whether another user than this one (root is trusted) could write a directory of `uid` and `mode`
+/// without the sticky bit (which keeps each user to its own entries).
+fn writable_by_another(uid: u32, mode: u32) -> Option<String> {
+    let me = rt::sys::euid();
+    let sticky = mode & 0o1000 != 0;
+    let by_owner = uid != me && uid != 0 && mode & 0o200 != 0;
+    (!sticky && (by_owner || mode & 0o022 != 0)).then(|| {
+        if by_owner {
+            format!(
+                "is writable by uid {uid}, another user (mode {:o})",
+                mode & 0o7777
+            )
+        } else {
+            format!(
+                "is writable by its group or by others without the sticky bit (mode {:o})",
+                mode & 0o7777
+            )
+        }
+    })
+}
+
+/// The fd of directory `path`, walked one component at a time (see [`ReportDir::open`]).
+fn open_components(path: &Path) -> Result<OwnedFd> {
+    use std::path::Component;
+    let refused = |at: &Path, why: String| ReportError::Refused {
+        path: at.display().to_string(),
+        why: format!(
+            "{why}: refused (a --report-dir whose every directory is owned by root or by this user, and writable by nobody else or sticky, is safe)"
+        ),
+    };
+    // A relative path is walked from the root through the working directory (getcwd's path has no
+    // symlink in it), so the working directory's own parents are checked too.
+    let full = if path.is_relative() {
+        std::env::current_dir()
+            .map_err(ReportError::io(
+                "reading the working directory for",
+                path.display().to_string(),
+            ))?
+            .join(path)
+    } else {
+        path.to_path_buf()
+    };
+    let mut walked = PathBuf::new();
+    let mut fd: Option<OwnedFd> = None;
+    let comps: Vec<Component> = full.components().collect();
+    if comps.is_empty() {
+        return Err(refused(path, "is empty".into()));
+    }
+    for c in comps {
+        walked.push(c.as_os_str());
+        let name = match c {
+            Component::RootDir => std::ffi::OsStr::new("/"),
+            Component::CurDir => std::ffi::OsStr::new("."),
+            Component::ParentDir => std::ffi::OsStr::new(".."),
+            Component::Normal(n) => n,
+            Component::Prefix(_) => return Err(refused(&walked, "is not a Unix path".into())),
+        };
+        let dir = fd.as_ref().map(|f| f.as_fd());
+        if matches!(c, Component::Normal(_)) {
+            rt::sys::mkdir_at(dir, name, 0o755).map_err(ReportError::io(
+                "creating report directory",
+                walked.display().to_string(),
+            ))?;
+        }
+        let next = rt::sys::open_dir_at_nofollow(dir, name).map_err(|e| {
+            let link = e.raw_os_error() == Some(libc::ELOOP)
+                || std::fs::symlink_metadata(&walked).is_ok_and(|m| m.file_type().is_symlink());
+            refused(
+                &walked,
+                if link {
+                    "is a symlink (never followed: it could send the report anywhere)".to_string()
+                } else {
+                    format!("cannot be opened as a directory: {e}")
+                },
+            )
+        })?;
+        let (uid, mode) = rt::sys::fd_owner_mode(next.as_fd()).map_err(ReportError::io(
+            "reading the owner of",
+            walked.display().to_string(),
+        ))?;
+        if let Some(why) = writable_by_another(uid, mode) {
+            return Err(refused(&walked, why));
+        }
+        fd = Some(next);
+    }
+    fd.ok_or_else(|| refused(path, "is empty".into()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -189,6 +291,18 @@ mod tests {
         assert!(!rep.join("last_cycles.csv").exists());
         assert!(!rep.join("report.json").exists());
         assert_eq!(std::fs::read(&victim).unwrap(), b"precious");
+        // What a supervisor that died left half-written is removed; anything else stays.
+        for n in [
+            ".run.mcap.0123456789abcdef.tmp",
+            ".report.json.fedcba9876543210.tmp",
+            ".mine.tmp",
+        ] {
+            std::fs::write(rep.join(n), b"x").unwrap();
+        }
+        r.clear_run_files().unwrap();
+        assert!(!rep.join(".run.mcap.0123456789abcdef.tmp").exists());
+        assert!(!rep.join(".report.json.fedcba9876543210.tmp").exists());
+        assert!(rep.join(".mine.tmp").exists());
         let _ = std::fs::remove_dir_all(&d);
     }
 
@@ -204,6 +318,39 @@ mod tests {
         let e = ReportDir::open(&real).err().unwrap().to_string();
         assert!(e.contains("writable by its group or by others"), "{e}");
         assert!(ReportDir::open(&d.join("new/nested")).is_ok());
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn a_symlink_or_a_shared_directory_anywhere_in_the_path_is_refused_by_name() {
+        let d = scratch("parents");
+        let real = d.join("real");
+        std::fs::create_dir(&real).unwrap();
+        std::os::unix::fs::symlink(&real, d.join("linkparent")).unwrap();
+        let e = ReportDir::open(&d.join("linkparent/report"))
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("linkparent") && e.contains("symlink"), "{e}");
+        assert!(
+            !real.join("report").exists(),
+            "nothing was created through the symlink"
+        );
+        let shared = d.join("shared");
+        std::fs::create_dir(&shared).unwrap();
+        std::fs::set_permissions(&shared, std::fs::Permissions::from_mode(0o777)).unwrap();
+        let e = ReportDir::open(&shared.join("a/report"))
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            e.contains("shared") && e.contains("without the sticky bit"),
+            "{e}"
+        );
+        assert!(!shared.join("a").exists());
+        // A sticky shared directory (as /tmp) keeps each user to its own entries: accepted.
+        std::fs::set_permissions(&shared, std::fs::Permissions::from_mode(0o1777)).unwrap();
+        assert!(ReportDir::open(&shared.join("a/report")).is_ok());
         let _ = std::fs::remove_dir_all(&d);
     }
 }

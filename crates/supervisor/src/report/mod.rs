@@ -423,12 +423,14 @@ impl RunReport {
         );
         let w = &self.warnings;
         s += &format!(
-            "warnings: TDE error {} (worst 10 ms mean {:.3} m/s^2)  adaptive gain {} (worst W {:.3})  drive saturated {}\n",
+            "warnings: TDE error {} (worst 10 ms mean {:.3} m/s^2)  adaptive gain {} (worst W {:.3})  drive saturated {}  missed-command rate {} (worst {:.1} %)\n",
             w.tde_error_warnings,
             w.worst_tde_error_mean,
             w.adaptive_gain_warnings,
             w.worst_adaptive_gain,
-            w.drive_saturation_warnings
+            w.drive_saturation_warnings,
+            w.missed_rate_warnings,
+            w.worst_missed_rate * 100.0
         );
         let ours: Vec<String> = (self.hot_loop_allocations.iter())
             .map(|(l, n)| format!("{} {n}", l.name()))

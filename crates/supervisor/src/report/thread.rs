@@ -109,6 +109,9 @@ impl Event {
             Event::Notice(Notice::DriveSaturated { motor, ticks }) => serde_json::json!({
                 "warning": "drive_saturated", "motor": motor + 1, "plant_ticks": ticks,
             }),
+            Event::Notice(Notice::MissedRateWarning { rate, level }) => serde_json::json!({
+                "warning": "missed_rate", "rate": rate, "level": level,
+            }),
             Event::EstimatorRestart | Event::ShutdownBegan | Event::ChildrenKilled => {
                 serde_json::Value::Null
             }
@@ -161,6 +164,12 @@ fn describe_event(at_s: f64, e: &Event) -> String {
             "warning at {at_s:.3} s: motor {} at its torque limit for {ticks} plant ticks: the \
              drive cannot give what the controller asks",
             motor + 1
+        ),
+        Event::Notice(Notice::MissedRateWarning { rate, level }) => format!(
+            "warning at {at_s:.3} s: the plant ran {:.1} % of its periods on a stale command over \
+             the last window, above {:.1} %: the controller is starved",
+            rate * 100.0,
+            level * 100.0
         ),
         Event::ShutdownBegan => format!("shutting down at {at_s:.3} s"),
         Event::ChildrenKilled => format!(

@@ -64,8 +64,8 @@ impl std::str::FromStr for Threshold {
 /// Reads a report directory's report.json.
 pub fn read_report(dir: &Path) -> Result<RunReport, ReportError> {
     let p = dir.join("report.json");
-    let text =
-        std::fs::read_to_string(&p).map_err(ReportError::io("reading", p.display().to_string()))?;
+    let text = robot_config::untrusted::read_text(&p, robot_config::untrusted::REPORT_LIMIT)
+        .map_err(ReportError::io("reading", p.display().to_string()))?;
     serde_json::from_str(&text).map_err(|e| ReportError::NotAReport {
         path: p.display().to_string(),
         cause: e.to_string(),

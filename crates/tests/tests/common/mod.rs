@@ -106,7 +106,22 @@ impl Run {
         env: &[(&str, &str)],
         report: Option<&Path>,
     ) -> Run {
-        let dir = scratch(prefix);
+        Self::start_in(scratch(prefix), prefix, args, env, report)
+    }
+
+    /// A second run of the same prefix beside one started with [`Run::start`] (its own scratch
+    /// directory and report).
+    pub fn start_twin(prefix: &str, args: &[&str]) -> Run {
+        Self::start_in(scratch(&format!("{prefix}-twin")), prefix, args, &[], None)
+    }
+
+    fn start_in(
+        dir: PathBuf,
+        prefix: &str,
+        args: &[&str],
+        env: &[(&str, &str)],
+        report: Option<&Path>,
+    ) -> Run {
         let report = report.map_or_else(|| dir.join("report"), Path::to_path_buf);
         let child = Command::new(supervisor_bin())
             .envs(env.iter().copied())
