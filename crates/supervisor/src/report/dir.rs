@@ -219,7 +219,8 @@ fn open_components(path: &Path) -> Result<OwnedFd> {
     if comps.is_empty() {
         return Err(refused(path, "is empty".into()));
     }
-    for c in comps {
+    let last = comps.len() - 1;
+    for (i, c) in comps.into_iter().enumerate() {
         walked.push(c.as_os_str());
         let name = match c {
             Component::RootDir => std::ffi::OsStr::new("/"),
@@ -251,7 +252,8 @@ fn open_components(path: &Path) -> Result<OwnedFd> {
             "reading the owner of",
             walked.display().to_string(),
         ))?;
-        if let Some(why) = writable_by_another(uid, mode) {
+        // The directory itself has the stricter check of `ReportDir::open`.
+        if let Some(why) = writable_by_another(uid, mode).filter(|_| i < last) {
             return Err(refused(&walked, why));
         }
         fd = Some(next);
