@@ -8,124 +8,125 @@ use crate::{Config, ConfigError, Loop, Realtime};
 /// One checked value: its field, its value, its closed range and its unit.
 type Range = (String, f64, f64, f64, &'static str);
 
+/// Named ranges, from a table of `(field, value, lo, hi, unit)`.
+fn named<const N: usize>(table: [(&str, f64, f64, f64, &'static str); N]) -> Vec<Range> {
+    table
+        .into_iter()
+        .map(|(f, v, lo, hi, u)| (f.to_string(), v, lo, hi, u))
+        .collect()
+}
+
+/// The two axes of a per-axis field.
 fn axes(field: &str, v: [f64; 2], lo: f64, hi: f64, unit: &'static str) -> [Range; 2] {
     [0, 1].map(|i| (format!("{field}[{i}]"), v[i], lo, hi, unit))
 }
 
-fn one(field: &str, v: f64, lo: f64, hi: f64, unit: &'static str) -> Range {
-    (field.to_string(), v, lo, hi, unit)
-}
-
 impl Config {
-    /// Every physical parameter within its range.
-    fn physical_ranges(&self) -> Vec<Range> {
+    /// The arm's reach from A1, m: no point of the task is farther.
+    fn reach(&self) -> f64 {
+        self.robot.link_length.iter().sum::<f64>() + self.robot.base_width
+    }
+
+    /// The robot, its drive and its brake.
+    fn robot_ranges(&self) -> Vec<Range> {
         let r = &self.robot;
-        let (e, c, est, s) = (
-            &self.environment,
-            &self.controller,
-            &self.estimator,
-            &self.safety,
-        );
-        let reach = r.link_length.iter().sum::<f64>() + r.base_width;
-        let mut v = vec![
-            one("robot.base_width", r.base_width, 0.0, 10.0, "m"),
-            one("robot.g", r.g, 0.0, 100.0, "m/s^2"),
-            one(
+        let mut v = named([
+            ("robot.base_width", r.base_width, 0.0, 10.0, "m"),
+            ("robot.g", r.g, 0.0, 100.0, "m/s^2"),
+            (
                 "robot.viscous_friction",
                 r.viscous_friction,
                 0.0,
                 1e4,
                 "N m s/rad",
             ),
-            one(
+            (
                 "robot.coulomb_friction",
                 r.coulomb_friction,
                 0.0,
                 1e4,
                 "N m",
             ),
-            one("robot.torque_limit", r.torque_limit, 0.0, 1e5, "N m"),
-            one(
+            ("robot.torque_limit", r.torque_limit, 0.0, 1e5, "N m"),
+            (
                 "robot.brake_damping",
                 r.brake_damping,
                 0.0,
                 1e5,
                 "N m s/rad",
             ),
-            one("robot.hold_speed", r.hold_speed, 0.0, 10.0, "rad/s"),
-            one(
-                "reference.angular_rate",
-                self.reference.angular_rate,
-                0.0,
-                1e3,
-                "rad/s",
-            ),
-            one("controller.mu", c.mu, 0.0, 10.0, "m/s"),
-            one("controller.w_d", c.w_d, 0.0, 1e6, "m/s^2"),
-            one("controller.beta_w", c.beta_w, 0.0, 1e9, "1/m^2"),
-            one("controller.sign_gain", c.sign_gain, 0.0, 1e6, "m/s^2"),
-            one(
+            ("robot.hold_speed", r.hold_speed, 0.0, 10.0, "rad/s"),
+        ]);
+        for i in 0..4 {
+            v.extend([
+                (
+                    format!("robot.link_length[{i}]"),
+                    r.link_length[i],
+                    0.0,
+                    10.0,
+                    "m",
+                ),
+                (
+                    format!("robot.link_mass[{i}]"),
+                    r.link_mass[i],
+                    0.0,
+                    1e3,
+                    "kg",
+                ),
+                (
+                    format!("robot.link_inertia[{i}]"),
+                    r.link_inertia[i],
+                    0.0,
+                    1e3,
+                    "kg m^2",
+                ),
+            ]);
+        }
+        v
+    }
+
+    /// The environment, the reference, the controller and the estimator.
+    fn task_ranges(&self) -> Vec<Range> {
+        let (e, rf, c, est) = (
+            &self.environment,
+            &self.reference,
+            &self.controller,
+            &self.estimator,
+        );
+        let reach = self.reach();
+        let mut v = named([
+            ("reference.angular_rate", rf.angular_rate, 0.0, 1e3, "rad/s"),
+            ("controller.mu", c.mu, 0.0, 10.0, "m/s"),
+            ("controller.w_d", c.w_d, 0.0, 1e6, "m/s^2"),
+            ("controller.beta_w", c.beta_w, 0.0, 1e9, "1/m^2"),
+            ("controller.sign_gain", c.sign_gain, 0.0, 1e6, "m/s^2"),
+            (
                 "estimator.rls_initial_covariance",
                 est.rls_initial_covariance,
                 0.0,
                 1e12,
                 "",
             ),
-            one("estimator.alpha1", est.alpha1, 0.0, 1e6, ""),
-            one(
+            ("estimator.alpha1", est.alpha1, 0.0, 1e6, ""),
+            (
                 "safety.tde_error_limit",
-                s.tde_error_limit,
+                self.safety.tde_error_limit,
                 0.0,
                 1e6,
                 "m/s^2",
             ),
-            one(
+            (
                 "safety.max_command_force",
-                s.max_command_force,
+                self.safety.max_command_force,
                 0.0,
                 1e6,
                 "N",
             ),
-        ];
-        for i in 0..4 {
-            v.push(one(
-                &format!("robot.link_length[{i}]"),
-                r.link_length[i],
-                0.0,
-                10.0,
-                "m",
-            ));
-            v.push(one(
-                &format!("robot.link_mass[{i}]"),
-                r.link_mass[i],
-                0.0,
-                1e3,
-                "kg",
-            ));
-            v.push(one(
-                &format!("robot.link_inertia[{i}]"),
-                r.link_inertia[i],
-                0.0,
-                1e3,
-                "kg m^2",
-            ));
-        }
+        ]);
         v.extend(axes("environment.stiffness", e.stiffness, 0.0, 1e8, "N/m"));
         v.extend(axes("environment.damping", e.damping, 0.0, 1e6, "N s/m"));
-        v.extend(axes(
-            "reference.centre",
-            self.reference.centre,
-            -reach,
-            reach,
-            "m",
-        ));
-        v.extend(axes(
-            "reference.amplitude",
-            self.reference.amplitude,
-            0.0,
-            reach,
-            "m",
-        ));
+        v.extend(axes("reference.centre", rf.centre, -reach, reach, "m"));
+        v.extend(axes("reference.amplitude", rf.amplitude, 0.0, reach, "m"));
         v.extend(axes("controller.m_bar", c.m_bar, 0.0, 1e3, "kg"));
         v.extend(axes("controller.k", c.k, 0.0, 1e6, "1/s"));
         v.extend(axes("controller.k1", c.k1, 0.0, 1e6, "1/s"));
@@ -159,33 +160,56 @@ impl Config {
         ));
         v.extend(axes("estimator.zeta", est.zeta, 0.0, 100.0, ""));
         v.extend(axes("estimator.m_d", est.m_d, 0.0, 1e3, "kg"));
+        v
+    }
+
+    /// The scenario's steps, wall and noise.
+    fn scenario_ranges(&self) -> Vec<Range> {
         let sc = &self.scenario;
+        let reach = self.reach();
+        let mut v = Vec::new();
         if let Some(p) = &sc.payload {
-            v.push(one("scenario.payload.mass_kg", p.mass_kg, 0.0, 1e3, "kg"));
+            v.extend(named([(
+                "scenario.payload.mass_kg",
+                p.mass_kg,
+                0.0,
+                1e3,
+                "kg",
+            )]));
         }
         if let Some(f) = &sc.friction {
-            v.push(one("scenario.friction.factor", f.factor, 0.0, 1e3, ""));
+            v.extend(named([(
+                "scenario.friction.factor",
+                f.factor,
+                0.0,
+                1e3,
+                "",
+            )]));
         }
         if let Some(w) = &sc.wall {
-            v.push(one(
-                "scenario.wall.y",
-                w.y,
-                -reach,
-                reach,
-                "m (within the arm's reach)",
-            ));
-            v.push(one("scenario.wall.stiffness", w.stiffness, 0.0, 1e8, "N/m"));
-            v.push(one("scenario.wall.damping", w.damping, 0.0, 1e6, "N s/m"));
+            v.extend(named([
+                (
+                    "scenario.wall.y",
+                    w.y,
+                    -reach,
+                    reach,
+                    "m (within the arm's reach)",
+                ),
+                ("scenario.wall.stiffness", w.stiffness, 0.0, 1e8, "N/m"),
+                ("scenario.wall.damping", w.damping, 0.0, 1e6, "N s/m"),
+            ]));
         }
         if let Some(n) = &sc.noise {
-            v.push(one("scenario.noise.force_std", n.force_std, 0.0, 1e4, "N"));
-            v.push(one(
-                "scenario.noise.velocity_std",
-                n.velocity_std,
-                0.0,
-                100.0,
-                "m/s",
-            ));
+            v.extend(named([
+                ("scenario.noise.force_std", n.force_std, 0.0, 1e4, "N"),
+                (
+                    "scenario.noise.velocity_std",
+                    n.velocity_std,
+                    0.0,
+                    100.0,
+                    "m/s",
+                ),
+            ]));
         }
         v
     }
@@ -193,7 +217,12 @@ impl Config {
     /// Every physical parameter within its physical range, and the loops' priorities in the order
     /// that keeps the robot safe.
     pub(crate) fn validate_ranges(&self) -> Result<(), ConfigError> {
-        for (field, v, lo, hi, unit) in self.physical_ranges() {
+        let all = [
+            self.robot_ranges(),
+            self.task_ranges(),
+            self.scenario_ranges(),
+        ];
+        for (field, v, lo, hi, unit) in all.into_iter().flatten() {
             if !(lo..=hi).contains(&v) {
                 return Err(ConfigError {
                     field,
