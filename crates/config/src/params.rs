@@ -431,7 +431,9 @@ pub struct Safety {
     /// Window of the missed-command rate: the share of the plant's periods that ran on a stale
     /// command over the newest window, ms. Default 1000.
     pub missed_rate_window_ms: u32,
-    /// A missed-command rate above this is a warning (one period in 20). Default 0.05.
+    /// A missed-command rate above this is a warning (one period in 10; re-armed once the rate falls
+    /// below half of it). Default 0.1: the suite under random one-vCPU steals saw bursts up to 5.1 %
+    /// in a nominal run, which is the host's noise, not a starved controller.
     pub missed_rate_warning: f64,
     /// A missed-command rate above this is a safe stop, `CommandRateLow` (one period in 4: a
     /// controller starved this much is not controlling the robot, though no streak reaches
@@ -462,7 +464,7 @@ impl Default for Safety {
             max_command_force: 200.0,
             saturation_warning_ms: 100,
             missed_rate_window_ms: 1000,
-            missed_rate_warning: 0.05,
+            missed_rate_warning: 0.1,
             missed_rate_limit: 0.25,
             estimator_max_restarts: 3,
             estimator_restart_window_s: 10.0,

@@ -83,6 +83,8 @@ fn names_a_field(e: &LoadError, paths: &[String]) -> bool {
         LoadError::Invalid(c) => !c.field.is_empty() && e.to_string().contains(&c.field),
         LoadError::Parse { message, .. } => {
             message.contains("line ")
+                // A misspelt key: the message names it, and the table it is in.
+                || (message.contains("unknown field `") && message.contains("in `"))
                 || paths.iter().any(|p| {
                     let last = p.rsplit('.').next().unwrap();
                     message.contains(&format!("`{p}`")) || message.contains(&format!("`{last}`"))

@@ -367,21 +367,35 @@ fn a_controller_starved_half_the_time_trips_the_missed_command_rate() {
     wait_status_lines(&run, 1, Duration::from_secs(20));
     let ctl = child_pid(&prefix, "controller-proc");
     let t0 = Instant::now();
+    // The longest the controller was really held stopped: a stall of this test's own CPU (these VMs
+    // take a vCPU away for 100 ms) can stretch one 5 ms stop past the 20 ms command deadline.
+    let mut longest_stop = Duration::ZERO;
     while t0.elapsed() < Duration::from_secs(4) && !run.has_exited() {
+        let stopped = Instant::now();
         rt::sys::kill(ctl, rt::sys::SIGSTOP);
         std::thread::sleep(Duration::from_millis(5));
         rt::sys::kill(ctl, rt::sys::SIGCONT);
+        longest_stop = longest_stop.max(stopped.elapsed());
         std::thread::sleep(Duration::from_millis(5));
     }
     rt::sys::kill(ctl, rt::sys::SIGCONT);
     run.expect_exit(3, Duration::from_secs(30));
     let rep = run.report();
-    assert_eq!(safe_stop_reason(&rep), "CommandRateLow", "{}", run.stderr());
     let stop = safe_stop(&rep);
-    assert!(stop.value > 0.25 && stop.value <= 1.0, "{stop:?}");
     assert_eq!(stop.plant_final_mode, "Held");
-    // The rate rises through the warning level as the window fills with the starvation.
-    assert!(rep.warnings.missed_rate_warnings >= 1, "{:?}", rep.warnings);
+    if stop.reason == "CommandDeadlineMissed" {
+        // Only when a stop really lasted past the deadline (the plant counts ticks, so 20 of them).
+        assert!(
+            longest_stop >= Duration::from_millis(19),
+            "the deadline tripped though no stop lasted over {longest_stop:?}: {}",
+            run.stderr()
+        );
+    } else {
+        assert_eq!(stop.reason, "CommandRateLow", "{}", run.stderr());
+        assert!(stop.value > 0.25 && stop.value <= 1.0, "{stop:?}");
+        // The rate rises through the warning level as the window fills with the starvation.
+        assert!(rep.warnings.missed_rate_warnings >= 1, "{:?}", rep.warnings);
+    }
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }

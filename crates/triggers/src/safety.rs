@@ -235,9 +235,11 @@ impl SafetyMonitor {
                 .at_sim_time(s.t),
             );
         }
-        if rate <= self.missed_rate_warning {
+        // Re-armed below half the level: a rate that hovers at the level (the window's span moves
+        // by a bucket) is one warning, not one per bucket.
+        if rate <= self.missed_rate_warning / 2.0 {
             self.missed_rate_warned = false;
-        } else if !self.missed_rate_warned {
+        } else if rate > self.missed_rate_warning && !self.missed_rate_warned {
             self.missed_rate_warned = true;
             w.missed_rate_warnings += 1;
             self.notice(Notice::MissedRateWarning {
@@ -410,21 +412,29 @@ mod tests {
         let cfg = Config::default();
         let mut m = SafetyMonitor::new(&cfg);
         let mut s = PlantState::new();
-        // One period in 10 missed, never two in a row: a warning, once, no stop.
+        // One period in 7 missed, never two in a row: a warning, once, no stop.
         for k in 1..=3000u64 {
             s.seq = k;
-            s.missed_commands += u64::from(k % 10 == 0);
-            s.miss_streak = u32::from(k % 10 == 0);
+            s.missed_commands += u64::from(k % 7 == 0);
+            s.miss_streak = u32::from(k % 7 == 0);
             assert!(m.on_state(&s).is_none(), "tick {k}");
         }
         assert_eq!(m.warnings.missed_rate_warnings, 1);
         assert!(matches!(
             std::iter::from_fn(|| m.take_notice()).last(),
-            Some(Notice::MissedRateWarning { level: 0.05, .. })
+            Some(Notice::MissedRateWarning { level: 0.1, .. })
         ));
+        // One in 11, hovering under the level: no new warning (re-armed only below half of it).
+        for k in 3001..=4000u64 {
+            s.seq = k;
+            s.missed_commands += u64::from(k % 11 == 0);
+            s.miss_streak = u32::from(k % 11 == 0);
+            assert!(m.on_state(&s).is_none(), "tick {k}");
+        }
+        assert_eq!(m.warnings.missed_rate_warnings, 1);
         // Five of each ten missed, a streak of 5 at most: the rate trips within a window.
         let mut trip = None;
-        for k in 3001..=5000u64 {
+        for k in 4001..=6000u64 {
             s.seq = k;
             let missed = k % 10 < 5;
             s.missed_commands += u64::from(missed);

@@ -510,7 +510,12 @@ impl<'a> Monitor<'a> {
                     self.children.signal(p, rt::sys::SIGKILL);
                 }
             }
-            PhaseAction::Done => return ControlFlow::Break(()),
+            PhaseAction::Done => {
+                if let Some(e) = self.stalls.flush() {
+                    self.on_stall(e);
+                }
+                return ControlFlow::Break(());
+            }
         }
         ControlFlow::Continue(())
     }

@@ -246,6 +246,12 @@ impl StallTracker {
         None
     }
 
+    /// The stall still settling when the run ends (its last monitor ticks came before the settle
+    /// time): a stall right before a safe stop must not be lost from the report.
+    pub fn flush(&mut self) -> Option<StallEvent> {
+        self.close()
+    }
+
     fn close(&mut self) -> Option<StallEvent> {
         let c = self.open.take()?;
         let late = || c.late.values().flatten();
@@ -609,6 +615,12 @@ mod tests {
         }
         assert_eq!(second.unwrap().late(Loop::Plant), 30 * MS);
         assert!(t.on_monitor_tick(300 * MS, 300 * MS, None, true).is_none());
+        assert!(t.flush().is_none());
+        // A stall the run ends on, before it settled, is flushed, once.
+        t.observe(Loop::Plant, 400 * MS, 425 * MS, true, true);
+        assert!(t.on_monitor_tick(426 * MS, 426 * MS, None, true).is_none());
+        assert_eq!(t.flush().unwrap().late(Loop::Plant), 25 * MS);
+        assert!(t.flush().is_none());
     }
 
     #[test]
