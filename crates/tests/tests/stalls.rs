@@ -35,19 +35,27 @@ fn a_stall_of_the_whole_stack_trips_nothing_and_is_measured() {
     assert_eq!(rep.timing.overrun, "pause");
     // The stall is counted, named, and in the honest wake latency (not folded into the newest tick).
     assert!(rep.stalls.longest_ms >= 100.0, "{:?}", rep.stalls);
-    let whole = rep
-        .stalls
-        .records
-        .iter()
-        .any(|r| r.kind == StallKind::WholeMachine && r.length_ms >= 100.0);
-    assert!(whole, "no whole-machine stall of 100 ms: {:?}", rep.stalls);
+    let records = &rep.stalls.records;
+    let whole = (records.iter()).any(|r| r.kind == StallKind::WholeMachine && r.length_ms >= 100.0);
+    // On a VM that steals, a steal of the plant's CPU may overlap the stop (one seen here lasted
+    // 374 ms around it): the classifier then names the one longer stall, of that CPU, which holds
+    // the stop. Only a stall clearly longer than the 102 ms stop passes as that: a group stop alone
+    // named one CPU's stall still fails.
+    let stolen = (records.iter())
+        .any(|r| r.kind == StallKind::OneCpu && r.length_ms >= 150.0 && r.plant_late_ms >= 150.0);
+    assert!(
+        whole || stolen,
+        "no stall of 100 ms holding the stop: {:?}",
+        rep.stalls
+    );
     assert!(rep.metrics["plant_wake_latency"].max_ns >= 100_000_000);
     assert!(rep.metrics["host_stall"].max_ns >= 100_000_000);
-    assert!(
-        run.stderr().contains("every process late"),
-        "{}",
-        run.stderr()
-    );
+    let named = if whole {
+        "every process late"
+    } else {
+        "stalled"
+    };
+    assert!(run.stderr().contains(named), "{}", run.stderr());
     // Simulated time fell behind wall-clock time by at least the stall.
     assert!(rep.timing.real_time_factor < 1.0 - 0.09 / 10.0);
     drop(run);
