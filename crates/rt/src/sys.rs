@@ -251,17 +251,26 @@ pub fn open_dir_nofollow(path: &std::path::Path) -> std::io::Result<std::os::fd:
     })
 }
 
+/// The directory fd and NUL-terminated name of an `*at` call on `name` in `dir` (None: the working
+/// directory).
+fn at(
+    dir: Option<std::os::fd::BorrowedFd>,
+    name: &std::ffi::OsStr,
+) -> std::io::Result<(i32, std::ffi::CString)> {
+    use std::os::fd::AsRawFd;
+    use std::os::unix::ffi::OsStrExt;
+    let c = std::ffi::CString::new(name.as_bytes())
+        .map_err(|_| std::io::Error::from(std::io::ErrorKind::InvalidInput))?;
+    Ok((dir.map_or(libc::AT_FDCWD, |d| d.as_raw_fd()), c))
+}
+
 /// Opens the directory entry `name` (one path component) of `dir` (None: the working directory) as a
 /// directory, never following a symlink.
 pub fn open_dir_at_nofollow(
     dir: Option<std::os::fd::BorrowedFd>,
     name: &std::ffi::OsStr,
 ) -> std::io::Result<std::os::fd::OwnedFd> {
-    use std::os::fd::AsRawFd;
-    use std::os::unix::ffi::OsStrExt;
-    let c = std::ffi::CString::new(name.as_bytes())
-        .map_err(|_| std::io::Error::from(std::io::ErrorKind::InvalidInput))?;
-    let d = dir.map_or(libc::AT_FDCWD, |d| d.as_raw_fd());
+    let (d, c) = at(dir, name)?;
     // SAFETY: openat on a directory fd we borrow (or the working directory), NUL-terminated name.
     owned(unsafe {
         libc::openat(
@@ -279,11 +288,7 @@ pub fn mkdir_at(
     name: &std::ffi::OsStr,
     mode: u32,
 ) -> std::io::Result<()> {
-    use std::os::fd::AsRawFd;
-    use std::os::unix::ffi::OsStrExt;
-    let c = std::ffi::CString::new(name.as_bytes())
-        .map_err(|_| std::io::Error::from(std::io::ErrorKind::InvalidInput))?;
-    let d = dir.map_or(libc::AT_FDCWD, |d| d.as_raw_fd());
+    let (d, c) = at(dir, name)?;
     // SAFETY: mkdirat in a directory fd we borrow (or the working directory), NUL-terminated name.
     if unsafe { libc::mkdirat(d, c.as_ptr(), mode as libc::mode_t) } == 0 {
         return Ok(());

@@ -502,17 +502,7 @@ fn an_estimator_killed_while_the_controller_starts_is_started_again() {
         &prefix,
         &["--duration", "2", "--bin-dir", bins.to_str().unwrap()],
     );
-    let t0 = std::time::Instant::now();
-    let est = loop {
-        if let Some((pid, _)) = tests::processes_of(&prefix)
-            .into_iter()
-            .find(|(_, comm)| comm == "estimator-proc")
-        {
-            break pid;
-        }
-        assert!(t0.elapsed() < Duration::from_secs(10), "{}", run.stderr());
-        std::thread::sleep(Duration::from_millis(10));
-    };
+    let est = wait_child_pid(&prefix, "estimator-proc", Duration::from_secs(10));
     // The estimator is up; the controller's stand-in sleeps until 3 s after its start.
     std::thread::sleep(Duration::from_millis(1000));
     rt::sys::kill(est, rt::sys::SIGKILL);

@@ -305,13 +305,32 @@ pub fn signal_group(run: &Run, sig: i32) {
     );
 }
 
-/// The pid of one of the run's children, by binary name.
-pub fn child_pid(prefix: &str, binary: &str) -> i32 {
+/// The pid of one of the run's children, by binary name, if it runs.
+fn find_child(prefix: &str, binary: &str) -> Option<i32> {
     tests::processes_of(prefix)
         .into_iter()
         .find(|(_, comm)| comm == binary)
         .map(|(pid, _)| pid)
-        .unwrap_or_else(|| panic!("{binary} of {prefix} not running"))
+}
+
+/// The pid of one of the run's children, by binary name.
+pub fn child_pid(prefix: &str, binary: &str) -> i32 {
+    find_child(prefix, binary).unwrap_or_else(|| panic!("{binary} of {prefix} not running"))
+}
+
+/// The pid of one of the run's children once it runs, waiting at most `limit`.
+pub fn wait_child_pid(prefix: &str, binary: &str, limit: Duration) -> i32 {
+    let t0 = Instant::now();
+    loop {
+        if let Some(pid) = find_child(prefix, binary) {
+            return pid;
+        }
+        assert!(
+            t0.elapsed() < limit,
+            "{binary} of {prefix} not running within {limit:?}"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
 }
 
 /// A directory of stand-in binaries: the scripts given by name, the real binaries otherwise.
