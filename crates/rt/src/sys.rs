@@ -396,6 +396,47 @@ pub fn restrict_mode_nofollow(path: &std::path::Path, mode: u32) -> std::io::Res
     }
 }
 
+/// Moves this process into a mount namespace of its own whose `/dev/shm` is a fresh, empty tmpfs
+/// (mode 0700, at most `size_bytes`), which every child started later shares and no other process
+/// sees. Call while the process has one thread: a namespace is per thread, and threads started
+/// afterwards inherit it. Needs CAP_SYS_ADMIN (root); when unsharing worked but mounting did not,
+/// the process keeps the system's `/dev/shm`.
+pub fn private_shm_namespace(size_bytes: u64) -> std::io::Result<()> {
+    let opts = std::ffi::CString::new(format!("mode=0700,size={size_bytes}"))
+        .map_err(|_| std::io::Error::from(std::io::ErrorKind::InvalidInput))?;
+    let check = |r: libc::c_int| {
+        if r == 0 {
+            Ok(())
+        } else {
+            Err(std::io::Error::last_os_error())
+        }
+    };
+    // SAFETY: unshare and mount with NUL-terminated strings that outlive the calls.
+    unsafe {
+        check(libc::unshare(libc::CLONE_NEWNS))?;
+        // Nothing mounted here propagates back to the system's namespace.
+        check(libc::mount(
+            std::ptr::null(),
+            c"/".as_ptr(),
+            std::ptr::null(),
+            libc::MS_REC | libc::MS_PRIVATE,
+            std::ptr::null(),
+        ))?;
+        check(libc::mount(
+            c"robot-stack-shm".as_ptr(),
+            c"/dev/shm".as_ptr(),
+            c"tmpfs".as_ptr(),
+            libc::MS_NOSUID | libc::MS_NODEV | libc::MS_NOEXEC,
+            opts.as_ptr().cast(),
+        ))
+    }
+}
+
+/// How many threads this process has (`/proc/self/task`).
+pub fn thread_count() -> usize {
+    std::fs::read_dir("/proc/self/task").map_or(0, |d| d.count())
+}
+
 /// open(2)'s flag that refuses a symlink at the last component.
 pub const O_NOFOLLOW: i32 = libc::O_NOFOLLOW;
 /// open(2)'s flag that never waits (a FIFO without a reader or writer).

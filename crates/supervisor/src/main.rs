@@ -73,6 +73,10 @@ struct RunArgs {
     /// Do not ask for SCHED_FIFO or mlockall.
     #[arg(long)]
     no_rt: bool,
+    /// Keep the run's shared memory in the system's /dev/shm, as without root (by default a root
+    /// supervisor gives the stack a private tmpfs there, in a mount namespace nobody else sees).
+    #[arg(long)]
+    system_shm: bool,
     /// Do not record every message to run.mcap in the report directory.
     #[arg(long)]
     no_record: bool,
@@ -290,8 +294,11 @@ fn run_options(a: RunArgs) -> Result<(RunOptions, PathBuf), ExitCode> {
     for w in plant_proc::checks::stability_warnings(&cfg) {
         rt::say!("supervisor: warning: {w}");
     }
+    // Still one thread here: the namespace is the whole stack's.
+    let shm = supervisor::launch::isolate::place_shared_memory(a.system_shm);
+    let private = shm == supervisor::launch::isolate::SharedMemory::Private;
     let opts = RunOptions {
-        metadata: supervisor::report::metadata::RunMetadata::now(),
+        metadata: supervisor::report::metadata::RunMetadata::now(private),
         record: !a.no_record,
         cfg,
         duration_s: a.duration,

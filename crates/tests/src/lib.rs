@@ -35,20 +35,46 @@ fn cmdline_of_prefix(cmd: &[u8], prefix: &str) -> bool {
     })
 }
 
-/// Shared-memory files of every run of `prefix`, and the private run directories of its runs (under
+/// The directories where the shared-memory files of the runs of `prefix` can be: the system's
+/// `/dev/shm`, and the private one of each live process of such a run (seen through
+/// `/proc/<pid>/root`, which only root may follow).
+pub fn shm_dirs_of(prefix: &str) -> Vec<std::path::PathBuf> {
+    let ns = |pid: &str| std::fs::read_link(format!("/proc/{pid}/ns/mnt")).ok();
+    let mut seen = vec![ns("self")];
+    let mut dirs = vec![std::path::PathBuf::from("/dev/shm")];
+    for (pid, _) in processes_of(prefix) {
+        let theirs = ns(&pid.to_string());
+        if theirs.is_some() && !seen.contains(&theirs) {
+            seen.push(theirs);
+            dirs.push(format!("/proc/{pid}/root/dev/shm").into());
+        }
+    }
+    dirs
+}
+
+/// Shared-memory files of every run of `prefix` (as paths when in a private `/dev/shm`, see
+/// [`shm_dirs_of`]; as names in the system's), and the private run directories of its runs (under
 /// `<tmp>/robot-stack-*`).
 pub fn files_of(prefix: &str) -> Vec<String> {
     let Ok(p) = RunPrefix::new(prefix) else {
         return Vec::new();
     };
-    let mut v: Vec<String> = std::fs::read_dir("/dev/shm")
-        .map(|rd| {
-            rd.flatten()
-                .map(|e| e.file_name().to_string_lossy().into_owned())
-                .filter(|n| RunId::of_file(&p, n).is_some())
-                .collect()
-        })
-        .unwrap_or_default();
+    let mut v: Vec<String> = Vec::new();
+    for (i, dir) in shm_dirs_of(prefix).into_iter().enumerate() {
+        let Ok(rd) = std::fs::read_dir(&dir) else {
+            continue;
+        };
+        for e in rd.flatten() {
+            let n = e.file_name().to_string_lossy().into_owned();
+            if RunId::of_file(&p, &n).is_some() {
+                v.push(if i == 0 {
+                    n
+                } else {
+                    dir.join(&n).display().to_string()
+                });
+            }
+        }
+    }
     let Ok(tmp) = std::fs::read_dir(std::env::temp_dir()) else {
         return v;
     };

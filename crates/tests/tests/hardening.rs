@@ -222,7 +222,8 @@ fn a_runs_shared_memory_is_private_unpredictable_and_squatting_blocks_nothing() 
     for p in &planted {
         assert!(as_nobody(&format!("umask 0; : > {p}")), "planting {p}");
     }
-    let mut run = Run::start(&prefix, &["--duration", "3"]);
+    // In the system's /dev/shm (as without root), where the planted files are.
+    let mut run = Run::start(&prefix, &["--duration", "3", "--system-shm"]);
     wait_status_lines(&run, 1, Duration::from_secs(30));
     let mine: Vec<_> = shm_modes(&prefix)
         .into_iter()
@@ -255,6 +256,73 @@ fn a_runs_shared_memory_is_private_unpredictable_and_squatting_blocks_nothing() 
         );
         std::fs::remove_file(p).unwrap();
     }
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+/// The racer (`shm-racer`) copied where uid 65534 may run it, started as that user on `dirs`.
+fn start_racer(tag: &str, prefix: &str, dirs: &[&str]) -> (std::process::Child, PathBuf) {
+    use std::os::unix::fs::PermissionsExt as _;
+    let home = std::env::temp_dir().join(format!("robot-stack-test-racer-{tag}"));
+    let _ = std::fs::remove_dir_all(&home);
+    std::fs::create_dir(&home).unwrap();
+    std::fs::set_permissions(&home, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let racer = home.join("shm-racer");
+    std::fs::copy(env!("CARGO_BIN_EXE_shm-racer"), &racer).unwrap();
+    std::fs::set_permissions(&racer, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let child = Command::new("setpriv")
+        .args(["--reuid=65534", "--regid=65534", "--clear-groups"])
+        .arg(&racer)
+        .arg(prefix)
+        .args(dirs)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("setpriv");
+    (child, home)
+}
+
+/// Another user who watches /dev/shm and the private root with inotify, rescans them every
+/// millisecond and scans the stack's processes for their /dev/shm, opens no file of 20 runs: the
+/// stack's shared memory is a private tmpfs nobody else sees. The racer does open a file of the
+/// prefix left readable in the system's /dev/shm (it can win).
+#[test]
+fn another_user_racing_for_the_runs_shared_memory_never_opens_a_file_of_it() {
+    let _g = serial();
+    let prefix = unique_prefix("racer");
+    let root = std::env::temp_dir().join(format!("robot-stack-{}", rt::sys::euid()));
+    let root = root.display().to_string();
+    let (mut racer, home) = start_racer(&prefix, &prefix, &["/dev/shm", &root]);
+    std::thread::sleep(Duration::from_millis(200));
+    // The control: what the racer can reach, it opens.
+    let control = format!("/dev/shm/{prefix}.control");
+    std::fs::write(&control, b"").unwrap();
+    std::fs::set_permissions(
+        &control,
+        std::os::unix::fs::PermissionsExt::from_mode(0o666),
+    )
+    .unwrap();
+    let mut private = 0;
+    for _ in 0..20 {
+        let mut run = Run::start(&prefix, &["--duration", "0.2"]);
+        run.expect_exit(0, Duration::from_secs(30));
+        private += run.report().metadata.private_shared_memory as usize;
+    }
+    drop(racer.stdin.take());
+    let out = racer.wait_with_output().unwrap();
+    let _ = std::fs::remove_file(&control);
+    let _ = std::fs::remove_dir_all(&home);
+    let out = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert_eq!(private, 20, "every run had a private /dev/shm");
+    assert!(out.contains("watching /dev/shm"), "{out}");
+    assert!(out.contains(&format!("opened {prefix}.control")), "{out}");
+    let opened: Vec<&str> = (out.lines())
+        .filter(|l| l.starts_with("opened ") || l.starts_with("reached "))
+        .filter(|l| !l.ends_with(".control"))
+        .collect();
+    assert!(
+        opened.is_empty(),
+        "the other user reached the run: {opened:?}\n{out}"
+    );
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
 

@@ -3,6 +3,7 @@
 //! before the next (a child restarted on its death is started again when it dies in start-up).
 
 pub mod children;
+pub mod isolate;
 pub mod launcher;
 pub(crate) mod run_dir;
 mod watchdog;

@@ -26,6 +26,10 @@ pub struct RunMetadata {
     pub cpu_governor: Option<String>,
     /// The kernel's isolated CPUs (`isolcpus`), as the kernel lists them ("" for none).
     pub isolated_cpus: String,
+    /// Whether the run's shared memory was a private tmpfs that no other process could see (see
+    /// `launch::isolate`); false: the system's `/dev/shm`.
+    #[serde(default)]
+    pub private_shared_memory: bool,
 }
 
 fn read(path: &str) -> Option<String> {
@@ -36,7 +40,7 @@ fn read(path: &str) -> Option<String> {
 
 impl RunMetadata {
     /// This run, now.
-    pub fn now() -> RunMetadata {
+    pub fn now(private_shared_memory: bool) -> RunMetadata {
         let commit = env!("ROBOT_STACK_GIT_COMMIT");
         let version = env!("CARGO_PKG_VERSION");
         let cpuinfo = read("/proc/cpuinfo").unwrap_or_default();
@@ -62,6 +66,7 @@ impl RunMetadata {
                 .unwrap_or_default(),
             cpu_governor: read("/sys/devices/system/cpu/cpu0/cpufreq/scaling_governor"),
             isolated_cpus: read("/sys/devices/system/cpu/isolated").unwrap_or_default(),
+            private_shared_memory,
         }
     }
 }
@@ -72,7 +77,7 @@ mod tests {
 
     #[test]
     fn the_metadata_of_this_machine_is_filled() {
-        let m = RunMetadata::now();
+        let m = RunMetadata::now(false);
         assert_eq!(m.schema_version, REPORT_SCHEMA_VERSION);
         assert!(m.program_version.starts_with(env!("CARGO_PKG_VERSION")));
         assert!(
