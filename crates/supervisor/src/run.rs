@@ -356,6 +356,11 @@ fn finish_recording(
             return None;
         }
     };
+    if let Some(e) = &r.error {
+        rt::say!(
+            "error: the recording ended early: {e}; run.mcap keeps every chunk written before it"
+        );
+    }
     for (c, n) in crate::record::CHANNELS.iter().zip(link.dropped) {
         r.dropped.insert(c.to_string(), n);
     }

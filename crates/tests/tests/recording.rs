@@ -44,6 +44,13 @@ fn a_5_s_runs_mcap_holds_every_state_with_every_channels_schema() {
         "{per_topic:?} {rec:?}"
     );
     assert_eq!(per_topic, rec.messages);
+    assert!(rec.complete && rec.error.is_none(), "{rec:?}");
+    // The timeline starts at the first message: no chunk starts at time 0.
+    let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
+    assert!(!summary.chunk_indexes.is_empty());
+    for c in &summary.chunk_indexes {
+        assert!(c.message_start_time > 1 << 60, "a chunk starts at {c:?}");
+    }
     // The estimator's death and restart are events of the recording.
     assert!(per_topic["/supervisor/events"] >= 3, "{per_topic:?}");
     // Handing messages to the recorder allocates nothing in the monitor.
@@ -145,6 +152,125 @@ fn events_are_written_as_they_happen_to_stderr_events_jsonl_and_the_recording() 
         "{:?}",
         rep.files
     );
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+/// The states of a recording cut short, as the standard reader streams them up to its last
+/// complete chunk: how many, and the log time of the last (ns since 1970).
+fn states_until_cut(bytes: &[u8]) -> (u64, u64) {
+    let (mut n, mut last) = (0, 0);
+    for m in mcap::MessageStream::new(bytes).unwrap() {
+        let Ok(m) = m else { break };
+        if m.channel.topic == "/plant/state" {
+            n += 1;
+            last = m.log_time;
+        }
+    }
+    (n, last)
+}
+
+/// A supervisor SIGKILLed in the middle of its run, five times in a row at different moments,
+/// leaves each time a run.mcap that the standard reader reads up to its last complete chunk (a
+/// chunk is written every second), and no temporary file; the next run replaces it.
+#[test]
+fn a_supervisor_killed_mid_run_leaves_a_readable_recording_and_no_temporary_file() {
+    let _g = serial();
+    let prefix = unique_prefix("crashrec");
+    for i in 0..5u64 {
+        let mut run = Run::start(&prefix, &["--duration", "30"]);
+        wait_status_lines(&run, 2, Duration::from_secs(30));
+        std::thread::sleep(Duration::from_millis(173 * i));
+        let killed_at = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_nanos() as u64;
+        run.signal(rt::sys::SIGKILL);
+        run.wait(Duration::from_secs(5));
+        let bytes = std::fs::read(run.report_dir().join("run.mcap")).unwrap();
+        let (states, last) = states_until_cut(&bytes);
+        // At least a second of states (two status lines: two seconds armed), and at most about a
+        // second lost (3 s allowed on a machine that stalls).
+        assert!(states >= 500, "kill {i}: {states} states read back");
+        let lost_s = killed_at.saturating_sub(last) as f64 * 1e-9;
+        assert!(
+            lost_s < 3.0,
+            "kill {i}: the last state read back is {lost_s:.3} s old"
+        );
+        let hidden: Vec<_> = std::fs::read_dir(run.report_dir())
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .filter(|n| n.starts_with('.'))
+            .collect();
+        assert!(hidden.is_empty(), "kill {i}: {hidden:?}");
+        // The children end with their supervisor; its run directory is the next run's to sweep.
+        let t = std::time::Instant::now();
+        while !tests::processes_of(&prefix).is_empty() {
+            assert!(
+                t.elapsed() < Duration::from_secs(5),
+                "kill {i}: children left"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+    let (code, rep, run) = run_to_end(&prefix, &["--duration", "1"]);
+    assert_eq!(code, Some(0), "{}", run.stderr());
+    assert!(rep.recording.is_some_and(|r| r.complete));
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+/// Unmounts a test's small tmpfs, whatever the test's end.
+struct Mounted(std::path::PathBuf);
+
+impl Drop for Mounted {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount").arg(&self.0).status();
+        let _ = std::fs::remove_dir(&self.0);
+    }
+}
+
+/// A report directory on a disk that fills during the run (a 700 KiB tmpfs; root): the recording
+/// ends early and says why, run.mcap is cut back to its last complete chunk and reads back, no
+/// partial or temporary file is left, and the report itself is still written.
+#[test]
+fn a_disk_that_fills_cuts_the_recording_back_to_its_last_complete_chunk() {
+    let _g = serial();
+    let prefix = unique_prefix("fullrec");
+    let disk = std::env::temp_dir().join(format!("robot-stack-test-{prefix}-disk"));
+    std::fs::create_dir_all(&disk).unwrap();
+    let mounted = std::process::Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "size=700k,mode=0755", "tmpfs"])
+        .arg(&disk)
+        .status()
+        .expect("mount");
+    assert!(mounted.success(), "mounting a tmpfs needs root");
+    let disk = Mounted(disk);
+    let report = disk.0.join("report");
+    let mut run = Run::start_full(&prefix, &["--duration", "6"], &[], Some(&report));
+    run.expect_exit(0, Duration::from_secs(60));
+    let text = std::fs::read_to_string(report.join("report.json")).unwrap();
+    let rep: supervisor::report::RunReport = serde_json::from_str(&text).unwrap();
+    let rec = rep.recording.expect("the recording's report");
+    assert!(!rec.complete, "{rec:?}");
+    let error = rec.error.unwrap_or_default();
+    assert!(error.contains("No space left"), "{error}");
+    assert!(run.stderr().contains("the recording ended early"));
+    let bytes = std::fs::read(report.join("run.mcap")).unwrap();
+    assert_eq!(bytes.len() as u64, rec.bytes);
+    // Cut at a chunk's end: every record reads back, nothing partial after the last chunk.
+    let (states, _) = states_until_cut(&bytes);
+    assert!(states >= 500, "{states} states read back");
+    let all_read = mcap::MessageStream::new(&bytes).unwrap().all(|m| m.is_ok());
+    assert!(all_read, "a partial record after the last chunk");
+    let hidden: Vec<_> = std::fs::read_dir(&report)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with('.'))
+        .collect();
+    assert!(hidden.is_empty(), "{hidden:?}");
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }

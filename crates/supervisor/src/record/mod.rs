@@ -12,8 +12,11 @@ use crate::report::ReportError;
 type Result<T> = std::result::Result<T, ReportError>;
 
 /// An MCAP or JSON error of the recording.
-fn mcap_err(e: impl std::fmt::Display) -> ReportError {
-    ReportError::encode("run.mcap")(&e)
+fn mcap_err(e: impl std::error::Error) -> ReportError {
+    match e.source() {
+        Some(cause) => ReportError::encode("run.mcap")(&format!("{e}: {cause}")),
+        None => ReportError::encode("run.mcap")(&e),
+    }
 }
 use ipc_types::{ControlCommand, Heartbeat, ImpedanceProfile, PlantState};
 use serde::{Deserialize, Serialize};
@@ -102,6 +105,17 @@ pub struct RecordingReport {
     /// Messages the monitor had to drop per channel (the recorder fell behind).
     pub dropped: BTreeMap<String, u64>,
     pub bytes: u64,
+    /// Whether the recording ended with its summary, as planned.
+    #[serde(default = "yes")]
+    pub complete: bool,
+    /// Why it ended early (a write error, as a full disk): the file then holds every complete chunk
+    /// written before, up to about a second before the error, without a summary.
+    #[serde(default)]
+    pub error: Option<String>,
+}
+
+fn yes() -> bool {
+    true
 }
 
 /// The JSON Schema of a message, from the shape of its JSON.
@@ -165,27 +179,24 @@ fn samples() -> [Value; 5] {
 }
 
 /// The recorder thread and the monitor's link to it; `cpus`: where it may run (away from the plant
-/// and the controller when there is a CPU to spare).
-/// The writer, its channels and its first (empty) chunk are made here, before arming, so the
-/// recorder's large allocations never happen next to the armed monitor.
+/// and the controller when there is a CPU to spare). The file is written under its final name as
+/// the run goes (see [`record`]), so a supervisor that dies leaves a readable recording.
 pub(crate) fn spawn(
     dir: &ReportDir,
     cpus: Vec<usize>,
     fifo: bool,
 ) -> Result<(RecordLink, std::thread::JoinHandle<Result<RecordingReport>>)> {
-    let (file, tmp) = dir.create_temp("run.mcap")?;
+    let file = dir.create_new("run.mcap")?;
+    let sink = file
+        .try_clone()
+        .map_err(ReportError::io("duplicating the fd of", "run.mcap".into()))?;
     let (w, ids) = start_file(file)?;
     let (tx, rx) = sync_channel::<Rec>(CAPACITY);
-    let commit = dir.committer("run.mcap", tmp);
     let thread = std::thread::Builder::new()
         .name("record".into())
         .spawn(move || {
             rt::priority::make_housekeeping_thread(&cpus, fifo);
-            let r = record(rx, w, ids);
-            match r {
-                Ok(rep) => commit().map(|_| rep),
-                Err(e) => Err(e),
-            }
+            Ok(record(rx, w, ids, sink))
         })
         .map_err(ReportError::io(
             "starting the recorder thread for",
@@ -210,11 +221,17 @@ fn realtime_offset_ns() -> u64 {
 
 type McapWriter = mcap::Writer<std::io::BufWriter<std::fs::File>>;
 
-/// The writer with every channel and its schema, its first chunk written.
+/// How often the recorder ends its chunk and writes it out: what a crash can lose at most.
+const CHUNK_EVERY: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// The writer with every channel and its schema. Chunks are built in memory and written whole
+/// (no placeholder header patched in place), so the file on disk always ends with complete
+/// chunks, except for the one a crash cuts in the middle of its write.
 fn start_file(file: std::fs::File) -> Result<(McapWriter, [u16; 5])> {
     let mut w = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
         .profile("")
+        .disable_seeking(true)
         .create(std::io::BufWriter::new(file))
         .map_err(mcap_err)?;
     let mut ids = [0u16; 5];
@@ -226,22 +243,94 @@ fn start_file(file: std::fs::File) -> Result<(McapWriter, [u16; 5])> {
             .add_channel(sid, topic, "json", &BTreeMap::new())
             .map_err(mcap_err)?;
     }
-    w.flush().map_err(mcap_err)?;
     Ok((w, ids))
 }
 
-fn record(rx: Receiver<Rec>, mut w: McapWriter, ids: [u16; 5]) -> Result<RecordingReport> {
-    let offset = realtime_offset_ns();
+/// Records until the monitor closes its link, writing a chunk out every [`CHUNK_EVERY`]; the file
+/// ends with MCAP's summary. A write error (a full disk) ends the recording early: the file is cut
+/// back to its last complete chunk and closed without a summary (readable to its end by the
+/// standard readers), and the report says why.
+fn record(
+    rx: Receiver<Rec>,
+    mut w: McapWriter,
+    ids: [u16; 5],
+    sink: std::fs::File,
+) -> RecordingReport {
     let mut counts = [0u64; 5];
+    let mut complete_len = 0;
+    let written = write_all(&rx, &mut w, ids, &mut counts, || {
+        complete_len = sink.metadata().map_or(complete_len, |m| m.len());
+    })
+    .and_then(|_| w.finish().map(|_| ()).map_err(mcap_err));
+    drop(w);
+    let error = written.err().map(|e| {
+        let closed = close_cut(&sink, complete_len);
+        match closed {
+            Ok(()) => e.to_string(),
+            Err(c) => format!("{e} (and closing the file: {c})"),
+        }
+    });
+    RecordingReport {
+        file: "run.mcap".into(),
+        messages: CHANNELS
+            .iter()
+            .zip(counts)
+            .map(|(c, n)| (c.to_string(), n))
+            .collect(),
+        dropped: BTreeMap::new(),
+        bytes: sink.metadata().map_or(0, |m| m.len()),
+        complete: error.is_none(),
+        error,
+    }
+}
+
+/// Cuts the file back to `len`, the end of its last complete chunk, and closes it as MCAP without a
+/// summary: a Data End record (no CRC), a Footer pointing at no summary, the magic. Those 42
+/// bytes fit in what cutting freed.
+fn close_cut(file: &std::fs::File, len: u64) -> std::io::Result<()> {
+    use std::io::{Seek as _, Write as _};
+    const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+    const DATA_END: u8 = 0x0f;
+    const FOOTER: u8 = 0x02;
+    file.set_len(len)?;
+    let mut tail = Vec::with_capacity(42);
+    tail.push(DATA_END);
+    tail.extend_from_slice(&4u64.to_le_bytes());
+    tail.extend_from_slice(&0u32.to_le_bytes());
+    tail.push(FOOTER);
+    tail.extend_from_slice(&20u64.to_le_bytes());
+    tail.extend_from_slice(&[0; 20]);
+    tail.extend_from_slice(MAGIC);
+    let mut f = file;
+    f.seek(std::io::SeekFrom::Start(len))?;
+    f.write_all(&tail)?;
+    f.sync_all()
+}
+
+/// Writes every message the link brings; `chunk_written` runs after each chunk is on disk.
+fn write_all(
+    rx: &Receiver<Rec>,
+    w: &mut McapWriter,
+    ids: [u16; 5],
+    counts: &mut [u64; 5],
+    mut chunk_written: impl FnMut(),
+) -> Result<()> {
+    let offset = realtime_offset_ns();
     let mut bytes = Vec::with_capacity(2048);
+    let mut chunk_start = std::time::Instant::now();
     loop {
+        if chunk_start.elapsed() >= CHUNK_EVERY {
+            w.flush().map_err(mcap_err)?;
+            chunk_written();
+            chunk_start = std::time::Instant::now();
+        }
         let r = match rx.try_recv() {
             Ok(r) => r,
             Err(TryRecvError::Empty) => {
                 std::thread::sleep(std::time::Duration::from_millis(POLL_MS));
                 continue;
             }
-            Err(TryRecvError::Disconnected) => break,
+            Err(TryRecvError::Disconnected) => return Ok(()),
         };
         bytes.clear();
         // Serializing plain numbers into a Vec cannot fail.
@@ -269,19 +358,6 @@ fn record(rx: Receiver<Rec>, mut w: McapWriter, ids: [u16; 5]) -> Result<Recordi
         )
         .map_err(mcap_err)?;
     }
-    w.finish().map_err(mcap_err)?;
-    let inner = w.into_inner();
-    let size = inner.get_ref().metadata().map_or(0, |m| m.len());
-    Ok(RecordingReport {
-        file: "run.mcap".into(),
-        messages: CHANNELS
-            .iter()
-            .zip(counts)
-            .map(|(c, n)| (c.to_string(), n))
-            .collect(),
-        dropped: BTreeMap::new(),
-        bytes: size,
-    })
 }
 
 #[cfg(test)]

@@ -133,9 +133,8 @@ impl ReportDir {
     }
 
     /// A fresh file for `name` under a temporary name (O_CREAT | O_EXCL | O_NOFOLLOW): the file and that
-    /// name; [`Self::write_with`] renames it into place, or (for a file written over time, the
-    /// recorder's) [`Self::committer`] renames it into place.
-    pub fn create_temp(&self, name: &str) -> Result<(std::fs::File, String)> {
+    /// name; [`Self::write_with`] renames it into place.
+    fn create_temp(&self, name: &str) -> Result<(std::fs::File, String)> {
         let nonce =
             rt::sys::random_u64().map_err(self.err("drawing a temporary name for", name))?;
         let tmp = format!(".{name}.{nonce:016x}.tmp");
@@ -144,22 +143,8 @@ impl ReportDir {
         Ok((f, tmp))
     }
 
-    /// What renames the temporary file `tmp` to `name` in this directory, for another thread.
-    pub fn committer(&self, name: &str, tmp: String) -> impl FnOnce() -> Result<()> + Send + use<> {
-        let fd = self.fd.try_clone();
-        let (name, path) = (name.to_string(), self.path.join(name));
-        move || {
-            let fd = fd.map_err(ReportError::io(
-                "duplicating the fd of",
-                path.display().to_string(),
-            ))?;
-            rt::sys::rename_at(fd.as_fd(), &tmp, &name)
-                .map_err(ReportError::io("writing", path.display().to_string()))
-        }
-    }
-
-    /// A file written over the run under its final name (`events.jsonl`, so a supervisor that dies
-    /// keeps it): created fresh (O_CREAT | O_EXCL | O_NOFOLLOW) after [`Self::clear_run_files`]
+    /// A file written over the run under its final name (`events.jsonl` and `run.mcap`, so a supervisor
+    /// that dies keeps them): created fresh (O_CREAT | O_EXCL | O_NOFOLLOW) after [`Self::clear_run_files`]
     /// removed an earlier run's.
     pub fn create_new(&self, name: &str) -> Result<std::fs::File> {
         rt::sys::create_new_at(self.fd.as_fd(), name, 0o644).map_err(self.err("creating", name))
