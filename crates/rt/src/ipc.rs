@@ -2,6 +2,7 @@
 //! creation, and the settings of every service (all openers must agree on them).
 
 use std::fmt::Debug;
+use std::os::fd::AsFd as _;
 use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 
@@ -240,6 +241,9 @@ pub struct PrivateRoot {
     pub path: PathBuf,
     /// A one-run directory of its own (remove it when the run ends).
     pub fallback: bool,
+    /// A fallback root's exclusive `flock`, held while the run lives: a root whose lock can be
+    /// taken belongs to a supervisor that died (see [`stale_fallback_roots`]).
+    pub lock: Option<std::os::fd::OwnedFd>,
 }
 
 impl PrivateRoot {
@@ -282,6 +286,7 @@ pub fn private_root_in(base: &Path) -> Result<PrivateRoot> {
         return Ok(PrivateRoot {
             path: stable,
             fallback: false,
+            lock: None,
         });
     }
     crate::say!(
@@ -297,9 +302,13 @@ pub fn private_root_in(base: &Path) -> Result<PrivateRoot> {
         let p = base.join(format!("robot-stack-{uid}-{:08x}", nonce as u32));
         match std::fs::DirBuilder::new().mode(0o700).create(&p) {
             Ok(()) => {
+                let lock = crate::sys::open_dir_nofollow(&p)
+                    .and_then(|fd| crate::sys::try_lock_exclusive(fd.as_fd()).map(|_| fd))
+                    .map_err(creating(&p))?;
                 return Ok(PrivateRoot {
                     path: p,
                     fallback: true,
+                    lock: Some(lock),
                 });
             }
             Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
@@ -307,6 +316,40 @@ pub fn private_root_in(base: &Path) -> Result<PrivateRoot> {
         }
     }
     Err(IpcError::NoPrivateDir(base.display().to_string()))
+}
+
+/// A fallback root is judged only once it is this old: its creator locks it right after `mkdir`.
+const FALLBACK_SETTLE: std::time::Duration = std::time::Duration::from_secs(2);
+
+/// The fallback roots under `base` (`robot-stack-<uid>-<8 hex>`, private directories of this user)
+/// whose supervisor died: their lock could be taken, and is held (the fd returned) while the caller
+/// sweeps them.
+pub fn stale_fallback_roots(base: &Path) -> Vec<(PathBuf, std::os::fd::OwnedFd)> {
+    let name_start = format!("robot-stack-{}-", crate::sys::euid());
+    let Ok(rd) = std::fs::read_dir(base) else {
+        return Vec::new();
+    };
+    rd.flatten()
+        .filter(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            name.strip_prefix(&name_start)
+                .is_some_and(|h| h.len() == 8 && h.bytes().all(|b| b.is_ascii_hexdigit()))
+        })
+        .filter(|e| {
+            std::fs::symlink_metadata(e.path()).is_ok_and(|md| {
+                is_private_dir(&md)
+                    && md
+                        .modified()
+                        .is_ok_and(|t| t.elapsed().unwrap_or_default() > FALLBACK_SETTLE)
+            })
+        })
+        .filter_map(|e| {
+            let fd = crate::sys::open_dir_nofollow(&e.path()).ok()?;
+            crate::sys::try_lock_exclusive(fd.as_fd())
+                .ok()?
+                .then_some((e.path(), fd))
+        })
+        .collect()
 }
 
 /// The shared-memory files of `run`: (path, owner uid).

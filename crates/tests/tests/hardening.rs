@@ -358,6 +358,30 @@ fn a_squatted_private_root_falls_back_to_an_unpredictable_directory_that_is_remo
         vec![format!("robot-stack-{}", rt::sys::euid())],
         "fallback left behind"
     );
+    // A supervisor that dies leaves its fallback root; the next run removes it.
+    let env = [("TMPDIR", base.to_str().unwrap())];
+    let mut crashed = Run::start_with_env(&prefix, &["--duration", "30"], &env);
+    wait_status_lines(&crashed, 1, Duration::from_secs(30));
+    crashed.signal(rt::sys::SIGKILL);
+    crashed.wait(Duration::from_secs(5));
+    let fallbacks = || {
+        (std::fs::read_dir(&base).unwrap().flatten())
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .filter(|n| n.starts_with(&format!("robot-stack-{}-", rt::sys::euid())))
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(fallbacks().len(), 1, "the crashed run's root");
+    std::thread::sleep(Duration::from_millis(2500));
+    let mut next = Run::start_with_env(&prefix, &["--duration", "1"], &env);
+    wait_status_lines(&next, 1, Duration::from_secs(30));
+    assert_eq!(fallbacks().len(), 1, "only the live run's root");
+    next.expect_exit(0, Duration::from_secs(30));
+    assert!(
+        next.stderr().contains("1 fallback director(ies) removed"),
+        "{}",
+        next.stderr()
+    );
+    assert!(fallbacks().is_empty(), "{:?}", fallbacks());
     let _ = std::fs::remove_dir_all(&base);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }

@@ -153,10 +153,19 @@ pub enum Refusal {
 /// children read, and the earlier run's files in the report directory removed.
 fn prepare_run(opts: &RunOptions) -> Result<(RunDir, ChildLaunch), Refusal> {
     let root = rt::ipc::private_root()?;
-    let swept = run_dir::sweep(&root.path, &opts.prefix)?;
-    if swept.stale_runs > 0 {
+    let mut swept = run_dir::sweep(&root.path, &opts.prefix)?;
+    let mut roots = 0;
+    for (path, _lock) in rt::ipc::stale_fallback_roots(&std::env::temp_dir()) {
+        if let Ok(s) = run_dir::sweep(&path, &opts.prefix) {
+            swept.stale_runs += s.stale_runs;
+            swept.killed += s.killed;
+            roots += std::fs::remove_dir_all(&path).is_ok() as usize;
+        }
+    }
+    if swept.stale_runs > 0 || roots > 0 {
         rt::say!(
-            "supervisor: cleaned {} stale run(s) of earlier supervisors ({} leftover processes ended)",
+            "supervisor: cleaned {} stale run(s) of earlier supervisors ({} leftover processes \
+             ended, {roots} fallback director(ies) removed)",
             swept.stale_runs,
             swept.killed
         );
