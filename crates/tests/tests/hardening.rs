@@ -717,3 +717,68 @@ fn an_estimator_restart_under_way_when_the_run_ends_leaves_no_process() {
         );
     }
 }
+
+/// The one-letter state of process `pid` (`/proc/<pid>/stat`), None once it is gone or reaped.
+fn proc_state(pid: i32) -> Option<char> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    stat.rsplit_once(") ")?.1.chars().next()
+}
+
+/// A plant stopped again right after the shutdown continued it: the shutdown's wait runs out, the
+/// plant is killed, and the run says so: a forced stop named in the report, the table and exit 4.
+#[test]
+fn a_plant_stopped_during_the_shutdown_is_killed_and_the_forced_stop_named() {
+    let _g = serial();
+    let prefix = unique_prefix("forced");
+    let mut run = Run::start(&prefix, &["--duration", "30"]);
+    wait_status_lines(&run, 1, Duration::from_secs(30));
+    let plant = child_pid(&prefix, "plant-proc");
+    rt::sys::kill(plant, rt::sys::SIGSTOP);
+    let t = Instant::now();
+    while proc_state(plant) != Some('T') {
+        assert!(
+            t.elapsed() < Duration::from_secs(2),
+            "the plant did not stop"
+        );
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    // The shutdown continues stopped children once; stop the plant again at once (it brakes for
+    // about 100 ms before it ends).
+    run.signal(rt::sys::SIGINT);
+    while proc_state(plant) == Some('T') {
+        assert!(
+            t.elapsed() < Duration::from_secs(5),
+            "the shutdown never continued the plant"
+        );
+        std::thread::sleep(Duration::from_micros(100));
+    }
+    let stopped_again = rt::sys::kill(plant, rt::sys::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(20));
+    let held_stopped = proc_state(plant) == Some('T');
+    let code = run.wait(Duration::from_secs(30)).code();
+    let rep = run.report();
+    if stopped_again && held_stopped {
+        assert_eq!(code, Some(4), "{}", run.stderr());
+        assert_eq!(rep.outcome, "interrupted");
+        assert_eq!(rep.forced_stop, vec!["plant-proc".to_string()]);
+        assert!(
+            run.stdout().contains("FORCED STOP: plant-proc"),
+            "{}",
+            run.stdout()
+        );
+        assert!(
+            run.stderr().contains("plant-proc exited at",)
+                && run
+                    .stderr()
+                    .contains("killed by the supervisor: still running 3.0 s into the shutdown"),
+            "{}",
+            run.stderr()
+        );
+    } else {
+        // The plant ended before the second stop (a host stall held this test back): an orderly end.
+        assert_eq!(code, Some(0), "{}", run.stderr());
+        assert!(rep.forced_stop.is_empty());
+    }
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}

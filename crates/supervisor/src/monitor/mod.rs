@@ -101,6 +101,8 @@ pub(crate) struct Monitor<'a> {
     onset: Option<(u64, u64)>,
     /// Every estimator death; the newest is degraded until its successor's first profile.
     pub(crate) restarts_seen: Vec<Restart>,
+    /// The children still running when the shutdown's wait ran out, killed then.
+    pub(crate) forced_stop: PerProcess<bool>,
     degraded: bool,
     pub(crate) internal_error: Option<LaunchError>,
     interrupted: Arc<AtomicBool>,
@@ -159,6 +161,7 @@ impl<'a> Monitor<'a> {
             inject_nan: false,
             onset: None,
             restarts_seen: Vec::with_capacity(64),
+            forced_stop: PerProcess::from_fn(|_| false),
             degraded: false,
             internal_error: None,
             interrupted,
@@ -506,6 +509,7 @@ impl<'a> Monitor<'a> {
                 for p in Process::ALL {
                     if self.children.pid(p).is_some() {
                         self.sent[p] = Some(Sent::Shutdown);
+                        self.forced_stop[p] = true;
                     }
                     self.children.signal(p, rt::sys::SIGKILL);
                 }

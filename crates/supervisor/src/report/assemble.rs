@@ -2,7 +2,7 @@
 //! its files written into the report directory ([`write_report`]). A report that cannot be written is
 //! not lost: the error and the whole report go to stderr, and a safe stop still exits 3.
 
-use ipc_types::{DriveMode, Heartbeat, Loop, PerLoop, PerProcess};
+use ipc_types::{DriveMode, Heartbeat, Loop, PerLoop, PerProcess, Process};
 use robot_config::units::{ns_to_ms, ns_to_s};
 
 use super::{
@@ -24,6 +24,7 @@ pub(crate) struct Finished {
     pub(crate) safe_stop: Option<SafeStop>,
     pub(crate) health: PerProcess<ChildHealth>,
     pub(crate) restarts: Vec<Restart>,
+    pub(crate) forced_stop: PerProcess<bool>,
     pub(crate) interrupted: bool,
     pub(crate) armed_ns: u64,
     pub(crate) stopped_ns: u64,
@@ -133,6 +134,10 @@ pub(crate) fn assemble(
     files.extend(written);
     files.extend(f.recording.as_ref().map(|r| r.file.clone()));
     let last = |p| f.health[p].last;
+    let forced_stop: Vec<String> = (Process::ALL.iter())
+        .filter(|p| f.forced_stop[**p])
+        .map(|p| p.binary().to_string())
+        .collect();
     let count = |g: fn(&Heartbeat) -> u64, monitor: u64| {
         PerLoop::from_fn(|l| {
             l.process()
@@ -152,7 +157,12 @@ pub(crate) fn assemble(
             (None, false) => "completed",
         }
         .to_string(),
-        exit_code: if safe_stop.is_some() { 3 } else { 0 },
+        exit_code: match (&safe_stop, forced_stop.is_empty()) {
+            (Some(_), _) => 3,
+            (None, false) => 4,
+            (None, true) => 0,
+        },
+        forced_stop,
         realtime: realtime(f),
         timing: timing(opts, f, armed_duration_s),
         metrics: percentiles(&obs.total),

@@ -268,6 +268,10 @@ pub struct RunReport {
     /// Heap allocations inside iceoryx2 0.10 calls in those loops (one per sample sent).
     pub ipc_allocations: PerLoop<u64>,
     pub safe_stop: Option<SafeStopRecord>,
+    /// The processes that were still running when the shutdown's wait (3 s) ran out, and were
+    /// killed (SIGKILL): the run ended, but not in order. Exit code 4 unless a safe stop (3).
+    #[serde(default)]
+    pub forced_stop: Vec<String>,
     pub estimator_restarts: Vec<RestartRecord>,
     pub faults_injected: Vec<FaultRecord>,
     pub files: Vec<String>,
@@ -455,6 +459,18 @@ impl RunReport {
                 r.degraded_s
                     .map(|d| format!("{d:.3} s"))
                     .unwrap_or_else(|| "the rest of the run".into())
+            );
+        }
+        if !self.forced_stop.is_empty() {
+            s += &format!(
+                "FORCED STOP: {} did not end within {:.0} s of the shutdown and {} killed (SIGKILL)\n",
+                self.forced_stop.join(", "),
+                crate::monitor::phase::SHUTDOWN_KILL_AFTER_NS as f64 / 1e9,
+                if self.forced_stop.len() == 1 {
+                    "was"
+                } else {
+                    "were"
+                }
             );
         }
         if let Some(st) = &self.safe_stop {

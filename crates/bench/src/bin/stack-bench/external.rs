@@ -1,9 +1,11 @@
-//! `stack-bench faults --external`: a seeded campaign of external signals (SIGKILL, SIGSTOP, SIGTERM,
-//! SIGINT) sent to each child and to the supervisor, in start-up, steady state and shutdown, plus the
-//! double faults (controller stopped then supervisor killed; estimator killed 4 times; plant stopped
-//! then continued). Each fault is followed at once by a relaunch with the same prefix. Per fault
-//! kind: outcomes, orphans (a process of the faulted run alive 1 s after its supervisor ended),
-//! stale files (any file of the prefix after the relaunch ended) and relaunch failures.
+//! `stack-bench faults --external`: a seeded campaign of external signals (KILL, STOP, TERM, INT,
+//! QUIT, HUP, USR1, USR2) sent to each child, to the supervisor and to the whole process group, in
+//! start-up, steady state and shutdown, plus the double faults (controller stopped then supervisor
+//! killed; estimator killed 4 times; plant stopped then continued; a twin stack of the same or of
+//! another prefix started at the same instant). Each fault is followed at once by a relaunch with the
+//! same prefix. Per fault kind: outcomes, orphans (a process of the faulted run alive 1 s after its
+//! supervisor ended), stale files (any file of the prefix after the relaunch ended), relaunch
+//! failures and hangs (a supervisor still running 60 s after the fault).
 
 use std::collections::BTreeMap;
 use std::os::unix::process::CommandExt as _;
@@ -16,23 +18,31 @@ use rand::Rng;
 use rand::rngs::StdRng;
 use tests::{campaign_rng, files_of, processes_of};
 
-const SIGNALS: [(&str, i32); 4] = [
+const SIGNALS: [(&str, i32); 8] = [
     ("SIGKILL", rt::sys::SIGKILL),
     ("SIGSTOP", rt::sys::SIGSTOP),
     ("SIGTERM", rt::sys::SIGTERM),
     ("SIGINT", rt::sys::SIGINT),
+    ("SIGQUIT", rt::sys::SIGQUIT),
+    ("SIGHUP", rt::sys::SIGHUP),
+    ("SIGUSR1", rt::sys::SIGUSR1),
+    ("SIGUSR2", rt::sys::SIGUSR2),
 ];
-const TARGETS: [&str; 4] = [
+/// "group": the whole process group, as a terminal's Ctrl-C or Ctrl-\ sends it.
+const TARGETS: [&str; 5] = [
     "supervisor",
     "plant-proc",
     "controller-proc",
     "estimator-proc",
+    "group",
 ];
 const PHASES: [&str; 3] = ["start-up", "steady", "shutdown"];
-const DOUBLES: [&str; 3] = [
+const DOUBLES: [&str; 5] = [
     "controller stopped, then supervisor killed",
     "estimator killed 4 times",
     "plant stopped, then continued",
+    "a twin of the same prefix started at once",
+    "a twin of another prefix started at once",
 ];
 
 /// What one fault did.
@@ -43,6 +53,8 @@ struct Tally {
     orphans: u32,
     stale_files: u32,
     relaunch_failures: u32,
+    /// Supervisors still running 60 s after the fault (killed then).
+    hangs: u32,
 }
 
 fn spawn(prefix: &str, duration: &str, dir: &Path) -> Result<Child> {
@@ -63,8 +75,11 @@ fn spawn(prefix: &str, duration: &str, dir: &Path) -> Result<Child> {
 }
 
 fn pid_of(prefix: &str, who: &str, sup: &Child) -> Option<i32> {
-    if who == "supervisor" {
-        return Some(sup.id() as i32);
+    match who {
+        "supervisor" => return Some(sup.id() as i32),
+        // The supervisor leads its process group: a negative pid signals the group.
+        "group" => return Some(-(sup.id() as i32)),
+        _ => {}
     }
     processes_of(prefix)
         .into_iter()
@@ -130,14 +145,14 @@ fn deliver(
     sup: &mut Child,
     dir: &Path,
     rng: &mut StdRng,
-) -> (Option<ExitStatus>, bool) {
+) -> (Option<ExitStatus>, Option<String>) {
     let sig = |pid: Option<i32>, s: i32| {
         if let Some(p) = pid {
             rt::sys::kill(p, s);
         }
     };
     let long = Duration::from_secs(10);
-    let mut missed = false;
+    let mut missed = None;
     match kind {
         k if k == DOUBLES[0] => {
             wait_armed(dir);
@@ -162,6 +177,11 @@ fn deliver(
             std::thread::sleep(Duration::from_millis(rng.random_range(20..300)));
             sig(p, rt::sys::SIGCONT);
         }
+        k if k == DOUBLES[3] || k == DOUBLES[4] => {
+            let same = k == DOUBLES[3];
+            let note = twin(prefix, same, dir, sup);
+            return (wait_exit(sup, Duration::from_secs(60)), Some(note));
+        }
         _ => {
             let (phase, rest) = kind.split_once(' ').unwrap();
             let (signame, who) = rest.split_once(" to ").unwrap();
@@ -185,7 +205,7 @@ fn deliver(
                 _ => Duration::from_millis(100),
             };
             let pid = wait_for(prefix, who, sup, within);
-            missed = pid.is_none();
+            missed = pid.is_none().then(|| "target gone: no signal".to_string());
             sig(pid, s);
             if s == rt::sys::SIGSTOP {
                 // A stopped process is continued after a while, as an operator would.
@@ -197,6 +217,42 @@ fn deliver(
     (wait_exit(sup, Duration::from_secs(60)), missed)
 }
 
+/// A second stack started right after the faulted one (same `prefix`, or another): what it did, for
+/// the outcome. Alone, each would complete; of two with one prefix, one is refused (exit 2). The
+/// twin's processes and files are checked here, 1 s after its end.
+fn twin(prefix: &str, same: bool, dir: &Path, sup: &mut Child) -> String {
+    let p = if same {
+        prefix.to_string()
+    } else {
+        format!("{prefix}t")
+    };
+    let twin_dir = dir.with_extension("twin");
+    let Ok(mut t) = spawn(&p, "1.5", &twin_dir) else {
+        return "twin not started".into();
+    };
+    let st = wait_exit(&mut t, Duration::from_secs(60));
+    if st.is_none() {
+        let _ = t.kill();
+        let _ = t.wait();
+    }
+    let first = wait_exit(sup, Duration::from_secs(60));
+    std::thread::sleep(Duration::from_secs(1));
+    let left = processes_of(&p).len() + if same { 0 } else { files_of(&p).len() };
+    let _ = std::fs::remove_dir_all(&twin_dir);
+    let _ = std::fs::remove_file(twin_dir.with_extension("stderr"));
+    let expected = match (first.and_then(|s| s.code()), st.and_then(|s| s.code())) {
+        (Some(0), Some(0)) => !same,
+        (Some(0), Some(2)) | (Some(2), Some(0)) => same,
+        _ => false,
+    };
+    format!(
+        "twin {}{}{}",
+        describe(st),
+        if expected { "" } else { ", NOT as alone" },
+        if left > 0 { ", twin left traces" } else { "" }
+    )
+}
+
 /// One fault and the relaunch after it.
 fn trial(kind: &str, prefix: &str, out: &Path, rng: &mut StdRng, t: &mut Tally) -> Result<()> {
     let dir = out.join(prefix);
@@ -204,10 +260,10 @@ fn trial(kind: &str, prefix: &str, out: &Path, rng: &mut StdRng, t: &mut Tally) 
     let re_dir = relaunch(kind, prefix, out, t)?;
     count_leftovers(kind, prefix, &pids, t);
     t.n += 1;
-    let outcome = if missed {
-        format!("{} (target gone: no signal)", describe(st))
-    } else {
-        describe(st)
+    t.hangs += st.is_none() as u32;
+    let outcome = match missed {
+        Some(note) => format!("{} ({note})", describe(st)),
+        None => describe(st),
     };
     *t.outcomes.entry(outcome).or_default() += 1;
     for d in [&dir, &re_dir] {
@@ -226,7 +282,7 @@ fn faulted_run(
     prefix: &str,
     dir: &Path,
     rng: &mut StdRng,
-) -> Result<(Option<ExitStatus>, bool, Vec<i32>)> {
+) -> Result<(Option<ExitStatus>, Option<String>, Vec<i32>)> {
     // The estimator's four deaths need 1.6 s of run; the others 1.5 s.
     let duration = if kind == DOUBLES[1] { "6" } else { "1.5" };
     let mut sup = spawn(prefix, duration, dir)?;
@@ -356,12 +412,13 @@ pub fn campaign(count: u32, seed: u64, out: &Path) -> Result<()> {
 fn print(count: u32, seed: u64, tallies: &BTreeMap<String, Tally>) {
     rt::outln!("external fault campaign: {count} faults, seed {seed}");
     rt::outln!(
-        "{:<50} {:>4} {:>8} {:>6} {:>9}   outcomes (the faulted supervisor's end)",
+        "{:<50} {:>4} {:>8} {:>6} {:>9} {:>6}   outcomes (the faulted supervisor's end)",
         "fault",
         "n",
         "orphans",
         "stale",
-        "relaunch"
+        "relaunch",
+        "hangs"
     );
     let mut total = Tally::default();
     for (k, t) in tallies {
@@ -371,24 +428,27 @@ fn print(count: u32, seed: u64, tallies: &BTreeMap<String, Tally>) {
             .map(|(o, n)| format!("{n} x {o}"))
             .collect();
         rt::outln!(
-            "{:<50} {:>4} {:>8} {:>6} {:>9}   {}",
+            "{:<50} {:>4} {:>8} {:>6} {:>9} {:>6}   {}",
             k,
             t.n,
             t.orphans,
             t.stale_files,
             t.relaunch_failures,
+            t.hangs,
             o.join(", ")
         );
+        total.hangs += t.hangs;
         total.n += t.n;
         total.orphans += t.orphans;
         total.stale_files += t.stale_files;
         total.relaunch_failures += t.relaunch_failures;
     }
     rt::outln!(
-        "total: {} faults, {} with orphans, {} with stale files, {} relaunch failures",
+        "total: {} faults, {} with orphans, {} with stale files, {} relaunch failures, {} hangs",
         total.n,
         total.orphans,
         total.stale_files,
-        total.relaunch_failures
+        total.relaunch_failures,
+        total.hangs
     );
 }

@@ -88,8 +88,9 @@ enum Cmd {
         steals: steal::StealArgs,
     },
     /// A seeded random campaign of faults, with detection and stop latency per fault kind; with
-    /// `--external`, of signals from outside (SIGKILL, SIGSTOP, SIGTERM, SIGINT to each process and
-    /// the supervisor, each followed by a relaunch): orphans, stale files, relaunch failures.
+    /// `--external`, of signals from outside (KILL, STOP, TERM, INT, QUIT, HUP, USR1, USR2 to each
+    /// process, the supervisor and the whole group, and twin stacks started at the same instant,
+    /// each followed by a relaunch): orphans, stale files, relaunch failures, hangs.
     Faults {
         #[arg(long, default_value_t = 200)]
         count: u32,
