@@ -215,6 +215,8 @@ fn hostile_config_and_report_files_are_refused_at_once() {
         .unwrap()
         .set_len(1 << 30)
         .unwrap();
+    std::fs::create_dir_all(base.join("big-report")).unwrap();
+    std::fs::hard_link(&big, base.join("big-report").join("report.json")).unwrap();
     let zero = std::path::PathBuf::from("/dev/zero");
     for (file, why) in [
         (&link, "symlink"),
@@ -223,20 +225,20 @@ fn hostile_config_and_report_files_are_refused_at_once() {
         (&big, "bytes, more than"),
     ] {
         let t0 = Instant::now();
-        let out = Command::new(BIN)
-            .args([
-                "run",
-                "--duration",
-                "1",
-                "--prefix",
-                "hostilecfg",
-                "--config",
-            ])
-            .arg(file)
-            .arg("--report-dir")
-            .arg(base.join("report"))
-            .output()
-            .unwrap();
+        let (out, max_rss_kib) = run_measured(
+            Command::new(BIN)
+                .args([
+                    "run",
+                    "--duration",
+                    "1",
+                    "--prefix",
+                    "hostilecfg",
+                    "--config",
+                ])
+                .arg(file)
+                .arg("--report-dir")
+                .arg(base.join("report")),
+        );
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{}: {err}", file.display());
         assert!(
@@ -244,16 +246,65 @@ fn hostile_config_and_report_files_are_refused_at_once() {
             "{err}"
         );
         assert!(t0.elapsed() < Duration::from_secs(1), "{}", file.display());
+        assert!(
+            max_rss_kib < 100 << 10,
+            "{}: {max_rss_kib} KiB",
+            file.display()
+        );
     }
-    let t0 = Instant::now();
-    let out = Command::new(BIN)
-        .arg("compare")
-        .args([base.join("fifo-report"), base.join("fifo-report")])
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{err}");
-    assert!(err.contains("not a regular file"), "{err}");
-    assert!(t0.elapsed() < Duration::from_secs(1));
+    for (dir, why) in [
+        ("fifo-report", "not a regular file"),
+        ("big-report", "more than"),
+    ] {
+        let t0 = Instant::now();
+        let (out, max_rss_kib) = run_measured(
+            Command::new(BIN)
+                .arg("compare")
+                .args([base.join(dir), base.join(dir)]),
+        );
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(err.contains(why), "{err}");
+        assert!(t0.elapsed() < Duration::from_secs(1));
+        assert!(max_rss_kib < 100 << 10, "compare {dir}: {max_rss_kib} KiB");
+    }
     let _ = std::fs::remove_dir_all(&base);
+}
+
+/// Runs `cmd` to its end (its output is small): the output, and the most memory the process held
+/// (its maximum resident set, KiB, from wait4).
+fn run_measured(cmd: &mut Command) -> (std::process::Output, i64) {
+    use std::io::Read as _;
+    use std::os::unix::process::ExitStatusExt as _;
+    let mut child = cmd
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (mut status, mut usage) = (0, unsafe { std::mem::zeroed::<libc::rusage>() });
+    // SAFETY: wait4 for our own child, into values we own.
+    let r = unsafe { libc::wait4(child.id() as i32, &mut status, 0, &mut usage) };
+    assert_eq!(r, child.id() as i32);
+    let (mut stdout, mut stderr) = (Vec::new(), Vec::new());
+    child
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_end(&mut stdout)
+        .unwrap();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_end(&mut stderr)
+        .unwrap();
+    let status = std::process::ExitStatus::from_raw(status);
+    (
+        std::process::Output {
+            status,
+            stdout,
+            stderr,
+        },
+        usage.ru_maxrss,
+    )
 }
