@@ -14,7 +14,7 @@ use supervisor::report::dir::ReportDir;
 
 /// The percentile plots of the stack's reports (from their .hgrm files).
 #[derive(Parser)]
-#[command(version, about)]
+#[command(name = "stack-plot", version = rt::VERSION, about)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -12,6 +12,22 @@
 //! - [`cli`]: the config arguments and usage error every binary shares.
 
 pub mod alloc_count;
+
+/// The git commit the stack was built from (12 hex digits; empty outside a checkout).
+pub const GIT_COMMIT: &str = env!("ROBOT_STACK_GIT_COMMIT");
+
+/// Every binary's `--version`: the workspace's version and the commit.
+pub const VERSION: &str = if GIT_COMMIT.is_empty() {
+    env!("CARGO_PKG_VERSION")
+} else {
+    concat!(
+        env!("CARGO_PKG_VERSION"),
+        " (git ",
+        env!("ROBOT_STACK_GIT_COMMIT"),
+        ")"
+    )
+};
+
 pub mod child;
 pub mod cli;
 pub mod clock;
@@ -94,7 +110,7 @@ macro_rules! child_binary {
     };
     ($task:ty, $about:literal, $args:ty) => {
         #[derive($crate::__clap::Parser)]
-        #[command(version, about = $about)]
+        #[command(version = $crate::VERSION, about = $about)]
         pub(crate) struct Args {
             #[command(flatten)]
             pub(crate) args: $args,

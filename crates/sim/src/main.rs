@@ -15,7 +15,7 @@ use rt::cli::ConfigArgs;
 /// `would_trip` says which and when; also with --no-stop); 2 invalid usage or config; 1 an error
 /// writing.
 #[derive(Parser)]
-#[command(version, about, long_about)]
+#[command(name = "simulate", version = rt::VERSION, about, long_about)]
 struct Cli {
     #[command(flatten)]
     params: ConfigArgs,

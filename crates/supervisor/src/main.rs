@@ -19,7 +19,7 @@ use supervisor::run::{RunError, RunOptions, run};
 /// was triggered (even when the report could not be written: it then goes to stderr); 1 an internal
 /// error, or a report that could not be written.
 #[derive(Parser)]
-#[command(version, about, long_about)]
+#[command(version = rt::VERSION, about, long_about)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -24,6 +24,8 @@ use rt::clock::monotonic_ns;
 
 #[derive(Parser)]
 #[command(
+    name = "ipc-ping",
+    version = rt::VERSION,
     about = "Raw iceoryx2 publish + notify + wake-up of one state-sized sample between two processes"
 )]
 struct Args {

@@ -41,16 +41,10 @@ fn read(path: &str) -> Option<String> {
 impl RunMetadata {
     /// This run, now.
     pub fn now(private_shared_memory: bool) -> RunMetadata {
-        let commit = env!("ROBOT_STACK_GIT_COMMIT");
-        let version = env!("CARGO_PKG_VERSION");
         let cpuinfo = read("/proc/cpuinfo").unwrap_or_default();
         RunMetadata {
             schema_version: REPORT_SCHEMA_VERSION,
-            program_version: if commit.is_empty() {
-                version.to_string()
-            } else {
-                format!("{version} (git {commit})")
-            },
+            program_version: rt::VERSION.to_string(),
             started_utc: humantime::format_rfc3339_seconds(std::time::SystemTime::now())
                 .to_string(),
             command_line: std::env::args().collect(),

@@ -29,7 +29,8 @@ mod steal;
 
 #[derive(Parser)]
 #[command(
-    version,
+    name = "stack-bench",
+    version = rt::VERSION,
     about = "Benchmarks of the real-time stack (latency beside cyclictest, soak, fault campaign, steal generator)"
 )]
 struct Cli {

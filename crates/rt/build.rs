@@ -1,4 +1,5 @@
-//! The git commit the supervisor was built from (empty outside a checkout), for its report.
+//! The git commit the stack was built from (empty outside a checkout), for every binary's
+//! `--version` and the report.
 
 fn main() {
     let commit = std::process::Command::new("git")
