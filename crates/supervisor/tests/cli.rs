@@ -272,7 +272,8 @@ fn hostile_config_and_report_files_are_refused_at_once() {
 }
 
 /// Runs `cmd` to its end (its output is small): the output, and the most memory the process held
-/// (its maximum resident set, KiB, from wait4).
+/// (its maximum resident set, KiB, from wait4, which reaps it).
+#[allow(clippy::zombie_processes)]
 fn run_measured(cmd: &mut Command) -> (std::process::Output, i64) {
     use std::io::Read as _;
     use std::os::unix::process::ExitStatusExt as _;
