@@ -37,10 +37,23 @@ enum Command {
         a: PathBuf,
         /// The report directory of the run compared with it.
         b: PathBuf,
-        /// Fail when B / A of METRIC at PERCENTILE (min, p50, p90, p99, p99.9, p99.99, max) is
-        /// above RATIO, e.g. `plant_wake_latency:p99>1.2`. Repeatable.
-        #[arg(long = "fail-if", value_name = "METRIC:PERCENTILE>RATIO")]
+        /// Exit 1 when a gate is crossed (quote it: `>` is the shell's): B / A of METRIC at
+        /// PERCENTILE (min, p50, p90, p99, p99.9, p99.99, max) above RATIO
+        /// ('plant_wake_latency:p99>1.2'); B's value above a limit with its unit, ns, us, ms or s
+        /// ('plant_wake_latency:p99>200us'); or B's COUNT above N ('missed_commands>0'; any field
+        /// of the report's counts, or stalls, restarts, forced_stops, safe_stops). Repeatable. Runs
+        /// that are not comparable (another outcome, preset or period, or durations more than
+        /// 10 % apart) also fail, unless --allow-different.
+        #[arg(long = "fail-if", value_name = "GATE")]
         fail_if: Vec<supervisor::tools::compare::Threshold>,
+        /// Compare runs that differ (outcome, preset, period, duration) under --fail-if: the
+        /// differences are still printed.
+        #[arg(long)]
+        allow_different: bool,
+        /// Print the comparison as JSON on stdout (both runs, differences, every ratio, the gates
+        /// crossed, the exit code) instead of the table.
+        #[arg(long)]
+        json: bool,
         /// Also draw both runs' percentile distributions, one panel per metric, into this PNG file
         /// (created or replaced; a symlink there is refused).
         #[arg(long, value_name = "FILE")]
@@ -213,42 +226,66 @@ fn placement_warning(placed: &PerLoop<Option<usize>>, cpus: usize) -> Option<Str
 }
 
 /// `supervisor compare`.
+/// How `compare` reports.
+struct CompareOutput<'a> {
+    allow_different: bool,
+    json: bool,
+    plot: Option<&'a Path>,
+}
+
+/// `supervisor compare`: the table (or JSON), the differences, the gates; exit 1 when a gate is
+/// crossed or, under gates, when the runs differ (unless allowed), 2 for bad usage or input.
 fn compare(
-    a: &std::path::Path,
-    b: &std::path::Path,
+    (a, b): (&Path, &Path),
     fail_if: &[supervisor::tools::compare::Threshold],
-    plot: Option<&std::path::Path>,
+    out: CompareOutput,
 ) -> ExitCode {
-    use supervisor::tools::compare::{crossed, ratios, read_report, table};
+    use supervisor::tools::compare::{crossed, differences, ratios, read_report, table, to_json};
     let (ra, rb) = match (read_report(a), read_report(b)) {
         (Ok(x), Ok(y)) => (x, y),
         (Err(e), _) | (_, Err(e)) => return usage_error(e),
     };
     let r = ratios(&ra, &rb);
-    rt::out!(
-        "A: {} ({})\nB: {} ({})\n{}",
-        a.display(),
-        ra.run_id,
-        b.display(),
-        rb.run_id,
-        table(&r)
-    );
-    if let Some(p) = plot {
+    let crossed = match crossed(&r, &rb, fail_if) {
+        Ok(c) => c,
+        Err(e) => return usage_error(e),
+    };
+    let differ = differences(&ra, &rb);
+    let refused = !fail_if.is_empty() && !differ.is_empty() && !out.allow_different;
+    let code = u8::from(!crossed.is_empty() || refused);
+    if out.json {
+        let v = to_json((a, b), (&ra, &rb), &r, &differ, &crossed, code);
+        rt::out!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+    } else {
+        rt::out!(
+            "A: {} ({}, {})\nB: {} ({}, {})\n{}",
+            a.display(),
+            ra.run_id,
+            ra.outcome,
+            b.display(),
+            rb.run_id,
+            rb.outcome,
+            table(&r)
+        );
+    }
+    if let Some(p) = out.plot {
         if let Err(e) = draw_compare_plot(a, b, p) {
             return usage_error(e);
         }
-        rt::out!("plot: {}", p.display());
+        rt::say!("compare: plot written to {}", p.display());
     }
-    match crossed(&r, fail_if) {
-        Err(e) => usage_error(e),
-        Ok(c) if c.is_empty() => ExitCode::SUCCESS,
-        Ok(c) => {
-            for line in c {
-                rt::say!("compare: threshold crossed: {line}");
-            }
-            ExitCode::from(1)
-        }
+    for d in &differ {
+        rt::say!("compare: warning: the runs differ: {d}");
     }
+    if refused {
+        rt::say!(
+            "compare: the runs are not comparable, so the gates fail (--allow-different compares them anyway)"
+        );
+    }
+    for line in &crossed {
+        rt::say!("compare: threshold crossed: {line}");
+    }
+    ExitCode::from(code)
 }
 
 /// Both runs' distributions into `file`, drawn by `stack-plot` next to this binary (the supervisor
@@ -355,8 +392,18 @@ fn main() -> ExitCode {
             a,
             b,
             fail_if,
+            allow_different,
+            json,
             plot,
-        } => compare(&a, &b, &fail_if, plot.as_deref()),
+        } => compare(
+            (&a, &b),
+            &fail_if,
+            CompareOutput {
+                allow_different,
+                json,
+                plot: plot.as_deref(),
+            },
+        ),
         Command::PrintConfig { preset } => {
             rt::out!("{}", Config::preset(preset).to_toml());
             ExitCode::SUCCESS

@@ -309,3 +309,98 @@ fn run_measured(cmd: &mut Command) -> (std::process::Output, i64) {
         usage.ru_maxrss,
     )
 }
+
+/// `compare` respects outcomes: a completed run against one that safe-stopped at 2.2 s differs (and
+/// says how), and under `--fail-if` exits 1 naming the difference unless `--allow-different`;
+/// absolute limits and count gates cross and do not cross; `--json` says the same for CI.
+#[test]
+fn compare_refuses_runs_that_differ_and_gates_on_absolute_limits_and_counts() {
+    let base = std::env::temp_dir().join(format!("compare-gates-test-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    let fixture: serde_json::Value =
+        serde_json::from_str(include_str!("report_fixture.json")).unwrap();
+    let write = |name: &str, edit: &dyn Fn(&mut serde_json::Value)| {
+        let dir = base.join(name);
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut r = fixture.clone();
+        r["armed_duration_s"] = 10.0.into();
+        r["outcome"] = "completed".into();
+        r["counts"]["missed_commands"] = 0.into();
+        r["metrics"]["plant_wake_latency"]["p99_ns"] = 150_000.into();
+        edit(&mut r);
+        std::fs::write(dir.join("report.json"), r.to_string()).unwrap();
+        dir
+    };
+    let done = write("done", &|_| {});
+    let stopped = write("stopped", &|r| {
+        r["outcome"] = "safe-stop".into();
+        r["armed_duration_s"] = 2.2.into();
+        r["exit_code"] = 3.into();
+    });
+    let missed = write("missed", &|r| r["counts"]["missed_commands"] = 7.into());
+    let run = |a: &std::path::Path, b: &std::path::Path, extra: &[&str]| {
+        let out = Command::new(BIN)
+            .arg("compare")
+            .args([a, b])
+            .args(extra)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+            err,
+        )
+    };
+    // Without gates: the table, and the differences as warnings.
+    let (code, _, err) = run(&done, &stopped, &[]);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(err.contains("outcome: A completed, B safe-stop"), "{err}");
+    assert!(
+        err.contains("armed duration: A 10.000 s, B 2.200 s"),
+        "{err}"
+    );
+    // Under a gate that holds: refused for the difference, unless allowed.
+    let gate = ["--fail-if", "plant_wake_latency:p99>1.5"];
+    let (code, _, err) = run(&done, &stopped, &gate);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(
+        err.contains("not comparable") && err.contains("outcome"),
+        "{err}"
+    );
+    let allowed = [&gate[..], &["--allow-different"]].concat();
+    assert_eq!(run(&done, &stopped, &allowed).0, Some(0));
+    // Absolute limits: B's p99 is 150 us.
+    assert_eq!(
+        run(&done, &done, &["--fail-if", "plant_wake_latency:p99>200us"]).0,
+        Some(0)
+    );
+    let (code, _, err) = run(&done, &done, &["--fail-if", "plant_wake_latency:p99>0.1ms"]);
+    assert_eq!(code, Some(1));
+    assert!(err.contains("B = 150.0 us is above 100.0 us"), "{err}");
+    // Count gates.
+    assert_eq!(
+        run(&done, &done, &["--fail-if", "missed_commands>0"]).0,
+        Some(0)
+    );
+    let (code, _, err) = run(&done, &missed, &["--fail-if", "missed_commands>0"]);
+    assert_eq!(code, Some(1));
+    assert!(err.contains("missed_commands: B = 7 is above 0"), "{err}");
+    assert_eq!(
+        run(&done, &missed, &["--fail-if", "missed_commands>7"]).0,
+        Some(0)
+    );
+    let (code, _, err) = run(&done, &missed, &["--fail-if", "missed_comands>0"]);
+    assert_eq!(code, Some(2));
+    assert!(err.contains("no count 'missed_comands'"), "{err}");
+    // JSON: the same verdict, for CI.
+    let (code, out, _) = run(&done, &stopped, &[&gate[..], &["--json"]].concat());
+    assert_eq!(code, Some(1));
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["exit_code"], 1);
+    assert_eq!(v["b"]["outcome"], "safe-stop");
+    assert!(v["differences"][0].as_str().unwrap().starts_with("outcome"));
+    assert_eq!(v["metrics"]["plant_wake_latency"]["p99"]["b_ns"], 150_000);
+    assert_eq!(v["crossed"].as_array().unwrap().len(), 0);
+    let _ = std::fs::remove_dir_all(&base);
+}

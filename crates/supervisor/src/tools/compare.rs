@@ -1,5 +1,7 @@
-//! `supervisor compare A B`: two reports side by side, the ratio B / A per metric and percentile, and
-//! thresholds that fail a CI job (`--fail-if plant_wake_latency:p99>1.2`).
+//! `supervisor compare A B`: two reports side by side, the ratio B / A per metric and percentile, what
+//! makes the runs not comparable, and gates that fail a CI job: ratios
+//! (`--fail-if 'plant_wake_latency:p99>1.2'`), absolute limits (`'plant_wake_latency:p99>200us'`) and
+//! counts (`'missed_commands>0'`).
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -23,42 +25,120 @@ fn value(p: &Percentiles, name: &str) -> Option<u64> {
     })
 }
 
-/// One threshold: fail when B / A of `metric` at `percentile` is above `ratio`.
+/// One `--fail-if` gate, crossed when its left side is above its right side.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Threshold {
-    pub metric: String,
-    pub percentile: String,
-    pub ratio: f64,
+pub enum Threshold {
+    /// `METRIC:PERCENTILE>RATIO`: B / A above `ratio`.
+    Ratio {
+        metric: String,
+        percentile: String,
+        ratio: f64,
+    },
+    /// `METRIC:PERCENTILE>VALUE` with a unit (ns, us, ms, s): B's value above `limit_ns`.
+    Absolute {
+        metric: String,
+        percentile: String,
+        limit_ns: f64,
+    },
+    /// `COUNT>N`: B's count above `limit` (a field of the report's `counts`, or `stalls`,
+    /// `restarts`, `forced_stops`, `safe_stops`).
+    Count { count: String, limit: u64 },
+}
+
+/// The counts a gate can name besides those of the report's `counts`.
+pub const EXTRA_COUNTS: [&str; 4] = ["stalls", "restarts", "forced_stops", "safe_stops"];
+
+const USAGE: &str = "expected METRIC:PERCENTILE>RATIO (plant_wake_latency:p99>1.2), \
+                     METRIC:PERCENTILE>VALUE with ns, us, ms or s (plant_wake_latency:p99>200us), \
+                     or COUNT>N (missed_commands>0)";
+
+/// A duration with its unit, ns.
+fn duration_ns(s: &str) -> Option<f64> {
+    let (num, scale) = [("ns", 1.0), ("us", 1e3), ("ms", 1e6), ("s", 1e9)]
+        .iter()
+        .find_map(|(u, k)| s.strip_suffix(u).map(|n| (n, *k)))?;
+    let v: f64 = num.trim().parse().ok()?;
+    (v.is_finite() && v >= 0.0).then_some(v * scale)
 }
 
 impl std::str::FromStr for Threshold {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        let bad = || {
-            format!(
-                "--fail-if '{s}': expected METRIC:PERCENTILE>RATIO, e.g. plant_wake_latency:p99>1.2"
-            )
+        let bad = |why: &str| format!("--fail-if '{s}': {why}");
+        let (left, right) = s.split_once('>').ok_or_else(|| bad(USAGE))?;
+        let right = right.trim();
+        let Some((metric, percentile)) = left.split_once(':') else {
+            let limit = right
+                .parse()
+                .map_err(|_| bad("a count's limit is a whole number, e.g. missed_commands>0"))?;
+            return Ok(Threshold::Count {
+                count: left.trim().to_string(),
+                limit,
+            });
         };
-        let (left, ratio) = s.split_once('>').ok_or_else(bad)?;
-        let (metric, percentile) = left.split_once(':').ok_or_else(bad)?;
-        let ratio: f64 = ratio.trim().parse().map_err(|_| bad())?;
-        if !(ratio.is_finite() && ratio > 0.0) {
-            return Err(format!(
-                "--fail-if '{s}': the ratio must be a positive number"
-            ));
-        }
         if !PERCENTILES.contains(&percentile) {
-            return Err(format!(
-                "--fail-if '{s}': unknown percentile '{percentile}' (one of {})",
+            return Err(bad(&format!(
+                "unknown percentile '{percentile}' (one of {})",
                 PERCENTILES.join(", ")
-            ));
+            )));
         }
-        Ok(Threshold {
-            metric: metric.to_string(),
-            percentile: percentile.to_string(),
+        let (metric, percentile) = (metric.to_string(), percentile.to_string());
+        if right.ends_with(|c: char| c.is_ascii_alphabetic()) {
+            let limit_ns = duration_ns(right).ok_or_else(|| {
+                bad("an absolute limit is a number with ns, us, ms or s, e.g. 200us")
+            })?;
+            return Ok(Threshold::Absolute {
+                metric,
+                percentile,
+                limit_ns,
+            });
+        }
+        let ratio: f64 = right.parse().map_err(|_| bad(USAGE))?;
+        if !(ratio.is_finite() && ratio > 0.0) {
+            return Err(bad("the ratio must be a positive number"));
+        }
+        Ok(Threshold::Ratio {
+            metric,
+            percentile,
             ratio,
         })
     }
+}
+
+/// The count `name` of a report (see [`Threshold::Count`]); None for an unknown name.
+pub fn count_of(r: &RunReport, name: &str) -> Option<u64> {
+    match name {
+        "stalls" => Some(r.stalls.count),
+        "restarts" => Some(r.estimator_restarts.len() as u64),
+        "forced_stops" => Some(r.forced_stop.len() as u64),
+        "safe_stops" => Some(r.safe_stop.is_some() as u64),
+        _ => serde_json::to_value(r.counts).ok()?.get(name)?.as_u64(),
+    }
+}
+
+/// What makes two runs not comparable, each as a sentence: another outcome, preset or period, or
+/// armed durations more than 10 % apart.
+pub fn differences(a: &RunReport, b: &RunReport) -> Vec<String> {
+    let mut d = Vec::new();
+    if a.outcome != b.outcome {
+        d.push(format!("outcome: A {}, B {}", a.outcome, b.outcome));
+    }
+    if a.preset != b.preset {
+        d.push(format!("preset: A {}, B {}", a.preset, b.preset));
+    }
+    if a.timing.period_us != b.timing.period_us {
+        d.push(format!(
+            "plant period: A {} us, B {} us",
+            a.timing.period_us, b.timing.period_us
+        ));
+    }
+    let (da, db) = (a.armed_duration_s, b.armed_duration_s);
+    if (da - db).abs() > 0.1 * da.max(db) {
+        d.push(format!(
+            "armed duration: A {da:.3} s, B {db:.3} s (more than 10 % apart)"
+        ));
+    }
+    d
 }
 
 /// Reads a report directory's report.json.
@@ -110,26 +190,111 @@ pub fn table(r: &Ratios) -> String {
     s
 }
 
-/// The thresholds crossed, each as a sentence; an error for a metric neither report has.
-pub fn crossed(r: &Ratios, thresholds: &[Threshold]) -> Result<Vec<String>, ReportError> {
+/// The thresholds crossed, each as a sentence (`b`: the compared run, for absolute limits and
+/// counts); an error for a metric not in both reports or an unknown count.
+pub fn crossed(
+    r: &Ratios,
+    b: &RunReport,
+    thresholds: &[Threshold],
+) -> Result<Vec<String>, ReportError> {
+    let row = |metric: &str| {
+        r.get(metric).ok_or_else(|| {
+            ReportError::Threshold(format!(
+                "--fail-if: no metric '{metric}' in both reports (they have: {})",
+                r.keys().cloned().collect::<Vec<_>>().join(", ")
+            ))
+        })
+    };
     let mut out = Vec::new();
     for t in thresholds {
-        let Some(row) = r.get(&t.metric) else {
-            return Err(ReportError::Threshold(format!(
-                "--fail-if: no metric '{}' in both reports (they have: {})",
-                t.metric,
-                r.keys().cloned().collect::<Vec<_>>().join(", ")
-            )));
-        };
-        let (_, _, ratio) = row[t.percentile.as_str()];
-        if let Some(x) = ratio.filter(|x| *x > t.ratio) {
-            out.push(format!(
-                "{} {}: B / A = {x:.3} is above {}",
-                t.metric, t.percentile, t.ratio
-            ));
+        match t {
+            Threshold::Ratio {
+                metric,
+                percentile,
+                ratio,
+            } => {
+                let (_, _, x) = row(metric)?[percentile.as_str()];
+                if let Some(x) = x.filter(|x| x > ratio) {
+                    out.push(format!(
+                        "{metric} {percentile}: B / A = {x:.3} is above {ratio}"
+                    ));
+                }
+            }
+            Threshold::Absolute {
+                metric,
+                percentile,
+                limit_ns,
+            } => {
+                let (_, vb, _) = row(metric)?[percentile.as_str()];
+                if vb as f64 > *limit_ns {
+                    out.push(format!(
+                        "{metric} {percentile}: B = {:.1} us is above {:.1} us",
+                        vb as f64 / 1e3,
+                        limit_ns / 1e3
+                    ));
+                }
+            }
+            Threshold::Count { count, limit } => {
+                let n = count_of(b, count).ok_or_else(|| {
+                    let counts = serde_json::to_value(b.counts).unwrap_or_default();
+                    let mut names: Vec<String> = (counts.as_object().into_iter().flatten())
+                        .map(|(k, _)| k.clone())
+                        .collect();
+                    names.extend(EXTRA_COUNTS.iter().map(|s| s.to_string()));
+                    ReportError::Threshold(format!(
+                        "--fail-if: no count '{count}' (one of {})",
+                        names.join(", ")
+                    ))
+                })?;
+                if n > *limit {
+                    out.push(format!("{count}: B = {n} is above {limit}"));
+                }
+            }
         }
     }
     Ok(out)
+}
+
+/// The comparison as JSON (`--json`), for CI: both runs, what differs, every ratio, the thresholds
+/// crossed and the exit code.
+pub fn to_json(
+    dirs: (&Path, &Path),
+    (a, b): (&RunReport, &RunReport),
+    r: &Ratios,
+    differences: &[String],
+    crossed: &[String],
+    exit_code: u8,
+) -> serde_json::Value {
+    let run = |dir: &Path, x: &RunReport| {
+        serde_json::json!({
+            "dir": dir.display().to_string(),
+            "run_id": x.run_id,
+            "outcome": x.outcome,
+            "preset": x.preset,
+            "period_us": x.timing.period_us,
+            "armed_duration_s": x.armed_duration_s,
+        })
+    };
+    let metrics: serde_json::Map<String, serde_json::Value> = r
+        .iter()
+        .map(|(m, row)| {
+            let row: serde_json::Map<String, serde_json::Value> = (row.iter())
+                .map(|(p, (va, vb, x))| {
+                    let v = serde_json::json!({"a_ns": va, "b_ns": vb, "ratio": x});
+                    (p.to_string(), v)
+                })
+                .collect();
+            (m.clone(), row.into())
+        })
+        .collect();
+    serde_json::json!({
+        "a": run(dirs.0, a),
+        "b": run(dirs.1, b),
+        "differences": differences,
+        "metrics": metrics,
+        "crossed": crossed,
+        "exit_code": exit_code,
+    })
 }
 
 #[cfg(test)]
@@ -162,18 +327,30 @@ mod tests {
         assert_eq!(r["plant_wake_latency"]["p50"], (20_000, 30_000, Some(1.5)));
         assert!((r["plant_wake_latency"]["p99"].2.unwrap() - 1.1).abs() < 1e-12);
         let t = |s: &str| s.parse::<Threshold>().unwrap();
-        assert!(
-            crossed(&r, &[t("plant_wake_latency:p99>1.2")])
-                .unwrap()
-                .is_empty()
-        );
+        let n = |s: &str| crossed(&r, &b, &[t(s)]).unwrap().len();
+        assert_eq!(n("plant_wake_latency:p99>1.2"), 0);
+        assert_eq!(n("plant_wake_latency:p50>1.2"), 1);
+        // Absolute: B's p99 is 110 us.
+        assert_eq!(n("plant_wake_latency:p99>110us"), 0);
+        assert_eq!(n("plant_wake_latency:p99>0.109ms"), 1);
+        // Counts: the fixture's B.
+        let missed = b.counts.missed_commands;
+        assert_eq!(n(&format!("missed_commands>{missed}")), 0);
+        if missed > 0 {
+            assert_eq!(n(&format!("missed_commands>{}", missed - 1)), 1);
+        }
         assert_eq!(
-            crossed(&r, &[t("plant_wake_latency:p50>1.2")])
-                .unwrap()
-                .len(),
-            1
+            n("restarts>0") as usize,
+            (!b.estimator_restarts.is_empty()) as usize
         );
-        assert!(crossed(&r, &[t("nope:p50>1.2")]).is_err());
+        assert!(crossed(&r, &b, &[t("nope:p50>1.2")]).is_err());
+        assert!(crossed(&r, &b, &[t("nope>1")]).is_err());
+        assert!(
+            "plant_wake_latency:p99>200parsecs"
+                .parse::<Threshold>()
+                .is_err()
+        );
+        assert!("missed_commands>1.5".parse::<Threshold>().is_err());
         assert!("plant_wake_latency:p42>1".parse::<Threshold>().is_err());
         assert!("plant_wake_latency:p50>-1".parse::<Threshold>().is_err());
     }
