@@ -339,10 +339,7 @@ mod tests {
         if missed > 0 {
             assert_eq!(n(&format!("missed_commands>{}", missed - 1)), 1);
         }
-        assert_eq!(
-            n("restarts>0") as usize,
-            (!b.estimator_restarts.is_empty()) as usize
-        );
+        assert_eq!(n("restarts>0"), (!b.estimator_restarts.is_empty()) as usize);
         assert!(crossed(&r, &b, &[t("nope:p50>1.2")]).is_err());
         assert!(crossed(&r, &b, &[t("nope>1")]).is_err());
         assert!(
