@@ -90,6 +90,13 @@ fn events_are_written_as_they_happen_to_stderr_events_jsonl_and_the_recording() 
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
     let kinds: Vec<&str> = events.iter().map(|e| e["kind"].as_str().unwrap()).collect();
+    // In time order, each with the run's time and the UTC time.
+    let at: Vec<f64> = events.iter().map(|e| e["at_s"].as_f64().unwrap()).collect();
+    assert!(at.windows(2).all(|w| w[0] <= w[1]), "{at:?}");
+    for e in &events {
+        let utc = e["utc"].as_str().unwrap_or_default();
+        assert!(utc.starts_with("20") && utc.ends_with('Z'), "{e}");
+    }
     let first = |kind: &str| {
         events
             .iter()

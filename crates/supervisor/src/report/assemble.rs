@@ -2,6 +2,8 @@
 //! its files written into the report directory ([`write_report`]). A report that cannot be written is
 //! not lost: the error and the whole report go to stderr, and a safe stop still exits 3.
 
+use std::io::Write as _;
+
 use ipc_types::{DriveMode, Heartbeat, Loop, PerLoop, PerProcess, Process};
 use robot_config::units::{ns_to_ms, ns_to_s};
 
@@ -42,6 +44,14 @@ pub(crate) fn write_report(opts: &RunOptions, f: Finished, reported: Reported) -
     let mut files = Vec::new();
     if reported.events_complete {
         files.push("events.jsonl".to_string());
+    }
+    if let Some(lines) = &reported.events_in_order {
+        let rewritten = dir.write_with("events.jsonl", |w| {
+            lines.iter().try_for_each(|l| writeln!(w, "{l}"))
+        });
+        if let Err(e) = rewritten {
+            failures.push(e);
+        }
     }
     for written in [
         reported.logs.write(dir),

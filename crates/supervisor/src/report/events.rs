@@ -2,7 +2,11 @@
 //! stderr, one JSON line of `events.jsonl` in the report directory (flushed line by line, so a
 //! supervisor that dies keeps what it had) and one message of the recording's events channel.
 //! The file and the recording get every event; stderr gets at most [`LINES_PER_S`] of each kind per
-//! status second (a safe stop always), and the status line counts the others.
+//! status second (a safe stop always), and the status line counts the others. Each line has the
+//! run-relative time (`at_s`, from arming, to the microsecond) and the UTC time (`utc`, RFC 3339);
+//! numbers are rounded to what they mean (`*_ms` to the microsecond, `*_s` to the microsecond,
+//! other floats to 6 significant digits). A stall is judged after it ends, so its line can come after
+//! later events: at the end of the run the file is rewritten in time order ([`EventLog::in_order`]).
 
 use std::collections::BTreeMap;
 use std::io::Write as _;
@@ -28,6 +32,50 @@ pub(crate) struct EventLog {
     lines: BTreeMap<&'static str, (u32, u32)>,
     /// Events written to `events.jsonl`.
     pub(crate) written: u64,
+    /// The arming instant on the wall clock (UTC).
+    base_utc: std::time::SystemTime,
+    /// Every line written, with its time (ns), for the rewrite in time order.
+    kept: Vec<(u64, String)>,
+}
+
+/// `x` rounded to what the field `key` means: ms and s to the microsecond, others to 6 significant
+/// digits.
+fn rounded(key: &str, x: f64) -> f64 {
+    let to = |digits: i32| {
+        let k = 10f64.powi(digits);
+        (x * k).round() / k
+    };
+    if key.ends_with("_ms") {
+        to(3)
+    } else if key.ends_with("_s") {
+        to(6)
+    } else if x == 0.0 || !x.is_finite() {
+        x
+    } else {
+        to(5 - x.abs().log10().floor() as i32)
+    }
+}
+
+/// Rounds every float of `v` (an event's fields) by its key.
+fn round_fields(v: &mut Map<String, Value>) {
+    for (k, x) in v.iter_mut() {
+        match x {
+            Value::Number(n) if n.is_f64() => {
+                if let Some(f) = n.as_f64() {
+                    *x = json!(rounded(k, f));
+                }
+            }
+            Value::Array(a) => {
+                for e in a.iter_mut() {
+                    if let Some(f) = e.as_f64().filter(|_| e.is_f64()) {
+                        *e = json!(rounded(k, f));
+                    }
+                }
+            }
+            Value::Object(o) => round_fields(o),
+            _ => {}
+        }
+    }
 }
 
 impl EventLog {
@@ -37,12 +85,15 @@ impl EventLog {
         file: Option<std::fs::File>,
         record: Option<SyncSender<Rec>>,
     ) -> Self {
+        let since_base = rt::clock::monotonic_ns().saturating_sub(base_ns);
         EventLog {
             base_ns,
             file: file.map(std::io::BufWriter::new),
             record,
             lines: BTreeMap::new(),
             written: 0,
+            base_utc: std::time::SystemTime::now() - std::time::Duration::from_nanos(since_base),
+            kept: Vec::with_capacity(256),
         }
     }
 
@@ -60,13 +111,18 @@ impl EventLog {
             Value::Object(f) => f,
             _ => Map::new(),
         };
+        round_fields(&mut obj);
+        let since = at_ns.saturating_sub(self.base_ns);
+        obj.insert("at_s".into(), json!(rounded("at_s", ns_to_s(since))));
+        let utc = self.base_utc + std::time::Duration::from_nanos(since);
         obj.insert(
-            "at_s".into(),
-            json!(ns_to_s(at_ns.saturating_sub(self.base_ns))),
+            "utc".into(),
+            json!(humantime::format_rfc3339_micros(utc).to_string()),
         );
         obj.insert("kind".into(), json!(kind));
         obj.insert("text".into(), json!(text));
         let line = Value::Object(obj).to_string();
+        self.kept.push((at_ns, line.clone()));
         if let Some(f) = &mut self.file {
             let ok = writeln!(f, "{line}").and_then(|_| f.flush());
             match ok {
@@ -99,6 +155,18 @@ impl EventLog {
         } else {
             format!("  (not printed, in events.jsonl: {})", held.join(", "))
         }
+    }
+
+    /// Every line written, in time order (the order of writing among equal times), when the file
+    /// was written to the end and is not in that order already: what to rewrite it with.
+    pub(crate) fn in_order(&mut self) -> Option<Vec<String>> {
+        let sorted = self.kept.windows(2).all(|w| w[0].0 <= w[1].0);
+        if sorted || !self.file_ok() {
+            return None;
+        }
+        let mut kept = std::mem::take(&mut self.kept);
+        kept.sort_by_key(|(at, _)| *at);
+        Some(kept.into_iter().map(|(_, l)| l).collect())
     }
 
     /// Whether `events.jsonl` is still being written (no write failed).
@@ -146,6 +214,29 @@ mod tests {
         assert!((lines[0]["at_s"].as_f64().unwrap() - 0.5).abs() < 1e-6);
         assert_eq!(lines[0]["length_ms"], 12.5);
         assert_eq!(lines.last().unwrap()["kind"], "safe-stop");
+        assert!(lines[0]["utc"].as_str().unwrap().ends_with('Z'));
+        assert!(log.in_order().is_none(), "already in order");
+        // A stall judged late: the rewrite puts it in its place.
+        log.emit(
+            1_700_000_000,
+            "stall",
+            "late",
+            json!({"length_ms": 1.23456789, "value": 3.029990837306619}),
+        );
+        let order = log.in_order().expect("out of order");
+        let at: Vec<f64> = (order.iter())
+            .map(|l| {
+                serde_json::from_str::<Value>(l).unwrap()["at_s"]
+                    .as_f64()
+                    .unwrap()
+            })
+            .collect();
+        assert!(at.windows(2).all(|w| w[0] <= w[1]), "{at:?}");
+        let late: Value = serde_json::from_str(&order[LINES_PER_S as usize + 3]).unwrap();
+        assert_eq!(late["text"], "late");
+        assert_eq!(late["length_ms"], 1.235);
+        assert_eq!(late["value"], 3.02999);
+        assert_eq!(late["at_s"], 0.7);
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -215,6 +215,8 @@ pub(crate) struct Reported {
     pub(crate) stalls: Vec<StallRecord>,
     /// Whether `events.jsonl` was written to the end.
     pub(crate) events_complete: bool,
+    /// Its lines in time order, when they were written otherwise (see `EventLog::in_order`).
+    pub(crate) events_in_order: Option<Vec<String>>,
 }
 
 /// How often the report thread polls its channel, ns (on absolute deadlines: its own lateness is the
@@ -475,6 +477,7 @@ pub(crate) fn reporter(
                     logs,
                     stalls: book.stalls,
                     events_complete: events.file_ok(),
+                    events_in_order: events.in_order(),
                 };
             }
         }
