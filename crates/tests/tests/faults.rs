@@ -39,9 +39,9 @@ fn assert_dump_sound(run: &Run) -> usize {
             .unwrap_or_else(|| panic!("no column {name} in {header:?}"))
     };
     let (i1, i2, it, im, ie) = (
-        col("tau_1_nm"),
-        col("tau_2_nm"),
-        col("t_s"),
+        col("tau_1_n_m"),
+        col("tau_2_n_m"),
+        col("t_sim_s"),
         col("mode"),
         col("event"),
     );
