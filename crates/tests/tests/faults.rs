@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use common::*;
 use ipc_types::Loop;
-use rand::Rng;
+use rand::RngExt as _;
 
 /// A new run of the same prefix starts at once and completes.
 fn assert_relaunch(prefix: &str) {

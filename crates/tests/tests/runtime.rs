@@ -150,7 +150,9 @@ fn nominal_5_s_run_tracks_reports_every_metric_and_leaves_nothing() {
 #[test]
 fn stacks_started_at_the_same_instant_never_remove_each_other() {
     let _g = serial();
-    for pair in 0..6 {
+    // 30 pairs, every other one of the same prefix: of those, exactly one runs (the prefix's lock)
+    // and the other is refused at once; of two prefixes, both complete, as each would alone.
+    for pair in 0..30 {
         let same = pair % 2 == 1;
         let a = unique_prefix("twin");
         let b = if same {
@@ -158,20 +160,28 @@ fn stacks_started_at_the_same_instant_never_remove_each_other() {
         } else {
             unique_prefix("twin")
         };
-        let mut ra = Run::start(&a, &["--duration", "1.5"]);
-        let mut rb = Run::start_twin(&b, &["--duration", "1.5"]);
+        let mut ra = Run::start(&a, &["--duration", "0.3"]);
+        let mut rb = Run::start_twin(&b, &["--duration", "0.3"]);
+        let mut codes = Vec::new();
         for r in [&mut ra, &mut rb] {
             let code = r.wait(Duration::from_secs(60)).code();
-            let refused_twin = same && code == Some(2) && r.stderr().contains("is active");
-            assert!(
-                code == Some(0) || refused_twin,
-                "pair {pair} (same prefix: {same}): exit {code:?}\n{}",
-                r.stderr()
-            );
             if code == Some(0) {
                 assert_eq!(r.report().outcome, "completed", "{}", r.stderr());
+            } else {
+                assert!(
+                    same && code == Some(2) && r.stderr().contains("is active"),
+                    "pair {pair} (same prefix: {same}): exit {code:?}\n{}",
+                    r.stderr()
+                );
             }
+            codes.push(code);
         }
+        let expected = if same {
+            codes.contains(&Some(0)) && codes.contains(&Some(2))
+        } else {
+            codes == [Some(0), Some(0)]
+        };
+        assert!(expected, "pair {pair} (same prefix: {same}): {codes:?}");
         drop((ra, rb));
         assert_no_trace(&a, Duration::from_secs(2));
         assert_no_trace(&b, Duration::from_secs(2));

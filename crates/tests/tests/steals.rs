@@ -10,7 +10,7 @@ mod common;
 use std::time::Duration;
 
 use common::*;
-use rand::Rng;
+use rand::RngExt as _;
 use supervisor::monitor::stall::StallKind;
 
 /// The CPUs of this machine's placement plan: the plant's (with the controller and the monitor) and

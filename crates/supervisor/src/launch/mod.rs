@@ -153,6 +153,7 @@ pub enum Refusal {
 /// children read, and the earlier run's files in the report directory removed.
 fn prepare_run(opts: &RunOptions) -> Result<(RunDir, ChildLaunch), Refusal> {
     let root = rt::ipc::private_root()?;
+    let prefix_lock = run_dir::PrefixLock::take(&root.path, &opts.prefix)?;
     let mut swept = run_dir::sweep(&root.path, &opts.prefix)?;
     let mut roots = 0;
     for (path, _lock) in rt::ipc::stale_fallback_roots(&std::env::temp_dir()) {
@@ -173,7 +174,7 @@ fn prepare_run(opts: &RunOptions) -> Result<(RunDir, ChildLaunch), Refusal> {
     let nonce = rt::sys::random_u64().map_err(Refusal::Random)? as u32;
     let run = RunId::new(opts.prefix.clone(), nonce);
     rt::ipc::check_fresh(&run)?;
-    let dir = RunDir::create(root, run)?;
+    let dir = RunDir::create(root, run, prefix_lock)?;
     let toml = opts.cfg.to_toml();
     let config_file = dir.write_config(&toml)?;
     opts.report.clear_run_files()?;

@@ -35,6 +35,66 @@ pub enum RunDirError {
         run: String,
         pid: i32,
     },
+    #[error(
+        "a run with prefix '{prefix}' is active (it holds the lock {path}); choose another --prefix"
+    )]
+    PrefixLocked { prefix: String, path: String },
+}
+
+/// One live run per prefix, even for stacks started at the same instant: the run holds an exclusive
+/// `flock` on `<root>/prefix.<prefix>.lock` from before its sweep to its end, and removes the file
+/// while still holding it. A lock taken on a file that was removed meanwhile is dropped and taken
+/// again on the file now at the path.
+pub(crate) struct PrefixLock {
+    path: PathBuf,
+    file: std::fs::File,
+}
+
+impl PrefixLock {
+    pub(crate) fn take(root: &Path, prefix: &RunPrefix) -> Result<PrefixLock> {
+        use std::os::fd::AsFd as _;
+        use std::os::unix::fs::MetadataExt as _;
+        let path = root.join(format!("prefix.{prefix}.lock"));
+        for _ in 0..8 {
+            let file = std::fs::OpenOptions::new()
+                .read(true)
+                .write(true)
+                .create(true)
+                .truncate(false)
+                .mode(0o600)
+                .custom_flags(rt::sys::O_NOFOLLOW | rt::sys::O_NONBLOCK)
+                .open(&path)
+                .map_err(io("opening the prefix lock", &path))?;
+            let md = file.metadata().map_err(io("reading", &path))?;
+            if !md.is_file() || md.uid() != rt::sys::euid() {
+                return Err(io("using the prefix lock", &path)(
+                    std::io::ErrorKind::PermissionDenied.into(),
+                ));
+            }
+            if !rt::sys::try_lock_exclusive(file.as_fd()).map_err(io("locking", &path))? {
+                return Err(RunDirError::PrefixLocked {
+                    prefix: prefix.to_string(),
+                    path: path.display().to_string(),
+                });
+            }
+            let same = std::fs::symlink_metadata(&path)
+                .is_ok_and(|now| now.ino() == md.ino() && now.dev() == md.dev());
+            if same {
+                return Ok(PrefixLock { path, file });
+            }
+        }
+        Err(io("locking", &path)(std::io::ErrorKind::WouldBlock.into()))
+    }
+}
+
+impl Drop for PrefixLock {
+    fn drop(&mut self) {
+        use std::os::unix::fs::MetadataExt as _;
+        let ours = (self.file.metadata().ok()).zip(std::fs::symlink_metadata(&self.path).ok());
+        if ours.is_some_and(|(a, b)| a.ino() == b.ino() && a.dev() == b.dev()) {
+            let _ = std::fs::remove_file(&self.path);
+        }
+    }
 }
 
 type Result<T> = std::result::Result<T, RunDirError>;
@@ -49,16 +109,18 @@ fn io(what: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> RunDirE
 pub(crate) struct RunDir {
     pub(crate) run: RunId,
     pub(crate) path: PathBuf,
-    root: PrivateRoot,
     /// The record, opened and locked: the run is alive while this is open.
     _lock: std::fs::File,
+    /// Dropped after the directory is removed, and before the root (see `Drop`).
+    prefix_lock: Option<PrefixLock>,
+    root: PrivateRoot,
 }
 
 impl RunDir {
     /// Creates the directory of `run` under `root` and records the supervisor in it: the record is
     /// written and locked under a temporary name, then renamed into place, so whoever finds it under
     /// its name finds it locked.
-    pub(crate) fn create(root: PrivateRoot, run: RunId) -> Result<RunDir> {
+    pub(crate) fn create(root: PrivateRoot, run: RunId, prefix_lock: PrefixLock) -> Result<RunDir> {
         use std::os::fd::AsFd as _;
         let path = root.path.join(run.dir_name());
         std::fs::DirBuilder::new()
@@ -91,8 +153,9 @@ impl RunDir {
         Ok(RunDir {
             run,
             path,
-            root,
             _lock: f,
+            prefix_lock: Some(prefix_lock),
+            root,
         })
     }
 
@@ -119,6 +182,7 @@ impl RunDir {
 impl Drop for RunDir {
     fn drop(&mut self) {
         rt::ipc::remove_run_files(&self.run, &self.path);
+        drop(self.prefix_lock.take());
         self.root.remove_if_fallback();
     }
 }

@@ -14,7 +14,7 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::Result;
-use rand::Rng;
+use rand::RngExt as _;
 use rand::rngs::StdRng;
 use tests::{campaign_rng, files_of, processes_of};
 

@@ -19,7 +19,7 @@ use std::process::{Command, Stdio};
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 use hdrhistogram::Histogram;
-use rand::Rng;
+use rand::RngExt as _;
 use tests::campaign_rng;
 
 mod external;

@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Result, bail};
-use rand::Rng;
+use rand::RngExt as _;
 use rand::rngs::StdRng;
 
 /// The random steals: their length and the pause between them.
