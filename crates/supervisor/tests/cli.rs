@@ -1,5 +1,5 @@
 //! The supervisor's command line. (Its presence also makes `cargo test` build the supervisor binary,
-//! which the system tests in `crates/tests` start.)
+//! which the system tests in `crates/system-tests` start.)
 
 use std::process::Command;
 

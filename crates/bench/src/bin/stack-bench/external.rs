@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 use anyhow::Result;
 use rand::RngExt as _;
 use rand::rngs::StdRng;
-use tests::{campaign_rng, files_of, processes_of};
+use system_tests::{campaign_rng, files_of, processes_of};
 
 const SIGNALS: [(&str, i32); 8] = [
     ("SIGKILL", rt::sys::SIGKILL),

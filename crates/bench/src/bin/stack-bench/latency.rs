@@ -14,7 +14,7 @@ use ipc_types::Loop;
 use latency_plot::{Curve, Panel, curve_of, parse_hgrm, render_png};
 use robot_config::{Config, Preset};
 use supervisor::monitor::metrics::Percentiles;
-use tests::processes_of;
+use system_tests::processes_of;
 
 use crate::{bin_dir, have};
 

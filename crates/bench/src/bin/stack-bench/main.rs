@@ -20,7 +20,7 @@ use anyhow::Result;
 use clap::{Parser, Subcommand};
 use hdrhistogram::Histogram;
 use rand::RngExt as _;
-use tests::campaign_rng;
+use system_tests::campaign_rng;
 
 mod external;
 mod latency;

@@ -63,7 +63,7 @@ pub fn generate(
 ) -> Result<Stolen> {
     a.check()?;
     let cpus = rt::priority::allowed_cpus();
-    let mut rng: StdRng = tests::campaign_rng(a.seed);
+    let mut rng: StdRng = system_tests::campaign_rng(a.seed);
     let t0 = Instant::now();
     let mut done = Stolen::default();
     let over =

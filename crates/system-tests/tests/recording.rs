@@ -213,7 +213,7 @@ fn a_supervisor_killed_mid_run_leaves_a_readable_recording_and_no_temporary_file
         assert!(hidden.is_empty(), "kill {i}: {hidden:?}");
         // The children end with their supervisor; its run directory is the next run's to sweep.
         let t = std::time::Instant::now();
-        while !tests::processes_of(&prefix).is_empty() {
+        while !system_tests::processes_of(&prefix).is_empty() {
             assert!(
                 t.elapsed() < Duration::from_secs(5),
                 "kill {i}: children left"

@@ -8,7 +8,7 @@ use plant_proc::{Plant, V2};
 use robot_config::Config;
 use sim::lockstep::{Lockstep, OnTrip, Run};
 use sim::summary::Summary;
-use tests::scenario;
+use system_tests::scenario;
 
 fn run(cfg: &Config, secs: f64, on_trip: OnTrip) -> (Run, Summary) {
     let r = Lockstep::run(cfg, secs, on_trip);

@@ -206,7 +206,7 @@ fn the_plant_brakes_by_itself_when_controller_and_supervisor_are_both_stopped() 
     let mut run = Run::start(&prefix, &["--duration", "30"]);
     // Wait for the run to be armed (the first status line).
     wait_status_lines(&run, 1, Duration::from_secs(20));
-    let ctl = tests::processes_of(&prefix)
+    let ctl = system_tests::processes_of(&prefix)
         .into_iter()
         .find(|(_, comm)| comm == "controller-proc")
         .map(|(pid, _)| pid)
@@ -287,12 +287,12 @@ fn a_stiff_wall_trips_the_tde_error_and_the_adaptive_gain_triggers() {
 #[test]
 fn the_unsensed_wall_stops_the_real_stack_where_the_lockstep_says() {
     let _g = serial();
-    let cfg = tests::scenario("wall-unsensed");
+    let cfg = system_tests::scenario("wall-unsensed");
     let lockstep = sim::lockstep::Lockstep::run(&cfg, 9.0, sim::lockstep::OnTrip::Stop);
     let expected = lockstep.trip.expect("the lockstep trips");
     let at = expected.sim_time_s.unwrap();
     let prefix = unique_prefix("unsensed");
-    let path = tests::scenario_path("wall-unsensed");
+    let path = system_tests::scenario_path("wall-unsensed");
     let (code, rep, run) = run_to_end(
         &prefix,
         &["--duration", "9", "--config", path.to_str().unwrap()],
@@ -318,7 +318,7 @@ fn the_unsensed_wall_stops_the_real_stack_where_the_lockstep_says() {
 fn a_motor_at_its_torque_limit_is_a_warning_event_and_its_time_is_reported() {
     let _g = serial();
     let prefix = unique_prefix("saturated");
-    let wall = std::fs::read_to_string(tests::scenario_path("wall-unsensed")).unwrap();
+    let wall = std::fs::read_to_string(system_tests::scenario_path("wall-unsensed")).unwrap();
     let cfg = write_config(
         &prefix,
         "saturated.toml",
@@ -418,7 +418,7 @@ fn a_30_s_nominal_run_trips_nothing_and_warns_nothing() {
 fn a_seeded_random_campaign_of_faults_always_ends_safe() {
     let _g = serial();
     let seed = 20261213u64;
-    let mut rng = tests::campaign_rng(seed);
+    let mut rng = system_tests::campaign_rng(seed);
     for k in 0..10 {
         let target = ["plant", "controller", "estimator"][rng.random_range(0..3)];
         let kind = ["kill", "stop"][rng.random_range(0..2)];

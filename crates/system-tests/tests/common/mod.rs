@@ -53,7 +53,7 @@ pub fn scratch(prefix: &str) -> PathBuf {
 
 /// Pids of live processes whose command line names `--prefix <prefix>`.
 pub fn processes_of(prefix: &str) -> Vec<i32> {
-    tests::processes_of(prefix)
+    system_tests::processes_of(prefix)
         .into_iter()
         .map(|(p, _)| p)
         .collect()
@@ -61,7 +61,7 @@ pub fn processes_of(prefix: &str) -> Vec<i32> {
 
 /// Shared-memory files and run directories of `prefix`.
 pub fn files_of(prefix: &str) -> Vec<String> {
-    tests::files_of(prefix)
+    system_tests::files_of(prefix)
 }
 
 /// Waits up to `within` for every process and file of `prefix` to be gone; panics naming what is left.
@@ -307,7 +307,7 @@ pub fn signal_group(run: &Run, sig: i32) {
 
 /// The pid of one of the run's children, by binary name, if it runs.
 fn find_child(prefix: &str, binary: &str) -> Option<i32> {
-    tests::processes_of(prefix)
+    system_tests::processes_of(prefix)
         .into_iter()
         .find(|(_, comm)| comm == binary)
         .map(|(pid, _)| pid)

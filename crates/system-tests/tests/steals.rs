@@ -168,7 +168,7 @@ fn four_real_kills_of_the_estimator_stop_the_robot_while_cpus_are_stolen() {
     let _g = serial();
     let prefix = unique_prefix("killsteal");
     let cpus = rt::priority::allowed_cpus();
-    let mut rng = tests::campaign_rng(20261215);
+    let mut rng = system_tests::campaign_rng(20261215);
     let mut args: Vec<String> = ["--duration", "9"].map(String::from).to_vec();
     for t in [1, 2, 3, 4] {
         args.extend(["--inject".into(), format!("kill:estimator@{t}")]);
