@@ -84,10 +84,12 @@ impl Task for EstimatorProcess {
 
     fn finish(&self, iterations: u64) -> String {
         format!(
-            "stopped after {iterations} periods; k_hat {:?}, d_hat {:?}, lost samples {}, hot-loop \
-             allocations {}",
-            self.estimator.stiffness(),
-            self.estimator.damping(),
+            "stopped after {iterations} periods; k_hat [{:.3}, {:.3}], d_hat [{:.3}, {:.3}], lost \
+             samples {}, hot-loop allocations {}",
+            self.estimator.stiffness()[0],
+            self.estimator.stiffness()[1],
+            self.estimator.damping()[0],
+            self.estimator.damping()[1],
             self.lost,
             rt::alloc_count::hot_allocations()
         )

@@ -175,13 +175,12 @@ impl Summary {
         s += &match &self.would_trip {
             None => "the supervisor's triggers: none tripped\n".to_string(),
             Some(t) => format!(
-                "the supervisor's triggers: {} at {:.3} s{} (value {:.3}, limit {:.3}){}\n",
+                "the supervisor's triggers: {} at {:.3} s{}{}{}\n",
                 t.reason,
                 t.at_s,
                 t.axis
                     .map_or(String::new(), |a| format!(" on {}", ["x", "y"][a])),
-                t.value,
-                t.limit,
+                triggers::safety::Trip::value_text(t.value, t.limit),
                 if self.ran_on_after_trip {
                     "; run on (--no-stop)"
                 } else {

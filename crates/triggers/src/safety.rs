@@ -28,6 +28,23 @@ impl Trip {
     pub fn reason_name(&self) -> String {
         self.reason.name(self.process)
     }
+
+    /// `" (value V, limit L)"` for a trigger that measures (a limit crossed), to 4 significant
+    /// digits; empty for one that does not (a death, a hang: both are 0).
+    pub fn value_text(value: f64, limit: f64) -> String {
+        if value == 0.0 && limit == 0.0 {
+            return String::new();
+        }
+        let sig = |x: f64| {
+            let digits = if x == 0.0 || !x.is_finite() {
+                3
+            } else {
+                (3 - x.abs().log10().floor() as i32).clamp(0, 9) as usize
+            };
+            format!("{x:.digits$}")
+        };
+        format!(" (value {}, limit {})", sig(value), sig(limit))
+    }
     pub fn new(reason: StopReason) -> Trip {
         Trip {
             reason,
@@ -337,6 +354,23 @@ impl SafetyMonitor {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_trip_reads_with_its_value_to_4_digits_and_a_death_without_one() {
+        assert_eq!(Trip::value_text(0.0, 0.0), "");
+        assert_eq!(
+            Trip::value_text(3.029990837306619, 2.5),
+            " (value 3.030, limit 2.500)"
+        );
+        assert_eq!(
+            Trip::value_text(0.253, 0.25),
+            " (value 0.2530, limit 0.2500)"
+        );
+        assert_eq!(
+            Trip::value_text(568.04, 400.0),
+            " (value 568.0, limit 400.0)"
+        );
+    }
 
     fn cmd(eps: f64, w: f64) -> ControlCommand {
         let mut c = ControlCommand::new();

@@ -376,8 +376,8 @@ impl RunReport {
         s += &format!(
             "host stalls: {} (total {:.1} ms, longest {:.1} ms; whole machine {}, one CPU {}, plant only {}, supervisor only {}, estimator only {})  overrun policy {}, real-time factor {:.4}\n",
             st.count,
-            st.total_ms,
-            st.longest_ms,
+            st.total_ms.max(0.0),
+            st.longest_ms.max(0.0),
             st.whole_machine,
             st.one_cpu,
             st.plant_only,
@@ -479,17 +479,16 @@ impl RunReport {
                     .unwrap_or_else(|| "n/a".into())
             };
             s += &format!(
-                "SAFE STOP: {}{} at {:.3} s (value {:.4}, limit {:.4}{})  detection {} ({} ticks)  to braking {}  to held {}  plant: {} ({}{})\n",
+                "SAFE STOP: {}{} at {:.3} s{}{}  detection {} ({} ticks)  to braking {}  to held {}  plant: {} ({}{})\n",
                 st.reason,
                 st.process
                     .as_ref()
                     .map(|p| format!(" ({p})"))
                     .unwrap_or_default(),
                 st.at_s,
-                st.value,
-                st.limit,
+                triggers::safety::Trip::value_text(st.value, st.limit),
                 st.axis
-                    .map(|a| format!(", axis {}", ["x", "y"][a]))
+                    .map(|a| format!(" on axis {}", ["x", "y"][a]))
                     .unwrap_or_default(),
                 ms(st.detection_latency_ms),
                 st.detection_ticks

@@ -486,14 +486,13 @@ pub(crate) fn reporter(
 
 fn safe_stop_event(events: &mut EventLog, base_ns: u64, at_ns: u64, t: &Trip) {
     let text = format!(
-        "SAFE STOP at {:.3} s: {}{} (value {}, limit {})",
+        "SAFE STOP at {:.3} s: {}{}{}",
         ns_to_s(at_ns.saturating_sub(base_ns)),
         t.reason_name(),
         t.process
             .map(|p| format!(" of {}", p.name()))
             .unwrap_or_default(),
-        t.value,
-        t.limit
+        Trip::value_text(t.value, t.limit)
     );
     let fields = serde_json::json!({
         "reason": t.reason_name(),

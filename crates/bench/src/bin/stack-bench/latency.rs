@@ -319,11 +319,13 @@ fn print_events_and_stalls(run: &StackRun) {
     if !run.report["safe_stop"].is_null() {
         let s = &run.report["safe_stop"];
         rt::outln!(
-            "SAFE STOP during the measurement: {} at {} s (value {}, limit {})",
-            s["reason"],
-            s["at_s"],
-            s["value"],
-            s["limit"]
+            "SAFE STOP during the measurement: {} at {:.3} s{}",
+            s["reason"].as_str().unwrap_or("?"),
+            s["at_s"].as_f64().unwrap_or(0.0),
+            triggers::safety::Trip::value_text(
+                s["value"].as_f64().unwrap_or(0.0),
+                s["limit"].as_f64().unwrap_or(0.0)
+            )
         );
     }
     for r in run.report["estimator_restarts"]
