@@ -16,6 +16,8 @@ use supervisor::report::dir::ReportDir;
 #[derive(Parser)]
 #[command(name = "stack-plot", version = rt::VERSION, about)]
 struct Cli {
+    #[command(flatten)]
+    verbosity: rt::verbosity::Verbosity,
     #[command(subcommand)]
     command: Command,
 }
@@ -109,7 +111,9 @@ fn write_file(path: &Path, png: &[u8]) -> Result<()> {
 }
 
 fn main() -> ExitCode {
-    let done = match Cli::parse().command {
+    let cli = Cli::parse();
+    cli.verbosity.apply();
+    let done = match cli.command {
         Command::Run { dir, title } => run_png(&dir, &title).and_then(|png| {
             let d = ReportDir::open(&dir)?;
             Ok(d.write("latency.png", &png)?)

@@ -85,8 +85,12 @@ pub const SHM_DIR: &str = "/dev/shm";
 
 /// iceoryx2 configuration of one run: its prefix, its root directory.
 pub fn ipc_config(run: &RunId, root: &Path) -> Result<Config> {
-    // iceoryx2's own warnings (e.g. "no config file loaded": we configure it here) are noise.
-    set_log_level(LogLevel::Error);
+    // iceoryx2's own warnings (e.g. "no config file loaded": we configure it here) are noise,
+    // shown from -vv (trace) on.
+    set_log_level(match crate::verbosity::level() {
+        crate::verbosity::Level::Trace => LogLevel::Warn,
+        _ => LogLevel::Error,
+    });
     let mut c = Config::global_config().clone();
     c.global.prefix =
         FileName::new(run.file_prefix().as_bytes()).map_err(|e| IpcError::Prefix {

@@ -37,6 +37,7 @@ pub mod schedule;
 pub mod steal;
 pub mod sys;
 pub mod task;
+pub mod verbosity;
 
 #[doc(hidden)]
 pub use clap as __clap;
@@ -58,7 +59,9 @@ pub fn say_line(args: std::fmt::Arguments) {
     let mut cur = std::io::Cursor::new(&mut buf[..]);
     if writeln!(cur, "{args}").is_ok() {
         let n = cur.position() as usize;
-        let _ = std::io::stderr().write_all(&buf[..n]);
+        if verbosity::level_of(&buf[..n]) <= verbosity::level() {
+            let _ = std::io::stderr().write_all(&buf[..n]);
+        }
     } else {
         let _ = writeln!(std::io::stderr(), "{args}");
     }
@@ -95,6 +98,7 @@ macro_rules! child_main {
         fn main() -> std::process::ExitCode {
             use $crate::task::Task as _;
             let args = <<$task as $crate::task::Task>::Args as $crate::__clap::Parser>::parse();
+            AsRef::<$crate::verbosity::Verbosity>::as_ref(&args).apply();
             let who = <$task>::PROCESS.binary();
             $crate::child::exit_on_error(who, $crate::task::run::<$task>(&args))
         }
@@ -114,11 +118,19 @@ macro_rules! child_binary {
         pub(crate) struct Args {
             #[command(flatten)]
             pub(crate) args: $args,
+            #[command(flatten)]
+            pub(crate) verbosity: $crate::verbosity::Verbosity,
         }
 
         impl AsRef<$crate::child::ChildArgs> for Args {
             fn as_ref(&self) -> &$crate::child::ChildArgs {
                 self.args.as_ref()
+            }
+        }
+
+        impl AsRef<$crate::verbosity::Verbosity> for Args {
+            fn as_ref(&self) -> &$crate::verbosity::Verbosity {
+                &self.verbosity
             }
         }
 

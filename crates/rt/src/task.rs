@@ -56,7 +56,7 @@ pub enum Step {
 pub trait Task: Sized {
     const PROCESS: Process;
     /// Its command line: every child's options (`AsRef<ChildArgs>`), and its own.
-    type Args: clap::Parser + AsRef<ChildArgs>;
+    type Args: clap::Parser + AsRef<ChildArgs> + AsRef<crate::verbosity::Verbosity>;
     /// Whether it goes on stepping after its run was told to end, until it says [`Step::Finished`]
     /// (the plant: it brakes and holds the robot first). Others end at once.
     const FINISHES_ITSELF: bool = false;

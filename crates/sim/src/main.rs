@@ -18,6 +18,8 @@ use rt::cli::ConfigArgs;
 #[command(name = "simulate", version = rt::VERSION, about, long_about)]
 struct Cli {
     #[command(flatten)]
+    verbosity: rt::verbosity::Verbosity,
+    #[command(flatten)]
     params: ConfigArgs,
     /// Simulated duration, s.
     #[arg(long, default_value_t = 40.0)]
@@ -36,6 +38,7 @@ struct Cli {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    cli.verbosity.apply();
     let cfg = match cli.params.load(cli.duration) {
         Ok(c) => c,
         Err(code) => return code,

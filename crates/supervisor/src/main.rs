@@ -21,6 +21,8 @@ use supervisor::run::{RunError, RunOptions, run};
 #[derive(Parser)]
 #[command(version = rt::VERSION, about, long_about)]
 struct Cli {
+    #[command(flatten)]
+    verbosity: rt::verbosity::Verbosity,
     #[command(subcommand)]
     command: Command,
 }
@@ -334,6 +336,16 @@ fn run_options(a: RunArgs) -> Result<(RunOptions, PathBuf), ExitCode> {
     // Still one thread here: the namespace is the whole stack's.
     let shm = supervisor::launch::isolate::place_shared_memory(a.system_shm);
     let private = shm == supervisor::launch::isolate::SharedMemory::Private;
+    rt::say!(
+        "supervisor: debug: prefix {prefix}, binaries from {}, report to {}, shared memory in {}",
+        bin_dir.display(),
+        a.report_dir.display(),
+        if private {
+            "a private tmpfs"
+        } else {
+            "the system's /dev/shm"
+        }
+    );
     let opts = RunOptions {
         metadata: supervisor::report::metadata::RunMetadata::now(private),
         record: !a.no_record,
@@ -387,7 +399,9 @@ fn run_command(a: RunArgs) -> ExitCode {
 }
 
 fn main() -> ExitCode {
-    match Cli::parse().command {
+    let cli = Cli::parse();
+    cli.verbosity.apply();
+    match cli.command {
         Command::Compare {
             a,
             b,

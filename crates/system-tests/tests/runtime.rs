@@ -475,3 +475,39 @@ fn the_paper_preset_runs_in_real_time_at_10_khz() {
     assert_few_misses_and_tracks(&r, 0.1);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
+
+/// `-q` keeps only warnings and errors on stderr (the children too, through RUST_LOG), `-v` adds
+/// the debug details, `-vv` iceoryx2's own warnings as well.
+#[test]
+fn quiet_and_verbose_set_what_every_process_says() {
+    let _g = serial();
+    let prefix = unique_prefix("levels");
+    // Whatever the caller's RUST_LOG, the flags win over it; without a flag it is the default.
+    let env = [("RUST_LOG", "info")];
+    let mut quiet = Run::start_with_env(&prefix, &["-q", "--duration", "0.3"], &env);
+    quiet.expect_exit(0, Duration::from_secs(30));
+    let err = quiet.stderr();
+    assert!(
+        !err.contains("shutting down") && !err.contains("stopped after"),
+        "{err}"
+    );
+    assert!(!err.contains("debug:"), "{err}");
+    let mut normal = Run::start_with_env(&prefix, &["--duration", "0.3"], &env);
+    normal.expect_exit(0, Duration::from_secs(30));
+    let err = normal.stderr();
+    assert!(
+        err.contains("supervisor: shutting down") && err.contains("plant-proc: stopped after"),
+        "{err}"
+    );
+    assert!(
+        !err.contains("debug:") && !err.contains("No config file was loaded"),
+        "{err}"
+    );
+    let mut loud = Run::start_with_env(&prefix, &["-vv", "--duration", "0.3"], &env);
+    loud.expect_exit(0, Duration::from_secs(30));
+    let err = loud.stderr();
+    assert!(err.contains("supervisor: debug: prefix"), "{err}");
+    assert!(err.contains("No config file was loaded"), "{err}");
+    drop((quiet, normal, loud));
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}

@@ -29,6 +29,8 @@ use rt::clock::monotonic_ns;
     about = "Raw iceoryx2 publish + notify + wake-up of one state-sized sample between two processes"
 )]
 struct Args {
+    #[command(flatten)]
+    verbosity: rt::verbosity::Verbosity,
     /// CPU of the publisher (the plant's role).
     #[arg(long)]
     pub_cpu: Option<usize>,
@@ -60,6 +62,7 @@ fn histogram() -> Histogram<u64> {
 
 fn main() -> Result<()> {
     let args = Args::parse();
+    args.verbosity.apply();
     match &args.subscriber_of {
         Some(run) => subscriber(&args, run),
         None => publisher(&args),

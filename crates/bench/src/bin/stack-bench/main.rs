@@ -34,6 +34,8 @@ mod steal;
     about = "Benchmarks of the real-time stack (latency beside cyclictest, soak, fault campaign, steal generator)"
 )]
 struct Cli {
+    #[command(flatten)]
+    verbosity: rt::verbosity::Verbosity,
     #[command(subcommand)]
     cmd: Cmd,
 }
@@ -243,7 +245,9 @@ fn print_campaign(
 }
 
 fn main() -> Result<()> {
-    match Cli::parse().cmd {
+    let cli = Cli::parse();
+    cli.verbosity.apply();
+    match cli.cmd {
         Cmd::Soak {
             duration,
             run_length,
