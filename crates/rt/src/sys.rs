@@ -195,16 +195,10 @@ pub fn die_with_parent(cmd: &mut std::process::Command) {
     };
 }
 
-/// 64 bits from the kernel's random number generator (getrandom), for names nobody can predict.
+/// 64 bits from the kernel's random number generator (the `getrandom` crate), for names nobody can
+/// predict.
 pub fn random_u64() -> std::io::Result<u64> {
-    let mut b = [0u8; 8];
-    // SAFETY: getrandom writes at most 8 bytes into the buffer we own.
-    let n = unsafe { libc::getrandom(b.as_mut_ptr().cast(), b.len(), 0) };
-    if n == 8 {
-        Ok(u64::from_ne_bytes(b))
-    } else {
-        Err(std::io::Error::last_os_error())
-    }
+    getrandom::u64().map_err(std::io::Error::other)
 }
 
 /// This process's effective user id (the owner of every file it creates).
