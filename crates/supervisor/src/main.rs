@@ -361,23 +361,31 @@ fn run_options(a: RunArgs) -> Result<(RunOptions, PathBuf), ExitCode> {
 
 /// `supervisor run`: the run, its report table, its exit code.
 fn run_command(a: RunArgs) -> ExitCode {
-    let (opts, report_dir) = match run_options(a) {
-        Ok(o) => o,
-        Err(code) => return code,
-    };
+    // Every catchable signal that would end the supervisor asks for the ordered stop instead, from
+    // the first thing the run does (signal-hook's handlers start no thread, so the shared memory's
+    // namespace below still sees one); ctrlc then takes INT, TERM and HUP over, as before.
     let interrupted = Arc::new(AtomicBool::new(false));
-    let flag = interrupted.clone();
-    if let Err(e) = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst)) {
-        rt::say!("error: cannot install the Ctrl-C handler: {e}");
-        return ExitCode::from(1);
-    }
-    // Every other catchable signal that would end the supervisor brakes first too: the same ordered
-    // stop as Ctrl-C (ctrlc takes INT, TERM and HUP).
-    for sig in [rt::sys::SIGQUIT, rt::sys::SIGUSR1, rt::sys::SIGUSR2] {
+    for sig in [
+        rt::sys::SIGINT,
+        rt::sys::SIGTERM,
+        rt::sys::SIGHUP,
+        rt::sys::SIGQUIT,
+        rt::sys::SIGUSR1,
+        rt::sys::SIGUSR2,
+    ] {
         if let Err(e) = signal_hook::flag::register(sig, interrupted.clone()) {
             rt::say!("error: cannot install the handler of signal {sig}: {e}");
             return ExitCode::from(1);
         }
+    }
+    let (opts, report_dir) = match run_options(a) {
+        Ok(o) => o,
+        Err(code) => return code,
+    };
+    let flag = interrupted.clone();
+    if let Err(e) = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst)) {
+        rt::say!("error: cannot install the Ctrl-C handler: {e}");
+        return ExitCode::from(1);
     }
     match run(opts, interrupted) {
         Ok(report) => {

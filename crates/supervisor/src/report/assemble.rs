@@ -13,6 +13,7 @@ use super::{
 };
 use crate::monitor::fault_schedule::ScheduledFault;
 use crate::monitor::health::ChildHealth;
+use crate::monitor::metrics::Metric;
 use crate::monitor::observer::Observer;
 use crate::monitor::{Restart, SafeStop};
 use crate::record::RecordingReport;
@@ -66,7 +67,8 @@ pub(crate) fn write_report(opts: &RunOptions, f: Finished, reported: Reported) -
         "{} ({} preset): latency percentiles",
         f.run_id, opts.cfg.preset
     );
-    match draw_latency_png(opts, &title) {
+    let sampled = (Metric::ALL.iter()).any(|m| !f.obs.total.get(*m).is_empty());
+    match draw_latency_png(opts, &title, sampled) {
         Ok(true) => files.push("latency.png".to_string()),
         Ok(false) => {}
         Err(e) => failures.push(e),
@@ -103,8 +105,14 @@ pub(crate) fn write_report(opts: &RunOptions, f: Finished, reported: Reported) -
 }
 
 /// `latency.png`, drawn by `stack-plot` (next to the supervisor) from the `.hgrm` files just written:
-/// the supervisor links no plotting. Whether it was drawn; a missing `stack-plot` is a warning.
-fn draw_latency_png(opts: &RunOptions, title: &str) -> Result<bool, ReportError> {
+/// the supervisor links no plotting. Whether it was drawn; a missing `stack-plot` is a warning, and a
+/// run without a single sample (`sampled` false) draws nothing.
+fn draw_latency_png(opts: &RunOptions, title: &str, sampled: bool) -> Result<bool, ReportError> {
+    if !sampled {
+        // A run interrupted at its arming: nothing to draw, and nothing wrong.
+        rt::say!("supervisor: latency.png not drawn: the run ended before any loop was measured");
+        return Ok(false);
+    }
     let bin = opts.bin_dir.join("stack-plot");
     if !bin.is_file() {
         rt::say!(
