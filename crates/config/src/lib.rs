@@ -8,6 +8,7 @@
 //! A configuration is built from a preset, then a TOML file is merged over it (only the fields it names
 //! change), then [`Config::validate`] names the first bad field and the reason.
 
+mod commented;
 mod merge;
 mod params;
 pub mod processes;
@@ -24,7 +25,9 @@ pub use params::*;
 use serde::{Deserialize, Serialize};
 
 /// The parameter sets of docs/DESIGN.md section 7.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum Preset {
     /// Stable at 1 kHz: M_bar = 0.2 I, per-axis estimator gains, W frozen inside the boundary layer.

@@ -6,7 +6,7 @@ use crate::Preset;
 pub use ipc_types::{Loop, PerLoop, PerProcess, Process};
 
 /// The whole configuration of a run.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
     /// The preset the other values started from (informational; the values below are what runs).
@@ -24,7 +24,7 @@ pub struct Config {
 }
 
 /// Periods of the loops.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Timing {
     /// Plant and controller period T = L, in microseconds. Default 1000 (1 kHz).
@@ -45,7 +45,9 @@ pub struct Timing {
 }
 
 /// What the plant does with the periods a late wake-up missed.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum OverrunPolicy {
     /// The robot does not move while the machine does not run it: one late wake-up executes one tick,
@@ -125,7 +127,7 @@ impl Timing {
 }
 
 /// The five-bar robot of Table 1 and its drive.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Robot {
     /// Distance A1-A2 between the motors, m. Default 0.15 (the trajectory's centre x = 0.075 implies it).
@@ -184,7 +186,9 @@ impl Default for Robot {
 }
 
 /// What the drive holds constant over one period (`robot.drive_hold`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum DriveHold {
     /// The motor torques of the period's start.
@@ -206,7 +210,7 @@ impl Robot {
 }
 
 /// The environment (3): f_e = -(K_e x + D_e x'), anchored at A1.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Environment {
     /// True stiffness k_e per axis, N/m. Default 0.8.
@@ -225,7 +229,7 @@ impl Default for Environment {
 }
 
 /// The desired trajectory of section 5: x_d = c + a (sin(w t), cos(w t)).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Reference {
     /// Centre, m. Default [0.075, 0.55].
@@ -269,7 +273,7 @@ impl Reference {
 }
 
 /// How the robust term's gain W evolves, (35)-(36).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum RobustLaw {
     /// (36) with w_ii' = 0 while |r_i| <= mu (dead zone of the proof). The `default` preset.
@@ -283,7 +287,7 @@ pub enum RobustLaw {
 }
 
 /// The adaptive robust admittance controller (23)-(36).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ControllerParams {
     /// M_bar diagonal, kg. Default 0.2 (the paper's 0.02 is unstable at 1 kHz).
@@ -308,7 +312,7 @@ pub struct ControllerParams {
 }
 
 /// Where the desired force f_d = -(K_e x_d + D_e x_d') of (5) takes the environment from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum DesiredForce {
     /// The configured environment (`environment.stiffness`, `environment.damping`): (5) as printed.
@@ -334,7 +338,7 @@ impl Default for ControllerParams {
 }
 
 /// Which environment estimator runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum EstimatorMethod {
     /// The projection gradient law (8)-(14).
@@ -344,7 +348,7 @@ pub enum EstimatorMethod {
 }
 
 /// The environment estimator (8)-(14) and the impedance selector (21)-(22).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct EstimatorParams {
     /// Estimator method. Default gradient.
@@ -389,7 +393,7 @@ impl Default for EstimatorParams {
 /// Safety triggers and timeouts (docs/DESIGN.md, "Safety model"). Every timeout counts the executed
 /// ticks of the loop that detects it (never wall-clock time read after a stall), so a stall of the
 /// whole machine trips nothing while one stopped process trips after the same number of ticks.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Safety {
     /// The plant brakes after this many ms of its executed ticks without a fresh command, ms.
@@ -474,7 +478,7 @@ impl Default for Safety {
 }
 
 /// Real-time set-up of the processes.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Realtime {
     /// Ask for SCHED_FIFO and mlockall (without privilege: one warning, normal priority). Default true.
@@ -595,7 +599,7 @@ impl Default for Realtime {
 }
 
 /// Disturbances that act through the plant's physics, each switched on at a time.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Scenario {
     pub payload: Option<PayloadStep>,
@@ -605,7 +609,7 @@ pub struct Scenario {
 }
 
 /// A point mass added at the interaction point A0.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PayloadStep {
     pub at_s: f64,
@@ -613,7 +617,7 @@ pub struct PayloadStep {
 }
 
 /// Joint friction multiplied by `factor` from `at_s` on.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FrictionStep {
     pub at_s: f64,
@@ -621,7 +625,7 @@ pub struct FrictionStep {
 }
 
 /// A stiff wall at y = `y` (the robot is pushed back when above it).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Wall {
     pub at_s: f64,
@@ -637,7 +641,7 @@ pub struct Wall {
 }
 
 /// Seeded Gaussian noise on the measured force and velocity.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SensorNoise {
     /// Standard deviation of the force noise, N.
@@ -648,14 +652,14 @@ pub struct SensorNoise {
 }
 
 /// Faults the supervisor injects into its own run, through real paths (signals, corrupted messages).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Faults {
     pub inject: Vec<Fault>,
 }
 
 /// One injected fault.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Fault {
     /// When, s after arming, counted in the supervisor monitor's executed ticks (a stall of the
@@ -664,6 +668,7 @@ pub struct Fault {
     pub kind: FaultKind,
     /// Which process (for kill, stop): plant, controller, estimator.
     #[serde(default)]
+    #[schemars(with = "Option<String>")]
     pub target: Option<Process>,
     /// Which CPU (for steal).
     #[serde(default)]
@@ -677,7 +682,7 @@ pub struct Fault {
 }
 
 /// What an injected fault does.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum FaultKind {
     /// SIGKILL the target.

@@ -214,15 +214,22 @@ impl Config {
         v
     }
 
-    /// Every physical parameter within its physical range, and the loops' priorities in the order
-    /// that keeps the robot safe.
-    pub(crate) fn validate_ranges(&self) -> Result<(), ConfigError> {
-        let all = [
+    /// Every physical parameter of this config: (field, value, lowest, highest, unit).
+    pub(crate) fn physical_ranges(&self) -> Vec<Range> {
+        [
             self.robot_ranges(),
             self.task_ranges(),
             self.scenario_ranges(),
-        ];
-        for (field, v, lo, hi, unit) in all.into_iter().flatten() {
+        ]
+        .into_iter()
+        .flatten()
+        .collect()
+    }
+
+    /// Every physical parameter within its physical range, and the loops' priorities in the order
+    /// that keeps the robot safe.
+    pub(crate) fn validate_ranges(&self) -> Result<(), ConfigError> {
+        for (field, v, lo, hi, unit) in self.physical_ranges() {
             if !(lo..=hi).contains(&v) {
                 return Err(ConfigError {
                     field,

@@ -61,10 +61,15 @@ enum Command {
         #[arg(long, value_name = "FILE")]
         plot: Option<PathBuf>,
     },
-    /// Print the full configuration of a preset (every field, with its value) as TOML.
+    /// Print the full configuration of a preset as TOML: every field with its value, its
+    /// documentation, its unit and (for a physical field) its range, as comments. The output is a
+    /// valid config file.
     PrintConfig {
         #[arg(long, default_value = "default")]
         preset: Preset,
+        /// Only the fields and their values, without the comments.
+        #[arg(long)]
+        bare: bool,
     },
 }
 
@@ -426,8 +431,13 @@ fn main() -> ExitCode {
                 plot: plot.as_deref(),
             },
         ),
-        Command::PrintConfig { preset } => {
-            rt::out!("{}", Config::preset(preset).to_toml());
+        Command::PrintConfig { preset, bare } => {
+            let cfg = Config::preset(preset);
+            if bare {
+                rt::out!("{}", cfg.to_toml());
+            } else {
+                rt::out!("{}", cfg.to_commented_toml());
+            }
             ExitCode::SUCCESS
         }
         Command::Run(a) => run_command(a),

@@ -46,6 +46,14 @@ fn print_config_is_the_full_preset_as_toml() {
         let text = String::from_utf8(out.stdout).unwrap();
         let back = robot_config::Config::from_preset_and_toml(preset, &text, "stdout").unwrap();
         assert_eq!(back, robot_config::Config::preset(preset));
+        // Every field with its words and its unit (or "none").
+        let lines: Vec<&str> = text.lines().collect();
+        for (i, l) in lines.iter().enumerate() {
+            if !l.starts_with('#') && l.contains(" = ") {
+                assert!(i >= 2 && lines[i - 1].starts_with("# unit: "), "{l}");
+                assert!(lines[i - 2].starts_with('#'), "{l}: no documentation");
+            }
+        }
     }
 }
 
