@@ -135,10 +135,10 @@ fn publisher(args: &Args) -> Result<()> {
     let (reaction, wake) = result?;
     let period = args.period_us;
     rt::outln!(
-        "ipc-ping {} us, publisher CPU {:?}, subscriber CPU {:?}: {} samples",
+        "ipc-ping {} us, publisher on {}, subscriber on {}: {} samples",
         period,
-        args.pub_cpu,
-        args.sub_cpu,
+        cpu_text(args.pub_cpu),
+        cpu_text(args.sub_cpu),
         reaction.len()
     );
     for (name, h) in [("reaction", &reaction), ("wake", &wake)] {
@@ -235,4 +235,9 @@ fn measure(
         .deserialize(&mut std::io::Cursor::new(&bytes))
         .map_err(|e| anyhow!("the subscriber's histogram: {e:?}"))?;
     Ok((reaction, wake))
+}
+
+/// "CPU n", or "any CPU" when not pinned.
+fn cpu_text(cpu: Option<usize>) -> String {
+    cpu.map_or_else(|| "any CPU".to_string(), |c| format!("CPU {c}"))
 }

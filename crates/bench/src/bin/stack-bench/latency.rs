@@ -152,8 +152,8 @@ fn stack_run(prefix: &str, duration: u64, dir: &Path, preset: Preset) -> Result<
     }
     if !matches!(st.code(), Some(0) | Some(3)) {
         bail!(
-            "supervisor run {prefix} exited with {st} after {:?}",
-            start.elapsed()
+            "supervisor run {prefix} exited with {st} after {:.1} s",
+            start.elapsed().as_secs_f64()
         );
     }
     let report = serde_json::from_str(&std::fs::read_to_string(dir.join("report.json"))?)?;

@@ -85,12 +85,12 @@ impl SoakCounts {
         let stops: u32 = self.safe_stops.values().sum();
         let restarts: u32 = self.restarts.values().sum();
         rt::outln!(
-            "soak: {} runs, {:.0} s armed; safe stops {stops} {:?}; estimator restarts {restarts} \
-             {:?}; warnings: TDE error {}, adaptive gain {}; missed commands {}",
+            "soak: {} runs, {:.0} s armed; safe stops {stops}{}; estimator restarts {restarts}{}; \
+             warnings: TDE error {}, adaptive gain {}; missed commands {}",
             self.runs,
             self.armed_s,
-            self.safe_stops,
-            self.restarts,
+            by_name(&self.safe_stops),
+            by_name(&self.restarts),
             self.tde_warnings,
             self.gain_warnings,
             self.missed_commands
@@ -109,13 +109,13 @@ impl SoakCounts {
             .collect();
         let accounted: f64 = self.by_kind.values().sum();
         rt::outln!(
-            "host stalls {} (total {:.1} ms, longest {:.1} ms): {}; one CPU by CPU {:?} (of the \
-             records kept); accounted for by kind: {accounted}",
+            "host stalls {} (total {:.1} ms, longest {:.1} ms): {}; one CPU by CPU{} (of the \
+             records kept); accounted for by kind: {accounted:.0}",
             self.stalls,
             self.stall_ms,
             self.longest_ms,
             kinds.join(", "),
-            self.by_cpu
+            by_name(&self.by_cpu)
         );
     }
 }
@@ -189,4 +189,15 @@ pub fn soak(
     }
     c.print(stolen);
     Ok(())
+}
+
+/// `" (a 2, b 1)"` of a count per name, empty when there is none.
+fn by_name<K: std::fmt::Display, V: std::fmt::Display>(
+    m: &std::collections::BTreeMap<K, V>,
+) -> String {
+    if m.is_empty() {
+        return String::new();
+    }
+    let parts: Vec<String> = m.iter().map(|(k, v)| format!("{k} {v}")).collect();
+    format!(" ({})", parts.join(", "))
 }
