@@ -127,15 +127,19 @@ pub fn render_png(title: &str, panels: &[Panel], columns: usize) -> Result<Vec<u
         }
         root.present().map_err(|e| PlotError::Draw(e.to_string()))?;
     }
+    encode_png(&buf, w, h)
+}
+
+/// An RGB8 buffer of `w` x `h` pixels (what `BitMapBackend::with_buffer` drew) as PNG bytes,
+/// through the `png` crate.
+pub fn encode_png(rgb: &[u8], w: u32, h: u32) -> Result<Vec<u8>, PlotError> {
     let mut png = Vec::new();
-    image::ImageEncoder::write_image(
-        image::codecs::png::PngEncoder::new(&mut png),
-        &buf,
-        w,
-        h,
-        image::ColorType::Rgb8,
-    )
-    .map_err(|e| PlotError::Png(e.to_string()))?;
+    let mut enc = png::Encoder::new(&mut png, w, h);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    enc.write_header()
+        .and_then(|mut wr| wr.write_image_data(rgb))
+        .map_err(|e| PlotError::Png(e.to_string()))?;
     Ok(png)
 }
 

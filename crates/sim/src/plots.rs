@@ -209,7 +209,23 @@ fn figure(
     t_end: f64,
 ) -> Result<()> {
     ensure_font();
-    let root = BitMapBackend::new(path, (WIDTH, 340 * panels.len() as u32)).into_drawing_area();
+    let (w, h) = (WIDTH, 340 * panels.len() as u32);
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    draw_figure(&mut buf, (w, h), title, panels, records, t_end)?;
+    let png = latency_plot::encode_png(&buf, w, h).map_err(SimError::Plot)?;
+    std::fs::write(path, png).map_err(|e| io("writing", path)(&e))
+}
+
+/// The figure's panels drawn into the RGB buffer `buf` of `size`.
+fn draw_figure(
+    buf: &mut [u8],
+    size: (u32, u32),
+    title: &str,
+    panels: Vec<Panel>,
+    records: &[Record],
+    t_end: f64,
+) -> Result<()> {
+    let root = BitMapBackend::with_buffer(buf, size).into_drawing_area();
     root.fill(&WHITE).map_err(drawing)?;
     let root = root.titled(title, ("sans-serif", 24)).map_err(drawing)?;
     let areas = root.split_evenly((panels.len(), 1));
@@ -236,7 +252,7 @@ fn figure(
         .map_err(drawing)?;
         legend(&right, &series).map_err(drawing)?;
     }
-    root.present().map_err(|e| io("writing", path)(&e))?;
+    root.present().map_err(drawing)?;
     Ok(())
 }
 
