@@ -361,6 +361,37 @@ pub fn unlink_at(dir: std::os::fd::BorrowedFd, name: &str) -> std::io::Result<()
     }
 }
 
+/// An unnamed file in the directory `dir` (O_TMPFILE): it takes disk space on the directory's
+/// filesystem and has no name, so it vanishes with its last fd, even when the process is killed.
+pub fn create_unnamed_at(dir: std::os::fd::BorrowedFd) -> std::io::Result<std::fs::File> {
+    use std::os::fd::{AsRawFd, FromRawFd};
+    // SAFETY: openat of "." inside a directory fd we borrow; the fd returned is ours alone.
+    let fd = unsafe {
+        libc::openat(
+            dir.as_raw_fd(),
+            c".".as_ptr(),
+            libc::O_TMPFILE | libc::O_RDWR | libc::O_CLOEXEC,
+            0o600,
+        )
+    };
+    if fd < 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    // SAFETY: a fresh fd that nothing else owns.
+    Ok(unsafe { std::fs::File::from_raw_fd(fd) })
+}
+
+/// Allocates `len` bytes of disk for `file` (posix_fallocate): they are the file's until it is
+/// removed, whatever else fills the disk.
+pub fn allocate(file: &std::fs::File, len: u64) -> std::io::Result<()> {
+    use std::os::fd::AsRawFd;
+    // SAFETY: posix_fallocate on an fd we borrow; it returns the error number itself.
+    match unsafe { libc::posix_fallocate(file.as_raw_fd(), 0, len as libc::off_t) } {
+        0 => Ok(()),
+        e => Err(std::io::Error::from_raw_os_error(e)),
+    }
+}
+
 /// Restricts the file at `path` to mode `mode`, without following a symlink, and only when this
 /// process owns it; its owner and old mode otherwise.
 pub fn restrict_mode_nofollow(path: &std::path::Path, mode: u32) -> std::io::Result<()> {

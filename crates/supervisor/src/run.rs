@@ -97,9 +97,21 @@ impl std::fmt::Display for RunError {
 pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, RunError> {
     let stealers = spawn_stealers(&opts).map_err(RunError::Refused)?;
     let stack = start_stack(&opts, &interrupted)?;
+    // Room for the report's own files, whatever the recording does to the disk.
+    let reserve = match opts.report.reserve(REPORT_RESERVE_BYTES) {
+        Ok(r) => Some(r),
+        Err(e) => {
+            rt::say!("supervisor: warning: {e}: a full disk may cost the report");
+            None
+        }
+    };
     let armed = arm(&opts, stack, stealers, interrupted).map_err(RunError::internal)?;
-    finish(&opts, armed)
+    finish(&opts, armed, reserve)
 }
+
+/// What [`ReportDir::reserve`](crate::report::dir::ReportDir::reserve) holds for the report: its
+/// histograms, logs, latency.png and last_cycles.csv take about 0.4 MiB.
+const REPORT_RESERVE_BYTES: u64 = 1 << 20;
 
 /// An armed run: the monitor and what it hands back at the end.
 struct Armed<'a> {
@@ -191,7 +203,11 @@ fn arm(
 }
 
 /// Monitors the armed run to its end, ends the report and recorder threads, and writes the report.
-fn finish(opts: &RunOptions, a: Armed) -> Result<RunReport, RunError> {
+fn finish(
+    opts: &RunOptions,
+    a: Armed,
+    reserve: Option<crate::report::dir::Reserve>,
+) -> Result<RunReport, RunError> {
     let Armed {
         mut mon,
         stack,
@@ -263,6 +279,7 @@ fn finish(opts: &RunOptions, a: Armed) -> Result<RunReport, RunError> {
         run_id,
         recording,
     };
+    drop(reserve);
     Ok(write_report(opts, f, reported))
 }
 

@@ -238,9 +238,10 @@ impl Drop for Mounted {
     }
 }
 
-/// A report directory on a disk that fills during the run (a 700 KiB tmpfs; root): the recording
+/// A report directory on a disk that fills during the run (a 2 MiB tmpfs; root): the recording
 /// ends early and says why, run.mcap is cut back to its last complete chunk and reads back, no
-/// partial or temporary file is left, and the report itself is still written.
+/// partial or temporary file is left, and the report itself is still written in the room the
+/// supervisor reserved for it (1 MiB).
 #[test]
 fn a_disk_that_fills_cuts_the_recording_back_to_its_last_complete_chunk() {
     let _g = serial();
@@ -248,14 +249,14 @@ fn a_disk_that_fills_cuts_the_recording_back_to_its_last_complete_chunk() {
     let disk = std::env::temp_dir().join(format!("robot-stack-test-{prefix}-disk"));
     std::fs::create_dir_all(&disk).unwrap();
     let mounted = std::process::Command::new("mount")
-        .args(["-t", "tmpfs", "-o", "size=700k,mode=0755", "tmpfs"])
+        .args(["-t", "tmpfs", "-o", "size=2m,mode=0755", "tmpfs"])
         .arg(&disk)
         .status()
         .expect("mount");
     assert!(mounted.success(), "mounting a tmpfs needs root");
     let disk = Mounted(disk);
     let report = disk.0.join("report");
-    let mut run = Run::start_full(&prefix, &["--duration", "6"], &[], Some(&report));
+    let mut run = Run::start_full(&prefix, &["--duration", "8"], &[], Some(&report));
     run.expect_exit(0, Duration::from_secs(60));
     let text = std::fs::read_to_string(report.join("report.json")).unwrap();
     let rep: supervisor::report::RunReport = serde_json::from_str(&text).unwrap();

@@ -150,6 +150,16 @@ impl ReportDir {
         rt::sys::create_new_at(self.fd.as_fd(), name, 0o644).map_err(self.err("creating", name))
     }
 
+    /// Holds `bytes` of this directory's disk for the report's own files while the run lasts (an
+    /// unnamed, allocated file: nothing to remove, even after a crash), so a recording that fills
+    /// the disk cannot take the room the report needs. Dropping the [`Reserve`] gives it back.
+    pub fn reserve(&self, bytes: u64) -> Result<Reserve> {
+        let file = rt::sys::create_unnamed_at(self.fd.as_fd())
+            .map_err(self.err("reserving space (O_TMPFILE) in", ""))?;
+        rt::sys::allocate(&file, bytes).map_err(self.err("reserving space in", ""))?;
+        Ok(Reserve { _file: file })
+    }
+
     /// Writes `bytes` as `name`.
     pub fn write(&self, name: &str, bytes: &[u8]) -> Result<()> {
         self.write_with(name, |w| w.write_all(bytes))
@@ -340,4 +350,9 @@ mod tests {
         assert!(ReportDir::open(&shared.join("a/report")).is_ok());
         let _ = std::fs::remove_dir_all(&d);
     }
+}
+
+/// Disk held for the report (see [`ReportDir::reserve`]); dropping it gives the room back.
+pub struct Reserve {
+    _file: std::fs::File,
 }
