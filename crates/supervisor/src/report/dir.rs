@@ -256,6 +256,11 @@ fn open_components(path: &Path) -> Result<OwnedFd> {
     fd.ok_or_else(|| refused(path, "is empty".into()))
 }
 
+/// Disk held for the report (see [`ReportDir::reserve`]); dropping it gives the room back.
+pub struct Reserve {
+    _file: std::fs::File,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -350,9 +355,4 @@ mod tests {
         assert!(ReportDir::open(&shared.join("a/report")).is_ok());
         let _ = std::fs::remove_dir_all(&d);
     }
-}
-
-/// Disk held for the report (see [`ReportDir::reserve`]); dropping it gives the room back.
-pub struct Reserve {
-    _file: std::fs::File,
 }
