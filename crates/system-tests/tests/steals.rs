@@ -64,7 +64,10 @@ fn a_250_ms_steal_of_each_cpu_trips_nothing_and_is_a_stall_of_that_cpu() {
     );
     let two_cpus = plant_cpu != estimator_cpu;
     // Each steal fired when the monitor's executed ticks reached its time (its event says when: a
-    // stall of the machine before it delays it), and is one stall of at least 200 ms from then on.
+    // stall of the machine before it delays it), and is one stall of at least 200 ms that covers
+    // at least 200 ms of the steal's 250 ms. It starts at the steal, or earlier when the host took
+    // that CPU just before on its own (seen: a random steal from 2.91 s, merged with ours from
+    // 3.005 s into one 539 ms stall of CPU 0).
     let ev = events(&run);
     for cpu in [estimator_cpu, plant_cpu] {
         let fired = ev
@@ -72,8 +75,13 @@ fn a_250_ms_steal_of_each_cpu_trips_nothing_and_is_a_stall_of_that_cpu() {
             .find(|e| e["kind"] == "fault" && e["fault"] == "steal" && e["cpu"] == cpu)
             .and_then(|e| e["at_s"].as_f64())
             .unwrap_or_else(|| panic!("no steal of CPU {cpu} fired\n{err}"));
+        let covered = |r: &&supervisor::report::StallRecord| {
+            let (start, end) = (r.at_s, r.at_s + r.length_ms / 1e3);
+            end.min(fired + 0.25) - start.max(fired - 0.05) >= 0.2
+        };
         let long: Vec<_> = (rep.stalls.records.iter())
-            .filter(|r| r.length_ms >= 200.0 && (r.at_s - fired).abs() < 0.05)
+            .filter(|r| r.length_ms >= 200.0)
+            .filter(covered)
             .collect();
         assert_eq!(
             long.len(),
