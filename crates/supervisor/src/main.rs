@@ -317,8 +317,9 @@ fn draw_compare_plot(a: &Path, b: &Path, file: &Path) -> Result<(), String> {
         .ok_or_else(|| format!("{} ended with {status}", bin.display()))
 }
 
-/// Everything of a run, checked before any process starts (the error: exit 2).
-fn run_options(a: RunArgs) -> Result<(RunOptions, PathBuf), ExitCode> {
+/// Everything of a run, checked before any process starts (the error: exit 2); `private`: the
+/// stack's shared memory is a private tmpfs.
+fn run_options(a: RunArgs, private: bool) -> Result<(RunOptions, PathBuf), ExitCode> {
     let mut cfg = a.params.load(a.duration)?;
     for f in &a.inject {
         parse_fault(f, &mut cfg).map_err(usage_error)?;
@@ -338,9 +339,6 @@ fn run_options(a: RunArgs) -> Result<(RunOptions, PathBuf), ExitCode> {
     for w in plant_proc::checks::stability_warnings(&cfg) {
         rt::say!("supervisor: warning: {w}");
     }
-    // Still one thread here: the namespace is the whole stack's.
-    let shm = supervisor::launch::isolate::place_shared_memory(a.system_shm);
-    let private = shm == supervisor::launch::isolate::SharedMemory::Private;
     rt::say!(
         "supervisor: debug: prefix {prefix}, binaries from {}, report to {}, shared memory in {}",
         bin_dir.display(),
@@ -366,32 +364,28 @@ fn run_options(a: RunArgs) -> Result<(RunOptions, PathBuf), ExitCode> {
 
 /// `supervisor run`: the run, its report table, its exit code.
 fn run_command(a: RunArgs) -> ExitCode {
-    // Every catchable signal that would end the supervisor asks for the ordered stop instead, from
-    // the first thing the run does (signal-hook's handlers start no thread, so the shared memory's
-    // namespace below still sees one); ctrlc then takes INT, TERM and HUP over, as before.
+    // First, while the supervisor has one thread: the stack's shared memory (its namespace is the
+    // whole stack's). Then, before anything else the run does, every catchable signal that would
+    // end the supervisor asks for the ordered stop instead: ctrlc takes INT, TERM and HUP (it
+    // starts a thread), signal-hook the others.
+    let shm = supervisor::launch::isolate::place_shared_memory(a.system_shm);
     let interrupted = Arc::new(AtomicBool::new(false));
-    for sig in [
-        rt::sys::SIGINT,
-        rt::sys::SIGTERM,
-        rt::sys::SIGHUP,
-        rt::sys::SIGQUIT,
-        rt::sys::SIGUSR1,
-        rt::sys::SIGUSR2,
-    ] {
-        if let Err(e) = signal_hook::flag::register(sig, interrupted.clone()) {
-            rt::say!("error: cannot install the handler of signal {sig}: {e}");
-            return ExitCode::from(1);
-        }
-    }
-    let (opts, report_dir) = match run_options(a) {
-        Ok(o) => o,
-        Err(code) => return code,
-    };
     let flag = interrupted.clone();
     if let Err(e) = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst)) {
         rt::say!("error: cannot install the Ctrl-C handler: {e}");
         return ExitCode::from(1);
     }
+    for sig in [rt::sys::SIGQUIT, rt::sys::SIGUSR1, rt::sys::SIGUSR2] {
+        if let Err(e) = signal_hook::flag::register(sig, interrupted.clone()) {
+            rt::say!("error: cannot install the handler of signal {sig}: {e}");
+            return ExitCode::from(1);
+        }
+    }
+    let private = shm == supervisor::launch::isolate::SharedMemory::Private;
+    let (opts, report_dir) = match run_options(a, private) {
+        Ok(o) => o,
+        Err(code) => return code,
+    };
     match run(opts, interrupted) {
         Ok(report) => {
             rt::out!("{}", report.table());
