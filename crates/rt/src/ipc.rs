@@ -303,12 +303,10 @@ pub fn private_root_in(base: &Path) -> Result<PrivateRoot> {
             path: base.display().to_string(),
             cause,
         })?;
-        let p = base.join(format!("robot-stack-{uid}-{:08x}", nonce as u32));
+        let p = base.join(format!("{}{:08x}", fallback_prefix(), nonce as u32));
         match std::fs::DirBuilder::new().mode(0o700).create(&p) {
             Ok(()) => {
-                let lock = crate::sys::open_dir_nofollow(&p)
-                    .and_then(|fd| crate::sys::try_lock_exclusive(fd.as_fd()).map(|_| fd))
-                    .map_err(creating(&p))?;
+                let lock = lock_dir(&p).map(|(fd, _)| fd).map_err(creating(&p))?;
                 return Ok(PrivateRoot {
                     path: p,
                     fallback: true,
@@ -329,7 +327,7 @@ const FALLBACK_SETTLE: std::time::Duration = std::time::Duration::from_secs(2);
 /// whose supervisor died: their lock could be taken, and is held (the fd returned) while the caller
 /// sweeps them.
 pub fn stale_fallback_roots(base: &Path) -> Vec<(PathBuf, std::os::fd::OwnedFd)> {
-    let name_start = format!("robot-stack-{}-", crate::sys::euid());
+    let name_start = fallback_prefix();
     let Ok(rd) = std::fs::read_dir(base) else {
         return Vec::new();
     };
@@ -348,12 +346,23 @@ pub fn stale_fallback_roots(base: &Path) -> Vec<(PathBuf, std::os::fd::OwnedFd)>
             })
         })
         .filter_map(|e| {
-            let fd = crate::sys::open_dir_nofollow(&e.path()).ok()?;
-            crate::sys::try_lock_exclusive(fd.as_fd())
-                .ok()?
-                .then_some((e.path(), fd))
+            let (fd, taken) = lock_dir(&e.path()).ok()?;
+            taken.then_some((e.path(), fd))
         })
         .collect()
+}
+
+/// How this user's fallback roots are named: this, then 8 hex digits.
+fn fallback_prefix() -> String {
+    format!("robot-stack-{}-", crate::sys::euid())
+}
+
+/// The directory at `path` opened (no symlink followed) and whether its exclusive `flock` was
+/// taken (held while the fd is open).
+fn lock_dir(path: &Path) -> std::io::Result<(std::os::fd::OwnedFd, bool)> {
+    let fd = crate::sys::open_dir_nofollow(path)?;
+    let taken = crate::sys::try_lock_exclusive(fd.as_fd())?;
+    Ok((fd, taken))
 }
 
 /// The shared-memory files of `run`: (path, owner uid).

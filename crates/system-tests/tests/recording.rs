@@ -163,6 +163,14 @@ fn events_are_written_as_they_happen_to_stderr_events_jsonl_and_the_recording() 
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
 
+/// The hidden files (a temporary file is one) of a report directory.
+fn hidden_files(dir: &std::path::Path) -> Vec<String> {
+    (std::fs::read_dir(dir).unwrap().flatten())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with('.'))
+        .collect()
+}
+
 /// The states of a recording cut short, as the standard reader streams them up to its last
 /// complete chunk: how many, and the log time of the last (ns since 1970).
 fn states_until_cut(bytes: &[u8]) -> (u64, u64) {
@@ -204,12 +212,7 @@ fn a_supervisor_killed_mid_run_leaves_a_readable_recording_and_no_temporary_file
             lost_s < 3.0,
             "kill {i}: the last state read back is {lost_s:.3} s old"
         );
-        let hidden: Vec<_> = std::fs::read_dir(run.report_dir())
-            .unwrap()
-            .flatten()
-            .map(|e| e.file_name().to_string_lossy().into_owned())
-            .filter(|n| n.starts_with('.'))
-            .collect();
+        let hidden = hidden_files(&run.report_dir());
         assert!(hidden.is_empty(), "kill {i}: {hidden:?}");
         // The children end with their supervisor; its run directory is the next run's to sweep.
         let t = std::time::Instant::now();
@@ -272,12 +275,7 @@ fn a_disk_that_fills_cuts_the_recording_back_to_its_last_complete_chunk() {
     assert!(states >= 500, "{states} states read back");
     let all_read = mcap::MessageStream::new(&bytes).unwrap().all(|m| m.is_ok());
     assert!(all_read, "a partial record after the last chunk");
-    let hidden: Vec<_> = std::fs::read_dir(&report)
-        .unwrap()
-        .flatten()
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n.starts_with('.'))
-        .collect();
+    let hidden = hidden_files(&report);
     assert!(hidden.is_empty(), "{hidden:?}");
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));

@@ -77,9 +77,7 @@ impl PrefixLock {
                     path: path.display().to_string(),
                 });
             }
-            let same = std::fs::symlink_metadata(&path)
-                .is_ok_and(|now| now.ino() == md.ino() && now.dev() == md.dev());
-            if same {
+            if is_at(&file, &path) {
                 return Ok(PrefixLock { path, file });
             }
         }
@@ -89,12 +87,18 @@ impl PrefixLock {
 
 impl Drop for PrefixLock {
     fn drop(&mut self) {
-        use std::os::unix::fs::MetadataExt as _;
-        let ours = (self.file.metadata().ok()).zip(std::fs::symlink_metadata(&self.path).ok());
-        if ours.is_some_and(|(a, b)| a.ino() == b.ino() && a.dev() == b.dev()) {
+        if is_at(&self.file, &self.path) {
             let _ = std::fs::remove_file(&self.path);
         }
     }
+}
+
+/// Whether the open `file` is the one at `path` now (the same device and inode).
+fn is_at(file: &std::fs::File, path: &Path) -> bool {
+    use std::os::unix::fs::MetadataExt as _;
+    (file.metadata().ok())
+        .zip(std::fs::symlink_metadata(path).ok())
+        .is_some_and(|(a, b)| a.ino() == b.ino() && a.dev() == b.dev())
 }
 
 type Result<T> = std::result::Result<T, RunDirError>;

@@ -102,11 +102,6 @@ impl SoakCounts {
                 s.total_ms
             );
         }
-        let kinds: Vec<String> = self
-            .by_kind
-            .iter()
-            .map(|(k, n)| format!("{k} {n}"))
-            .collect();
         let accounted: f64 = self.by_kind.values().sum();
         rt::outln!(
             "host stalls {} (total {:.1} ms, longest {:.1} ms): {}; one CPU by CPU{} (of the \
@@ -114,7 +109,7 @@ impl SoakCounts {
             self.stalls,
             self.stall_ms,
             self.longest_ms,
-            kinds.join(", "),
+            pairs(&self.by_kind),
             by_name(&self.by_cpu)
         );
     }
@@ -191,6 +186,14 @@ pub fn soak(
     Ok(())
 }
 
+/// `"a 2, b 1"` of a count per name.
+fn pairs<K: std::fmt::Display, V: std::fmt::Display>(
+    m: &std::collections::BTreeMap<K, V>,
+) -> String {
+    let parts: Vec<String> = m.iter().map(|(k, v)| format!("{k} {v}")).collect();
+    parts.join(", ")
+}
+
 /// `" (a 2, b 1)"` of a count per name, empty when there is none.
 fn by_name<K: std::fmt::Display, V: std::fmt::Display>(
     m: &std::collections::BTreeMap<K, V>,
@@ -198,6 +201,5 @@ fn by_name<K: std::fmt::Display, V: std::fmt::Display>(
     if m.is_empty() {
         return String::new();
     }
-    let parts: Vec<String> = m.iter().map(|(k, v)| format!("{k} {v}")).collect();
-    format!(" ({})", parts.join(", "))
+    format!(" ({})", pairs(m))
 }
