@@ -64,11 +64,7 @@ pub fn curve_of<T: Counter>(label: &str, h: &Histogram<T>) -> Option<Curve> {
 pub fn ensure_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
-        let _ = register_font(
-            "sans-serif",
-            FontStyle::Normal,
-            epaint_default_fonts::UBUNTU_LIGHT,
-        );
+        let _ = register_font("sans-serif", FontStyle::Normal, ttf_noto_sans::REGULAR);
     });
 }
 

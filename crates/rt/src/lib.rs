@@ -36,6 +36,7 @@ pub mod priority;
 pub mod schedule;
 pub mod steal;
 pub mod sys;
+pub mod table;
 pub mod task;
 pub mod verbosity;
 

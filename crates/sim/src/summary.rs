@@ -154,15 +154,11 @@ impl Summary {
                 .map(|r| format!(", real-time factor {r:.0}x"))
                 .unwrap_or_default()
         );
-        s += &format!("{:<38} {:>12} {:>12}\n", "", "x", "y");
-        for (name, g) in ROWS.iter() {
-            s += &format!(
-                "{:<38} {:>12} {:>12}\n",
-                name,
-                g(&self.axes[0]),
-                g(&self.axes[1])
-            );
-        }
+        s += &rt::table::render(
+            ["", "x", "y"],
+            ROWS.iter()
+                .map(|(name, g)| [name.to_string(), g(&self.axes[0]), g(&self.axes[1])]),
+        );
         s += &format!(
             "time at the torque limit: motor 1 {:.3} s, motor 2 {:.3} s; warnings: TDE error {}, \
              adaptive gain {}, drive saturated {}\n",

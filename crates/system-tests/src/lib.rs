@@ -23,15 +23,11 @@ pub fn scenario(name: &str) -> robot_config::Config {
 
 /// Whether a command line (NUL-separated) belongs to a run of `prefix`: the supervisor's
 /// `--prefix <prefix>`, or a child's `--run-id <prefix>_<nonce>`.
-fn cmdline_of_prefix(cmd: &[u8], prefix: &str) -> bool {
-    let args: Vec<&[u8]> = cmd.split(|b| *b == 0).collect();
+fn cmdline_of_prefix(args: &[String], prefix: &str) -> bool {
     args.windows(2).any(|w| {
-        (w[0] == b"--prefix" && w[1] == prefix.as_bytes())
-            || (w[0] == b"--run-id"
-                && std::str::from_utf8(w[1])
-                    .ok()
-                    .and_then(|s| RunId::parse(s).ok())
-                    .is_some_and(|r| r.prefix().as_str() == prefix))
+        (w[0] == "--prefix" && w[1] == prefix)
+            || (w[0] == "--run-id"
+                && RunId::parse(&w[1]).is_ok_and(|r| r.prefix().as_str() == prefix))
     })
 }
 
@@ -104,31 +100,16 @@ pub fn files_of(prefix: &str) -> Vec<String> {
 
 /// Live processes of a run of `prefix` (see `cmdline_of_prefix`): (pid, comm). Zombies are left out.
 pub fn processes_of(prefix: &str) -> Vec<(i32, String)> {
-    let mut v = Vec::new();
-    let Ok(rd) = std::fs::read_dir("/proc") else {
-        return v;
+    let Ok(all) = procfs::process::all_processes() else {
+        return Vec::new();
     };
-    for e in rd.flatten() {
-        let Some(pid) = e.file_name().to_str().and_then(|s| s.parse::<i32>().ok()) else {
-            continue;
-        };
-        let Ok(cmd) = std::fs::read(e.path().join("cmdline")) else {
-            continue;
-        };
-        if !cmdline_of_prefix(&cmd, prefix) {
-            continue;
-        }
-        let stat = std::fs::read_to_string(e.path().join("stat")).unwrap_or_default();
-        if stat.contains(") Z ") {
-            continue;
-        }
-        let comm = std::fs::read_to_string(e.path().join("comm"))
-            .unwrap_or_default()
-            .trim()
-            .to_string();
-        v.push((pid, comm));
-    }
-    v
+    all.flatten()
+        .filter(|p| p.cmdline().is_ok_and(|c| cmdline_of_prefix(&c, prefix)))
+        .filter_map(|p| {
+            let stat = p.stat().ok()?;
+            (stat.state != 'Z').then_some((p.pid, stat.comm))
+        })
+        .collect()
 }
 
 /// The seeded generator of a reproducible fault campaign.
@@ -168,4 +149,17 @@ pub fn check_cli_contract(bin: &str) {
         .expect("running with a missing config");
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/x.toml"));
+}
+
+/// The one-letter state of process `pid` (procfs's `/proc/<pid>/stat`), None once it is gone or
+/// reaped.
+pub fn proc_state(pid: i32) -> Option<char> {
+    Some(procfs::process::Process::new(pid).ok()?.stat().ok()?.state)
+}
+
+/// The command line of process `pid` (procfs's `/proc/<pid>/cmdline`); empty once it is gone.
+pub fn cmdline(pid: i32) -> Vec<String> {
+    procfs::process::Process::new(pid)
+        .and_then(|p| p.cmdline())
+        .unwrap_or_default()
 }

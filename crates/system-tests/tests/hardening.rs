@@ -10,6 +10,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::*;
+use system_tests::proc_state;
 
 const NOBODY: u32 = 65534;
 
@@ -42,11 +43,7 @@ fn chown_nobody(p: &Path) {
 /// The config path on a running child's command line.
 fn child_config_path(prefix: &str, binary: &str) -> PathBuf {
     let pid = child_pid(prefix, binary);
-    let cmd = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap();
-    let args: Vec<String> = cmd
-        .split(|b| *b == 0)
-        .map(|a| String::from_utf8_lossy(a).into_owned())
-        .collect();
+    let args = system_tests::cmdline(pid);
     let i = args.iter().position(|a| a == "--config").unwrap();
     PathBuf::from(&args[i + 1])
 }
@@ -56,11 +53,8 @@ fn wait_gone(pids: &[i32], within: Duration) {
     while pids.iter().any(|p| rt::sys::process_exists(*p)) {
         let alive: Vec<_> = pids
             .iter()
-            .filter(|p| {
-                // A zombie is gone for our purpose (reaped by whoever is its parent).
-                std::fs::read_to_string(format!("/proc/{p}/stat"))
-                    .is_ok_and(|s| !s.contains(") Z "))
-            })
+            // A zombie is gone for our purpose (reaped by whoever is its parent).
+            .filter(|p| proc_state(**p).is_some_and(|s| s != 'Z'))
             .collect();
         if alive.is_empty() {
             return;
@@ -716,12 +710,6 @@ fn an_estimator_restart_under_way_when_the_run_ends_leaves_no_process() {
             processes_of(&prefix)
         );
     }
-}
-
-/// The one-letter state of process `pid` (`/proc/<pid>/stat`), None once it is gone or reaped.
-fn proc_state(pid: i32) -> Option<char> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    stat.rsplit_once(") ")?.1.chars().next()
 }
 
 /// A plant stopped again right after the shutdown continued it: the shutdown's wait runs out, the

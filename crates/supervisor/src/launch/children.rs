@@ -1,6 +1,7 @@
 //! The run's children: started children are always killed and reaped.
 
 use std::cell::Cell;
+use std::os::fd::{AsRawFd, OwnedFd};
 use std::process::Child;
 use std::rc::Rc;
 
@@ -11,7 +12,10 @@ use robot_config::Process;
 /// pidfd, readable when it exits, so the monitor wakes at once.
 pub(crate) struct Children {
     pub(crate) procs: PerProcess<Option<Child>>,
+    /// The pidfds' numbers, which the monitor's wait polls (-1: none).
     pub(crate) pidfds: Rc<PerProcess<Cell<i32>>>,
+    /// The pidfds themselves: a number in `pidfds` stays open while its fd is here.
+    owned_pidfds: PerProcess<Option<OwnedFd>>,
 }
 
 impl Children {
@@ -19,20 +23,20 @@ impl Children {
         Children {
             procs: PerProcess::from_fn(|_| None),
             pidfds: Rc::new(PerProcess::from_fn(|_| Cell::new(-1))),
+            owned_pidfds: PerProcess::from_fn(|_| None),
         }
     }
     pub(crate) fn set(&mut self, p: Process, c: Child) {
         // No pidfd (an older kernel) only loses the early wake.
-        let fd = rt::sys::pidfd_open(c.id() as i32).unwrap_or(-1);
+        let fd = rt::sys::pidfd_open(c.id() as i32);
         self.close_pidfd(p);
-        self.pidfds[p].set(fd);
+        self.pidfds[p].set(fd.as_ref().map_or(-1, |f| f.as_raw_fd()));
+        self.owned_pidfds[p] = fd;
         self.procs[p] = Some(c);
     }
-    pub(crate) fn close_pidfd(&self, p: Process) {
-        let fd = self.pidfds[p].replace(-1);
-        if fd >= 0 {
-            rt::sys::close(fd);
-        }
+    pub(crate) fn close_pidfd(&mut self, p: Process) {
+        self.pidfds[p].set(-1);
+        self.owned_pidfds[p] = None;
     }
     pub(crate) fn pid(&self, p: Process) -> Option<i32> {
         self.procs[p].as_ref().map(|c| c.id() as i32)

@@ -201,41 +201,39 @@ pub(crate) fn append_record(path: &Path, name: &str, pid: i32) -> std::io::Resul
     writeln!(f, "{name} {pid} {start}")
 }
 
+/// Process `pid` in /proc (procfs).
+fn proc_of(pid: i32) -> Option<procfs::process::Process> {
+    procfs::process::Process::new(pid).ok()
+}
+
 /// The start time of process `pid` (clock ticks since boot, field 22 of /proc/<pid>/stat); None
 /// when there is no such process or it is a zombie.
 fn start_time(pid: i32) -> Option<u64> {
-    let s = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    let rest = &s[s.rfind(')')? + 1..];
-    let mut f = rest.split_whitespace();
-    if f.next()? == "Z" {
-        return None;
-    }
-    f.nth(18)?.parse().ok()
+    let stat = proc_of(pid)?.stat().ok()?;
+    (stat.state != 'Z').then_some(stat.starttime)
 }
 
 /// This boot's id (`/proc/sys/kernel/random/boot_id`); empty when unknown.
 fn boot_id() -> String {
-    std::fs::read_to_string("/proc/sys/kernel/random/boot_id")
+    procfs::sys::kernel::random::boot_id()
         .map(|s| s.trim().to_string())
         .unwrap_or_default()
 }
 
 /// The effective uid of process `pid` (`Uid:` of /proc/<pid>/status).
 fn owner(pid: i32) -> Option<u32> {
-    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    let line = s.lines().find(|l| l.starts_with("Uid:"))?;
-    line.split_whitespace().nth(2)?.parse().ok()
+    Some(proc_of(pid)?.status().ok()?.euid)
 }
 
 /// Whether the command line of process `pid` names run `run` (`--run-id <run>`, as every child's).
 fn names_run(pid: i32, run: &RunId) -> bool {
-    let Ok(cmd) = std::fs::read(format!("/proc/{pid}/cmdline")) else {
+    let Some(cmd) = proc_of(pid).and_then(|p| p.cmdline().ok()) else {
         return false;
     };
-    let mut args = cmd.split(|b| *b == 0);
+    let mut args = cmd.iter();
     while let Some(a) = args.next() {
-        if a == b"--run-id" {
-            return args.next() == Some(run.as_str().as_bytes());
+        if a == "--run-id" {
+            return args.next().map(String::as_str) == Some(run.as_str());
         }
     }
     false

@@ -404,18 +404,13 @@ impl StealSample {
     }
 }
 
-/// Parses the per-CPU steal column of /proc/stat (USER_HZ ticks) into ns.
-pub fn parse_steal(proc_stat: &str, user_hz: u64) -> Vec<u64> {
-    proc_stat
-        .lines()
-        .filter(|l| l.starts_with("cpu") && l.as_bytes().get(3).is_some_and(u8::is_ascii_digit))
-        .map(|l| {
-            l.split_whitespace()
-                .nth(8)
-                .and_then(|v| v.parse::<u64>().ok())
-                .unwrap_or(0)
-                * (1_000_000_000 / user_hz.max(1))
-        })
+/// Each CPU's steal time since boot, ns, in CPU order (the `cpuN` lines of /proc/stat, through
+/// procfs); 0 for a CPU whose kernel reports none.
+pub fn steal_per_cpu(stats: &procfs::KernelStats) -> Vec<u64> {
+    stats
+        .cpu_time
+        .iter()
+        .map(|c| c.steal_duration().map_or(0, |d| d.as_nanos() as u64))
         .collect()
 }
 
@@ -637,9 +632,18 @@ mod tests {
 
     #[test]
     fn steal_time_is_read_per_cpu() {
-        let text =
-            "cpu  1 2 3 4 5 6 7 8 0 0\ncpu0 1 0 0 0 0 0 0 3 0 0\ncpu1 1 0 0 0 0 0 0 100 0 0\n";
-        assert_eq!(parse_steal(text, 100), vec![30 * MS, 1000 * MS]);
+        let text = "cpu  1 2 3 4 5 6 7 8 0 0\ncpu0 1 0 0 0 0 0 0 3 0 0\n\
+                    cpu1 1 0 0 0 0 0 0 100 0 0\nctxt 1\nbtime 0\nprocesses 1\n";
+        let info = procfs::ExplicitSystemInfo {
+            boot_time_secs: 0,
+            ticks_per_second: 100,
+            page_size: 4096,
+            is_little_endian: true,
+        };
+        let stats =
+            <procfs::KernelStats as procfs::FromBufReadSI>::from_buf_read(text.as_bytes(), &info)
+                .unwrap();
+        assert_eq!(steal_per_cpu(&stats), vec![30 * MS, 1000 * MS]);
         let a = StealSample {
             at_ns: 0,
             steal_ns: vec![30 * MS, 1000 * MS],

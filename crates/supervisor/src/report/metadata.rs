@@ -41,7 +41,8 @@ fn read(path: &str) -> Option<String> {
 impl RunMetadata {
     /// This run, now.
     pub fn now(private_shared_memory: bool) -> RunMetadata {
-        let cpuinfo = read("/proc/cpuinfo").unwrap_or_default();
+        use procfs::Current;
+        let build = procfs::sys::kernel::BuildInfo::current();
         RunMetadata {
             schema_version: REPORT_SCHEMA_VERSION,
             program_version: rt::VERSION.to_string(),
@@ -50,13 +51,11 @@ impl RunMetadata {
             command_line: std::env::args().collect(),
             kernel_release: read("/proc/sys/kernel/osrelease").unwrap_or_default(),
             preempt_rt: read("/sys/kernel/realtime").as_deref() == Some("1")
-                || read("/proc/sys/kernel/version").is_some_and(|v| v.contains("PREEMPT_RT")),
+                || build.is_ok_and(|b| b.preemptrt()),
             cpu_count: std::thread::available_parallelism().map_or(0, |n| n.get()),
-            cpu_model: cpuinfo
-                .lines()
-                .find(|l| l.starts_with("model name"))
-                .and_then(|l| l.split_once(':'))
-                .map(|(_, m)| m.trim().to_string())
+            cpu_model: procfs::CpuInfo::current()
+                .ok()
+                .and_then(|c| c.model_name(0).map(|m| m.trim().to_string()))
                 .unwrap_or_default(),
             cpu_governor: read("/sys/devices/system/cpu/cpu0/cpufreq/scaling_governor"),
             isolated_cpus: read("/sys/devices/system/cpu/isolated").unwrap_or_default(),

@@ -318,24 +318,34 @@ impl RunReport {
                 None => "cpu_dma_latency not held".to_string(),
             }
         );
-        s += &format!(
-            "{:<24} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}\n",
-            "metric (us)", "count", "min", "p50", "p90", "p99", "p99.9", "p99.99", "max"
+        let header = [
+            "metric (us)",
+            "count",
+            "min",
+            "p50",
+            "p90",
+            "p99",
+            "p99.9",
+            "p99.99",
+            "max",
+        ];
+        s += &rt::table::render(
+            header,
+            self.metrics.iter().map(|(name, p)| {
+                let ns = [
+                    p.min_ns,
+                    p.p50_ns,
+                    p.p90_ns,
+                    p.p99_ns,
+                    p.p99_9_ns,
+                    p.p99_99_ns,
+                    p.max_ns,
+                ];
+                [name.clone(), p.count.to_string()]
+                    .into_iter()
+                    .chain(ns.map(us))
+            }),
         );
-        for (name, p) in &self.metrics {
-            s += &format!(
-                "{:<24} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}\n",
-                name,
-                p.count,
-                us(p.min_ns),
-                us(p.p50_ns),
-                us(p.p90_ns),
-                us(p.p99_ns),
-                us(p.p99_9_ns),
-                us(p.p99_99_ns),
-                us(p.max_ns)
-            );
-        }
         s
     }
 

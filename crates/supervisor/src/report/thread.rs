@@ -14,7 +14,7 @@ use crate::monitor::fault_schedule::FaultAction;
 use crate::monitor::metrics::{HistogramSet, Metric};
 use crate::monitor::observer::Observer;
 use crate::monitor::stall::{
-    Placement, Seen, StallEvent, StallKind, StealSample, classify, parse_steal,
+    Placement, Seen, StallEvent, StallKind, StealSample, classify, steal_per_cpu,
 };
 use crate::report::StallRecord;
 use crate::report::events::EventLog;
@@ -228,11 +228,11 @@ const STEAL_AFTER_NS: u64 = 30_000_000;
 /// What is kept of the steal samples and of the sentinel's wake-ups, ns of history.
 const KEPT_NS: u64 = 4_000_000_000;
 
-fn steal_now(user_hz: u64) -> Option<StealSample> {
-    let text = std::fs::read_to_string("/proc/stat").ok()?;
+fn steal_now() -> Option<StealSample> {
+    let stats = <procfs::KernelStats as procfs::CurrentSI>::current().ok()?;
     Some(StealSample {
         at_ns: rt::clock::monotonic_ns(),
-        steal_ns: parse_steal(&text, user_hz),
+        steal_ns: steal_per_cpu(&stats),
     })
 }
 
@@ -241,7 +241,6 @@ fn steal_now(user_hz: u64) -> Option<StealSample> {
 pub(crate) struct StallBook {
     placement: Placement,
     base_ns: u64,
-    user_hz: u64,
     samples: VecDeque<StealSample>,
     /// The report thread's own wake-ups: (deadline, wake), ns.
     sentinel: VecDeque<(u64, u64)>,
@@ -255,7 +254,6 @@ impl StallBook {
         StallBook {
             placement,
             base_ns,
-            user_hz: rt::sys::clock_ticks_per_s(),
             samples: VecDeque::new(),
             sentinel: VecDeque::new(),
             pending: Vec::new(),
@@ -281,7 +279,7 @@ impl StallBook {
     }
 
     fn sample(&mut self) {
-        if let Some(s) = steal_now(self.user_hz) {
+        if let Some(s) = steal_now() {
             let at = s.at_ns;
             self.samples.push_back(s);
             while self.samples.front().is_some_and(|f| f.at_ns + KEPT_NS < at) {

@@ -170,24 +170,15 @@ pub fn ratios(a: &RunReport, b: &RunReport) -> Ratios {
 
 /// The table of a comparison, values in us.
 pub fn table(r: &Ratios) -> String {
-    let mut s = format!(
-        "{:<24} {:>8} {:>12} {:>12} {:>8}\n",
-        "metric", "pct", "A (us)", "B (us)", "B / A"
-    );
-    for (m, row) in r {
-        for name in PERCENTILES {
+    let us = |ns: u64| format!("{:.1}", ns as f64 / 1e3);
+    let rows = r.iter().flat_map(|(m, row)| {
+        PERCENTILES.into_iter().map(move |name| {
             let (a, b, ratio) = row[name];
-            s += &format!(
-                "{:<24} {:>8} {:>12.1} {:>12.1} {:>8}\n",
-                m,
-                name,
-                a as f64 / 1e3,
-                b as f64 / 1e3,
-                ratio.map_or("-".to_string(), |x| format!("{x:.3}"))
-            );
-        }
-    }
-    s
+            let ratio = ratio.map_or("-".to_string(), |x| format!("{x:.3}"));
+            [m.to_string(), name.to_string(), us(a), us(b), ratio]
+        })
+    });
+    rt::table::render(["metric", "pct", "A (us)", "B (us)", "B / A"], rows)
 }
 
 /// The thresholds crossed, each as a sentence (`b`: the compared run, for absolute limits and

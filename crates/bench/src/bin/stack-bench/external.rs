@@ -344,7 +344,9 @@ fn count_leftovers(kind: &str, prefix: &str, pids: &[i32], t: &mut Tally) {
         .iter()
         .copied()
         .filter(|p| {
-            std::fs::read_to_string(format!("/proc/{p}/stat")).is_ok_and(|s| !s.contains(") Z "))
+            procfs::process::Process::new(*p)
+                .and_then(|p| p.stat())
+                .is_ok_and(|s| s.state != 'Z')
         })
         .filter(|p| processes_of(prefix).iter().any(|(q, _)| q == p))
         .collect();
@@ -411,31 +413,29 @@ pub fn campaign(count: u32, seed: u64, out: &Path) -> Result<()> {
 
 fn print(count: u32, seed: u64, tallies: &BTreeMap<String, Tally>) {
     rt::outln!("external fault campaign: {count} faults, seed {seed}");
-    rt::outln!(
-        "{:<50} {:>4} {:>8} {:>6} {:>9} {:>6}   outcomes (the faulted supervisor's end)",
+    let header = [
         "fault",
         "n",
         "orphans",
         "stale",
         "relaunch",
-        "hangs"
-    );
+        "hangs",
+        "outcomes (the faulted supervisor's end)",
+    ];
     let mut total = Tally::default();
+    let mut rows = Vec::new();
     for (k, t) in tallies {
         let o: Vec<String> = t
             .outcomes
             .iter()
             .map(|(o, n)| format!("{n} x {o}"))
             .collect();
-        rt::outln!(
-            "{:<50} {:>4} {:>8} {:>6} {:>9} {:>6}   {}",
-            k,
-            t.n,
-            t.orphans,
-            t.stale_files,
-            t.relaunch_failures,
-            t.hangs,
-            o.join(", ")
+        let counts = [t.n, t.orphans, t.stale_files, t.relaunch_failures, t.hangs];
+        rows.push(
+            std::iter::once(k.clone())
+                .chain(counts.map(|c| c.to_string()))
+                .chain([o.join(", ")])
+                .collect::<Vec<_>>(),
         );
         total.hangs += t.hangs;
         total.n += t.n;
@@ -443,6 +443,7 @@ fn print(count: u32, seed: u64, tallies: &BTreeMap<String, Tally>) {
         total.stale_files += t.stale_files;
         total.relaunch_failures += t.relaunch_failures;
     }
+    rt::out!("{}", rt::table::render_aligned(header, rows, &[0, 6]));
     rt::outln!(
         "total: {} faults, {} with orphans, {} with stale files, {} relaunch failures, {} hangs",
         total.n,

@@ -77,21 +77,11 @@ fn cyclictest(duration: u64, interval_us: u32, cpu: Option<usize>) -> Result<His
     Ok(h)
 }
 
-/// (utime + stime in clock ticks, VmRSS in kB) of a process.
+/// (utime + stime in clock ticks, VmRSS in kB) of a process (procfs).
 fn usage(pid: i32) -> Option<(u64, u64)> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    let after = &stat[stat.rfind(')')? + 2..];
-    let f: Vec<&str> = after.split_whitespace().collect();
-    let ticks = f.get(11)?.parse::<u64>().ok()? + f.get(12)?.parse::<u64>().ok()?;
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    let rss = status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))?
-        .split_whitespace()
-        .next()?
-        .parse()
-        .ok()?;
-    Some((ticks, rss))
+    let p = procfs::process::Process::new(pid).ok()?;
+    let stat = p.stat().ok()?;
+    Some((stat.utime + stat.stime, p.status().ok()?.vmrss?))
 }
 
 struct StackRun {
@@ -202,17 +192,11 @@ fn us(ns: u64) -> f64 {
     ns as f64 / 1e3
 }
 
-fn pct_row(name: &str, p: &Percentiles) {
-    rt::outln!(
-        "{:<34} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>10}",
-        name,
-        us(p.p50_ns),
-        us(p.p90_ns),
-        us(p.p99_ns),
-        us(p.p99_9_ns),
-        us(p.max_ns),
-        p.count
-    );
+/// A row of the percentile table: the name, p50 to max in us, and the count.
+fn pct_row(name: &str, p: &Percentiles) -> [String; 7] {
+    let us = |ns: u64| format!("{:.1}", us(ns));
+    let [a, b, c, d, e] = [p.p50_ns, p.p90_ns, p.p99_ns, p.p99_9_ns, p.max_ns].map(us);
+    [name.to_string(), a, b, c, d, e, p.count.to_string()]
 }
 
 /// `a / b`, or "-" without b.
@@ -241,31 +225,25 @@ fn print_percentiles(
     run: &StackRun,
 ) -> (BTreeMap<String, Percentiles>, Option<Percentiles>) {
     rt::outln!("\n== {label}");
-    rt::outln!(
-        "{:<34} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10}",
-        "metric (us)",
-        "p50",
-        "p90",
-        "p99",
-        "p99.9",
-        "max",
-        "count"
-    );
+    let header = ["metric (us)", "p50", "p90", "p99", "p99.9", "max", "count"];
+    let mut rows = Vec::new();
     let cyc = limits.cyclictest.as_ref().map(Percentiles::of);
     if let Some(p) = &cyc {
-        pct_row(&format!("limit: cyclictest ({period_us} us, FIFO 80)"), p);
+        rows.push(pct_row(
+            &format!("limit: cyclictest ({period_us} us, FIFO 80)"),
+            p,
+        ));
     }
     if let Some(p) = &limits.ping_same {
-        pct_row("limit: ipc-ping, one CPU", p);
+        rows.push(pct_row("limit: ipc-ping, one CPU", p));
     }
     if let Some(p) = &limits.ping_cross {
-        pct_row("limit: ipc-ping, across CPUs", p);
+        rows.push(pct_row("limit: ipc-ping, across CPUs", p));
     }
     let metrics: BTreeMap<String, Percentiles> =
         serde_json::from_value(run.report["metrics"].clone()).unwrap_or_default();
-    for (name, p) in &metrics {
-        pct_row(name, p);
-    }
+    rows.extend(metrics.iter().map(|(name, p)| pct_row(name, p)));
+    rt::out!("{}", rt::table::render(header, rows));
     (metrics, cyc)
 }
 
@@ -301,17 +279,13 @@ fn print_ratios(
             sum(|p| p.p99_ns),
         ),
     ];
-    rt::outln!("{:<42} {:>9} {:>9}", "ratio to the limit", "p50", "p99");
-    for (name, m, l50, l99) in rows {
-        if let Some(m) = m {
-            rt::outln!(
-                "{:<42} {:>9} {:>9}",
-                name,
-                ratio(m.p50_ns, l50),
-                ratio(m.p99_ns, l99)
-            );
-        }
-    }
+    let rows = rows.into_iter().filter_map(|(name, m, l50, l99)| {
+        m.map(|m| [name.to_string(), ratio(m.p50_ns, l50), ratio(m.p99_ns, l99)])
+    });
+    rt::out!(
+        "{}",
+        rt::table::render(["ratio to the limit", "p50", "p99"], rows)
+    );
 }
 
 /// A safe stop or a restart during the measurement (it is then not nominal), and the host stalls.

@@ -196,8 +196,7 @@ fn print_campaign(
     brk: &BTreeMap<String, Histogram<u64>>,
 ) {
     rt::outln!("fault campaign: {count} faults, seed {seed}");
-    rt::outln!(
-        "{:<18} {:>6} {:>10} {:>10} {:>10}   {:>10} {:>10} {:>10}",
+    let header = [
         "fault",
         "n",
         "det p50",
@@ -205,8 +204,9 @@ fn print_campaign(
         "det max",
         "brake p50",
         "brake p99",
-        "brake max"
-    );
+        "brake max",
+        "outcomes",
+    ];
     let ms = |h: Option<&Histogram<u64>>, q: f64| {
         h.map(|h| {
             format!(
@@ -221,24 +221,23 @@ fn print_campaign(
         })
         .unwrap_or_else(|| "-".into())
     };
-    for (kind, o) in outcomes {
+    let rows = outcomes.iter().map(|(kind, o)| {
         let n: u32 = o.values().sum();
         let (d, b) = (det.get(kind), brk.get(kind));
-        rt::outln!(
-            "{:<18} {:>6} {:>10} {:>10} {:>10}   {:>10} {:>10} {:>10}",
-            kind,
-            n,
+        let said: Vec<String> = o.iter().map(|(r, c)| format!("{c} x {r}")).collect();
+        [
+            kind.clone(),
+            n.to_string(),
             ms(d, 0.5),
             ms(d, 0.99),
             ms(d, 1.0),
             ms(b, 0.5),
             ms(b, 0.99),
-            ms(b, 1.0)
-        );
-        for (r, c) in o {
-            rt::outln!("    {c:>4} x {r}");
-        }
-    }
+            ms(b, 1.0),
+            said.join(", "),
+        ]
+    });
+    rt::out!("{}", rt::table::render_aligned(header, rows, &[0, 8]));
     rt::outln!(
         "(latencies in ms: detection = fault onset to trigger; brake = trigger to the first state showing the plant braking)"
     );
