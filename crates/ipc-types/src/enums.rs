@@ -16,6 +16,11 @@ macro_rules! wire_enum {
                 match self { $($name::$v => stringify!($v)),+ }
             }
         }
+        impl crate::recorded::Named for $name {
+            const NAMES: &'static [&'static str] = &[$(stringify!($v)),+];
+            fn from_wire(v: u8) -> Option<Self> { $name::from_wire(v) }
+            fn name(self) -> &'static str { $name::name(self) }
+        }
     };
 }
 
@@ -128,6 +133,17 @@ impl Process {
     /// The binary's name.
     pub fn binary(self) -> &'static str {
         PROCESS_NAMES[self as usize].1
+    }
+}
+
+impl crate::recorded::Named for Process {
+    const NAMES: &'static [&'static str] =
+        &[PROCESS_NAMES[0].0, PROCESS_NAMES[1].0, PROCESS_NAMES[2].0];
+    fn from_wire(v: u8) -> Option<Self> {
+        Process::from_wire(v)
+    }
+    fn name(self) -> &'static str {
+        Process::name(self)
     }
 }
 

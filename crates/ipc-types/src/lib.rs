@@ -7,6 +7,7 @@
 mod enums;
 mod messages;
 mod names;
+pub mod recorded;
 
 pub use enums::*;
 pub use messages::*;

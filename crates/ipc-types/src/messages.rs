@@ -2,7 +2,8 @@
 
 use iceoryx2::prelude::*;
 
-use crate::{PROTOCOL_VERSION, Versioned};
+use crate::recorded::{by_name, flag, names, none_if_max};
+use crate::{BrakeCause, ChildState, DriveMode, EndCause, PROTOCOL_VERSION, Process, Versioned};
 
 macro_rules! versioned {
     ($t:ty, $name:expr) => {
@@ -16,15 +17,21 @@ macro_rules! versioned {
 }
 
 /// The plant's state after one period, with the stamps of that period (plant -> all).
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema)]
 #[type_name("robot_stack::PlantState")]
 #[repr(C)]
 pub struct PlantState {
+    /// The version of the message contract (`PROTOCOL_VERSION`).
     pub protocol_version: u32,
-    /// `DriveMode` on the wire.
+    /// The drive's mode (`DriveMode` on the wire).
+    #[serde(serialize_with = "by_name::<DriveMode, _>")]
+    #[schemars(schema_with = "names::<DriveMode>")]
     pub mode: u8,
-    /// `BrakeCause` on the wire.
+    /// Why the drive brakes, `None` while it runs (`BrakeCause` on the wire).
+    #[serde(serialize_with = "by_name::<BrakeCause, _>")]
+    #[schemars(schema_with = "names::<BrakeCause>")]
     pub brake_cause: u8,
+    #[serde(skip)]
     pub _pad: [u8; 2],
     /// Tick number k, from 0 at arming.
     pub seq: u64,
@@ -47,7 +54,10 @@ pub struct PlantState {
     pub wake_ns: u64,
     /// When this state was published, ns.
     pub publish_ns: u64,
-    /// Seq of the state that the command applied in this period answered (u64::MAX: none).
+    /// Seq of the state that the command applied in this period answered (u64::MAX on the wire,
+    /// null recorded: none).
+    #[serde(serialize_with = "none_if_max")]
+    #[schemars(with = "Option<u64>")]
     pub applied_command_seq: u64,
     /// Publish stamp of that command, ns (0: none).
     pub applied_command_publish_ns: u64,
@@ -63,7 +73,10 @@ pub struct PlantState {
     pub published: u64,
     /// The next deadline the plant sleeps for, ns: the tick a command answering this state must beat.
     pub next_tick_ns: u64,
-    /// Seq of the tick at which the drive began to brake (u64::MAX: running).
+    /// Seq of the tick at which the drive began to brake (u64::MAX on the wire, null recorded:
+    /// running).
+    #[serde(serialize_with = "none_if_max")]
+    #[schemars(with = "Option<u64>")]
     pub brake_seq: u64,
     /// The count that tripped the plant's own brake, in executed ticks: ticks without a fresh command
     /// (CommandTimeout) or without a new supervisor heartbeat (HeartbeatLost); 0 for other causes.
@@ -78,21 +91,25 @@ pub struct PlantState {
 versioned!(PlantState, "PlantState");
 
 /// The controller's answer to one plant state (controller -> plant, supervisor).
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema)]
 #[type_name("robot_stack::ControlCommand")]
 #[repr(C)]
 pub struct ControlCommand {
+    /// The version of the message contract (`PROTOCOL_VERSION`).
     pub protocol_version: u32,
+    #[serde(skip)]
     pub _pad: u32,
     /// Seq of the state this command answers.
     pub seq: u64,
     /// Cartesian force command u (30), N.
     pub u: [f64; 2],
-    /// The answered state's sample (plant wake) and publish stamps, ns.
+    /// The answered state's sample stamp (the plant's wake-up), CLOCK_MONOTONIC, ns.
     pub state_wake_ns: u64,
+    /// The answered state's publish stamp, CLOCK_MONOTONIC, ns.
     pub state_publish_ns: u64,
-    /// Controller wake-up and command publish, ns.
+    /// The controller's wake-up, CLOCK_MONOTONIC, ns.
     pub wake_ns: u64,
+    /// This command's publish stamp, CLOCK_MONOTONIC, ns.
     pub publish_ns: u64,
     /// TDE error (33) of the previous period, m/s^2.
     pub tde_error: [f64; 2],
@@ -100,14 +117,17 @@ pub struct ControlCommand {
     pub adaptive_gain: [f64; 2],
     /// Admittance-trajectory tracking error e_r (25), m.
     pub admittance_error: [f64; 2],
-    /// Admittance trajectory x_r (24) and desired trajectory x_d, m.
+    /// Admittance trajectory x_r (24), m.
     pub admittance_trajectory: [f64; 2],
+    /// Desired trajectory x_d, m.
     pub desired_trajectory: [f64; 2],
     /// Desired force f_d (5), N.
     pub desired_force: [f64; 2],
     /// Filtered error r (26), m/s.
     pub filtered_error: [f64; 2],
-    /// Seq of the impedance profile in use (u64::MAX: none yet).
+    /// Seq of the impedance profile in use (u64::MAX on the wire, null recorded: none yet).
+    #[serde(serialize_with = "none_if_max")]
+    #[schemars(with = "Option<u64>")]
     pub impedance_seq: u64,
     /// Commands published so far, this one included.
     pub published: u64,
@@ -115,25 +135,31 @@ pub struct ControlCommand {
 versioned!(ControlCommand, "ControlCommand");
 
 /// The estimator's newest environment estimate and the impedance chosen from it (estimator -> all).
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema)]
 #[type_name("robot_stack::ImpedanceProfile")]
 #[repr(C)]
 pub struct ImpedanceProfile {
+    /// The version of the message contract (`PROTOCOL_VERSION`).
     pub protocol_version: u32,
     /// Plant states integrated since the last profile.
     pub samples: u32,
+    /// Profile number, from 0.
     pub seq: u64,
     /// Simulated time of the newest sample used, s.
     pub t: f64,
-    /// Estimated environment stiffness k_hat_e and damping d_hat_e (8)-(14).
+    /// Estimated environment stiffness k_hat_e (8)-(14), N/m.
     pub stiffness_estimate: [f64; 2],
+    /// Estimated environment damping d_hat_e (8)-(14), N s/m.
     pub damping_estimate: [f64; 2],
-    /// Desired robot stiffness k_d (21), damping d_d (22), mass m_d.
+    /// Desired robot stiffness k_d (21), N/m.
     pub desired_stiffness: [f64; 2],
+    /// Desired robot damping d_d (22), N s/m.
     pub desired_damping: [f64; 2],
+    /// Desired robot mass m_d, kg.
     pub desired_mass: [f64; 2],
-    /// Scheduled and actual wake-up of this estimator period, ns.
+    /// Scheduled wake-up of this estimator period, CLOCK_MONOTONIC, ns.
     pub tick_ns: u64,
+    /// Actual wake-up of this estimator period, CLOCK_MONOTONIC, ns.
     pub wake_ns: u64,
     /// Plant states lost (gaps in seq) so far.
     pub lost_samples: u64,
@@ -141,10 +167,11 @@ pub struct ImpedanceProfile {
 versioned!(ImpedanceProfile, "ImpedanceProfile");
 
 /// The supervisor's word to every child, and its heartbeat (supervisor -> all).
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema)]
 #[type_name("robot_stack::SupervisorCommand")]
 #[repr(C)]
 pub struct SupervisorCommand {
+    /// The version of the message contract (`PROTOCOL_VERSION`).
     pub protocol_version: u32,
     /// `SupervisorMode` on the wire.
     pub mode: u8,
@@ -160,26 +187,43 @@ pub struct SupervisorCommand {
 versioned!(SupervisorCommand, "SupervisorCommand");
 
 /// A child's heartbeat (child -> supervisor), every [`crate::HEARTBEAT_PERIOD_NS`] while its loop runs.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema)]
 #[type_name("robot_stack::Heartbeat")]
 #[repr(C)]
 pub struct Heartbeat {
+    /// The version of the message contract (`PROTOCOL_VERSION`).
     pub protocol_version: u32,
-    /// `Process` on the wire.
+    /// The process that sends it (`Process` on the wire).
+    #[serde(serialize_with = "by_name::<Process, _>")]
+    #[schemars(schema_with = "names::<Process>")]
     pub process: u8,
-    /// `ChildState` on the wire.
+    /// Its life-cycle state (`ChildState` on the wire).
+    #[serde(serialize_with = "by_name::<ChildState, _>")]
+    #[schemars(schema_with = "names::<ChildState>")]
     pub state: u8,
-    /// SCHED_FIFO granted, memory locked.
+    /// SCHED_FIFO granted.
+    #[serde(serialize_with = "flag")]
+    #[schemars(with = "bool")]
     pub fifo: u8,
+    /// Memory locked (mlockall).
+    #[serde(serialize_with = "flag")]
+    #[schemars(with = "bool")]
     pub mlocked: u8,
+    /// Its process id.
     pub pid: u32,
-    /// `EndCause` on the wire: why the child ended (its last heartbeat; `Running` before).
+    /// Why the child ended (its last heartbeat; `Running` before; `EndCause` on the wire).
+    #[serde(serialize_with = "by_name::<EndCause, _>")]
+    #[schemars(schema_with = "names::<EndCause>")]
     pub end_cause: u8,
+    #[serde(skip)]
     pub _pad: [u8; 3],
+    /// Heartbeat number, from 0.
     pub seq: u64,
+    /// When it was sent, CLOCK_MONOTONIC, ns.
     pub stamp_ns: u64,
-    /// Loop iterations so far and overruns (deadline misses of the loop itself).
+    /// Loop iterations so far.
     pub iterations: u64,
+    /// Overruns so far (deadline misses of the loop itself).
     pub overruns: u64,
     /// Heap allocations made by our code inside the hot loop so far (must stay 0).
     pub hot_loop_allocations: u64,

@@ -9,6 +9,7 @@ use std::time::Duration;
 
 use common::*;
 use ipc_types::Loop;
+use serde_json::json;
 
 #[test]
 fn a_5_s_runs_mcap_holds_every_state_with_every_channels_schema() {
@@ -23,19 +24,27 @@ fn a_5_s_runs_mcap_holds_every_state_with_every_channels_schema() {
     let bytes = std::fs::read(run.report_dir().join("run.mcap")).unwrap();
     assert_eq!(bytes.len() as u64, rec.bytes);
     let mut per_topic: std::collections::BTreeMap<String, u64> = Default::default();
+    let mut last_time: std::collections::BTreeMap<String, u64> = Default::default();
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
+        let topic = m.channel.topic.clone();
         let schema = m
             .channel
             .schema
             .as_ref()
             .expect("every channel has a schema");
-        assert_eq!(schema.encoding, "jsonschema");
-        assert!(!schema.data.is_empty());
+        check_schema(&topic, schema);
         assert_eq!(m.channel.message_encoding, "json");
         let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
-        assert!(v.is_object());
-        *per_topic.entry(m.channel.topic.clone()).or_default() += 1;
+        check_message(&topic, &v);
+        // In time order per channel (the events too: they are held back to be sorted).
+        let last = last_time.insert(topic.clone(), m.log_time).unwrap_or(0);
+        assert!(m.log_time >= last, "{topic}: {} after {last}", m.log_time);
+        *per_topic.entry(topic).or_default() += 1;
+    }
+    // One heartbeat channel per process, each with its own process's heartbeats.
+    for p in ["plant", "controller", "estimator"] {
+        assert!(per_topic[&format!("/heartbeats/{p}")] >= 5, "{per_topic:?}");
     }
     let states = per_topic["/plant/state"];
     assert_eq!(
@@ -65,6 +74,74 @@ fn a_5_s_runs_mcap_holds_every_state_with_every_channels_schema() {
     assert!(!run.report_dir().join("run.mcap").exists());
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+/// A channel's schema: JSON Schema from the message types (units in the descriptions, enums
+/// named), or Foxglove's `foxglove.Log` for the events.
+fn check_schema(topic: &str, schema: &mcap::Schema) {
+    assert_eq!(schema.encoding, "jsonschema", "{topic}");
+    let s: serde_json::Value = serde_json::from_slice(&schema.data).unwrap();
+    let p = &s["properties"];
+    assert!(p.get("_pad").is_none(), "{topic}: {p}");
+    let described = |f: &str, unit: &str| {
+        let d = p[f]["description"].as_str().unwrap_or_default();
+        assert!(d.contains(unit), "{topic}.{f}: '{d}' has no unit {unit}");
+    };
+    match topic {
+        "/plant/state" => {
+            assert_eq!(schema.name, "PlantState");
+            described("t", ", s.");
+            described("x", ", m.");
+            described("tau", ", N m.");
+            assert!(
+                p["mode"]["enum"]
+                    .as_array()
+                    .unwrap()
+                    .contains(&json!("Braking"))
+            );
+        }
+        "/controller/command" => {
+            described("tde_error", "m/s^2");
+            described("admittance_trajectory", ", m.");
+        }
+        "/estimator/impedance" => described("stiffness_estimate", "N/m"),
+        "/supervisor/events" => assert_eq!(schema.name, "foxglove.Log"),
+        t if t.starts_with("/heartbeats/") => {
+            assert_eq!(schema.name, "Heartbeat");
+            assert!(p["state"]["enum"].is_array(), "{p}");
+        }
+        t => panic!("unexpected channel {t}"),
+    }
+}
+
+/// A message: enums by name, no number a JavaScript reader would round (above 2^53), the events
+/// as `foxglove.Log`, each heartbeat on its own process's channel.
+fn check_message(topic: &str, v: &serde_json::Value) {
+    fn numbers_fit(v: &serde_json::Value) -> bool {
+        match v {
+            serde_json::Value::Number(n) => n.as_u64().is_none_or(|u| u < 1 << 53),
+            serde_json::Value::Array(a) => a.iter().all(numbers_fit),
+            serde_json::Value::Object(o) => o.values().all(numbers_fit),
+            _ => true,
+        }
+    }
+    assert!(numbers_fit(v), "{topic}: {v}");
+    match topic {
+        "/plant/state" => assert!(v["mode"].is_string() && v["brake_cause"].is_string(), "{v}"),
+        "/supervisor/events" => {
+            assert!(
+                v["timestamp"]["sec"].as_u64().unwrap() > 1_600_000_000,
+                "{v}"
+            );
+            assert!((1..=5).contains(&v["level"].as_u64().unwrap()), "{v}");
+            assert!(!v["message"].as_str().unwrap().is_empty(), "{v}");
+        }
+        t if t.starts_with("/heartbeats/") => {
+            assert_eq!(format!("/heartbeats/{}", v["process"].as_str().unwrap()), t);
+            assert!(v["fifo"].is_boolean(), "{v}");
+        }
+        _ => {}
+    }
 }
 
 /// The events of a run with two faults, in `events.jsonl`, on stderr and in the recording.

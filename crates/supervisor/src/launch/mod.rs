@@ -216,7 +216,7 @@ impl Startup<'_> {
         loop {
             let now = monotonic_ns();
             self.ports.publish(SupervisorMode::Standby, false, now);
-            drain_heartbeats(self.ports, self.health, |_| {});
+            drain_heartbeats(self.ports, self.health, |_, _| {});
             let waiting = Process::ALL
                 .into_iter()
                 .find(|&q| self.started[q] && !self.health[q].is_ready());

@@ -255,8 +255,8 @@ impl<'a> Monitor<'a> {
     /// Heartbeats, states, commands and profiles; the first data trigger, if any.
     fn drain_telemetry(&mut self, now: u64) -> Option<Trip> {
         let record = &mut self.record;
-        drain_heartbeats(&self.ports, &mut self.health, |h| {
-            record.record(Rec::Heartbeat(now, *h))
+        drain_heartbeats(&self.ports, &mut self.health, |p, h| {
+            record.record(Rec::Heartbeat(now, p, *h))
         });
         let trip = self.drain_states(now);
         trip.or(self.drain_commands(now))

@@ -65,13 +65,13 @@ impl Ports {
 pub(crate) fn drain_heartbeats(
     ports: &Ports,
     health: &mut PerProcess<ChildHealth>,
-    mut seen: impl FnMut(&Heartbeat),
+    mut seen: impl FnMut(ipc_types::Process, &Heartbeat),
 ) {
     for (p, sub) in ports.heartbeats.iter() {
         while let Some(h) = rt::ipc::receive(sub) {
             if h.check_version().is_ok() {
                 health[p].on_heartbeat(h);
-                seen(&h);
+                seen(p, &h);
             }
         }
     }

@@ -30,19 +30,29 @@ pub(crate) enum Rec {
     State(u64, PlantState),
     Command(u64, ControlCommand),
     Profile(u64, ImpedanceProfile),
-    Heartbeat(u64, Heartbeat),
+    /// A heartbeat, with the process whose port it came on (its channel).
+    Heartbeat(u64, ipc_types::Process, Heartbeat),
     /// A supervisor event (from the report thread, which may allocate): its JSON.
     Event(u64, String),
 }
 
-/// The recorded streams, in channel order.
-pub const CHANNELS: [&str; 5] = [
+/// How many channels the recording has.
+const N: usize = 7;
+
+/// The recorded streams, in channel order: one heartbeat channel per process (in `Process::ALL`
+/// order), the events last.
+pub const CHANNELS: [&str; N] = [
     "/plant/state",
     "/controller/command",
     "/estimator/impedance",
-    "/heartbeats",
+    "/heartbeats/plant",
+    "/heartbeats/controller",
+    "/heartbeats/estimator",
     "/supervisor/events",
 ];
+const HEARTBEATS: usize = 3;
+const EVENTS: usize = 6;
+const _: () = assert!(HEARTBEATS + ipc_types::Process::COUNT == EVENTS);
 
 impl Rec {
     fn channel(&self) -> usize {
@@ -50,8 +60,8 @@ impl Rec {
             Rec::State(..) => 0,
             Rec::Command(..) => 1,
             Rec::Profile(..) => 2,
-            Rec::Heartbeat(..) => 3,
-            Rec::Event(..) => 4,
+            Rec::Heartbeat(_, p, _) => HEARTBEATS + *p as usize,
+            Rec::Event(..) => EVENTS,
         }
     }
 }
@@ -64,7 +74,7 @@ const POLL_MS: u64 = 5;
 /// The monitor's end: hands messages over, counts what it had to drop.
 pub(crate) struct RecordLink {
     tx: Option<SyncSender<Rec>>,
-    pub(crate) dropped: [u64; 5],
+    pub(crate) dropped: [u64; N],
 }
 
 impl RecordLink {
@@ -72,7 +82,7 @@ impl RecordLink {
     pub(crate) fn off() -> RecordLink {
         RecordLink {
             tx: None,
-            dropped: [0; 5],
+            dropped: [0; N],
         }
     }
 
@@ -118,64 +128,82 @@ fn yes() -> bool {
     true
 }
 
-/// The JSON Schema of a message, from the shape of its JSON.
-fn schema_of(v: &Value) -> Value {
-    match v {
-        Value::Object(m) => json!({
-            "type": "object",
-            "properties": m.iter().map(|(k, v)| (k.clone(), schema_of(v))).collect::<serde_json::Map<_, _>>(),
-        }),
-        Value::Array(a) => {
-            json!({"type": "array", "items": a.first().map(schema_of).unwrap_or(json!({}))})
+/// Each channel's schema: (name, JSON Schema). The messages' own schemas come from their types
+/// (schemars, with the doc comments' units); the events are Foxglove's well-known `foxglove.Log`.
+fn schemas() -> [(&'static str, Value); N] {
+    let of = |s: schemars::Schema| s.to_value();
+    let hb = || ("Heartbeat", of(schemars::schema_for!(Heartbeat)));
+    [
+        ("PlantState", of(schemars::schema_for!(PlantState))),
+        ("ControlCommand", of(schemars::schema_for!(ControlCommand))),
+        (
+            "ImpedanceProfile",
+            of(schemars::schema_for!(ImpedanceProfile)),
+        ),
+        hb(),
+        hb(),
+        hb(),
+        ("foxglove.Log", foxglove_log_schema()),
+    ]
+}
+
+/// The JSON Schema of `foxglove.Log` (Foxglove's well-known log message: its Log panel shows it).
+fn foxglove_log_schema() -> Value {
+    let levels: Vec<Value> = ["UNKNOWN", "DEBUG", "INFO", "WARNING", "ERROR", "FATAL"]
+        .iter()
+        .enumerate()
+        .map(|(i, n)| json!({"title": n, "const": i}))
+        .collect();
+    json!({
+        "title": "foxglove.Log",
+        "description": "A log message",
+        "type": "object",
+        "properties": {
+            "timestamp": {
+                "type": "object",
+                "title": "time",
+                "description": "Timestamp of the log message",
+                "properties": {
+                    "sec": {"type": "integer", "minimum": 0},
+                    "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}
+                }
+            },
+            "level": {"title": "foxglove.LogLevel", "description": "Log level", "oneOf": levels},
+            "message": {"type": "string", "description": "Log message"},
+            "name": {"type": "string", "description": "Process or node name"},
+            "file": {"type": "string", "description": "Filename"},
+            "line": {"type": "integer", "minimum": 0, "description": "Line number in the file"}
         }
-        Value::Number(n) if n.is_f64() => json!({"type": ["number", "null"]}),
-        Value::Number(_) => json!({"type": "integer"}),
-        Value::Bool(_) => json!({"type": "boolean"}),
-        Value::String(_) => json!({"type": "string"}),
-        Value::Null => json!({"type": ["number", "null"]}),
+    })
+}
+
+/// The `foxglove.Log` level of an event (its line of events.jsonl): a safe stop or a hang is an
+/// error; a stall, fault, restart, warning or a death a warning; the phases and the children's
+/// ordered ends at shutdown information.
+fn log_level(e: &Value) -> u8 {
+    const INFO: u8 = 2;
+    const WARNING: u8 = 3;
+    const ERROR: u8 = 4;
+    match (e["kind"].as_str().unwrap_or(""), e["cause"].as_str()) {
+        ("safe-stop" | "hung", _) => ERROR,
+        ("phase", _) | ("child-exited", Some("ended-on-shutdown")) => INFO,
+        _ => WARNING,
     }
 }
 
-/// A float-typed sample of each channel's message, so the schema calls floats numbers.
-fn samples() -> [Value; 5] {
-    let mut st = PlantState::new();
-    st.t = 0.5;
-    st.x = [0.5; 2];
-    st.v = [0.5; 2];
-    st.f_sensor = [0.5; 2];
-    st.tau = [0.5; 2];
-    st.u_applied = [0.5; 2];
-    let mut c = ControlCommand::new();
-    for a in [
-        &mut c.u,
-        &mut c.tde_error,
-        &mut c.adaptive_gain,
-        &mut c.admittance_error,
-        &mut c.admittance_trajectory,
-        &mut c.desired_trajectory,
-        &mut c.desired_force,
-        &mut c.filtered_error,
-    ] {
-        *a = [0.5; 2];
-    }
-    let mut p = ImpedanceProfile::new();
-    p.t = 0.5;
-    for a in [
-        &mut p.stiffness_estimate,
-        &mut p.damping_estimate,
-        &mut p.desired_stiffness,
-        &mut p.desired_damping,
-        &mut p.desired_mass,
-    ] {
-        *a = [0.5; 2];
-    }
-    [
-        serde_json::to_value(st).unwrap_or_default(),
-        serde_json::to_value(c).unwrap_or_default(),
-        serde_json::to_value(p).unwrap_or_default(),
-        serde_json::to_value(Heartbeat::new(ipc_types::Process::Plant)).unwrap_or_default(),
-        json!({"at_s": 0.5, "kind": "", "text": ""}),
-    ]
+/// An event's line of events.jsonl as `foxglove.Log` at wall-clock time `wall_ns`: its text is
+/// the message and its kind the name (the figures stay in events.jsonl).
+fn as_log(line: &str, wall_ns: u64) -> Value {
+    let e: Value = serde_json::from_str(line).unwrap_or_default();
+    let kind = e["kind"].as_str().unwrap_or("");
+    json!({
+        "timestamp": {"sec": wall_ns / 1_000_000_000, "nsec": wall_ns % 1_000_000_000},
+        "level": log_level(&e),
+        "message": e["text"].as_str().unwrap_or(line),
+        "name": format!("supervisor/{kind}"),
+        "file": "",
+        "line": 0
+    })
 }
 
 /// The recorder thread and the monitor's link to it; `cpus`: where it may run (away from the plant
@@ -205,7 +233,7 @@ pub(crate) fn spawn(
     Ok((
         RecordLink {
             tx: Some(tx),
-            dropped: [0; 5],
+            dropped: [0; N],
         },
         thread,
     ))
@@ -227,18 +255,22 @@ const CHUNK_EVERY: std::time::Duration = std::time::Duration::from_secs(1);
 /// The writer with every channel and its schema. Chunks are built in memory and written whole
 /// (no placeholder header patched in place), so the file on disk always ends with complete
 /// chunks, except for the one a crash cuts in the middle of its write.
-fn start_file(file: std::fs::File) -> Result<(McapWriter, [u16; 5])> {
+fn start_file(file: std::fs::File) -> Result<(McapWriter, [u16; N])> {
     let mut w = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
         .profile("")
         .disable_seeking(true)
         .create(std::io::BufWriter::new(file))
         .map_err(mcap_err)?;
-    let mut ids = [0u16; 5];
-    for (i, (topic, sample)) in CHANNELS.iter().zip(samples()).enumerate() {
-        let schema = serde_json::to_vec(&schema_of(&sample)).map_err(mcap_err)?;
-        let sid = (w.add_schema(&topic[1..].replace('/', "."), "jsonschema", &schema))
-            .map_err(mcap_err)?;
+    let mut ids = [0u16; N];
+    let mut schema_ids = BTreeMap::new();
+    for (i, (topic, (name, schema))) in CHANNELS.iter().zip(schemas()).enumerate() {
+        let data = serde_json::to_vec(&schema).map_err(mcap_err)?;
+        let sid = match schema_ids.get(name) {
+            Some(sid) => *sid,
+            None => w.add_schema(name, "jsonschema", &data).map_err(mcap_err)?,
+        };
+        schema_ids.insert(name, sid);
         ids[i] = w
             .add_channel(sid, topic, "json", &BTreeMap::new())
             .map_err(mcap_err)?;
@@ -253,10 +285,10 @@ fn start_file(file: std::fs::File) -> Result<(McapWriter, [u16; 5])> {
 fn record(
     rx: Receiver<Rec>,
     mut w: McapWriter,
-    ids: [u16; 5],
+    ids: [u16; N],
     sink: std::fs::File,
 ) -> RecordingReport {
-    let mut counts = [0u64; 5];
+    let mut counts = [0u64; N];
     let mut complete_len = 0;
     let written = write_all(&rx, &mut w, ids, &mut counts, || {
         complete_len = sink.metadata().map_or(complete_len, |m| m.len());
@@ -307,20 +339,67 @@ fn close_cut(file: &std::fs::File, len: u64) -> std::io::Result<()> {
     f.sync_all()
 }
 
+/// How long events are held before they are written, ns: a stall is judged (and sent) up to
+/// about half a second after it began, so holding them lets the events channel be in time order,
+/// like events.jsonl. A crash can lose this much more of the events (they are in events.jsonl).
+const EVENT_HOLD_NS: u64 = 3_000_000_000;
+
+/// The MCAP writer and its channels, with each channel's message count.
+struct Channels<'a> {
+    w: &'a mut McapWriter,
+    ids: [u16; N],
+    counts: &'a mut [u64; N],
+    /// CLOCK_REALTIME minus CLOCK_MONOTONIC: MCAP times are wall-clock times.
+    offset: u64,
+}
+
+impl Channels<'_> {
+    fn write(&mut self, ch: usize, at: u64, data: &[u8]) -> Result<()> {
+        self.counts[ch] += 1;
+        let header = mcap::records::MessageHeader {
+            channel_id: self.ids[ch],
+            sequence: self.counts[ch] as u32,
+            log_time: at + self.offset,
+            publish_time: at + self.offset,
+        };
+        self.w
+            .write_to_known_channel(&header, data)
+            .map_err(mcap_err)
+    }
+
+    /// Writes the held events older than `until` (monotonic ns), in time order.
+    fn write_events(&mut self, held: &mut Vec<(u64, String)>, until: u64) -> Result<()> {
+        let n = held.partition_point(|(at, _)| *at <= until);
+        for (at, line) in held.drain(..n) {
+            let log = as_log(&line, at + self.offset).to_string();
+            self.write(EVENTS, at, log.as_bytes())?;
+        }
+        Ok(())
+    }
+}
+
 /// Writes every message the link brings; `chunk_written` runs after each chunk is on disk.
 fn write_all(
     rx: &Receiver<Rec>,
     w: &mut McapWriter,
-    ids: [u16; 5],
-    counts: &mut [u64; 5],
+    ids: [u16; N],
+    counts: &mut [u64; N],
     mut chunk_written: impl FnMut(),
 ) -> Result<()> {
-    let offset = realtime_offset_ns();
+    let mut out = Channels {
+        w,
+        ids,
+        counts,
+        offset: realtime_offset_ns(),
+    };
     let mut bytes = Vec::with_capacity(2048);
+    let mut held: Vec<(u64, String)> = Vec::new();
     let mut chunk_start = std::time::Instant::now();
     loop {
         if chunk_start.elapsed() >= CHUNK_EVERY {
-            w.flush().map_err(mcap_err)?;
+            let now = rt::clock::monotonic_ns();
+            out.write_events(&mut held, now.saturating_sub(EVENT_HOLD_NS))?;
+            out.w.flush().map_err(mcap_err)?;
             chunk_written();
             chunk_start = std::time::Instant::now();
         }
@@ -330,7 +409,7 @@ fn write_all(
                 std::thread::sleep(std::time::Duration::from_millis(POLL_MS));
                 continue;
             }
-            Err(TryRecvError::Disconnected) => return Ok(()),
+            Err(TryRecvError::Disconnected) => return out.write_events(&mut held, u64::MAX),
         };
         bytes.clear();
         // Serializing plain numbers into a Vec cannot fail.
@@ -338,25 +417,15 @@ fn write_all(
             Rec::State(at, m) => serde_json::to_writer(&mut bytes, m).map(|_| *at),
             Rec::Command(at, m) => serde_json::to_writer(&mut bytes, m).map(|_| *at),
             Rec::Profile(at, m) => serde_json::to_writer(&mut bytes, m).map(|_| *at),
-            Rec::Heartbeat(at, m) => serde_json::to_writer(&mut bytes, m).map(|_| *at),
-            Rec::Event(at, text) => {
-                bytes.extend_from_slice(text.as_bytes());
-                Ok(*at)
+            Rec::Heartbeat(at, _, m) => serde_json::to_writer(&mut bytes, m).map(|_| *at),
+            Rec::Event(at, line) => {
+                let i = held.partition_point(|(t, _)| t <= at);
+                held.insert(i, (*at, line.clone()));
+                continue;
             }
         }
         .map_err(mcap_err)?;
-        let ch = r.channel();
-        counts[ch] += 1;
-        w.write_to_known_channel(
-            &mcap::records::MessageHeader {
-                channel_id: ids[ch],
-                sequence: counts[ch] as u32,
-                log_time: at + offset,
-                publish_time: at + offset,
-            },
-            &bytes,
-        )
-        .map_err(mcap_err)?;
+        out.write(r.channel(), at, &bytes)?;
     }
 }
 
@@ -365,11 +434,63 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_schema_describes_its_messages_fields() {
-        let s = schema_of(&samples()[0]);
-        assert_eq!(s["type"], "object");
-        assert_eq!(s["properties"]["seq"]["type"], "integer");
-        assert_eq!(s["properties"]["x"]["type"], "array");
-        assert_eq!(s["properties"]["x"]["items"]["type"][0], "number");
+    fn schemas_name_enums_carry_units_and_leave_padding_out() {
+        let [state, command, _, heartbeat, _, _, log] = schemas();
+        let p = &state.1["properties"];
+        assert!(p.get("_pad").is_none(), "{p}");
+        assert!(
+            p["t"]["description"].as_str().unwrap().contains(", s."),
+            "{p}"
+        );
+        let modes = p["mode"]["enum"].as_array().unwrap();
+        assert!(modes.contains(&json!("Braking")), "{modes:?}");
+        assert!(
+            p["brake_seq"]["type"]
+                .as_array()
+                .unwrap()
+                .contains(&json!("null"))
+        );
+        assert!(command.1["properties"].get("_pad").is_none());
+        let hp = &heartbeat.1["properties"];
+        assert!(
+            hp["process"]["enum"]
+                .as_array()
+                .unwrap()
+                .contains(&json!("plant"))
+        );
+        assert_eq!(hp["fifo"]["type"], "boolean");
+        assert_eq!(log.0, "foxglove.Log");
+    }
+
+    #[test]
+    fn a_message_reads_with_names_booleans_and_null_for_none() {
+        let mut st = ipc_types::PlantState::new();
+        st.brake_seq = u64::MAX;
+        st.mode = ipc_types::DriveMode::Held.wire();
+        let v = serde_json::to_value(st).unwrap();
+        assert_eq!(v["mode"], "Held");
+        assert!(v["brake_seq"].is_null());
+        assert!(v.get("_pad").is_none());
+        st.mode = 200;
+        assert_eq!(serde_json::to_value(st).unwrap()["mode"], "unknown");
+        let hb = ipc_types::Heartbeat::new(ipc_types::Process::Estimator);
+        let v = serde_json::to_value(hb).unwrap();
+        assert_eq!(v["process"], "estimator");
+        assert!(v["fifo"].is_boolean());
+    }
+
+    #[test]
+    fn an_event_is_a_foxglove_log_at_its_wall_time() {
+        let line = r#"{"at_s":1.5,"kind":"safe-stop","text":"SAFE STOP: tde error"}"#;
+        let v = as_log(line, 1_700_000_000_123_456_789);
+        assert_eq!(v["timestamp"]["sec"], 1_700_000_000u64);
+        assert_eq!(v["timestamp"]["nsec"], 123_456_789);
+        assert_eq!(v["level"], 4);
+        assert_eq!(v["message"], "SAFE STOP: tde error");
+        assert_eq!(v["name"], "supervisor/safe-stop");
+        let ended = r#"{"kind":"child-exited","cause":"ended-on-shutdown","text":"ended"}"#;
+        assert_eq!(as_log(ended, 0)["level"], 2);
+        let died = r#"{"kind":"child-exited","cause":"signal-from-outside","text":"died"}"#;
+        assert_eq!(as_log(died, 0)["level"], 3);
     }
 }

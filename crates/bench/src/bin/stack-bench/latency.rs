@@ -310,7 +310,7 @@ fn print_events_and_stalls(run: &StackRun) {
         rt::outln!(
             "ESTIMATOR RESTART during the measurement at {} s: {}",
             r["died_at_s"],
-            r["why"]
+            r["why"].as_str().unwrap_or("?")
         );
     }
     let st = &run.report["stalls"];
@@ -328,6 +328,15 @@ fn print_events_and_stalls(run: &StackRun) {
             .as_f64()
             .unwrap_or(0.0)
     );
+}
+
+/// A JSON object of numbers in words: `plant 1, controller 1` (with `unit` after each number).
+fn in_words(v: &serde_json::Value, unit: &str) -> String {
+    let Some(o) = v.as_object() else {
+        return "-".to_string();
+    };
+    let each: Vec<String> = o.iter().map(|(k, n)| format!("{k} {n}{unit}")).collect();
+    each.join(", ")
 }
 
 /// Misses, overruns, where the loops ran, CPU and memory of each process.
@@ -348,9 +357,9 @@ fn print_counts_and_usage(run: &StackRun) {
     );
     let t = &run.report["timing"];
     rt::outln!(
-        "loops: CPU {}  phase after the plant's tick (us) {}",
-        t["cpu"],
-        t["phase_us"]
+        "loops: CPU {}; phase after the plant's tick: {}",
+        in_words(&t["cpu"], ""),
+        in_words(&t["phase_us"], " us")
     );
     let total: f64 = run.usage.values().map(|u| u.0).sum();
     let per: Vec<String> = run
