@@ -177,7 +177,18 @@ fn arm(
     let events_file = opts.report.create_new("events.jsonl")?;
     let events = crate::report::events::EventLog::new(armed_ns, Some(events_file), record.events());
     let placement = stall_placement(cfg, &housekeeping.0);
-    let (link, rep_thread) = spawn_reporter(armed_ns, events, housekeeping, placement)?;
+    let limits = crate::report::status_feed::Limits {
+        tde_error: cfg.safety.tde_error_limit,
+        adaptive_gain: cfg.safety.gain_limit_ratio * cfg.controller.w_d,
+    };
+    let feed = crate::report::status_feed::StatusFeed::new(limits, record.events());
+    // The interval logs, written as they go (a failed create: that log is only written at the end).
+    let hlogs = crate::monitor::metrics::Metric::ALL
+        .iter()
+        .map(|m| opts.report.create_new(&format!("{}.hlog", m.name())).ok())
+        .collect();
+    let feeds = (events, feed, hlogs);
+    let (link, rep_thread) = spawn_reporter(armed_ns, feeds, housekeeping, placement)?;
     ports.publish(SupervisorMode::Run, false, armed_ns);
     let mon = Monitor::new(
         cfg,
@@ -334,7 +345,11 @@ fn housekeeping_cpus(cfg: &Config) -> Vec<usize> {
 /// The report thread (an ordinary thread) and the monitor's channels to it.
 fn spawn_reporter(
     armed_ns: u64,
-    events: crate::report::events::EventLog,
+    events: (
+        crate::report::events::EventLog,
+        crate::report::status_feed::StatusFeed,
+        Vec<Option<std::fs::File>>,
+    ),
     cpus: (Vec<usize>, bool),
     placement: Placement,
 ) -> Result<(ReportLink, std::thread::JoinHandle<Reported>), LaunchError> {

@@ -42,6 +42,8 @@ fn a_5_s_runs_mcap_holds_every_state_with_every_channels_schema() {
         assert!(m.log_time >= last, "{topic}: {} after {last}", m.log_time);
         *per_topic.entry(topic).or_default() += 1;
     }
+    // A status a second (5 s armed; a stalled second may be late).
+    assert!(per_topic["/supervisor/status"] >= 3, "{per_topic:?}");
     // One heartbeat channel per process, each with its own process's heartbeats.
     for p in ["plant", "controller", "estimator"] {
         assert!(per_topic[&format!("/heartbeats/{p}")] >= 5, "{per_topic:?}");
@@ -106,6 +108,11 @@ fn check_schema(topic: &str, schema: &mcap::Schema) {
         }
         "/estimator/impedance" => described("stiffness_estimate", "N/m"),
         "/supervisor/events" => assert_eq!(schema.name, "foxglove.Log"),
+        "/supervisor/status" => {
+            assert_eq!(schema.name, "SupervisorStatus");
+            described("rate_hz", "Hz");
+            described("worst_wake_us", "us");
+        }
         t if t.starts_with("/heartbeats/") => {
             assert_eq!(schema.name, "Heartbeat");
             assert!(p["state"]["enum"].is_array(), "{p}");
@@ -291,6 +298,13 @@ fn a_supervisor_killed_mid_run_leaves_a_readable_recording_and_no_temporary_file
         );
         let hidden = hidden_files(&run.report_dir());
         assert!(hidden.is_empty(), "kill {i}: {hidden:?}");
+        // The interval logs were written as the run went: a second or more of intervals is there.
+        let hlog = std::fs::read(run.report_dir().join("plant_wake_latency.hlog")).unwrap();
+        let intervals = intervals_of(&hlog);
+        assert!(
+            intervals >= 1,
+            "kill {i}: {intervals} intervals in the live .hlog"
+        );
         // The children end with their supervisor; its run directory is the next run's to sweep.
         let t = std::time::Instant::now();
         while !system_tests::processes_of(&prefix).is_empty() {
@@ -306,6 +320,15 @@ fn a_supervisor_killed_mid_run_leaves_a_readable_recording_and_no_temporary_file
     assert!(rep.recording.is_some_and(|r| r.complete));
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+/// The intervals of an `.hlog` (HdrHistogram's reader, which checks each line and histogram).
+fn intervals_of(hlog: &[u8]) -> usize {
+    use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
+    IntervalLogIterator::new(hlog)
+        .map(|e| e.expect("an .hlog line HdrHistogram reads"))
+        .filter(|e| matches!(e, LogEntry::Interval(_)))
+        .count()
 }
 
 /// Unmounts a test's small tmpfs, whatever the test's end.

@@ -111,15 +111,23 @@ impl Default for HistogramSet {
 }
 
 /// The percentiles of one histogram, as reported.
-#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq, schemars::JsonSchema)]
 pub struct Percentiles {
+    /// Samples.
     pub count: u64,
+    /// Smallest sample, ns.
     pub min_ns: u64,
+    /// Median, ns.
     pub p50_ns: u64,
+    /// 90th percentile, ns.
     pub p90_ns: u64,
+    /// 99th percentile, ns.
     pub p99_ns: u64,
+    /// 99.9th percentile, ns.
     pub p99_9_ns: u64,
+    /// 99.99th percentile, ns.
     pub p99_99_ns: u64,
+    /// Largest sample, ns.
     pub max_ns: u64,
 }
 

@@ -32,12 +32,14 @@ pub(crate) enum Rec {
     Profile(u64, ImpedanceProfile),
     /// A heartbeat, with the process whose port it came on (its channel).
     Heartbeat(u64, ipc_types::Process, Heartbeat),
+    /// The status of the second that ended (from the report thread): its JSON.
+    Status(u64, String),
     /// A supervisor event (from the report thread, which may allocate): its JSON.
     Event(u64, String),
 }
 
 /// How many channels the recording has.
-const N: usize = 7;
+const N: usize = 8;
 
 /// The recorded streams, in channel order: one heartbeat channel per process (in `Process::ALL`
 /// order), the events last.
@@ -48,11 +50,13 @@ pub const CHANNELS: [&str; N] = [
     "/heartbeats/plant",
     "/heartbeats/controller",
     "/heartbeats/estimator",
+    "/supervisor/status",
     "/supervisor/events",
 ];
 const HEARTBEATS: usize = 3;
-const EVENTS: usize = 6;
-const _: () = assert!(HEARTBEATS + ipc_types::Process::COUNT == EVENTS);
+const STATUS: usize = 6;
+const EVENTS: usize = 7;
+const _: () = assert!(HEARTBEATS + ipc_types::Process::COUNT == STATUS);
 
 impl Rec {
     fn channel(&self) -> usize {
@@ -61,6 +65,7 @@ impl Rec {
             Rec::Command(..) => 1,
             Rec::Profile(..) => 2,
             Rec::Heartbeat(_, p, _) => HEARTBEATS + *p as usize,
+            Rec::Status(..) => STATUS,
             Rec::Event(..) => EVENTS,
         }
     }
@@ -143,6 +148,12 @@ fn schemas() -> [(&'static str, Value); N] {
         hb(),
         hb(),
         hb(),
+        (
+            "SupervisorStatus",
+            of(schemars::schema_for!(
+                crate::report::status_feed::StatusMessage
+            )),
+        ),
         ("foxglove.Log", foxglove_log_schema()),
     ]
 }
@@ -418,6 +429,10 @@ fn write_all(
             Rec::Command(at, m) => serde_json::to_writer(&mut bytes, m).map(|_| *at),
             Rec::Profile(at, m) => serde_json::to_writer(&mut bytes, m).map(|_| *at),
             Rec::Heartbeat(at, _, m) => serde_json::to_writer(&mut bytes, m).map(|_| *at),
+            Rec::Status(at, json) => {
+                bytes.extend_from_slice(json.as_bytes());
+                Ok(*at)
+            }
             Rec::Event(at, line) => {
                 let i = held.partition_point(|(t, _)| t <= at);
                 held.insert(i, (*at, line.clone()));
@@ -435,7 +450,15 @@ mod tests {
 
     #[test]
     fn schemas_name_enums_carry_units_and_leave_padding_out() {
-        let [state, command, _, heartbeat, _, _, log] = schemas();
+        let [state, command, _, heartbeat, _, _, status, log] = schemas();
+        let sp = &status.1["properties"];
+        assert!(sp["latency_interval"].is_object(), "{sp}");
+        assert!(
+            sp["worst_wake_us"]["description"]
+                .as_str()
+                .unwrap()
+                .contains("us")
+        );
         let p = &state.1["properties"];
         assert!(p.get("_pad").is_none(), "{p}");
         assert!(

@@ -21,10 +21,21 @@ pub struct IntervalLogs {
     bufs: Vec<Vec<u8>>,
     serializer: V2DeflateSerializer,
     base_ns: u64,
+    /// Each metric's `.hlog` under its final name, written and flushed interval by interval (so a
+    /// running stack's log can be tailed, as jHiccup's are); None once a write failed (the report's
+    /// write at the end still replaces it whole).
+    live: Vec<Option<std::fs::File>>,
 }
 
 impl IntervalLogs {
+    /// Logs that only write at the end ([`Self::write`]).
     pub fn new(base_ns: u64) -> Self {
+        Self::live(base_ns, Vec::new())
+    }
+
+    /// Logs that also write each interval into `files` as it ends (one per metric, in
+    /// `Metric::ALL` order; a missing one is not written live).
+    pub fn live(base_ns: u64, files: Vec<Option<std::fs::File>>) -> Self {
         let mut serializer = V2DeflateSerializer::new();
         let now = std::time::SystemTime::now();
         let bufs = Metric::ALL
@@ -45,10 +56,25 @@ impl IntervalLogs {
                 b
             })
             .collect();
-        IntervalLogs {
+        let mut logs = IntervalLogs {
             bufs,
             serializer,
             base_ns,
+            live: files,
+        };
+        for i in 0..Metric::ALL.len() {
+            logs.write_live(i, 0);
+        }
+        logs
+    }
+
+    /// Writes out what metric `i`'s log holds from byte `from` on, to its live file.
+    fn write_live(&mut self, i: usize, from: usize) {
+        use std::io::Write as _;
+        if let Some(Some(f)) = self.live.get_mut(i)
+            && f.write_all(&self.bufs[i][from..]).is_err()
+        {
+            self.live[i] = None;
         }
     }
 
@@ -57,11 +83,13 @@ impl IntervalLogs {
         let start = std::time::Duration::from_nanos(set.start_ns.saturating_sub(self.base_ns));
         let dur = std::time::Duration::from_nanos(set.end_ns.saturating_sub(set.start_ns));
         for (i, m) in Metric::ALL.iter().enumerate() {
+            let from = self.bufs[i].len();
             if let Ok(mut w) = IntervalLogWriterBuilder::new()
                 .begin_log_with(&mut self.bufs[i], &mut self.serializer)
             {
                 let _ = w.write_histogram(set.get(*m), start, dur, None);
             }
+            self.write_live(i, from);
         }
     }
 

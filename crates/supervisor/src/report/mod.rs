@@ -7,6 +7,7 @@ pub mod dump;
 pub mod events;
 pub mod hlog;
 pub mod metadata;
+pub mod status_feed;
 pub(crate) mod thread;
 
 use ipc_types::PerLoop;

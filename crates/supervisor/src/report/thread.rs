@@ -19,6 +19,7 @@ use crate::monitor::stall::{
 use crate::report::StallRecord;
 use crate::report::events::EventLog;
 use crate::report::hlog::IntervalLogs;
+use crate::report::status_feed::StatusFeed;
 use robot_config::Process;
 use triggers::{Notice, Trip};
 
@@ -186,9 +187,11 @@ pub(crate) struct Status {
     pub(crate) worst_wake_ns: u64,
     pub(crate) worst_wake_so_far_ns: u64,
     pub(crate) missed: u64,
+    pub(crate) overruns: u64,
     pub(crate) k_hat: [f64; 2],
     pub(crate) d_hat: [f64; 2],
     pub(crate) w: [f64; 2],
+    pub(crate) tde_error: [f64; 2],
 }
 
 impl Status {
@@ -202,9 +205,11 @@ impl Status {
             worst_wake_ns: worst,
             worst_wake_so_far_ns: obs.total.get(Metric::PlantWakeLatency).max(),
             missed: obs.counts.missed_commands,
+            overruns: obs.counts.plant_overruns,
             k_hat: obs.control.stiffness_estimate,
             d_hat: obs.control.damping_estimate,
             w: last.map(|c| c.adaptive_gain).unwrap_or([0.0; 2]),
+            tde_error: last.map(|c| c.tde_error).unwrap_or([0.0; 2]),
         }
     }
 }
@@ -423,7 +428,7 @@ pub(crate) fn reporter(
     empty: SyncSender<Box<HistogramSet>>,
     base_ns: u64,
     (allowed_cpus, fifo): (Vec<usize>, bool),
-    mut events: EventLog,
+    (mut events, mut feed, live_hlogs): (EventLog, StatusFeed, Vec<Option<std::fs::File>>),
     placement: Placement,
 ) -> Reported {
     rt::priority::make_housekeeping_thread(&allowed_cpus, fifo);
@@ -433,15 +438,19 @@ pub(crate) fn reporter(
         "armed: the run begins",
         serde_json::Value::Null,
     );
-    let mut logs = IntervalLogs::new(base_ns);
+    let mut logs = IntervalLogs::live(base_ns, live_hlogs);
     let mut book = StallBook::new(placement, base_ns);
     let mut deadline = rt::clock::monotonic_ns();
     loop {
         book.settle(&mut events, false);
         match rx.try_recv() {
-            Ok(ToReporter::Status(s)) => print_status(&s, &events.take_note()),
+            Ok(ToReporter::Status(s)) => {
+                print_status(&s, &events.take_note());
+                feed.send(rt::clock::monotonic_ns(), &s, book.stalls.len() as u64);
+            }
             Ok(ToReporter::Interval(mut set)) => {
                 logs.append(&set);
+                feed.on_interval(&set);
                 set.reset();
                 let _ = empty.try_send(set);
             }

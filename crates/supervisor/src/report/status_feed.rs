@@ -1,0 +1,105 @@
+//! `/supervisor/status`: once a second, what the status line says and more, as a message for the
+//! recording, the live view and the dashboard: the run's rate and counts, the estimates and the
+//! trigger signals against their limits, and every metric's latency percentiles over the last
+//! interval and over the run so far. Built in the report thread (it may allocate), never on a loop.
+
+use std::collections::BTreeMap;
+use std::sync::mpsc::SyncSender;
+
+use serde::Serialize;
+
+use crate::monitor::metrics::{HistogramSet, Metric, Percentiles};
+use crate::record::Rec;
+use crate::report::thread::Status;
+
+/// The limits the dashboard sets the signals against (from the run's config).
+#[derive(Clone, Debug, Default, Serialize, schemars::JsonSchema)]
+pub struct Limits {
+    /// The TDE-error trigger: the causal windowed mean of |eps_i| above this stops, m/s^2.
+    pub tde_error: f64,
+    /// The adaptive-gain trigger: W_ii at or above this stops, m/s^2.
+    pub adaptive_gain: f64,
+}
+
+/// One status message.
+#[derive(Clone, Debug, Serialize, schemars::JsonSchema)]
+pub struct StatusMessage {
+    /// Time since arming, s.
+    pub armed_s: f64,
+    /// Plant states received over the last second (the plant loop's rate), Hz.
+    pub rate_hz: u64,
+    /// Commands the plant missed so far (periods run on a stale command), total.
+    pub missed_commands: u64,
+    /// Plant wake-ups more than one period late so far, total.
+    pub overruns: u64,
+    /// Host stalls classified so far, total.
+    pub stalls: u64,
+    /// Worst plant wake-up latency of the last second, us.
+    pub worst_wake_us: f64,
+    /// Worst plant wake-up latency so far, us.
+    pub worst_wake_so_far_us: f64,
+    /// Estimated environment stiffness k_hat_e (8)-(14), N/m.
+    pub stiffness_estimate: [f64; 2],
+    /// Estimated environment damping d_hat_e (8)-(14), N s/m.
+    pub damping_estimate: [f64; 2],
+    /// Adaptive gains W_ii (36) of the newest command, m/s^2.
+    pub adaptive_gain: [f64; 2],
+    /// TDE error (33) of the newest command, m/s^2.
+    pub tde_error: [f64; 2],
+    /// The triggers' limits.
+    pub limits: Limits,
+    /// Each metric's percentiles over the last interval (1 s), ns.
+    pub latency_interval: BTreeMap<String, Percentiles>,
+}
+
+/// Builds the status messages and hands them to the recorder (and so to the live view).
+pub(crate) struct StatusFeed {
+    limits: Limits,
+    interval: BTreeMap<String, Percentiles>,
+    record: Option<SyncSender<Rec>>,
+}
+
+impl StatusFeed {
+    pub(crate) fn new(limits: Limits, record: Option<SyncSender<Rec>>) -> StatusFeed {
+        StatusFeed {
+            limits,
+            interval: BTreeMap::new(),
+            record,
+        }
+    }
+
+    /// An interval of the histograms ended: its percentiles go in the next message.
+    pub(crate) fn on_interval(&mut self, set: &HistogramSet) {
+        self.interval = Metric::ALL
+            .iter()
+            .map(|m| (m.name().to_string(), Percentiles::of(set.get(*m))))
+            .collect();
+    }
+
+    /// The message of the second that ended (`s`), with `stalls` classified so far.
+    pub(crate) fn message(&self, s: &Status, stalls: u64) -> StatusMessage {
+        StatusMessage {
+            armed_s: s.armed_s,
+            rate_hz: s.states,
+            missed_commands: s.missed,
+            overruns: s.overruns,
+            stalls,
+            worst_wake_us: s.worst_wake_ns as f64 / 1e3,
+            worst_wake_so_far_us: s.worst_wake_so_far_ns as f64 / 1e3,
+            stiffness_estimate: s.k_hat,
+            damping_estimate: s.d_hat,
+            adaptive_gain: s.w,
+            tde_error: s.tde_error,
+            limits: self.limits.clone(),
+            latency_interval: self.interval.clone(),
+        }
+    }
+
+    /// Sends the message of `s` at `at_ns` (dropped, not waited for, when the recorder is behind).
+    pub(crate) fn send(&self, at_ns: u64, s: &Status, stalls: u64) {
+        if let Some(r) = &self.record {
+            let json = serde_json::to_string(&self.message(s, stalls)).unwrap_or_default();
+            let _ = r.try_send(Rec::Status(at_ns, json));
+        }
+    }
+}
