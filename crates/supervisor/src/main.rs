@@ -100,6 +100,17 @@ struct RunArgs {
     /// Do not record every message to run.mcap in the report directory.
     #[arg(long)]
     no_record: bool,
+    /// Serve the run live to Foxglove (open a connection, "Foxglove WebSocket", ws://ADDR): every
+    /// channel of the recording, read-only. Default address 127.0.0.1:8765 (this machine only);
+    /// any other must be given, e.g. `--live 0.0.0.0:8765` (port 0: any free port, printed).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765",
+          conflicts_with = "no_record")]
+    live: Option<std::net::SocketAddr>,
+    /// The rate of the states and commands sent to the live view, Hz (the file keeps every
+    /// period). The heartbeats, profiles, status and events are sent whole.
+    #[arg(long, value_name = "HZ", default_value_t = 200,
+          value_parser = clap::value_parser!(u32).range(1..=100_000))]
+    live_rate: u32,
     /// Directory of plant-proc, controller-proc, estimator-proc (default: next to this binary).
     #[arg(long)]
     bin_dir: Option<PathBuf>,
@@ -349,7 +360,12 @@ fn run_options(a: RunArgs, private: bool) -> Result<(RunOptions, PathBuf), ExitC
             "the system's /dev/shm"
         }
     );
+    let live = match a.live {
+        Some(at) => Some(start_live(at, a.live_rate, &cfg, a.no_rt)?),
+        None => None,
+    };
     let opts = RunOptions {
+        live: std::cell::Cell::new(live),
         metadata: supervisor::report::metadata::RunMetadata::now(private),
         record: !a.no_record,
         cfg,
@@ -360,6 +376,29 @@ fn run_options(a: RunArgs, private: bool) -> Result<(RunOptions, PathBuf), ExitC
         bin_dir,
     };
     Ok((opts, a.report_dir))
+}
+
+/// The live view on `at`, before any process starts (a port in use: exit 2).
+fn start_live(
+    at: std::net::SocketAddr,
+    rate_hz: u32,
+    cfg: &robot_config::Config,
+    no_rt: bool,
+) -> Result<supervisor::record::Live, ExitCode> {
+    let period_hz = 1_000_000 / cfg.timing.period_us.max(1);
+    let housekeeping = (
+        supervisor::run::housekeeping_cpus(cfg),
+        cfg.realtime.enabled && !no_rt,
+    );
+    let schemas = supervisor::record::schemas();
+    let live = supervisor::record::Live::start(at, (rate_hz, period_hz), &schemas, housekeeping)
+        .map_err(usage_error)?;
+    rt::say!(
+        "supervisor: live view on ws://{} (Foxglove: Open connection, Foxglove WebSocket); {} states and commands a second",
+        live.address(),
+        rate_hz.min(period_hz)
+    );
+    Ok(live)
 }
 
 /// `supervisor run`: the run, its report table, its exit code.

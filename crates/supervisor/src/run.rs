@@ -35,6 +35,8 @@ pub struct RunOptions {
     pub metadata: crate::report::metadata::RunMetadata,
     /// Record every message to run.mcap (`--no-record` turns it off).
     pub record: bool,
+    /// The live view (`--live`), started before any process; the recorder takes it.
+    pub live: std::cell::Cell<Option<crate::record::Live>>,
 }
 
 impl RunOptions {
@@ -153,8 +155,8 @@ fn arm(
     let housekeeping = (housekeeping_cpus(cfg), opts.realtime());
     let (record, rec_thread) = match opts.record {
         true => {
-            let (l, t) =
-                crate::record::spawn(&opts.report, housekeeping.0.clone(), housekeeping.1)?;
+            let live = opts.live.take();
+            let (l, t) = crate::record::spawn(&opts.report, housekeeping.clone(), live)?;
             (l, Some(t))
         }
         false => (RecordLink::off(), None),
@@ -330,7 +332,7 @@ fn stall_placement(cfg: &Config, housekeeping: &[usize]) -> Placement {
 
 /// The CPUs the supervisor's ordinary threads (report, recorder) use: every allowed CPU but those of
 /// the control CPU's loops, when one is left; else every allowed CPU.
-fn housekeeping_cpus(cfg: &Config) -> Vec<usize> {
+pub fn housekeeping_cpus(cfg: &Config) -> Vec<usize> {
     let allowed = rt::priority::allowed_cpus();
     let busy: Vec<Option<usize>> = (Loop::ALL.into_iter())
         .filter(|l| robot_config::processes::on_control_cpu(*l))

@@ -9,6 +9,9 @@ use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError, sync_cha
 
 use crate::report::ReportError;
 
+pub mod live;
+pub use live::{Live, LiveReport};
+
 type Result<T> = std::result::Result<T, ReportError>;
 
 /// An MCAP or JSON error of the recording.
@@ -39,7 +42,7 @@ pub(crate) enum Rec {
 }
 
 /// How many channels the recording has.
-const N: usize = 8;
+pub const N: usize = 8;
 
 /// The recorded streams, in channel order: one heartbeat channel per process (in `Process::ALL`
 /// order), the events last.
@@ -127,6 +130,9 @@ pub struct RecordingReport {
     /// written before, up to about a second before the error, without a summary.
     #[serde(default)]
     pub error: Option<String>,
+    /// The live view's, with `--live`.
+    #[serde(default)]
+    pub live: Option<LiveReport>,
 }
 
 fn yes() -> bool {
@@ -135,7 +141,7 @@ fn yes() -> bool {
 
 /// Each channel's schema: (name, JSON Schema). The messages' own schemas come from their types
 /// (schemars, with the doc comments' units); the events are Foxglove's well-known `foxglove.Log`.
-fn schemas() -> [(&'static str, Value); N] {
+pub fn schemas() -> [(&'static str, Value); N] {
     let of = |s: schemars::Schema| s.to_value();
     let hb = || ("Heartbeat", of(schemars::schema_for!(Heartbeat)));
     [
@@ -222,8 +228,8 @@ fn as_log(line: &str, wall_ns: u64) -> Value {
 /// the run goes (see [`record`]), so a supervisor that dies leaves a readable recording.
 pub(crate) fn spawn(
     dir: &ReportDir,
-    cpus: Vec<usize>,
-    fifo: bool,
+    (cpus, fifo): (Vec<usize>, bool),
+    live: Option<Live>,
 ) -> Result<(RecordLink, std::thread::JoinHandle<Result<RecordingReport>>)> {
     let file = dir.create_new("run.mcap")?;
     let sink = file
@@ -235,7 +241,7 @@ pub(crate) fn spawn(
         .name("record".into())
         .spawn(move || {
             rt::priority::make_housekeeping_thread(&cpus, fifo);
-            Ok(record(rx, w, ids, sink))
+            Ok(record(rx, (w, ids), sink, live))
         })
         .map_err(ReportError::io(
             "starting the recorder thread for",
@@ -295,13 +301,20 @@ fn start_file(file: std::fs::File) -> Result<(McapWriter, [u16; N])> {
 /// standard readers), and the report says why.
 fn record(
     rx: Receiver<Rec>,
-    mut w: McapWriter,
-    ids: [u16; N],
+    (mut w, ids): (McapWriter, [u16; N]),
     sink: std::fs::File,
+    mut live: Option<Live>,
 ) -> RecordingReport {
     let mut counts = [0u64; N];
     let mut complete_len = 0;
-    let written = write_all(&rx, &mut w, ids, &mut counts, || {
+    let mut out = Channels {
+        w: &mut w,
+        ids,
+        counts: &mut counts,
+        offset: realtime_offset_ns(),
+        live: live.as_mut(),
+    };
+    let written = write_all(&rx, &mut out, || {
         complete_len = sink.metadata().map_or(complete_len, |m| m.len());
     })
     .and_then(|_| w.finish().map(|_| ()).map_err(mcap_err));
@@ -324,6 +337,7 @@ fn record(
         bytes: sink.metadata().map_or(0, |m| m.len()),
         complete: error.is_none(),
         error,
+        live: live.map(Live::finish),
     }
 }
 
@@ -355,13 +369,14 @@ fn close_cut(file: &std::fs::File, len: u64) -> std::io::Result<()> {
 /// like events.jsonl. A crash can lose this much more of the events (they are in events.jsonl).
 const EVENT_HOLD_NS: u64 = 3_000_000_000;
 
-/// The MCAP writer and its channels, with each channel's message count.
+/// The MCAP writer and its channels, with each channel's message count, and the live view.
 struct Channels<'a> {
     w: &'a mut McapWriter,
     ids: [u16; N],
     counts: &'a mut [u64; N],
     /// CLOCK_REALTIME minus CLOCK_MONOTONIC: MCAP times are wall-clock times.
     offset: u64,
+    live: Option<&'a mut Live>,
 }
 
 impl Channels<'_> {
@@ -375,7 +390,11 @@ impl Channels<'_> {
         };
         self.w
             .write_to_known_channel(&header, data)
-            .map_err(mcap_err)
+            .map_err(mcap_err)?;
+        if let Some(l) = &mut self.live {
+            l.log(ch, header.log_time, data);
+        }
+        Ok(())
     }
 
     /// Writes the held events older than `until` (monotonic ns), in time order.
@@ -392,17 +411,9 @@ impl Channels<'_> {
 /// Writes every message the link brings; `chunk_written` runs after each chunk is on disk.
 fn write_all(
     rx: &Receiver<Rec>,
-    w: &mut McapWriter,
-    ids: [u16; N],
-    counts: &mut [u64; N],
+    out: &mut Channels,
     mut chunk_written: impl FnMut(),
 ) -> Result<()> {
-    let mut out = Channels {
-        w,
-        ids,
-        counts,
-        offset: realtime_offset_ns(),
-    };
     let mut bytes = Vec::with_capacity(2048);
     let mut held: Vec<(u64, String)> = Vec::new();
     let mut chunk_start = std::time::Instant::now();

@@ -79,7 +79,7 @@ impl StatusFeed {
     /// The message of the second that ended (`s`), with `stalls` classified so far.
     pub(crate) fn message(&self, s: &Status, stalls: u64) -> StatusMessage {
         StatusMessage {
-            armed_s: s.armed_s,
+            armed_s: (s.armed_s * 1e3).round() / 1e3,
             rate_hz: s.states,
             missed_commands: s.missed,
             overruns: s.overruns,

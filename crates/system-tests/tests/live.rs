@@ -1,0 +1,221 @@
+//! `supervisor run --live`: a Foxglove WebSocket client (the `foxglove.sdk.v1` protocol, spoken
+//! here with tungstenite, independently of the server's SDK) subscribes to a running stack and
+//! receives every channel with its schema, the decimated rate, and the events as `foxglove.Log`;
+//! the loops allocate nothing meanwhile. And a live view that cannot start refuses the run.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::net::TcpStream;
+use std::time::{Duration, Instant};
+
+use common::*;
+use ipc_types::Loop;
+use serde_json::{Value, json};
+use tungstenite::client::IntoClientRequest;
+use tungstenite::stream::MaybeTlsStream;
+use tungstenite::{Message, WebSocket};
+
+type Ws = WebSocket<MaybeTlsStream<TcpStream>>;
+
+/// The address the run printed for its live view.
+fn live_address(run: &Run) -> String {
+    wait_stderr(run, "live view on ws://", 1, Duration::from_secs(30));
+    let err = run.stderr();
+    let at = err.find("ws://").unwrap() + 5;
+    err[at..].split_whitespace().next().unwrap().to_string()
+}
+
+fn connect(addr: &str) -> Ws {
+    let mut req = format!("ws://{addr}").into_client_request().unwrap();
+    let proto = "foxglove.sdk.v1".parse().unwrap();
+    req.headers_mut().insert("Sec-WebSocket-Protocol", proto);
+    let (mut ws, resp) = tungstenite::connect(req).expect("the live view accepts a client");
+    assert_eq!(
+        resp.headers()["Sec-WebSocket-Protocol"],
+        "foxglove.sdk.v1",
+        "{resp:?}"
+    );
+    if let MaybeTlsStream::Plain(s) = ws.get_mut() {
+        s.set_read_timeout(Some(Duration::from_millis(500)))
+            .unwrap();
+    }
+    ws
+}
+
+/// What the client saw: the advertised channels (id -> channel), and the messages per topic as
+/// (log time, JSON).
+#[derive(Default)]
+struct Seen {
+    server_info: Value,
+    channels: BTreeMap<u64, Value>,
+    messages: BTreeMap<String, Vec<(u64, Value)>>,
+}
+
+/// Reads until the server closes (the run ended) or `limit`; subscribes to every channel once it is
+/// advertised.
+fn listen(ws: &mut Ws, limit: Duration) -> Seen {
+    let mut seen = Seen::default();
+    let mut subs: BTreeMap<u32, String> = BTreeMap::new();
+    let t0 = Instant::now();
+    while t0.elapsed() < limit {
+        let msg = match ws.read() {
+            Ok(m) => m,
+            Err(tungstenite::Error::Io(e)) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                continue;
+            }
+            Err(_) => break,
+        };
+        match msg {
+            Message::Text(t) => {
+                let v: Value = serde_json::from_str(&t).unwrap();
+                match v["op"].as_str().unwrap() {
+                    "serverInfo" => seen.server_info = v,
+                    "advertise" => {
+                        let mut s = Vec::new();
+                        for c in v["channels"].as_array().unwrap() {
+                            let id = c["id"].as_u64().unwrap();
+                            let sub = subs.len() as u32 + 1;
+                            subs.insert(sub, c["topic"].as_str().unwrap().to_string());
+                            s.push(json!({"id": sub, "channelId": id}));
+                            seen.channels.insert(id, c.clone());
+                        }
+                        let sub = json!({"op": "subscribe", "subscriptions": s});
+                        ws.send(Message::text(sub.to_string())).unwrap();
+                    }
+                    _ => {}
+                }
+            }
+            Message::Binary(b) if b.first() == Some(&1) => {
+                let sub = u32::from_le_bytes(b[1..5].try_into().unwrap());
+                let at = u64::from_le_bytes(b[5..13].try_into().unwrap());
+                let v: Value = serde_json::from_slice(&b[13..]).unwrap();
+                seen.messages
+                    .entry(subs[&sub].clone())
+                    .or_default()
+                    .push((at, v));
+            }
+            Message::Close(_) => break,
+            _ => {}
+        }
+    }
+    seen
+}
+
+#[test]
+fn a_foxglove_client_sees_every_channel_at_the_decimated_rate_and_the_events_as_logs() {
+    let _g = serial();
+    let prefix = unique_prefix("live");
+    let args = [
+        "--duration",
+        "7",
+        "--live",
+        "127.0.0.1:0",
+        "--live-rate",
+        "100",
+        "--inject",
+        "kill:estimator@2",
+    ];
+    let mut run = Run::start(&prefix, &args);
+    let addr = live_address(&run);
+    // A stuck client: it subscribes to everything, then never reads again.
+    let mut stuck = connect(&addr);
+    let _ = listen(&mut stuck, Duration::from_millis(800));
+    let mut ws = connect(&addr);
+    let seen = listen(&mut ws, Duration::from_secs(40));
+    run.expect_exit(0, Duration::from_secs(30));
+    let rep = run.report();
+
+    // Read-only: no capability at all (no publishing, services, parameters).
+    let caps = seen.server_info["capabilities"].as_array().unwrap();
+    assert!(caps.is_empty(), "{}", seen.server_info);
+    // Every channel of the recording, JSON with its JSON Schema.
+    let advertised: BTreeMap<&str, &Value> = (seen.channels.values())
+        .map(|c| (c["topic"].as_str().unwrap(), c))
+        .collect();
+    for topic in supervisor::record::CHANNELS {
+        let c = advertised
+            .get(topic)
+            .unwrap_or_else(|| panic!("{topic} not advertised"));
+        assert_eq!(c["encoding"], "json", "{c}");
+        assert_eq!(c["schemaEncoding"], "jsonschema", "{c}");
+        let schema: Value = serde_json::from_str(c["schema"].as_str().unwrap()).unwrap();
+        assert!(schema["properties"].is_object(), "{topic}: {schema}");
+    }
+    assert_eq!(
+        advertised["/supervisor/events"]["schemaName"],
+        "foxglove.Log"
+    );
+
+    // The states at 100 Hz of the plant's 1 kHz: every tenth tick, and at least 90 % of those
+    // the plant ran while the client listened (counted by the states' own tick numbers).
+    let states = &seen.messages["/plant/state"];
+    let seqs: Vec<u64> = states
+        .iter()
+        .map(|(_, v)| v["seq"].as_u64().unwrap())
+        .collect();
+    let expected = (seqs.last().unwrap() - seqs[0]) / 10 + 1;
+    assert!(expected >= 200, "{} s of states only", expected / 100);
+    assert!(
+        seqs.len() as u64 * 10 >= expected * 9,
+        "{} of {expected} decimated states",
+        seqs.len()
+    );
+    assert!(
+        seqs.windows(2)
+            .all(|w| w[1] > w[0] && (w[1] - w[0]) % 10 == 0)
+    );
+    // The rest whole: a heartbeat channel per process, a status a second, the profiles.
+    for p in ["plant", "controller", "estimator"] {
+        let hb = &seen.messages[&format!("/heartbeats/{p}")];
+        assert!(hb.iter().all(|(_, v)| v["process"] == p), "{p}");
+    }
+    assert!(seen.messages["/supervisor/status"].len() >= 4);
+    assert!(seen.messages["/estimator/impedance"].len() >= 300);
+    // The estimator's death and restart, as foxglove.Log, in time order.
+    let logs = &seen.messages["/supervisor/events"];
+    let names: Vec<&str> = logs
+        .iter()
+        .map(|(_, v)| v["name"].as_str().unwrap())
+        .collect();
+    assert!(names.contains(&"supervisor/child-exited"), "{names:?}");
+    assert!(names.contains(&"supervisor/restart"), "{names:?}");
+    for (_, v) in logs {
+        assert!((1..=5).contains(&v["level"].as_u64().unwrap()), "{v}");
+        assert!(
+            v["timestamp"]["sec"].as_u64().unwrap() > 1_600_000_000,
+            "{v}"
+        );
+    }
+    assert!(logs.windows(2).all(|w| w[0].0 <= w[1].0), "{names:?}");
+
+    // The report says what the live view sent; the loops allocated nothing with a client on, and
+    // the stuck client cost the recorder nothing (it dropped no message).
+    let rec = rep.recording.as_ref().unwrap();
+    assert!(rec.dropped.values().all(|n| *n == 0), "{rec:?}");
+    let live = rec.live.as_ref().expect("live");
+    assert_eq!(live.rate_hz, 100);
+    assert!(live.sent["/plant/state"] >= seqs.len() as u64);
+    for l in Loop::ALL {
+        assert_eq!(rep.hot_loop_allocations[l], 0, "{l:?}");
+    }
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+#[test]
+fn a_live_view_that_cannot_start_refuses_the_run_before_any_process() {
+    let _g = serial();
+    let prefix = unique_prefix("livebusy");
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let at = taken.local_addr().unwrap().to_string();
+    let mut run = Run::start(&prefix, &["--duration", "2", "--live", &at]);
+    run.expect_exit(2, Duration::from_secs(20));
+    assert!(run.stderr().contains("--live"), "{}", run.stderr());
+    assert!(!run.report_dir().join("report.json").exists());
+    let mut run = Run::start(&prefix, &["--duration", "2", "--live", "--no-record"]);
+    run.expect_exit(2, Duration::from_secs(20));
+    assert!(run.stderr().contains("--no-record"), "{}", run.stderr());
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
