@@ -122,7 +122,7 @@ impl Live {
     /// decimated away.
     pub(crate) fn log(&mut self, ch: usize, log_time: u64, data: &[u8]) {
         self.seen[ch] += 1;
-        if (self.seen[ch] - 1) % self.every[ch] != 0 {
+        if !(self.seen[ch] - 1).is_multiple_of(self.every[ch]) {
             return;
         }
         self.sent[ch] += 1;
