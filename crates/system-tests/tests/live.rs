@@ -1,105 +1,60 @@
 //! `supervisor run --live`: a Foxglove WebSocket client (the `foxglove.sdk.v1` protocol, spoken
-//! here with tungstenite, independently of the server's SDK) subscribes to a running stack and
+//! with tungstenite by `supervisor::tools::foxglove_client`, independently of the server's SDK)
+//! subscribes to a running stack and
 //! receives every channel with its schema, the decimated rate, and the events as `foxglove.Log`;
 //! the loops allocate nothing meanwhile. And a live view that cannot start refuses the run.
 
 mod common;
 
 use std::collections::BTreeMap;
-use std::net::TcpStream;
 use std::time::{Duration, Instant};
 
 use common::*;
 use ipc_types::Loop;
-use serde_json::{Value, json};
-use tungstenite::client::IntoClientRequest;
-use tungstenite::stream::MaybeTlsStream;
-use tungstenite::{Message, WebSocket};
-
-type Ws = WebSocket<MaybeTlsStream<TcpStream>>;
+use serde_json::Value;
+use supervisor::tools::foxglove_client::{Client, Received, address_in};
 
 /// The address the run printed for its live view.
 fn live_address(run: &Run) -> String {
     wait_stderr(run, "live view on ws://", 1, Duration::from_secs(30));
-    let err = run.stderr();
-    let at = err.find("ws://").unwrap() + 5;
-    err[at..].split_whitespace().next().unwrap().to_string()
+    address_in(&run.stderr()).unwrap()
 }
 
-fn connect(addr: &str) -> Ws {
-    let mut req = format!("ws://{addr}").into_client_request().unwrap();
-    let proto = "foxglove.sdk.v1".parse().unwrap();
-    req.headers_mut().insert("Sec-WebSocket-Protocol", proto);
-    let (mut ws, resp) = tungstenite::connect(req).expect("the live view accepts a client");
-    assert_eq!(
-        resp.headers()["Sec-WebSocket-Protocol"],
-        "foxglove.sdk.v1",
-        "{resp:?}"
-    );
-    if let MaybeTlsStream::Plain(s) = ws.get_mut() {
-        s.set_read_timeout(Some(Duration::from_millis(500)))
-            .unwrap();
-    }
-    ws
-}
-
-/// What the client saw: the advertised channels (id -> channel), and the messages per topic as
-/// (log time, JSON).
+/// What the client saw: the server's info, the advertised channels (topic -> channel), and the
+/// messages per topic as (log time, JSON).
 #[derive(Default)]
 struct Seen {
     server_info: Value,
-    channels: BTreeMap<u64, Value>,
+    channels: BTreeMap<String, Value>,
     messages: BTreeMap<String, Vec<(u64, Value)>>,
 }
 
-/// Reads until the server closes (the run ended) or `limit`; subscribes to every channel once it is
-/// advertised.
-fn listen(ws: &mut Ws, limit: Duration) -> Seen {
+/// Reads until the server closes (the run ended) or `limit`; the client subscribes to every
+/// channel as it is advertised.
+fn listen(c: &mut Client, limit: Duration) -> Seen {
     let mut seen = Seen::default();
-    let mut subs: BTreeMap<u32, String> = BTreeMap::new();
     let t0 = Instant::now();
     while t0.elapsed() < limit {
-        let msg = match ws.read() {
-            Ok(m) => m,
-            Err(tungstenite::Error::Io(e)) if e.kind() == std::io::ErrorKind::WouldBlock => {
-                continue;
-            }
-            Err(_) => break,
-        };
-        match msg {
-            Message::Text(t) => {
-                let v: Value = serde_json::from_str(&t).unwrap();
-                match v["op"].as_str().unwrap() {
-                    "serverInfo" => seen.server_info = v,
-                    "advertise" => {
-                        let mut s = Vec::new();
-                        for c in v["channels"].as_array().unwrap() {
-                            let id = c["id"].as_u64().unwrap();
-                            let sub = subs.len() as u32 + 1;
-                            subs.insert(sub, c["topic"].as_str().unwrap().to_string());
-                            s.push(json!({"id": sub, "channelId": id}));
-                            seen.channels.insert(id, c.clone());
-                        }
-                        let sub = json!({"op": "subscribe", "subscriptions": s});
-                        ws.send(Message::text(sub.to_string())).unwrap();
-                    }
-                    _ => {}
+        match c.read() {
+            Received::Control(v) if v["op"] == "serverInfo" => seen.server_info = v,
+            Received::Control(v) if v["op"] == "advertise" => {
+                for ch in v["channels"].as_array().unwrap() {
+                    let topic = ch["topic"].as_str().unwrap().to_string();
+                    seen.channels.insert(topic, ch.clone());
                 }
             }
-            Message::Binary(b) if b.first() == Some(&1) => {
-                let sub = u32::from_le_bytes(b[1..5].try_into().unwrap());
-                let at = u64::from_le_bytes(b[5..13].try_into().unwrap());
-                let v: Value = serde_json::from_slice(&b[13..]).unwrap();
-                seen.messages
-                    .entry(subs[&sub].clone())
-                    .or_default()
-                    .push((at, v));
+            Received::Message(topic, at, v) => {
+                seen.messages.entry(topic).or_default().push((at, v));
             }
-            Message::Close(_) => break,
-            _ => {}
+            Received::Closed => break,
+            Received::Control(_) | Received::Nothing => {}
         }
     }
     seen
+}
+
+fn connect(addr: &str) -> Client {
+    Client::connect(addr, Duration::from_millis(500)).expect("the live view accepts a client")
 }
 
 #[test]
@@ -130,9 +85,7 @@ fn a_foxglove_client_sees_every_channel_at_the_decimated_rate_and_the_events_as_
     let caps = seen.server_info["capabilities"].as_array().unwrap();
     assert!(caps.is_empty(), "{}", seen.server_info);
     // Every channel of the recording, JSON with its JSON Schema.
-    let advertised: BTreeMap<&str, &Value> = (seen.channels.values())
-        .map(|c| (c["topic"].as_str().unwrap(), c))
-        .collect();
+    let advertised = &seen.channels;
     for topic in supervisor::record::CHANNELS {
         let c = advertised
             .get(topic)

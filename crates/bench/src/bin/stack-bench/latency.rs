@@ -90,24 +90,51 @@ struct StackRun {
     usage: BTreeMap<String, (f64, f64)>,
 }
 
-fn stack_run(prefix: &str, duration: u64, dir: &Path, preset: Preset) -> Result<StackRun> {
-    let mut sup = Command::new(bin_dir().join("supervisor"))
-        .args([
-            "run",
-            "--prefix",
-            prefix,
-            "--preset",
-            &preset.to_string(),
-            "--duration",
-            &duration.to_string(),
-            "--report-dir",
-        ])
-        .arg(dir)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()?;
+/// What the measured stack records.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub(crate) enum Recording {
+    On,
+    Off,
+    Live,
+}
+
+fn stack_run(
+    prefix: &str,
+    duration: u64,
+    dir: &Path,
+    (preset, recording): (Preset, Recording),
+) -> Result<StackRun> {
+    std::fs::create_dir_all(dir)?;
+    let log = dir.with_extension("stderr");
+    let mut sup = Command::new(bin_dir().join("supervisor"));
+    sup.args([
+        "run",
+        "--prefix",
+        prefix,
+        "--preset",
+        &preset.to_string(),
+        "--duration",
+        &duration.to_string(),
+        "--report-dir",
+    ])
+    .arg(dir)
+    .stdout(Stdio::null())
+    .stderr(std::fs::File::create(&log)?);
+    match recording {
+        Recording::On => {}
+        Recording::Off => {
+            sup.arg("--no-record");
+        }
+        Recording::Live => {
+            sup.args(["--live", "127.0.0.1:0"]);
+        }
+    }
+    let mut sup = sup.spawn()?;
     let start = Instant::now();
     std::thread::sleep(Duration::from_secs(3));
+    let _client = (recording == Recording::Live)
+        .then(|| crate::live_client::drain(&std::fs::read_to_string(&log).unwrap_or_default()))
+        .transpose()?;
     let mut pids = processes_of(prefix);
     pids.push((sup.id() as i32, "supervisor".into()));
     let t0 = Instant::now();
@@ -450,7 +477,7 @@ pub(crate) fn latency(
     duration: u64,
     out: &Path,
     only: Option<&str>,
-    preset: &Preset,
+    (preset, recording, stack_only): (&Preset, Recording, bool),
 ) -> Result<()> {
     std::fs::create_dir_all(out)?;
     let cfg = Config::preset(*preset);
@@ -490,13 +517,22 @@ pub(crate) fn latency(
             }
         );
         let dir = out.join(half);
-        let measured = measure_limits(duration, period_us, &cfg, &dir).and_then(|limits| {
+        let limits = match stack_only {
+            true => Ok(Limits {
+                cyclictest: None,
+                ping_same: None,
+                ping_cross: None,
+                ping_dirs: [None, None],
+            }),
+            false => measure_limits(duration, period_us, &cfg, &dir),
+        };
+        let measured = limits.and_then(|limits| {
             let run_dir = dir.join("stack");
             let run = stack_run(
                 &format!("bench{}", std::process::id() % 100000),
                 duration,
                 &run_dir,
-                *preset,
+                (*preset, recording),
             )?;
             Ok((limits, run, run_dir))
         });

@@ -24,6 +24,7 @@ use system_tests::campaign_rng;
 
 mod external;
 mod latency;
+mod live_client;
 mod soak;
 mod steal;
 
@@ -59,6 +60,13 @@ enum Cmd {
         /// 100 us).
         #[arg(long, default_value = "default")]
         preset: robot_config::Preset,
+        /// The stack's recording: `on` (run.mcap, the default), `off` (`--no-record`), or `live`
+        /// (run.mcap and `--live`, with a client here that subscribes to every channel).
+        #[arg(long, value_enum, default_value_t = latency::Recording::On)]
+        recording: latency::Recording,
+        /// Measure the stack alone: no cyclictest and ipc-ping limits (for cost comparisons).
+        #[arg(long)]
+        stack_only: bool,
     },
     /// The nominal scenario, run after run (each `--run-length` s, a fresh launch), for `--duration` s:
     /// safe stops, estimator restarts by cause, warnings and host stalls by kind.
@@ -266,7 +274,14 @@ fn main() -> Result<()> {
             out,
             only,
             preset,
-        } => latency::latency(duration, &out, only.as_deref(), &preset),
+            recording,
+            stack_only,
+        } => latency::latency(
+            duration,
+            &out,
+            only.as_deref(),
+            (&preset, recording, stack_only),
+        ),
         Cmd::Faults {
             count,
             seed,

@@ -1,0 +1,25 @@
+//! A client of the measured stack's live view that subscribes to every channel and reads all it
+//! gets, on a thread of its own, until the run closes it (`stack-latency --recording live`).
+
+use anyhow::{Context as _, Result};
+use supervisor::tools::foxglove_client::{Client, Received, address_in};
+
+/// The draining client; it ends with the run (its server closes the connection).
+pub(crate) struct Drain(#[allow(dead_code)] std::thread::JoinHandle<u64>);
+
+/// Connects to the live view named in the run's `stderr` and drains it.
+pub(crate) fn drain(stderr: &str) -> Result<Drain> {
+    let addr = address_in(stderr).context("the run printed no live view address")?;
+    let mut c = Client::connect(&addr, std::time::Duration::from_millis(200))
+        .map_err(anyhow::Error::msg)?;
+    Ok(Drain(std::thread::spawn(move || {
+        let mut n = 0;
+        loop {
+            match c.read() {
+                Received::Closed => return n,
+                Received::Message(..) => n += 1,
+                _ => {}
+            }
+        }
+    })))
+}
