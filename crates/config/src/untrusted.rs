@@ -15,9 +15,18 @@ fn refused(why: String) -> std::io::Error {
     std::io::Error::new(std::io::ErrorKind::InvalidInput, why)
 }
 
+/// The largest recording read (`supervisor top --from`), bytes: a 40 s run at 10 kHz.
+pub const RECORDING_LIMIT: u64 = 1 << 30;
+
 /// The text of the regular file at `path`, at most `limit` bytes. A symlink at the last component, a
 /// FIFO, a device, a directory, a larger file and text that is not UTF-8 are errors that say so.
 pub fn read_text(path: &Path, limit: u64) -> std::io::Result<String> {
+    String::from_utf8(read_bytes(path, limit)?)
+        .map_err(|_| std::io::Error::new(std::io::ErrorKind::InvalidData, "is not UTF-8 text"))
+}
+
+/// The bytes of the regular file at `path`, at most `limit`, refused as [`read_text`] refuses.
+pub fn read_bytes(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
     let file = std::fs::OpenOptions::new()
         .read(true)
         .custom_flags(libc::O_NOFOLLOW | libc::O_NONBLOCK | libc::O_CLOEXEC)
@@ -38,12 +47,12 @@ pub fn read_text(path: &Path, limit: u64) -> std::io::Result<String> {
             meta.len()
         )));
     }
-    let mut text = String::new();
-    file.take(limit + 1).read_to_string(&mut text)?;
-    if text.len() as u64 > limit {
+    let mut bytes = Vec::new();
+    file.take(limit + 1).read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > limit {
         return Err(refused(format!("grew past the {limit} bytes read at most")));
     }
-    Ok(text)
+    Ok(bytes)
 }
 
 #[cfg(test)]

@@ -61,6 +61,27 @@ enum Command {
         #[arg(long, value_name = "FILE")]
         plot: Option<PathBuf>,
     },
+    /// A terminal dashboard of a running stack, attached to its live view (`run --live`): each
+    /// loop's rate, the latency percentiles of the newest second, missed commands, overruns and
+    /// stalls, the adaptive gains and TDE errors against their limits, the estimates, the newest
+    /// events, the run's state. `q` quits. Or of a recording, `--from run.mcap`. A client, never
+    /// on a loop's path. Exit 2 when the stream cannot be read.
+    Top {
+        /// The live view's address (as `run --live` printed it).
+        #[arg(default_value = "127.0.0.1:8765", conflicts_with = "from")]
+        addr: String,
+        /// Show a recording's end instead of a live stack.
+        #[arg(long, value_name = "RUN_MCAP")]
+        from: Option<PathBuf>,
+        /// Print one screen as text (COLUMNSxLINES, default 120x40) instead of taking the terminal:
+        /// the recording's end, or the live stack after `--for` seconds. Without a terminal on
+        /// stdout this is what `top` does.
+        #[arg(long, value_name = "SIZE", num_args = 0..=1, default_missing_value = "120x40")]
+        print: Option<String>,
+        /// With `--print` on a live stack: how long to watch first, s.
+        #[arg(long = "for", value_name = "SECONDS", default_value_t = 3.0)]
+        for_s: f64,
+    },
     /// Print the full configuration of a preset as TOML: every field with its value, its
     /// documentation, its unit and (for a physical field) its range, as comments. The output is a
     /// valid config file.
@@ -474,5 +495,54 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Command::Run(a) => run_command(a),
+        Command::Top {
+            addr,
+            from,
+            print,
+            for_s,
+        } => top_command(&addr, from.as_deref(), print.as_deref(), for_s),
     }
+}
+
+/// `supervisor top`.
+fn top_command(addr: &str, from: Option<&Path>, print: Option<&str>, for_s: f64) -> ExitCode {
+    use std::io::IsTerminal as _;
+    use supervisor::tools::top;
+    let size = print.map_or(Ok((120, 40)), parse_size);
+    let Ok((w, h)) = size else {
+        return usage_error("--print: a size is COLUMNSxLINES, 20x10 to 1000x1000 (e.g. 120x40)");
+    };
+    let shown = match from {
+        Some(path) => {
+            robot_config::untrusted::read_bytes(path, robot_config::untrusted::RECORDING_LIMIT)
+                .map_err(|e| format!("{}: {e}", path.display()))
+                .and_then(|b| top::replay(&b, &path.display().to_string()))
+        }
+        None if print.is_none() && std::io::stdout().is_terminal() => {
+            return match top::attach(addr) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => usage_error(e),
+            };
+        }
+        None => top::snapshot(
+            addr,
+            std::time::Duration::from_secs_f64(for_s.clamp(0.0, 3600.0)),
+        ),
+    };
+    match shown {
+        Ok(d) => {
+            rt::out!("{}", top::render_text(&d, w, h));
+            ExitCode::SUCCESS
+        }
+        Err(e) => usage_error(e),
+    }
+}
+
+/// `COLUMNSxLINES`, each within 20..=1000 / 10..=1000.
+fn parse_size(s: &str) -> Result<(u16, u16), ()> {
+    let (w, h) = s.split_once('x').ok_or(())?;
+    let (w, h): (u16, u16) = (w.parse().map_err(|_| ())?, h.parse().map_err(|_| ())?);
+    ((20..=1000).contains(&w) && (10..=1000).contains(&h))
+        .then_some((w, h))
+        .ok_or(())
 }

@@ -172,3 +172,63 @@ fn a_live_view_that_cannot_start_refuses_the_run_before_any_process() {
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
+
+/// `supervisor top`, as text: on a live stack (its loops running at their rates), and at the end of
+/// the run's recording, where it shows the numbers the report has.
+#[test]
+fn the_dashboard_shows_a_live_stack_and_a_recordings_end_as_the_report_does() {
+    let _g = serial();
+    let prefix = unique_prefix("top");
+    let args = ["--duration", "5", "--live", "127.0.0.1:0"];
+    let mut run = Run::start(&prefix, &args);
+    let addr = live_address(&run);
+    let live = std::process::Command::new(supervisor_bin())
+        .args(["top", &addr, "--print", "--for", "2.5"])
+        .output()
+        .unwrap();
+    assert!(live.status.success(), "{live:?}");
+    let screen = String::from_utf8(live.stdout).unwrap();
+    assert!(screen.contains(" running "), "{screen}");
+    let plant = (screen.lines())
+        .find_map(|l| {
+            l.split("plant ")
+                .nth(1)
+                .filter(|r| r.contains("FIFO") || r.contains("normal"))
+        })
+        .unwrap_or_else(|| panic!("no plant row:\n{screen}"));
+    let rate: f64 = plant.split_whitespace().next().unwrap().parse().unwrap();
+    assert!(
+        (500.0..1100.0).contains(&rate),
+        "plant at {rate} Hz:\n{screen}"
+    );
+    run.expect_exit(0, Duration::from_secs(30));
+    let rep = run.report();
+
+    let mcap = run.report_dir().join("run.mcap");
+    let end = std::process::Command::new(supervisor_bin())
+        .args(["top", "--from"])
+        .arg(&mcap)
+        .arg("--print")
+        .output()
+        .unwrap();
+    assert!(end.status.success(), "{end:?}");
+    let screen = String::from_utf8(end.stdout).unwrap();
+    let (k, w) = (
+        rep.control.stiffness_estimate,
+        rep.control.adaptive_gain_max,
+    );
+    for want in [
+        format!("missed commands {}", rep.counts.missed_commands),
+        format!("plant overruns {}", rep.counts.plant_overruns),
+        format!("k_hat [{:.3}, {:.3}]", k[0], k[1]),
+        format!("W max so far [{:.3}, {:.3}]", w[0], w[1]),
+        " ended ".to_string(),
+    ] {
+        assert!(
+            screen.contains(&want),
+            "'{want}' not on the screen:\n{screen}"
+        );
+    }
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}

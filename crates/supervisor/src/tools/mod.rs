@@ -2,3 +2,4 @@
 
 pub mod compare;
 pub mod foxglove_client;
+pub mod top;
