@@ -16,8 +16,10 @@ use supervisor::run::{RunError, RunOptions, run};
 /// shared memory, watches every deadline, stops the robot safely on a fault, and reports loop latency
 /// and jitter. Exit codes: 0 the run ended as asked (Ctrl-C included, at any moment); 2 invalid
 /// usage, config or report directory, or a run's resource refused: nothing started; 3 a safe stop
-/// was triggered (even when the report could not be written: it then goes to stderr); 1 an internal
-/// error, or a report that could not be written.
+/// was triggered (even when the report could not be written: it then goes to stderr); 4 the run
+/// ended, but a process still running 3 s into the shutdown was killed (a forced stop); 1 a start-up
+/// that failed (nothing ran), an internal error, or a report that could not be written. `run --live`
+/// serves the run to Foxglove; `top` shows it on a terminal.
 #[derive(Parser)]
 #[command(version = rt::VERSION, about, long_about)]
 struct Cli {
