@@ -98,14 +98,14 @@ pub(crate) enum Recording {
     Live,
 }
 
-fn stack_run(
+/// `supervisor run` of the measured stack, its stderr to `log`.
+fn supervisor_command(
     prefix: &str,
     duration: u64,
     dir: &Path,
     (preset, recording): (Preset, Recording),
-) -> Result<StackRun> {
-    std::fs::create_dir_all(dir)?;
-    let log = dir.with_extension("stderr");
+    log: &Path,
+) -> Result<Command> {
     let mut sup = Command::new(bin_dir().join("supervisor"));
     sup.args([
         "run",
@@ -119,7 +119,7 @@ fn stack_run(
     ])
     .arg(dir)
     .stdout(Stdio::null())
-    .stderr(std::fs::File::create(&log)?);
+    .stderr(std::fs::File::create(log)?);
     match recording {
         Recording::On => {}
         Recording::Off => {
@@ -129,18 +129,25 @@ fn stack_run(
             sup.args(["--live", "127.0.0.1:0"]);
         }
     }
-    let mut sup = sup.spawn()?;
-    let start = Instant::now();
-    std::thread::sleep(Duration::from_secs(3));
-    let _client = (recording == Recording::Live)
-        .then(|| crate::live_client::drain(&std::fs::read_to_string(&log).unwrap_or_default()))
-        .transpose()?;
-    let mut pids = processes_of(prefix);
-    pids.push((sup.id() as i32, "supervisor".into()));
+    Ok(sup)
+}
+
+/// (CPU % of one core, RSS MB) of a process from its CPU time (clock ticks at `hz`) at the start
+/// and `dt_s` later, and its RSS then (kB).
+fn cpu_and_rss((ticks0, ticks1): (u64, u64), rss_kb: u64, dt_s: f64, hz: f64) -> (f64, f64) {
+    let cpu = ticks1.saturating_sub(ticks0) as f64 / hz / dt_s.max(1e-3) * 100.0;
+    (cpu, rss_kb as f64 / 1024.0)
+}
+
+/// Samples each of `pids` every second until `sup` ends: its exit status and, per process, the CPU
+/// and RSS over the run (the newest sample of each is kept, so a run that ends early, a safe stop,
+/// still has its figures).
+fn sample_until_exit(
+    sup: &mut std::process::Child,
+    pids: &[(i32, String)],
+) -> Result<(std::process::ExitStatus, BTreeMap<String, (f64, f64)>)> {
     let t0 = Instant::now();
     let u0: Vec<_> = pids.iter().map(|(p, _)| usage(*p)).collect();
-    // Sampled every second while the run lasts, so a run that ends early (a safe stop) still has
-    // its figures: the newest sample of each process is kept.
     let mut newest: Vec<Option<(Instant, (u64, u64))>> = vec![None; pids.len()];
     let st = loop {
         if let Some(st) = sup.try_wait()? {
@@ -157,16 +164,30 @@ fn stack_run(
     let mut usage_map = BTreeMap::new();
     for (((_, name), u0), last) in pids.iter().zip(u0).zip(newest) {
         if let (Some((a, _)), Some((at, (b, rss)))) = (u0, last) {
-            let dt = at.duration_since(t0).as_secs_f64().max(1e-3);
-            usage_map.insert(
-                name.clone(),
-                (
-                    b.saturating_sub(a) as f64 / hz / dt * 100.0,
-                    rss as f64 / 1024.0,
-                ),
-            );
+            let dt = at.duration_since(t0).as_secs_f64();
+            usage_map.insert(name.clone(), cpu_and_rss((a, b), rss, dt, hz));
         }
     }
+    Ok((st, usage_map))
+}
+
+fn stack_run(
+    prefix: &str,
+    duration: u64,
+    dir: &Path,
+    how: (Preset, Recording),
+) -> Result<StackRun> {
+    std::fs::create_dir_all(dir)?;
+    let log = dir.with_extension("stderr");
+    let mut sup = supervisor_command(prefix, duration, dir, how, &log)?.spawn()?;
+    let start = Instant::now();
+    std::thread::sleep(Duration::from_secs(3));
+    let _client = (how.1 == Recording::Live)
+        .then(|| crate::live_client::drain(&std::fs::read_to_string(&log).unwrap_or_default()))
+        .transpose()?;
+    let mut pids = processes_of(prefix);
+    pids.push((sup.id() as i32, "supervisor".into()));
+    let (st, usage) = sample_until_exit(&mut sup, &pids)?;
     if !matches!(st.code(), Some(0) | Some(3)) {
         bail!(
             "supervisor run {prefix} exited with {st} after {:.1} s",
@@ -174,10 +195,7 @@ fn stack_run(
         );
     }
     let report = serde_json::from_str(&std::fs::read_to_string(dir.join("report.json"))?)?;
-    Ok(StackRun {
-        report,
-        usage: usage_map,
-    })
+    Ok(StackRun { report, usage })
 }
 
 /// The limit rows of one half: cyclictest, and ipc-ping's reaction on the plant's CPU and across.
@@ -545,4 +563,19 @@ pub(crate) fn latency(
         plot(out, half, &label, &limits, &run_dir)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cpu_is_ticks_over_time_and_rss_is_in_mb() {
+        // 50 ticks at 100 Hz over 2 s: 0.5 s of CPU in 2 s, 25 % of one core.
+        let (cpu, rss) = cpu_and_rss((100, 150), 2048, 2.0, 100.0);
+        assert!((cpu - 25.0).abs() < 1e-9, "{cpu}");
+        assert!((rss - 2.0).abs() < 1e-9, "{rss}");
+        // A counter that went back (another process under the pid) is no negative CPU.
+        assert_eq!(cpu_and_rss((150, 100), 0, 1.0, 100.0).0, 0.0);
+    }
 }
