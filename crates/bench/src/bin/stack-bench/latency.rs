@@ -84,10 +84,12 @@ fn usage(pid: i32) -> Option<(u64, u64)> {
     Some((stat.utime + stat.stime, p.status().ok()?.vmrss?))
 }
 
+/// process -> (CPU % of one core, RSS MB)
+type Usage = BTreeMap<String, (f64, f64)>;
+
 struct StackRun {
     report: serde_json::Value,
-    /// process -> (CPU % of one core, RSS MB)
-    usage: BTreeMap<String, (f64, f64)>,
+    usage: Usage,
 }
 
 /// What the measured stack records.
@@ -145,7 +147,7 @@ fn cpu_and_rss((ticks0, ticks1): (u64, u64), rss_kb: u64, dt_s: f64, hz: f64) ->
 fn sample_until_exit(
     sup: &mut std::process::Child,
     pids: &[(i32, String)],
-) -> Result<(std::process::ExitStatus, BTreeMap<String, (f64, f64)>)> {
+) -> Result<(std::process::ExitStatus, Usage)> {
     let t0 = Instant::now();
     let u0: Vec<_> = pids.iter().map(|(p, _)| usage(*p)).collect();
     let mut newest: Vec<Option<(Instant, (u64, u64))>> = vec![None; pids.len()];
