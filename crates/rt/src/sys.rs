@@ -190,7 +190,7 @@ pub fn fd_owner_mode(fd: std::os::fd::BorrowedFd) -> std::io::Result<(u32, u32)>
     Ok((st.st_uid, st.st_mode))
 }
 
-/// The flags of an open that never follows a symlink at the last component and never waits.
+/// `flags` with O_NOFOLLOW (no symlink at the last component) and O_CLOEXEC.
 fn nofollow(flags: rustix::fs::OFlags) -> rustix::fs::OFlags {
     flags | rustix::fs::OFlags::NOFOLLOW | rustix::fs::OFlags::CLOEXEC
 }

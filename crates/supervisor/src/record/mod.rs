@@ -2,14 +2,20 @@
 //! its own, off the 1 kHz paths. The monitor hands each message it receives over a bounded,
 //! preallocated channel (`try_send`: it never blocks, never allocates, and takes no lock: this thread
 //! polls); what did not fit is counted per channel, not hidden. One channel per stream, JSON messages
-//! with a JSON Schema each, in zstd-compressed chunks.
+//! with a JSON Schema each, in zstd-compressed chunks; the live view (`live`) gets each message the
+//! recorder wrote.
+
+pub mod live;
 
 use std::collections::BTreeMap;
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError, sync_channel};
 
-use crate::report::ReportError;
+use ipc_types::{ControlCommand, Heartbeat, ImpedanceProfile, PlantState};
+use serde::{Deserialize, Serialize};
+use serde_json::{Value, json};
 
-pub mod live;
+use crate::report::ReportError;
+use crate::report::dir::ReportDir;
 pub use live::{Live, LiveReport};
 
 type Result<T> = std::result::Result<T, ReportError>;
@@ -21,11 +27,6 @@ fn mcap_err(e: impl std::error::Error) -> ReportError {
         None => ReportError::encode("run.mcap")(&e),
     }
 }
-use ipc_types::{ControlCommand, Heartbeat, ImpedanceProfile, PlantState};
-use serde::{Deserialize, Serialize};
-use serde_json::{Value, json};
-
-use crate::report::dir::ReportDir;
 
 /// One recorded message, with the supervisor's receive time (CLOCK_MONOTONIC, ns).
 #[derive(Debug)]

@@ -28,14 +28,9 @@ pub struct IntervalLogs {
 }
 
 impl IntervalLogs {
-    /// Logs that only write at the end ([`Self::write`]).
-    pub fn new(base_ns: u64) -> Self {
-        Self::live(base_ns, Vec::new())
-    }
-
-    /// Logs that also write each interval into `files` as it ends (one per metric, in
-    /// `Metric::ALL` order; a missing one is not written live).
-    pub fn live(base_ns: u64, files: Vec<Option<std::fs::File>>) -> Self {
+    /// Logs that write each interval into `files` as it ends (one per metric, in `Metric::ALL`
+    /// order; a missing one is only written at the end, by [`Self::write`]).
+    pub fn new(base_ns: u64, files: Vec<Option<std::fs::File>>) -> Self {
         let mut serializer = V2DeflateSerializer::new();
         let now = std::time::SystemTime::now();
         let bufs = Metric::ALL
@@ -187,7 +182,7 @@ mod tests {
 
     #[test]
     fn every_interval_decodes_with_the_deflate_deserializer_and_is_untagged() {
-        let mut logs = IntervalLogs::new(0);
+        let mut logs = IntervalLogs::new(0, Vec::new());
         logs.append(&set_with(&[20_000, 30_000, 50_000], 0));
         logs.append(&set_with(&[25_000], 1_000_000_000));
         let i = Metric::ALL

@@ -6,14 +6,15 @@
 use std::collections::BTreeMap;
 use std::sync::mpsc::SyncSender;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::monitor::metrics::{HistogramSet, Metric, Percentiles};
 use crate::record::Rec;
 use crate::report::thread::Status;
 
 /// The limits the dashboard sets the signals against (from the run's config).
-#[derive(Clone, Debug, Default, Serialize, schemars::JsonSchema)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(default)]
 pub struct Limits {
     /// The TDE-error trigger: the causal windowed mean of |eps_i| above this stops, m/s^2.
     pub tde_error: f64,
@@ -21,8 +22,9 @@ pub struct Limits {
     pub adaptive_gain: f64,
 }
 
-/// One status message.
-#[derive(Clone, Debug, Serialize, schemars::JsonSchema)]
+/// One status message (what `supervisor top` reads back; a field it lacks reads as its default).
+#[derive(Clone, Debug, Default, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(default)]
 pub struct StatusMessage {
     /// Time since arming, s.
     pub armed_s: f64,

@@ -438,7 +438,7 @@ pub(crate) fn reporter(
         "armed: the run begins",
         serde_json::Value::Null,
     );
-    let mut logs = IntervalLogs::live(base_ns, live_hlogs);
+    let mut logs = IntervalLogs::new(base_ns, live_hlogs);
     let mut book = StallBook::new(placement, base_ns);
     let mut deadline = rt::clock::monotonic_ns();
     loop {

@@ -6,7 +6,7 @@ use std::collections::{BTreeMap, VecDeque};
 
 use serde_json::Value;
 
-use crate::monitor::metrics::Percentiles;
+use crate::report::status_feed::StatusMessage;
 
 /// How many events the dashboard keeps.
 pub const EVENTS_KEPT: usize = 8;
@@ -47,25 +47,19 @@ pub struct Dashboard {
     pub source: String,
     /// The run's state in words: waiting, running, braking, SAFE STOP, shutting down, ended.
     pub run_state: String,
-    pub armed_s: f64,
     /// Per process.
     pub loops: BTreeMap<String, LoopRow>,
-    /// Each metric's percentiles over the newest interval (1 s).
-    pub latency: BTreeMap<String, Percentiles>,
+    /// The newest `/supervisor/status`: time armed, stalls, worst wake-up, the triggers' limits,
+    /// each metric's percentiles over the newest interval (1 s).
+    pub status: StatusMessage,
     /// From the newest plant state.
     pub missed_commands: u64,
     pub overruns: u64,
-    /// From the newest status.
-    pub stalls: u64,
-    pub worst_wake_so_far_us: f64,
     pub stiffness_estimate: [f64; 2],
     pub damping_estimate: [f64; 2],
     pub adaptive_gain: [f64; 2],
     pub adaptive_gain_max: [f64; 2],
     pub tde_error: [f64; 2],
-    /// The triggers' limits: TDE error (m/s^2) and adaptive gain.
-    pub tde_error_limit: f64,
-    pub adaptive_gain_limit: f64,
     /// The newest events: (level, message).
     pub events: VecDeque<(u64, String)>,
     pub messages: u64,
@@ -103,7 +97,11 @@ impl Dashboard {
                 self.stiffness_estimate = pair(&v["stiffness_estimate"]);
                 self.damping_estimate = pair(&v["damping_estimate"]);
             }
-            "/supervisor/status" => self.on_status(v),
+            "/supervisor/status" => {
+                if let Ok(s) = serde_json::from_value(v.clone()) {
+                    self.status = s;
+                }
+            }
             "/supervisor/events" => self.on_event(v),
             t => {
                 if let Some(p) = t.strip_prefix("/heartbeats/") {
@@ -124,17 +122,6 @@ impl Dashboard {
             Some(m) => format!("{m} ({})", v["brake_cause"].as_str().unwrap_or("?")),
             None => "?".into(),
         };
-    }
-
-    fn on_status(&mut self, v: &Value) {
-        self.armed_s = v["armed_s"].as_f64().unwrap_or(self.armed_s);
-        self.stalls = v["stalls"].as_u64().unwrap_or(self.stalls);
-        self.worst_wake_so_far_us = v["worst_wake_so_far_us"].as_f64().unwrap_or(0.0);
-        self.tde_error_limit = v["limits"]["tde_error"].as_f64().unwrap_or(0.0);
-        self.adaptive_gain_limit = v["limits"]["adaptive_gain"].as_f64().unwrap_or(0.0);
-        if let Ok(l) = serde_json::from_value(v["latency_interval"].clone()) {
-            self.latency = l;
-        }
     }
 
     fn on_event(&mut self, v: &Value) {

@@ -26,7 +26,7 @@ pub fn draw(f: &mut Frame, d: &Dashboard) {
     let header = Line::styled(
         format!(
             "robot-stack top  {}  {}  {:.1} s armed  ({} messages; q quits)",
-            d.source, d.run_state, d.armed_s, d.messages
+            d.source, d.run_state, d.status.armed_s, d.messages
         ),
         state_style,
     );
@@ -74,10 +74,10 @@ fn counts_text(d: &Dashboard) -> Paragraph<'_> {
     let lines = vec![
         Line::from(format!("missed commands {}", d.missed_commands)),
         Line::from(format!("plant overruns {}", d.overruns)),
-        Line::from(format!("host stalls {}", d.stalls)),
+        Line::from(format!("host stalls {}", d.status.stalls)),
         Line::from(format!(
             "worst plant wake so far {:.1} us",
-            d.worst_wake_so_far_us
+            d.status.worst_wake_so_far_us
         )),
     ];
     Paragraph::new(lines).block(boxed("counts"))
@@ -85,7 +85,7 @@ fn counts_text(d: &Dashboard) -> Paragraph<'_> {
 
 fn latency_table(d: &Dashboard) -> Table<'_> {
     let us = |ns: u64| format!("{:.1}", ns as f64 / 1e3);
-    let rows = d.latency.iter().map(|(m, p)| {
+    let rows = d.status.latency_interval.iter().map(|(m, p)| {
         Row::new([
             m.clone(),
             us(p.p50_ns),
@@ -132,13 +132,13 @@ fn draw_signals(f: &mut Frame, d: &Dashboard, area: Rect) {
         let w = gauge(
             format!("W_{}{}", i + 1, i + 1),
             d.adaptive_gain[i],
-            d.adaptive_gain_limit,
+            d.status.limits.adaptive_gain,
         );
         f.render_widget(w, rows[i]);
         let tde = gauge(
             format!("|eps_{}|", i + 1),
             d.tde_error[i],
-            d.tde_error_limit,
+            d.status.limits.tde_error,
         );
         f.render_widget(tde, rows[2 + i]);
     }
