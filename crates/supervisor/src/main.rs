@@ -125,7 +125,8 @@ struct RunArgs {
     no_record: bool,
     /// Serve the run live to Foxglove (open a connection, "Foxglove WebSocket", ws://ADDR): every
     /// channel of the recording, read-only. Default address 127.0.0.1:8765 (this machine only);
-    /// any other must be given, e.g. `--live 0.0.0.0:8765` (port 0: any free port, printed).
+    /// any other must be given, e.g. `--live 0.0.0.0:8765` (port 0: any free port). The address
+    /// is printed on stderr, even with -q.
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765",
           conflicts_with = "no_record")]
     live: Option<std::net::SocketAddr>,
@@ -416,7 +417,10 @@ fn start_live(
     let schemas = supervisor::record::schemas();
     let live = supervisor::record::Live::start(at, (rate_hz, period_hz), &schemas, housekeeping)
         .map_err(usage_error)?;
-    rt::say!(
+    // Said even with -q: it is what --live asked for (with port 0, the only way to learn the port).
+    use std::io::Write as _;
+    let _ = writeln!(
+        std::io::stderr(),
         "supervisor: live view on ws://{} (Foxglove: Open connection, Foxglove WebSocket); {} states and commands a second",
         live.address(),
         rate_hz.min(period_hz)

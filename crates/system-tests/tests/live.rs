@@ -173,13 +173,14 @@ fn a_live_view_that_cannot_start_refuses_the_run_before_any_process() {
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
 
-/// `supervisor top`, as text: on a live stack (its loops running at their rates), and at the end of
-/// the run's recording, where it shows the numbers the report has.
+/// `supervisor top`, as text: on a live stack (its loops running at their rates, the address said
+/// under -q), and at the end of the run's recording, where it shows the numbers the report has.
 #[test]
 fn the_dashboard_shows_a_live_stack_and_a_recordings_end_as_the_report_does() {
     let _g = serial();
     let prefix = unique_prefix("top");
-    let args = ["--duration", "5", "--live", "127.0.0.1:0"];
+    // -q: the address of the live view is still said (a system-chosen port is learnt only so).
+    let args = ["--duration", "5", "--live", "127.0.0.1:0", "-q"];
     let mut run = Run::start(&prefix, &args);
     let addr = live_address(&run);
     let live = std::process::Command::new(supervisor_bin())

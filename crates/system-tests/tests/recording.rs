@@ -380,3 +380,35 @@ fn a_disk_that_fills_cuts_the_recording_back_to_its_last_complete_chunk() {
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
+
+/// The names of a process's threads (procfs, /proc/PID/task/*/comm).
+fn thread_names(pid: i32) -> Vec<String> {
+    let p = procfs::process::Process::new(pid).unwrap();
+    p.tasks()
+        .unwrap()
+        .filter_map(|t| t.ok()?.stat().ok().map(|s| s.comm))
+        .collect()
+}
+
+/// The recording is compressed on the recorder's own thread (where it is placed, away from the
+/// loops, at the housekeeping priority), not by compression workers beside it, and the report says
+/// what that thread cost.
+#[test]
+fn the_recording_is_compressed_on_its_own_thread_and_its_cost_reported() {
+    let _g = serial();
+    let prefix = unique_prefix("recthread");
+    let mut run = Run::start(&prefix, &["--duration", "4"]);
+    wait_status_lines(&run, 2, Duration::from_secs(30));
+    let names = thread_names(run.pid());
+    assert!(names.iter().any(|n| n == "record"), "{names:?}");
+    // The main thread is the one thread with the process's name; every other one is named.
+    let unnamed = names.iter().filter(|n| *n == "supervisor").count();
+    assert_eq!(unnamed, 1, "{names:?}");
+    assert!(run.wait(Duration::from_secs(30)).success(), "{}", run.stderr());
+    let rec = run.report().recording.expect("a recording");
+    // The thread did work, and a bounded part of its time: generous bounds, for a noisy machine.
+    assert!(rec.cpu_s > 0.0 && rec.wall_s >= 4.0, "{rec:?}");
+    assert!(rec.cpu_s < 0.5 * rec.wall_s, "{rec:?}");
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}

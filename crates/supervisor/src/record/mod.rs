@@ -134,6 +134,13 @@ pub struct RecordingReport {
     /// The live view's, with `--live`.
     #[serde(default)]
     pub live: Option<LiveReport>,
+    /// The recorder thread's CPU time, s (its own CLOCK_THREAD_CPUTIME_ID: encoding, compressing
+    /// and writing every message; the live view's thread is not in it).
+    #[serde(default)]
+    pub cpu_s: f64,
+    /// How long the recorder thread ran, s: `cpu_s / wall_s` is what recording costs of one core.
+    #[serde(default)]
+    pub wall_s: f64,
 }
 
 fn yes() -> bool {
@@ -279,6 +286,9 @@ fn start_file(file: std::fs::File) -> Result<(McapWriter, [u16; N])> {
         // zstd level 1: measured on a 10 kHz run's 411 636 messages, 1.7 us a message against
         // 2.8 us at the default level 3, and a smaller file (61 MB against 70 MB).
         .compression_level(1)
+        // In this thread: zstd's own workers (mcap's default, one per core) would run beside the
+        // loops at normal priority, on any CPU, and cost more in all.
+        .compression_threads(0)
         .profile("")
         .disable_seeking(true)
         .create(std::io::BufWriter::new(file))
@@ -309,6 +319,7 @@ fn record(
     sink: std::fs::File,
     mut live: Option<Live>,
 ) -> RecordingReport {
+    let (wall0, cpu0) = (rt::clock::monotonic_ns(), rt::clock::thread_cpu_ns());
     let mut counts = [0u64; N];
     let mut complete_len = 0;
     let mut out = Channels {
@@ -342,6 +353,8 @@ fn record(
         complete: error.is_none(),
         error,
         live: live.map(Live::finish),
+        cpu_s: (rt::clock::thread_cpu_ns() - cpu0) as f64 * 1e-9,
+        wall_s: (rt::clock::monotonic_ns() - wall0) as f64 * 1e-9,
     }
 }
 

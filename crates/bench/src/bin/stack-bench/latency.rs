@@ -418,6 +418,14 @@ fn print_counts_and_usage(run: &StackRun) {
         "CPU (one core) / RSS: {}  | total CPU {total:.1} %",
         per.join(", ")
     );
+    let rec = &run.report["recording"];
+    if let (Some(cpu), Some(wall)) = (rec["cpu_s"].as_f64(), rec["wall_s"].as_f64()) {
+        rt::outln!(
+            "recording: {:.2} % of one core (the recorder thread's own CPU time, {cpu:.2} s in {wall:.1} s), run.mcap {:.1} MB",
+            100.0 * cpu / wall.max(1e-9),
+            rec["bytes"].as_f64().unwrap_or(0.0) / 1e6
+        );
+    }
 }
 
 /// `latency-<half>.png`: the stack's metrics and the limit rows on one nines axis.
