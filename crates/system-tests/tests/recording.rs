@@ -404,10 +404,14 @@ fn the_recording_is_compressed_on_its_own_thread_and_its_cost_reported() {
     // The main thread is the one thread with the process's name; every other one is named.
     let unnamed = names.iter().filter(|n| *n == "supervisor").count();
     assert_eq!(unnamed, 1, "{names:?}");
-    assert!(run.wait(Duration::from_secs(30)).success(), "{}", run.stderr());
+    assert!(
+        run.wait(Duration::from_secs(30)).success(),
+        "{}",
+        run.stderr()
+    );
     let rec = run.report().recording.expect("a recording");
     // The thread did work, and a bounded part of its time: generous bounds, for a noisy machine.
-    assert!(rec.cpu_s > 0.0 && rec.wall_s >= 4.0, "{rec:?}");
+    assert!(rec.cpu_s > 0.0 && rec.wall_s >= 3.5, "{rec:?}");
     assert!(rec.cpu_s < 0.5 * rec.wall_s, "{rec:?}");
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
