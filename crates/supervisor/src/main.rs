@@ -414,7 +414,7 @@ fn start_live(
         supervisor::run::housekeeping_cpus(cfg),
         cfg.realtime.enabled && !no_rt,
     );
-    let schemas = supervisor::record::schemas();
+    let schemas = supervisor::record::schemas().map_err(usage_error)?;
     let live = supervisor::record::Live::start(at, (rate_hz, period_hz), &schemas, housekeeping)
         .map_err(usage_error)?;
     // Said even with -q: it is what --live asked for (with port 0, the only way to learn the port).

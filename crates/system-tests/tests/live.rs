@@ -84,16 +84,28 @@ fn a_foxglove_client_sees_every_channel_at_the_decimated_rate_and_the_events_as_
     // Read-only: no capability at all (no publishing, services, parameters).
     let caps = seen.server_info["capabilities"].as_array().unwrap();
     assert!(caps.is_empty(), "{}", seen.server_info);
-    // Every channel of the recording, JSON with its JSON Schema.
+    // Every channel of the recording with its schema, as recorded: the stack's messages protobuf
+    // (a descriptor set, base64 on the wire), the status JSON with its JSON Schema.
     let advertised = &seen.channels;
-    for topic in supervisor::record::CHANNELS {
+    let recorded = supervisor::record::schemas().unwrap();
+    for (topic, r) in supervisor::record::CHANNELS.iter().zip(&recorded) {
         let c = advertised
-            .get(topic)
+            .get(*topic)
             .unwrap_or_else(|| panic!("{topic} not advertised"));
-        assert_eq!(c["encoding"], "json", "{c}");
-        assert_eq!(c["schemaEncoding"], "jsonschema", "{c}");
-        let schema: Value = serde_json::from_str(c["schema"].as_str().unwrap()).unwrap();
-        assert!(schema["properties"].is_object(), "{topic}: {schema}");
+        assert_eq!(c["encoding"], r.message_encoding, "{c}");
+        assert_eq!(c["schemaEncoding"], r.encoding, "{c}");
+        assert_eq!(c["schemaName"], r.name.as_str(), "{c}");
+        let schema = c["schema"].as_str().unwrap();
+        if r.encoding == "protobuf" {
+            use base64::Engine as _;
+            let data = base64::engine::general_purpose::STANDARD
+                .decode(schema)
+                .unwrap();
+            assert_eq!(data, r.data, "{topic}");
+        } else {
+            let schema: Value = serde_json::from_str(schema).unwrap();
+            assert!(schema["properties"].is_object(), "{topic}: {schema}");
+        }
     }
     assert_eq!(
         advertised["/supervisor/events"]["schemaName"],

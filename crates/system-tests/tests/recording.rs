@@ -7,9 +7,10 @@ mod common;
 
 use std::time::Duration;
 
+use std::collections::BTreeMap;
+
 use common::*;
 use ipc_types::Loop;
-use serde_json::json;
 
 #[test]
 fn a_5_s_runs_mcap_holds_every_state_with_every_channels_schema() {
@@ -34,8 +35,10 @@ fn a_5_s_runs_mcap_holds_every_state_with_every_channels_schema() {
             .as_ref()
             .expect("every channel has a schema");
         check_schema(&topic, schema);
-        assert_eq!(m.channel.message_encoding, "json");
-        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        let v = supervisor::record::Decoder::for_channel(&m.channel)
+            .unwrap()
+            .decode(&m.data)
+            .unwrap_or_else(|| panic!("{topic}: a message that does not decode"));
         check_message(&topic, &v);
         // In time order per channel (the events too: they are held back to be sorted).
         let last = last_time.insert(topic.clone(), m.log_time).unwrap_or(0);
@@ -78,31 +81,68 @@ fn a_5_s_runs_mcap_holds_every_state_with_every_channels_schema() {
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
 
-/// A channel's schema: JSON Schema from the message types (units in the descriptions, enums
-/// named), or Foxglove's `foxglove.Log` for the events.
+/// A schema's fields: name -> (description, enum names), from a JSON Schema or from a protobuf
+/// descriptor set (its comments, its enums).
+fn fields_of(schema: &mcap::Schema) -> BTreeMap<String, (String, Vec<String>)> {
+    if schema.encoding == "jsonschema" {
+        let s: serde_json::Value = serde_json::from_slice(&schema.data).unwrap();
+        let props = s["properties"].as_object().cloned().unwrap_or_default();
+        let names = |e: &serde_json::Value| {
+            let all = e.as_array().into_iter().flatten();
+            all.filter_map(|n| Some(n.as_str()?.to_string())).collect()
+        };
+        return (props.iter())
+            .map(|(k, v)| {
+                let d = v["description"].as_str().unwrap_or_default().to_string();
+                (k.clone(), (d, names(&v["enum"])))
+            })
+            .collect();
+    }
+    assert_eq!(schema.encoding, "protobuf", "{}", schema.name);
+    let set: prost_types::FileDescriptorSet = prost::Message::decode(&schema.data[..]).unwrap();
+    let file = &set.file[0];
+    let msg = &file.message_type[0];
+    assert_eq!(schema.name, format!("{}.{}", file.package(), msg.name()));
+    let comments = &file.source_code_info.as_ref().unwrap().location;
+    (msg.field.iter().enumerate())
+        .map(|(i, f)| {
+            let at = [4, 0, 2, i as i32];
+            let d = comments.iter().find(|l| l.path == at);
+            let d = d.map(|l| l.leading_comments().trim().to_string());
+            let wrapper = f.type_name().rsplit('.').nth(1).unwrap_or_default();
+            let names = (msg.nested_type.iter())
+                .filter(|n| !f.type_name().is_empty() && n.name() == wrapper)
+                .flat_map(|n| n.enum_type[0].value.iter().map(|v| v.name().to_string()))
+                .collect();
+            (f.name().to_string(), (d.unwrap_or_default(), names))
+        })
+        .collect()
+}
+
+/// A channel's schema: protobuf from the message types (units in the comments, enums named), JSON
+/// Schema for the status, or Foxglove's `foxglove.Log` for the events.
 fn check_schema(topic: &str, schema: &mcap::Schema) {
-    assert_eq!(schema.encoding, "jsonschema", "{topic}");
-    let s: serde_json::Value = serde_json::from_slice(&schema.data).unwrap();
-    let p = &s["properties"];
-    assert!(p.get("_pad").is_none(), "{topic}: {p}");
+    let p = fields_of(schema);
+    assert!(!p.contains_key("_pad"), "{topic}: {p:?}");
     let described = |f: &str, unit: &str| {
-        let d = p[f]["description"].as_str().unwrap_or_default();
+        let d = p.get(f).map(|(d, _)| d.as_str()).unwrap_or_default();
         assert!(d.contains(unit), "{topic}.{f}: '{d}' has no unit {unit}");
+    };
+    let named = |f: &str, name: &str| {
+        let names = p.get(f).map(|(_, n)| n.clone()).unwrap_or_default();
+        assert!(names.iter().any(|n| n == name), "{topic}.{f}: {names:?}");
     };
     match topic {
         "/plant/state" => {
-            assert_eq!(schema.name, "PlantState");
+            assert_eq!(schema.name, "ipc_types.PlantState");
             described("t", ", s.");
             described("x", ", m.");
             described("tau", ", N m.");
-            assert!(
-                p["mode"]["enum"]
-                    .as_array()
-                    .unwrap()
-                    .contains(&json!("Braking"))
-            );
+            named("mode", "Braking");
+            named("brake_cause", "OutOfWorkspace");
         }
         "/controller/command" => {
+            assert_eq!(schema.name, "ipc_types.ControlCommand");
             described("tde_error", "m/s^2");
             described("admittance_trajectory", ", m.");
         }
@@ -114,8 +154,9 @@ fn check_schema(topic: &str, schema: &mcap::Schema) {
             described("worst_wake_us", "us");
         }
         t if t.starts_with("/heartbeats/") => {
-            assert_eq!(schema.name, "Heartbeat");
-            assert!(p["state"]["enum"].is_array(), "{p}");
+            assert_eq!(schema.name, "ipc_types.Heartbeat");
+            named("state", "Running");
+            named("process", "controller");
         }
         t => panic!("unexpected channel {t}"),
     }

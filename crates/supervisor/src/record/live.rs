@@ -12,7 +12,6 @@ use std::sync::Arc;
 
 use foxglove::{Context, PartialMetadata, RawChannel, Schema};
 use serde::{Deserialize, Serialize};
-use serde_json::Value;
 
 use super::{CHANNELS, N};
 
@@ -62,18 +61,17 @@ impl Live {
     pub fn start(
         address: SocketAddr,
         (rate_hz, period_hz): (u32, u32),
-        schemas: &[(&'static str, Value); N],
+        schemas: &[super::ChannelSchema; N],
         (cpus, fifo): (Vec<usize>, bool),
     ) -> Result<Live, LiveError> {
         let fail = |e: &dyn std::fmt::Display| LiveError::Start(address, e.to_string());
         let ctx = Context::new();
         let mut channels = Vec::with_capacity(N);
-        for (topic, (name, schema)) in CHANNELS.iter().zip(schemas) {
-            let data = serde_json::to_vec(schema).map_err(|e| fail(&e))?;
+        for (topic, s) in CHANNELS.iter().zip(schemas) {
             let ch = ctx
                 .channel_builder(*topic)
-                .message_encoding("json")
-                .schema(Schema::new(*name, "jsonschema", data))
+                .message_encoding(s.message_encoding)
+                .schema(Schema::new(&s.name, s.encoding, s.data.clone()))
                 .build_raw()
                 .map_err(|e| fail(&e))?;
             channels.push(ch);

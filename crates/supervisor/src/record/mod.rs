@@ -1,11 +1,12 @@
 //! `run.mcap`: every message of the run, recorded for Foxglove (and any MCAP reader) by a thread of
 //! its own, off the 1 kHz paths. The monitor hands each message it receives over a bounded,
 //! preallocated channel (`try_send`: it never blocks, never allocates, and takes no lock: this thread
-//! polls); what did not fit is counted per channel, not hidden. One channel per stream, JSON messages
-//! with a JSON Schema each, in zstd-compressed chunks; the live view (`live`) gets each message the
-//! recorder wrote.
+//! polls); what did not fit is counted per channel, not hidden. One channel per stream: the stack's
+//! messages in protobuf (`proto`), the status and the events in JSON with a JSON Schema, in
+//! zstd-compressed chunks; the live view (`live`) gets each message the recorder wrote.
 
 pub mod live;
+pub mod proto;
 
 use std::collections::BTreeMap;
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError, sync_channel};
@@ -13,6 +14,8 @@ use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError, sync_cha
 use ipc_types::{ControlCommand, Heartbeat, ImpedanceProfile, PlantState};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
+
+pub use proto::{Decoder, ProtoSchema};
 
 use crate::report::ReportError;
 use crate::report::dir::ReportDir;
@@ -147,29 +150,66 @@ fn yes() -> bool {
     true
 }
 
-/// Each channel's schema: (name, JSON Schema). The messages' own schemas come from their types
-/// (schemars, with the doc comments' units); the events are Foxglove's well-known `foxglove.Log`.
-pub fn schemas() -> [(&'static str, Value); N] {
-    let of = |s: schemars::Schema| s.to_value();
-    let hb = || ("Heartbeat", of(schemars::schema_for!(Heartbeat)));
-    [
-        ("PlantState", of(schemars::schema_for!(PlantState))),
-        ("ControlCommand", of(schemars::schema_for!(ControlCommand))),
-        (
-            "ImpedanceProfile",
-            of(schemars::schema_for!(ImpedanceProfile)),
-        ),
-        hb(),
-        hb(),
-        hb(),
-        (
-            "SupervisorStatus",
-            of(schemars::schema_for!(
-                crate::report::status_feed::StatusMessage
-            )),
-        ),
-        ("foxglove.Log", foxglove_log_schema()),
-    ]
+/// A channel's schema, as MCAP and the Foxglove WebSocket protocol take it.
+#[derive(Clone, Debug)]
+pub struct ChannelSchema {
+    /// The schema's name (for protobuf the full message name, `ipc_types.PlantState`).
+    pub name: String,
+    /// `protobuf` (the data: a `FileDescriptorSet`) or `jsonschema`.
+    pub encoding: &'static str,
+    pub data: Vec<u8>,
+    /// The channel's message encoding: `protobuf` or `json`.
+    pub message_encoding: &'static str,
+}
+
+/// The protobufs of the recorded `ipc-types` messages.
+pub struct Protos {
+    pub state: ProtoSchema,
+    pub command: ProtoSchema,
+    pub profile: ProtoSchema,
+    pub heartbeat: ProtoSchema,
+}
+
+impl Protos {
+    pub fn new() -> std::result::Result<Protos, String> {
+        Ok(Protos {
+            state: ProtoSchema::of::<PlantState>()?,
+            command: ProtoSchema::of::<ControlCommand>()?,
+            profile: ProtoSchema::of::<ImpedanceProfile>()?,
+            heartbeat: ProtoSchema::of::<Heartbeat>()?,
+        })
+    }
+}
+
+/// Each channel's schema. The `ipc-types` messages, some 20 000 a second at 10 kHz, are protobuf
+/// (their descriptors from their types' JSON Schemas: units as comments, enums named; see
+/// [`proto`]); the status (once a second) is JSON with its type's JSON Schema; the events are
+/// Foxglove's well-known `foxglove.Log`, in JSON.
+pub fn schemas() -> std::result::Result<[ChannelSchema; N], String> {
+    let p = Protos::new()?;
+    let proto = |s: &ProtoSchema| ChannelSchema {
+        name: s.name.clone(),
+        encoding: "protobuf",
+        data: s.descriptor.clone(),
+        message_encoding: "protobuf",
+    };
+    let json = |name: &str, schema: Value| ChannelSchema {
+        name: name.into(),
+        encoding: "jsonschema",
+        data: schema.to_string().into_bytes(),
+        message_encoding: "json",
+    };
+    let status = schemars::schema_for!(crate::report::status_feed::StatusMessage).to_value();
+    Ok([
+        proto(&p.state),
+        proto(&p.command),
+        proto(&p.profile),
+        proto(&p.heartbeat),
+        proto(&p.heartbeat),
+        proto(&p.heartbeat),
+        json("SupervisorStatus", status),
+        json("foxglove.Log", foxglove_log_schema()),
+    ])
 }
 
 /// The JSON Schema of `foxglove.Log` (Foxglove's well-known log message: its Log panel shows it).
@@ -295,15 +335,17 @@ fn start_file(file: std::fs::File) -> Result<(McapWriter, [u16; N])> {
         .map_err(mcap_err)?;
     let mut ids = [0u16; N];
     let mut schema_ids = BTreeMap::new();
-    for (i, (topic, (name, schema))) in CHANNELS.iter().zip(schemas()).enumerate() {
-        let data = serde_json::to_vec(&schema).map_err(mcap_err)?;
-        let sid = match schema_ids.get(name) {
+    let schemas = schemas().map_err(|e| ReportError::encode("run.mcap")(&e))?;
+    for (i, (topic, schema)) in CHANNELS.iter().zip(schemas).enumerate() {
+        let sid = match schema_ids.get(&schema.name) {
             Some(sid) => *sid,
-            None => w.add_schema(name, "jsonschema", &data).map_err(mcap_err)?,
+            None => {
+                (w.add_schema(&schema.name, schema.encoding, &schema.data)).map_err(mcap_err)?
+            }
         };
-        schema_ids.insert(name, sid);
+        schema_ids.insert(schema.name, sid);
         ids[i] = w
-            .add_channel(sid, topic, "json", &BTreeMap::new())
+            .add_channel(sid, topic, schema.message_encoding, &BTreeMap::new())
             .map_err(mcap_err)?;
     }
     Ok((w, ids))
@@ -431,6 +473,7 @@ fn write_all(
     out: &mut Channels,
     mut chunk_written: impl FnMut(),
 ) -> Result<()> {
+    let protos = Protos::new().map_err(|e| ReportError::encode("run.mcap")(&e))?;
     let mut bytes = Vec::with_capacity(2048);
     let mut held: Vec<(u64, String)> = Vec::new();
     let mut chunk_start = std::time::Instant::now();
@@ -450,14 +493,14 @@ fn write_all(
             }
             Err(TryRecvError::Disconnected) => return out.write_events(&mut held, u64::MAX),
         };
-        bytes.clear();
-        // Serializing plain numbers into a Vec cannot fail.
+        // Encoding fails only for a message that does not fit its own type's schema.
         let at = match &r {
-            Rec::State(at, m) => serde_json::to_writer(&mut bytes, m).map(|_| *at),
-            Rec::Command(at, m) => serde_json::to_writer(&mut bytes, m).map(|_| *at),
-            Rec::Profile(at, m) => serde_json::to_writer(&mut bytes, m).map(|_| *at),
-            Rec::Heartbeat(at, _, m) => serde_json::to_writer(&mut bytes, m).map(|_| *at),
+            Rec::State(at, m) => protos.state.encode(m, &mut bytes).map(|_| *at),
+            Rec::Command(at, m) => protos.command.encode(m, &mut bytes).map(|_| *at),
+            Rec::Profile(at, m) => protos.profile.encode(m, &mut bytes).map(|_| *at),
+            Rec::Heartbeat(at, _, m) => protos.heartbeat.encode(m, &mut bytes).map(|_| *at),
             Rec::Status(at, json) => {
+                bytes.clear();
                 bytes.extend_from_slice(json.as_bytes());
                 Ok(*at)
             }
@@ -477,9 +520,27 @@ mod tests {
     use super::*;
 
     #[test]
-    fn schemas_name_enums_carry_units_and_leave_padding_out() {
-        let [state, command, _, heartbeat, _, _, status, log] = schemas();
-        let sp = &status.1["properties"];
+    fn the_messages_are_protobuf_the_status_and_events_json_with_units() {
+        let all = schemas().unwrap();
+        let [state, command, profile, heartbeat, hb2, hb3, status, log] = &all;
+        for (s, name) in [
+            (state, "PlantState"),
+            (command, "ControlCommand"),
+            (profile, "ImpedanceProfile"),
+            (heartbeat, "Heartbeat"),
+            (hb2, "Heartbeat"),
+            (hb3, "Heartbeat"),
+        ] {
+            assert_eq!(s.name, format!("ipc_types.{name}"));
+            assert_eq!((s.encoding, s.message_encoding), ("protobuf", "protobuf"));
+            assert!(Decoder::new(&s.name, s.encoding, &s.data).is_ok());
+        }
+        assert_eq!(
+            (status.encoding, status.message_encoding),
+            ("jsonschema", "json")
+        );
+        let st: Value = serde_json::from_slice(&status.data).unwrap();
+        let sp = &st["properties"];
         assert!(sp["latency_interval"].is_object(), "{sp}");
         assert!(
             sp["worst_wake_us"]["description"]
@@ -487,30 +548,8 @@ mod tests {
                 .unwrap()
                 .contains("us")
         );
-        let p = &state.1["properties"];
-        assert!(p.get("_pad").is_none(), "{p}");
-        assert!(
-            p["t"]["description"].as_str().unwrap().contains(", s."),
-            "{p}"
-        );
-        let modes = p["mode"]["enum"].as_array().unwrap();
-        assert!(modes.contains(&json!("Braking")), "{modes:?}");
-        assert!(
-            p["brake_seq"]["type"]
-                .as_array()
-                .unwrap()
-                .contains(&json!("null"))
-        );
-        assert!(command.1["properties"].get("_pad").is_none());
-        let hp = &heartbeat.1["properties"];
-        assert!(
-            hp["process"]["enum"]
-                .as_array()
-                .unwrap()
-                .contains(&json!("plant"))
-        );
-        assert_eq!(hp["fifo"]["type"], "boolean");
-        assert_eq!(log.0, "foxglove.Log");
+        assert_eq!(log.name, "foxglove.Log");
+        assert_eq!(log.message_encoding, "json");
     }
 
     #[test]

@@ -1,13 +1,16 @@
 //! A client of the live view (`supervisor run --live`): the Foxglove WebSocket protocol
 //! (`foxglove.sdk.v1`) spoken with tungstenite, independently of the server's SDK. It subscribes to
-//! every channel as it is advertised and hands each message over as (topic, log time, JSON). Used
-//! by `supervisor top`, the bench's live client and the system tests.
+//! every channel as it is advertised and hands each message over as (topic, log time, JSON: a
+//! protobuf channel decoded through its advertised descriptor). Used by `supervisor top`, the
+//! bench's live client and the system tests.
 
 use std::collections::BTreeMap;
 use std::net::TcpStream;
 use std::time::Duration;
 
 use serde_json::{Value, json};
+
+use crate::record::Decoder;
 use tungstenite::client::IntoClientRequest;
 use tungstenite::stream::MaybeTlsStream;
 use tungstenite::{Message, WebSocket};
@@ -31,8 +34,8 @@ pub enum Received {
 /// A connected client.
 pub struct Client {
     ws: WebSocket<MaybeTlsStream<TcpStream>>,
-    /// Subscription id -> topic.
-    topics: BTreeMap<u32, String>,
+    /// Subscription id -> topic, and its decoder (None: a schema it could not read).
+    topics: BTreeMap<u32, (String, Option<Decoder>)>,
 }
 
 impl Client {
@@ -84,8 +87,13 @@ impl Client {
                 let sub = u32::from_le_bytes([b[1], b[2], b[3], b[4]]);
                 let mut t = [0u8; 8];
                 t.copy_from_slice(&b[5..13]);
-                let v = serde_json::from_slice(&b[13..]).unwrap_or_default();
-                let topic = self.topics.get(&sub).cloned().unwrap_or_default();
+                let (topic, v) = match self.topics.get(&sub) {
+                    Some((topic, d)) => {
+                        let v = d.as_ref().and_then(|d| d.decode(&b[13..]));
+                        (topic.clone(), v.unwrap_or_default())
+                    }
+                    None => Default::default(),
+                };
                 Received::Message(topic, u64::from_le_bytes(t), v)
             }
             Message::Close(_) => Received::Closed,
@@ -98,12 +106,25 @@ impl Client {
         for c in advertise["channels"].as_array().into_iter().flatten() {
             let id = self.topics.len() as u32 + 1;
             let topic = c["topic"].as_str().unwrap_or_default().to_string();
-            self.topics.insert(id, topic);
+            self.topics.insert(id, (topic, decoder_of(c)));
             subs.push(json!({"id": id, "channelId": c["id"]}));
         }
         let msg = json!({"op": "subscribe", "subscriptions": subs});
         let _ = self.ws.send(Message::text(msg.to_string()));
     }
+}
+
+/// The decoder of an advertised channel (a protobuf schema is base64 on the wire).
+fn decoder_of(channel: &Value) -> Option<Decoder> {
+    use base64::Engine as _;
+    let s = |k: &str| channel[k].as_str().unwrap_or_default();
+    let schema = match s("schemaEncoding") {
+        "protobuf" => base64::engine::general_purpose::STANDARD
+            .decode(s("schema"))
+            .ok()?,
+        _ => s("schema").as_bytes().to_vec(),
+    };
+    Decoder::new(s("schemaName"), s("schemaEncoding"), &schema).ok()
 }
 
 /// The address a run printed for its live view (`live view on ws://ADDR`), from its stderr.

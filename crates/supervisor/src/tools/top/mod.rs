@@ -33,9 +33,13 @@ pub fn render_text(d: &Dashboard, width: u16, height: u16) -> String {
 pub fn replay(bytes: &[u8], source: &str) -> Result<Dashboard, String> {
     let mut d = Dashboard::new(source);
     let stream = mcap::MessageStream::new(bytes).map_err(|e| format!("{source}: {e}"))?;
+    let mut decoders = std::collections::BTreeMap::new();
     for m in stream {
         let Ok(m) = m else { break };
-        if let Ok(v) = serde_json::from_slice(&m.data) {
+        let decoder = decoders
+            .entry(m.channel.id)
+            .or_insert_with(|| crate::record::Decoder::for_channel(&m.channel).ok());
+        if let Some(v) = decoder.as_ref().and_then(|de| de.decode(&m.data)) {
             d.on_message(&m.channel.topic, &v);
         }
     }
