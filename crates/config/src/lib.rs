@@ -102,6 +102,16 @@ impl Config {
         c
     }
 
+    /// The adaptive-gain trigger's limit: W_ii at or above it stops, m/s^2 (`gain_limit_ratio` w_d).
+    pub fn gain_limit(&self) -> f64 {
+        self.safety.gain_limit_ratio * self.controller.w_d
+    }
+
+    /// The adaptive-gain warning's level, m/s^2 (`gain_warning_ratio` w_d).
+    pub fn gain_warning(&self) -> f64 {
+        self.safety.gain_warning_ratio * self.controller.w_d
+    }
+
     /// The TOML text of this configuration (every field).
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("a Config always serializes")

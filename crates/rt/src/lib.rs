@@ -52,15 +52,30 @@ macro_rules! say {
     }};
 }
 
+/// [`say!`] at every level, `-q` included: for a line that is the answer to what was asked (the
+/// address a port 0 was given), not news.
+#[macro_export]
+macro_rules! say_always {
+    ($($t:tt)*) => {{
+        $crate::write_line(format_args!($($t)*), true);
+    }};
+}
+
 /// One line on stderr in one write (so lines of processes that share the terminal never interleave),
-/// formatted on the stack (nothing allocated); a line longer than 4 KiB is written in pieces.
+/// formatted on the stack (nothing allocated), if the level in force lets its level through; a line
+/// longer than 4 KiB is written in pieces.
 pub fn say_line(args: std::fmt::Arguments) {
+    write_line(args, false);
+}
+
+/// [`say_line`], or with `always` whatever the level.
+pub fn write_line(args: std::fmt::Arguments, always: bool) {
     use std::io::Write as _;
     let mut buf = [0u8; 4096];
     let mut cur = std::io::Cursor::new(&mut buf[..]);
     if writeln!(cur, "{args}").is_ok() {
         let n = cur.position() as usize;
-        if verbosity::level_of(&buf[..n]) <= verbosity::level() {
+        if always || verbosity::level_of(&buf[..n]) <= verbosity::level() {
             let _ = std::io::stderr().write_all(&buf[..n]);
         }
     } else {

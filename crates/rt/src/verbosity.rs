@@ -3,7 +3,8 @@
 //! warnings, which are otherwise held back). `RUST_LOG` (`error`, `warn`, `info`, `debug`, `trace`)
 //! sets the level when no flag does; the supervisor hands its level to its children through it.
 //! A line's level comes from its text: `error:` an error, `warning:` a warning, `debug:` a detail,
-//! anything else news. The level is one atomic, read without a lock on every line.
+//! anything else news. A line that answers what was asked (`say_always!`: the address a port 0 was
+//! given) is said at every level. The level is one atomic, read without a lock on every line.
 
 use std::sync::atomic::{AtomicU8, Ordering};
 

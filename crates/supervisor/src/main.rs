@@ -410,17 +410,12 @@ fn start_live(
     no_rt: bool,
 ) -> Result<supervisor::record::Live, ExitCode> {
     let period_hz = 1_000_000 / cfg.timing.period_us.max(1);
-    let housekeeping = (
-        supervisor::run::housekeeping_cpus(cfg),
-        cfg.realtime.enabled && !no_rt,
-    );
+    let housekeeping = supervisor::run::housekeeping(cfg, no_rt);
     let schemas = supervisor::record::schemas().map_err(usage_error)?;
     let live = supervisor::record::Live::start(at, (rate_hz, period_hz), &schemas, housekeeping)
         .map_err(usage_error)?;
-    // Said even with -q: it is what --live asked for (with port 0, the only way to learn the port).
-    use std::io::Write as _;
-    let _ = writeln!(
-        std::io::stderr(),
+    // What --live asked for (with port 0, the only way to learn the port): said even with -q.
+    rt::say_always!(
         "supervisor: live view on ws://{} (Foxglove: Open connection, Foxglove WebSocket); {} states and commands a second",
         live.address(),
         rate_hz.min(period_hz)

@@ -42,8 +42,13 @@ pub struct RunOptions {
 impl RunOptions {
     /// Whether the run asks for real time (SCHED_FIFO, locked memory).
     fn realtime(&self) -> bool {
-        self.cfg.realtime.enabled && !self.no_rt
+        realtime(&self.cfg, self.no_rt)
     }
+}
+
+/// Whether a run of `cfg` asks for real time (SCHED_FIFO, locked memory), `--no-rt` given or not.
+fn realtime(cfg: &Config, no_rt: bool) -> bool {
+    cfg.realtime.enabled && !no_rt
 }
 
 /// What failed in a run after it started.
@@ -152,7 +157,7 @@ fn arm(
     let run_id = dir.run.to_string();
     let restarter = Restarter::spawn(launch)?;
     // The supervisor's ordinary threads: their CPUs, and whether they run at SCHED_FIFO 1.
-    let housekeeping = (housekeeping_cpus(cfg), opts.realtime());
+    let housekeeping = housekeeping(cfg, opts.no_rt);
     let (record, rec_thread) = match opts.record {
         true => {
             let live = opts.live.take();
@@ -181,7 +186,7 @@ fn arm(
     let placement = stall_placement(cfg, &housekeeping.0);
     let limits = crate::report::status_feed::Limits {
         tde_error: cfg.safety.tde_error_limit,
-        adaptive_gain: cfg.safety.gain_limit_ratio * cfg.controller.w_d,
+        adaptive_gain: cfg.gain_limit(),
     };
     let feed = crate::report::status_feed::StatusFeed::new(limits, record.events());
     // The interval logs, written as they go (a failed create: that log is only written at the end).
@@ -330,9 +335,15 @@ fn stall_placement(cfg: &Config, housekeeping: &[usize]) -> Placement {
     }
 }
 
-/// The CPUs the supervisor's ordinary threads (report, recorder) use: every allowed CPU but those of
-/// the control CPU's loops, when one is left; else every allowed CPU.
-pub fn housekeeping_cpus(cfg: &Config) -> Vec<usize> {
+/// Where the supervisor's ordinary threads (report, recorder, live view) run, and whether at the
+/// housekeeping real-time priority: (their CPUs, real time).
+pub fn housekeeping(cfg: &Config, no_rt: bool) -> (Vec<usize>, bool) {
+    (housekeeping_cpus(cfg), realtime(cfg, no_rt))
+}
+
+/// The CPUs the supervisor's ordinary threads use: every allowed CPU but those of the control
+/// CPU's loops, when one is left; else every allowed CPU.
+fn housekeeping_cpus(cfg: &Config) -> Vec<usize> {
     let allowed = rt::priority::allowed_cpus();
     let busy: Vec<Option<usize>> = (Loop::ALL.into_iter())
         .filter(|l| robot_config::processes::on_control_cpu(*l))

@@ -13,10 +13,10 @@ use std::sync::Arc;
 use foxglove::{Context, PartialMetadata, RawChannel, Schema};
 use serde::{Deserialize, Serialize};
 
-use super::{CHANNELS, N};
+use super::{CHANNELS, COMMANDS, N, STATES};
 
 /// The channels that are decimated for the viewer: the per-period ones.
-const DECIMATED: [usize; 2] = [0, 1];
+const DECIMATED: [usize; 2] = [STATES, COMMANDS];
 
 /// Messages each client may have queued before the oldest are dropped: about a second of the
 /// decimated streams.

@@ -60,6 +60,9 @@ pub const CHANNELS: [&str; N] = [
     "/supervisor/status",
     "/supervisor/events",
 ];
+const STATES: usize = 0;
+const COMMANDS: usize = 1;
+const PROFILES: usize = 2;
 const HEARTBEATS: usize = 3;
 const STATUS: usize = 6;
 const EVENTS: usize = 7;
@@ -68,9 +71,9 @@ const _: () = assert!(HEARTBEATS + ipc_types::Process::COUNT == STATUS);
 impl Rec {
     fn channel(&self) -> usize {
         match self {
-            Rec::State(..) => 0,
-            Rec::Command(..) => 1,
-            Rec::Profile(..) => 2,
+            Rec::State(..) => STATES,
+            Rec::Command(..) => COMMANDS,
+            Rec::Profile(..) => PROFILES,
             Rec::Heartbeat(_, p, _) => HEARTBEATS + *p as usize,
             Rec::Status(..) => STATUS,
             Rec::Event(..) => EVENTS,
@@ -179,37 +182,41 @@ impl Protos {
             heartbeat: ProtoSchema::of::<Heartbeat>()?,
         })
     }
+
+    /// Each channel's schema. The `ipc-types` messages, some 20 000 a second at 10 kHz, are
+    /// protobuf (their descriptors from their types' JSON Schemas: units as comments, enums named;
+    /// see [`proto`]); the status (once a second) is JSON with its type's JSON Schema; the events
+    /// are Foxglove's well-known `foxglove.Log`, in JSON.
+    pub fn schemas(&self) -> [ChannelSchema; N] {
+        let proto = |s: &ProtoSchema| ChannelSchema {
+            name: s.name.clone(),
+            encoding: "protobuf",
+            data: s.descriptor.clone(),
+            message_encoding: "protobuf",
+        };
+        let json = |name: &str, schema: Value| ChannelSchema {
+            name: name.into(),
+            encoding: "jsonschema",
+            data: schema.to_string().into_bytes(),
+            message_encoding: "json",
+        };
+        let status = schemars::schema_for!(crate::report::status_feed::StatusMessage).to_value();
+        [
+            proto(&self.state),
+            proto(&self.command),
+            proto(&self.profile),
+            proto(&self.heartbeat),
+            proto(&self.heartbeat),
+            proto(&self.heartbeat),
+            json("SupervisorStatus", status),
+            json("foxglove.Log", foxglove_log_schema()),
+        ]
+    }
 }
 
-/// Each channel's schema. The `ipc-types` messages, some 20 000 a second at 10 kHz, are protobuf
-/// (their descriptors from their types' JSON Schemas: units as comments, enums named; see
-/// [`proto`]); the status (once a second) is JSON with its type's JSON Schema; the events are
-/// Foxglove's well-known `foxglove.Log`, in JSON.
+/// Each channel's schema (see [`Protos::schemas`]).
 pub fn schemas() -> std::result::Result<[ChannelSchema; N], String> {
-    let p = Protos::new()?;
-    let proto = |s: &ProtoSchema| ChannelSchema {
-        name: s.name.clone(),
-        encoding: "protobuf",
-        data: s.descriptor.clone(),
-        message_encoding: "protobuf",
-    };
-    let json = |name: &str, schema: Value| ChannelSchema {
-        name: name.into(),
-        encoding: "jsonschema",
-        data: schema.to_string().into_bytes(),
-        message_encoding: "json",
-    };
-    let status = schemars::schema_for!(crate::report::status_feed::StatusMessage).to_value();
-    Ok([
-        proto(&p.state),
-        proto(&p.command),
-        proto(&p.profile),
-        proto(&p.heartbeat),
-        proto(&p.heartbeat),
-        proto(&p.heartbeat),
-        json("SupervisorStatus", status),
-        json("foxglove.Log", foxglove_log_schema()),
-    ])
+    Ok(Protos::new()?.schemas())
 }
 
 /// The JSON Schema of `foxglove.Log` (Foxglove's well-known log message: its Log panel shows it).
@@ -283,13 +290,14 @@ pub(crate) fn spawn(
     let sink = file
         .try_clone()
         .map_err(ReportError::io("duplicating the fd of", "run.mcap".into()))?;
-    let (w, ids) = start_file(file)?;
+    let protos = Protos::new().map_err(|e| ReportError::encode("run.mcap")(&e))?;
+    let (w, ids) = start_file(file, protos.schemas())?;
     let (tx, rx) = sync_channel::<Rec>(CAPACITY);
     let thread = std::thread::Builder::new()
         .name("record".into())
         .spawn(move || {
             rt::priority::make_housekeeping_thread(&cpus, fifo);
-            Ok(record(rx, (w, ids), sink, live))
+            Ok(record(rx, (w, ids, protos), sink, live))
         })
         .map_err(ReportError::io(
             "starting the recorder thread for",
@@ -320,7 +328,7 @@ const CHUNK_EVERY: std::time::Duration = std::time::Duration::from_secs(1);
 /// The writer with every channel and its schema. Chunks are built in memory and written whole
 /// (no placeholder header patched in place), so the file on disk always ends with complete
 /// chunks, except for the one a crash cuts in the middle of its write.
-fn start_file(file: std::fs::File) -> Result<(McapWriter, [u16; N])> {
+fn start_file(file: std::fs::File, schemas: [ChannelSchema; N]) -> Result<(McapWriter, [u16; N])> {
     let mut w = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
         // zstd level 1: measured on a 10 kHz run's 411 636 messages, 1.7 us a message against
@@ -335,7 +343,6 @@ fn start_file(file: std::fs::File) -> Result<(McapWriter, [u16; N])> {
         .map_err(mcap_err)?;
     let mut ids = [0u16; N];
     let mut schema_ids = BTreeMap::new();
-    let schemas = schemas().map_err(|e| ReportError::encode("run.mcap")(&e))?;
     for (i, (topic, schema)) in CHANNELS.iter().zip(schemas).enumerate() {
         let sid = match schema_ids.get(&schema.name) {
             Some(sid) => *sid,
@@ -357,7 +364,7 @@ fn start_file(file: std::fs::File) -> Result<(McapWriter, [u16; N])> {
 /// standard readers), and the report says why.
 fn record(
     rx: Receiver<Rec>,
-    (mut w, ids): (McapWriter, [u16; N]),
+    (mut w, ids, protos): (McapWriter, [u16; N], Protos),
     sink: std::fs::File,
     mut live: Option<Live>,
 ) -> RecordingReport {
@@ -367,6 +374,7 @@ fn record(
     let mut out = Channels {
         w: &mut w,
         ids,
+        protos: &protos,
         counts: &mut counts,
         offset: realtime_offset_ns(),
         live: live.as_mut(),
@@ -432,6 +440,8 @@ const EVENT_HOLD_NS: u64 = 3_000_000_000;
 struct Channels<'a> {
     w: &'a mut McapWriter,
     ids: [u16; N],
+    /// How the `ipc-types` messages are encoded.
+    protos: &'a Protos,
     counts: &'a mut [u64; N],
     /// CLOCK_REALTIME minus CLOCK_MONOTONIC: MCAP times are wall-clock times.
     offset: u64,
@@ -473,7 +483,7 @@ fn write_all(
     out: &mut Channels,
     mut chunk_written: impl FnMut(),
 ) -> Result<()> {
-    let protos = Protos::new().map_err(|e| ReportError::encode("run.mcap")(&e))?;
+    let protos = out.protos;
     let mut bytes = Vec::with_capacity(2048);
     let mut held: Vec<(u64, String)> = Vec::new();
     let mut chunk_start = std::time::Instant::now();

@@ -184,9 +184,9 @@ fn stack_run(
     let mut sup = supervisor_command(prefix, duration, dir, how, &log)?.spawn()?;
     let start = Instant::now();
     std::thread::sleep(Duration::from_secs(3));
-    let _client = (how.1 == Recording::Live)
-        .then(|| crate::live_client::drain(&std::fs::read_to_string(&log).unwrap_or_default()))
-        .transpose()?;
+    if how.1 == Recording::Live {
+        crate::live_client::drain(&std::fs::read_to_string(&log).unwrap_or_default())?;
+    }
     let mut pids = processes_of(prefix);
     pids.push((sup.id() as i32, "supervisor".into()));
     let (st, usage) = sample_until_exit(&mut sup, &pids)?;
@@ -200,7 +200,9 @@ fn stack_run(
     Ok(StackRun { report, usage })
 }
 
-/// The limit rows of one half: cyclictest, and ipc-ping's reaction on the plant's CPU and across.
+/// The limit rows of one half: cyclictest, and ipc-ping's reaction on the plant's CPU and across
+/// (none measured: `--stack-only`).
+#[derive(Default)]
 struct Limits {
     cyclictest: Option<Histogram<u64>>,
     ping_same: Option<Percentiles>,
@@ -546,12 +548,7 @@ pub(crate) fn latency(
         );
         let dir = out.join(half);
         let limits = match stack_only {
-            true => Ok(Limits {
-                cyclictest: None,
-                ping_same: None,
-                ping_cross: None,
-                ping_dirs: [None, None],
-            }),
+            true => Ok(Limits::default()),
             false => measure_limits(duration, period_us, &cfg, &dir),
         };
         let measured = limits.and_then(|limits| {

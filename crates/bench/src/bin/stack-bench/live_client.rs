@@ -4,22 +4,12 @@
 use anyhow::{Context as _, Result};
 use supervisor::tools::foxglove_client::{Client, Received, address_in};
 
-/// The draining client; it ends with the run (its server closes the connection).
-pub(crate) struct Drain(#[allow(dead_code)] std::thread::JoinHandle<u64>);
-
-/// Connects to the live view named in the run's `stderr` and drains it.
-pub(crate) fn drain(stderr: &str) -> Result<Drain> {
+/// Connects to the live view named in the run's `stderr` and drains it on a thread of its own,
+/// which ends with the run (its server closes the connection).
+pub(crate) fn drain(stderr: &str) -> Result<()> {
     let addr = address_in(stderr).context("the run printed no live view address")?;
     let mut c = Client::connect(&addr, std::time::Duration::from_millis(200))
         .map_err(anyhow::Error::msg)?;
-    Ok(Drain(std::thread::spawn(move || {
-        let mut n = 0;
-        loop {
-            match c.read() {
-                Received::Closed => return n,
-                Received::Message(..) => n += 1,
-                _ => {}
-            }
-        }
-    })))
+    std::thread::spawn(move || while !matches!(c.read(), Received::Closed) {});
+    Ok(())
 }
