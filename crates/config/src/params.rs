@@ -29,7 +29,8 @@ pub struct Config {
 pub struct Timing {
     /// Plant and controller period T = L, in microseconds. Default 1000 (1 kHz).
     pub period_us: u32,
-    /// RK4 sub-steps per plant period. Default 10.
+    /// RK4 sub-steps per plant period. Default 5 (a 200 us step at 1 kHz: 2, 5, 10 and 100 steps
+    /// give the same figures to 0.1 %, docs/RESULTS.md).
     pub rk4_substeps: u32,
     /// Estimator period in microseconds. Default 10000 (100 Hz).
     pub estimator_period_us: u32,
@@ -80,7 +81,7 @@ impl Default for Timing {
     fn default() -> Self {
         Timing {
             period_us: 1000,
-            rk4_substeps: 10,
+            rk4_substeps: 5,
             estimator_period_us: 10_000,
             overrun: OverrunPolicy::Pause,
             monitor_phase: 0.5,
