@@ -1,0 +1,56 @@
+//! The recording read by the official Python readers (`mcap` and `mcap-protobuf-support`), as a
+//! Foxglove user's script reads it: `tools/mcap_check.py` checks every state of a 5 s run against
+//! report.json, the schemas' units, the enums by name, the chunks' start times, the time order and the
+//! events as `foxglove.Log`.
+//!
+//! Ignored by the plain `cargo test`, which needs nothing but Rust: it needs those Python packages.
+//! `.ci/run` installs pinned versions in a virtual environment under target/ and runs it with
+//! `MCAP_CHECK_PYTHON` set to that environment's interpreter.
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+use std::time::Duration;
+
+use common::*;
+
+/// The checker's exit status and its output.
+fn mcap_check(dir: &Path) -> (Option<i32>, String) {
+    let python = std::env::var_os("MCAP_CHECK_PYTHON").unwrap_or_else(|| "python3".into());
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tools/mcap_check.py");
+    let out = Command::new(&python)
+        .arg(script)
+        .arg(dir)
+        .output()
+        .unwrap_or_else(|e| panic!("{}: {e}", python.to_string_lossy()));
+    let text = String::from_utf8_lossy(&out.stdout) + String::from_utf8_lossy(&out.stderr);
+    (out.status.code(), text.into_owned())
+}
+
+#[test]
+#[ignore = "needs Python with mcap and mcap-protobuf-support: .ci/run installs them and runs it"]
+fn the_python_mcap_reader_reads_every_state_of_a_5_s_run_with_units_and_named_enums() {
+    let _g = serial();
+    let prefix = unique_prefix("pyread");
+    let (code, rep, run) = run_to_end(&prefix, &["--duration", "5"]);
+    assert_eq!(code, Some(0), "{}", run.stderr());
+    let dir = run.report_dir();
+    let (status, out) = mcap_check(&dir);
+    assert_eq!(status, Some(0), "{out}");
+    let states = rep.recording.as_ref().expect("a recording").messages["/plant/state"];
+    assert!(states >= 4_000, "{states} states in 5 s");
+    assert!(out.contains(" 0 failures"), "{out}");
+
+    // The checker can fail: one state more in the report than in the file is found.
+    let mut report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
+    let received = report["counts"]["states_received"].as_u64().unwrap();
+    report["counts"]["states_received"] = (received + 1).into();
+    std::fs::write(dir.join("report.json"), report.to_string()).unwrap();
+    let (status, out) = mcap_check(&dir);
+    assert_eq!(status, Some(1), "{out}");
+    assert!(out.contains(&format!("expected {}", received + 1)), "{out}");
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
