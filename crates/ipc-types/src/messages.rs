@@ -1,4 +1,6 @@
 //! The messages. Sizes and field offsets are asserted in the tests below: a change is a protocol change.
+//! Each recorded field declares its protobuf number (`x-protobuf-field`, the recording's schema):
+//! fixed once given, a new field takes the next free one and a removed field's is never reused.
 
 use iceoryx2::prelude::*;
 
@@ -22,70 +24,96 @@ macro_rules! versioned {
 #[repr(C)]
 pub struct PlantState {
     /// The version of the message contract (`PROTOCOL_VERSION`).
+    #[schemars(extend("x-protobuf-field" = 13))]
     pub protocol_version: u32,
     /// The drive's mode (`DriveMode` on the wire).
     #[serde(serialize_with = "by_name::<DriveMode, _>")]
     #[schemars(schema_with = "names::<DriveMode>")]
+    #[schemars(extend("x-protobuf-field" = 10))]
     pub mode: u8,
     /// Why the drive brakes, `None` while it runs (`BrakeCause` on the wire).
     #[serde(serialize_with = "by_name::<BrakeCause, _>")]
     #[schemars(schema_with = "names::<BrakeCause>")]
+    #[schemars(extend("x-protobuf-field" = 4))]
     pub brake_cause: u8,
     #[serde(skip)]
     pub _pad: [u8; 2],
     /// Tick number k, from 0 at arming.
+    #[schemars(extend("x-protobuf-field" = 18))]
     pub seq: u64,
     /// Simulated time, s.
+    #[schemars(extend("x-protobuf-field" = 20))]
     pub t: f64,
     /// Measured position of A0, m.
+    #[schemars(extend("x-protobuf-field" = 26))]
     pub x: [f64; 2],
     /// Measured velocity of A0, m/s.
+    #[schemars(extend("x-protobuf-field" = 24))]
     pub v: [f64; 2],
     /// Force-sensor reading f_h, N.
+    #[schemars(extend("x-protobuf-field" = 6))]
     pub f_sensor: [f64; 2],
     /// Motor torques applied over the last period, N m.
+    #[schemars(extend("x-protobuf-field" = 21))]
     pub tau: [f64; 2],
     /// Cartesian force the motors applied, N.
+    #[schemars(extend("x-protobuf-field" = 23))]
     pub u_applied: [f64; 2],
     /// The absolute CLOCK_MONOTONIC deadline the plant slept for, ns (wake minus it is the honest wake
     /// latency, however late).
+    #[schemars(extend("x-protobuf-field" = 22))]
     pub tick_ns: u64,
     /// Actual wake-up, ns (the state is sampled here).
+    #[schemars(extend("x-protobuf-field" = 25))]
     pub wake_ns: u64,
     /// When this state was published, ns.
+    #[schemars(extend("x-protobuf-field" = 14))]
     pub publish_ns: u64,
     /// Seq of the state that the command applied in this period answered (u64::MAX on the wire,
     /// null recorded: none).
     #[serde(serialize_with = "none_if_max")]
     #[schemars(with = "Option<u64>")]
+    #[schemars(extend("x-protobuf-field" = 2))]
     pub applied_command_seq: u64,
     /// Publish stamp of that command, ns (0: none).
+    #[schemars(extend("x-protobuf-field" = 1))]
     pub applied_command_publish_ns: u64,
     /// Commands missed so far (a period without a fresh answer), total.
+    #[schemars(extend("x-protobuf-field" = 9))]
     pub missed_commands: u64,
     /// Current run of consecutive misses.
+    #[schemars(extend("x-protobuf-field" = 8))]
     pub miss_streak: u32,
     /// Longest run of consecutive misses so far.
+    #[schemars(extend("x-protobuf-field" = 7))]
     pub max_miss_streak: u32,
     /// Wake-ups more than one period late (what became of the missed periods is `timing.overrun`).
+    #[schemars(extend("x-protobuf-field" = 12))]
     pub overruns: u64,
     /// States published so far, this one included (gaps seen by a reader are lost telemetry).
+    #[schemars(extend("x-protobuf-field" = 15))]
     pub published: u64,
     /// The next deadline the plant sleeps for, ns: the tick a command answering this state must beat.
+    #[schemars(extend("x-protobuf-field" = 11))]
     pub next_tick_ns: u64,
     /// Seq of the tick at which the drive began to brake (u64::MAX on the wire, null recorded:
     /// running).
     #[serde(serialize_with = "none_if_max")]
     #[schemars(with = "Option<u64>")]
+    #[schemars(extend("x-protobuf-field" = 5))]
     pub brake_seq: u64,
     /// The count that tripped the plant's own brake, in executed ticks: ticks without a fresh command
     /// (CommandTimeout) or without a new supervisor heartbeat (HeartbeatLost); 0 for other causes.
+    #[schemars(extend("x-protobuf-field" = 3))]
     pub brake_after_ticks: u32,
     /// Plant wake-ups two periods or more late so far (stalls).
+    #[schemars(extend("x-protobuf-field" = 19))]
     pub stalls: u32,
     /// Ticks each motor spent at its torque limit (its torque clipped), total.
+    #[schemars(extend("x-protobuf-field" = 16))]
     pub saturated_ticks: [u64; 2],
     /// Current run of consecutive ticks each motor is at its limit (0: not at it now).
+    #[schemars(extend("x-protobuf-field" = 17))]
     pub saturation_streak: [u32; 2],
 }
 versioned!(PlantState, "PlantState");
@@ -96,40 +124,56 @@ versioned!(PlantState, "PlantState");
 #[repr(C)]
 pub struct ControlCommand {
     /// The version of the message contract (`PROTOCOL_VERSION`).
+    #[schemars(extend("x-protobuf-field" = 8))]
     pub protocol_version: u32,
     #[serde(skip)]
     pub _pad: u32,
     /// Seq of the state this command answers.
+    #[schemars(extend("x-protobuf-field" = 11))]
     pub seq: u64,
     /// Cartesian force command u (30), N.
+    #[schemars(extend("x-protobuf-field" = 15))]
     pub u: [f64; 2],
     /// The answered state's sample stamp (the plant's wake-up), CLOCK_MONOTONIC, ns.
+    #[schemars(extend("x-protobuf-field" = 13))]
     pub state_wake_ns: u64,
     /// The answered state's publish stamp, CLOCK_MONOTONIC, ns.
+    #[schemars(extend("x-protobuf-field" = 12))]
     pub state_publish_ns: u64,
     /// The controller's wake-up, CLOCK_MONOTONIC, ns.
+    #[schemars(extend("x-protobuf-field" = 16))]
     pub wake_ns: u64,
     /// This command's publish stamp, CLOCK_MONOTONIC, ns.
+    #[schemars(extend("x-protobuf-field" = 9))]
     pub publish_ns: u64,
     /// TDE error (33) of the previous period, m/s^2.
+    #[schemars(extend("x-protobuf-field" = 14))]
     pub tde_error: [f64; 2],
     /// Adaptive gains W_ii (36), m/s^2.
+    #[schemars(extend("x-protobuf-field" = 1))]
     pub adaptive_gain: [f64; 2],
     /// Admittance-trajectory tracking error e_r (25), m.
+    #[schemars(extend("x-protobuf-field" = 2))]
     pub admittance_error: [f64; 2],
     /// Admittance trajectory x_r (24), m.
+    #[schemars(extend("x-protobuf-field" = 3))]
     pub admittance_trajectory: [f64; 2],
     /// Desired trajectory x_d, m.
+    #[schemars(extend("x-protobuf-field" = 5))]
     pub desired_trajectory: [f64; 2],
     /// Desired force f_d (5), N.
+    #[schemars(extend("x-protobuf-field" = 4))]
     pub desired_force: [f64; 2],
     /// Filtered error r (26), m/s.
+    #[schemars(extend("x-protobuf-field" = 6))]
     pub filtered_error: [f64; 2],
     /// Seq of the impedance profile in use (u64::MAX on the wire, null recorded: none yet).
     #[serde(serialize_with = "none_if_max")]
     #[schemars(with = "Option<u64>")]
+    #[schemars(extend("x-protobuf-field" = 7))]
     pub impedance_seq: u64,
     /// Commands published so far, this one included.
+    #[schemars(extend("x-protobuf-field" = 10))]
     pub published: u64,
 }
 versioned!(ControlCommand, "ControlCommand");
@@ -140,28 +184,40 @@ versioned!(ControlCommand, "ControlCommand");
 #[repr(C)]
 pub struct ImpedanceProfile {
     /// The version of the message contract (`PROTOCOL_VERSION`).
+    #[schemars(extend("x-protobuf-field" = 6))]
     pub protocol_version: u32,
     /// Plant states integrated since the last profile.
+    #[schemars(extend("x-protobuf-field" = 7))]
     pub samples: u32,
     /// Profile number, from 0.
+    #[schemars(extend("x-protobuf-field" = 8))]
     pub seq: u64,
     /// Simulated time of the newest sample used, s.
+    #[schemars(extend("x-protobuf-field" = 10))]
     pub t: f64,
     /// Estimated environment stiffness k_hat_e (8)-(14), N/m.
+    #[schemars(extend("x-protobuf-field" = 9))]
     pub stiffness_estimate: [f64; 2],
     /// Estimated environment damping d_hat_e (8)-(14), N s/m.
+    #[schemars(extend("x-protobuf-field" = 1))]
     pub damping_estimate: [f64; 2],
     /// Desired robot stiffness k_d (21), N/m.
+    #[schemars(extend("x-protobuf-field" = 4))]
     pub desired_stiffness: [f64; 2],
     /// Desired robot damping d_d (22), N s/m.
+    #[schemars(extend("x-protobuf-field" = 2))]
     pub desired_damping: [f64; 2],
     /// Desired robot mass m_d, kg.
+    #[schemars(extend("x-protobuf-field" = 3))]
     pub desired_mass: [f64; 2],
     /// Scheduled wake-up of this estimator period, CLOCK_MONOTONIC, ns.
+    #[schemars(extend("x-protobuf-field" = 11))]
     pub tick_ns: u64,
     /// Actual wake-up of this estimator period, CLOCK_MONOTONIC, ns.
+    #[schemars(extend("x-protobuf-field" = 12))]
     pub wake_ns: u64,
     /// Plant states lost (gaps in seq) so far.
+    #[schemars(extend("x-protobuf-field" = 5))]
     pub lost_samples: u64,
 }
 versioned!(ImpedanceProfile, "ImpedanceProfile");
@@ -192,45 +248,59 @@ versioned!(SupervisorCommand, "SupervisorCommand");
 #[repr(C)]
 pub struct Heartbeat {
     /// The version of the message contract (`PROTOCOL_VERSION`).
+    #[schemars(extend("x-protobuf-field" = 10))]
     pub protocol_version: u32,
     /// The process that sends it (`Process` on the wire).
     #[serde(serialize_with = "by_name::<Process, _>")]
     #[schemars(schema_with = "names::<Process>")]
+    #[schemars(extend("x-protobuf-field" = 9))]
     pub process: u8,
     /// Its life-cycle state (`ChildState` on the wire).
     #[serde(serialize_with = "by_name::<ChildState, _>")]
     #[schemars(schema_with = "names::<ChildState>")]
+    #[schemars(extend("x-protobuf-field" = 13))]
     pub state: u8,
     /// SCHED_FIFO granted.
     #[serde(serialize_with = "flag")]
     #[schemars(with = "bool")]
+    #[schemars(extend("x-protobuf-field" = 2))]
     pub fifo: u8,
     /// Memory locked (mlockall).
     #[serde(serialize_with = "flag")]
     #[schemars(with = "bool")]
+    #[schemars(extend("x-protobuf-field" = 6))]
     pub mlocked: u8,
     /// Its process id.
+    #[schemars(extend("x-protobuf-field" = 8))]
     pub pid: u32,
     /// Why the child ended (its last heartbeat; `Running` before; `EndCause` on the wire).
     #[serde(serialize_with = "by_name::<EndCause, _>")]
     #[schemars(schema_with = "names::<EndCause>")]
+    #[schemars(extend("x-protobuf-field" = 1))]
     pub end_cause: u8,
     #[serde(skip)]
     pub _pad: [u8; 3],
     /// Heartbeat number, from 0.
+    #[schemars(extend("x-protobuf-field" = 11))]
     pub seq: u64,
     /// When it was sent, CLOCK_MONOTONIC, ns.
+    #[schemars(extend("x-protobuf-field" = 12))]
     pub stamp_ns: u64,
     /// Loop iterations so far.
+    #[schemars(extend("x-protobuf-field" = 5))]
     pub iterations: u64,
     /// Overruns so far (deadline misses of the loop itself).
+    #[schemars(extend("x-protobuf-field" = 7))]
     pub overruns: u64,
     /// Heap allocations made by our code inside the hot loop so far (must stay 0).
+    #[schemars(extend("x-protobuf-field" = 3))]
     pub hot_loop_allocations: u64,
     /// Heap allocations made inside iceoryx2 calls of the hot loop so far (one per sample sent).
+    #[schemars(extend("x-protobuf-field" = 4))]
     pub ipc_allocations: u64,
     /// The child's own loop time since the supervisor's newest message, ns (how long it had been
     /// silent when an `EndCause::SupervisorLost` child ended).
+    #[schemars(extend("x-protobuf-field" = 14))]
     pub supervisor_silent_ns: u64,
 }
 versioned!(Heartbeat, "Heartbeat");

@@ -1,6 +1,7 @@
-//! How the messages read where they are recorded (JSON in run.mcap), with JSON Schemas to match
-//! (schemars, from the fields' doc comments, which carry the units): enums by name, flags as
-//! booleans, "none" as null (never u64::MAX, which is above JavaScript's 2^53), no padding.
+//! How the messages read where they are recorded (protobuf in run.mcap, JSON where the live view or a
+//! tool wants it), with JSON Schemas to match (schemars, from the fields' doc comments, which carry
+//! the units; each recorded field's protobuf number, `x-protobuf-field`, beside it): enums by name,
+//! flags as booleans, "none" as null (never u64::MAX, which is above JavaScript's 2^53), no padding.
 
 use schemars::{Schema, SchemaGenerator, json_schema};
 use serde::Serializer;

@@ -47,7 +47,7 @@ pub struct ProtoSchema {
     pub name: String,
     /// The encoded `FileDescriptorSet` (what MCAP and Foxglove take as a protobuf schema).
     pub descriptor: Vec<u8>,
-    /// Sorted by name.
+    /// Sorted by name (their numbers are their own).
     fields: Vec<Field>,
     /// The field the n-th `serialize_field` call named last time, by the address and length of
     /// its `&'static str` key (serde gives a struct's fields in one order, so a binary search by
@@ -67,16 +67,22 @@ impl ProtoSchema {
         let props = schema["properties"]
             .as_object()
             .ok_or_else(|| format!("{title}: no properties"))?;
-        let mut names: Vec<&String> = props.keys().collect();
-        names.sort();
-        let fields = (names.iter().enumerate())
-            .map(|(i, n)| field_of(n, i as u32 + 1, &props[n.as_str()]))
+        let mut fields = (props.iter())
+            .map(|(n, p)| field_of(n, p))
             .collect::<Result<Vec<_>, _>>()
             .map_err(|e| format!("{title}: {e}"))?;
+        // The descriptor lists the fields by number, as a .proto file would.
+        fields.sort_by_key(|f| f.number);
+        if let Some(w) = fields.windows(2).find(|w| w[0].number == w[1].number) {
+            let (a, b, n) = (&w[0].name, &w[1].name, w[0].number);
+            return Err(format!("{title}: fields {a} and {b} both have number {n}"));
+        }
         let comments = |v: &Value| v["description"].as_str().map(str::to_string);
-        let described: Vec<Option<String>> = names.iter().map(|n| comments(&props[*n])).collect();
+        let described: Vec<Option<String>> =
+            fields.iter().map(|f| comments(&props[&f.name])).collect();
         let file = file_descriptor(title, &fields, comments(schema), &described);
         let set = FileDescriptorSet { file: vec![file] };
+        fields.sort_by(|a, b| a.name.cmp(&b.name));
         Ok(ProtoSchema {
             name: format!("{PACKAGE}.{title}"),
             descriptor: prost::Message::encode_to_vec(&set),
@@ -116,8 +122,19 @@ impl ProtoSchema {
     }
 }
 
-/// A field of the JSON Schema `p` as protobuf field `number`.
-fn field_of(name: &str, number: u32, p: &Value) -> Result<Field, String> {
+/// The JSON Schema keyword that carries a field's protobuf number (`#[schemars(extend(...))]` on
+/// the field, in `ipc-types`): fixed, so that a field added or renamed renumbers no other.
+pub const FIELD_NUMBER: &str = "x-protobuf-field";
+
+/// A field of the JSON Schema `p` as the protobuf field of the number it declares.
+fn field_of(name: &str, p: &Value) -> Result<Field, String> {
+    let number = (p[FIELD_NUMBER].as_u64())
+        .filter(|n| (1..=536_870_911).contains(n) && !(19_000..=19_999).contains(n))
+        .ok_or_else(|| {
+            format!(
+                "field {name}: no protobuf number ({FIELD_NUMBER}: 1 to 2^29 - 1, not 19000-19999)"
+            )
+        })? as u32;
     let types: Vec<&str> = match &p["type"] {
         Value::String(t) => vec![t.as_str()],
         Value::Array(ts) => ts.iter().filter_map(Value::as_str).collect(),

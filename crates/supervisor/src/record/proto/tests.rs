@@ -97,10 +97,68 @@ fn a_message_is_a_third_of_its_json() {
 
 #[test]
 fn a_schema_that_protobuf_cannot_hold_is_refused_by_name() {
-    let s = serde_json::json!({
-        "title": "Bad",
-        "properties": {"name": {"type": "string"}}
-    });
-    let e = ProtoSchema::from_json_schema(&s).unwrap_err();
-    assert!(e.contains("Bad") && e.contains("name"), "{e}");
+    let refused = |props: Value, why: &str| {
+        let s = serde_json::json!({"title": "Bad", "properties": props});
+        let e = ProtoSchema::from_json_schema(&s).unwrap_err();
+        assert!(e.contains("Bad") && e.contains(why), "{e}");
+    };
+    let n = FIELD_NUMBER;
+    refused(
+        serde_json::json!({"name": {"type": "string", n: 1}}),
+        "name: no protobuf type",
+    );
+    refused(
+        serde_json::json!({"t": {"type": "number"}}),
+        "t: no protobuf number",
+    );
+    refused(
+        serde_json::json!({"t": {"type": "number", n: 19_000}}),
+        "t: no protobuf number",
+    );
+    refused(
+        serde_json::json!({"a": {"type": "number", n: 2}, "b": {"type": "boolean", n: 2}}),
+        "fields a and b both have number 2",
+    );
+}
+
+/// A field added (here one whose name sorts first) renumbers no other: a message of the new schema
+/// reads with the old descriptor, every old field as it was.
+#[test]
+fn a_field_added_renumbers_no_other() {
+    let n = FIELD_NUMBER;
+    let old = serde_json::json!({"title": "M", "properties": {
+        "b": {"type": "number", n: 1}, "d": {"type": "integer", "format": "uint64", n: 2}}});
+    let mut new = old.clone();
+    new["properties"]["a"] = serde_json::json!({"type": "number", n: 3});
+    let (old, new) = (
+        ProtoSchema::from_json_schema(&old).unwrap(),
+        ProtoSchema::from_json_schema(&new).unwrap(),
+    );
+    #[derive(Serialize)]
+    struct M {
+        a: f64,
+        b: f64,
+        d: u64,
+    }
+    let mut out = Vec::new();
+    new.encode(
+        &M {
+            a: 1.5,
+            b: -2.25,
+            d: 7,
+        },
+        &mut out,
+    )
+    .unwrap();
+    let read = |s: &ProtoSchema| {
+        Decoder::new(&s.name, "protobuf", &s.descriptor)
+            .unwrap()
+            .decode(&out)
+            .unwrap()
+    };
+    assert_eq!(read(&old), serde_json::json!({"b": -2.25, "d": 7}));
+    assert_eq!(
+        read(&new),
+        serde_json::json!({"a": 1.5, "b": -2.25, "d": 7})
+    );
 }
