@@ -154,18 +154,18 @@ pub struct Watched {
 
 /// [`run_periodic`] that also wakes at once when one of `fds` becomes readable (pidfds of children:
 /// readable when the child exits). `body` gets the pass ([`Watched`]) and the current time; the
-/// schedule's deadlines stay absolute either way. Negative fds are ignored.
+/// deadlines stay absolute either way (`timer`, a timerfd armed for each absolute deadline and
+/// polled with the fds). Negative fds are ignored.
 pub fn run_periodic_watching<const N: usize>(
-    period_ns: u64,
-    start_ns: u64,
+    (period_ns, start_ns): (u64, u64),
     fds: &[std::cell::Cell<i32>; N],
+    timer: &crate::sys::DeadlineTimer,
     mut body: impl FnMut(Watched, u64, &Schedule) -> std::ops::ControlFlow<()>,
 ) -> Schedule {
     let mut s = Schedule::new(period_ns, start_ns);
     crate::alloc_count::arm_this_thread();
     loop {
-        let now = crate::clock::monotonic_ns();
-        let readable = crate::sys::wait_readable(fds, s.next_tick_ns.saturating_sub(now));
+        let readable = crate::sys::wait_readable_until(fds, timer, s.next_tick_ns);
         let now = crate::clock::monotonic_ns();
         let tick = (now >= s.next_tick_ns).then(|| s.on_wake(now));
         let flow = body(Watched { tick, readable }, now, &s);

@@ -31,6 +31,70 @@ pub fn sleep_until_monotonic(deadline_ns: u64) {
     {}
 }
 
+/// A CLOCK_MONOTONIC timer for an absolute deadline that can be polled beside other fds (a timerfd
+/// armed with TFD_TIMER_ABSTIME: readable once the deadline has passed), so that a loop that also
+/// waits for fds keeps absolute deadlines instead of a relative poll timeout.
+pub struct DeadlineTimer(std::os::fd::OwnedFd);
+
+impl DeadlineTimer {
+    pub fn new() -> std::io::Result<DeadlineTimer> {
+        use rustix::time::{TimerfdClockId, TimerfdFlags};
+        let flags = TimerfdFlags::CLOEXEC | TimerfdFlags::NONBLOCK;
+        Ok(DeadlineTimer(rustix::time::timerfd_create(
+            TimerfdClockId::Monotonic,
+            flags,
+        )?))
+    }
+
+    /// Arms it for `deadline_ns` (one already passed: readable at once). Re-arming clears an
+    /// expiry not yet read.
+    fn arm(&self, deadline_ns: u64) -> rustix::io::Result<()> {
+        let spec = rustix::time::Itimerspec {
+            it_interval: timespec(0),
+            // A zero value would disarm it: the earliest instant instead.
+            it_value: timespec(deadline_ns.max(1)),
+        };
+        let abs = rustix::time::TimerfdTimerFlags::ABSTIME;
+        rustix::time::timerfd_settime(&self.0, abs, &spec).map(drop)
+    }
+}
+
+/// The most fds [`wait_readable_until`] watches beside its timer.
+pub const MAX_WATCHED: usize = 15;
+
+/// Waits until the absolute CLOCK_MONOTONIC time `deadline_ns` (through `timer`) or until one of
+/// `fds` becomes readable, whichever comes first (negative fds are ignored); true when one of `fds`
+/// is readable. Allocation-free. The caller keeps every non-negative fd open across the call.
+pub fn wait_readable_until<const N: usize>(
+    fds: &[std::cell::Cell<i32>; N],
+    timer: &DeadlineTimer,
+    deadline_ns: u64,
+) -> bool {
+    use rustix::event::{PollFd, PollFlags};
+    use std::os::fd::{AsFd, AsRawFd};
+    const { assert!(N <= MAX_WATCHED) };
+    if timer.arm(deadline_ns).is_err() {
+        // Cannot happen for a valid deadline; were it to, the deadline still holds, relatively.
+        let timeout = deadline_ns.saturating_sub(monotonic_ns());
+        return wait_readable(fds, timeout);
+    }
+    let mut open = [timer.0.as_raw_fd(); MAX_WATCHED + 1];
+    let mut n = 1;
+    for fd in fds.iter().map(|c| c.get()).filter(|fd| *fd >= 0) {
+        open[n] = fd;
+        n += 1;
+    }
+    // SAFETY: every fd borrowed is the timer's (held by `timer`) or non-negative and open (the
+    // caller's promise) for this call; the entries past `n` repeat the timer's.
+    let mut p: [PollFd; MAX_WATCHED + 1] = std::array::from_fn(|i| {
+        let fd = unsafe { std::os::fd::BorrowedFd::borrow_raw(open[i]) };
+        PollFd::from_borrowed_fd(fd, PollFlags::IN)
+    });
+    debug_assert_eq!(p[0].as_fd().as_raw_fd(), timer.0.as_raw_fd());
+    let ready = rustix::event::poll(&mut p[..n], None).unwrap_or(0);
+    ready > 0 && p[1..n].iter().any(|x| !x.revents().is_empty())
+}
+
 /// Waits at most `timeout_ns` for one of `fds` to become readable (negative fds are ignored); true
 /// when one did. Allocation-free. The caller keeps every non-negative fd open across the call.
 pub fn wait_readable<const N: usize>(fds: &[std::cell::Cell<i32>; N], timeout_ns: u64) -> bool {
@@ -382,5 +446,29 @@ mod tests {
         let cpus = affinity();
         assert!(!cpus.is_empty() && cpus.windows(2).all(|w| w[0] < w[1]));
         assert!(clock_ticks_per_s() >= 1);
+    }
+
+    /// The deadline is absolute: never left before it, however the wait began; a readable fd wakes
+    /// at once, long before it; a deadline passed wakes at once; a closed slot (-1) is ignored.
+    #[test]
+    fn a_deadline_timer_wakes_at_its_deadline_or_at_once_for_a_readable_fd() {
+        use std::cell::Cell;
+        use std::os::fd::AsRawFd;
+        let timer = DeadlineTimer::new().unwrap();
+        let quiet = rustix::event::eventfd(0, rustix::event::EventfdFlags::CLOEXEC).unwrap();
+        let fds = [Cell::new(quiet.as_raw_fd()), Cell::new(-1)];
+        for _ in 0..3 {
+            let deadline = monotonic_ns() + 20_000_000;
+            assert!(!wait_readable_until(&fds, &timer, deadline));
+            assert!(monotonic_ns() >= deadline);
+        }
+        let start = monotonic_ns();
+        assert!(!wait_readable_until(&fds, &timer, start - 1_000_000));
+        // Generous: a noisy machine may take this thread away for a while.
+        assert!(monotonic_ns() - start < 5_000_000_000);
+        rustix::io::write(&quiet, &1u64.to_ne_bytes()).unwrap();
+        let start = monotonic_ns();
+        assert!(wait_readable_until(&fds, &timer, start + 60_000_000_000));
+        assert!(monotonic_ns() - start < 5_000_000_000);
     }
 }

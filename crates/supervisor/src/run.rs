@@ -62,6 +62,8 @@ pub enum Failure {
     Report(#[from] ReportError),
     #[error("the {0} thread panicked")]
     Panicked(&'static str),
+    #[error("the monitor's deadline timer (timerfd): {0}")]
+    Timer(std::io::Error),
 }
 
 /// How a run that produced no report ended.
@@ -126,6 +128,8 @@ struct Armed<'a> {
     stack: Leftovers,
     rec_thread: Option<std::thread::JoinHandle<Result<RecordingReport, ReportError>>>,
     rep_thread: std::thread::JoinHandle<Reported>,
+    /// The monitor's absolute deadlines, polled with the children's pidfds.
+    timer: rt::sys::DeadlineTimer,
     dma: Option<(std::fs::File, u32)>,
     supervisor_rt: rt::priority::RtStatus,
     run_id: String,
@@ -155,6 +159,7 @@ fn arm(
         launch,
     } = stack;
     let run_id = dir.run.to_string();
+    let timer = rt::sys::DeadlineTimer::new().map_err(Failure::Timer)?;
     let restarter = Restarter::spawn(launch)?;
     // The supervisor's ordinary threads: their CPUs, and whether they run at SCHED_FIFO 1.
     let housekeeping = housekeeping(cfg, opts.no_rt);
@@ -214,6 +219,7 @@ fn arm(
         stack: Leftovers { node, dir },
         rec_thread,
         rep_thread,
+        timer,
         dma,
         supervisor_rt,
         run_id,
@@ -231,6 +237,7 @@ fn finish(
         stack,
         rec_thread,
         rep_thread,
+        timer,
         dma,
         supervisor_rt,
         run_id,
@@ -241,9 +248,8 @@ fn finish(
     let phase = opts.cfg.timing.phase_ns(Loop::Monitor);
     let first = rt::schedule::first_deadline(armed_ns, MONITOR_PERIOD_NS, phase, armed_ns);
     let pidfds = mon.children.pidfds.clone();
-    rt::schedule::run_periodic_watching(MONITOR_PERIOD_NS, first, &pidfds.0, |w, now, _| {
-        mon.on_wake(w, now)
-    });
+    let grid = (MONITOR_PERIOD_NS, first);
+    rt::schedule::run_periodic_watching(grid, &pidfds.0, &timer, |w, now, _| mon.on_wake(w, now));
     let stopped_ns = monotonic_ns();
     // The rest is ordinary work: at SCHED_FIFO, removing the run's directory while a process of the
     // run still used it on the same CPU livelocked in the kernel (rmdir's dentry shrink spinning
