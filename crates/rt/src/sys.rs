@@ -70,57 +70,46 @@ pub fn wait_readable_until<const N: usize>(
     timer: &DeadlineTimer,
     deadline_ns: u64,
 ) -> bool {
-    use rustix::event::{PollFd, PollFlags};
-    use std::os::fd::{AsFd, AsRawFd};
-    const { assert!(N <= MAX_WATCHED) };
-    if timer.arm(deadline_ns).is_err() {
+    match timer.arm(deadline_ns) {
+        Ok(()) => poll_readable(fds, Some(timer), None),
         // Cannot happen for a valid deadline; were it to, the deadline still holds, relatively.
-        let timeout = deadline_ns.saturating_sub(monotonic_ns());
-        return wait_readable(fds, timeout);
+        Err(_) => {
+            let timeout = timespec(deadline_ns.saturating_sub(monotonic_ns()));
+            poll_readable(fds, None, Some(&timeout))
+        }
     }
-    let mut open = [timer.0.as_raw_fd(); MAX_WATCHED + 1];
-    let mut n = 1;
-    for fd in fds.iter().map(|c| c.get()).filter(|fd| *fd >= 0) {
-        open[n] = fd;
-        n += 1;
-    }
-    // SAFETY: every fd borrowed is the timer's (held by `timer`) or non-negative and open (the
-    // caller's promise) for this call; the entries past `n` repeat the timer's.
-    let mut p: [PollFd; MAX_WATCHED + 1] = std::array::from_fn(|i| {
-        let fd = unsafe { std::os::fd::BorrowedFd::borrow_raw(open[i]) };
-        PollFd::from_borrowed_fd(fd, PollFlags::IN)
-    });
-    debug_assert_eq!(p[0].as_fd().as_raw_fd(), timer.0.as_raw_fd());
-    let ready = rustix::event::poll(&mut p[..n], None).unwrap_or(0);
-    ready > 0 && p[1..n].iter().any(|x| !x.revents().is_empty())
 }
 
-/// Waits at most `timeout_ns` for one of `fds` to become readable (negative fds are ignored); true
-/// when one did. Allocation-free. The caller keeps every non-negative fd open across the call.
-pub fn wait_readable<const N: usize>(fds: &[std::cell::Cell<i32>; N], timeout_ns: u64) -> bool {
+/// One poll of `fds` (negative ones ignored) and of `timer`'s fd, if any, for at most `timeout`
+/// (None: until one is readable); true when one of `fds` is readable.
+fn poll_readable<const N: usize>(
+    fds: &[std::cell::Cell<i32>; N],
+    timer: Option<&DeadlineTimer>,
+    timeout: Option<&rustix::time::Timespec>,
+) -> bool {
     use rustix::event::{PollFd, PollFlags};
-    let ts = timespec(timeout_ns);
-    let mut open = [-1; N];
-    let mut n = 0;
+    use std::os::fd::AsRawFd;
+    const { assert!(N <= MAX_WATCHED) };
+    let first = timer.map(|t| t.0.as_raw_fd());
+    let watched_from = usize::from(first.is_some());
+    let mut open = [first.unwrap_or(-1); MAX_WATCHED + 1];
+    let mut n = watched_from;
     for fd in fds.iter().map(|c| c.get()).filter(|fd| *fd >= 0) {
         open[n] = fd;
         n += 1;
     }
     if n == 0 {
-        let _ = rustix::event::poll(&mut [], Some(&ts));
+        let _ = rustix::event::poll(&mut [], timeout);
         return false;
     }
-    // SAFETY: every fd borrowed is non-negative and open (the caller's promise) for this call;
-    // the entries past `n` repeat the first and are not passed to poll.
-    let mut p: [PollFd; N] = std::array::from_fn(|i| {
-        let fd = if i < n { open[i] } else { open[0] };
-        PollFd::from_borrowed_fd(
-            unsafe { std::os::fd::BorrowedFd::borrow_raw(fd) },
-            PollFlags::IN,
-        )
+    // SAFETY: every fd borrowed is the timer's (held by `timer`) or non-negative and open (the
+    // caller's promise) for this call; the entries past `n` repeat the first and are not polled.
+    let mut p: [PollFd; MAX_WATCHED + 1] = std::array::from_fn(|i| {
+        let fd = unsafe { std::os::fd::BorrowedFd::borrow_raw(open[if i < n { i } else { 0 }]) };
+        PollFd::from_borrowed_fd(fd, PollFlags::IN)
     });
-    let ready = rustix::event::poll(&mut p[..n], Some(&ts)).unwrap_or(0);
-    ready > 0 && p[..n].iter().any(|x| !x.revents().is_empty())
+    let ready = rustix::event::poll(&mut p[..n], timeout).unwrap_or(0);
+    ready > 0 && p[watched_from..n].iter().any(|x| !x.revents().is_empty())
 }
 
 /// Locks every current and future page of the process in memory.

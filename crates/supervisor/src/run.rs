@@ -171,13 +171,7 @@ fn arm(
         }
         false => (RecordLink::off(), None),
     };
-    // Idle CPUs poll instead of halting while the run lasts (the file holds it; dropped at the end).
-    let dma = (opts.realtime() && cfg.realtime.cpu_dma_latency_us >= 0)
-        .then(|| {
-            let us = cfg.realtime.cpu_dma_latency_us as u32;
-            rt::priority::hold_cpu_dma_latency("supervisor", us).map(|f| (f, us))
-        })
-        .flatten();
+    let dma = hold_idle_latency(opts);
     // Memory locked (tens of ms for the supervisor's address space) before the arming instant, so the
     // monitor's first deadline is not already past when its loop begins.
     let (prio, cpu) = (
@@ -186,20 +180,8 @@ fn arm(
     );
     let supervisor_rt = rt::priority::make_realtime("supervisor", opts.realtime(), prio, cpu);
     let armed_ns = monotonic_ns();
-    let events_file = opts.report.create_new("events.jsonl")?;
-    let events = crate::report::events::EventLog::new(armed_ns, Some(events_file), record.events());
+    let feeds = report_feeds(opts, armed_ns, &record)?;
     let placement = stall_placement(cfg, &housekeeping.0);
-    let limits = crate::report::status_feed::Limits {
-        tde_error: cfg.safety.tde_error_limit,
-        adaptive_gain: cfg.gain_limit(),
-    };
-    let feed = crate::report::status_feed::StatusFeed::new(limits, record.events());
-    // The interval logs, written as they go (a failed create: that log is only written at the end).
-    let hlogs = crate::monitor::metrics::Metric::ALL
-        .iter()
-        .map(|m| opts.report.create_new(&format!("{}.hlog", m.name())).ok())
-        .collect();
-    let feeds = (events, feed, hlogs);
     let (link, rep_thread) = spawn_reporter(armed_ns, feeds, housekeeping, placement)?;
     ports.publish(SupervisorMode::Run, false, armed_ns);
     let mon = Monitor::new(
@@ -225,6 +207,43 @@ fn arm(
         run_id,
     })
 }
+
+/// Idle CPUs poll instead of halting while a real-time run lasts (`realtime.cpu_dma_latency_us`; the
+/// file holds it, dropped at the end): the held file and its value, or None (not asked, or refused,
+/// which it says once).
+fn hold_idle_latency(opts: &RunOptions) -> Option<(std::fs::File, u32)> {
+    let us = opts.cfg.realtime.cpu_dma_latency_us;
+    (opts.realtime() && us >= 0)
+        .then(|| {
+            rt::priority::hold_cpu_dma_latency("supervisor", us as u32).map(|f| (f, us as u32))
+        })
+        .flatten()
+}
+
+/// What the report thread writes as the run goes, from the arming instant `armed_ns`: the events
+/// (events.jsonl, and the recording's channel), the once-a-second status (also recorded), and one
+/// interval log per metric (a failed create: that log is only written at the end).
+fn report_feeds(opts: &RunOptions, armed_ns: u64, record: &RecordLink) -> Result<Feeds, Failure> {
+    let events_file = opts.report.create_new("events.jsonl")?;
+    let events = crate::report::events::EventLog::new(armed_ns, Some(events_file), record.events());
+    let limits = crate::report::status_feed::Limits {
+        tde_error: opts.cfg.safety.tde_error_limit,
+        adaptive_gain: opts.cfg.gain_limit(),
+    };
+    let feed = crate::report::status_feed::StatusFeed::new(limits, record.events());
+    let hlogs = crate::monitor::metrics::Metric::ALL
+        .iter()
+        .map(|m| opts.report.create_new(&format!("{}.hlog", m.name())).ok())
+        .collect();
+    Ok((events, feed, hlogs))
+}
+
+/// The report thread's feeds: the events, the status, the interval logs.
+type Feeds = (
+    crate::report::events::EventLog,
+    crate::report::status_feed::StatusFeed,
+    Vec<Option<std::fs::File>>,
+);
 
 /// Monitors the armed run to its end, ends the report and recorder threads, and writes the report.
 fn finish(
@@ -364,11 +383,7 @@ fn housekeeping_cpus(cfg: &Config) -> Vec<usize> {
 /// The report thread (an ordinary thread) and the monitor's channels to it.
 fn spawn_reporter(
     armed_ns: u64,
-    events: (
-        crate::report::events::EventLog,
-        crate::report::status_feed::StatusFeed,
-        Vec<Option<std::fs::File>>,
-    ),
+    events: Feeds,
     cpus: (Vec<usize>, bool),
     placement: Placement,
 ) -> Result<(ReportLink, std::thread::JoinHandle<Reported>), LaunchError> {
