@@ -14,9 +14,12 @@ mod params;
 pub mod processes;
 mod ranges;
 pub mod silence;
+mod strain;
+pub mod trust;
 pub mod units;
 pub mod untrusted;
 mod validate;
+pub use strain::ONE_CPU_STALL_MS;
 pub use validate::{MAX_STEAL_S, MAX_TIME_S};
 
 pub use merge::{ConfigError, LoadError};

@@ -450,6 +450,18 @@ pub struct Safety {
     pub estimator_restart_window_s: f64,
     /// Cycles kept for the dump written at a safe stop. Default 500.
     pub dump_cycles: u32,
+    /// The plant's real-time factor (its executed ticks times its period over wall-clock time) and
+    /// the supervisor monitor's duty cycle (the same of its ticks) are judged over this sliding
+    /// window of wall-clock time, ms. Default 1000.
+    pub real_time_window_ms: u32,
+    /// Either below this over a window is a warning (once, until it is back above). Default 0.9:
+    /// a stall of 100 ms in a second, which these VMs' hypervisor takes now and then, is at it.
+    pub real_time_warning: f64,
+    /// Either below this over a window is a safe stop, `RealTimeFactorLow` or `MonitorStarved`: the
+    /// plant, or the supervisor that watches it, ran less than that share of the time (a stopped or
+    /// throttled process), which no deadline counted in ticks notices under `timing.overrun =
+    /// "pause"`. Default 0.5; 0 disarms it.
+    pub real_time_stop: f64,
 }
 
 impl Default for Safety {
@@ -474,6 +486,9 @@ impl Default for Safety {
             estimator_max_restarts: 3,
             estimator_restart_window_s: 10.0,
             dump_cycles: 500,
+            real_time_window_ms: 1000,
+            real_time_warning: 0.9,
+            real_time_stop: 0.5,
         }
     }
 }

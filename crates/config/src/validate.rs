@@ -355,6 +355,21 @@ impl Config {
         if s.dump_cycles == 0 || s.dump_cycles > 100_000 {
             return Err(err("safety.dump_cycles", "must be within 1..=100000"));
         }
+        ms_within(
+            "safety.real_time_window_ms",
+            s.real_time_window_ms,
+            100,
+            60_000,
+        )?;
+        if !(s.real_time_warning > 0.0 && s.real_time_warning <= 1.0) {
+            return Err(err("safety.real_time_warning", "must be within (0, 1]"));
+        }
+        if !(s.real_time_stop >= 0.0 && s.real_time_stop <= s.real_time_warning) {
+            return Err(err(
+                "safety.real_time_stop",
+                "must be within [0, safety.real_time_warning]",
+            ));
+        }
         Ok(())
     }
 

@@ -3,8 +3,6 @@
 //! The loop around them is [`crate::task`].
 
 use std::path::PathBuf;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 use iceoryx2::prelude::*;
 use ipc_types::{
@@ -140,7 +138,7 @@ pub enum StartError {
     #[error("--run-id: {0}")]
     RunId(String),
     #[error("installing the SIGTERM handler: {0}")]
-    Signal(#[from] ctrlc::Error),
+    Signal(#[source] std::io::Error),
     #[error(transparent)]
     Ipc(#[from] IpcError),
 }
@@ -152,8 +150,8 @@ pub struct Child {
     pub run: RunId,
     pub node: Node<ipc::Service>,
     pub rt: RtStatus,
-    /// Set by SIGTERM (SIGINT is ignored: see [`Child::start`]).
-    pub stop: Arc<AtomicBool>,
+    /// SIGTERM, and whether the run ends on it (SIGINT is ignored: see [`Child::start`]).
+    pub term: crate::termination::Termination,
     pub heartbeat: HeartbeatPublisher,
     pub supervisor: SupervisorLink,
 }
@@ -177,12 +175,14 @@ impl Child {
             None => Config::default(),
         };
         let run = RunId::parse(&args.run_id).map_err(StartError::RunId)?;
-        let stop = Arc::new(AtomicBool::new(false));
-        let s = stop.clone();
-        ctrlc::set_handler(move || s.store(true, Ordering::SeqCst))?;
+        // A TERM from outside waits for the supervisor's word as long as its heartbeat may be missed.
+        let grace_ns = robot_config::units::ms_to_ns(cfg.safety.heartbeat_timeout_ms);
+        let term =
+            crate::termination::Termination::install(grace_ns).map_err(StartError::Signal)?;
         // A terminal's Ctrl-C (or its Ctrl-\, a hang-up, a user's USR1/USR2) reaches the whole process
         // group; it is the supervisor's to handle (it stops the robot in order, the plant braking
-        // first), so the children ignore them. SIGTERM still stops a child (the plant brakes first).
+        // first), so the children ignore them. SIGTERM still stops a child (the plant brakes first),
+        // once the supervisor had the time to order the stop itself: see `termination`.
         crate::sys::ignore_group_signals();
         let l = Loop::of(who);
         let rt = make_realtime(
@@ -201,14 +201,15 @@ impl Child {
             run,
             node,
             rt,
-            stop,
+            term,
             heartbeat,
             supervisor,
         })
     }
 
+    /// Whether the run ends on SIGTERM (see [`crate::termination`]).
     pub fn stop_requested(&self) -> bool {
-        self.stop.load(Ordering::Relaxed)
+        self.term.due()
     }
 
     /// Whether this child's run ends now, and why: SIGTERM, the supervisor's Shutdown, its death, or
@@ -248,6 +249,7 @@ impl Child {
         loop {
             let now = monotonic_ns();
             let (view, health) = self.supervisor.poll(1);
+            self.term.poll(STANDBY_PERIOD_NS);
             let safe_stop = (view.mode == SupervisorMode::SafeStop).then_some(EndCause::Shutdown);
             if let Some(cause) = self
                 .end_cause(&view, health, OnSupervisorSilence::End)
@@ -421,8 +423,15 @@ impl SupervisorLink {
 
     /// The supervisor's silence in ns of this child's loop time.
     pub fn silent_ns(&self) -> u64 {
-        let period = self.run.map_or(STANDBY_PERIOD_NS, |(p, _)| p);
-        self.view.silence.ticks.saturating_mul(period)
+        self.view
+            .silence
+            .ticks
+            .saturating_mul(self.loop_period_ns())
+    }
+
+    /// The period one executed tick of this child's loop stands for (its stand-by's before it).
+    pub fn loop_period_ns(&self) -> u64 {
+        self.run.map_or(STANDBY_PERIOD_NS, |(p, _)| p)
     }
 
     /// Drains the supervisor's messages (newest wins; SafeStop and Shutdown are latched). `ticks` is

@@ -8,6 +8,7 @@
 //! - [`ipc`]: the per-run iceoryx2 configuration (prefix, private root directory) and node creation;
 //! - [`child`]: the command line, config loading, shutdown flag and heartbeat of a child process;
 //! - [`task`]: the one child skeleton (open, stand by, loop, step, finish) every child runs;
+//! - [`termination`]: a child's SIGTERM and who sent it (a stop from outside waits for the supervisor's);
 //! - [`steal`]: the steal injector, a SCHED_FIFO 99 busy loop pinned to one CPU (a stolen vCPU);
 //! - [`cli`]: the config arguments and usage error every binary shares.
 
@@ -38,6 +39,7 @@ pub mod steal;
 pub mod sys;
 pub mod table;
 pub mod task;
+pub mod termination;
 pub mod verbosity;
 
 #[doc(hidden)]

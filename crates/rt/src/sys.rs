@@ -379,11 +379,17 @@ pub fn restrict_mode_nofollow(path: &std::path::Path, mode: u32) -> std::io::Res
 /// afterwards inherit it. Needs CAP_SYS_ADMIN (root); when unsharing worked but mounting did not,
 /// the process keeps the system's `/dev/shm`.
 pub fn private_shm_namespace(size_bytes: u64) -> std::io::Result<()> {
+    // SAFETY: only the mount namespace is unshared, not the fd table (rustix's reason for unsafe).
+    unsafe { rustix::thread::unshare_unsafe(rustix::thread::UnshareFlags::NEWNS)? };
+    mount_private_shm(size_bytes)
+}
+
+/// In a mount namespace of this process's own: a fresh tmpfs on `/dev/shm` (see
+/// [`private_shm_namespace`]), mounted privately.
+fn mount_private_shm(size_bytes: u64) -> std::io::Result<()> {
     use rustix::mount::{MountFlags, MountPropagationFlags};
     let opts = std::ffi::CString::new(format!("mode=0700,size={size_bytes}"))
         .map_err(|_| std::io::Error::from(std::io::ErrorKind::InvalidInput))?;
-    // SAFETY: only the mount namespace is unshared, not the fd table (rustix's reason for unsafe).
-    unsafe { rustix::thread::unshare_unsafe(rustix::thread::UnshareFlags::NEWNS)? };
     // Nothing mounted here propagates back to the system's namespace.
     rustix::mount::mount_change(
         "/",
@@ -397,6 +403,59 @@ pub fn private_shm_namespace(size_bytes: u64) -> std::io::Result<()> {
         flags,
         opts.as_c_str(),
     )?)
+}
+
+/// [`private_shm_namespace`] without root: first a user namespace of this process's own, in which
+/// it is root for the mount namespace only (its uid and gid mapped to themselves, so files and
+/// signals are the user's as before; supplementary groups dropped, as the kernel requires of an
+/// unprivileged map). Fails where the kernel forbids unprivileged user namespaces (a sysctl, or
+/// an AppArmor or SELinux policy). Call while the process has one thread.
+pub fn private_shm_user_namespace(size_bytes: u64) -> std::io::Result<()> {
+    let (uid, gid) = (
+        rustix::process::geteuid().as_raw(),
+        rustix::process::getegid().as_raw(),
+    );
+    // SAFETY: only the user and mount namespaces are unshared, not the fd table.
+    unsafe {
+        rustix::thread::unshare_unsafe(
+            rustix::thread::UnshareFlags::NEWUSER | rustix::thread::UnshareFlags::NEWNS,
+        )?
+    };
+    std::fs::write("/proc/self/setgroups", b"deny")?;
+    std::fs::write("/proc/self/uid_map", format!("{uid} {uid} 1"))?;
+    std::fs::write("/proc/self/gid_map", format!("{gid} {gid} 1"))?;
+    mount_private_shm(size_bytes)
+}
+
+/// Whether this process holds any effective capability (`CapEff` of `/proc/self/status`): a user
+/// namespace would drop them in the system's namespace (CAP_SYS_NICE for SCHED_FIFO, say).
+pub fn has_capabilities() -> bool {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find_map(|l| l.strip_prefix("CapEff:"))
+                .map(|v| u64::from_str_radix(v.trim(), 16).unwrap_or(0) != 0)
+        })
+        .unwrap_or(false)
+}
+
+/// Raises this process's soft limit of open descriptors (RLIMIT_NOFILE) to its hard limit, and
+/// says what it is then (None: unlimited).
+pub fn raise_descriptor_limit() -> Option<u64> {
+    use rustix::process::{Resource, getrlimit, setrlimit};
+    let mut lim = getrlimit(Resource::Nofile);
+    if lim.current != lim.maximum {
+        lim.current = lim.maximum;
+        // Refused only where the hard limit is above the kernel's nr_open: the soft one stays.
+        let _ = setrlimit(Resource::Nofile, lim);
+    }
+    getrlimit(Resource::Nofile).current
+}
+
+/// How many descriptors this process has open (`/proc/self/fd`).
+pub fn open_descriptors() -> u64 {
+    std::fs::read_dir("/proc/self/fd").map_or(0, |d| d.count() as u64)
 }
 
 /// How many threads this process has (`/proc/self/task`).

@@ -118,7 +118,10 @@ impl Looping {
         schedule: Option<&Schedule>,
     ) -> ControlFlow<()> {
         self.wakes += 1;
-        let (view, health) = ch.supervisor.poll(task.ticks(&wake));
+        let ticks = task.ticks(&wake);
+        let (view, health) = ch.supervisor.poll(ticks);
+        ch.term
+            .poll(ticks.saturating_mul(ch.supervisor.loop_period_ns()));
         let policy = spec(T::PROCESS).policy.on_supervisor_silence;
         if self.end.is_none() {
             self.end = ch.end_cause(&view, health, policy);

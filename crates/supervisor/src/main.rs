@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 use ipc_types::{Loop, PerLoop, RunPrefix};
 use robot_config::{Config, Fault, FaultKind, Preset, Process};
 use rt::cli::{ConfigArgs, usage_error};
+use supervisor::launch::isolate::SharedMemory;
 use supervisor::run::{RunError, RunOptions, run};
 
 /// Supervisor of the real-time adaptive robust admittance control stack (TDE, duality-principle
@@ -135,7 +136,17 @@ struct RunArgs {
     #[arg(long, value_name = "HZ", default_value_t = 200,
           value_parser = clap::value_parser!(u32).range(1..=100_000))]
     live_rate: u32,
-    /// Directory of plant-proc, controller-proc, estimator-proc (default: next to this binary).
+    /// Live-view clients served at once (as many more may be in their WebSocket handshake, which
+    /// has 2 s); a connection beyond either is closed at once. No client, connected or half-open,
+    /// delays the end of a run.
+    #[arg(long, value_name = "N", default_value_t = supervisor::record::live::DEFAULT_MAX_CLIENTS,
+          value_parser = clap::builder::TypedValueParser::map(
+              clap::value_parser!(u16).range(1..=1024), usize::from))]
+    live_clients: usize,
+    /// Directory of plant-proc, controller-proc, estimator-proc and stack-plot (default: next to
+    /// this binary). It, each binary and every directory above them must be owned by root or by
+    /// this user and writable by nobody else (as root, they run next to the robot): refused
+    /// otherwise, exit 2 (`--allow-foreign` makes that a warning).
     #[arg(long)]
     bin_dir: Option<PathBuf>,
     /// Inject a fault: `kill:PROCESS@SECONDS`, `stop:PROCESS@SECONDS[+SECONDS]` (SIGKILL / SIGSTOP of
@@ -352,9 +363,28 @@ fn draw_compare_plot(a: &Path, b: &Path, file: &Path) -> Result<(), String> {
         .ok_or_else(|| format!("{} ended with {status}", bin.display()))
 }
 
-/// Everything of a run, checked before any process starts (the error: exit 2); `private`: the
-/// stack's shared memory is a private tmpfs.
-fn run_options(a: RunArgs, private: bool) -> Result<(RunOptions, PathBuf), ExitCode> {
+/// A run checked before anything starts: nothing started, no thread made yet.
+struct Checked {
+    cfg: Config,
+    duration_s: f64,
+    report: supervisor::report::dir::ReportDir,
+    report_dir: PathBuf,
+    prefix: RunPrefix,
+    bins: supervisor::launch::launcher::Binaries,
+    no_rt: bool,
+    record: bool,
+    system_shm: bool,
+    live: Option<(std::net::SocketAddr, u32, usize)>,
+}
+
+/// Everything of a run that can be checked, checked before any process starts (the error: exit 2),
+/// while the supervisor has one thread: the config and its faults, the loops' CPUs, the prefix, the
+/// binaries (who could have written them), the report directory, the descriptors a run needs; and
+/// the values that strain a check, said.
+fn check_run(a: RunArgs) -> Result<Checked, ExitCode> {
+    use robot_config::trust::Expect;
+    use rt::cli::trusted_or_refused;
+    use supervisor::launch::launcher::{Binaries, binary_dir, check_binaries};
     let mut cfg = a.params.load(a.duration)?;
     for f in &a.inject {
         parse_fault(f, &mut cfg).map_err(usage_error)?;
@@ -366,53 +396,91 @@ fn run_options(a: RunArgs, private: bool) -> Result<(RunOptions, PathBuf), ExitC
             .unwrap_or_else(|| format!("rs{}", std::process::id())),
     )
     .map_err(|e| usage_error(format!("--prefix: {e}")))?;
-    let bin_dir = supervisor::launch::launcher::binary_dir(a.bin_dir.as_deref())
-        .and_then(|d| supervisor::launch::launcher::check_binaries(&d).map(|_| d))
-        .map_err(usage_error)?;
+    let foreign = a.params.allow_foreign;
+    let dir = binary_dir(a.bin_dir.as_deref()).map_err(usage_error)?;
+    let dir = trusted_or_refused("--bin-dir", &dir, Expect::Dir, foreign)?;
+    check_binaries(&dir).map_err(usage_error)?;
+    let bins = Binaries::find(dir, |p| {
+        trusted_or_refused("--bin-dir", p, Expect::File, foreign)
+    })?;
     let report = supervisor::report::dir::ReportDir::open(&a.report_dir)
         .map_err(|e| usage_error(format!("--report-dir: {e}")))?;
-    for w in plant_proc::checks::stability_warnings(&cfg) {
+    let live_clients = a.live.map_or(0, |_| a.live_clients);
+    let needed = supervisor::launch::RUN_DESCRIPTORS
+        + a.live
+            .map_or(0, |_| supervisor::launch::live_descriptors(live_clients));
+    supervisor::launch::reserve_descriptors(needed).map_err(usage_error)?;
+    let warnings = plant_proc::checks::stability_warnings(&cfg)
+        .into_iter()
+        .chain(cfg.strain_warnings(a.duration));
+    for w in warnings {
         rt::say!("supervisor: warning: {w}");
     }
+    Ok(Checked {
+        cfg,
+        duration_s: a.duration,
+        report,
+        report_dir: a.report_dir,
+        prefix,
+        bins,
+        no_rt: a.no_rt,
+        record: !a.no_record,
+        system_shm: a.system_shm,
+        live: a.live.map(|at| (at, a.live_rate, live_clients)),
+    })
+}
+
+/// The run's options once its shared memory is placed (`shm`), the live view started (a port in
+/// use: exit 2).
+fn run_options(c: Checked, shm: SharedMemory) -> Result<(RunOptions, PathBuf), ExitCode> {
     rt::say!(
-        "supervisor: debug: prefix {prefix}, binaries from {}, report to {}, shared memory in {}",
-        bin_dir.display(),
-        a.report_dir.display(),
-        if private {
-            "a private tmpfs"
-        } else {
-            "the system's /dev/shm"
+        "supervisor: debug: prefix {}, binaries from {}, report to {}, shared memory in {}",
+        c.prefix,
+        c.bins.dir.display(),
+        c.report_dir.display(),
+        match shm {
+            SharedMemory::Private => "a private tmpfs",
+            SharedMemory::PrivateUser => "a private tmpfs in a user namespace of the run's own",
+            SharedMemory::System => "the system's /dev/shm",
         }
     );
-    let live = match a.live {
-        Some(at) => Some(start_live(at, a.live_rate, &cfg, a.no_rt)?),
+    let live = match c.live {
+        Some((at, rate, clients)) => Some(start_live(at, (rate, clients), &c, shm)?),
         None => None,
     };
     let opts = RunOptions {
         live: std::cell::Cell::new(live),
-        metadata: supervisor::report::metadata::RunMetadata::now(private),
-        record: !a.no_record,
-        cfg,
-        duration_s: a.duration,
-        report,
-        prefix,
-        no_rt: a.no_rt,
-        bin_dir,
+        metadata: supervisor::report::metadata::RunMetadata::now(shm.is_private()),
+        record: c.record,
+        cfg: c.cfg,
+        duration_s: c.duration_s,
+        report: c.report,
+        prefix: c.prefix,
+        no_rt: c.no_rt,
+        bins: c.bins,
     };
-    Ok((opts, a.report_dir))
+    Ok((opts, c.report_dir))
 }
 
 /// The live view on `at`, before any process starts (a port in use: exit 2).
 fn start_live(
     at: std::net::SocketAddr,
-    rate_hz: u32,
-    cfg: &robot_config::Config,
-    no_rt: bool,
+    (rate_hz, max_clients): (u32, usize),
+    c: &Checked,
+    shm: SharedMemory,
 ) -> Result<supervisor::record::Live, ExitCode> {
-    let period_hz = 1_000_000 / cfg.timing.period_us.max(1);
-    let housekeeping = supervisor::run::housekeeping(cfg, no_rt);
+    let period_hz = 1_000_000 / c.cfg.timing.period_us.max(1);
+    let housekeeping = supervisor::run::housekeeping(&c.cfg, c.no_rt);
     let schemas = supervisor::record::schemas().map_err(usage_error)?;
-    let live = supervisor::record::Live::start(at, (rate_hz, period_hz), &schemas, housekeeping)
+    let opts = supervisor::record::live::LiveOptions {
+        address: at,
+        rate_hz,
+        period_hz,
+        max_clients,
+    };
+    let metadata = supervisor::report::metadata::RunMetadata::now(shm.is_private())
+        .live_info(&c.prefix, c.cfg.preset);
+    let live = supervisor::record::Live::start(opts, &schemas, metadata, housekeeping)
         .map_err(usage_error)?;
     // What --live asked for (with port 0, the only way to learn the port): said even with -q.
     rt::say_always!(
@@ -425,11 +493,16 @@ fn start_live(
 
 /// `supervisor run`: the run, its report table, its exit code.
 fn run_command(a: RunArgs) -> ExitCode {
-    // First, while the supervisor has one thread: the stack's shared memory (its namespace is the
-    // whole stack's). Then, before anything else the run does, every catchable signal that would
-    // end the supervisor asks for the ordered stop instead: ctrlc takes INT, TERM and HUP (it
-    // starts a thread), signal-hook the others.
-    let shm = supervisor::launch::isolate::place_shared_memory(a.system_shm);
+    // Everything that can be checked first, while the supervisor has one thread (nothing started:
+    // a refusal is exit 2). Then the stack's shared memory (its namespace is the whole stack's,
+    // and must be entered with one thread). Then, before anything else the run does, every
+    // catchable signal that would end the supervisor asks for the ordered stop instead: ctrlc
+    // takes INT, TERM and HUP (it starts a thread), signal-hook the others.
+    let checked = match check_run(a) {
+        Ok(c) => c,
+        Err(code) => return code,
+    };
+    let shm = supervisor::launch::isolate::place_shared_memory(checked.system_shm);
     let interrupted = Arc::new(AtomicBool::new(false));
     let flag = interrupted.clone();
     if let Err(e) = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst)) {
@@ -442,8 +515,7 @@ fn run_command(a: RunArgs) -> ExitCode {
             return ExitCode::from(1);
         }
     }
-    let private = shm == supervisor::launch::isolate::SharedMemory::Private;
-    let (opts, report_dir) = match run_options(a, private) {
+    let (opts, report_dir) = match run_options(checked, shm) {
         Ok(o) => o,
         Err(code) => return code,
     };

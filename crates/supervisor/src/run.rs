@@ -1,7 +1,6 @@
 //! `supervisor run`: start the children one after another (`launch`), arm them, monitor every deadline
 //! at 1 kHz (`monitor`), stop the robot in order (or safely), end the children, and report (`report`).
 
-use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::sync::mpsc::sync_channel;
@@ -30,7 +29,8 @@ pub struct RunOptions {
     pub report: ReportDir,
     pub prefix: RunPrefix,
     pub no_rt: bool,
-    pub bin_dir: PathBuf,
+    /// The executables, found and checked before anything starts.
+    pub bins: crate::launch::launcher::Binaries,
     /// Read before anything starts.
     pub metadata: crate::report::metadata::RunMetadata,
     /// Record every message to run.mcap (`--no-record` turns it off).
@@ -224,8 +224,15 @@ fn hold_idle_latency(opts: &RunOptions) -> Option<(std::fs::File, u32)> {
 /// (events.jsonl, and the recording's channel), the once-a-second status (also recorded), and one
 /// interval log per metric (a failed create: that log is only written at the end).
 fn report_feeds(opts: &RunOptions, armed_ns: u64, record: &RecordLink) -> Result<Feeds, Failure> {
-    let events_file = opts.report.create_new("events.jsonl")?;
-    let events = crate::report::events::EventLog::new(armed_ns, Some(events_file), record.events());
+    // A report directory that refuses events.jsonl after arming costs the file, not the run.
+    let events_file = match opts.report.create_new("events.jsonl") {
+        Ok(f) => Some(f),
+        Err(e) => {
+            rt::say!("supervisor: warning: {e}: the events go to stderr and the recording only");
+            None
+        }
+    };
+    let events = crate::report::events::EventLog::new(armed_ns, events_file, record.events());
     let limits = crate::report::status_feed::Limits {
         tde_error: opts.cfg.safety.tde_error_limit,
         adaptive_gain: opts.cfg.gain_limit(),
@@ -292,20 +299,25 @@ fn finish(
         restarter,
         report: link,
         mut record,
+        real_time,
+        restart_failures,
         ..
     } = mon;
     drop(link);
     let reported = rep_thread
         .join()
         .map_err(|_| RunError::internal(Failure::Panicked("report")))?;
-    record.close();
+    let internal_error = internal_error.map(|e| e.to_string());
+    let (level, last_word) = last_word(&safe_stop, interrupted_seen, internal_error.as_deref());
+    record.close(level, last_word);
     let recording = finish_recording(rec_thread, &record);
     // Nothing of the run is left when the report is written: the ports and the node, then the
     // children (killed and reaped), the restart thread (its children die with it), and last the run's
     // directory and files.
     drop((ports, stack.node, children, restarter, stack.dir));
-    if let Some(e) = internal_error {
-        return Err(RunError::internal(e));
+    if let Some(e) = &internal_error {
+        // After arming, an error still ends in a report (exit 1): the run it ended is worth one.
+        rt::say!("error: the run ended on an internal error: {e}");
     }
     let f = Finished {
         obs,
@@ -321,9 +333,38 @@ fn finish(
         supervisor_rt,
         run_id,
         recording,
+        real_time,
+        restart_failures,
+        internal_error,
     };
     drop(reserve);
     Ok(write_report(opts, f, reported))
+}
+
+/// How the run ended, for the recording's last line and the live view's clients: its level, and the
+/// words (a safe stop names its trigger).
+fn last_word(
+    safe_stop: &Option<crate::monitor::SafeStop>,
+    interrupted: bool,
+    internal_error: Option<&str>,
+) -> (crate::record::live::Level, String) {
+    use crate::record::live::Level;
+    match (safe_stop, internal_error) {
+        (Some(s), _) => (
+            Level::Error,
+            format!(
+                "SAFE STOP: {}{}; the run ended",
+                s.trip.reason_name(),
+                triggers::Trip::value_text(s.trip.value, s.trip.limit)
+            ),
+        ),
+        (None, Some(e)) => (
+            Level::Error,
+            format!("the run ended on an internal error: {e}"),
+        ),
+        (None, None) if interrupted => (Level::Info, "the run was stopped in order".into()),
+        (None, None) => (Level::Info, "the run completed".into()),
+    }
 }
 
 /// The stealers of the config's `steal` faults, one per CPU, ready before anything starts: refused
@@ -394,15 +435,27 @@ fn spawn_reporter(
             .send(Box::new(HistogramSet::new()))
             .expect("channel open");
     }
+    let progress = Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let watchdog = crate::report::service::Watchdog::from_env(progress.clone());
     let thread = std::thread::Builder::new()
         .name("report".into())
         // Memory is locked: keep the stack small, it is all resident.
         .stack_size(256 * 1024)
-        .spawn(move || reporter(rep_rx, empty_tx, armed_ns, cpus, events, placement))
+        .spawn(move || {
+            reporter(
+                rep_rx,
+                empty_tx,
+                armed_ns,
+                cpus,
+                events,
+                (placement, watchdog),
+            )
+        })
         .map_err(|e| LaunchError::Thread("report", e))?;
     let link = ReportLink {
         to: to_rep,
         empty: empty_rx,
+        progress,
     };
     Ok((link, thread))
 }

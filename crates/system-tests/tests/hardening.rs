@@ -689,7 +689,7 @@ fn an_estimator_restart_under_way_when_the_run_ends_leaves_no_process() {
     for delay_ms in [0, 5, 50] {
         let r = supervisor::launch::launcher::Restarter::spawn(
             supervisor::launch::launcher::ChildLaunch {
-                bin_dir: bins.clone(),
+                exe: ipc_types::PerProcess::from_fn(|p| bins.join(p.binary())),
                 run_id: format!("{prefix}_0000abcd"),
                 config_file: dir.join("config.toml"),
                 ipc_root: dir.clone(),

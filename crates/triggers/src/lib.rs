@@ -36,6 +36,12 @@ pub enum StopReason {
     NonFiniteValue,
     PlantBrakedOnItsOwn,
     ProtocolMismatch,
+    /// The plant's real-time factor over `safety.real_time_window_ms` fell below
+    /// `safety.real_time_stop`: it ran too little of the time (stopped, throttled).
+    RealTimeFactorLow,
+    /// The supervisor monitor's own duty cycle fell below `safety.real_time_stop`: the watcher of
+    /// every deadline ran too little of the time to watch them.
+    MonitorStarved,
 }
 
 impl StopReason {
@@ -60,6 +66,8 @@ impl StopReason {
             StopReason::NonFiniteValue => "NonFiniteValue".into(),
             StopReason::PlantBrakedOnItsOwn => "PlantBrakedOnItsOwn".into(),
             StopReason::ProtocolMismatch => "ProtocolMismatch".into(),
+            StopReason::RealTimeFactorLow => "RealTimeFactorLow".into(),
+            StopReason::MonitorStarved => "MonitorStarved".into(),
         }
     }
 }

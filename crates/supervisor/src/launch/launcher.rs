@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
 
+use ipc_types::PerProcess;
 use robot_config::Process;
 use rt::child::{ChildArgs, EstimatorArgs, ResumeEstimate};
 
@@ -37,10 +38,42 @@ pub fn check_binaries(dir: &Path) -> Result<()> {
     Ok(())
 }
 
+/// The executables a run starts, each resolved (what was checked is what runs).
+#[derive(Clone, Debug)]
+pub struct Binaries {
+    /// The directory they were found in, resolved.
+    pub dir: PathBuf,
+    /// Each child's executable.
+    pub exe: PerProcess<PathBuf>,
+    /// `stack-plot`, which draws latency.png after the run; None when it is not there.
+    pub stack_plot: Option<PathBuf>,
+}
+
+impl Binaries {
+    /// The binaries of `dir`, each through `trust` (which resolves a path, or refuses it).
+    pub fn find<E>(
+        dir: PathBuf,
+        mut trust: impl FnMut(&Path) -> std::result::Result<PathBuf, E>,
+    ) -> std::result::Result<Binaries, E> {
+        let exe = PerProcess::try_from_fn(|p| trust(&dir.join(p.binary())))?;
+        let plot = dir.join("stack-plot");
+        let stack_plot = match plot.is_file() {
+            true => Some(trust(&plot)?),
+            false => None,
+        };
+        Ok(Binaries {
+            dir,
+            exe,
+            stack_plot,
+        })
+    }
+}
+
 /// The arguments every child gets.
 #[derive(Clone, Debug)]
 pub struct ChildLaunch {
-    pub bin_dir: PathBuf,
+    /// Each child's executable, resolved and checked.
+    pub exe: PerProcess<PathBuf>,
     pub run_id: String,
     /// In the run's private directory: nobody else can write or swap it.
     pub config_file: PathBuf,
@@ -76,8 +109,12 @@ impl ChildLaunch {
     }
 
     fn spawn_with(&self, p: Process, args: Vec<std::ffi::OsString>) -> Result<Child> {
-        let mut c = Command::new(self.bin_dir.join(p.binary()));
-        c.args(args)
+        let mut c = Command::new(&self.exe[p]);
+        // Only the supervisor speaks to a service manager (systemd's NotifyAccess=main).
+        c.env_remove("NOTIFY_SOCKET")
+            .env_remove("WATCHDOG_USEC")
+            .env_remove("WATCHDOG_PID")
+            .args(args)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::inherit());

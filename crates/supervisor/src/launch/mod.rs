@@ -58,6 +58,69 @@ pub enum LaunchError {
     Ipc(#[from] IpcError),
 }
 
+/// Descriptors a run of the supervisor holds at most besides the live view's: its iceoryx2 node and
+/// ports, the children's pidfds and pipes, the report's and the recording's files, the timers, with
+/// room for an estimator restart and the report's own writes at the end (a run holds about 60).
+pub const RUN_DESCRIPTORS: u64 = 256;
+
+/// Descriptors the live view holds at most with `max_clients`: its listener, that many clients
+/// served and as many in their handshake.
+pub fn live_descriptors(max_clients: usize) -> u64 {
+    1 + 2 * max_clients as u64
+}
+
+/// Raises the soft descriptor limit to the hard one, and checks that what is left covers `needed`
+/// (a run and its live view): refused otherwise, before anything starts, saying how to raise it.
+pub fn reserve_descriptors(needed: u64) -> Result<(), String> {
+    let Some(limit) = rt::sys::raise_descriptor_limit() else {
+        return Ok(());
+    };
+    let open = rt::sys::open_descriptors();
+    let free = limit.saturating_sub(open);
+    if free >= needed {
+        return Ok(());
+    }
+    Err(format!(
+        "the descriptor limit (RLIMIT_NOFILE, soft and hard) is {limit} with {open} open: {free} \
+         left, and a run needs {needed} (its restarts, its report and the live view's clients); \
+         raise it (ulimit -n, or LimitNOFILE= of a systemd unit)"
+    ))
+}
+
+/// Why a child could not be started again after arming, small and `Copy` (the monitor passes it
+/// on without allocating): the system's error, or the restart thread gone.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SpawnFailure {
+    /// fork or exec failed with this errno (EMFILE: no descriptor left, ENOENT: no binary).
+    Os(i32),
+    /// Failed with an error of this kind, without an errno.
+    Kind(std::io::ErrorKind),
+    /// The restart thread is gone: nothing can be started any more.
+    ThreadGone,
+}
+
+impl SpawnFailure {
+    pub fn of(e: &LaunchError) -> SpawnFailure {
+        match e {
+            LaunchError::Spawn { cause, .. } => cause
+                .raw_os_error()
+                .map_or(SpawnFailure::Kind(cause.kind()), SpawnFailure::Os),
+            LaunchError::RestartThreadGone => SpawnFailure::ThreadGone,
+            _ => SpawnFailure::Kind(std::io::ErrorKind::Other),
+        }
+    }
+}
+
+impl std::fmt::Display for SpawnFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            SpawnFailure::Os(errno) => write!(f, "{}", std::io::Error::from_raw_os_error(*errno)),
+            SpawnFailure::Kind(k) => write!(f, "{k}"),
+            SpawnFailure::ThreadGone => f.write_str("the restart thread ended"),
+        }
+    }
+}
+
 /// A started stack, ready to arm: its directory, the supervisor's node and ports, the children.
 pub(crate) struct Stack {
     pub(crate) dir: RunDir,
@@ -180,7 +243,7 @@ fn prepare_run(opts: &RunOptions) -> Result<(RunDir, ChildLaunch), Refusal> {
     opts.report.clear_run_files()?;
     opts.report.write("config.toml", toml.as_bytes())?;
     let launch = ChildLaunch {
-        bin_dir: opts.bin_dir.clone(),
+        exe: opts.bins.exe.clone(),
         run_id: dir.run.to_string(),
         config_file,
         ipc_root: dir.path.clone(),

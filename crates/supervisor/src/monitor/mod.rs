@@ -16,6 +16,7 @@ pub mod metrics;
 pub mod observer;
 pub mod phase;
 pub(crate) mod ports;
+pub mod real_time;
 pub mod restart;
 pub mod stall;
 
@@ -40,7 +41,8 @@ use metrics::{HistogramSet, Metric};
 use observer::Observer;
 use phase::{Phase, PhaseAction, PhaseInputs};
 use ports::{Ports, drain_heartbeats};
-use restart::RestartBudget;
+use real_time::{RealTimeJudge, Verdict};
+use restart::{Backoff, RestartBudget};
 use stall::{LATE_NS, StallEvent, StallTracker};
 
 /// Monitor ticks a stall of the monitor waits for the plant's state that shows the same stall.
@@ -70,6 +72,8 @@ pub(crate) struct Restart {
 pub(crate) struct ReportLink {
     pub(crate) to: SyncSender<ToReporter>,
     pub(crate) empty: Receiver<Box<HistogramSet>>,
+    /// The monitor's executed ticks, for the service manager's watchdog (a store: no lock).
+    pub(crate) progress: Arc<std::sync::atomic::AtomicU64>,
 }
 
 pub(crate) struct Monitor<'a> {
@@ -79,6 +83,13 @@ pub(crate) struct Monitor<'a> {
     pub(crate) restarter: Restarter,
     /// A restart was asked for (of this process) and is not there yet.
     restart_pending: Option<Process>,
+    /// A restart to ask for (of this process) once the back-off is over (monotonic ns).
+    restart_due: Option<(Process, u64)>,
+    backoff: Backoff,
+    /// Restarts that could not be started (fork or exec failed).
+    pub(crate) restart_failures: u32,
+    /// The plant's real-time factor and the monitor's duty cycle.
+    pub(crate) real_time: RealTimeJudge,
     pub(crate) health: PerProcess<ChildHealth>,
     /// The fatal signal the monitor last sent each child, and why (to say who ended it).
     sent: PerProcess<Option<Sent>>,
@@ -137,6 +148,10 @@ impl<'a> Monitor<'a> {
             children,
             restarter,
             restart_pending: None,
+            restart_due: None,
+            backoff: Backoff::default(),
+            restart_failures: 0,
+            real_time: RealTimeJudge::new(cfg, MONITOR_PERIOD_NS),
             health,
             sent: PerProcess::default(),
             stealers,
@@ -175,6 +190,7 @@ impl<'a> Monitor<'a> {
         let periodic = w.tick.is_some();
         if let Some(t) = w.tick {
             self.tick += 1;
+            self.report.progress.store(self.tick, Ordering::Relaxed);
             for (_, h) in self.health.iter_mut() {
                 h.tick();
             }
@@ -199,6 +215,9 @@ impl<'a> Monitor<'a> {
                 self.obs.control.sim_time_s,
             );
         }
+        if periodic && self.phase == Phase::Running {
+            trip = trip.or(self.judge_real_time(now));
+        }
         let flow = self.decide(trip, now, w.readable);
         self.ports.publish(self.phase.mode(), self.inject_nan, now);
         if periodic && self.tick.is_multiple_of(1000) {
@@ -214,6 +233,32 @@ impl<'a> Monitor<'a> {
                 .report
                 .to
                 .try_send(ToReporter::Event(now, Event::Notice(n)));
+        }
+    }
+
+    /// The plant's real-time factor and the monitor's duty cycle over the newest window: a warning
+    /// to the report thread, or the trip of a stop.
+    fn judge_real_time(&mut self, now: u64) -> Option<Trip> {
+        match self.real_time.on_tick(now, self.plant_tick, self.tick)? {
+            v @ Verdict::Warning { .. } => {
+                let _ = self
+                    .report
+                    .to
+                    .try_send(ToReporter::Event(now, Event::RealTime(v)));
+                None
+            }
+            Verdict::Stop {
+                judged,
+                factor,
+                limit,
+            } => Some(match judged {
+                real_time::Judged::Plant => {
+                    Trip::of(StopReason::RealTimeFactorLow, Process::Plant).values(factor, limit)
+                }
+                real_time::Judged::Monitor => {
+                    Trip::new(StopReason::MonitorStarved).values(factor, limit)
+                }
+            }),
         }
     }
 
@@ -341,8 +386,8 @@ impl<'a> Monitor<'a> {
 
     /// Exits (we are the parent: reaped at once) and hangs.
     fn process_faults(&mut self, now: u64, readable: bool) -> Option<Trip> {
-        self.take_restarted();
-        let mut trip = None;
+        let mut trip = self.take_restarted(now);
+        self.ask_due_restart(now);
         for p in Process::ALL {
             if let Some(st) = self.children.reap_on_wake(p, readable) {
                 let cause = exit_cause(st, self.sent[p].take(), self.health[p].last);
@@ -403,6 +448,8 @@ impl<'a> Monitor<'a> {
         match spec(p).policy.on_death {
             OnDeath::SafeStop => Some(Trip::of(StopReason::ChildDied, p)),
             OnDeath::Restart if self.phase == Phase::Running && !ending => {
+                // The one before came back (it ran and sent a profile), or this is the first death.
+                let came_back = !self.degraded;
                 if !self.degraded {
                     self.degraded = true;
                     self.restarts_seen.push(Restart {
@@ -413,45 +460,78 @@ impl<'a> Monitor<'a> {
                 }
                 self.obs.estimator_restarted();
                 if let Err(n) = self.restarts.take(now) {
-                    return Some(
-                        Trip::of(StopReason::RestartsExhausted, p)
-                            .values(n as f64, self.cfg.safety.estimator_max_restarts as f64),
-                    );
+                    return Some(self.restarts_exhausted(p, n));
                 }
-                let resume = ResumeEstimate {
-                    stiffness: self.obs.control.stiffness_estimate,
-                    damping: self.obs.control.damping_estimate,
-                };
-                if self.restarter.ask(resume) {
-                    self.restart_pending = Some(p);
-                    let _ = self
-                        .report
-                        .to
-                        .try_send(ToReporter::Event(now, Event::EstimatorRestart));
+                let wait = if came_back {
+                    self.backoff.came_back();
+                    0
                 } else {
-                    self.internal_error = Some(LaunchError::RestartThreadGone);
-                }
+                    self.backoff.failed()
+                };
+                self.restart_due = Some((p, now + wait));
                 None
             }
             OnDeath::Restart | OnDeath::Ignore => None,
         }
     }
 
-    /// The estimator the restart thread started, once it is there.
-    fn take_restarted(&mut self) {
-        let Some(p) = self.restart_pending else {
+    fn restarts_exhausted(&self, p: Process, n: u32) -> Trip {
+        Trip::of(StopReason::RestartsExhausted, p)
+            .values(n as f64, self.cfg.safety.estimator_max_restarts as f64)
+    }
+
+    /// A restart whose back-off is over, asked of the restart thread (while the run runs).
+    fn ask_due_restart(&mut self, now: u64) {
+        let Some((p, at)) = self.restart_due else {
             return;
         };
-        match self.restarter.take() {
-            None => {}
-            Some(Ok(c)) => {
+        if now < at || self.restart_pending.is_some() || self.phase != Phase::Running {
+            return;
+        }
+        let resume = ResumeEstimate {
+            stiffness: self.obs.control.stiffness_estimate,
+            damping: self.obs.control.damping_estimate,
+        };
+        if self.restarter.ask(resume) {
+            self.restart_due = None;
+            self.restart_pending = Some(p);
+            let _ = self
+                .report
+                .to
+                .try_send(ToReporter::Event(now, Event::EstimatorRestart));
+        } else {
+            self.internal_error = Some(LaunchError::RestartThreadGone);
+        }
+    }
+
+    /// The estimator the restart thread started, once it is there. One it could not start (fork or
+    /// exec failed: no descriptor left, say) is a restart that did not come back: it takes from the
+    /// budget, and the next try waits for the back-off; the budget spent is a safe stop.
+    fn take_restarted(&mut self, now: u64) -> Option<Trip> {
+        let p = self.restart_pending?;
+        match self.restarter.take()? {
+            Ok(c) => {
                 self.restart_pending = None;
                 self.children.set(p, c);
                 self.health[p] = ChildHealth::started(hang_limits(self.cfg, p));
+                None
             }
-            Some(Err(e)) => {
+            Err(e) => {
                 self.restart_pending = None;
-                self.internal_error = Some(e);
+                self.restart_failures += 1;
+                let error = crate::launch::SpawnFailure::of(&e);
+                if let Err(n) = self.restarts.take(now) {
+                    return Some(self.restarts_exhausted(p, n));
+                }
+                let wait = self.backoff.failed();
+                self.restart_due = Some((p, now + wait));
+                let ev = Event::RestartFailed {
+                    process: p,
+                    error,
+                    retry_ms: ns_to_ms(wait),
+                };
+                let _ = self.report.to.try_send(ToReporter::Event(now, ev));
+                None
             }
         }
     }

@@ -1,5 +1,8 @@
 //! The estimator's restart budget, pure: at most `max` restarts within a sliding window; one more is a
-//! safe stop. Allocation-free after construction (the monitor calls it).
+//! safe stop. And its back-off: a restart that never came back (it died before its first profile, or
+//! could not be started at all: iceoryx2 refusing its node, no descriptor left) waits before the next
+//! try, twice as long each time, so a cause that passes gets the time to pass instead of the whole
+//! budget going in 60 ms. Allocation-free after construction (the monitor calls both).
 
 /// Restarts granted in the window.
 pub struct RestartBudget {
@@ -30,11 +33,51 @@ impl RestartBudget {
     }
 }
 
+/// The first wait after a restart that did not come back, ns; each next one doubles, up to
+/// [`BACKOFF_MAX_NS`].
+pub const BACKOFF_FIRST_NS: u64 = 100_000_000;
+/// The longest wait between two restarts, ns.
+pub const BACKOFF_MAX_NS: u64 = 2_000_000_000;
+
+/// How long the next restart waits.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Backoff {
+    /// Restarts in a row that did not come back.
+    failed: u32,
+}
+
+impl Backoff {
+    /// The restart before this one came back (its process ran): the next waits for nothing.
+    pub fn came_back(&mut self) {
+        self.failed = 0;
+    }
+
+    /// A restart did not come back: how long to wait before the next, ns.
+    pub fn failed(&mut self) -> u64 {
+        self.failed = self.failed.saturating_add(1);
+        let doubled = BACKOFF_FIRST_NS.saturating_mul(1u64 << (self.failed - 1).min(20));
+        doubled.min(BACKOFF_MAX_NS)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     const S: u64 = 1_000_000_000;
+
+    #[test]
+    fn restarts_that_never_come_back_wait_twice_as_long_each_time_up_to_2_s() {
+        let mut b = Backoff::default();
+        let waits: Vec<u64> = (0..7).map(|_| b.failed() / 1_000_000).collect();
+        assert_eq!(waits, [100, 200, 400, 800, 1600, 2000, 2000]);
+        b.came_back();
+        assert_eq!(b.failed(), BACKOFF_FIRST_NS);
+        for _ in 0..100 {
+            b.failed();
+        }
+        assert_eq!(b.failed(), BACKOFF_MAX_NS);
+    }
 
     #[test]
     fn three_restarts_in_10_s_then_the_fourth_is_refused() {

@@ -43,6 +43,9 @@ pub(crate) enum Rec {
     Status(u64, String),
     /// A supervisor event (from the report thread, which may allocate): its JSON.
     Event(u64, String),
+    /// The run's last word (how it ended), after every other message: a last line of the events
+    /// channel, and what the live view says to its clients before it closes.
+    End(u64, live::Level, String),
 }
 
 /// How many channels the recording has.
@@ -76,7 +79,7 @@ impl Rec {
             Rec::Profile(..) => PROFILES,
             Rec::Heartbeat(_, p, _) => HEARTBEATS + *p as usize,
             Rec::Status(..) => STATUS,
-            Rec::Event(..) => EVENTS,
+            Rec::Event(..) | Rec::End(..) => EVENTS,
         }
     }
 }
@@ -115,9 +118,12 @@ impl RecordLink {
         self.tx.clone()
     }
 
-    /// Ends recording (the thread writes the file's summary and ends).
-    pub(crate) fn close(&mut self) {
-        self.tx = None;
+    /// Ends recording with the run's last word, `text` (the thread writes it, then the file's
+    /// summary, and ends; the live view says it to its clients before it closes).
+    pub(crate) fn close(&mut self, level: live::Level, text: String) {
+        if let Some(tx) = self.tx.take() {
+            let _ = tx.send(Rec::End(rt::clock::monotonic_ns(), level, text));
+        }
     }
 }
 
@@ -378,11 +384,13 @@ fn record(
         counts: &mut counts,
         offset: realtime_offset_ns(),
         live: live.as_mut(),
+        last_word: None,
     };
     let written = write_all(&rx, &mut out, || {
         complete_len = sink.metadata().map_or(complete_len, |m| m.len());
-    })
-    .and_then(|_| w.finish().map(|_| ()).map_err(mcap_err));
+    });
+    let last_word = out.last_word.take();
+    let written = written.and_then(|_| w.finish().map(|_| ()).map_err(mcap_err));
     drop(w);
     let error = written.err().map(|e| {
         let closed = close_cut(&sink, complete_len);
@@ -402,7 +410,7 @@ fn record(
         bytes: sink.metadata().map_or(0, |m| m.len()),
         complete: error.is_none(),
         error,
-        live: live.map(Live::finish),
+        live: live.map(|l| l.finish(last_word)),
         cpu_s: (rt::clock::thread_cpu_ns() - cpu0) as f64 * 1e-9,
         wall_s: (rt::clock::monotonic_ns() - wall0) as f64 * 1e-9,
     }
@@ -446,6 +454,8 @@ struct Channels<'a> {
     /// CLOCK_REALTIME minus CLOCK_MONOTONIC: MCAP times are wall-clock times.
     offset: u64,
     live: Option<&'a mut Live>,
+    /// The run's last word, once it came.
+    last_word: Option<(live::Level, String)>,
 }
 
 impl Channels<'_> {
@@ -517,6 +527,19 @@ fn write_all(
             Rec::Event(at, line) => {
                 let i = held.partition_point(|(t, _)| t <= at);
                 held.insert(i, (*at, line.clone()));
+                continue;
+            }
+            Rec::End(at, level, text) => {
+                // After every held event: it is the last line.
+                out.write_events(&mut held, u64::MAX)?;
+                let kind = match level {
+                    live::Level::Error => "safe-stop",
+                    _ => "phase",
+                };
+                let line = json!({"kind": kind, "text": text}).to_string();
+                let log = as_log(&line, at + out.offset).to_string();
+                out.write(EVENTS, *at, log.as_bytes())?;
+                out.last_word = Some((*level, text.clone()));
                 continue;
             }
         }

@@ -35,6 +35,12 @@ pub(crate) struct Finished {
     pub(crate) supervisor_rt: rt::priority::RtStatus,
     pub(crate) run_id: String,
     pub(crate) recording: Option<RecordingReport>,
+    /// The plant's real-time factor and the monitor's duty cycle, judged as the run went.
+    pub(crate) real_time: crate::monitor::real_time::RealTimeJudge,
+    /// Estimator restarts that could not be started.
+    pub(crate) restart_failures: u32,
+    /// The error that ended the run after arming, if one did.
+    pub(crate) internal_error: Option<String>,
 }
 
 /// Writes the interval logs, the distributions, `latency.png`, the dump of a safe stop and
@@ -113,15 +119,14 @@ fn draw_latency_png(opts: &RunOptions, title: &str, sampled: bool) -> Result<boo
         rt::say!("supervisor: latency.png not drawn: the run ended before any loop was measured");
         return Ok(false);
     }
-    let bin = opts.bin_dir.join("stack-plot");
-    if !bin.is_file() {
+    let Some(bin) = &opts.bins.stack_plot else {
         rt::say!(
             "supervisor: warning: latency.png not drawn: {} is missing (cargo build --release builds it)",
-            bin.display()
+            opts.bins.dir.join("stack-plot").display()
         );
         return Ok(false);
-    }
-    let status = std::process::Command::new(&bin)
+    };
+    let status = std::process::Command::new(bin)
         .arg("run")
         .arg(opts.report.path())
         .args(["--title", title])
@@ -169,17 +174,20 @@ pub(crate) fn assemble(
         preset: cfg.preset.to_string(),
         requested_duration_s: opts.duration_s,
         armed_duration_s,
-        outcome: match (&safe_stop, f.interrupted) {
-            (Some(_), _) => "safe-stop",
-            (None, true) => "interrupted",
-            (None, false) => "completed",
+        outcome: match (&safe_stop, &f.internal_error, f.interrupted) {
+            (Some(_), _, _) => "safe-stop",
+            (None, Some(_), _) => "internal-error",
+            (None, None, true) => "interrupted",
+            (None, None, false) => "completed",
         }
         .to_string(),
-        exit_code: match (&safe_stop, forced_stop.is_empty()) {
-            (Some(_), _) => 3,
-            (None, false) => 4,
-            (None, true) => 0,
+        exit_code: match (&safe_stop, &f.internal_error, forced_stop.is_empty()) {
+            (Some(_), _, _) => 3,
+            (None, Some(_), _) => 1,
+            (None, None, false) => 4,
+            (None, None, true) => 0,
         },
+        internal_error: f.internal_error.clone(),
         forced_stop,
         realtime: realtime(f),
         timing: timing(opts, f, armed_duration_s),
@@ -194,6 +202,7 @@ pub(crate) fn assemble(
         ),
         ipc_allocations: count(|h| h.ipc_allocations, rt::alloc_count::ipc_allocations()),
         safe_stop,
+        restart_failures: f.restart_failures,
         estimator_restarts: f
             .restarts
             .iter()
@@ -235,6 +244,9 @@ fn timing(opts: &RunOptions, f: &Finished, armed_duration_s: f64) -> TimingRepor
         overrun: cfg.timing.overrun.name().to_string(),
         sim_time_s: obs.control.sim_time_s,
         real_time_factor: obs.control.sim_time_s / armed_duration_s.max(1e-9),
+        monitor_duty_cycle: f.real_time.overall()[1],
+        worst_real_time_factor: f.real_time.worst[0],
+        worst_monitor_duty_cycle: f.real_time.worst[1],
         cpu: PerLoop::from_fn(|l| cfg.realtime.cpu(l)),
         period_us: cfg.timing.period_us as f64,
         phase_us: LoopPhases {

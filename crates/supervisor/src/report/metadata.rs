@@ -62,6 +62,28 @@ impl RunMetadata {
             private_shared_memory,
         }
     }
+
+    /// What the live view's `serverInfo` says of the run: its prefix and preset, the program and the
+    /// machine.
+    pub fn live_info(
+        &self,
+        prefix: &ipc_types::RunPrefix,
+        preset: robot_config::Preset,
+    ) -> serde_json::Map<String, serde_json::Value> {
+        let pairs = [
+            ("prefix", prefix.to_string()),
+            ("preset", preset.to_string()),
+            ("program_version", self.program_version.clone()),
+            ("started_utc", self.started_utc.clone()),
+            ("kernel_release", self.kernel_release.clone()),
+            ("preempt_rt", self.preempt_rt.to_string()),
+            ("cpu_model", self.cpu_model.clone()),
+        ];
+        pairs
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), serde_json::Value::String(v)))
+            .collect()
+    }
 }
 
 #[cfg(test)]

@@ -7,6 +7,7 @@ pub mod dump;
 pub mod events;
 pub mod hlog;
 pub mod metadata;
+pub(crate) mod service;
 pub mod status_feed;
 pub(crate) mod thread;
 
@@ -188,6 +189,16 @@ pub struct TimingReport {
     /// stalls under `pause`.
     pub sim_time_s: f64,
     pub real_time_factor: f64,
+    /// The supervisor monitor's executed ticks times its period over the armed wall-clock time: the
+    /// share of the time the watcher of every deadline ran.
+    #[serde(default = "one")]
+    pub monitor_duty_cycle: f64,
+    /// The lowest real-time factor of the plant, and duty cycle of the monitor, over one window of
+    /// `safety.real_time_window_ms` (1: no full window).
+    #[serde(default = "one")]
+    pub worst_real_time_factor: f64,
+    #[serde(default = "one")]
+    pub worst_monitor_duty_cycle: f64,
     /// The CPU each loop was pinned to (null: not pinned).
     pub cpu: PerLoop<Option<usize>>,
     /// The plant period, us.
@@ -201,6 +212,10 @@ pub struct TimingReport {
 /// Each periodic loop's offset after the plant's tick on the run's deadline grid, us: the plant's
 /// measured (its newest tick's distance from the grid, 0 when on it), the others as configured
 /// (`timing.monitor_phase`, `timing.estimator_phase`).
+fn one() -> f64 {
+    1.0
+}
+
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct LoopPhases {
     pub plant: Option<f64>,
@@ -254,9 +269,13 @@ pub struct RunReport {
     pub requested_duration_s: f64,
     /// From arming to the end of monitoring, s.
     pub armed_duration_s: f64,
-    /// "completed", "interrupted" (Ctrl-C), or "safe-stop".
+    /// "completed", "interrupted" (Ctrl-C, an ordered stop), "safe-stop", or "internal-error" (an
+    /// error of the supervisor's own ended the run after arming: exit 1).
     pub outcome: String,
     pub exit_code: u8,
+    /// The error that ended the run after arming, with `internal-error`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub internal_error: Option<String>,
     pub realtime: RealtimeReport,
     pub timing: TimingReport,
     pub metrics: BTreeMap<String, Percentiles>,
@@ -274,6 +293,10 @@ pub struct RunReport {
     #[serde(default)]
     pub forced_stop: Vec<String>,
     pub estimator_restarts: Vec<RestartRecord>,
+    /// Estimator restarts that could not be started (fork or exec failed: no descriptor left, say);
+    /// each was tried again after a back-off, within the restart budget.
+    #[serde(default)]
+    pub restart_failures: u32,
     pub faults_injected: Vec<FaultRecord>,
     pub files: Vec<String>,
 }
@@ -303,11 +326,16 @@ impl RunReport {
     fn table_metrics(&self) -> String {
         let mut s = String::new();
         s += &format!(
-            "\nrun {} (preset {}): {} after {:.2} s armed, exit {}; {}; {}\n",
+            "\nrun {} (preset {}): {} after {:.2} s armed (real-time factor {:.3}, lowest {:.2} over a \
+             window; monitor duty cycle {:.3}, lowest {:.2}), exit {}; {}; {}\n",
             self.prefix,
             self.preset,
             self.outcome,
             self.armed_duration_s,
+            self.timing.real_time_factor,
+            self.timing.worst_real_time_factor,
+            self.timing.monitor_duty_cycle,
+            self.timing.worst_monitor_duty_cycle,
             self.exit_code,
             if self.realtime.real_time {
                 "real-time (SCHED_FIFO and locked memory in every process)"

@@ -55,6 +55,14 @@ pub(crate) enum Event {
     ShutdownBegan,
     /// The children did not exit in time and were killed.
     ChildrenKilled,
+    /// The plant's real-time factor or the monitor's duty cycle fell below its warning level.
+    RealTime(crate::monitor::real_time::Verdict),
+    /// Starting a process again failed (its error); it is tried again after `retry_ms`.
+    RestartFailed {
+        process: Process,
+        error: crate::launch::SpawnFailure,
+        retry_ms: f64,
+    },
 }
 
 impl Event {
@@ -67,6 +75,8 @@ impl Event {
             Event::Notice(Notice::MissedCommandStreak { .. }) => "missed-commands",
             Event::Notice(_) => "warning",
             Event::ShutdownBegan | Event::ChildrenKilled => "phase",
+            Event::RealTime(_) => "warning",
+            Event::RestartFailed { .. } => "restart-failed",
         }
     }
 
@@ -112,6 +122,19 @@ impl Event {
             }),
             Event::Notice(Notice::MissedRateWarning { rate, level }) => serde_json::json!({
                 "warning": "missed_rate", "rate": rate, "level": level,
+            }),
+            Event::RealTime(v) => {
+                let (judged, factor, level) = v.parts();
+                serde_json::json!({
+                    "warning": judged.key(), "value": factor, "level": level,
+                })
+            }
+            Event::RestartFailed {
+                process,
+                error,
+                retry_ms,
+            } => serde_json::json!({
+                "process": process.name(), "error": error.to_string(), "retry_ms": retry_ms,
             }),
             Event::EstimatorRestart | Event::ShutdownBegan | Event::ChildrenKilled => {
                 serde_json::Value::Null
@@ -171,6 +194,23 @@ fn describe_event(at_s: f64, e: &Event) -> String {
              the last window, above {:.1} %: the controller is starved",
             rate * 100.0,
             level * 100.0
+        ),
+        Event::RealTime(v) => {
+            let (judged, factor, level) = v.parts();
+            format!(
+                "warning at {at_s:.3} s: {} was {factor:.2} over the last window, below {level}: \
+                 it ran {:.0} % of the wall-clock time",
+                judged.name(),
+                factor * 100.0
+            )
+        }
+        Event::RestartFailed {
+            process,
+            error,
+            retry_ms,
+        } => format!(
+            "starting {} again failed at {at_s:.3} s: {error}; tried again in {retry_ms:.0} ms",
+            process.binary()
         ),
         Event::ShutdownBegan => format!("shutting down at {at_s:.3} s"),
         Event::ChildrenKilled => format!(
@@ -429,7 +469,7 @@ pub(crate) fn reporter(
     base_ns: u64,
     (allowed_cpus, fifo): (Vec<usize>, bool),
     (mut events, mut feed, live_hlogs): (EventLog, StatusFeed, Vec<Option<std::fs::File>>),
-    placement: Placement,
+    (placement, mut watchdog): (Placement, super::service::Watchdog),
 ) -> Reported {
     rt::priority::make_housekeeping_thread(&allowed_cpus, fifo);
     events.emit(
@@ -438,6 +478,7 @@ pub(crate) fn reporter(
         "armed: the run begins",
         serde_json::Value::Null,
     );
+    super::service::ready("armed: the run begins");
     let mut logs = IntervalLogs::new(base_ns, live_hlogs);
     let mut book = StallBook::new(placement, base_ns);
     let mut deadline = rt::clock::monotonic_ns();
@@ -446,6 +487,10 @@ pub(crate) fn reporter(
         match rx.try_recv() {
             Ok(ToReporter::Status(s)) => {
                 print_status(&s, &events.take_note());
+                super::service::status(&format!(
+                    "running {:.0} s: {} Hz, {} missed commands",
+                    s.armed_s, s.states, s.missed
+                ));
                 feed.send(rt::clock::monotonic_ns(), &s, book.stalls.len() as u64);
             }
             Ok(ToReporter::Interval(mut set)) => {
@@ -458,9 +503,13 @@ pub(crate) fn reporter(
             Ok(ToReporter::SafeStop(at_ns, t)) => {
                 book.safe_stop_ns = Some(at_ns);
                 safe_stop_event(&mut events, base_ns, at_ns, &t);
+                super::service::status(&format!("SAFE STOP: {}", t.reason_name()));
             }
             Ok(ToReporter::Event(at_ns, e)) => {
                 let text = describe_event(ns_to_s(at_ns.saturating_sub(base_ns)), &e);
+                if matches!(e, Event::ShutdownBegan) {
+                    super::service::stopping(&text);
+                }
                 events.emit(at_ns, e.kind(), &text, e.fields());
             }
             Err(TryRecvError::Empty) => {
@@ -472,7 +521,9 @@ pub(crate) fn reporter(
                     now + POLL_NS
                 };
                 rt::clock::sleep_until_ns(deadline);
-                book.on_wake(deadline, rt::clock::monotonic_ns());
+                let woke = rt::clock::monotonic_ns();
+                book.on_wake(deadline, woke);
+                watchdog.poll(woke);
             }
             Err(TryRecvError::Disconnected) => {
                 book.settle(&mut events, true);
