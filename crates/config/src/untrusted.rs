@@ -27,6 +27,19 @@ pub fn read_text(path: &Path, limit: u64) -> std::io::Result<String> {
 
 /// The bytes of the regular file at `path`, at most `limit`, refused as [`read_text`] refuses.
 pub fn read_bytes(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
+    let file = open_file(path, limit)?;
+    let mut bytes = Vec::new();
+    file.take(limit + 1).read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > limit {
+        return Err(refused(format!("grew past the {limit} bytes read at most")));
+    }
+    Ok(bytes)
+}
+
+/// The regular file at `path`, opened to be read (streamed) by its caller, refused as
+/// [`read_text`] refuses: a symlink at its end, a FIFO, a device, a directory, more than `limit`
+/// bytes. The caller reads at most `limit` of it.
+pub fn open_file(path: &Path, limit: u64) -> std::io::Result<std::fs::File> {
     let file = std::fs::OpenOptions::new()
         .read(true)
         .custom_flags(libc::O_NOFOLLOW | libc::O_NONBLOCK | libc::O_CLOEXEC)
@@ -47,12 +60,7 @@ pub fn read_bytes(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
             meta.len()
         )));
     }
-    let mut bytes = Vec::new();
-    file.take(limit + 1).read_to_end(&mut bytes)?;
-    if bytes.len() as u64 > limit {
-        return Err(refused(format!("grew past the {limit} bytes read at most")));
-    }
-    Ok(bytes)
+    Ok(file)
 }
 
 #[cfg(test)]

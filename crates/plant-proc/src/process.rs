@@ -11,6 +11,39 @@ use rt::task::{Clock, Iteration, Step, Task};
 use crate::Args;
 use crate::ports::Ports;
 
+/// Above this share of the period, the plant's integration of one period strains its deadline.
+const COMPUTE_WARNING_SHARE: f64 = 0.25;
+
+/// The plant's integration of one period, timed on a model of its own before anything runs (the
+/// fastest of 5 batches of 20 periods, so a stall of the machine cannot raise it): a config whose
+/// integration takes a good share of the period (`timing.rk4_substeps` far above what the period
+/// needs) is said at start, naming the field, as it will overrun its deadlines.
+fn compute_warning(cfg: &Config, x0: V2) -> Option<String> {
+    let mut model = plant_proc::Plant::new(cfg, x0);
+    let per_step_ns = (0..5)
+        .map(|_| {
+            let t0 = rt::clock::monotonic_ns();
+            for _ in 0..20 {
+                model.step([0.0; 2]);
+            }
+            (rt::clock::monotonic_ns() - t0) / 20
+        })
+        .min()
+        .unwrap_or(0);
+    let period_ns = cfg.timing.period_ns();
+    (per_step_ns as f64 > COMPUTE_WARNING_SHARE * period_ns as f64).then(|| {
+        format!(
+            "timing.rk4_substeps = {}: one period's integration takes {:.0} us of the {:.0} us \
+             period (measured at start), more than {:.0} %: the plant will overrun its deadlines \
+             (2 to 10 sub-steps give the same figures at 1 kHz: docs/RESULTS.md)",
+            cfg.timing.rk4_substeps,
+            per_step_ns as f64 / 1e3,
+            period_ns as f64 / 1e3,
+            COMPUTE_WARNING_SHARE * 100.0
+        )
+    })
+}
+
 pub(crate) struct PlantProcess {
     ports: Ports,
     driver: PlantDriver,
@@ -32,6 +65,9 @@ impl Task for PlantProcess {
             PlantDriver::new(&ch.cfg, V2::new(x0[0], x0[1])),
             ch.cfg.clone(),
         );
+        if let Some(w) = compute_warning(&cfg, V2::new(x0[0], x0[1])) {
+            rt::say!("plant-proc: warning: {w}");
+        }
         let ports = Ports::open(ch)?;
         let (bad_version, end, late) = (false, EndOfRun::default(), (0, 0));
         Ok(PlantProcess {

@@ -40,6 +40,7 @@ pub mod sys;
 pub mod table;
 pub mod task;
 pub mod termination;
+pub mod text;
 pub mod verbosity;
 
 #[doc(hidden)]
@@ -65,7 +66,8 @@ macro_rules! say_always {
 
 /// One line on stderr in one write (so lines of processes that share the terminal never interleave),
 /// formatted on the stack (nothing allocated), if the level in force lets its level through; a line
-/// longer than 4 KiB is written in pieces.
+/// longer than 4 KiB is written in pieces. A character that would act on the terminal (an escape
+/// sequence in a path or a report's field: see [`text`]) is written escaped.
 pub fn say_line(args: std::fmt::Arguments) {
     write_line(args, false);
 }
@@ -78,10 +80,12 @@ pub fn write_line(args: std::fmt::Arguments, always: bool) {
     if writeln!(cur, "{args}").is_ok() {
         let n = cur.position() as usize;
         if always || verbosity::level_of(&buf[..n]) <= verbosity::level() {
-            let _ = std::io::stderr().write_all(&buf[..n]);
+            let line = String::from_utf8_lossy(&buf[..n]);
+            let _ = std::io::stderr().write_all(text::lines(&line).as_bytes());
         }
     } else {
-        let _ = writeln!(std::io::stderr(), "{args}");
+        let line = args.to_string();
+        let _ = writeln!(std::io::stderr(), "{}", text::lines(&line));
     }
 }
 

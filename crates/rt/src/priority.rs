@@ -33,12 +33,8 @@ pub fn make_realtime(who: &str, enabled: bool, priority: u8, cpu: Option<usize>)
         return RtStatus::default();
     }
     let mut st = RtStatus::default();
-    match crate::sys::lock_all_memory() {
-        Ok(()) => st.mlocked = true,
-        Err(e) => crate::say!(
-            "{who}: warning: mlockall refused ({e}); memory is not locked, page faults may add latency"
-        ),
-    }
+    let locked = crate::sys::lock_all_memory();
+    st.mlocked = locked.is_ok();
     let fifo = ThreadPriorityValue::try_from(priority)
         .map_err(|e| format!("{e:?}"))
         .and_then(|v| {
@@ -54,11 +50,24 @@ pub fn make_realtime(who: &str, enabled: bool, priority: u8, cpu: Option<usize>)
                 other => format!("{other:?}"),
             })
         });
-    match fifo {
-        Ok(()) => st.fifo = true,
-        Err(e) => crate::say!(
-            "{who}: warning: SCHED_FIFO priority {priority} refused ({e}); running at normal priority, \
-             this run is not real-time (run as root or grant CAP_SYS_NICE and an rtprio limit)"
+    st.fifo = fifo.is_ok();
+    // Said once, in one line: what was refused, and why.
+    match (fifo, locked) {
+        (Ok(()), Ok(())) => {}
+        (Ok(()), Err(e)) => crate::say!(
+            "{who}: warning: memory not locked (mlockall: {e}); SCHED_FIFO {priority} granted, but \
+             page faults may add latency: this run is not real-time"
+        ),
+        (Err(e), Ok(())) => crate::say!(
+            "{who}: warning: SCHED_FIFO priority {priority} refused ({e}); running at normal \
+             priority, this run is not real-time (run as root or grant CAP_SYS_NICE and an rtprio \
+             limit)"
+        ),
+        (Err(f), Err(m)) => crate::say!(
+            "{who}: warning: not real-time: SCHED_FIFO priority {priority} refused ({f}) and \
+             memory not locked (mlockall: {m}); running at normal priority (run as root, or grant \
+             CAP_SYS_NICE with an rtprio limit and an unlimited memlock limit: LimitRTPRIO=, \
+             LimitMEMLOCK=infinity)"
         ),
     }
     st

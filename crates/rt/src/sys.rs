@@ -112,8 +112,21 @@ fn poll_readable<const N: usize>(
     ready > 0 && p[watched_from..n].iter().any(|x| !x.revents().is_empty())
 }
 
-/// Locks every current and future page of the process in memory.
+/// Locks every current and future page of the process in memory, where that can hold: as root, or
+/// with an unlimited RLIMIT_MEMLOCK. Under a finite limit (8 MiB for every user here) mlockall
+/// itself succeeds, and then every later mapping that would pass the limit fails: iceoryx2's data
+/// segments (`UnableToCreateDataSegment`), even the stack's growth (SIGSEGV). So it is refused
+/// instead, saying why.
 pub fn lock_all_memory() -> std::io::Result<()> {
+    use rustix::process::{Resource, getrlimit};
+    if euid() != 0
+        && let Some(limit) = getrlimit(Resource::Memlock).current
+    {
+        return Err(std::io::Error::other(format!(
+            "RLIMIT_MEMLOCK is {} KiB, not unlimited: every later mapping past it would fail",
+            limit / 1024
+        )));
+    }
     // With memory locked, glibc must neither hand memory back (trim) nor map large blocks of their
     // own: each such block would be mapped, faulted in and locked, then unmapped, on every
     // allocation (the recorder's chunk buffers cost 3.5 % of a core in system time that way). The

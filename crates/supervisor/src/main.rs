@@ -310,16 +310,25 @@ fn compare(
         let v = to_json((a, b), (&ra, &rb), &r, &differ, &crossed, code);
         rt::out!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
     } else {
+        use rt::text::field;
         rt::out!(
             "A: {} ({}, {})\nB: {} ({}, {})\n{}",
-            a.display(),
-            ra.run_id,
-            ra.outcome,
-            b.display(),
-            rb.run_id,
-            rb.outcome,
+            field(&a.display().to_string()),
+            field(&ra.run_id),
+            field(&ra.outcome),
+            field(&b.display().to_string()),
+            field(&rb.run_id),
+            field(&rb.outcome),
             table(&r)
         );
+    }
+    for (name, x) in [("A", &ra), ("B", &rb)] {
+        if x.metrics.1 > 0 {
+            rt::say!(
+                "compare: warning: {name} has {} metrics this version does not define: not compared",
+                x.metrics.1
+            );
+        }
     }
     if let Some(p) = out.plot {
         if let Err(e) = draw_compare_plot(a, b, p) {

@@ -412,3 +412,68 @@ fn compare_refuses_runs_that_differ_and_gates_on_absolute_limits_and_counts() {
     assert_eq!(v["crossed"].as_array().unwrap().len(), 0);
     let _ = std::fs::remove_dir_all(&base);
 }
+
+/// A report of 300 000 metrics (about 47 MB) compared under a 512 MiB address-space limit: what
+/// `compare` keeps follows what it prints (this version's metrics), so it succeeds and says what it
+/// left out, never aborts. And a report's strings (a preset that sets the terminal's title and
+/// clears its screen) reach the terminal escaped.
+#[test]
+fn compare_is_bounded_by_what_it_prints_and_prints_a_reports_strings_escaped() {
+    let base = std::env::temp_dir().join(format!("compare-bounded-test-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    let fixture: serde_json::Value =
+        serde_json::from_str(include_str!("report_fixture.json")).unwrap();
+    let (a, b) = (base.join("a"), base.join("b"));
+    std::fs::create_dir_all(&a).unwrap();
+    std::fs::create_dir_all(&b).unwrap();
+    std::fs::write(a.join("report.json"), fixture.to_string()).unwrap();
+    let mut big = fixture.clone();
+    let hostile = "default\u{1b}]0;PWNED\u{7}\u{1b}[2J";
+    big["preset"] = hostile.into();
+    big["run_id"] = format!("x{hostile}").into();
+    let metrics = big["metrics"].as_object_mut().unwrap();
+    let one = metrics.values().next().unwrap().clone();
+    for i in 0..300_000 {
+        metrics.insert(
+            format!("metric_{i:06}_of_a_report_that_never_ends"),
+            one.clone(),
+        );
+    }
+    let text = big.to_string();
+    assert!(text.len() > 40 << 20, "{} bytes", text.len());
+    std::fs::write(b.join("report.json"), text).unwrap();
+    let out = Command::new("prlimit")
+        .arg(format!("--as={}", 512u64 << 20))
+        .arg("--")
+        .arg(BIN)
+        .arg("compare")
+        .arg(&a)
+        .arg(&b)
+        .output()
+        .unwrap();
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    assert!(
+        matches!(out.status.code(), Some(0..=2)),
+        "{:?}\n{stderr}",
+        out.status
+    );
+    assert!(
+        stderr.contains("B has 300000 metrics this version does not define"),
+        "{stderr}"
+    );
+    for (name, s) in [("stdout", &stdout), ("stderr", &stderr)] {
+        assert!(
+            !s.contains('\u{1b}') && !s.contains('\u{7}'),
+            "{name}: {s:?}"
+        );
+    }
+    assert!(
+        stderr.contains("default\\u{1b}]0;PWNED\\u{7}\\u{1b}[2J"),
+        "{stderr}"
+    );
+    assert!(stdout.contains("xdefault\\u{1b}]0;PWNED"), "{stdout}");
+    let _ = std::fs::remove_dir_all(&base);
+}

@@ -253,28 +253,6 @@ fn a_runs_shared_memory_is_private_unpredictable_and_squatting_blocks_nothing() 
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
 
-/// The racer (`shm-racer`) copied where uid 65534 may run it, started as that user on `dirs`.
-fn start_racer(tag: &str, prefix: &str, dirs: &[&str]) -> (std::process::Child, PathBuf) {
-    use std::os::unix::fs::PermissionsExt as _;
-    let home = std::env::temp_dir().join(format!("robot-stack-test-racer-{tag}"));
-    let _ = std::fs::remove_dir_all(&home);
-    std::fs::create_dir(&home).unwrap();
-    std::fs::set_permissions(&home, std::fs::Permissions::from_mode(0o755)).unwrap();
-    let racer = home.join("shm-racer");
-    std::fs::copy(env!("CARGO_BIN_EXE_shm-racer"), &racer).unwrap();
-    std::fs::set_permissions(&racer, std::fs::Permissions::from_mode(0o755)).unwrap();
-    let child = Command::new("setpriv")
-        .args(["--reuid=65534", "--regid=65534", "--clear-groups"])
-        .arg(&racer)
-        .arg(prefix)
-        .args(dirs)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .spawn()
-        .expect("setpriv");
-    (child, home)
-}
-
 /// Another user who watches /dev/shm and the private root with inotify, rescans them every
 /// millisecond and scans the stack's processes for their /dev/shm, opens no file of 20 runs: the
 /// stack's shared memory is a private tmpfs nobody else sees. The racer does open a file of the
@@ -285,7 +263,7 @@ fn another_user_racing_for_the_runs_shared_memory_never_opens_a_file_of_it() {
     let prefix = unique_prefix("racer");
     let root = std::env::temp_dir().join(format!("robot-stack-{}", rt::sys::euid()));
     let root = root.display().to_string();
-    let (mut racer, home) = start_racer(&prefix, &prefix, &["/dev/shm", &root]);
+    let (mut racer, home) = start_racer_as(NOBODY, &prefix, &prefix, &["/dev/shm", &root]);
     std::thread::sleep(Duration::from_millis(200));
     // The control: what the racer can reach, it opens.
     let control = format!("/dev/shm/{prefix}.control");

@@ -12,8 +12,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use ipc_types::{MONITOR_PERIOD_NS, PerProcess, RunId, SupervisorMode};
-use robot_config::processes::{OnDeath, spec, start_order};
-use robot_config::units::ms_to_ns;
+use robot_config::processes::{OnDeath, OnHang, spec, start_order};
+use robot_config::units::{ms_to_ns, ms_to_ticks};
 use robot_config::{Config, Process};
 use rt::clock::monotonic_ns;
 use rt::ipc::IpcError;
@@ -50,6 +50,16 @@ pub enum LaunchError {
     },
     #[error("startup failed: {binary} did not report ready within {ms} ms")]
     NotReady { binary: &'static str, ms: u32 },
+    #[error(
+        "startup failed: {binary} sent no heartbeat for {silent_ms} ms during start-up (stopped or \
+         hung; limit {limit_ms} ms){}", waiting.map_or(String::new(), |w| format!(", while {w} waited for it"))
+    )]
+    HungAtStart {
+        binary: &'static str,
+        silent_ms: u64,
+        limit_ms: u64,
+        waiting: Option<&'static str>,
+    },
     #[error("starting the {0} thread: {1}")]
     Thread(&'static str, std::io::Error),
     #[error("the restart thread ended")]
@@ -279,6 +289,10 @@ impl Startup<'_> {
         loop {
             let now = monotonic_ns();
             self.ports.publish(SupervisorMode::Standby, false, now);
+            // Each pass is one tick of the start-up's judgment of silence, as the monitor's are.
+            for (_, h) in self.health.iter_mut() {
+                h.tick();
+            }
             drain_heartbeats(self.ports, self.health, |_, _| {});
             let waiting = Process::ALL
                 .into_iter()
@@ -286,6 +300,7 @@ impl Startup<'_> {
             let Some(waiting) = waiting else {
                 return Ok(());
             };
+            self.judge_silence(waiting)?;
             for q in Process::ALL {
                 if let Some(status) = self.started[q].then(|| self.children.reap(q)).flatten() {
                     self.start_again(q, status)?;
@@ -303,6 +318,43 @@ impl Startup<'_> {
             }
             rt::clock::sleep_until_ns(now + MONITOR_PERIOD_NS);
         }
+    }
+
+    /// A started child that heartbeated, then went silent for its hang limit (at least the longest
+    /// stall of one CPU: the start-up is not pinned with the loops), is handled by its process
+    /// table policy: killed, and started again when it dies (the estimator); the start-up's
+    /// failure otherwise. Named either way, with the child that `waiting` for it, if another: a
+    /// stopped estimator holds the controller, which waits for its profile.
+    fn judge_silence(&mut self, waiting: Process) -> Result<(), RunError> {
+        let floor = ms_to_ticks(self.cfg.safety.estimator_hang_timeout_ms, MONITOR_PERIOD_NS);
+        for q in Process::ALL {
+            let h = &self.health[q];
+            let limit = h.limits.hung_ticks.max(floor);
+            if !self.started[q] || !h.watched || h.last.is_none() || h.heartbeat.ticks < limit {
+                continue;
+            }
+            let ms = |t: u64| t * MONITOR_PERIOD_NS / 1_000_000;
+            let (silent_ms, limit_ms) = (ms(h.heartbeat.ticks), ms(limit));
+            let by = (waiting != q).then(|| waiting.binary());
+            if spec(q).policy.on_hang != OnHang::Kill {
+                return Err(RunError::internal(LaunchError::HungAtStart {
+                    binary: q.binary(),
+                    silent_ms,
+                    limit_ms,
+                    waiting: by,
+                }));
+            }
+            rt::say!(
+                "supervisor: {} sent no heartbeat for {silent_ms} ms during start-up (stopped or \
+                 hung; limit {limit_ms} ms){}: killed as hung",
+                q.binary(),
+                by.map_or(String::new(), |w| format!(", while {w} waited for it"))
+            );
+            self.children.signal(q, rt::sys::SIGKILL);
+            // Its death, once reaped, is the start-up's to handle (a restart within the budget).
+            self.health[q].watched = false;
+        }
+        Ok(())
     }
 
     fn spawn(&mut self, p: Process) -> Result<(), RunError> {

@@ -166,27 +166,6 @@ impl ReportDir {
     }
 }
 
-/// Whether another user than this one (root is trusted) could write a directory of `uid` and `mode`
-/// without the sticky bit (which keeps each user to its own entries).
-fn writable_by_another(uid: u32, mode: u32) -> Option<String> {
-    let me = rt::sys::euid();
-    let sticky = mode & 0o1000 != 0;
-    let by_owner = uid != me && uid != 0 && mode & 0o200 != 0;
-    (!sticky && (by_owner || mode & 0o022 != 0)).then(|| {
-        if by_owner {
-            format!(
-                "is writable by uid {uid}, another user (mode {:o})",
-                mode & 0o7777
-            )
-        } else {
-            format!(
-                "is writable by its group or by others without the sticky bit (mode {:o})",
-                mode & 0o7777
-            )
-        }
-    })
-}
-
 /// The fd of directory `path`, walked one component at a time (see [`ReportDir::open`]).
 fn open_components(path: &Path) -> Result<OwnedFd> {
     use std::path::Component;
@@ -248,8 +227,13 @@ fn open_components(path: &Path) -> Result<OwnedFd> {
             walked.display().to_string(),
         ))?;
         // The directory itself has the stricter check of `ReportDir::open`.
-        if let Some(why) = writable_by_another(uid, mode).filter(|_| i < last) {
-            return Err(refused(&walked, why));
+        // The one rule of who could write what is above (`robot_config::trust`): another user's
+        // directory, even sticky (its owner removes anybody's entries), or one others may write
+        // without the sticky bit.
+        if let Some(why) =
+            robot_config::trust::parent_writable_by_another(uid, mode).filter(|_| i < last)
+        {
+            return Err(refused(&walked, why.to_string()));
         }
         fd = Some(next);
     }

@@ -6,8 +6,103 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use crate::monitor::metrics::Percentiles;
-use crate::report::{ReportError, RunReport};
+use serde::Deserialize;
+
+use crate::monitor::metrics::{Metric, Percentiles};
+use crate::monitor::observer::Counts;
+use crate::report::ReportError;
+
+/// What `compare` reads of a report.json: only what it compares and prints. A metric this version
+/// does not define is counted, not kept, and a list only counted, so its memory follows what it
+/// prints, never the input's size (a 47 MB report of 300 000 metrics took 3.4 GB when read whole).
+#[derive(Debug, Deserialize)]
+pub struct Compared {
+    #[serde(default)]
+    pub run_id: String,
+    pub outcome: String,
+    pub preset: String,
+    pub armed_duration_s: f64,
+    pub timing: ComparedTiming,
+    /// The metrics this version defines ([`Metric::ALL`]), and how many others there were.
+    #[serde(deserialize_with = "known_metrics")]
+    pub metrics: (BTreeMap<String, Percentiles>, u64),
+    pub counts: Counts,
+    pub stalls: ComparedStalls,
+    #[serde(deserialize_with = "seq_len")]
+    pub estimator_restarts: u64,
+    #[serde(default, deserialize_with = "seq_len")]
+    pub forced_stop: u64,
+    #[serde(default, deserialize_with = "present")]
+    pub safe_stop: bool,
+}
+
+#[derive(Debug, Deserialize)]
+pub struct ComparedTiming {
+    #[serde(default)]
+    pub period_us: f64,
+}
+
+#[derive(Debug, Deserialize)]
+pub struct ComparedStalls {
+    pub count: u64,
+}
+
+/// The metrics map, keeping the known names only.
+fn known_metrics<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> Result<(BTreeMap<String, Percentiles>, u64), D::Error> {
+    struct V;
+    impl<'de> serde::de::Visitor<'de> for V {
+        type Value = (BTreeMap<String, Percentiles>, u64);
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("a map of metric names to percentiles")
+        }
+        fn visit_map<A: serde::de::MapAccess<'de>>(
+            self,
+            mut m: A,
+        ) -> Result<Self::Value, A::Error> {
+            let (mut known, mut others) = (BTreeMap::new(), 0u64);
+            while let Some(name) = m.next_key::<std::borrow::Cow<'de, str>>()? {
+                match Metric::ALL.iter().find(|k| k.name() == name) {
+                    Some(k) => {
+                        known.insert(k.name().to_string(), m.next_value::<Percentiles>()?);
+                    }
+                    None => {
+                        m.next_value::<serde::de::IgnoredAny>()?;
+                        others += 1;
+                    }
+                }
+            }
+            Ok((known, others))
+        }
+    }
+    d.deserialize_map(V)
+}
+
+/// A list's length, its elements not kept.
+fn seq_len<'de, D: serde::Deserializer<'de>>(d: D) -> Result<u64, D::Error> {
+    struct V;
+    impl<'de> serde::de::Visitor<'de> for V {
+        type Value = u64;
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("a list")
+        }
+        fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut s: A) -> Result<u64, A::Error> {
+            let mut n = 0;
+            while s.next_element::<serde::de::IgnoredAny>()?.is_some() {
+                n += 1;
+            }
+            Ok(n)
+        }
+    }
+    d.deserialize_seq(V)
+}
+
+/// Whether a value other than null is there, the value not kept.
+fn present<'de, D: serde::Deserializer<'de>>(d: D) -> Result<bool, D::Error> {
+    let v: Option<serde::de::IgnoredAny> = Deserialize::deserialize(d)?;
+    Ok(v.is_some())
+}
 
 /// The percentiles a comparison shows, by the name `--fail-if` uses.
 pub const PERCENTILES: [&str; 7] = ["min", "p50", "p90", "p99", "p99.9", "p99.99", "max"];
@@ -106,25 +201,34 @@ impl std::str::FromStr for Threshold {
 }
 
 /// The count `name` of a report (see [`Threshold::Count`]); None for an unknown name.
-pub fn count_of(r: &RunReport, name: &str) -> Option<u64> {
+pub fn count_of(r: &Compared, name: &str) -> Option<u64> {
     match name {
         "stalls" => Some(r.stalls.count),
-        "restarts" => Some(r.estimator_restarts.len() as u64),
-        "forced_stops" => Some(r.forced_stop.len() as u64),
-        "safe_stops" => Some(r.safe_stop.is_some() as u64),
+        "restarts" => Some(r.estimator_restarts),
+        "forced_stops" => Some(r.forced_stop),
+        "safe_stops" => Some(r.safe_stop as u64),
         _ => serde_json::to_value(r.counts).ok()?.get(name)?.as_u64(),
     }
 }
 
 /// What makes two runs not comparable, each as a sentence: another outcome, preset or period, or
 /// armed durations more than 10 % apart.
-pub fn differences(a: &RunReport, b: &RunReport) -> Vec<String> {
+pub fn differences(a: &Compared, b: &Compared) -> Vec<String> {
     let mut d = Vec::new();
+    use rt::text::field;
     if a.outcome != b.outcome {
-        d.push(format!("outcome: A {}, B {}", a.outcome, b.outcome));
+        d.push(format!(
+            "outcome: A {}, B {}",
+            field(&a.outcome),
+            field(&b.outcome)
+        ));
     }
     if a.preset != b.preset {
-        d.push(format!("preset: A {}, B {}", a.preset, b.preset));
+        d.push(format!(
+            "preset: A {}, B {}",
+            field(&a.preset),
+            field(&b.preset)
+        ));
     }
     if a.timing.period_us != b.timing.period_us {
         d.push(format!(
@@ -141,12 +245,15 @@ pub fn differences(a: &RunReport, b: &RunReport) -> Vec<String> {
     d
 }
 
-/// Reads a report directory's report.json.
-pub fn read_report(dir: &Path) -> Result<RunReport, ReportError> {
+/// Reads what `compare` needs of a report directory's report.json (see [`Compared`]), streaming it
+/// from the file: never more than [`robot_config::untrusted::REPORT_LIMIT`] bytes of it.
+pub fn read_report(dir: &Path) -> Result<Compared, ReportError> {
+    use std::io::Read as _;
     let p = dir.join("report.json");
-    let text = robot_config::untrusted::read_text(&p, robot_config::untrusted::REPORT_LIMIT)
+    let file = robot_config::untrusted::open_file(&p, robot_config::untrusted::REPORT_LIMIT)
         .map_err(ReportError::io("reading", p.display().to_string()))?;
-    serde_json::from_str(&text).map_err(|e| ReportError::NotAReport {
+    let reader = std::io::BufReader::new(file.take(robot_config::untrusted::REPORT_LIMIT));
+    serde_json::from_reader(reader).map_err(|e| ReportError::NotAReport {
         path: p.display().to_string(),
         cause: e.to_string(),
     })
@@ -155,10 +262,12 @@ pub fn read_report(dir: &Path) -> Result<RunReport, ReportError> {
 /// B / A per metric and percentile (None when A is 0).
 pub type Ratios = BTreeMap<String, BTreeMap<&'static str, (u64, u64, Option<f64>)>>;
 
-pub fn ratios(a: &RunReport, b: &RunReport) -> Ratios {
+pub fn ratios(a: &Compared, b: &Compared) -> Ratios {
     let mut out = Ratios::new();
-    for (m, pa) in &a.metrics {
-        let Some(pb) = b.metrics.get(m) else { continue };
+    for (m, pa) in &a.metrics.0 {
+        let Some(pb) = b.metrics.0.get(m) else {
+            continue;
+        };
         let row = out.entry(m.clone()).or_default();
         for name in PERCENTILES {
             let (va, vb) = (value(pa, name).unwrap_or(0), value(pb, name).unwrap_or(0));
@@ -185,7 +294,7 @@ pub fn table(r: &Ratios) -> String {
 /// counts); an error for a metric not in both reports or an unknown count.
 pub fn crossed(
     r: &Ratios,
-    b: &RunReport,
+    b: &Compared,
     thresholds: &[Threshold],
 ) -> Result<Vec<String>, ReportError> {
     let row = |metric: &str| {
@@ -250,13 +359,13 @@ pub fn crossed(
 /// crossed and the exit code.
 pub fn to_json(
     dirs: (&Path, &Path),
-    (a, b): (&RunReport, &RunReport),
+    (a, b): (&Compared, &Compared),
     r: &Ratios,
     differences: &[String],
     crossed: &[String],
     exit_code: u8,
 ) -> serde_json::Value {
-    let run = |dir: &Path, x: &RunReport| {
+    let run = |dir: &Path, x: &Compared| {
         serde_json::json!({
             "dir": dir.display().to_string(),
             "run_id": x.run_id,
@@ -308,9 +417,11 @@ mod tests {
     #[test]
     fn ratios_are_those_of_the_json_figures_and_thresholds_fail_when_crossed() {
         let report = |p50, p99| {
-            let mut r: RunReport =
+            let mut r: Compared =
                 serde_json::from_str(include_str!("../../tests/report_fixture.json")).unwrap();
-            r.metrics.insert("plant_wake_latency".into(), pct(p50, p99));
+            r.metrics
+                .0
+                .insert("plant_wake_latency".into(), pct(p50, p99));
             r
         };
         let (a, b) = (report(20_000, 100_000), report(30_000, 110_000));
@@ -330,7 +441,7 @@ mod tests {
         if missed > 0 {
             assert_eq!(n(&format!("missed_commands>{}", missed - 1)), 1);
         }
-        assert_eq!(n("restarts>0"), (!b.estimator_restarts.is_empty()) as usize);
+        assert_eq!(n("restarts>0"), (b.estimator_restarts > 0) as usize);
         assert!(crossed(&r, &b, &[t("nope:p50>1.2")]).is_err());
         assert!(crossed(&r, &b, &[t("nope>1")]).is_err());
         assert!(
@@ -341,5 +452,23 @@ mod tests {
         assert!("missed_commands>1.5".parse::<Threshold>().is_err());
         assert!("plant_wake_latency:p42>1".parse::<Threshold>().is_err());
         assert!("plant_wake_latency:p50>-1".parse::<Threshold>().is_err());
+    }
+
+    #[test]
+    fn unknown_metrics_and_long_lists_are_counted_not_kept() {
+        let fixture: serde_json::Value =
+            serde_json::from_str(include_str!("../../tests/report_fixture.json")).unwrap();
+        let mut v = fixture.clone();
+        let known = fixture["metrics"].as_object().unwrap().len();
+        let m = v["metrics"].as_object_mut().unwrap();
+        let p = m.values().next().unwrap().clone();
+        for i in 0..1000 {
+            m.insert(format!("bogus_{i}"), p.clone());
+        }
+        v["estimator_restarts"] = serde_json::json!([{}, {}, {}]);
+        let c: Compared = serde_json::from_value(v).unwrap();
+        assert_eq!(c.metrics.0.len(), known);
+        assert_eq!(c.metrics.1, 1000);
+        assert_eq!(c.estimator_restarts, 3);
     }
 }

@@ -115,6 +115,19 @@ impl Run {
         Self::start_in(scratch(&format!("{prefix}-twin")), prefix, args, &[], None)
     }
 
+    /// [`Run::start`] through `wrapper` (a command that execs the rest of its command line:
+    /// `prlimit --nofile=1024:1024`, `setpriv --reuid=...`), with `env` and, when given, another
+    /// report directory.
+    pub fn start_wrapped(
+        prefix: &str,
+        wrapper: &[&str],
+        args: &[&str],
+        env: &[(&str, &str)],
+        report: Option<&Path>,
+    ) -> Run {
+        Self::start_via(scratch(prefix), wrapper, prefix, args, env, report)
+    }
+
     fn start_in(
         dir: PathBuf,
         prefix: &str,
@@ -122,8 +135,27 @@ impl Run {
         env: &[(&str, &str)],
         report: Option<&Path>,
     ) -> Run {
+        Self::start_via(dir, &[], prefix, args, env, report)
+    }
+
+    fn start_via(
+        dir: PathBuf,
+        wrapper: &[&str],
+        prefix: &str,
+        args: &[&str],
+        env: &[(&str, &str)],
+        report: Option<&Path>,
+    ) -> Run {
         let report = report.map_or_else(|| dir.join("report"), Path::to_path_buf);
-        let child = Command::new(supervisor_bin())
+        let mut cmd = match wrapper.split_first() {
+            Some((w, rest)) => {
+                let mut c = Command::new(w);
+                c.args(rest).arg(supervisor_bin());
+                c
+            }
+            None => Command::new(supervisor_bin()),
+        };
+        let child = cmd
             .envs(env.iter().copied())
             .process_group(0)
             .arg("run")
@@ -351,4 +383,36 @@ pub fn stand_in_bins(prefix: &str, scripts: &[(&str, String)]) -> PathBuf {
         }
     }
     dir
+}
+
+/// The racer (`shm-racer`) copied where another user may run it, started as `uid` (and its gid) on
+/// `dirs`; its stdin closed ends it. The racer and the directory it was copied to.
+pub fn start_racer_as(
+    uid: u32,
+    tag: &str,
+    prefix: &str,
+    dirs: &[&str],
+) -> (std::process::Child, PathBuf) {
+    use std::os::unix::fs::PermissionsExt as _;
+    let home = std::env::temp_dir().join(format!("robot-stack-test-racer-{tag}"));
+    let _ = std::fs::remove_dir_all(&home);
+    std::fs::create_dir(&home).unwrap();
+    std::fs::set_permissions(&home, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let racer = home.join("shm-racer");
+    std::fs::copy(env!("CARGO_BIN_EXE_shm-racer"), &racer).unwrap();
+    std::fs::set_permissions(&racer, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let child = Command::new("setpriv")
+        .args([
+            format!("--reuid={uid}"),
+            format!("--regid={uid}"),
+            "--clear-groups".into(),
+        ])
+        .arg(&racer)
+        .arg(prefix)
+        .args(dirs)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("setpriv");
+    (child, home)
 }
