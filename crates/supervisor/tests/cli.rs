@@ -477,3 +477,35 @@ fn compare_is_bounded_by_what_it_prints_and_prints_a_reports_strings_escaped() {
     assert!(stdout.contains("xdefault\\u{1b}]0;PWNED"), "{stdout}");
     let _ = std::fs::remove_dir_all(&base);
 }
+
+/// The shipped systemd unit: a notify service whose stop is the supervisor's ordered stop, with the
+/// limits real time needs, and an ExecStart whose every option the supervisor has.
+#[test]
+fn the_shipped_systemd_unit_is_a_notify_service_with_real_time_limits() {
+    let unit = include_str!("../../../deploy/robot-stack.service");
+    let value = |key: &str| {
+        unit.lines()
+            .find_map(|l| l.strip_prefix(&format!("{key}=")))
+            .unwrap_or_else(|| panic!("no {key}= in the unit"))
+    };
+    assert_eq!(value("Type"), "notify");
+    assert_eq!(value("NotifyAccess"), "main");
+    assert_eq!(value("KillMode"), "mixed");
+    assert_eq!(value("LimitMEMLOCK"), "infinity");
+    assert_eq!(value("LimitRTPRIO"), "99");
+    assert!(value("WatchdogSec").ends_with('s'));
+    assert!(!value("CPUAffinity").is_empty());
+    let exec: Vec<&str> = value("ExecStart").split_whitespace().collect();
+    assert!(
+        exec[0].ends_with("/supervisor") && exec[1] == "run",
+        "{exec:?}"
+    );
+    let out = Command::new(BIN).args(["run", "--help"]).output().unwrap();
+    let help = String::from_utf8_lossy(&out.stdout);
+    for opt in exec.iter().filter(|a| a.starts_with("--")) {
+        assert!(
+            help.contains(opt),
+            "{opt} is not an option of `supervisor run`"
+        );
+    }
+}

@@ -155,14 +155,17 @@ impl RealTimeJudge {
                     limit: self.stop,
                 });
             }
-            if f < self.warning && !self.warned[i] {
-                self.warned[i] = true;
-                verdict = verdict.or(Some(Verdict::Warning {
-                    judged: j,
-                    factor: f,
-                    level: self.warning,
-                }));
-            } else if f >= self.warning {
+            if f < self.warning {
+                // One verdict per step: a second loop's warning waits for the next step.
+                if !self.warned[i] && verdict.is_none() {
+                    self.warned[i] = true;
+                    verdict = Some(Verdict::Warning {
+                        judged: j,
+                        factor: f,
+                        level: self.warning,
+                    });
+                }
+            } else {
                 self.warned[i] = false;
             }
         }
