@@ -51,17 +51,20 @@ pub enum Preset {
     Vertical,
 }
 
+/// A name that is no preset.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown preset '{0}' (expected 'default', 'paper', 'paper-10k' or 'vertical')")]
+pub struct UnknownPreset(pub String);
+
 impl std::str::FromStr for Preset {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = UnknownPreset;
+    fn from_str(s: &str) -> Result<Self, UnknownPreset> {
         match s {
             "default" => Ok(Preset::Default),
             "paper" => Ok(Preset::Paper),
             "paper-10k" => Ok(Preset::Paper10k),
             "vertical" => Ok(Preset::Vertical),
-            other => Err(format!(
-                "unknown preset '{other}' (expected 'default', 'paper', 'paper-10k' or 'vertical')"
-            )),
+            other => Err(UnknownPreset(other.to_string())),
         }
     }
 }

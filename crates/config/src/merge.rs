@@ -42,7 +42,7 @@ impl Config {
         let over: toml::Table = toml::from_str(overrides).map_err(|e| parse_err(e.to_string()))?;
         // A file may name its own preset; the command line's preset wins only when the file is silent.
         let preset = match over.get("preset").and_then(|v| v.as_str()) {
-            Some(p) => p.parse::<Preset>().map_err(parse_err)?,
+            Some(p) => p.parse::<Preset>().map_err(|e| parse_err(e.to_string()))?,
             None => preset,
         };
         let mut base: toml::Table =

@@ -91,9 +91,8 @@ mod tests {
         let link = d.join("link.toml");
         std::os::unix::fs::symlink(&ok, &link).unwrap();
         let fifo = d.join("fifo.toml");
-        let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
-        // SAFETY: mkfifo of a NUL-terminated path.
-        assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+        let made = std::process::Command::new("mkfifo").arg(&fifo).status();
+        assert!(made.unwrap().success());
         let big = d.join("big.toml");
         std::fs::File::create(&big)
             .unwrap()

@@ -147,18 +147,26 @@ impl crate::recorded::Named for Process {
     }
 }
 
+/// A name that is no process of the stack.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown process '{name}' (expected one of {expected})")]
+pub struct UnknownProcess {
+    pub name: String,
+    pub expected: String,
+}
+
 impl std::str::FromStr for Process {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = UnknownProcess;
+    fn from_str(s: &str) -> Result<Self, UnknownProcess> {
         Process::ALL
             .into_iter()
             .find(|p| s == p.name() || s == p.binary())
             .ok_or_else(|| {
                 let names: Vec<&str> = Process::ALL.iter().map(|p| p.name()).collect();
-                format!(
-                    "unknown process '{s}' (expected one of {})",
-                    names.join(", ")
-                )
+                UnknownProcess {
+                    name: s.to_string(),
+                    expected: names.join(", "),
+                }
             })
     }
 }

@@ -8,18 +8,27 @@ use crate::Process;
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RunPrefix(String);
 
+/// A run prefix or a run id that is not one.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum NameError {
+    #[error("prefix '{0}' must have 1 to 24 characters")]
+    PrefixLength(String),
+    #[error("prefix '{0}' may only hold A-Z, a-z, 0-9, '_' and '-'")]
+    PrefixCharacters(String),
+    #[error("run id '{0}' is not <prefix>_<8 hex digits>")]
+    RunId(String),
+}
+
 impl RunPrefix {
-    pub fn new(s: &str) -> Result<RunPrefix, String> {
+    pub fn new(s: &str) -> Result<RunPrefix, NameError> {
         if s.is_empty() || s.len() > 24 {
-            return Err(format!("prefix '{s}' must have 1 to 24 characters"));
+            return Err(NameError::PrefixLength(s.to_string()));
         }
         if !s
             .bytes()
             .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
         {
-            return Err(format!(
-                "prefix '{s}' may only hold A-Z, a-z, 0-9, '_' and '-'"
-            ));
+            return Err(NameError::PrefixCharacters(s.to_string()));
         }
         Ok(RunPrefix(s.to_string()))
     }
@@ -50,8 +59,8 @@ impl RunId {
     }
 
     /// Parses `<prefix>_<8 hex digits>` (what a child gets as `--run-id`).
-    pub fn parse(s: &str) -> Result<RunId, String> {
-        let bad = || format!("run id '{s}' is not <prefix>_<8 hex digits>");
+    pub fn parse(s: &str) -> Result<RunId, NameError> {
+        let bad = || NameError::RunId(s.to_string());
         let (p, n) = s.rsplit_once('_').ok_or_else(bad)?;
         if n.len() != 8
             || !n

@@ -70,22 +70,26 @@ pub struct ResumeEstimate {
     pub damping: [f64; 2],
 }
 
+/// Text that is not four finite numbers `k_x,k_y,d_x,d_y`.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("expected four finite numbers k_x,k_y,d_x,d_y, got '{0}'")]
+pub struct BadEstimate(pub String);
+
 impl std::str::FromStr for ResumeEstimate {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = BadEstimate;
+    fn from_str(s: &str) -> Result<Self, BadEstimate> {
+        let bad = || BadEstimate(s.to_string());
         let v: Vec<f64> = s
             .split(',')
             .map(|x| x.trim().parse::<f64>())
             .collect::<Result<_, _>>()
-            .map_err(|e| format!("'{s}': {e}"))?;
+            .map_err(|_| bad())?;
         match v.as_slice() {
             [a, b, c, d] if v.iter().all(|x| x.is_finite()) => Ok(ResumeEstimate {
                 stiffness: [*a, *b],
                 damping: [*c, *d],
             }),
-            _ => Err(format!(
-                "expected four finite numbers k_x,k_y,d_x,d_y, got '{s}'"
-            )),
+            _ => Err(bad()),
         }
     }
 }
@@ -132,11 +136,15 @@ impl EstimatorArgs {
 #[derive(Debug, thiserror::Error)]
 pub enum StartError {
     #[error("reading config {path}: {cause}")]
-    ReadConfig { path: String, cause: std::io::Error },
+    ReadConfig {
+        path: String,
+        #[source]
+        cause: std::io::Error,
+    },
     #[error(transparent)]
     Config(#[from] robot_config::LoadError),
     #[error("--run-id: {0}")]
-    RunId(String),
+    RunId(#[source] ipc_types::NameError),
     #[error("installing the SIGTERM handler: {0}")]
     Signal(#[source] std::io::Error),
     #[error(transparent)]

@@ -18,7 +18,11 @@ use ipc_types::RunId;
 #[derive(Debug, thiserror::Error)]
 pub enum IpcError {
     #[error("run id '{run}' cannot be iceoryx2's prefix: {cause}")]
-    Prefix { run: String, cause: String },
+    Prefix {
+        run: String,
+        #[source]
+        cause: Cause,
+    },
     #[error(
         "the run directory {root} with run id '{run}' makes unix socket paths of {len} bytes (at \
          most 107): use a shorter --prefix or a shorter TMPDIR"
@@ -29,16 +33,29 @@ pub enum IpcError {
         len: usize,
     },
     #[error("'{root}' cannot be iceoryx2's root path: {cause}")]
-    Root { root: String, cause: String },
+    Root {
+        root: String,
+        #[source]
+        cause: Cause,
+    },
     #[error("cannot create iceoryx2 node '{name}': {cause}")]
-    Node { name: String, cause: String },
+    Node {
+        name: String,
+        #[source]
+        cause: Cause,
+    },
     #[error("cannot open service '{service}': {cause}")]
-    Service { service: String, cause: String },
+    Service {
+        service: String,
+        #[source]
+        cause: Cause,
+    },
     #[error("cannot create the {port} of service '{service}': {cause}")]
     Port {
         port: &'static str,
         service: String,
-        cause: String,
+        #[source]
+        cause: Cause,
     },
     #[error("{what} {path}: {cause}")]
     File {
@@ -62,8 +79,11 @@ pub type Sub<T> = Subscriber<ipc::Service, T, ()>;
 pub type EventNotifier = Notifier<ipc::Service>;
 pub type EventListener = Listener<ipc::Service>;
 
-fn cause(e: impl Debug) -> String {
-    format!("{e:?}")
+/// iceoryx2's own error, kept typed as the source of ours.
+pub type Cause = Box<dyn std::error::Error + Send + Sync>;
+
+fn cause(e: impl std::error::Error + Send + Sync + 'static) -> Cause {
+    Box::new(e)
 }
 
 /// Largest subscriber buffer of the small services (heartbeats, the supervisor's word, profiles).
@@ -120,17 +140,19 @@ pub fn ipc_config(run: &RunId, root: &Path) -> Result<Config> {
 
 /// A node of the run, named `name`, with iceoryx2's own signal handling off (we handle signals).
 pub fn create_node(config: &Config, name: &str) -> Result<Node<ipc::Service>> {
-    let err = |e: &dyn Debug| IpcError::Node {
-        name: name.to_string(),
-        cause: cause(e),
-    };
-    let node_name = NodeName::new(name).map_err(|e| err(&e))?;
+    fn err(name: &str) -> impl FnOnce(Cause) -> IpcError {
+        move |cause| IpcError::Node {
+            name: name.to_string(),
+            cause,
+        }
+    }
+    let node_name = NodeName::new(name).map_err(|e| err(name)(cause(e)))?;
     NodeBuilder::new()
         .name(&node_name)
         .config(config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
-        .map_err(|e| err(&e))
+        .map_err(|e| err(name)(cause(e)))
 }
 
 fn service_name(name: &str) -> Result<ServiceName> {
@@ -187,7 +209,11 @@ pub fn event_service(
         })
 }
 
-fn port_err(port: &'static str, service: &str, e: impl Debug) -> IpcError {
+fn port_err(
+    port: &'static str,
+    service: &str,
+    e: impl std::error::Error + Send + Sync + 'static,
+) -> IpcError {
     IpcError::Port {
         port,
         service: service.to_string(),

@@ -12,6 +12,7 @@
 //! - [`steal`]: the steal injector, a SCHED_FIFO 99 busy loop pinned to one CPU (a stolen vCPU);
 //! - [`cli`]: the config arguments and usage error every binary shares.
 
+#[allow(unsafe_code)] // the workspace denies it; this module's blocks each carry a SAFETY line
 pub mod alloc_count;
 
 /// The git commit the stack was built from (12 hex digits; empty outside a checkout).
@@ -36,11 +37,14 @@ pub mod ipc;
 pub mod priority;
 pub mod schedule;
 pub mod steal;
+#[allow(unsafe_code)] // the workspace denies it; this module's blocks each carry a SAFETY line
 pub mod sys;
 pub mod table;
 pub mod task;
+#[allow(unsafe_code)] // the workspace denies it; this module's blocks each carry a SAFETY line
 pub mod termination;
 pub mod text;
+#[allow(unsafe_code)] // the workspace denies it; this module's blocks each carry a SAFETY line
 pub mod verbosity;
 
 #[doc(hidden)]

@@ -73,22 +73,48 @@ pub fn make_realtime(who: &str, enabled: bool, priority: u8, cpu: Option<usize>)
     st
 }
 
+/// Why a thread could not be made SCHED_FIFO and pinned.
+#[derive(Debug, thiserror::Error)]
+pub enum FifoError {
+    #[error("cannot pin to CPU {cpu}: {source}")]
+    Pin {
+        cpu: usize,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("SCHED_FIFO {priority} refused: {source} (needs root or CAP_SYS_NICE)")]
+    Refused {
+        priority: u8,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("SCHED_FIFO priority {priority} is outside 1-99")]
+    OutOfRange { priority: u8 },
+    #[error("SCHED_FIFO {priority} refused: {source}")]
+    Priority {
+        priority: u8,
+        #[source]
+        source: thread_priority::Error,
+    },
+}
+
 /// Makes the calling thread SCHED_FIFO at `priority` pinned to `cpu`, or says why not (no privilege, a
 /// CPU it may not use). For a thread that must not run otherwise (the steal injector).
-pub fn make_fifo_pinned(priority: u8, cpu: usize) -> Result<(), String> {
-    crate::sys::set_affinity(&[cpu]).map_err(|e| format!("cannot pin to CPU {cpu}: {e}"))?;
-    let v = ThreadPriorityValue::try_from(priority).map_err(|e| format!("{e:?}"))?;
+pub fn make_fifo_pinned(priority: u8, cpu: usize) -> Result<(), FifoError> {
+    crate::sys::set_affinity(&[cpu]).map_err(|source| FifoError::Pin { cpu, source })?;
+    let v =
+        ThreadPriorityValue::try_from(priority).map_err(|_| FifoError::OutOfRange { priority })?;
     set_thread_priority_and_policy(
         thread_native_id(),
         ThreadPriority::Crossplatform(v),
         ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
     )
     .map_err(|e| match e {
-        thread_priority::Error::OS(code) => format!(
-            "SCHED_FIFO {priority} refused: {} (needs root or CAP_SYS_NICE)",
-            std::io::Error::from_raw_os_error(code)
-        ),
-        other => format!("SCHED_FIFO {priority} refused: {other:?}"),
+        thread_priority::Error::OS(code) => FifoError::Refused {
+            priority,
+            source: std::io::Error::from_raw_os_error(code),
+        },
+        source => FifoError::Priority { priority, source },
     })
 }
 

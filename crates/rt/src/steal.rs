@@ -28,18 +28,38 @@ pub fn spin_until(until_ns: u64) {
 /// Steals `cpu` for `for_ns` (at most [`MAX_STEAL_NS`]) from a thread of its own, and returns when
 /// the steal is over. Refused (nothing stolen) without the privilege of SCHED_FIFO, or for a CPU this
 /// process may not use.
-pub fn steal_once(cpu: usize, for_ns: u64) -> Result<(), String> {
+pub fn steal_once(cpu: usize, for_ns: u64) -> Result<(), StealError> {
     let for_ns = for_ns.min(MAX_STEAL_NS);
     std::thread::Builder::new()
         .name(format!("steal-cpu{cpu}"))
         .spawn(move || {
-            crate::priority::make_fifo_pinned(STEAL_PRIORITY, cpu)?;
+            crate::priority::make_fifo_pinned(STEAL_PRIORITY, cpu)
+                .map_err(|source| StealError::Fifo { cpu, source })?;
             spin_until(monotonic_ns() + for_ns);
             Ok(())
         })
-        .map_err(|e| format!("starting the steal thread: {e}"))?
+        .map_err(|source| StealError::Spawn { cpu, source })?
         .join()
-        .map_err(|_| "the steal thread panicked".to_string())?
+        .map_err(|_| StealError::Ended { cpu })?
+}
+
+/// Why a CPU could not be stolen.
+#[derive(Debug, thiserror::Error)]
+pub enum StealError {
+    #[error("starting the steal thread of CPU {cpu}: {source}")]
+    Spawn {
+        cpu: usize,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("the steal thread of CPU {cpu} ended before it was ready")]
+    Ended { cpu: usize },
+    #[error("CPU {cpu}: {source}")]
+    Fifo {
+        cpu: usize,
+        #[source]
+        source: crate::priority::FifoError,
+    },
 }
 
 struct Shared {
@@ -62,13 +82,14 @@ pub struct Stealer {
 impl Stealer {
     /// The stealer of `cpu`, ready; refused without the privilege of SCHED_FIFO 99, or for a CPU this
     /// process may not use (the error says which).
-    pub fn spawn(cpu: usize) -> Result<Stealer, String> {
+    pub fn spawn(cpu: usize) -> Result<Stealer, StealError> {
         let shared = Arc::new(Shared {
             pending_ns: AtomicU64::new(0),
             quit: AtomicBool::new(false),
             done: AtomicU64::new(0),
         });
-        let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel::<Result<(), String>>(1);
+        let (ready_tx, ready_rx) =
+            std::sync::mpsc::sync_channel::<Result<(), crate::priority::FifoError>>(1);
         let sh = shared.clone();
         let thread = std::thread::Builder::new()
             .name(format!("steal-cpu{cpu}"))
@@ -90,16 +111,16 @@ impl Stealer {
                     }
                 }
             })
-            .map_err(|e| format!("starting the steal thread of CPU {cpu}: {e}"))?;
-        let ready = ready_rx
-            .recv()
-            .unwrap_or_else(|_| Err("the steal thread ended at start".into()));
+            .map_err(|source| StealError::Spawn { cpu, source })?;
+        let ready = ready_rx.recv().map_err(|_| StealError::Ended { cpu })?;
         let s = Stealer {
             cpu,
             shared,
             thread: Some(thread),
         };
-        ready.map(|()| s).map_err(|e| format!("CPU {cpu}: {e}"))
+        ready
+            .map(|()| s)
+            .map_err(|source| StealError::Fifo { cpu, source })
     }
 
     pub fn cpu(&self) -> usize {
@@ -152,9 +173,9 @@ mod tests {
                 }
                 assert!(monotonic_ns() - t0 >= 20_000_000);
             }
-            Err(e) => assert!(e.contains("SCHED_FIFO 99 refused"), "{e}"),
+            Err(e) => assert!(e.to_string().contains("SCHED_FIFO 99 refused"), "{e}"),
         }
         let e = Stealer::spawn(100_000).err().expect("no such CPU");
-        assert!(e.contains("CPU 100000"), "{e}");
+        assert!(e.to_string().contains("CPU 100000"), "{e}");
     }
 }

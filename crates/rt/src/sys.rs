@@ -1,7 +1,8 @@
 //! The one home of the stack's system calls, each behind a small safe function: through `rustix`
 //! (safe, typed, allocation-free, the vDSO for the clock), and libc only where rustix has nothing
 //! (glibc's mallopt; a signal's disposition and `_exit` between fork and exec). Nothing else in the
-//! workspace says `unsafe` except the counting allocator.
+//! workspace says `unsafe` except the counting allocator, the termination handler and the one
+//! `set_var` of verbosity (the workspace denies `unsafe_code`; those four modules allow it).
 
 /// A `Timespec` of `ns` nanoseconds.
 fn timespec(ns: u64) -> rustix::time::Timespec {
@@ -249,6 +250,20 @@ pub fn die_with_parent(cmd: &mut std::process::Command) {
 /// predict.
 pub fn random_u64() -> std::io::Result<u64> {
     getrandom::u64().map_err(std::io::Error::other)
+}
+
+/// Waits for `pid`, a child of this process, and returns its raw wait status and its peak resident
+/// set, KiB (`wait4`'s rusage: rustix has no rusage).
+pub fn wait_with_peak_rss(pid: u32) -> std::io::Result<(i32, i64)> {
+    let mut status = 0;
+    // SAFETY: an all-zero rusage is a valid value of the plain C struct.
+    let mut usage = unsafe { std::mem::zeroed::<libc::rusage>() };
+    // SAFETY: wait4 writes into the two values this function owns.
+    let r = unsafe { libc::wait4(pid as i32, &mut status, 0, &mut usage) };
+    if r != pid as i32 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok((status, usage.ru_maxrss))
 }
 
 /// This process's effective user id (the owner of every file it creates).

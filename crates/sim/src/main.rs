@@ -15,8 +15,16 @@ use rt::cli::ConfigArgs;
 /// `would_trip` says which and when; also with --no-stop); 2 invalid usage or config; 1 an error
 /// writing.
 #[derive(Parser)]
-#[command(name = "simulate", version = rt::VERSION, about, long_about)]
+#[command(
+    name = "simulate",
+    version = rt::VERSION,
+    about,
+    long_about,
+    args_conflicts_with_subcommands = true
+)]
 struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
     #[command(flatten)]
     verbosity: rt::verbosity::Verbosity,
     #[command(flatten)]
@@ -36,9 +44,27 @@ struct Cli {
     no_stop: bool,
 }
 
+#[derive(clap::Subcommand)]
+enum Command {
+    /// Compute every lockstep figure that docs/RESULTS.md publishes (the presets, f_d, the stress
+    /// scenarios, the sub-steps, the chaotic vertical `paper`: 35 runs of 40 s) and print the block,
+    /// or put it into FILE between its marker lines. Exit 1 with `--check` when FILE's block differs.
+    Results {
+        /// Replace the block in this Markdown file (it must hold the two marker lines).
+        #[arg(long, value_name = "FILE", conflicts_with = "check")]
+        write: Option<PathBuf>,
+        /// Compare the block in this file with the binary's, exit 1 when it differs.
+        #[arg(long, value_name = "FILE")]
+        check: Option<PathBuf>,
+    },
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     cli.verbosity.apply();
+    if let Some(Command::Results { write, check }) = cli.command {
+        return sim::results_cmd::run(write.as_deref(), check.as_deref());
+    }
     let cfg = match cli.params.load(cli.duration) {
         Ok(c) => c,
         Err(code) => return code,

@@ -8,7 +8,7 @@
 
 use std::path::Path;
 
-use crate::simulate::{SimError, io};
+use crate::error::{SimError, io};
 
 type Result<T> = std::result::Result<T, SimError>;
 
@@ -213,7 +213,7 @@ fn figure(
     let mut buf = vec![255u8; (w * h * 3) as usize];
     draw_figure(&mut buf, (w, h), title, panels, records, t_end)?;
     let png = latency_plot::encode_png(&buf, w, h).map_err(SimError::Plot)?;
-    std::fs::write(path, png).map_err(|e| io("writing", path)(&e))
+    std::fs::write(path, png).map_err(io("writing", path))
 }
 
 /// The figure's panels drawn into the RGB buffer `buf` of `size`.

@@ -5,36 +5,11 @@ use std::time::Instant;
 
 use robot_config::Config;
 
-/// What failed in writing the lockstep run's files.
-#[derive(Debug, thiserror::Error)]
-pub enum SimError {
-    #[error("{what} {path}: {cause}")]
-    Io {
-        what: &'static str,
-        path: String,
-        cause: String,
-    },
-    #[error(transparent)]
-    Plot(#[from] latency_plot::PlotError),
-}
-
-type Result<T> = std::result::Result<T, SimError>;
-
-/// The error of `what` on `path`.
-pub(crate) fn io(
-    what: &'static str,
-    path: &Path,
-) -> impl FnOnce(&dyn std::fmt::Display) -> SimError {
-    let path = path.display().to_string();
-    move |e| SimError::Io {
-        what,
-        path,
-        cause: e.to_string(),
-    }
-}
-
+use crate::error::{SimError, io};
 use crate::lockstep::{Lockstep, OnTrip, Record};
 use crate::summary::Summary;
+
+type Result<T> = std::result::Result<T, SimError>;
 
 /// Runs the lockstep simulation and writes `timeseries.csv`, `summary.json` and the figures into `out`.
 pub fn simulate(
@@ -44,7 +19,7 @@ pub fn simulate(
     out: &Path,
     plots: bool,
 ) -> Result<Summary> {
-    std::fs::create_dir_all(out).map_err(|e| io("creating", out)(&e))?;
+    std::fs::create_dir_all(out).map_err(io("creating", out))?;
     let start = Instant::now();
     let run = Lockstep::run(cfg, duration, on_trip);
     let wall = start.elapsed().as_secs_f64();
@@ -54,8 +29,11 @@ pub fn simulate(
     let records = &run.records;
     write_csv(&out.join("timeseries.csv"), records)?;
     let json = out.join("summary.json");
-    let text = serde_json::to_string_pretty(&summary).map_err(|e| io("encoding", &json)(&e))?;
-    std::fs::write(&json, text).map_err(|e| io("writing", &json)(&e))?;
+    let text = serde_json::to_string_pretty(&summary).map_err(|source| SimError::Json {
+        path: json.display().to_string(),
+        source,
+    })?;
+    std::fs::write(&json, text).map_err(io("writing", &json))?;
     if plots {
         crate::plots::write_figures(out, cfg, records)?;
     }
@@ -63,11 +41,14 @@ pub fn simulate(
 }
 
 fn write_csv(path: &Path, records: &[Record]) -> Result<()> {
-    let err = |e: &dyn std::fmt::Display| io("writing", path)(e);
-    let mut w = csv::Writer::from_path(path).map_err(|e| err(&e))?;
+    let err = |source| SimError::Csv {
+        path: path.display().to_string(),
+        source,
+    };
+    let mut w = csv::Writer::from_path(path).map_err(err)?;
     for r in records {
-        w.serialize(r).map_err(|e| err(&e))?;
+        w.serialize(r).map_err(err)?;
     }
-    w.flush().map_err(|e| err(&e))?;
+    w.flush().map_err(io("writing", path))?;
     Ok(())
 }

@@ -163,16 +163,47 @@ struct RunArgs {
 #[global_allocator]
 static ALLOC: rt::alloc_count::CountingAllocator = rt::alloc_count::CountingAllocator;
 
+/// What is wrong with an `--inject` argument.
+#[derive(Debug, thiserror::Error)]
+enum BadInject {
+    #[error("expected KIND[:PROCESS]@SECONDS[+SECONDS]")]
+    Syntax,
+    #[error("'{0}' is not a time in seconds >= 0")]
+    Seconds(String),
+    #[error("expected steal:cpuN@SECONDS+SECONDS")]
+    StealSyntax,
+    #[error("a steal needs its duration: steal:cpu{cpu}@{at}+SECONDS")]
+    StealDuration { cpu: usize, at: String },
+    #[error(transparent)]
+    Process(#[from] ipc_types::UnknownProcess),
+    #[error("expected kill:PROCESS, stop:PROCESS, steal:cpuN, nan-command or wall")]
+    Kind,
+}
+
+/// An `--inject` argument that is not a fault, and why.
+#[derive(Debug, thiserror::Error)]
+#[error("--inject '{arg}': {why}")]
+struct InjectError {
+    arg: String,
+    #[source]
+    why: BadInject,
+}
+
 /// `kill:controller@3.5` and friends.
-fn parse_fault(s: &str, cfg: &mut Config) -> Result<(), String> {
-    let (what, when) = s
-        .rsplit_once('@')
-        .ok_or_else(|| format!("--inject '{s}': expected KIND[:PROCESS]@SECONDS[+SECONDS]"))?;
+fn parse_fault(s: &str, cfg: &mut Config) -> Result<(), InjectError> {
+    parse_fault_into(s, cfg).map_err(|why| InjectError {
+        arg: s.to_string(),
+        why,
+    })
+}
+
+fn parse_fault_into(s: &str, cfg: &mut Config) -> Result<(), BadInject> {
+    let (what, when) = s.rsplit_once('@').ok_or(BadInject::Syntax)?;
     let seconds = |v: &str| {
         v.parse()
             .ok()
             .filter(|v: &f64| v.is_finite() && *v >= 0.0)
-            .ok_or_else(|| format!("--inject '{s}': '{v}' is not a time in seconds >= 0"))
+            .ok_or_else(|| BadInject::Seconds(v.to_string()))
     };
     let (at, for_s) = match when.split_once('+') {
         Some((at, d)) => (at, Some(seconds(d)?)),
@@ -183,11 +214,12 @@ fn parse_fault(s: &str, cfg: &mut Config) -> Result<(), String> {
         let cpu = cpu
             .strip_prefix("cpu")
             .and_then(|n| n.parse::<usize>().ok())
-            .ok_or_else(|| format!("--inject '{s}': expected steal:cpuN@SECONDS+SECONDS"))?;
+            .ok_or(BadInject::StealSyntax)?;
         if for_s.is_none() {
-            return Err(format!(
-                "--inject '{s}': a steal needs its duration: steal:cpu{cpu}@{at}+SECONDS"
-            ));
+            return Err(BadInject::StealDuration {
+                cpu,
+                at: at.to_string(),
+            });
         }
         cfg.faults.inject.push(Fault {
             at_s,
@@ -199,13 +231,7 @@ fn parse_fault(s: &str, cfg: &mut Config) -> Result<(), String> {
         return Ok(());
     }
     let (kind, target) = match what.split_once(':') {
-        Some((k, t)) => (
-            k,
-            Some(
-                t.parse::<Process>()
-                    .map_err(|e| format!("--inject '{s}': {e}"))?,
-            ),
-        ),
+        Some((k, t)) => (k, Some(t.parse::<Process>()?)),
         None => (what, None),
     };
     let kind = match (kind, target) {
@@ -222,11 +248,7 @@ fn parse_fault(s: &str, cfg: &mut Config) -> Result<(), String> {
             });
             return Ok(());
         }
-        _ => {
-            return Err(format!(
-                "--inject '{s}': expected kill:PROCESS, stop:PROCESS, steal:cpuN, nan-command or wall"
-            ));
-        }
+        _ => return Err(BadInject::Kind),
     };
     cfg.faults.inject.push(Fault {
         at_s,
@@ -240,7 +262,7 @@ fn parse_fault(s: &str, cfg: &mut Config) -> Result<(), String> {
 
 /// Resolves `realtime.auto_placement` into the CPU of each loop, and checks every CPU the run will
 /// pin something to against the CPUs this process may use (`Config::validate_cpus`).
-fn place_loops(cfg: &mut Config) -> Result<(), String> {
+fn place_loops(cfg: &mut Config) -> Result<(), robot_config::ConfigError> {
     let allowed = rt::priority::allowed_cpus();
     let placed = cfg
         .realtime
@@ -248,7 +270,7 @@ fn place_loops(cfg: &mut Config) -> Result<(), String> {
     for (l, cpu) in placed.iter() {
         cfg.realtime.set_cpu(l, *cpu);
     }
-    cfg.validate_cpus(&allowed).map_err(|e| e.to_string())?;
+    cfg.validate_cpus(&allowed)?;
     if let Some(w) = placement_warning(&placed, allowed.len()) {
         rt::say!("supervisor: warning: {w}");
     }
@@ -352,24 +374,21 @@ fn compare(
 
 /// Both runs' distributions into `file`, drawn by `stack-plot` next to this binary (the supervisor
 /// links no plotting).
-fn draw_compare_plot(a: &Path, b: &Path, file: &Path) -> Result<(), String> {
-    let bin = supervisor::launch::launcher::binary_dir(None)
-        .map_err(|e| e.to_string())?
-        .join("stack-plot");
+fn draw_compare_plot(a: &Path, b: &Path, file: &Path) -> Result<(), supervisor::tools::ToolError> {
+    use supervisor::tools::ToolError;
+    let bin = supervisor::launch::launcher::binary_dir(None)?.join("stack-plot");
     let status = std::process::Command::new(&bin)
         .arg("compare")
         .args([a, b, file])
         .status()
-        .map_err(|e| {
-            format!(
-                "running {}: {e} (cargo build --release builds it)",
-                bin.display()
-            )
+        .map_err(|source| ToolError::Run {
+            bin: bin.display().to_string(),
+            source,
         })?;
-    status
-        .success()
-        .then_some(())
-        .ok_or_else(|| format!("{} ended with {status}", bin.display()))
+    status.success().then_some(()).ok_or(ToolError::Ended {
+        bin: bin.display().to_string(),
+        status,
+    })
 }
 
 /// A run checked before anything starts: nothing started, no thread made yet.
@@ -597,7 +616,10 @@ fn top_command(addr: &str, from: Option<&Path>, print: Option<&str>, for_s: f64)
     let shown = match from {
         Some(path) => {
             robot_config::untrusted::read_bytes(path, robot_config::untrusted::RECORDING_LIMIT)
-                .map_err(|e| format!("{}: {e}", path.display()))
+                .map_err(|source| supervisor::tools::ToolError::Read {
+                    path: path.display().to_string(),
+                    source,
+                })
                 .and_then(|b| top::replay(&b, &path.display().to_string()))
         }
         None if print.is_none() && std::io::stdout().is_terminal() => {

@@ -377,14 +377,10 @@ fn spawn_stealers(opts: &RunOptions) -> Result<Vec<Stealer>, Refusal> {
     cpus.sort_unstable();
     cpus.dedup();
     if !cpus.is_empty() && !opts.realtime() {
-        return Err(Refusal::Steal(
-            "a steal needs a real-time run (its SCHED_FIFO 99 busy loop stands for the hypervisor): \
-             drop --no-rt and realtime.enabled = false"
-                .into(),
-        ));
+        return Err(Refusal::StealNeedsRealTime);
     }
     cpus.into_iter()
-        .map(|c| Stealer::spawn(c).map_err(|e| Refusal::Steal(format!("steal of {e}"))))
+        .map(|c| Stealer::spawn(c).map_err(Refusal::Steal))
         .collect()
 }
 

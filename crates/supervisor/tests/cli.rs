@@ -211,9 +211,7 @@ fn hostile_config_and_report_files_are_refused_at_once() {
     let link = base.join("link.toml");
     std::os::unix::fs::symlink(&good, &link).unwrap();
     let mkfifo = |p: &std::path::Path| {
-        let c = std::ffi::CString::new(p.to_str().unwrap()).unwrap();
-        // SAFETY: mkfifo of a NUL-terminated path.
-        assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+        assert!(Command::new("mkfifo").arg(p).status().unwrap().success());
     };
     let fifo = base.join("fifo.toml");
     mkfifo(&fifo);
@@ -290,10 +288,7 @@ fn run_measured(cmd: &mut Command) -> (std::process::Output, i64) {
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    let (mut status, mut usage) = (0, unsafe { std::mem::zeroed::<libc::rusage>() });
-    // SAFETY: wait4 for our own child, into values we own.
-    let r = unsafe { libc::wait4(child.id() as i32, &mut status, 0, &mut usage) };
-    assert_eq!(r, child.id() as i32);
+    let (status, max_rss_kib) = rt::sys::wait_with_peak_rss(child.id()).unwrap();
     let (mut stdout, mut stderr) = (Vec::new(), Vec::new());
     child
         .stdout
@@ -314,7 +309,26 @@ fn run_measured(cmd: &mut Command) -> (std::process::Output, i64) {
             stdout,
             stderr,
         },
-        usage.ru_maxrss,
+        max_rss_kib,
+    )
+}
+
+/// `supervisor compare A B EXTRA...`: its exit code, stdout and stderr.
+fn compare(
+    a: &std::path::Path,
+    b: &std::path::Path,
+    extra: &[&str],
+) -> (Option<i32>, String, String) {
+    let out = Command::new(BIN)
+        .arg("compare")
+        .args([a, b])
+        .args(extra)
+        .output()
+        .unwrap();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
     )
 }
 
@@ -346,20 +360,7 @@ fn compare_refuses_runs_that_differ_and_gates_on_absolute_limits_and_counts() {
         r["exit_code"] = 3.into();
     });
     let missed = write("missed", &|r| r["counts"]["missed_commands"] = 7.into());
-    let run = |a: &std::path::Path, b: &std::path::Path, extra: &[&str]| {
-        let out = Command::new(BIN)
-            .arg("compare")
-            .args([a, b])
-            .args(extra)
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&out.stderr).into_owned();
-        (
-            out.status.code(),
-            String::from_utf8_lossy(&out.stdout).into_owned(),
-            err,
-        )
-    };
+    let run = compare;
     // Without gates: the table, and the differences as warnings.
     let (code, _, err) = run(&done, &stopped, &[]);
     assert_eq!(code, Some(0), "{err}");

@@ -1,6 +1,8 @@
 //! Support for the system tests and the stack benchmarks: the processes of a run, and the seeded
 //! generator of fault campaigns. The tests themselves live in tests/.
 
+pub mod doc_paths;
+
 use ipc_types::{RunId, RunPrefix};
 use rand::SeedableRng;
 use rand::rngs::StdRng;

@@ -57,33 +57,8 @@ fn connect(addr: &str) -> Client {
     Client::connect(addr, Duration::from_millis(500)).expect("the live view accepts a client")
 }
 
-#[test]
-fn a_foxglove_client_sees_every_channel_at_the_decimated_rate_and_the_events_as_logs() {
-    let _g = serial();
-    let prefix = unique_prefix("live");
-    let args = [
-        "--duration",
-        "7",
-        "--live",
-        "127.0.0.1:0",
-        "--live-rate",
-        "100",
-        "--inject",
-        "kill:estimator@2",
-    ];
-    let mut run = Run::start(&prefix, &args);
-    let addr = live_address(&run);
-    // A stuck client: it subscribes to everything, then never reads again.
-    let mut stuck = connect(&addr);
-    let _ = listen(&mut stuck, Duration::from_millis(800));
-    let mut ws = connect(&addr);
-    let seen = listen(&mut ws, Duration::from_secs(40));
-    run.expect_exit(0, Duration::from_secs(30));
-    let rep = run.report();
-
-    // Read-only: no capability at all (no publishing, services, parameters).
-    let caps = seen.server_info["capabilities"].as_array().unwrap();
-    assert!(caps.is_empty(), "{}", seen.server_info);
+/// Every channel of the recording is advertised with its schema, as recorded.
+fn assert_every_channel_advertised_as_recorded(seen: &Seen) {
     // Every channel of the recording with its schema, as recorded: the stack's messages protobuf
     // (a descriptor set, base64 on the wire), the status JSON with its JSON Schema.
     let advertised = &seen.channels;
@@ -111,6 +86,36 @@ fn a_foxglove_client_sees_every_channel_at_the_decimated_rate_and_the_events_as_
         advertised["/supervisor/events"]["schemaName"],
         "foxglove.Log"
     );
+}
+
+#[test]
+fn a_foxglove_client_sees_every_channel_at_the_decimated_rate_and_the_events_as_logs() {
+    let _g = serial();
+    let prefix = unique_prefix("live");
+    let args = [
+        "--duration",
+        "7",
+        "--live",
+        "127.0.0.1:0",
+        "--live-rate",
+        "100",
+        "--inject",
+        "kill:estimator@2",
+    ];
+    let mut run = Run::start(&prefix, &args);
+    let addr = live_address(&run);
+    // A stuck client: it subscribes to everything, then never reads again.
+    let mut stuck = connect(&addr);
+    let _ = listen(&mut stuck, Duration::from_millis(800));
+    let mut ws = connect(&addr);
+    let seen = listen(&mut ws, Duration::from_secs(40));
+    run.expect_exit(0, Duration::from_secs(30));
+    let rep = run.report();
+
+    // Read-only: no capability at all (no publishing, services, parameters).
+    let caps = seen.server_info["capabilities"].as_array().unwrap();
+    assert!(caps.is_empty(), "{}", seen.server_info);
+    assert_every_channel_advertised_as_recorded(&seen);
 
     // The states at 100 Hz of the plant's 1 kHz: every tenth tick, and at least 90 % of those
     // the plant ran while the client listened (counted by the states' own tick numbers).

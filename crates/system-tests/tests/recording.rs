@@ -192,6 +192,14 @@ fn check_message(topic: &str, v: &serde_json::Value) {
     }
 }
 
+/// Each event but the stalls is a line of `err`.
+fn assert_each_on_stderr(events: &[serde_json::Value], err: &str) {
+    for e in events.iter().filter(|e| e["kind"] != "stall") {
+        let line = format!("supervisor: {}", e["text"].as_str().unwrap());
+        assert!(err.contains(&line), "{line} not on stderr:\n{err}");
+    }
+}
+
 /// The events of a run with two faults, in `events.jsonl`, on stderr and in the recording.
 #[test]
 fn events_are_written_as_they_happen_to_stderr_events_jsonl_and_the_recording() {
@@ -260,11 +268,7 @@ fn events_are_written_as_they_happen_to_stderr_events_jsonl_and_the_recording() 
     let at: Vec<f64> = events.iter().map(|e| e["at_s"].as_f64().unwrap()).collect();
     assert!(at.iter().all(|t| (0.0..4.0).contains(t)), "{at:?}");
     // Each event a line on stderr too (nothing here is held back: a few of each kind).
-    let err = run.stderr();
-    for e in events.iter().filter(|e| e["kind"] != "stall") {
-        let line = format!("supervisor: {}", e["text"].as_str().unwrap());
-        assert!(err.contains(&line), "{line} not on stderr:\n{err}");
-    }
+    assert_each_on_stderr(&events, &run.stderr());
     // And every one in the recording, or counted as dropped there.
     let rec = rep.recording.clone().expect("recording");
     assert_eq!(

@@ -78,34 +78,8 @@ fn nominal_5_s_run_tracks_reports_every_metric_and_leaves_nothing() {
     ] {
         assert!(run.report_dir().join(file).is_file(), "{file} missing");
     }
-    // HdrHistogram's tools read the logs: untagged intervals of compressed V2 histograms.
-    let hlog = std::fs::read_to_string(run.report_dir().join("plant_period.hlog")).unwrap();
-    assert!(!hlog.contains("Tag="), "{hlog}");
-    let mut intervals = 0;
-    let mut recorded = 0;
-    for line in hlog
-        .lines()
-        .filter(|l| l.starts_with(|c: char| c.is_ascii_digit()))
-    {
-        use base64::Engine as _;
-        use hdrhistogram::serialization::Deserializer;
-        let b64 = line.split(',').nth(3).unwrap();
-        let bytes = base64::engine::general_purpose::STANDARD
-            .decode(b64)
-            .unwrap();
-        assert_eq!(&bytes[..4], &0x1c84_9314u32.to_be_bytes(), "{line}");
-        let h: hdrhistogram::Histogram<u64> = Deserializer::new()
-            .deserialize(&mut std::io::Cursor::new(&bytes))
-            .unwrap();
-        intervals += 1;
-        recorded += h.len();
-    }
-    assert!(intervals >= 4, "{hlog}");
     let rep = run.report();
-    assert_eq!(
-        recorded, rep.metrics["plant_period"].count,
-        "intervals vs report"
-    );
+    assert_hlog_holds_every_period(&run.report_dir().join("plant_period.hlog"), &rep);
     let hgrm = std::fs::read_to_string(run.report_dir().join("plant_period.hgrm")).unwrap();
     assert!(hgrm.starts_with("       Value     Percentile TotalCount 1/(1-Percentile)"));
     assert_eq!(
@@ -141,6 +115,38 @@ fn nominal_5_s_run_tracks_reports_every_metric_and_leaves_nothing() {
     assert_eq!((ph.monitor, ph.estimator), (500.0, 500.0));
     assert!(out.contains("monitor 500 us, estimator 500 us"), "{out}");
     assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+/// HdrHistogram's tools read the log at `path`: untagged intervals of compressed V2 histograms, which
+/// hold every period the report counts.
+fn assert_hlog_holds_every_period(path: &std::path::Path, rep: &supervisor::report::RunReport) {
+    // HdrHistogram's tools read the logs: untagged intervals of compressed V2 histograms.
+    let hlog = std::fs::read_to_string(path).unwrap();
+    assert!(!hlog.contains("Tag="), "{hlog}");
+    let mut intervals = 0;
+    let mut recorded = 0;
+    for line in hlog
+        .lines()
+        .filter(|l| l.starts_with(|c: char| c.is_ascii_digit()))
+    {
+        use base64::Engine as _;
+        use hdrhistogram::serialization::Deserializer;
+        let b64 = line.split(',').nth(3).unwrap();
+        let bytes = base64::engine::general_purpose::STANDARD
+            .decode(b64)
+            .unwrap();
+        assert_eq!(&bytes[..4], &0x1c84_9314u32.to_be_bytes(), "{line}");
+        let h: hdrhistogram::Histogram<u64> = Deserializer::new()
+            .deserialize(&mut std::io::Cursor::new(&bytes))
+            .unwrap();
+        intervals += 1;
+        recorded += h.len();
+    }
+    assert!(intervals >= 4, "{hlog}");
+    assert_eq!(
+        recorded, rep.metrics["plant_period"].count,
+        "intervals vs report"
+    );
 }
 
 /// Stacks started at the same instant never sweep each other (a run is alive while its supervisor

@@ -81,7 +81,7 @@ pub fn live_descriptors(max_clients: usize) -> u64 {
 
 /// Raises the soft descriptor limit to the hard one, and checks that what is left covers `needed`
 /// (a run and its live view): refused otherwise, before anything starts, saying how to raise it.
-pub fn reserve_descriptors(needed: u64) -> Result<(), String> {
+pub fn reserve_descriptors(needed: u64) -> Result<(), TooFewDescriptors> {
     let Some(limit) = rt::sys::raise_descriptor_limit() else {
         return Ok(());
     };
@@ -90,11 +90,12 @@ pub fn reserve_descriptors(needed: u64) -> Result<(), String> {
     if free >= needed {
         return Ok(());
     }
-    Err(format!(
-        "the descriptor limit (RLIMIT_NOFILE, soft and hard) is {limit} with {open} open: {free} \
-         left, and a run needs {needed} (its restarts, its report and the live view's clients); \
-         raise it (ulimit -n, or LimitNOFILE= of a systemd unit)"
-    ))
+    Err(TooFewDescriptors {
+        limit,
+        open,
+        free,
+        needed,
+    })
 }
 
 /// Why a child could not be started again after arming, small and `Copy` (the monitor passes it
@@ -217,8 +218,27 @@ pub enum Refusal {
     Report(#[from] ReportError),
     #[error("drawing the run's random id: {0}")]
     Random(std::io::Error),
-    #[error("faults.inject: {0}")]
-    Steal(String),
+    #[error(
+        "faults.inject: a steal needs a real-time run (its SCHED_FIFO 99 busy loop stands for the \
+         hypervisor): drop --no-rt and realtime.enabled = false"
+    )]
+    StealNeedsRealTime,
+    #[error("faults.inject: steal of {0}")]
+    Steal(#[source] rt::steal::StealError),
+}
+
+/// Too few descriptors left for a run: refused before anything starts.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "the descriptor limit (RLIMIT_NOFILE, soft and hard) is {limit} with {open} open: {free} left, \
+     and a run needs {needed} (its restarts, its report and the live view's clients); raise it \
+     (ulimit -n, or LimitNOFILE= of a systemd unit)"
+)]
+pub struct TooFewDescriptors {
+    pub limit: u64,
+    pub open: u64,
+    pub free: u64,
+    pub needed: u64,
 }
 
 /// Before anything starts: stale runs cleaned (refused when a run of this prefix is active), a fresh

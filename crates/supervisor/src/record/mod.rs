@@ -24,11 +24,8 @@ pub use live::{Live, LiveReport};
 type Result<T> = std::result::Result<T, ReportError>;
 
 /// An MCAP or JSON error of the recording.
-fn mcap_err(e: impl std::error::Error) -> ReportError {
-    match e.source() {
-        Some(cause) => ReportError::encode("run.mcap")(&format!("{e}: {cause}")),
-        None => ReportError::encode("run.mcap")(&e),
-    }
+fn mcap_err(e: impl std::error::Error + Send + Sync + 'static) -> ReportError {
+    ReportError::encode("run.mcap")(e)
 }
 
 /// One recorded message, with the supervisor's receive time (CLOCK_MONOTONIC, ns).
@@ -180,7 +177,7 @@ pub struct Protos {
 }
 
 impl Protos {
-    pub fn new() -> std::result::Result<Protos, String> {
+    pub fn new() -> std::result::Result<Protos, proto::SchemaError> {
         Ok(Protos {
             state: ProtoSchema::of::<PlantState>()?,
             command: ProtoSchema::of::<ControlCommand>()?,
@@ -221,7 +218,7 @@ impl Protos {
 }
 
 /// Each channel's schema (see [`Protos::schemas`]).
-pub fn schemas() -> std::result::Result<[ChannelSchema; N], String> {
+pub fn schemas() -> std::result::Result<[ChannelSchema; N], proto::SchemaError> {
     Ok(Protos::new()?.schemas())
 }
 
@@ -296,7 +293,7 @@ pub(crate) fn spawn(
     let sink = file
         .try_clone()
         .map_err(ReportError::io("duplicating the fd of", "run.mcap".into()))?;
-    let protos = Protos::new().map_err(|e| ReportError::encode("run.mcap")(&e))?;
+    let protos = Protos::new().map_err(ReportError::encode("run.mcap"))?;
     let (w, ids) = start_file(file, protos.schemas())?;
     let (tx, rx) = sync_channel::<Rec>(CAPACITY);
     let thread = std::thread::Builder::new()
@@ -536,9 +533,13 @@ fn write_all(
                     live::Level::Error => "safe-stop",
                     _ => "phase",
                 };
+                // To the live clients only: the file holds every event already, each one a line
+                // of events.jsonl too, and the last word repeats the last of them.
                 let line = json!({"kind": kind, "text": text}).to_string();
                 let log = as_log(&line, at + out.offset).to_string();
-                out.write(EVENTS, *at, log.as_bytes())?;
+                if let Some(l) = &mut out.live {
+                    l.log(EVENTS, at + out.offset, log.as_bytes());
+                }
                 out.last_word = Some((*level, text.clone()));
                 continue;
             }

@@ -134,9 +134,9 @@ fn draw_latency_png(opts: &RunOptions, title: &str, sampled: bool) -> Result<boo
         .status()
         .map_err(ReportError::io("running", bin.display().to_string()))?;
     if !status.success() {
-        return Err(ReportError::Encode {
-            what: "latency.png",
-            cause: format!("{} ended with {status}", bin.display()),
+        return Err(ReportError::Plot {
+            bin: bin.display().to_string(),
+            status,
         });
     }
     Ok(true)

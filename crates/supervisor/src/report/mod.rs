@@ -33,11 +33,35 @@ pub enum ReportError {
     #[error("report directory {path} {why}")]
     Refused { path: String, why: String },
     #[error("{path} is not a report of this stack: {cause}")]
-    NotAReport { path: String, cause: String },
-    #[error("{what}: {cause}")]
-    Encode { what: &'static str, cause: String },
+    NotAReport {
+        path: String,
+        #[source]
+        cause: serde_json::Error,
+    },
+    #[error("{what}: {}", chain(cause.as_ref()))]
+    Encode {
+        what: &'static str,
+        #[source]
+        cause: Box<dyn std::error::Error + Send + Sync>,
+    },
+    #[error("latency.png: {bin} ended with {status}")]
+    Plot {
+        bin: String,
+        status: std::process::ExitStatus,
+    },
     #[error("{0}")]
     Threshold(String),
+}
+
+/// An error and each of its sources, `: `-separated (an MCAP error says little without its cause).
+fn chain(e: &(dyn std::error::Error + 'static)) -> String {
+    let mut text = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        text += &format!(": {c}");
+        cause = c.source();
+    }
+    text
 }
 
 impl ReportError {
@@ -46,10 +70,12 @@ impl ReportError {
         move |cause| ReportError::Io { what, path, cause }
     }
     /// An encoding error (JSON, MCAP) of `what`.
-    pub fn encode(what: &'static str) -> impl FnOnce(&dyn std::fmt::Display) -> Self {
+    pub fn encode<E: Into<Box<dyn std::error::Error + Send + Sync>>>(
+        what: &'static str,
+    ) -> impl FnOnce(E) -> Self {
         move |cause| ReportError::Encode {
             what,
-            cause: cause.to_string(),
+            cause: cause.into(),
         }
     }
 }
@@ -556,8 +582,8 @@ impl RunReport {
     }
 
     pub fn write_json(&self, dir: &ReportDir) -> Result<(), ReportError> {
-        let text = serde_json::to_string_pretty(self)
-            .map_err(|e| ReportError::encode("report.json")(&e))?;
+        let text =
+            serde_json::to_string_pretty(self).map_err(ReportError::encode("report.json"))?;
         dir.write("report.json", text.as_bytes())
     }
 }

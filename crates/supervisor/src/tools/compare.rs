@@ -156,10 +156,21 @@ fn duration_ns(s: &str) -> Option<f64> {
     (v.is_finite() && v >= 0.0).then_some(v * scale)
 }
 
+/// A `--fail-if` gate that is not one, and why.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("--fail-if '{gate}': {why}")]
+pub struct BadGate {
+    pub gate: String,
+    pub why: String,
+}
+
 impl std::str::FromStr for Threshold {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        let bad = |why: &str| format!("--fail-if '{s}': {why}");
+    type Err = BadGate;
+    fn from_str(s: &str) -> Result<Self, BadGate> {
+        let bad = |why: &str| BadGate {
+            gate: s.to_string(),
+            why: why.to_string(),
+        };
         let (left, right) = s.split_once('>').ok_or_else(|| bad(USAGE))?;
         let right = right.trim();
         let Some((metric, percentile)) = left.split_once(':') else {
@@ -253,9 +264,9 @@ pub fn read_report(dir: &Path) -> Result<Compared, ReportError> {
     let file = robot_config::untrusted::open_file(&p, robot_config::untrusted::REPORT_LIMIT)
         .map_err(ReportError::io("reading", p.display().to_string()))?;
     let reader = std::io::BufReader::new(file.take(robot_config::untrusted::REPORT_LIMIT));
-    serde_json::from_reader(reader).map_err(|e| ReportError::NotAReport {
+    serde_json::from_reader(reader).map_err(|cause| ReportError::NotAReport {
         path: p.display().to_string(),
-        cause: e.to_string(),
+        cause,
     })
 }
 

@@ -10,6 +10,7 @@ use std::time::Duration;
 
 use serde_json::{Value, json};
 
+use super::ToolError;
 use crate::record::Decoder;
 use tungstenite::client::IntoClientRequest;
 use tungstenite::stream::MaybeTlsStream;
@@ -40,20 +41,29 @@ pub struct Client {
 
 impl Client {
     /// Connects to `ws://addr` (reads wait at most `timeout`).
-    pub fn connect(addr: &str, timeout: Duration) -> Result<Client, String> {
+    pub fn connect(addr: &str, timeout: Duration) -> Result<Client, ToolError> {
+        let connect = |e: tungstenite::Error| ToolError::Connect {
+            addr: addr.to_string(),
+            source: Box::new(e),
+        };
         let mut req = format!("ws://{addr}")
             .into_client_request()
-            .map_err(|e| format!("ws://{addr}: {e}"))?;
+            .map_err(connect)?;
         let proto = SUBPROTOCOL.parse().expect("a valid header value");
         req.headers_mut().insert("Sec-WebSocket-Protocol", proto);
-        let (mut ws, resp) = tungstenite::connect(req).map_err(|e| format!("ws://{addr}: {e}"))?;
+        let (mut ws, resp) = tungstenite::connect(req).map_err(connect)?;
         let agreed = resp.headers().get("Sec-WebSocket-Protocol");
         if agreed.is_none_or(|p| p != SUBPROTOCOL) {
-            return Err(format!("ws://{addr} does not speak {SUBPROTOCOL}"));
+            return Err(ToolError::Protocol {
+                addr: addr.to_string(),
+            });
         }
         if let MaybeTlsStream::Plain(s) = ws.get_mut() {
             s.set_read_timeout(Some(timeout))
-                .map_err(|e| format!("ws://{addr}: {e}"))?;
+                .map_err(|source| ToolError::Socket {
+                    addr: addr.to_string(),
+                    source,
+                })?;
         }
         Ok(Client {
             ws,

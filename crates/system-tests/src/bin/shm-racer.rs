@@ -9,7 +9,7 @@
 //! Usage: shm-racer PREFIX DIR...
 
 use std::collections::BTreeSet;
-use std::ffi::CString;
+use std::os::fd::{AsFd as _, OwnedFd};
 use std::os::unix::fs::OpenOptionsExt as _;
 use std::sync::{Arc, Mutex};
 
@@ -80,15 +80,14 @@ struct Got {
 }
 
 /// Blocks on the inotify fd and tries each event's file at once.
-fn watch(ino: i32, dirs: Vec<String>, prefix: String, got: Arc<Mutex<Got>>) {
+fn watch(ino: OwnedFd, dirs: Vec<String>, prefix: String, got: Arc<Mutex<Got>>) {
     let mut buf = [0u8; 4096];
     loop {
-        // SAFETY: read into a buffer this function owns.
-        let n = unsafe { libc::read(ino, buf.as_mut_ptr().cast(), buf.len()) };
-        if n <= 0 {
-            return;
-        }
-        for (wd, name) in events(&buf[..n as usize]) {
+        let n = match rustix::io::read(&ino, &mut buf) {
+            Ok(n) if n > 0 => n,
+            _ => return,
+        };
+        for (wd, name) in events(&buf[..n]) {
             if let Some(d) = dirs.get((wd as usize).wrapping_sub(1))
                 && name.starts_with(prefix.as_str())
             {
@@ -104,32 +103,40 @@ fn main() {
         eprintln!("usage: shm-racer PREFIX DIR...");
         std::process::exit(2);
     };
-    // SAFETY: plain inotify calls.
-    let ino = unsafe { libc::inotify_init1(0) };
+    use rustix::fs::inotify;
+    let ino = match inotify::init(inotify::CreateFlags::CLOEXEC) {
+        Ok(fd) => fd,
+        Err(e) => {
+            eprintln!("shm-racer: inotify: {e}");
+            std::process::exit(2);
+        }
+    };
+    let mask =
+        inotify::WatchFlags::CREATE | inotify::WatchFlags::ATTRIB | inotify::WatchFlags::MOVED_TO;
     for d in dirs {
-        let c = CString::new(d.as_str()).unwrap_or_default();
-        let mask = libc::IN_CREATE | libc::IN_ATTRIB | libc::IN_MOVED_TO;
-        // SAFETY: as above, with a NUL-terminated path.
-        if unsafe { libc::inotify_add_watch(ino, c.as_ptr(), mask) } >= 0 {
-            println!("watching {d}");
-        } else {
-            println!("cannot watch {d}: {}", std::io::Error::last_os_error());
+        match inotify::add_watch(&ino, d.as_str(), mask) {
+            Ok(_) => println!("watching {d}"),
+            Err(e) => println!("cannot watch {d}: {e}"),
         }
     }
     let got = Arc::new(Mutex::new(Got::default()));
     let (g, ds, p) = (got.clone(), dirs.to_vec(), prefix.clone());
     std::thread::spawn(move || watch(ino, ds, p, g));
     let mut reached = BTreeSet::new();
-    let mut stdin = libc::pollfd {
-        fd: 0,
-        events: libc::POLLIN,
-        revents: 0,
+    let stdin = std::io::stdin();
+    let stdin = stdin.as_fd();
+    let one_ms = rustix::time::Timespec {
+        tv_sec: 0,
+        tv_nsec: 1_000_000,
     };
     let mut buf = [0u8; 64];
     for round in 0u64.. {
-        // SAFETY: poll and read on stdin with a buffer this function owns.
-        if unsafe { libc::poll(&mut stdin, 1, 1) } > 0
-            && unsafe { libc::read(0, buf.as_mut_ptr().cast(), buf.len()) } <= 0
+        let mut fds = [rustix::event::PollFd::new(
+            &stdin,
+            rustix::event::PollFlags::IN,
+        )];
+        if rustix::event::poll(&mut fds, Some(&one_ms)).unwrap_or(0) > 0
+            && rustix::io::read(stdin, &mut buf).map_or(true, |n| n == 0)
         {
             break;
         }

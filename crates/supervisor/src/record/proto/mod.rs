@@ -58,11 +58,11 @@ pub struct ProtoSchema {
 impl ProtoSchema {
     /// The protobuf of `T`, from its JSON Schema: a flat object of numbers, integers, booleans,
     /// string enums, nullable integers and arrays of those (what the recorded messages are).
-    pub fn of<T: schemars::JsonSchema>() -> Result<ProtoSchema, String> {
+    pub fn of<T: schemars::JsonSchema>() -> Result<ProtoSchema, SchemaError> {
         ProtoSchema::from_json_schema(&schemars::schema_for!(T).to_value())
     }
 
-    fn from_json_schema(schema: &Value) -> Result<ProtoSchema, String> {
+    fn from_json_schema(schema: &Value) -> Result<ProtoSchema, SchemaError> {
         let title = schema["title"].as_str().ok_or("a schema without a title")?;
         let props = schema["properties"]
             .as_object()
@@ -75,7 +75,7 @@ impl ProtoSchema {
         fields.sort_by_key(|f| f.number);
         if let Some(w) = fields.windows(2).find(|w| w[0].number == w[1].number) {
             let (a, b, n) = (&w[0].name, &w[1].name, w[0].number);
-            return Err(format!("{title}: fields {a} and {b} both have number {n}"));
+            return Err(format!("{title}: fields {a} and {b} both have number {n}").into());
         }
         let comments = |v: &Value| v["description"].as_str().map(str::to_string);
         let described: Vec<Option<String>> =
@@ -127,7 +127,7 @@ impl ProtoSchema {
 pub const FIELD_NUMBER: &str = "x-protobuf-field";
 
 /// A field of the JSON Schema `p` as the protobuf field of the number it declares.
-fn field_of(name: &str, p: &Value) -> Result<Field, String> {
+fn field_of(name: &str, p: &Value) -> Result<Field, SchemaError> {
     let number = (p[FIELD_NUMBER].as_u64())
         .filter(|n| (1..=536_870_911).contains(n) && !(19_000..=19_999).contains(n))
         .ok_or_else(|| {
@@ -145,7 +145,7 @@ fn field_of(name: &str, p: &Value) -> Result<Field, String> {
     let of = if repeated { &p["items"] } else { p };
     let kind = scalar_of(of).map_err(|e| format!("field {name}: {e}"))?;
     if optional && repeated {
-        return Err(format!("field {name}: a nullable array"));
+        return Err(format!("field {name}: a nullable array").into());
     }
     Ok(Field {
         name: name.to_string(),
@@ -156,7 +156,7 @@ fn field_of(name: &str, p: &Value) -> Result<Field, String> {
     })
 }
 
-fn scalar_of(p: &Value) -> Result<Kind, String> {
+fn scalar_of(p: &Value) -> Result<Kind, SchemaError> {
     if let Some(names) = p["enum"].as_array() {
         let names: Option<Vec<String>> = names.iter().map(|n| Some(n.as_str()?.into())).collect();
         return names.map(Kind::Enum).ok_or("an enum of non-strings".into());
@@ -173,7 +173,7 @@ fn scalar_of(p: &Value) -> Result<Kind, String> {
         ("boolean", _) => Ok(Kind::Bool),
         ("integer", Some("uint64")) => Ok(Kind::Uint64),
         ("integer", Some("uint32" | "uint16" | "uint8")) => Ok(Kind::Uint32),
-        (t, f) => Err(format!("no protobuf type for {t} ({f:?})")),
+        (t, f) => Err(format!("no protobuf type for {t} ({f:?})").into()),
     }
 }
 
@@ -278,6 +278,23 @@ fn enum_wrapper(name: &str, names: &[String]) -> DescriptorProto {
     }
 }
 
+/// A type whose JSON Schema has no protobuf form, or a recorded schema that does not decode.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct SchemaError(String);
+
+impl From<String> for SchemaError {
+    fn from(s: String) -> Self {
+        SchemaError(s)
+    }
+}
+
+impl From<&str> for SchemaError {
+    fn from(s: &str) -> Self {
+        SchemaError(s.to_string())
+    }
+}
+
 /// A message that does not fit its schema (a programming error: the schema is the type's own).
 #[derive(Debug)]
 pub struct ProtoError(String);
@@ -306,7 +323,7 @@ pub struct Decoder(Option<prost_reflect::MessageDescriptor>);
 
 impl Decoder {
     /// The decoder of a channel whose schema is `name`, in `encoding`, with `data`.
-    pub fn new(name: &str, encoding: &str, data: &[u8]) -> Result<Decoder, String> {
+    pub fn new(name: &str, encoding: &str, data: &[u8]) -> Result<Decoder, SchemaError> {
         match encoding {
             "protobuf" => {
                 let pool = prost_reflect::DescriptorPool::decode(data)
@@ -320,7 +337,7 @@ impl Decoder {
     }
 
     /// The decoder of a recorded MCAP channel (no schema: JSON).
-    pub fn for_channel(ch: &mcap::Channel) -> Result<Decoder, String> {
+    pub fn for_channel(ch: &mcap::Channel) -> Result<Decoder, SchemaError> {
         match &ch.schema {
             Some(s) => Decoder::new(&s.name, &s.encoding, &s.data),
             None => Ok(Decoder(None)),

@@ -100,6 +100,7 @@ fn a_schema_that_protobuf_cannot_hold_is_refused_by_name() {
     let refused = |props: Value, why: &str| {
         let s = serde_json::json!({"title": "Bad", "properties": props});
         let e = ProtoSchema::from_json_schema(&s).unwrap_err();
+        let e = e.to_string();
         assert!(e.contains("Bad") && e.contains(why), "{e}");
     };
     let n = FIELD_NUMBER;

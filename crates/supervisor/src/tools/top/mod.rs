@@ -11,6 +11,7 @@ use std::time::{Duration, Instant};
 use ratatui::Terminal;
 use ratatui::backend::TestBackend;
 
+use crate::tools::ToolError;
 use crate::tools::foxglove_client::{Client, Received};
 pub use model::Dashboard;
 
@@ -30,9 +31,12 @@ pub fn render_text(d: &Dashboard, width: u16, height: u16) -> String {
 
 /// The dashboard at the end of a recording (run.mcap's bytes), read with the mcap crate's
 /// streaming reader (so a recording cut by a crash reads to its last complete chunk).
-pub fn replay(bytes: &[u8], source: &str) -> Result<Dashboard, String> {
+pub fn replay(bytes: &[u8], source: &str) -> Result<Dashboard, ToolError> {
     let mut d = Dashboard::new(source);
-    let stream = mcap::MessageStream::new(bytes).map_err(|e| format!("{source}: {e}"))?;
+    let stream = mcap::MessageStream::new(bytes).map_err(|e| ToolError::Recording {
+        path: source.to_string(),
+        source: e,
+    })?;
     let mut decoders = std::collections::BTreeMap::new();
     for m in stream {
         let Ok(m) = m else { break };
@@ -49,7 +53,7 @@ pub fn replay(bytes: &[u8], source: &str) -> Result<Dashboard, String> {
 
 /// The dashboard of the stack whose live view is at `addr`, after `for_at_most` (or once the run
 /// ends), without a terminal.
-pub fn snapshot(addr: &str, for_at_most: Duration) -> Result<Dashboard, String> {
+pub fn snapshot(addr: &str, for_at_most: Duration) -> Result<Dashboard, ToolError> {
     let mut c = Client::connect(addr, Duration::from_millis(100))?;
     let mut d = Dashboard::new(&format!("ws://{addr}"));
     let t0 = Instant::now();
@@ -75,7 +79,7 @@ fn feed(c: &mut Client, d: &mut Dashboard) -> bool {
 }
 
 /// The live dashboard on this terminal until `q` (or Esc, or Ctrl-C); redrawn 10 times a second.
-pub fn attach(addr: &str) -> Result<(), String> {
+pub fn attach(addr: &str) -> Result<(), ToolError> {
     use ratatui::crossterm::event::{self, Event, KeyCode, KeyModifiers};
     let mut c = Client::connect(addr, Duration::from_millis(20))?;
     let mut d = Dashboard::new(&format!("ws://{addr}"));
@@ -86,7 +90,7 @@ pub fn attach(addr: &str) -> Result<(), String> {
             feed(&mut c, &mut d);
         }
         if let Err(e) = terminal.draw(|f| view::draw(f, &d)) {
-            break Err(e.to_string());
+            break Err(ToolError::Terminal(e));
         }
         let wait = if d.ended { 100 } else { 0 };
         if event::poll(Duration::from_millis(wait)).unwrap_or(false)
