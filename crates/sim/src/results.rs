@@ -283,6 +283,43 @@ fn ensemble_table(torque: &[Summary], force: &[Summary]) -> String {
     t
 }
 
+/// The sub-step counts compared with the default (preset, sub-steps per period).
+const SUBSTEPS: [(Preset, u32); 4] = [
+    (Preset::Paper, 2),
+    (Preset::Paper, 10),
+    (Preset::Default, 2),
+    (Preset::Default, 10),
+];
+
+/// Every case, in the order [`render`] splits them: the presets, f_d the other way for `default`
+/// and `paper`, the five stress scenarios, the sub-steps, the two ensembles of the chaotic case.
+fn cases() -> Vec<Config> {
+    use robot_config::DesiredForce::{Estimated, Model};
+    let with_force = |p: Preset, f: robot_config::DesiredForce| {
+        let mut c = preset(p);
+        c.controller.desired_force = f;
+        c
+    };
+    let with_substeps = |p: Preset, n: u32| {
+        let mut c = preset(p);
+        c.timing.rk4_substeps = n;
+        c
+    };
+    let mut cfgs: Vec<Config> = PRESETS.iter().map(|(_, p)| preset(*p)).collect();
+    cfgs.push(with_force(Preset::Default, Model));
+    cfgs.push(with_force(Preset::Paper, Estimated));
+    cfgs.push(scenario(WALL_SENSED, |_| {}));
+    cfgs.push(scenario(WALL_UNSENSED, |_| {}));
+    cfgs.push(scenario(WALL_UNSENSED, unlimited));
+    cfgs.push(scenario(VERTICAL_PAYLOAD, |_| {}));
+    cfgs.push(scenario(VERTICAL_PAYLOAD, unlimited));
+    cfgs.extend(SUBSTEPS.iter().map(|(p, n)| with_substeps(*p, *n)));
+    for hold in [DriveHold::Torque, DriveHold::Force] {
+        cfgs.extend(PERTURBATIONS.map(|k| vertical_paper(k, hold)));
+    }
+    cfgs
+}
+
 /// The whole generated block, markers included.
 pub fn render() -> String {
     let desired = [
@@ -298,35 +335,8 @@ pub fn render() -> String {
         "`vertical-payload`, 50 N m",
         "`vertical-payload`, unlimited",
     ];
-    let substeps = [
-        (Preset::Paper, 2),
-        (Preset::Paper, 10),
-        (Preset::Default, 2),
-        (Preset::Default, 10),
-    ];
-    let with_force = |p: Preset, f: robot_config::DesiredForce| {
-        let mut c = preset(p);
-        c.controller.desired_force = f;
-        c
-    };
-    let with_substeps = |p: Preset, n: u32| {
-        let mut c = preset(p);
-        c.timing.rk4_substeps = n;
-        c
-    };
-    use robot_config::DesiredForce::{Estimated, Model};
-    let mut cfgs: Vec<Config> = PRESETS.iter().map(|(_, p)| preset(*p)).collect();
-    cfgs.push(with_force(Preset::Default, Model));
-    cfgs.push(with_force(Preset::Paper, Estimated));
-    cfgs.push(scenario(WALL_SENSED, |_| {}));
-    cfgs.push(scenario(WALL_UNSENSED, |_| {}));
-    cfgs.push(scenario(WALL_UNSENSED, unlimited));
-    cfgs.push(scenario(VERTICAL_PAYLOAD, |_| {}));
-    cfgs.push(scenario(VERTICAL_PAYLOAD, unlimited));
-    cfgs.extend(substeps.iter().map(|(p, n)| with_substeps(*p, *n)));
-    for hold in [DriveHold::Torque, DriveHold::Force] {
-        cfgs.extend(PERTURBATIONS.map(|k| vertical_paper(k, hold)));
-    }
+    let substeps = SUBSTEPS;
+    let cfgs = cases();
     let s = run_all(cfgs.into_iter().map(|cfg| Case { cfg }).collect());
     let (presets, rest) = s.split_at(PRESETS.len());
     let (alt, rest) = rest.split_at(2);
