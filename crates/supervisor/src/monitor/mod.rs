@@ -239,7 +239,12 @@ impl<'a> Monitor<'a> {
     /// The plant's real-time factor and the monitor's duty cycle over the newest window: a warning
     /// to the report thread, or the trip of a stop.
     fn judge_real_time(&mut self, now: u64) -> Option<Trip> {
-        match self.real_time.on_tick(now, self.plant_tick, self.tick)? {
+        let ticks = [
+            self.plant_tick,
+            self.tick,
+            self.obs.counts.profiles_received,
+        ];
+        match self.real_time.on_tick(now, ticks)? {
             v @ Verdict::Warning { .. } => {
                 let _ = self
                     .report

@@ -1,11 +1,16 @@
-//! How fast the stack really runs, pure: the plant's real-time factor (its executed ticks times its
-//! period over wall-clock time) and the monitor's duty cycle (its executed ticks times its period over
-//! wall-clock time), each over a sliding window of `safety.real_time_window_ms`. Under
-//! `timing.overrun = "pause"` a stall trips no deadline, by design; this is what still notices a plant
-//! or a monitor slowed to a crawl (stopped 50 of every 60 ms, or throttled by a CPU quota), which no
-//! stall alone betrays. Below `safety.real_time_warning` a warning (once, re-armed when it recovers);
-//! below `safety.real_time_stop` a safe stop. Fixed-size and allocation-free (the monitor calls it
-//! every tick); the clock is an argument.
+//! How fast the stack really runs, pure, over a sliding window of `safety.real_time_window_ms`:
+//! - the plant's real-time factor: its executed ticks against the monitor's, which shares its CPU
+//!   (`realtime.auto_placement`), so a stall of that CPU or of the whole machine, which pauses both
+//!   and harms nothing under `timing.overrun = "pause"`, is not counted against the plant, while a
+//!   plant stopped 50 of every 60 ms, or throttled by a CPU quota, is;
+//! - the monitor's duty cycle: its executed ticks over wall-clock time, judged only while the
+//!   estimator, on the other CPU, ran in real time over the same window (else the whole machine lost
+//!   the time, and the stalls already say so).
+//!
+//! Under `pause` a stall trips no deadline, by design; this is what still notices a plant or a
+//! monitor slowed to a crawl, which no stall alone betrays. Below `safety.real_time_warning` a warning
+//! (once, re-armed when it recovers); below `safety.real_time_stop` a safe stop. Fixed-size and
+//! allocation-free (the monitor calls it every tick); the clock is an argument.
 
 use robot_config::Config;
 use robot_config::units::ms_to_ns;
@@ -81,16 +86,21 @@ impl Verdict {
 #[derive(Clone, Copy, Debug, Default)]
 struct Sample {
     wall_ns: u64,
-    /// Ticks executed, each the judged loop's period: [plant, monitor].
-    ticks: [u64; 2],
+    /// Ticks executed, each its loop's period: [plant, monitor, estimator].
+    ticks: [u64; 3],
 }
+
+/// The loops' indices in a sample.
+const PLANT: usize = 0;
+const MONITOR: usize = 1;
+const ESTIMATOR: usize = 2;
 
 /// The judge of both.
 #[derive(Clone, Debug)]
 pub struct RealTimeJudge {
     window_ns: u64,
     step_ns: u64,
-    periods_ns: [u64; 2],
+    periods_ns: [u64; 3],
     warning: f64,
     stop: f64,
     slots: [Sample; SLOTS],
@@ -105,13 +115,18 @@ pub struct RealTimeJudge {
 }
 
 impl RealTimeJudge {
-    /// The judge of a run of `cfg` whose monitor ticks every `monitor_period_ns`.
+    /// The judge of a run of `cfg` whose monitor ticks every `monitor_period_ns` (the estimator's
+    /// ticks are its profiles, one per `timing.estimator_period`).
     pub fn new(cfg: &Config, monitor_period_ns: u64) -> Self {
         let window_ns = ms_to_ns(cfg.safety.real_time_window_ms).max(1);
         RealTimeJudge {
             window_ns,
             step_ns: (window_ns / STEPS as u64).max(1),
-            periods_ns: [cfg.timing.period_ns(), monitor_period_ns],
+            periods_ns: [
+                cfg.timing.period_ns(),
+                monitor_period_ns,
+                cfg.timing.estimator_period_ns(),
+            ],
             warning: cfg.safety.real_time_warning,
             stop: cfg.safety.real_time_stop,
             slots: [Sample::default(); SLOTS],
@@ -124,17 +139,13 @@ impl RealTimeJudge {
         }
     }
 
-    /// One monitor tick at `now_ns`, with the plant's and the monitor's executed ticks so far: the
-    /// verdict of the window that ended, if one did and says something (a stop before a warning).
-    pub fn on_tick(
-        &mut self,
-        now_ns: u64,
-        plant_ticks: u64,
-        monitor_ticks: u64,
-    ) -> Option<Verdict> {
+    /// One monitor tick at `now_ns`, with the plant's, the monitor's and the estimator's executed
+    /// ticks so far: the verdict of the window that ended, if one did and says something (a stop
+    /// before a warning).
+    pub fn on_tick(&mut self, now_ns: u64, ticks: [u64; 3]) -> Option<Verdict> {
         let s = Sample {
             wall_ns: now_ns,
-            ticks: [plant_ticks, monitor_ticks],
+            ticks,
         };
         self.first.get_or_insert(s);
         self.last = s;
@@ -146,7 +157,9 @@ impl RealTimeJudge {
         let mut verdict = None;
         for j in Judged::ALL {
             let i = j as usize;
-            let f = self.factor(then, s, i);
+            let Some(f) = self.judged(then, s, j) else {
+                continue;
+            };
             self.worst[i] = self.worst[i].min(f);
             if f < self.stop {
                 return Some(Verdict::Stop {
@@ -172,20 +185,35 @@ impl RealTimeJudge {
         verdict
     }
 
-    /// Over the whole run so far: [plant's real-time factor, monitor's duty cycle].
+    /// Over the whole run so far: [plant's real-time factor, monitor's duty cycle] (1 where it
+    /// could not be judged).
     pub fn overall(&self) -> [f64; 2] {
         match self.first {
             Some(first) if self.last.wall_ns > first.wall_ns => {
-                [0, 1].map(|i| self.factor(first, self.last, i))
+                Judged::ALL.map(|j| self.judged(first, self.last, j).unwrap_or(1.0))
             }
             _ => [1.0; 2],
         }
     }
 
-    fn factor(&self, then: Sample, now: Sample, i: usize) -> f64 {
-        let wall = now.wall_ns.saturating_sub(then.wall_ns).max(1) as f64;
-        let ran = now.ticks[i].saturating_sub(then.ticks[i]) as f64 * self.periods_ns[i] as f64;
-        ran / wall
+    /// What `j` ran at between `then` and `now` (None: it cannot be told; see the module's doc).
+    fn judged(&self, then: Sample, now: Sample, j: Judged) -> Option<f64> {
+        match j {
+            Judged::Plant => {
+                let monitor = self.ran_ns(then, now, MONITOR);
+                (monitor > 0.0).then(|| self.ran_ns(then, now, PLANT) / monitor)
+            }
+            Judged::Monitor => {
+                let wall = now.wall_ns.saturating_sub(then.wall_ns).max(1) as f64;
+                let estimator = self.ran_ns(then, now, ESTIMATOR) / wall;
+                (estimator >= self.warning).then(|| self.ran_ns(then, now, MONITOR) / wall)
+            }
+        }
+    }
+
+    /// The time loop `i` executed between `then` and `now`: its ticks times its period, ns.
+    fn ran_ns(&self, then: Sample, now: Sample, i: usize) -> f64 {
+        now.ticks[i].saturating_sub(then.ticks[i]) as f64 * self.periods_ns[i] as f64
     }
 
     fn push(&mut self, s: Sample) {
@@ -212,22 +240,26 @@ mod tests {
         RealTimeJudge::new(&Config::default(), MS)
     }
 
-    /// Feeds `ms` of 1 ms monitor ticks from `t` where the plant runs `plant_runs(t)`; every verdict.
+    /// Feeds `ms` of 1 ms monitor ticks from `t` where the plant runs `plant_runs(t)` (the
+    /// estimator ticks every 10 ms); every verdict.
     fn run(
         j: &mut RealTimeJudge,
         t: &mut u64,
-        ticks: &mut [u64; 2],
+        ticks: &mut [u64; 3],
         ms: u64,
         plant_runs: impl Fn(u64) -> bool,
     ) -> Vec<Verdict> {
         let mut out = Vec::new();
         for _ in 0..ms {
             *t += MS;
-            ticks[1] += 1;
+            ticks[MONITOR] += 1;
             if plant_runs(*t / MS) {
-                ticks[0] += 1;
+                ticks[PLANT] += 1;
             }
-            out.extend(j.on_tick(*t, ticks[0], ticks[1]));
+            if (*t / MS).is_multiple_of(10) {
+                ticks[ESTIMATOR] += 1;
+            }
+            out.extend(j.on_tick(*t, *ticks));
         }
         out
     }
@@ -235,7 +267,7 @@ mod tests {
     #[test]
     fn a_plant_in_real_time_says_nothing_and_its_factor_is_one() {
         let mut j = judge();
-        let (mut t, mut k) = (0, [0, 0]);
+        let (mut t, mut k) = (0, [0, 0, 0]);
         assert!(run(&mut j, &mut t, &mut k, 5000, |_| true).is_empty());
         let [plant, monitor] = j.overall();
         assert!((plant - 1.0).abs() < 1e-3 && (monitor - 1.0).abs() < 1e-3);
@@ -245,7 +277,7 @@ mod tests {
     #[test]
     fn a_plant_stopped_50_of_every_60_ms_is_stopped_within_a_window() {
         let mut j = judge();
-        let (mut t, mut k) = (0, [0, 0]);
+        let (mut t, mut k) = (0, [0, 0, 0]);
         run(&mut j, &mut t, &mut k, 2000, |_| true);
         let v = run(&mut j, &mut t, &mut k, 4000, |ms| ms % 60 >= 50);
         let stop = v.iter().position(|v| matches!(v, Verdict::Stop { .. }));
@@ -269,27 +301,71 @@ mod tests {
         );
     }
 
-    #[test]
-    fn one_300_ms_stall_of_everything_warns_and_does_not_stop() {
+    /// The machine stops `stall_ms` at 2 s (every loop pauses, and each then skips the ticks it
+    /// missed: one tick of each after it), and runs on 3 s: the verdicts, and the judge.
+    fn stall_of_everything(stall_ms: u64) -> (Vec<Verdict>, RealTimeJudge) {
         let mut j = judge();
-        let (mut t, mut k) = (0, [0, 0]);
+        let (mut t, mut k) = (0, [0, 0, 0]);
         run(&mut j, &mut t, &mut k, 2000, |_| true);
-        // The whole machine stops 300 ms: one tick of each loop, then on as before.
+        t += stall_ms * MS;
+        let mut v: Vec<Verdict> = j
+            .on_tick(t, [k[0] + 1, k[1] + 1, k[2] + 1])
+            .into_iter()
+            .collect();
+        k = [k[0] + 1, k[1] + 1, k[2] + 1];
+        v.extend(run(&mut j, &mut t, &mut k, 3000, |_| true));
+        (v, j)
+    }
+
+    /// A stall of the whole machine pauses the plant and the monitor together, and the estimator on
+    /// the other CPU too: neither loop is at fault, and nothing is said (the stall is reported as a
+    /// stall), whatever its length within a window.
+    #[test]
+    fn a_stall_of_the_whole_machine_says_nothing() {
+        for stall_ms in [300, 600, 900] {
+            let (v, j) = stall_of_everything(stall_ms);
+            assert!(v.is_empty(), "{stall_ms} ms: {v:?}");
+            assert!(j.worst[0] > 0.99 && j.worst[1] > 0.99, "{:?}", j.worst);
+        }
+    }
+
+    /// A monitor starved while the estimator, on the other CPU, runs on: its duty cycle is judged,
+    /// and 300 ms lost in a second warns once, not once per window step.
+    #[test]
+    fn a_300_ms_starved_monitor_warns_once_and_does_not_stop() {
+        let mut j = judge();
+        let (mut t, mut k) = (0, [0, 0, 0]);
+        run(&mut j, &mut t, &mut k, 2000, |_| true);
+        // The monitor's CPU is taken 300 ms (the plant's too: it runs with the monitor).
         t += 300 * MS;
-        let mut v: Vec<Verdict> = j.on_tick(t, k[0] + 1, k[1] + 1).into_iter().collect();
-        k = [k[0] + 1, k[1] + 1];
+        k[ESTIMATOR] += 30;
+        let mut v: Vec<Verdict> = j
+            .on_tick(t, [k[0] + 1, k[1] + 1, k[2]])
+            .into_iter()
+            .collect();
+        k = [k[0] + 1, k[1] + 1, k[2]];
         v.extend(run(&mut j, &mut t, &mut k, 3000, |_| true));
         assert!(
             !v.iter().any(|v| matches!(v, Verdict::Stop { .. })),
             "{v:?}"
         );
-        let warnings: Vec<_> = v
-            .iter()
-            .filter(|v| matches!(v, Verdict::Warning { .. }))
-            .collect();
-        // Both loops stalled: each warned once, not once per window step.
-        assert_eq!(warnings.len(), 2, "{v:?}");
-        assert!(j.worst[0] < 0.75 && j.worst[0] > 0.65, "{:?}", j.worst);
+        assert_eq!(v.len(), 1, "{v:?}");
+        assert!(
+            matches!(
+                v[0],
+                Verdict::Warning {
+                    judged: Judged::Monitor,
+                    ..
+                }
+            ),
+            "{v:?}"
+        );
+        assert!(j.worst[1] < 0.75 && j.worst[1] > 0.65, "{:?}", j.worst);
+        assert!(
+            j.worst[0] > 0.99,
+            "the plant ran with its monitor: {:?}",
+            j.worst
+        );
     }
 
     #[test]
@@ -303,7 +379,7 @@ mod tests {
             for _ in 0..5 {
                 t += MS;
                 monitor += 1;
-                v.extend(j.on_tick(t, t / MS, monitor));
+                v.extend(j.on_tick(t, [t / MS, monitor, t / (10 * MS)]));
             }
         }
         assert!(
@@ -323,7 +399,7 @@ mod tests {
         let mut cfg = Config::default();
         cfg.safety.real_time_stop = 0.0;
         let mut j = RealTimeJudge::new(&cfg, MS);
-        let (mut t, mut k) = (0, [0, 0]);
+        let (mut t, mut k) = (0, [0, 0, 0]);
         let v = run(&mut j, &mut t, &mut k, 5000, |ms| ms % 10 == 0);
         assert!(
             !v.iter().any(|v| matches!(v, Verdict::Stop { .. })),

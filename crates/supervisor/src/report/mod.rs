@@ -215,12 +215,14 @@ pub struct TimingReport {
     /// stalls under `pause`.
     pub sim_time_s: f64,
     pub real_time_factor: f64,
-    /// The supervisor monitor's executed ticks times its period over the armed wall-clock time: the
-    /// share of the time the watcher of every deadline ran.
+    /// The supervisor monitor's executed ticks times its period over the armed wall-clock time, while
+    /// the estimator on the other CPU ran in real time (1 otherwise: the whole machine lost the time):
+    /// the share of the time the watcher of every deadline ran.
     #[serde(default = "one")]
     pub monitor_duty_cycle: f64,
-    /// The lowest real-time factor of the plant, and duty cycle of the monitor, over one window of
-    /// `safety.real_time_window_ms` (1: no full window).
+    /// The lowest real-time factor of the plant (its executed ticks against the monitor's, on the same
+    /// CPU: a stall of that CPU or of the machine pauses both), and duty cycle of the monitor, over one
+    /// window of `safety.real_time_window_ms` (1: no full window).
     #[serde(default = "one")]
     pub worst_real_time_factor: f64,
     #[serde(default = "one")]
