@@ -9,7 +9,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use latency_plot::{Curve, Panel, parse_hgrm, render_png};
-use supervisor::monitor::metrics::Metric;
+use report_format::Metric;
 use supervisor::report::dir::ReportDir;
 
 /// The percentile plots of the stack's reports (from their .hgrm files).

@@ -23,7 +23,7 @@ fn stack_plot_draws_latency_png_and_refuses_bad_usage() {
     let dir = std::env::temp_dir().join(format!("robot-stack-test-plot-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    for m in supervisor::monitor::metrics::Metric::ALL {
+    for m in report_format::Metric::ALL {
         std::fs::write(dir.join(format!("{}.hgrm", m.name())), hgrm(20.0)).unwrap();
     }
     let out = Command::new(BIN).arg("run").arg(&dir).output().unwrap();

@@ -9,8 +9,8 @@
 //!   (`report::assemble`), the report thread (status and event lines, stall classification), events,
 //!   `.hlog`/`.hgrm`, the safe-stop dump, the report directory's safe writes;
 //! - [`record`]: `run.mcap`, every message recorded off the monitor;
-//! - [`tools`]: `compare` (the percentile plots are the `stack-plot` tool's, so this binary links no
-//!   plotting);
+//! (the tools, `compare` and `top`, are the `stack-tools` crate's: this real-time binary runs them
+//! but links neither them nor their terminal and WebSocket libraries);
 //! - [`run`]: one run from start to report.
 
 pub mod launch;
@@ -18,4 +18,3 @@ pub mod monitor;
 pub mod record;
 pub mod report;
 pub mod run;
-pub mod tools;

@@ -35,55 +35,19 @@ enum Command {
     /// Launch the three processes, run the paper's scenario in real time, print the latency/jitter
     /// report (also written to the report directory as report.json and one .hlog per metric).
     Run(RunArgs),
-    /// Two reports side by side: every metric's percentiles and the ratio B / A. Exit code 1 when a
-    /// `--fail-if` threshold is crossed (for CI regression checks), 2 when a report cannot be read.
+    /// Two reports side by side, gates for CI: `stack-tools compare` (this runs it; its own
+    /// `--help` says everything).
+    #[command(disable_help_flag = true)]
     Compare {
-        /// The report directory of the reference run.
-        a: PathBuf,
-        /// The report directory of the run compared with it.
-        b: PathBuf,
-        /// Exit 1 when a gate is crossed (quote it: `>` is the shell's): B / A of METRIC at
-        /// PERCENTILE (min, p50, p90, p99, p99.9, p99.99, max) above RATIO
-        /// ('plant_wake_latency:p99>1.2'); B's value above a limit with its unit, ns, us, ms or s
-        /// ('plant_wake_latency:p99>200us'); or B's COUNT above N ('missed_commands>0'; any field
-        /// of the report's counts, or stalls, restarts, forced_stops, safe_stops). Repeatable. Runs
-        /// that are not comparable (another outcome, preset or period, or durations more than
-        /// 10 % apart) also fail, unless --allow-different.
-        #[arg(long = "fail-if", value_name = "GATE")]
-        fail_if: Vec<supervisor::tools::compare::Threshold>,
-        /// Compare runs that differ (outcome, preset, period, duration) under --fail-if: the
-        /// differences are still printed.
-        #[arg(long)]
-        allow_different: bool,
-        /// Print the comparison as JSON on stdout (both runs, differences, every ratio, the gates
-        /// crossed, the exit code) instead of the table.
-        #[arg(long)]
-        json: bool,
-        /// Also draw both runs' percentile distributions, one panel per metric, into this PNG file
-        /// (created or replaced; a symlink there is refused).
-        #[arg(long, value_name = "FILE")]
-        plot: Option<PathBuf>,
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<std::ffi::OsString>,
     },
-    /// A terminal dashboard of a running stack, attached to its live view (`run --live`): each
-    /// loop's rate, the latency percentiles of the newest second, missed commands, overruns and
-    /// stalls, the adaptive gains and TDE errors against their limits, the estimates, the newest
-    /// events, the run's state. `q` quits. Or of a recording, `--from run.mcap`. A client, never
-    /// on a loop's path. Exit 2 when the stream cannot be read.
+    /// The terminal dashboard of a live run or a recording: `stack-tools top` (this runs it; its
+    /// own `--help` says everything).
+    #[command(disable_help_flag = true)]
     Top {
-        /// The live view's address (as `run --live` printed it).
-        #[arg(default_value = "127.0.0.1:8765", conflicts_with = "from")]
-        addr: String,
-        /// Show a recording's end instead of a live stack.
-        #[arg(long, value_name = "RUN_MCAP")]
-        from: Option<PathBuf>,
-        /// Print one screen as text (COLUMNSxLINES, default 120x40) instead of taking the terminal:
-        /// the recording's end, or the live stack after `--for` seconds. Without a terminal on
-        /// stdout this is what `top` does.
-        #[arg(long, value_name = "SIZE", num_args = 0..=1, default_missing_value = "120x40")]
-        print: Option<String>,
-        /// With `--print` on a live stack: how long to watch first, s.
-        #[arg(long = "for", value_name = "SECONDS", default_value_t = 3.0)]
-        for_s: f64,
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<std::ffi::OsString>,
     },
     /// Print the full configuration of a preset as TOML: every field with its value, its
     /// documentation, its unit and (for a physical field) its range, as comments. The output is a
@@ -300,97 +264,6 @@ fn placement_warning(placed: &PerLoop<Option<usize>>, cpus: usize) -> Option<Str
     })
 }
 
-/// `supervisor compare`.
-/// How `compare` reports.
-struct CompareOutput<'a> {
-    allow_different: bool,
-    json: bool,
-    plot: Option<&'a Path>,
-}
-
-/// `supervisor compare`: the table (or JSON), the differences, the gates; exit 1 when a gate is
-/// crossed or, under gates, when the runs differ (unless allowed), 2 for bad usage or input.
-fn compare(
-    (a, b): (&Path, &Path),
-    fail_if: &[supervisor::tools::compare::Threshold],
-    out: CompareOutput,
-) -> ExitCode {
-    use supervisor::tools::compare::{crossed, differences, ratios, read_report, table, to_json};
-    let (ra, rb) = match (read_report(a), read_report(b)) {
-        (Ok(x), Ok(y)) => (x, y),
-        (Err(e), _) | (_, Err(e)) => return usage_error(e),
-    };
-    let r = ratios(&ra, &rb);
-    let crossed = match crossed(&r, &rb, fail_if) {
-        Ok(c) => c,
-        Err(e) => return usage_error(e),
-    };
-    let differ = differences(&ra, &rb);
-    let refused = !fail_if.is_empty() && !differ.is_empty() && !out.allow_different;
-    let code = u8::from(!crossed.is_empty() || refused);
-    if out.json {
-        let v = to_json((a, b), (&ra, &rb), &r, &differ, &crossed, code);
-        rt::out!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
-    } else {
-        use rt::text::field;
-        rt::out!(
-            "A: {} ({}, {})\nB: {} ({}, {})\n{}",
-            field(&a.display().to_string()),
-            field(&ra.run_id),
-            field(&ra.outcome),
-            field(&b.display().to_string()),
-            field(&rb.run_id),
-            field(&rb.outcome),
-            table(&r)
-        );
-    }
-    for (name, x) in [("A", &ra), ("B", &rb)] {
-        if x.metrics.1 > 0 {
-            rt::say!(
-                "compare: warning: {name} has {} metrics this version does not define: not compared",
-                x.metrics.1
-            );
-        }
-    }
-    if let Some(p) = out.plot {
-        if let Err(e) = draw_compare_plot(a, b, p) {
-            return usage_error(e);
-        }
-        rt::say!("compare: plot written to {}", p.display());
-    }
-    for d in &differ {
-        rt::say!("compare: warning: the runs differ: {d}");
-    }
-    if refused {
-        rt::say!(
-            "compare: the runs are not comparable, so the gates fail (--allow-different compares them anyway)"
-        );
-    }
-    for line in &crossed {
-        rt::say!("compare: threshold crossed: {line}");
-    }
-    ExitCode::from(code)
-}
-
-/// Both runs' distributions into `file`, drawn by `stack-plot` next to this binary (the supervisor
-/// links no plotting).
-fn draw_compare_plot(a: &Path, b: &Path, file: &Path) -> Result<(), supervisor::tools::ToolError> {
-    use supervisor::tools::ToolError;
-    let bin = supervisor::launch::launcher::binary_dir(None)?.join("stack-plot");
-    let status = std::process::Command::new(&bin)
-        .arg("compare")
-        .args([a, b, file])
-        .status()
-        .map_err(|source| ToolError::Run {
-            bin: bin.display().to_string(),
-            source,
-        })?;
-    status.success().then_some(()).ok_or(ToolError::Ended {
-        bin: bin.display().to_string(),
-        status,
-    })
-}
-
 /// A run checked before anything starts: nothing started, no thread made yet.
 struct Checked {
     cfg: Config,
@@ -570,22 +443,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     cli.verbosity.apply();
     match cli.command {
-        Command::Compare {
-            a,
-            b,
-            fail_if,
-            allow_different,
-            json,
-            plot,
-        } => compare(
-            (&a, &b),
-            &fail_if,
-            CompareOutput {
-                allow_different,
-                json,
-                plot: plot.as_deref(),
-            },
-        ),
+        Command::Compare { args } => forward("compare", &args),
         Command::PrintConfig { preset, bare } => {
             let cfg = Config::preset(preset);
             if bare {
@@ -596,57 +454,27 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Command::Run(a) => run_command(a),
-        Command::Top {
-            addr,
-            from,
-            print,
-            for_s,
-        } => top_command(&addr, from.as_deref(), print.as_deref(), for_s),
+        Command::Top { args } => forward("top", &args),
     }
 }
 
-/// `supervisor top`.
-fn top_command(addr: &str, from: Option<&Path>, print: Option<&str>, for_s: f64) -> ExitCode {
-    use std::io::IsTerminal as _;
-    use supervisor::tools::top;
-    let size = print.map_or(Ok((120, 40)), parse_size);
-    let Ok((w, h)) = size else {
-        return usage_error("--print: a size is COLUMNSxLINES, 20x10 to 1000x1000 (e.g. 120x40)");
+/// Runs `stack-tools TOOL ARGS...`, the binary next to this one, in this process's place: the
+/// tools are not linked into the real-time supervisor. It must be trusted as the children are.
+fn forward(tool: &str, args: &[std::ffi::OsString]) -> ExitCode {
+    use std::os::unix::process::CommandExt as _;
+    let bin = match supervisor::launch::launcher::binary_dir(None) {
+        Ok(d) => d.join("stack-tools"),
+        Err(e) => return usage_error(e),
     };
-    let shown = match from {
-        Some(path) => {
-            robot_config::untrusted::read_bytes(path, robot_config::untrusted::RECORDING_LIMIT)
-                .map_err(|source| supervisor::tools::ToolError::Read {
-                    path: path.display().to_string(),
-                    source,
-                })
-                .and_then(|b| top::replay(&b, &path.display().to_string()))
-        }
-        None if print.is_none() && std::io::stdout().is_terminal() => {
-            return match top::attach(addr) {
-                Ok(()) => ExitCode::SUCCESS,
-                Err(e) => usage_error(e),
-            };
-        }
-        None => top::snapshot(
-            addr,
-            std::time::Duration::from_secs_f64(for_s.clamp(0.0, 3600.0)),
-        ),
-    };
-    match shown {
-        Ok(d) => {
-            rt::out!("{}", top::render_text(&d, w, h));
-            ExitCode::SUCCESS
-        }
-        Err(e) => usage_error(e),
+    if !bin.is_file() {
+        return usage_error(format!(
+            "{} is missing: `cargo build --release` builds it",
+            bin.display()
+        ));
     }
-}
-
-/// `COLUMNSxLINES`, each within 20..=1000 / 10..=1000.
-fn parse_size(s: &str) -> Result<(u16, u16), ()> {
-    let (w, h) = s.split_once('x').ok_or(())?;
-    let (w, h): (u16, u16) = (w.parse().map_err(|_| ())?, h.parse().map_err(|_| ())?);
-    ((20..=1000).contains(&w) && (10..=1000).contains(&h))
-        .then_some((w, h))
-        .ok_or(())
+    if let Err(e) = robot_config::trust::trusted_path(&bin, robot_config::trust::Expect::File) {
+        return usage_error(e);
+    }
+    let e = std::process::Command::new(&bin).arg(tool).args(args).exec();
+    usage_error(format!("running {}: {e}", bin.display()))
 }

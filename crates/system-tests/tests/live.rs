@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 use common::*;
 use ipc_types::Loop;
 use serde_json::Value;
-use supervisor::tools::foxglove_client::{Client, Received, address_in};
+use stack_tools::foxglove_client::{Client, Received, address_in};
 
 /// The address the run printed for its live view.
 fn live_address(run: &Run) -> String {

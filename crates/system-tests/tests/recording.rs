@@ -35,7 +35,7 @@ fn a_5_s_runs_mcap_holds_every_state_with_every_channels_schema() {
             .as_ref()
             .expect("every channel has a schema");
         check_schema(&topic, schema);
-        let v = supervisor::record::Decoder::for_channel(&m.channel)
+        let v = report_format::Decoder::for_channel(&m.channel)
             .unwrap()
             .decode(&m.data)
             .unwrap_or_else(|| panic!("{topic}: a message that does not decode"));

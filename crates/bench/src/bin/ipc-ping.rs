@@ -154,13 +154,13 @@ fn publisher(args: &Args) -> Result<()> {
     if let Some(out) = &args.out {
         std::fs::create_dir_all(out)?;
         let json = serde_json::json!({
-            "reaction": supervisor::monitor::metrics::Percentiles::of(&reaction),
-            "wake": supervisor::monitor::metrics::Percentiles::of(&wake),
+            "reaction": report_format::Percentiles::of(&reaction),
+            "wake": report_format::Percentiles::of(&wake),
         });
         std::fs::write(out.join("percentiles.json"), json.to_string())?;
         for (name, h) in [("reaction", &reaction), ("wake", &wake)] {
             let p = out.join(format!("{name}.hgrm"));
-            std::fs::write(&p, supervisor::report::hlog::percentile_distribution(h))
+            std::fs::write(&p, report_format::percentile_distribution(h))
                 .with_context(|| format!("writing {}", p.display()))?;
         }
     }

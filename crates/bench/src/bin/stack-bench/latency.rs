@@ -13,7 +13,7 @@ use hdrhistogram::Histogram;
 use ipc_types::Loop;
 use latency_plot::{Curve, Panel, curve_of, parse_hgrm, render_png};
 use robot_config::{Config, Preset};
-use supervisor::monitor::metrics::Percentiles;
+use report_format::Percentiles;
 use system_tests::processes_of;
 
 use crate::{bin_dir, have};

@@ -2,7 +2,7 @@
 //! gets, on a thread of its own, until the run closes it (`stack-latency --recording live`).
 
 use anyhow::{Context as _, Result};
-use supervisor::tools::foxglove_client::{Client, Received, address_in};
+use stack_tools::foxglove_client::{Client, Received, address_in};
 
 /// Connects to the live view named in the run's `stderr` and drains it on a thread of its own,
 /// which ends with the run (its server closes the connection).

@@ -316,48 +316,7 @@ impl serde::ser::Error for ProtoError {
 mod encoder;
 use encoder::{At, Encoder};
 
-/// Reads a recorded channel's messages back as JSON: protobuf through its descriptor (field names
-/// as recorded, enums by name, 64-bit integers as numbers, an absent optional as no field), JSON as
-/// it is.
-pub struct Decoder(Option<prost_reflect::MessageDescriptor>);
-
-impl Decoder {
-    /// The decoder of a channel whose schema is `name`, in `encoding`, with `data`.
-    pub fn new(name: &str, encoding: &str, data: &[u8]) -> Result<Decoder, SchemaError> {
-        match encoding {
-            "protobuf" => {
-                let pool = prost_reflect::DescriptorPool::decode(data)
-                    .map_err(|e| format!("schema {name}: {e}"))?;
-                let desc = (pool.get_message_by_name(name))
-                    .ok_or_else(|| format!("schema {name}: not in its descriptor set"))?;
-                Ok(Decoder(Some(desc)))
-            }
-            _ => Ok(Decoder(None)),
-        }
-    }
-
-    /// The decoder of a recorded MCAP channel (no schema: JSON).
-    pub fn for_channel(ch: &mcap::Channel) -> Result<Decoder, SchemaError> {
-        match &ch.schema {
-            Some(s) => Decoder::new(&s.name, &s.encoding, &s.data),
-            None => Ok(Decoder(None)),
-        }
-    }
-
-    /// One message as JSON (None: it does not decode).
-    pub fn decode(&self, data: &[u8]) -> Option<Value> {
-        let Some(desc) = &self.0 else {
-            return serde_json::from_slice(data).ok();
-        };
-        let msg = prost_reflect::DynamicMessage::decode(desc.clone(), data).ok()?;
-        let options = prost_reflect::SerializeOptions::new()
-            .use_proto_field_name(true)
-            .stringify_64_bit_integers(false)
-            .skip_default_fields(false);
-        msg.serialize_with_options(serde_json::value::Serializer, &options)
-            .ok()
-    }
-}
+pub use report_format::Decoder;
 
 #[cfg(test)]
 mod tests;

@@ -8,9 +8,9 @@ use std::path::Path;
 
 use serde::Deserialize;
 
-use crate::monitor::metrics::{Metric, Percentiles};
-use crate::monitor::observer::Counts;
-use crate::report::ReportError;
+use report_format::{Counts, Metric, Percentiles};
+
+use crate::ToolError;
 
 /// What `compare` reads of a report.json: only what it compares and prints. A metric this version
 /// does not define is counted, not kept, and a list only counted, so its memory follows what it
@@ -258,13 +258,16 @@ pub fn differences(a: &Compared, b: &Compared) -> Vec<String> {
 
 /// Reads what `compare` needs of a report directory's report.json (see [`Compared`]), streaming it
 /// from the file: never more than [`robot_config::untrusted::REPORT_LIMIT`] bytes of it.
-pub fn read_report(dir: &Path) -> Result<Compared, ReportError> {
+pub fn read_report(dir: &Path) -> Result<Compared, ToolError> {
     use std::io::Read as _;
     let p = dir.join("report.json");
     let file = robot_config::untrusted::open_file(&p, robot_config::untrusted::REPORT_LIMIT)
-        .map_err(ReportError::io("reading", p.display().to_string()))?;
+        .map_err(|source| ToolError::Read {
+            path: p.display().to_string(),
+            source,
+        })?;
     let reader = std::io::BufReader::new(file.take(robot_config::untrusted::REPORT_LIMIT));
-    serde_json::from_reader(reader).map_err(|cause| ReportError::NotAReport {
+    serde_json::from_reader(reader).map_err(|cause| ToolError::NotAReport {
         path: p.display().to_string(),
         cause,
     })
@@ -307,13 +310,13 @@ pub fn crossed(
     r: &Ratios,
     b: &Compared,
     thresholds: &[Threshold],
-) -> Result<Vec<String>, ReportError> {
+) -> Result<Vec<String>, ToolError> {
     let row = |metric: &str| {
         r.get(metric).ok_or_else(|| {
-            ReportError::Threshold(format!(
-                "--fail-if: no metric '{metric}' in both reports (they have: {})",
-                r.keys().cloned().collect::<Vec<_>>().join(", ")
-            ))
+            ToolError::NoMetric {
+                metric: metric.to_string(),
+                have: r.keys().cloned().collect::<Vec<_>>().join(", "),
+            }
         })
     };
     let mut out = Vec::new();
@@ -352,10 +355,10 @@ pub fn crossed(
                         .map(|(k, _)| k.clone())
                         .collect();
                     names.extend(EXTRA_COUNTS.iter().map(|s| s.to_string()));
-                    ReportError::Threshold(format!(
-                        "--fail-if: no count '{count}' (one of {})",
-                        names.join(", ")
-                    ))
+                    ToolError::NoCount {
+                        count: count.to_string(),
+                        have: names.join(", "),
+                    }
                 })?;
                 if n > *limit {
                     out.push(format!("{count}: B = {n} is above {limit}"));

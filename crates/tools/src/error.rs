@@ -1,8 +1,4 @@
-//! The supervisor's tools beside the run: `compare` (two reports side by side, thresholds for CI).
-
-pub mod compare;
-pub mod foxglove_client;
-pub mod top;
+//! What a tool reports when it cannot do its job.
 
 /// Why a tool could not do its job.
 #[derive(Debug, thiserror::Error)]
@@ -13,7 +9,7 @@ pub enum ToolError {
         #[source]
         source: Box<tungstenite::Error>,
     },
-    #[error("ws://{addr} does not speak {}", foxglove_client::SUBPROTOCOL)]
+    #[error("ws://{addr} does not speak {}", crate::foxglove_client::SUBPROTOCOL)]
     Protocol { addr: String },
     #[error("ws://{addr}: {source}")]
     Socket {
@@ -46,6 +42,16 @@ pub enum ToolError {
         bin: String,
         status: std::process::ExitStatus,
     },
-    #[error(transparent)]
-    Launch(#[from] crate::launch::LaunchError),
+    #[error("{path} is not a report of this stack: {cause}")]
+    NotAReport {
+        path: String,
+        #[source]
+        cause: serde_json::Error,
+    },
+    #[error("--fail-if: no metric '{metric}' in both reports (they have: {have})")]
+    NoMetric { metric: String, have: String },
+    #[error("--fail-if: no count '{count}' (one of {have})")]
+    NoCount { count: String, have: String },
+    #[error("finding the tools' own directory: {0}")]
+    OwnExecutable(#[source] std::io::Error),
 }

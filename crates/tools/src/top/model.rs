@@ -6,7 +6,7 @@ use std::collections::{BTreeMap, VecDeque};
 
 use serde_json::Value;
 
-use crate::report::status_feed::StatusMessage;
+use report_format::StatusMessage;
 
 /// How many events the dashboard keeps.
 pub const EVENTS_KEPT: usize = 8;

@@ -11,8 +11,8 @@ use std::time::{Duration, Instant};
 use ratatui::Terminal;
 use ratatui::backend::TestBackend;
 
-use crate::tools::ToolError;
-use crate::tools::foxglove_client::{Client, Received};
+use crate::ToolError;
+use crate::foxglove_client::{Client, Received};
 pub use model::Dashboard;
 
 /// The screen of `d` at `width` x `height`, as text (one line per row, trailing spaces cut).
@@ -42,7 +42,7 @@ pub fn replay(bytes: &[u8], source: &str) -> Result<Dashboard, ToolError> {
         let Ok(m) = m else { break };
         let decoder = decoders
             .entry(m.channel.id)
-            .or_insert_with(|| crate::record::Decoder::for_channel(&m.channel).ok());
+            .or_insert_with(|| report_format::Decoder::for_channel(&m.channel).ok());
         if let Some(v) = decoder.as_ref().and_then(|de| de.decode(&m.data)) {
             d.on_message(&m.channel.topic, &v);
         }
