@@ -9,9 +9,10 @@
 //!   (`report::assemble`), the report thread (status and event lines, stall classification), events,
 //!   `.hlog`/`.hgrm`, the safe-stop dump, the report directory's safe writes;
 //! - [`record`]: `run.mcap`, every message recorded off the monitor;
-//! (the tools, `compare` and `top`, are the `stack-tools` crate's: this real-time binary runs them
-//! but links neither them nor their terminal and WebSocket libraries);
 //! - [`run`]: one run from start to report.
+//!
+//! The tools, `compare` and `top`, are the `stack-tools` crate's: this real-time binary runs them but
+//! links neither them nor their terminal and WebSocket client libraries.
 
 pub mod launch;
 pub mod monitor;

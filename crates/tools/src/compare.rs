@@ -312,11 +312,9 @@ pub fn crossed(
     thresholds: &[Threshold],
 ) -> Result<Vec<String>, ToolError> {
     let row = |metric: &str| {
-        r.get(metric).ok_or_else(|| {
-            ToolError::NoMetric {
-                metric: metric.to_string(),
-                have: r.keys().cloned().collect::<Vec<_>>().join(", "),
-            }
+        r.get(metric).ok_or_else(|| ToolError::NoMetric {
+            metric: metric.to_string(),
+            have: r.keys().cloned().collect::<Vec<_>>().join(", "),
         })
     };
     let mut out = Vec::new();
@@ -432,7 +430,8 @@ mod tests {
     fn ratios_are_those_of_the_json_figures_and_thresholds_fail_when_crossed() {
         let report = |p50, p99| {
             let mut r: Compared =
-                serde_json::from_str(include_str!("../../tests/report_fixture.json")).unwrap();
+                serde_json::from_str(include_str!("../../supervisor/tests/report_fixture.json"))
+                    .unwrap();
             r.metrics
                 .0
                 .insert("plant_wake_latency".into(), pct(p50, p99));
@@ -471,7 +470,8 @@ mod tests {
     #[test]
     fn unknown_metrics_and_long_lists_are_counted_not_kept() {
         let fixture: serde_json::Value =
-            serde_json::from_str(include_str!("../../tests/report_fixture.json")).unwrap();
+            serde_json::from_str(include_str!("../../supervisor/tests/report_fixture.json"))
+                .unwrap();
         let mut v = fixture.clone();
         let known = fixture["metrics"].as_object().unwrap().len();
         let m = v["metrics"].as_object_mut().unwrap();

@@ -194,8 +194,8 @@ fn draw_compare_plot(a: &Path, b: &Path, file: &Path) -> Result<(), stack_tools:
 
 /// `stack-tools top`.
 fn top_command(addr: &str, from: Option<&Path>, print: Option<&str>, for_s: f64) -> ExitCode {
-    use std::io::IsTerminal as _;
     use stack_tools::top;
+    use std::io::IsTerminal as _;
     let size = print.map_or(Ok((120, 40)), parse_size);
     let Ok((w, h)) = size else {
         return usage_error("--print: a size is COLUMNSxLINES, 20x10 to 1000x1000 (e.g. 120x40)");

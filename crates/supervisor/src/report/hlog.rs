@@ -3,18 +3,12 @@
 //! HistogramLogReader and HistogramLogProcessor expect), and one percentile distribution per metric
 //! (`<metric>.hgrm`, as `outputPercentileDistribution` prints it, in microseconds).
 
-use std::fmt::Write as _;
-
-use hdrhistogram::Histogram;
 use hdrhistogram::serialization::V2DeflateSerializer;
 use hdrhistogram::serialization::interval_log::IntervalLogWriterBuilder;
 
 use crate::monitor::metrics::{HistogramSet, Metric};
 use crate::report::ReportError;
 use crate::report::dir::ReportDir;
-
-/// Values are ns (Interval_Max too); the percentile distributions show us.
-const NS_PER_US: f64 = 1e3;
 
 /// The interval logs being written, one buffer per metric (filled by the report thread).
 pub struct IntervalLogs {
@@ -119,6 +113,7 @@ pub fn write_distributions(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use hdrhistogram::Histogram;
     use hdrhistogram::serialization::Deserializer;
     use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
 

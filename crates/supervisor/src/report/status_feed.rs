@@ -6,8 +6,6 @@
 use std::collections::BTreeMap;
 use std::sync::mpsc::SyncSender;
 
-use serde::{Deserialize, Serialize};
-
 use crate::monitor::metrics::{HistogramSet, Metric, Percentiles};
 use crate::record::Rec;
 use crate::report::thread::Status;

@@ -12,8 +12,8 @@ use anyhow::{Context, Result, bail};
 use hdrhistogram::Histogram;
 use ipc_types::Loop;
 use latency_plot::{Curve, Panel, curve_of, parse_hgrm, render_png};
-use robot_config::{Config, Preset};
 use report_format::Percentiles;
+use robot_config::{Config, Preset};
 use system_tests::processes_of;
 
 use crate::{bin_dir, have};
