@@ -430,8 +430,7 @@ mod tests {
     fn ratios_are_those_of_the_json_figures_and_thresholds_fail_when_crossed() {
         let report = |p50, p99| {
             let mut r: Compared =
-                serde_json::from_str(include_str!("../../supervisor/tests/report_fixture.json"))
-                    .unwrap();
+                serde_json::from_str(include_str!("../tests/report_fixture.json")).unwrap();
             r.metrics
                 .0
                 .insert("plant_wake_latency".into(), pct(p50, p99));
@@ -470,8 +469,7 @@ mod tests {
     #[test]
     fn unknown_metrics_and_long_lists_are_counted_not_kept() {
         let fixture: serde_json::Value =
-            serde_json::from_str(include_str!("../../supervisor/tests/report_fixture.json"))
-                .unwrap();
+            serde_json::from_str(include_str!("../tests/report_fixture.json")).unwrap();
         let mut v = fixture.clone();
         let known = fixture["metrics"].as_object().unwrap().len();
         let m = v["metrics"].as_object_mut().unwrap();
