@@ -450,9 +450,11 @@ pub struct Safety {
     pub estimator_restart_window_s: f64,
     /// Cycles kept for the dump written at a safe stop. Default 500.
     pub dump_cycles: u32,
-    /// The plant's real-time factor (its executed ticks times its period over wall-clock time) and
-    /// the supervisor monitor's duty cycle (the same of its ticks) are judged over this sliding
-    /// window of wall-clock time, ms. Default 1000.
+    /// The plant's real-time factor (its executed ticks against the monitor's, which shares its
+    /// CPU, so a stall of that CPU or of the machine is not the plant's) and the supervisor
+    /// monitor's duty cycle (its executed ticks times its period over wall-clock time, judged only
+    /// while the estimator on the other CPU ran in real time) are judged over this sliding window
+    /// of wall-clock time, ms. Default 1000.
     pub real_time_window_ms: u32,
     /// Either below this over a window is a warning (once, until it is back above). Default 0.9:
     /// a stall of 100 ms in a second, which these VMs' hypervisor takes now and then, is at it.
