@@ -179,6 +179,45 @@ pub const PROCESSES: PerProcess<ProcessSpec> = PerProcess([
     },
 ]);
 
+/// Ports a process opened that its row does not declare, and ports its row declares that it did not
+/// open: a child is held to its row at start-up (`rt::task::run`), so the table's ports are what
+/// really runs.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "{} does not open its row's ports of the process table (crates/config/src/processes.rs): \
+     opened but not declared {undeclared:?}, declared but not opened {unopened:?}",
+    process.binary()
+)]
+pub struct PortMismatch {
+    pub process: Process,
+    pub undeclared: Vec<Port>,
+    pub unopened: Vec<Port>,
+}
+
+/// Whether `opened`, the ports process `p` opened, are exactly its row's (as sets).
+pub fn check_ports(p: Process, opened: &[Port]) -> Result<(), PortMismatch> {
+    let row = spec(p).ports;
+    let undeclared: Vec<Port> = opened
+        .iter()
+        .filter(|o| !row.contains(o))
+        .copied()
+        .collect();
+    let unopened: Vec<Port> = row
+        .iter()
+        .filter(|r| !opened.contains(r))
+        .copied()
+        .collect();
+    if undeclared.is_empty() && unopened.is_empty() {
+        Ok(())
+    } else {
+        Err(PortMismatch {
+            process: p,
+            undeclared,
+            unopened,
+        })
+    }
+}
+
 /// The row of `p`.
 pub fn spec(p: Process) -> &'static ProcessSpec {
     &PROCESSES[p]

@@ -127,3 +127,36 @@ fn every_loop_has_its_settings_a_placement_and_report_entries() {
     let json = serde_json::to_value(PerProcess::from_fn(|p| p.name())).unwrap();
     assert_eq!(json.as_object().unwrap().len(), Process::COUNT, "{json}");
 }
+
+/// Each child is held to its row's ports at start-up (`rt::task::run`, through
+/// `processes::check_ports`): a port it opens that the row does not declare, or one the row declares
+/// that it does not open, is refused by name; its row's ports, in any order, pass.
+#[test]
+fn a_child_is_held_to_exactly_its_rows_ports() {
+    use robot_config::processes::check_ports;
+    for p in Process::ALL {
+        let mut row: Vec<Port> = spec(p).ports.to_vec();
+        assert_eq!(check_ports(p, &row), Ok(()), "{p:?}");
+        row.reverse();
+        assert_eq!(check_ports(p, &row), Ok(()), "{p:?}");
+        // One it does not declare: the controller's command, opened by anybody else.
+        let extra = if p == Process::Controller {
+            Port::Publishes(Service::ImpedanceProfile)
+        } else {
+            Port::Publishes(Service::ControlCommand)
+        };
+        let mut more = row.clone();
+        more.push(extra);
+        let e = check_ports(p, &more).unwrap_err();
+        assert_eq!((e.undeclared, e.unopened.len()), (vec![extra], 0), "{p:?}");
+        // One it leaves out.
+        let missing = row.pop().unwrap();
+        let e = check_ports(p, &row).unwrap_err();
+        assert!(e.to_string().contains(p.binary()), "{e}");
+        assert_eq!(
+            (e.undeclared.len(), e.unopened),
+            (0, vec![missing]),
+            "{p:?}"
+        );
+    }
+}

@@ -149,6 +149,10 @@ pub enum StartError {
     Signal(#[source] std::io::Error),
     #[error(transparent)]
     Ipc(#[from] IpcError),
+    #[error(transparent)]
+    Ports(#[from] robot_config::processes::PortMismatch),
+    #[error("opened a port of {0}, a service the process table does not know")]
+    UnknownService(String),
 }
 
 /// A child's start-up result: everything its loop needs.

@@ -79,6 +79,36 @@ pub type Sub<T> = Subscriber<ipc::Service, T, ()>;
 pub type EventNotifier = Notifier<ipc::Service>;
 pub type EventListener = Listener<ipc::Service>;
 
+/// What kind of port was opened (the process table's [`Port`](robot_config::processes::Port)
+/// without its service).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PortKind {
+    Publisher,
+    Subscriber,
+    Notifier,
+    Listener,
+}
+
+/// The ports this process opened, with their service names: a child is held to its row of the
+/// process table with them once it opened its ports ([`crate::task::run`]). Touched only when a port
+/// is opened, never in a loop; at most [`OPENED_MAX`] are kept (the supervisor opens some on every
+/// estimator restart and never reads them).
+static OPENED: std::sync::Mutex<Vec<(PortKind, String)>> = std::sync::Mutex::new(Vec::new());
+const OPENED_MAX: usize = 64;
+
+fn log_port(kind: PortKind, name: &str) {
+    if let Ok(mut v) = OPENED.lock()
+        && v.len() < OPENED_MAX
+    {
+        v.push((kind, name.to_string()));
+    }
+}
+
+/// The ports opened so far by this process: (kind, service name).
+pub fn opened_ports() -> Vec<(PortKind, String)> {
+    OPENED.lock().map(|v| v.clone()).unwrap_or_default()
+}
+
 /// iceoryx2's own error, kept typed as the source of ours.
 pub type Cause = Box<dyn std::error::Error + Send + Sync>;
 
@@ -227,6 +257,7 @@ pub fn publisher<T: ZeroCopySend + Debug + Copy + 'static>(
     name: &str,
     max_buffer: usize,
 ) -> Result<Pub<T>> {
+    log_port(PortKind::Publisher, name);
     pubsub_sized::<T>(node, name, max_buffer)?
         .publisher_builder()
         .create()
@@ -240,6 +271,7 @@ pub fn subscriber<T: ZeroCopySend + Debug + Copy + 'static>(
     max_buffer: usize,
     buffer: usize,
 ) -> Result<Sub<T>> {
+    log_port(PortKind::Subscriber, name);
     pubsub_sized::<T>(node, name, max_buffer)?
         .subscriber_builder()
         .buffer_size(buffer)
@@ -249,6 +281,7 @@ pub fn subscriber<T: ZeroCopySend + Debug + Copy + 'static>(
 
 /// The notifier of the event service `name`.
 pub fn notifier(node: &Node<ipc::Service>, name: &str) -> Result<EventNotifier> {
+    log_port(PortKind::Notifier, name);
     event_service(node, name)?
         .notifier_builder()
         .create()
@@ -257,6 +290,7 @@ pub fn notifier(node: &Node<ipc::Service>, name: &str) -> Result<EventNotifier> 
 
 /// A listener of the event service `name`.
 pub fn listener(node: &Node<ipc::Service>, name: &str) -> Result<EventListener> {
+    log_port(PortKind::Listener, name);
     event_service(node, name)?
         .listener_builder()
         .create()

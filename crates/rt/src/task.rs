@@ -8,7 +8,7 @@
 
 use std::ops::ControlFlow;
 
-use ipc_types::{ChildState, EndCause, Loop, Process, SupervisorMode};
+use ipc_types::{ChildState, EndCause, Loop, Process, RunId, Service, SupervisorMode};
 use robot_config::Config;
 use robot_config::processes::{OnSupervisorDeath, spec};
 
@@ -87,6 +87,7 @@ pub trait Task: Sized {
 pub fn run<T: Task>(args: &T::Args) -> Result<(), StartError> {
     let mut ch = Child::start(T::PROCESS, args.as_ref())?;
     let mut task = T::open(&ch, args)?;
+    hold_to_its_row(T::PROCESS, &ch.run)?;
     if let Err(cause) = ch.standby(|c| task.ready(c)) {
         ch.last_beat(0, 0, cause);
         return Ok(());
@@ -99,6 +100,35 @@ pub fn run<T: Task>(args: &T::Args) -> Result<(), StartError> {
     ch.last_beat(iterations, overruns, cause);
     crate::say!("{}: {}", T::PROCESS.binary(), task.finish(iterations));
     Ok(())
+}
+
+/// The ports this child opened ([`crate::ipc::opened_ports`]: its task's and the skeleton's) must be
+/// exactly its row's of the process table, so the table's ports are what runs; a child that opens
+/// another, or leaves one out, does not start (its error names both).
+fn hold_to_its_row(who: Process, run: &RunId) -> Result<(), StartError> {
+    use crate::ipc::PortKind;
+    use robot_config::processes::Port;
+    let services = [
+        Service::PlantState,
+        Service::ControlCommand,
+        Service::ImpedanceProfile,
+        Service::SupervisorCommand,
+    ]
+    .into_iter()
+    .chain(Process::ALL.map(Service::Heartbeat));
+    let mut opened = Vec::new();
+    for (kind, name) in crate::ipc::opened_ports() {
+        let Some(s) = services.clone().find(|s| run.service(*s) == name) else {
+            return Err(StartError::UnknownService(name));
+        };
+        opened.push(match kind {
+            PortKind::Publisher => Port::Publishes(s),
+            PortKind::Subscriber => Port::Reads(s),
+            PortKind::Notifier => Port::Notifies(s),
+            PortKind::Listener => Port::Listens(s),
+        });
+    }
+    Ok(robot_config::processes::check_ports(who, &opened)?)
 }
 
 /// What the loop carries from one iteration to the next.
