@@ -10,7 +10,7 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use latency_plot::{Curve, Panel, parse_hgrm, render_png};
 use report_format::Metric;
-use supervisor::report::dir::ReportDir;
+use supervisor::output::dir::ReportDir;
 
 /// The percentile plots of the stack's reports (from their .hgrm files).
 #[derive(Parser)]

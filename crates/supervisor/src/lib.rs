@@ -7,8 +7,9 @@
 //!   crate's), which asks the process table what a death, a hang or a silence means;
 //! - [`report`]: the report's own types, made from the monitor's records by one function
 //!   (`report::assemble`), the report thread (status and event lines, stall classification), events,
-//!   `.hlog`/`.hgrm`, the safe-stop dump, the report directory's safe writes;
+//!   `.hlog`/`.hgrm`, the safe-stop dump;
 //! - [`record`]: `run.mcap`, every message recorded off the monitor;
+//! - [`output`]: the report directory's safe writes and their error, below the report and the record;
 //! - [`run`]: one run from start to report.
 //!
 //! The tools, `compare` and `top`, are the `stack-tools` crate's: this real-time binary runs them but
@@ -16,6 +17,7 @@
 
 pub mod launch;
 pub mod monitor;
+pub mod output;
 pub mod record;
 pub mod report;
 pub mod run;

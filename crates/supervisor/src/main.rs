@@ -268,7 +268,7 @@ fn placement_warning(placed: &PerLoop<Option<usize>>, cpus: usize) -> Option<Str
 struct Checked {
     cfg: Config,
     duration_s: f64,
-    report: supervisor::report::dir::ReportDir,
+    report: supervisor::output::dir::ReportDir,
     report_dir: PathBuf,
     prefix: RunPrefix,
     bins: supervisor::launch::launcher::Binaries,
@@ -304,7 +304,7 @@ fn check_run(a: RunArgs) -> Result<Checked, ExitCode> {
     let bins = Binaries::find(dir, |p| {
         trusted_or_refused("--bin-dir", p, Expect::File, foreign)
     })?;
-    let report = supervisor::report::dir::ReportDir::open(&a.report_dir)
+    let report = supervisor::output::dir::ReportDir::open(&a.report_dir)
         .map_err(|e| usage_error(format!("--report-dir: {e}")))?;
     let live_clients = a.live.map_or(0, |_| a.live_clients);
     let needed = supervisor::launch::RUN_DESCRIPTORS

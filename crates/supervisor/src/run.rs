@@ -15,11 +15,12 @@ use crate::launch::{LaunchError, Refusal, Stack, start_stack};
 use crate::monitor::metrics::HistogramSet;
 use crate::monitor::stall::Placement;
 use crate::monitor::{Monitor, ReportLink};
+use crate::output::ReportError;
+use crate::output::dir::ReportDir;
 use crate::record::{RecordLink, RecordingReport};
+use crate::report::RunReport;
 use crate::report::assemble::{Finished, write_report};
-use crate::report::dir::ReportDir;
 use crate::report::thread::{Reported, ToReporter, reporter};
-use crate::report::{ReportError, RunReport};
 
 /// What `supervisor run` was asked to do.
 pub struct RunOptions {
@@ -118,7 +119,7 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, 
     finish(&opts, armed, reserve)
 }
 
-/// What [`ReportDir::reserve`](crate::report::dir::ReportDir::reserve) holds for the report: its
+/// What [`ReportDir::reserve`](crate::output::dir::ReportDir::reserve) holds for the report: its
 /// histograms, logs, latency.png and last_cycles.csv take about 0.4 MiB.
 const REPORT_RESERVE_BYTES: u64 = 1 << 20;
 
@@ -256,7 +257,7 @@ type Feeds = (
 fn finish(
     opts: &RunOptions,
     a: Armed,
-    reserve: Option<crate::report::dir::Reserve>,
+    reserve: Option<crate::output::dir::Reserve>,
 ) -> Result<RunReport, RunError> {
     let Armed {
         mut mon,

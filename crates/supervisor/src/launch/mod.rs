@@ -21,7 +21,7 @@ use rt::ipc::IpcError;
 use crate::monitor::hang_limits;
 use crate::monitor::health::ChildHealth;
 use crate::monitor::ports::{Ports, drain_heartbeats};
-use crate::report::ReportError;
+use crate::output::ReportError;
 use crate::run::{RunError, RunOptions};
 use children::Children;
 use launcher::ChildLaunch;

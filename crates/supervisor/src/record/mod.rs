@@ -17,8 +17,8 @@ use serde_json::{Value, json};
 
 pub use proto::{Decoder, ProtoSchema};
 
-use crate::report::ReportError;
-use crate::report::dir::ReportDir;
+use crate::output::ReportError;
+use crate::output::dir::ReportDir;
 pub use live::{Live, LiveReport};
 
 type Result<T> = std::result::Result<T, ReportError>;
@@ -203,7 +203,7 @@ impl Protos {
             data: schema.to_string().into_bytes(),
             message_encoding: "json",
         };
-        let status = schemars::schema_for!(crate::report::status_feed::StatusMessage).to_value();
+        let status = schemars::schema_for!(report_format::StatusMessage).to_value();
         [
             proto(&self.state),
             proto(&self.command),

@@ -7,8 +7,8 @@ use hdrhistogram::serialization::V2DeflateSerializer;
 use hdrhistogram::serialization::interval_log::IntervalLogWriterBuilder;
 
 use crate::monitor::metrics::{HistogramSet, Metric};
-use crate::report::ReportError;
-use crate::report::dir::ReportDir;
+use crate::output::ReportError;
+use crate::output::dir::ReportDir;
 
 /// The interval logs being written, one buffer per metric (filled by the report thread).
 pub struct IntervalLogs {

@@ -9,7 +9,7 @@ use std::os::fd::{AsFd, OwnedFd};
 use std::path::{Path, PathBuf};
 
 use super::ReportError;
-use crate::monitor::metrics::Metric;
+use report_format::Metric;
 
 type Result<T> = std::result::Result<T, ReportError>;
 
