@@ -1,7 +1,7 @@
 //! Silence: executed ticks of the judging loop without news from the judged one, against a limit. The
 //! one unit and the one comparison of every liveness judgment of the stack: a child's of its
 //! supervisor's heartbeat (`rt::child::SupervisorLink`, and the plant's brake in `PlantDriver`), the
-//! monitor's of each child's heartbeat and output (`supervisor::monitor::health`). Counting executed
+//! monitor's of each child's heartbeat and output (`supervisor::stack::health`). Counting executed
 //! ticks, never wall-clock time, makes a stall of the judge's CPU count as one tick.
 
 use crate::units::ms_to_ticks;

@@ -2,9 +2,11 @@
 //!
 //! - [`launch`]: finding and starting the children one after another, the run's private directory and
 //!   its process record (and the sweep of dead runs), the start-up watchdog, the restart thread;
-//! - [`monitor`]: the 1 kHz monitor, wired from small pure parts (fault schedule, child health, restart
-//!   budget, stall tracker, phase machine, telemetry observer; the data triggers are the `triggers`
-//!   crate's), which asks the process table what a death, a hang or a silence means;
+//! - [`monitor`]: the 1 kHz monitor, wired from small pure parts (fault schedule, restart budget, stall
+//!   tracker, phase machine, telemetry observer; the data triggers are the `triggers` crate's), which
+//!   asks the process table what a death, a hang or a silence means, and its messages out (`outbox`);
+//! - [`stack`]: the running stack's handles, below the launch and the monitor: the supervisor's ports,
+//!   each child's health, its hang limits;
 //! - [`report`]: the report's own types, made from the monitor's records by one function
 //!   (`report::assemble`), the report thread (status and event lines, stall classification), events,
 //!   `.hlog`/`.hgrm`, the safe-stop dump;
@@ -21,3 +23,4 @@ pub mod output;
 pub mod record;
 pub mod report;
 pub mod run;
+pub mod stack;

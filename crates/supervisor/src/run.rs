@@ -11,16 +11,17 @@ use rt::clock::monotonic_ns;
 use rt::steal::Stealer;
 
 use crate::launch::launcher::Restarter;
-use crate::launch::{LaunchError, Refusal, Stack, start_stack};
+use crate::launch::{LaunchError, Refusal, Stack, StartFailure, StartOptions, start_stack};
 use crate::monitor::metrics::HistogramSet;
+use crate::monitor::outbox::ToReporter;
 use crate::monitor::stall::Placement;
 use crate::monitor::{Monitor, ReportLink};
 use crate::output::ReportError;
 use crate::output::dir::ReportDir;
 use crate::record::{RecordLink, RecordingReport};
 use crate::report::RunReport;
-use crate::report::assemble::{Finished, write_report};
-use crate::report::thread::{Reported, ToReporter, reporter};
+use crate::report::assemble::{Finished, ReportOptions, write_report};
+use crate::report::thread::{Reported, reporter};
 
 /// What `supervisor run` was asked to do.
 pub struct RunOptions {
@@ -44,6 +45,40 @@ impl RunOptions {
     /// Whether the run asks for real time (SCHED_FIFO, locked memory).
     fn realtime(&self) -> bool {
         realtime(&self.cfg, self.no_rt)
+    }
+
+    /// What starting the stack takes of them.
+    fn start_options(&self) -> StartOptions<'_> {
+        StartOptions {
+            cfg: &self.cfg,
+            prefix: &self.prefix,
+            report: &self.report,
+            bins: &self.bins,
+            no_rt: self.no_rt,
+        }
+    }
+
+    /// What the report takes of them.
+    fn report_options(&self) -> ReportOptions<'_> {
+        ReportOptions {
+            cfg: &self.cfg,
+            report: &self.report,
+            bins: &self.bins,
+            metadata: &self.metadata,
+            prefix: &self.prefix,
+            duration_s: self.duration_s,
+        }
+    }
+}
+
+impl From<StartFailure> for RunError {
+    fn from(e: StartFailure) -> RunError {
+        match e {
+            StartFailure::Refused(r) => RunError::Refused(r),
+            StartFailure::Interrupted => RunError::InterruptedDuringStartup,
+            StartFailure::Launch(e) => RunError::internal(e),
+            StartFailure::Ipc(e) => RunError::internal(e),
+        }
     }
 }
 
@@ -106,7 +141,7 @@ impl std::fmt::Display for RunError {
 /// Runs the stack; the report says how it ended (exit code 0 or 3).
 pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, RunError> {
     let stealers = spawn_stealers(&opts).map_err(RunError::Refused)?;
-    let stack = start_stack(&opts, &interrupted)?;
+    let stack = start_stack(&opts.start_options(), &interrupted)?;
     // Room for the report's own files, whatever the recording does to the disk.
     let reserve = match opts.report.reserve(REPORT_RESERVE_BYTES) {
         Ok(r) => Some(r),
@@ -339,7 +374,7 @@ fn finish(
         internal_error,
     };
     drop(reserve);
-    Ok(write_report(opts, f, reported))
+    Ok(write_report(&opts.report_options(), f, reported))
 }
 
 /// How the run ended, for the recording's last line and the live view's clients: its level, and the

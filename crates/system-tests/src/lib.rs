@@ -2,6 +2,7 @@
 //! generator of fault campaigns. The tests themselves live in tests/.
 
 pub mod doc_paths;
+pub mod layers;
 
 use ipc_types::{RunId, RunPrefix};
 use rand::SeedableRng;

@@ -117,11 +117,11 @@ fn the_plant_driver_and_the_monitor_parts_allocate_nothing() {
     use ipc_types::{Heartbeat, Process};
     use plant_proc::driver::{CommandIn, PlantDriver, TickIn};
     use supervisor::monitor::fault_schedule::FaultSchedule;
-    use supervisor::monitor::health::{ChildHealth, HangLimits};
     use supervisor::monitor::observer::Observer;
     use supervisor::monitor::phase::{Phase, PhaseInputs};
     use supervisor::monitor::restart::RestartBudget;
     use supervisor::monitor::stall::StallTracker;
+    use supervisor::stack::health::{ChildHealth, HangLimits};
 
     let cfg = Config::default();
     let mut driver = PlantDriver::new(&cfg, V2::new(0.075, 0.65));

@@ -18,11 +18,12 @@ use robot_config::{Config, Process};
 use rt::clock::monotonic_ns;
 use rt::ipc::IpcError;
 
-use crate::monitor::hang_limits;
-use crate::monitor::health::ChildHealth;
-use crate::monitor::ports::{Ports, drain_heartbeats};
+use crate::launch::launcher::Binaries;
 use crate::output::ReportError;
-use crate::run::{RunError, RunOptions};
+use crate::output::dir::ReportDir;
+use crate::stack::hang_limits;
+use crate::stack::health::ChildHealth;
+use crate::stack::ports::{Ports, drain_heartbeats};
 use children::Children;
 use launcher::ChildLaunch;
 use run_dir::{RunDir, RunDirError};
@@ -142,13 +143,37 @@ pub(crate) struct Stack {
     pub(crate) launch: ChildLaunch,
 }
 
+/// What starting the stack takes of the run's options.
+pub(crate) struct StartOptions<'a> {
+    pub(crate) cfg: &'a Config,
+    pub(crate) prefix: &'a ipc_types::RunPrefix,
+    /// Cleared of an earlier run's files; the run's config.toml is written there.
+    pub(crate) report: &'a ReportDir,
+    pub(crate) bins: &'a Binaries,
+    pub(crate) no_rt: bool,
+}
+
+/// How starting the stack failed.
+#[derive(Debug)]
+pub(crate) enum StartFailure {
+    /// Refused before any process started.
+    Refused(Refusal),
+    /// Interrupted (Ctrl-C, TERM) during the start-up: everything started was stopped.
+    Interrupted,
+    Launch(LaunchError),
+    Ipc(IpcError),
+}
+
 /// Everything before arming: the run's files, the supervisor's node and ports (under the start-up
 /// watchdog), the children one after another, each ready before the next.
-pub(crate) fn start_stack(opts: &RunOptions, interrupted: &AtomicBool) -> Result<Stack, RunError> {
-    let cfg = &opts.cfg;
-    let (dir, launch) = prepare_run(opts).map_err(RunError::Refused)?;
+pub(crate) fn start_stack(
+    opts: &StartOptions,
+    interrupted: &AtomicBool,
+) -> Result<Stack, StartFailure> {
+    let cfg = opts.cfg;
+    let (dir, launch) = prepare_run(opts).map_err(StartFailure::Refused)?;
     let run_id = dir.run.clone();
-    let (node, mut ports) = open_ports(cfg, &dir).map_err(RunError::internal)?;
+    let (node, mut ports) = open_ports(cfg, &dir).map_err(StartFailure::Launch)?;
     let mut children = Children::new();
     let mut health = PerProcess::from_fn(|p| ChildHealth::started(hang_limits(cfg, p)));
     let mut startup = Startup {
@@ -165,7 +190,7 @@ pub(crate) fn start_stack(opts: &RunOptions, interrupted: &AtomicBool) -> Result
         startup.start_child(p)?;
     }
     // iceoryx2 files the children created.
-    rt::ipc::restrict_run_files(&run_id).map_err(RunError::internal)?;
+    rt::ipc::restrict_run_files(&run_id).map_err(StartFailure::Ipc)?;
     // Discard what was published before arming.
     ports.discard_pending();
     Ok(Stack {
@@ -244,13 +269,13 @@ pub struct TooFewDescriptors {
 /// Before anything starts: stale runs cleaned (refused when a run of this prefix is active), a fresh
 /// run id whose files nobody created first, the run's private directory with the config the
 /// children read, and the earlier run's files in the report directory removed.
-fn prepare_run(opts: &RunOptions) -> Result<(RunDir, ChildLaunch), Refusal> {
+fn prepare_run(opts: &StartOptions) -> Result<(RunDir, ChildLaunch), Refusal> {
     let root = rt::ipc::private_root()?;
-    let prefix_lock = run_dir::PrefixLock::take(&root.path, &opts.prefix)?;
-    let mut swept = run_dir::sweep(&root.path, &opts.prefix)?;
+    let prefix_lock = run_dir::PrefixLock::take(&root.path, opts.prefix)?;
+    let mut swept = run_dir::sweep(&root.path, opts.prefix)?;
     let mut roots = 0;
     for (path, _lock) in rt::ipc::stale_fallback_roots(&std::env::temp_dir()) {
-        if let Ok(s) = run_dir::sweep(&path, &opts.prefix) {
+        if let Ok(s) = run_dir::sweep(&path, opts.prefix) {
             swept.stale_runs += s.stale_runs;
             swept.killed += s.killed;
             roots += std::fs::remove_dir_all(&path).is_ok() as usize;
@@ -302,7 +327,7 @@ impl Startup<'_> {
     /// (an estimator that dies while the controller starts) is started again when its death is a
     /// restart (the process table), within the restart budget; otherwise the start-up fails naming
     /// it.
-    fn start_child(&mut self, p: Process) -> Result<(), RunError> {
+    fn start_child(&mut self, p: Process) -> Result<(), StartFailure> {
         self.spawn(p)?;
         let timeout_ns = ms_to_ns(self.cfg.safety.startup_timeout_ms);
         let mut deadline = monotonic_ns() + timeout_ns;
@@ -330,11 +355,11 @@ impl Startup<'_> {
             if self.interrupted.load(Ordering::SeqCst) {
                 // Every started child hears Shutdown, then the children are killed when dropped.
                 self.ports.publish(SupervisorMode::Shutdown, false, now);
-                return Err(RunError::InterruptedDuringStartup);
+                return Err(StartFailure::Interrupted);
             }
             if now > deadline {
                 let (binary, ms) = (waiting.binary(), self.cfg.safety.startup_timeout_ms);
-                return Err(RunError::internal(LaunchError::NotReady { binary, ms }));
+                return Err(StartFailure::Launch(LaunchError::NotReady { binary, ms }));
             }
             rt::clock::sleep_until_ns(now + MONITOR_PERIOD_NS);
         }
@@ -345,7 +370,7 @@ impl Startup<'_> {
     /// table policy: killed, and started again when it dies (the estimator); the start-up's
     /// failure otherwise. Named either way, with the child that `waiting` for it, if another: a
     /// stopped estimator holds the controller, which waits for its profile.
-    fn judge_silence(&mut self, waiting: Process) -> Result<(), RunError> {
+    fn judge_silence(&mut self, waiting: Process) -> Result<(), StartFailure> {
         let floor = ms_to_ticks(self.cfg.safety.estimator_hang_timeout_ms, MONITOR_PERIOD_NS);
         for q in Process::ALL {
             let h = &self.health[q];
@@ -357,7 +382,7 @@ impl Startup<'_> {
             let (silent_ms, limit_ms) = (ms(h.heartbeat.ticks), ms(limit));
             let by = (waiting != q).then(|| waiting.binary());
             if spec(q).policy.on_hang != OnHang::Kill {
-                return Err(RunError::internal(LaunchError::HungAtStart {
+                return Err(StartFailure::Launch(LaunchError::HungAtStart {
                     binary: q.binary(),
                     silent_ms,
                     limit_ms,
@@ -377,8 +402,8 @@ impl Startup<'_> {
         Ok(())
     }
 
-    fn spawn(&mut self, p: Process) -> Result<(), RunError> {
-        let child = self.launch.spawn(p).map_err(RunError::internal)?;
+    fn spawn(&mut self, p: Process) -> Result<(), StartFailure> {
+        let child = self.launch.spawn(p).map_err(StartFailure::Launch)?;
         self.children.set(p, child);
         self.health[p] = ChildHealth::started(hang_limits(self.cfg, p));
         self.started[p] = true;
@@ -391,14 +416,14 @@ impl Startup<'_> {
         &mut self,
         q: Process,
         status: std::process::ExitStatus,
-    ) -> Result<(), RunError> {
+    ) -> Result<(), StartFailure> {
         let budget = match spec(q).policy.on_death {
             OnDeath::Restart => self.cfg.safety.estimator_max_restarts,
             OnDeath::SafeStop | OnDeath::Ignore => 0,
         };
         if self.restarts[q] >= budget {
             let binary = q.binary();
-            return Err(RunError::internal(LaunchError::ExitedAtStart {
+            return Err(StartFailure::Launch(LaunchError::ExitedAtStart {
                 binary,
                 status,
             }));

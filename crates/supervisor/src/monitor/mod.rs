@@ -11,18 +11,17 @@ use std::sync::mpsc::{Receiver, SyncSender};
 
 pub mod exits;
 pub mod fault_schedule;
-pub mod health;
 pub mod metrics;
 pub mod observer;
+pub(crate) mod outbox;
 pub mod phase;
-pub(crate) mod ports;
 pub mod real_time;
 pub mod restart;
 pub mod stall;
 
 use ipc_types::{Loop, MONITOR_PERIOD_NS, PerProcess, Versioned};
 use robot_config::processes::{OnDeath, OnHang, spec};
-use robot_config::units::{ms_to_ticks, ns_to_ms, ns_to_s, s_to_ns};
+use robot_config::units::{ns_to_ms, ns_to_s, s_to_ns};
 use robot_config::{Config, Process};
 use rt::child::ResumeEstimate;
 use rt::schedule::Watched;
@@ -33,14 +32,15 @@ use crate::launch::LaunchError;
 use crate::launch::children::Children;
 use crate::launch::launcher::Restarter;
 use crate::record::{Rec, RecordLink};
-use crate::report::thread::{Event, Status, ToReporter};
+use crate::stack::hang_limits;
+use crate::stack::health::ChildHealth;
+use crate::stack::ports::{Ports, drain_heartbeats};
 use exits::{ExitCause, Sent, exit_cause};
 use fault_schedule::{FaultAction, FaultSchedule};
-use health::{ChildHealth, HangLimits};
 use metrics::{HistogramSet, Metric};
 use observer::Observer;
+use outbox::{Event, Status, ToReporter};
 use phase::{Phase, PhaseAction, PhaseInputs};
-use ports::{Ports, drain_heartbeats};
 use real_time::{RealTimeJudge, Verdict};
 use restart::{Backoff, RestartBudget};
 use stall::{LATE_NS, StallEvent, StallTracker};
@@ -649,16 +649,5 @@ impl<'a> Monitor<'a> {
 
     pub(crate) fn since_armed_s(&self, t: u64) -> f64 {
         ns_to_s(t.saturating_sub(self.armed_ns))
-    }
-}
-
-/// The hang limits of process `p` under a config, in monitor ticks: its own (the process table's
-/// `hang_limit`: the estimator's is longer than any stall of one CPU; the loops that share the
-/// monitor's CPU have 75 ms).
-pub(crate) fn hang_limits(cfg: &Config, p: Process) -> HangLimits {
-    let hung_ms = spec(p).hang_limit.ms(&cfg.safety);
-    HangLimits {
-        startup_ticks: ms_to_ticks(cfg.safety.startup_timeout_ms, MONITOR_PERIOD_NS),
-        hung_ticks: ms_to_ticks(hung_ms, MONITOR_PERIOD_NS),
     }
 }

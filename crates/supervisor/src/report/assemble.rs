@@ -11,14 +11,27 @@ use super::{
     FaultRecord, LoopPhases, Privileges, RealtimeReport, ReportError, RestartRecord, RunReport,
     SafeStopRecord, StallRecord, StallSummary, TimingReport, percentiles,
 };
+use crate::launch::launcher::Binaries;
 use crate::monitor::fault_schedule::ScheduledFault;
-use crate::monitor::health::ChildHealth;
 use crate::monitor::metrics::Metric;
 use crate::monitor::observer::Observer;
 use crate::monitor::{Restart, SafeStop};
+use crate::output::dir::ReportDir;
 use crate::record::RecordingReport;
+use crate::report::metadata::RunMetadata;
 use crate::report::thread::Reported;
-use crate::run::RunOptions;
+use crate::stack::health::ChildHealth;
+
+/// What the report takes of the run's options.
+pub(crate) struct ReportOptions<'a> {
+    pub(crate) cfg: &'a robot_config::Config,
+    pub(crate) report: &'a ReportDir,
+    /// Where stack-plot is (it draws latency.png).
+    pub(crate) bins: &'a Binaries,
+    pub(crate) metadata: &'a RunMetadata,
+    pub(crate) prefix: &'a ipc_types::RunPrefix,
+    pub(crate) duration_s: f64,
+}
 
 /// What the monitor left when it ended: its records.
 pub(crate) struct Finished {
@@ -45,8 +58,8 @@ pub(crate) struct Finished {
 
 /// Writes the interval logs, the distributions, `latency.png`, the dump of a safe stop and
 /// report.json into the report directory; the report.
-pub(crate) fn write_report(opts: &RunOptions, f: Finished, reported: Reported) -> RunReport {
-    let dir = &opts.report;
+pub(crate) fn write_report(opts: &ReportOptions, f: Finished, reported: Reported) -> RunReport {
+    let dir = opts.report;
     let mut failures: Vec<ReportError> = Vec::new();
     let mut files = Vec::new();
     if reported.events_complete {
@@ -113,7 +126,7 @@ pub(crate) fn write_report(opts: &RunOptions, f: Finished, reported: Reported) -
 /// `latency.png`, drawn by `stack-plot` (next to the supervisor) from the `.hgrm` files just written:
 /// the supervisor links no plotting. Whether it was drawn; a missing `stack-plot` is a warning, and a
 /// run without a single sample (`sampled` false) draws nothing.
-fn draw_latency_png(opts: &RunOptions, title: &str, sampled: bool) -> Result<bool, ReportError> {
+fn draw_latency_png(opts: &ReportOptions, title: &str, sampled: bool) -> Result<bool, ReportError> {
     if !sampled {
         // A run interrupted at its arming: nothing to draw, and nothing wrong.
         rt::say!("supervisor: latency.png not drawn: the run ended before any loop was measured");
@@ -145,7 +158,7 @@ fn draw_latency_png(opts: &RunOptions, title: &str, sampled: bool) -> Result<boo
 /// The report of a finished run, from the monitor's records: the one place the report's types are
 /// made.
 pub(crate) fn assemble(
-    opts: &RunOptions,
+    opts: &ReportOptions,
     f: &Finished,
     stalls: &[StallRecord],
     safe_stop: Option<SafeStopRecord>,
@@ -237,7 +250,7 @@ fn realtime(f: &Finished) -> RealtimeReport {
 }
 
 /// How the run kept time: the overrun policy, the real-time factor, where each loop ran and its phase.
-fn timing(opts: &RunOptions, f: &Finished, armed_duration_s: f64) -> TimingReport {
+fn timing(opts: &ReportOptions, f: &Finished, armed_duration_s: f64) -> TimingReport {
     let (cfg, obs) = (&opts.cfg, &f.obs);
     let period = cfg.timing.period_ns();
     TimingReport {

@@ -7,8 +7,8 @@ use std::collections::BTreeMap;
 use std::sync::mpsc::SyncSender;
 
 use crate::monitor::metrics::{HistogramSet, Metric, Percentiles};
+use crate::monitor::outbox::Status;
 use crate::record::Rec;
-use crate::report::thread::Status;
 
 pub use report_format::{Limits, StatusMessage};
 

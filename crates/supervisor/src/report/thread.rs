@@ -9,10 +9,10 @@ use std::sync::mpsc::{Receiver, SyncSender, TryRecvError};
 
 use robot_config::units::{ns_to_ms, ns_to_s};
 
-use crate::monitor::exits::{ExitCause, signal_name};
+use crate::monitor::exits::signal_name;
 use crate::monitor::fault_schedule::FaultAction;
-use crate::monitor::metrics::{HistogramSet, Metric};
-use crate::monitor::observer::Observer;
+use crate::monitor::metrics::HistogramSet;
+use crate::monitor::outbox::{Event, Status, ToReporter};
 use crate::monitor::stall::{
     Placement, Seen, StallEvent, StallKind, StealSample, classify, steal_per_cpu,
 };
@@ -20,50 +20,7 @@ use crate::report::StallRecord;
 use crate::report::events::EventLog;
 use crate::report::hlog::IntervalLogs;
 use crate::report::status_feed::StatusFeed;
-use robot_config::Process;
 use triggers::{Notice, Trip};
-
-/// Messages to the report thread (it polls; the monitor never blocks on it).
-pub(crate) enum ToReporter {
-    Status(Status),
-    Interval(Box<HistogramSet>),
-    Stall(StallEvent),
-    /// A safe stop began at this instant, ns, on this trigger.
-    SafeStop(u64, Trip),
-    /// Something worth a line at once (at this instant, ns).
-    Event(u64, Event),
-}
-
-/// What the monitor reports as it happens (printed by the report thread, never by the monitor).
-#[derive(Clone, Copy, Debug)]
-pub(crate) enum Event {
-    /// A child exited: its exit status, who ended it, and why.
-    ChildExited(Process, std::process::ExitStatus, ExitCause),
-    /// The monitor found a child hung and killed it (the estimator: it is restarted once reaped).
-    KilledAsHung {
-        process: Process,
-        silent_ms: f64,
-        limit_ms: f64,
-    },
-    /// A fault of the schedule fired.
-    FaultFired(FaultAction),
-    /// An estimator restart was asked for.
-    EstimatorRestart,
-    /// A warning of the data triggers, or a missed-command streak that ended.
-    Notice(Notice),
-    /// The shutdown began (the end of the run, Ctrl-C or after a safe stop).
-    ShutdownBegan,
-    /// The children did not exit in time and were killed.
-    ChildrenKilled,
-    /// The plant's real-time factor or the monitor's duty cycle fell below its warning level.
-    RealTime(crate::monitor::real_time::Verdict),
-    /// Starting a process again failed (its error); it is tried again after `retry_ms`.
-    RestartFailed {
-        process: Process,
-        error: crate::launch::SpawnFailure,
-        retry_ms: f64,
-    },
-}
 
 impl Event {
     fn kind(&self) -> &'static str {
@@ -217,40 +174,6 @@ fn describe_event(at_s: f64, e: &Event) -> String {
             "children still running {:.1} s into the shutdown at {at_s:.3} s: killed",
             crate::monitor::phase::SHUTDOWN_KILL_AFTER_NS as f64 / 1e9
         ),
-    }
-}
-
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct Status {
-    pub(crate) armed_s: f64,
-    pub(crate) states: u64,
-    pub(crate) worst_wake_ns: u64,
-    pub(crate) worst_wake_so_far_ns: u64,
-    pub(crate) missed: u64,
-    pub(crate) overruns: u64,
-    pub(crate) k_hat: [f64; 2],
-    pub(crate) d_hat: [f64; 2],
-    pub(crate) w: [f64; 2],
-    pub(crate) tde_error: [f64; 2],
-}
-
-impl Status {
-    /// The status of the second that ends now (the observer's window starts again).
-    pub(crate) fn of(obs: &mut Observer, armed_s: f64) -> Status {
-        let (states, worst) = obs.take_window();
-        let last = obs.ring.last().and_then(|c| c.command);
-        Status {
-            armed_s,
-            states,
-            worst_wake_ns: worst,
-            worst_wake_so_far_ns: obs.total.get(Metric::PlantWakeLatency).max(),
-            missed: obs.counts.missed_commands,
-            overruns: obs.counts.plant_overruns,
-            k_hat: obs.control.stiffness_estimate,
-            d_hat: obs.control.damping_estimate,
-            w: last.map(|c| c.adaptive_gain).unwrap_or([0.0; 2]),
-            tde_error: last.map(|c| c.tde_error).unwrap_or([0.0; 2]),
-        }
     }
 }
 
@@ -560,29 +483,4 @@ fn safe_stop_event(events: &mut EventLog, base_ns: u64, at_ns: u64, t: &Trip) {
         "limit": t.limit,
     });
     events.emit(at_ns, "safe-stop", &text, fields);
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_status_of_a_second_counts_its_states_and_starts_a_new_window() {
-        let cfg = robot_config::Config::default();
-        let mut obs = Observer::new(&cfg);
-        for k in 1..=3u64 {
-            let mut s = ipc_types::PlantState::new();
-            s.seq = k;
-            s.tick_ns = k * 1_000_000;
-            s.wake_ns = s.tick_ns + 40_000 * k;
-            s.missed_commands = k;
-            obs.on_state(&s);
-        }
-        let st = Status::of(&mut obs, 1.0);
-        assert_eq!((st.states, st.worst_wake_ns, st.missed), (3, 120_000, 3));
-        assert!(st.worst_wake_so_far_ns >= 119_000);
-        let st = Status::of(&mut obs, 2.0);
-        assert_eq!((st.states, st.worst_wake_ns), (0, 0));
-        assert!(st.worst_wake_so_far_ns >= 119_000);
-    }
 }

@@ -7,7 +7,7 @@ use ipc_types::{
 };
 use rt::ipc::{IpcError, MAX_SUBSCRIBER_BUFFER, Pub, Sub};
 
-use crate::monitor::health::ChildHealth;
+use crate::stack::health::ChildHealth;
 
 /// The supervisor's iceoryx2 ports.
 pub(crate) struct Ports {
