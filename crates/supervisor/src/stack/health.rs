@@ -55,10 +55,19 @@ impl ChildHealth {
         self.heartbeat.pass(1);
         self.output.pass(1);
     }
-    /// Re-arms both counts with the start-up allowance (at arming, when the loops begin).
+    /// Re-arms both counts at arming, when the loops begin: a child heard from in stand-by (every
+    /// child the start-up waited for) has its hang limit from now, for it was alive a moment ago and
+    /// its loop's first heartbeat comes within a period; only a child never heard keeps the
+    /// start-up allowance. (A child stopped between its last stand-by heartbeat and the arming is
+    /// named within its hang limit, not the 5 s start-up allowance.)
     pub fn rearm(&mut self) {
-        self.heartbeat = Silence::new(self.limits.startup_ticks);
-        self.output = Silence::new(self.limits.startup_ticks);
+        let limit = if self.last.is_some() {
+            self.limits.hung_ticks
+        } else {
+            self.limits.startup_ticks
+        };
+        self.heartbeat = Silence::new(limit);
+        self.output = Silence::new(limit);
     }
     /// Whether the child said it is ready.
     pub fn is_ready(&self) -> bool {
@@ -136,6 +145,26 @@ mod tests {
         }
         assert_eq!(h.hung(false), None);
         assert_eq!(h.hung(true).map(|s| s.ticks), Some(75));
+    }
+
+    #[test]
+    fn at_arming_a_child_heard_in_stand_by_has_its_hang_limit_and_one_never_heard_the_allowance() {
+        let mut heard = ChildHealth::started(L);
+        heard.on_heartbeat(Heartbeat::new(Process::Estimator));
+        let mut never = ChildHealth::started(L);
+        for h in [&mut heard, &mut never] {
+            for _ in 0..40 {
+                h.tick();
+            }
+            h.rearm();
+            for _ in 0..74 {
+                h.tick();
+            }
+            assert_eq!(h.hung(false), None);
+            h.tick();
+        }
+        assert_eq!(heard.hung(true).map(|s| (s.ticks, s.limit)), Some((75, 75)));
+        assert_eq!(never.hung(true), None);
     }
 
     #[test]
