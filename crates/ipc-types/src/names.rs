@@ -125,6 +125,10 @@ impl RunId {
     pub fn heartbeat(&self, p: Process) -> String {
         self.service(Service::Heartbeat(p))
     }
+    /// The service of this run whose name is `name`, if any (the inverse of [`RunId::service`]).
+    pub fn service_named(&self, name: &str) -> Option<Service> {
+        Service::all().find(|s| self.service(*s) == name)
+    }
 }
 
 /// The run's services (each under the run id: [`RunId::service`]).
@@ -143,6 +147,17 @@ pub enum Service {
 }
 
 impl Service {
+    /// Every service of a run: the four of the stack, then a heartbeat per process.
+    pub fn all() -> impl Iterator<Item = Service> + Clone {
+        [
+            Service::PlantState,
+            Service::ControlCommand,
+            Service::ImpedanceProfile,
+            Service::SupervisorCommand,
+        ]
+        .into_iter()
+        .chain(Process::ALL.map(Service::Heartbeat))
+    }
     /// The path under the run id.
     pub fn path(self) -> String {
         match self {
@@ -173,6 +188,17 @@ mod tests {
 
     fn id(p: &str, n: u32) -> RunId {
         RunId::new(RunPrefix::new(p).unwrap(), n)
+    }
+
+    #[test]
+    fn every_service_is_found_by_its_name_and_only_in_its_run() {
+        let (a, b) = (id("a", 1), id("a", 2));
+        assert_eq!(Service::all().count(), 4 + Process::COUNT);
+        for s in Service::all() {
+            assert_eq!(a.service_named(&a.service(s)), Some(s));
+            assert_eq!(b.service_named(&a.service(s)), None);
+        }
+        assert_eq!(a.service_named("a_00000001/plant/elsewhere"), None);
     }
 
     #[test]

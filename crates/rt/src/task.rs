@@ -8,7 +8,7 @@
 
 use std::ops::ControlFlow;
 
-use ipc_types::{ChildState, EndCause, Loop, Process, RunId, Service, SupervisorMode};
+use ipc_types::{ChildState, EndCause, Loop, Process, RunId, SupervisorMode};
 use robot_config::Config;
 use robot_config::processes::{OnSupervisorDeath, spec};
 
@@ -108,17 +108,9 @@ pub fn run<T: Task>(args: &T::Args) -> Result<(), StartError> {
 fn hold_to_its_row(who: Process, run: &RunId) -> Result<(), StartError> {
     use crate::ipc::PortKind;
     use robot_config::processes::Port;
-    let services = [
-        Service::PlantState,
-        Service::ControlCommand,
-        Service::ImpedanceProfile,
-        Service::SupervisorCommand,
-    ]
-    .into_iter()
-    .chain(Process::ALL.map(Service::Heartbeat));
     let mut opened = Vec::new();
     for (kind, name) in crate::ipc::opened_ports() {
-        let Some(s) = services.clone().find(|s| run.service(*s) == name) else {
+        let Some(s) = run.service_named(&name) else {
             return Err(StartError::UnknownService(name));
         };
         opened.push(match kind {

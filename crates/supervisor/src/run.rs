@@ -305,22 +305,7 @@ fn finish(
         run_id,
     } = a;
     let armed_ns = mon.armed_ns;
-    // Every tick, `timing.monitor_phase` of a plant period after the plant's tick, and at once when a
-    // child exits (its pidfd becomes readable).
-    let phase = opts.cfg.timing.phase_ns(Loop::Monitor);
-    let first = rt::schedule::first_deadline(armed_ns, MONITOR_PERIOD_NS, phase, armed_ns);
-    let pidfds = mon.children.pidfds.clone();
-    let grid = (MONITOR_PERIOD_NS, first);
-    rt::schedule::run_periodic_watching(grid, &pidfds.0, &timer, |w, now, _| mon.on_wake(w, now));
-    let stopped_ns = monotonic_ns();
-    // The rest is ordinary work: at SCHED_FIFO, removing the run's directory while a process of the
-    // run still used it on the same CPU livelocked in the kernel (rmdir's dentry shrink spinning
-    // against the preempted user: priority inversion). Back to SCHED_OTHER on every allowed CPU.
-    rt::priority::make_normal_thread(&rt::priority::allowed_cpus());
-    // The last partial interval, then the report thread ends.
-    mon.obs.interval.end_ns = stopped_ns;
-    let last = std::mem::replace(&mut mon.obs.interval, Box::new(HistogramSet::new()));
-    let _ = mon.report.to.send(ToReporter::Interval(last));
+    let stopped_ns = monitor_to_the_end(&mut mon, &timer, opts.cfg.timing.phase_ns(Loop::Monitor));
     let Monitor {
         obs,
         faults,
@@ -375,6 +360,26 @@ fn finish(
     };
     drop(reserve);
     Ok(write_report(&opts.report_options(), f, reported))
+}
+
+/// The monitor's loop, from the arming to the run's end: every tick, `phase` after the plant's tick
+/// on the run's grid, and at once when a child exits (its pidfd becomes readable). Then the thread
+/// is an ordinary one again and the last partial interval goes to the report thread. When it stopped.
+fn monitor_to_the_end(mon: &mut Monitor, timer: &rt::sys::DeadlineTimer, phase: u64) -> u64 {
+    let armed_ns = mon.armed_ns;
+    let first = rt::schedule::first_deadline(armed_ns, MONITOR_PERIOD_NS, phase, armed_ns);
+    let pidfds = mon.children.pidfds.clone();
+    let grid = (MONITOR_PERIOD_NS, first);
+    rt::schedule::run_periodic_watching(grid, &pidfds.0, timer, |w, now, _| mon.on_wake(w, now));
+    let stopped_ns = monotonic_ns();
+    // The rest is ordinary work: at SCHED_FIFO, removing the run's directory while a process of the
+    // run still used it on the same CPU livelocked in the kernel (rmdir's dentry shrink spinning
+    // against the preempted user: priority inversion). Back to SCHED_OTHER on every allowed CPU.
+    rt::priority::make_normal_thread(&rt::priority::allowed_cpus());
+    mon.obs.interval.end_ns = stopped_ns;
+    let last = std::mem::replace(&mut mon.obs.interval, Box::new(HistogramSet::new()));
+    let _ = mon.report.to.send(ToReporter::Interval(last));
+    stopped_ns
 }
 
 /// How the run ended, for the recording's last line and the live view's clients: its level, and the

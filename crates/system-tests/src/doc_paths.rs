@@ -4,6 +4,15 @@
 
 use std::path::{Path, PathBuf};
 
+/// Items one to a line, indented, for an assertion's message.
+pub fn listing<T: std::fmt::Display>(items: &[T]) -> String {
+    items
+        .iter()
+        .map(|s| format!("  {s}"))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
 /// A name in a document that does not exist in the tree.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Stale {
@@ -104,9 +113,13 @@ fn tokens(line: &str) -> Vec<String> {
         .collect()
 }
 
-/// A file or folder path must exist (a wildcard, a placeholder or a brace list is not a path).
+/// What makes a token a pattern, not a path: a wildcard, a placeholder, a brace list.
+const PATTERN: &str = "*<{";
+
+/// A file or folder path must exist (a pattern is not a path, nor a top folder alone).
 fn check_file(root: &Path, token: &str) -> Option<String> {
-    if token.contains(['*', '<', '{']) || token.ends_with('/') && token.matches('/').count() == 1 {
+    let top_alone = token.ends_with('/') && token.matches('/').count() == 1;
+    if token.contains(|c| PATTERN.contains(c)) || top_alone {
         return None;
     }
     let path = token.split("::").next().unwrap_or(token);

@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use system_tests::doc_paths::{check_docs, check_text};
+use system_tests::doc_paths::{check_docs, check_text, listing};
 
 fn root() -> &'static Path {
     Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../.."))
@@ -14,11 +14,7 @@ fn every_file_and_module_path_the_docs_name_exists() {
     assert!(
         stale.is_empty(),
         "the docs name what is not there:\n{}",
-        stale
-            .iter()
-            .map(|s| format!("  {s}"))
-            .collect::<Vec<_>>()
-            .join("\n")
+        listing(&stale)
     );
 }
 

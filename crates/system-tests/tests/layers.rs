@@ -3,20 +3,14 @@
 
 use std::path::Path;
 
+use system_tests::doc_paths::listing;
 use system_tests::layers::{check_supervisor, check_text};
 
 #[test]
 fn every_import_of_the_supervisor_runs_down_its_layers() {
     let src = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../supervisor/src"));
     let up = check_supervisor(src);
-    assert!(
-        up.is_empty(),
-        "imports that run back up:\n{}",
-        up.iter()
-            .map(|u| format!("  {u}"))
-            .collect::<Vec<_>>()
-            .join("\n")
-    );
+    assert!(up.is_empty(), "imports that run back up:\n{}", listing(&up));
 }
 
 #[test]
