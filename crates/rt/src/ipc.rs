@@ -91,8 +91,8 @@ pub enum PortKind {
 
 /// The ports this process opened, with their service names: a child is held to its row of the
 /// process table with them once it opened its ports ([`crate::task::run`]). Touched only when a port
-/// is opened, never in a loop; at most [`OPENED_MAX`] are kept (the supervisor opens some on every
-/// estimator restart and never reads them).
+/// is opened, never in a loop; at most [`OPENED_MAX`] are kept (the supervisor logs its own once
+/// and never reads them).
 static OPENED: std::sync::Mutex<Vec<(PortKind, String)>> = std::sync::Mutex::new(Vec::new());
 const OPENED_MAX: usize = 64;
 
