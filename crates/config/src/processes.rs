@@ -15,12 +15,91 @@ use crate::Safety;
 pub enum OnDeath {
     /// A safe stop (`PlantDied`, `ControllerDied`): the run cannot go on without it.
     SafeStop,
-    /// Started again from its last estimates, at most `safety.estimator_max_restarts` times within
-    /// `safety.estimator_restart_window_s` (then a safe stop); also when it dies during start-up.
-    Restart,
+    /// Started again, as its [`Restart`] says: from where it resumes, while its budget lasts (then a
+    /// safe stop); also when it dies during start-up.
+    Restart(Restart),
     /// Nothing: its exit is reported, the run goes on without it (a process nothing depends on, such as
     /// a logger).
     Ignore,
+}
+
+impl OnDeath {
+    /// Its restart, when its death is one.
+    pub fn restart(self) -> Option<Restart> {
+        match self {
+            OnDeath::Restart(r) => Some(r),
+            OnDeath::SafeStop | OnDeath::Ignore => None,
+        }
+    }
+}
+
+/// A process's restart, as data: its budget, and what the new process resumes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Restart {
+    pub budget: RestartLimit,
+    pub resume: Resume,
+}
+
+/// The restart budget of a process: which fields of [`Safety`] it is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RestartLimit {
+    /// `safety.estimator_max_restarts` within `safety.estimator_restart_window_s`.
+    Estimator,
+}
+
+impl RestartLimit {
+    /// The restarts allowed within [`Self::window_s`].
+    pub fn max(self, s: &Safety) -> u32 {
+        match self {
+            RestartLimit::Estimator => s.estimator_max_restarts,
+        }
+    }
+
+    /// The sliding window of the budget, s.
+    pub fn window_s(self, s: &Safety) -> f64 {
+        match self {
+            RestartLimit::Estimator => s.estimator_restart_window_s,
+        }
+    }
+}
+
+/// What a restarted process resumes from: what the supervisor adds to every child's options on its
+/// command line (`rt::child::ResumePoint`). Its task says which it supports (`rt::task::Task::RESUMES`,
+/// none by default): a row that asks for another does not build ([`supports_restart`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Resume {
+    /// Nothing: it starts as it did at first.
+    Afresh,
+    /// The newest estimates the supervisor received (`--resume-estimate K_X,K_Y,D_X,D_Y`), so the
+    /// controller's impedance does not jump back to the initial one.
+    LastEstimate,
+}
+
+impl Resume {
+    /// In words, after "restarting <binary>".
+    pub fn describe(self) -> &'static str {
+        match self {
+            Resume::Afresh => "afresh",
+            Resume::LastEstimate => "from its last estimates",
+        }
+    }
+}
+
+/// Whether a task that supports the resumes `task` can be restarted as its `row` says (a row with no
+/// restart asks for nothing). Const: `rt::task::run` asserts it for each task when it is compiled, so a
+/// row that marks a process Restart from what its task does not support does not build.
+pub const fn supports_restart(row: &ProcessSpec, task: &[Resume]) -> bool {
+    let OnDeath::Restart(r) = row.policy.on_death else {
+        return true;
+    };
+    let mut i = 0;
+    while i < task.len() {
+        if task[i] as u8 == r.resume as u8 {
+            return true;
+        }
+        i += 1;
+    }
+    false
 }
 
 /// What the supervisor does with a hung child (silent for its hang limit of monitor ticks).
@@ -99,14 +178,96 @@ pub struct ProcessSpec {
     pub hang_limit: HangLimit,
     /// Whether its output is watched for a hang besides its heartbeat (the plant's states).
     pub output_watched: bool,
+    /// Whether it wakes on its own absolute deadlines and its messages carry the deadline and the
+    /// wake-up, so the supervisor sees its lateness (a source of the stall classifier); the controller
+    /// is woken by the plant's states and has no clock of its own.
+    pub own_clock: bool,
     /// Whether it runs on the control CPU, with the loops it judges or is judged by within the 75 ms
     /// timeouts (`Realtime::auto_placement`).
     pub on_control_cpu: bool,
     pub ports: &'static [Port],
     /// The processes that must be ready before it starts (the controller needs a profile).
     pub starts_after: &'static [Process],
-    /// The recording's channel of what it publishes.
+    /// The loops whose priority must be above its own (validated: `realtime.*_priority`): the plant
+    /// preempts the controller, the controller every judge and slower loop, so that no judge and no
+    /// slow estimate ever delays a command.
+    pub preempted_by: &'static [Loop],
+    /// The recording's (and the live view's) channel of what it publishes, and of its heartbeats.
     pub topic: &'static str,
+    pub heartbeat_topic: &'static str,
+}
+
+/// The loops whose priority must be above the supervisor's monitor's: it judges the others, and must
+/// never delay a command.
+pub const MONITOR_PREEMPTED_BY: &[Loop] = &[Loop::Controller];
+
+/// Every (higher, lower) pair of loops whose priorities the config must order, from the table.
+pub fn priority_order() -> Vec<(Loop, Loop)> {
+    Loop::ALL
+        .into_iter()
+        .flat_map(|low| {
+            let above = low
+                .process()
+                .map_or(MONITOR_PREEMPTED_BY, |p| spec(p).preempted_by);
+            above.iter().map(move |high| (*high, low))
+        })
+        .collect()
+}
+
+/// The loops whose lateness the supervisor sees (the stall classifier's sources), in loop order: each
+/// process with its own clock, and the monitor.
+pub const STALL_SOURCES: [Loop; stall_source_count()] = stall_sources();
+
+const fn is_stall_source(i: usize) -> bool {
+    i >= Process::COUNT || PROCESSES.0[i].own_clock
+}
+
+const fn stall_source_count() -> usize {
+    let (mut n, mut i) = (0, 0);
+    while i < Loop::COUNT {
+        if is_stall_source(i) {
+            n += 1;
+        }
+        i += 1;
+    }
+    n
+}
+
+const fn stall_sources() -> [Loop; stall_source_count()] {
+    let mut s = [Loop::Monitor; stall_source_count()];
+    let (mut n, mut i) = (0, 0);
+    while i < Loop::COUNT {
+        if is_stall_source(i) {
+            s[n] = Loop::ALL[i];
+            n += 1;
+        }
+        i += 1;
+    }
+    s
+}
+
+/// The recording's channel of the supervisor's status (once a second).
+pub const STATUS_TOPIC: &str = "/supervisor/status";
+/// The recording's channel of the supervisor's events (`foxglove.Log`).
+pub const EVENTS_TOPIC: &str = "/supervisor/events";
+
+/// The process whose data or heartbeat channel `topic` is (`false`: its data, `true`: its heartbeats).
+pub fn of_topic(topic: &str) -> Option<(Process, bool)> {
+    Process::ALL.into_iter().find_map(|p| {
+        let row = spec(p);
+        (row.topic == topic)
+            .then_some((p, false))
+            .or((row.heartbeat_topic == topic).then_some((p, true)))
+    })
+}
+
+impl ProcessSpec {
+    /// Whether it publishes anything besides its heartbeat (the first of which, after a restart,
+    /// ends its degraded window).
+    pub fn publishes_output(&self) -> bool {
+        let beat = Service::Heartbeat(self.process);
+        (self.ports.iter()).any(|port| matches!(port, Port::Publishes(s) if *s != beat))
+    }
 }
 
 use Port::*;
@@ -124,6 +285,7 @@ pub const PROCESSES: PerProcess<ProcessSpec> = PerProcess([
         },
         hang_limit: HangLimit::ChildHeartbeat,
         output_watched: true,
+        own_clock: true,
         on_control_cpu: true,
         ports: &[
             Publishes(PlantState),
@@ -133,7 +295,9 @@ pub const PROCESSES: PerProcess<ProcessSpec> = PerProcess([
             Publishes(Heartbeat(Process::Plant)),
         ],
         starts_after: &[],
+        preempted_by: &[],
         topic: "/plant/state",
+        heartbeat_topic: "/heartbeats/plant",
     },
     ProcessSpec {
         process: Process::Controller,
@@ -145,6 +309,7 @@ pub const PROCESSES: PerProcess<ProcessSpec> = PerProcess([
         },
         hang_limit: HangLimit::ChildHeartbeat,
         output_watched: false,
+        own_clock: false,
         on_control_cpu: true,
         ports: &[
             Reads(PlantState),
@@ -155,18 +320,24 @@ pub const PROCESSES: PerProcess<ProcessSpec> = PerProcess([
             Publishes(Heartbeat(Process::Controller)),
         ],
         starts_after: &[Process::Estimator],
+        preempted_by: &[Loop::Plant],
         topic: "/controller/command",
+        heartbeat_topic: "/heartbeats/controller",
     },
     ProcessSpec {
         process: Process::Estimator,
         policy: FailurePolicy {
-            on_death: OnDeath::Restart,
+            on_death: OnDeath::Restart(Restart {
+                budget: RestartLimit::Estimator,
+                resume: Resume::LastEstimate,
+            }),
             on_hang: OnHang::Kill,
             on_supervisor_silence: OnSupervisorSilence::RunOn,
             on_supervisor_death: OnSupervisorDeath::Dies,
         },
         hang_limit: HangLimit::Estimator,
         output_watched: false,
+        own_clock: true,
         on_control_cpu: false,
         ports: &[
             Reads(PlantState),
@@ -175,7 +346,9 @@ pub const PROCESSES: PerProcess<ProcessSpec> = PerProcess([
             Publishes(Heartbeat(Process::Estimator)),
         ],
         starts_after: &[],
+        preempted_by: &[Loop::Controller],
         topic: "/estimator/impedance",
+        heartbeat_topic: "/heartbeats/estimator",
     },
 ]);
 
@@ -218,15 +391,21 @@ pub fn check_ports(p: Process, opened: &[Port]) -> Result<(), PortMismatch> {
     }
 }
 
-/// The row of `p`.
-pub fn spec(p: Process) -> &'static ProcessSpec {
-    &PROCESSES[p]
+/// The row of `p` (const, for the compile-time checks).
+pub const fn spec(p: Process) -> &'static ProcessSpec {
+    &PROCESSES.0[p as usize]
 }
 
 /// Whether a loop runs on the control CPU (the supervisor's monitor does: it judges the plant and the
 /// controller within 75 ms).
 pub fn on_control_cpu(l: Loop) -> bool {
     l.process().is_none_or(|p| spec(p).on_control_cpu)
+}
+
+/// Whether a loop wakes on its own absolute deadlines (the monitor does): its phase is configured
+/// and its lateness seen ([`STALL_SOURCES`]).
+pub fn on_its_own_clock(l: Loop) -> bool {
+    l.process().is_none_or(|p| spec(p).own_clock)
 }
 
 /// The order the supervisor starts the children in: each after those it needs, else in table order.

@@ -3,7 +3,7 @@
 //! overflows. The ranges are generous (a large industrial arm fits in them); what they exclude is
 //! nonsense, typos and hostile input.
 
-use crate::{Config, ConfigError, Loop, Realtime};
+use crate::{Config, ConfigError, Realtime};
 
 /// One checked value: its field, its value, its closed range and its unit.
 type Range = (String, f64, f64, f64, &'static str);
@@ -241,14 +241,11 @@ impl Config {
     }
 
     /// The plant (the hardware's clock) preempts the controller, the controller preempts the monitor
-    /// and the estimator: a judge or a slow estimate must never delay a command.
+    /// and the estimator: a judge or a slow estimate must never delay a command (the process
+    /// table's `preempted_by`).
     fn validate_priority_order(&self) -> Result<(), ConfigError> {
         let p = |l| self.realtime.priority(l);
-        for (high, low) in [
-            (Loop::Plant, Loop::Controller),
-            (Loop::Controller, Loop::Monitor),
-            (Loop::Controller, Loop::Estimator),
-        ] {
+        for (high, low) in crate::processes::priority_order() {
             if p(low) >= p(high) {
                 return Err(ConfigError {
                     field: Realtime::field(low, "priority"),

@@ -3,7 +3,7 @@
 
 use ipc_types::{Loop, PerLoop, PerProcess, Process, Service};
 use robot_config::processes::{
-    OnDeath, OnHang, OnSupervisorSilence, PROCESSES, Port, spec, start_order,
+    self, OnDeath, OnHang, OnSupervisorSilence, PROCESSES, Port, spec, start_order,
 };
 use robot_config::{Config, Realtime};
 
@@ -47,8 +47,14 @@ fn every_process_has_a_row_with_a_policy_ports_and_a_hang_limit() {
             assert!(!critical, "{p:?}");
         }
         assert!(row.topic.starts_with('/'), "{p:?}");
+        assert_eq!(row.heartbeat_topic, format!("/heartbeats/{}", p.name()));
+        assert_eq!(processes::of_topic(row.topic), Some((p, false)));
+        assert_eq!(processes::of_topic(row.heartbeat_topic), Some((p, true)));
     }
-    let topics: Vec<&str> = PROCESSES.values().map(|r| r.topic).collect();
+    let mut topics: Vec<&str> = (PROCESSES.values())
+        .flat_map(|r| [r.topic, r.heartbeat_topic])
+        .collect();
+    topics.extend([processes::STATUS_TOPIC, processes::EVENTS_TOPIC]);
     let mut unique = topics.clone();
     unique.sort_unstable();
     unique.dedup();
@@ -158,5 +164,72 @@ fn a_child_is_held_to_exactly_its_rows_ports() {
             (0, vec![missing]),
             "{p:?}"
         );
+    }
+}
+
+/// A restart is data: a row marks a process Restart with a budget (fields of the config) and what it
+/// resumes from, and its task must support that resume (`Task::RESUMES`, checked when each child is
+/// compiled by `supports_restart`): a row marked Restart for a task with no resume support fails.
+#[test]
+fn a_row_marked_restart_needs_its_tasks_resume_support_and_a_budget() {
+    use robot_config::processes::{Resume, supports_restart};
+    let cfg = Config::default();
+    for p in Process::ALL {
+        let row = spec(p);
+        let Some(r) = row.policy.on_death.restart() else {
+            // No restart asks for nothing, whatever the task supports.
+            assert!(supports_restart(row, &[]), "{p:?}");
+            continue;
+        };
+        assert!(r.budget.max(&cfg.safety) > 0, "{p:?}");
+        assert!(r.budget.window_s(&cfg.safety) > 0.0, "{p:?}");
+        // A process that is restarted is not one whose death stops the robot.
+        assert_ne!(row.policy.on_hang, OnHang::SafeStop, "{p:?}");
+        assert!(!supports_restart(row, &[]), "{p:?}: no resume support");
+        assert!(supports_restart(row, &[r.resume]), "{p:?}");
+    }
+    // The estimator resumes from its last estimates; the plant, marked Restart, would not build: its
+    // task supports no resume.
+    let est = spec(Process::Estimator).policy.on_death.restart().unwrap();
+    assert_eq!(est.resume, Resume::LastEstimate);
+    let mut plant = *spec(Process::Plant);
+    plant.policy.on_death = OnDeath::Restart(est);
+    assert!(!supports_restart(&plant, &[]));
+    assert!(!supports_restart(&plant, &[Resume::Afresh]));
+    assert!(supports_restart(
+        &plant,
+        &[Resume::Afresh, Resume::LastEstimate]
+    ));
+}
+
+/// The priority order, the stall classifier's sources and the loops with a configured phase are the
+/// table's: the plant preempts the controller, the controller the monitor and every slower loop; the
+/// loops on their own clocks (not the controller, woken by the plant's states) are the ones whose
+/// lateness the supervisor sees.
+#[test]
+fn the_priority_order_and_the_stall_sources_come_from_the_table() {
+    let mut order = processes::priority_order();
+    order.sort_unstable();
+    assert_eq!(
+        order,
+        vec![
+            (Loop::Plant, Loop::Controller),
+            (Loop::Controller, Loop::Estimator),
+            (Loop::Controller, Loop::Monitor),
+        ]
+    );
+    assert_eq!(
+        processes::STALL_SOURCES,
+        [Loop::Plant, Loop::Estimator, Loop::Monitor]
+    );
+    for l in Loop::ALL {
+        assert_eq!(
+            processes::on_its_own_clock(l),
+            processes::STALL_SOURCES.contains(&l),
+            "{l:?}"
+        );
+        // Every loop but the plant (the clock itself) is preempted by another.
+        let preempted = order.iter().any(|(_, low)| *low == l);
+        assert_eq!(preempted, l != Loop::Plant, "{l:?}");
     }
 }

@@ -5,6 +5,7 @@
 use estimator_proc::{EnvironmentEstimator, ImpedanceSelector};
 use ipc_types::{DriveMode, ImpedanceProfile, PlantState, Process, Versioned};
 use robot_config::Config;
+use robot_config::processes::Resume;
 use rt::child::Child;
 use rt::ipc::{MAX_SUBSCRIBER_BUFFER, Pub, Sub, telemetry_buffer};
 use rt::task::{Clock, Iteration, Step, Task};
@@ -25,6 +26,7 @@ pub(crate) struct EstimatorProcess {
 
 impl Task for EstimatorProcess {
     const PROCESS: Process = Process::Estimator;
+    const RESUMES: &'static [Resume] = &[Resume::Afresh, Resume::LastEstimate];
     type Args = Args;
 
     fn open(ch: &Child, args: &Args) -> Result<Self, rt::ipc::IpcError> {

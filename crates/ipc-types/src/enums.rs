@@ -136,9 +136,19 @@ impl Process {
     }
 }
 
+/// The short names, in wire order (from [`PROCESS_NAMES`]).
+const SHORT_NAMES: [&str; Process::COUNT] = {
+    let mut n = [""; Process::COUNT];
+    let mut i = 0;
+    while i < Process::COUNT {
+        n[i] = PROCESS_NAMES[i].0;
+        i += 1;
+    }
+    n
+};
+
 impl crate::recorded::Named for Process {
-    const NAMES: &'static [&'static str] =
-        &[PROCESS_NAMES[0].0, PROCESS_NAMES[1].0, PROCESS_NAMES[2].0];
+    const NAMES: &'static [&'static str] = &SHORT_NAMES;
     fn from_wire(v: u8) -> Option<Self> {
         Process::from_wire(v)
     }

@@ -10,7 +10,7 @@ use ipc_types::{
     Versioned,
 };
 use robot_config::Config;
-use robot_config::processes::OnSupervisorSilence;
+use robot_config::processes::{OnSupervisorSilence, Resume};
 use robot_config::silence::Silence;
 
 use crate::clock::monotonic_ns;
@@ -132,6 +132,36 @@ impl EstimatorArgs {
     }
 }
 
+/// What a restart passes a child besides every child's options: its row's [`Resume`], filled in.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ResumePoint {
+    Afresh,
+    /// The newest estimates (`--resume-estimate`).
+    Estimate(ResumeEstimate),
+}
+
+impl ResumePoint {
+    /// The kind of its row's restart.
+    pub fn kind(&self) -> Resume {
+        match self {
+            ResumePoint::Afresh => Resume::Afresh,
+            ResumePoint::Estimate(_) => Resume::LastEstimate,
+        }
+    }
+
+    /// The command line of a child restarted from here: `child`'s options and this point's.
+    pub fn args(&self, child: ChildArgs) -> Vec<std::ffi::OsString> {
+        match self {
+            ResumePoint::Afresh => child.to_args(),
+            ResumePoint::Estimate(e) => EstimatorArgs {
+                child,
+                resume_estimate: Some(*e),
+            }
+            .to_args(),
+        }
+    }
+}
+
 /// What failed when a child started.
 #[derive(Debug, thiserror::Error)]
 pub enum StartError {
@@ -151,6 +181,7 @@ pub enum StartError {
     Ipc(#[from] IpcError),
     #[error(transparent)]
     Ports(#[from] robot_config::processes::PortMismatch),
+
     #[error("opened a port of {0}, a service the process table does not know")]
     UnknownService(String),
 }
@@ -557,5 +588,34 @@ mod args_tests {
         for bad in ["1,2,3", "1,2,3,nan", "a,b,c,d"] {
             assert!(bad.parse::<ResumeEstimate>().is_err(), "{bad}");
         }
+    }
+
+    /// A restart's command line carries its resume point, which a child that does not support it
+    /// (every child's options only: the plant's, the controller's) refuses.
+    #[test]
+    fn a_resume_point_reaches_the_estimator_and_is_refused_by_a_child_without_it() {
+        #[derive(Parser)]
+        struct Plain {
+            #[command(flatten)]
+            child: ChildArgs,
+        }
+        let child = ChildArgs {
+            run_id: "run_1_0000abcd".into(),
+            config: None,
+            ipc_root: PathBuf::from("/tmp/x"),
+            no_rt: false,
+        };
+        let e = ResumeEstimate {
+            stiffness: [1.0, 2.0],
+            damping: [3.0, 4.0],
+        };
+        let line = |p: ResumePoint| std::iter::once("child".into()).chain(p.args(child.clone()));
+        let parsed = Cli::try_parse_from(line(ResumePoint::Estimate(e))).unwrap();
+        assert_eq!(parsed.est.resume_estimate, Some(e));
+        let afresh = Cli::try_parse_from(line(ResumePoint::Afresh)).unwrap();
+        assert_eq!(afresh.est.resume_estimate, None);
+        assert!(Plain::try_parse_from(line(ResumePoint::Afresh)).is_ok());
+        let refused = Plain::try_parse_from(line(ResumePoint::Estimate(e)));
+        assert!(refused.is_err_and(|e| e.to_string().contains("--resume-estimate")));
     }
 }

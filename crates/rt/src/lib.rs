@@ -161,5 +161,12 @@ macro_rules! child_binary {
         }
 
         $crate::child_main!($task);
+
+        /// Every restart its task supports (`Task::RESUMES`) parses as the supervisor writes it.
+        #[cfg(test)]
+        #[test]
+        fn its_command_line_parses_every_restart_its_task_supports() {
+            $crate::task::assert_parses_its_restarts::<$task>();
+        }
     };
 }

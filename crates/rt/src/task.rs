@@ -10,7 +10,7 @@ use std::ops::ControlFlow;
 
 use ipc_types::{ChildState, EndCause, Loop, Process, RunId, SupervisorMode};
 use robot_config::Config;
-use robot_config::processes::{OnSupervisorDeath, spec};
+use robot_config::processes::{OnSupervisorDeath, Resume, spec};
 
 use crate::child::{Child, ChildArgs, LinkHealth, StartError, SupervisorView};
 use crate::clock::monotonic_ns;
@@ -60,6 +60,10 @@ pub trait Task: Sized {
     /// Whether it goes on stepping after its run was told to end, until it says [`Step::Finished`]
     /// (the plant: it brakes and holds the robot first). Others end at once.
     const FINISHES_ITSELF: bool = false;
+    /// What it can be restarted from (its `Args` parse what `ResumePoint::args` writes for each):
+    /// none by default, so a row of the process table that marks it Restart is refused at its start
+    /// and by the process-table test.
+    const RESUMES: &'static [Resume] = &[];
     /// Opens its ports and builds its core.
     fn open(ch: &Child, args: &Self::Args) -> Result<Self, IpcError>;
     /// In stand-by, every 2 ms until the supervisor says Run: whether it is ready.
@@ -85,9 +89,16 @@ pub trait Task: Sized {
 
 /// The whole life of a child: start, open, stand by, loop, last heartbeat.
 pub fn run<T: Task>(args: &T::Args) -> Result<(), StartError> {
+    const {
+        assert!(
+            robot_config::processes::supports_restart(spec(T::PROCESS), T::RESUMES),
+            "the process table marks this process Restart from what its Task::RESUMES does not support"
+        )
+    };
     let mut ch = Child::start(T::PROCESS, args.as_ref())?;
     let mut task = T::open(&ch, args)?;
     hold_to_its_row(T::PROCESS, &ch.run)?;
+
     if let Err(cause) = ch.standby(|c| task.ready(c)) {
         ch.last_beat(0, 0, cause);
         return Ok(());
@@ -100,6 +111,35 @@ pub fn run<T: Task>(args: &T::Args) -> Result<(), StartError> {
     ch.last_beat(iterations, overruns, cause);
     crate::say!("{}: {}", T::PROCESS.binary(), task.finish(iterations));
     Ok(())
+}
+
+/// Every restart `T` supports (`T::RESUMES`), as the supervisor writes it (`ResumePoint::args`),
+/// parses with its command line; panics naming the one that does not (`child_binary!` makes this a
+/// test of every child binary).
+pub fn assert_parses_its_restarts<T: Task>() {
+    use crate::child::{ResumeEstimate, ResumePoint};
+    for r in T::RESUMES {
+        let point = match r {
+            Resume::Afresh => ResumePoint::Afresh,
+            Resume::LastEstimate => ResumePoint::Estimate(ResumeEstimate {
+                stiffness: [1000.0, 2000.0],
+                damping: [10.0, 20.0],
+            }),
+        };
+        let child = ChildArgs {
+            run_id: "test_0000abcd".into(),
+            config: None,
+            ipc_root: "/nonexistent".into(),
+            no_rt: true,
+        };
+        let line = std::iter::once(T::PROCESS.binary().into()).chain(point.args(child));
+        if let Err(e) = <T::Args as clap::Parser>::try_parse_from(line) {
+            panic!(
+                "{} does not parse its restart {r:?}: {e}",
+                T::PROCESS.binary()
+            );
+        }
+    }
 }
 
 /// The ports this child opened ([`crate::ipc::opened_ports`]: its task's and the skeleton's) must be

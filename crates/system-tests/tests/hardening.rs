@@ -676,10 +676,11 @@ fn an_estimator_restart_under_way_when_the_run_ends_leaves_no_process() {
             },
         )
         .unwrap();
-        assert!(r.ask(rt::child::ResumeEstimate {
+        let point = rt::child::ResumePoint::Estimate(rt::child::ResumeEstimate {
             stiffness: [0.8, 0.8],
             damping: [0.5, 0.5],
-        }));
+        });
+        assert!(r.ask(ipc_types::Process::Estimator, point));
         std::thread::sleep(Duration::from_millis(delay_ms));
         drop(r);
         assert!(

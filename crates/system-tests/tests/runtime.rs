@@ -111,9 +111,12 @@ fn nominal_5_s_run_tracks_reports_every_metric_and_leaves_nothing() {
     // Every loop on the run's deadline grid: the plant's ticks on it, the monitor and the estimator
     // half a period after them.
     let ph = &rep.timing.phase_us;
-    assert_eq!(ph.plant, Some(0.0), "{ph:?}");
-    assert_eq!((ph.monitor, ph.estimator), (500.0, 500.0));
-    assert!(out.contains("monitor 500 us, estimator 500 us"), "{out}");
+    assert_eq!(ph[Loop::Plant], Some(0.0), "{ph:?}");
+    assert_eq!(
+        (ph[Loop::Monitor], ph[Loop::Estimator]),
+        (Some(500.0), Some(500.0))
+    );
+    assert!(out.contains("estimator 500 us, monitor 500 us"), "{out}");
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
 
@@ -466,7 +469,7 @@ fn the_paper_preset_runs_in_real_time_at_10_khz() {
     let r = run.report();
     assert!(r.safe_stop.is_none(), "{:?}", r.safe_stop);
     assert_eq!(r.timing.period_us, 100.0);
-    assert_eq!(r.timing.phase_us.monitor, 50.0);
+    assert_eq!(r.timing.phase_us[Loop::Monitor], Some(50.0));
     // One state per executed 100 us tick (a stall of the machine pauses the robot: fewer ticks, and
     // simulated time behind by as much), and none lost on the way.
     let states = r.counts.states_received as f64;

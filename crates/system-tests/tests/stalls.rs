@@ -4,6 +4,7 @@
 
 mod common;
 
+use ipc_types::Loop;
 use std::time::Duration;
 
 use common::*;
@@ -41,8 +42,9 @@ fn a_stall_of_the_whole_stack_trips_nothing_and_is_measured() {
     // 374 ms around it): the classifier then names the one longer stall, of that CPU, which holds
     // the stop. Only a stall clearly longer than the 102 ms stop passes as that: a group stop alone
     // named one CPU's stall still fails.
-    let stolen = (records.iter())
-        .any(|r| r.kind == StallKind::OneCpu && r.length_ms >= 150.0 && r.plant_late_ms >= 150.0);
+    let stolen = (records.iter()).any(|r| {
+        r.kind == StallKind::OneCpu && r.length_ms >= 150.0 && r.late_ms[Loop::Plant] >= 150.0
+    });
     assert!(
         whole || stolen,
         "no stall of 100 ms holding the stop: {:?}",

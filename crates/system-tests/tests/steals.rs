@@ -10,6 +10,7 @@ mod common;
 use std::time::Duration;
 
 use common::*;
+use ipc_types::Loop;
 use rand::RngExt as _;
 use supervisor::monitor::stall::StallKind;
 
@@ -101,8 +102,8 @@ fn a_250_ms_steal_of_each_cpu_trips_nothing_and_is_a_stall_of_that_cpu() {
         // The stall of that CPU; or, when the other CPU stalled in the same moment too (a host that
         // steals on its own), the whole machine, with the other CPU's loops late in the record.
         let other_late = match cpu == plant_cpu {
-            true => stall.estimator_late_ms > 0.0,
-            false => stall.plant_late_ms > 0.0 || stall.monitor_late_ms > 0.0,
+            true => stall.late_ms[Loop::Estimator] > 0.0,
+            false => stall.late_ms[Loop::Plant] > 0.0 || stall.late_ms[Loop::Monitor] > 0.0,
         };
         match stall.kind {
             StallKind::OneCpu => {

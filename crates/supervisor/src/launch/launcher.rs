@@ -7,7 +7,7 @@ use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
 
 use ipc_types::PerProcess;
 use robot_config::Process;
-use rt::child::{ChildArgs, EstimatorArgs, ResumeEstimate};
+use rt::child::{ChildArgs, ResumePoint};
 
 use super::LaunchError;
 
@@ -98,14 +98,10 @@ impl ChildLaunch {
         self.spawn_with(p, self.child_args().to_args())
     }
 
-    /// Restarts the estimator from its last estimates, so the controller's impedance does not jump
-    /// back to the initial one.
-    pub fn spawn_estimator_resuming(&self, estimate: ResumeEstimate) -> Result<Child> {
-        let args = EstimatorArgs {
-            child: self.child_args(),
-            resume_estimate: Some(estimate),
-        };
-        self.spawn_with(Process::Estimator, args.to_args())
+    /// Restarts `p` from `point` (its row's `Resume`: the estimator from its last estimates, so the
+    /// controller's impedance does not jump back to the initial one).
+    pub fn spawn_resuming(&self, p: Process, point: ResumePoint) -> Result<Child> {
+        self.spawn_with(p, point.args(self.child_args()))
     }
 
     fn spawn_with(&self, p: Process, args: Vec<std::ffi::OsString>) -> Result<Child> {
@@ -138,25 +134,25 @@ impl ChildLaunch {
     }
 }
 
-/// The thread that restarts the estimator: forking and exec'ing allocate, so the 1 kHz monitor only
+/// The thread that restarts the processes the table marks Restart: forking and exec'ing allocate, so the 1 kHz monitor only
 /// asks (a bounded, preallocated channel) and takes the started child when it is there. The thread
 /// lives as long as the run: its children die with it.
 pub struct Restarter {
-    ask: Option<SyncSender<ResumeEstimate>>,
+    ask: Option<SyncSender<(Process, ResumePoint)>>,
     started: Option<Receiver<Result<Child>>>,
     thread: Option<std::thread::JoinHandle<()>>,
 }
 
 impl Restarter {
     pub fn spawn(launch: ChildLaunch) -> Result<Restarter> {
-        let (ask, asked) = sync_channel::<ResumeEstimate>(4);
+        let (ask, asked) = sync_channel::<(Process, ResumePoint)>(4);
         let (give, started) = sync_channel::<Result<Child>>(4);
         let thread = std::thread::Builder::new()
             .name("restart".into())
             .spawn(move || {
-                while let Ok(resume) = asked.recv() {
+                while let Ok((p, point)) = asked.recv() {
                     if let Err(std::sync::mpsc::SendError(Ok(mut c))) =
-                        give.send(launch.spawn_estimator_resuming(resume))
+                        give.send(launch.spawn_resuming(p, point))
                     {
                         // Nobody takes it any more: it does not outlive the run.
                         let _ = c.kill();
@@ -173,15 +169,14 @@ impl Restarter {
         })
     }
 
-    /// Asks for an estimator started from `resume`; false when the thread is busy or gone.
-    /// Allocation-free.
-    pub fn ask(&self, resume: ResumeEstimate) -> bool {
+    /// Asks for `p` started from `point`; false when the thread is busy or gone. Allocation-free.
+    pub fn ask(&self, p: Process, point: ResumePoint) -> bool {
         self.ask
             .as_ref()
-            .is_some_and(|a| a.try_send(resume).is_ok())
+            .is_some_and(|a| a.try_send((p, point)).is_ok())
     }
 
-    /// The started estimator, once it is there. Allocation-free.
+    /// The restarted process, once it is there. Allocation-free.
     pub fn take(&self) -> Option<Result<Child>> {
         match self.started.as_ref()?.try_recv() {
             Ok(r) => Some(r),

@@ -12,7 +12,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use ipc_types::{MONITOR_PERIOD_NS, PerProcess, RunId, SupervisorMode};
-use robot_config::processes::{OnDeath, OnHang, spec, start_order};
+use robot_config::processes::{OnHang, spec, start_order};
 use robot_config::units::{ms_to_ns, ms_to_ticks};
 use robot_config::{Config, Process};
 use rt::clock::monotonic_ns;
@@ -417,10 +417,8 @@ impl Startup<'_> {
         q: Process,
         status: std::process::ExitStatus,
     ) -> Result<(), StartFailure> {
-        let budget = match spec(q).policy.on_death {
-            OnDeath::Restart => self.cfg.safety.estimator_max_restarts,
-            OnDeath::SafeStop | OnDeath::Ignore => 0,
-        };
+        let budget =
+            (spec(q).policy.on_death.restart()).map_or(0, |r| r.budget.max(&self.cfg.safety));
         if self.restarts[q] >= budget {
             let binary = q.binary();
             return Err(StartFailure::Launch(LaunchError::ExitedAtStart {

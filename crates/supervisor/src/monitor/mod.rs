@@ -20,10 +20,10 @@ pub mod restart;
 pub mod stall;
 
 use ipc_types::{Loop, MONITOR_PERIOD_NS, PerProcess, Versioned};
-use robot_config::processes::{OnDeath, OnHang, spec};
+use robot_config::processes::{OnDeath, OnHang, Resume, spec};
 use robot_config::units::{ns_to_ms, ns_to_s, s_to_ns};
 use robot_config::{Config, Process};
-use rt::child::ResumeEstimate;
+use rt::child::{ResumeEstimate, ResumePoint};
 use rt::schedule::Watched;
 use rt::steal::Stealer;
 use triggers::{StopReason, Trip};
@@ -58,12 +58,13 @@ pub(crate) struct SafeStop {
     pub(crate) detection_ticks: Option<u64>,
 }
 
-/// One estimator death and the degraded window that followed (the monitor's record: plain data,
-/// allocation-free; the report's `RestartRecord` is made from it).
+/// One death of a process its row restarts, and the degraded window that followed (the monitor's
+/// record: plain data, allocation-free; the report's `RestartRecord` is made from it).
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Restart {
+    pub(crate) process: Process,
     pub(crate) died_ns: u64,
-    /// When the new estimator's first profile came (None: never).
+    /// When the new process's first output came (the estimator's profile; None: never).
     pub(crate) back_ns: Option<u64>,
     pub(crate) cause: ExitCause,
 }
@@ -85,7 +86,7 @@ pub(crate) struct Monitor<'a> {
     restart_pending: Option<Process>,
     /// A restart to ask for (of this process) once the back-off is over (monotonic ns).
     restart_due: Option<(Process, u64)>,
-    backoff: Backoff,
+    backoff: PerProcess<Backoff>,
     /// Restarts that could not be started (fork or exec failed).
     pub(crate) restart_failures: u32,
     /// The plant's real-time factor and the monitor's duty cycle.
@@ -98,7 +99,7 @@ pub(crate) struct Monitor<'a> {
     pub(crate) obs: Observer,
     pub(crate) faults: FaultSchedule,
     stalls: StallTracker,
-    restarts: RestartBudget,
+    restarts: PerProcess<RestartBudget>,
     phase: Phase,
     pub(crate) safe_stop: Option<SafeStop>,
     pub(crate) interrupted_seen: bool,
@@ -110,11 +111,12 @@ pub(crate) struct Monitor<'a> {
     inject_nan: bool,
     /// The newest fault's onset: (ns, monitor tick).
     onset: Option<(u64, u64)>,
-    /// Every estimator death; the newest is degraded until its successor's first profile.
+    /// Every death of a process its row restarts; each process's newest is degraded until its
+    /// successor's first output.
     pub(crate) restarts_seen: Vec<Restart>,
     /// The children still running when the shutdown's wait ran out, killed then.
     pub(crate) forced_stop: PerProcess<bool>,
-    degraded: bool,
+    degraded: PerProcess<bool>,
     pub(crate) internal_error: Option<LaunchError>,
     interrupted: Arc<AtomicBool>,
     pub(crate) report: ReportLink,
@@ -149,7 +151,7 @@ impl<'a> Monitor<'a> {
             restarter,
             restart_pending: None,
             restart_due: None,
-            backoff: Backoff::default(),
+            backoff: PerProcess::default(),
             restart_failures: 0,
             real_time: RealTimeJudge::new(cfg, MONITOR_PERIOD_NS),
             health,
@@ -162,10 +164,7 @@ impl<'a> Monitor<'a> {
                 cfg.timing.period_ns(),
             ),
             stalls: StallTracker::new(STALL_SETTLE_TICKS),
-            restarts: RestartBudget::new(
-                cfg.safety.estimator_max_restarts,
-                s_to_ns(cfg.safety.estimator_restart_window_s),
-            ),
+            restarts: PerProcess::from_fn(|p| RestartBudget::of_row(cfg, p)),
             phase: Phase::Running,
             safe_stop: None,
             interrupted_seen: false,
@@ -177,7 +176,7 @@ impl<'a> Monitor<'a> {
             onset: None,
             restarts_seen: Vec::with_capacity(64),
             forced_stop: PerProcess::from_fn(|_| false),
-            degraded: false,
+            degraded: PerProcess::default(),
             internal_error: None,
             interrupted,
             report,
@@ -305,9 +304,19 @@ impl<'a> Monitor<'a> {
     /// Heartbeats, states, commands and profiles; the first data trigger, if any.
     fn drain_telemetry(&mut self, now: u64) -> Option<Trip> {
         let record = &mut self.record;
+        let mut heard = PerProcess::<bool>::default();
         drain_heartbeats(&self.ports, &mut self.health, |p, h| {
+            heard[p] = true;
             record.record(Rec::Heartbeat(now, p, *h))
         });
+        // A restarted process that publishes nothing but its heartbeat is back at its first one.
+        for p in Process::ALL {
+            let restarting =
+                self.restart_pending == Some(p) || self.restart_due.is_some_and(|d| d.0 == p);
+            if heard[p] && !spec(p).publishes_output() && !restarting {
+                self.came_back(p, now);
+            }
+        }
         let trip = self.drain_states(now);
         trip.or(self.drain_commands(now))
             .or(self.drain_profiles(now))
@@ -372,12 +381,7 @@ impl<'a> Monitor<'a> {
                 self.obs.counts.version_mismatches += 1;
                 continue;
             }
-            if self.degraded
-                && let Some(r) = self.restarts_seen.last_mut()
-            {
-                self.degraded = false;
-                r.back_ns = Some(now);
-            }
+            self.came_back(Process::Estimator, now);
             // Stand-by profiles carry no tick: they are not timed.
             if p.tick_ns != 0 {
                 let late = p.wake_ns.saturating_sub(p.tick_ns) >= LATE_NS;
@@ -452,37 +456,54 @@ impl<'a> Monitor<'a> {
     ) -> Option<Trip> {
         match spec(p).policy.on_death {
             OnDeath::SafeStop => Some(Trip::of(StopReason::ChildDied, p)),
-            OnDeath::Restart if self.phase == Phase::Running && !ending => {
-                // The one before came back (it ran and sent a profile), or this is the first death.
-                let came_back = !self.degraded;
-                if !self.degraded {
-                    self.degraded = true;
+            OnDeath::Restart(_) if self.phase == Phase::Running && !ending => {
+                // The one before came back (it ran and sent its output), or this is the first death.
+                let came_back = !self.degraded[p];
+                if came_back {
+                    self.degraded[p] = true;
                     self.restarts_seen.push(Restart {
+                        process: p,
                         died_ns: now,
                         back_ns: None,
                         cause,
                     });
                 }
-                self.obs.estimator_restarted();
-                if let Err(n) = self.restarts.take(now) {
+                self.obs.restarted(p);
+                if let Err(n) = self.restarts[p].take(now) {
                     return Some(self.restarts_exhausted(p, n));
                 }
                 let wait = if came_back {
-                    self.backoff.came_back();
+                    self.backoff[p].came_back();
                     0
                 } else {
-                    self.backoff.failed()
+                    self.backoff[p].failed()
                 };
                 self.restart_due = Some((p, now + wait));
                 None
             }
-            OnDeath::Restart | OnDeath::Ignore => None,
+            OnDeath::Restart(_) | OnDeath::Ignore => None,
+        }
+    }
+
+    /// `p`'s first output since its restart (the estimator's profile, or the first heartbeat of a
+    /// process that publishes nothing else) ends its degraded window.
+    fn came_back(&mut self, p: Process, now: u64) {
+        if !self.degraded[p] {
+            return;
+        }
+        self.degraded[p] = false;
+        if let Some(r) = self.restarts_seen.iter_mut().rev().find(|r| r.process == p) {
+            r.back_ns = Some(now);
         }
     }
 
     fn restarts_exhausted(&self, p: Process, n: u32) -> Trip {
-        Trip::of(StopReason::RestartsExhausted, p)
-            .values(n as f64, self.cfg.safety.estimator_max_restarts as f64)
+        let max = spec(p)
+            .policy
+            .on_death
+            .restart()
+            .map_or(0, |r| r.budget.max(&self.cfg.safety));
+        Trip::of(StopReason::RestartsExhausted, p).values(n as f64, max as f64)
     }
 
     /// A restart whose back-off is over, asked of the restart thread (while the run runs).
@@ -493,17 +514,18 @@ impl<'a> Monitor<'a> {
         if now < at || self.restart_pending.is_some() || self.phase != Phase::Running {
             return;
         }
-        let resume = ResumeEstimate {
-            stiffness: self.obs.control.stiffness_estimate,
-            damping: self.obs.control.damping_estimate,
+        let point = match spec(p).policy.on_death.restart().map(|r| r.resume) {
+            Some(Resume::LastEstimate) => ResumePoint::Estimate(ResumeEstimate {
+                stiffness: self.obs.control.stiffness_estimate,
+                damping: self.obs.control.damping_estimate,
+            }),
+            Some(Resume::Afresh) | None => ResumePoint::Afresh,
         };
-        if self.restarter.ask(resume) {
+        if self.restarter.ask(p, point) {
             self.restart_due = None;
             self.restart_pending = Some(p);
-            let _ = self
-                .report
-                .to
-                .try_send(ToReporter::Event(now, Event::EstimatorRestart));
+            let ev = Event::Restart(p, point.kind());
+            let _ = self.report.to.try_send(ToReporter::Event(now, ev));
         } else {
             self.internal_error = Some(LaunchError::RestartThreadGone);
         }
@@ -525,10 +547,10 @@ impl<'a> Monitor<'a> {
                 self.restart_pending = None;
                 self.restart_failures += 1;
                 let error = crate::launch::SpawnFailure::of(&e);
-                if let Err(n) = self.restarts.take(now) {
+                if let Err(n) = self.restarts[p].take(now) {
                     return Some(self.restarts_exhausted(p, n));
                 }
-                let wait = self.backoff.failed();
+                let wait = self.backoff[p].failed();
                 self.restart_due = Some((p, now + wait));
                 let ev = Event::RestartFailed {
                     process: p,

@@ -2,7 +2,7 @@
 //! figures, the data triggers, the plant's braking times, and the ring of the last cycles.
 //! Allocation-free after construction.
 
-use ipc_types::{ControlCommand, DriveMode, ImpedanceProfile, PlantState};
+use ipc_types::{ControlCommand, DriveMode, ImpedanceProfile, PlantState, Process};
 use robot_config::Config;
 use serde::{Deserialize, Serialize};
 
@@ -287,9 +287,11 @@ impl Observer {
         None
     }
 
-    /// A restarted estimator counts its profiles from 0 again.
-    pub fn estimator_restarted(&mut self) {
-        self.last_profile = None;
+    /// `p` was restarted: a restarted estimator counts its profiles from 0 again.
+    pub fn restarted(&mut self, p: Process) {
+        if p == Process::Estimator {
+            self.last_profile = None;
+        }
     }
 
     /// Starts a new status window (once a second).

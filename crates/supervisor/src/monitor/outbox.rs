@@ -36,8 +36,8 @@ pub(crate) enum Event {
     },
     /// A fault of the schedule fired.
     FaultFired(FaultAction),
-    /// An estimator restart was asked for.
-    EstimatorRestart,
+    /// A restart of this process was asked for, resuming from this (its row's `Resume`).
+    Restart(Process, robot_config::processes::Resume),
     /// A warning of the data triggers, or a missed-command streak that ended.
     Notice(Notice),
     /// The shutdown began (the end of the run, Ctrl-C or after a safe stop).

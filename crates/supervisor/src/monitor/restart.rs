@@ -1,5 +1,5 @@
-//! The estimator's restart budget, pure: at most `max` restarts within a sliding window; one more is a
-//! safe stop. And its back-off: a restart that never came back (it died before its first profile, or
+//! A process's restart budget, pure: at most `max` restarts within a sliding window (its row's
+//! `RestartLimit`); one more is a safe stop. And its back-off: a restart that never came back (it died before its first profile, or
 //! could not be started at all: iceoryx2 refusing its node, no descriptor left) waits before the next
 //! try, twice as long each time, so a cause that passes gets the time to pass instead of the whole
 //! budget going in 60 ms. Allocation-free after construction (the monitor calls both).
@@ -12,6 +12,17 @@ pub struct RestartBudget {
 }
 
 impl RestartBudget {
+    /// The budget of `p`'s row (none when its death is no restart).
+    pub fn of_row(cfg: &robot_config::Config, p: robot_config::Process) -> Self {
+        match robot_config::processes::spec(p).policy.on_death.restart() {
+            Some(r) => RestartBudget::new(
+                r.budget.max(&cfg.safety),
+                robot_config::units::s_to_ns(r.budget.window_s(&cfg.safety)),
+            ),
+            None => RestartBudget::new(0, 1),
+        }
+    }
+
     pub fn new(max: u32, window_ns: u64) -> Self {
         RestartBudget {
             max,

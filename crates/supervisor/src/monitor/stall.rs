@@ -41,9 +41,11 @@ impl StallKind {
     }
 }
 
-/// The loops whose lateness the supervisor sees: the plant (its states' stamps), the monitor (its
-/// own) and the estimator (its profiles' stamps). The controller has no clock of its own.
-pub const SOURCES: [Loop; 3] = [Loop::Plant, Loop::Monitor, Loop::Estimator];
+/// The loops whose lateness the supervisor sees, from the process table: the plant (its states'
+/// stamps), the estimator (its profiles' stamps) and the monitor (its own). The controller has no
+/// clock of its own.
+pub const SOURCES: [Loop; robot_config::processes::STALL_SOURCES.len()] =
+    robot_config::processes::STALL_SOURCES;
 
 /// What one loop showed over a stall.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -299,13 +301,16 @@ pub struct Classified {
 /// What each CPU did over a stall, for loops pinned to one CPU each: `(cpu, stalled, ran)`.
 fn cpu_verdicts(
     e: &StallEvent,
-    loops: [usize; 3],
+    loops: &[usize],
     at: &Placement,
     sentinel: Seen,
     steal_ns: &[u64],
 ) -> Vec<(usize, bool, bool)> {
-    let mut sources: Vec<(usize, Seen)> =
-        loops.into_iter().zip(SOURCES.map(|l| e.seen[l])).collect();
+    let mut sources: Vec<(usize, Seen)> = loops
+        .iter()
+        .copied()
+        .zip(SOURCES.map(|l| e.seen[l]))
+        .collect();
     if let Some(c) = at.sentinel {
         sources.push((c, sentinel));
     }
@@ -346,9 +351,10 @@ pub fn classify(e: &StallEvent, at: &Placement, sentinel: Seen, steal_ns: &[u64]
         [c] if steal_ns.len() > 1 => Some(*c),
         _ => None,
     };
-    let (kind, cpu) = match SOURCES.map(|l| at.loops[l]) {
-        [Some(p), Some(m), Some(es)] => {
-            let verdicts = cpu_verdicts(e, [p, m, es], at, sentinel, steal_ns);
+    let pinned: Option<Vec<usize>> = SOURCES.iter().map(|l| at.loops[*l]).collect();
+    let (kind, cpu) = match pinned {
+        Some(loops) => {
+            let verdicts = cpu_verdicts(e, &loops, at, sentinel, steal_ns);
             let stalled: Vec<usize> = verdicts
                 .iter()
                 .filter(|(_, s, _)| *s)
@@ -361,7 +367,7 @@ pub fn classify(e: &StallEvent, at: &Placement, sentinel: Seen, steal_ns: &[u64]
                 _ => (StallKind::WholeMachine, None),
             }
         }
-        _ => {
+        None => {
             let late = SOURCES.iter().filter(|l| e.late(**l) > 0).count();
             match (stolen_alone, late) {
                 (Some(c), _) => (StallKind::OneCpu, Some(c)),
@@ -427,10 +433,14 @@ mod tests {
         let mut t = StallTracker::new(50);
         let mut out = Vec::new();
         let wake = |d: u64, s: Loop| {
-            if late[SOURCES.iter().position(|x| *x == s).unwrap_or(0)]
-                && d >= from * MS
-                && d < to * MS
-            {
+            // `late` is [plant, monitor, estimator].
+            let flag = match s {
+                Loop::Plant => late[0],
+                Loop::Monitor => late[1],
+                Loop::Estimator => late[2],
+                Loop::Controller => false,
+            };
+            if flag && d >= from * MS && d < to * MS {
                 to * MS + 100_000
             } else {
                 d + 20_000

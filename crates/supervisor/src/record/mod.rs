@@ -11,7 +11,8 @@ pub mod proto;
 use std::collections::BTreeMap;
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError, sync_channel};
 
-use ipc_types::{ControlCommand, Heartbeat, ImpedanceProfile, PlantState};
+use ipc_types::{ControlCommand, Heartbeat, ImpedanceProfile, PlantState, Process};
+use robot_config::processes;
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
@@ -45,35 +46,35 @@ pub(crate) enum Rec {
     End(u64, live::Level, String),
 }
 
-/// How many channels the recording has.
-pub const N: usize = 8;
+/// How many channels the recording has: each process's data and heartbeats, the status, the events.
+pub const N: usize = 2 * Process::COUNT + 2;
 
-/// The recorded streams, in channel order: one heartbeat channel per process (in `Process::ALL`
-/// order), the events last.
-pub const CHANNELS: [&str; N] = [
-    "/plant/state",
-    "/controller/command",
-    "/estimator/impedance",
-    "/heartbeats/plant",
-    "/heartbeats/controller",
-    "/heartbeats/estimator",
-    "/supervisor/status",
-    "/supervisor/events",
-];
-const STATES: usize = 0;
-const COMMANDS: usize = 1;
-const PROFILES: usize = 2;
-const HEARTBEATS: usize = 3;
-const STATUS: usize = 6;
-const EVENTS: usize = 7;
-const _: () = assert!(HEARTBEATS + ipc_types::Process::COUNT == STATUS);
+/// The recorded streams, in channel order, from the process table: each process's data (in
+/// `Process::ALL` order), each process's heartbeats, the status, the events.
+pub const CHANNELS: [&str; N] = channels();
+const HEARTBEATS: usize = Process::COUNT;
+const STATUS: usize = 2 * Process::COUNT;
+const EVENTS: usize = STATUS + 1;
+
+const fn channels() -> [&'static str; N] {
+    let mut c = [""; N];
+    let mut i = 0;
+    while i < Process::COUNT {
+        c[i] = processes::PROCESSES.0[i].topic;
+        c[HEARTBEATS + i] = processes::PROCESSES.0[i].heartbeat_topic;
+        i += 1;
+    }
+    c[STATUS] = processes::STATUS_TOPIC;
+    c[EVENTS] = processes::EVENTS_TOPIC;
+    c
+}
 
 impl Rec {
     fn channel(&self) -> usize {
         match self {
-            Rec::State(..) => STATES,
-            Rec::Command(..) => COMMANDS,
-            Rec::Profile(..) => PROFILES,
+            Rec::State(..) => Process::Plant as usize,
+            Rec::Command(..) => Process::Controller as usize,
+            Rec::Profile(..) => Process::Estimator as usize,
             Rec::Heartbeat(_, p, _) => HEARTBEATS + *p as usize,
             Rec::Status(..) => STATUS,
             Rec::Event(..) | Rec::End(..) => EVENTS,
@@ -204,16 +205,14 @@ impl Protos {
             message_encoding: "json",
         };
         let status = schemars::schema_for!(report_format::StatusMessage).to_value();
-        [
-            proto(&self.state),
-            proto(&self.command),
-            proto(&self.profile),
-            proto(&self.heartbeat),
-            proto(&self.heartbeat),
-            proto(&self.heartbeat),
-            json("SupervisorStatus", status),
-            json("foxglove.Log", foxglove_log_schema()),
-        ]
+        std::array::from_fn(|i| match Process::ALL.get(i) {
+            Some(Process::Plant) => proto(&self.state),
+            Some(Process::Controller) => proto(&self.command),
+            Some(Process::Estimator) => proto(&self.profile),
+            None if i < STATUS => proto(&self.heartbeat),
+            None if i == STATUS => json("SupervisorStatus", status.clone()),
+            None => json("foxglove.Log", foxglove_log_schema()),
+        })
     }
 }
 

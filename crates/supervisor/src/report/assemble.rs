@@ -262,18 +262,21 @@ fn timing(opts: &ReportOptions, f: &Finished, armed_duration_s: f64) -> TimingRe
         worst_monitor_duty_cycle: f.real_time.worst[1],
         cpu: PerLoop::from_fn(|l| cfg.realtime.cpu(l)),
         period_us: cfg.timing.period_us as f64,
-        phase_us: LoopPhases {
-            plant: (obs.last_state.filter(|s| s.seq > 0))
+        phase_us: LoopPhases::from_fn(|l| match l {
+            Loop::Plant => (obs.last_state.filter(|s| s.seq > 0))
                 .map(|s| (s.tick_ns.saturating_sub(f.armed_ns) % period) as f64 / 1e3),
-            monitor: cfg.timing.phase_ns(Loop::Monitor) as f64 / 1e3,
-            estimator: cfg.timing.phase_ns(Loop::Estimator) as f64 / 1e3,
-        },
+            _ if robot_config::processes::on_its_own_clock(l) => {
+                Some(cfg.timing.phase_ns(l) as f64 / 1e3)
+            }
+            _ => None,
+        }),
     }
 }
 
-/// The report's record of one estimator death.
+/// The report's record of one death of a process its row restarts.
 fn restart_record(r: &Restart, armed_ns: u64) -> RestartRecord {
     RestartRecord {
+        process: r.process.name().to_string(),
         died_at_s: ns_to_s(r.died_ns.saturating_sub(armed_ns)),
         degraded_s: r.back_ns.map(|b| ns_to_s(b.saturating_sub(r.died_ns))),
         cause: r.cause.kind().to_string(),

@@ -10,7 +10,7 @@ pub(crate) mod service;
 pub mod status_feed;
 pub(crate) mod thread;
 
-use ipc_types::PerLoop;
+use ipc_types::{Loop, PerLoop};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use triggers::Warnings;
@@ -91,11 +91,10 @@ pub struct StallRecord {
     /// The first late deadline, s after arming, and the stall's length, ms.
     pub at_s: f64,
     pub length_ms: f64,
-    /// How late the plant, the supervisor's monitor and the estimator each were, ms (0: on time).
-    pub plant_late_ms: f64,
-    pub monitor_late_ms: f64,
-    #[serde(default)]
-    pub estimator_late_ms: f64,
+    /// How late each loop the supervisor sees was (the plant, the estimator, the monitor: the process
+    /// table's stall sources), ms (0: on time), as the keys `<loop>_late_ms`.
+    #[serde(flatten)]
+    pub late_ms: LateMs,
     pub kind: StallKind,
     /// The stalled CPU of a `one-cpu` stall.
     #[serde(default)]
@@ -185,17 +184,61 @@ fn one() -> f64 {
     1.0
 }
 
-#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
-pub struct LoopPhases {
-    pub plant: Option<f64>,
-    pub monitor: f64,
-    pub estimator: f64,
+/// Each periodic loop's phase, us (null: not one of the periodic loops, or not measured).
+pub type LoopPhases = PerLoop<Option<f64>>;
+
+/// How late each stall source was over a stall, ms: serialized as `<loop>_late_ms` keys beside the
+/// stall's other fields (a missing key reads as 0).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LateMs(pub PerLoop<f64>);
+
+impl LateMs {
+    fn key(l: Loop) -> String {
+        format!("{}_late_ms", l.name())
+    }
+}
+
+impl std::ops::Index<Loop> for LateMs {
+    type Output = f64;
+    fn index(&self, l: Loop) -> &f64 {
+        &self.0[l]
+    }
+}
+
+impl Serialize for LateMs {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap as _;
+        let sources = robot_config::processes::STALL_SOURCES;
+        let mut m = s.serialize_map(Some(sources.len()))?;
+        for l in sources {
+            m.serialize_entry(&Self::key(l), &self.0[l])?;
+        }
+        m.end()
+    }
+}
+
+impl<'de> Deserialize<'de> for LateMs {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let m = std::collections::BTreeMap::<String, serde_json::Value>::deserialize(d)?;
+        Ok(LateMs(PerLoop::from_fn(|l| {
+            m.get(&Self::key(l)).and_then(|v| v.as_f64()).unwrap_or(0.0)
+        })))
+    }
+}
+
+fn estimator_name() -> String {
+    ipc_types::Process::Estimator.name().to_string()
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct RestartRecord {
-    /// When the estimator was seen dead, s after arming, and how long the controller ran on its last
-    /// profile before the new estimator's first one (null: never came).
+    /// The process restarted (its row of the process table marks it Restart; reports before it was
+    /// named knew only the estimator's).
+    #[serde(default = "estimator_name")]
+    pub process: String,
+    /// When it was seen dead, s after arming, and how long it was degraded: until the new process's
+    /// first output (the estimator's: how long the controller ran on its last profile; null: never
+    /// came).
     pub died_at_s: f64,
     pub degraded_s: Option<f64>,
     /// Who ended it (`killed-as-hung`, `killed-by-fault`, `signal-from-outside`, `ended-...`,
@@ -261,6 +304,8 @@ pub struct RunReport {
     /// killed (SIGKILL): the run ended, but not in order. Exit code 4 unless a safe stop (3).
     #[serde(default)]
     pub forced_stop: Vec<String>,
+    /// The restarts of every process its row marks Restart (only the estimator's today: the key keeps
+    /// the name it had when it was the only one).
     pub estimator_restarts: Vec<RestartRecord>,
     /// Estimator restarts that could not be started (fork or exec failed: no descriptor left, say);
     /// each was tried again after a back-off, within the restart budget.
@@ -400,15 +445,18 @@ impl RunReport {
             .iter()
             .map(|(l, c)| format!("{} {}", l.name(), c.map_or("any".into(), |c| c.to_string())))
             .collect();
+        let phases: Vec<String> = (Loop::ALL.into_iter())
+            .filter(|l| robot_config::processes::on_its_own_clock(*l))
+            .map(|l| {
+                let p = t.phase_us[l].map_or("-".to_string(), |p| format!("{p:.0}"));
+                format!("{} {p} us", l.name())
+            })
+            .collect();
         s += &format!(
-            "loops: period {} us; CPU {}; phase after the plant's tick: plant {} us, monitor {:.0} us, estimator {:.0} us\n",
+            "loops: period {} us; CPU {}; phase after the plant's tick: {}\n",
             t.period_us,
             cpus.join(" "),
-            t.phase_us
-                .plant
-                .map_or("-".to_string(), |p| format!("{p:.0}")),
-            t.phase_us.monitor,
-            t.phase_us.estimator
+            phases.join(", ")
         );
         s
     }
@@ -456,12 +504,13 @@ impl RunReport {
         s
     }
 
-    /// Estimator restarts and the safe stop.
+    /// Restarts and the safe stop.
     fn table_events(&self) -> String {
         let mut s = String::new();
         for r in &self.estimator_restarts {
             s += &format!(
-                "estimator restarted: died at {:.3} s ({}), degraded for {}\n",
+                "{} restarted: died at {:.3} s ({}), degraded for {}\n",
+                r.process,
                 r.died_at_s,
                 r.why,
                 r.degraded_s

@@ -28,7 +28,7 @@ impl Event {
             Event::ChildExited(..) => "child-exited",
             Event::KilledAsHung { .. } => "hung",
             Event::FaultFired(_) => "fault",
-            Event::EstimatorRestart => "restart",
+            Event::Restart(..) => "restart",
             Event::Notice(Notice::MissedCommandStreak { .. }) => "missed-commands",
             Event::Notice(_) => "warning",
             Event::ShutdownBegan | Event::ChildrenKilled => "phase",
@@ -93,9 +93,10 @@ impl Event {
             } => serde_json::json!({
                 "process": process.name(), "error": error.to_string(), "retry_ms": retry_ms,
             }),
-            Event::EstimatorRestart | Event::ShutdownBegan | Event::ChildrenKilled => {
-                serde_json::Value::Null
-            }
+            Event::Restart(process, resume) => serde_json::json!({
+                "process": process.name(), "resume": resume.describe(),
+            }),
+            Event::ShutdownBegan | Event::ChildrenKilled => serde_json::Value::Null,
         }
     }
 }
@@ -127,9 +128,11 @@ fn describe_event(at_s: f64, e: &Event) -> String {
             "fault at {at_s:.3} s: CPU {cpu} stolen for {:.0} ms (a SCHED_FIFO 99 busy loop)",
             *for_ns as f64 / 1e6
         ),
-        Event::EstimatorRestart => {
-            format!("restarting estimator-proc at {at_s:.3} s from its last estimates")
-        }
+        Event::Restart(p, resume) => format!(
+            "restarting {} at {at_s:.3} s {}",
+            p.binary(),
+            resume.describe()
+        ),
         Event::Notice(Notice::TdeErrorWarning { axis, value, level }) => format!(
             "warning at {at_s:.3} s: TDE error on {} at {value:.3} m/s^2 (10 ms mean), above {level}",
             AXES[*axis]
@@ -296,9 +299,7 @@ impl StallBook {
         StallRecord {
             at_s: ns_to_s(e.start_ns.saturating_sub(self.base_ns)),
             length_ms: ns_to_ms(e.length_ns()),
-            plant_late_ms: ms(ipc_types::Loop::Plant),
-            monitor_late_ms: ms(ipc_types::Loop::Monitor),
-            estimator_late_ms: ms(ipc_types::Loop::Estimator),
+            late_ms: crate::report::LateMs(ipc_types::PerLoop::from_fn(ms)),
             kind: c.kind,
             cpu: c.cpu,
             steal_cpu: c.steal.map(|(c, _)| c),

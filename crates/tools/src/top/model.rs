@@ -7,6 +7,8 @@ use std::collections::{BTreeMap, VecDeque};
 use serde_json::Value;
 
 use report_format::StatusMessage;
+use robot_config::Process;
+use robot_config::processes;
 
 /// How many events the dashboard keeps.
 pub const EVENTS_KEPT: usize = 8;
@@ -83,9 +85,22 @@ impl Dashboard {
     /// Takes one message of `topic`.
     pub fn on_message(&mut self, topic: &str, v: &Value) {
         self.messages += 1;
-        match topic {
-            "/plant/state" => self.on_state(v),
-            "/controller/command" => {
+        if topic == processes::STATUS_TOPIC {
+            if let Ok(s) = serde_json::from_value(v.clone()) {
+                self.status = s;
+            }
+            return;
+        }
+        if topic == processes::EVENTS_TOPIC {
+            return self.on_event(v);
+        }
+        match processes::of_topic(topic) {
+            Some((p, true)) => {
+                let l = self.loops.entry(p.name().to_string()).or_default();
+                l.on_heartbeat(v);
+            }
+            Some((Process::Plant, false)) => self.on_state(v),
+            Some((Process::Controller, false)) => {
                 self.adaptive_gain = pair(&v["adaptive_gain"]);
                 self.tde_error = pair(&v["tde_error"]);
                 for i in 0..2 {
@@ -93,21 +108,11 @@ impl Dashboard {
                         self.adaptive_gain_max[i].max(self.adaptive_gain[i]);
                 }
             }
-            "/estimator/impedance" => {
+            Some((Process::Estimator, false)) => {
                 self.stiffness_estimate = pair(&v["stiffness_estimate"]);
                 self.damping_estimate = pair(&v["damping_estimate"]);
             }
-            "/supervisor/status" => {
-                if let Ok(s) = serde_json::from_value(v.clone()) {
-                    self.status = s;
-                }
-            }
-            "/supervisor/events" => self.on_event(v),
-            t => {
-                if let Some(p) = t.strip_prefix("/heartbeats/") {
-                    self.loops.entry(p.to_string()).or_default().on_heartbeat(v);
-                }
-            }
+            None => {}
         }
     }
 

@@ -27,10 +27,14 @@ pub use protocol::Level;
 pub use server::{CLOSE_GRACE, HANDSHAKE_TIMEOUT, MAX_CLIENT_MESSAGE};
 use server::{End, Frame, Shared};
 
-use super::{CHANNELS, COMMANDS, N, STATES};
+use super::{CHANNELS, N};
 
-/// The channels that are decimated for the viewer: the per-period ones.
-const DECIMATED: [usize; 2] = [STATES, COMMANDS];
+/// The channels that are decimated for the viewer: the per-period ones (the plant's states and the
+/// controller's commands).
+const DECIMATED: [usize; 2] = [
+    ipc_types::Process::Plant as usize,
+    ipc_types::Process::Controller as usize,
+];
 
 /// Messages each client may have queued before the oldest are dropped: about a second of the
 /// decimated streams.
