@@ -10,7 +10,7 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use latency_plot::{Curve, Panel, parse_hgrm, render_png};
 use report_format::Metric;
-use supervisor::output::dir::ReportDir;
+use report_format::ReportDir;
 
 /// The percentile plots of the stack's reports (from their .hgrm files).
 #[derive(Parser)]

@@ -69,7 +69,7 @@ fn main() -> ExitCode {
         Ok(c) => c,
         Err(code) => return code,
     };
-    for w in plant_proc::checks::stability_warnings(&cfg) {
+    for w in five_bar::stability::stability_warnings(&cfg) {
         rt::say!("simulate: warning: {w}");
     }
     let on_trip = if cli.no_stop {

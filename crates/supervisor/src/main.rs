@@ -311,7 +311,7 @@ fn check_run(a: RunArgs) -> Result<Checked, ExitCode> {
         + a.live
             .map_or(0, |_| supervisor::launch::live_descriptors(live_clients));
     supervisor::launch::reserve_descriptors(needed).map_err(usage_error)?;
-    let warnings = plant_proc::checks::stability_warnings(&cfg)
+    let warnings = five_bar::stability::stability_warnings(&cfg)
         .into_iter()
         .chain(cfg.strain_warnings(a.duration));
     for w in warnings {

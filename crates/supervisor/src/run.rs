@@ -309,27 +309,26 @@ fn finish(
     let Monitor {
         obs,
         faults,
-        safe_stop,
         health,
-        restarts_seen,
-        forced_stop,
-        internal_error,
-        interrupted_seen,
+        records,
         ports,
         children,
         restarter,
         report: link,
         mut record,
         real_time,
-        restart_failures,
         ..
     } = mon;
     drop(link);
     let reported = rep_thread
         .join()
         .map_err(|_| RunError::internal(Failure::Panicked("report")))?;
-    let internal_error = internal_error.map(|e| e.to_string());
-    let (level, last_word) = last_word(&safe_stop, interrupted_seen, internal_error.as_deref());
+    let internal_error = records.internal_error.as_ref().map(|e| e.to_string());
+    let (level, last_word) = last_word(
+        &records.safe_stop,
+        records.interrupted,
+        internal_error.as_deref(),
+    );
     record.close(level, last_word);
     let recording = finish_recording(rec_thread, &record);
     // Nothing of the run is left when the report is written: the ports and the node, then the
@@ -343,11 +342,8 @@ fn finish(
     let f = Finished {
         obs,
         faults: faults.faults().to_vec(),
-        safe_stop,
         health,
-        restarts: restarts_seen,
-        forced_stop,
-        interrupted: interrupted_seen,
+        records,
         armed_ns,
         stopped_ns,
         cpu_dma_latency_us: dma.as_ref().map(|(_, us)| *us),
@@ -355,8 +351,6 @@ fn finish(
         run_id,
         recording,
         real_time,
-        restart_failures,
-        internal_error,
     };
     drop(reserve);
     Ok(write_report(&opts.report_options(), f, reported))

@@ -69,6 +69,38 @@ pub(crate) struct Restart {
     pub(crate) cause: ExitCause,
 }
 
+/// What the monitor records of the run as it goes: the report's facts that are not histograms,
+/// counts or health, one struct that the report takes whole (`report::assemble::Finished`).
+#[derive(Debug)]
+pub(crate) struct RunRecords {
+    /// The trigger that stopped the run, if one did.
+    pub(crate) safe_stop: Option<SafeStop>,
+    /// Whether the run ended on an interrupt (Ctrl-C, TERM) while it ran.
+    pub(crate) interrupted: bool,
+    /// Every death of a process its row restarts; each process's newest is degraded until its
+    /// successor's first output.
+    pub(crate) restarts: Vec<Restart>,
+    /// Restarts that could not be started (fork or exec failed).
+    pub(crate) restart_failures: u32,
+    /// The children still running when the shutdown's wait ran out, killed then.
+    pub(crate) forced_stop: PerProcess<bool>,
+    /// The supervisor's own error that ended the run after arming, if one did.
+    pub(crate) internal_error: Option<LaunchError>,
+}
+
+impl Default for RunRecords {
+    fn default() -> Self {
+        RunRecords {
+            safe_stop: None,
+            interrupted: false,
+            restarts: Vec::with_capacity(64),
+            restart_failures: 0,
+            forced_stop: PerProcess::default(),
+            internal_error: None,
+        }
+    }
+}
+
 /// The channels to the report thread.
 pub(crate) struct ReportLink {
     pub(crate) to: SyncSender<ToReporter>,
@@ -87,8 +119,6 @@ pub(crate) struct Monitor<'a> {
     /// A restart to ask for (of this process) once the back-off is over (monotonic ns).
     restart_due: Option<(Process, u64)>,
     backoff: PerProcess<Backoff>,
-    /// Restarts that could not be started (fork or exec failed).
-    pub(crate) restart_failures: u32,
     /// The plant's real-time factor and the monitor's duty cycle.
     pub(crate) real_time: RealTimeJudge,
     pub(crate) health: PerProcess<ChildHealth>,
@@ -101,8 +131,8 @@ pub(crate) struct Monitor<'a> {
     stalls: StallTracker,
     restarts: PerProcess<RestartBudget>,
     phase: Phase,
-    pub(crate) safe_stop: Option<SafeStop>,
-    pub(crate) interrupted_seen: bool,
+    /// What the run leaves for its report, taken whole when the monitor ends.
+    pub(crate) records: RunRecords,
     pub(crate) armed_ns: u64,
     end_ns: u64,
     /// Executed monitor ticks since arming, and the plant's newest executed tick.
@@ -111,13 +141,7 @@ pub(crate) struct Monitor<'a> {
     inject_nan: bool,
     /// The newest fault's onset: (ns, monitor tick).
     onset: Option<(u64, u64)>,
-    /// Every death of a process its row restarts; each process's newest is degraded until its
-    /// successor's first output.
-    pub(crate) restarts_seen: Vec<Restart>,
-    /// The children still running when the shutdown's wait ran out, killed then.
-    pub(crate) forced_stop: PerProcess<bool>,
     degraded: PerProcess<bool>,
-    pub(crate) internal_error: Option<LaunchError>,
     interrupted: Arc<AtomicBool>,
     pub(crate) report: ReportLink,
     pub(crate) record: RecordLink,
@@ -152,7 +176,6 @@ impl<'a> Monitor<'a> {
             restart_pending: None,
             restart_due: None,
             backoff: PerProcess::default(),
-            restart_failures: 0,
             real_time: RealTimeJudge::new(cfg, MONITOR_PERIOD_NS),
             health,
             sent: PerProcess::default(),
@@ -166,18 +189,14 @@ impl<'a> Monitor<'a> {
             stalls: StallTracker::new(STALL_SETTLE_TICKS),
             restarts: PerProcess::from_fn(|p| RestartBudget::of_row(cfg, p)),
             phase: Phase::Running,
-            safe_stop: None,
-            interrupted_seen: false,
+            records: RunRecords::default(),
             armed_ns,
             end_ns: armed_ns.saturating_add(s_to_ns(duration_s)),
             tick: 0,
             plant_tick: 0,
             inject_nan: false,
             onset: None,
-            restarts_seen: Vec::with_capacity(64),
-            forced_stop: PerProcess::from_fn(|_| false),
             degraded: PerProcess::default(),
-            internal_error: None,
             interrupted,
             report,
             record,
@@ -461,7 +480,7 @@ impl<'a> Monitor<'a> {
                 let came_back = !self.degraded[p];
                 if came_back {
                     self.degraded[p] = true;
-                    self.restarts_seen.push(Restart {
+                    self.records.restarts.push(Restart {
                         process: p,
                         died_ns: now,
                         back_ns: None,
@@ -492,7 +511,13 @@ impl<'a> Monitor<'a> {
             return;
         }
         self.degraded[p] = false;
-        if let Some(r) = self.restarts_seen.iter_mut().rev().find(|r| r.process == p) {
+        if let Some(r) = self
+            .records
+            .restarts
+            .iter_mut()
+            .rev()
+            .find(|r| r.process == p)
+        {
             r.back_ns = Some(now);
         }
     }
@@ -527,7 +552,7 @@ impl<'a> Monitor<'a> {
             let ev = Event::Restart(p, point.kind());
             let _ = self.report.to.try_send(ToReporter::Event(now, ev));
         } else {
-            self.internal_error = Some(LaunchError::RestartThreadGone);
+            self.records.internal_error = Some(LaunchError::RestartThreadGone);
         }
     }
 
@@ -545,7 +570,7 @@ impl<'a> Monitor<'a> {
             }
             Err(e) => {
                 self.restart_pending = None;
-                self.restart_failures += 1;
+                self.records.restart_failures += 1;
                 let error = crate::launch::SpawnFailure::of(&e);
                 if let Err(n) = self.restarts[p].take(now) {
                     return Some(self.restarts_exhausted(p, n));
@@ -578,7 +603,9 @@ impl<'a> Monitor<'a> {
         let inputs = PhaseInputs {
             now_ns: now,
             tripped: trip.is_some(),
-            end_requested: interrupted || now >= self.end_ns || self.internal_error.is_some(),
+            end_requested: interrupted
+                || now >= self.end_ns
+                || self.records.internal_error.is_some(),
             plant_held_or_gone: self.obs.held_ns.is_some()
                 || self.children.pid(Process::Plant).is_none(),
             children_gone: self.children.all_gone(),
@@ -588,7 +615,7 @@ impl<'a> Monitor<'a> {
             PhaseAction::Nothing => {}
             PhaseAction::BeginSafeStop => {
                 if let Some(t) = trip {
-                    self.safe_stop = Some(self.safe_stop_record(t, now));
+                    self.records.safe_stop = Some(self.safe_stop_record(t, now));
                     // The dump keeps four fifths of its cycles from before the trigger's row.
                     let after = (self.cfg.safety.dump_cycles / 5).saturating_sub(1);
                     self.obs.ring.freeze_after(after);
@@ -597,7 +624,7 @@ impl<'a> Monitor<'a> {
             }
             PhaseAction::BeginShutdown => {
                 if running && interrupted {
-                    self.interrupted_seen = true;
+                    self.records.interrupted = true;
                 }
                 let _ = self
                     .report
@@ -616,7 +643,7 @@ impl<'a> Monitor<'a> {
                 for p in Process::ALL {
                     if self.children.pid(p).is_some() {
                         self.sent[p] = Some(Sent::Shutdown);
-                        self.forced_stop[p] = true;
+                        self.records.forced_stop[p] = true;
                     }
                     self.children.signal(p, rt::sys::SIGKILL);
                 }

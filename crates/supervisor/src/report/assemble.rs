@@ -15,7 +15,7 @@ use crate::launch::launcher::Binaries;
 use crate::monitor::fault_schedule::ScheduledFault;
 use crate::monitor::metrics::Metric;
 use crate::monitor::observer::Observer;
-use crate::monitor::{Restart, SafeStop};
+use crate::monitor::{Restart, RunRecords, SafeStop};
 use crate::output::dir::ReportDir;
 use crate::record::RecordingReport;
 use crate::report::metadata::RunMetadata;
@@ -37,11 +37,10 @@ pub(crate) struct ReportOptions<'a> {
 pub(crate) struct Finished {
     pub(crate) obs: Observer,
     pub(crate) faults: Vec<ScheduledFault>,
-    pub(crate) safe_stop: Option<SafeStop>,
     pub(crate) health: PerProcess<ChildHealth>,
-    pub(crate) restarts: Vec<Restart>,
-    pub(crate) forced_stop: PerProcess<bool>,
-    pub(crate) interrupted: bool,
+    /// The monitor's records of the run (the safe stop, restarts, forced stops, the interrupt, the
+    /// internal error).
+    pub(crate) records: RunRecords,
     pub(crate) armed_ns: u64,
     pub(crate) stopped_ns: u64,
     pub(crate) cpu_dma_latency_us: Option<u32>,
@@ -50,10 +49,6 @@ pub(crate) struct Finished {
     pub(crate) recording: Option<RecordingReport>,
     /// The plant's real-time factor and the monitor's duty cycle, judged as the run went.
     pub(crate) real_time: crate::monitor::real_time::RealTimeJudge,
-    /// Estimator restarts that could not be started.
-    pub(crate) restart_failures: u32,
-    /// The error that ended the run after arming, if one did.
-    pub(crate) internal_error: Option<String>,
 }
 
 /// Writes the interval logs, the distributions, `latency.png`, the dump of a safe stop and
@@ -92,7 +87,7 @@ pub(crate) fn write_report(opts: &ReportOptions, f: Finished, reported: Reported
         Ok(false) => {}
         Err(e) => failures.push(e),
     }
-    let safe = f.safe_stop.as_ref().map(|s| {
+    let safe = f.records.safe_stop.as_ref().map(|s| {
         let dump = "last_cycles.csv".to_string();
         let written = dir.write_with(&dump, |w| {
             super::dump::write_dump(w, &f.obs.ring, f.armed_ns)
@@ -171,7 +166,7 @@ pub(crate) fn assemble(
     files.extend(f.recording.as_ref().map(|r| r.file.clone()));
     let last = |p| f.health[p].last;
     let forced_stop: Vec<String> = (Process::ALL.iter())
-        .filter(|p| f.forced_stop[**p])
+        .filter(|p| f.records.forced_stop[**p])
         .map(|p| p.binary().to_string())
         .collect();
     let count = |g: fn(&Heartbeat) -> u64, monitor: u64| {
@@ -187,20 +182,24 @@ pub(crate) fn assemble(
         preset: cfg.preset.to_string(),
         requested_duration_s: opts.duration_s,
         armed_duration_s,
-        outcome: match (&safe_stop, &f.internal_error, f.interrupted) {
+        outcome: match (&safe_stop, &f.records.internal_error, f.records.interrupted) {
             (Some(_), _, _) => "safe-stop",
             (None, Some(_), _) => "internal-error",
             (None, None, true) => "interrupted",
             (None, None, false) => "completed",
         }
         .to_string(),
-        exit_code: match (&safe_stop, &f.internal_error, forced_stop.is_empty()) {
+        exit_code: match (
+            &safe_stop,
+            &f.records.internal_error,
+            forced_stop.is_empty(),
+        ) {
             (Some(_), _, _) => 3,
             (None, Some(_), _) => 1,
             (None, None, false) => 4,
             (None, None, true) => 0,
         },
-        internal_error: f.internal_error.clone(),
+        internal_error: f.records.internal_error.as_ref().map(|e| e.to_string()),
         forced_stop,
         realtime: realtime(f),
         timing: timing(opts, f, armed_duration_s),
@@ -215,8 +214,9 @@ pub(crate) fn assemble(
         ),
         ipc_allocations: count(|h| h.ipc_allocations, rt::alloc_count::ipc_allocations()),
         safe_stop,
-        restart_failures: f.restart_failures,
+        restart_failures: f.records.restart_failures,
         estimator_restarts: f
+            .records
             .restarts
             .iter()
             .map(|r| restart_record(r, f.armed_ns))

@@ -18,6 +18,7 @@ use triggers::Warnings;
 use crate::monitor::metrics::{HistogramSet, Metric, Percentiles};
 use crate::monitor::observer::{ControlFigures, Counts};
 use crate::monitor::stall::StallKind;
+pub use crate::monitor::stall::record::{LateMs, StallRecord};
 use crate::output::ReportError;
 use crate::output::dir::ReportDir;
 
@@ -83,29 +84,6 @@ pub struct SafeStopRecord {
 /// Reads a number that serde_json wrote as null because it was not finite.
 fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
     Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
-}
-
-/// One host stall, classified.
-#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
-pub struct StallRecord {
-    /// The first late deadline, s after arming, and the stall's length, ms.
-    pub at_s: f64,
-    pub length_ms: f64,
-    /// How late each loop the supervisor sees was (the plant, the estimator, the monitor: the process
-    /// table's stall sources), ms (0: on time), as the keys `<loop>_late_ms`.
-    #[serde(flatten)]
-    pub late_ms: LateMs,
-    pub kind: StallKind,
-    /// The stalled CPU of a `one-cpu` stall.
-    #[serde(default)]
-    pub cpu: Option<usize>,
-    /// The CPU whose hypervisor steal time grew most over the stall, and by how much, ms.
-    pub steal_cpu: Option<usize>,
-    pub steal_ms: Option<f64>,
-    /// Nothing had tripped when the stall was seen.
-    pub while_running: bool,
-    /// A safe stop began within 1 s after the stall.
-    pub safe_stop_followed: bool,
 }
 
 /// Every host stall of the run.
@@ -186,45 +164,6 @@ fn one() -> f64 {
 
 /// Each periodic loop's phase, us (null: not one of the periodic loops, or not measured).
 pub type LoopPhases = PerLoop<Option<f64>>;
-
-/// How late each stall source was over a stall, ms: serialized as `<loop>_late_ms` keys beside the
-/// stall's other fields (a missing key reads as 0).
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct LateMs(pub PerLoop<f64>);
-
-impl LateMs {
-    fn key(l: Loop) -> String {
-        format!("{}_late_ms", l.name())
-    }
-}
-
-impl std::ops::Index<Loop> for LateMs {
-    type Output = f64;
-    fn index(&self, l: Loop) -> &f64 {
-        &self.0[l]
-    }
-}
-
-impl Serialize for LateMs {
-    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        use serde::ser::SerializeMap as _;
-        let sources = robot_config::processes::STALL_SOURCES;
-        let mut m = s.serialize_map(Some(sources.len()))?;
-        for l in sources {
-            m.serialize_entry(&Self::key(l), &self.0[l])?;
-        }
-        m.end()
-    }
-}
-
-impl<'de> Deserialize<'de> for LateMs {
-    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        let m = std::collections::BTreeMap::<String, serde_json::Value>::deserialize(d)?;
-        Ok(LateMs(PerLoop::from_fn(|l| {
-            m.get(&Self::key(l)).and_then(|v| v.as_f64()).unwrap_or(0.0)
-        })))
-    }
-}
 
 fn estimator_name() -> String {
     ipc_types::Process::Estimator.name().to_string()

@@ -4,7 +4,12 @@
 //! overlap into one [`StallEvent`], and remembers when each of them was seen on time. [`classify`]
 //! then says what stalled, CPU by CPU: each CPU's loops (and the report thread, the sentinel of the
 //! housekeeping CPU) all late, or its hypervisor steal time grown by the stall, is a stalled CPU;
-//! every CPU stalled is the whole machine; one late loop whose CPU ran is that process alone.
+//! every CPU stalled is the whole machine; one late loop whose CPU ran is that process alone. The
+//! [`book`] (kept by the report thread, off the monitor) samples the steal time and the sentinel and
+//! turns each stall into its [`record`].
+
+pub mod book;
+pub mod record;
 
 use ipc_types::{Loop, PerLoop};
 use rt::schedule::{STALL_MIN_NS, Stall};

@@ -1,4 +1,5 @@
-//! Checks of a configuration that need the robot model: M_bar against what the sampled TDE loop holds.
+//! Checks of a configuration that need the robot model: M_bar against what the sampled TDE loop holds
+//! (warnings at start: the supervisor's and `simulate`'s).
 
 use crate::{FiveBarDynamics, V2};
 use robot_config::Config;

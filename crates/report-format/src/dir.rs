@@ -8,8 +8,8 @@ use std::io::Write as _;
 use std::os::fd::{AsFd, OwnedFd};
 use std::path::{Path, PathBuf};
 
-use super::ReportError;
-use report_format::Metric;
+use crate::Metric;
+use crate::error::ReportError;
 
 type Result<T> = std::result::Result<T, ReportError>;
 
