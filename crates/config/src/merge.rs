@@ -55,6 +55,25 @@ impl Config {
         Ok(cfg)
     }
 
+    /// This config with the TOML text `overrides` merged over it (tables merge, values replace),
+    /// validated: a what-if over a recorded run's config.
+    pub fn with_overrides(&self, overrides: &str, origin: &str) -> Result<Config, LoadError> {
+        let over: toml::Table = toml::from_str(overrides).map_err(|e| LoadError::Parse {
+            path: origin.to_string(),
+            message: e.to_string(),
+        })?;
+        let mut base: toml::Table = toml::from_str(&self.to_toml()).expect("configs round-trip");
+        merge(&mut base, over);
+        let cfg: Config = toml::Value::Table(base)
+            .try_into()
+            .map_err(|e: toml::de::Error| LoadError::Parse {
+                path: origin.to_string(),
+                message: e.to_string(),
+            })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
     /// Load: the preset, the optional file over it, validated.
     pub fn load(preset: Preset, file: Option<&Path>) -> Result<Config, LoadError> {
         match file {

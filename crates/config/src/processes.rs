@@ -250,6 +250,11 @@ const fn stall_sources() -> [Loop; stall_source_count()] {
 pub const STATUS_TOPIC: &str = "/supervisor/status";
 /// The recording's channel of the supervisor's events (`foxglove.Log`).
 pub const EVENTS_TOPIC: &str = "/supervisor/events";
+/// The recording's attachment of the run's config, the TOML text every child read (what a replay
+/// runs the cores with).
+pub const CONFIG_ATTACHMENT: &str = "config.toml";
+/// The name of the recording's metadata record: the program that recorded it, the preset, the run.
+pub const RECORDING_METADATA: &str = "robot-stack";
 
 /// The process whose data or heartbeat channel `topic` is (`false`: its data, `true`: its heartbeats).
 pub fn of_topic(topic: &str) -> Option<(Process, bool)> {

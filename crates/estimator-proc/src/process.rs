@@ -22,6 +22,8 @@ pub(crate) struct EstimatorProcess {
     /// Plant states lost (gaps in seq), and the simulated time of the newest sample used.
     lost: u64,
     t: f64,
+    /// Plant states integrated since the start.
+    integrated: u64,
 }
 
 impl Task for EstimatorProcess {
@@ -46,13 +48,14 @@ impl Task for EstimatorProcess {
             last_seq: None,
             lost: 0,
             t: 0.0,
+            integrated: 0,
         })
     }
 
     /// The initial profile (estimates at their lower bounds) until the controller has it. Stand-by
     /// profiles carry no tick (tick 0): the supervisor does not time them.
     fn ready(&mut self, _: &Child) -> bool {
-        self.publish(0, 0, rt::clock::monotonic_ns());
+        self.publish(0, None, 0, rt::clock::monotonic_ns());
         true
     }
 
@@ -63,11 +66,12 @@ impl Task for EstimatorProcess {
     }
 
     fn step(&mut self, _: &mut Child, it: &Iteration) -> Step {
-        let mut samples = 0u32;
+        let (mut samples, mut first) = (0u32, None);
         while let Some(st) = rt::ipc::receive(&self.states) {
             if st.check_version().is_err() || self.last_seq.is_some_and(|l| st.seq <= l) {
                 continue;
             }
+            first = first.or(Some(st.seq));
             if let Some(l) = self.last_seq {
                 self.lost += st.seq - l - 1;
             }
@@ -80,7 +84,8 @@ impl Task for EstimatorProcess {
                 self.t = st.t;
             }
         }
-        self.publish(samples, it.wake.deadline_ns, it.wake.wake_ns());
+        let drained = first.zip(self.last_seq);
+        self.publish(samples, drained, it.wake.deadline_ns, it.wake.wake_ns());
         Step::Continue
     }
 
@@ -99,12 +104,16 @@ impl Task for EstimatorProcess {
 }
 
 impl EstimatorProcess {
-    /// The profile of the current estimates, stamped with the period's deadline and wake-up.
-    fn publish(&mut self, samples: u32, tick_ns: u64, wake_ns: u64) {
+    /// The profile of the current estimates, stamped with the period's deadline and wake-up, and the
+    /// seqs of the first and the newest state it `drained`.
+    fn publish(&mut self, samples: u32, drained: Option<(u64, u64)>, tick_ns: u64, wake_ns: u64) {
         let e = &self.estimator;
         let mut p = self.selector.select(e.stiffness(), e.damping());
         (p.seq, p.samples, p.t) = (self.seq, samples, self.t);
         (p.tick_ns, p.wake_ns, p.lost_samples) = (tick_ns, wake_ns, self.lost);
+        (p.first_state_seq, p.last_state_seq) = drained.unwrap_or((u64::MAX, u64::MAX));
+        self.integrated += u64::from(samples);
+        p.integrated_samples = self.integrated;
         self.seq += 1;
         rt::ipc::send(&self.profiles, p);
     }

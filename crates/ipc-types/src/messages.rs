@@ -219,6 +219,24 @@ pub struct ImpedanceProfile {
     /// Plant states lost (gaps in seq) so far.
     #[schemars(extend("x-protobuf-field" = 5))]
     pub lost_samples: u64,
+    /// Plant states integrated since this estimator started, this period's `samples` included (a
+    /// replay that begins at a later profile begins from the initial estimator when the states
+    /// before it are 0).
+    #[schemars(extend("x-protobuf-field" = 15))]
+    pub integrated_samples: u64,
+    /// Seq of the first plant state this period drained (u64::MAX on the wire, null recorded:
+    /// none): from it to `last_state_seq`, the states it read, the running ones of which it
+    /// integrated (what a replay feeds the estimator).
+    #[serde(serialize_with = "none_if_max")]
+    #[schemars(with = "Option<u64>")]
+    #[schemars(extend("x-protobuf-field" = 14))]
+    pub first_state_seq: u64,
+    /// Seq of the newest plant state this period drained (u64::MAX on the wire, null recorded:
+    /// none).
+    #[serde(serialize_with = "none_if_max")]
+    #[schemars(with = "Option<u64>")]
+    #[schemars(extend("x-protobuf-field" = 13))]
+    pub last_state_seq: u64,
 }
 versioned!(ImpedanceProfile, "ImpedanceProfile");
 
@@ -414,6 +432,9 @@ impl ImpedanceProfile {
             tick_ns: 0,
             wake_ns: 0,
             lost_samples: 0,
+            integrated_samples: 0,
+            first_state_seq: u64::MAX,
+            last_state_seq: u64::MAX,
         }
     }
     /// Every value is finite, and the desired mass and stiffness positive (usable by the admittance).
@@ -494,7 +515,9 @@ mod tests {
         assert_eq!(size_of::<ControlCommand>(), 192);
         assert_eq!(offset_of!(ControlCommand, u), 16);
         assert_eq!(offset_of!(ControlCommand, impedance_seq), 176);
-        assert_eq!(size_of::<ImpedanceProfile>(), 128);
+        assert_eq!(size_of::<ImpedanceProfile>(), 152);
+        assert_eq!(offset_of!(ImpedanceProfile, integrated_samples), 128);
+        assert_eq!(offset_of!(ImpedanceProfile, last_state_seq), 144);
         assert_eq!(size_of::<SupervisorCommand>(), 32);
         assert_eq!(offset_of!(SupervisorCommand, armed_ns), 24);
         assert_eq!(size_of::<Heartbeat>(), 72);

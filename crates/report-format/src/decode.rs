@@ -43,6 +43,12 @@ impl Decoder {
         }
     }
 
+    /// One protobuf message, for reading its fields directly (None: a JSON channel, or it does not
+    /// decode): what a replay reads, faster than through JSON.
+    pub fn message(&self, data: &[u8]) -> Option<prost_reflect::DynamicMessage> {
+        prost_reflect::DynamicMessage::decode(self.0.as_ref()?.clone(), data).ok()
+    }
+
     /// One message as JSON (None: it does not decode).
     pub fn decode(&self, data: &[u8]) -> Option<Value> {
         let Some(desc) = &self.0 else {

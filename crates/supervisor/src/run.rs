@@ -202,7 +202,17 @@ fn arm(
     let (record, rec_thread) = match opts.record {
         true => {
             let live = opts.live.take();
-            let (l, t) = crate::record::spawn(&opts.report, housekeeping.clone(), live)?;
+            let header = crate::record::Header {
+                config_toml: cfg.to_toml(),
+                metadata: (opts
+                    .metadata
+                    .live_info(&opts.prefix, cfg.preset)
+                    .into_iter())
+                .map(|(k, v)| (k, v.as_str().unwrap_or_default().to_string()))
+                .chain([("run".to_string(), run_id.clone())])
+                .collect(),
+            };
+            let (l, t) = crate::record::spawn(&opts.report, housekeeping.clone(), live, &header)?;
             (l, Some(t))
         }
         false => (RecordLink::off(), None),

@@ -7,9 +7,10 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use rt::cli::usage_error;
 
-/// The robot stack's tools beside a run: two reports side by side with gates for CI (`compare`), and
-/// the terminal dashboard of a live run or a recording (`top`). Exit codes: 0 done; 1 a gate was
-/// crossed; 2 invalid usage, or a report or a stream that cannot be read.
+/// The robot stack's tools beside a run: two reports side by side with gates for CI (`compare`), the
+/// terminal dashboard of a live run or a recording (`top`), and a recording re-run through the
+/// cores (`replay`). Exit codes: 0 done; 1 a gate was crossed, or a replay diverged; 2 invalid
+/// usage, or a report, a stream or a recording that cannot be read.
 #[derive(Parser)]
 #[command(name = "stack-tools", version = rt::VERSION, about, long_about)]
 struct Cli {
@@ -71,6 +72,24 @@ enum Command {
         #[arg(long = "for", value_name = "SECONDS", default_value_t = 3.0)]
         for_s: f64,
     },
+    /// Re-run a recording through the same pure cores the processes run, with the config it
+    /// carries, and compare what they compute with what was recorded, bit for bit: the controller
+    /// (each recorded state and the profile in force, then the command). Prints per core the
+    /// messages compared, equal, and the first divergence (tick, field, recorded and replayed
+    /// values, the tick's inputs). Exit 0 when all are equal, 1 on a divergence, 2 on a recording
+    /// that cannot be replayed (saying what is missing).
+    Replay {
+        /// A report directory (its run.mcap) or a recording.
+        recording: PathBuf,
+        /// A what-if: this TOML merged over the recorded config (tables merge, values replace),
+        /// open loop on the recorded states; the first divergence is where the command stream
+        /// departs.
+        #[arg(long = "with", value_name = "FILE.toml")]
+        with: Option<PathBuf>,
+        /// Print the result as JSON on stdout instead of the text.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 fn main() -> ExitCode {
@@ -99,6 +118,11 @@ fn main() -> ExitCode {
             print,
             for_s,
         } => top_command(&addr, from.as_deref(), print.as_deref(), for_s),
+        Command::Replay {
+            recording,
+            with,
+            json,
+        } => replay_command(&recording, with.as_deref(), json),
     }
 }
 
@@ -224,6 +248,42 @@ fn top_command(addr: &str, from: Option<&Path>, print: Option<&str>, for_s: f64)
         Ok(d) => {
             rt::out!("{}", top::render_text(&d, w, h));
             ExitCode::SUCCESS
+        }
+        Err(e) => usage_error(e),
+    }
+}
+
+/// `stack-tools replay`: 0 all equal, 1 a divergence, 2 a recording (or a what-if) it cannot use.
+fn replay_command(path: &Path, with: Option<&Path>, json: bool) -> ExitCode {
+    use stack_tools::replay;
+    let what_if = match with {
+        None => None,
+        Some(p) => {
+            match robot_config::untrusted::read_text(p, robot_config::untrusted::CONFIG_LIMIT) {
+                Ok(text) => Some((text, p.display().to_string())),
+                Err(e) => return usage_error(format!("--with {}: {e}", p.display())),
+            }
+        }
+    };
+    let report = replay::read(path).and_then(|(source, bytes)| {
+        let w = what_if.as_ref().map(|(t, n)| (t.as_str(), n.as_str()));
+        replay::replay(&bytes, &source, w)
+    });
+    match report {
+        Ok(r) => {
+            if json {
+                rt::out!(
+                    "{}",
+                    serde_json::to_string_pretty(&r).expect("a report serializes")
+                );
+            } else {
+                rt::out!("{}", r.text());
+            }
+            if r.all_equal() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(1)
+            }
         }
         Err(e) => usage_error(e),
     }

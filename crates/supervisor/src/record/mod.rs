@@ -287,13 +287,14 @@ pub(crate) fn spawn(
     dir: &ReportDir,
     (cpus, fifo): (Vec<usize>, bool),
     live: Option<Live>,
+    header: &Header,
 ) -> Result<(RecordLink, std::thread::JoinHandle<Result<RecordingReport>>)> {
     let file = dir.create_new("run.mcap")?;
     let sink = file
         .try_clone()
         .map_err(ReportError::io("duplicating the fd of", "run.mcap".into()))?;
     let protos = Protos::new().map_err(ReportError::encode("run.mcap"))?;
-    let (w, ids) = start_file(file, protos.schemas())?;
+    let (w, ids) = start_file(file, protos.schemas(), header)?;
     let (tx, rx) = sync_channel::<Rec>(CAPACITY);
     let thread = std::thread::Builder::new()
         .name("record".into())
@@ -314,6 +315,14 @@ pub(crate) fn spawn(
     ))
 }
 
+/// What the recording holds before its first message: the run's config, the TOML text every child
+/// read (an attachment: what `stack-tools replay` runs the cores with), and who recorded what (a
+/// metadata record: the program's version and commit, the preset, the run).
+pub(crate) struct Header {
+    pub(crate) config_toml: String,
+    pub(crate) metadata: BTreeMap<String, String>,
+}
+
 /// CLOCK_REALTIME minus CLOCK_MONOTONIC, ns: MCAP times are wall-clock times.
 fn realtime_offset_ns() -> u64 {
     let wall = std::time::SystemTime::now()
@@ -330,7 +339,11 @@ const CHUNK_EVERY: std::time::Duration = std::time::Duration::from_secs(1);
 /// The writer with every channel and its schema. Chunks are built in memory and written whole
 /// (no placeholder header patched in place), so the file on disk always ends with complete
 /// chunks, except for the one a crash cuts in the middle of its write.
-fn start_file(file: std::fs::File, schemas: [ChannelSchema; N]) -> Result<(McapWriter, [u16; N])> {
+fn start_file(
+    file: std::fs::File,
+    schemas: [ChannelSchema; N],
+    header: &Header,
+) -> Result<(McapWriter, [u16; N])> {
     let mut w = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
         // zstd level 1: measured on a 10 kHz run's 411 636 messages, 1.7 us a message against
@@ -343,6 +356,22 @@ fn start_file(file: std::fs::File, schemas: [ChannelSchema; N]) -> Result<(McapW
         .disable_seeking(true)
         .create(std::io::BufWriter::new(file))
         .map_err(mcap_err)?;
+    // Before the first schema: an attachment ends the chunk it comes in, which would leave one
+    // without messages (and without a time).
+    let now = realtime_offset_ns() + rt::clock::monotonic_ns();
+    w.attach(&mcap::Attachment {
+        log_time: now,
+        create_time: now,
+        name: processes::CONFIG_ATTACHMENT.into(),
+        media_type: "application/toml".into(),
+        data: header.config_toml.as_bytes().into(),
+    })
+    .map_err(mcap_err)?;
+    w.write_metadata(&mcap::records::Metadata {
+        name: processes::RECORDING_METADATA.into(),
+        metadata: header.metadata.clone(),
+    })
+    .map_err(mcap_err)?;
     let mut ids = [0u16; N];
     let mut schema_ids = BTreeMap::new();
     for (i, (topic, schema)) in CHANNELS.iter().zip(schemas).enumerate() {

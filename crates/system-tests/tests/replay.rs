@@ -1,0 +1,185 @@
+//! `stack-tools replay`: a real-time run's recording re-run through the pure cores with the config it
+//! carries gives back every command and every profile bit for bit, through an estimator restart and
+//! at 10 kHz; an altered command, a removed state, a changed gain and a cut file are each named.
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+
+use common::*;
+use stack_tools::replay::{self, Recording};
+
+/// `stack-tools replay ARGS`: its exit code and stdout.
+fn replay_cli(args: &[&str]) -> (Option<i32>, String, String) {
+    let out = Command::new(bin_dir().join("stack-tools"))
+        .arg("replay")
+        .args(args)
+        .output()
+        .expect("stack-tools runs");
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn recording_of(dir: &Path) -> (Vec<u8>, Recording) {
+    let bytes = std::fs::read(dir.join("run.mcap")).unwrap();
+    let rec = Recording::read(&bytes).unwrap();
+    (bytes, rec)
+}
+
+/// A run of `args`, ended as it should; its report directory.
+fn recorded_run(tag: &str, args: &[&str]) -> (std::path::PathBuf, Run) {
+    let prefix = unique_prefix(tag);
+    let (code, _, run) = run_to_end(&prefix, args);
+    assert_eq!(code, Some(0), "{}", run.stderr());
+    (run.report_dir(), run)
+}
+
+#[test]
+fn a_5_s_run_with_an_estimator_restart_replays_bit_for_bit() {
+    let _g = serial();
+    let (dir, run) = recorded_run(
+        "replay",
+        &["--duration", "5", "--inject", "kill:estimator@2"],
+    );
+    let (code, out, err) = replay_cli(&[dir.to_str().unwrap(), "--json"]);
+    assert_eq!(code, Some(0), "{out}{err}\n{}", run.stderr());
+    let r: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let (_, rec) = recording_of(&dir);
+    // Every recorded command and profile compared (no gap), and all equal.
+    let c = &r["controller"];
+    assert_eq!(c["compared"], rec.commands.len() as u64, "{out}");
+    assert_eq!(c["equal"], c["compared"], "{out}");
+    assert!(
+        c["first_divergence"].is_null() && c["gap"].is_null(),
+        "{out}"
+    );
+    assert!(rec.commands.len() > 2000, "{} commands", rec.commands.len());
+    let e = &r["estimator"];
+    assert_eq!(e["compared"], rec.profiles.len() as u64, "{out}");
+    assert_eq!(e["equal"], e["compared"], "{out}");
+    assert_eq!(
+        e["processes"], 2,
+        "the restarted estimator is replayed too: {out}"
+    );
+    assert!(
+        r["recorded_by"].as_str().unwrap().starts_with("0."),
+        "{out}"
+    );
+
+    // One recorded command altered in its last bit: the replay names that tick and field.
+    let k = rec.commands.len() / 2;
+    let mut altered = rec.clone();
+    let g = &mut altered.commands[k].output.adaptive_gain[1];
+    *g = f64::from_bits(g.to_bits() ^ 1);
+    let cfg = replay::config_of(&altered, "altered", None).unwrap();
+    let d = replay::controller::replay(&altered, &cfg);
+    let first = d.first_divergence.expect("the altered bit is found");
+    assert_eq!(first.seq, rec.commands[k].seq);
+    assert_eq!(first.field, "adaptive_gain[1]");
+    assert_eq!(first.recorded.to_bits() ^ 1, first.replayed.to_bits());
+    // Only that command differs: the replay is open loop on the recorded states.
+    assert_eq!(d.equal + 1, d.compared);
+
+    // One state removed: the replay stops at the command that answered it, and says why.
+    let mut gap = rec.clone();
+    let seq = rec.commands[k].seq;
+    gap.states.remove(&seq);
+    let d = replay::controller::replay(&gap, &cfg);
+    let why = d.gap.expect("the gap is named").why;
+    assert!(why.contains(&format!("state of seq {seq}")), "{why}");
+    assert_eq!(d.compared, k as u64);
+    assert!(d.first_divergence.is_none());
+    // The estimator drained that state in some period: it stops there too.
+    let e = replay::estimator::replay(&gap, &cfg);
+    assert!(
+        e.gap
+            .is_some_and(|g| g.why.contains("not in the recording"))
+    );
+}
+
+#[test]
+fn a_10_khz_run_replays_bit_for_bit() {
+    let _g = serial();
+    let (dir, run) = recorded_run("replay10k", &["--preset", "paper-10k", "--duration", "5"]);
+    let (code, out, err) = replay_cli(&[dir.to_str().unwrap()]);
+    assert_eq!(code, Some(0), "{out}{err}\n{}", run.stderr());
+    let (bytes, _) = recording_of(&dir);
+    let r = replay::replay(&bytes, "run.mcap", None).unwrap();
+    assert!(r.all_equal(), "{}", r.text());
+    // Compared up to the recording's end or its first gap (the recorder counts what it drops).
+    assert!(r.controller.compared > 1000, "{}", r.text());
+    assert_eq!(r.controller.compared, r.controller.equal, "{}", r.text());
+    assert!(r.estimator.compared > 10, "{}", r.text());
+}
+
+#[test]
+fn a_what_if_names_where_the_commands_depart_and_an_unchanged_config_does_not() {
+    let _g = serial();
+    let (dir, _run) = recorded_run("whatif", &["--duration", "3"]);
+    let prefix = unique_prefix("whatifc");
+    let same = write_config(&prefix, "same.toml", "");
+    let (code, out, err) = replay_cli(&[dir.to_str().unwrap(), "--with", same.to_str().unwrap()]);
+    assert_eq!(code, Some(0), "{out}{err}");
+    // A larger K_1 (the filtered error's gain, (30)): the command departs at once, as it should.
+    let changed = write_config(&prefix, "k1.toml", "[controller]\nk1 = [60.0, 60.0]\n");
+    let (code, out, err) = replay_cli(&[
+        dir.to_str().unwrap(),
+        "--with",
+        changed.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(code, Some(1), "{out}{err}");
+    let r: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let d = &r["controller"]["first_divergence"];
+    assert!(d["field"].as_str().is_some(), "{out}");
+    assert!(
+        r["controller"]["equal"].as_u64().unwrap()
+            < r["controller"]["compared"].as_u64().unwrap() / 2,
+        "{out}"
+    );
+    // A what-if that is not a valid config is refused, naming the field.
+    let bad = write_config(&prefix, "bad.toml", "[controller]\nmu = -0.5\n");
+    let (code, _, err) = replay_cli(&[dir.to_str().unwrap(), "--with", bad.to_str().unwrap()]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("mu"), "{err}");
+}
+
+#[test]
+fn a_cut_recording_replays_to_its_cut_and_one_without_a_config_is_refused() {
+    let _g = serial();
+    let (dir, _run) = recorded_run("replaycut", &["--duration", "3"]);
+    let prefix = unique_prefix("replaycutc");
+    let scratch = scratch(&prefix);
+    // Cut at two thirds, as a SIGKILL of the supervisor in a chunk's write would leave it.
+    let bytes = std::fs::read(dir.join("run.mcap")).unwrap();
+    let cut = scratch.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let (code, out, err) = replay_cli(&[cut.to_str().unwrap()]);
+    assert_eq!(code, Some(0), "{out}{err}");
+    assert!(out.contains("the recording is cut"), "{out}");
+    let r = replay::replay(&bytes[..bytes.len() * 2 / 3], "cut", None).unwrap();
+    assert!(r.controller.compared > 100, "{}", r.text());
+    assert!(r.cut.is_some());
+
+    // A recording with no config attachment: exit 2, saying what is missing.
+    let bare = scratch.join("bare.mcap");
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(
+        std::fs::File::create(&bare).unwrap(),
+    ))
+    .unwrap();
+    w.finish().unwrap();
+    drop(w);
+    let (code, _, err) = replay_cli(&[bare.to_str().unwrap()]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("config.toml"), "{err}");
+    // And a file that is no recording at all.
+    let junk = scratch.join("junk.mcap");
+    std::fs::write(&junk, b"not an mcap file").unwrap();
+    let (code, _, err) = replay_cli(&[junk.to_str().unwrap()]);
+    assert_eq!(code, Some(2), "{err}");
+    let _ = std::fs::remove_dir_all(&scratch);
+}

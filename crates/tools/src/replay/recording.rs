@@ -1,0 +1,230 @@
+//! What a replay reads from run.mcap: the run's config (its attachment), the program that recorded
+//! it, and the controller's recorded inputs and outputs, with where the recording ends early.
+
+use std::collections::BTreeMap;
+
+use controller_proc::{ControllerInput, ControllerOutput};
+use ipc_types::{ImpedanceProfile, Process};
+use prost_reflect::{DynamicMessage, ReflectMessage, Value};
+use robot_config::processes;
+
+use robot_config::processes::{CONFIG_ATTACHMENT, RECORDING_METADATA};
+
+/// One recorded plant state, as the controller and the estimator read it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RecordedState {
+    pub seq: u64,
+    pub input: ControllerInput,
+    /// Whether the robot was running (the states the estimator integrates).
+    pub running: bool,
+}
+
+/// One recorded profile, with the estimator process that sent it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RecordedProfile {
+    /// 0 for the first estimator process, one more for each restart (its seq starts again at 0).
+    pub epoch: u32,
+    pub profile: ImpedanceProfile,
+}
+
+/// One recorded command: the state and the profile it answered, and what the controller computed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RecordedCommand {
+    /// The seq of the state it answers.
+    pub seq: u64,
+    /// The profile in force (None: none yet, which the controller never answers with).
+    pub impedance_seq: Option<u64>,
+    /// Commands the controller had published, this one included.
+    pub published: u64,
+    /// The recorded control fields (the ones a command carries; the rest stay 0).
+    pub output: ControllerOutput,
+}
+
+/// A recording, read for replay.
+#[derive(Clone, Debug, Default)]
+pub struct Recording {
+    /// The run's config, as the children read it (None: the recording has none).
+    pub config_toml: Option<String>,
+    /// The program that recorded it (the supervisor's version and commit), from its metadata.
+    pub program_version: Option<String>,
+    pub states: BTreeMap<u64, RecordedState>,
+    /// In recorded order.
+    pub profiles: Vec<RecordedProfile>,
+    /// The places in `profiles` of each profile seq, in recorded order.
+    by_seq: BTreeMap<u64, Vec<usize>>,
+    /// In recorded order.
+    pub commands: Vec<RecordedCommand>,
+    /// Messages of the replayed channels that do not decode as their schema says.
+    pub unreadable: u64,
+    /// Where the recording ends before its summary (a crash or a kill cut it), in words.
+    pub cut: Option<String>,
+}
+
+impl Recording {
+    /// Reads run.mcap's bytes: its attachments and metadata (top-level records), then its messages
+    /// in recorded order, to its last complete chunk.
+    pub fn read(bytes: &[u8]) -> Result<Recording, mcap::McapError> {
+        let mut r = Recording::default();
+        let mut top_level = 0u64;
+        for record in mcap::read::LinearReader::new(bytes)? {
+            match record {
+                Ok(mcap::records::Record::Attachment { header, data, .. })
+                    if header.name == CONFIG_ATTACHMENT =>
+                {
+                    r.config_toml = std::str::from_utf8(&data).ok().map(str::to_string);
+                }
+                Ok(mcap::records::Record::Metadata(m)) if m.name == RECORDING_METADATA => {
+                    r.program_version = m.metadata.get("program_version").cloned();
+                }
+                Ok(_) => top_level += 1,
+                Err(e) => {
+                    r.cut = Some(format!("after {top_level} records: {e}"));
+                    break;
+                }
+            }
+        }
+        let mut decoders = BTreeMap::new();
+        for (messages, m) in mcap::MessageStream::new(bytes)?.enumerate() {
+            let m = match m {
+                Ok(m) => m,
+                Err(e) => {
+                    r.cut
+                        .get_or_insert_with(|| format!("after {messages} messages: {e}"));
+                    break;
+                }
+            };
+            let Some((p, false)) = processes::of_topic(&m.channel.topic) else {
+                continue;
+            };
+            let decoder = decoders
+                .entry(m.channel.id)
+                .or_insert_with(|| report_format::Decoder::for_channel(&m.channel).ok());
+            let v = decoder.as_ref().and_then(|d| d.message(&m.data));
+            let read = v.as_ref().and_then(|v| r.take(p, v));
+            if read.is_none() {
+                r.unreadable += 1;
+            }
+        }
+        Ok(r)
+    }
+
+    /// Files one decoded message of process `p`'s data channel; None when it lacks a field.
+    fn take(&mut self, p: Process, v: &DynamicMessage) -> Option<()> {
+        match p {
+            Process::Plant => {
+                let s = state(v)?;
+                self.states.insert(s.seq, s);
+            }
+            Process::Controller => self.commands.push(command(v)?),
+            Process::Estimator => {
+                let profile = profile(v)?;
+                let epoch = match self.profiles.last() {
+                    // A new estimator process starts its seqs again.
+                    Some(last) if profile.seq <= last.profile.seq => last.epoch + 1,
+                    Some(last) => last.epoch,
+                    None => 0,
+                };
+                let at = self.profiles.len();
+                self.by_seq.entry(profile.seq).or_default().push(at);
+                self.profiles.push(RecordedProfile { epoch, profile });
+            }
+        }
+        Some(())
+    }
+
+    /// The profile of seq `seq` that a command used, when the command before it used `then` (its
+    /// estimator process and seq): the first of that seq that is not older. A controller never goes
+    /// back to an older profile, so it is of the same process at a seq not below `then`'s, or of a
+    /// later process (after a restart the seqs start again). The recorded order of profiles and
+    /// commands cannot tell: the supervisor may read a command before the profile it used.
+    pub fn profile_used(&self, seq: u64, then: Option<(u32, u64)>) -> Option<&RecordedProfile> {
+        let not_older = |p: &&RecordedProfile| {
+            then.is_none_or(|(e, s)| p.epoch > e || (p.epoch == e && seq >= s))
+        };
+        let at = self.by_seq.get(&seq)?;
+        at.iter().map(|&i| &self.profiles[i]).find(not_older)
+    }
+}
+
+/// A recorded field: None when the message lacks it (an optional left out reads as absent).
+fn field<'a>(v: &'a DynamicMessage, key: &str) -> Option<std::borrow::Cow<'a, Value>> {
+    let f = v.descriptor().get_field_by_name(key)?;
+    (!f.supports_presence() || v.has_field(&f)).then(|| v.get_field(&f))
+}
+
+fn u64_of(v: &DynamicMessage, key: &str) -> Option<u64> {
+    match field(v, key)?.as_ref() {
+        Value::U64(n) => Some(*n),
+        Value::U32(n) => Some(u64::from(*n)),
+        _ => None,
+    }
+}
+
+fn f64_of(v: &DynamicMessage, key: &str) -> Option<f64> {
+    field(v, key)?.as_f64()
+}
+
+fn pair(v: &DynamicMessage, key: &str) -> Option<[f64; 2]> {
+    match field(v, key)?.as_list()? {
+        [x, y] => Some([x.as_f64()?, y.as_f64()?]),
+        _ => None,
+    }
+}
+
+/// An enum field's value by name.
+fn enum_name(v: &DynamicMessage, key: &str) -> Option<String> {
+    let f = v.descriptor().get_field_by_name(key)?;
+    let n = v.get_field(&f).as_enum_number()?;
+    Some(f.kind().as_enum()?.get_value(n)?.name().to_string())
+}
+
+fn state(v: &DynamicMessage) -> Option<RecordedState> {
+    Some(RecordedState {
+        seq: u64_of(v, "seq")?,
+        input: ControllerInput {
+            t: f64_of(v, "t")?,
+            x: pair(v, "x")?,
+            v: pair(v, "v")?,
+            f_h: pair(v, "f_sensor")?,
+            u_applied: pair(v, "u_applied")?,
+        },
+        running: enum_name(v, "mode")? == ipc_types::DriveMode::Running.name(),
+    })
+}
+
+fn command(v: &DynamicMessage) -> Option<RecordedCommand> {
+    let output = ControllerOutput {
+        u: pair(v, "u")?,
+        tde_error: pair(v, "tde_error")?,
+        adaptive_gain: pair(v, "adaptive_gain")?,
+        admittance_error: pair(v, "admittance_error")?,
+        filtered_error: pair(v, "filtered_error")?,
+        admittance_trajectory: pair(v, "admittance_trajectory")?,
+        desired_trajectory: pair(v, "desired_trajectory")?,
+        desired_force: pair(v, "desired_force")?,
+        ..ControllerOutput::default()
+    };
+    Some(RecordedCommand {
+        seq: u64_of(v, "seq")?,
+        impedance_seq: u64_of(v, "impedance_seq"),
+        published: u64_of(v, "published")?,
+        output,
+    })
+}
+
+fn profile(v: &DynamicMessage) -> Option<ImpedanceProfile> {
+    let mut p = ImpedanceProfile::new();
+    p.seq = u64_of(v, "seq")?;
+    p.t = f64_of(v, "t")?;
+    p.samples = u32::try_from(u64_of(v, "samples")?).ok()?;
+    p.stiffness_estimate = pair(v, "stiffness_estimate")?;
+    p.damping_estimate = pair(v, "damping_estimate")?;
+    p.desired_stiffness = pair(v, "desired_stiffness")?;
+    p.desired_damping = pair(v, "desired_damping")?;
+    p.desired_mass = pair(v, "desired_mass")?;
+    p.lost_samples = u64_of(v, "lost_samples")?;
+    p.integrated_samples = u64_of(v, "integrated_samples")?;
+    p.first_state_seq = u64_of(v, "first_state_seq").unwrap_or(u64::MAX);
+    p.last_state_seq = u64_of(v, "last_state_seq").unwrap_or(u64::MAX);
+    Some(p)
+}
