@@ -255,6 +255,9 @@ pub const EVENTS_TOPIC: &str = "/supervisor/events";
 pub const CONFIG_ATTACHMENT: &str = "config.toml";
 /// The name of the recording's metadata record: the program that recorded it, the preset, the run.
 pub const RECORDING_METADATA: &str = "robot-stack";
+/// The name of the recording's metadata records of the events a replay compares (the safe stop, the
+/// data triggers' warnings, the phases): each event's fields as text, and its `log_time`.
+pub const EVENT_METADATA: &str = "robot-stack/event";
 
 /// The process whose data or heartbeat channel `topic` is (`false`: its data, `true`: its heartbeats).
 pub fn of_topic(topic: &str) -> Option<(Process, bool)> {

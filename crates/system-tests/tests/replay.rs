@@ -183,3 +183,57 @@ fn a_cut_recording_replays_to_its_cut_and_one_without_a_config_is_refused() {
     assert_eq!(code, Some(2), "{err}");
     let _ = std::fs::remove_dir_all(&scratch);
 }
+
+#[test]
+fn a_run_that_safe_stops_replays_the_same_trip_at_the_same_tick_with_the_same_value() {
+    let _g = serial();
+    let wall = system_tests::scenario_path("wall-unsensed");
+    for (tag, args, reason) in [
+        (
+            "replaywall",
+            &["--duration", "9", "--config", wall.to_str().unwrap()][..],
+            "TdeErrorSaturated",
+        ),
+        (
+            "replaynan",
+            &["--duration", "4", "--inject", "nan-command@2"][..],
+            "NonFiniteValue",
+        ),
+    ] {
+        let prefix = unique_prefix(tag);
+        let (code, rep, run) = run_to_end(&prefix, args);
+        assert_eq!(code, Some(3), "{}", run.stderr());
+        assert_eq!(safe_stop_reason(&rep), reason);
+        let (bytes, _) = recording_of(&run.report_dir());
+        let r = replay::replay(&bytes, tag, None).unwrap();
+        assert!(r.all_equal(), "{}", r.text());
+        let (recorded, replayed) = (
+            r.triggers.recorded.clone().unwrap(),
+            r.triggers.replayed.clone().unwrap(),
+        );
+        assert_eq!(recorded, replayed, "{}", r.text());
+        assert_eq!(replayed.reason, reason);
+        // The tick is the report's: the simulated time of the data that tripped.
+        let at = safe_stop(&rep).sim_time_s.expect("a data trigger's time");
+        assert_eq!(replayed.sim_time_s, Some((at * 1e6).round() / 1e6));
+        if reason == "TdeErrorSaturated" {
+            assert_eq!(
+                replayed.value.parse::<f64>().unwrap(),
+                safe_stop(&rep).value
+            );
+            // A what-if on a trigger limit: twice the TDE limit would not have tripped there.
+            let twice = write_config(&prefix, "limit.toml", "[safety]\ntde_error_limit = 5.0\n");
+            let text = std::fs::read_to_string(&twice).unwrap();
+            let w = replay::replay(&bytes, tag, Some((&text, "limit.toml"))).unwrap();
+            assert!(!w.triggers.equal, "{}", w.text());
+            assert!(
+                w.triggers
+                    .replayed
+                    .as_ref()
+                    .is_none_or(|t| t.sim_time_s > replayed.sim_time_s),
+                "{}",
+                w.text()
+            );
+        }
+    }
+}

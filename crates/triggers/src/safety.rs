@@ -284,7 +284,8 @@ impl SafetyMonitor {
         }
     }
 
-    /// Checks one command; `t` is the simulated time of the state it answers.
+    /// Checks one command; `t` is the simulated time of the state it answers (also the time of a
+    /// non-finite command's trip: its tick).
     pub fn on_command(&mut self, c: &ControlCommand, t: f64) -> Option<Trip> {
         if !c.is_finite() {
             return Some(
@@ -292,7 +293,8 @@ impl SafetyMonitor {
                     StopReason::NonFiniteValue,
                     robot_config::Process::Controller,
                 )
-                .values(f64::NAN, 0.0),
+                .values(f64::NAN, 0.0)
+                .at_sim_time(t),
             );
         }
         for i in 0..2 {

@@ -507,8 +507,34 @@ impl Channels<'_> {
         for (at, line) in held.drain(..n) {
             let log = as_log(&line, at + self.offset).to_string();
             self.write(EVENTS, at, log.as_bytes())?;
+            self.write_replayed_event(&line, at + self.offset)?;
         }
         Ok(())
+    }
+
+    /// The figures of the events a replay compares (the safe stop, the data triggers' warnings, the
+    /// phases), which `foxglove.Log` does not carry: an MCAP metadata record
+    /// ([`processes::EVENT_METADATA`]) of the event's fields as text, with its `log_time`.
+    fn write_replayed_event(&mut self, line: &str, log_time: u64) -> Result<()> {
+        let Ok(Value::Object(e)) = serde_json::from_str::<Value>(line) else {
+            return Ok(());
+        };
+        if !matches!(e["kind"].as_str(), Some("safe-stop" | "warning" | "phase")) {
+            return Ok(());
+        }
+        let mut metadata: BTreeMap<String, String> = (e.iter())
+            .map(|(k, v)| match v {
+                Value::String(s) => (k.clone(), s.clone()),
+                other => (k.clone(), other.to_string()),
+            })
+            .collect();
+        metadata.insert("log_time".into(), log_time.to_string());
+        self.w
+            .write_metadata(&mcap::records::Metadata {
+                name: processes::EVENT_METADATA.into(),
+                metadata,
+            })
+            .map_err(mcap_err)
     }
 }
 

@@ -339,12 +339,16 @@ fn safe_stop_event(events: &mut EventLog, base_ns: u64, at_ns: u64, t: &Trip) {
             .unwrap_or_default(),
         Trip::value_text(t.value, t.limit)
     );
+    // `value` is rounded as every number of an event; `value_exact` and `sim_time_s` (the data's
+    // simulated time, to the microsecond: its tick) are what a replay compares its trip with.
     let fields = serde_json::json!({
         "reason": t.reason_name(),
         "process": t.process.map(|p| p.name()),
         "axis": t.axis,
         "value": t.value,
+        "value_exact": format!("{:?}", t.value),
         "limit": t.limit,
+        "sim_time_s": t.sim_time_s,
     });
     events.emit(at_ns, "safe-stop", &text, fields);
 }

@@ -1,12 +1,13 @@
 //! `stack-tools replay RUN_DIR|FILE.mcap`: a recording re-run through the same pure cores the
 //! processes run, with the config it recorded, and what they compute compared with what was
-//! recorded, bit for bit. Built so far: the controller and the estimator. Not yet: the supervisor's
-//! data triggers (reported as not replayed), `--resim` and `--export` (issue 30).
+//! recorded, bit for bit: the controller, the estimator and the supervisor's data triggers. Not yet:
+//! `--resim` and `--export` (issue 30).
 
 pub mod compare;
 pub mod controller;
 pub mod estimator;
 pub mod recording;
+pub mod triggers;
 
 use std::path::Path;
 
@@ -16,6 +17,7 @@ use serde::Serialize;
 pub use controller::{ControllerReplay, Divergence, Gap};
 pub use estimator::EstimatorReplay;
 pub use recording::Recording;
+pub use triggers::TriggerReplay;
 
 /// Why a recording cannot be replayed.
 #[derive(Debug, thiserror::Error)]
@@ -57,6 +59,7 @@ pub struct ReplayReport {
     pub with: Option<String>,
     pub controller: ControllerReplay,
     pub estimator: EstimatorReplay,
+    pub triggers: TriggerReplay,
     /// The cores and checks this replay does not run, each with why.
     pub not_replayed: Vec<(String, String)>,
     /// Where the recording ends before its summary (cut by a crash or a kill), if it does.
@@ -68,7 +71,9 @@ pub struct ReplayReport {
 impl ReplayReport {
     /// True when every compared message is equal.
     pub fn all_equal(&self) -> bool {
-        self.controller.first_divergence.is_none() && self.estimator.first_divergence.is_none()
+        self.controller.first_divergence.is_none()
+            && self.estimator.first_divergence.is_none()
+            && self.triggers.equal
     }
 
     /// The report in words, one line a core.
@@ -113,6 +118,7 @@ impl ReplayReport {
             e.first_divergence.as_ref(),
             e.gap.as_ref(),
         );
+        s += &self.triggers_text();
         for (what, why) in &self.not_replayed {
             s += &format!("{what}: not replayed: {why}\n");
         }
@@ -123,6 +129,44 @@ impl ReplayReport {
             s += &format!("{} messages did not decode\n", self.unreadable);
         }
         s
+    }
+}
+
+impl ReplayReport {
+    /// The data triggers' lines.
+    fn triggers_text(&self) -> String {
+        let t = &self.triggers;
+        let trip = |x: &Option<triggers::TripSeen>| match x {
+            None => "none".to_string(),
+            Some(x) => format!(
+                "{}{} value {} at t {} s",
+                x.reason,
+                x.axis.map_or(String::new(), |a| format!(" (axis {a})")),
+                x.value,
+                x.sim_time_s.map_or("?".into(), |t| t.to_string())
+            ),
+        };
+        let mut s = format!(
+            "data triggers: {} messages, {}; trip recorded {}, replayed {}",
+            t.messages,
+            if t.equal { "the same" } else { "DIFFERENT" },
+            match &t.recorded_other {
+                Some(o) => format!("{o} (not a data trigger)"),
+                None => trip(&t.recorded),
+            },
+            trip(&t.replayed)
+        );
+        let w: Vec<String> = (t.warnings.iter())
+            .filter(|(_, a, b)| a + b > 0)
+            .map(|(k, a, b)| format!("{k} {a}/{b}"))
+            .collect();
+        if !w.is_empty() {
+            s += &format!("; warnings recorded/replayed: {}", w.join(", "));
+        }
+        if let Some(n) = &t.note {
+            s += &format!(" ({n})");
+        }
+        s + "\n"
     }
 }
 
@@ -149,7 +193,10 @@ fn findings(core: &str, what: &str, d: Option<&Divergence>, g: Option<&Gap>) -> 
 /// What is not replayed yet, and why.
 fn not_replayed() -> Vec<(String, String)> {
     [
-        ("data triggers", "not built yet"),
+        (
+            "the plant-braked-on-its-own trigger",
+            "it is judged once a monitor tick, whose batches are not recorded",
+        ),
         (
             "timing triggers (heartbeats, deadlines)",
             "they judge wall-clock time, which a replay does not have",
@@ -194,6 +241,7 @@ pub fn replay(
         with: with.map(|(_, name)| name.to_string()),
         controller: controller::replay(&rec, &cfg),
         estimator: estimator::replay(&rec, &cfg),
+        triggers: triggers::replay(&rec, &cfg),
         not_replayed: not_replayed(),
         cut: rec.cut.clone(),
         unreadable: rec.unreadable,

@@ -8,7 +8,7 @@ use ipc_types::{ImpedanceProfile, Process};
 use prost_reflect::{DynamicMessage, ReflectMessage, Value};
 use robot_config::processes;
 
-use robot_config::processes::{CONFIG_ATTACHMENT, RECORDING_METADATA};
+use robot_config::processes::{CONFIG_ATTACHMENT, EVENT_METADATA, RECORDING_METADATA};
 
 /// One recorded plant state, as the controller and the estimator read it.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -17,6 +17,53 @@ pub struct RecordedState {
     pub input: ControllerInput,
     /// Whether the robot was running (the states the estimator integrates).
     pub running: bool,
+    /// What the data triggers read besides: the joint torques, the plant's missed commands, its
+    /// current miss streak and each motor's torque-limit streak.
+    pub tau: [f64; 2],
+    pub missed_commands: u64,
+    pub miss_streak: u32,
+    pub saturation_streak: [u32; 2],
+}
+
+/// A replayed channel's message, in recorded order: the index of the state (its seq), command or
+/// profile, with its log time (the supervisor's receive time, as recorded), ns.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Recorded {
+    State(u64, u64),
+    Command(usize, u64),
+    Profile(usize, u64),
+}
+
+impl Recorded {
+    /// Its log time, ns.
+    pub fn log_time(&self) -> u64 {
+        match *self {
+            Recorded::State(_, t) | Recorded::Command(_, t) | Recorded::Profile(_, t) => t,
+        }
+    }
+}
+
+/// The recorded safe stop (its event), or the end of the running phase.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct RecordedEnd {
+    /// The first safe-stop event: its log time, reason, axis, exact value and simulated time.
+    pub safe_stop: Option<RecordedStop>,
+    /// When the run began shutting down (its phase event), ns.
+    pub shutdown_ns: Option<u64>,
+    /// The data triggers' warning events: log time and kind (`tde_error`, `adaptive_gain`, ...).
+    pub warnings: Vec<(u64, String)>,
+}
+
+/// A recorded safe stop, as its event says it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecordedStop {
+    pub log_time: u64,
+    pub reason: String,
+    pub axis: Option<u64>,
+    /// The value that crossed, exactly (Rust's shortest text), when the event carries it.
+    pub value_exact: Option<String>,
+    /// The simulated time of the data that tripped it, to the microsecond.
+    pub sim_time_s: Option<f64>,
 }
 
 /// One recorded profile, with the estimator process that sent it.
@@ -54,6 +101,9 @@ pub struct Recording {
     by_seq: BTreeMap<u64, Vec<usize>>,
     /// In recorded order.
     pub commands: Vec<RecordedCommand>,
+    /// Every replayed channel's message, in recorded order.
+    pub order: Vec<Recorded>,
+    pub end: RecordedEnd,
     /// Messages of the replayed channels that do not decode as their schema says.
     pub unreadable: u64,
     /// Where the recording ends before its summary (a crash or a kill cut it), in words.
@@ -75,6 +125,9 @@ impl Recording {
                 }
                 Ok(mcap::records::Record::Metadata(m)) if m.name == RECORDING_METADATA => {
                     r.program_version = m.metadata.get("program_version").cloned();
+                }
+                Ok(mcap::records::Record::Metadata(m)) if m.name == EVENT_METADATA => {
+                    r.end.take_event(&m.metadata);
                 }
                 Ok(_) => top_level += 1,
                 Err(e) => {
@@ -100,7 +153,7 @@ impl Recording {
                 .entry(m.channel.id)
                 .or_insert_with(|| report_format::Decoder::for_channel(&m.channel).ok());
             let v = decoder.as_ref().and_then(|d| d.message(&m.data));
-            let read = v.as_ref().and_then(|v| r.take(p, v));
+            let read = v.as_ref().and_then(|v| r.take(p, v, m.log_time));
             if read.is_none() {
                 r.unreadable += 1;
             }
@@ -109,13 +162,18 @@ impl Recording {
     }
 
     /// Files one decoded message of process `p`'s data channel; None when it lacks a field.
-    fn take(&mut self, p: Process, v: &DynamicMessage) -> Option<()> {
+    fn take(&mut self, p: Process, v: &DynamicMessage, log_time: u64) -> Option<()> {
         match p {
             Process::Plant => {
                 let s = state(v)?;
                 self.states.insert(s.seq, s);
+                self.order.push(Recorded::State(s.seq, log_time));
             }
-            Process::Controller => self.commands.push(command(v)?),
+            Process::Controller => {
+                self.commands.push(command(v)?);
+                let i = self.commands.len() - 1;
+                self.order.push(Recorded::Command(i, log_time));
+            }
             Process::Estimator => {
                 let profile = profile(v)?;
                 let epoch = match self.profiles.last() {
@@ -126,6 +184,7 @@ impl Recording {
                 };
                 let at = self.profiles.len();
                 self.by_seq.entry(profile.seq).or_default().push(at);
+                self.order.push(Recorded::Profile(at, log_time));
                 self.profiles.push(RecordedProfile { epoch, profile });
             }
         }
@@ -143,6 +202,45 @@ impl Recording {
         };
         let at = self.by_seq.get(&seq)?;
         at.iter().map(|&i| &self.profiles[i]).find(not_older)
+    }
+}
+
+impl RecordedEnd {
+    /// Reads one event's metadata record: the first safe stop, the phase that begins the shutdown,
+    /// the warnings.
+    fn take_event(&mut self, e: &BTreeMap<String, String>) {
+        let get = |k: &str| e.get(k).map(String::as_str);
+        let Some(log_time) = get("log_time").and_then(|t| t.parse().ok()) else {
+            return;
+        };
+        match get("kind") {
+            Some("safe-stop") if self.safe_stop.is_none() => {
+                self.safe_stop = Some(RecordedStop {
+                    log_time,
+                    reason: get("reason").unwrap_or_default().to_string(),
+                    axis: get("axis").and_then(|a| a.parse().ok()),
+                    value_exact: get("value_exact").map(str::to_string),
+                    sim_time_s: get("sim_time_s").and_then(|t| t.parse().ok()),
+                });
+            }
+            Some("phase") if get("text").is_some_and(|t| t.starts_with("shutting down")) => {
+                self.shutdown_ns.get_or_insert(log_time);
+            }
+            Some("warning") => {
+                if let Some(w) = get("warning") {
+                    self.warnings.push((log_time, w.to_string()));
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// When the data triggers stopped counting: the safe stop, or else the shutdown.
+    pub fn running_until(&self) -> Option<u64> {
+        self.safe_stop
+            .as_ref()
+            .map(|s| s.log_time)
+            .or(self.shutdown_ns)
     }
 }
 
@@ -171,6 +269,13 @@ fn pair(v: &DynamicMessage, key: &str) -> Option<[f64; 2]> {
     }
 }
 
+fn u32_pair(v: &DynamicMessage, key: &str) -> Option<[u32; 2]> {
+    match field(v, key)?.as_list()? {
+        [x, y] => Some([x.as_u32()?, y.as_u32()?]),
+        _ => None,
+    }
+}
+
 /// An enum field's value by name.
 fn enum_name(v: &DynamicMessage, key: &str) -> Option<String> {
     let f = v.descriptor().get_field_by_name(key)?;
@@ -189,6 +294,10 @@ fn state(v: &DynamicMessage) -> Option<RecordedState> {
             u_applied: pair(v, "u_applied")?,
         },
         running: enum_name(v, "mode")? == ipc_types::DriveMode::Running.name(),
+        tau: pair(v, "tau")?,
+        missed_commands: u64_of(v, "missed_commands")?,
+        miss_streak: u32::try_from(u64_of(v, "miss_streak")?).ok()?,
+        saturation_streak: u32_pair(v, "saturation_streak")?,
     })
 }
 
