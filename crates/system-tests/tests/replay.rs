@@ -165,6 +165,27 @@ fn a_cut_recording_replays_to_its_cut_and_one_without_a_config_is_refused() {
     assert!(r.controller.compared > 100, "{}", r.text());
     assert!(r.cut.is_some());
 
+    // An incident cut from it: from the start to 1.5 s, replayed on its own, all equal; a window
+    // that does not read, or a file that is there, is refused.
+    let out = scratch.join("incident.mcap");
+    let d = dir.to_str().unwrap();
+    let (code, text, err) = replay_cli(&[d, "--export", "1..1.5", out.to_str().unwrap()]);
+    assert_eq!(code, Some(0), "{text}{err}");
+    let full = replay::replay(&bytes, "full", None).unwrap();
+    let part = replay::replay(&std::fs::read(&out).unwrap(), "cut", None).unwrap();
+    assert!(part.all_equal(), "{}", part.text());
+    assert!(part.controller.compared > 1000, "{}", part.text());
+    assert!(
+        part.controller.compared < full.controller.compared,
+        "{}",
+        part.text()
+    );
+    let (code, _, err) = replay_cli(&[d, "--export", "1..1.5", out.to_str().unwrap()]);
+    assert_eq!(code, Some(2), "an existing file is not replaced: {err}");
+    let (code, _, err) = replay_cli(&[d, "--export", "2..1", scratch.join("x").to_str().unwrap()]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("T0 < T1"), "{err}");
+
     // A recording with no config attachment: exit 2, saying what is missing.
     let bare = scratch.join("bare.mcap");
     let mut w = mcap::Writer::new(std::io::BufWriter::new(

@@ -89,6 +89,12 @@ enum Command {
         /// Print the result as JSON on stdout instead of the text.
         #[arg(long)]
         json: bool,
+        /// Cut the window T0..T1 (or ..T1; seconds from the recording's first message) into a new
+        /// recording FILE that replays on its own (what the cores read from the start, every
+        /// channel within the window), then replay that: an incident kept as a test (drop it into
+        /// crates/system-tests/incidents/). FILE must not exist.
+        #[arg(long, num_args = 2, value_names = ["T0..T1", "FILE"], conflicts_with = "with")]
+        export: Vec<String>,
     },
 }
 
@@ -122,7 +128,11 @@ fn main() -> ExitCode {
             recording,
             with,
             json,
-        } => replay_command(&recording, with.as_deref(), json),
+            export,
+        } => match export.as_slice() {
+            [window, file] => export_command(&recording, window, Path::new(file), json),
+            _ => replay_command(&recording, with.as_deref(), json),
+        },
     }
 }
 
@@ -287,6 +297,27 @@ fn replay_command(path: &Path, with: Option<&Path>, json: bool) -> ExitCode {
         }
         Err(e) => usage_error(e),
     }
+}
+
+/// `stack-tools replay --export`: the cut written, then replayed (its exit code is the replay's).
+fn export_command(path: &Path, window: &str, out: &Path, json: bool) -> ExitCode {
+    use stack_tools::replay;
+    let w: replay::export::Window = match window.parse() {
+        Ok(w) => w,
+        Err(e) => return usage_error(format!("--export {window}: {e}")),
+    };
+    let done = replay::read(path)
+        .and_then(|(source, bytes)| replay::export::export(&bytes, &source, w, out));
+    match done {
+        Ok(e) => rt::say!(
+            "stack-tools: {} messages, {} bytes written to {}",
+            e.messages,
+            e.bytes,
+            out.display()
+        ),
+        Err(e) => return usage_error(e),
+    }
+    replay_command(out, None, json)
 }
 
 /// `COLUMNSxLINES`, each within 20..=1000 / 10..=1000.

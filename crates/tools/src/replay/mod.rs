@@ -1,11 +1,13 @@
 //! `stack-tools replay RUN_DIR|FILE.mcap`: a recording re-run through the same pure cores the
 //! processes run, with the config it recorded, and what they compute compared with what was
-//! recorded, bit for bit: the controller, the estimator and the supervisor's data triggers. Not yet:
-//! `--resim` and `--export` (issue 30).
+//! recorded, bit for bit: the controller, the estimator and the supervisor's data triggers; and an
+//! incident cut into a small recording that replays on its own (`export`). Not yet: `--resim`
+//! (issue 30).
 
 pub mod compare;
 pub mod controller;
 pub mod estimator;
+pub mod export;
 pub mod recording;
 pub mod triggers;
 
@@ -40,6 +42,12 @@ pub enum ReplayError {
         robot_config::processes::CONFIG_ATTACHMENT
     )]
     NoConfig { path: String },
+    #[error("{path}: {source}")]
+    Write {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("{path}: {source}")]
     Config {
         path: String,
