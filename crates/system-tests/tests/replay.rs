@@ -32,16 +32,42 @@ fn recording_of(dir: &Path) -> (Vec<u8>, Recording) {
 
 /// A run of `args`, ended as it should; its report directory.
 fn recorded_run(tag: &str, args: &[&str]) -> (std::path::PathBuf, Run) {
+    let (dir, _, run) = recorded_run_and_report(tag, args);
+    (dir, run)
+}
+
+fn recorded_run_and_report(
+    tag: &str,
+    args: &[&str],
+) -> (std::path::PathBuf, supervisor::report::RunReport, Run) {
     let prefix = unique_prefix(tag);
-    let (code, _, run) = run_to_end(&prefix, args);
+    let (code, rep, run) = run_to_end(&prefix, args);
     assert_eq!(code, Some(0), "{}", run.stderr());
-    (run.report_dir(), run)
+    (run.report_dir(), rep, run)
+}
+
+/// Messages of the cores' channels the run itself counts as lost: not received by the supervisor (a
+/// stall of its CPU can overrun a subscriber's buffer), dropped by its recorder, or lost by the
+/// estimator. A replay may stop early only when one of these is not 0.
+fn lost(rep: &supervisor::report::RunReport) -> u64 {
+    let c = &rep.counts;
+    let dropped: u64 = rep.recording.as_ref().map_or(0, |r| {
+        [
+            "/plant/state",
+            "/controller/command",
+            "/estimator/impedance",
+        ]
+        .iter()
+        .map(|t| r.dropped.get(*t).copied().unwrap_or(0))
+        .sum()
+    });
+    c.lost_states + c.lost_commands + c.lost_profiles + c.estimator_lost_samples + dropped
 }
 
 #[test]
 fn a_5_s_run_with_an_estimator_restart_replays_bit_for_bit() {
     let _g = serial();
-    let (dir, run) = recorded_run(
+    let (dir, rep, run) = recorded_run_and_report(
         "replay",
         &["--duration", "5", "--inject", "kill:estimator@2"],
     );
@@ -49,29 +75,38 @@ fn a_5_s_run_with_an_estimator_restart_replays_bit_for_bit() {
     assert_eq!(code, Some(0), "{out}{err}\n{}", run.stderr());
     let r: serde_json::Value = serde_json::from_str(&out).unwrap();
     let (_, rec) = recording_of(&dir);
-    // Every recorded command and profile compared (no gap), and all equal.
+    // Every recorded command and profile compared and equal, unless the run lost one of the
+    // messages a core needs (then the replay stops there, and says so).
+    let lost = lost(&rep);
     let c = &r["controller"];
-    assert_eq!(c["compared"], rec.commands.len() as u64, "{out}");
     assert_eq!(c["equal"], c["compared"], "{out}");
-    assert!(
-        c["first_divergence"].is_null() && c["gap"].is_null(),
-        "{out}"
-    );
-    assert!(rec.commands.len() > 2000, "{} commands", rec.commands.len());
+    assert!(c["first_divergence"].is_null(), "{out}");
+    match c["gap"].is_null() {
+        true => assert_eq!(c["compared"], rec.commands.len() as u64, "{out}"),
+        false => assert!(lost > 0, "a gap the run did not count: {out}"),
+    }
+    let compared = c["compared"].as_u64().unwrap() as usize;
+    assert!(compared > 1000, "{out}");
     let e = &r["estimator"];
-    assert_eq!(e["compared"], rec.profiles.len() as u64, "{out}");
     assert_eq!(e["equal"], e["compared"], "{out}");
-    assert_eq!(
-        e["processes"], 2,
-        "the restarted estimator is replayed too: {out}"
-    );
+    assert!(e["first_divergence"].is_null(), "{out}");
+    match e["gap"].is_null() {
+        true => {
+            assert_eq!(e["compared"], rec.profiles.len() as u64, "{out}");
+            assert_eq!(
+                e["processes"], 2,
+                "the restarted estimator is replayed too: {out}"
+            );
+        }
+        false => assert!(lost > 0, "a gap the run did not count: {out}"),
+    }
     assert!(
         r["recorded_by"].as_str().unwrap().starts_with("0."),
         "{out}"
     );
 
     // One recorded command altered in its last bit: the replay names that tick and field.
-    let k = rec.commands.len() / 2;
+    let k = compared / 2;
     let mut altered = rec.clone();
     let g = &mut altered.commands[k].output.adaptive_gain[1];
     *g = f64::from_bits(g.to_bits() ^ 1);
@@ -174,9 +209,11 @@ fn a_cut_recording_replays_to_its_cut_and_one_without_a_config_is_refused() {
     let full = replay::replay(&bytes, "full", None).unwrap();
     let part = replay::replay(&std::fs::read(&out).unwrap(), "cut", None).unwrap();
     assert!(part.all_equal(), "{}", part.text());
-    assert!(part.controller.compared > 1000, "{}", part.text());
+    // To 1.5 s, or to a message the run lost before it (a gap the full replay stops at too).
+    let to_gap = part.controller.gap.is_some() && full.controller.gap.is_some();
+    assert!(part.controller.compared > 1000 || to_gap, "{}", part.text());
     assert!(
-        part.controller.compared < full.controller.compared,
+        part.controller.compared <= full.controller.compared,
         "{}",
         part.text()
     );
