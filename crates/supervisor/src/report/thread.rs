@@ -298,34 +298,47 @@ pub(crate) fn reporter(
                 events.emit(at_ns, e.kind(), &text, e.fields());
             }
             Err(TryRecvError::Empty) => {
-                // On absolute deadlines: a late wake-up is this CPU's stall, seen by the sentinel.
-                let now = rt::clock::monotonic_ns();
-                deadline = if deadline + POLL_NS > now {
-                    deadline + POLL_NS
-                } else {
-                    now + POLL_NS
-                };
-                rt::clock::sleep_until_ns(deadline);
-                let woke = rt::clock::monotonic_ns();
-                book.on_wake(deadline, woke);
-                watchdog.poll(woke);
+                deadline = sleep_to_next_poll(deadline, &mut book, &mut watchdog);
             }
-            Err(TryRecvError::Disconnected) => {
-                for (at_ns, r) in book.settle(true) {
-                    stall_event(&mut events, &r, at_ns);
-                }
-                let note = events.take_note();
-                if !note.is_empty() {
-                    rt::say!("supervisor:{note}");
-                }
-                return Reported {
-                    logs,
-                    stalls: book.stalls,
-                    events_complete: events.file_ok(),
-                    events_in_order: events.in_order(),
-                };
-            }
+            Err(TryRecvError::Disconnected) => return finish(events, book, logs),
         }
+    }
+}
+
+/// Sleeps to the next poll on absolute deadlines (a late wake-up is this CPU's stall, seen by the
+/// sentinel) and feeds the watchdog; the deadline slept to.
+fn sleep_to_next_poll(
+    deadline: u64,
+    book: &mut StallBook,
+    watchdog: &mut super::service::Watchdog,
+) -> u64 {
+    let now = rt::clock::monotonic_ns();
+    let next = if deadline + POLL_NS > now {
+        deadline + POLL_NS
+    } else {
+        now + POLL_NS
+    };
+    rt::clock::sleep_until_ns(next);
+    let woke = rt::clock::monotonic_ns();
+    book.on_wake(next, woke);
+    watchdog.poll(woke);
+    next
+}
+
+/// The monitor is gone: every stall settled and said, the held-back note printed, what was reported.
+fn finish(mut events: EventLog, mut book: StallBook, logs: IntervalLogs) -> Reported {
+    for (at_ns, r) in book.settle(true) {
+        stall_event(&mut events, &r, at_ns);
+    }
+    let note = events.take_note();
+    if !note.is_empty() {
+        rt::say!("supervisor:{note}");
+    }
+    Reported {
+        logs,
+        stalls: book.stalls,
+        events_complete: events.file_ok(),
+        events_in_order: events.in_order(),
     }
 }
 
