@@ -9,6 +9,7 @@
 //! change), then [`Config::validate`] names the first bad field and the reason.
 
 mod commented;
+mod fleet;
 mod merge;
 mod params;
 pub mod processes;
@@ -22,6 +23,7 @@ mod validate;
 pub use strain::ONE_CPU_STALL_MS;
 pub use validate::{MAX_STEAL_S, MAX_TIME_S};
 
+pub use fleet::check_endpoint;
 pub use merge::{ConfigError, LoadError};
 pub use params::*;
 

@@ -21,6 +21,7 @@ pub struct Config {
     pub realtime: Realtime,
     pub scenario: Scenario,
     pub faults: Faults,
+    pub fleet: Fleet,
 }
 
 /// Periods of the loops.
@@ -95,7 +96,7 @@ impl Timing {
     /// the estimator at their configured phase; the controller has no clock of its own (0).
     pub fn phase_ns(&self, l: Loop) -> u64 {
         let fraction = match l {
-            Loop::Plant | Loop::Controller => 0.0,
+            Loop::Plant | Loop::Controller | Loop::Bridge => 0.0,
             Loop::Monitor => self.monitor_phase,
             Loop::Estimator => self.estimator_phase,
         };
@@ -448,6 +449,11 @@ pub struct Safety {
     pub estimator_max_restarts: u32,
     /// Window of the restart budget, s. Default 10.
     pub estimator_restart_window_s: f64,
+    /// Bridge restarts allowed within `bridge_restart_window_s`; once spent, the run goes on without
+    /// the bridge (it is never critical). Default 3.
+    pub bridge_max_restarts: u32,
+    /// Window of the bridge's restart budget, s. Default 10.
+    pub bridge_restart_window_s: f64,
     /// Cycles kept for the dump written at a safe stop. Default 500.
     pub dump_cycles: u32,
     /// The plant's real-time factor (its executed ticks against the monitor's, which shares its
@@ -487,6 +493,8 @@ impl Default for Safety {
             missed_rate_limit: 0.25,
             estimator_max_restarts: 3,
             estimator_restart_window_s: 10.0,
+            bridge_max_restarts: 3,
+            bridge_restart_window_s: 10.0,
             dump_cycles: 500,
             real_time_window_ms: 1000,
             real_time_warning: 0.9,
@@ -522,6 +530,9 @@ pub struct Realtime {
     pub estimator_cpu: Option<usize>,
     /// CPU of the supervisor's monitor, if pinned. Default none (placed by `auto_placement`).
     pub monitor_cpu: Option<usize>,
+    /// CPU of the fleet bridge, if pinned. Default none (placed by `auto_placement`, with the
+    /// estimator: off the control CPU). It has no priority: it never asks for SCHED_FIFO.
+    pub bridge_cpu: Option<usize>,
     /// Place the loops not pinned above: the plant, the controller and the supervisor's monitor
     /// together on one CPU (the last isolated CPU the supervisor may use, if the kernel isolates any,
     /// else the last it may use), the estimator on another (the first it may use that is not
@@ -535,13 +546,15 @@ pub struct Realtime {
 }
 
 impl Realtime {
-    /// The SCHED_FIFO priority of a loop (`realtime.<loop>_priority`).
-    pub fn priority(&self, l: Loop) -> u8 {
+    /// The SCHED_FIFO priority of a loop (`realtime.<loop>_priority`); None for a loop whose process
+    /// never asks for it (the process table's `real_time`: the bridge runs at normal priority).
+    pub fn priority(&self, l: Loop) -> Option<u8> {
         match l {
-            Loop::Plant => self.plant_priority,
-            Loop::Controller => self.controller_priority,
-            Loop::Estimator => self.estimator_priority,
-            Loop::Monitor => self.monitor_priority,
+            Loop::Plant => Some(self.plant_priority),
+            Loop::Controller => Some(self.controller_priority),
+            Loop::Estimator => Some(self.estimator_priority),
+            Loop::Bridge => None,
+            Loop::Monitor => Some(self.monitor_priority),
         }
     }
     /// The CPU a loop is pinned to (`realtime.<loop>_cpu`).
@@ -550,6 +563,7 @@ impl Realtime {
             Loop::Plant => self.plant_cpu,
             Loop::Controller => self.controller_cpu,
             Loop::Estimator => self.estimator_cpu,
+            Loop::Bridge => self.bridge_cpu,
             Loop::Monitor => self.monitor_cpu,
         }
     }
@@ -559,6 +573,7 @@ impl Realtime {
             Loop::Plant => &mut self.plant_cpu,
             Loop::Controller => &mut self.controller_cpu,
             Loop::Estimator => &mut self.estimator_cpu,
+            Loop::Bridge => &mut self.bridge_cpu,
             Loop::Monitor => &mut self.monitor_cpu,
         };
         *c = cpu;
@@ -611,6 +626,7 @@ impl Default for Realtime {
             controller_cpu: None,
             estimator_cpu: None,
             monitor_cpu: None,
+            bridge_cpu: None,
             auto_placement: true,
         }
     }
@@ -712,4 +728,103 @@ pub enum FaultKind {
     /// A SCHED_FIFO 99 busy loop of the supervisor pinned to `cpu` for `for_s`: what a hypervisor that
     /// takes one vCPU away does to everything on it (needs a real-time run).
     Steal,
+}
+
+/// The fleet: the stack reachable over Zenoh through the bridge process (`bridge-proc`). Off by
+/// default; `supervisor run --zenoh [ENDPOINT]` turns it on too.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct Fleet {
+    /// Start the bridge and publish the run to Zenoh. Default false.
+    pub enabled: bool,
+    /// The robot's name: the second part of every key (`robot-stack/<robot>/<run id>/...`); 1 to 64
+    /// of A-Z, a-z, 0-9, '_' and '-'. Default: empty, which stands for the host's name (made
+    /// key-safe: any other character becomes '-').
+    pub robot: String,
+    /// Zenoh's mode: `peer` (talks to the other peers it is told of) or `client` (through a router).
+    /// Default `peer`.
+    pub mode: FleetMode,
+    /// Endpoints the bridge listens on (`tcp/192.168.1.20:7447`). Default: none given, which listens
+    /// on `tcp/127.0.0.1:7447` (Zenoh's port, on loopback only: nothing is reachable from another
+    /// machine until an endpoint says so; a second stack on one machine needs its own).
+    pub listen: Vec<String>,
+    /// Endpoints the bridge connects to: other stacks, a router. Default none.
+    pub connect: Vec<String>,
+    /// The rate states and commands are published at, Hz (decimated from the plant's rate; every
+    /// profile, heartbeat, status and event goes out). Default 50.
+    pub rate_hz: f64,
+    /// How long the bridge still answers after the report is written (for `stack-tools fleet
+    /// report`), s; the supervisor exits after it. Default 5.
+    pub linger_s: f64,
+    /// A Zenoh config file (JSON5) the bridge starts from, for TLS, access control and the rest of
+    /// Zenoh's settings (docs/fleet-zenoh.json5 is an example); the fields above are applied over it.
+    /// Read with the same care as the stack's config (no symlink, owner and mode checked). Default
+    /// none.
+    pub zenoh_config: Option<std::path::PathBuf>,
+}
+
+/// Zenoh's session mode.
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum FleetMode {
+    #[default]
+    Peer,
+    Client,
+}
+
+impl FleetMode {
+    pub fn name(self) -> &'static str {
+        match self {
+            FleetMode::Peer => "peer",
+            FleetMode::Client => "client",
+        }
+    }
+}
+
+impl Default for Fleet {
+    fn default() -> Self {
+        Fleet {
+            enabled: false,
+            robot: String::new(),
+            mode: FleetMode::Peer,
+            listen: Vec::new(),
+            connect: Vec::new(),
+            rate_hz: 50.0,
+            linger_s: 5.0,
+            zenoh_config: None,
+        }
+    }
+}
+
+/// The endpoint the bridge listens on when none is given: Zenoh's port, on loopback only.
+pub const FLEET_DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
+
+impl Fleet {
+    /// The robot's name: `robot`, or the host's name made key-safe.
+    pub fn robot_name(&self) -> String {
+        if !self.robot.is_empty() {
+            return self.robot.clone();
+        }
+        let host = rustix::system::uname();
+        let name = host.nodename().to_string_lossy().into_owned();
+        key_safe(&name)
+    }
+}
+
+/// `s` with every character but A-Z, a-z, 0-9, '_' and '-' made '-', cut to 64; "robot" when empty.
+pub fn key_safe(s: &str) -> String {
+    let t: String = s
+        .chars()
+        .take(64)
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '_' || c == '-' {
+                c
+            } else {
+                '-'
+            }
+        })
+        .collect();
+    if t.is_empty() { "robot".into() } else { t }
 }

@@ -33,11 +33,31 @@ impl OnDeath {
     }
 }
 
-/// A process's restart, as data: its budget, and what the new process resumes from.
+/// A process's restart, as data: its budget, what the new process resumes from, and what its budget
+/// spent means.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Restart {
     pub budget: RestartLimit,
     pub resume: Resume,
+    pub exhausted: Exhausted,
+}
+
+/// What a process's restart budget spent means to the run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Exhausted {
+    /// A safe stop (`RestartsExhausted`): the run cannot go on without it for long (the estimator).
+    SafeStop,
+    /// The run goes on without it, and says so (the bridge: nothing on the robot depends on it).
+    RunOn,
+}
+
+/// When a process is started at all.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Started {
+    /// Every run.
+    Always,
+    /// When the config's `[fleet]` is on (`fleet.enabled`, or `supervisor run --zenoh`).
+    WithFleet,
 }
 
 /// The restart budget of a process: which fields of [`Safety`] it is.
@@ -45,6 +65,8 @@ pub struct Restart {
 pub enum RestartLimit {
     /// `safety.estimator_max_restarts` within `safety.estimator_restart_window_s`.
     Estimator,
+    /// `safety.bridge_max_restarts` within `safety.bridge_restart_window_s`.
+    Bridge,
 }
 
 impl RestartLimit {
@@ -52,6 +74,7 @@ impl RestartLimit {
     pub fn max(self, s: &Safety) -> u32 {
         match self {
             RestartLimit::Estimator => s.estimator_max_restarts,
+            RestartLimit::Bridge => s.bridge_max_restarts,
         }
     }
 
@@ -59,6 +82,7 @@ impl RestartLimit {
     pub fn window_s(self, s: &Safety) -> f64 {
         match self {
             RestartLimit::Estimator => s.estimator_restart_window_s,
+            RestartLimit::Bridge => s.bridge_restart_window_s,
         }
     }
 }
@@ -146,7 +170,8 @@ pub struct FailurePolicy {
 pub enum HangLimit {
     /// `safety.child_heartbeat_timeout_ms`: for the loops on the monitor's CPU.
     ChildHeartbeat,
-    /// `safety.estimator_hang_timeout_ms`: longer than any stall of one CPU.
+    /// `safety.estimator_hang_timeout_ms`: longer than any stall of one CPU (the estimator, the
+    /// bridge: the loops off the control CPU).
     Estimator,
 }
 
@@ -174,6 +199,15 @@ pub enum Port {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ProcessSpec {
     pub process: Process,
+    /// Whether this run starts it.
+    pub started: Started,
+    /// Whether it goes on after the run's end, until the supervisor has written the report and
+    /// `fleet.linger_s` passed (then TERM): the bridge, which answers for the report meanwhile. The
+    /// shutdown does not wait for it.
+    pub outlasts_run: bool,
+    /// Whether it asks for SCHED_FIFO (at `realtime.<loop>_priority`) and mlockall; a process that
+    /// does not runs at normal priority (SCHED_OTHER, below every real-time loop), unlocked.
+    pub real_time: bool,
     pub policy: FailurePolicy,
     pub hang_limit: HangLimit,
     /// Whether its output is watched for a hang besides its heartbeat (the plant's states).
@@ -192,8 +226,9 @@ pub struct ProcessSpec {
     /// preempts the controller, the controller every judge and slower loop, so that no judge and no
     /// slow estimate ever delays a command.
     pub preempted_by: &'static [Loop],
-    /// The recording's (and the live view's) channel of what it publishes, and of its heartbeats.
-    pub topic: &'static str,
+    /// The recording's (and the live view's) channel of what it publishes (None: it publishes nothing
+    /// but its heartbeats), and of its heartbeats. The rows with a channel come first.
+    pub topic: Option<&'static str>,
     pub heartbeat_topic: &'static str,
 }
 
@@ -263,7 +298,7 @@ pub const EVENT_METADATA: &str = "robot-stack/event";
 pub fn of_topic(topic: &str) -> Option<(Process, bool)> {
     Process::ALL.into_iter().find_map(|p| {
         let row = spec(p);
-        (row.topic == topic)
+        (row.topic == Some(topic))
             .then_some((p, false))
             .or((row.heartbeat_topic == topic).then_some((p, true)))
     })
@@ -285,6 +320,9 @@ use Service::*;
 pub const PROCESSES: PerProcess<ProcessSpec> = PerProcess([
     ProcessSpec {
         process: Process::Plant,
+        started: Started::Always,
+        outlasts_run: false,
+        real_time: true,
         policy: FailurePolicy {
             on_death: OnDeath::SafeStop,
             on_hang: OnHang::SafeStop,
@@ -304,11 +342,14 @@ pub const PROCESSES: PerProcess<ProcessSpec> = PerProcess([
         ],
         starts_after: &[],
         preempted_by: &[],
-        topic: "/plant/state",
+        topic: Some("/plant/state"),
         heartbeat_topic: "/heartbeats/plant",
     },
     ProcessSpec {
         process: Process::Controller,
+        started: Started::Always,
+        outlasts_run: false,
+        real_time: true,
         policy: FailurePolicy {
             on_death: OnDeath::SafeStop,
             on_hang: OnHang::SafeStop,
@@ -329,15 +370,19 @@ pub const PROCESSES: PerProcess<ProcessSpec> = PerProcess([
         ],
         starts_after: &[Process::Estimator],
         preempted_by: &[Loop::Plant],
-        topic: "/controller/command",
+        topic: Some("/controller/command"),
         heartbeat_topic: "/heartbeats/controller",
     },
     ProcessSpec {
         process: Process::Estimator,
+        started: Started::Always,
+        outlasts_run: false,
+        real_time: true,
         policy: FailurePolicy {
             on_death: OnDeath::Restart(Restart {
                 budget: RestartLimit::Estimator,
                 resume: Resume::LastEstimate,
+                exhausted: Exhausted::SafeStop,
             }),
             on_hang: OnHang::Kill,
             on_supervisor_silence: OnSupervisorSilence::RunOn,
@@ -355,10 +400,61 @@ pub const PROCESSES: PerProcess<ProcessSpec> = PerProcess([
         ],
         starts_after: &[],
         preempted_by: &[Loop::Controller],
-        topic: "/estimator/impedance",
+        topic: Some("/estimator/impedance"),
         heartbeat_topic: "/heartbeats/estimator",
     },
+    ProcessSpec {
+        process: Process::Bridge,
+        started: Started::WithFleet,
+        outlasts_run: true,
+        real_time: false,
+        policy: FailurePolicy {
+            on_death: OnDeath::Restart(Restart {
+                budget: RestartLimit::Bridge,
+                resume: Resume::Afresh,
+                exhausted: Exhausted::RunOn,
+            }),
+            on_hang: OnHang::Kill,
+            on_supervisor_silence: OnSupervisorSilence::RunOn,
+            on_supervisor_death: OnSupervisorDeath::Dies,
+        },
+        hang_limit: HangLimit::Estimator,
+        output_watched: false,
+        own_clock: false,
+        on_control_cpu: false,
+        ports: &[
+            Reads(PlantState),
+            Reads(ControlCommand),
+            Reads(ImpedanceProfile),
+            Reads(SupervisorStatus),
+            Reads(SupervisorEvents),
+            Reads(Heartbeat(Process::Plant)),
+            Reads(Heartbeat(Process::Controller)),
+            Reads(Heartbeat(Process::Estimator)),
+            Reads(SupervisorCommand),
+            Publishes(Heartbeat(Process::Bridge)),
+        ],
+        starts_after: &[Process::Controller],
+        preempted_by: &[],
+        topic: None,
+        heartbeat_topic: "/heartbeats/bridge",
+    },
 ]);
+
+impl Started {
+    /// Whether a run of `cfg` starts it.
+    pub fn by(self, cfg: &crate::Config) -> bool {
+        match self {
+            Started::Always => true,
+            Started::WithFleet => cfg.fleet.enabled,
+        }
+    }
+}
+
+/// Whether a run of `cfg` starts process `p`.
+pub fn is_started(cfg: &crate::Config, p: Process) -> bool {
+    spec(p).started.by(cfg)
+}
 
 /// Ports a process opened that its row does not declare, and ports its row declares that it did not
 /// open: a child is held to its row at start-up (`rt::task::run`), so the table's ports are what

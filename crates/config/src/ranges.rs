@@ -246,14 +246,18 @@ impl Config {
     fn validate_priority_order(&self) -> Result<(), ConfigError> {
         let p = |l| self.realtime.priority(l);
         for (high, low) in crate::processes::priority_order() {
-            if p(low) >= p(high) {
+            // A loop with no priority (the bridge: normal scheduling) is below every one that has.
+            let (Some(ph), Some(pl)) = (p(high), p(low)) else {
+                continue;
+            };
+            if pl >= ph {
                 return Err(ConfigError {
                     field: Realtime::field(low, "priority"),
                     reason: format!(
                         "must be below {} ({}), got {}: the {} must preempt the {}",
                         Realtime::field(high, "priority"),
-                        p(high),
-                        p(low),
+                        ph,
+                        pl,
                         high.name(),
                         low.name()
                     ),

@@ -113,6 +113,7 @@ impl Config {
         self.validate_realtime()?;
         self.validate_scenario()?;
         self.validate_faults()?;
+        self.fleet.validate()?;
         self.validate_ranges()
     }
 
@@ -338,19 +339,23 @@ impl Config {
             ));
         }
         positive("safety.max_command_force", s.max_command_force)?;
-        positive(
-            "safety.estimator_restart_window_s",
-            s.estimator_restart_window_s,
-        )?;
-        time_s(
-            "safety.estimator_restart_window_s",
-            s.estimator_restart_window_s,
-        )?;
-        if s.estimator_max_restarts > 1000 {
-            return Err(err(
-                "safety.estimator_max_restarts",
-                format!("must be at most 1000, got {}", s.estimator_max_restarts),
-            ));
+        for (field, window) in [
+            (
+                "safety.estimator_restart_window_s",
+                s.estimator_restart_window_s,
+            ),
+            ("safety.bridge_restart_window_s", s.bridge_restart_window_s),
+        ] {
+            positive(field, window)?;
+            time_s(field, window)?;
+        }
+        for (field, max) in [
+            ("safety.estimator_max_restarts", s.estimator_max_restarts),
+            ("safety.bridge_max_restarts", s.bridge_max_restarts),
+        ] {
+            if max > 1000 {
+                return Err(err(field, format!("must be at most 1000, got {max}")));
+            }
         }
         if s.dump_cycles == 0 || s.dump_cycles > 100_000 {
             return Err(err("safety.dump_cycles", "must be within 1..=100000"));
@@ -385,8 +390,9 @@ impl Config {
             ));
         }
         for l in Loop::ALL {
-            let v = p.priority(l);
-            if !(1..=99).contains(&v) {
+            if let Some(v) = p.priority(l)
+                && !(1..=99).contains(&v)
+            {
                 return Err(err(
                     &Realtime::field(l, "priority"),
                     format!("SCHED_FIFO priorities are 1..=99, got {v}"),
@@ -481,6 +487,18 @@ impl Config {
                     return Err(err(&field("cpu"), "only a steal takes a cpu"));
                 }
                 _ => {}
+            }
+            if let Some(p) = f.target
+                && !crate::processes::is_started(self, p)
+            {
+                return Err(err(
+                    &field("target"),
+                    format!(
+                        "{} is not started in this run (the bridge runs only with [fleet] enabled \
+                         or --zenoh)",
+                        p.binary()
+                    ),
+                ));
             }
             if let Some(c) = f.cpu
                 && c >= 1024

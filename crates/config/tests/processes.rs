@@ -46,13 +46,17 @@ fn every_process_has_a_row_with_a_policy_ports_and_a_hang_limit() {
         if row.policy.on_supervisor_silence == OnSupervisorSilence::RunOn {
             assert!(!critical, "{p:?}");
         }
-        assert!(row.topic.starts_with('/'), "{p:?}");
+        // A data channel for what it publishes besides its heartbeats, and only then.
+        assert_eq!(row.topic.is_some(), row.publishes_output(), "{p:?}");
+        if let Some(topic) = row.topic {
+            assert!(topic.starts_with('/'), "{p:?}");
+            assert_eq!(processes::of_topic(topic), Some((p, false)));
+        }
         assert_eq!(row.heartbeat_topic, format!("/heartbeats/{}", p.name()));
-        assert_eq!(processes::of_topic(row.topic), Some((p, false)));
         assert_eq!(processes::of_topic(row.heartbeat_topic), Some((p, true)));
     }
     let mut topics: Vec<&str> = (PROCESSES.values())
-        .flat_map(|r| [r.topic, r.heartbeat_topic])
+        .flat_map(|r| r.topic.into_iter().chain([r.heartbeat_topic]))
         .collect();
     topics.extend([processes::STATUS_TOPIC, processes::EVENTS_TOPIC]);
     let mut unique = topics.clone();
@@ -99,7 +103,12 @@ fn the_start_order_starts_each_process_once_after_those_it_needs() {
     }
     assert_eq!(
         order,
-        vec![Process::Plant, Process::Estimator, Process::Controller]
+        vec![
+            Process::Plant,
+            Process::Estimator,
+            Process::Controller,
+            Process::Bridge
+        ]
     );
 }
 
@@ -109,7 +118,12 @@ fn every_loop_has_its_settings_a_placement_and_report_entries() {
     let plan = r.placement(&[0, 1], &[]);
     for l in Loop::ALL {
         // Its priority and CPU fields, by the names validation uses.
-        assert!((1..=99).contains(&r.priority(l)), "{l:?}");
+        // A real-time loop has a SCHED_FIFO priority; one that is not (the bridge) has none.
+        let real_time = l.process().is_none_or(|p| processes::spec(p).real_time);
+        match r.priority(l) {
+            Some(v) => assert!(real_time && (1..=99).contains(&v), "{l:?}"),
+            None => assert!(!real_time, "{l:?}"),
+        }
         let field = Realtime::field(l, "cpu");
         let toml = format!(
             "[realtime]\n{} = 5000\n",

@@ -94,7 +94,7 @@ wire_enum!(
     }
 );
 
-/// The three child processes: on the wire (the heartbeat's `process`), in service names, in the config
+/// The child processes: on the wire (the heartbeat's `process`), in service names, in the config
 /// (`faults.inject[].target`) and on the command line. The one enum of them; [`PerProcess`] holds one
 /// value of each, and the process table (`robot_config::processes`) every fact about them.
 #[derive(
@@ -106,6 +106,9 @@ pub enum Process {
     Plant = 0,
     Controller = 1,
     Estimator = 2,
+    /// The fleet bridge: the stack's services to Zenoh (never critical; started only when the fleet
+    /// is on).
+    Bridge = 3,
 }
 
 /// Each process's short name (messages, service names, CLI options, report keys) and binary.
@@ -113,12 +116,17 @@ const PROCESS_NAMES: [(&str, &str); Process::COUNT] = [
     ("plant", "plant-proc"),
     ("controller", "controller-proc"),
     ("estimator", "estimator-proc"),
+    ("bridge", "bridge-proc"),
 ];
 
 impl Process {
-    pub const COUNT: usize = 3;
-    pub const ALL: [Process; Process::COUNT] =
-        [Process::Plant, Process::Controller, Process::Estimator];
+    pub const COUNT: usize = 4;
+    pub const ALL: [Process; Process::COUNT] = [
+        Process::Plant,
+        Process::Controller,
+        Process::Estimator,
+        Process::Bridge,
+    ];
     /// The variant of a wire value, `None` for an unknown one.
     pub fn from_wire(v: u8) -> Option<Self> {
         Process::ALL.get(v as usize).copied()
@@ -188,16 +196,18 @@ pub enum Loop {
     Plant = 0,
     Controller = 1,
     Estimator = 2,
+    Bridge = 3,
     /// The supervisor's 1 kHz monitor.
-    Monitor = 3,
+    Monitor = 4,
 }
 
 impl Loop {
-    pub const COUNT: usize = 4;
+    pub const COUNT: usize = 5;
     pub const ALL: [Loop; Loop::COUNT] = [
         Loop::Plant,
         Loop::Controller,
         Loop::Estimator,
+        Loop::Bridge,
         Loop::Monitor,
     ];
     /// The loop of a child process.

@@ -5,6 +5,7 @@
 //! Stamps are CLOCK_MONOTONIC nanoseconds (the same clock in every process of the machine).
 
 mod enums;
+pub mod fleet;
 mod messages;
 mod names;
 pub mod recorded;
@@ -14,7 +15,7 @@ pub use messages::*;
 pub use names::*;
 
 /// Version of this contract. Bump it on any change of a message's layout or meaning.
-pub const PROTOCOL_VERSION: u32 = 6;
+pub const PROTOCOL_VERSION: u32 = 7;
 
 /// Every child sends a [`Heartbeat`] this often while its loop runs (and at once on the first
 /// iteration after a stall), ns. The supervisor's own heartbeat, [`SupervisorCommand`], goes out on

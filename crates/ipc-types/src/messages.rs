@@ -323,6 +323,78 @@ pub struct Heartbeat {
 }
 versioned!(Heartbeat, "Heartbeat");
 
+/// The most bytes of JSON a [`SupervisorJson`] carries.
+pub const SUPERVISOR_JSON_CAPACITY: usize = 16 * 1024;
+
+/// One of the supervisor's JSON texts (supervisor -> bridge): a status message
+/// (`Service::SupervisorStatus`, once a second) or an event (`Service::SupervisorEvents`, as the
+/// recording's events channel has it). Sent whole or not at all: a text longer than the capacity is
+/// counted by the supervisor, never cut.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("robot_stack::SupervisorJson")]
+#[repr(C)]
+pub struct SupervisorJson {
+    /// The version of the message contract (`PROTOCOL_VERSION`).
+    pub protocol_version: u32,
+    /// The bytes of `text` that are the JSON (the rest is zero).
+    pub len: u32,
+    /// Message number on its service, from 0 (a gap is a text the bridge missed).
+    pub seq: u64,
+    /// When the supervisor sent it, CLOCK_MONOTONIC, ns.
+    pub stamp_ns: u64,
+    pub text: [u8; SUPERVISOR_JSON_CAPACITY],
+}
+versioned!(SupervisorJson, "SupervisorJson");
+
+impl SupervisorJson {
+    /// `json` as message `seq`, or None when it is longer than the capacity.
+    pub fn new(seq: u64, stamp_ns: u64, json: &str) -> Option<Self> {
+        let b = json.as_bytes();
+        if b.len() > SUPERVISOR_JSON_CAPACITY {
+            return None;
+        }
+        let mut m = SupervisorJson {
+            protocol_version: PROTOCOL_VERSION,
+            len: b.len() as u32,
+            seq,
+            stamp_ns,
+            text: [0; SUPERVISOR_JSON_CAPACITY],
+        };
+        m.text[..b.len()].copy_from_slice(b);
+        Some(m)
+    }
+
+    /// An empty message (no text), to fill with [`Self::fill`].
+    pub fn empty() -> Self {
+        SupervisorJson {
+            protocol_version: PROTOCOL_VERSION,
+            len: 0,
+            seq: 0,
+            stamp_ns: 0,
+            text: [0; SUPERVISOR_JSON_CAPACITY],
+        }
+    }
+
+    /// Makes this message `json` as message `seq` in place (no copy of the whole on the stack);
+    /// false, and unchanged, when it is longer than the capacity.
+    pub fn fill(&mut self, seq: u64, stamp_ns: u64, json: &str) -> bool {
+        let b = json.as_bytes();
+        if b.len() > SUPERVISOR_JSON_CAPACITY {
+            return false;
+        }
+        self.text[..b.len()].copy_from_slice(b);
+        self.text[b.len()..].fill(0);
+        (self.len, self.seq, self.stamp_ns) = (b.len() as u32, seq, stamp_ns);
+        true
+    }
+
+    /// Its JSON: None when `len` is out of range or the bytes are not UTF-8 (a foreign writer).
+    pub fn json(&self) -> Option<&str> {
+        let b = self.text.get(..self.len as usize)?;
+        std::str::from_utf8(b).ok()
+    }
+}
+
 impl PlantState {
     pub fn new() -> Self {
         PlantState {
@@ -523,6 +595,8 @@ mod tests {
         assert_eq!(size_of::<Heartbeat>(), 72);
         assert_eq!(offset_of!(Heartbeat, end_cause), 12);
         assert_eq!(offset_of!(Heartbeat, supervisor_silent_ns), 64);
+        assert_eq!(size_of::<SupervisorJson>(), 24 + SUPERVISOR_JSON_CAPACITY);
+        assert_eq!(offset_of!(SupervisorJson, text), 24);
         for a in [
             align_of::<PlantState>(),
             align_of::<ControlCommand>(),
@@ -532,6 +606,20 @@ mod tests {
         ] {
             assert_eq!(a, 8);
         }
+    }
+
+    #[test]
+    fn a_json_text_goes_whole_or_not_at_all() {
+        let m = SupervisorJson::new(3, 7, "{\"a\":1}").unwrap();
+        assert_eq!((m.json(), m.seq, m.stamp_ns), (Some("{\"a\":1}"), 3, 7));
+        let long = "x".repeat(SUPERVISOR_JSON_CAPACITY + 1);
+        assert!(SupervisorJson::new(0, 0, &long).is_none());
+        let mut bad = m;
+        bad.len = u32::MAX;
+        assert_eq!(bad.json(), None);
+        bad.len = 2;
+        bad.text[0] = 0xff;
+        assert_eq!(bad.json(), None);
     }
 
     #[test]

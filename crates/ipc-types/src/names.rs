@@ -142,6 +142,10 @@ pub enum Service {
     ImpedanceProfile,
     /// `SupervisorCommand`: the supervisor's word and heartbeat.
     SupervisorCommand,
+    /// `SupervisorJson`: the supervisor's status, once a second (`report_format::StatusMessage`).
+    SupervisorStatus,
+    /// `SupervisorJson`: the supervisor's events, as they happen (as the recording's events channel).
+    SupervisorEvents,
     /// A child's `Heartbeat`.
     Heartbeat(Process),
 }
@@ -154,6 +158,8 @@ impl Service {
             Service::ControlCommand,
             Service::ImpedanceProfile,
             Service::SupervisorCommand,
+            Service::SupervisorStatus,
+            Service::SupervisorEvents,
         ]
         .into_iter()
         .chain(Process::ALL.map(Service::Heartbeat))
@@ -165,6 +171,8 @@ impl Service {
             Service::ControlCommand => "controller/command".into(),
             Service::ImpedanceProfile => "estimator/impedance".into(),
             Service::SupervisorCommand => "supervisor/command".into(),
+            Service::SupervisorStatus => "supervisor/status".into(),
+            Service::SupervisorEvents => "supervisor/events".into(),
             Service::Heartbeat(p) => format!("heartbeat/{}", p.name()),
         }
     }

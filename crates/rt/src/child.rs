@@ -10,7 +10,7 @@ use ipc_types::{
     Versioned,
 };
 use robot_config::Config;
-use robot_config::processes::{OnSupervisorSilence, Resume};
+use robot_config::processes::{OnSupervisorSilence, Resume, spec};
 use robot_config::silence::Silence;
 
 use crate::clock::monotonic_ns;
@@ -33,15 +33,24 @@ pub struct ChildArgs {
     /// Do not ask for SCHED_FIFO or mlockall.
     #[arg(long)]
     pub no_rt: bool,
+    /// The run's report directory (the bridge answers queries for its report.json and its runs).
+    #[arg(long)]
+    pub report_dir: Option<PathBuf>,
 }
 
 impl ChildArgs {
     /// The long option of each field, in order: the one spelling of the child command line.
-    pub const OPTIONS: [&'static str; 4] = ["--run-id", "--config", "--ipc-root", "--no-rt"];
+    pub const OPTIONS: [&'static str; 5] = [
+        "--run-id",
+        "--config",
+        "--ipc-root",
+        "--no-rt",
+        "--report-dir",
+    ];
 
     /// These arguments as a command line (what the supervisor passes to a child).
     pub fn to_args(&self) -> Vec<std::ffi::OsString> {
-        let [run_id, config, ipc_root, no_rt] = Self::OPTIONS;
+        let [run_id, config, ipc_root, no_rt, report_dir] = Self::OPTIONS;
         let mut v: Vec<std::ffi::OsString> = vec![run_id.into(), self.run_id.clone().into()];
         if let Some(c) = &self.config {
             v.push(config.into());
@@ -51,6 +60,10 @@ impl ChildArgs {
         v.push(self.ipc_root.clone().into());
         if self.no_rt {
             v.push(no_rt.into());
+        }
+        if let Some(d) = &self.report_dir {
+            v.push(report_dir.into());
+            v.push(d.clone().into());
         }
         v
     }
@@ -228,10 +241,12 @@ impl Child {
         // once the supervisor had the time to order the stop itself: see `termination`.
         crate::sys::ignore_group_signals();
         let l = Loop::of(who);
+        // A process whose row is not real-time (the bridge) has no priority: pinned, never FIFO.
+        let priority = cfg.realtime.priority(l).filter(|_| spec(who).real_time);
         let rt = make_realtime(
             &name,
-            cfg.realtime.enabled && !args.no_rt,
-            cfg.realtime.priority(l),
+            cfg.realtime.enabled && !args.no_rt && priority.is_some(),
+            priority.unwrap_or(0),
             cfg.realtime.cpu(l),
         );
         let ipc_cfg = crate::ipc::ipc_config(&run, &args.ipc_root)?;
@@ -561,6 +576,7 @@ mod args_tests {
                 config: Some(PathBuf::from("/run/x/config.toml")),
                 ipc_root: PathBuf::from("/tmp/robot-stack-0/run_1"),
                 no_rt: true,
+                report_dir: None,
             },
             resume_estimate: Some(ResumeEstimate {
                 stiffness: [0.8, 0.75],
@@ -604,6 +620,7 @@ mod args_tests {
             config: None,
             ipc_root: PathBuf::from("/tmp/x"),
             no_rt: false,
+            report_dir: None,
         };
         let e = ResumeEstimate {
             stiffness: [1.0, 2.0],

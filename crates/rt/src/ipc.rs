@@ -119,6 +119,11 @@ fn cause(e: impl std::error::Error + Send + Sync + 'static) -> Cause {
 /// Largest subscriber buffer of the small services (heartbeats, the supervisor's word, profiles).
 pub const MAX_SUBSCRIBER_BUFFER: usize = 256;
 
+/// The most samples a subscriber of the supervisor's JSON services (status, events: 16 KiB each)
+/// may buffer: the publisher's shared memory holds every subscriber's buffer, and the supervisor's
+/// memory is locked.
+pub const JSON_BUFFER: usize = 16;
+
 /// How much of the plant's telemetry (states, commands) a reader may fall behind by before it loses
 /// any, ns: the supervisor's slack for a stalled monitor, whatever the period.
 pub const TELEMETRY_SLACK_NS: u64 = 256_000_000;
@@ -499,6 +504,11 @@ pub fn remove_run_files(run: &RunId, root: &Path) -> usize {
 /// Allocations inside iceoryx2 are counted apart (see [`crate::alloc_count`]).
 pub fn send<T: ZeroCopySend + Debug + Copy + 'static>(publisher: &Pub<T>, msg: T) -> bool {
     crate::alloc_count::ipc_scope(|| publisher.send_copy(msg).is_ok())
+}
+
+/// [`send`] of a message held elsewhere (a large one, boxed: one copy on the stack, not several).
+pub fn send_ref<T: ZeroCopySend + Debug + Copy + 'static>(publisher: &Pub<T>, msg: &T) -> bool {
+    crate::alloc_count::ipc_scope(|| publisher.send_copy(*msg).is_ok())
 }
 
 /// The next message of a subscriber, copied out; `None` when there is none (or on a receive error).

@@ -131,6 +131,7 @@ pub fn assert_parses_its_restarts<T: Task>() {
             config: None,
             ipc_root: "/nonexistent".into(),
             no_rt: true,
+            report_dir: None,
         };
         let line = std::iter::once(T::PROCESS.binary().into()).chain(point.args(child));
         if let Err(e) = <T::Args as clap::Parser>::try_parse_from(line) {

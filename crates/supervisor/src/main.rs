@@ -107,14 +107,19 @@ struct RunArgs {
           value_parser = clap::builder::TypedValueParser::map(
               clap::value_parser!(u16).range(1..=1024), usize::from))]
     live_clients: usize,
-    /// Directory of plant-proc, controller-proc, estimator-proc and stack-plot (default: next to
+    /// Publish the run to Zenoh through the bridge process (bridge-proc), as the config's `[fleet]`
+    /// does (`fleet.enabled`): listening on ENDPOINT (`tcp/127.0.0.1:7447`); without one, on the
+    /// config's `fleet.listen`, or a free port of 127.0.0.1 (said on stderr). See `stack-tools fleet`.
+    #[arg(long, value_name = "ENDPOINT", num_args = 0..=1, default_missing_value = "")]
+    zenoh: Option<String>,
+    /// Directory of plant-proc, controller-proc, estimator-proc, bridge-proc and stack-plot (default: next to
     /// this binary). It, each binary and every directory above them must be owned by root or by
     /// this user and writable by nobody else (as root, they run next to the robot): refused
     /// otherwise, exit 2 (`--allow-foreign` makes that a warning).
     #[arg(long)]
     bin_dir: Option<PathBuf>,
     /// Inject a fault: `kill:PROCESS@SECONDS`, `stop:PROCESS@SECONDS[+SECONDS]` (SIGKILL / SIGSTOP of
-    /// plant, controller or estimator; a stop with `+D` is continued after D s),
+    /// plant, controller, estimator or bridge; a stop with `+D` is continued after D s),
     /// `steal:cpuN@SECONDS+SECONDS` (a SCHED_FIFO 99 busy loop pinned to CPU N for D s, at most
     /// 0.9: what a hypervisor that takes one vCPU away does; needs a real-time run),
     /// `nan-command@SECONDS` (the controller sends NaN), or `wall@SECONDS` (a stiff wall at
@@ -289,6 +294,14 @@ fn check_run(a: RunArgs) -> Result<Checked, ExitCode> {
     let mut cfg = a.params.load(a.duration)?;
     for f in &a.inject {
         parse_fault(f, &mut cfg).map_err(usage_error)?;
+    }
+    if let Some(endpoint) = &a.zenoh {
+        cfg.fleet.enabled = true;
+        if !endpoint.is_empty() {
+            robot_config::check_endpoint(endpoint)
+                .map_err(|why| usage_error(format!("--zenoh: {why}")))?;
+            cfg.fleet.listen = vec![endpoint.clone()];
+        }
     }
     cfg.validate_run(a.duration).map_err(usage_error)?;
     place_loops(&mut cfg).map_err(usage_error)?;

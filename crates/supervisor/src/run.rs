@@ -221,14 +221,15 @@ fn arm(
     // Memory locked (tens of ms for the supervisor's address space) before the arming instant, so the
     // monitor's first deadline is not already past when its loop begins.
     let (prio, cpu) = (
-        cfg.realtime.priority(Loop::Monitor),
+        cfg.realtime.monitor_priority,
         cfg.realtime.cpu(Loop::Monitor),
     );
     let supervisor_rt = rt::priority::make_realtime("supervisor", opts.realtime(), prio, cpu);
     let armed_ns = monotonic_ns();
     let feeds = report_feeds(opts, armed_ns, &record)?;
     let placement = stall_placement(cfg, &housekeeping.0);
-    let (link, rep_thread) = spawn_reporter(armed_ns, feeds, housekeeping, placement)?;
+    let ipc = (dir.run.clone(), dir.path.clone());
+    let (link, rep_thread) = spawn_reporter(armed_ns, feeds, housekeeping, (placement, ipc))?;
     ports.publish(SupervisorMode::Run, false, armed_ns);
     let mon = Monitor::new(
         cfg,
@@ -344,7 +345,9 @@ fn finish(
     // Nothing of the run is left when the report is written: the ports and the node, then the
     // children (killed and reaped), the restart thread (its children die with it), and last the run's
     // directory and files.
-    drop((ports, stack.node, children, restarter, stack.dir));
+    let mut children = children;
+    let outlasting = children.take_outlasting();
+    drop((ports, stack.node, children, restarter));
     if let Some(e) = &internal_error {
         // After arming, an error still ends in a report (exit 1): the run it ended is worth one.
         rt::say!("error: the run ended on an internal error: {e}");
@@ -363,7 +366,11 @@ fn finish(
         real_time,
     };
     drop(reserve);
-    Ok(write_report(&opts.report_options(), f, reported))
+    let written = write_report(&opts.report_options(), f, reported);
+    // The bridge answers for the report a while (`fleet.linger_s`), then the run's directory goes.
+    crate::launch::children::end_outlasting(outlasting, opts.cfg.fleet.linger_s);
+    drop(stack.dir);
+    Ok(written)
 }
 
 /// The monitor's loop, from the arming to the run's end: every tick, `phase` after the plant's tick
@@ -467,7 +474,7 @@ fn spawn_reporter(
     armed_ns: u64,
     events: Feeds,
     cpus: (Vec<usize>, bool),
-    placement: Placement,
+    (placement, ipc): (Placement, (ipc_types::RunId, std::path::PathBuf)),
 ) -> Result<(ReportLink, std::thread::JoinHandle<Reported>), LaunchError> {
     let (to_rep, rep_rx) = sync_channel::<ToReporter>(256);
     let (empty_tx, empty_rx) = sync_channel::<Box<HistogramSet>>(4);
@@ -480,8 +487,9 @@ fn spawn_reporter(
     let watchdog = crate::report::service::Watchdog::from_env(progress.clone());
     let thread = std::thread::Builder::new()
         .name("report".into())
-        // Memory is locked: keep the stack small, it is all resident.
-        .stack_size(256 * 1024)
+        // Memory is locked: keep the stack small, it is all resident (512 KiB: the status and
+        // events on iceoryx2 copy 16 KiB messages through it).
+        .stack_size(512 * 1024)
         .spawn(move || {
             reporter(
                 rep_rx,
@@ -490,6 +498,7 @@ fn spawn_reporter(
                 cpus,
                 events,
                 (placement, watchdog),
+                ipc,
             )
         })
         .map_err(|e| LaunchError::Thread("report", e))?;

@@ -673,6 +673,7 @@ fn an_estimator_restart_under_way_when_the_run_ends_leaves_no_process() {
                 ipc_root: dir.clone(),
                 no_rt: true,
                 record: record.clone(),
+                report_dir: None,
             },
         )
         .unwrap();

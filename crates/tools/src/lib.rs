@@ -5,6 +5,7 @@
 
 pub mod compare;
 pub mod error;
+pub mod fleet;
 pub mod foxglove_client;
 pub mod replay;
 pub mod top;

@@ -96,6 +96,61 @@ enum Command {
         #[arg(long, num_args = 2, value_names = ["T0..T1", "FILE"], conflicts_with = "with")]
         export: Vec<String>,
     },
+    /// Every robot and run on Zenoh (each stack's bridge: `supervisor run --zenoh`), as a table
+    /// refreshed 4 times a second: robot, run, preset, state, the age of the newest status, the
+    /// rate, missed commands, the worst wake-up, the last safe stop and its reason, the gaps in the
+    /// status. `q` quits. Without a terminal on stdout, or with --print, one table as text after
+    /// --for seconds. Exit 2 when Zenoh cannot be reached.
+    #[command(args_conflicts_with_subcommands = true)]
+    Fleet {
+        #[command(subcommand)]
+        fetch: Option<FleetFetch>,
+        #[command(flatten)]
+        on: FleetConnect,
+        /// Print the table once as text, COLUMNS wide (default 160), after --for seconds.
+        #[arg(long, value_name = "COLUMNS", num_args = 0..=1, default_missing_value = "160")]
+        print: Option<u16>,
+        /// Print the table once as JSON after --for seconds (with each row's status delays).
+        #[arg(long, conflicts_with = "print")]
+        json: bool,
+        /// With --print or --json: how long to watch first, s.
+        #[arg(long = "for", value_name = "SECONDS", default_value_t = 2.0)]
+        for_s: f64,
+    },
+}
+
+/// Where the fleet is reached.
+#[derive(clap::Args)]
+struct FleetConnect {
+    /// A stack's bridge or a Zenoh router to connect to (`tcp/127.0.0.1:7447`, the default when
+    /// none is given). Repeatable.
+    #[arg(long = "connect", value_name = "ENDPOINT")]
+    connect: Vec<String>,
+}
+
+impl FleetConnect {
+    fn endpoints(&self) -> Vec<String> {
+        if self.connect.is_empty() {
+            vec![robot_config::FLEET_DEFAULT_LISTEN.to_string()]
+        } else {
+            self.connect.clone()
+        }
+    }
+}
+
+#[derive(clap::Subcommand)]
+enum FleetFetch {
+    /// A run's report.json from its bridge, byte for byte on stdout (the bridge answers from the
+    /// report's writing until `fleet.linger_s` later). Exit 2 when no bridge answers.
+    Report {
+        robot: String,
+        run: String,
+        #[command(flatten)]
+        on: FleetConnect,
+        /// How long to wait for the answer, s.
+        #[arg(long, value_name = "SECONDS", default_value_t = 5.0)]
+        timeout: f64,
+    },
 }
 
 fn main() -> ExitCode {
@@ -133,6 +188,87 @@ fn main() -> ExitCode {
             [window, file] => export_command(&recording, window, Path::new(file), json),
             _ => replay_command(&recording, with.as_deref(), json),
         },
+        Command::Fleet {
+            fetch:
+                Some(FleetFetch::Report {
+                    robot,
+                    run,
+                    on,
+                    timeout,
+                }),
+            ..
+        } => fleet_report(&robot, &run, &on.endpoints(), timeout),
+        Command::Fleet {
+            fetch: None,
+            on,
+            print,
+            json,
+            for_s,
+        } => fleet_command(&on.endpoints(), print, json, for_s),
+    }
+}
+
+/// `stack-tools fleet`: the table (a terminal), or once as text or JSON.
+fn fleet_command(connect: &[String], print: Option<u16>, json: bool, for_s: f64) -> ExitCode {
+    use stack_tools::fleet;
+    use std::io::IsTerminal as _;
+    let session = match fleet::session(connect) {
+        Ok(s) => s,
+        Err(e) => return usage_error(e),
+    };
+    if print.is_none() && !json && std::io::stdout().is_terminal() {
+        return match fleet::attach(&session) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => usage_error(e),
+        };
+    }
+    match fleet::watch(&session, for_s, |_| false) {
+        Ok(f) if json => {
+            rt::out!(
+                "{}\n",
+                serde_json::to_string_pretty(&fleet::to_json(&f)).unwrap_or_default()
+            );
+            ExitCode::SUCCESS
+        }
+        Ok(f) => {
+            rt::out!(
+                "{}",
+                fleet::view::render_text(&f, print.unwrap_or(160).clamp(80, 1000))
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => usage_error(e),
+    }
+}
+
+/// `stack-tools fleet report ROBOT RUN`: the bytes of its report.json on stdout.
+fn fleet_report(robot: &str, run: &str, connect: &[String], timeout: f64) -> ExitCode {
+    use ipc_types::fleet::{Query, query_key};
+    use std::io::Write as _;
+    let safe = |s: &str| {
+        !s.is_empty()
+            && s.bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+    };
+    if !safe(robot) || !safe(run) {
+        return usage_error("ROBOT and RUN are names of A-Z, a-z, 0-9, '_' and '-'");
+    }
+    let bytes = stack_tools::fleet::session(connect).and_then(|s| {
+        stack_tools::fleet::fetch(
+            &s,
+            &query_key(robot, run, Query::Report),
+            timeout.clamp(0.1, 600.0),
+        )
+    });
+    match bytes {
+        Ok(b) => {
+            let mut out = std::io::stdout().lock();
+            match out.write_all(&b).and_then(|_| out.flush()) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => usage_error(format!("stdout: {e}")),
+            }
+        }
+        Err(e) => usage_error(e),
     }
 }
 

@@ -7,6 +7,7 @@ use std::rc::Rc;
 
 use ipc_types::PerProcess;
 use robot_config::Process;
+use robot_config::processes::spec;
 
 /// The children; any still alive when this is dropped is killed and reaped (no orphans). Each has a
 /// pidfd, readable when it exits, so the monitor wakes at once.
@@ -71,8 +72,65 @@ impl Children {
             _ => None,
         }
     }
+    /// Whether every child that ends with the run is gone (one whose row says it outlasts the run,
+    /// the bridge, is waited for only after the report: [`Self::take_outlasting`]).
     pub(crate) fn all_gone(&self) -> bool {
-        self.procs.values().all(Option::is_none)
+        (self.procs.iter()).all(|(p, c)| c.is_none() || spec(p).outlasts_run)
+    }
+
+    /// The children that outlast the run, taken out (their pidfds closed): the caller ends them.
+    pub(crate) fn take_outlasting(&mut self) -> Vec<(Process, Child)> {
+        let mut out = Vec::new();
+        for p in Process::ALL {
+            if spec(p).outlasts_run
+                && let Some(c) = self.procs[p].take()
+            {
+                self.close_pidfd(p);
+                out.push((p, c));
+            }
+        }
+        out
+    }
+}
+
+/// Ends the children that outlasted the run: after `linger_s` (they answer for the report
+/// meanwhile), a TERM, and a KILL 2 s later for one still there; each reaped.
+pub(crate) fn end_outlasting(children: Vec<(Process, Child)>, linger_s: f64) {
+    if children.is_empty() {
+        return;
+    }
+    if linger_s > 0.0 {
+        rt::say!(
+            "supervisor: {} answers for the report over Zenoh for {linger_s} s more \
+             (fleet.linger_s)",
+            children
+                .iter()
+                .map(|(p, _)| p.binary())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        std::thread::sleep(std::time::Duration::from_secs_f64(linger_s));
+    }
+    for (_, c) in &children {
+        rt::sys::kill(c.id() as i32, rt::sys::SIGTERM);
+    }
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(2);
+    for (p, mut c) in children {
+        loop {
+            match c.try_wait() {
+                Ok(Some(_)) | Err(_) => break,
+                Ok(None) if std::time::Instant::now() >= deadline => {
+                    rt::say!(
+                        "supervisor: {} did not end on TERM within 2 s: killed",
+                        p.binary()
+                    );
+                    let _ = c.kill();
+                    let _ = c.wait();
+                    break;
+                }
+                Ok(None) => std::thread::sleep(std::time::Duration::from_millis(10)),
+            }
+        }
     }
 }
 

@@ -81,6 +81,8 @@ pub struct ChildLaunch {
     pub no_rt: bool,
     /// The run's process record, where every started child is added.
     pub record: PathBuf,
+    /// The run's report directory (opened and checked by the supervisor).
+    pub report_dir: Option<PathBuf>,
 }
 
 impl ChildLaunch {
@@ -90,6 +92,7 @@ impl ChildLaunch {
             config: Some(self.config_file.clone()),
             ipc_root: self.ipc_root.clone(),
             no_rt: self.no_rt,
+            report_dir: self.report_dir.clone(),
         }
     }
 

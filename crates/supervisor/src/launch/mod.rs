@@ -187,7 +187,9 @@ pub(crate) fn start_stack(
         restarts: PerProcess::from_fn(|_| 0),
     };
     for p in start_order() {
-        startup.start_child(p)?;
+        if robot_config::processes::is_started(cfg, p) {
+            startup.start_child(p)?;
+        }
     }
     // iceoryx2 files the children created.
     rt::ipc::restrict_run_files(&run_id).map_err(StartFailure::Ipc)?;
@@ -304,6 +306,7 @@ fn prepare_run(opts: &StartOptions) -> Result<(RunDir, ChildLaunch), Refusal> {
         ipc_root: dir.path.clone(),
         no_rt: opts.no_rt,
         record: dir.processes_path(),
+        report_dir: Some(opts.report.path().to_path_buf()),
     };
     Ok((dir, launch))
 }
@@ -417,8 +420,21 @@ impl Startup<'_> {
         q: Process,
         status: std::process::ExitStatus,
     ) -> Result<(), StartFailure> {
-        let budget =
-            (spec(q).policy.on_death.restart()).map_or(0, |r| r.budget.max(&self.cfg.safety));
+        let restart = spec(q).policy.on_death.restart();
+        let budget = restart.map_or(0, |r| r.budget.max(&self.cfg.safety));
+        if self.restarts[q] >= budget
+            && restart.is_some_and(|r| r.exhausted == robot_config::processes::Exhausted::RunOn)
+        {
+            // Nothing of the run depends on it (the bridge): the run starts without it.
+            rt::say!(
+                "supervisor: {} exited during start-up ({status}) after {} restarts: the run goes \
+                 on without it",
+                q.binary(),
+                self.restarts[q]
+            );
+            self.started[q] = false;
+            return Ok(());
+        }
         if self.restarts[q] >= budget {
             let binary = q.binary();
             return Err(StartFailure::Launch(LaunchError::ExitedAtStart {

@@ -20,7 +20,7 @@ pub mod restart;
 pub mod stall;
 
 use ipc_types::{Loop, MONITOR_PERIOD_NS, PerProcess, Versioned};
-use robot_config::processes::{OnDeath, OnHang, Resume, spec};
+use robot_config::processes::{Exhausted, OnDeath, OnHang, Resume, spec};
 use robot_config::units::{ns_to_ms, ns_to_s, s_to_ns};
 use robot_config::{Config, Process};
 use rt::child::{ResumeEstimate, ResumePoint};
@@ -82,6 +82,9 @@ pub(crate) struct RunRecords {
     pub(crate) restarts: Vec<Restart>,
     /// Restarts that could not be started (fork or exec failed).
     pub(crate) restart_failures: u32,
+    /// The processes whose restart budget was spent and that the run went on without (their row's
+    /// `Exhausted::RunOn`: the bridge).
+    pub(crate) given_up: Vec<Process>,
     /// The children still running when the shutdown's wait ran out, killed then.
     pub(crate) forced_stop: PerProcess<bool>,
     /// The supervisor's own error that ended the run after arming, if one did.
@@ -95,6 +98,7 @@ impl Default for RunRecords {
             interrupted: false,
             restarts: Vec::with_capacity(64),
             restart_failures: 0,
+            given_up: Vec::with_capacity(Process::COUNT),
             forced_stop: PerProcess::default(),
             internal_error: None,
         }
@@ -117,7 +121,7 @@ pub(crate) struct Monitor<'a> {
     /// A restart was asked for (of this process) and is not there yet.
     restart_pending: Option<Process>,
     /// A restart to ask for (of this process) once the back-off is over (monotonic ns).
-    restart_due: Option<(Process, u64)>,
+    restart_due: PerProcess<Option<u64>>,
     backoff: PerProcess<Backoff>,
     /// The plant's real-time factor and the monitor's duty cycle.
     pub(crate) real_time: RealTimeJudge,
@@ -174,7 +178,7 @@ impl<'a> Monitor<'a> {
             children,
             restarter,
             restart_pending: None,
-            restart_due: None,
+            restart_due: PerProcess::default(),
             backoff: PerProcess::default(),
             real_time: RealTimeJudge::new(cfg, MONITOR_PERIOD_NS),
             health,
@@ -330,8 +334,7 @@ impl<'a> Monitor<'a> {
         });
         // A restarted process that publishes nothing but its heartbeat is back at its first one.
         for p in Process::ALL {
-            let restarting =
-                self.restart_pending == Some(p) || self.restart_due.is_some_and(|d| d.0 == p);
+            let restarting = self.restart_pending == Some(p) || self.restart_due[p].is_some();
             if heard[p] && !spec(p).publishes_output() && !restarting {
                 self.came_back(p, now);
             }
@@ -489,7 +492,7 @@ impl<'a> Monitor<'a> {
                 }
                 self.obs.restarted(p);
                 if let Err(n) = self.restarts[p].take(now) {
-                    return Some(self.restarts_exhausted(p, n));
+                    return self.restarts_exhausted(p, n, now);
                 }
                 let wait = if came_back {
                     self.backoff[p].came_back();
@@ -497,7 +500,7 @@ impl<'a> Monitor<'a> {
                 } else {
                     self.backoff[p].failed()
                 };
-                self.restart_due = Some((p, now + wait));
+                self.restart_due[p] = Some(now + wait);
                 None
             }
             OnDeath::Restart(_) | OnDeath::Ignore => None,
@@ -522,23 +525,40 @@ impl<'a> Monitor<'a> {
         }
     }
 
-    fn restarts_exhausted(&self, p: Process, n: u32) -> Trip {
-        let max = spec(p)
-            .policy
-            .on_death
-            .restart()
-            .map_or(0, |r| r.budget.max(&self.cfg.safety));
-        Trip::of(StopReason::RestartsExhausted, p).values(n as f64, max as f64)
+    /// `p`'s restart budget is spent (`n` restarts in its window): a safe stop, or the run goes on
+    /// without it, as its row says.
+    fn restarts_exhausted(&mut self, p: Process, n: u32, now: u64) -> Option<Trip> {
+        let r = spec(p).policy.on_death.restart()?;
+        let max = r.budget.max(&self.cfg.safety);
+        match r.exhausted {
+            Exhausted::SafeStop => {
+                Some(Trip::of(StopReason::RestartsExhausted, p).values(n as f64, max as f64))
+            }
+            Exhausted::RunOn => {
+                self.records.given_up.push(p);
+                let ev = Event::GivenUp {
+                    process: p,
+                    restarts: n - 1,
+                    max,
+                };
+                let _ = self.report.to.try_send(ToReporter::Event(now, ev));
+                None
+            }
+        }
     }
 
-    /// A restart whose back-off is over, asked of the restart thread (while the run runs).
+    /// A restart whose back-off is over, asked of the restart thread (while the run runs; one at a
+    /// time, in process order).
     fn ask_due_restart(&mut self, now: u64) {
-        let Some((p, at)) = self.restart_due else {
-            return;
-        };
-        if now < at || self.restart_pending.is_some() || self.phase != Phase::Running {
+        if self.restart_pending.is_some() || self.phase != Phase::Running {
             return;
         }
+        let Some(p) = Process::ALL
+            .into_iter()
+            .find(|p| self.restart_due[*p].is_some_and(|at| now >= at))
+        else {
+            return;
+        };
         let point = match spec(p).policy.on_death.restart().map(|r| r.resume) {
             Some(Resume::LastEstimate) => ResumePoint::Estimate(ResumeEstimate {
                 stiffness: self.obs.control.stiffness_estimate,
@@ -547,7 +567,7 @@ impl<'a> Monitor<'a> {
             Some(Resume::Afresh) | None => ResumePoint::Afresh,
         };
         if self.restarter.ask(p, point) {
-            self.restart_due = None;
+            self.restart_due[p] = None;
             self.restart_pending = Some(p);
             let ev = Event::Restart(p, point.kind());
             let _ = self.report.to.try_send(ToReporter::Event(now, ev));
@@ -573,10 +593,10 @@ impl<'a> Monitor<'a> {
                 self.records.restart_failures += 1;
                 let error = crate::launch::SpawnFailure::of(&e);
                 if let Err(n) = self.restarts[p].take(now) {
-                    return Some(self.restarts_exhausted(p, n));
+                    return self.restarts_exhausted(p, n, now);
                 }
                 let wait = self.backoff[p].failed();
-                self.restart_due = Some((p, now + wait));
+                self.restart_due[p] = Some(now + wait);
                 let ev = Event::RestartFailed {
                     process: p,
                     error,
@@ -640,7 +660,8 @@ impl<'a> Monitor<'a> {
                     .report
                     .to
                     .try_send(ToReporter::Event(now, Event::ChildrenKilled));
-                for p in Process::ALL {
+                // One that outlasts the run (the bridge) is ended after the report.
+                for p in Process::ALL.into_iter().filter(|p| !spec(*p).outlasts_run) {
                     if self.children.pid(p).is_some() {
                         self.sent[p] = Some(Sent::Shutdown);
                         self.records.forced_stop[p] = true;

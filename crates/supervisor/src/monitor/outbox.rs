@@ -52,6 +52,13 @@ pub(crate) enum Event {
         error: crate::launch::SpawnFailure,
         retry_ms: f64,
     },
+    /// A process whose row lets the run go on without it spent its restart budget (`restarts`
+    /// within the window, `max` allowed): it is not started again.
+    GivenUp {
+        process: Process,
+        restarts: u32,
+        max: u32,
+    },
 }
 
 /// The status of one second, as the monitor saw it.

@@ -46,21 +46,43 @@ pub(crate) enum Rec {
     End(u64, live::Level, String),
 }
 
-/// How many channels the recording has: each process's data and heartbeats, the status, the events.
-pub const N: usize = 2 * Process::COUNT + 2;
+/// How many processes have a data channel (the process table's rows with a `topic`, which come
+/// first: the plant's states, the controller's commands, the estimator's profiles).
+const DATA: usize = data_channels();
+/// How many channels the recording has: each process's data (those that publish any) and
+/// heartbeats, the status, the events.
+pub const N: usize = DATA + Process::COUNT + 2;
 
 /// The recorded streams, in channel order, from the process table: each process's data (in
 /// `Process::ALL` order), each process's heartbeats, the status, the events.
 pub const CHANNELS: [&str; N] = channels();
-const HEARTBEATS: usize = Process::COUNT;
-const STATUS: usize = 2 * Process::COUNT;
+const HEARTBEATS: usize = DATA;
+const STATUS: usize = DATA + Process::COUNT;
 const EVENTS: usize = STATUS + 1;
+
+const fn data_channels() -> usize {
+    let mut n = 0;
+    while n < Process::COUNT && processes::PROCESSES.0[n].topic.is_some() {
+        n += 1;
+    }
+    let mut i = n;
+    while i < Process::COUNT {
+        assert!(
+            processes::PROCESSES.0[i].topic.is_none(),
+            "the process table's rows with a topic come first"
+        );
+        i += 1;
+    }
+    n
+}
 
 const fn channels() -> [&'static str; N] {
     let mut c = [""; N];
     let mut i = 0;
     while i < Process::COUNT {
-        c[i] = processes::PROCESSES.0[i].topic;
+        if let Some(t) = processes::PROCESSES.0[i].topic {
+            c[i] = t;
+        }
         c[HEARTBEATS + i] = processes::PROCESSES.0[i].heartbeat_topic;
         i += 1;
     }
@@ -205,10 +227,11 @@ impl Protos {
             message_encoding: "json",
         };
         let status = schemars::schema_for!(report_format::StatusMessage).to_value();
-        std::array::from_fn(|i| match Process::ALL.get(i) {
+        std::array::from_fn(|i| match Process::ALL.get(i).filter(|_| i < DATA) {
             Some(Process::Plant) => proto(&self.state),
             Some(Process::Controller) => proto(&self.command),
             Some(Process::Estimator) => proto(&self.profile),
+            Some(Process::Bridge) => unreachable!("the bridge has no data channel"),
             None if i < STATUS => proto(&self.heartbeat),
             None if i == STATUS => json("SupervisorStatus", status.clone()),
             None => json("foxglove.Log", foxglove_log_schema()),
@@ -610,7 +633,17 @@ mod tests {
     #[test]
     fn the_messages_are_protobuf_the_status_and_events_json_with_units() {
         let all = schemas().unwrap();
-        let [state, command, profile, heartbeat, hb2, hb3, status, log] = &all;
+        let [
+            state,
+            command,
+            profile,
+            heartbeat,
+            hb2,
+            hb3,
+            hb4,
+            status,
+            log,
+        ] = &all;
         for (s, name) in [
             (state, "PlantState"),
             (command, "ControlCommand"),
@@ -618,6 +651,7 @@ mod tests {
             (heartbeat, "Heartbeat"),
             (hb2, "Heartbeat"),
             (hb3, "Heartbeat"),
+            (hb4, "Heartbeat"),
         ] {
             assert_eq!(s.name, format!("ipc_types.{name}"));
             assert_eq!((s.encoding, s.message_encoding), ("protobuf", "protobuf"));

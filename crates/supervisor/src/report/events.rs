@@ -28,6 +28,9 @@ pub(crate) struct EventLog {
     base_ns: u64,
     file: Option<std::io::BufWriter<std::fs::File>>,
     record: Option<SyncSender<Rec>>,
+    /// The lines not yet passed on to iceoryx2 (`Service::SupervisorEvents`), while it is on: the
+    /// report thread sends them (`take_forward`).
+    forward: Option<Vec<(u64, String)>>,
     /// Per kind: lines printed this second, lines held back.
     lines: BTreeMap<&'static str, (u32, u32)>,
     /// Events written to `events.jsonl`.
@@ -90,11 +93,22 @@ impl EventLog {
             base_ns,
             file: file.map(std::io::BufWriter::new),
             record,
+            forward: None,
             lines: BTreeMap::new(),
             written: 0,
             base_utc: std::time::SystemTime::now() - std::time::Duration::from_nanos(since_base),
             kept: Vec::with_capacity(256),
         }
+    }
+
+    /// From now on, every event is kept for iceoryx2 too, until taken.
+    pub(crate) fn forward(&mut self) {
+        self.forward = Some(Vec::with_capacity(64));
+    }
+
+    /// The lines kept for iceoryx2 since the last call.
+    pub(crate) fn take_forward(&mut self) -> impl Iterator<Item = (u64, String)> + '_ {
+        self.forward.iter_mut().flat_map(|f| f.drain(..))
     }
 
     /// One event at monotonic `at_ns`: `text` for people, `fields` (an object, or null) for tools.
@@ -134,6 +148,9 @@ impl EventLog {
                     self.file = None;
                 }
             }
+        }
+        if let Some(f) = &mut self.forward {
+            f.push((at_ns, line.clone()));
         }
         if let Some(r) = &self.record {
             let _ = r.try_send(Rec::Event(at_ns, line));

@@ -6,6 +6,7 @@ pub mod dump;
 pub mod events;
 pub mod hlog;
 pub mod metadata;
+pub(crate) mod outlet;
 pub(crate) mod service;
 pub mod status_feed;
 pub(crate) mod thread;

@@ -55,11 +55,13 @@ impl StatusFeed {
         }
     }
 
-    /// Sends the message of `s` at `at_ns` (dropped, not waited for, when the recorder is behind).
-    pub(crate) fn send(&self, at_ns: u64, s: &Status, stalls: u64) {
+    /// Sends the message of `s` at `at_ns` to the recorder (dropped, not waited for, when it is
+    /// behind); its JSON, for iceoryx2.
+    pub(crate) fn send(&self, at_ns: u64, s: &Status, stalls: u64) -> String {
+        let json = serde_json::to_string(&self.message(s, stalls)).unwrap_or_default();
         if let Some(r) = &self.record {
-            let json = serde_json::to_string(&self.message(s, stalls)).unwrap_or_default();
-            let _ = r.try_send(Rec::Status(at_ns, json));
+            let _ = r.try_send(Rec::Status(at_ns, json.clone()));
         }
+        json
     }
 }

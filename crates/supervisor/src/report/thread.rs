@@ -33,6 +33,7 @@ impl Event {
             Event::ShutdownBegan | Event::ChildrenKilled => "phase",
             Event::RealTime(_) => "warning",
             Event::RestartFailed { .. } => "restart-failed",
+            Event::GivenUp { .. } => "given-up",
         }
     }
 
@@ -92,6 +93,13 @@ impl Event {
             } => serde_json::json!({
                 "process": process.name(), "error": error.to_string(), "retry_ms": retry_ms,
             }),
+            Event::GivenUp {
+                process,
+                restarts,
+                max,
+            } => serde_json::json!({
+                "process": process.name(), "restarts": restarts, "max_restarts": max,
+            }),
             Event::Restart(process, resume) => serde_json::json!({
                 "process": process.name(), "resume": resume.describe(),
             }),
@@ -101,6 +109,34 @@ impl Event {
 }
 
 const AXES: [&str; 2] = ["x", "y"];
+
+/// A data trigger's warning, in words.
+fn describe_notice(at_s: f64, n: &Notice) -> String {
+    match n {
+        Notice::TdeErrorWarning { axis, value, level } => format!(
+            "warning at {at_s:.3} s: TDE error on {} at {value:.3} m/s^2 (10 ms mean), above {level}",
+            AXES[*axis]
+        ),
+        Notice::AdaptiveGainWarning { axis, value, level } => format!(
+            "warning at {at_s:.3} s: adaptive gain W on {} at {value:.3}, above {level:.3}",
+            AXES[*axis]
+        ),
+        Notice::MissedCommandStreak { ticks } => {
+            format!("the plant ran {ticks} ticks in a row on a stale command, until {at_s:.3} s")
+        }
+        Notice::DriveSaturated { motor, ticks } => format!(
+            "warning at {at_s:.3} s: motor {} at its torque limit for {ticks} plant ticks: the \
+             drive cannot give what the controller asks",
+            motor + 1
+        ),
+        Notice::MissedRateWarning { rate, level } => format!(
+            "warning at {at_s:.3} s: the plant ran {:.1} % of its periods on a stale command over \
+             the last window, above {:.1} %: the controller is starved",
+            rate * 100.0,
+            level * 100.0
+        ),
+    }
+}
 
 fn describe_event(at_s: f64, e: &Event) -> String {
     match e {
@@ -132,28 +168,7 @@ fn describe_event(at_s: f64, e: &Event) -> String {
             p.binary(),
             resume.describe()
         ),
-        Event::Notice(Notice::TdeErrorWarning { axis, value, level }) => format!(
-            "warning at {at_s:.3} s: TDE error on {} at {value:.3} m/s^2 (10 ms mean), above {level}",
-            AXES[*axis]
-        ),
-        Event::Notice(Notice::AdaptiveGainWarning { axis, value, level }) => format!(
-            "warning at {at_s:.3} s: adaptive gain W on {} at {value:.3}, above {level:.3}",
-            AXES[*axis]
-        ),
-        Event::Notice(Notice::MissedCommandStreak { ticks }) => {
-            format!("the plant ran {ticks} ticks in a row on a stale command, until {at_s:.3} s")
-        }
-        Event::Notice(Notice::DriveSaturated { motor, ticks }) => format!(
-            "warning at {at_s:.3} s: motor {} at its torque limit for {ticks} plant ticks: the \
-             drive cannot give what the controller asks",
-            motor + 1
-        ),
-        Event::Notice(Notice::MissedRateWarning { rate, level }) => format!(
-            "warning at {at_s:.3} s: the plant ran {:.1} % of its periods on a stale command over \
-             the last window, above {:.1} %: the controller is starved",
-            rate * 100.0,
-            level * 100.0
-        ),
+        Event::Notice(n) => describe_notice(at_s, n),
         Event::RealTime(v) => {
             let (judged, factor, level) = v.parts();
             format!(
@@ -169,6 +184,15 @@ fn describe_event(at_s: f64, e: &Event) -> String {
             retry_ms,
         } => format!(
             "starting {} again failed at {at_s:.3} s: {error}; tried again in {retry_ms:.0} ms",
+            process.binary()
+        ),
+        Event::GivenUp {
+            process,
+            restarts,
+            max,
+        } => format!(
+            "{} died again at {at_s:.3} s after {restarts} restarts (at most {max} in the window): \
+             not started again, the run goes on without it",
             process.binary()
         ),
         Event::ShutdownBegan => format!("shutting down at {at_s:.3} s"),
@@ -253,8 +277,13 @@ pub(crate) fn reporter(
     (allowed_cpus, fifo): (Vec<usize>, bool),
     (mut events, mut feed, live_hlogs): (EventLog, StatusFeed, Vec<Option<std::fs::File>>),
     (placement, mut watchdog): (Placement, super::service::Watchdog),
+    ipc: (ipc_types::RunId, std::path::PathBuf),
 ) -> Reported {
     rt::priority::make_housekeeping_thread(&allowed_cpus, fifo);
+    let mut outlets = super::outlet::open_both(&ipc.0, &ipc.1);
+    if outlets.is_some() {
+        events.forward();
+    }
     events.emit(
         base_ns,
         "phase",
@@ -269,6 +298,11 @@ pub(crate) fn reporter(
         for (at_ns, r) in book.settle(false) {
             stall_event(&mut events, &r, at_ns);
         }
+        if let Some((_, _, ev)) = &mut outlets {
+            for (at_ns, line) in events.take_forward() {
+                ev.send(at_ns, &line);
+            }
+        }
         match rx.try_recv() {
             Ok(ToReporter::Status(s)) => {
                 print_status(&s, &events.take_note());
@@ -276,7 +310,11 @@ pub(crate) fn reporter(
                     "running {:.0} s: {} Hz, {} missed commands",
                     s.armed_s, s.states, s.missed
                 ));
-                feed.send(rt::clock::monotonic_ns(), &s, book.stalls.len() as u64);
+                let now = rt::clock::monotonic_ns();
+                let json = feed.send(now, &s, book.stalls.len() as u64);
+                if let Some((_, status, _)) = &mut outlets {
+                    status.send(now, &json);
+                }
             }
             Ok(ToReporter::Interval(mut set)) => {
                 logs.append(&set);

@@ -187,6 +187,8 @@ impl Recording {
                 self.order.push(Recorded::Profile(at, log_time));
                 self.profiles.push(RecordedProfile { epoch, profile });
             }
+            // No data channel (its row has no topic).
+            Process::Bridge => return None,
         }
         Some(())
     }

@@ -112,7 +112,8 @@ impl Dashboard {
                 self.stiffness_estimate = pair(&v["stiffness_estimate"]);
                 self.damping_estimate = pair(&v["damping_estimate"]);
             }
-            None => {}
+            // The bridge has no data channel.
+            Some((Process::Bridge, false)) | None => {}
         }
     }
 

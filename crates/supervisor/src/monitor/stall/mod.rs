@@ -392,7 +392,8 @@ fn alone(e: &StallEvent) -> StallKind {
         .unwrap_or(Loop::Plant);
     match most {
         Loop::Monitor => StallKind::SupervisorOnly,
-        Loop::Estimator => StallKind::EstimatorOnly,
+        // The bridge is no source (no clock of its own in its row): never the latest.
+        Loop::Estimator | Loop::Bridge => StallKind::EstimatorOnly,
         Loop::Plant | Loop::Controller => StallKind::PlantOnly,
     }
 }
@@ -443,7 +444,7 @@ mod tests {
                 Loop::Plant => late[0],
                 Loop::Monitor => late[1],
                 Loop::Estimator => late[2],
-                Loop::Controller => false,
+                Loop::Controller | Loop::Bridge => false,
             };
             if flag && d >= from * MS && d < to * MS {
                 to * MS + 100_000
@@ -458,7 +459,7 @@ mod tests {
                     Loop::Plant => k * MS,
                     Loop::Monitor => k * MS + MS / 2,
                     Loop::Estimator if k % 10 == 0 => k * MS + MS / 2,
-                    Loop::Estimator | Loop::Controller => continue,
+                    Loop::Estimator | Loop::Controller | Loop::Bridge => continue,
                 };
                 // A late loop wakes once for the first deadline it missed; the others are skipped.
                 if d < skip[s] {
@@ -491,7 +492,7 @@ mod tests {
     }
 
     const TWO_CPUS: Placement = Placement {
-        loops: PerLoop([Some(1), Some(1), Some(0), Some(1)]),
+        loops: PerLoop([Some(1), Some(1), Some(0), Some(0), Some(1)]),
         sentinel: Some(0),
     };
     const ON_TIME: Seen = Seen {

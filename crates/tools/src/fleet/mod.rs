@@ -1,0 +1,170 @@
+//! `stack-tools fleet`: every robot and run seen on Zenoh, as a refreshed table (ratatui), once as
+//! text (`--print`) or as JSON (`--json`); and `fleet report ROBOT RUN`, a finished run's
+//! report.json fetched from its bridge. A Zenoh peer of its own (no multicast scouting: it reaches
+//! the endpoints it is given, `--connect`), never a part of any stack.
+
+pub mod model;
+pub mod view;
+
+use std::time::{Duration, Instant};
+
+use zenoh::Wait as _;
+
+pub use model::{Fleet, Row};
+
+/// Why the fleet could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum FleetError {
+    #[error("--connect {0}")]
+    Endpoint(String),
+    #[error("Zenoh: {0}")]
+    Zenoh(String),
+    #[error("{key}: no answer within {secs} s (is the bridge of that run up, and reachable?)")]
+    NoAnswer { key: String, secs: f64 },
+    #[error("{key}: {why}")]
+    Refused { key: String, why: String },
+    #[error("the terminal: {0}")]
+    Terminal(#[source] std::io::Error),
+}
+
+fn zerr(e: impl std::fmt::Display) -> FleetError {
+    FleetError::Zenoh(e.to_string())
+}
+
+/// A peer session that connects to `connect` (each checked as the stack's config checks one).
+pub fn session(connect: &[String]) -> Result<zenoh::Session, FleetError> {
+    for e in connect {
+        robot_config::check_endpoint(e).map_err(FleetError::Endpoint)?;
+    }
+    let mut c = zenoh::Config::default();
+    let list = serde_json::to_string(connect).unwrap_or_else(|_| "[]".into());
+    c.insert_json5("mode", "\"peer\"").map_err(zerr)?;
+    c.insert_json5("connect/endpoints", &list).map_err(zerr)?;
+    c.insert_json5("listen/endpoints", "[]").map_err(zerr)?;
+    c.insert_json5("scouting/multicast/enabled", "false")
+        .map_err(zerr)?;
+    zenoh::open(c).wait().map_err(zerr)
+}
+
+/// The reader's clock, ns (CLOCK_MONOTONIC: the supervisor's status stamps are on it).
+fn now_ns() -> u64 {
+    rt::clock::monotonic_ns()
+}
+
+/// Watches `robot-stack/**` on `session` for `for_s` seconds (or, with `until`, until it says the
+/// table is complete): the table then.
+pub fn watch(
+    session: &zenoh::Session,
+    for_s: f64,
+    mut until: impl FnMut(&Fleet) -> bool,
+) -> Result<Fleet, FleetError> {
+    let sub = session
+        .declare_subscriber("robot-stack/**")
+        .wait()
+        .map_err(zerr)?;
+    let mut f = Fleet::default();
+    let end = Instant::now() + Duration::from_secs_f64(for_s.clamp(0.0, 3600.0));
+    while Instant::now() < end && !until(&f) {
+        let left = end.saturating_duration_since(Instant::now());
+        if let Ok(Some(s)) = sub.recv_timeout(left.min(Duration::from_millis(100))) {
+            take(&mut f, &s);
+        }
+    }
+    f.age(now_ns());
+    Ok(f)
+}
+
+/// One sample into the table.
+fn take(f: &mut Fleet, s: &zenoh::sample::Sample) {
+    let stamp = s.attachment().and_then(|a| {
+        let b = a.to_bytes();
+        <[u8; 8]>::try_from(&b[..]).ok().map(u64::from_le_bytes)
+    });
+    f.on_sample(
+        s.key_expr().as_str(),
+        &s.payload().to_bytes(),
+        stamp,
+        now_ns(),
+    );
+}
+
+/// The refreshed table on this terminal until `q` (or Esc, or Ctrl-C); redrawn 4 times a second.
+pub fn attach(session: &zenoh::Session) -> Result<(), FleetError> {
+    use ratatui::crossterm::event::{self, Event, KeyCode, KeyModifiers};
+    let sub = session
+        .declare_subscriber("robot-stack/**")
+        .wait()
+        .map_err(zerr)?;
+    let mut f = Fleet::default();
+    let mut terminal = ratatui::init();
+    let result = loop {
+        let until = Instant::now() + Duration::from_millis(250);
+        while let Ok(Some(s)) = sub.recv_timeout(until.saturating_duration_since(Instant::now())) {
+            take(&mut f, &s);
+        }
+        f.age(now_ns());
+        if let Err(e) = terminal.draw(|fr| view::draw(fr, &f)) {
+            break Err(FleetError::Terminal(e));
+        }
+        if event::poll(Duration::from_millis(0)).unwrap_or(false)
+            && let Ok(Event::Key(k)) = event::read()
+        {
+            let ctrl_c =
+                k.code == KeyCode::Char('c') && k.modifiers.contains(KeyModifiers::CONTROL);
+            if matches!(k.code, KeyCode::Char('q') | KeyCode::Esc) || ctrl_c {
+                break Ok(());
+            }
+        }
+    };
+    ratatui::restore();
+    result
+}
+
+/// The answer to the query `key`, byte for byte, within `secs`.
+pub fn fetch(session: &zenoh::Session, key: &str, secs: f64) -> Result<Vec<u8>, FleetError> {
+    let replies = session
+        .get(key)
+        .timeout(Duration::from_secs_f64(secs))
+        .wait()
+        .map_err(zerr)?;
+    match replies.recv() {
+        Ok(r) => match r.result() {
+            Ok(s) => Ok(s.payload().to_bytes().into_owned()),
+            Err(e) => Err(FleetError::Refused {
+                key: key.into(),
+                why: String::from_utf8_lossy(&e.payload().to_bytes()).into_owned(),
+            }),
+        },
+        Err(_) => Err(FleetError::NoAnswer {
+            key: key.into(),
+            secs,
+        }),
+    }
+}
+
+/// The table as JSON: one object per row, and the samples that were not ours.
+pub fn to_json(f: &Fleet) -> serde_json::Value {
+    let rows: Vec<serde_json::Value> = f
+        .rows
+        .values()
+        .map(|r| {
+            let mut v = serde_json::to_value(r).unwrap_or_default();
+            if let Some(o) = v.as_object_mut() {
+                o.insert("state".into(), r.state_name().into());
+                o.insert("status_delay_us".into(), delays(&r.status_delays_us));
+            }
+            v
+        })
+        .collect();
+    serde_json::json!({"robots": rows, "foreign_samples": f.foreign})
+}
+
+/// p50 and the maximum of the delays seen, and how many.
+fn delays(d: &[f64]) -> serde_json::Value {
+    if d.is_empty() {
+        return serde_json::Value::Null;
+    }
+    let mut s = d.to_vec();
+    s.sort_by(f64::total_cmp);
+    serde_json::json!({"count": s.len(), "p50": s[s.len() / 2], "max": s[s.len() - 1]})
+}
