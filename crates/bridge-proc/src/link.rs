@@ -69,6 +69,17 @@ struct Shared {
     report_written: AtomicBool,
 }
 
+/// The safe stop an event line tells of (`kind` "safe-stop"): its reason and process.
+fn safe_stop_of(line: &str) -> Option<String> {
+    let v: serde_json::Value = serde_json::from_str(line).ok()?;
+    (v.get("kind")?.as_str()? == "safe-stop").then_some(())?;
+    let reason = v.get("reason")?.as_str()?;
+    Some(match v.get("process").and_then(serde_json::Value::as_str) {
+        Some(p) => format!("{reason} ({p})"),
+        None => reason.to_string(),
+    })
+}
+
 impl Shared {
     fn state(&self) -> RunState {
         match self.state.load(Ordering::Relaxed) {
@@ -137,6 +148,7 @@ impl Link {
             preset: cfg.preset.to_string(),
             host: host_name(),
             seq: 0,
+            safe_stop: None,
         };
         let thread = std::thread::Builder::new()
             .name("zenoh-link".into())
@@ -293,6 +305,7 @@ struct Info {
     preset: String,
     host: String,
     seq: u64,
+    safe_stop: Option<String>,
 }
 
 /// Publishes what the loop hands over until it closes, and the info once a second.
@@ -315,6 +328,13 @@ fn forward(rx: Receiver<Out>, pubs: &Publishers, sh: &Shared, mut info: Info) {
                 sh.set_state(s);
                 send_info(pubs, sh, &mut info);
             }
+            Ok(Out::Event(e)) => {
+                if let Some(stop) = e.json().and_then(safe_stop_of) {
+                    info.safe_stop = Some(stop);
+                }
+                publish(pubs, Out::Event(e));
+                send_info(pubs, sh, &mut info);
+            }
             Ok(m) => publish(pubs, m),
             Err(RecvTimeoutError::Timeout) => {}
         }
@@ -331,6 +351,7 @@ fn send_info(pubs: &Publishers, sh: &Shared, info: &mut Info) {
         bridge_pid: std::process::id(),
         seq: info.seq,
         report: sh.report_written.load(Ordering::Relaxed),
+        safe_stop: info.safe_stop.clone(),
     };
     info.seq += 1;
     if let Ok(bytes) = serde_json::to_vec(&m) {
@@ -363,4 +384,44 @@ fn publish(pubs: &Publishers, m: Out) {
 
 fn json<T: serde::Serialize>(v: &T) -> Vec<u8> {
     serde_json::to_vec(v).unwrap_or_default()
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_documented_zenoh_file_is_one_zenoh_reads_and_the_fleet_fields_go_over_it() {
+        let file =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/fleet-zenoh.json5");
+        let mut cfg = robot_config::Config::default();
+        cfg.fleet.zenoh_config = Some(file.canonicalize().unwrap());
+        cfg.fleet.connect = vec!["tls/10.0.0.2:7447".into()];
+        let z = super::zenoh_config(&cfg).unwrap_or_else(|e| panic!("{e}"));
+        let json = |k: &str| z.get_json(k).unwrap();
+        assert!(json("access_control/enabled").contains("true"));
+        assert!(json("listen/endpoints").contains("tls/0.0.0.0:7447"));
+        assert!(json("connect/endpoints").contains("tls/10.0.0.2:7447"));
+    }
+
+    #[test]
+    fn without_a_file_it_listens_on_loopback_and_scouts_no_multicast() {
+        let z = super::zenoh_config(&robot_config::Config::default()).unwrap();
+        assert!(
+            z.get_json("listen/endpoints")
+                .unwrap()
+                .contains("tcp/127.0.0.1:7447")
+        );
+        assert_eq!(z.get_json("scouting/multicast/enabled").unwrap(), "false");
+        assert!(z.get_json("mode").unwrap().contains("peer"));
+    }
+
+    #[test]
+    fn a_safe_stop_event_names_its_reason_and_process() {
+        let line = r#"{"kind":"safe-stop","reason":"ControllerDied","process":"controller"}"#;
+        assert_eq!(
+            super::safe_stop_of(line).as_deref(),
+            Some("ControllerDied (controller)")
+        );
+        assert_eq!(super::safe_stop_of(r#"{"kind":"phase","text":"x"}"#), None);
+        assert_eq!(super::safe_stop_of("not json"), None);
+    }
 }

@@ -33,6 +33,8 @@ pub(crate) struct BridgeProcess {
     out: SyncSender<Out>,
     link: Option<Link>,
     state: RunState,
+    /// When it opened, and its CPU time then (CLOCK_MONOTONIC, CLOCK_PROCESS_CPUTIME_ID; ns).
+    opened: (u64, u64),
     /// Messages that did not fit in the queue to Zenoh.
     dropped: u64,
     passed: u64,
@@ -84,6 +86,7 @@ impl Task for BridgeProcess {
             out,
             link: Some(link),
             state: RunState::Starting,
+            opened: (rt::clock::monotonic_ns(), rt::clock::process_cpu_ns()),
             dropped: 0,
             passed: 0,
         })
@@ -113,12 +116,15 @@ impl Task for BridgeProcess {
     }
 
     fn finish(&self, iterations: u64) -> String {
+        let wall = rt::clock::monotonic_ns().saturating_sub(self.opened.0) as f64 / 1e9;
+        let cpu = rt::clock::process_cpu_ns().saturating_sub(self.opened.1) as f64 / 1e9;
         format!(
             "stopped after {iterations} periods; {} messages passed to Zenoh, {} dropped (its \
-             queue full), hot-loop allocations {}",
+             queue full), hot-loop allocations {}, CPU {cpu:.3} s in {wall:.1} s ({:.2} %)",
             self.passed,
             self.dropped,
-            rt::alloc_count::hot_allocations()
+            rt::alloc_count::hot_allocations(),
+            100.0 * cpu / wall.max(1e-9)
         )
     }
 }

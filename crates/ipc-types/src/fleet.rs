@@ -152,6 +152,9 @@ pub struct FleetInfo {
     pub seq: u64,
     /// Whether the run's report.json is written (then `Query::Report` answers it).
     pub report: bool,
+    /// The run's safe stop, once there is one: its reason and the process it names
+    /// (`ControllerDied (controller)`), from the supervisor's events.
+    pub safe_stop: Option<String>,
 }
 
 /// One run a bridge knows of (the answer to [`runs_key`]).

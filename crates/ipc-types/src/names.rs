@@ -201,7 +201,7 @@ mod tests {
     #[test]
     fn every_service_is_found_by_its_name_and_only_in_its_run() {
         let (a, b) = (id("a", 1), id("a", 2));
-        assert_eq!(Service::all().count(), 4 + Process::COUNT);
+        assert_eq!(Service::all().count(), 6 + Process::COUNT);
         for s in Service::all() {
             assert_eq!(a.service_named(&a.service(s)), Some(s));
             assert_eq!(b.service_named(&a.service(s)), None);

@@ -11,6 +11,11 @@ pub fn thread_cpu_ns() -> u64 {
     crate::sys::thread_cpu_ns()
 }
 
+/// The CPU time the whole process (every thread) has used so far, ns (CLOCK_PROCESS_CPUTIME_ID).
+pub fn process_cpu_ns() -> u64 {
+    crate::sys::process_cpu_ns()
+}
+
 /// Sleeps until the absolute CLOCK_MONOTONIC time `deadline_ns` (restarts after signals).
 pub fn sleep_until_ns(deadline_ns: u64) {
     crate::sys::sleep_until_monotonic(deadline_ns)

@@ -24,6 +24,12 @@ pub fn thread_cpu_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// CLOCK_PROCESS_CPUTIME_ID, ns: every thread of the process.
+pub fn process_cpu_ns() -> u64 {
+    let ts = rustix::time::clock_gettime(rustix::time::ClockId::ProcessCPUTime);
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
 /// Sleeps until the absolute CLOCK_MONOTONIC time `deadline_ns` (restarts after signals).
 pub fn sleep_until_monotonic(deadline_ns: u64) {
     let ts = timespec(deadline_ns);

@@ -215,6 +215,9 @@ pub(crate) fn assemble(
         ipc_allocations: count(|h| h.ipc_allocations, rt::alloc_count::ipc_allocations()),
         safe_stop,
         restart_failures: f.records.restart_failures,
+        given_up: (f.records.given_up.iter())
+            .map(|p| p.name().to_string())
+            .collect(),
         estimator_restarts: f
             .records
             .restarts

@@ -244,13 +244,17 @@ pub struct RunReport {
     /// killed (SIGKILL): the run ended, but not in order. Exit code 4 unless a safe stop (3).
     #[serde(default)]
     pub forced_stop: Vec<String>,
-    /// The restarts of every process its row marks Restart (only the estimator's today: the key keeps
-    /// the name it had when it was the only one).
+    /// The restarts of every process its row marks Restart (the estimator's and the bridge's: the key
+    /// keeps the name it had when the estimator was the only one).
     pub estimator_restarts: Vec<RestartRecord>,
-    /// Estimator restarts that could not be started (fork or exec failed: no descriptor left, say);
-    /// each was tried again after a back-off, within the restart budget.
+    /// Restarts that could not be started (fork or exec failed: no descriptor left, say); each was
+    /// tried again after a back-off, within the restart budget.
     #[serde(default)]
     pub restart_failures: u32,
+    /// The processes whose restart budget was spent and that the run went on without (their row
+    /// says so: the bridge).
+    #[serde(default)]
+    pub given_up: Vec<String>,
     pub faults_injected: Vec<FaultRecord>,
     pub files: Vec<String>,
 }

@@ -9,8 +9,9 @@ use ipc_types::fleet::{FleetInfo, RunState, Stream};
 use serde::Serialize;
 use serde_json::Value;
 
-/// A status silence longer than this is a gap in the row's status (it is sent once a second).
-pub const GAP_NS: u64 = 2_500_000_000;
+/// A silence of every stream of a run longer than this is a gap (the states alone come at
+/// `fleet.rate_hz`, 50 Hz by default; a stall of the machine of tens of ms is none).
+pub const GAP_NS: u64 = 250_000_000;
 
 /// One robot's run.
 #[derive(Clone, Debug, Default, Serialize)]
@@ -28,11 +29,13 @@ pub struct Row {
     pub worst_wake_us: Option<f64>,
     /// The newest safe stop: its reason (and process), from the events.
     pub safe_stop: Option<String>,
-    /// Silences of the status over [`GAP_NS`]: (when it began, seconds after the first status;
-    /// how long, s).
-    pub status_gaps: Vec<(f64, f64)>,
+    /// Silences of the run's streams over [`GAP_NS`] while it ran (a bridge restarted, a stalled
+    /// link): (when it began, s after the first sample; how long, s).
+    pub gaps: Vec<(f64, f64)>,
     #[serde(skip)]
-    first_status_ns: Option<u64>,
+    first_ns: Option<u64>,
+    #[serde(skip)]
+    last_ns: Option<u64>,
     /// Bridge processes seen (a new pid: a restarted bridge).
     pub bridge_pids: Vec<u32>,
     /// Samples of this run that did not read.
@@ -76,6 +79,7 @@ impl Fleet {
                 run: run.into(),
                 ..Row::default()
             });
+        row.heard(now_ns);
         if row.take(stream, payload, stamp_ns, now_ns).is_none() {
             row.unreadable += 1;
         }
@@ -92,6 +96,20 @@ impl Fleet {
 }
 
 impl Row {
+    /// A sample of the run at `now`: a silence before it over [`GAP_NS`], while the run was not
+    /// over, is a gap.
+    fn heard(&mut self, now: u64) {
+        let first = *self.first_ns.get_or_insert(now);
+        if let Some(last) = self.last_ns
+            && now.saturating_sub(last) > GAP_NS
+            && self.state != Some(RunState::Ended)
+        {
+            let at = last.saturating_sub(first) as f64 / 1e9;
+            self.gaps.push((at, (now - last) as f64 / 1e9));
+        }
+        self.last_ns = Some(now.max(self.last_ns.unwrap_or(0)));
+    }
+
     /// Files a sample of `stream`; None when its payload does not read as that stream's.
     fn take(&mut self, stream: Stream, payload: &[u8], stamp: Option<u64>, now: u64) -> Option<()> {
         match stream {
@@ -100,6 +118,9 @@ impl Row {
                 (i.robot == self.robot && i.run == self.run).then_some(())?;
                 self.preset = Some(i.preset);
                 self.state = Some(i.state);
+                if i.safe_stop.is_some() {
+                    self.safe_stop = i.safe_stop;
+                }
                 self.report = i.report;
                 if self.bridge_pids.last() != Some(&i.bridge_pid) {
                     self.bridge_pids.push(i.bridge_pid);
@@ -110,13 +131,6 @@ impl Row {
                 let (rate, missed, worst) = status_figures(&v)?;
                 (self.rate_hz, self.missed_commands, self.worst_wake_us) =
                     (Some(rate), Some(missed), Some(worst));
-                let first = *self.first_status_ns.get_or_insert(now);
-                if let Some(last) = self.last_status_ns
-                    && now.saturating_sub(last) > GAP_NS
-                {
-                    let at = last.saturating_sub(first) as f64 / 1e9;
-                    self.status_gaps.push((at, (now - last) as f64 / 1e9));
-                }
                 self.last_status_ns = Some(now);
                 if let Some(s) = stamp {
                     self.status_delays_us
@@ -167,6 +181,7 @@ mod tests {
             bridge_pid: pid,
             seq: 0,
             report: false,
+            safe_stop: None,
         })
         .unwrap()
     }
@@ -228,12 +243,21 @@ mod tests {
     }
 
     #[test]
-    fn a_silence_of_the_status_is_a_gap_and_a_new_bridge_pid_is_seen() {
+    fn a_silence_of_the_run_is_a_gap_and_a_new_bridge_pid_is_seen() {
         let mut f = Fleet::default();
         let st = br#"{"rate_hz":1000,"missed_commands":0,"worst_wake_us":10}"#;
         let key = stream_key("a", "r1", Stream::Status);
         for t in [0, 1, 2, 6, 7] {
             f.on_sample(&key, st, None, t * S);
+        }
+        // States every 20 ms: no gap among them.
+        for i in 0..50 {
+            f.on_sample(
+                &stream_key("a", "r1", Stream::State),
+                b"{}",
+                None,
+                7 * S + i * S / 50,
+            );
         }
         f.on_sample(
             &stream_key("a", "r1", Stream::Info),
@@ -248,7 +272,7 @@ mod tests {
             6 * S,
         );
         let a = &f.rows[&("a".into(), "r1".into())];
-        assert_eq!(a.status_gaps, [(2.0, 4.0)]);
+        assert_eq!(a.gaps, [(0.0, 1.0), (1.0, 1.0), (2.0, 4.0), (6.0, 1.0)]);
         assert_eq!(a.bridge_pids, [10, 11]);
     }
 }

@@ -17,7 +17,7 @@ const HEADER: [&str; 10] = [
     "missed",
     "worst wake",
     "last safe stop",
-    "status gaps",
+    "gaps",
 ];
 
 fn opt<T: std::fmt::Display>(v: Option<T>, unit: &str) -> String {
@@ -26,7 +26,7 @@ fn opt<T: std::fmt::Display>(v: Option<T>, unit: &str) -> String {
 
 /// The cells of one row.
 pub fn cells(r: &Row) -> [String; 10] {
-    let gaps = match r.status_gaps.as_slice() {
+    let gaps = match r.gaps.as_slice() {
         [] => "none".to_string(),
         g => {
             let longest = g.iter().map(|x| x.1).fold(0.0, f64::max);
@@ -34,6 +34,9 @@ pub fn cells(r: &Row) -> [String; 10] {
         }
     };
     let mut state = r.state_name().to_string();
+    if r.bridge_pids.len() > 1 {
+        state += &format!(" (bridge restarted {}x)", r.bridge_pids.len() - 1);
+    }
     if r.unreadable > 0 {
         state += &format!(" ({} unreadable)", r.unreadable);
     }
@@ -58,9 +61,9 @@ pub fn draw(f: &mut Frame, fleet: &Fleet) {
         .map(|r| TableRow::new(cells(r).map(Cell::from)));
     let widths = [
         Constraint::Length(12),
-        Constraint::Length(14),
+        Constraint::Length(16),
         Constraint::Length(8),
-        Constraint::Length(14),
+        Constraint::Length(30),
         Constraint::Length(10),
         Constraint::Length(8),
         Constraint::Length(7),

@@ -1,0 +1,282 @@
+//! The fleet over Zenoh (issue 31): stacks with their bridges (`supervisor run --zenoh`) and
+//! `stack-tools fleet` on one machine, as Zenoh peers on 127.0.0.1 endpoints (no multicast).
+//! Every test's endpoints are free ports it drew, so tests and other runs never meet.
+
+mod common;
+
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use common::*;
+use ipc_types::Loop;
+use serde_json::Value;
+
+/// A TCP port of 127.0.0.1 free a moment ago, as a Zenoh endpoint.
+fn free_endpoint() -> String {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    format!("tcp/127.0.0.1:{}", l.local_addr().unwrap().port())
+}
+
+/// A config naming the robot.
+fn robot_config(prefix: &str, robot: &str) -> String {
+    write_config(
+        prefix,
+        "fleet.toml",
+        &format!("[fleet]\nrobot = \"{robot}\"\n"),
+    )
+    .display()
+    .to_string()
+}
+
+/// `stack-tools ARGS`: exit code, stdout (bytes), stderr.
+fn tools(args: &[&str]) -> (Option<i32>, Vec<u8>, String) {
+    let out = Command::new(bin_dir().join("stack-tools"))
+        .args(args)
+        .output()
+        .expect("stack-tools runs");
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    (out.status.code(), out.stdout, err)
+}
+
+/// `stack-tools fleet --json --for S --connect E...`: the robots' rows.
+fn fleet_json(for_s: f64, endpoints: &[&str]) -> Vec<Value> {
+    let s = for_s.to_string();
+    let mut args = vec!["fleet", "--json", "--for", s.as_str()];
+    for e in endpoints {
+        args.extend(["--connect", e]);
+    }
+    let (code, out, err) = tools(&args);
+    assert_eq!(code, Some(0), "fleet: {err}");
+    let v: Value = serde_json::from_slice(&out).unwrap_or_else(|e| panic!("{e}: {out:?}"));
+    v["robots"].as_array().cloned().unwrap_or_default()
+}
+
+/// The run id the bridge said it publishes under (`bridge-proc: on Zenoh as robot 'R', run ID (`).
+fn bridged_run_id(run: &Run) -> String {
+    wait_stderr(run, "on Zenoh as robot", 1, Duration::from_secs(30));
+    let err = run.stderr();
+    let line = err
+        .lines()
+        .find(|l| l.contains("on Zenoh as robot"))
+        .unwrap();
+    let id = line
+        .split(", run ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .unwrap();
+    ipc_types::RunId::parse(id)
+        .unwrap_or_else(|e| panic!("{e}: {line}"))
+        .to_string()
+}
+
+fn row<'a>(rows: &'a [Value], robot: &str) -> &'a Value {
+    rows.iter()
+        .find(|r| r["robot"] == robot)
+        .unwrap_or_else(|| panic!("robot {robot} not in the fleet: {rows:?}"))
+}
+
+#[test]
+fn two_stacks_appear_within_2_s_and_the_one_that_safe_stopped_shows_its_reason() {
+    let _g = serial();
+    let (pa, pb) = (unique_prefix("fleeta"), unique_prefix("fleetb"));
+    let (ea, eb) = (free_endpoint(), free_endpoint());
+    let (ca, cb) = (robot_config(&pa, "rig-a"), robot_config(&pb, "rig-b"));
+    let mut a = Run::start(&pa, &["--duration", "8", "--config", &ca, "--zenoh", &ea]);
+    let mut b = Run::start(
+        &pb,
+        &[
+            "--duration",
+            "8",
+            "--config",
+            &cb,
+            "--zenoh",
+            &eb,
+            "--inject",
+            "kill:controller@1",
+        ],
+    );
+    wait_status_lines(&a, 2, Duration::from_secs(30));
+    wait_stderr(&b, "SAFE STOP", 1, Duration::from_secs(30));
+    // Both robots within 2 s of the fleet's start: the bridges send their info once a second.
+    let rows = fleet_json(2.0, &[&ea, &eb]);
+    let ra = row(&rows, "rig-a");
+    assert_eq!(ra["state"], "armed", "{ra}");
+    assert_eq!(ra["preset"], "default", "{ra}");
+    assert!(ra["rate_hz"].as_f64().is_some_and(|r| r > 500.0), "{ra}");
+    let rb = row(&rows, "rig-b");
+    assert!(
+        rb["safe_stop"]
+            .as_str()
+            .is_some_and(|s| s.contains("ControllerDied")),
+        "{rb}"
+    );
+    assert_eq!(rows.len(), 2, "{rows:?}");
+    a.expect_exit(0, Duration::from_secs(60));
+    b.expect_exit(3, Duration::from_secs(60));
+    assert_eq!(a.report().run_id, ra["run"].as_str().unwrap());
+    for (run, p) in [(a, pa), (b, pb)] {
+        drop(run);
+        assert_no_trace(&p, Duration::from_secs(2));
+    }
+}
+
+#[test]
+fn the_bridge_killed_mid_run_changes_nothing_of_the_run_and_the_fleet_shows_the_gap() {
+    let _g = serial();
+    let prefix = unique_prefix("fleetk");
+    let e = free_endpoint();
+    let cfg = robot_config(&prefix, "rig-k");
+    let mut run = Run::start(
+        &prefix,
+        &[
+            "--duration",
+            "9",
+            "--config",
+            &cfg,
+            "--zenoh",
+            &e,
+            "--inject",
+            "kill:bridge@3",
+        ],
+    );
+    wait_status_lines(&run, 1, Duration::from_secs(30));
+    let rows = fleet_json(6.0, &[&e]);
+    run.expect_exit(0, Duration::from_secs(60));
+    let rep = run.report();
+    assert_eq!(rep.outcome, "completed", "{}", run.stderr());
+    assert!(rep.safe_stop.is_none());
+    // What the run did is what a run without the bridge does: few misses, tracking, no allocation
+    // in any loop (the bridge's own included).
+    let states = rep.counts.states_received as f64;
+    assert!(
+        (rep.counts.missed_commands as f64) < 0.02 * states,
+        "{:?}",
+        rep.counts
+    );
+    assert!(
+        rep.control.e_r_max_after_2s_mm.iter().all(|e| *e < 1.0),
+        "{:?}",
+        rep.control
+    );
+    for l in Loop::ALL {
+        assert_eq!(
+            rep.hot_loop_allocations[l], 0,
+            "{l:?}: {:?}",
+            rep.hot_loop_allocations
+        );
+    }
+    let restarts: Vec<_> = rep
+        .estimator_restarts
+        .iter()
+        .filter(|r| r.process == "bridge")
+        .collect();
+    assert_eq!(restarts.len(), 1, "{:?}", rep.estimator_restarts);
+    assert_eq!(restarts[0].cause, "killed-by-fault");
+    assert!(
+        restarts[0].degraded_s.is_some(),
+        "the bridge came back: {restarts:?}"
+    );
+    // The fleet saw two bridges, and the silence between them.
+    let r = row(&rows, "rig-k");
+    assert_eq!(r["bridge_pids"].as_array().map(Vec::len), Some(2), "{r}");
+    assert!(r["gaps"].as_array().is_some_and(|g| !g.is_empty()), "{r}");
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+#[test]
+fn a_finished_runs_report_fetched_over_zenoh_is_the_file_byte_for_byte() {
+    let _g = serial();
+    let prefix = unique_prefix("fleetr");
+    let e = free_endpoint();
+    let cfg = robot_config(&prefix, "rig-r");
+    let mut run = Run::start(
+        &prefix,
+        &["--duration", "2", "--config", &cfg, "--zenoh", &e],
+    );
+    let file = run.report_dir().join("report.json");
+    let t0 = Instant::now();
+    while !file.is_file() {
+        assert!(t0.elapsed() < Duration::from_secs(60), "{}", run.stderr());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let run_id = run.report().run_id;
+    let (code, bytes, err) = tools(&["fleet", "report", "rig-r", &run_id, "--connect", &e]);
+    assert_eq!(code, Some(0), "{err}\n{}", run.stderr());
+    assert_eq!(bytes, std::fs::read(&file).unwrap(), "not the file's bytes");
+    // A run nobody serves: a clear error, exit 2.
+    let (code, _, err) = tools(&[
+        "fleet",
+        "report",
+        "rig-r",
+        "rs1_00000000",
+        "--connect",
+        &e,
+        "--timeout",
+        "1",
+    ]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("no answer"), "{err}");
+    run.expect_exit(0, Duration::from_secs(30));
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+#[test]
+fn garbage_on_the_fleets_keys_is_shown_unreadable_and_crashes_nothing() {
+    use zenoh::Wait as _;
+    let _g = serial();
+    let prefix = unique_prefix("fleetg");
+    let e = free_endpoint();
+    let cfg = robot_config(&prefix, "rig-g");
+    let mut run = Run::start(
+        &prefix,
+        &["--duration", "6", "--config", &cfg, "--zenoh", &e],
+    );
+    wait_status_lines(&run, 1, Duration::from_secs(30));
+    let run_id = bridged_run_id(&run);
+    // Another peer on the same keys: junk of every kind, for 3 s, while the fleet watches.
+    let mut c = zenoh::Config::default();
+    c.insert_json5("connect/endpoints", &format!("[\"{e}\"]"))
+        .unwrap();
+    c.insert_json5("scouting/multicast/enabled", "false")
+        .unwrap();
+    let peer = zenoh::open(c).wait().unwrap();
+    let junk: [&[u8]; 5] = [
+        b"\xff\x00\xfe",
+        b"{",
+        b"[]",
+        b"{\"rate_hz\":\"fast\"}",
+        &[0u8; 4096],
+    ];
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let pusher = {
+        let (stop, peer, run_id) = (stop.clone(), peer.clone(), run_id.clone());
+        std::thread::spawn(move || {
+            let mut n = 0;
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                for s in ["info", "status", "event", "state", "heartbeat/plant"] {
+                    let key = format!("robot-stack/rig-g/{run_id}/{s}");
+                    let _ = peer.put(key, junk[n % junk.len()].to_vec()).wait();
+                    n += 1;
+                }
+                let _ = peer
+                    .put("robot-stack/rig-g/x/nonsense/deeper", b"??".to_vec())
+                    .wait();
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        })
+    };
+    let rows = fleet_json(3.0, &[&e]);
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    pusher.join().unwrap();
+    let r = row(&rows, "rig-g");
+    assert!(r["unreadable"].as_u64().is_some_and(|n| n > 0), "{r}");
+    // The real stream still reads through it.
+    assert_eq!(r["state"], "armed", "{r}");
+    assert!(r["rate_hz"].as_f64().is_some_and(|x| x > 500.0), "{r}");
+    run.expect_exit(0, Duration::from_secs(60));
+    let _ = peer.close().wait();
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
