@@ -232,6 +232,14 @@ pub struct ProcessSpec {
     pub heartbeat_topic: &'static str,
 }
 
+/// The services the supervisor itself publishes (its word and heartbeat, from the monitor; its
+/// status and events, from the report thread).
+pub const SUPERVISOR_PUBLISHES: &[Service] = &[
+    Service::SupervisorCommand,
+    Service::SupervisorStatus,
+    Service::SupervisorEvents,
+];
+
 /// The loops whose priority must be above the supervisor's monitor's: it judges the others, and must
 /// never delay a command.
 pub const MONITOR_PREEMPTED_BY: &[Loop] = &[Loop::Controller];

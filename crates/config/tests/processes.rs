@@ -13,7 +13,7 @@ fn writers(s: Service) -> Vec<Option<Process>> {
         .filter(|p| spec(*p).ports.contains(&Port::Publishes(s)))
         .map(Some)
         .collect();
-    if s == Service::SupervisorCommand {
+    if processes::SUPERVISOR_PUBLISHES.contains(&s) {
         w.push(None);
     }
     w
@@ -242,8 +242,10 @@ fn the_priority_order_and_the_stall_sources_come_from_the_table() {
             processes::STALL_SOURCES.contains(&l),
             "{l:?}"
         );
-        // Every loop but the plant (the clock itself) is preempted by another.
+        // Every real-time loop but the plant (the clock itself) is preempted by another; one that is
+        // not real-time (the bridge, SCHED_OTHER) is below them all by its scheduling class.
         let preempted = order.iter().any(|(_, low)| *low == l);
-        assert_eq!(preempted, l != Loop::Plant, "{l:?}");
+        let real_time = l.process().is_none_or(|p| spec(p).real_time);
+        assert_eq!(preempted, l != Loop::Plant && real_time, "{l:?}");
     }
 }

@@ -305,6 +305,18 @@ fn check_run(a: RunArgs) -> Result<Checked, ExitCode> {
     }
     cfg.validate_run(a.duration).map_err(usage_error)?;
     place_loops(&mut cfg).map_err(usage_error)?;
+    // The bridge reads the user's Zenoh file as root next to the robot: held to the config's rule.
+    if let Some(z) = cfg.fleet.zenoh_config.clone().filter(|_| cfg.fleet.enabled) {
+        let foreign = a.params.allow_foreign;
+        let z = trusted_or_refused("fleet.zenoh_config", &z, Expect::File, foreign)?;
+        if !std::fs::symlink_metadata(&z).is_ok_and(|m| m.is_file()) {
+            let shown = z.display();
+            return Err(usage_error(format!(
+                "fleet.zenoh_config: {shown} is not a file"
+            )));
+        }
+        cfg.fleet.zenoh_config = Some(z);
+    }
     let prefix = RunPrefix::new(
         &a.prefix
             .unwrap_or_else(|| format!("rs{}", std::process::id())),
@@ -313,8 +325,8 @@ fn check_run(a: RunArgs) -> Result<Checked, ExitCode> {
     let foreign = a.params.allow_foreign;
     let dir = binary_dir(a.bin_dir.as_deref()).map_err(usage_error)?;
     let dir = trusted_or_refused("--bin-dir", &dir, Expect::Dir, foreign)?;
-    check_binaries(&dir).map_err(usage_error)?;
-    let bins = Binaries::find(dir, |p| {
+    check_binaries(&dir, &cfg).map_err(usage_error)?;
+    let bins = Binaries::find(dir, &cfg, |p| {
         trusted_or_refused("--bin-dir", p, Expect::File, foreign)
     })?;
     let report = supervisor::output::dir::ReportDir::open(&a.report_dir)

@@ -111,6 +111,22 @@ fn two_stacks_appear_within_2_s_and_the_one_that_safe_stopped_shows_its_reason()
         "{rb}"
     );
     assert_eq!(rows.len(), 2, "{rows:?}");
+    // The same as a table.
+    let (code, out, err) = tools(&[
+        "fleet",
+        "--print",
+        "--for",
+        "2",
+        "--connect",
+        &ea,
+        "--connect",
+        &eb,
+    ]);
+    assert_eq!(code, Some(0), "{err}");
+    let text = String::from_utf8_lossy(&out);
+    for want in ["rig-a", "rig-b", "armed", "ControllerDied"] {
+        assert!(text.contains(want), "{want} not in\n{text}");
+    }
     a.expect_exit(0, Duration::from_secs(60));
     b.expect_exit(3, Duration::from_secs(60));
     assert_eq!(a.report().run_id, ra["run"].as_str().unwrap());
@@ -219,6 +235,39 @@ fn a_finished_runs_report_fetched_over_zenoh_is_the_file_byte_for_byte() {
     assert!(err.contains("no answer"), "{err}");
     run.expect_exit(0, Duration::from_secs(30));
     drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+#[test]
+fn a_hostile_fleet_config_is_refused_before_anything_starts() {
+    let _g = serial();
+    let prefix = unique_prefix("fleetbad");
+    for (toml, field) in [
+        ("[fleet]\nrobot = \"a/b\"\n", "fleet.robot"),
+        (
+            "[fleet]\nconnect = [\"udp/1.2.3.4:5\"]\n",
+            "fleet.connect[0]",
+        ),
+        (
+            "[fleet]\nenabled = true\nzenoh_config = \"/nonexistent/z.json5\"\n",
+            "fleet.zenoh_config",
+        ),
+    ] {
+        let cfg = write_config(&prefix, "bad.toml", toml);
+        let mut run = Run::start(
+            &prefix,
+            &["--duration", "2", "--config", cfg.to_str().unwrap()],
+        );
+        run.expect_exit(2, Duration::from_secs(30));
+        assert!(run.stderr().contains(field), "{field}: {}", run.stderr());
+        assert!(processes_of(&prefix).is_empty());
+    }
+    let mut run = Run::start(&prefix, &["--duration", "2", "--zenoh", "tcp/127.0.0.1"]);
+    run.expect_exit(0, Duration::from_secs(30));
+    let mut run2 = Run::start(&prefix, &["--duration", "2", "--zenoh", "quic/127.0.0.1:1"]);
+    run2.expect_exit(2, Duration::from_secs(30));
+    assert!(run2.stderr().contains("--zenoh"), "{}", run2.stderr());
+    drop((run, run2));
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
 

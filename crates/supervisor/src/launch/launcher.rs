@@ -24,9 +24,13 @@ pub fn binary_dir(explicit: Option<&Path>) -> Result<PathBuf> {
     }
 }
 
-/// Every child binary exists in `dir`, or an error that says which is missing and how to build it.
-pub fn check_binaries(dir: &Path) -> Result<()> {
-    for p in Process::ALL {
+/// Every child binary a run of `cfg` starts exists in `dir` (the bridge's only with the fleet on),
+/// or an error that says which is missing and how to build it.
+pub fn check_binaries(dir: &Path, cfg: &robot_config::Config) -> Result<()> {
+    for p in Process::ALL
+        .into_iter()
+        .filter(|p| robot_config::processes::is_started(cfg, *p))
+    {
         let b = dir.join(p.binary());
         if !b.is_file() {
             return Err(LaunchError::MissingBinary {
@@ -50,12 +54,20 @@ pub struct Binaries {
 }
 
 impl Binaries {
-    /// The binaries of `dir`, each through `trust` (which resolves a path, or refuses it).
+    /// The binaries of `dir` a run of `cfg` starts, each through `trust` (which resolves a path, or
+    /// refuses it); one the run does not start is its path as it is, never run.
     pub fn find<E>(
         dir: PathBuf,
+        cfg: &robot_config::Config,
         mut trust: impl FnMut(&Path) -> std::result::Result<PathBuf, E>,
     ) -> std::result::Result<Binaries, E> {
-        let exe = PerProcess::try_from_fn(|p| trust(&dir.join(p.binary())))?;
+        let exe = PerProcess::try_from_fn(|p| {
+            let path = dir.join(p.binary());
+            match robot_config::processes::is_started(cfg, p) {
+                true => trust(&path),
+                false => Ok(path),
+            }
+        })?;
         let plot = dir.join("stack-plot");
         let stack_plot = match plot.is_file() {
             true => Some(trust(&plot)?),

@@ -151,7 +151,8 @@ impl RecordLink {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct RecordingReport {
     pub file: String,
-    /// Messages written per channel.
+    /// Messages written per channel that has any (a reader of the file sees no other: the
+    /// bridge's heartbeats are absent from a run without the fleet).
     pub messages: BTreeMap<String, u64>,
     /// Messages the monitor had to drop per channel (the recorder fell behind).
     pub dropped: BTreeMap<String, u64>,
@@ -452,6 +453,7 @@ fn record(
         messages: CHANNELS
             .iter()
             .zip(counts)
+            .filter(|(_, n)| *n > 0)
             .map(|(c, n)| (c.to_string(), n))
             .collect(),
         dropped: BTreeMap::new(),
