@@ -127,6 +127,31 @@ fn two_stacks_appear_within_2_s_and_the_one_that_safe_stopped_shows_its_reason()
     for want in ["rig-a", "rig-b", "armed", "ControllerDied"] {
         assert!(text.contains(want), "{want} not in\n{text}");
     }
+    // A robot's dashboard, as `top` draws it, fed over Zenoh.
+    let run_a = ra["run"].as_str().unwrap();
+    let (code, out, err) = tools(&[
+        "fleet",
+        "top",
+        "rig-a",
+        run_a,
+        "--for",
+        "2",
+        "--connect",
+        &ea,
+    ]);
+    assert_eq!(code, Some(0), "{err}");
+    let text = String::from_utf8_lossy(&out);
+    // Its header counts the messages it read: 2 s of states and commands at 50 Hz, and the rest.
+    let read: u64 = text
+        .split(" messages; q quits")
+        .next()
+        .and_then(|h| h.rsplit('(').next())
+        .and_then(|n| n.trim().parse().ok())
+        .unwrap_or(0);
+    assert!(
+        read > 50 && text.contains("zenoh rig-a/"),
+        "{read} messages read:\n{text}"
+    );
     a.expect_exit(0, Duration::from_secs(60));
     b.expect_exit(3, Duration::from_secs(60));
     assert_eq!(a.report().run_id, ra["run"].as_str().unwrap());

@@ -151,6 +151,18 @@ enum FleetFetch {
         #[arg(long, value_name = "SECONDS", default_value_t = 5.0)]
         timeout: f64,
     },
+    /// One run's dashboard (`top`'s), fed over Zenoh, printed once as text (COLUMNSxLINES) after
+    /// --for seconds (in the table, Enter on a run opens it live).
+    Top {
+        robot: String,
+        run: String,
+        #[command(flatten)]
+        on: FleetConnect,
+        #[arg(long, value_name = "SIZE", default_value = "120x40")]
+        print: String,
+        #[arg(long = "for", value_name = "SECONDS", default_value_t = 3.0)]
+        for_s: f64,
+    },
 }
 
 fn main() -> ExitCode {
@@ -199,6 +211,17 @@ fn main() -> ExitCode {
             ..
         } => fleet_report(&robot, &run, &on.endpoints(), timeout),
         Command::Fleet {
+            fetch:
+                Some(FleetFetch::Top {
+                    robot,
+                    run,
+                    on,
+                    print,
+                    for_s,
+                }),
+            ..
+        } => fleet_top(&robot, &run, &on.endpoints(), &print, for_s),
+        Command::Fleet {
             fetch: None,
             on,
             print,
@@ -241,16 +264,38 @@ fn fleet_command(connect: &[String], print: Option<u16>, json: bool, for_s: f64)
     }
 }
 
+/// `stack-tools fleet top ROBOT RUN`: its dashboard over Zenoh, once as text.
+fn fleet_top(robot: &str, run: &str, connect: &[String], size: &str, for_s: f64) -> ExitCode {
+    let Ok((w, h)) = parse_size(size) else {
+        return usage_error("--print: a size is COLUMNSxLINES, 20x10 to 1000x1000 (e.g. 120x40)");
+    };
+    if !key_safe(robot) || !key_safe(run) {
+        return usage_error("ROBOT and RUN are names of A-Z, a-z, 0-9, '_' and '-'");
+    }
+    let d = stack_tools::fleet::session(connect)
+        .and_then(|s| stack_tools::fleet::dashboard::snapshot(&s, robot, run, for_s));
+    match d {
+        Ok(d) => {
+            rt::out!("{}", stack_tools::top::render_text(&d, w, h));
+            ExitCode::SUCCESS
+        }
+        Err(e) => usage_error(e),
+    }
+}
+
+/// A robot name or run id as the fleet's keys hold them.
+fn key_safe(s: &str) -> bool {
+    !s.is_empty()
+        && s.len() <= 64
+        && s.bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+}
+
 /// `stack-tools fleet report ROBOT RUN`: the bytes of its report.json on stdout.
 fn fleet_report(robot: &str, run: &str, connect: &[String], timeout: f64) -> ExitCode {
     use ipc_types::fleet::{Query, query_key};
     use std::io::Write as _;
-    let safe = |s: &str| {
-        !s.is_empty()
-            && s.bytes()
-                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
-    };
-    if !safe(robot) || !safe(run) {
+    if !key_safe(robot) || !key_safe(run) {
         return usage_error("ROBOT and RUN are names of A-Z, a-z, 0-9, '_' and '-'");
     }
     let bytes = stack_tools::fleet::session(connect).and_then(|s| {

@@ -3,6 +3,7 @@
 //! report.json fetched from its bridge. A Zenoh peer of its own (no multicast scouting: it reaches
 //! the endpoints it is given, `--connect`), never a part of any stack.
 
+pub mod dashboard;
 pub mod model;
 pub mod view;
 
@@ -27,7 +28,7 @@ pub enum FleetError {
     Terminal(#[source] std::io::Error),
 }
 
-fn zerr(e: impl std::fmt::Display) -> FleetError {
+pub(crate) fn zerr(e: impl std::fmt::Display) -> FleetError {
     FleetError::Zenoh(e.to_string())
 }
 
@@ -88,32 +89,83 @@ fn take(f: &mut Fleet, s: &zenoh::sample::Sample) {
     );
 }
 
-/// The refreshed table on this terminal until `q` (or Esc, or Ctrl-C); redrawn 4 times a second.
-pub fn attach(session: &zenoh::Session) -> Result<(), FleetError> {
+/// What a key asks of the table.
+enum Key {
+    Quit,
+    Up,
+    Down,
+    Open,
+    Back,
+    Nothing,
+}
+
+fn key() -> Key {
     use ratatui::crossterm::event::{self, Event, KeyCode, KeyModifiers};
+    if !event::poll(Duration::from_millis(0)).unwrap_or(false) {
+        return Key::Nothing;
+    }
+    let Ok(Event::Key(k)) = event::read() else {
+        return Key::Nothing;
+    };
+    let ctrl_c = k.code == KeyCode::Char('c') && k.modifiers.contains(KeyModifiers::CONTROL);
+    match k.code {
+        _ if ctrl_c => Key::Quit,
+        KeyCode::Char('q') => Key::Quit,
+        KeyCode::Esc | KeyCode::Backspace => Key::Back,
+        KeyCode::Up | KeyCode::Char('k') => Key::Up,
+        KeyCode::Down | KeyCode::Char('j') => Key::Down,
+        KeyCode::Enter => Key::Open,
+        _ => Key::Nothing,
+    }
+}
+
+/// The refreshed table on this terminal until `q` (or Ctrl-C); redrawn 4 times a second. Up and
+/// down select a run, Enter opens its dashboard (`top`'s, fed over Zenoh), Esc goes back.
+pub fn attach(session: &zenoh::Session) -> Result<(), FleetError> {
     let sub = session
         .declare_subscriber("robot-stack/**")
         .wait()
         .map_err(zerr)?;
     let mut f = Fleet::default();
+    let mut selected = 0usize;
+    // The dashboard open, with the run it shows.
+    let mut open: Option<((String, String), crate::top::Dashboard)> = None;
     let mut terminal = ratatui::init();
     let result = loop {
         let until = Instant::now() + Duration::from_millis(250);
         while let Ok(Some(s)) = sub.recv_timeout(until.saturating_duration_since(Instant::now())) {
             take(&mut f, &s);
+            if let Some((_, d)) = &mut open {
+                dashboard::feed(d, &s);
+            }
         }
         f.age(now_ns());
-        if let Err(e) = terminal.draw(|fr| view::draw(fr, &f)) {
+        selected = selected.min(f.rows.len().saturating_sub(1));
+        let drawn = match &open {
+            Some((_, d)) => terminal.draw(|fr| crate::top::view::draw(fr, d)),
+            None => terminal.draw(|fr| view::draw_selected(fr, &f, Some(selected))),
+        };
+        if let Err(e) = drawn {
             break Err(FleetError::Terminal(e));
         }
-        if event::poll(Duration::from_millis(0)).unwrap_or(false)
-            && let Ok(Event::Key(k)) = event::read()
-        {
-            let ctrl_c =
-                k.code == KeyCode::Char('c') && k.modifiers.contains(KeyModifiers::CONTROL);
-            if matches!(k.code, KeyCode::Char('q') | KeyCode::Esc) || ctrl_c {
-                break Ok(());
+        match key() {
+            Key::Quit => break Ok(()),
+            Key::Back if open.is_some() => open = None,
+            Key::Back => break Ok(()),
+            Key::Up => selected = selected.saturating_sub(1),
+            Key::Down => selected += 1,
+            Key::Open if open.is_none() => {
+                open = f.rows.keys().nth(selected).map(|k| {
+                    let d = crate::top::Dashboard::new(&format!("zenoh {}/{}", k.0, k.1));
+                    (k.clone(), d)
+                });
             }
+            Key::Open | Key::Nothing => {}
+        }
+        if let Some(((robot, run), _)) = &open
+            && !f.rows.contains_key(&(robot.clone(), run.clone()))
+        {
+            open = None;
         }
     };
     ratatui::restore();

@@ -55,10 +55,18 @@ pub fn cells(r: &Row) -> [String; 10] {
 }
 
 pub fn draw(f: &mut Frame, fleet: &Fleet) {
-    let rows = fleet
-        .rows
-        .values()
-        .map(|r| TableRow::new(cells(r).map(Cell::from)));
+    draw_selected(f, fleet, None);
+}
+
+/// The table with row `selected` (in robot and run order) highlighted.
+pub fn draw_selected(f: &mut Frame, fleet: &Fleet, selected: Option<usize>) {
+    let rows = fleet.rows.values().enumerate().map(|(i, r)| {
+        let row = TableRow::new(cells(r).map(Cell::from));
+        match selected == Some(i) {
+            true => row.style(Style::default().add_modifier(Modifier::REVERSED)),
+            false => row,
+        }
+    });
     let widths = [
         Constraint::Length(12),
         Constraint::Length(16),
@@ -72,7 +80,7 @@ pub fn draw(f: &mut Frame, fleet: &Fleet) {
         Constraint::Length(20),
     ];
     let title = format!(
-        " fleet: {} run(s){} (q quits) ",
+        " fleet: {} run(s){} (up/down, Enter: its dashboard, Esc: back, q quits) ",
         fleet.rows.len(),
         if fleet.foreign > 0 {
             format!(", {} foreign samples", fleet.foreign)
