@@ -16,11 +16,7 @@ const MAX_ENDPOINTS: usize = 16;
 impl Fleet {
     pub fn validate(&self) -> Result<(), ConfigError> {
         let r = &self.robot;
-        if r.len() > 64
-            || !r
-                .bytes()
-                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
-        {
+        if !r.is_empty() && !ipc_types::fleet::is_key_safe(r) {
             return Err(err(
                 "fleet.robot",
                 format!(

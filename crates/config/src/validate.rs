@@ -295,6 +295,30 @@ impl Config {
         self.validate_triggers()
     }
 
+    /// Each restart budget (the estimator's, the bridge's): a positive window, at most 1000 restarts.
+    fn validate_restart_budgets(&self) -> Result<(), ConfigError> {
+        let s = &self.safety;
+        for (field, window) in [
+            (
+                "safety.estimator_restart_window_s",
+                s.estimator_restart_window_s,
+            ),
+            ("safety.bridge_restart_window_s", s.bridge_restart_window_s),
+        ] {
+            positive(field, window)?;
+            time_s(field, window)?;
+        }
+        for (field, max) in [
+            ("safety.estimator_max_restarts", s.estimator_max_restarts),
+            ("safety.bridge_max_restarts", s.bridge_max_restarts),
+        ] {
+            if max > 1000 {
+                return Err(err(field, format!("must be at most 1000, got {max}")));
+            }
+        }
+        Ok(())
+    }
+
     /// The data triggers, their warning levels, and the sizes their buffers take.
     fn validate_triggers(&self) -> Result<(), ConfigError> {
         let s = &self.safety;
@@ -339,24 +363,7 @@ impl Config {
             ));
         }
         positive("safety.max_command_force", s.max_command_force)?;
-        for (field, window) in [
-            (
-                "safety.estimator_restart_window_s",
-                s.estimator_restart_window_s,
-            ),
-            ("safety.bridge_restart_window_s", s.bridge_restart_window_s),
-        ] {
-            positive(field, window)?;
-            time_s(field, window)?;
-        }
-        for (field, max) in [
-            ("safety.estimator_max_restarts", s.estimator_max_restarts),
-            ("safety.bridge_max_restarts", s.bridge_max_restarts),
-        ] {
-            if max > 1000 {
-                return Err(err(field, format!("must be at most 1000, got {max}")));
-            }
-        }
+        self.validate_restart_budgets()?;
         if s.dump_cycles == 0 || s.dump_cycles > 100_000 {
             return Err(err("safety.dump_cycles", "must be within 1..=100000"));
         }

@@ -95,19 +95,21 @@ pub fn runs_key(robot: &str) -> String {
 /// Every stream of every robot and run.
 pub const ALL_STREAMS: &str = "robot-stack/*/*/**";
 
+/// Whether `s` may be a robot name or run id in a key: 1 to 64 of A-Z, a-z, 0-9, '_' and '-'.
+pub fn is_key_safe(s: &str) -> bool {
+    !s.is_empty()
+        && s.len() <= 64
+        && s.bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+}
+
 /// A key split into robot, run and stream; None for a key that is not one of ours (or a part that
 /// is not key-safe).
 pub fn parse_stream_key(key: &str) -> Option<(&str, &str, Stream)> {
     let rest = key.strip_prefix(ROOT)?.strip_prefix('/')?;
     let (robot, rest) = rest.split_once('/')?;
     let (run, tail) = rest.split_once('/')?;
-    let safe = |s: &str| {
-        !s.is_empty()
-            && s.len() <= 64
-            && s.bytes()
-                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
-    };
-    (safe(robot) && safe(run)).then_some(())?;
+    (is_key_safe(robot) && is_key_safe(run)).then_some(())?;
     Some((robot, run, Stream::of_suffix(tail)?))
 }
 

@@ -269,7 +269,7 @@ fn fleet_top(robot: &str, run: &str, connect: &[String], size: &str, for_s: f64)
     let Ok((w, h)) = parse_size(size) else {
         return usage_error("--print: a size is COLUMNSxLINES, 20x10 to 1000x1000 (e.g. 120x40)");
     };
-    if !key_safe(robot) || !key_safe(run) {
+    if !ipc_types::fleet::is_key_safe(robot) || !ipc_types::fleet::is_key_safe(run) {
         return usage_error("ROBOT and RUN are names of A-Z, a-z, 0-9, '_' and '-'");
     }
     let d = stack_tools::fleet::session(connect)
@@ -283,19 +283,11 @@ fn fleet_top(robot: &str, run: &str, connect: &[String], size: &str, for_s: f64)
     }
 }
 
-/// A robot name or run id as the fleet's keys hold them.
-fn key_safe(s: &str) -> bool {
-    !s.is_empty()
-        && s.len() <= 64
-        && s.bytes()
-            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
-}
-
 /// `stack-tools fleet report ROBOT RUN`: the bytes of its report.json on stdout.
 fn fleet_report(robot: &str, run: &str, connect: &[String], timeout: f64) -> ExitCode {
     use ipc_types::fleet::{Query, query_key};
     use std::io::Write as _;
-    if !key_safe(robot) || !key_safe(run) {
+    if !ipc_types::fleet::is_key_safe(robot) || !ipc_types::fleet::is_key_safe(run) {
         return usage_error("ROBOT and RUN are names of A-Z, a-z, 0-9, '_' and '-'");
     }
     let bytes = stack_tools::fleet::session(connect).and_then(|s| {

@@ -96,17 +96,6 @@ pub fn draw_selected(f: &mut Frame, fleet: &Fleet, selected: Option<usize>) {
 
 /// The table as text, `width` columns wide (one line per row).
 pub fn render_text(fleet: &Fleet, width: u16) -> String {
-    use ratatui::Terminal;
-    use ratatui::backend::TestBackend;
     let height = (fleet.rows.len() as u16).saturating_add(4).min(1000);
-    let mut t = Terminal::new(TestBackend::new(width, height)).expect("a test backend");
-    let _ = t.draw(|f| draw(f, fleet));
-    let buf = t.backend().buffer();
-    let mut s = String::new();
-    for y in 0..height {
-        let row: String = (0..width).map(|x| buf[(x, y)].symbol()).collect();
-        s += row.trim_end();
-        s.push('\n');
-    }
-    s
+    crate::top::draw_text(width, height, |f| draw(f, fleet))
 }

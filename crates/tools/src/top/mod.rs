@@ -17,8 +17,14 @@ pub use model::Dashboard;
 
 /// The screen of `d` at `width` x `height`, as text (one line per row, trailing spaces cut).
 pub fn render_text(d: &Dashboard, width: u16, height: u16) -> String {
+    draw_text(width, height, |f| view::draw(f, d))
+}
+
+/// What `draw` draws on a screen of `width` x `height`, as text (one line per row, trailing spaces
+/// cut): `top --print`'s and `fleet --print`'s.
+pub fn draw_text(width: u16, height: u16, draw: impl FnOnce(&mut ratatui::Frame)) -> String {
     let mut t = Terminal::new(TestBackend::new(width, height)).expect("a test backend");
-    let _ = t.draw(|f| view::draw(f, d));
+    let _ = t.draw(draw);
     let buf = t.backend().buffer();
     let mut s = String::new();
     for y in 0..height {
