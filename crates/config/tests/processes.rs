@@ -249,3 +249,19 @@ fn the_priority_order_and_the_stall_sources_come_from_the_table() {
         assert_eq!(preempted, l != Loop::Plant && real_time, "{l:?}");
     }
 }
+
+/// `cargo test --workspace` builds a package's binary only for that package's integration tests, and the
+/// system tests start every process's binary: a process crate without a `tests/` test that names its
+/// binary would pass here (where the binaries are built) and fail on a clean clone.
+#[test]
+fn every_processs_crate_has_an_integration_test_that_builds_its_binary() {
+    let crates = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    for p in Process::ALL {
+        let tests = crates.join(p.binary()).join("tests");
+        let named = std::fs::read_dir(&tests)
+            .unwrap_or_else(|e| panic!("{}: {e}", tests.display()))
+            .filter_map(|f| std::fs::read_to_string(f.ok()?.path()).ok())
+            .any(|text| text.contains(&format!("CARGO_BIN_EXE_{}", p.binary())));
+        assert!(named, "no test in {} names its binary", tests.display());
+    }
+}
