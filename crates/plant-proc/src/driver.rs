@@ -59,6 +59,22 @@ impl PlantDriver {
         }
     }
 
+    /// The drive as a recorded running state `state` left it (a re-simulation from a recording):
+    /// the plant resumed there ([`Plant::resume`]), `held` the last valid command, a fresh command
+    /// expected for `state`.
+    pub fn resume(cfg: &Config, state: &PlantState, held: [f64; 2]) -> Self {
+        let [x, v] = [state.x, state.v].map(|a| V2::new(a[0], a[1]));
+        // One reading at arming, then one a tick.
+        let plant = Plant::resume(cfg, state.t, x, v, state.tau, state.seq + 1);
+        PlantDriver {
+            plant,
+            held_command: held,
+            state: *state,
+            since_fresh: 0,
+            timeout_ticks: ms_to_ticks(cfg.safety.command_timeout_ms, cfg.timing.period_ns()),
+        }
+    }
+
     pub fn plant(&self) -> &Plant {
         &self.plant
     }
@@ -262,6 +278,42 @@ mod tests {
 
     fn driver() -> PlantDriver {
         PlantDriver::new(&Config::default(), V2::new(0.075, 0.65))
+    }
+
+    /// A drive resumed from one of its own states goes on as it did, bit for bit; with sensor noise
+    /// on, the force reading draws what it drew (the velocity is resumed from a measured one, so
+    /// the reading is only close).
+    #[test]
+    fn a_drive_resumed_from_its_state_goes_on_as_it_did() {
+        for noise in [None, Some((0.05, 1e-4))] {
+            let mut cfg = Config::default();
+            cfg.scenario.noise = noise.map(|(force_std, velocity_std)| robot_config::SensorNoise {
+                force_std,
+                velocity_std,
+                seed: 7,
+            });
+            let mut a = PlantDriver::new(&cfg, V2::new(0.075, 0.65));
+            let u = |k: u64| [0.5 * (k as f64 * 0.01).sin(), 0.3];
+            for k in 0..300 {
+                let c = answer(&a, u(k));
+                a.tick(on_time(c, 1));
+            }
+            let mut b = PlantDriver::resume(&cfg, a.state(), u(299));
+            for k in 300..400 {
+                let (ca, cb) = (answer(&a, u(k)), answer(&b, u(k)));
+                let (sa, sb) = (*a.tick(on_time(ca, 1)), *b.tick(on_time(cb, 1)));
+                assert_eq!(sa.seq, sb.seq);
+                assert_eq!(sa.t, sb.t);
+                if noise.is_none() {
+                    assert_eq!(sa, sb, "tick {k}");
+                } else if k == 300 {
+                    // The same draw (another would differ by about its 0.05 N std); what is left is
+                    // the environment's damping of the velocity's noise.
+                    let df = (0..2).map(|i| (sa.f_sensor[i] - sb.f_sensor[i]).abs());
+                    assert!(df.fold(0.0, f64::max) < 1e-6, "{sa:?}\n{sb:?}");
+                }
+            }
+        }
     }
 
     fn answer(d: &PlantDriver, u: [f64; 2]) -> Option<CommandIn> {

@@ -321,6 +321,23 @@ impl Plant {
         0.5 * self.v.dot(&(terms.mass * self.v)) + self.model.potential_energy(&terms.pose, p)
     }
 
+    /// The robot as a recorded state left it, for a re-simulation from a recording: simulated time
+    /// `t`, position `x`, velocity `v` (a measured one: with sensor noise on, the true velocity is not
+    /// recorded), the torques `tau` of the period that ended there, running, and the sensor noise
+    /// advanced past the `samples` readings the run had drawn, so that the next reading draws what the
+    /// run's did.
+    pub fn resume(cfg: &Config, t: f64, x: V2, v: V2, tau: [f64; 2], samples: u64) -> Plant {
+        let mut p = Plant::new(cfg, x);
+        (p.t, p.v, p.tau) = (t, v, tau);
+        if let Some(n) = &mut p.noise {
+            let (mut f, mut w) = (V2::zeros(), V2::zeros());
+            for _ in 0..samples {
+                n.apply(&mut f, &mut w);
+            }
+        }
+        p
+    }
+
     /// Teleports the robot (tests and resets only).
     pub fn set_state(&mut self, x: V2, v: V2) {
         self.x = x;

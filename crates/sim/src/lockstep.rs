@@ -82,6 +82,18 @@ pub struct Record {
     pub mode: u8,
 }
 
+/// The cores as a recorded run left them at one state, for a re-simulation from there
+/// (`stack-tools replay --resim`): the drive resumed at that state, the controller and estimator
+/// replayed up to it, the profile in force, and the states the estimator had not drained yet.
+pub struct Resumed {
+    pub driver: PlantDriver,
+    pub controller: AdmittanceController,
+    pub estimator: EnvironmentEstimator,
+    pub profile: ImpedanceProfile,
+    /// Oldest first; fewer than one estimator period.
+    pub pending: Vec<PlantState>,
+}
+
 /// The three cores in lockstep.
 pub struct Lockstep {
     driver: PlantDriver,
@@ -135,6 +147,21 @@ impl Lockstep {
             trip: None,
             command: ControlCommand::new(),
         }
+    }
+
+    /// The lockstep from `r` on, under `cfg`: the next step answers `r.driver`'s state. The
+    /// estimator's shadow (the other method, only recorded) starts afresh, and so do the data
+    /// triggers (their warnings' counts and a command-rate's previous command).
+    pub fn resume(cfg: &Config, r: Resumed, on_trip: OnTrip) -> Lockstep {
+        let mut sim = Lockstep::new(cfg, on_trip);
+        sim.state = *r.driver.state();
+        sim.k = sim.state.seq;
+        sim.driver = r.driver;
+        sim.controller = r.controller;
+        sim.estimator = r.estimator;
+        sim.profile = r.profile;
+        sim.pending.extend(r.pending);
+        sim
     }
 
     /// The first trigger that tripped, if any.

@@ -23,16 +23,33 @@ use robot_config::Config;
 
 use crate::lockstep::Record;
 
+/// A row of data on the time axis: a lockstep record, or a replay's row (`stack-tools replay --out`).
+pub trait Timed {
+    /// Simulated time, s.
+    fn t(&self) -> f64;
+}
+
+impl Timed for Record {
+    fn t(&self) -> f64 {
+        self.t
+    }
+}
+
 /// A series: its legend, its value, whether it is a bound or a limit (drawn thin and dark), and
 /// whether the y range must hold it.
-struct Series<'a> {
+pub struct Series<'a, R = Record> {
     name: String,
-    value: Box<dyn Fn(&Record) -> f64 + 'a>,
+    value: Box<dyn Fn(&R) -> f64 + 'a>,
     bound: bool,
     scales: bool,
 }
 
 fn s<'a>(name: &str, f: impl Fn(&Record) -> f64 + 'a) -> Series<'a> {
+    series(name, f)
+}
+
+/// A data series named `name`, of rows of any kind.
+pub fn series<'a, R>(name: &str, f: impl Fn(&R) -> f64 + 'a) -> Series<'a, R> {
     Series {
         name: name.to_string(),
         value: Box::new(f),
@@ -43,7 +60,7 @@ fn s<'a>(name: &str, f: impl Fn(&Record) -> f64 + 'a) -> Series<'a> {
 
 /// A constant bound or true value; its legend gives its value. The y range is chosen for the data:
 /// a bound far from it is left out of the plot (not of the legend).
-fn line<'a>(name: &str, v: f64) -> Series<'a> {
+fn line<'a, R>(name: &str, v: f64) -> Series<'a, R> {
     Series {
         name: format!("{name} = {v:.3}"),
         value: Box::new(move |_| v),
@@ -53,7 +70,7 @@ fn line<'a>(name: &str, v: f64) -> Series<'a> {
 }
 
 /// A constant limit the y range always holds (the point of the figure is how close the data come).
-fn limit<'a>(name: &str, v: f64) -> Series<'a> {
+fn limit<'a, R>(name: &str, v: f64) -> Series<'a, R> {
     Series {
         scales: true,
         ..line(name, v)
@@ -61,7 +78,7 @@ fn limit<'a>(name: &str, v: f64) -> Series<'a> {
 }
 
 /// A panel: its y label and its series.
-type Panel<'a> = (&'a str, Vec<Series<'a>>);
+pub type Panel<'a, R = Record> = (&'a str, Vec<Series<'a, R>>);
 
 /// Where the start-up plot ends and the steady-state plot begins, s.
 const STARTUP_S: f64 = 2.0;
@@ -77,20 +94,20 @@ fn color(i: usize, bound: bool) -> RGBAColor {
 
 /// The min/max envelope of `f` over `records` in `columns` columns of time from `t0` to `t1`: a
 /// polyline through each column's min and max, so every sample is inside what is drawn.
-fn envelope(
-    records: &[Record],
-    f: &dyn Fn(&Record) -> f64,
+fn envelope<R: Timed>(
+    records: &[R],
+    f: &dyn Fn(&R) -> f64,
     (t0, t1): (f64, f64),
     columns: usize,
 ) -> Vec<(f64, f64)> {
     let mut cols: Vec<Option<(f64, f64)>> = vec![None; columns];
     let width = (t1 - t0).max(1e-12);
-    for r in records.iter().filter(|r| r.t >= t0 && r.t <= t1) {
+    for r in records.iter().filter(|r| r.t() >= t0 && r.t() <= t1) {
         let v = f(r);
         if !v.is_finite() {
             continue;
         }
-        let c = (((r.t - t0) / width) * columns as f64) as usize;
+        let c = (((r.t() - t0) / width) * columns as f64) as usize;
         let c = c.min(columns - 1);
         cols[c] = Some(match cols[c] {
             None => (v, v),
@@ -109,10 +126,10 @@ fn envelope(
 }
 
 /// The y range of the series that scale it over t in [t0, t1], padded.
-fn y_range(records: &[Record], series: &[Series], (t0, t1): (f64, f64)) -> (f64, f64) {
+fn y_range<R: Timed>(records: &[R], series: &[Series<R>], (t0, t1): (f64, f64)) -> (f64, f64) {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for sr in series.iter().filter(|s| s.scales) {
-        for r in records.iter().filter(|r| r.t >= t0 && r.t <= t1) {
+        for r in records.iter().filter(|r| r.t() >= t0 && r.t() <= t1) {
             let v = (sr.value)(r);
             if v.is_finite() {
                 lo = lo.min(v);
@@ -128,10 +145,10 @@ fn y_range(records: &[Record], series: &[Series], (t0, t1): (f64, f64)) -> (f64,
 }
 
 /// One plot of a panel: every series over [t0, t1].
-fn plot(
+fn plot<R: Timed>(
     area: &DrawingArea<BitMapBackend, Shift>,
-    records: &[Record],
-    (ylabel, series): (&str, &[Series]),
+    records: &[R],
+    (ylabel, series): (&str, &[Series<R>]),
     span: (f64, f64),
     caption: &str,
 ) -> Result<()> {
@@ -181,7 +198,7 @@ fn plot(
 }
 
 /// The legend of a panel, in its own strip beside the plots.
-fn legend(area: &DrawingArea<BitMapBackend, Shift>, series: &[Series]) -> Result<()> {
+fn legend<R>(area: &DrawingArea<BitMapBackend, Shift>, series: &[Series<R>]) -> Result<()> {
     for (i, sr) in series.iter().enumerate() {
         let y = 30 + 22 * i as i32;
         let c = color(i, sr.bound);
@@ -200,36 +217,37 @@ fn legend(area: &DrawingArea<BitMapBackend, Shift>, series: &[Series]) -> Result
     Ok(())
 }
 
-/// One figure: stacked panels, each a start-up plot, a steady-state plot and a legend.
-fn figure(
+/// One figure: stacked panels, each a start-up plot (its first 2 s), a steady-state plot and a
+/// legend, over `span` of simulated time.
+pub fn figure<R: Timed>(
     path: &Path,
     title: &str,
-    panels: Vec<Panel>,
-    records: &[Record],
-    t_end: f64,
+    panels: Vec<Panel<R>>,
+    records: &[R],
+    span: (f64, f64),
 ) -> Result<()> {
     ensure_font();
     let (w, h) = (WIDTH, 340 * panels.len() as u32);
     let mut buf = vec![255u8; (w * h * 3) as usize];
-    draw_figure(&mut buf, (w, h), title, panels, records, t_end)?;
+    draw_figure(&mut buf, (w, h), title, panels, records, span)?;
     let png = latency_plot::encode_png(&buf, w, h).map_err(SimError::Plot)?;
     std::fs::write(path, png).map_err(io("writing", path))
 }
 
 /// The figure's panels drawn into the RGB buffer `buf` of `size`.
-fn draw_figure(
+fn draw_figure<R: Timed>(
     buf: &mut [u8],
     size: (u32, u32),
     title: &str,
-    panels: Vec<Panel>,
-    records: &[Record],
-    t_end: f64,
+    panels: Vec<Panel<R>>,
+    records: &[R],
+    (t0, t_end): (f64, f64),
 ) -> Result<()> {
     let root = BitMapBackend::with_buffer(buf, size).into_drawing_area();
     root.fill(&WHITE).map_err(drawing)?;
     let root = root.titled(title, ("sans-serif", 24)).map_err(drawing)?;
     let areas = root.split_evenly((panels.len(), 1));
-    let startup_end = STARTUP_S.min(t_end);
+    let startup_end = (t0 + STARTUP_S).min(t_end);
     for (area, (ylabel, series)) in areas.iter().zip(panels) {
         let w = WIDTH as i32;
         let (left, rest) = area.split_horizontally(w * 22 / 100);
@@ -238,7 +256,7 @@ fn draw_figure(
             &left,
             records,
             (ylabel, &series),
-            (0.0, startup_end),
+            (t0, startup_end),
             "start-up",
         )
         .map_err(drawing)?;
@@ -426,7 +444,7 @@ pub fn write_figures(dir: &Path, cfg: &Config, r: &[Record]) -> Result<Vec<Strin
     figs.extend(tracking_figures(cfg));
     let mut names = Vec::new();
     for (file, title, panels) in figs {
-        figure(&dir.join(file), &title, panels, r, t_end).map_err(drawing)?;
+        figure(&dir.join(file), &title, panels, r, (0.0, t_end)).map_err(drawing)?;
         names.push(file.to_string());
     }
     Ok(names)

@@ -341,6 +341,12 @@ fn a_supervisor_killed_mid_run_leaves_a_readable_recording_and_no_temporary_file
             lost_s < 3.0,
             "kill {i}: the last state read back is {lost_s:.3} s old"
         );
+        // And it replays up to its cut, saying so: every command read back is the cores' own.
+        let r = stack_tools::replay::replay(&bytes, "killed", None).unwrap();
+        assert!(r.cut.is_some(), "kill {i}: {}", r.text());
+        assert!(r.text().contains("the recording is cut"), "{}", r.text());
+        assert!(r.all_equal(), "kill {i}: {}", r.text());
+        assert!(r.controller.compared >= 400, "kill {i}: {}", r.text());
         let hidden = hidden_files(&run.report_dir());
         assert!(hidden.is_empty(), "kill {i}: {hidden:?}");
         // The interval logs were written as the run went: a second or more of intervals is there.

@@ -170,6 +170,38 @@ fn a_what_if_names_where_the_commands_depart_and_an_unchanged_config_does_not() 
     assert_eq!(code, Some(1), "{out}{err}");
     let r: serde_json::Value = serde_json::from_str(&out).unwrap();
     let d = &r["controller"]["first_divergence"];
+    // With --out, each command beside its recording: the recorded column is the recording's, the
+    // replayed one departs where the replay said.
+    let side = scratch(&prefix).join("side");
+    let (code, _, err) = replay_cli(&[
+        dir.to_str().unwrap(),
+        "--with",
+        changed.to_str().unwrap(),
+        "--out",
+        side.to_str().unwrap(),
+    ]);
+    assert_eq!(code, Some(1), "{err}");
+    let csv = std::fs::read_to_string(side.join("commands.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(
+        rows.len() as u64,
+        r["controller"]["compared"].as_u64().unwrap()
+    );
+    let (_, rec) = recording_of(&dir);
+    let first = rows
+        .iter()
+        .position(|c| c[2] != c[4] || c[3] != c[5])
+        .unwrap();
+    assert_eq!(rows[first][0], d["seq"].to_string(), "{:?}", rows[first]);
+    assert_eq!(
+        rows[first][2].parse::<f64>().unwrap(),
+        rec.commands[first].output.u[0]
+    );
+    assert!(side.join("commands.png").exists());
     assert!(d["field"].as_str().is_some(), "{out}");
     assert!(
         r["controller"]["equal"].as_u64().unwrap()
@@ -294,4 +326,74 @@ fn a_run_that_safe_stops_replays_the_same_trip_at_the_same_tick_with_the_same_va
             );
         }
     }
+}
+
+/// `--resim 10` of a 12 s `default` run: the lockstep, started from the recorded state at 10 s with
+/// the controller and estimator replayed up to it, stays within 1e-6 m of the recording for a second
+/// (unless the recorded run missed a command there: the plant then held the last one, which the
+/// lockstep never does; it must not depart before that miss). A changed gain departs; --out writes
+/// the ticks side by side and refuses a directory that is there; a T past the end is refused.
+#[test]
+fn a_resim_from_10_s_stays_within_a_micrometre_for_a_second_and_a_changed_gain_departs() {
+    let _g = serial();
+    let (dir, _run) = recorded_run("resim", &["--duration", "12"]);
+    let d = dir.to_str().unwrap();
+    let (code, out, err) = replay_cli(&[d, "--resim", "10", "--for", "1", "--json"]);
+    let r: serde_json::Value = serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {err}"));
+    let (_, rec) = recording_of(&dir);
+    let from = r["from_seq"].as_u64().unwrap();
+    let misses = |s: u64| {
+        rec.states
+            .range(..=s)
+            .next_back()
+            .map(|(_, s)| s.missed_commands)
+    };
+    let first_miss = (from..from + 1000).find(|s| misses(*s) > misses(from));
+    assert!(
+        (9.999..10.001).contains(&r["from_t"].as_f64().unwrap()),
+        "{out}"
+    );
+    match first_miss {
+        None => {
+            assert_eq!(code, Some(0), "{out}{err}");
+            assert!(
+                r["max_deviation_first_s_m"].as_f64().unwrap() <= 1e-6,
+                "{out}"
+            );
+            assert!(r["compared"].as_u64().unwrap() >= 900, "{out}");
+        }
+        Some(m) => {
+            let departs = r["departs"]["seq"].as_u64().unwrap_or(u64::MAX);
+            assert!(
+                departs >= m,
+                "departs at {departs}, before the miss at {m}: {out}"
+            );
+        }
+    }
+    // A larger K_1 (30): closed loop, the robot goes elsewhere.
+    let prefix = unique_prefix("resimc");
+    let k1 = write_config(&prefix, "k1.toml", "[controller]\nk1 = [60.0, 60.0]\n");
+    let out_dir = scratch(&prefix).join("side");
+    let (code, text, err) = replay_cli(&[
+        d,
+        "--resim",
+        "10",
+        "--with",
+        k1.to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert_eq!(code, Some(1), "{text}{err}");
+    assert!(text.contains("departs from the recording at seq"), "{text}");
+    let csv = std::fs::read_to_string(out_dir.join("resim.csv")).unwrap();
+    assert!(csv.starts_with("seq,t_s,x_recorded"), "{csv:.200}");
+    assert!(csv.lines().count() > 900, "{} lines", csv.lines().count());
+    assert!(out_dir.join("resim.png").exists());
+    let (code, _, err) = replay_cli(&[d, "--resim", "10", "--out", out_dir.to_str().unwrap()]);
+    assert_eq!(code, Some(2), "an existing --out is refused: {err}");
+    assert!(err.contains("does not exist"), "{err}");
+    let (code, _, err) = replay_cli(&[d, "--resim", "99"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("no state at or after 99"), "{err}");
+    let _ = std::fs::remove_dir_all(scratch(&prefix));
 }

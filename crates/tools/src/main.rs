@@ -7,6 +7,8 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use rt::cli::usage_error;
 
+mod replay_cli;
+
 /// The robot stack's tools beside a run: two reports side by side with gates for CI (`compare`), the
 /// terminal dashboard of a live run or a recording (`top`), and a recording re-run through the
 /// cores (`replay`). Exit codes: 0 done; 1 a gate was crossed, or a replay diverged; 2 invalid
@@ -72,30 +74,7 @@ enum Command {
         #[arg(long = "for", value_name = "SECONDS", default_value_t = 3.0)]
         for_s: f64,
     },
-    /// Re-run a recording through the same pure cores the processes run, with the config it
-    /// carries, and compare what they compute with what was recorded, bit for bit: the controller
-    /// (each recorded state and the profile in force, then the command). Prints per core the
-    /// messages compared, equal, and the first divergence (tick, field, recorded and replayed
-    /// values, the tick's inputs). Exit 0 when all are equal, 1 on a divergence, 2 on a recording
-    /// that cannot be replayed (saying what is missing).
-    Replay {
-        /// A report directory (its run.mcap) or a recording.
-        recording: PathBuf,
-        /// A what-if: this TOML merged over the recorded config (tables merge, values replace),
-        /// open loop on the recorded states; the first divergence is where the command stream
-        /// departs.
-        #[arg(long = "with", value_name = "FILE.toml")]
-        with: Option<PathBuf>,
-        /// Print the result as JSON on stdout instead of the text.
-        #[arg(long)]
-        json: bool,
-        /// Cut the window T0..T1 (or ..T1; seconds from the recording's first message) into a new
-        /// recording FILE that replays on its own (what the cores read from the start, every
-        /// channel within the window), then replay that: an incident kept as a test (drop it into
-        /// crates/system-tests/incidents/). FILE must not exist.
-        #[arg(long, num_args = 2, value_names = ["T0..T1", "FILE"], conflicts_with = "with")]
-        export: Vec<String>,
-    },
+    Replay(replay_cli::ReplayArgs),
     /// Every robot and run on Zenoh (each stack's bridge: `supervisor run --zenoh`), as a table
     /// refreshed 4 times a second: robot, run, preset, state, the age of the newest status, the
     /// rate, missed commands, the worst wake-up, the last safe stop and its reason, the gaps in the
@@ -191,15 +170,7 @@ fn main() -> ExitCode {
             print,
             for_s,
         } => top_command(&addr, from.as_deref(), print.as_deref(), for_s),
-        Command::Replay {
-            recording,
-            with,
-            json,
-            export,
-        } => match export.as_slice() {
-            [window, file] => export_command(&recording, window, Path::new(file), json),
-            _ => replay_command(&recording, with.as_deref(), json),
-        },
+        Command::Replay(a) => replay_cli::run(&a),
         Command::Fleet {
             fetch:
                 Some(FleetFetch::Report {
@@ -434,63 +405,6 @@ fn top_command(addr: &str, from: Option<&Path>, print: Option<&str>, for_s: f64)
         }
         Err(e) => usage_error(e),
     }
-}
-
-/// `stack-tools replay`: 0 all equal, 1 a divergence, 2 a recording (or a what-if) it cannot use.
-fn replay_command(path: &Path, with: Option<&Path>, json: bool) -> ExitCode {
-    use stack_tools::replay;
-    let what_if = match with {
-        None => None,
-        Some(p) => {
-            match robot_config::untrusted::read_text(p, robot_config::untrusted::CONFIG_LIMIT) {
-                Ok(text) => Some((text, p.display().to_string())),
-                Err(e) => return usage_error(format!("--with {}: {e}", p.display())),
-            }
-        }
-    };
-    let report = replay::read(path).and_then(|(source, bytes)| {
-        let w = what_if.as_ref().map(|(t, n)| (t.as_str(), n.as_str()));
-        replay::replay(&bytes, &source, w)
-    });
-    match report {
-        Ok(r) => {
-            if json {
-                rt::out!(
-                    "{}",
-                    serde_json::to_string_pretty(&r).expect("a report serializes")
-                );
-            } else {
-                rt::out!("{}", r.text());
-            }
-            if r.all_equal() {
-                ExitCode::SUCCESS
-            } else {
-                ExitCode::from(1)
-            }
-        }
-        Err(e) => usage_error(e),
-    }
-}
-
-/// `stack-tools replay --export`: the cut written, then replayed (its exit code is the replay's).
-fn export_command(path: &Path, window: &str, out: &Path, json: bool) -> ExitCode {
-    use stack_tools::replay;
-    let w: replay::export::Window = match window.parse() {
-        Ok(w) => w,
-        Err(e) => return usage_error(format!("--export {window}: {e}")),
-    };
-    let done = replay::read(path)
-        .and_then(|(source, bytes)| replay::export::export(&bytes, &source, w, out));
-    match done {
-        Ok(e) => rt::say!(
-            "stack-tools: {} messages, {} bytes written to {}",
-            e.messages,
-            e.bytes,
-            out.display()
-        ),
-        Err(e) => return usage_error(e),
-    }
-    replay_command(out, None, json)
 }
 
 /// `COLUMNSxLINES`, each within 20..=1000 / 10..=1000.

@@ -7,7 +7,7 @@ use robot_config::Config;
 use serde::Serialize;
 
 use super::compare::{Field, first_difference};
-use super::recording::{RecordedCommand, Recording};
+use super::recording::{RecordedCommand, RecordedProfile, Recording};
 
 /// A command's control fields, by name, as they are recorded.
 pub const FIELDS: [Field<ControllerOutput>; 8] = [
@@ -70,11 +70,45 @@ fn describe(i: &ControllerInput) -> String {
 /// in the recording. After a divergence the replayed controller's state differs from the recorded
 /// one's, so what follows is counted (`equal`), not named.
 pub fn replay(rec: &Recording, cfg: &Config) -> ControllerReplay {
+    replay_to(rec, cfg, u64::MAX, false).report
+}
+
+/// The controller replayed up to a state: what the replay found, the controller as it stood, the
+/// last command replayed and the profile it used.
+pub struct ReplayedTo {
+    pub report: ControllerReplay,
+    pub controller: AdmittanceController,
+    pub last_command: Option<RecordedCommand>,
+    pub last_profile: Option<RecordedProfile>,
+    /// Each replayed command beside its recording (kept when asked for).
+    pub rows: Vec<CommandRow>,
+}
+
+/// One command, recorded and replayed (None: the replayed controller sent none).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CommandRow {
+    pub seq: u64,
+    pub t: f64,
+    pub recorded: ControllerOutput,
+    pub replayed: Option<ControllerOutput>,
+}
+
+impl sim::plots::Timed for CommandRow {
+    fn t(&self) -> f64 {
+        self.t
+    }
+}
+
+/// The controller as it stood when the state of seq `before` came: its commands to the states before
+/// it replayed, as [`replay`] does them (`keep_rows`: each beside its recording).
+pub fn replay_to(rec: &Recording, cfg: &Config, before: u64, keep_rows: bool) -> ReplayedTo {
     let mut controller = AdmittanceController::new(cfg);
     let mut r = ControllerReplay::default();
     let (mut last_published, mut then) = (0, None);
-    for c in &rec.commands {
+    let (mut last_command, mut last_profile, mut rows) = (None, None, Vec::new());
+    for c in rec.commands.iter().take_while(|c| c.seq < before) {
         let used = c.impedance_seq.and_then(|s| rec.profile_used(s, then));
+        (last_command, last_profile) = (Some(*c), used.copied());
         if let Some(why) = missing(rec, c, last_published, used.is_some()) {
             r.gap = Some(Gap {
                 published: c.published,
@@ -87,6 +121,14 @@ pub fn replay(rec: &Recording, cfg: &Config) -> ControllerReplay {
         let state = rec.states[&c.seq];
         let replayed = used.and_then(|p| controller.step(&state.input, &p.profile));
         r.compared += 1;
+        if keep_rows {
+            rows.push(CommandRow {
+                seq: c.seq,
+                t: state.input.t,
+                recorded: c.output,
+                replayed,
+            });
+        }
         let injected = c.output.u.iter().all(|u| u.is_nan());
         let difference = match &replayed {
             Some(out) => first_difference(&FIELDS, &c.output, out, injected.then_some("u")),
@@ -112,7 +154,13 @@ pub fn replay(rec: &Recording, cfg: &Config) -> ControllerReplay {
             }
         }
     }
-    r
+    ReplayedTo {
+        report: r,
+        controller,
+        last_command,
+        last_profile,
+        rows,
+    }
 }
 
 /// Why command `c` cannot be replayed from `rec` (`after`: the previous command's count; `found`:

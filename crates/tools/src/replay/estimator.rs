@@ -56,10 +56,26 @@ impl Cores {
 /// Replays the estimator of `rec` with `cfg`, up to the first profile whose inputs are not in the
 /// recording.
 pub fn replay(rec: &Recording, cfg: &Config) -> EstimatorReplay {
+    replay_to(rec, cfg, u64::MAX).0
+}
+
+/// The estimator as it stood when the state of seq `before` came: its profiles whose states all came
+/// before it replayed (as [`replay`] does them). What that replay found, the estimator (None before
+/// its first profile) and the seq of the last state it drained.
+pub fn replay_to(
+    rec: &Recording,
+    cfg: &Config,
+    before: u64,
+) -> (EstimatorReplay, Option<EnvironmentEstimator>, Option<u64>) {
     let mut r = EstimatorReplay::default();
     let mut cores: Option<Cores> = None;
     let mut previous: Option<&RecordedProfile> = None;
-    for p in &rec.profiles {
+    let mut drained = None;
+    let within = |p: &&RecordedProfile| {
+        let last = p.profile.last_state_seq;
+        last == u64::MAX || last < before
+    };
+    for p in rec.profiles.iter().take_while(within) {
         let c = match (cores.as_mut(), previous) {
             (Some(c), Some(prev)) if p.epoch == prev.epoch => c,
             _ => {
@@ -103,9 +119,12 @@ pub fn replay(rec: &Recording, cfg: &Config) -> EstimatorReplay {
                 })
             }
         }
+        if p.profile.first_state_seq != u64::MAX {
+            drained = Some(p.profile.last_state_seq);
+        }
         previous = Some(p);
     }
-    r
+    (r, cores.map(|c| c.estimator), drained)
 }
 
 /// How the process table restarts the estimator.

@@ -61,11 +61,7 @@ pub fn export(bytes: &[u8], source: &str, w: Window, out: &Path) -> Result<Expor
         path: out.display().to_string(),
         source: e,
     };
-    let file = std::fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .open(out)
-        .map_err(io)?;
+    let file = create_new(out).map_err(io)?;
     // Offline, so compressed hard: a fixture in a repository should be small.
     let mut writer = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
@@ -137,4 +133,12 @@ fn copy_records(
         }
     }
     Ok(())
+}
+
+/// A new file at `path`: refused when anything is there (a link included: none is followed).
+pub fn create_new(path: &Path) -> std::io::Result<std::fs::File> {
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(path)
 }

@@ -1,14 +1,17 @@
 //! `stack-tools replay RUN_DIR|FILE.mcap`: a recording re-run through the same pure cores the
 //! processes run, with the config it recorded, and what they compute compared with what was
-//! recorded, bit for bit: the controller, the estimator and the supervisor's data triggers; and an
-//! incident cut into a small recording that replays on its own (`export`). Not yet: `--resim`
-//! (issue 30).
+//! recorded, bit for bit: the controller, the estimator and the supervisor's data triggers; a
+//! what-if (`--with`) and a closed-loop resimulation from a time T (`resim`), each written beside the
+//! recording with `--out` (`side_by_side`); and an incident cut into a small recording that replays on
+//! its own (`export`).
 
 pub mod compare;
 pub mod controller;
 pub mod estimator;
 pub mod export;
 pub mod recording;
+pub mod resim;
+pub mod side_by_side;
 pub mod triggers;
 
 use std::path::Path;
@@ -47,6 +50,12 @@ pub enum ReplayError {
         path: String,
         #[source]
         source: std::io::Error,
+    },
+    #[error("{path}: {source}")]
+    Resim {
+        path: String,
+        #[source]
+        source: resim::ResimError,
     },
     #[error("{path}: {source}")]
     Config {
@@ -238,11 +247,7 @@ pub fn replay(
     source: &str,
     with: Option<(&str, &str)>,
 ) -> Result<ReplayReport, ReplayError> {
-    let rec = Recording::read(bytes).map_err(|e| ReplayError::NotARecording {
-        path: source.to_string(),
-        source: e,
-    })?;
-    let cfg = config_of(&rec, source, with)?;
+    let (rec, cfg) = recording_and_config(bytes, source, with)?;
     Ok(ReplayReport {
         source: source.to_string(),
         recorded_by: rec.program_version.clone(),
@@ -253,6 +258,45 @@ pub fn replay(
         not_replayed: not_replayed(),
         cut: rec.cut.clone(),
         unreadable: rec.unreadable,
+    })
+}
+
+/// The recording `bytes` (named `source`) and the config its cores run with (`with` over it).
+fn recording_and_config(
+    bytes: &[u8],
+    source: &str,
+    with: Option<(&str, &str)>,
+) -> Result<(Recording, Config), ReplayError> {
+    let rec = Recording::read(bytes).map_err(|e| ReplayError::NotARecording {
+        path: source.to_string(),
+        source: e,
+    })?;
+    let cfg = config_of(&rec, source, with)?;
+    Ok((rec, cfg))
+}
+
+/// The controller's commands of the recording `bytes`, replayed with `with` over its config, each
+/// beside its recording (what `--with --out` writes).
+pub fn command_rows(
+    bytes: &[u8],
+    source: &str,
+    with: Option<(&str, &str)>,
+) -> Result<Vec<controller::CommandRow>, ReplayError> {
+    let (rec, cfg) = recording_and_config(bytes, source, with)?;
+    Ok(controller::replay_to(&rec, &cfg, u64::MAX, true).rows)
+}
+
+/// The recording `bytes` resimulated from `opt.at_s` with `with` over its config.
+pub fn resim(
+    bytes: &[u8],
+    source: &str,
+    with: Option<(&str, &str)>,
+    opt: resim::ResimOptions,
+) -> Result<(resim::ResimReport, Vec<resim::ResimRow>), ReplayError> {
+    let (rec, cfg) = recording_and_config(bytes, source, with)?;
+    resim::resim(&rec, &cfg, opt).map_err(|e| ReplayError::Resim {
+        path: source.to_string(),
+        source: e,
     })
 }
 
