@@ -397,3 +397,105 @@ fn a_resim_from_10_s_stays_within_a_micrometre_for_a_second_and_a_changed_gain_d
     assert!(err.contains("no state at or after 99"), "{err}");
     let _ = std::fs::remove_dir_all(scratch(&prefix));
 }
+
+/// A copy of `bytes` as a file at `out`: every attachment, metadata record and message, each message
+/// through `edit` (None: left out; Some: its new data).
+fn rewrite(bytes: &[u8], out: &Path, mut edit: impl FnMut(&mcap::Message, u64) -> Option<Vec<u8>>) {
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(
+        std::fs::File::create_new(out).unwrap(),
+    ))
+    .unwrap();
+    for record in mcap::read::LinearReader::new(bytes).unwrap() {
+        match record.unwrap() {
+            mcap::records::Record::Attachment { header, data, .. } => w
+                .attach(&mcap::Attachment {
+                    log_time: header.log_time,
+                    create_time: header.create_time,
+                    name: header.name,
+                    media_type: header.media_type,
+                    data,
+                })
+                .unwrap(),
+            mcap::records::Record::Metadata(m) => w.write_metadata(&m).unwrap(),
+            _ => {}
+        }
+    }
+    let mut seen = std::collections::HashMap::new();
+    for m in mcap::MessageStream::new(bytes).unwrap() {
+        let m = m.unwrap();
+        let k = seen.entry(m.channel.topic.clone()).or_insert(0u64);
+        *k += 1;
+        if let Some(data) = edit(&m, *k - 1) {
+            w.write(&mcap::Message {
+                data: data.into(),
+                ..m
+            })
+            .unwrap();
+        }
+    }
+    w.finish().unwrap();
+}
+
+/// A recorded protobuf message, decoded through its channel's schema.
+fn decoded(m: &mcap::Message) -> prost_reflect::DynamicMessage {
+    let s = m.channel.schema.as_ref().unwrap();
+    let pool = prost_reflect::DescriptorPool::decode(&s.data[..]).unwrap();
+    let desc = pool.get_message_by_name(&s.name).unwrap();
+    prost_reflect::DynamicMessage::decode(desc, &m.data[..]).unwrap()
+}
+
+/// A recorded message decoded, changed by `f` and encoded again.
+fn altered(m: &mcap::Message, f: impl FnOnce(&mut prost_reflect::DynamicMessage)) -> Vec<u8> {
+    let mut v = decoded(m);
+    f(&mut v);
+    prost::Message::encode_to_vec(&v)
+}
+
+/// Files, not structures: a copy of run.mcap with one command's adaptive gain altered in its last bit
+/// names that command's tick and field (exit 1); a copy with one state left out names the gap (the
+/// controller and the estimator stop there), exit 0 up to it.
+#[test]
+fn a_file_with_one_command_altered_in_its_last_bit_or_one_state_removed_is_named() {
+    let _g = serial();
+    let (dir, _run) = recorded_run("replayfile", &["--duration", "3"]);
+    let (bytes, rec) = recording_of(&dir);
+    let scratch = scratch(&unique_prefix("replayfilec"));
+    let k = rec.commands.len() as u64 / 2;
+    let target = rec.commands[k as usize];
+    let flipped = scratch.join("flipped.mcap");
+    rewrite(&bytes, &flipped, |m, i| {
+        Some(match m.channel.topic.as_str() {
+            "/controller/command" if i == k => altered(m, |v| {
+                let mut g = target.output.adaptive_gain;
+                g[1] = f64::from_bits(g[1].to_bits() ^ 1);
+                let list = g.map(prost_reflect::Value::F64).to_vec();
+                v.set_field_by_name("adaptive_gain", prost_reflect::Value::List(list));
+            }),
+            _ => m.data.to_vec(),
+        })
+    });
+    let (code, out, err) = replay_cli(&[flipped.to_str().unwrap(), "--json"]);
+    assert_eq!(code, Some(1), "{out}{err}");
+    let r: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let d = &r["controller"]["first_divergence"];
+    assert_eq!(d["seq"], target.seq, "{out}");
+    assert_eq!(d["field"], "adaptive_gain[1]", "{out}");
+    assert_eq!(
+        r["controller"]["equal"].as_u64().unwrap() + 1,
+        r["controller"]["compared"].as_u64().unwrap()
+    );
+
+    let removed = scratch.join("removed.mcap");
+    rewrite(&bytes, &removed, |m, _| {
+        let is_target = m.channel.topic == "/plant/state"
+            && decoded(m).get_field_by_name("seq").and_then(|s| s.as_u64()) == Some(target.seq);
+        (!is_target).then(|| m.data.to_vec())
+    });
+    let (code, out, err) = replay_cli(&[removed.to_str().unwrap()]);
+    assert_eq!(code, Some(0), "a gap is no divergence: {out}{err}");
+    assert!(
+        out.contains(&format!("state of seq {}", target.seq)),
+        "{out}"
+    );
+    let _ = std::fs::remove_dir_all(&scratch);
+}
