@@ -43,10 +43,8 @@ fn nominal_5_s_run_tracks_reports_every_metric_and_leaves_nothing() {
     let r = run.report();
     assert_eq!(r.outcome, "completed");
     assert!(r.safe_stop.is_none(), "{:?}", r.safe_stop);
-    let states = r.counts.states_received as f64;
-    let commands = r.counts.commands_received as f64;
-    assert!((4500.0..=5600.0).contains(&states), "states {states}");
-    assert!((4500.0..=5600.0).contains(&commands), "commands {commands}");
+    // Every executed period's state and command, judged against the stalls the run measured.
+    assert_periods_counted(&r, 2.5);
     for m in METRICS {
         assert!(r.metrics[m].count > 0, "{m} empty");
     }
@@ -218,13 +216,9 @@ fn two_runs_with_different_prefixes_do_not_see_each_other() {
     );
     for r in [&ra, &rb] {
         let rep = r.report();
-        let states = rep.counts.states_received as f64;
-        // One plant's states only: a run that saw the other's plant would count about twice as many.
-        assert!(
-            (2500.0..=3500.0).contains(&states),
-            "{}: {states} states",
-            r.prefix
-        );
+        // One plant's states only: a run that saw the other's plant would count about twice as many
+        // as its own plant's executed ticks.
+        assert_periods_counted(&rep, 1.5);
         assert_eq!(rep.counts.version_mismatches, 0);
         assert!(rep.safe_stop.is_none());
     }
@@ -348,7 +342,7 @@ fn a_run_starts_at_once_after_the_previous_supervisor_was_sigkilled() {
     let mut second = Run::start(&prefix, &["--duration", "2"]);
     let st = second.wait(Duration::from_secs(30));
     assert_eq!(st.code(), Some(0), "{}", second.stderr());
-    assert!(second.report().counts.states_received > 1500);
+    assert_periods_counted(&second.report(), 1.0);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
 
@@ -366,7 +360,7 @@ fn without_real_time_privileges_the_run_works_and_says_it_was_not_real_time() {
     let r = run.report();
     assert!(!r.realtime.real_time);
     assert!(!r.realtime.loops[Loop::Plant].sched_fifo);
-    assert!(r.counts.states_received > 1500);
+    assert_periods_counted(&r, 1.0);
     assert!(run.stdout().contains("NOT real-time"), "{}", run.stdout());
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
@@ -472,13 +466,7 @@ fn the_paper_preset_runs_in_real_time_at_10_khz() {
     assert_eq!(r.timing.phase_us[Loop::Monitor], Some(50.0));
     // One state per executed 100 us tick (a stall of the machine pauses the robot: fewer ticks, and
     // simulated time behind by as much), and none lost on the way.
-    let states = r.counts.states_received as f64;
-    assert!(
-        (states - r.timing.sim_time_s * 1e4).abs() < 50.0,
-        "{states} states for {} s",
-        r.timing.sim_time_s
-    );
-    assert!(r.timing.sim_time_s > 2.5, "{:?}", r.timing);
+    assert_periods_counted(&r, 2.5);
     assert_eq!(r.counts.lost_states, 0);
     // Misses are counted, and few (measured 0.5 %).
     assert_few_misses_and_tracks(&r, 0.1);

@@ -266,6 +266,41 @@ pub fn safe_stop_reason(rep: &RunReport) -> &str {
     rep.safe_stop.as_ref().map_or("none", |s| s.reason.as_str())
 }
 
+/// A run's periods counted against what the run itself measured, never against wall time alone (a
+/// stall of the machine or of the plant's CPU pauses the robot under `timing.overrun = "pause"`):
+/// one state received per executed plant tick (its simulated time over the period, from before the
+/// arming), less the states the supervisor counted lost; and a command for every tick from the arming
+/// to the duration's end but those the stalls and overruns the run measured took, with a margin. `min_s`: the
+/// simulated time the run must reach at least. The executed ticks, for the caller's own checks.
+pub fn assert_periods_counted(r: &RunReport, min_s: f64) -> f64 {
+    let (c, t) = (&r.counts, &r.timing);
+    let rate = 1e6 / t.period_us;
+    let ticks = t.sim_time_s * rate;
+    let states = (c.states_received + c.lost_states) as f64;
+    assert!(
+        (states - ticks).abs() <= 0.01 * ticks + 5.0,
+        "{states} states (with the lost) for {ticks:.0} executed ticks: {c:?}"
+    );
+    let stalled_s = r.stalls.total_ms / 1e3 + c.plant_overruns as f64 / rate;
+    // Commands come from the arming to the duration's end (the shutdown's brake asks for none).
+    let commanded_s = r.requested_duration_s.min(r.armed_duration_s);
+    let armed_ticks = (commanded_s - stalled_s - 0.05) * rate;
+    let commands = (c.commands_received + c.lost_commands) as f64;
+    assert!(
+        commands >= 0.98 * armed_ticks - 5.0 && commands <= states + 5.0,
+        "{commands} commands (with the lost) for {states} states, {commanded_s:.3} s commanded of \
+         which the run measured {stalled_s:.3} s stalled: {c:?} {:?}",
+        r.stalls
+    );
+    assert!(
+        t.sim_time_s >= min_s,
+        "simulated {} s of {} s armed",
+        t.sim_time_s,
+        r.armed_duration_s
+    );
+    ticks
+}
+
 /// Runs `supervisor run <args>` under a fresh prefix to its end. Returns the run (for its report and
 /// output) and its exit code. No retry: under `timing.overrun = "pause"` a stall of the machine trips
 /// nothing, so a nominal run must pass through it.
