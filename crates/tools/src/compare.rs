@@ -34,6 +34,25 @@ pub struct Compared {
     pub forced_stop: u64,
     #[serde(default, deserialize_with = "present")]
     pub safe_stop: bool,
+    #[serde(default)]
+    pub realtime: ComparedRealtime,
+    #[serde(default)]
+    pub metadata: ComparedMetadata,
+}
+
+#[derive(Debug, Default, Deserialize)]
+pub struct ComparedRealtime {
+    /// Every loop got SCHED_FIFO and the memory was locked.
+    #[serde(default)]
+    pub real_time: bool,
+}
+
+#[derive(Debug, Default, Deserialize)]
+pub struct ComparedMetadata {
+    #[serde(default)]
+    pub kernel_release: String,
+    #[serde(default)]
+    pub cpu_model: String,
 }
 
 #[derive(Debug, Deserialize)]
@@ -172,13 +191,14 @@ impl std::str::FromStr for Threshold {
             why: why.to_string(),
         };
         let (left, right) = s.split_once('>').ok_or_else(|| bad(USAGE))?;
-        let right = right.trim();
-        let Some((metric, percentile)) = left.split_once(':') else {
+        let (left, right) = (left.trim(), right.trim());
+        let Some((metric, percentile)) = left.split_once(':').map(|(m, p)| (m.trim(), p.trim()))
+        else {
             let limit = right
                 .parse()
                 .map_err(|_| bad("a count's limit is a whole number, e.g. missed_commands>0"))?;
             return Ok(Threshold::Count {
-                count: left.trim().to_string(),
+                count: left.to_string(),
                 limit,
             });
         };
@@ -209,6 +229,62 @@ impl std::str::FromStr for Threshold {
             ratio,
         })
     }
+}
+
+impl std::fmt::Display for Threshold {
+    /// The gate as `--fail-if` takes it.
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        match self {
+            Threshold::Ratio {
+                metric,
+                percentile,
+                ratio,
+            } => write!(f, "{metric}:{percentile}>{ratio}"),
+            Threshold::Absolute {
+                metric,
+                percentile,
+                limit_ns,
+            } => write!(f, "{metric}:{percentile}>{}us", limit_ns / 1e3),
+            Threshold::Count { count, limit } => write!(f, "{count}>{limit}"),
+        }
+    }
+}
+
+/// What makes two comparable runs measure different things, each as a sentence: one real-time and
+/// the other not, another kernel, another CPU model. Said, never refused.
+pub fn cautions(a: &Compared, b: &Compared) -> Vec<String> {
+    use rt::text::field;
+    let mut c = Vec::new();
+    let rt = |x: &Compared| {
+        if x.realtime.real_time {
+            "real-time"
+        } else {
+            "NOT real-time"
+        }
+    };
+    if a.realtime.real_time != b.realtime.real_time {
+        c.push(format!(
+            "A is {}, B is {}: their latencies measure different schedulers",
+            rt(a),
+            rt(b)
+        ));
+    }
+    let (ma, mb) = (&a.metadata, &b.metadata);
+    if ma.kernel_release != mb.kernel_release {
+        c.push(format!(
+            "kernel: A {}, B {}",
+            field(&ma.kernel_release),
+            field(&mb.kernel_release)
+        ));
+    }
+    if ma.cpu_model != mb.cpu_model {
+        c.push(format!(
+            "CPU model: A {}, B {}",
+            field(&ma.cpu_model),
+            field(&mb.cpu_model)
+        ));
+    }
+    c
 }
 
 /// The count `name` of a report (see [`Threshold::Count`]); None for an unknown name.
@@ -291,26 +367,79 @@ pub fn ratios(a: &Compared, b: &Compared) -> Ratios {
     out
 }
 
-/// The table of a comparison, values in us.
-pub fn table(r: &Ratios) -> String {
+/// The table of a comparison, values in us, with each metric's sample counts in A and B.
+pub fn table(r: &Ratios, a: &Compared, b: &Compared) -> String {
     let us = |ns: u64| format!("{:.1}", ns as f64 / 1e3);
+    let n = |x: &Compared, m: &str| x.metrics.0.get(m).map_or(0, |p| p.count).to_string();
     let rows = r.iter().flat_map(|(m, row)| {
+        let (na, nb) = (n(a, m), n(b, m));
         PERCENTILES.into_iter().map(move |name| {
-            let (a, b, ratio) = row[name];
+            let (va, vb, ratio) = row[name];
             let ratio = ratio.map_or("-".to_string(), |x| format!("{x:.3}"));
-            [m.to_string(), name.to_string(), us(a), us(b), ratio]
+            let (na, nb) = (na.clone(), nb.clone());
+            [
+                m.to_string(),
+                name.to_string(),
+                na,
+                nb,
+                us(va),
+                us(vb),
+                ratio,
+            ]
         })
     });
-    rt::table::render(["metric", "pct", "A (us)", "B (us)", "B / A"], rows)
+    rt::table::render(
+        ["metric", "pct", "n A", "n B", "A (us)", "B (us)", "B / A"],
+        rows,
+    )
 }
 
-/// The thresholds crossed, each as a sentence (`b`: the compared run, for absolute limits and
-/// counts); an error for a metric not in both reports or an unknown count.
-pub fn crossed(
-    r: &Ratios,
-    b: &Compared,
-    thresholds: &[Threshold],
-) -> Result<Vec<String>, ToolError> {
+/// One gate judged: what it compared (a ratio, B's value in ns, or B's count) against its limit.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Gate {
+    /// The gate as given to `--fail-if`.
+    pub gate: String,
+    /// "ratio", "absolute" or "count".
+    pub kind: &'static str,
+    /// The metric and percentile, or the count, it reads.
+    pub metric: Option<String>,
+    pub percentile: Option<String>,
+    pub count: Option<String>,
+    /// B / A, B's value (ns) or B's count; None for a ratio whose A is 0 (never crossed).
+    pub value: Option<f64>,
+    pub limit: f64,
+    pub crossed: bool,
+}
+
+impl Gate {
+    /// The gate's line: what it read, and whether that is above its limit.
+    pub fn line(&self) -> String {
+        let above = if self.crossed {
+            "is above"
+        } else {
+            "is not above"
+        };
+        let what = match (&self.metric, &self.percentile, &self.count) {
+            (Some(m), Some(p), _) => format!("{m} {p}"),
+            (_, _, Some(c)) => c.clone(),
+            _ => String::new(),
+        };
+        match (self.kind, self.value) {
+            ("ratio", Some(x)) => format!("{what}: B / A = {x:.3} {above} {}", self.limit),
+            ("ratio", None) => format!("{what}: A is 0, no ratio (not crossed)"),
+            ("absolute", Some(v)) => format!(
+                "{what}: B = {:.1} us {above} {:.1} us",
+                v / 1e3,
+                self.limit / 1e3
+            ),
+            (_, v) => format!("{what}: B = {} {above} {}", v.unwrap_or(0.0), self.limit),
+        }
+    }
+}
+
+/// Every gate judged (`b`: the compared run, for absolute limits and counts); an error for a metric
+/// not in both reports or an unknown count.
+pub fn gates(r: &Ratios, b: &Compared, thresholds: &[Threshold]) -> Result<Vec<Gate>, ToolError> {
     let row = |metric: &str| {
         r.get(metric).ok_or_else(|| ToolError::NoMetric {
             metric: metric.to_string(),
@@ -319,17 +448,23 @@ pub fn crossed(
     };
     let mut out = Vec::new();
     for t in thresholds {
-        match t {
+        let gate = t.to_string();
+        out.push(match t {
             Threshold::Ratio {
                 metric,
                 percentile,
                 ratio,
             } => {
                 let (_, _, x) = row(metric)?[percentile.as_str()];
-                if let Some(x) = x.filter(|x| x > ratio) {
-                    out.push(format!(
-                        "{metric} {percentile}: B / A = {x:.3} is above {ratio}"
-                    ));
+                Gate {
+                    gate,
+                    kind: "ratio",
+                    metric: Some(metric.clone()),
+                    percentile: Some(percentile.clone()),
+                    count: None,
+                    value: x,
+                    limit: *ratio,
+                    crossed: x.is_some_and(|x| x > *ratio),
                 }
             }
             Threshold::Absolute {
@@ -338,43 +473,63 @@ pub fn crossed(
                 limit_ns,
             } => {
                 let (_, vb, _) = row(metric)?[percentile.as_str()];
-                if vb as f64 > *limit_ns {
-                    out.push(format!(
-                        "{metric} {percentile}: B = {:.1} us is above {:.1} us",
-                        vb as f64 / 1e3,
-                        limit_ns / 1e3
-                    ));
+                Gate {
+                    gate,
+                    kind: "absolute",
+                    metric: Some(metric.clone()),
+                    percentile: Some(percentile.clone()),
+                    count: None,
+                    value: Some(vb as f64),
+                    limit: *limit_ns,
+                    crossed: vb as f64 > *limit_ns,
                 }
             }
             Threshold::Count { count, limit } => {
-                let n = count_of(b, count).ok_or_else(|| {
-                    let counts = serde_json::to_value(b.counts).unwrap_or_default();
-                    let mut names: Vec<String> = (counts.as_object().into_iter().flatten())
-                        .map(|(k, _)| k.clone())
-                        .collect();
-                    names.extend(EXTRA_COUNTS.iter().map(|s| s.to_string()));
-                    ToolError::NoCount {
-                        count: count.to_string(),
-                        have: names.join(", "),
-                    }
-                })?;
-                if n > *limit {
-                    out.push(format!("{count}: B = {n} is above {limit}"));
+                let n = count_of(b, count).ok_or_else(|| no_count(b, count))?;
+                Gate {
+                    gate,
+                    kind: "count",
+                    metric: None,
+                    percentile: None,
+                    count: Some(count.clone()),
+                    value: Some(n as f64),
+                    limit: *limit as f64,
+                    crossed: n > *limit,
                 }
             }
-        }
+        });
     }
     Ok(out)
 }
 
-/// The comparison as JSON (`--json`), for CI: both runs, what differs, every ratio, the thresholds
-/// crossed and the exit code.
+/// The error for a count `count` that `b` does not have, naming those it has.
+fn no_count(b: &Compared, count: &str) -> ToolError {
+    let counts = serde_json::to_value(b.counts).unwrap_or_default();
+    let mut names: Vec<String> = (counts.as_object().into_iter().flatten())
+        .map(|(k, _)| k.clone())
+        .collect();
+    names.extend(EXTRA_COUNTS.iter().map(|s| s.to_string()));
+    ToolError::NoCount {
+        count: count.to_string(),
+        have: names.join(", "),
+    }
+}
+
+/// What a comparison found besides the ratios: what makes the runs not comparable, what makes them
+/// measure different things, and every gate judged.
+pub struct Findings {
+    pub differences: Vec<String>,
+    pub cautions: Vec<String>,
+    pub gates: Vec<Gate>,
+}
+
+/// The comparison as JSON (`--json`), for CI: both runs, what differs, the cautions, every ratio
+/// (with each metric's sample counts), every gate judged, those crossed, and the exit code.
 pub fn to_json(
     dirs: (&Path, &Path),
     (a, b): (&Compared, &Compared),
     r: &Ratios,
-    differences: &[String],
-    crossed: &[String],
+    f: &Findings,
     exit_code: u8,
 ) -> serde_json::Value {
     let run = |dir: &Path, x: &Compared| {
@@ -385,26 +540,33 @@ pub fn to_json(
             "preset": x.preset,
             "period_us": x.timing.period_us,
             "armed_duration_s": x.armed_duration_s,
+            "real_time": x.realtime.real_time,
+            "kernel_release": x.metadata.kernel_release,
+            "cpu_model": x.metadata.cpu_model,
         })
     };
     let metrics: serde_json::Map<String, serde_json::Value> = r
         .iter()
         .map(|(m, row)| {
-            let row: serde_json::Map<String, serde_json::Value> = (row.iter())
+            let mut row: serde_json::Map<String, serde_json::Value> = (row.iter())
                 .map(|(p, (va, vb, x))| {
                     let v = serde_json::json!({"a_ns": va, "b_ns": vb, "ratio": x});
                     (p.to_string(), v)
                 })
                 .collect();
+            let n = |x: &Compared| x.metrics.0.get(m).map_or(0, |p| p.count);
+            row.insert("count".into(), serde_json::json!({"a": n(a), "b": n(b)}));
             (m.clone(), row.into())
         })
         .collect();
     serde_json::json!({
         "a": run(dirs.0, a),
         "b": run(dirs.1, b),
-        "differences": differences,
+        "differences": f.differences,
+        "cautions": f.cautions,
         "metrics": metrics,
-        "crossed": crossed,
+        "gates": f.gates,
+        "crossed": f.gates.iter().filter(|g| g.crossed).collect::<Vec<_>>(),
         "exit_code": exit_code,
     })
 }
@@ -441,7 +603,7 @@ mod tests {
         assert_eq!(r["plant_wake_latency"]["p50"], (20_000, 30_000, Some(1.5)));
         assert!((r["plant_wake_latency"]["p99"].2.unwrap() - 1.1).abs() < 1e-12);
         let t = |s: &str| s.parse::<Threshold>().unwrap();
-        let n = |s: &str| crossed(&r, &b, &[t(s)]).unwrap().len();
+        let n = |s: &str| gates(&r, &b, &[t(s)]).unwrap()[0].crossed as usize;
         assert_eq!(n("plant_wake_latency:p99>1.2"), 0);
         assert_eq!(n("plant_wake_latency:p50>1.2"), 1);
         // Absolute: B's p99 is 110 us.
@@ -454,8 +616,22 @@ mod tests {
             assert_eq!(n(&format!("missed_commands>{}", missed - 1)), 1);
         }
         assert_eq!(n("restarts>0"), (b.estimator_restarts > 0) as usize);
-        assert!(crossed(&r, &b, &[t("nope:p50>1.2")]).is_err());
-        assert!(crossed(&r, &b, &[t("nope>1")]).is_err());
+        assert!(gates(&r, &b, &[t("nope:p50>1.2")]).is_err());
+        assert!(gates(&r, &b, &[t("nope>1")]).is_err());
+        // Spaces are the user's: the same gate.
+        assert_eq!(
+            t(" plant_wake_latency : p50 > 1.2 "),
+            t("plant_wake_latency:p50>1.2")
+        );
+        assert_eq!(t("missed_commands > 0"), t("missed_commands>0"));
+        // A gate prints as `--fail-if` takes it, and reads back the same.
+        for g in [
+            "plant_wake_latency:p99>1.2",
+            "plant_wake_latency:p99>200us",
+            "stalls>3",
+        ] {
+            assert_eq!(t(&t(g).to_string()), t(g), "{g}");
+        }
         assert!(
             "plant_wake_latency:p99>200parsecs"
                 .parse::<Threshold>()

@@ -11,8 +11,9 @@ mod replay_cli;
 
 /// The robot stack's tools beside a run: two reports side by side with gates for CI (`compare`), the
 /// terminal dashboard of a live run or a recording (`top`), and a recording re-run through the
-/// cores (`replay`). Exit codes: 0 done; 1 a gate was crossed, or a replay diverged; 2 invalid
-/// usage, or a report, a stream or a recording that cannot be read.
+/// cores (`replay`). Exit codes: 0 done; 1 a gate was crossed, a replay diverged or a resim departed;
+/// 2 invalid usage, or a report, a stream or a recording that cannot be read; 3 gates asked of runs
+/// that are not comparable.
 #[derive(Parser)]
 #[command(name = "stack-tools", version = rt::VERSION, about, long_about)]
 struct Cli {
@@ -24,8 +25,9 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Two reports side by side: every metric's percentiles and the ratio B / A. Exit code 1 when a
-    /// `--fail-if` threshold is crossed (for CI regression checks), 2 when a report cannot be read.
+    /// Two reports side by side: every metric's percentiles, its sample counts and the ratio B / A.
+    /// Exit code 1 when a `--fail-if` gate is crossed (for CI regression checks), 3 when gates were
+    /// asked of runs that are not comparable, 2 when a report cannot be read.
     Compare {
         /// The report directory of the reference run.
         a: PathBuf,
@@ -37,7 +39,9 @@ enum Command {
         /// ('plant_wake_latency:p99>200us'); or B's COUNT above N ('missed_commands>0'; any field
         /// of the report's counts, or stalls, restarts, forced_stops, safe_stops). Repeatable. Runs
         /// that are not comparable (another outcome, preset or period, or durations more than
-        /// 10 % apart) also fail, unless --allow-different.
+        /// 10 % apart) are not judged: exit 3, unless --allow-different. Each gate prints its
+        /// line, passed or crossed. A real-time run against a --no-rt one, or another kernel or CPU
+        /// model, is a caution, not a refusal.
         #[arg(long = "fail-if", value_name = "GATE")]
         fail_if: Vec<stack_tools::compare::Threshold>,
         /// Compare runs that differ (outcome, preset, period, duration) under --fail-if: the
@@ -287,28 +291,37 @@ struct CompareOutput<'a> {
     plot: Option<&'a Path>,
 }
 
-/// `supervisor compare`: the table (or JSON), the differences, the gates; exit 1 when a gate is
-/// crossed or, under gates, when the runs differ (unless allowed), 2 for bad usage or input.
+/// `supervisor compare`: the table (or JSON), the differences and cautions, each gate's line; exit 1
+/// when a gate is crossed, 3 when gates were asked of runs that are not comparable (unless allowed),
+/// 2 for bad usage or input.
 fn compare(
     (a, b): (&Path, &Path),
     fail_if: &[stack_tools::compare::Threshold],
     out: CompareOutput,
 ) -> ExitCode {
-    use stack_tools::compare::{crossed, differences, ratios, read_report, table, to_json};
+    use stack_tools::compare::{
+        Findings, cautions, differences, gates, ratios, read_report, table,
+    };
     let (ra, rb) = match (read_report(a), read_report(b)) {
         (Ok(x), Ok(y)) => (x, y),
         (Err(e), _) | (_, Err(e)) => return usage_error(e),
     };
     let r = ratios(&ra, &rb);
-    let crossed = match crossed(&r, &rb, fail_if) {
-        Ok(c) => c,
+    let f = match gates(&r, &rb, fail_if) {
+        Ok(gates) => Findings {
+            differences: differences(&ra, &rb),
+            cautions: cautions(&ra, &rb),
+            gates,
+        },
         Err(e) => return usage_error(e),
     };
-    let differ = differences(&ra, &rb);
-    let refused = !fail_if.is_empty() && !differ.is_empty() && !out.allow_different;
-    let code = u8::from(!crossed.is_empty() || refused);
+    let refused = !fail_if.is_empty() && !f.differences.is_empty() && !out.allow_different;
+    let code = match (refused, f.gates.iter().any(|g| g.crossed)) {
+        (true, _) => 3,
+        (false, crossed) => u8::from(crossed),
+    };
     if out.json {
-        let v = to_json((a, b), (&ra, &rb), &r, &differ, &crossed, code);
+        let v = stack_tools::compare::to_json((a, b), (&ra, &rb), &r, &f, code);
         rt::out!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
     } else {
         use rt::text::field;
@@ -320,7 +333,7 @@ fn compare(
             field(&b.display().to_string()),
             field(&rb.run_id),
             field(&rb.outcome),
-            table(&r)
+            table(&r, &ra, &rb)
         );
     }
     for (name, x) in [("A", &ra), ("B", &rb)] {
@@ -337,18 +350,29 @@ fn compare(
         }
         rt::say!("compare: plot written to {}", p.display());
     }
-    for d in &differ {
+    say_findings(&f, refused);
+    ExitCode::from(code)
+}
+
+/// The differences, the cautions and each gate, on stderr.
+fn say_findings(f: &stack_tools::compare::Findings, refused: bool) {
+    for d in &f.differences {
         rt::say!("compare: warning: the runs differ: {d}");
+    }
+    for c in &f.cautions {
+        rt::say!("compare: caution: {c}");
     }
     if refused {
         rt::say!(
-            "compare: the runs are not comparable, so the gates fail (--allow-different compares them anyway)"
+            "compare: the runs are not comparable, so the gates are not judged (exit 3; \
+             --allow-different compares them anyway)"
         );
+        return;
     }
-    for line in &crossed {
-        rt::say!("compare: threshold crossed: {line}");
+    for g in &f.gates {
+        let verdict = if g.crossed { "crossed" } else { "passed" };
+        rt::say!("compare: gate {verdict}: {}", g.line());
     }
-    ExitCode::from(code)
 }
 
 /// Both runs' distributions into `file`, drawn by `stack-plot` next to this binary.

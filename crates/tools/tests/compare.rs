@@ -108,26 +108,14 @@ fn compare(
 }
 
 /// `compare` respects outcomes: a completed run against one that safe-stopped at 2.2 s differs (and
-/// says how), and under `--fail-if` exits 1 naming the difference unless `--allow-different`;
-/// absolute limits and count gates cross and do not cross; `--json` says the same for CI.
+/// says how), and under `--fail-if` exits 3 naming the difference unless `--allow-different`; each
+/// gate prints its line, passed or crossed; absolute limits and count gates cross and do not cross;
+/// real-time against not and another kernel are cautions; `--json` says the same for CI.
 #[test]
 fn compare_refuses_runs_that_differ_and_gates_on_absolute_limits_and_counts() {
     let base = std::env::temp_dir().join(format!("compare-gates-test-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&base);
-    let fixture: serde_json::Value =
-        serde_json::from_str(include_str!("report_fixture.json")).unwrap();
-    let write = |name: &str, edit: &dyn Fn(&mut serde_json::Value)| {
-        let dir = base.join(name);
-        std::fs::create_dir_all(&dir).unwrap();
-        let mut r = fixture.clone();
-        r["armed_duration_s"] = 10.0.into();
-        r["outcome"] = "completed".into();
-        r["counts"]["missed_commands"] = 0.into();
-        r["metrics"]["plant_wake_latency"]["p99_ns"] = 150_000.into();
-        edit(&mut r);
-        std::fs::write(dir.join("report.json"), r.to_string()).unwrap();
-        dir
-    };
+    let write = |name: &str, edit: &dyn Fn(&mut serde_json::Value)| write_report(&base, name, edit);
     let done = write("done", &|_| {});
     let stopped = write("stopped", &|r| {
         r["outcome"] = "safe-stop".into();
@@ -147,13 +135,14 @@ fn compare_refuses_runs_that_differ_and_gates_on_absolute_limits_and_counts() {
     // Under a gate that holds: refused for the difference, unless allowed.
     let gate = ["--fail-if", "plant_wake_latency:p99>1.5"];
     let (code, _, err) = run(&done, &stopped, &gate);
-    assert_eq!(code, Some(1), "{err}");
+    assert_eq!(code, Some(3), "not comparable is not a regression: {err}");
     assert!(
         err.contains("not comparable") && err.contains("outcome"),
         "{err}"
     );
     let allowed = [&gate[..], &["--allow-different"]].concat();
-    assert_eq!(run(&done, &stopped, &allowed).0, Some(0));
+    let (code, _, err) = run(&done, &stopped, &allowed);
+    assert_eq!(code, Some(0), "{err}");
     // Absolute limits: B's p99 is 150 us.
     assert_eq!(
         run(&done, &done, &["--fail-if", "plant_wake_latency:p99>200us"]).0,
@@ -161,7 +150,10 @@ fn compare_refuses_runs_that_differ_and_gates_on_absolute_limits_and_counts() {
     );
     let (code, _, err) = run(&done, &done, &["--fail-if", "plant_wake_latency:p99>0.1ms"]);
     assert_eq!(code, Some(1));
-    assert!(err.contains("B = 150.0 us is above 100.0 us"), "{err}");
+    assert!(
+        err.contains("gate crossed: plant_wake_latency p99: B = 150.0 us is above 100.0 us"),
+        "{err}"
+    );
     // Count gates.
     assert_eq!(
         run(&done, &done, &["--fail-if", "missed_commands>0"]).0,
@@ -179,13 +171,99 @@ fn compare_refuses_runs_that_differ_and_gates_on_absolute_limits_and_counts() {
     assert!(err.contains("no count 'missed_comands'"), "{err}");
     // JSON: the same verdict, for CI.
     let (code, out, _) = run(&done, &stopped, &[&gate[..], &["--json"]].concat());
-    assert_eq!(code, Some(1));
+    assert_eq!(code, Some(3));
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
-    assert_eq!(v["exit_code"], 1);
+    assert_eq!(v["exit_code"], 3);
     assert_eq!(v["b"]["outcome"], "safe-stop");
     assert!(v["differences"][0].as_str().unwrap().starts_with("outcome"));
     assert_eq!(v["metrics"]["plant_wake_latency"]["p99"]["b_ns"], 150_000);
     assert_eq!(v["crossed"].as_array().unwrap().len(), 0);
+    let _ = std::fs::remove_dir_all(&base);
+}
+
+/// The fixture as a report directory `base/name` (a completed 10 s run, no missed command, a
+/// plant_wake_latency p99 of 150 us), edited by `edit`.
+fn write_report(
+    base: &std::path::Path,
+    name: &str,
+    edit: &dyn Fn(&mut serde_json::Value),
+) -> std::path::PathBuf {
+    let fixture: serde_json::Value =
+        serde_json::from_str(include_str!("report_fixture.json")).unwrap();
+    let dir = base.join(name);
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut r = fixture;
+    r["armed_duration_s"] = 10.0.into();
+    r["outcome"] = "completed".into();
+    r["counts"]["missed_commands"] = 0.into();
+    r["metrics"]["plant_wake_latency"]["p99_ns"] = 150_000.into();
+    edit(&mut r);
+    std::fs::write(dir.join("report.json"), r.to_string()).unwrap();
+    dir
+}
+
+/// Every gate says its verdict, passed as well as crossed; a gate written with spaces is the same
+/// gate; a real-time run against a --no-rt one, and another kernel, are cautions, not refusals.
+#[test]
+fn compare_says_each_gates_verdict_and_cautions_without_refusing() {
+    let base = std::env::temp_dir().join(format!("compare-verdict-test-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    let done = write_report(&base, "done", &|_| {});
+    let missed = write_report(&base, "missed", &|r| {
+        r["counts"]["missed_commands"] = 7.into()
+    });
+    let gate = ["--fail-if", "plant_wake_latency:p99>1.5"];
+    let (code, _, err) = compare(&done, &done, &gate);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(
+        err.contains("gate passed: plant_wake_latency p99: B / A = 1.000 is not above 1.5"),
+        "{err}"
+    );
+    let (code, _, err) = compare(&done, &missed, &["--fail-if", "missed_commands > 0"]);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(
+        err.contains("gate crossed: missed_commands: B = 7 is above 0"),
+        "{err}"
+    );
+    // JSON: the same verdict, for CI, the gates as fields.
+    let (code, out, _) = compare(
+        &done,
+        &missed,
+        &["--fail-if", "missed_commands>0", "--json"],
+    );
+    assert_eq!(code, Some(1));
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let c = &v["crossed"][0];
+    assert_eq!(
+        (&c["kind"], &c["count"], &c["value"], &c["limit"]),
+        (
+            &"count".into(),
+            &"missed_commands".into(),
+            &7.0.into(),
+            &0.0.into()
+        ),
+        "{out}"
+    );
+    assert!(
+        v["metrics"]["plant_wake_latency"]["count"]["a"]
+            .as_u64()
+            .unwrap()
+            > 0
+    );
+    let no_rt = write_report(&base, "nort", &|r| {
+        r["realtime"]["real_time"] = false.into();
+        r["metadata"]["kernel_release"] = "6.1.0-rt".into();
+    });
+    let (code, _, err) = compare(&done, &no_rt, &gate);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(
+        err.contains("caution: A is real-time, B is NOT real-time"),
+        "{err}"
+    );
+    assert!(
+        err.contains("caution: kernel: A 6.18.44-fc-v1607, B 6.1.0-rt"),
+        "{err}"
+    );
     let _ = std::fs::remove_dir_all(&base);
 }
 
