@@ -27,6 +27,7 @@ enum Command {
     /// Draw DIR/latency.png: every metric of one report directory, latencies in one panel, periods and
     /// host stalls in another (written through the report directory's safe writes).
     Run {
+        /// A report directory (its .hgrm files are read; latency.png is written there).
         dir: PathBuf,
         /// The plot's title.
         #[arg(long, default_value = "latency percentiles")]
@@ -35,8 +36,11 @@ enum Command {
     /// Draw two report directories A and B overlaid, one panel per metric, into FILE (created or
     /// replaced; a symlink there is refused).
     Compare {
+        /// The report directory of the reference run.
         a: PathBuf,
+        /// The report directory of the run compared with it.
         b: PathBuf,
+        /// The PNG written (created or replaced; a symlink there is refused).
         file: PathBuf,
     },
 }

@@ -93,8 +93,8 @@ pub struct Verbosity {
     /// Say less on stderr: warnings and errors only.
     #[arg(short, long, action = clap::ArgAction::Count, global = true)]
     pub quiet: u8,
-    /// Say more on stderr: -v debug details, -vv also iceoryx2's own warnings (RUST_LOG=debug,
-    /// trace do the same).
+    /// Say more on stderr: -v debug details, -vv trace details and, in a binary that speaks
+    /// iceoryx2, its own warnings (RUST_LOG=debug, trace do the same).
     #[arg(short, long, action = clap::ArgAction::Count, global = true, conflicts_with = "quiet")]
     pub verbose: u8,
 }

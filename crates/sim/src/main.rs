@@ -30,7 +30,7 @@ struct Cli {
     #[command(flatten)]
     params: ConfigArgs,
     /// Simulated duration, s.
-    #[arg(long, default_value_t = 40.0)]
+    #[arg(long, default_value_t = 40.0, allow_negative_numbers = true)]
     duration: f64,
     /// Output directory.
     #[arg(long, default_value = "out/simulate")]

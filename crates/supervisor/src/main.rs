@@ -53,6 +53,7 @@ enum Command {
     /// documentation, its unit and (for a physical field) its range, as comments. The output is a
     /// valid config file.
     PrintConfig {
+        /// The preset printed: default, paper, paper-10k or vertical.
         #[arg(long, default_value = "default")]
         preset: Preset,
         /// Only the fields and their values, without the comments.
@@ -67,7 +68,7 @@ struct RunArgs {
     #[command(flatten)]
     params: ConfigArgs,
     /// How long to run after arming, s (Ctrl-C ends earlier, in order).
-    #[arg(long, default_value_t = 40.0)]
+    #[arg(long, default_value_t = 40.0, allow_negative_numbers = true)]
     duration: f64,
     /// Where the report goes: a directory of this user that nobody else can write (refused
     /// otherwise, exit 2). The files of an earlier run there are replaced.

@@ -47,7 +47,8 @@ enum Cmd {
     /// and ipc-ping: raw iceoryx2 between two processes on one CPU and across CPUs), idle and under
     /// stress-ng --cpu 2, with the ratios and one percentile plot per half.
     Latency {
-        /// Seconds per measurement.
+        /// Seconds per measurement (the stack, cyclictest and ipc-ping's two, idle and stressed:
+        /// about 8.5 minutes in all at the default).
         #[arg(long, default_value_t = 60)]
         duration: u64,
         /// Output directory (reports of each run).
@@ -77,6 +78,7 @@ enum Cmd {
         /// Seconds per run (the paper's scenario is 40 s).
         #[arg(long, default_value_t = 40)]
         run_length: u64,
+        /// Output directory (each run's report, and the soak's summary).
         #[arg(long, default_value = "bench-out/soak")]
         out: PathBuf,
         /// A config file each run takes over the defaults (as `supervisor run --config`).
@@ -103,13 +105,16 @@ enum Cmd {
     /// process, the supervisor and the whole group, and twin stacks started at the same instant,
     /// each followed by a relaunch): orphans, stale files, relaunch failures, hangs.
     Faults {
+        /// How many faults (or external signals), each in a run of its own.
         #[arg(long, default_value_t = 200)]
         count: u32,
         /// External signals instead of injected faults.
         #[arg(long)]
         external: bool,
+        /// The campaign's seed: the same seed draws the same faults at the same times.
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Output directory (each run's report, and the campaign's summary).
         #[arg(long, default_value = "bench-out/faults")]
         out: PathBuf,
     },
