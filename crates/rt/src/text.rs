@@ -52,6 +52,14 @@ pub fn lines(s: &str) -> Cow<'_, str> {
     escaped(s, &['\n', '\t'])
 }
 
+/// `n` things, in words: "1 tick", "2 ticks" (`one` is the singular; the plural adds an s).
+pub fn count(n: u64, one: &str) -> String {
+    match n {
+        1 => format!("1 {one}"),
+        _ => format!("{n} {one}s"),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -30,10 +30,14 @@ impl Trip {
     }
 
     /// `" (value V, limit L)"` for a trigger that measures (a limit crossed), to 4 significant
-    /// digits; empty for one that does not (a death, a hang: both are 0).
+    /// digits; `" (value NaN)"` for a value that is not finite (it has no limit); empty for a
+    /// trigger that measures nothing (a death, a hang: both are 0).
     pub fn value_text(value: f64, limit: f64) -> String {
         if value == 0.0 && limit == 0.0 {
             return String::new();
+        }
+        if !value.is_finite() && limit == 0.0 {
+            return format!(" (value {value})");
         }
         let sig = |x: f64| {
             let digits = if x == 0.0 || !x.is_finite() {
@@ -372,6 +376,8 @@ mod tests {
             Trip::value_text(568.04, 400.0),
             " (value 568.0, limit 400.0)"
         );
+        // A non-finite value crossed no limit: none is printed.
+        assert_eq!(Trip::value_text(f64::NAN, 0.0), " (value NaN)");
     }
 
     fn cmd(eps: f64, w: f64) -> ControlCommand {

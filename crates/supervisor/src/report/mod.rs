@@ -82,6 +82,51 @@ pub struct SafeStopRecord {
     pub dump: Option<String>,
 }
 
+/// The safe stop's line of the run's table: only what was measured (a detection time only where
+/// the onset is known, a stop latency only where the plant was seen to brake or hold).
+fn safe_stop_line(st: &SafeStopRecord) -> String {
+    use rt::text::count;
+    let ms = |x: f64| format!("{x:.3} ms");
+    let mut parts = vec![format!(
+        "SAFE STOP: {}{} at {:.3} s{}{}",
+        st.reason,
+        st.process
+            .as_ref()
+            .map(|p| format!(" ({p})"))
+            .unwrap_or_default(),
+        st.at_s,
+        triggers::safety::Trip::value_text(st.value, st.limit),
+        st.axis
+            .map(|a| format!(" on axis {}", ["x", "y"][a]))
+            .unwrap_or_default(),
+    )];
+    if let Some(d) = st.detection_latency_ms {
+        let ticks = st
+            .detection_ticks
+            .map(|t| format!(" ({})", count(t, "tick")));
+        parts.push(format!("detection {}{}", ms(d), ticks.unwrap_or_default()));
+    }
+    if let Some(b) = st.stop_latency_braking_ms {
+        parts.push(format!("to braking {}", ms(b)));
+    }
+    if let Some(h) = st.stop_latency_held_ms {
+        parts.push(format!("to held {}", ms(h)));
+    }
+    let after = (st.plant_brake_after_ticks > 0).then(|| {
+        format!(
+            " after {}",
+            count(u64::from(st.plant_brake_after_ticks), "tick")
+        )
+    });
+    parts.push(format!(
+        "plant: {} ({}{})",
+        st.plant_final_mode,
+        st.plant_brake_cause,
+        after.unwrap_or_default()
+    ));
+    parts.join("  ") + "\n"
+}
+
 /// Reads a number that serde_json wrote as null because it was not finite.
 fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
     Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
@@ -113,7 +158,8 @@ impl StallSummary {
         let n = |k: StallKind| all.iter().filter(|r| r.kind == k).count() as u64;
         StallSummary {
             count: all.len() as u64,
-            total_ms: all.iter().map(|r| r.length_ms).sum(),
+            // From +0.0: `Sum` of no f64 is -0.0, which printed "total -0.0 ms".
+            total_ms: all.iter().map(|r| r.length_ms).fold(0.0, |a, b| a + b),
             longest_ms: all.iter().map(|r| r.length_ms).fold(0.0, f64::max),
             whole_machine: n(StallKind::WholeMachine),
             one_cpu: n(StallKind::OneCpu),
@@ -475,39 +521,10 @@ impl RunReport {
             );
         }
         if let Some(st) = &self.safe_stop {
-            let ms = |v: Option<f64>| {
-                v.map(|x| format!("{x:.3} ms"))
-                    .unwrap_or_else(|| "n/a".into())
-            };
-            s += &format!(
-                "SAFE STOP: {}{} at {:.3} s{}{}  detection {} ({} ticks)  to braking {}  to held {}  plant: {} ({}{})\n",
-                st.reason,
-                st.process
-                    .as_ref()
-                    .map(|p| format!(" ({p})"))
-                    .unwrap_or_default(),
-                st.at_s,
-                triggers::safety::Trip::value_text(st.value, st.limit),
-                st.axis
-                    .map(|a| format!(" on axis {}", ["x", "y"][a]))
-                    .unwrap_or_default(),
-                ms(st.detection_latency_ms),
-                st.detection_ticks
-                    .map(|t| t.to_string())
-                    .unwrap_or_else(|| "n/a".into()),
-                ms(st.stop_latency_braking_ms),
-                ms(st.stop_latency_held_ms),
-                st.plant_final_mode,
-                st.plant_brake_cause,
-                if st.plant_brake_after_ticks > 0 {
-                    format!(" after {} ticks", st.plant_brake_after_ticks)
-                } else {
-                    String::new()
-                }
-            );
+            s += &safe_stop_line(st);
             if let Some(r) = &st.stall_before {
                 s += &format!(
-                    "  a host stall preceded it: {:.1} ms at {:.2} s, {}\n",
+                    "  a host stall preceded it: {:.1} ms at {:.3} s, {}\n",
                     r.length_ms,
                     r.at_s,
                     r.kind.describe()
@@ -554,5 +571,62 @@ mod schema_tests {
         let back: SafeStopRecord = serde_json::from_str(&text).unwrap();
         assert!(back.value.is_nan());
         assert_eq!(back.limit, 0.0);
+    }
+}
+
+#[cfg(test)]
+mod line_tests {
+    use super::*;
+
+    fn stop(reason: &str, value: f64, limit: f64) -> SafeStopRecord {
+        SafeStopRecord {
+            reason: reason.into(),
+            process: None,
+            axis: None,
+            value,
+            limit,
+            at_s: 2.154,
+            sim_time_s: None,
+            detection_latency_ms: None,
+            detection_ticks: None,
+            plant_brake_seq: None,
+            plant_brake_after_ticks: 0,
+            stall_before: None,
+            stop_latency_braking_ms: Some(1.0),
+            stop_latency_held_ms: None,
+            plant_brake_cause: "Commanded".into(),
+            plant_final_mode: "Held".into(),
+            dump: None,
+        }
+    }
+
+    /// The safe stop's line says only what was measured: no "value 0, limit 0" for a death, no
+    /// limit for a NaN, no detection without an onset, and "1 tick", not "1 ticks".
+    #[test]
+    fn a_safe_stop_line_says_only_what_was_measured() {
+        let died = safe_stop_line(&stop("ControllerDied", 0.0, 0.0));
+        assert!(!died.contains("value") && !died.contains("n/a"), "{died}");
+        assert!(
+            !died.contains("detection") && !died.contains("to held"),
+            "{died}"
+        );
+        assert!(died.contains("to braking 1.000 ms"), "{died}");
+        let nan = safe_stop_line(&stop("NonFiniteValue", f64::NAN, 0.0));
+        assert!(
+            nan.contains("(value NaN)") && !nan.contains("limit"),
+            "{nan}"
+        );
+        let mut late = stop("CommandDeadlineMissed", 0.0, 0.0);
+        (late.detection_latency_ms, late.detection_ticks) = (Some(1.0), Some(1));
+        late.plant_brake_after_ticks = 1;
+        let late = safe_stop_line(&late);
+        assert!(late.contains("detection 1.000 ms (1 tick)"), "{late}");
+        assert!(late.contains("(Commanded after 1 tick)"), "{late}");
+    }
+
+    #[test]
+    fn no_stalls_total_zero_not_minus_zero() {
+        let s = StallSummary::of(&[]);
+        assert!(s.total_ms == 0.0 && s.total_ms.is_sign_positive());
     }
 }

@@ -231,7 +231,7 @@ fn describe_stall(r: &StallRecord) -> String {
         (k, _, _, _) => k.describe().to_string(),
     };
     format!(
-        "stall {:.1} ms at {:.2} s, {what}, {}",
+        "stall {:.1} ms at {:.3} s, {what}, {}",
         r.length_ms,
         r.at_s,
         match (r.while_running, r.safe_stop_followed) {
