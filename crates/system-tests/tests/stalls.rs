@@ -194,6 +194,33 @@ fn the_plant_stopped_for_100_ms_is_hung_after_75_monitor_ticks() {
     assert!(ticks <= 76, "detected {ticks} ticks after the stop: {s:?}");
     // Continued at 100 ms, the plant hears the safe stop and holds the robot.
     assert_eq!(s.plant_final_mode, "Held", "{s:?}");
+    // The stop is the injected fault's, not the host's: named so, out of the host stalls and of the
+    // host_stall metric (unless the host stalled too).
+    let injected: Vec<_> = (rep.stalls.records.iter())
+        .filter(|r| r.injected.as_deref() == Some("plant"))
+        .collect();
+    assert_eq!(injected.len(), 1, "{:?}", rep.stalls);
+    assert!(injected[0].length_ms >= 90.0, "{:?}", injected[0]);
+    assert_eq!(rep.stalls.injected, 1, "{:?}", rep.stalls);
+    assert_eq!(
+        rep.stalls.count, rep.metrics["host_stall"].count,
+        "{:?}",
+        rep.stalls
+    );
+    assert!(
+        rep.stalls
+            .records
+            .iter()
+            .filter(|r| r.injected.is_none())
+            .all(|r| r.length_ms < 90.0),
+        "{:?}",
+        rep.stalls
+    );
+    let err = run.stderr();
+    assert!(
+        err.contains("plant stopped") && err.contains("by the injected fault (SIGSTOP)"),
+        "{err}"
+    );
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }

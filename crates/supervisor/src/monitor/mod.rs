@@ -143,6 +143,8 @@ pub(crate) struct Monitor<'a> {
     tick: u64,
     plant_tick: u64,
     inject_nan: bool,
+    /// When an injected fault stopped each child (SIGSTOP), and continued it (SIGCONT), ns.
+    fault_stops: PerProcess<Option<(u64, Option<u64>)>>,
     /// The newest fault's onset: (ns, monitor tick).
     onset: Option<(u64, u64)>,
     degraded: PerProcess<bool>,
@@ -199,6 +201,7 @@ impl<'a> Monitor<'a> {
             tick: 0,
             plant_tick: 0,
             inject_nan: false,
+            fault_stops: PerProcess::default(),
             onset: None,
             degraded: PerProcess::default(),
             interrupted,
@@ -289,8 +292,11 @@ impl<'a> Monitor<'a> {
         }
     }
 
-    fn on_stall(&mut self, e: StallEvent) {
-        self.obs.record(Metric::HostStall, e.length_ns());
+    fn on_stall(&mut self, mut e: StallEvent) {
+        e.injected = injected_over(&self.fault_stops, &e);
+        if e.injected.is_none() {
+            self.obs.record(Metric::HostStall, e.length_ns());
+        }
         let _ = self.report.to.try_send(ToReporter::Stall(e));
     }
 
@@ -300,6 +306,7 @@ impl<'a> Monitor<'a> {
         let nan = &mut self.inject_nan;
         let sent = &mut self.sent;
         let stealers = &self.stealers;
+        let stops = &mut self.fault_stops;
         let to = &self.report.to;
         let fired = self.faults.poll(self.tick, self.plant_tick, |a| {
             // The event first: a steal of this CPU holds the monitor until it ends.
@@ -308,6 +315,11 @@ impl<'a> Monitor<'a> {
                 FaultAction::Signal(p, sig) => {
                     if sig == rt::sys::SIGKILL {
                         sent[p] = Some(Sent::Fault);
+                    }
+                    if sig == rt::sys::SIGSTOP {
+                        stops[p] = Some((now, None));
+                    } else if let (true, Some((at, None))) = (sig == rt::sys::SIGCONT, stops[p]) {
+                        stops[p] = Some((at, Some(now)));
                     }
                     children.signal(p, sig)
                 }
@@ -720,4 +732,17 @@ impl<'a> Monitor<'a> {
     pub(crate) fn since_armed_s(&self, t: u64) -> f64 {
         ns_to_s(t.saturating_sub(self.armed_ns))
     }
+}
+
+/// The child an injected stop held over stall `e` and that was late in it, if any: its stop (to its
+/// continuation, or on) overlaps the stall.
+fn injected_over(
+    stops: &PerProcess<Option<(u64, Option<u64>)>>,
+    e: &StallEvent,
+) -> Option<Process> {
+    Process::ALL.into_iter().find(|p| {
+        stops[*p].is_some_and(|(from, to)| {
+            from <= e.end_ns && to.is_none_or(|t| t >= e.start_ns) && e.late(Loop::of(*p)) > 0
+        })
+    })
 }

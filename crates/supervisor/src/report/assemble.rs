@@ -327,7 +327,7 @@ fn safe_stop_record(
             .rev()
             .find(|r| {
                 let end = r.at_s + r.length_ms * 1e-3;
-                end <= at_s + 0.05 && end >= at_s - 1.0
+                r.injected.is_none() && end <= at_s + 0.05 && end >= at_s - 1.0
             })
             .cloned(),
         stop_latency_braking_ms: ms(obs.braking_ns),

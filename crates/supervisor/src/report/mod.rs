@@ -146,7 +146,13 @@ pub struct StallSummary {
     pub supervisor_only: u64,
     #[serde(default)]
     pub estimator_only: u64,
-    /// The first [`MAX_STALL_RECORDS`] stalls.
+    /// Stalls an injected fault made (`stop:P@T+D`), apart from the host's above, and their total
+    /// length, ms.
+    #[serde(default)]
+    pub injected: u64,
+    #[serde(default)]
+    pub injected_ms: f64,
+    /// The first [`MAX_STALL_RECORDS`] stalls (the injected ones among them, marked).
     pub records: Vec<StallRecord>,
 }
 
@@ -155,12 +161,18 @@ pub const MAX_STALL_RECORDS: usize = 1000;
 
 impl StallSummary {
     pub fn of(all: &[StallRecord]) -> StallSummary {
-        let n = |k: StallKind| all.iter().filter(|r| r.kind == k).count() as u64;
+        let host: Vec<&StallRecord> = all.iter().filter(|r| r.injected.is_none()).collect();
+        let n = |k: StallKind| host.iter().filter(|r| r.kind == k).count() as u64;
+        // From +0.0: `Sum` of no f64 is -0.0, which printed "total -0.0 ms".
+        let total = |rs: &mut dyn Iterator<Item = &StallRecord>| {
+            rs.map(|r| r.length_ms).fold(0.0, |a, b| a + b)
+        };
         StallSummary {
-            count: all.len() as u64,
-            // From +0.0: `Sum` of no f64 is -0.0, which printed "total -0.0 ms".
-            total_ms: all.iter().map(|r| r.length_ms).fold(0.0, |a, b| a + b),
-            longest_ms: all.iter().map(|r| r.length_ms).fold(0.0, f64::max),
+            count: host.len() as u64,
+            total_ms: total(&mut host.iter().copied()),
+            longest_ms: host.iter().map(|r| r.length_ms).fold(0.0, f64::max),
+            injected: (all.len() - host.len()) as u64,
+            injected_ms: total(&mut all.iter().filter(|r| r.injected.is_some())),
             whole_machine: n(StallKind::WholeMachine),
             one_cpu: n(StallKind::OneCpu),
             plant_only: n(StallKind::PlantOnly),

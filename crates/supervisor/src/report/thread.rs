@@ -218,6 +218,17 @@ pub(crate) struct Reported {
 const POLL_NS: u64 = 5_000_000;
 
 fn describe_stall(r: &StallRecord) -> String {
+    let after = match (r.while_running, r.safe_stop_followed) {
+        (true, false) => "nothing tripped",
+        (true, true) => "a safe stop followed",
+        (false, _) => "during the stop",
+    };
+    if let Some(p) = &r.injected {
+        return format!(
+            "{p} stopped {:.1} ms at {:.3} s by the injected fault (SIGSTOP), not the host: {after}",
+            r.length_ms, r.at_s
+        );
+    }
     let what = match (r.kind, r.cpu, r.steal_cpu, r.steal_ms) {
         (StallKind::OneCpu, Some(c), Some(s), Some(ms)) if s == c && ms * 2.0 >= r.length_ms => {
             format!("CPU {c} stalled: the hypervisor took it (steal +{ms:.0} ms)")
@@ -231,14 +242,8 @@ fn describe_stall(r: &StallRecord) -> String {
         (k, _, _, _) => k.describe().to_string(),
     };
     format!(
-        "stall {:.1} ms at {:.3} s, {what}, {}",
-        r.length_ms,
-        r.at_s,
-        match (r.while_running, r.safe_stop_followed) {
-            (true, false) => "nothing tripped",
-            (true, true) => "a safe stop followed",
-            (false, _) => "during the stop",
-        }
+        "stall {:.1} ms at {:.3} s, {what}, {after}",
+        r.length_ms, r.at_s
     )
 }
 

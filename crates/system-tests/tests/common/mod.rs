@@ -281,7 +281,8 @@ pub fn assert_periods_counted(r: &RunReport, min_s: f64) -> f64 {
         (states - ticks).abs() <= 0.01 * ticks + 5.0,
         "{states} states (with the lost) for {ticks:.0} executed ticks: {c:?}"
     );
-    let stalled_s = r.stalls.total_ms / 1e3 + c.plant_overruns as f64 / rate;
+    let stalled_s =
+        (r.stalls.total_ms + r.stalls.injected_ms) / 1e3 + c.plant_overruns as f64 / rate;
     // Commands come from the arming to the duration's end (the shutdown's brake asks for none).
     let commanded_s = r.requested_duration_s.min(r.armed_duration_s);
     let armed_ticks = (commanded_s - stalled_s - 0.05) * rate;

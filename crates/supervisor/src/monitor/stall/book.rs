@@ -125,6 +125,7 @@ impl StallBook {
             steal_ms: c.steal.map(|(_, d)| ns_to_ms(d)),
             while_running: e.while_running,
             safe_stop_followed: followed(e, self.safe_stop_ns),
+            injected: e.injected.map(|p| p.name().to_string()),
         }
     }
 

@@ -82,6 +82,9 @@ pub struct StallEvent {
     pub seen: PerLoop<Seen>,
     /// Whether the run was still running normally when the stall was seen (nothing had tripped).
     pub while_running: bool,
+    /// The process an injected fault (`stop:P@T+D`) held stopped over the stall, late in it: the
+    /// stack's own doing, not the host's (set by the monitor).
+    pub injected: Option<ipc_types::Process>,
 }
 
 impl StallEvent {
@@ -271,6 +274,7 @@ impl StallTracker {
             core_ns: (lo, hi),
             seen: PerLoop::default(),
             while_running: c.running,
+            injected: None,
         };
         for l in SOURCES {
             e.seen[l] = Seen {

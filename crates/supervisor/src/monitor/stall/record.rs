@@ -27,6 +27,10 @@ pub struct StallRecord {
     pub while_running: bool,
     /// A safe stop began within 1 s after the stall.
     pub safe_stop_followed: bool,
+    /// The process an injected fault held stopped over it (`stop:P@T+D`): the stack's own doing,
+    /// not the host's; out of the host_stall metric and of the host stalls' counts.
+    #[serde(default)]
+    pub injected: Option<String>,
 }
 
 /// How late each stall source was over a stall, ms: serialized as `<loop>_late_ms` keys beside the
