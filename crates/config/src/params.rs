@@ -36,7 +36,9 @@ pub struct Timing {
     /// Estimator period in microseconds. Default 10000 (100 Hz).
     pub estimator_period_us: u32,
     /// What the simulated robot does when the machine did not run the plant for a while (a wake-up
-    /// more than one period late). Default `pause`.
+    /// more than one period late): `pause` (it does not move meanwhile; simulated time falls behind)
+    /// or `catch-up` (as on hardware: the missed periods are integrated with the held command, each a
+    /// missed command). Default `pause`.
     pub overrun: OverrunPolicy,
     /// When the supervisor's monitor wakes, as a fraction of the plant period after the plant's tick
     /// (every loop's deadlines are on one grid from the arming instant). Default 0.5: half a period

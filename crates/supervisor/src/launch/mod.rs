@@ -298,7 +298,10 @@ fn prepare_run(opts: &StartOptions) -> Result<(RunDir, ChildLaunch), Refusal> {
     let toml = opts.cfg.to_toml();
     let config_file = dir.write_config(&toml)?;
     opts.report.clear_run_files()?;
-    opts.report.write("config.toml", toml.as_bytes())?;
+    // The report's copy is for a reader: every field with its documentation, unit and range, as
+    // `print-config` prints them (it parses back to the same config; the children read `toml`).
+    let commented = opts.cfg.to_commented_toml();
+    opts.report.write("config.toml", commented.as_bytes())?;
     let launch = ChildLaunch {
         exe: opts.bins.exe.clone(),
         run_id: dir.run.to_string(),
