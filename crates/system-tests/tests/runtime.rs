@@ -34,6 +34,21 @@ fn assert_few_misses_and_tracks(r: &supervisor::report::RunReport, fraction: f64
     }
 }
 
+/// The report's config.toml is print-config's: every field documented, and it is what ran.
+fn assert_report_config_is_commented(dir: &std::path::Path) {
+    let text = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    assert!(text.contains("# unit: us\nperiod_us = 1000"), "{text:.400}");
+    let back =
+        robot_config::Config::from_preset_and_toml(robot_config::Preset::Default, &text, "r")
+            .unwrap();
+    // What ran: the defaults (with the CPUs the placement chose).
+    let defaults = robot_config::Config::default();
+    assert_eq!(
+        (&back.controller, &back.safety),
+        (&defaults.controller, &defaults.safety)
+    );
+}
+
 #[test]
 fn nominal_5_s_run_tracks_reports_every_metric_and_leaves_nothing() {
     let _g = serial();
@@ -76,18 +91,7 @@ fn nominal_5_s_run_tracks_reports_every_metric_and_leaves_nothing() {
     ] {
         assert!(run.report_dir().join(file).is_file(), "{file} missing");
     }
-    // The report's config.toml is print-config's: every field documented, and it is what ran.
-    let text = std::fs::read_to_string(run.report_dir().join("config.toml")).unwrap();
-    assert!(text.contains("# unit: us\nperiod_us = 1000"), "{text:.400}");
-    let back =
-        robot_config::Config::from_preset_and_toml(robot_config::Preset::Default, &text, "r")
-            .unwrap();
-    // What ran: the defaults (with the CPUs the placement chose).
-    let defaults = robot_config::Config::default();
-    assert_eq!(
-        (&back.controller, &back.safety),
-        (&defaults.controller, &defaults.safety)
-    );
+    assert_report_config_is_commented(&run.report_dir());
     let rep = run.report();
     assert_hlog_holds_every_period(&run.report_dir().join("plant_period.hlog"), &rep);
     let hgrm = std::fs::read_to_string(run.report_dir().join("plant_period.hgrm")).unwrap();
