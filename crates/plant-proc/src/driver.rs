@@ -221,13 +221,18 @@ impl PlantDriver {
     pub fn describe_end(&self, overruns: u64, stalls: u64, hot_allocations: u64) -> String {
         let s = &self.state;
         let name = |m: Option<&'static str>| m.unwrap_or("?");
+        // The count that tripped the brake, for the causes that count (0: none did).
+        let after = match s.brake_after_ticks {
+            0 => String::new(),
+            1 => " (after 1 tick)".to_string(),
+            n => format!(" (after {n} ticks)"),
+        };
         format!(
-            "stopped after {} ticks: mode {}, brake cause {} (after {} ticks), missed commands {}, \
+            "stopped after {} ticks: mode {}, brake cause {}{after}, missed commands {}, \
              overruns {overruns}, stalls {stalls}, hot-loop allocations {hot_allocations}",
             s.seq,
             name(DriveMode::from_wire(s.mode).map(|m| m.name())),
             name(BrakeCause::from_wire(s.brake_cause).map(|m| m.name())),
-            s.brake_after_ticks,
             s.missed_commands,
         )
     }

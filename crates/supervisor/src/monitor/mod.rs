@@ -39,7 +39,7 @@ use exits::{ExitCause, Sent, exit_cause};
 use fault_schedule::{FaultAction, FaultSchedule};
 use metrics::{HistogramSet, Metric};
 use observer::Observer;
-use outbox::{Event, Status, ToReporter};
+use outbox::{Event, ShutdownWhy, Status, ToReporter};
 use phase::{Phase, PhaseAction, PhaseInputs};
 use real_time::{RealTimeJudge, Verdict};
 use restart::{Backoff, RestartBudget};
@@ -658,10 +658,14 @@ impl<'a> Monitor<'a> {
                 if running && interrupted {
                     self.records.interrupted = true;
                 }
-                let _ = self
-                    .report
-                    .to
-                    .try_send(ToReporter::Event(now, Event::ShutdownBegan));
+                let why = match () {
+                    _ if self.records.internal_error.is_some() => ShutdownWhy::InternalError,
+                    _ if self.records.safe_stop.is_some() => ShutdownWhy::AfterSafeStop,
+                    _ if interrupted => ShutdownWhy::Asked,
+                    _ => ShutdownWhy::DurationOver,
+                };
+                let ev = Event::ShutdownBegan(why);
+                let _ = self.report.to.try_send(ToReporter::Event(now, ev));
                 // Stopped (SIGSTOPped) children are continued once, so they hear it.
                 for p in Process::ALL {
                     self.children.signal(p, rt::sys::SIGCONT);

@@ -40,8 +40,8 @@ pub(crate) enum Event {
     Restart(Process, robot_config::processes::Resume),
     /// A warning of the data triggers, or a missed-command streak that ended.
     Notice(Notice),
-    /// The shutdown began (the end of the run, Ctrl-C or after a safe stop).
-    ShutdownBegan,
+    /// The shutdown began, and why.
+    ShutdownBegan(ShutdownWhy),
     /// The children did not exit in time and were killed.
     ChildrenKilled,
     /// The plant's real-time factor or the monitor's duty cycle fell below its warning level.
@@ -118,5 +118,29 @@ mod tests {
         let st = Status::of(&mut obs, 2.0);
         assert_eq!((st.states, st.worst_wake_ns), (0, 0));
         assert!(st.worst_wake_so_far_ns >= 119_000);
+    }
+}
+
+/// Why the shutdown began.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ShutdownWhy {
+    /// The run's duration is over.
+    DurationOver,
+    /// A signal asked for the ordered stop (INT, TERM, HUP, QUIT, USR1 or USR2).
+    Asked,
+    /// After a safe stop, once the robot was held (or its plant gone).
+    AfterSafeStop,
+    /// An error of the supervisor's own.
+    InternalError,
+}
+
+impl ShutdownWhy {
+    pub fn words(self) -> &'static str {
+        match self {
+            ShutdownWhy::DurationOver => "the run's duration is over",
+            ShutdownWhy::Asked => "a signal asked for it (INT, TERM, HUP, QUIT, USR1 or USR2)",
+            ShutdownWhy::AfterSafeStop => "after the safe stop",
+            ShutdownWhy::InternalError => "an internal error",
+        }
     }
 }

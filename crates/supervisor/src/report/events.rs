@@ -159,6 +159,16 @@ impl EventLog {
 
     /// The note of the status line about the lines held back this second; a new second begins.
     pub(crate) fn take_note(&mut self) -> String {
+        let held = self.take_held();
+        if held.is_empty() {
+            String::new()
+        } else {
+            format!("  (not printed, in events.jsonl: {})", held.join(", "))
+        }
+    }
+
+    /// The lines held back this second, by kind (`3 stall`); a new second begins.
+    pub(crate) fn take_held(&mut self) -> Vec<String> {
         let mut held: Vec<String> = Vec::new();
         for (kind, (printed, h)) in &mut self.lines {
             if *h > 0 {
@@ -167,11 +177,7 @@ impl EventLog {
             *printed = 0;
             *h = 0;
         }
-        if held.is_empty() {
-            String::new()
-        } else {
-            format!("  (not printed, in events.jsonl: {})", held.join(", "))
-        }
+        held
     }
 
     /// Every line written, in time order (the order of writing among equal times), when the file

@@ -30,7 +30,7 @@ impl Event {
             Event::Restart(..) => "restart",
             Event::Notice(Notice::MissedCommandStreak { .. }) => "missed-commands",
             Event::Notice(_) => "warning",
-            Event::ShutdownBegan | Event::ChildrenKilled => "phase",
+            Event::ShutdownBegan(_) | Event::ChildrenKilled => "phase",
             Event::RealTime(_) => "warning",
             Event::RestartFailed { .. } => "restart-failed",
             Event::GivenUp { .. } => "given-up",
@@ -103,7 +103,8 @@ impl Event {
             Event::Restart(process, resume) => serde_json::json!({
                 "process": process.name(), "resume": resume.describe(),
             }),
-            Event::ShutdownBegan | Event::ChildrenKilled => serde_json::Value::Null,
+            Event::ShutdownBegan(why) => serde_json::json!({ "why": why.words() }),
+            Event::ChildrenKilled => serde_json::Value::Null,
         }
     }
 }
@@ -195,7 +196,7 @@ fn describe_event(at_s: f64, e: &Event) -> String {
              not started again, the run goes on without it",
             process.binary()
         ),
-        Event::ShutdownBegan => format!("shutting down at {at_s:.3} s"),
+        Event::ShutdownBegan(why) => format!("shutting down at {at_s:.3} s: {}", why.words()),
         Event::ChildrenKilled => format!(
             "children still running {:.1} s into the shutdown at {at_s:.3} s: killed",
             crate::monitor::phase::SHUTDOWN_KILL_AFTER_NS as f64 / 1e9
@@ -335,7 +336,7 @@ pub(crate) fn reporter(
             }
             Ok(ToReporter::Event(at_ns, e)) => {
                 let text = describe_event(ns_to_s(at_ns.saturating_sub(base_ns)), &e);
-                if matches!(e, Event::ShutdownBegan) {
+                if matches!(e, Event::ShutdownBegan(_)) {
                     super::service::stopping(&text);
                 }
                 events.emit(at_ns, e.kind(), &text, e.fields());
@@ -373,9 +374,12 @@ fn finish(mut events: EventLog, mut book: StallBook, logs: IntervalLogs) -> Repo
     for (at_ns, r) in book.settle(true) {
         stall_event(&mut events, &r, at_ns);
     }
-    let note = events.take_note();
-    if !note.is_empty() {
-        rt::say!("supervisor:{note}");
+    let held = events.take_held();
+    if !held.is_empty() {
+        rt::say!(
+            "supervisor: lines of the run's last second not printed (they are in events.jsonl): {}",
+            held.join(", ")
+        );
     }
     Reported {
         logs,
