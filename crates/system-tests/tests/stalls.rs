@@ -195,7 +195,7 @@ fn the_plant_stopped_for_100_ms_is_hung_after_75_monitor_ticks() {
     // Continued at 100 ms, the plant hears the safe stop and holds the robot.
     assert_eq!(s.plant_final_mode, "Held", "{s:?}");
     // The stop is the injected fault's, not the host's: named so, out of the host stalls and of the
-    // host_stall metric (unless the host stalled too).
+    // host_stall metric.
     let injected: Vec<_> = (rep.stalls.records.iter())
         .filter(|r| r.injected.as_deref() == Some("plant"))
         .collect();
@@ -207,12 +207,15 @@ fn the_plant_stopped_for_100_ms_is_hung_after_75_monitor_ticks() {
         "{:?}",
         rep.stalls
     );
+    // Not counted twice: no host stall overlaps it (a steal elsewhere in the run is the host's).
+    let (from, to) = (
+        injected[0].at_s,
+        injected[0].at_s + injected[0].length_ms / 1e3,
+    );
     assert!(
-        rep.stalls
-            .records
-            .iter()
+        (rep.stalls.records.iter())
             .filter(|r| r.injected.is_none())
-            .all(|r| r.length_ms < 90.0),
+            .all(|r| r.at_s >= to || r.at_s + r.length_ms / 1e3 <= from),
         "{:?}",
         rep.stalls
     );
