@@ -456,7 +456,8 @@ pub fn check_fresh(run: &RunId) -> Result<()> {
 /// iceoryx2 0.10 creates its global management segment (`<prefix>.<hash>_node.<version>.global_mgmt`)
 /// readable and writable by everybody (mode 0666, hard-coded). Right after the run's first node
 /// exists, every file of the run is restricted to its owner (0600): the processes of a run share one
-/// user. Returns how many files were changed.
+/// user. A file that is gone by the time it is looked at is skipped. Returns how many files were
+/// changed.
 pub fn restrict_run_files(run: &RunId) -> Result<usize> {
     let mut n = 0;
     for (path, uid) in run_files(run) {
@@ -470,13 +471,20 @@ pub fn restrict_run_files(run: &RunId) -> Result<usize> {
                 uid,
             });
         }
-        let mode = std::fs::symlink_metadata(&path)
-            .map_err(file("reading"))?
-            .permissions()
-            .mode();
+        // A file gone between the listing and here (iceoryx2 removes a dead or restarted
+        // process's connections) has nothing left to restrict.
+        let gone = |e: &std::io::Error| e.kind() == std::io::ErrorKind::NotFound;
+        let mode = match std::fs::symlink_metadata(&path) {
+            Ok(md) => md.permissions().mode(),
+            Err(e) if gone(&e) => continue,
+            Err(e) => return Err(file("reading")(e)),
+        };
         if mode & 0o077 != 0 {
-            crate::sys::restrict_mode_nofollow(&path, 0o600).map_err(file("restricting"))?;
-            n += 1;
+            match crate::sys::restrict_mode_nofollow(&path, 0o600) {
+                Ok(()) => n += 1,
+                Err(e) if gone(&e) => {}
+                Err(e) => return Err(file("restricting")(e)),
+            }
         }
     }
     Ok(n)
