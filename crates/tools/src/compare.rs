@@ -253,7 +253,6 @@ impl std::fmt::Display for Threshold {
 /// What makes two comparable runs measure different things, each as a sentence: one real-time and
 /// the other not, another kernel, another CPU model. Said, never refused.
 pub fn cautions(a: &Compared, b: &Compared) -> Vec<String> {
-    use rt::text::field;
     let mut c = Vec::new();
     let rt = |x: &Compared| {
         if x.realtime.real_time {
@@ -270,21 +269,15 @@ pub fn cautions(a: &Compared, b: &Compared) -> Vec<String> {
         ));
     }
     let (ma, mb) = (&a.metadata, &b.metadata);
-    if ma.kernel_release != mb.kernel_release {
-        c.push(format!(
-            "kernel: A {}, B {}",
-            field(&ma.kernel_release),
-            field(&mb.kernel_release)
-        ));
-    }
-    if ma.cpu_model != mb.cpu_model {
-        c.push(format!(
-            "CPU model: A {}, B {}",
-            field(&ma.cpu_model),
-            field(&mb.cpu_model)
-        ));
-    }
+    c.extend(differ("kernel", &ma.kernel_release, &mb.kernel_release));
+    c.extend(differ("CPU model", &ma.cpu_model, &mb.cpu_model));
     c
+}
+
+/// `"NAME: A a, B b"` (each escaped) when the two strings differ.
+fn differ(name: &str, a: &str, b: &str) -> Option<String> {
+    use rt::text::field;
+    (a != b).then(|| format!("{name}: A {}, B {}", field(a), field(b)))
 }
 
 /// The count `name` of a report (see [`Threshold::Count`]); None for an unknown name.
@@ -302,21 +295,8 @@ pub fn count_of(r: &Compared, name: &str) -> Option<u64> {
 /// armed durations more than 10 % apart.
 pub fn differences(a: &Compared, b: &Compared) -> Vec<String> {
     let mut d = Vec::new();
-    use rt::text::field;
-    if a.outcome != b.outcome {
-        d.push(format!(
-            "outcome: A {}, B {}",
-            field(&a.outcome),
-            field(&b.outcome)
-        ));
-    }
-    if a.preset != b.preset {
-        d.push(format!(
-            "preset: A {}, B {}",
-            field(&a.preset),
-            field(&b.preset)
-        ));
-    }
+    d.extend(differ("outcome", &a.outcome, &b.outcome));
+    d.extend(differ("preset", &a.preset, &b.preset));
     if a.timing.period_us != b.timing.period_us {
         d.push(format!(
             "plant period: A {} us, B {} us",
