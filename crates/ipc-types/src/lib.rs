@@ -6,6 +6,7 @@
 
 mod enums;
 pub mod fleet;
+pub mod live_link;
 mod messages;
 mod names;
 pub mod recorded;

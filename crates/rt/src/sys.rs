@@ -518,6 +518,144 @@ mod signals {
 }
 pub use signals::*;
 
+/// A connected pair of Unix `SOCK_SEQPACKET` sockets, close-on-exec: each send is one message, kept
+/// whole, and a send that would wait can be refused whole.
+pub fn seqpacket_pair() -> std::io::Result<(std::os::fd::OwnedFd, std::os::fd::OwnedFd)> {
+    use rustix::net::{AddressFamily, SocketFlags, SocketType, socketpair};
+    Ok(socketpair(
+        AddressFamily::UNIX,
+        SocketType::SEQPACKET,
+        SocketFlags::CLOEXEC,
+        None,
+    )?)
+}
+
+/// Sends `msg` as one message on `fd` if the socket takes it now: false when its buffer is full (the
+/// message not sent at all). Never waits, never raises SIGPIPE (a peer gone is an error).
+pub fn send_now(fd: std::os::fd::BorrowedFd, msg: &[u8]) -> std::io::Result<bool> {
+    use rustix::net::SendFlags;
+    match rustix::net::send(fd, msg, SendFlags::DONTWAIT | SendFlags::NOSIGNAL) {
+        Ok(_) => Ok(true),
+        Err(rustix::io::Errno::AGAIN) => Ok(false),
+        Err(e) => Err(e.into()),
+    }
+}
+
+/// Sends `msg` as one message on `fd`, waiting at most `timeout_ns` for room: false when there was
+/// none in time.
+pub fn send_within(
+    fd: std::os::fd::BorrowedFd,
+    msg: &[u8],
+    timeout_ns: u64,
+) -> std::io::Result<bool> {
+    use rustix::event::{PollFd, PollFlags};
+    let deadline = monotonic_ns().saturating_add(timeout_ns);
+    loop {
+        if send_now(fd, msg)? {
+            return Ok(true);
+        }
+        let left = deadline.saturating_sub(monotonic_ns());
+        if left == 0 {
+            return Ok(false);
+        }
+        let mut p = [PollFd::from_borrowed_fd(fd, PollFlags::OUT)];
+        match rustix::event::poll(&mut p, Some(&timespec(left))) {
+            Ok(_) | Err(rustix::io::Errno::INTR) => {}
+            Err(e) => return Err(e.into()),
+        }
+    }
+}
+
+/// Receives one message from `fd` into `buf`, waiting at most `timeout_ns` (None: until one comes):
+/// its length (0: the peer is gone), or None when none came in time. A message longer than `buf` is
+/// an error (`InvalidData`), never a silently cut one.
+pub fn recv_within(
+    fd: std::os::fd::BorrowedFd,
+    buf: &mut [u8],
+    timeout_ns: Option<u64>,
+) -> std::io::Result<Option<usize>> {
+    use rustix::event::{PollFd, PollFlags};
+    use rustix::net::RecvFlags;
+    let deadline = timeout_ns.map(|t| monotonic_ns().saturating_add(t));
+    loop {
+        let flags = RecvFlags::DONTWAIT | RecvFlags::TRUNC;
+        match rustix::net::recv(fd, &mut *buf, flags) {
+            Ok((_, whole)) if whole > buf.len() => {
+                return Err(std::io::Error::new(
+                    std::io::ErrorKind::InvalidData,
+                    format!("a message of {whole} bytes, over {}", buf.len()),
+                ));
+            }
+            Ok((n, _)) => return Ok(Some(n)),
+            Err(rustix::io::Errno::AGAIN) | Err(rustix::io::Errno::INTR) => {}
+            Err(e) => return Err(e.into()),
+        }
+        let left = deadline.map(|d| d.saturating_sub(monotonic_ns()));
+        if left == Some(0) {
+            return Ok(None);
+        }
+        let mut p = [PollFd::from_borrowed_fd(fd, PollFlags::IN)];
+        let timeout = left.map(timespec);
+        match rustix::event::poll(&mut p, timeout.as_ref()) {
+            Ok(_) | Err(rustix::io::Errno::INTR) => {}
+            Err(e) => return Err(e.into()),
+        }
+    }
+}
+
+/// Gives the child that `cmd` starts each of `fds` as the descriptor number paired with it (below
+/// 64; the child's only way to have them: every other descriptor of ours is close-on-exec).
+pub fn pass_fds(
+    cmd: &mut std::process::Command,
+    fds: Vec<(std::os::fd::OwnedFd, i32)>,
+) -> std::io::Result<()> {
+    use std::os::fd::AsRawFd;
+    use std::os::unix::process::CommandExt;
+    // Each moved above every target first, so that no dup2 overwrites a descriptor still to be given.
+    let high = fds
+        .into_iter()
+        .map(|(fd, to)| Ok((rustix::io::fcntl_dupfd_cloexec(&fd, 64)?, to)))
+        .collect::<std::io::Result<Vec<_>>>()?;
+    // SAFETY: after the fork only dup2, async-signal-safe; the descriptors it copies are held by the
+    // closure (so by `cmd`) until the exec. dup2 clears close-on-exec on the copy.
+    unsafe {
+        cmd.pre_exec(move || {
+            for (fd, to) in &high {
+                if libc::dup2(fd.as_raw_fd(), *to) < 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+            }
+            Ok(())
+        })
+    };
+    Ok(())
+}
+
+/// Descriptor `raw`, as this process inherited it at exec ([`pass_fds`]), owned from now on and
+/// close-on-exec. Each number can be taken once; one not open is an error.
+pub fn inherited_fd(raw: i32) -> std::io::Result<std::os::fd::OwnedFd> {
+    use std::os::fd::FromRawFd;
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static TAKEN: AtomicU64 = AtomicU64::new(0);
+    let bit = u32::try_from(raw)
+        .ok()
+        .filter(|r| *r < 64)
+        .map(|r| 1u64 << r)
+        .ok_or_else(|| std::io::Error::from(std::io::ErrorKind::InvalidInput))?;
+    // SAFETY: fcntl(F_GETFD) on any number is sound; one not open fails with EBADF.
+    if unsafe { libc::fcntl(raw, libc::F_GETFD) } < 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    if TAKEN.fetch_or(bit, Ordering::SeqCst) & bit != 0 {
+        return Err(std::io::Error::from(std::io::ErrorKind::AlreadyExists));
+    }
+    // SAFETY: open (checked above), given to this process at its exec under this number, and taken
+    // once (the bit above): nothing else in the process owns it.
+    let fd = unsafe { std::os::fd::OwnedFd::from_raw_fd(raw) };
+    rustix::io::fcntl_setfd(&fd, rustix::io::FdFlags::CLOEXEC)?;
+    Ok(fd)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

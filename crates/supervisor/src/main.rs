@@ -281,7 +281,8 @@ struct Checked {
     no_rt: bool,
     record: bool,
     system_shm: bool,
-    live: Option<(std::net::SocketAddr, u32, usize)>,
+    /// `--live`: its address, rate and client limit, and the live view's executable (checked).
+    live: Option<(std::net::SocketAddr, u32, usize, PathBuf)>,
 }
 
 /// Everything of a run that can be checked, checked before any process starts (the error: exit 2),
@@ -330,6 +331,10 @@ fn check_run(a: RunArgs) -> Result<Checked, ExitCode> {
     let bins = Binaries::find(dir, &cfg, |p| {
         trusted_or_refused("--bin-dir", p, Expect::File, foreign)
     })?;
+    let live_exe = match a.live {
+        Some(_) => Some(live_binary(&bins.dir, foreign)?),
+        None => None,
+    };
     let report = supervisor::output::dir::ReportDir::open(&a.report_dir)
         .map_err(|e| usage_error(format!("--report-dir: {e}")))?;
     let live_clients = a.live.map_or(0, |_| a.live_clients);
@@ -353,7 +358,7 @@ fn check_run(a: RunArgs) -> Result<Checked, ExitCode> {
         no_rt: a.no_rt,
         record: !a.no_record,
         system_shm: a.system_shm,
-        live: a.live.map(|at| (at, a.live_rate, live_clients)),
+        live: (a.live.zip(live_exe)).map(|(at, exe)| (at, a.live_rate, live_clients, exe)),
     })
 }
 
@@ -371,8 +376,8 @@ fn run_options(c: Checked, shm: SharedMemory) -> Result<(RunOptions, PathBuf), E
             SharedMemory::System => "the system's /dev/shm",
         }
     );
-    let live = match c.live {
-        Some((at, rate, clients)) => Some(start_live(at, (rate, clients), &c, shm)?),
+    let live = match &c.live {
+        Some((at, rate, clients, exe)) => Some(start_live(*at, (*rate, *clients, exe), &c, shm)?),
         None => None,
     };
     let opts = RunOptions {
@@ -389,10 +394,28 @@ fn run_options(c: Checked, shm: SharedMemory) -> Result<(RunOptions, PathBuf), E
     Ok((opts, c.report_dir))
 }
 
+/// The live view's binary in `dir`, checked as the children's are: there, or a refusal that says how
+/// to build it.
+fn live_binary(dir: &std::path::Path, foreign: bool) -> Result<PathBuf, ExitCode> {
+    let exe = dir.join(supervisor::record::live::BINARY);
+    if !exe.is_file() {
+        return Err(usage_error(format!(
+            "--live needs {}, which is not there: build it with `cargo build --release`",
+            exe.display()
+        )));
+    }
+    rt::cli::trusted_or_refused(
+        "--bin-dir",
+        &exe,
+        robot_config::trust::Expect::File,
+        foreign,
+    )
+}
+
 /// The live view on `at`, before any process starts (a port in use: exit 2).
 fn start_live(
     at: std::net::SocketAddr,
-    (rate_hz, max_clients): (u32, usize),
+    (rate_hz, max_clients, exe): (u32, usize, &std::path::Path),
     c: &Checked,
     shm: SharedMemory,
 ) -> Result<supervisor::record::Live, ExitCode> {
@@ -404,6 +427,8 @@ fn start_live(
         rate_hz,
         period_hz,
         max_clients,
+        exe: exe.to_path_buf(),
+        prefix: c.prefix.clone(),
     };
     let metadata = supervisor::report::metadata::RunMetadata::now(shm.is_private())
         .live_info(&c.prefix, c.cfg.preset);

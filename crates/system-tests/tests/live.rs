@@ -190,6 +190,66 @@ fn a_live_view_that_cannot_start_refuses_the_run_before_any_process() {
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
 
+/// The live view's process (`live-proc`) of the run of `prefix`, once it runs.
+fn live_proc_of(prefix: &str) -> i32 {
+    let t = Instant::now();
+    loop {
+        let found = (system_tests::processes_of(prefix).into_iter())
+            .find(|(pid, _)| system_tests::cmdline(*pid)[0].ends_with("live-proc"));
+        if let Some((pid, _)) = found {
+            return pid;
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(30),
+            "no live-proc of {prefix}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// The live view is a process of its own: killed mid-run, the run goes on to its end, exit 0, with
+/// every message recorded, and the report says what happened to the view. And it never outlives its
+/// supervisor: a SIGKILLed supervisor takes its live view with it.
+#[test]
+fn the_live_view_dies_alone_and_never_outlives_its_supervisor() {
+    let _g = serial();
+    let prefix = unique_prefix("liveproc");
+    let mut run = Run::start(&prefix, &["--duration", "3", "--live", "127.0.0.1:0"]);
+    live_address(&run);
+    let viewer = live_proc_of(&prefix);
+    rt::sys::kill(viewer, rt::sys::SIGKILL);
+    run.expect_exit(0, Duration::from_secs(60));
+    let rep = run.report();
+    let rec = rep.recording.as_ref().unwrap();
+    assert!(rec.dropped.values().all(|n| *n == 0), "{rec:?}");
+    let live = rec.live.as_ref().expect("live");
+    let failed = live.failed.as_deref().unwrap_or_default();
+    assert!(failed.contains("live view"), "{live:?}");
+    assert!(
+        run.stderr().contains("warning: the live view"),
+        "{}",
+        run.stderr()
+    );
+
+    let run = Run::start(&prefix, &["--duration", "30", "--live", "127.0.0.1:0"]);
+    live_address(&run);
+    let viewer = live_proc_of(&prefix);
+    run.signal(rt::sys::SIGKILL);
+    let t = Instant::now();
+    while rt::sys::process_exists(viewer) && system_tests::proc_state(viewer) != Some('Z') {
+        assert!(
+            t.elapsed() < Duration::from_secs(2),
+            "live-proc {viewer} outlived its supervisor by {:?}",
+            t.elapsed()
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    drop(run);
+    let mut run = Run::start(&prefix, &["--duration", "1"]);
+    run.expect_exit(0, Duration::from_secs(30));
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
 /// `supervisor top`, as text: on a live stack (its loops running at their rates, the address said
 /// under -q), and at the end of the run's recording, where it shows the numbers the report has.
 #[test]

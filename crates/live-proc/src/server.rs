@@ -7,9 +7,8 @@
 //! left) never ends the listener. At the end every served client gets the run's last word (a status)
 //! and a close frame with code 1000, for at most [`CLOSE_GRACE`]; then every task is dropped, so no
 //! client, connected or half-open, delays the end of a run. Runs on the live view's one-thread tokio
-//! runtime (see `super::Live`).
+//! runtime (see `main`).
 
-use std::net::SocketAddr;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
@@ -24,14 +23,16 @@ use tokio_tungstenite::tungstenite::protocol::frame::CloseFrame;
 use tokio_tungstenite::tungstenite::protocol::frame::coding::CloseCode;
 use tokio_tungstenite::tungstenite::{Message, http};
 
-use super::protocol::{self, Level, Request as Asked};
+use ipc_types::live_link::{CLOSE_GRACE_MS, Level, ServerCounts};
+
+use crate::protocol::{self, Request as Asked};
 
 /// How long a connection may take to complete its WebSocket handshake.
 pub const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(2);
 /// The largest message or frame a client may send (its requests are a few hundred bytes).
 pub const MAX_CLIENT_MESSAGE: usize = 64 << 10;
 /// How long the end of the run waits for the clients to get their last word and close frame.
-pub const CLOSE_GRACE: Duration = Duration::from_millis(300);
+pub const CLOSE_GRACE: Duration = Duration::from_millis(CLOSE_GRACE_MS);
 /// How long the listener waits after an accept error (no descriptor left) before it tries again.
 const ACCEPT_RETRY: Duration = Duration::from_millis(100);
 
@@ -66,6 +67,22 @@ pub struct Counters {
     pub dropped: AtomicU64,
     /// Accept errors (such as no descriptor left); the listener went on.
     pub accept_errors: AtomicU64,
+}
+
+impl Counters {
+    /// What they say now.
+    pub fn snapshot(&self) -> ServerCounts {
+        let n = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        ServerCounts {
+            accepted: n(&self.accepted),
+            refused: n(&self.refused),
+            handshake_timeouts: n(&self.handshake_timeouts),
+            handshake_failures: n(&self.handshake_failures),
+            served: n(&self.served),
+            dropped: n(&self.dropped),
+            accept_errors: n(&self.accept_errors),
+        }
+    }
 }
 
 fn add(c: &AtomicU64, n: u64) {
@@ -283,12 +300,4 @@ async fn close(
         reason: reason.into(),
     };
     ws.close(Some(frame)).await
-}
-
-/// Binds `address` now (a port in use is the caller's error before anything starts), for the
-/// runtime that will serve it.
-pub fn bind(address: SocketAddr) -> std::io::Result<std::net::TcpListener> {
-    let l = std::net::TcpListener::bind(address)?;
-    l.set_nonblocking(true)?;
-    Ok(l)
 }

@@ -3,6 +3,7 @@
 //! from the server, `subscribe` and `unsubscribe` from a client, and the binary `messageData`
 //! frame. Pure: text and bytes in, text and bytes out.
 
+use ipc_types::live_link::{Channel, Level};
 use serde::Deserialize;
 use serde_json::json;
 
@@ -18,19 +19,6 @@ pub fn negotiate<'a>(offered: impl IntoIterator<Item = &'a str>) -> Option<&'sta
         .map(str::trim)
         .collect();
     SUBPROTOCOLS.into_iter().find(|p| offered.contains(p))
-}
-
-/// One advertised channel.
-#[derive(Clone, Debug)]
-pub struct Channel {
-    pub id: u32,
-    pub topic: String,
-    /// The messages' encoding: `protobuf` or `json`.
-    pub encoding: String,
-    pub schema_name: String,
-    /// `protobuf` (the schema base64 on the wire) or `jsonschema` (the schema as text).
-    pub schema_encoding: String,
-    pub schema: Vec<u8>,
 }
 
 /// `serverInfo`: the server's name, no capability (a client can only subscribe), and `metadata`.
@@ -50,35 +38,22 @@ pub fn server_info(
     .to_string()
 }
 
-/// `advertise` of every channel.
+/// `advertise` of every channel (each schema already as the protocol carries it).
 pub fn advertise(channels: &[Channel]) -> String {
-    use base64::Engine as _;
     let channels: Vec<serde_json::Value> = channels
         .iter()
         .map(|c| {
-            let schema = match c.schema_encoding.as_str() {
-                "protobuf" => base64::engine::general_purpose::STANDARD.encode(&c.schema),
-                _ => String::from_utf8_lossy(&c.schema).into_owned(),
-            };
             json!({
                 "id": c.id,
                 "topic": c.topic,
                 "encoding": c.encoding,
                 "schemaName": c.schema_name,
                 "schemaEncoding": c.schema_encoding,
-                "schema": schema,
+                "schema": c.schema,
             })
         })
         .collect();
     json!({"op": "advertise", "channels": channels}).to_string()
-}
-
-/// A `status` message's level.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Level {
-    Info = 0,
-    Warning = 1,
-    Error = 2,
 }
 
 /// `status`: a line a Foxglove user sees in the app.
@@ -191,22 +166,16 @@ mod tests {
     }
 
     #[test]
-    fn a_protobuf_schema_is_base64_and_a_json_schema_text() {
-        let ch = |enc: &str, schema: &[u8]| Channel {
-            id: 1,
-            topic: "/t".into(),
-            encoding: "x".into(),
-            schema_name: "s".into(),
-            schema_encoding: enc.into(),
-            schema: schema.to_vec(),
-        };
+    fn every_channel_is_advertised_with_its_schema_as_given() {
         let a: serde_json::Value = serde_json::from_str(&advertise(&[
-            ch("protobuf", &[0xde, 0xad]),
-            ch("jsonschema", b"{}"),
+            Channel::new(1, "/t", ("protobuf", "s", "protobuf"), &[0xde, 0xad]),
+            Channel::new(2, "/j", ("json", "j", "jsonschema"), b"{}"),
         ]))
         .unwrap();
-        assert_eq!(a["channels"][0]["schema"], "3q0=");
-        assert_eq!(a["channels"][1]["schema"], "{}");
         assert_eq!(a["op"], "advertise");
+        assert_eq!(a["channels"][0]["schema"], "3q0=");
+        assert_eq!(a["channels"][0]["schemaName"], "s");
+        assert_eq!(a["channels"][1]["schema"], "{}");
+        assert_eq!(a["channels"][1]["id"], 2);
     }
 }
