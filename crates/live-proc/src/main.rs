@@ -56,7 +56,7 @@ enum LiveError {
 }
 
 fn main() -> ExitCode {
-    let args = Args::parse();
+    let args = rt::docs::parse::<Args>();
     match serve(&args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

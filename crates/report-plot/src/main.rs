@@ -115,7 +115,7 @@ fn write_file(path: &Path, png: &[u8]) -> Result<()> {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = rt::docs::parse::<Cli>();
     cli.verbosity.apply();
     let done = match cli.command {
         Command::Run { dir, title } => run_png(&dir, &title).and_then(|png| {

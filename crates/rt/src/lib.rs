@@ -33,6 +33,7 @@ pub const VERSION: &str = if GIT_COMMIT.is_empty() {
 pub mod child;
 pub mod cli;
 pub mod clock;
+pub mod docs;
 pub mod ipc;
 pub mod priority;
 pub mod schedule;
@@ -123,7 +124,7 @@ macro_rules! child_main {
 
         fn main() -> std::process::ExitCode {
             use $crate::task::Task as _;
-            let args = <<$task as $crate::task::Task>::Args as $crate::__clap::Parser>::parse();
+            let args = $crate::docs::parse::<<$task as $crate::task::Task>::Args>();
             AsRef::<$crate::verbosity::Verbosity>::as_ref(&args).apply();
             let who = <$task>::PROCESS.binary();
             $crate::child::exit_on_error(who, $crate::task::run::<$task>(&args))

@@ -60,7 +60,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = rt::docs::parse::<Cli>();
     cli.verbosity.apply();
     if let Some(Command::Results { write, check }) = cli.command {
         return sim::results_cmd::run(write.as_deref(), check.as_deref());

@@ -491,7 +491,7 @@ fn run_command(a: RunArgs) -> ExitCode {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = rt::docs::parse::<Cli>();
     cli.verbosity.apply();
     match cli.command {
         Command::Compare { args } => forward("compare", &args),

@@ -1,6 +1,7 @@
 //! Honest help: every option and argument of every binary and of each of its subcommands says what it
 //! is in `--help` (an option with only its default, or an argument with nothing beside it, is found);
-//! a negative duration gets the range message, not clap's "unexpected argument".
+//! a negative duration gets the range message, not clap's "unexpected argument"; every binary writes
+//! its shell completions and its man pages (`--completions SHELL`, `--man DIR`).
 
 mod common;
 
@@ -9,7 +10,7 @@ use std::process::Command;
 use common::bin_dir;
 
 /// Every binary a user runs (`shm-racer` is the tests' own stand-in for a hostile user, not one).
-const BINARIES: [&str; 10] = [
+const BINARIES: [&str; 11] = [
     "supervisor",
     "simulate",
     "stack-bench",
@@ -19,6 +20,7 @@ const BINARIES: [&str; 10] = [
     "controller-proc",
     "estimator-proc",
     "bridge-proc",
+    "live-proc",
     "ipc-ping",
 ];
 
@@ -112,4 +114,64 @@ fn a_negative_duration_gets_the_range_message() {
             "{bin}: {err}"
         );
     }
+}
+
+/// The subcommands `bin --help` lists (`help` left out).
+fn subcommands(bin: &str) -> Vec<String> {
+    (section(&help(bin, &[]), "Commands:").iter())
+        .filter_map(|l| l.split_whitespace().next())
+        .filter(|n| *n != "help")
+        .map(str::to_string)
+        .collect()
+}
+
+#[test]
+fn every_binary_writes_its_completions_and_its_man_pages() {
+    let dir = std::env::temp_dir().join(format!("help-man-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir(&dir).unwrap();
+    for bin in BINARIES {
+        for shell in ["bash", "zsh", "fish"] {
+            let out = Command::new(bin_dir().join(bin))
+                .args(["--completions", shell])
+                .output()
+                .unwrap();
+            let script = String::from_utf8_lossy(&out.stdout);
+            assert_eq!(out.status.code(), Some(0), "{bin} {shell}");
+            assert!(
+                script.contains(bin) && script.contains("help"),
+                "{bin} {shell}"
+            );
+        }
+        let out = Command::new(bin_dir().join(bin))
+            .arg("--man")
+            .arg(&dir)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(0), "{bin}");
+        let page = std::fs::read_to_string(dir.join(format!("{bin}.1"))).unwrap();
+        assert!(
+            page.contains(".TH") && page.contains("\\-\\-completions"),
+            "{bin}"
+        );
+        for sub in subcommands(bin) {
+            let page = dir.join(format!("{bin}-{sub}.1"));
+            assert!(page.is_file(), "{bin} {sub}: no {}", page.display());
+        }
+        // Never over a page that is there (nor through a symlink put in its place).
+        let again = Command::new(bin_dir().join(bin))
+            .arg("--man")
+            .arg(&dir)
+            .output()
+            .unwrap();
+        assert_eq!(again.status.code(), Some(2), "{bin}");
+        assert!(String::from_utf8_lossy(&again.stderr).contains("File exists"));
+    }
+    let bad = Command::new(bin_dir().join("supervisor"))
+        .args(["--completions", "nosh"])
+        .output()
+        .unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("not a shell"));
+    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -149,7 +149,7 @@ enum FleetFetch {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = rt::docs::parse::<Cli>();
     cli.verbosity.apply();
     match cli.command {
         Command::Compare {

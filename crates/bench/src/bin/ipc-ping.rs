@@ -61,7 +61,7 @@ fn histogram() -> Histogram<u64> {
 }
 
 fn main() -> Result<()> {
-    let args = Args::parse();
+    let args = rt::docs::parse::<Args>();
     args.verbosity.apply();
     match &args.subscriber_of {
         Some(run) => subscriber(&args, run),

@@ -257,7 +257,7 @@ fn print_campaign(
 }
 
 fn main() -> Result<()> {
-    let cli = Cli::parse();
+    let cli = rt::docs::parse::<Cli>();
     cli.verbosity.apply();
     match cli.cmd {
         Cmd::Soak {
