@@ -285,10 +285,25 @@ impl Lockstep {
     /// Runs `duration` seconds (under [`OnTrip::Stop`], until the plant is held after a trip) and
     /// returns every period's record, the trip and the warnings.
     pub fn run(cfg: &Config, duration: f64, on_trip: OnTrip) -> Run {
+        Lockstep::run_watched(cfg, duration, on_trip, |_| {})
+    }
+
+    /// [`Lockstep::run`], telling `each_second` the whole simulated seconds done, once a simulated
+    /// second (for a progress bar: it changes nothing of the run).
+    pub fn run_watched(
+        cfg: &Config,
+        duration: f64,
+        on_trip: OnTrip,
+        mut each_second: impl FnMut(u64),
+    ) -> Run {
         let mut sim = Lockstep::new(cfg, on_trip);
         let n = (duration / cfg.timing.period_s()).round() as usize;
+        let per_second = (1.0 / cfg.timing.period_s()).round().max(1.0) as usize;
         let mut records = Vec::with_capacity(n);
-        for _ in 0..n {
+        for i in 0..n {
+            if i % per_second == 0 {
+                each_second((i / per_second) as u64);
+            }
             let (r, _) = sim.step();
             records.push(r);
             if on_trip == OnTrip::Stop && r.mode == DriveMode::Held.wire() {

@@ -11,6 +11,9 @@ use crate::summary::Summary;
 
 type Result<T> = std::result::Result<T, SimError>;
 
+/// How long a simulation runs before it shows its progress.
+const SHOW_PROGRESS_AFTER: std::time::Duration = std::time::Duration::from_secs(2);
+
 /// Runs the lockstep simulation and writes `timeseries.csv`, `summary.json` and the figures into `out`.
 pub fn simulate(
     cfg: &Config,
@@ -21,7 +24,22 @@ pub fn simulate(
 ) -> Result<Summary> {
     std::fs::create_dir_all(out).map_err(io("creating", out))?;
     let start = Instant::now();
-    let run = Lockstep::run(cfg, duration, on_trip);
+    // A bar only for a run that has already taken a few seconds (most take well under one).
+    let mut bar = None;
+    let run = Lockstep::run_watched(cfg, duration, on_trip, |done_s| {
+        if bar.is_none() && start.elapsed() > SHOW_PROGRESS_AFTER {
+            let total = duration.ceil() as u64;
+            bar = Some(progress::Progress::counted(
+                "simulate",
+                total,
+                "simulated s",
+            ));
+        }
+        if let Some(b) = &bar {
+            b.set(done_s);
+        }
+    });
+    drop(bar);
     let wall = start.elapsed().as_secs_f64();
     let mut summary = Summary::of(cfg, &run);
     let simulated = run.records.len() as f64 * cfg.timing.period_s();

@@ -384,6 +384,8 @@ pub fn campaign(count: u32, seed: u64, out: &Path) -> Result<()> {
     let all = kinds();
     let mut tallies: BTreeMap<String, Tally> = BTreeMap::new();
     let t0 = Instant::now();
+    let bar =
+        progress::Progress::counted("stack-bench faults --external", u64::from(count), "faults");
     for i in 0..count {
         // Every kind once before any twice, then at random.
         let kind = if (i as usize) < all.len() {
@@ -392,6 +394,7 @@ pub fn campaign(count: u32, seed: u64, out: &Path) -> Result<()> {
             all[rng.random_range(0..all.len())].clone()
         };
         let prefix = format!("fx{}_{i}", std::process::id() % 100_000);
+        bar.say(kind.clone());
         trial(
             &kind,
             &prefix,
@@ -399,6 +402,7 @@ pub fn campaign(count: u32, seed: u64, out: &Path) -> Result<()> {
             &mut rng,
             tallies.entry(kind.clone()).or_default(),
         )?;
+        bar.inc();
         if (i + 1) % 10 == 0 {
             rt::say!(
                 "stack-bench: {} of {count} external faults ({:.0} s)",
@@ -407,6 +411,7 @@ pub fn campaign(count: u32, seed: u64, out: &Path) -> Result<()> {
             );
         }
     }
+    drop(bar);
     print(count, seed, &tallies);
     Ok(())
 }

@@ -516,6 +516,10 @@ pub(crate) fn latency(
         rt::say!("stack-bench: cyclictest not found (apt-get install rt-tests); no cyclictest row");
     }
     let stress_ok = have("stress-ng");
+    let halves = if only.is_some() { 1 } else { 2 };
+    let steps = if stack_only { 1 } else { 4 };
+    let bar = progress::Progress::counted("stack-bench latency", halves * steps, "measurements");
+    let mut done = 0;
     for stressed in [false, true] {
         if only.is_some_and(|o| (o == "stress") != stressed) {
             continue;
@@ -547,10 +551,16 @@ pub(crate) fn latency(
             }
         );
         let dir = out.join(half);
+        bar.say(format!(
+            "{half}: the limits (cyclictest, ipc-ping), {duration} s each"
+        ));
         let limits = match stack_only {
             true => Ok(Limits::default()),
             false => measure_limits(duration, period_us, &cfg, &dir),
         };
+        done += steps - 1;
+        bar.set(done);
+        bar.say(format!("{half}: the stack, {duration} s"));
         let measured = limits.and_then(|limits| {
             let run_dir = dir.join("stack");
             let run = stack_run(
@@ -566,7 +576,9 @@ pub(crate) fn latency(
             let _ = s.wait();
         }
         let (limits, run, run_dir) = measured?;
-        print_latency(&label, period_us, &limits, &run);
+        done += 1;
+        bar.set(done);
+        bar.suspend(|| print_latency(&label, period_us, &limits, &run));
         plot(out, half, &label, &limits, &run_dir)?;
     }
     Ok(())

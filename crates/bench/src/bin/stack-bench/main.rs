@@ -144,6 +144,7 @@ fn faults(count: u32, seed: u64, out: &Path) -> Result<()> {
     let mut brk: BTreeMap<String, Histogram<u64>> = BTreeMap::new();
     let mut outcomes: BTreeMap<String, BTreeMap<String, u32>> = BTreeMap::new();
     let new_h = || Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).unwrap();
+    let bar = progress::Progress::counted("stack-bench faults", u64::from(count), "faults");
     for i in 0..count {
         let kind = match rng.random_range(0..7) {
             0 | 1 => "kill:controller",
@@ -155,6 +156,8 @@ fn faults(count: u32, seed: u64, out: &Path) -> Result<()> {
         let at = 1.0 + rng.random_range(0..1000) as f64 / 1000.0;
         let prefix = format!("fc{}_{i}", std::process::id() % 100000);
         let dir = out.join(format!("run{i}"));
+        bar.say(format!("{kind}@{at:.3}"));
+        bar.inc();
         let st = Command::new(bin_dir().join("supervisor"))
             .args([
                 "run",

@@ -153,10 +153,13 @@ pub fn soak(
     let start = Instant::now();
     let mut c = SoakCounts::default();
     let mut failed = None;
+    let bar = progress::Progress::timed("stack-bench soak", duration);
     while start.elapsed().as_secs() < duration {
         let left = duration - start.elapsed().as_secs();
         let len = run_length.min(left).max(1);
         let prefix = format!("soak{}_{}", std::process::id() % 100000, c.runs);
+        let stops: u32 = c.safe_stops.values().sum();
+        bar.say(format!("run {}, {stops} safe stops so far", c.runs + 1));
         match one_run(&prefix, len, &out.join(format!("run{}", c.runs)), config) {
             Ok(rep) => c.add(&rep),
             Err(e) => {
@@ -171,6 +174,7 @@ pub fn soak(
             start.elapsed().as_secs_f64()
         );
     }
+    drop(bar);
     stop.store(true, Ordering::SeqCst);
     let stolen = match generator {
         Some(g) => Some(

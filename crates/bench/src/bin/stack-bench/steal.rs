@@ -98,7 +98,10 @@ pub fn run(a: &StealArgs, duration_s: u64) -> Result<()> {
     let s = stop.clone();
     ctrlc::set_handler(move || s.store(true, Ordering::SeqCst))?;
     let d = (duration_s > 0).then(|| Duration::from_secs(duration_s));
-    let done = generate(a, d, &stop, true)?;
+    let bar = (duration_s > 0).then(|| progress::Progress::timed("stack-bench steal", duration_s));
+    let done = generate(a, d, &stop, true);
+    drop(bar);
+    let done = done?;
     rt::outln!(
         "stack-bench steal: {} steals, {} ms stolen in all",
         done.steals,
