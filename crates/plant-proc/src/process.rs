@@ -66,7 +66,7 @@ impl Task for PlantProcess {
             ch.cfg.clone(),
         );
         if let Some(w) = compute_warning(&cfg, V2::new(x0[0], x0[1])) {
-            rt::say!("plant-proc: warning: {w}");
+            rt::warn!("plant-proc: warning: {w}");
         }
         let ports = Ports::open(ch)?;
         let (bad_version, end, late) = (false, EndOfRun::default(), (0, 0));

@@ -129,7 +129,7 @@ fn main() -> ExitCode {
     match done {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            rt::say!("stack-plot: error: {e:#}");
+            rt::error!("stack-plot: error: {e:#}");
             ExitCode::from(1)
         }
     }

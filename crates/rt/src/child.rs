@@ -249,6 +249,20 @@ impl Child {
             priority.unwrap_or(0),
             cfg.realtime.cpu(l),
         );
+        crate::debug!(
+            "{}: debug: run {run}, config {}, SCHED_FIFO {}, memory locked {}, CPU {}",
+            who.binary(),
+            args.config
+                .as_ref()
+                .map_or("(the defaults)".into(), |p| p.display().to_string()),
+            if rt.fifo {
+                priority.map_or(0, i32::from)
+            } else {
+                0
+            },
+            rt.mlocked,
+            cfg.realtime.cpu(l).map_or("any".into(), |c| c.to_string())
+        );
         let ipc_cfg = crate::ipc::ipc_config(&run, &args.ipc_root)?;
         let node = crate::ipc::create_node(&ipc_cfg, &name)?;
         let heartbeat = HeartbeatPublisher::new(&node, &run, who, rt)?;
@@ -551,7 +565,7 @@ pub fn exit_on_error(who: &str, r: Result<(), StartError>) -> std::process::Exit
     match r {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            crate::say!("{who}: error: {e}");
+            crate::error!("{who}: error: {e}");
             std::process::ExitCode::from(1)
         }
     }

@@ -64,7 +64,7 @@ pub fn trusted_or_refused(
         return Ok(path.to_path_buf());
     }
     if allow_foreign {
-        crate::say!(
+        crate::warn!(
             "warning: {option} {}: {e}: accepted (--allow-foreign)",
             path.display()
         );
@@ -80,6 +80,6 @@ pub fn trusted_or_refused(
 
 /// Prints `error: msg` and gives exit code 2 (invalid usage or config, nothing started).
 pub fn usage_error(msg: impl std::fmt::Display) -> ExitCode {
-    crate::say!("error: {msg}");
+    crate::error!("error: {msg}");
     ExitCode::from(2)
 }

@@ -358,7 +358,7 @@ pub fn private_root_in(base: &Path) -> Result<PrivateRoot> {
             lock: None,
         });
     }
-    crate::say!(
+    crate::warn!(
         "supervisor: warning: {} exists but is not a private directory of uid {uid}; using a fresh one",
         stable.display()
     );

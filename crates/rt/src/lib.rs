@@ -35,6 +35,7 @@ pub mod cli;
 pub mod clock;
 pub mod docs;
 pub mod ipc;
+pub mod log;
 pub mod priority;
 pub mod schedule;
 pub mod steal;
@@ -56,8 +57,57 @@ pub use clap as __clap;
 #[macro_export]
 macro_rules! say {
     ($($t:tt)*) => {{
-        $crate::say_line(format_args!($($t)*));
+        let mut buf = [0u8; 4096];
+        let line = $crate::format_line(&mut buf, format_args!($($t)*));
+        match $crate::verbosity::level_of(line.as_bytes()) {
+            $crate::verbosity::Level::Error => $crate::__tracing::error!("{}", line),
+            $crate::verbosity::Level::Warn => $crate::__tracing::warn!("{}", line),
+            $crate::verbosity::Level::Info => $crate::__tracing::info!("{}", line),
+            $crate::verbosity::Level::Debug => $crate::__tracing::debug!("{}", line),
+            $crate::verbosity::Level::Trace => $crate::__tracing::trace!("{}", line),
+        }
     }};
+}
+
+/// A line at the error level (its text names the process and says `error:`), through `tracing`.
+#[macro_export]
+macro_rules! error {
+    ($($t:tt)*) => {{ $crate::__tracing::error!($($t)*) }};
+}
+
+/// A line at the warning level (its text names the process and says `warning:`).
+#[macro_export]
+macro_rules! warn {
+    ($($t:tt)*) => {{ $crate::__tracing::warn!($($t)*) }};
+}
+
+/// A line of news: what happens (starts, exits, faults, stops).
+#[macro_export]
+macro_rules! info {
+    ($($t:tt)*) => {{ $crate::__tracing::info!($($t)*) }};
+}
+
+/// A detail, shown with `-v`: a decision and its inputs (its text says `debug:`).
+#[macro_export]
+macro_rules! debug {
+    ($($t:tt)*) => {{ $crate::__tracing::debug!($($t)*) }};
+}
+
+#[doc(hidden)]
+pub use tracing as __tracing;
+
+/// `args` formatted into `buf` (nothing allocated), cut at a character boundary when longer.
+#[doc(hidden)]
+pub fn format_line<'a>(buf: &'a mut [u8], args: std::fmt::Arguments) -> std::borrow::Cow<'a, str> {
+    use std::io::Write as _;
+    let mut cur = std::io::Cursor::new(&mut buf[..]);
+    match write!(cur, "{args}") {
+        Ok(()) => {
+            let n = cur.position() as usize;
+            String::from_utf8_lossy(&buf[..n])
+        }
+        Err(_) => std::borrow::Cow::Owned(args.to_string()),
+    }
 }
 
 /// [`say!`] at every level, `-q` included: for a line that is the answer to what was asked (the
@@ -65,33 +115,19 @@ macro_rules! say {
 #[macro_export]
 macro_rules! say_always {
     ($($t:tt)*) => {{
-        $crate::write_line(format_args!($($t)*), true);
+        $crate::write_line(format_args!($($t)*));
     }};
 }
 
-/// One line on stderr in one write (so lines of processes that share the terminal never interleave),
-/// formatted on the stack (nothing allocated), if the level in force lets its level through; a line
-/// longer than 4 KiB is written in pieces. A character that would act on the terminal (an escape
-/// sequence in a path or a report's field: see [`text`]) is written escaped.
-pub fn say_line(args: std::fmt::Arguments) {
-    write_line(args, false);
-}
-
-/// [`say_line`], or with `always` whatever the level.
-pub fn write_line(args: std::fmt::Arguments, always: bool) {
+/// One line on stderr in one write, whatever the level, stamped as the subscriber's lines are (see
+/// `log`). A character that would act on the terminal (an escape sequence in a path or a report's
+/// field: see [`text`]) is written escaped.
+pub fn write_line(args: std::fmt::Arguments) {
     use std::io::Write as _;
     let mut buf = [0u8; 4096];
-    let mut cur = std::io::Cursor::new(&mut buf[..]);
-    if writeln!(cur, "{args}").is_ok() {
-        let n = cur.position() as usize;
-        if always || verbosity::level_of(&buf[..n]) <= verbosity::level() {
-            let line = String::from_utf8_lossy(&buf[..n]);
-            let _ = std::io::stderr().write_all(text::lines(&line).as_bytes());
-        }
-    } else {
-        let line = args.to_string();
-        let _ = writeln!(std::io::stderr(), "{}", text::lines(&line));
-    }
+    let line = format_line(&mut buf, args);
+    let text = format!("{}{}\n", log::stamp(), text::lines(&line));
+    let _ = std::io::stderr().write_all(text.as_bytes());
 }
 
 /// `println!` that never panics: a closed stdout (`stack-bench ... | head`) drops the line.

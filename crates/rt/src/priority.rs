@@ -27,7 +27,7 @@ pub fn make_realtime(who: &str, enabled: bool, priority: u8, cpu: Option<usize>)
     if let Some(c) = cpu
         && let Err(e) = crate::sys::set_affinity(&[c])
     {
-        crate::say!("{who}: warning: cannot pin to CPU {c} ({e}); running unpinned");
+        crate::warn!("{who}: warning: cannot pin to CPU {c} ({e}); running unpinned");
     }
     if !enabled {
         return RtStatus::default();
@@ -54,16 +54,16 @@ pub fn make_realtime(who: &str, enabled: bool, priority: u8, cpu: Option<usize>)
     // Said once, in one line: what was refused, and why.
     match (fifo, locked) {
         (Ok(()), Ok(())) => {}
-        (Ok(()), Err(e)) => crate::say!(
+        (Ok(()), Err(e)) => crate::warn!(
             "{who}: warning: memory not locked (mlockall: {e}); SCHED_FIFO {priority} granted, but \
              page faults may add latency: this run is not real-time"
         ),
-        (Err(e), Ok(())) => crate::say!(
+        (Err(e), Ok(())) => crate::warn!(
             "{who}: warning: SCHED_FIFO priority {priority} refused ({e}); running at normal \
              priority, this run is not real-time (run as root or grant CAP_SYS_NICE and an rtprio \
              limit)"
         ),
-        (Err(f), Err(m)) => crate::say!(
+        (Err(f), Err(m)) => crate::warn!(
             "{who}: warning: not real-time: SCHED_FIFO priority {priority} refused ({f}) and \
              memory not locked (mlockall: {m}); running at normal priority (run as root, or grant \
              CAP_SYS_NICE with an rtprio limit and an unlimited memlock limit: LimitRTPRIO=, \
@@ -217,7 +217,7 @@ pub fn hold_cpu_dma_latency(who: &str, us: u32) -> Option<std::fs::File> {
     match held {
         Ok(f) => Some(f),
         Err(e) => {
-            crate::say!(
+            crate::warn!(
                 "{who}: warning: cannot hold /dev/cpu_dma_latency at {us} us ({e}); idle CPUs may \
                  add tens of microseconds to each wake-up"
             );

@@ -232,7 +232,7 @@ fn arm(who: Process) {
     if spec(who).policy.on_supervisor_death == OnSupervisorDeath::EndsItself
         && let Err(e) = crate::sys::set_parent_death_signal(crate::sys::SIGCONT)
     {
-        crate::say!(
+        crate::warn!(
             "{}: warning: cannot set the parent-death signal: {e}",
             who.binary()
         );

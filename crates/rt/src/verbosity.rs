@@ -1,10 +1,13 @@
 //! How much the stack's binaries say on stderr: `-q` (warnings and errors only), the default (also
 //! what happens: starts, exits, faults, stops), `-v` (also debug details), `-vv` (also iceoryx2's own
-//! warnings, which are otherwise held back). `RUST_LOG` (`error`, `warn`, `info`, `debug`, `trace`)
-//! sets the level when no flag does; the supervisor hands its level to its children through it.
-//! A line's level comes from its text: `error:` an error, `warning:` a warning, `debug:` a detail,
-//! anything else news. A line that answers what was asked (`say_always!`: the address a port 0 was
-//! given) is said at every level. The level is one atomic, read without a lock on every line.
+//! warnings, which are otherwise held back). `RUST_LOG` sets the level when no flag does (`error`,
+//! `warn`, `info`, `debug`, `trace`), and its per-target directives (`supervisor=debug`,
+//! `rt::priority=warn`: a target is the module that says the line) refine it either way; the
+//! supervisor hands the whole to its children through it. Each line has its level where it is said
+//! (`rt::error!`, `rt::warn!`, `rt::info!`, `rt::debug!`); only `say!` takes it from the line's words
+//! (`error:`, `warning:`, `debug:`, else news), for a line whose level word is a value. A line that
+//! answers what was asked (`say_always!`: the address a port 0 was given) is said at every level.
+//! The lines are written by `crate::log`.
 
 use std::sync::atomic::{AtomicU8, Ordering};
 
@@ -52,12 +55,13 @@ pub fn level() -> Level {
     }
 }
 
-/// Sets the level: `-q` and `-v` counts when given, else `RUST_LOG`, else info. Also in `RUST_LOG`
-/// of this process, so the children it starts say as much.
-pub fn apply(quiet: u8, verbose: u8) -> Level {
-    let from_env = std::env::var("RUST_LOG")
-        .ok()
-        .and_then(|v| Level::parse(&v));
+/// Sets the level: `-q` and `-v` counts when given, else `RUST_LOG`, else info, with `RUST_LOG`'s
+/// per-target directives over it; installs the subscriber that writes the lines (`crate::log`,
+/// stamped as `time` says). Also in `RUST_LOG` of this process, so the children it starts say as
+/// much.
+pub fn apply(quiet: u8, verbose: u8, time: crate::log::LogTime) -> Level {
+    let env = std::env::var("RUST_LOG").ok();
+    let from_env = env.as_deref().and_then(Level::parse);
     let l = match (quiet, verbose, from_env) {
         (0, 0, Some(l)) => l,
         (0, 0, None) => Level::Info,
@@ -66,9 +70,20 @@ pub fn apply(quiet: u8, verbose: u8) -> Level {
         _ => Level::Trace,
     };
     LEVEL.store(l as u8, Ordering::Relaxed);
+    let targets = (env.as_deref().unwrap_or("").split(','))
+        .map(str::trim)
+        .filter(|d| d.contains('='));
+    let directives: Vec<&str> = std::iter::once(l.name()).chain(targets).collect();
+    let directives = directives.join(",");
     // SAFETY: set_var races only with other threads reading the environment; this runs first in
     // main, before any thread starts.
-    unsafe { std::env::set_var("RUST_LOG", l.name()) };
+    unsafe {
+        std::env::set_var("RUST_LOG", &directives);
+        if time == crate::log::LogTime::None {
+            std::env::set_var(crate::log::LOG_TIME_ENV, "none");
+        }
+    }
+    crate::log::install(&directives);
     l
 }
 
@@ -97,12 +112,16 @@ pub struct Verbosity {
     /// iceoryx2, its own warnings (RUST_LOG=debug, trace do the same).
     #[arg(short, long, action = clap::ArgAction::Count, global = true, conflicts_with = "quiet")]
     pub verbose: u8,
+    /// Whether each stderr line starts with its UTC time stamp (`none`: for a journal that stamps
+    /// lines itself). The children started follow it.
+    #[arg(long, value_enum, default_value_t = crate::log::LogTime::Utc, global = true, value_name = "WHEN")]
+    pub log_time: crate::log::LogTime,
 }
 
 impl Verbosity {
     /// Sets the process's level (see [`apply`]); call first in `main`.
     pub fn apply(&self) -> Level {
-        apply(self.quiet, self.verbose)
+        apply(self.quiet, self.verbose, self.log_time)
     }
 }
 

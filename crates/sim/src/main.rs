@@ -70,7 +70,7 @@ fn main() -> ExitCode {
         Err(code) => return code,
     };
     for w in five_bar::stability::stability_warnings(&cfg) {
-        rt::say!("simulate: warning: {w}");
+        rt::warn!("simulate: warning: {w}");
     }
     let on_trip = if cli.no_stop {
         sim::lockstep::OnTrip::RunOn
@@ -88,7 +88,7 @@ fn main() -> ExitCode {
             }
         }
         Err(e) => {
-            rt::say!("error: {e:#}");
+            rt::error!("error: {e:#}");
             ExitCode::from(1)
         }
     }

@@ -17,14 +17,14 @@ pub fn run(write: Option<&Path>, check: Option<&Path>) -> ExitCode {
     {
         Ok(t) => t,
         Err(e) => {
-            rt::say!("error: reading {}: {e}", path.display());
+            rt::error!("error: reading {}: {e}", path.display());
             return ExitCode::from(2);
         }
     };
     let published = match results::published_block(&text) {
         Ok(b) => b.to_string(),
         Err(e) => {
-            rt::say!("error: {}: {e}", path.display());
+            rt::error!("error: {}: {e}", path.display());
             return ExitCode::from(2);
         }
     };
@@ -54,7 +54,7 @@ pub fn run(write: Option<&Path>, check: Option<&Path>) -> ExitCode {
             ExitCode::SUCCESS
         }
         Err(e) => {
-            rt::say!("error: writing {}: {e}", path.display());
+            rt::error!("error: writing {}: {e}", path.display());
             ExitCode::from(1)
         }
     }

@@ -242,7 +242,7 @@ fn place_loops(cfg: &mut Config) -> Result<(), robot_config::ConfigError> {
     }
     cfg.validate_cpus(&allowed)?;
     if let Some(w) = placement_warning(&placed, allowed.len()) {
-        rt::say!("supervisor: warning: {w}");
+        rt::warn!("supervisor: warning: {w}");
     }
     Ok(())
 }
@@ -346,7 +346,7 @@ fn check_run(a: RunArgs) -> Result<Checked, ExitCode> {
         .into_iter()
         .chain(cfg.strain_warnings(a.duration));
     for w in warnings {
-        rt::say!("supervisor: warning: {w}");
+        rt::warn!("supervisor: warning: {w}");
     }
     Ok(Checked {
         cfg,
@@ -365,7 +365,7 @@ fn check_run(a: RunArgs) -> Result<Checked, ExitCode> {
 /// The run's options once its shared memory is placed (`shm`), the live view started (a port in
 /// use: exit 2).
 fn run_options(c: Checked, shm: SharedMemory) -> Result<(RunOptions, PathBuf), ExitCode> {
-    rt::say!(
+    rt::debug!(
         "supervisor: debug: prefix {}, binaries from {}, report to {}, shared memory in {}",
         c.prefix,
         c.bins.dir.display(),
@@ -458,12 +458,12 @@ fn run_command(a: RunArgs) -> ExitCode {
     let interrupted = Arc::new(AtomicBool::new(false));
     let flag = interrupted.clone();
     if let Err(e) = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst)) {
-        rt::say!("error: cannot install the Ctrl-C handler: {e}");
+        rt::error!("error: cannot install the Ctrl-C handler: {e}");
         return ExitCode::from(1);
     }
     for sig in [rt::sys::SIGQUIT, rt::sys::SIGUSR1, rt::sys::SIGUSR2] {
         if let Err(e) = signal_hook::flag::register(sig, interrupted.clone()) {
-            rt::say!("error: cannot install the handler of signal {sig}: {e}");
+            rt::error!("error: cannot install the handler of signal {sig}: {e}");
             return ExitCode::from(1);
         }
     }
@@ -484,7 +484,7 @@ fn run_command(a: RunArgs) -> ExitCode {
             ExitCode::SUCCESS
         }
         Err(e) => {
-            rt::say!("error: {e}");
+            rt::error!("error: {e}");
             ExitCode::from(e.exit_code())
         }
     }

@@ -146,7 +146,7 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, 
     let reserve = match opts.report.reserve(REPORT_RESERVE_BYTES) {
         Ok(r) => Some(r),
         Err(e) => {
-            rt::say!("supervisor: warning: {e}: a full disk may cost the report");
+            rt::warn!("supervisor: warning: {e}: a full disk may cost the report");
             None
         }
     };
@@ -275,7 +275,7 @@ fn report_feeds(opts: &RunOptions, armed_ns: u64, record: &RecordLink) -> Result
     let events_file = match opts.report.create_new("events.jsonl") {
         Ok(f) => Some(f),
         Err(e) => {
-            rt::say!("supervisor: warning: {e}: the events go to stderr and the recording only");
+            rt::warn!("supervisor: warning: {e}: the events go to stderr and the recording only");
             None
         }
     };
@@ -350,7 +350,7 @@ fn finish(
     drop((ports, stack.node, children, restarter));
     if let Some(e) = &internal_error {
         // After arming, an error still ends in a report (exit 1): the run it ended is worth one.
-        rt::say!("error: the run ended on an internal error: {e}");
+        rt::error!("error: the run ended on an internal error: {e}");
     }
     let f = Finished {
         obs,
@@ -519,16 +519,16 @@ fn finish_recording(
     let mut r = match thread?.join() {
         Ok(Ok(r)) => r,
         Ok(Err(e)) => {
-            rt::say!("error: the recording failed: {e}");
+            rt::error!("error: the recording failed: {e}");
             return None;
         }
         Err(_) => {
-            rt::say!("error: the recorder thread panicked");
+            rt::error!("error: the recorder thread panicked");
             return None;
         }
     };
     if let Some(e) = &r.error {
-        rt::say!(
+        rt::error!(
             "error: the recording ended early: {e}; run.mcap keeps every chunk written before it"
         );
     }

@@ -338,7 +338,7 @@ fn compare(
     }
     for (name, x) in [("A", &ra), ("B", &rb)] {
         if x.metrics.1 > 0 {
-            rt::say!(
+            rt::warn!(
                 "compare: warning: {name} has {} metrics this version does not define: not compared",
                 x.metrics.1
             );
@@ -357,7 +357,7 @@ fn compare(
 /// The differences, the cautions and each gate, on stderr.
 fn say_findings(f: &stack_tools::compare::Findings, refused: bool) {
     for d in &f.differences {
-        rt::say!("compare: warning: the runs differ: {d}");
+        rt::warn!("compare: warning: the runs differ: {d}");
     }
     for c in &f.cautions {
         rt::say!("compare: caution: {c}");

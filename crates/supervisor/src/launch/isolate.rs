@@ -63,7 +63,7 @@ impl SharedMemory {
 
 /// The system's `/dev/shm`, said once with why and what still holds.
 fn system_with_warning(why: &str) -> SharedMemory {
-    rt::say!(
+    rt::warn!(
         "supervisor: warning: no private /dev/shm for the run ({why}): the run's shared memory is \
          in the system's /dev/shm, where iceoryx2 creates its management file readable and \
          writable by everybody, and another local user who opens it first can disturb the run; \

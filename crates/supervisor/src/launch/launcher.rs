@@ -120,6 +120,8 @@ impl ChildLaunch {
     }
 
     fn spawn_with(&self, p: Process, args: Vec<std::ffi::OsString>) -> Result<Child> {
+        let shown: Vec<_> = args.iter().map(|a| a.to_string_lossy()).collect();
+        let shown = shown.join(" ");
         let mut c = Command::new(&self.exe[p]);
         // Only the supervisor speaks to a service manager (systemd's NotifyAccess=main).
         c.env_remove("NOTIFY_SOCKET")
@@ -139,8 +141,14 @@ impl ChildLaunch {
             binary: p.binary(),
             cause,
         })?;
+        rt::debug!(
+            "supervisor: debug: started {} (pid {}) as {} {shown}",
+            p.binary(),
+            child.id(),
+            self.exe[p].display()
+        );
         if let Err(e) = super::run_dir::append_record(&self.record, p.name(), child.id() as i32) {
-            rt::say!(
+            rt::warn!(
                 "supervisor: warning: cannot record {} in the run's record: {e}",
                 p.name()
             );

@@ -24,7 +24,7 @@ impl Watchdog {
             .name("watchdog".into())
             .spawn(move || {
                 if let Err(RecvTimeoutError::Timeout) = rx.recv_timeout(limit) {
-                    rt::say!(
+                    rt::error!(
                         "error: {what} did not finish within {} ms (a foreign or corrupt iceoryx2 \
                          file?); giving up",
                         limit.as_millis()

@@ -104,7 +104,7 @@ pub(crate) fn write_report(opts: &ReportOptions, f: Finished, reported: Reported
     }
     if !failures.is_empty() {
         for e in &failures {
-            rt::say!("error: the report is incomplete: {e}");
+            rt::error!("error: the report is incomplete: {e}");
         }
         report.files.clear();
         rt::say!(
@@ -128,7 +128,7 @@ fn draw_latency_png(opts: &ReportOptions, title: &str, sampled: bool) -> Result<
         return Ok(false);
     }
     let Some(bin) = &opts.bins.stack_plot else {
-        rt::say!(
+        rt::warn!(
             "supervisor: warning: latency.png not drawn: {} is missing (cargo build --release builds it)",
             opts.bins.dir.join("stack-plot").display()
         );

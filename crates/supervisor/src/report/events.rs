@@ -142,7 +142,7 @@ impl EventLog {
             match ok {
                 Ok(()) => self.written += 1,
                 Err(e) => {
-                    rt::say!(
+                    rt::error!(
                         "error: events.jsonl: {e}; events go to stderr and the recording only"
                     );
                     self.file = None;

@@ -59,7 +59,7 @@ pub(crate) fn open_both(
     });
     opened
         .map_err(|e| {
-            rt::say!("supervisor: warning: {e}: no status and events on iceoryx2 this run")
+            rt::warn!("supervisor: warning: {e}: no status and events on iceoryx2 this run")
         })
         .ok()
 }

@@ -13,7 +13,7 @@ use sd_notify::NotifyState;
 /// Says `states` to the service manager, if there is one; a failure is said once, on stderr.
 fn notify(states: &[NotifyState]) {
     if let Err(e) = sd_notify::notify(states) {
-        rt::say!("supervisor: warning: the service manager's socket (NOTIFY_SOCKET): {e}");
+        rt::warn!("supervisor: warning: the service manager's socket (NOTIFY_SOCKET): {e}");
     }
 }
 

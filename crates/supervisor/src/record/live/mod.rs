@@ -291,7 +291,7 @@ impl Live {
     /// Records the live view's first failure, and says it once.
     fn fail(&mut self, why: String) {
         if self.failed.is_none() {
-            rt::say!("supervisor: warning: the live view: {why}");
+            rt::warn!("supervisor: warning: the live view: {why}");
             self.failed = Some(why);
         }
     }
