@@ -95,6 +95,8 @@ pub(crate) fn install(directives: &str) {
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        // A closed stderr drops the line; the subscriber's own report of it would panic there.
+        .log_internal_errors(false)
         .event_format(Lines { time: time() })
         .try_init();
 }

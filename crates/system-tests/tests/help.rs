@@ -51,7 +51,11 @@ fn section<'a>(text: &'a str, name: &str) -> Vec<&'a str> {
 /// (after two spaces), nor on the lines below them (clap's layout for long help, more indented).
 fn undocumented(text: &str) -> Vec<String> {
     let indent = |l: &str| l.len() - l.trim_start().len();
-    let is_item = |t: &str| t.starts_with('-') || t.starts_with('<') || t.starts_with('[');
+    // clap's `[default: ..]` and `[possible values: ..]` wrapped onto a line of their own belong to
+    // the item above; any other `[..]` is an optional argument.
+    let is_note = |t: &str| t.starts_with("[default:") || t.starts_with("[possible values:");
+    let is_item =
+        |t: &str| (t.starts_with('-') || t.starts_with('<') || t.starts_with('[')) && !is_note(t);
     let mut bad = Vec::new();
     for lines in [section(text, "Options:"), section(text, "Arguments:")] {
         for (i, l) in lines.iter().enumerate() {
@@ -60,9 +64,10 @@ fn undocumented(text: &str) -> Vec<String> {
                 continue;
             }
             let beside = t.split_once("  ").map_or("", |(_, h)| h.trim());
-            let below = lines
-                .get(i + 1)
-                .is_some_and(|n| indent(n) > indent(l) && !is_item(n.trim_start()));
+            let below = lines.get(i + 1).is_some_and(|n| {
+                let n_t = n.trim_start();
+                indent(n) > indent(l) && !is_item(n_t) && !is_note(n_t)
+            });
             let said = !(beside.is_empty() || beside.starts_with('[')) || below;
             if !said {
                 bad.push(t.to_string());
