@@ -467,14 +467,16 @@ fn record(
 }
 
 /// Cuts the file back to `len`, the end of its last complete chunk, and closes it as MCAP without a
-/// summary: a Data End record (no CRC), a Footer pointing at no summary, the magic. Those 42
-/// bytes fit in what cutting freed.
+/// summary: a Data End record (no CRC), a Footer pointing at no summary, the magic. Where the cut-off
+/// part holds those 42 bytes, they are written over it before the cut, so they need no room the full
+/// disk may not have. Cutting first freed room that another writer of the same disk (the report
+/// thread's `.hlog` files) could take before the tail was written, leaving the file without its end:
+/// the likely cause of one failure of the disk-full test in six suite runs.
 fn close_cut(file: &std::fs::File, len: u64) -> std::io::Result<()> {
     use std::io::{Seek as _, Write as _};
     const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
     const DATA_END: u8 = 0x0f;
     const FOOTER: u8 = 0x02;
-    file.set_len(len)?;
     let mut tail = Vec::with_capacity(42);
     tail.push(DATA_END);
     tail.extend_from_slice(&4u64.to_le_bytes());
@@ -483,9 +485,15 @@ fn close_cut(file: &std::fs::File, len: u64) -> std::io::Result<()> {
     tail.extend_from_slice(&20u64.to_le_bytes());
     tail.extend_from_slice(&[0; 20]);
     tail.extend_from_slice(MAGIC);
+    let end = len + tail.len() as u64;
+    let in_place = file.metadata()?.len() >= end;
+    if !in_place {
+        file.set_len(len)?;
+    }
     let mut f = file;
     f.seek(std::io::SeekFrom::Start(len))?;
     f.write_all(&tail)?;
+    file.set_len(end)?;
     f.sync_all()
 }
 
