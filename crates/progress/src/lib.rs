@@ -82,11 +82,6 @@ impl Progress {
     pub fn suspend<R>(&self, f: impl FnOnce() -> R) -> R {
         self.bar.suspend(f)
     }
-
-    /// Whether it draws at all (stderr a terminal, and not `-q`).
-    pub fn is_drawn(&self) -> bool {
-        !self.bar.is_hidden()
-    }
 }
 
 impl Drop for Progress {
@@ -107,13 +102,13 @@ mod tests {
     fn off_a_terminal_nothing_is_drawn_and_the_counts_still_hold() {
         // The test harness's stderr is captured (not a terminal).
         let p = Progress::counted("faults", 3, "faults");
-        assert!(!p.is_drawn());
+        assert!(p.bar.is_hidden());
         p.inc();
         p.set(2);
         p.say("kill:plant@2");
         assert_eq!(p.bar.position(), 2);
         let t = Progress::timed("soak", 5);
-        assert!(!t.is_drawn());
+        assert!(t.bar.is_hidden());
         drop(t);
     }
 }

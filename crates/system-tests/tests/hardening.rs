@@ -48,25 +48,6 @@ fn child_config_path(prefix: &str, binary: &str) -> PathBuf {
     PathBuf::from(&args[i + 1])
 }
 
-fn wait_gone(pids: &[i32], within: Duration) {
-    let t = Instant::now();
-    while pids.iter().any(|p| rt::sys::process_exists(*p)) {
-        let alive: Vec<_> = pids
-            .iter()
-            // A zombie is gone for our purpose (reaped by whoever is its parent).
-            .filter(|p| proc_state(**p).is_some_and(|s| s != 'Z'))
-            .collect();
-        if alive.is_empty() {
-            return;
-        }
-        assert!(
-            t.elapsed() < within,
-            "still alive after {within:?}: {alive:?}"
-        );
-        std::thread::sleep(Duration::from_millis(5));
-    }
-}
-
 // Finding 1: symlinks in the report directory, and the children's config.
 
 #[test]

@@ -235,15 +235,7 @@ fn the_live_view_dies_alone_and_never_outlives_its_supervisor() {
     live_address(&run);
     let viewer = live_proc_of(&prefix);
     run.signal(rt::sys::SIGKILL);
-    let t = Instant::now();
-    while rt::sys::process_exists(viewer) && system_tests::proc_state(viewer) != Some('Z') {
-        assert!(
-            t.elapsed() < Duration::from_secs(2),
-            "live-proc {viewer} outlived its supervisor by {:?}",
-            t.elapsed()
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    wait_gone(&[viewer], Duration::from_secs(2));
     drop(run);
     let mut run = Run::start(&prefix, &["--duration", "1"]);
     run.expect_exit(0, Duration::from_secs(30));

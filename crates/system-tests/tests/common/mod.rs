@@ -59,6 +59,27 @@ pub fn processes_of(prefix: &str) -> Vec<i32> {
         .collect()
 }
 
+/// Waits up to `within` for every one of `pids` to be gone (a zombie counts as gone: its parent
+/// reaps it); panics naming those still alive.
+pub fn wait_gone(pids: &[i32], within: Duration) {
+    let t = Instant::now();
+    while pids.iter().any(|p| rt::sys::process_exists(*p)) {
+        let alive: Vec<_> = pids
+            .iter()
+            // A zombie is gone for our purpose (reaped by whoever is its parent).
+            .filter(|p| system_tests::proc_state(**p).is_some_and(|s| s != 'Z'))
+            .collect();
+        if alive.is_empty() {
+            return;
+        }
+        assert!(
+            t.elapsed() < within,
+            "still alive after {within:?}: {alive:?}"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
 /// Shared-memory files and run directories of `prefix`.
 pub fn files_of(prefix: &str) -> Vec<String> {
     system_tests::files_of(prefix)
