@@ -485,6 +485,8 @@ fn spawn_reporter(
     }
     let progress = Arc::new(std::sync::atomic::AtomicU64::new(0));
     let watchdog = crate::report::service::Watchdog::from_env(progress.clone());
+    let horizon = Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let seen = horizon.clone();
     let thread = std::thread::Builder::new()
         .name("report".into())
         // Memory is locked: keep the stack small, it is all resident (512 KiB: the status and
@@ -497,7 +499,7 @@ fn spawn_reporter(
                 armed_ns,
                 cpus,
                 events,
-                (placement, watchdog),
+                (placement, watchdog, seen),
                 ipc,
             )
         })
@@ -506,6 +508,7 @@ fn spawn_reporter(
         to: to_rep,
         empty: empty_rx,
         progress,
+        horizon,
     };
     Ok((link, thread))
 }

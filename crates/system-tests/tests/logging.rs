@@ -1,6 +1,7 @@
 //! stderr through `tracing`: `-q` says no news, `-v` the debug lines of every process,
 //! `RUST_LOG=supervisor=debug` the supervisor's debug lines alone (a filter by target), every line
-//! starts with its UTC time stamp, and `--log-time none` leaves the stamps out, in the children too.
+//! starts with its UTC time stamp, and `--log-time none` leaves the stamps out, in the children too;
+//! `-v` says the monitor's decisions with their inputs, in event order.
 
 mod common;
 
@@ -51,6 +52,14 @@ fn levels_targets_and_time_stamps_are_as_asked() {
     assert!(!quiet.contains("stopped after"), "{quiet}");
 
     let verbose = said(&prefix, &["-v"], &[]);
+    // The monitor's decisions, with their inputs, and the inputs of each stall's judgement.
+    assert!(
+        verbose.contains("supervisor: debug: decision at ")
+            && verbose.contains("because the end was asked (inputs: tripped false, end asked true"),
+        "{verbose}"
+    );
+    assert!(!normal.contains("decision at"), "{normal}");
+    assert_in_event_order(&verbose);
     for who in [
         "supervisor",
         "plant-proc",

@@ -224,6 +224,11 @@ fn the_plant_stopped_for_100_ms_is_hung_after_75_monitor_ticks() {
         err.contains("plant stopped") && err.contains("by the injected fault (SIGSTOP)"),
         "{err}"
     );
+    // Said in event order: the stop (known when it ended, judged later still) before the safe
+    // stop it caused, though that came first.
+    let (stop, trip) = (err.find("plant stopped"), err.find("SAFE STOP at"));
+    assert!(stop < trip && trip.is_some(), "{err}");
+    assert!(assert_in_event_order(&err) >= 6, "{err}");
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }

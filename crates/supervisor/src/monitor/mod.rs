@@ -39,7 +39,7 @@ use exits::{ExitCause, Sent, exit_cause};
 use fault_schedule::{FaultAction, FaultSchedule};
 use metrics::{HistogramSet, Metric};
 use observer::Observer;
-use outbox::{Event, ShutdownWhy, Status, ToReporter};
+use outbox::{Decision, Event, ShutdownWhy, Status, ToReporter};
 use phase::{Phase, PhaseAction, PhaseInputs};
 use real_time::{RealTimeJudge, Verdict};
 use restart::{Backoff, RestartBudget};
@@ -111,6 +111,9 @@ pub(crate) struct ReportLink {
     pub(crate) empty: Receiver<Box<HistogramSet>>,
     /// The monitor's executed ticks, for the service manager's watchdog (a store: no lock).
     pub(crate) progress: Arc<std::sync::atomic::AtomicU64>,
+    /// The stall tracker's horizon (`StallTracker::horizon`), stored after every pass's messages
+    /// are sent (a release store: no lock), so the report thread says its lines in event order.
+    pub(crate) horizon: Arc<std::sync::atomic::AtomicU64>,
 }
 
 pub(crate) struct Monitor<'a> {
@@ -248,6 +251,8 @@ impl<'a> Monitor<'a> {
         if periodic && self.tick.is_multiple_of(1000) {
             self.status(now);
         }
+        let horizon = self.stalls.horizon(now);
+        self.report.horizon.store(horizon, Ordering::Release);
         flow
     }
 
@@ -513,6 +518,12 @@ impl<'a> Monitor<'a> {
                     self.backoff[p].failed()
                 };
                 self.restart_due[p] = Some(now + wait);
+                let d = Decision::RestartDue {
+                    process: p,
+                    wait_ns: wait,
+                    came_back,
+                };
+                let _ = (self.report.to).try_send(ToReporter::Event(now, Event::Decision(d)));
                 None
             }
             OnDeath::Restart(_) | OnDeath::Ignore => None,
@@ -642,8 +653,17 @@ impl<'a> Monitor<'a> {
                 || self.children.pid(Process::Plant).is_none(),
             children_gone: self.children.all_gone(),
         };
-        let running = self.phase == Phase::Running;
-        match self.phase.step(inputs) {
+        let (running, from) = (self.phase == Phase::Running, self.phase);
+        let action = self.phase.step(inputs);
+        if action != PhaseAction::Nothing {
+            let d = Decision::Phase {
+                from,
+                action,
+                inputs,
+            };
+            let _ = (self.report.to).try_send(ToReporter::Event(now, Event::Decision(d)));
+        }
+        match action {
             PhaseAction::Nothing => {}
             PhaseAction::BeginSafeStop => {
                 if let Some(t) = trip {

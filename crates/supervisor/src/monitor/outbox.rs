@@ -52,12 +52,32 @@ pub(crate) enum Event {
         error: crate::launch::SpawnFailure,
         retry_ms: f64,
     },
+    /// A decision of the monitor, with its inputs (a debug line: `-v`).
+    Decision(Decision),
     /// A process whose row lets the run go on without it spent its restart budget (`restarts`
     /// within the window, `max` allowed): it is not started again.
     GivenUp {
         process: Process,
         restarts: u32,
         max: u32,
+    },
+}
+
+/// A decision of the monitor, with the inputs it was taken on.
+#[derive(Clone, Copy, Debug)]
+pub(crate) enum Decision {
+    /// The phase machine acted (`action`, not `Nothing`) in phase `from` on `inputs`.
+    Phase {
+        from: crate::monitor::phase::Phase,
+        action: crate::monitor::phase::PhaseAction,
+        inputs: crate::monitor::phase::PhaseInputs,
+    },
+    /// A dead process is to be started again after `wait_ns`: at once when the restart before came
+    /// back (it ran), after the back-off when it did not.
+    RestartDue {
+        process: Process,
+        wait_ns: u64,
+        came_back: bool,
     },
 }
 

@@ -6,7 +6,8 @@
 //! run-relative time (`at_s`, from arming, to the microsecond) and the UTC time (`utc`, RFC 3339);
 //! numbers are rounded to what they mean (`*_ms` to the microsecond, `*_s` to the microsecond,
 //! other floats to 6 significant digits). A stall is judged after it ends, so its line can come after
-//! later events: at the end of the run the file is rewritten in time order ([`EventLog::in_order`]).
+//! later events: stderr says its lines in event order ([`super::in_order`]), and at the end of the
+//! run the file is rewritten in time order ([`EventLog::in_order`]).
 
 use std::collections::BTreeMap;
 use std::io::Write as _;
@@ -16,6 +17,7 @@ use robot_config::units::ns_to_s;
 use serde_json::{Map, Value, json};
 
 use crate::record::Rec;
+use crate::report::in_order::InOrder;
 
 /// Lines per kind and status second on stderr.
 pub const LINES_PER_S: u32 = 5;
@@ -39,6 +41,8 @@ pub(crate) struct EventLog {
     base_utc: std::time::SystemTime,
     /// Every line written, with its time (ns), for the rewrite in time order.
     kept: Vec<(u64, String)>,
+    /// The stderr lines waiting for their turn.
+    stderr: InOrder,
 }
 
 /// `x` rounded to what the field `key` means: ms and s to the microsecond, others to 6 significant
@@ -98,6 +102,28 @@ impl EventLog {
             written: 0,
             base_utc: std::time::SystemTime::now() - std::time::Duration::from_nanos(since_base),
             kept: Vec::with_capacity(256),
+            stderr: InOrder::default(),
+        }
+    }
+
+    /// A line of stderr about the instant `at_ns` that is no event (the status of a second), said
+    /// in its turn.
+    pub(crate) fn say_at(&mut self, at_ns: u64, line: String) {
+        self.stderr.push(at_ns, line);
+    }
+
+    /// Says the stderr lines whose turn has come: those before `horizon_ns` (nothing can still come
+    /// that happened before it), and any held too long at `now_ns`.
+    pub(crate) fn say_due(&mut self, horizon_ns: u64, now_ns: u64) {
+        for line in self.stderr.due(horizon_ns, now_ns) {
+            rt::say!("{line}");
+        }
+    }
+
+    /// Says every stderr line still held, in order (the run is over).
+    pub(crate) fn say_all(&mut self) {
+        for line in self.stderr.all() {
+            rt::say!("{line}");
         }
     }
 
@@ -113,10 +139,27 @@ impl EventLog {
 
     /// One event at monotonic `at_ns`: `text` for people, `fields` (an object, or null) for tools.
     pub(crate) fn emit(&mut self, at_ns: u64, kind: &'static str, text: &str, fields: Value) {
+        self.log(at_ns, kind, text, fields, "");
+    }
+
+    /// A decision of the supervisor at `at_ns`, with its inputs: an event whose stderr line is a
+    /// debug line (`-v`).
+    pub(crate) fn decision(&mut self, at_ns: u64, text: &str, fields: Value) {
+        self.log(at_ns, "decision", text, fields, "debug: ");
+    }
+
+    /// A detail of an event (the inputs of a judgement) for stderr alone, at the debug level.
+    pub(crate) fn detail(&mut self, at_ns: u64, text: &str) {
+        self.stderr
+            .push(at_ns, format!("supervisor: debug: {text}"));
+    }
+
+    fn log(&mut self, at_ns: u64, kind: &'static str, text: &str, fields: Value, level: &str) {
         let (printed, held) = self.lines.entry(kind).or_default();
         if *printed < LINES_PER_S || ALWAYS_PRINTED.contains(&kind) {
             *printed += 1;
-            rt::say!("supervisor: {text}");
+            self.stderr
+                .push(at_ns, format!("supervisor: {level}{text}"));
         } else {
             *held += 1;
         }

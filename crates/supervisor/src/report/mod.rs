@@ -2,9 +2,11 @@
 //! and the ring dump of the last cycles before a safe stop.
 
 pub mod assemble;
+pub(crate) mod decisions;
 pub mod dump;
 pub mod events;
 pub mod hlog;
+pub(crate) mod in_order;
 pub mod metadata;
 pub(crate) mod outlet;
 pub(crate) mod service;

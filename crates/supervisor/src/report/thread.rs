@@ -5,6 +5,8 @@
 //! `.hlog` buffers. It polls its channel every 5 ms on absolute
 //! deadlines, so the monitor's `try_send` never takes a lock it shares.
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError};
 
 use robot_config::units::ns_to_s;
@@ -34,6 +36,7 @@ impl Event {
             Event::RealTime(_) => "warning",
             Event::RestartFailed { .. } => "restart-failed",
             Event::GivenUp { .. } => "given-up",
+            Event::Decision(_) => "decision",
         }
     }
 
@@ -105,6 +108,7 @@ impl Event {
             }),
             Event::ShutdownBegan(why) => serde_json::json!({ "why": why.words() }),
             Event::ChildrenKilled => serde_json::Value::Null,
+            Event::Decision(d) => d.fields(),
         }
     }
 }
@@ -201,6 +205,7 @@ fn describe_event(at_s: f64, e: &Event) -> String {
             "children still running {:.1} s into the shutdown at {at_s:.3} s: killed",
             crate::monitor::phase::SHUTDOWN_KILL_AFTER_NS as f64 / 1e9
         ),
+        Event::Decision(d) => d.describe(at_s),
     }
 }
 
@@ -257,10 +262,31 @@ fn stall_event(events: &mut EventLog, r: &StallRecord, at_ns: u64) {
         }
     }
     events.emit(at_ns, "stall", &describe_stall(r), fields);
+    events.detail(at_ns, &stall_inputs(r));
 }
 
-fn print_status(s: &Status, note: &str) {
-    rt::say!(
+/// What a stall was judged from (`-v`): how late each loop was, the steal time, the fault.
+fn stall_inputs(r: &StallRecord) -> String {
+    let late: Vec<String> = robot_config::processes::STALL_SOURCES
+        .iter()
+        .map(|l| format!("{} {:.3} ms", l.name(), r.late_ms[*l]))
+        .collect();
+    let steal = match (r.steal_cpu, r.steal_ms) {
+        (Some(c), Some(ms)) => format!("steal grew most on cpu{c}: +{ms:.3} ms"),
+        _ => "no steal sample around it".to_string(),
+    };
+    format!(
+        "stall at {:.3} s judged {} (cpu {}) from: late {}; {steal}; injected stop: {}",
+        r.at_s,
+        r.kind.name(),
+        r.cpu.map_or("none".to_string(), |c| c.to_string()),
+        late.join(", "),
+        r.injected.as_deref().unwrap_or("none")
+    )
+}
+
+fn status_line(s: &Status, note: &str) -> String {
+    format!(
         "[{:6.1} s] rate {:4} Hz  missed {:3}  worst wake {:7.1} us (so far {:7.1} us)  k_hat [{:.3}, {:.3}]  d_hat [{:.3}, {:.3}]  W [{:.3}, {:.3}]{note}",
         s.armed_s,
         s.states,
@@ -273,7 +299,7 @@ fn print_status(s: &Status, note: &str) {
         s.d_hat[1],
         s.w[0],
         s.w[1]
-    );
+    )
 }
 
 pub(crate) fn reporter(
@@ -282,7 +308,7 @@ pub(crate) fn reporter(
     base_ns: u64,
     (allowed_cpus, fifo): (Vec<usize>, bool),
     (mut events, mut feed, live_hlogs): (EventLog, StatusFeed, Vec<Option<std::fs::File>>),
-    (placement, mut watchdog): (Placement, super::service::Watchdog),
+    (placement, mut watchdog, horizon): (Placement, super::service::Watchdog, Arc<AtomicU64>),
     ipc: (ipc_types::RunId, std::path::PathBuf),
 ) -> Reported {
     rt::priority::make_housekeeping_thread(&allowed_cpus, fifo);
@@ -297,54 +323,121 @@ pub(crate) fn reporter(
         serde_json::Value::Null,
     );
     super::service::ready("armed: the run begins");
-    let mut logs = IntervalLogs::new(base_ns, live_hlogs);
-    let mut book = StallBook::new(placement, base_ns);
+    let mut r = Reporter {
+        events,
+        book: StallBook::new(placement, base_ns),
+        logs: IntervalLogs::new(base_ns, live_hlogs),
+        base_ns,
+    };
     let mut deadline = rt::clock::monotonic_ns();
     loop {
-        for (at_ns, r) in book.settle(false) {
-            stall_event(&mut events, &r, at_ns);
+        // Read before the channel is drained: every message the monitor sent before it stored
+        // this horizon is in the channel now.
+        let seen = horizon.load(Ordering::Acquire);
+        loop {
+            match rx.try_recv() {
+                Ok(ToReporter::Status(s)) => {
+                    r.status(&s);
+                    let now = rt::clock::monotonic_ns();
+                    let json = feed.send(now, &s, r.book.stalls.len() as u64);
+                    if let Some((_, status, _)) = &mut outlets {
+                        status.send(now, &json);
+                    }
+                }
+                Ok(ToReporter::Interval(mut set)) => {
+                    r.logs.append(&set);
+                    feed.on_interval(&set);
+                    set.reset();
+                    let _ = empty.try_send(set);
+                }
+                Ok(m) => r.on_message(m),
+                Err(TryRecvError::Empty) => break,
+                Err(TryRecvError::Disconnected) => return r.finish(),
+            }
         }
+        r.settle(seen);
         if let Some((_, _, ev)) = &mut outlets {
-            for (at_ns, line) in events.take_forward() {
+            for (at_ns, line) in r.events.take_forward() {
                 ev.send(at_ns, &line);
             }
         }
-        match rx.try_recv() {
-            Ok(ToReporter::Status(s)) => {
-                print_status(&s, &events.take_note());
-                super::service::status(&format!(
-                    "running {:.0} s: {} Hz, {} missed commands",
-                    s.armed_s, s.states, s.missed
-                ));
-                let now = rt::clock::monotonic_ns();
-                let json = feed.send(now, &s, book.stalls.len() as u64);
-                if let Some((_, status, _)) = &mut outlets {
-                    status.send(now, &json);
-                }
-            }
-            Ok(ToReporter::Interval(mut set)) => {
-                logs.append(&set);
-                feed.on_interval(&set);
-                set.reset();
-                let _ = empty.try_send(set);
-            }
-            Ok(ToReporter::Stall(e)) => book.pending.push(e),
-            Ok(ToReporter::SafeStop(at_ns, t)) => {
-                book.safe_stop_ns = Some(at_ns);
-                safe_stop_event(&mut events, base_ns, at_ns, &t);
+        deadline = sleep_to_next_poll(deadline, &mut r.book, &mut watchdog);
+    }
+}
+
+/// What the report thread keeps: the event log, the stall book and the interval logs.
+struct Reporter {
+    events: EventLog,
+    book: StallBook,
+    logs: IntervalLogs,
+    base_ns: u64,
+}
+
+impl Reporter {
+    fn status(&mut self, s: &Status) {
+        let line = status_line(s, &self.events.take_note());
+        let at_ns = self.base_ns + robot_config::units::s_to_ns(s.armed_s);
+        self.events.say_at(at_ns, line);
+        super::service::status(&format!(
+            "running {:.0} s: {} Hz, {} missed commands",
+            s.armed_s, s.states, s.missed
+        ));
+    }
+
+    /// A safe stop, a stall or an event of the monitor.
+    fn on_message(&mut self, m: ToReporter) {
+        match m {
+            ToReporter::Stall(e) => self.book.pending.push(e),
+            ToReporter::SafeStop(at_ns, t) => {
+                self.book.safe_stop_ns = Some(at_ns);
+                safe_stop_event(&mut self.events, self.base_ns, at_ns, &t);
                 super::service::status(&format!("SAFE STOP: {}", t.reason_name()));
             }
-            Ok(ToReporter::Event(at_ns, e)) => {
-                let text = describe_event(ns_to_s(at_ns.saturating_sub(base_ns)), &e);
+            ToReporter::Event(at_ns, e) => {
+                let text = describe_event(ns_to_s(at_ns.saturating_sub(self.base_ns)), &e);
                 if matches!(e, Event::ShutdownBegan(_)) {
                     super::service::stopping(&text);
                 }
-                events.emit(at_ns, e.kind(), &text, e.fields());
+                if matches!(e, Event::Decision(_)) {
+                    self.events.decision(at_ns, &text, e.fields());
+                } else {
+                    self.events.emit(at_ns, e.kind(), &text, e.fields());
+                }
             }
-            Err(TryRecvError::Empty) => {
-                deadline = sleep_to_next_poll(deadline, &mut book, &mut watchdog);
-            }
-            Err(TryRecvError::Disconnected) => return finish(events, book, logs),
+            ToReporter::Status(_) | ToReporter::Interval(_) => {}
+        }
+    }
+
+    /// The stalls whose steal sample has come, judged; then the lines of stderr whose turn has
+    /// come: before the monitor's horizon `seen` and before every stall still to be judged.
+    fn settle(&mut self, seen: u64) {
+        for (at_ns, r) in self.book.settle(false) {
+            stall_event(&mut self.events, &r, at_ns);
+        }
+        let judging = self.book.pending.iter().map(|e| e.start_ns).min();
+        let horizon = judging.map_or(seen, |j| j.min(seen));
+        self.events.say_due(horizon, rt::clock::monotonic_ns());
+    }
+
+    /// The monitor is gone: every stall settled and said, every line said in order, the held-back
+    /// note printed, what was reported.
+    fn finish(mut self) -> Reported {
+        for (at_ns, r) in self.book.settle(true) {
+            stall_event(&mut self.events, &r, at_ns);
+        }
+        self.events.say_all();
+        let held = self.events.take_held();
+        if !held.is_empty() {
+            rt::say!(
+                "supervisor: lines of the run's last second not printed (they are in events.jsonl): {}",
+                held.join(", ")
+            );
+        }
+        Reported {
+            logs: self.logs,
+            stalls: self.book.stalls,
+            events_complete: self.events.file_ok(),
+            events_in_order: self.events.in_order(),
         }
     }
 }
@@ -367,26 +460,6 @@ fn sleep_to_next_poll(
     book.on_wake(next, woke);
     watchdog.poll(woke);
     next
-}
-
-/// The monitor is gone: every stall settled and said, the held-back note printed, what was reported.
-fn finish(mut events: EventLog, mut book: StallBook, logs: IntervalLogs) -> Reported {
-    for (at_ns, r) in book.settle(true) {
-        stall_event(&mut events, &r, at_ns);
-    }
-    let held = events.take_held();
-    if !held.is_empty() {
-        rt::say!(
-            "supervisor: lines of the run's last second not printed (they are in events.jsonl): {}",
-            held.join(", ")
-        );
-    }
-    Reported {
-        logs,
-        stalls: book.stalls,
-        events_complete: events.file_ok(),
-        events_in_order: events.in_order(),
-    }
 }
 
 fn safe_stop_event(events: &mut EventLog, base_ns: u64, at_ns: u64, t: &Trip) {

@@ -473,3 +473,44 @@ pub fn start_racer_as(
         .expect("setpriv");
     (child, home)
 }
+
+/// The run-relative time a supervisor's line of stderr is about, with half its printed precision:
+/// a status line (`[   2.0 s] ...`) or the first `at <seconds> s` of a `supervisor: ` line.
+fn line_time(line: &str) -> Option<(f64, f64)> {
+    let half = |digits: &str| {
+        let decimals = digits.split_once('.').map_or(0, |(_, d)| d.len());
+        0.5 * 10f64.powi(-(decimals as i32))
+    };
+    let body = line.split_once(' ').map_or(
+        line,
+        |(head, rest)| {
+            if head.ends_with('Z') { rest } else { line }
+        },
+    );
+    if let Some(s) = body.strip_prefix('[') {
+        let t = s.split(" s]").next()?.trim();
+        return Some((t.parse().ok()?, half(t)));
+    }
+    let rest = body.strip_prefix("supervisor: ")?;
+    rest.match_indices(" at ").find_map(|(i, _)| {
+        let t = rest[i + 4..].split(' ').next()?;
+        rest[i + 4 + t.len()..].starts_with(" s").then_some(())?;
+        Some((t.parse().ok()?, half(t)))
+    })
+}
+
+/// Asserts that the supervisor's stderr lines that name a time come in the order of their times
+/// (within the precision printed), and returns how many there were.
+pub fn assert_in_event_order(stderr: &str) -> usize {
+    let timed: Vec<(f64, f64, &str)> = (stderr.lines())
+        .filter_map(|l| line_time(l).map(|(t, h)| (t, h, l)))
+        .collect();
+    for w in timed.windows(2) {
+        let ((a, ha, la), (b, hb, lb)) = (w[0], w[1]);
+        assert!(
+            b + hb >= a - ha,
+            "out of event order:\n  {la}\n  {lb}\nin:\n{stderr}"
+        );
+    }
+    timed.len()
+}

@@ -34,6 +34,17 @@ pub enum StallKind {
 }
 
 impl StallKind {
+    /// Its name in the report (`plant-only`).
+    pub fn name(self) -> &'static str {
+        match self {
+            StallKind::WholeMachine => "whole-machine",
+            StallKind::OneCpu => "one-cpu",
+            StallKind::PlantOnly => "plant-only",
+            StallKind::SupervisorOnly => "supervisor-only",
+            StallKind::EstimatorOnly => "estimator-only",
+        }
+    }
+
     /// The words of the event line (the CPU, when there is one, follows).
     pub fn describe(self) -> &'static str {
         match self {
@@ -182,7 +193,13 @@ pub struct StallTracker {
     settle_ticks: u32,
     open: Option<Cluster>,
     on_time: PerLoop<OnTime>,
+    /// The deadline of each loop's newest wake-up seen, ns (0: none yet).
+    newest: PerLoop<u64>,
 }
+
+/// A loop not seen for this long no longer holds the [`StallTracker::horizon`] back (it is gone,
+/// stopped for good or not run), ns.
+pub const HORIZON_GONE_NS: u64 = 1_000_000_000;
 
 impl StallTracker {
     pub fn new(settle_ticks: u32) -> Self {
@@ -190,7 +207,23 @@ impl StallTracker {
             settle_ticks,
             open: None,
             on_time: Default::default(),
+            newest: Default::default(),
         }
+    }
+
+    /// The instant before which no stall can still be found, at `now_ns`: the open stall's start,
+    /// and the deadline of each loop's newest wake-up (its next one, late or not, is for a later
+    /// deadline), for the loops seen within [`HORIZON_GONE_NS`]. The report thread says its lines
+    /// before it (`report::in_order`). Allocation-free.
+    pub fn horizon(&self, now_ns: u64) -> u64 {
+        let mut h = self.open.as_ref().map_or(now_ns, |c| c.start_ns);
+        for l in SOURCES {
+            let seen = self.newest[l];
+            if seen != 0 && seen.saturating_add(HORIZON_GONE_NS) >= now_ns {
+                h = h.min(seen);
+            }
+        }
+        h
     }
 
     /// A wake-up of `source` for `deadline_ns` at `wake_ns`; `late` is whether it counts as a stall of
@@ -203,6 +236,7 @@ impl StallTracker {
         late: bool,
         running: bool,
     ) -> Option<StallEvent> {
+        self.newest[source] = self.newest[source].max(deadline_ns);
         if !late {
             self.on_time[source].mark(deadline_ns);
             return None;
@@ -636,6 +670,56 @@ mod tests {
         assert!(t.on_monitor_tick(426 * MS, 426 * MS, None, true).is_none());
         assert_eq!(t.flush().unwrap().late(Loop::Plant), 25 * MS);
         assert!(t.flush().is_none());
+    }
+
+    #[test]
+    fn a_kinds_name_is_its_name_in_the_report() {
+        for k in [
+            StallKind::WholeMachine,
+            StallKind::OneCpu,
+            StallKind::PlantOnly,
+            StallKind::SupervisorOnly,
+            StallKind::EstimatorOnly,
+        ] {
+            assert_eq!(serde_json::to_value(k).unwrap(), k.name());
+        }
+    }
+
+    #[test]
+    fn the_horizon_waits_for_every_loop_seen_and_for_the_open_stall() {
+        let mut t = StallTracker::new(5);
+        assert_eq!(
+            t.horizon(7 * MS),
+            7 * MS,
+            "nothing seen: nothing to wait for"
+        );
+        t.observe(Loop::Plant, 100 * MS, 100 * MS, false, true);
+        t.observe(Loop::Estimator, 95 * MS, 95 * MS, false, true);
+        t.on_monitor_tick(101 * MS, 101 * MS, None, true);
+        assert_eq!(
+            t.horizon(101 * MS),
+            95 * MS,
+            "the estimator's newest wake-up"
+        );
+        // The plant is stopped: the horizon stays at its newest wake-up until it shows the stall.
+        t.observe(Loop::Estimator, 105 * MS, 105 * MS, false, true);
+        t.on_monitor_tick(180 * MS, 180 * MS, None, true);
+        assert_eq!(t.horizon(180 * MS), 100 * MS);
+        t.observe(Loop::Plant, 101 * MS, 200 * MS, true, true);
+        t.observe(Loop::Estimator, 200 * MS, 200 * MS, false, true);
+        t.on_monitor_tick(201 * MS, 201 * MS, None, true);
+        assert_eq!(t.horizon(201 * MS), 101 * MS, "the open stall's start");
+        let mut closed = None;
+        for k in 2..10 {
+            closed = closed.or(t.on_monitor_tick((200 + k) * MS, (200 + k) * MS, None, true));
+            t.observe(Loop::Plant, (200 + k) * MS, (200 + k) * MS, false, true);
+        }
+        assert!(closed.is_some());
+        assert_eq!(t.horizon(209 * MS), 200 * MS, "the estimator again");
+        // A loop gone for longer than HORIZON_GONE_NS holds nothing back.
+        let later = 210 * MS + HORIZON_GONE_NS;
+        t.on_monitor_tick(later, later, None, true);
+        assert_eq!(t.horizon(later), later);
     }
 
     #[test]
