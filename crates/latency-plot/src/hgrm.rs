@@ -3,11 +3,17 @@
 
 use crate::{Curve, PlotError, nines};
 
-/// The curve of a `.hgrm` text: every line of value, percentile and total count; headers and `#`
-/// lines are skipped. An error when no line is one (an empty histogram prints none).
+/// The curve of a `.hgrm` text, in us: every line of value, percentile and total count; headers and
+/// `#` lines are skipped, but for the unit line (`#[Unit    = us ...`; without one, us). An error
+/// when no line is one (an empty histogram prints none), or for a unit it does not know.
 pub fn parse_hgrm(label: &str, text: &str) -> Result<Curve, PlotError> {
     let mut rows = Vec::new();
+    let mut to_us = 1.0;
     for line in text.lines() {
+        if let Some(unit) = line.strip_prefix("#[Unit") {
+            to_us = unit_to_us(label, unit)?;
+            continue;
+        }
         let f: Vec<&str> = line.split_whitespace().collect();
         if f.len() < 3 || line.trim_start().starts_with('#') {
             continue;
@@ -24,7 +30,7 @@ pub fn parse_hgrm(label: &str, text: &str) -> Result<Curve, PlotError> {
                 "{label}: a row out of range: {line}"
             )));
         }
-        rows.push((q, v, n));
+        rows.push((q, v * to_us, n));
     }
     let Some(total) = rows.iter().map(|r| r.2).max() else {
         return Err(PlotError::Hgrm(format!("{label}: no percentile rows")));
@@ -33,6 +39,25 @@ pub fn parse_hgrm(label: &str, text: &str) -> Result<Curve, PlotError> {
         label: label.to_string(),
         points: rows.iter().map(|&(q, v, _)| (nines(q, total), v)).collect(),
     })
+}
+
+/// The factor to us of the unit a `#[Unit = <unit> ...` line names (after `#[Unit`).
+fn unit_to_us(label: &str, rest: &str) -> Result<f64, PlotError> {
+    let unit = rest
+        .trim_start()
+        .trim_start_matches('=')
+        .split_whitespace()
+        .next();
+    match unit.map(|u| u.trim_end_matches([']', ';'])) {
+        Some("ns") => Ok(1e-3),
+        Some("us") => Ok(1.0),
+        Some("ms") => Ok(1e3),
+        Some("s") => Ok(1e6),
+        other => Err(PlotError::Hgrm(format!(
+            "{label}: the unit {:?} is not known (ns, us, ms or s)",
+            other.unwrap_or("")
+        ))),
+    }
 }
 
 #[cfg(test)]
@@ -54,6 +79,13 @@ mod tests {
         assert!((c.points[2].0 - 2.0).abs() < 1e-9);
         assert!((c.points[3].0 - 1200f64.log10()).abs() < 1e-12);
         assert!(parse_hgrm("e", "# nothing\n").is_err());
+        // The unit line scales the values to us.
+        let ns = format!("#[Unit    = ns]\n{text}");
+        let c_ns = parse_hgrm("w", &ns).unwrap();
+        assert!((c_ns.points[0].1 * 1e3 - c.points[0].1).abs() < 1e-9);
+        let us = format!("#[Unit    = us (microseconds); the .hlog ... are in ns]\n{text}");
+        assert_eq!(parse_hgrm("w", &us).unwrap().points, c.points);
+        assert!(parse_hgrm("w", &format!("#[Unit = furlongs]\n{text}")).is_err());
         assert!(parse_hgrm("bad", "1.0 1.5 3\n").is_err());
     }
 }

@@ -7,11 +7,16 @@ use hdrhistogram::Histogram;
 /// Nanoseconds per microsecond: the `.hgrm` files are in us.
 const NS_PER_US: f64 = 1000.0;
 
+/// The first line of every `.hgrm`: its unit, in HdrHistogram's comment style (readers of the format
+/// skip `#` lines), since the `.hlog` interval logs beside it are in nanoseconds.
+pub const UNIT_LINE: &str =
+    "#[Unit    = us (microseconds); the .hlog interval logs of the same run are in ns]";
+
 /// The percentile distribution of `h` (ns) in us, as HdrHistogram's `outputPercentileDistribution`
-/// prints it (5 percentile ticks per half distance).
+/// prints it (5 percentile ticks per half distance), after the [`UNIT_LINE`].
 pub fn percentile_distribution<T: hdrhistogram::Counter>(h: &Histogram<T>) -> String {
     let mut s = format!(
-        "{:>12} {:>14} {:>10} {:>14}\n\n",
+        "{UNIT_LINE}\n{:>12} {:>14} {:>10} {:>14}\n\n",
         "Value", "Percentile", "TotalCount", "1/(1-Percentile)"
     );
     if h.is_empty() {

@@ -95,7 +95,9 @@ fn nominal_5_s_run_tracks_reports_every_metric_and_leaves_nothing() {
     let rep = run.report();
     assert_hlog_holds_every_period(&run.report_dir().join("plant_period.hlog"), &rep);
     let hgrm = std::fs::read_to_string(run.report_dir().join("plant_period.hgrm")).unwrap();
-    assert!(hgrm.starts_with("       Value     Percentile TotalCount 1/(1-Percentile)"));
+    // Its unit first (the .hlog files beside it are in ns), then HdrHistogram's own table.
+    assert!(hgrm.starts_with("#[Unit    = us (microseconds)"), "{hgrm}");
+    assert!(hgrm.contains("\n       Value     Percentile TotalCount 1/(1-Percentile)\n"));
     assert_eq!(
         rep.metadata.schema_version,
         supervisor::report::metadata::REPORT_SCHEMA_VERSION

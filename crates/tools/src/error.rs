@@ -29,6 +29,8 @@ pub enum ToolError {
         #[source]
         source: mcap::McapError,
     },
+    #[error("{path}: not an MCAP recording (it does not begin with MCAP's magic bytes)")]
+    NotRecording { path: String },
     #[error("the terminal: {0}")]
     Terminal(#[source] std::io::Error),
     #[error("running {bin}: {source} (cargo build --release builds it)")]

@@ -168,7 +168,9 @@ mod tests {
             h.record(v * 1000).unwrap();
         }
         let s = percentile_distribution(&h);
-        assert!(s.starts_with("       Value     Percentile TotalCount 1/(1-Percentile)\n\n"));
+        let (unit, table) = s.split_once('\n').unwrap();
+        assert_eq!(unit, report_format::hgrm::UNIT_LINE);
+        assert!(table.starts_with("       Value     Percentile TotalCount 1/(1-Percentile)\n\n"));
         let last = s
             .lines()
             .rfind(|l| !l.starts_with('#') && !l.is_empty())

@@ -38,6 +38,11 @@ pub fn draw_text(width: u16, height: u16, draw: impl FnOnce(&mut ratatui::Frame)
 /// The dashboard at the end of a recording (run.mcap's bytes), read with the mcap crate's
 /// streaming reader (so a recording cut by a crash reads to its last complete chunk).
 pub fn replay(bytes: &[u8], source: &str) -> Result<Dashboard, ToolError> {
+    if !bytes.starts_with(mcap::MAGIC) {
+        return Err(ToolError::NotRecording {
+            path: source.to_string(),
+        });
+    }
     let mut d = Dashboard::new(source);
     let stream = mcap::MessageStream::new(bytes).map_err(|e| ToolError::Recording {
         path: source.to_string(),
@@ -147,7 +152,7 @@ mod tests {
             "host stalls 2",
             "k_hat [0.819, 0.747]",
             "W_11 0.743 / 9.500",
-            "|eps_2| -0.500 / 2.500",
+            "|eps_2| 0.500 / 2.500",
             "plant_wake_latency",
             "31.7",
             "12.5 s armed",

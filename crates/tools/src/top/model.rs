@@ -13,6 +13,9 @@ use robot_config::processes;
 /// How many events the dashboard keeps.
 pub const EVENTS_KEPT: usize = 8;
 
+/// A loop whose newest heartbeat is this much older than the newest of any loop is shown silent, ns.
+pub const SILENT_AFTER_NS: u64 = 500_000_000;
+
 /// One loop's row: its rate (from its heartbeats' iteration counts), state and priority.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct LoopRow {
@@ -22,15 +25,21 @@ pub struct LoopRow {
     pub fifo: bool,
     /// The heartbeat the rate is measured from: (stamp, iterations).
     anchor: Option<(u64, u64)>,
+    /// The newest heartbeat's stamp, ns.
+    last_ns: u64,
+    /// What the supervisor said of its end (`exited`, `killed as hung`), until it beats again.
+    ended: Option<&'static str>,
 }
 
 impl LoopRow {
     fn on_heartbeat(&mut self, v: &Value) {
         self.state = v["state"].as_str().unwrap_or("?").to_string();
         self.fifo = v["fifo"].as_bool().unwrap_or(false);
+        self.ended = None;
         let (Some(at), Some(it)) = (v["stamp_ns"].as_u64(), v["iterations"].as_u64()) else {
             return;
         };
+        self.last_ns = self.last_ns.max(at);
         match self.anchor {
             Some((t0, i0)) if at >= t0 + 1_000_000_000 => {
                 self.rate_hz = it.saturating_sub(i0) as f64 / ((at - t0) as f64 * 1e-9);
@@ -65,6 +74,8 @@ pub struct Dashboard {
     /// The newest events: (level, message).
     pub events: VecDeque<(u64, String)>,
     pub messages: u64,
+    /// The newest heartbeat stamp of any loop, ns.
+    newest_beat_ns: u64,
     /// The stream ended (the run is over, or the file read to its end).
     pub ended: bool,
 }
@@ -79,6 +90,19 @@ impl Dashboard {
             source: source.to_string(),
             run_state: "waiting for the run".into(),
             ..Dashboard::default()
+        }
+    }
+
+    /// What a loop's row shows as its state: how it ended, silent when its heartbeats stopped while
+    /// others went on, else the state its heartbeat says.
+    pub fn state_of(&self, row: &LoopRow) -> String {
+        let silent_ns = self.newest_beat_ns.saturating_sub(row.last_ns);
+        match row.ended {
+            Some(how) => how.to_string(),
+            None if row.last_ns > 0 && silent_ns > SILENT_AFTER_NS => {
+                format!("silent {:.1} s", silent_ns as f64 * 1e-9)
+            }
+            None => row.state.clone(),
         }
     }
 
@@ -98,6 +122,7 @@ impl Dashboard {
             Some((p, true)) => {
                 let l = self.loops.entry(p.name().to_string()).or_default();
                 l.on_heartbeat(v);
+                self.newest_beat_ns = self.newest_beat_ns.max(l.last_ns);
             }
             Some((Process::Plant, false)) => self.on_state(v),
             Some((Process::Controller, false)) => {
@@ -139,10 +164,33 @@ impl Dashboard {
             }
             _ => {}
         }
+        self.on_child_news(&message);
         self.events
             .push_back((v["level"].as_u64().unwrap_or(0), message));
         while self.events.len() > EVENTS_KEPT {
             self.events.pop_front();
+        }
+    }
+
+    /// A process's end or restart, from the supervisor's words (`controller-proc exited at ...`).
+    fn on_child_news(&mut self, message: &str) {
+        for p in Process::ALL {
+            let Some(rest) = message.strip_prefix(p.binary()) else {
+                continue;
+            };
+            let ended = match () {
+                _ if rest.starts_with(" exited at ") => "exited",
+                _ if rest.starts_with(" silent for ") && rest.contains("killed as hung") => {
+                    "killed as hung"
+                }
+                _ => continue,
+            };
+            self.loops.entry(p.name().to_string()).or_default().ended = Some(ended);
+        }
+        if let Some(p) = (Process::ALL.into_iter())
+            .find(|p| message.starts_with(&format!("restarting {} at ", p.binary())))
+        {
+            self.loops.entry(p.name().to_string()).or_default().ended = Some("restarting");
         }
     }
 
@@ -197,5 +245,29 @@ mod tests {
         assert_eq!(d.run_state, "SAFE STOP at 2.5 s");
         assert_eq!(d.events.len(), EVENTS_KEPT);
         assert_eq!(d.events.back().unwrap().1, "SAFE STOP at 2.5 s");
+    }
+
+    #[test]
+    fn a_dead_or_silent_loop_is_not_shown_running() {
+        let mut d = Dashboard::new("test");
+        let beat =
+            |k: u64| json!({"state": "Running", "fifo": true, "stamp_ns": k, "iterations": 1});
+        let ms = 1_000_000;
+        d.on_message("/heartbeats/controller", &beat(100 * ms));
+        d.on_message("/heartbeats/estimator", &beat(100 * ms));
+        d.on_message("/heartbeats/plant", &beat(500 * ms));
+        assert_eq!(d.state_of(&d.loops["controller"]), "Running");
+        d.on_message("/heartbeats/plant", &beat(700 * ms));
+        assert_eq!(d.state_of(&d.loops["controller"]), "silent 0.6 s");
+        let exited = json!({"name": "supervisor/child-exited", "level": 4,
+                            "message": "controller-proc exited at 2.000 s: killed by SIGKILL"});
+        d.on_message("/supervisor/events", &exited);
+        assert_eq!(d.state_of(&d.loops["controller"]), "exited");
+        let again = json!({"name": "supervisor/restart", "level": 2,
+                           "message": "restarting estimator-proc at 2.100 s afresh"});
+        d.on_message("/supervisor/events", &again);
+        assert_eq!(d.state_of(&d.loops["estimator"]), "restarting");
+        d.on_message("/heartbeats/estimator", &beat(800 * ms));
+        assert_eq!(d.state_of(&d.loops["estimator"]), "Running");
     }
 }

@@ -51,14 +51,14 @@ fn loops_table(d: &Dashboard) -> Table<'_> {
         Row::new([
             p.clone(),
             format!("{:.0}", r.rate_hz),
-            r.state.clone(),
+            d.state_of(r),
             if r.fifo { "FIFO" } else { "normal" }.to_string(),
         ])
     });
     let widths = [
         Constraint::Length(11),
         Constraint::Length(7),
-        Constraint::Length(10),
+        Constraint::Length(14),
         Constraint::Length(7),
     ];
     Table::new(rows, widths)
@@ -137,7 +137,7 @@ fn draw_signals(f: &mut Frame, d: &Dashboard, area: Rect) {
         f.render_widget(w, rows[i]);
         let tde = gauge(
             format!("|eps_{}|", i + 1),
-            d.tde_error[i],
+            d.tde_error[i].abs(),
             d.status.limits.tde_error,
         );
         f.render_widget(tde, rows[2 + i]);
