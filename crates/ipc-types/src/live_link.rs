@@ -82,6 +82,9 @@ pub struct Init {
     pub metadata: serde_json::Map<String, serde_json::Value>,
     /// Connections served at once (as many more may be in their handshake).
     pub max_clients: usize,
+    /// The channel (index) whose messages so far a client gets when it subscribes (the events).
+    #[serde(default)]
+    pub kept_for_late: Option<usize>,
 }
 
 /// What the live view's server did, counted as it went.
@@ -236,6 +239,7 @@ mod tests {
             )],
             metadata,
             max_clients: 3,
+            kept_for_late: Some(0),
         }));
         round_trip(&Message::Frame {
             channel: 4,

@@ -8,6 +8,7 @@ use std::sync::Arc;
 use ipc_types::live_link::{self, Init, Level, MAX_MESSAGE, Message, ServerCounts};
 use tokio::sync::{broadcast, watch};
 
+use crate::backlog::Backlog;
 use crate::server::{End, Frame};
 
 /// How long the supervisor has to send the init once the live view runs, ns.
@@ -64,24 +65,27 @@ impl Link {
 
     /// Reads the link on a thread of its own until the run's end: each frame to `frames`, the last
     /// word (or, when the supervisor is gone or speaks nonsense, a word that says so) to `end`.
+    /// Each event is kept in `backlog` too, for the clients that join late.
     pub fn forward(
         &self,
         frames: broadcast::Sender<Arc<Frame>>,
+        backlog: Arc<Backlog>,
         end: watch::Sender<Option<End>>,
     ) -> std::io::Result<std::thread::JoinHandle<()>> {
         let fd = self.fd.clone();
         std::thread::Builder::new()
             .name("link".into())
             .spawn(move || {
-                let last = read_until_end(&fd, &frames);
+                let last = read_until_end(&fd, &frames, &backlog);
                 end.send_replace(Some(last));
             })
     }
 }
 
 /// Hands each frame on `fd` to `frames` until the end, which it returns.
-fn read_until_end(fd: &OwnedFd, frames: &broadcast::Sender<Arc<Frame>>) -> End {
+fn read_until_end(fd: &OwnedFd, frames: &broadcast::Sender<Arc<Frame>>, backlog: &Backlog) -> End {
     let mut buf = vec![0u8; MAX_MESSAGE];
+    let mut seq = 0u64;
     let gone = |why: String| End {
         level: Level::Error,
         text: format!("the live view lost the supervisor ({why})"),
@@ -99,13 +103,18 @@ fn read_until_end(fd: &OwnedFd, frames: &broadcast::Sender<Arc<Frame>>) -> End {
                 log_time,
                 data,
             }) => {
-                let frame = Frame {
+                seq += 1;
+                let frame = Arc::new(Frame {
                     channel: usize::from(channel),
+                    seq,
                     log_time,
                     data: data.into(),
-                };
+                });
+                // Kept before it is sent: a client that subscribes meanwhile finds it in one of
+                // the two, or in both (and is sent it once).
+                backlog.keep(&frame);
                 // No client connected is no error.
-                let _ = frames.send(Arc::new(frame));
+                let _ = frames.send(frame);
             }
             Ok(Message::End { level, text }) => {
                 return End {

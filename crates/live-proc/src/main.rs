@@ -6,6 +6,7 @@
 //! one-thread tokio runtime, `server`) sends them to each client through a bounded backlog. It dies
 //! with the supervisor (SIGKILL at its death), and ends when the supervisor says the run's last word.
 
+mod backlog;
 mod link;
 mod protocol;
 mod server;
@@ -90,6 +91,9 @@ fn serve(args: &Args) -> Result<(), LiveError> {
         channel_ids: init.channels.iter().map(|c| c.id).collect(),
         max_clients: init.max_clients.max(1),
         counters: server::Counters::default(),
+        backlog: Arc::new(backlog::Backlog::new(
+            init.kept_for_late.filter(|i| *i < init.channels.len()),
+        )),
     });
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_io()
@@ -103,7 +107,7 @@ fn serve(args: &Args) -> Result<(), LiveError> {
         tokio::net::TcpListener::from_std(listener).map_err(LiveError::Start)?
     };
     let reader = link
-        .forward(frames.clone(), end)
+        .forward(frames.clone(), shared.backlog.clone(), end)
         .map_err(LiveError::Start)?;
     link.answer(ServerCounts::default())?;
     runtime.block_on(server::serve(listener, shared.clone(), frames, ended));

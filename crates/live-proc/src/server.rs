@@ -25,6 +25,7 @@ use tokio_tungstenite::tungstenite::{Message, http};
 
 use ipc_types::live_link::{CLOSE_GRACE_MS, Level, ServerCounts};
 
+use crate::backlog::Backlog;
 use crate::protocol::{self, Request as Asked};
 
 /// How long a connection may take to complete its WebSocket handshake.
@@ -36,9 +37,11 @@ pub const CLOSE_GRACE: Duration = Duration::from_millis(CLOSE_GRACE_MS);
 /// How long the listener waits after an accept error (no descriptor left) before it tries again.
 const ACCEPT_RETRY: Duration = Duration::from_millis(100);
 
-/// One message for the clients: its channel (index), log time (ns since the epoch) and bytes.
+/// One message for the clients: its channel (index), its number on the link, log time (ns since the
+/// epoch) and bytes.
 pub struct Frame {
     pub channel: usize,
+    pub seq: u64,
     pub log_time: u64,
     pub data: Arc<[u8]>,
 }
@@ -97,6 +100,8 @@ pub struct Shared {
     pub channel_ids: Vec<u32>,
     pub max_clients: usize,
     pub counters: Counters,
+    /// The events so far, for a client that subscribes late.
+    pub backlog: Arc<Backlog>,
 }
 
 /// Accepts until the run's end is said on `end`, then gives the clients their last word.
@@ -221,11 +226,13 @@ impl Connection {
     }
 
     /// Sends each frame of a subscribed channel, reads the client's requests, until either side
-    /// ends; at the run's end, the last word and a close frame.
+    /// ends; at the run's end, the frames sent before it, the last word and a close frame.
     async fn serve(&mut self, mut ws: Ws, mut rx: broadcast::Receiver<Arc<Frame>>) {
-        let ids = &self.shared.channel_ids;
-        // The subscription of each channel, by index.
-        let mut subscribed: Vec<Option<u32>> = vec![None; ids.len()];
+        let backlog = self.shared.backlog.clone();
+        let mut subs = Subscriptions {
+            by_channel: vec![None; self.shared.channel_ids.len()],
+            sent_upto: 0,
+        };
         let ended = self.end.borrow().clone();
         if let Some(last) = ended {
             let _ = say_last(&mut ws, &last).await;
@@ -234,6 +241,14 @@ impl Connection {
         loop {
             tokio::select! {
                 _ = self.end.changed() => {
+                    // What the link sent before its end (the last word's log) goes first.
+                    while let Ok(f) = rx.try_recv() {
+                        if let Some(sub) = subs.of(&f, &backlog)
+                            && ws.send(frame_message(sub, &f)).await.is_err()
+                        {
+                            return;
+                        }
+                    }
                     let ended = self.end.borrow().clone();
                     if let Some(last) = ended {
                         let _ = say_last(&mut ws, &last).await;
@@ -241,33 +256,20 @@ impl Connection {
                     return;
                 }
                 asked = ws.next() => match asked {
-                    Some(Ok(Message::Text(t))) => match protocol::parse(&t) {
-                        Asked::Subscribe(subs) => {
-                            for (sub, channel) in subs {
-                                if let Some(i) = ids.iter().position(|id| *id == channel) {
-                                    subscribed[i] = Some(sub);
-                                }
-                            }
+                    Some(Ok(Message::Text(t))) => {
+                        let asked = protocol::parse(&t);
+                        if subs.on(asked, &self.shared.channel_ids, &backlog, &mut ws).await.is_none() {
+                            return;
                         }
-                        Asked::Unsubscribe(subs) => {
-                            for s in subscribed.iter_mut() {
-                                if s.is_some_and(|id| subs.contains(&id)) {
-                                    *s = None;
-                                }
-                            }
-                        }
-                        Asked::Other => {}
-                    },
+                    }
                     Some(Ok(Message::Close(_))) | Some(Err(_)) | None => return,
                     Some(Ok(_)) => {}
                 },
                 frame = rx.recv() => match frame {
                     Ok(f) => {
-                        let Some(sub) = subscribed.get(f.channel).copied().flatten() else {
-                            continue;
-                        };
-                        let bytes = protocol::message_data(sub, f.log_time, &f.data);
-                        if ws.send(Message::binary(bytes)).await.is_err() {
+                        if let Some(sub) = subs.of(&f, &backlog)
+                            && ws.send(frame_message(sub, &f)).await.is_err()
+                        {
                             return;
                         }
                     }
@@ -279,6 +281,71 @@ impl Connection {
             }
         }
     }
+}
+
+/// One client's subscriptions by channel index, and the newest kept event it was sent from the
+/// backlog (the same frame from its own backlog is not sent again).
+struct Subscriptions {
+    by_channel: Vec<Option<u32>>,
+    sent_upto: u64,
+}
+
+impl Subscriptions {
+    /// The subscription `f` goes out on, if the client wants it and has not had it.
+    fn of(&self, f: &Frame, backlog: &Backlog) -> Option<u32> {
+        let sub = self.by_channel.get(f.channel).copied().flatten()?;
+        let had = Some(f.channel) == backlog.channel() && f.seq <= self.sent_upto;
+        (!had).then_some(sub)
+    }
+
+    /// A request of the client (`ids`: the channels' ids by index); the first subscription of the
+    /// events sends the events so far. None when the client is gone.
+    async fn on(
+        &mut self,
+        asked: Asked,
+        ids: &[u32],
+        backlog: &Backlog,
+        ws: &mut Ws,
+    ) -> Option<()> {
+        match asked {
+            Asked::Subscribe(subs) => {
+                for (sub, channel) in subs {
+                    let Some(i) = ids.iter().position(|id| *id == channel) else {
+                        continue;
+                    };
+                    let first = self.by_channel[i].replace(sub).is_none();
+                    if first && Some(i) == backlog.channel() {
+                        let upto = send_so_far(ws, backlog, sub).await?;
+                        self.sent_upto = self.sent_upto.max(upto);
+                    }
+                }
+            }
+            Asked::Unsubscribe(subs) => {
+                for s in self.by_channel.iter_mut() {
+                    if s.is_some_and(|id| subs.contains(&id)) {
+                        *s = None;
+                    }
+                }
+            }
+            Asked::Other => {}
+        }
+        Some(())
+    }
+}
+
+fn frame_message(sub: u32, f: &Frame) -> Message {
+    Message::binary(protocol::message_data(sub, f.log_time, &f.data))
+}
+
+/// Sends the events kept so far on subscription `sub`; the newest one's number, None when the
+/// client is gone.
+async fn send_so_far(ws: &mut Ws, backlog: &Backlog, sub: u32) -> Option<u64> {
+    let mut upto = 0;
+    for f in backlog.so_far() {
+        ws.send(frame_message(sub, &f)).await.ok()?;
+        upto = f.seq;
+    }
+    Some(upto)
 }
 
 /// The run's last word: a status, then a close frame with code 1000.

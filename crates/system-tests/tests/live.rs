@@ -20,13 +20,19 @@ fn live_address(run: &Run) -> String {
     address_in(&run.stderr()).unwrap()
 }
 
-/// What the client saw: the server's info, the advertised channels (topic -> channel), and the
-/// messages per topic as (log time, JSON).
+/// What the client saw: the server's info, the advertised channels (topic -> channel), the
+/// messages per topic as (log time, JSON), and when each event came (wall-clock ns).
 #[derive(Default)]
 struct Seen {
     server_info: Value,
     channels: BTreeMap<String, Value>,
     messages: BTreeMap<String, Vec<(u64, Value)>>,
+    events_came: Vec<u64>,
+}
+
+fn wall_ns() -> u64 {
+    let since = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH);
+    since.unwrap().as_nanos() as u64
 }
 
 /// Reads until the server closes (the run ended) or `limit`; the client subscribes to every
@@ -44,6 +50,9 @@ fn listen(c: &mut Client, limit: Duration) -> Seen {
                 }
             }
             Received::Message(topic, at, v) => {
+                if topic == "/supervisor/events" {
+                    seen.events_came.push(wall_ns());
+                }
                 seen.messages.entry(topic).or_default().push((at, v));
             }
             Received::Closed => break,
@@ -88,6 +97,64 @@ fn assert_every_channel_advertised_as_recorded(seen: &Seen) {
     );
 }
 
+/// A client that joins once the estimator's death is told (a probe client waits for it), on a
+/// thread of its own: when it joined (wall-clock ns) and what it saw.
+fn join_after_the_death(addr: String) -> std::thread::JoinHandle<(u64, Seen)> {
+    std::thread::spawn(move || {
+        let mut probe = connect(&addr);
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(40) {
+            match probe.read() {
+                Received::Message(_, _, v) if v["name"] == "supervisor/child-exited" => break,
+                Received::Closed => break,
+                _ => {}
+            }
+        }
+        drop(probe);
+        std::thread::sleep(Duration::from_millis(200));
+        let joined = wall_ns();
+        (joined, listen(&mut connect(&addr), Duration::from_secs(40)))
+    })
+}
+
+/// The events came as they happened, and the client that joined at `joined` got those before it.
+fn assert_events_live_and_for_late_clients(seen: &Seen, late: &Seen, joined: u64) {
+    let logs = &seen.messages["/supervisor/events"];
+    // Each event as it happens, not held: the estimator's death within 1 s of its time (a generous
+    // bound for a noisy machine; it is said once nothing can still come from before it).
+    let (i, (died, _)) = (logs.iter().enumerate())
+        .find(|(_, (_, v))| v["name"] == "supervisor/child-exited")
+        .unwrap();
+    let late_by_ms = seen.events_came[i].saturating_sub(*died) as f64 / 1e6;
+    assert!(
+        late_by_ms < 1000.0,
+        "the death came {late_by_ms:.0} ms late"
+    );
+    // The late client got every event from before it joined, then the rest, each once.
+    let late_logs = &late.messages["/supervisor/events"];
+    let before: Vec<&(u64, Value)> = logs.iter().filter(|(at, _)| *at < joined).collect();
+    assert!(
+        before
+            .iter()
+            .any(|(_, v)| v["name"] == "supervisor/child-exited"),
+        "joined at {joined}, before the death at {died}?"
+    );
+    for e in &before {
+        assert_eq!(
+            late_logs.iter().filter(|l| l == e).count(),
+            1,
+            "{e:?} not sent once to the late client"
+        );
+    }
+    // Both got the run's last word, the last event (sent before the end, so before the close).
+    assert_eq!(late_logs.last(), logs.last());
+    assert_eq!(logs.last().unwrap().1["message"], "the run completed");
+    // And none twice (a slow client may lose some to its backlog's bound, never get one twice).
+    for (k, e) in late_logs.iter().enumerate() {
+        assert!(!late_logs[..k].contains(e), "{e:?} twice");
+    }
+}
+
 #[test]
 fn a_foxglove_client_sees_every_channel_at_the_decimated_rate_and_the_events_as_logs() {
     let _g = serial();
@@ -108,7 +175,9 @@ fn a_foxglove_client_sees_every_channel_at_the_decimated_rate_and_the_events_as_
     let mut stuck = connect(&addr);
     let _ = listen(&mut stuck, Duration::from_millis(800));
     let mut ws = connect(&addr);
+    let late = join_after_the_death(addr.clone());
     let seen = listen(&mut ws, Duration::from_secs(40));
+    let (joined, late) = late.join().unwrap();
     run.expect_exit(0, Duration::from_secs(30));
     let rep = run.report();
 
@@ -158,6 +227,7 @@ fn a_foxglove_client_sees_every_channel_at_the_decimated_rate_and_the_events_as_
         );
     }
     assert!(logs.windows(2).all(|w| w[0].0 <= w[1].0), "{names:?}");
+    assert_events_live_and_for_late_clients(&seen, &late, joined);
 
     // The report says what the live view sent; the loops allocated nothing with a client on, and
     // the stuck client cost the recorder nothing (it dropped no message).

@@ -192,9 +192,9 @@ fn check_message(topic: &str, v: &serde_json::Value) {
     }
 }
 
-/// Each event but the stalls is a line of `err`.
+/// Each event but the stalls and the decisions (debug lines, which `-v` says) is a line of `err`.
 fn assert_each_on_stderr(events: &[serde_json::Value], err: &str) {
-    for e in events.iter().filter(|e| e["kind"] != "stall") {
+    for e in (events.iter()).filter(|e| e["kind"] != "stall" && e["kind"] != "decision") {
         let line = format!("supervisor: {}", e["text"].as_str().unwrap());
         assert!(err.contains(&line), "{line} not on stderr:\n{err}");
     }

@@ -440,6 +440,7 @@ impl<'a> Monitor<'a> {
             if let Some(st) = self.children.reap_on_wake(p, readable) {
                 let cause = exit_cause(st, self.sent[p].take(), self.health[p].last);
                 self.faults.on_exit(p);
+                self.stalls.forget(Loop::of(p));
                 let _ = self
                     .report
                     .to

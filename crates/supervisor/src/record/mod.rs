@@ -497,11 +497,6 @@ fn close_cut(file: &std::fs::File, len: u64) -> std::io::Result<()> {
     f.sync_all()
 }
 
-/// How long events are held before they are written, ns: a stall is judged (and sent) up to
-/// about half a second after it began, so holding them lets the events channel be in time order,
-/// like events.jsonl. A crash can lose this much more of the events (they are in events.jsonl).
-const EVENT_HOLD_NS: u64 = 3_000_000_000;
-
 /// The MCAP writer and its channels, with each channel's message count, and the live view.
 struct Channels<'a> {
     w: &'a mut McapWriter,
@@ -534,15 +529,13 @@ impl Channels<'_> {
         Ok(())
     }
 
-    /// Writes the held events older than `until` (monotonic ns), in time order.
-    fn write_events(&mut self, held: &mut Vec<(u64, String)>, until: u64) -> Result<()> {
-        let n = held.partition_point(|(at, _)| *at <= until);
-        for (at, line) in held.drain(..n) {
-            let log = as_log(&line, at + self.offset).to_string();
-            self.write(EVENTS, at, log.as_bytes())?;
-            self.write_replayed_event(&line, at + self.offset)?;
-        }
-        Ok(())
+    /// Writes an event of `events.jsonl` at its time `at` (monotonic ns). The report thread sends
+    /// them in time order, once nothing can still come from before (`report::in_order`), so they
+    /// are written, and reach the live view, as they come.
+    fn write_event(&mut self, at: u64, line: &str) -> Result<()> {
+        let log = as_log(line, at + self.offset).to_string();
+        self.write(EVENTS, at, log.as_bytes())?;
+        self.write_replayed_event(line, at + self.offset)
     }
 
     /// The figures of the events a replay compares (the safe stop, the data triggers' warnings, the
@@ -579,12 +572,9 @@ fn write_all(
 ) -> Result<()> {
     let protos = out.protos;
     let mut bytes = Vec::with_capacity(2048);
-    let mut held: Vec<(u64, String)> = Vec::new();
     let mut chunk_start = std::time::Instant::now();
     loop {
         if chunk_start.elapsed() >= CHUNK_EVERY {
-            let now = rt::clock::monotonic_ns();
-            out.write_events(&mut held, now.saturating_sub(EVENT_HOLD_NS))?;
             out.w.flush().map_err(mcap_err)?;
             chunk_written();
             chunk_start = std::time::Instant::now();
@@ -595,7 +585,7 @@ fn write_all(
                 std::thread::sleep(std::time::Duration::from_millis(POLL_MS));
                 continue;
             }
-            Err(TryRecvError::Disconnected) => return out.write_events(&mut held, u64::MAX),
+            Err(TryRecvError::Disconnected) => return Ok(()),
         };
         // Encoding fails only for a message that does not fit its own type's schema.
         let at = match &r {
@@ -609,13 +599,11 @@ fn write_all(
                 Ok(*at)
             }
             Rec::Event(at, line) => {
-                let i = held.partition_point(|(t, _)| t <= at);
-                held.insert(i, (*at, line.clone()));
+                out.write_event(*at, line)?;
                 continue;
             }
             Rec::End(at, level, text) => {
-                // After every held event: it is the last line.
-                out.write_events(&mut held, u64::MAX)?;
+                // After every event (the report thread said them all before): the last line.
                 let kind = match level {
                     live::Level::Error => "safe-stop",
                     _ => "phase",

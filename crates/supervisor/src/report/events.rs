@@ -41,8 +41,15 @@ pub(crate) struct EventLog {
     base_utc: std::time::SystemTime,
     /// Every line written, with its time (ns), for the rewrite in time order.
     kept: Vec<(u64, String)>,
-    /// The stderr lines waiting for their turn.
-    stderr: InOrder,
+    /// The stderr lines and the recording's events waiting for their turn.
+    stderr: InOrder<Said>,
+}
+
+/// What is said of one event in its turn: its stderr line (unless held back), its line for the
+/// recording.
+struct Said {
+    line: Option<String>,
+    event: Option<String>,
 }
 
 /// `x` rounded to what the field `key` means: ms and s to the microsecond, others to 6 significant
@@ -109,21 +116,34 @@ impl EventLog {
     /// A line of stderr about the instant `at_ns` that is no event (the status of a second), said
     /// in its turn.
     pub(crate) fn say_at(&mut self, at_ns: u64, line: String) {
-        self.stderr.push(at_ns, line);
+        let said = Said {
+            line: Some(line),
+            event: None,
+        };
+        self.stderr.push(at_ns, said);
     }
 
     /// Says the stderr lines whose turn has come: those before `horizon_ns` (nothing can still come
     /// that happened before it), and any held too long at `now_ns`.
     pub(crate) fn say_due(&mut self, horizon_ns: u64, now_ns: u64) {
-        for line in self.stderr.due(horizon_ns, now_ns) {
-            rt::say!("{line}");
-        }
+        let due = self.stderr.due(horizon_ns, now_ns);
+        self.say(due);
     }
 
     /// Says every stderr line still held, in order (the run is over).
     pub(crate) fn say_all(&mut self) {
-        for line in self.stderr.all() {
-            rt::say!("{line}");
+        let all = self.stderr.all();
+        self.say(all);
+    }
+
+    fn say(&mut self, said: Vec<(u64, Said)>) {
+        for (at_ns, s) in said {
+            if let Some(line) = s.line {
+                rt::say!("{line}");
+            }
+            if let (Some(r), Some(event)) = (&self.record, s.event) {
+                let _ = r.try_send(Rec::Event(at_ns, event));
+            }
         }
     }
 
@@ -150,19 +170,18 @@ impl EventLog {
 
     /// A detail of an event (the inputs of a judgement) for stderr alone, at the debug level.
     pub(crate) fn detail(&mut self, at_ns: u64, text: &str) {
-        self.stderr
-            .push(at_ns, format!("supervisor: debug: {text}"));
+        self.say_at(at_ns, format!("supervisor: debug: {text}"));
     }
 
     fn log(&mut self, at_ns: u64, kind: &'static str, text: &str, fields: Value, level: &str) {
         let (printed, held) = self.lines.entry(kind).or_default();
-        if *printed < LINES_PER_S || ALWAYS_PRINTED.contains(&kind) {
+        let said_line = if *printed < LINES_PER_S || ALWAYS_PRINTED.contains(&kind) {
             *printed += 1;
-            self.stderr
-                .push(at_ns, format!("supervisor: {level}{text}"));
+            Some(format!("supervisor: {level}{text}"))
         } else {
             *held += 1;
-        }
+            None
+        };
         // The event's own keys win over a field of the same name.
         let mut obj = match fields {
             Value::Object(f) => f,
@@ -195,9 +214,12 @@ impl EventLog {
         if let Some(f) = &mut self.forward {
             f.push((at_ns, line.clone()));
         }
-        if let Some(r) = &self.record {
-            let _ = r.try_send(Rec::Event(at_ns, line));
-        }
+        let event = self.record.is_some().then_some(line);
+        let said = Said {
+            line: said_line,
+            event,
+        };
+        self.stderr.push(at_ns, said);
     }
 
     /// The note of the status line about the lines held back this second; a new second begins.
@@ -245,6 +267,33 @@ impl EventLog {
 mod tests {
     use super::*;
     use std::io::Read as _;
+
+    #[test]
+    fn the_recording_gets_every_event_in_its_turn_and_in_time_order() {
+        let (tx, rx) = std::sync::mpsc::sync_channel(64);
+        let mut log = EventLog::new(1_000_000_000, None, Some(tx));
+        log.emit(2_073_000_000, "safe-stop", "SAFE STOP", Value::Null);
+        for k in 0..(LINES_PER_S + 2) {
+            log.emit(2_080_000_000 + u64::from(k), "warning", "w", Value::Null);
+        }
+        assert!(rx.try_recv().is_err(), "nothing before its turn");
+        // A stall judged late, from before them: it goes first.
+        log.emit(2_002_000_000, "stall", "stall", Value::Null);
+        log.say_due(2_001_000_000, 2_100_000_000);
+        assert!(rx.try_recv().is_err(), "the horizon is not past any");
+        log.say_due(2_090_000_000, 2_100_000_000);
+        let at: Vec<u64> = rx
+            .try_iter()
+            .map(|r| match r {
+                Rec::Event(at, _) => at,
+                _ => panic!("not an event"),
+            })
+            .collect();
+        // Those held back from stderr too: the recording has every event.
+        assert_eq!(at.len(), LINES_PER_S as usize + 4, "{at:?}");
+        assert_eq!(at[0], 2_002_000_000);
+        assert!(at.windows(2).all(|w| w[0] <= w[1]), "{at:?}");
+    }
 
     #[test]
     fn every_event_is_a_json_line_and_stderr_is_throttled_per_kind() {

@@ -199,7 +199,7 @@ pub struct StallTracker {
 
 /// A loop not seen for this long no longer holds the [`StallTracker::horizon`] back (it is gone,
 /// stopped for good or not run), ns.
-pub const HORIZON_GONE_NS: u64 = 1_000_000_000;
+pub const HORIZON_GONE_NS: u64 = 500_000_000;
 
 impl StallTracker {
     pub fn new(settle_ticks: u32) -> Self {
@@ -209,6 +209,11 @@ impl StallTracker {
             on_time: Default::default(),
             newest: Default::default(),
         }
+    }
+
+    /// Loop `l`'s process exited: it holds the horizon back no more, until it is seen again.
+    pub fn forget(&mut self, l: Loop) {
+        self.newest[l] = 0;
     }
 
     /// The instant before which no stall can still be found, at `now_ns`: the open stall's start,
@@ -716,8 +721,17 @@ mod tests {
         }
         assert!(closed.is_some());
         assert_eq!(t.horizon(209 * MS), 200 * MS, "the estimator again");
+        // A loop that exited holds nothing back, until it is seen again.
+        t.forget(Loop::Estimator);
+        assert_eq!(
+            t.horizon(210 * MS),
+            209 * MS,
+            "the estimator holds it no more"
+        );
+        t.observe(Loop::Estimator, 210 * MS, 210 * MS, false, true);
+        assert_eq!(t.horizon(211 * MS), 209 * MS);
         // A loop gone for longer than HORIZON_GONE_NS holds nothing back.
-        let later = 210 * MS + HORIZON_GONE_NS;
+        let later = 211 * MS + HORIZON_GONE_NS;
         t.on_monitor_tick(later, later, None, true);
         assert_eq!(t.horizon(later), later);
     }

@@ -174,6 +174,7 @@ impl Live {
                 .collect(),
             metadata,
             max_clients: live.max_clients,
+            kept_for_late: Some(super::EVENTS),
         };
         let not_ready = |why: String| LiveError::NotReady(opts.exe.clone(), why);
         live.send_within(&Message::Init(init), SEND_TIMEOUT_NS)
