@@ -126,6 +126,7 @@ fn assert_events_live_and_for_late_clients(seen: &Seen, late: &Seen, joined: u64
         .find(|(_, (_, v))| v["name"] == "supervisor/child-exited")
         .unwrap();
     let late_by_ms = seen.events_came[i].saturating_sub(*died) as f64 / 1e6;
+    eprintln!("the estimator's death reached the live client {late_by_ms:.1} ms after it happened");
     assert!(
         late_by_ms < 1000.0,
         "the death came {late_by_ms:.0} ms late"
