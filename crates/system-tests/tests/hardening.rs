@@ -326,7 +326,9 @@ fn a_squatted_private_root_falls_back_to_an_unpredictable_directory_that_is_remo
     assert_eq!(fallbacks().len(), 1, "the crashed run's root");
     std::thread::sleep(Duration::from_millis(2500));
     let mut next = Run::start_with_env(&prefix, &["--duration", "1"], &env);
-    wait_status_lines(&next, 1, Duration::from_secs(30));
+    // Armed, not a status line: a 1 s run whose monitor stalls skips the ticks it missed and may
+    // end before its 1000th, so it prints none (seen beside a 256 ms steal of the monitor's CPU).
+    wait_stderr(&next, "armed: the run begins", 1, Duration::from_secs(30));
     assert_eq!(fallbacks().len(), 1, "only the live run's root");
     next.expect_exit(0, Duration::from_secs(30));
     assert!(
