@@ -12,14 +12,21 @@ Needs `mcap` and `mcap-protobuf-support` (pip). Checks, each printed as it fails
 - every channel holds what report.json's `recording.messages` says, and /plant/state holds every state
   the supervisor received minus those it counted as dropped;
 - the enums read by name (`mode` of a state is a name, not a number);
-- every field of every protobuf schema has a comment, and the time and position fields name their unit;
-- the events are `foxglove.Log` (a level and a message each).
+- every field of every protobuf schema of the stack's messages has a comment, and the time and
+  position fields name their unit;
+- the events are `foxglove.Log` (a level and a message each); the robot in 3D is Foxglove's
+  `foxglove.SceneUpdate` and `foxglove.FrameTransform`, every transform's end effector at a state's
+  position;
+- the file describes itself: a metadata record `robot-stack` with the run, the preset, the program's
+  version, the kernel, the CPU model and whether the kernel is real-time, all as report.json says, and
+  the attachment config.toml holding the config of the report's config.toml.
 Exits 0 when all hold, 1 with the list of what failed, 2 on bad usage.
 """
 
 import json
 import os
 import sys
+import tomllib
 
 from google.protobuf import descriptor_pb2
 from google.protobuf.json_format import MessageToDict
@@ -27,6 +34,7 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
 UNITS = {"ipc_types.PlantState": {"t": ", s.", "x": ", m.", "tau": ", N m."}}
+FOXGLOVE = {"/robot/scene": "foxglove.SceneUpdate", "/robot/tf": "foxglove.FrameTransform"}
 
 
 def field_comments(schema):
@@ -47,6 +55,10 @@ def check_schemas(reader, failures):
             failures.append(f"{ch.topic}: no schema")
             continue
         if schema.encoding != "protobuf":
+            continue
+        if schema.name.startswith("foxglove."):
+            if schema.name not in FOXGLOVE.values():
+                failures.append(f"{ch.topic}: schema {schema.name}")
             continue
         comments = field_comments(schema)
         for name, comment in comments.items():
@@ -72,7 +84,7 @@ def decode(schema, channel, message, protobuf):
 def check_messages(reader, report, failures):
     protobuf = DecoderFactory()
     counts, last = {}, {}
-    modes = set()
+    modes, positions, end_effectors = set(), set(), []
     for schema, channel, message in reader.iter_messages(log_time_order=False):
         topic = channel.topic
         try:
@@ -86,6 +98,12 @@ def check_messages(reader, report, failures):
         counts[topic] = counts.get(topic, 0) + 1
         if topic == "/plant/state":
             modes.add(mode)
+            positions.add(tuple(value["x"]))
+        if topic in FOXGLOVE and schema.name != FOXGLOVE[topic]:
+            failures.append(f"{topic}: schema {schema.name}")
+        if topic == "/robot/tf" and value.get("child_frame_id") == "end_effector":
+            t = value["translation"]
+            end_effectors.append((t.get("x", 0.0), t.get("y", 0.0)))
         if topic == "/supervisor/events" and not ("level" in value and "message" in value):
             failures.append(f"{topic}: not a foxglove.Log: {value}")
     rec = report["recording"]
@@ -94,9 +112,43 @@ def check_messages(reader, report, failures):
     expected = report["counts"]["states_received"] - rec["dropped"]["/plant/state"]
     if counts.get("/plant/state") != expected:
         failures.append(f"/plant/state: {counts.get('/plant/state')} states, expected {expected}")
+    if not end_effectors:
+        failures.append("/robot/tf: no end-effector transform")
+    stray = [e for e in end_effectors if e not in positions]
+    if stray:
+        failures.append(f"/robot/tf: {len(stray)} end effectors at no state's position: {stray[:3]}")
     if not modes or not all(isinstance(m, str) and m.isidentifier() for m in modes):
         failures.append(f"/plant/state.mode is not read by name: {modes}")
     return counts
+
+
+def check_description(reader, report, report_dir, failures):
+    """The metadata record and the config attachment, against report.json and config.toml."""
+    meta = [m.metadata for m in reader.iter_metadata() if m.name == "robot-stack"]
+    if len(meta) != 1:
+        failures.append(f"{len(meta)} metadata records robot-stack, expected 1")
+    else:
+        m, run = meta[0], report["metadata"]
+        want = {
+            "program_version": run["program_version"],
+            "kernel_release": run["kernel_release"],
+            "cpu_model": run["cpu_model"],
+            "preempt_rt": str(run["preempt_rt"]).lower(),
+            "preset": report["preset"],
+        }
+        for key, value in want.items():
+            if m.get(key) != value:
+                failures.append(f"metadata {key}: {m.get(key)!r}, report.json says {value!r}")
+        if not m.get("run"):
+            failures.append(f"metadata without the run: {m}")
+    configs = [a for a in reader.iter_attachments() if a.name == "config.toml"]
+    if len(configs) != 1:
+        failures.append(f"{len(configs)} attachments config.toml, expected 1")
+        return
+    with open(os.path.join(report_dir, "config.toml"), "rb") as f:
+        written = tomllib.load(f)
+    if tomllib.loads(configs[0].data.decode()) != written:
+        failures.append("the attached config.toml is not the report's config.toml")
 
 
 def main():
@@ -118,6 +170,7 @@ def main():
                     failures.append(f"a chunk starts at time 0 (at offset {c.chunk_start_offset})")
         check_schemas(reader, failures)
         counts = check_messages(reader, report, failures)
+        check_description(reader, report, report_dir, failures)
     for failure in failures:
         print(f"mcap_check: {failure}", file=sys.stderr)
     print(f"mcap_check: {sum(counts.values())} messages in {len(counts)} channels, "

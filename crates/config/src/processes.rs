@@ -293,6 +293,11 @@ const fn stall_sources() -> [Loop; stall_source_count()] {
 pub const STATUS_TOPIC: &str = "/supervisor/status";
 /// The recording's channel of the supervisor's events (`foxglove.Log`).
 pub const EVENTS_TOPIC: &str = "/supervisor/events";
+/// The recording's channel of the robot in 3D (`foxglove.SceneUpdate`, at `supervisor run --scene-hz`).
+pub const SCENE_TOPIC: &str = "/robot/scene";
+/// The recording's channel of the robot's frames (`foxglove.FrameTransform`: world -> base -> end
+/// effector).
+pub const TF_TOPIC: &str = "/robot/tf";
 /// The recording's attachment of the run's config, the TOML text every child read (what a replay
 /// runs the cores with).
 pub const CONFIG_ATTACHMENT: &str = "config.toml";

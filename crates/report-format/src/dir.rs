@@ -71,6 +71,8 @@ impl ReportDir {
             "config.toml".to_string(),
             "last_cycles.csv".to_string(),
             "run.mcap".to_string(),
+            // `stack-tools recover`'s copy of a cut run.mcap.
+            "run.mcap.cut".to_string(),
             "latency.png".to_string(),
             "events.jsonl".to_string(),
         ];
@@ -158,6 +160,12 @@ impl ReportDir {
             .map_err(self.err("reserving space (O_TMPFILE) in", ""))?;
         rt::sys::allocate(&file, bytes).map_err(self.err("reserving space in", ""))?;
         Ok(Reserve { _file: file })
+    }
+
+    /// Keeps the file `name` under the second name `kept` as well (a hard link; never follows a
+    /// symlink, never replaces an existing `kept`), so a file rewritten after it loses nothing.
+    pub fn keep_as(&self, name: &str, kept: &str) -> Result<()> {
+        rt::sys::link_at(self.fd.as_fd(), name, kept).map_err(self.err("keeping as", kept))
     }
 
     /// Writes `bytes` as `name`.

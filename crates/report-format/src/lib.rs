@@ -9,6 +9,7 @@ pub mod decode;
 pub mod dir;
 pub mod error;
 pub mod hgrm;
+pub mod hlog;
 pub mod metric;
 pub mod status;
 

@@ -45,12 +45,31 @@ enum Command {
     },
 }
 
-/// The curve of one metric from a report directory's `.hgrm`; None when it has no samples or no file.
+/// The curve of one metric from a report directory's `.hgrm`, or, where there is none (a run whose
+/// supervisor was killed writes no `.hgrm`), from its `.hlog` interval log; None when it has no
+/// samples or neither file.
 fn hgrm_curve(dir: &Path, m: Metric, label: &str) -> Option<Curve> {
-    let path = dir.join(format!("{}.hgrm", m.name()));
-    let text =
-        robot_config::untrusted::read_text(&path, robot_config::untrusted::REPORT_LIMIT).ok()?;
+    use robot_config::untrusted::{REPORT_LIMIT, read_text};
+    let hgrm = dir.join(format!("{}.hgrm", m.name()));
+    let text = match read_text(&hgrm, REPORT_LIMIT) {
+        Ok(text) => text,
+        Err(_) => hlog_distribution(&dir.join(format!("{}.hlog", m.name())))?,
+    };
     parse_hgrm(label, &text).ok()
+}
+
+/// The `.hgrm` text of the interval log at `path`: its intervals summed.
+fn hlog_distribution(path: &Path) -> Option<String> {
+    let bytes =
+        robot_config::untrusted::read_bytes(path, robot_config::untrusted::REPORT_LIMIT).ok()?;
+    match report_format::hlog::read(&bytes) {
+        Ok(h) => Some(report_format::percentile_distribution(&h)),
+        Err(report_format::hlog::HlogError::Empty) => None,
+        Err(e) => {
+            rt::warn!("stack-plot: warning: {}: {e}", path.display());
+            None
+        }
+    }
 }
 
 /// `latency.png` of a report directory.
@@ -69,7 +88,7 @@ fn run_png(dir: &Path, title: &str) -> Result<Vec<u8>> {
     ];
     if panels.iter().all(|p| p.curves.is_empty()) {
         anyhow::bail!(
-            "{}: no report there (no .hgrm file with samples)",
+            "{}: no report there (no .hgrm or .hlog file with samples)",
             dir.display()
         );
     }

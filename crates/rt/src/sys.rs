@@ -362,6 +362,18 @@ pub fn rename_at(dir: std::os::fd::BorrowedFd, from: &str, to: &str) -> std::io:
     Ok(rustix::fs::renameat(dir, from, dir, to)?)
 }
 
+/// A second name `to` for the file `from` inside the directory `dir` (a hard link: never follows
+/// `from` if it is a symlink, never replaces `to`).
+pub fn link_at(dir: std::os::fd::BorrowedFd, from: &str, to: &str) -> std::io::Result<()> {
+    Ok(rustix::fs::linkat(
+        dir,
+        from,
+        dir,
+        to,
+        rustix::fs::AtFlags::empty(),
+    )?)
+}
+
 /// Removes the entry `name` of the directory `dir` (a symlink itself, never its target); a missing
 /// entry is not an error.
 pub fn unlink_at(dir: std::os::fd::BorrowedFd, name: &str) -> std::io::Result<()> {

@@ -101,6 +101,11 @@ struct RunArgs {
     #[arg(long, value_name = "HZ", default_value_t = 200,
           value_parser = clap::value_parser!(u32).range(1..=100_000))]
     live_rate: u32,
+    /// The rate of the robot in 3D (`/robot/scene`, `foxglove.SceneUpdate`, and `/robot/tf`,
+    /// `foxglove.FrameTransform`), in the recording and the live view, Hz of simulated time; 0: none.
+    #[arg(long, value_name = "HZ", default_value_t = supervisor::record::scene::DEFAULT_SCENE_HZ,
+          value_parser = clap::value_parser!(u32).range(0..=1000))]
+    scene_hz: u32,
     /// Live-view clients served at once (as many more may be in their WebSocket handshake, which
     /// has 2 s); a connection beyond either is closed at once. No client, connected or half-open,
     /// delays the end of a run.
@@ -281,6 +286,7 @@ struct Checked {
     no_rt: bool,
     record: bool,
     system_shm: bool,
+    scene_hz: u32,
     /// `--live`: its address, rate and client limit, and the live view's executable (checked).
     live: Option<(std::net::SocketAddr, u32, usize, PathBuf)>,
 }
@@ -358,6 +364,7 @@ fn check_run(a: RunArgs) -> Result<Checked, ExitCode> {
         no_rt: a.no_rt,
         record: !a.no_record,
         system_shm: a.system_shm,
+        scene_hz: a.scene_hz,
         live: (a.live.zip(live_exe)).map(|(at, exe)| (at, a.live_rate, live_clients, exe)),
     })
 }
@@ -384,6 +391,7 @@ fn run_options(c: Checked, shm: SharedMemory) -> Result<(RunOptions, PathBuf), E
         live: std::cell::Cell::new(live),
         metadata: supervisor::report::metadata::RunMetadata::now(shm.is_private()),
         record: c.record,
+        scene_hz: c.scene_hz,
         cfg: c.cfg,
         duration_s: c.duration_s,
         report: c.report,

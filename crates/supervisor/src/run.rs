@@ -39,6 +39,8 @@ pub struct RunOptions {
     pub record: bool,
     /// The live view (`--live`), started before any process; the recorder takes it.
     pub live: std::cell::Cell<Option<crate::record::Live>>,
+    /// The rate of the robot in 3D in the recording and the live view, Hz (`--scene-hz`; 0: none).
+    pub scene_hz: u32,
 }
 
 impl RunOptions {
@@ -212,7 +214,9 @@ fn arm(
                 .chain([("run".to_string(), run_id.clone())])
                 .collect(),
             };
-            let (l, t) = crate::record::spawn(&opts.report, housekeeping.clone(), live, &header)?;
+            let scene = crate::record::scene::Scene::new(cfg, opts.scene_hz);
+            let (l, t) =
+                crate::record::spawn(&opts.report, housekeeping.clone(), (live, scene), &header)?;
             (l, Some(t))
         }
         false => (RecordLink::off(), None),

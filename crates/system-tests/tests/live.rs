@@ -244,6 +244,45 @@ fn a_foxglove_client_sees_every_channel_at_the_decimated_rate_and_the_events_as_
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
 
+/// The robot in 3D reaches a live client as `foxglove.SceneUpdate` and `foxglove.FrameTransform`,
+/// decoded with the schemas advertised, at the set rate, each frame drawn from the state of its time
+/// (the states not decimated here, so the client sees them).
+#[test]
+fn the_robot_in_3d_reaches_a_live_client_at_its_rate_drawn_from_the_states() {
+    let _g = serial();
+    let prefix = unique_prefix("scene");
+    let args = [
+        "--duration",
+        "3",
+        "--live",
+        "127.0.0.1:0",
+        "--live-rate",
+        "1000",
+        "--scene-hz",
+        "50",
+    ];
+    let mut run = Run::start(&prefix, &args);
+    let addr = live_address(&run);
+    let seen = listen(&mut connect(&addr), Duration::from_secs(40));
+    run.expect_exit(0, Duration::from_secs(30));
+    for (topic, schema) in [
+        ("/robot/scene", "foxglove.SceneUpdate"),
+        ("/robot/tf", "foxglove.FrameTransform"),
+    ] {
+        assert_eq!(seen.channels[topic]["schemaName"], schema);
+    }
+    let mut scene = common::scene::SceneCheck::new(&run.report_dir());
+    for (topic, messages) in &seen.messages {
+        for (at, v) in messages {
+            scene.message(topic, *at, v);
+        }
+    }
+    let frames = scene.assert_drawn(50.0, false);
+    assert!(frames >= 20, "{frames} frames");
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
 #[test]
 fn a_live_view_that_cannot_start_refuses_the_run_before_any_process() {
     let _g = serial();

@@ -9,6 +9,7 @@ use std::time::Duration;
 
 use std::collections::BTreeMap;
 
+use common::scene::{SceneCheck, assert_layout_topics_recorded};
 use common::*;
 use ipc_types::Loop;
 
@@ -26,6 +27,7 @@ fn a_5_s_runs_mcap_holds_every_state_with_every_channels_schema() {
     assert_eq!(bytes.len() as u64, rec.bytes);
     let mut per_topic: std::collections::BTreeMap<String, u64> = Default::default();
     let mut last_time: std::collections::BTreeMap<String, u64> = Default::default();
+    let mut scene = SceneCheck::new(&run.report_dir());
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
         let topic = m.channel.topic.clone();
@@ -40,6 +42,7 @@ fn a_5_s_runs_mcap_holds_every_state_with_every_channels_schema() {
             .decode(&m.data)
             .unwrap_or_else(|| panic!("{topic}: a message that does not decode"));
         check_message(&topic, &v);
+        scene.message(&topic, m.log_time, &v);
         // In time order per channel (the events too: they are held back to be sorted).
         let last = last_time.insert(topic.clone(), m.log_time).unwrap_or(0);
         assert!(m.log_time >= last, "{topic}: {} after {last}", m.log_time);
@@ -65,6 +68,10 @@ fn a_5_s_runs_mcap_holds_every_state_with_every_channels_schema() {
     for c in &summary.chunk_indexes {
         assert!(c.message_start_time > 1 << 60, "a chunk starts at {c:?}");
     }
+    // The robot in 3D at its default rate, every frame from the state of its time.
+    let frames = scene.assert_drawn(f64::from(supervisor::record::scene::DEFAULT_SCENE_HZ), true);
+    assert!(frames >= 10, "{frames} frames in 5 s");
+    assert_layout_topics_recorded(&per_topic);
     // The estimator's death and restart are events of the recording.
     assert!(per_topic["/supervisor/events"] >= 3, "{per_topic:?}");
     // Handing messages to the recorder allocates nothing in the monitor.
@@ -120,8 +127,23 @@ fn fields_of(schema: &mcap::Schema) -> BTreeMap<String, (String, Vec<String>)> {
 }
 
 /// A channel's schema: protobuf from the message types (units in the comments, enums named), JSON
-/// Schema for the status, or Foxglove's `foxglove.Log` for the events.
+/// Schema for the status, Foxglove's `foxglove.Log` for the events, its `foxglove.SceneUpdate` and
+/// `foxglove.FrameTransform` for the robot in 3D.
 fn check_schema(topic: &str, schema: &mcap::Schema) {
+    if let Some(name) = [
+        ("/robot/scene", "foxglove.SceneUpdate"),
+        ("/robot/tf", "foxglove.FrameTransform"),
+    ]
+    .iter()
+    .find_map(|(t, n)| (*t == topic).then_some(*n))
+    {
+        // Foxglove's own schema (from the `foxglove` crate), which its 3D panel draws.
+        assert_eq!(
+            (schema.name.as_str(), schema.encoding.as_str()),
+            (name, "protobuf")
+        );
+        return;
+    }
     let p = fields_of(schema);
     assert!(!p.contains_key("_pad"), "{topic}: {p:?}");
     let described = |f: &str, unit: &str| {
@@ -356,6 +378,9 @@ fn a_supervisor_killed_mid_run_leaves_a_readable_recording_and_no_temporary_file
             intervals >= 1,
             "kill {i}: {intervals} intervals in the live .hlog"
         );
+        if i == 0 {
+            assert_recovered_whole(&run.report_dir(), states);
+        }
         // The children end with their supervisor; its run directory is the next run's to sweep.
         let t = std::time::Instant::now();
         while !system_tests::processes_of(&prefix).is_empty() {
@@ -371,6 +396,52 @@ fn a_supervisor_killed_mid_run_leaves_a_readable_recording_and_no_temporary_file
     assert!(rep.recording.is_some_and(|r| r.complete));
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+/// `stack-tools recover` makes the cut recording of `dir` whole (its `states` kept, with MCAP's
+/// summary, the cut file kept beside it; a second pass leaves it as it is), and `stack-plot` draws
+/// the run from its `.hlog` files, as a killed supervisor writes no `.hgrm`.
+fn assert_recovered_whole(dir: &std::path::Path, states: u64) {
+    let tool = |bin: &str, args: &[&std::ffi::OsStr]| {
+        let out = std::process::Command::new(bin_dir().join(bin))
+            .args(args)
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&out.stdout).into_owned()
+            + &String::from_utf8_lossy(&out.stderr);
+        (out.status.code(), text)
+    };
+    let cut = std::fs::read(dir.join("run.mcap")).unwrap();
+    assert!(
+        mcap::Summary::read(&cut).map_or(true, |s| s.is_none()),
+        "a summary before?"
+    );
+    let recover = [std::ffi::OsStr::new("recover"), dir.as_os_str()];
+    let (code, out) = tool("stack-tools", &recover);
+    assert_eq!(code, Some(0), "{out}");
+    assert!(out.contains("rewritten with its summary"), "{out}");
+    let whole = std::fs::read(dir.join("run.mcap")).unwrap();
+    let summary = mcap::Summary::read(&whole).unwrap().expect("a summary");
+    let stats = summary.stats.expect("statistics");
+    let state_channel = (summary.channels.values())
+        .find(|c| c.topic == "/plant/state")
+        .unwrap()
+        .id;
+    assert_eq!(stats.channel_message_counts[&state_channel], states);
+    assert_eq!(states_until_cut(&whole).0, states);
+    assert_eq!(std::fs::read(dir.join("run.mcap.cut")).unwrap(), cut);
+    // The config attachment and the metadata record came along.
+    assert_eq!(summary.attachment_indexes.len(), 1);
+    assert!(!summary.metadata_indexes.is_empty());
+    let (code, out) = tool("stack-tools", &recover);
+    assert_eq!(code, Some(0), "{out}");
+    assert!(out.contains("is whole"), "{out}");
+    assert!(!dir.join("plant_wake_latency.hgrm").exists());
+    let plot = [std::ffi::OsStr::new("run"), dir.as_os_str()];
+    let (code, out) = tool("stack-plot", &plot);
+    assert_eq!(code, Some(0), "{out}");
+    let png = std::fs::read(dir.join("latency.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
 }
 
 /// The intervals of an `.hlog` (HdrHistogram's reader, which checks each line and histogram).

@@ -54,6 +54,8 @@ pub enum ToolError {
     NoMetric { metric: String, have: String },
     #[error("--fail-if: no count '{count}' (one of {have})")]
     NoCount { count: String, have: String },
+    #[error("{0}")]
+    Write(#[source] report_format::ReportError),
     #[error("finding the tools' own directory: {0}")]
     OwnExecutable(#[source] std::io::Error),
 }

@@ -10,8 +10,8 @@ use rt::cli::usage_error;
 mod replay_cli;
 
 /// The robot stack's tools beside a run: two reports side by side with gates for CI (`compare`), the
-/// terminal dashboard of a live run or a recording (`top`), and a recording re-run through the
-/// cores (`replay`). Exit codes: 0 done; 1 a gate was crossed, a replay diverged or a resim departed;
+/// terminal dashboard of a live run or a recording (`top`), a recording re-run through the cores
+/// (`replay`), and a cut recording made whole (`recover`). Exit codes: 0 done; 1 a gate was crossed, a replay diverged or a resim departed;
 /// 2 invalid usage, or a report, a stream or a recording that cannot be read; 3 gates asked of runs
 /// that are not comparable.
 #[derive(Parser)]
@@ -79,6 +79,15 @@ enum Command {
         for_s: f64,
     },
     Replay(replay_cli::ReplayArgs),
+    /// Make a cut recording whole: DIR/run.mcap of a run whose supervisor was killed (or whose
+    /// disk filled) is rewritten with MCAP's summary and index, every complete record kept, so
+    /// that indexed readers (Foxglove, Python's `make_reader`) open it; the file as it was is kept
+    /// as DIR/run.mcap.cut. A recording that is already whole is left as it is. Exit 2 when the
+    /// recording cannot be read or rewritten.
+    Recover {
+        /// The report directory of the run (its run.mcap).
+        dir: PathBuf,
+    },
     /// Every robot and run on Zenoh (each stack's bridge: `supervisor run --zenoh`), as a table
     /// refreshed 4 times a second: robot, run, preset, state, the age of the newest status, the
     /// rate, missed commands, the worst wake-up, the last safe stop and its reason, the gaps in the
@@ -175,6 +184,13 @@ fn main() -> ExitCode {
             for_s,
         } => top_command(&addr, from.as_deref(), print.as_deref(), for_s),
         Command::Replay(a) => replay_cli::run(&a),
+        Command::Recover { dir } => match stack_tools::recover::recover(&dir) {
+            Ok(done) => {
+                println!("stack-tools recover: {}: {done}", dir.display());
+                ExitCode::SUCCESS
+            }
+            Err(e) => usage_error(e),
+        },
         Command::Fleet {
             fetch:
                 Some(FleetFetch::Report {

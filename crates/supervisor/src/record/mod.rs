@@ -7,6 +7,7 @@
 
 pub mod live;
 pub mod proto;
+pub mod scene;
 
 use std::collections::BTreeMap;
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError, sync_channel};
@@ -50,15 +51,17 @@ pub(crate) enum Rec {
 /// first: the plant's states, the controller's commands, the estimator's profiles).
 const DATA: usize = data_channels();
 /// How many channels the recording has: each process's data (those that publish any) and
-/// heartbeats, the status, the events.
-pub const N: usize = DATA + Process::COUNT + 2;
+/// heartbeats, the status, the events, the robot's scene and frames.
+pub const N: usize = DATA + Process::COUNT + 4;
 
 /// The recorded streams, in channel order, from the process table: each process's data (in
-/// `Process::ALL` order), each process's heartbeats, the status, the events.
+/// `Process::ALL` order), each process's heartbeats, the status, the events, the scene, the frames.
 pub const CHANNELS: [&str; N] = channels();
 const HEARTBEATS: usize = DATA;
 const STATUS: usize = DATA + Process::COUNT;
 const EVENTS: usize = STATUS + 1;
+const SCENE: usize = EVENTS + 1;
+const TF: usize = EVENTS + 2;
 
 const fn data_channels() -> usize {
     let mut n = 0;
@@ -88,6 +91,8 @@ const fn channels() -> [&'static str; N] {
     }
     c[STATUS] = processes::STATUS_TOPIC;
     c[EVENTS] = processes::EVENTS_TOPIC;
+    c[SCENE] = processes::SCENE_TOPIC;
+    c[TF] = processes::TF_TOPIC;
     c
 }
 
@@ -235,8 +240,21 @@ impl Protos {
             Some(Process::Bridge) => unreachable!("the bridge has no data channel"),
             None if i < STATUS => proto(&self.heartbeat),
             None if i == STATUS => json("SupervisorStatus", status.clone()),
-            None => json("foxglove.Log", foxglove_log_schema()),
+            None if i == EVENTS => json("foxglove.Log", foxglove_log_schema()),
+            None if i == SCENE => foxglove_schema::<foxglove::messages::SceneUpdate>(),
+            None => foxglove_schema::<foxglove::messages::FrameTransform>(),
         })
+    }
+}
+
+/// A well-known Foxglove message's protobuf schema, from the `foxglove` crate.
+fn foxglove_schema<T: foxglove::Encode>() -> ChannelSchema {
+    let s = T::get_schema().expect("the foxglove crate's messages have their schemas");
+    ChannelSchema {
+        name: s.name,
+        encoding: "protobuf",
+        data: s.data.into_owned(),
+        message_encoding: "protobuf",
     }
 }
 
@@ -305,12 +323,13 @@ fn as_log(line: &str, wall_ns: u64) -> Value {
 }
 
 /// The recorder thread and the monitor's link to it; `cpus`: where it may run (away from the plant
-/// and the controller when there is a CPU to spare). The file is written under its final name as
-/// the run goes (see [`record`]), so a supervisor that dies leaves a readable recording.
+/// and the controller when there is a CPU to spare); `scene`: the robot in 3D, drawn from the states
+/// (None: `--scene-hz 0`). The file is written under its final name as the run goes (see
+/// [`record`]), so a supervisor that dies leaves a readable recording.
 pub(crate) fn spawn(
     dir: &ReportDir,
     (cpus, fifo): (Vec<usize>, bool),
-    live: Option<Live>,
+    (live, scene): (Option<Live>, Option<scene::Scene>),
     header: &Header,
 ) -> Result<(RecordLink, std::thread::JoinHandle<Result<RecordingReport>>)> {
     let file = dir.create_new("run.mcap")?;
@@ -324,7 +343,7 @@ pub(crate) fn spawn(
         .name("record".into())
         .spawn(move || {
             rt::priority::make_housekeeping_thread(&cpus, fifo);
-            Ok(record(rx, (w, ids, protos), sink, live))
+            Ok(record(rx, (w, ids, protos), sink, (live, scene)))
         })
         .map_err(ReportError::io(
             "starting the recorder thread for",
@@ -421,7 +440,7 @@ fn record(
     rx: Receiver<Rec>,
     (mut w, ids, protos): (McapWriter, [u16; N], Protos),
     sink: std::fs::File,
-    mut live: Option<Live>,
+    (mut live, scene): (Option<Live>, Option<scene::Scene>),
 ) -> RecordingReport {
     let (wall0, cpu0) = (rt::clock::monotonic_ns(), rt::clock::thread_cpu_ns());
     let mut counts = [0u64; N];
@@ -434,6 +453,8 @@ fn record(
         offset: realtime_offset_ns(),
         live: live.as_mut(),
         last_word: None,
+        scene,
+        scene_bytes: Vec::with_capacity(8192),
     };
     let written = write_all(&rx, &mut out, || {
         complete_len = sink.metadata().map_or(complete_len, |m| m.len());
@@ -509,6 +530,9 @@ struct Channels<'a> {
     live: Option<&'a mut Live>,
     /// The run's last word, once it came.
     last_word: Option<(live::Level, String)>,
+    /// The robot in 3D, drawn from the states and commands (None: no scene).
+    scene: Option<scene::Scene>,
+    scene_bytes: Vec<u8>,
 }
 
 impl Channels<'_> {
@@ -526,6 +550,30 @@ impl Channels<'_> {
         if let Some(l) = &mut self.live {
             l.log(ch, header.log_time, data);
         }
+        Ok(())
+    }
+
+    /// Writes the scene's frame of state `s` (received at `at`) when one is due: the entities, then
+    /// the frames world -> base -> end effector.
+    fn write_scene(&mut self, at: u64, s: &PlantState) -> Result<()> {
+        use foxglove::Encode as _;
+        let Some(frame) = self
+            .scene
+            .as_mut()
+            .and_then(|sc| sc.state(s, at + self.offset))
+        else {
+            return Ok(());
+        };
+        let mut bytes = std::mem::take(&mut self.scene_bytes);
+        bytes.clear();
+        frame.update.encode(&mut bytes).map_err(mcap_err)?;
+        self.write(SCENE, at, &bytes)?;
+        for t in &frame.transforms {
+            bytes.clear();
+            t.encode(&mut bytes).map_err(mcap_err)?;
+            self.write(TF, at, &bytes)?;
+        }
+        self.scene_bytes = bytes;
         Ok(())
     }
 
@@ -621,6 +669,15 @@ fn write_all(
         }
         .map_err(mcap_err)?;
         out.write(r.channel(), at, &bytes)?;
+        match &r {
+            Rec::State(_, s) => out.write_scene(at, s)?,
+            Rec::Command(_, c) => {
+                if let Some(sc) = &mut out.scene {
+                    sc.command(c);
+                }
+            }
+            _ => {}
+        }
     }
 }
 
@@ -641,6 +698,8 @@ mod tests {
             hb4,
             status,
             log,
+            scene,
+            tf,
         ] = &all;
         for (s, name) in [
             (state, "PlantState"),
@@ -670,6 +729,14 @@ mod tests {
         );
         assert_eq!(log.name, "foxglove.Log");
         assert_eq!(log.message_encoding, "json");
+        for (s, name) in [
+            (scene, "foxglove.SceneUpdate"),
+            (tf, "foxglove.FrameTransform"),
+        ] {
+            assert_eq!(s.name, name);
+            assert_eq!((s.encoding, s.message_encoding), ("protobuf", "protobuf"));
+            assert!(Decoder::new(&s.name, s.encoding, &s.data).is_ok());
+        }
     }
 
     #[test]

@@ -3,6 +3,8 @@
 
 #![allow(dead_code)]
 
+pub mod scene;
+
 use std::os::unix::process::CommandExt as _;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
