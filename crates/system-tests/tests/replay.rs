@@ -139,7 +139,28 @@ fn a_5_s_run_with_an_estimator_restart_replays_bit_for_bit() {
 #[test]
 fn a_10_khz_run_replays_bit_for_bit() {
     let _g = serial();
-    let (dir, run) = recorded_run("replay10k", &["--preset", "paper-10k", "--duration", "5"]);
+    let prefix = unique_prefix("replay10k");
+    let (code, rep, run) = run_to_end(&prefix, &["--preset", "paper-10k", "--duration", "5"]);
+    // At 10 kHz the host's stalls of a few ms each cost 20 periods or more: a run whose own report
+    // measured stalls may rightly end in a starvation stop (found once at 57230c8, idle: 23 stalls
+    // of 2-4 ms in 1.3 s, CommandRateLow at 2.97 s). It replays bit for bit all the same, which is
+    // what this test is about; any other end fails.
+    let starved = rep.safe_stop.as_ref().is_some_and(|s| {
+        [
+            "CommandRateLow",
+            "CommandDeadlineMissed",
+            "RealTimeFactorLow",
+            "MonitorStarved",
+        ]
+        .contains(&s.reason.as_str())
+    });
+    assert!(
+        code == Some(0) || (code == Some(3) && starved && rep.stalls.count > 0),
+        "exit {code:?}, {:?}\n{}",
+        rep.safe_stop,
+        run.stderr()
+    );
+    let dir = run.report_dir();
     let (code, out, err) = replay_cli(&[dir.to_str().unwrap()]);
     assert_eq!(code, Some(0), "{out}{err}\n{}", run.stderr());
     let (bytes, _) = recording_of(&dir);
