@@ -103,9 +103,10 @@ struct RunArgs {
     live_rate: u32,
     /// The rate of the robot in 3D (`/robot/scene`, `foxglove.SceneUpdate`, and `/robot/tf`,
     /// `foxglove.FrameTransform`), in the recording and the live view, Hz of simulated time; 0: none.
-    #[arg(long, value_name = "HZ", default_value_t = supervisor::record::scene::DEFAULT_SCENE_HZ,
-          value_parser = clap::value_parser!(u32).range(0..=1000))]
-    scene_hz: u32,
+    /// Default 30 for a loop of 1 kHz or slower, none faster (at 10 kHz the scene went with more
+    /// missed commands in one measurement: docs/RESULTS.md).
+    #[arg(long, value_name = "HZ", value_parser = clap::value_parser!(u32).range(0..=1000))]
+    scene_hz: Option<u32>,
     /// Live-view clients served at once (as many more may be in their WebSocket handshake, which
     /// has 2 s); a connection beyond either is closed at once. No client, connected or half-open,
     /// delays the end of a run.
@@ -354,6 +355,8 @@ fn check_run(a: RunArgs) -> Result<Checked, ExitCode> {
     for w in warnings {
         rt::warn!("supervisor: warning: {w}");
     }
+    let scene_hz =
+        (a.scene_hz).unwrap_or(supervisor::record::scene::default_hz(cfg.timing.period_us));
     Ok(Checked {
         cfg,
         duration_s: a.duration,
@@ -364,7 +367,7 @@ fn check_run(a: RunArgs) -> Result<Checked, ExitCode> {
         no_rt: a.no_rt,
         record: !a.no_record,
         system_shm: a.system_shm,
-        scene_hz: a.scene_hz,
+        scene_hz,
         live: (a.live.zip(live_exe)).map(|(at, exe)| (at, a.live_rate, live_clients, exe)),
     })
 }

@@ -18,8 +18,19 @@ use foxglove::messages::{
 };
 use ipc_types::{ControlCommand, PlantState};
 
-/// The default rate of the scene, Hz (`supervisor run --scene-hz`).
+/// The default rate of the scene, Hz (`supervisor run --scene-hz`), for a loop of 1 kHz or slower.
 pub const DEFAULT_SCENE_HZ: u32 = 30;
+
+/// The scene's rate when `--scene-hz` is not given, for a loop period of `period_us`: none faster
+/// than 1 kHz, where in one measurement (docs/RESULTS.md) the 10 kHz stack missed more commands
+/// with the scene on; the cause is not found yet.
+pub fn default_hz(period_us: u32) -> u32 {
+    if period_us >= 1000 {
+        DEFAULT_SCENE_HZ
+    } else {
+        0
+    }
+}
 /// How much of x_d and x_r the line strips show, s.
 pub const TRAIL_S: f64 = 2.0;
 /// The fixed frame, and the robot's base frame: its x-y plane is the robot's (y up, against gravity),
@@ -310,6 +321,11 @@ mod tests {
             .count();
         assert_eq!(frames, 50);
         assert!(Scene::new(&cfg, 0).is_none());
+        // By default at 1 kHz and slower, none at 10 kHz.
+        assert_eq!(
+            (default_hz(1000), default_hz(10_000), default_hz(100)),
+            (30, 30, 0)
+        );
     }
 
     #[test]
