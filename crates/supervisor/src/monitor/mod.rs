@@ -636,13 +636,7 @@ impl<'a> Monitor<'a> {
     fn decide(&mut self, trip: Option<Trip>, now: u64, readable: bool) -> ControlFlow<()> {
         let interrupted = self.interrupted.load(Ordering::Relaxed);
         if matches!(self.phase, Phase::ShuttingDown { .. }) {
-            for p in Process::ALL {
-                if let Some(st) = self.children.reap_on_wake(p, readable) {
-                    let cause = exit_cause(st, self.sent[p].take(), self.health[p].last);
-                    let ev = Event::ChildExited(p, st, cause);
-                    let _ = self.report.to.try_send(ToReporter::Event(now, ev));
-                }
-            }
+            self.reap_on_shutdown(now, readable);
         }
         let inputs = PhaseInputs {
             now_ns: now,
@@ -664,6 +658,29 @@ impl<'a> Monitor<'a> {
             };
             let _ = (self.report.to).try_send(ToReporter::Event(now, Event::Decision(d)));
         }
+        self.act(action, trip, now, (running, interrupted))
+    }
+
+    /// While shutting down: each child that exited, reaped and told with its cause.
+    fn reap_on_shutdown(&mut self, now: u64, readable: bool) {
+        for p in Process::ALL {
+            if let Some(st) = self.children.reap_on_wake(p, readable) {
+                let cause = exit_cause(st, self.sent[p].take(), self.health[p].last);
+                let ev = Event::ChildExited(p, st, cause);
+                let _ = self.report.to.try_send(ToReporter::Event(now, ev));
+            }
+        }
+    }
+
+    /// Carries out what the phase machine asked; `running`: the phase was Running before this tick;
+    /// `interrupted`: a signal asked for the end (read once a tick).
+    fn act(
+        &mut self,
+        action: PhaseAction,
+        trip: Option<Trip>,
+        now: u64,
+        (running, interrupted): (bool, bool),
+    ) -> ControlFlow<()> {
         match action {
             PhaseAction::Nothing => {}
             PhaseAction::BeginSafeStop => {
