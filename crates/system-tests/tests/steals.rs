@@ -108,7 +108,15 @@ fn a_250_ms_steal_of_each_cpu_trips_nothing_and_is_a_stall_of_that_cpu() {
         match stall.kind {
             StallKind::OneCpu => {
                 assert_eq!(stall.cpu, Some(cpu), "{stall:?}");
-                assert!(err.contains(&format!("CPU {cpu} stalled")), "{err}");
+                // Its event says so, and so does stderr: a stall of 100 ms or more is never held
+                // back with the short ones past five a second (in CI at 77b122c, a host stealing
+                // on its own made 17 stall lines in that second, and this one went unsaid).
+                let said = format!("CPU {cpu} stalled");
+                let told = ev.iter().any(|e| {
+                    e["kind"] == "stall" && e["text"].as_str().is_some_and(|t| t.contains(&said))
+                });
+                assert!(told, "no stall event says '{said}'\n{err}");
+                assert!(err.contains(&said), "{err}");
             }
             StallKind::WholeMachine => assert!(other_late, "{stall:?}"),
             other => panic!("steal of CPU {cpu} recorded as {other:?}: {stall:?}"),

@@ -2,7 +2,8 @@
 //! stderr, one JSON line of `events.jsonl` in the report directory (flushed line by line, so a
 //! supervisor that dies keeps what it had) and one message of the recording's events channel.
 //! The file and the recording get every event; stderr gets at most [`LINES_PER_S`] of each kind per
-//! status second (a safe stop always), and the status line counts the others. Each line has the
+//! status second (a safe stop, and any event said with [`EventLog::emit_always`], always), and the
+//! status line counts the others. Each line has the
 //! run-relative time (`at_s`, from arming, to the microsecond) and the UTC time (`utc`, RFC 3339);
 //! numbers are rounded to what they mean (`*_ms` to the microsecond, `*_s` to the microsecond,
 //! other floats to 6 significant digits). A stall is judged after it ends, so its line can come after
@@ -159,13 +160,25 @@ impl EventLog {
 
     /// One event at monotonic `at_ns`: `text` for people, `fields` (an object, or null) for tools.
     pub(crate) fn emit(&mut self, at_ns: u64, kind: &'static str, text: &str, fields: Value) {
-        self.log(at_ns, kind, text, fields, "");
+        self.log(at_ns, kind, text, fields, "", false);
+    }
+
+    /// As [`EventLog::emit`], and its stderr line is never held back (it still counts toward its
+    /// kind's [`LINES_PER_S`]): an event too important to be lost in a flood of its kind.
+    pub(crate) fn emit_always(
+        &mut self,
+        at_ns: u64,
+        kind: &'static str,
+        text: &str,
+        fields: Value,
+    ) {
+        self.log(at_ns, kind, text, fields, "", true);
     }
 
     /// A decision of the supervisor at `at_ns`, with its inputs: an event whose stderr line is a
     /// debug line (`-v`).
     pub(crate) fn decision(&mut self, at_ns: u64, text: &str, fields: Value) {
-        self.log(at_ns, "decision", text, fields, "debug: ");
+        self.log(at_ns, "decision", text, fields, "debug: ", false);
     }
 
     /// A detail of an event (the inputs of a judgement) for stderr alone, at the debug level.
@@ -173,9 +186,17 @@ impl EventLog {
         self.say_at(at_ns, format!("supervisor: debug: {text}"));
     }
 
-    fn log(&mut self, at_ns: u64, kind: &'static str, text: &str, fields: Value, level: &str) {
+    fn log(
+        &mut self,
+        at_ns: u64,
+        kind: &'static str,
+        text: &str,
+        fields: Value,
+        level: &str,
+        always: bool,
+    ) {
         let (printed, held) = self.lines.entry(kind).or_default();
-        let said_line = if *printed < LINES_PER_S || ALWAYS_PRINTED.contains(&kind) {
+        let said_line = if *printed < LINES_PER_S || always || ALWAYS_PRINTED.contains(&kind) {
             *printed += 1;
             Some(format!("supervisor: {level}{text}"))
         } else {
@@ -293,6 +314,22 @@ mod tests {
         assert_eq!(at.len(), LINES_PER_S as usize + 4, "{at:?}");
         assert_eq!(at[0], 2_002_000_000);
         assert!(at.windows(2).all(|w| w[0] <= w[1]), "{at:?}");
+    }
+
+    #[test]
+    fn an_event_said_always_is_not_held_back_by_a_flood_of_its_kind() {
+        let mut log = EventLog::new(1_000_000_000, None, None);
+        for k in 0..(LINES_PER_S + 2) {
+            log.emit(1_500_000_000 + u64::from(k), "stall", "small", Value::Null);
+        }
+        log.emit_always(1_600_000_000, "stall", "long", Value::Null);
+        log.emit(1_700_000_000, "stall", "small", Value::Null);
+        assert_eq!(log.take_note(), "  (not printed, in events.jsonl: 3 stall)");
+        let said: Vec<String> = (log.stderr.all().into_iter())
+            .filter_map(|(_, s)| s.line)
+            .collect();
+        assert_eq!(said.len(), LINES_PER_S as usize + 1, "{said:?}");
+        assert_eq!(said.last().map(String::as_str), Some("supervisor: long"));
     }
 
     #[test]

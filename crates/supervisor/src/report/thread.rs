@@ -253,6 +253,11 @@ fn describe_stall(r: &StallRecord) -> String {
     )
 }
 
+/// A stall at least this long always has its line on stderr, ms. The 2-10 ms stalls of a host that
+/// steals come in bursts and are held back past five a second; one of 100 ms is a hundred periods
+/// of the 1 kHz loops without motion, never to be lost among them.
+pub const STALL_ALWAYS_SAID_MS: f64 = 100.0;
+
 fn stall_event(events: &mut EventLog, r: &StallRecord, at_ns: u64) {
     let mut fields = serde_json::to_value(r).unwrap_or_default();
     if let Some(f) = fields.as_object_mut() {
@@ -261,7 +266,13 @@ fn stall_event(events: &mut EventLog, r: &StallRecord, at_ns: u64) {
             f.insert("stall_kind".into(), k);
         }
     }
-    events.emit(at_ns, "stall", &describe_stall(r), fields);
+    // A long or injected stall is never lost in a flood of short ones (a host that steals on its
+    // own makes dozens of 2-10 ms stalls a second).
+    if r.length_ms >= STALL_ALWAYS_SAID_MS || r.injected.is_some() {
+        events.emit_always(at_ns, "stall", &describe_stall(r), fields);
+    } else {
+        events.emit(at_ns, "stall", &describe_stall(r), fields);
+    }
     events.detail(at_ns, &stall_inputs(r));
 }
 
