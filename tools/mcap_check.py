@@ -19,7 +19,9 @@ Needs `mcap` and `mcap-protobuf-support` (pip). Checks, each printed as it fails
   position;
 - the file describes itself: a metadata record `robot-stack` with the run, the preset, the program's
   version, the kernel, the CPU model and whether the kernel is real-time, all as report.json says, and
-  the attachment config.toml holding the config of the report's config.toml.
+  the attachment config.toml holding the config of the report's config.toml, and the attachment
+  report.json holding report.json but for what only the closed file knows (recording.bytes,
+  recording.complete, recording.error).
 Exits 0 when all hold, 1 with the list of what failed, 2 on bad usage.
 """
 
@@ -149,6 +151,25 @@ def check_description(reader, report, report_dir, failures):
         written = tomllib.load(f)
     if tomllib.loads(configs[0].data.decode()) != written:
         failures.append("the attached config.toml is not the report's config.toml")
+    check_report_attachment(reader, report, failures)
+
+
+def check_report_attachment(reader, report, failures):
+    """The attachment report.json: the report, but for what only the closed file knows."""
+    attached = [a for a in reader.iter_attachments() if a.name == "report.json"]
+    if len(attached) != 1:
+        failures.append(f"{len(attached)} attachments report.json, expected 1")
+        return
+    if attached[0].media_type != "application/json":
+        failures.append(f"report.json attached as {attached[0].media_type!r}")
+    theirs = json.loads(attached[0].data.decode())
+    ours = json.loads(json.dumps(report))
+    for r in (theirs, ours):
+        for key in ("bytes", "complete", "error"):
+            (r.get("recording") or {}).pop(key, None)
+    if theirs != ours:
+        diff = sorted(k for k in set(theirs) | set(ours) if theirs.get(k) != ours.get(k))
+        failures.append(f"the attached report.json differs from report.json in {diff}")
 
 
 def main():

@@ -301,6 +301,10 @@ pub const TF_TOPIC: &str = "/robot/tf";
 /// The recording's attachment of the run's config, the TOML text every child read (what a replay
 /// runs the cores with).
 pub const CONFIG_ATTACHMENT: &str = "config.toml";
+/// The recording's attachment of the run's report, at its end: report.json as it stood when the
+/// recording closed, the same but for `recording.bytes` (the file's size without this attachment
+/// and the summary) and `recording.complete` and `recording.error` (which only the closed file knows).
+pub const REPORT_ATTACHMENT: &str = "report.json";
 /// The name of the recording's metadata record: the program that recorded it, the preset, the run.
 pub const RECORDING_METADATA: &str = "robot-stack";
 /// The name of the recording's metadata records of the events a replay compares (the safe stop, the

@@ -164,7 +164,7 @@ const REPORT_RESERVE_BYTES: u64 = 1 << 20;
 struct Armed<'a> {
     mon: Monitor<'a>,
     stack: Leftovers,
-    rec_thread: Option<std::thread::JoinHandle<Result<RecordingReport, ReportError>>>,
+    rec_thread: Option<crate::record::Recorder>,
     rep_thread: std::thread::JoinHandle<Reported>,
     /// The monitor's absolute deadlines, polled with the children's pidfds.
     timer: rt::sys::DeadlineTimer,
@@ -345,7 +345,7 @@ fn finish(
         internal_error.as_deref(),
     );
     record.close(level, last_word);
-    let recording = finish_recording(rec_thread, &record);
+    let recording = finish_recording(rec_thread.as_ref(), &record);
     // Nothing of the run is left when the report is written: the ports and the node, then the
     // children (killed and reaped), the restart thread (its children die with it), and last the run's
     // directory and files.
@@ -370,7 +370,8 @@ fn finish(
         real_time,
     };
     drop(reserve);
-    let written = write_report(&opts.report_options(), f, reported);
+    let seal = |report: &mut RunReport| seal_recording(rec_thread, report);
+    let written = write_report(&opts.report_options(), f, reported, seal);
     // The bridge answers for the report a while (`fleet.linger_s`), then the run's directory goes.
     crate::launch::children::end_outlasting(outlasting, opts.cfg.fleet.linger_s);
     drop(stack.dir);
@@ -520,27 +521,33 @@ fn spawn_reporter(
 /// The recorder's report, with what the monitor dropped; an error of the recorder is reported, not
 /// fatal (the run's report is worth more than its recording).
 fn finish_recording(
-    thread: Option<std::thread::JoinHandle<Result<RecordingReport, ReportError>>>,
+    recorder: Option<&crate::record::Recorder>,
     link: &RecordLink,
 ) -> Option<RecordingReport> {
-    let mut r = match thread?.join() {
-        Ok(Ok(r)) => r,
-        Ok(Err(e)) => {
-            rt::error!("error: the recording failed: {e}");
-            return None;
-        }
-        Err(_) => {
-            rt::error!("error: the recorder thread panicked");
-            return None;
-        }
-    };
-    if let Some(e) = &r.error {
-        rt::error!(
-            "error: the recording ended early: {e}; run.mcap keeps every chunk written before it"
-        );
-    }
+    // None: the thread ended early; `seal_recording` says why.
+    let mut r = recorder?.recorded()?;
     for (c, n) in crate::record::CHANNELS.iter().zip(link.dropped) {
         r.dropped.insert(c.to_string(), n);
     }
     Some(r)
+}
+
+/// Attaches the report to the recording and ends the file with its summary; the report takes the
+/// file's final size, and whether it ended as planned.
+fn seal_recording(recorder: Option<crate::record::Recorder>, report: &mut RunReport) {
+    let Some(recorder) = recorder else { return };
+    let json = serde_json::to_vec_pretty(&*report).ok();
+    match recorder.seal(json) {
+        Ok(sealed) => {
+            if let Some(e) = &sealed.error {
+                rt::error!(
+                    "error: the recording ended early: {e}; run.mcap keeps every chunk written before it"
+                );
+            }
+            if let Some(r) = &mut report.recording {
+                (r.bytes, r.complete, r.error) = (sealed.bytes, sealed.complete, sealed.error);
+            }
+        }
+        Err(e) => rt::error!("error: {e}"),
+    }
 }

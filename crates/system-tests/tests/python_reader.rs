@@ -1,8 +1,8 @@
 //! The recording read by the official Python readers (`mcap` and `mcap-protobuf-support`), as a
 //! Foxglove user's script reads it: `tools/mcap_check.py` checks every state of a 5 s run against
 //! report.json, the schemas' units, the enums by name, the chunks' start times, the time order, the
-//! events as `foxglove.Log`, the robot in 3D as Foxglove's own messages, the metadata record and the
-//! config attachment.
+//! events as `foxglove.Log`, the robot in 3D as Foxglove's own messages, the metadata record, and the
+//! config and report attachments.
 //!
 //! Ignored by the plain `cargo test`, which needs nothing but Rust: it needs those Python packages.
 //! `.ci/run` installs pinned versions in a virtual environment under target/ and runs it with
@@ -52,6 +52,9 @@ fn the_python_mcap_reader_reads_every_state_of_a_5_s_run_with_units_and_named_en
     let (status, out) = mcap_check(&dir);
     assert_eq!(status, Some(1), "{out}");
     assert!(out.contains(&format!("expected {}", received + 1)), "{out}");
+    // The report the recording carries is not that one any more.
+    let differs = "the attached report.json differs from report.json in ['counts']";
+    assert!(out.contains(differs), "{out}");
     // And a config.toml that is not the one the recording carries.
     let toml = std::fs::read_to_string(dir.join("config.toml")).unwrap();
     let changed = toml.replacen("period_us = 1000", "period_us = 500", 1);

@@ -68,6 +68,7 @@ fn a_5_s_runs_mcap_holds_every_state_with_every_channels_schema() {
     for c in &summary.chunk_indexes {
         assert!(c.message_start_time > 1 << 60, "a chunk starts at {c:?}");
     }
+    assert_report_attached(&bytes, &summary, &run.report_dir());
     // The robot in 3D at its default rate, every frame from the state of its time.
     let frames = scene.assert_drawn(f64::from(supervisor::record::scene::DEFAULT_SCENE_HZ), true);
     assert!(frames >= 10, "{frames} frames in 5 s");
@@ -86,6 +87,29 @@ fn a_5_s_runs_mcap_holds_every_state_with_every_channels_schema() {
     assert!(!run.report_dir().join("run.mcap").exists());
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+/// The recording carries its config and, at its end, its report: report.json as it stood when the
+/// recording closed, the same as the file but for the file's final size and state.
+fn assert_report_attached(bytes: &[u8], summary: &mcap::Summary, dir: &std::path::Path) {
+    let names: Vec<&str> = (summary.attachment_indexes.iter())
+        .map(|a| a.name.as_str())
+        .collect();
+    assert_eq!(names, ["config.toml", "report.json"]);
+    let index = &summary.attachment_indexes[1];
+    assert_eq!(index.media_type, "application/json");
+    let attached = mcap::read::attachment(bytes, index).unwrap();
+    let strip = |mut v: serde_json::Value| {
+        for key in ["bytes", "complete", "error"] {
+            v["recording"].as_object_mut().unwrap().remove(key);
+        }
+        v
+    };
+    let theirs: serde_json::Value = serde_json::from_slice(&attached.data).unwrap();
+    let ours: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
+    assert!(theirs["recording"]["bytes"].as_u64() < ours["recording"]["bytes"].as_u64());
+    assert_eq!(strip(theirs), strip(ours));
 }
 
 /// A schema's fields: name -> (description, enum names), from a JSON Schema or from a protobuf
@@ -430,7 +454,8 @@ fn assert_recovered_whole(dir: &std::path::Path, states: u64) {
     assert_eq!(stats.channel_message_counts[&state_channel], states);
     assert_eq!(states_until_cut(&whole).0, states);
     assert_eq!(std::fs::read(dir.join("run.mcap.cut")).unwrap(), cut);
-    // The config attachment and the metadata record came along.
+    // The config attachment and the metadata record came along (the report is attached at the
+    // end of a run: a killed one has none).
     assert_eq!(summary.attachment_indexes.len(), 1);
     assert!(!summary.metadata_indexes.is_empty());
     let (code, out) = tool("stack-tools", &recover);

@@ -331,7 +331,7 @@ pub(crate) fn spawn(
     (cpus, fifo): (Vec<usize>, bool),
     (live, scene): (Option<Live>, Option<scene::Scene>),
     header: &Header,
-) -> Result<(RecordLink, std::thread::JoinHandle<Result<RecordingReport>>)> {
+) -> Result<(RecordLink, Recorder)> {
     let file = dir.create_new("run.mcap")?;
     let sink = file
         .try_clone()
@@ -339,23 +339,66 @@ pub(crate) fn spawn(
     let protos = Protos::new().map_err(ReportError::encode("run.mcap"))?;
     let (w, ids) = start_file(file, protos.schemas(), header)?;
     let (tx, rx) = sync_channel::<Rec>(CAPACITY);
+    let (recorded_tx, recorded) = sync_channel::<RecordingReport>(1);
+    let (seal, seal_rx) = sync_channel::<Vec<u8>>(1);
     let thread = std::thread::Builder::new()
         .name("record".into())
         .spawn(move || {
             rt::priority::make_housekeeping_thread(&cpus, fifo);
-            Ok(record(rx, (w, ids, protos), sink, (live, scene)))
+            let end = (recorded_tx, seal_rx);
+            Ok(record(rx, (w, ids, protos), sink, (live, scene), end))
         })
         .map_err(ReportError::io(
             "starting the recorder thread for",
             "run.mcap".into(),
         ))?;
+    let link = RecordLink {
+        tx: Some(tx),
+        dropped: [0; N],
+    };
     Ok((
-        RecordLink {
-            tx: Some(tx),
-            dropped: [0; N],
+        link,
+        Recorder {
+            thread,
+            recorded,
+            seal,
         },
-        thread,
     ))
+}
+
+/// The recorder thread, ended in two steps: [`Recorder::recorded`] (every message is written once
+/// the monitor closed its link and the report thread ended), then [`Recorder::seal`] (the report
+/// attached, the summary written).
+pub(crate) struct Recorder {
+    thread: std::thread::JoinHandle<Result<RecordingReport>>,
+    recorded: Receiver<RecordingReport>,
+    seal: SyncSender<Vec<u8>>,
+}
+
+impl Recorder {
+    /// What the recording holds, once its last message is written; None when the thread ended
+    /// before (its error comes with [`Recorder::seal`]).
+    pub(crate) fn recorded(&self) -> Option<RecordingReport> {
+        self.recorded.recv().ok()
+    }
+
+    /// Attaches `report` (report.json's text; None: no report), ends the file with its summary,
+    /// and says what it holds: the same as [`Recorder::recorded`] but for the file's final `bytes`,
+    /// `complete` and `error`.
+    pub(crate) fn seal(
+        self,
+        report: Option<Vec<u8>>,
+    ) -> std::result::Result<RecordingReport, String> {
+        if let Some(r) = report {
+            let _ = self.seal.send(r);
+        }
+        drop(self.seal);
+        match self.thread.join() {
+            Ok(Ok(r)) => Ok(r),
+            Ok(Err(e)) => Err(format!("the recording failed: {e}")),
+            Err(_) => Err("the recorder thread panicked".into()),
+        }
+    }
 }
 
 /// What the recording holds before its first message: the run's config, the TOML text every child
@@ -441,6 +484,7 @@ fn record(
     (mut w, ids, protos): (McapWriter, [u16; N], Protos),
     sink: std::fs::File,
     (mut live, scene): (Option<Live>, Option<scene::Scene>),
+    (recorded, seal): (SyncSender<RecordingReport>, Receiver<Vec<u8>>),
 ) -> RecordingReport {
     let (wall0, cpu0) = (rt::clock::monotonic_ns(), rt::clock::thread_cpu_ns());
     let mut counts = [0u64; N];
@@ -460,16 +504,10 @@ fn record(
         complete_len = sink.metadata().map_or(complete_len, |m| m.len());
     });
     let last_word = out.last_word.take();
-    let written = written.and_then(|_| w.finish().map(|_| ()).map_err(mcap_err));
-    drop(w);
-    let error = written.err().map(|e| {
-        let closed = close_cut(&sink, complete_len);
-        match closed {
-            Ok(()) => e.to_string(),
-            Err(c) => format!("{e} (and closing the file: {c})"),
-        }
-    });
-    RecordingReport {
+    // Every message is in: the chunk out, and what the file holds said, before the report is
+    // written (it says it) and handed back to be attached.
+    let written = written.and_then(|_| w.flush().map_err(mcap_err));
+    let mut report = RecordingReport {
         file: "run.mcap".into(),
         messages: CHANNELS
             .iter()
@@ -479,12 +517,44 @@ fn record(
             .collect(),
         dropped: BTreeMap::new(),
         bytes: sink.metadata().map_or(0, |m| m.len()),
-        complete: error.is_none(),
-        error,
+        complete: written.is_ok(),
+        error: None,
         live: live.map(|l| l.finish(last_word)),
         cpu_s: (rt::clock::thread_cpu_ns() - cpu0) as f64 * 1e-9,
         wall_s: (rt::clock::monotonic_ns() - wall0) as f64 * 1e-9,
+    };
+    if report.complete {
+        complete_len = report.bytes;
     }
+    let _ = recorded.send(report.clone());
+    let written = written.and_then(|_| seal_file(&mut w, seal.recv().ok()));
+    drop(w);
+    report.error = written.err().map(|e| {
+        let closed = close_cut(&sink, complete_len);
+        match closed {
+            Ok(()) => e.to_string(),
+            Err(c) => format!("{e} (and closing the file: {c})"),
+        }
+    });
+    report.complete = report.error.is_none();
+    report.bytes = sink.metadata().map_or(0, |m| m.len());
+    report
+}
+
+/// Ends the file: the run's report attached (when there is one), then MCAP's summary.
+fn seal_file(w: &mut McapWriter, report: Option<Vec<u8>>) -> Result<()> {
+    if let Some(data) = report {
+        let now = realtime_offset_ns() + rt::clock::monotonic_ns();
+        w.attach(&mcap::Attachment {
+            log_time: now,
+            create_time: now,
+            name: processes::REPORT_ATTACHMENT.into(),
+            media_type: "application/json".into(),
+            data: data.into(),
+        })
+        .map_err(mcap_err)?;
+    }
+    w.finish().map(|_| ()).map_err(mcap_err)
 }
 
 /// Cuts the file back to `len`, the end of its last complete chunk, and closes it as MCAP without a

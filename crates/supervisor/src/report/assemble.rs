@@ -52,8 +52,14 @@ pub(crate) struct Finished {
 }
 
 /// Writes the interval logs, the distributions, `latency.png`, the dump of a safe stop and
-/// report.json into the report directory; the report.
-pub(crate) fn write_report(opts: &ReportOptions, f: Finished, reported: Reported) -> RunReport {
+/// report.json into the report directory; the report. `seal` gets the report before report.json is
+/// written (the recording attaches it, and gives back its file's final size).
+pub(crate) fn write_report(
+    opts: &ReportOptions,
+    f: Finished,
+    reported: Reported,
+    seal: impl FnOnce(&mut RunReport),
+) -> RunReport {
     let dir = opts.report;
     let mut failures: Vec<ReportError> = Vec::new();
     let mut files = Vec::new();
@@ -99,6 +105,7 @@ pub(crate) fn write_report(opts: &ReportOptions, f: Finished, reported: Reported
         safe_stop_record(s, &f.obs, f.armed_ns, &reported.stalls, dump)
     });
     let mut report = assemble(opts, &f, &reported.stalls, safe, files);
+    seal(&mut report);
     if let Err(e) = report.write_json(dir) {
         failures.push(e);
     }
