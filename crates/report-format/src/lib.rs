@@ -19,4 +19,4 @@ pub use dir::ReportDir;
 pub use error::ReportError;
 pub use hgrm::percentile_distribution;
 pub use metric::{Metric, Percentiles};
-pub use status::{Limits, StatusMessage};
+pub use status::{Limits, ProcessUsage, StatusMessage};

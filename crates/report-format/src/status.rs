@@ -18,6 +18,18 @@ pub struct Limits {
     pub adaptive_gain: f64,
 }
 
+/// What one process of the run costs the machine (read from /proc by the report thread).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(default)]
+pub struct ProcessUsage {
+    /// Its process id.
+    pub pid: i32,
+    /// Its CPU time (user and system, every thread) over the last second, percent of one core.
+    pub cpu_percent: f64,
+    /// Its resident memory, MiB.
+    pub rss_mib: f64,
+}
+
 /// One status message (what `supervisor top` reads back; a field it lacks reads as its default).
 #[derive(Clone, Debug, Default, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default)]
@@ -48,4 +60,7 @@ pub struct StatusMessage {
     pub limits: Limits,
     /// Each metric's percentiles over the last interval (1 s), ns.
     pub latency_interval: BTreeMap<String, Percentiles>,
+    /// Per process of the run that is running (`plant`, `controller`, ..., and `supervisor`): its
+    /// pid, CPU and memory.
+    pub processes: BTreeMap<String, ProcessUsage>,
 }

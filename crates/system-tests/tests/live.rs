@@ -381,6 +381,27 @@ fn the_dashboard_shows_a_live_stack_and_a_recordings_end_as_the_report_does() {
         (500.0..1100.0).contains(&rate),
         "plant at {rate} Hz:\n{screen}"
     );
+    // Each process with its pid, CPU % and resident memory; the supervisor's row is its own.
+    // A row of the processes' box: its cells, between the box's first two borders.
+    let row = |name: &str| -> Vec<String> {
+        let cells = |l: &str| -> Vec<String> {
+            let inside = l.split('│').nth(1).unwrap_or_default();
+            inside.split_whitespace().map(str::to_string).collect()
+        };
+        (screen.lines().map(cells))
+            .find(|c| c.first().map(String::as_str) == Some(name))
+            .unwrap_or_else(|| panic!("no {name} row:\n{screen}"))
+    };
+    let sup = row("supervisor");
+    assert_eq!(sup[sup.len() - 3], run.pid().to_string(), "{screen}");
+    for name in ["plant", "controller", "estimator", "supervisor"] {
+        let cols = row(name);
+        let n = cols.len();
+        let pid: i32 = cols[n - 3].parse().unwrap_or(0);
+        let (cpu, rss): (f64, f64) = (cols[n - 2].parse().unwrap(), cols[n - 1].parse().unwrap());
+        assert!(pid > 0 && (0.0..=200.0).contains(&cpu), "{name}: {cols:?}");
+        assert!(rss > 1.0 && rss < 1024.0, "{name}: {rss} MiB\n{screen}");
+    }
     run.expect_exit(0, Duration::from_secs(30));
     let rep = run.report();
 

@@ -761,7 +761,8 @@ impl<'a> Monitor<'a> {
     /// Once a second: the status line and the interval histograms.
     fn status(&mut self, now: u64) {
         let armed_s = self.since_armed_s(now);
-        let status = Status::of(&mut self.obs, armed_s);
+        let mut status = Status::of(&mut self.obs, armed_s);
+        status.pids = PerProcess::from_fn(|p| self.children.pid(p).unwrap_or(0));
         let _ = self.report.to.try_send(ToReporter::Status(status));
         if let Ok(mut fresh) = self.report.empty.try_recv() {
             self.obs.interval.end_ns = now;

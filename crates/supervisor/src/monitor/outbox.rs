@@ -94,6 +94,8 @@ pub(crate) struct Status {
     pub(crate) d_hat: [f64; 2],
     pub(crate) w: [f64; 2],
     pub(crate) tde_error: [f64; 2],
+    /// Each child's pid (0: not running), set by the monitor: the report thread reads their usage.
+    pub(crate) pids: ipc_types::PerProcess<i32>,
 }
 
 impl Status {
@@ -112,6 +114,7 @@ impl Status {
             d_hat: obs.control.damping_estimate,
             w: last.map(|c| c.adaptive_gain).unwrap_or([0.0; 2]),
             tde_error: last.map(|c| c.tde_error).unwrap_or([0.0; 2]),
+            pids: ipc_types::PerProcess::from_fn(|_| 0),
         }
     }
 }

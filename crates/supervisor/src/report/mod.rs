@@ -12,6 +12,7 @@ pub(crate) mod outlet;
 pub(crate) mod service;
 pub mod status_feed;
 pub(crate) mod thread;
+pub mod usage;
 
 use ipc_types::{Loop, PerLoop};
 use serde::{Deserialize, Serialize};

@@ -1,7 +1,8 @@
 //! `/supervisor/status`: once a second, what the status line says and more, as a message for the
 //! recording, the live view and the dashboard: the run's rate and counts, the estimates and the
 //! trigger signals against their limits, and every metric's latency percentiles over the last
-//! interval and over the run so far. Built in the report thread (it may allocate), never on a loop.
+//! interval and over the run so far, and each process's pid, CPU and memory (`usage`). Built in the
+//! report thread (it may allocate), never on a loop.
 
 use std::collections::BTreeMap;
 use std::sync::mpsc::SyncSender;
@@ -17,6 +18,7 @@ pub(crate) struct StatusFeed {
     limits: Limits,
     interval: BTreeMap<String, Percentiles>,
     record: Option<SyncSender<Rec>>,
+    usage: super::usage::Usage,
 }
 
 impl StatusFeed {
@@ -25,6 +27,7 @@ impl StatusFeed {
             limits,
             interval: BTreeMap::new(),
             record,
+            usage: super::usage::Usage::new(),
         }
     }
 
@@ -36,8 +39,14 @@ impl StatusFeed {
             .collect();
     }
 
-    /// The message of the second that ended (`s`), with `stalls` classified so far.
-    pub(crate) fn message(&self, s: &Status, stalls: u64) -> StatusMessage {
+    /// The message of the second that ended (`s`), with `stalls` classified so far and the
+    /// processes' usage.
+    pub(crate) fn message(
+        &self,
+        s: &Status,
+        stalls: u64,
+        processes: BTreeMap<String, report_format::ProcessUsage>,
+    ) -> StatusMessage {
         StatusMessage {
             armed_s: (s.armed_s * 1e3).round() / 1e3,
             rate_hz: s.states,
@@ -52,13 +61,15 @@ impl StatusFeed {
             tde_error: s.tde_error,
             limits: self.limits.clone(),
             latency_interval: self.interval.clone(),
+            processes,
         }
     }
 
     /// Sends the message of `s` at `at_ns` to the recorder (dropped, not waited for, when it is
     /// behind); its JSON, for iceoryx2.
-    pub(crate) fn send(&self, at_ns: u64, s: &Status, stalls: u64) -> String {
-        let json = serde_json::to_string(&self.message(s, stalls)).unwrap_or_default();
+    pub(crate) fn send(&mut self, at_ns: u64, s: &Status, stalls: u64) -> String {
+        let processes = self.usage.sample(at_ns, &s.pids);
+        let json = serde_json::to_string(&self.message(s, stalls, processes)).unwrap_or_default();
         if let Some(r) = &self.record {
             let _ = r.try_send(Rec::Status(at_ns, json.clone()));
         }

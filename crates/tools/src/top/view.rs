@@ -1,4 +1,5 @@
-//! The dashboard's screen (ratatui): the run's state, each loop's rate, the counts, the latency
+//! The dashboard's screen (ratatui): the run's state, each process's loop rate, state, pid, CPU and
+//! memory, the counts, the latency
 //! percentiles of the newest second, the trigger signals against their limits, the newest events.
 
 use ratatui::Frame;
@@ -11,9 +12,12 @@ use super::model::{Dashboard, EVENTS_KEPT};
 
 /// Draws `d` over the whole frame.
 pub fn draw(f: &mut Frame, d: &Dashboard) {
+    // The processes' rows: the three loops at least, and the supervisor.
+    let others = (d.status.processes.keys()).filter(|p| !d.loops.contains_key(*p));
+    let rows = (d.loops.len().max(3) + others.count().max(1)) as u16;
     let [head, top, mid, bottom] = Layout::vertical([
         Constraint::Length(1),
-        Constraint::Length(6),
+        Constraint::Length(rows + 3),
         Constraint::Min(8),
         Constraint::Length(EVENTS_KEPT as u16 + 2),
     ])
@@ -32,7 +36,7 @@ pub fn draw(f: &mut Frame, d: &Dashboard) {
     );
     f.render_widget(Paragraph::new(header), head);
     let [loops, counts] =
-        Layout::horizontal([Constraint::Percentage(45), Constraint::Percentage(55)]).areas(top);
+        Layout::horizontal([Constraint::Percentage(62), Constraint::Percentage(38)]).areas(top);
     f.render_widget(loops_table(d), loops);
     f.render_widget(counts_text(d), counts);
     let [latency, signals] =
@@ -46,24 +50,50 @@ fn boxed(title: &str) -> Block<'_> {
     Block::default().borders(Borders::ALL).title(title)
 }
 
+/// Each process: its loop's rate, state and policy (from its heartbeats), and its pid, CPU and
+/// memory (from the status; a process that is not running has none). The supervisor has no
+/// heartbeat: its row is its usage alone.
 fn loops_table(d: &Dashboard) -> Table<'_> {
-    let rows = d.loops.iter().map(|(p, r)| {
-        Row::new([
-            p.clone(),
-            format!("{:.0}", r.rate_hz),
-            d.state_of(r),
-            if r.fifo { "FIFO" } else { "normal" }.to_string(),
-        ])
+    let usage = |p: &str| {
+        d.status
+            .processes
+            .get(p)
+            .map_or(["-".into(), "-".into(), "-".into()], |u| {
+                [
+                    u.pid.to_string(),
+                    format!("{:.1}", u.cpu_percent),
+                    format!("{:.1}", u.rss_mib),
+                ]
+            })
+    };
+    let beating = d.loops.iter().map(|(p, r)| {
+        let [pid, cpu, rss] = usage(p);
+        let policy = if r.fifo { "FIFO" } else { "normal" };
+        let rate = format!("{:.0}", r.rate_hz);
+        [p.clone(), rate, d.state_of(r), policy.into(), pid, cpu, rss]
     });
+    let others = (d.status.processes.keys())
+        .filter(|p| !d.loops.contains_key(*p))
+        .map(|p| {
+            let [pid, cpu, rss] = usage(p);
+            [p.clone(), "-".into(), "-".into(), "-".into(), pid, cpu, rss]
+        });
+    let rows = beating.chain(others).map(Row::new);
     let widths = [
         Constraint::Length(11),
         Constraint::Length(7),
         Constraint::Length(14),
         Constraint::Length(7),
+        Constraint::Length(8),
+        Constraint::Length(6),
+        Constraint::Length(7),
+    ];
+    let head = [
+        "process", "rate Hz", "state", "policy", "pid", "CPU %", "RSS MiB",
     ];
     Table::new(rows, widths)
-        .header(Row::new(["loop", "rate Hz", "state", "policy"]).style(bold()))
-        .block(boxed("loops"))
+        .header(Row::new(head).style(bold()))
+        .block(boxed("processes"))
 }
 
 fn bold() -> Style {
@@ -76,7 +106,7 @@ fn counts_text(d: &Dashboard) -> Paragraph<'_> {
         Line::from(format!("plant overruns {}", d.overruns)),
         Line::from(format!("host stalls {}", d.status.stalls)),
         Line::from(format!(
-            "worst plant wake so far {:.1} us",
+            "worst wake so far {:.1} us",
             d.status.worst_wake_so_far_us
         )),
     ];
