@@ -145,15 +145,7 @@ fn a_10_khz_run_replays_bit_for_bit() {
     // measured stalls may rightly end in a starvation stop (found once at 57230c8, idle: 23 stalls
     // of 2-4 ms in 1.3 s, CommandRateLow at 2.97 s). It replays bit for bit all the same, which is
     // what this test is about; any other end fails.
-    let starved = rep.safe_stop.as_ref().is_some_and(|s| {
-        [
-            "CommandRateLow",
-            "CommandDeadlineMissed",
-            "RealTimeFactorLow",
-            "MonitorStarved",
-        ]
-        .contains(&s.reason.as_str())
-    });
+    let starved = STARVATION_STOPS.contains(&safe_stop_reason(&rep));
     assert!(
         code == Some(0) || (code == Some(3) && starved && rep.stalls.count > 0),
         "exit {code:?}, {:?}\n{}",

@@ -189,8 +189,14 @@ fn stacks_started_at_the_same_instant_never_remove_each_other() {
         let mut rb = Run::start_twin(&b, &["--duration", "0.3"]);
         let mut codes = Vec::new();
         for r in [&mut ra, &mut rb] {
-            let code = r.wait(Duration::from_secs(60)).code();
-            if code == Some(0) {
+            let mut code = r.wait(Duration::from_secs(60)).code();
+            // Two stacks share the two CPUs: a stall the run measured may rightly starve it into
+            // a safe stop (found once, idle, at c82a527: a 119 ms stall of its monitor and
+            // controller, a CommandDeadlineMissed stop). It ran and ended on its own terms, not
+            // removed by the other, which is what this test is about: it counts as a run that ran.
+            if code == Some(3) && starved_by_a_measured_stall(&r.report(), 20.0) {
+                code = Some(0);
+            } else if code == Some(0) {
                 assert_eq!(r.report().outcome, "completed", "{}", r.stderr());
             } else {
                 assert!(

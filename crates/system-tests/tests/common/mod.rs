@@ -289,6 +289,24 @@ pub fn safe_stop_reason(rep: &RunReport) -> &str {
     rep.safe_stop.as_ref().map_or("none", |s| s.reason.as_str())
 }
 
+/// The safe stops of a controller starved of its CPU: its commands late or too few, the plant's
+/// simulated time behind, or the monitor itself starved.
+pub const STARVATION_STOPS: [&str; 4] = [
+    "CommandRateLow",
+    "CommandDeadlineMissed",
+    "RealTimeFactorLow",
+    "MonitorStarved",
+];
+
+/// Whether the run ended in a starvation safe stop that a host stall of at least `min_ms`, measured
+/// by the run itself and not injected, led to: the stack doing right on a machine that stalled.
+pub fn starved_by_a_measured_stall(rep: &RunReport, min_ms: f64) -> bool {
+    let starved = STARVATION_STOPS.contains(&safe_stop_reason(rep));
+    let stalled = (rep.stalls.records.iter())
+        .any(|r| r.injected.is_none() && r.safe_stop_followed && r.length_ms >= min_ms);
+    starved && stalled
+}
+
 /// A run's periods counted against what the run itself measured, never against wall time alone (a
 /// stall of the machine or of the plant's CPU pauses the robot under `timing.overrun = "pause"`):
 /// one state received per executed plant tick (its simulated time over the period, from before the
