@@ -277,7 +277,12 @@ fn the_robot_in_3d_reaches_a_live_client_at_its_rate_drawn_from_the_states() {
             scene.message(topic, *at, v);
         }
     }
-    let frames = scene.assert_drawn(50.0, false);
+    // What the live view counted as lost on the way (its link's room, a slow client's backlog):
+    // found once idle at 136201a, a frame whose transform this client never got.
+    let rep = run.report();
+    let live = rep.recording.as_ref().and_then(|r| r.live.clone());
+    let live = live.expect("the live view's report");
+    let frames = scene.assert_drawn(50.0, false, live.link_dropped + live.dropped);
     assert!(frames >= 20, "{frames} frames");
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));

@@ -70,7 +70,11 @@ fn a_5_s_runs_mcap_holds_every_state_with_every_channels_schema() {
     }
     assert_report_attached(&bytes, &summary, &run.report_dir());
     // The robot in 3D at its default rate, every frame from the state of its time.
-    let frames = scene.assert_drawn(f64::from(supervisor::record::scene::DEFAULT_SCENE_HZ), true);
+    let frames = scene.assert_drawn(
+        f64::from(supervisor::record::scene::DEFAULT_SCENE_HZ),
+        true,
+        0,
+    );
     assert!(frames >= 10, "{frames} frames in 5 s");
     assert_layout_topics_recorded(&per_topic);
     // The estimator's death and restart are events of the recording.

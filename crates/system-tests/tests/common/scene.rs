@@ -85,8 +85,10 @@ impl SceneCheck {
     /// Every frame drawn from a state of its time, with the linkage closed by the inverse kinematics
     /// to 1e-9 m, each with its transforms; and `hz` frames a second of simulated time, as many as
     /// the states `seen_all` (every state was seen: exactly as many as the recorder drew) or at
-    /// least as many as the states seen spanned. How many frames it saw.
-    pub fn assert_drawn(&self, hz: f64, seen_all: bool) -> usize {
+    /// least as many as the states seen spanned. `lost`: the messages the way to this reader
+    /// counted as dropped (a live client's), which may each cost a frame its transform or a
+    /// transform its frame. How many frames it saw.
+    pub fn assert_drawn(&self, hz: f64, seen_all: bool, lost: u64) -> usize {
         assert!(!self.frames.is_empty(), "no scene frame");
         let mut by_time: BTreeMap<u64, Vec<(f64, [f64; 2])>> = BTreeMap::new();
         for (at, t, x) in &self.states {
@@ -94,6 +96,7 @@ impl SceneCheck {
         }
         let mut times = Vec::new();
         let mut matched = 0;
+        let mut without_transform = 0u64;
         for (at, points) in &self.frames {
             let a0 = points[2];
             if let Some(states) = by_time.get(at) {
@@ -112,14 +115,26 @@ impl SceneCheck {
             for (got, want) in points.iter().zip([base[0], e3, a0, e4, base[1]]) {
                 assert!(close(*got, want), "frame at {at}: {points:?}");
             }
-            let ee = self
-                .end_effector
-                .get(at)
-                .expect("an end-effector transform");
-            assert!(close(*ee, a0), "transform {ee:?} against A0 {a0:?}");
+            match self.end_effector.get(at) {
+                Some(ee) => assert!(close(*ee, a0), "transform {ee:?} against A0 {a0:?}"),
+                None => without_transform += 1,
+            }
         }
-        assert_eq!(self.bases, self.frames.len(), "a base transform per frame");
-        assert_eq!(self.end_effector.len(), self.frames.len());
+        let frames = self.frames.len() as u64;
+        assert!(
+            without_transform <= lost,
+            "{without_transform} frames without their end-effector transform, {lost} messages lost"
+        );
+        assert!(
+            self.bases.abs_diff(self.frames.len()) as u64 <= lost,
+            "{} base transforms for {frames} frames, {lost} messages lost",
+            self.bases
+        );
+        assert!(
+            self.end_effector.len().abs_diff(self.frames.len()) as u64 <= lost,
+            "{} end-effector transforms for {frames} frames, {lost} messages lost",
+            self.end_effector.len()
+        );
         // The rate: frames at least 1 / hz apart in simulated time, and as many as due.
         assert!(
             times.windows(2).all(|w| w[1] - w[0] >= 1.0 / hz - 1e-9),
