@@ -140,19 +140,23 @@ fn assert_events_live_and_for_late_clients(seen: &Seen, late: &Seen, joined: u64
             .any(|(_, v)| v["name"] == "supervisor/child-exited"),
         "joined at {joined}, before the death at {died}?"
     );
+    // Two events may be alike to the nanosecond: two streaks of stale commands of one length,
+    // said by one monitor tick (found under steals at a6ab72a). Each is sent as often as it is.
+    let times = |logs: &[(u64, Value)], e: &(u64, Value)| logs.iter().filter(|l| l == &e).count();
     for e in &before {
         assert_eq!(
-            late_logs.iter().filter(|l| l == e).count(),
-            1,
-            "{e:?} not sent once to the late client"
+            times(late_logs, e),
+            times(logs, e),
+            "{e:?} not sent to the late client as often as it happened"
         );
     }
     // Both got the run's last word, the last event (sent before the end, so before the close).
     assert_eq!(late_logs.last(), logs.last());
     assert_eq!(logs.last().unwrap().1["message"], "the run completed");
-    // And none twice (a slow client may lose some to its backlog's bound, never get one twice).
-    for (k, e) in late_logs.iter().enumerate() {
-        assert!(!late_logs[..k].contains(e), "{e:?} twice");
+    // And none more often than it happened (a slow client may lose some to its backlog's bound,
+    // never get one twice).
+    for e in late_logs {
+        assert!(times(late_logs, e) <= times(logs, e), "{e:?} sent twice");
     }
 }
 

@@ -349,9 +349,21 @@ fn a_run_that_safe_stops_replays_the_same_trip_at_the_same_tick_with_the_same_va
 #[test]
 fn a_resim_from_10_s_stays_within_a_micrometre_for_a_second_and_a_changed_gain_departs() {
     let _g = serial();
-    let (dir, _run) = recorded_run("resim", &["--duration", "12"]);
+    let (dir, rep, _run) = recorded_run_and_report("resim", &["--duration", "12"]);
     let d = dir.to_str().unwrap();
     let (code, out, err) = replay_cli(&[d, "--resim", "10", "--for", "1", "--json"]);
+    // A recording that lost a message the cores need before 10 s (counted by the run: found under
+    // steals at a6ab72a, a profile the recorder dropped) cannot be resimulated from there, and the
+    // tool must say so (exit 2, naming it) rather than resimulate from a wrong state.
+    if code != Some(0) && lost(&rep) > 0 {
+        assert_eq!(code, Some(2), "{out}{err}");
+        assert!(err.contains("is not in the recording"), "{err}");
+        eprintln!(
+            "the recording lost {} messages: --resim 10 refused, as it must",
+            lost(&rep)
+        );
+        return;
+    }
     let r: serde_json::Value = serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {err}"));
     let (_, rec) = recording_of(&dir);
     let from = r["from_seq"].as_u64().unwrap();
