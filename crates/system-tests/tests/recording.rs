@@ -364,6 +364,14 @@ fn states_until_cut(bytes: &[u8]) -> (u64, u64) {
     (n, last)
 }
 
+/// Whether the events.jsonl of `dir` holds a stall of at least `ms`.
+fn long_stall_in_events(dir: &std::path::Path, ms: f64) -> bool {
+    let text = std::fs::read_to_string(dir.join("events.jsonl")).unwrap_or_default();
+    text.lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .any(|e| e["kind"] == "stall" && e["length_ms"].as_f64().is_some_and(|l| l >= ms))
+}
+
 /// A supervisor SIGKILLed in the middle of its run, five times in a row at different moments,
 /// leaves each time a run.mcap that the standard reader reads up to its last complete chunk (a
 /// chunk is written every second), and no temporary file; the next run replaces it.
@@ -396,7 +404,16 @@ fn a_supervisor_killed_mid_run_leaves_a_readable_recording_and_no_temporary_file
         assert!(r.cut.is_some(), "kill {i}: {}", r.text());
         assert!(r.text().contains("the recording is cut"), "{}", r.text());
         assert!(r.all_equal(), "kill {i}: {}", r.text());
-        assert!(r.controller.compared >= 400, "kill {i}: {}", r.text());
+        // Up to its cut, or to a gap a long stall of the run left: a steal of the supervisor's CPU
+        // can overrun its subscriber's buffer (found under steals at 7eb0d1b: 12 profiles lost).
+        // A killed run writes no report, but its events.jsonl, flushed line by line, has the
+        // stalls.
+        let stalled = long_stall_in_events(&run.report_dir(), 50.0);
+        assert!(
+            r.controller.compared >= 400 || (r.controller.compared >= 100 && stalled),
+            "kill {i}: {}",
+            r.text()
+        );
         let hidden = hidden_files(&run.report_dir());
         assert!(hidden.is_empty(), "kill {i}: {hidden:?}");
         // The interval logs were written as the run went: a second or more of intervals is there.

@@ -357,10 +357,15 @@ fn a_run_starts_at_once_after_the_previous_supervisor_was_sigkilled() {
         );
         std::thread::sleep(Duration::from_millis(10));
     }
+    // The plant brakes on the lost heartbeat, or on the commands that stopped first: the
+    // controller ends on the same silence (75 of its own iterations), and when its count runs 20
+    // ahead of the plant's the plant's command timeout comes first (found idle at 7eb0d1b, after a
+    // 46 ms steal of their CPU just before the kill). Either is the plant's own brake.
+    let err = first.stderr();
     assert!(
-        first.stderr().contains("brake cause HeartbeatLost"),
-        "the plant did not brake on the lost heartbeat:\n{}",
-        first.stderr()
+        err.contains("brake cause HeartbeatLost")
+            || err.contains("brake cause CommandTimeout (after 20 ticks)"),
+        "the plant did not brake on its own:\n{err}"
     );
     // Same prefix, at once: the stale resources of the killed run do not block it.
     let mut second = Run::start(&prefix, &["--duration", "2"]);
