@@ -444,15 +444,13 @@ fn start_file(
         .map_err(mcap_err)?;
     // Before the first schema: an attachment ends the chunk it comes in, which would leave one
     // without messages (and without a time).
-    let now = realtime_offset_ns() + rt::clock::monotonic_ns();
-    w.attach(&mcap::Attachment {
-        log_time: now,
-        create_time: now,
-        name: processes::CONFIG_ATTACHMENT.into(),
-        media_type: "application/toml".into(),
-        data: header.config_toml.as_bytes().into(),
-    })
-    .map_err(mcap_err)?;
+    let config = header.config_toml.as_bytes();
+    attach(
+        &mut w,
+        processes::CONFIG_ATTACHMENT,
+        "application/toml",
+        config.into(),
+    )?;
     w.write_metadata(&mcap::records::Metadata {
         name: processes::RECORDING_METADATA.into(),
         metadata: header.metadata.clone(),
@@ -541,18 +539,33 @@ fn record(
     report
 }
 
+/// An attachment `name` of `media_type`, stamped now (wall-clock time, as MCAP's times are).
+fn attach(
+    w: &mut McapWriter,
+    name: &str,
+    media_type: &str,
+    data: std::borrow::Cow<'_, [u8]>,
+) -> Result<()> {
+    let now = realtime_offset_ns() + rt::clock::monotonic_ns();
+    w.attach(&mcap::Attachment {
+        log_time: now,
+        create_time: now,
+        name: name.into(),
+        media_type: media_type.into(),
+        data,
+    })
+    .map_err(mcap_err)
+}
+
 /// Ends the file: the run's report attached (when there is one), then MCAP's summary.
 fn seal_file(w: &mut McapWriter, report: Option<Vec<u8>>) -> Result<()> {
     if let Some(data) = report {
-        let now = realtime_offset_ns() + rt::clock::monotonic_ns();
-        w.attach(&mcap::Attachment {
-            log_time: now,
-            create_time: now,
-            name: processes::REPORT_ATTACHMENT.into(),
-            media_type: "application/json".into(),
-            data: data.into(),
-        })
-        .map_err(mcap_err)?;
+        attach(
+            w,
+            processes::REPORT_ATTACHMENT,
+            "application/json",
+            data.into(),
+        )?;
     }
     w.finish().map(|_| ()).map_err(mcap_err)
 }
