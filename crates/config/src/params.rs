@@ -458,19 +458,18 @@ pub struct Safety {
     pub bridge_restart_window_s: f64,
     /// Cycles kept for the dump written at a safe stop. Default 500.
     pub dump_cycles: u32,
-    /// The plant's real-time factor (its executed ticks against the monitor's, which shares its
-    /// CPU, so a stall of that CPU or of the machine is not the plant's) and the supervisor
-    /// monitor's duty cycle (its executed ticks times its period over wall-clock time, judged only
-    /// while the estimator on the other CPU ran in real time) are judged over this sliding window
-    /// of wall-clock time, ms. Default 1000.
+    /// The real-time factors of the plant and of the supervisor's monitor, each one's executed ticks
+    /// times its period against the other's (they share a CPU, so a stall of that CPU or of the
+    /// machine, which pauses both, is neither's), are judged over this sliding window of wall-clock
+    /// time, ms. Default 1000.
     pub real_time_window_ms: u32,
     /// Either below this over a window is a warning (once, until it is back above). Default 0.9:
-    /// a stall of 100 ms in a second, which these VMs' hypervisor takes now and then, is at it.
+    /// one of the two stopped 100 ms in a second while the other ran on is at it.
     pub real_time_warning: f64,
     /// Either below this over a window is a safe stop, `RealTimeFactorLow` or `MonitorStarved`: the
-    /// plant, or the supervisor that watches it, ran less than that share of the time (a stopped or
-    /// throttled process), which no deadline counted in ticks notices under `timing.overrun =
-    /// "pause"`. Default 0.5; 0 disarms it.
+    /// plant ran less than that share of its watcher's time, or the supervisor's monitor less than
+    /// that share of the plant's (a stopped or throttled process), which no deadline counted in ticks
+    /// notices under `timing.overrun = "pause"`. Default 0.5; 0 disarms it.
     pub real_time_stop: f64,
 }
 

@@ -427,20 +427,7 @@ fn a_plant_stopped_50_of_every_60_ms_is_stopped_on_its_real_time_factor() {
     let mut run = Run::start(&prefix, &["--duration", "20"]);
     wait_status_lines(&run, 2, Duration::from_secs(30));
     let plant = child_pid(&prefix, "plant-proc");
-    let (t0, mut longest) = (Instant::now(), Duration::ZERO);
-    let stopping =
-        |run: &Run| run.stderr().contains("SAFE STOP") || !rt::sys::process_exists(plant);
-    while t0.elapsed() < Duration::from_secs(4) && !stopping(&run) {
-        let stopped = Instant::now();
-        rt::sys::kill(plant, rt::sys::SIGSTOP);
-        std::thread::sleep(Duration::from_millis(50));
-        rt::sys::kill(plant, rt::sys::SIGCONT);
-        longest = longest.max(stopped.elapsed());
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    if rt::sys::process_exists(plant) {
-        rt::sys::kill(plant, rt::sys::SIGCONT);
-    }
+    let longest = stop_50_of_every_60_ms(&run, plant);
     run.expect_exit(3, Duration::from_secs(60));
     let rep = run.report();
     let s = safe_stop(&rep);
@@ -458,6 +445,59 @@ fn a_plant_stopped_50_of_every_60_ms_is_stopped_on_its_real_time_factor() {
         "{}",
         run.stderr()
     );
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+/// Stops `pid` 50 of every 60 ms for 4 s or until the run says SAFE STOP or `pid` is gone; the
+/// longest stop it measured (a noisy machine may make one run long).
+fn stop_50_of_every_60_ms(run: &Run, pid: i32) -> Duration {
+    let (t0, mut longest) = (Instant::now(), Duration::ZERO);
+    let stopping = |run: &Run| run.stderr().contains("SAFE STOP") || !rt::sys::process_exists(pid);
+    while t0.elapsed() < Duration::from_secs(4) && !stopping(run) {
+        let stopped = Instant::now();
+        rt::sys::kill(pid, rt::sys::SIGSTOP);
+        std::thread::sleep(Duration::from_millis(50));
+        rt::sys::kill(pid, rt::sys::SIGCONT);
+        longest = longest.max(stopped.elapsed());
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    if rt::sys::process_exists(pid) {
+        rt::sys::kill(pid, rt::sys::SIGCONT);
+    }
+    longest
+}
+
+/// The supervisor stopped 50 of every 60 ms (each stop below the children's 75 ms limit on its
+/// heartbeat) watches a sixth of the plant's time: its own real-time factor, against the plant's,
+/// stops the run. A stop that ran 75 ms is a lost supervisor to the plant, which brakes on its own:
+/// what the run must say instead.
+#[test]
+fn a_supervisor_stopped_50_of_every_60_ms_stops_the_run_as_a_starved_monitor() {
+    let _g = serial();
+    let prefix = unique_prefix("slowsup");
+    let mut run = Run::start(&prefix, &["--duration", "20"]);
+    wait_status_lines(&run, 2, Duration::from_secs(30));
+    let longest = stop_50_of_every_60_ms(&run, run.pid());
+    run.expect_exit(3, Duration::from_secs(60));
+    let rep = run.report();
+    let s = safe_stop(&rep);
+    if longest >= Duration::from_millis(74) && s.reason == "PlantBrakedOnItsOwn" {
+        eprintln!("a stop ran {longest:?}: the plant braked on its own, as it must");
+        return;
+    }
+    assert_eq!(
+        s.reason, "MonitorStarved",
+        "longest stop {longest:?}: {s:?}"
+    );
+    assert!(s.value < 0.5 && s.limit == 0.5, "{s:?}");
+    assert!(
+        rep.timing.worst_monitor_real_time_factor < 0.5,
+        "{:?}",
+        rep.timing
+    );
+    // The plant ran on, ahead of its watcher: its own factor is not the one that fell.
+    assert!(rep.timing.worst_real_time_factor > 0.9, "{:?}", rep.timing);
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }

@@ -66,6 +66,13 @@ fn nominal_5_s_run_tracks_reports_every_metric_and_leaves_nothing() {
     // The loop answers (almost) every state: a loaded 2-core machine may miss a few. Tracking as in
     // the lockstep run.
     assert_few_misses_and_tracks(&r, 0.02);
+    // As root every real-time loop got SCHED_FIFO and locked memory, and the run says so: the bridge,
+    // which never asks (and does not run here), does not make it "NOT real-time" (it did until
+    // c59f066).
+    if rt::sys::euid() == 0 {
+        assert!(r.realtime.real_time, "{:?}", r.realtime);
+        assert!(!run.stdout().contains("NOT real-time"), "{}", run.stdout());
+    }
     // Our code in the 1 kHz loops allocates nothing.
     let a = &r.hot_loop_allocations;
     assert_eq!(

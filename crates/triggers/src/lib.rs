@@ -39,8 +39,9 @@ pub enum StopReason {
     /// The plant's real-time factor over `safety.real_time_window_ms` fell below
     /// `safety.real_time_stop`: it ran too little of the time (stopped, throttled).
     RealTimeFactorLow,
-    /// The supervisor monitor's own duty cycle fell below `safety.real_time_stop`: the watcher of
-    /// every deadline ran too little of the time to watch them.
+    /// The supervisor monitor's real-time factor (its ticks against the plant's) fell below
+    /// `safety.real_time_stop`: the watcher of every deadline ran too little of the plant's time to
+    /// watch it.
     MonitorStarved,
 }
 

@@ -126,7 +126,7 @@ pub(crate) struct Monitor<'a> {
     /// A restart to ask for (of this process) once the back-off is over (monotonic ns).
     restart_due: PerProcess<Option<u64>>,
     backoff: PerProcess<Backoff>,
-    /// The plant's real-time factor and the monitor's duty cycle.
+    /// The plant's and the monitor's real-time factors.
     pub(crate) real_time: RealTimeJudge,
     pub(crate) health: PerProcess<ChildHealth>,
     /// The fatal signal the monitor last sent each child, and why (to say who ended it).
@@ -266,15 +266,10 @@ impl<'a> Monitor<'a> {
         }
     }
 
-    /// The plant's real-time factor and the monitor's duty cycle over the newest window: a warning
-    /// to the report thread, or the trip of a stop.
+    /// The plant's and the monitor's real-time factors (each against the other) over the newest
+    /// window: a warning to the report thread, or the trip of a stop.
     fn judge_real_time(&mut self, now: u64) -> Option<Trip> {
-        let ticks = [
-            self.plant_tick,
-            self.tick,
-            self.obs.counts.profiles_received,
-        ];
-        match self.real_time.on_tick(now, ticks)? {
+        match self.real_time.on_tick(now, [self.plant_tick, self.tick])? {
             v @ Verdict::Warning { .. } => {
                 let _ = self
                     .report

@@ -44,7 +44,7 @@ pub(crate) enum Event {
     ShutdownBegan(ShutdownWhy),
     /// The children did not exit in time and were killed.
     ChildrenKilled,
-    /// The plant's real-time factor or the monitor's duty cycle fell below its warning level.
+    /// The plant's or the monitor's real-time factor fell below its warning level.
     RealTime(crate::monitor::real_time::Verdict),
     /// Starting a process again failed (its error); it is tried again after `retry_ms`.
     RestartFailed {

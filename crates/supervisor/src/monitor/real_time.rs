@@ -1,14 +1,17 @@
-//! How fast the stack really runs, pure, over a sliding window of `safety.real_time_window_ms`:
-//! - the plant's real-time factor: its executed ticks against the monitor's, which shares its CPU
-//!   (`realtime.auto_placement`), so a stall of that CPU or of the whole machine, which pauses both
-//!   and harms nothing under `timing.overrun = "pause"`, is not counted against the plant, while a
-//!   plant stopped 50 of every 60 ms, or throttled by a CPU quota, is;
-//! - the monitor's duty cycle: its executed ticks over wall-clock time, judged only while the
-//!   estimator, on the other CPU, ran in real time over the same window (else the whole machine lost
-//!   the time, and the stalls already say so).
+//! How fast the stack really runs, pure, over a sliding window of `safety.real_time_window_ms`: the
+//! plant and the monitor that watches it, each judged against the other (their executed ticks times
+//! their periods), which share a CPU (`realtime.auto_placement`):
+//! - the plant's real-time factor, its time against the monitor's: a plant stopped 50 of every
+//!   60 ms, or throttled by a CPU quota, falls behind its watcher;
+//! - the monitor's real-time factor, its time against the plant's: a monitor stopped 70 of every
+//!   75 ms watched a plant that ran on.
 //!
-//! Under `pause` a stall trips no deadline, by design; this is what still notices a plant or a
-//! monitor slowed to a crawl, which no stall alone betrays. Below `safety.real_time_warning` a warning
+//! A stall of their CPU or of the whole machine pauses both, harms nothing under
+//! `timing.overrun = "pause"` (the robot waits with its controller) and is the stalls' to report, not
+//! a fault of either: so it is counted against neither, however much of a window it takes (a host
+//! that took 52 % of the control CPU for a second had the monitor, judged against wall-clock time
+//! then, stop a nominal run). Under `pause` a stall trips no deadline, by design; this is what still
+//! notices a plant or a monitor slowed to a crawl, which no stall alone betrays. Below `safety.real_time_warning` a warning
 //! (once, re-armed when it recovers); below `safety.real_time_stop` a safe stop. Fixed-size and
 //! allocation-free (the monitor calls it every tick); the clock is an argument.
 
@@ -24,7 +27,7 @@ const SLOTS: usize = STEPS + 2;
 pub enum Judged {
     /// The plant's real-time factor.
     Plant,
-    /// The monitor's duty cycle.
+    /// The monitor's real-time factor.
     Monitor,
 }
 
@@ -35,7 +38,7 @@ impl Judged {
     pub fn key(self) -> &'static str {
         match self {
             Judged::Plant => "real_time_factor",
-            Judged::Monitor => "monitor_duty_cycle",
+            Judged::Monitor => "monitor_real_time_factor",
         }
     }
 
@@ -43,7 +46,7 @@ impl Judged {
     pub fn name(self) -> &'static str {
         match self {
             Judged::Plant => "the plant's real-time factor",
-            Judged::Monitor => "the monitor's duty cycle",
+            Judged::Monitor => "the monitor's real-time factor",
         }
     }
 }
@@ -86,21 +89,20 @@ impl Verdict {
 #[derive(Clone, Copy, Debug, Default)]
 struct Sample {
     wall_ns: u64,
-    /// Ticks executed, each its loop's period: [plant, monitor, estimator].
-    ticks: [u64; 3],
+    /// Ticks executed, each its loop's period: [plant, monitor].
+    ticks: [u64; 2],
 }
 
 /// The loops' indices in a sample.
 const PLANT: usize = 0;
 const MONITOR: usize = 1;
-const ESTIMATOR: usize = 2;
 
 /// The judge of both.
 #[derive(Clone, Debug)]
 pub struct RealTimeJudge {
     window_ns: u64,
     step_ns: u64,
-    periods_ns: [u64; 3],
+    periods_ns: [u64; 2],
     warning: f64,
     stop: f64,
     slots: [Sample; SLOTS],
@@ -115,18 +117,13 @@ pub struct RealTimeJudge {
 }
 
 impl RealTimeJudge {
-    /// The judge of a run of `cfg` whose monitor ticks every `monitor_period_ns` (the estimator's
-    /// ticks are its profiles, one per `timing.estimator_period`).
+    /// The judge of a run of `cfg` whose monitor ticks every `monitor_period_ns`.
     pub fn new(cfg: &Config, monitor_period_ns: u64) -> Self {
         let window_ns = ms_to_ns(cfg.safety.real_time_window_ms).max(1);
         RealTimeJudge {
             window_ns,
             step_ns: (window_ns / STEPS as u64).max(1),
-            periods_ns: [
-                cfg.timing.period_ns(),
-                monitor_period_ns,
-                cfg.timing.estimator_period_ns(),
-            ],
+            periods_ns: [cfg.timing.period_ns(), monitor_period_ns],
             warning: cfg.safety.real_time_warning,
             stop: cfg.safety.real_time_stop,
             slots: [Sample::default(); SLOTS],
@@ -139,10 +136,9 @@ impl RealTimeJudge {
         }
     }
 
-    /// One monitor tick at `now_ns`, with the plant's, the monitor's and the estimator's executed
-    /// ticks so far: the verdict of the window that ended, if one did and says something (a stop
-    /// before a warning).
-    pub fn on_tick(&mut self, now_ns: u64, ticks: [u64; 3]) -> Option<Verdict> {
+    /// One monitor tick at `now_ns`, with the plant's and the monitor's executed ticks so far: the
+    /// verdict of the window that ended, if one did and says something (a stop before a warning).
+    pub fn on_tick(&mut self, now_ns: u64, ticks: [u64; 2]) -> Option<Verdict> {
         let s = Sample {
             wall_ns: now_ns,
             ticks,
@@ -185,8 +181,8 @@ impl RealTimeJudge {
         verdict
     }
 
-    /// Over the whole run so far: [plant's real-time factor, monitor's duty cycle] (1 where it
-    /// could not be judged).
+    /// Over the whole run so far: [plant's real-time factor, monitor's] (1 where it could not be
+    /// judged).
     pub fn overall(&self) -> [f64; 2] {
         match self.first {
             Some(first) if self.last.wall_ns > first.wall_ns => {
@@ -196,19 +192,15 @@ impl RealTimeJudge {
         }
     }
 
-    /// What `j` ran at between `then` and `now` (None: it cannot be told; see the module's doc).
+    /// What `j` ran at between `then` and `now`, against the other loop (None: the other did not
+    /// run, and its own limits judge it; see the module's doc).
     fn judged(&self, then: Sample, now: Sample, j: Judged) -> Option<f64> {
-        match j {
-            Judged::Plant => {
-                let monitor = self.ran_ns(then, now, MONITOR);
-                (monitor > 0.0).then(|| self.ran_ns(then, now, PLANT) / monitor)
-            }
-            Judged::Monitor => {
-                let wall = now.wall_ns.saturating_sub(then.wall_ns).max(1) as f64;
-                let estimator = self.ran_ns(then, now, ESTIMATOR) / wall;
-                (estimator >= self.warning).then(|| self.ran_ns(then, now, MONITOR) / wall)
-            }
-        }
+        let (own, other) = match j {
+            Judged::Plant => (PLANT, MONITOR),
+            Judged::Monitor => (MONITOR, PLANT),
+        };
+        let other = self.ran_ns(then, now, other);
+        (other > 0.0).then(|| self.ran_ns(then, now, own) / other)
     }
 
     /// The time loop `i` executed between `then` and `now`: its ticks times its period, ns.
@@ -240,12 +232,12 @@ mod tests {
         RealTimeJudge::new(&Config::default(), MS)
     }
 
-    /// Feeds `ms` of 1 ms monitor ticks from `t` where the plant runs `plant_runs(t)` (the
-    /// estimator ticks every 10 ms); every verdict.
+    /// Feeds `ms` of 1 ms monitor ticks from `t` where the plant runs `plant_runs(t)`; every
+    /// verdict.
     fn run(
         j: &mut RealTimeJudge,
         t: &mut u64,
-        ticks: &mut [u64; 3],
+        ticks: &mut [u64; 2],
         ms: u64,
         plant_runs: impl Fn(u64) -> bool,
     ) -> Vec<Verdict> {
@@ -256,9 +248,6 @@ mod tests {
             if plant_runs(*t / MS) {
                 ticks[PLANT] += 1;
             }
-            if (*t / MS).is_multiple_of(10) {
-                ticks[ESTIMATOR] += 1;
-            }
             out.extend(j.on_tick(*t, *ticks));
         }
         out
@@ -267,7 +256,7 @@ mod tests {
     #[test]
     fn a_plant_in_real_time_says_nothing_and_its_factor_is_one() {
         let mut j = judge();
-        let (mut t, mut k) = (0, [0, 0, 0]);
+        let (mut t, mut k) = (0, [0, 0]);
         assert!(run(&mut j, &mut t, &mut k, 5000, |_| true).is_empty());
         let [plant, monitor] = j.overall();
         assert!((plant - 1.0).abs() < 1e-3 && (monitor - 1.0).abs() < 1e-3);
@@ -277,7 +266,7 @@ mod tests {
     #[test]
     fn a_plant_stopped_50_of_every_60_ms_is_stopped_within_a_window() {
         let mut j = judge();
-        let (mut t, mut k) = (0, [0, 0, 0]);
+        let (mut t, mut k) = (0, [0, 0]);
         run(&mut j, &mut t, &mut k, 2000, |_| true);
         let v = run(&mut j, &mut t, &mut k, 4000, |ms| ms % 60 >= 50);
         let stop = v.iter().position(|v| matches!(v, Verdict::Stop { .. }));
@@ -301,49 +290,44 @@ mod tests {
         );
     }
 
-    /// The machine stops `stall_ms` at 2 s (every loop pauses, and each then skips the ticks it
-    /// missed: one tick of each after it), and runs on 3 s: the verdicts, and the judge.
-    fn stall_of_everything(stall_ms: u64) -> (Vec<Verdict>, RealTimeJudge) {
+    /// The control CPU (or the whole machine) stops `stall_ms` at 2 s (the plant and the monitor
+    /// pause, and each then skips the ticks it missed: one tick of each after it), and runs on 3 s:
+    /// the verdicts, and the judge.
+    fn stall_of_the_control_cpu(stall_ms: u64) -> (Vec<Verdict>, RealTimeJudge) {
         let mut j = judge();
-        let (mut t, mut k) = (0, [0, 0, 0]);
+        let (mut t, mut k) = (0, [0, 0]);
         run(&mut j, &mut t, &mut k, 2000, |_| true);
         t += stall_ms * MS;
-        let mut v: Vec<Verdict> = j
-            .on_tick(t, [k[0] + 1, k[1] + 1, k[2] + 1])
-            .into_iter()
-            .collect();
-        k = [k[0] + 1, k[1] + 1, k[2] + 1];
+        let mut v: Vec<Verdict> = j.on_tick(t, [k[0] + 1, k[1] + 1]).into_iter().collect();
+        k = [k[0] + 1, k[1] + 1];
         v.extend(run(&mut j, &mut t, &mut k, 3000, |_| true));
         (v, j)
     }
 
-    /// A stall of the whole machine pauses the plant and the monitor together, and the estimator on
-    /// the other CPU too: neither loop is at fault, and nothing is said (the stall is reported as a
-    /// stall), whatever its length within a window.
+    /// A stall of the control CPU or of the whole machine pauses the plant and the monitor together:
+    /// neither loop is at fault, and nothing is said (the stall is reported as a stall), whatever its
+    /// length within a window. 600 ms of a second is the CI run of c59f066, whose host took 52 % of
+    /// the control CPU for a second while the estimator's ran on.
     #[test]
-    fn a_stall_of_the_whole_machine_says_nothing() {
+    fn a_stall_of_the_control_cpu_or_the_whole_machine_says_nothing() {
         for stall_ms in [300, 600, 900] {
-            let (v, j) = stall_of_everything(stall_ms);
+            let (v, j) = stall_of_the_control_cpu(stall_ms);
             assert!(v.is_empty(), "{stall_ms} ms: {v:?}");
             assert!(j.worst[0] > 0.99 && j.worst[1] > 0.99, "{:?}", j.worst);
         }
     }
 
-    /// A monitor starved while the estimator, on the other CPU, runs on: its duty cycle is judged,
-    /// and 300 ms lost in a second warns once, not once per window step.
+    /// A monitor starved while the plant runs on: 300 ms lost in a second warns once, not once per
+    /// window step.
     #[test]
     fn a_300_ms_starved_monitor_warns_once_and_does_not_stop() {
         let mut j = judge();
-        let (mut t, mut k) = (0, [0, 0, 0]);
+        let (mut t, mut k) = (0, [0, 0]);
         run(&mut j, &mut t, &mut k, 2000, |_| true);
-        // The monitor's CPU is taken 300 ms (the plant's too: it runs with the monitor).
+        // The monitor does not run 300 ms; the plant ticks on meanwhile.
         t += 300 * MS;
-        k[ESTIMATOR] += 30;
-        let mut v: Vec<Verdict> = j
-            .on_tick(t, [k[0] + 1, k[1] + 1, k[2]])
-            .into_iter()
-            .collect();
-        k = [k[0] + 1, k[1] + 1, k[2]];
+        let mut v: Vec<Verdict> = j.on_tick(t, [k[0] + 300, k[1] + 1]).into_iter().collect();
+        k = [k[0] + 300, k[1] + 1];
         v.extend(run(&mut j, &mut t, &mut k, 3000, |_| true));
         assert!(
             !v.iter().any(|v| matches!(v, Verdict::Stop { .. })),
@@ -363,7 +347,7 @@ mod tests {
         assert!(j.worst[1] < 0.75 && j.worst[1] > 0.65, "{:?}", j.worst);
         assert!(
             j.worst[0] > 0.99,
-            "the plant ran with its monitor: {:?}",
+            "the plant ran on, ahead of its monitor: {:?}",
             j.worst
         );
     }
@@ -379,7 +363,7 @@ mod tests {
             for _ in 0..5 {
                 t += MS;
                 monitor += 1;
-                v.extend(j.on_tick(t, [t / MS, monitor, t / (10 * MS)]));
+                v.extend(j.on_tick(t, [t / MS, monitor]));
             }
         }
         assert!(
@@ -399,7 +383,7 @@ mod tests {
         let mut cfg = Config::default();
         cfg.safety.real_time_stop = 0.0;
         let mut j = RealTimeJudge::new(&cfg, MS);
-        let (mut t, mut k) = (0, [0, 0, 0]);
+        let (mut t, mut k) = (0, [0, 0]);
         let v = run(&mut j, &mut t, &mut k, 5000, |ms| ms % 10 == 0);
         assert!(
             !v.iter().any(|v| matches!(v, Verdict::Stop { .. })),

@@ -47,7 +47,7 @@ pub(crate) struct Finished {
     pub(crate) supervisor_rt: rt::priority::RtStatus,
     pub(crate) run_id: String,
     pub(crate) recording: Option<RecordingReport>,
-    /// The plant's real-time factor and the monitor's duty cycle, judged as the run went.
+    /// The plant's and the monitor's real-time factors, judged as the run went.
     pub(crate) real_time: crate::monitor::real_time::RealTimeJudge,
 }
 
@@ -252,8 +252,13 @@ fn realtime(f: &Finished) -> RealtimeReport {
             memory_locked: f.supervisor_rt.mlocked,
         },
     });
+    // A process that never asks for SCHED_FIFO (the bridge) does not make a run "NOT real-time".
+    let asks = |l: Loop| {
+        l.process()
+            .is_none_or(|p| robot_config::processes::spec(p).real_time)
+    };
     RealtimeReport {
-        real_time: loops.values().all(|p| p.sched_fifo && p.memory_locked),
+        real_time: (loops.iter()).all(|(l, p)| !asks(l) || (p.sched_fifo && p.memory_locked)),
         loops,
         cpu_dma_latency_us: f.cpu_dma_latency_us,
     }
@@ -267,9 +272,9 @@ fn timing(opts: &ReportOptions, f: &Finished, armed_duration_s: f64) -> TimingRe
         overrun: cfg.timing.overrun.name().to_string(),
         sim_time_s: obs.control.sim_time_s,
         real_time_factor: obs.control.sim_time_s / armed_duration_s.max(1e-9),
-        monitor_duty_cycle: f.real_time.overall()[1],
+        monitor_real_time_factor: f.real_time.overall()[1],
         worst_real_time_factor: f.real_time.worst[0],
-        worst_monitor_duty_cycle: f.real_time.worst[1],
+        worst_monitor_real_time_factor: f.real_time.worst[1],
         cpu: PerLoop::from_fn(|l| cfg.realtime.cpu(l)),
         period_us: cfg.timing.period_us as f64,
         phase_us: LoopPhases::from_fn(|l| match l {

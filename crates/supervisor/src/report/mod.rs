@@ -195,18 +195,18 @@ pub struct TimingReport {
     /// stalls under `pause`.
     pub sim_time_s: f64,
     pub real_time_factor: f64,
-    /// The supervisor monitor's executed ticks times its period over the armed wall-clock time, while
-    /// the estimator on the other CPU ran in real time (1 otherwise: the whole machine lost the time):
-    /// the share of the time the watcher of every deadline ran.
-    #[serde(default = "one")]
-    pub monitor_duty_cycle: f64,
+    /// The supervisor monitor's executed ticks times its period against the plant's (the share of
+    /// the plant's time the watcher of every deadline ran; a stall of their CPU or of the machine
+    /// pauses both).
+    #[serde(default = "one", alias = "monitor_duty_cycle")]
+    pub monitor_real_time_factor: f64,
     /// The lowest real-time factor of the plant (its executed ticks against the monitor's, on the same
-    /// CPU: a stall of that CPU or of the machine pauses both), and duty cycle of the monitor, over one
-    /// window of `safety.real_time_window_ms` (1: no full window).
+    /// CPU: a stall of that CPU or of the machine pauses both), and of the monitor (against the
+    /// plant's), over one window of `safety.real_time_window_ms` (1: no full window).
     #[serde(default = "one")]
     pub worst_real_time_factor: f64,
-    #[serde(default = "one")]
-    pub worst_monitor_duty_cycle: f64,
+    #[serde(default = "one", alias = "worst_monitor_duty_cycle")]
+    pub worst_monitor_real_time_factor: f64,
     /// The CPU each loop was pinned to (null: not pinned).
     pub cpu: PerLoop<Option<usize>>,
     /// The plant period, us.
@@ -346,15 +346,15 @@ impl RunReport {
         let mut s = String::new();
         s += &format!(
             "\nrun {} (preset {}): {} after {:.2} s armed (real-time factor {:.3}, lowest {:.2} over a \
-             window; monitor duty cycle {:.3}, lowest {:.2}), exit {}; {}; {}\n",
+             window; monitor's {:.3}, lowest {:.2}), exit {}; {}; {}\n",
             self.prefix,
             self.preset,
             self.outcome,
             self.armed_duration_s,
             self.timing.real_time_factor,
             self.timing.worst_real_time_factor,
-            self.timing.monitor_duty_cycle,
-            self.timing.worst_monitor_duty_cycle,
+            self.timing.monitor_real_time_factor,
+            self.timing.worst_monitor_real_time_factor,
             self.exit_code,
             if self.realtime.real_time {
                 "real-time (SCHED_FIFO and locked memory in every process)"
