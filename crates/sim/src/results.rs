@@ -283,12 +283,14 @@ fn ensemble_table(torque: &[Summary], force: &[Summary]) -> String {
     t
 }
 
-/// The sub-step counts compared with the default (preset, sub-steps per period).
-const SUBSTEPS: [(Preset, u32); 4] = [
+/// The sub-step counts compared with each preset's own (preset, sub-steps per period).
+const SUBSTEPS: [(Preset, u32); 6] = [
     (Preset::Paper, 2),
     (Preset::Paper, 10),
     (Preset::Default, 2),
     (Preset::Default, 10),
+    (Preset::Paper10k, 2),
+    (Preset::Paper10k, 5),
 ];
 
 /// Every case, in the order [`render`] splits them: the presets, f_d the other way for `default`
@@ -351,7 +353,9 @@ pub fn render() -> String {
     ];
     let mut sub_runs = vec![sub[0].clone(), presets[1].clone(), sub[1].clone()];
     sub_runs.extend([sub[2].clone(), presets[0].clone(), sub[3].clone()]);
+    sub_runs.extend([presets[3].clone(), sub[4].clone(), sub[5].clone()]);
     let default_substeps = preset(Preset::Default).timing.rk4_substeps;
+    let substeps_10k = preset(Preset::Paper10k).timing.rk4_substeps;
     let sub_names = [
         ("paper", substeps[0].1),
         ("paper", default_substeps),
@@ -359,6 +363,9 @@ pub fn render() -> String {
         ("default", substeps[2].1),
         ("default", default_substeps),
         ("default", substeps[3].1),
+        ("paper-10k", substeps_10k),
+        ("paper-10k", substeps[4].1),
+        ("paper-10k", substeps[5].1),
     ];
     format!(
         "{BEGIN}\n\n\
@@ -368,7 +375,7 @@ pub fn render() -> String {
          The stress scenarios (`./target/release/simulate --config configs/<scenario>.toml --no-stop`; \"unlimited\": \
          `robot.torque_limited = false` and `safety.max_command_force = 10000`):\n\n{}\n\
          The integration's sub-steps per period (`timing.rk4_substeps`; {default_substeps} is the \
-         default):\n\n{}\n\
+         default, {substeps_10k} in `paper-10k`):\n\n{}\n\
          `paper` in the vertical plane (`robot.gravity = true`), the viscous friction 0.2 + k 1e-5 N m \
          s/rad for k = -5..5 (11 runs per row):\n\n{}\n{END}\n",
         presets_table(presets),

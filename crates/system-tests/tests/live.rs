@@ -118,18 +118,25 @@ fn join_after_the_death(addr: String) -> std::thread::JoinHandle<(u64, Seen)> {
 }
 
 /// The events came as they happened, and the client that joined at `joined` got those before it.
-fn assert_events_live_and_for_late_clients(seen: &Seen, late: &Seen, joined: u64) {
+fn assert_events_live_and_for_late_clients(seen: &Seen, late: &Seen, joined: u64, rep: &RunReport) {
     let logs = &seen.messages["/supervisor/events"];
-    // Each event as it happens, not held: the estimator's death within 1 s of its time (a generous
-    // bound for a noisy machine; it is said once nothing can still come from before it).
+    // Each event as it happens, not held: the estimator's death within 100 ms of its time, plus the
+    // time the machine itself paused in the run (every stall it measured: an event is said once no
+    // loop can still say one from before it, so a stall of any loop holds it that long), plus one
+    // host steal of up to 150 ms of the CPU the live view or this client is on, which no loop sees.
     let (i, (died, _)) = (logs.iter().enumerate())
         .find(|(_, (_, v))| v["name"] == "supervisor/child-exited")
         .unwrap();
     let late_by_ms = seen.events_came[i].saturating_sub(*died) as f64 / 1e6;
-    eprintln!("the estimator's death reached the live client {late_by_ms:.1} ms after it happened");
+    let bound_ms = 250.0 + rep.stalls.total_ms + rep.stalls.injected_ms;
+    eprintln!(
+        "the estimator's death reached the live client {late_by_ms:.1} ms after it happened \
+         (bound {bound_ms:.1} ms: 100 ms, one 150 ms steal and the run's stalls)"
+    );
     assert!(
-        late_by_ms < 1000.0,
-        "the death came {late_by_ms:.0} ms late"
+        late_by_ms < bound_ms,
+        "the death came {late_by_ms:.1} ms late, above {bound_ms:.1} ms: {:?}",
+        rep.stalls.records
     );
     // The late client got every event from before it joined, then the rest, each once.
     let late_logs = &late.messages["/supervisor/events"];
@@ -232,7 +239,7 @@ fn a_foxglove_client_sees_every_channel_at_the_decimated_rate_and_the_events_as_
         );
     }
     assert!(logs.windows(2).all(|w| w[0].0 <= w[1].0), "{names:?}");
-    assert_events_live_and_for_late_clients(&seen, &late, joined);
+    assert_events_live_and_for_late_clients(&seen, &late, joined, &rep);
 
     // The report says what the live view sent; the loops allocated nothing with a client on, and
     // the stuck client cost the recorder nothing (it dropped no message).

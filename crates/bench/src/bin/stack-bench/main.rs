@@ -11,6 +11,8 @@
 //!   random CPU is stolen for 50-300 ms every 2-10 s); counts safe stops, restarts by cause, warnings
 //!   and host stalls (every stall accounted for by kind).
 //! - `stack-bench steal`: that steal generator alone (run it beside the test suite).
+//! - `stack-bench pauses`: the machine's own pauses with the stack off (a clock reader per CPU), the
+//!   floor the stack's stalls are judged against.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -25,6 +27,7 @@ use system_tests::campaign_rng;
 mod external;
 mod latency;
 mod live_client;
+mod pauses;
 mod soak;
 mod steal;
 
@@ -99,6 +102,14 @@ enum Cmd {
         duration: u64,
         #[command(flatten)]
         steals: steal::StealArgs,
+    },
+    /// The machine's own pauses with the stack off: one SCHED_FIFO 1 reader of CLOCK_MONOTONIC
+    /// pinned to each CPU, its gaps by length per CPU, beside the steal the kernel counted. Run it on
+    /// an otherwise idle machine.
+    Pauses {
+        /// Seconds to probe.
+        #[arg(long, default_value_t = 30)]
+        duration: u64,
     },
     /// A seeded random campaign of faults, with detection and stop latency per fault kind; with
     /// `--external`, of signals from outside (KILL, STOP, TERM, INT, QUIT, HUP, USR1, USR2 to each
@@ -277,6 +288,7 @@ fn main() -> Result<()> {
             steal.then_some(&steals),
         ),
         Cmd::Steal { duration, steals } => steal::run(&steals, duration),
+        Cmd::Pauses { duration } => pauses::run(duration),
         Cmd::Latency {
             duration,
             out,
