@@ -207,7 +207,8 @@ fn the_plant_stopped_for_100_ms_is_hung_after_75_monitor_ticks() {
         "{:?}",
         rep.stalls
     );
-    // Not counted twice: no host stall overlaps it (a steal elsewhere in the run is the host's).
+    // Not counted twice: no host stall over it has the plant late (the stop said once more as the
+    // host's). A steal of another loop's CPU at the same time is the host's and may overlap it.
     let (from, to) = (
         injected[0].at_s,
         injected[0].at_s + injected[0].length_ms / 1e3,
@@ -215,7 +216,8 @@ fn the_plant_stopped_for_100_ms_is_hung_after_75_monitor_ticks() {
     assert!(
         (rep.stalls.records.iter())
             .filter(|r| r.injected.is_none())
-            .all(|r| r.at_s >= to || r.at_s + r.length_ms / 1e3 <= from),
+            .filter(|r| r.at_s < to && r.at_s + r.length_ms / 1e3 > from)
+            .all(|r| r.late_ms[Loop::Plant] == 0.0 && r.kind != StallKind::PlantOnly),
         "{:?}",
         rep.stalls
     );
