@@ -523,6 +523,11 @@ pub fn on_control_cpu(l: Loop) -> bool {
     l.process().is_none_or(|p| spec(p).on_control_cpu)
 }
 
+/// Whether a loop asks for SCHED_FIFO and mlockall (the monitor does; the bridge does not).
+pub fn asks_real_time(l: Loop) -> bool {
+    l.process().is_none_or(|p| spec(p).real_time)
+}
+
 /// Whether a loop wakes on its own absolute deadlines (the monitor does): its phase is configured
 /// and its lateness seen ([`STALL_SOURCES`]).
 pub fn on_its_own_clock(l: Loop) -> bool {

@@ -119,7 +119,7 @@ fn every_loop_has_its_settings_a_placement_and_report_entries() {
     for l in Loop::ALL {
         // Its priority and CPU fields, by the names validation uses.
         // A real-time loop has a SCHED_FIFO priority; one that is not (the bridge) has none.
-        let real_time = l.process().is_none_or(|p| processes::spec(p).real_time);
+        let real_time = processes::asks_real_time(l);
         match r.priority(l) {
             Some(v) => assert!(real_time && (1..=99).contains(&v), "{l:?}"),
             None => assert!(!real_time, "{l:?}"),
@@ -245,7 +245,7 @@ fn the_priority_order_and_the_stall_sources_come_from_the_table() {
         // Every real-time loop but the plant (the clock itself) is preempted by another; one that is
         // not real-time (the bridge, SCHED_OTHER) is below them all by its scheduling class.
         let preempted = order.iter().any(|(_, low)| *low == l);
-        let real_time = l.process().is_none_or(|p| spec(p).real_time);
+        let real_time = processes::asks_real_time(l);
         assert_eq!(preempted, l != Loop::Plant && real_time, "{l:?}");
     }
 }

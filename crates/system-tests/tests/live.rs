@@ -117,18 +117,23 @@ fn join_after_the_death(addr: String) -> std::thread::JoinHandle<(u64, Seen)> {
     })
 }
 
+/// How late an event may reach a live client on an idle machine, ms.
+const EVENT_LATE_MS: f64 = 100.0;
+/// One host steal of the CPU the live view or the client is on, which no loop of the run sees, ms.
+const UNSEEN_STEAL_MS: f64 = 150.0;
+
 /// The events came as they happened, and the client that joined at `joined` got those before it.
 fn assert_events_live_and_for_late_clients(seen: &Seen, late: &Seen, joined: u64, rep: &RunReport) {
     let logs = &seen.messages["/supervisor/events"];
-    // Each event as it happens, not held: the estimator's death within 100 ms of its time, plus the
-    // time the machine itself paused in the run (every stall it measured: an event is said once no
-    // loop can still say one from before it, so a stall of any loop holds it that long), plus one
-    // host steal of up to 150 ms of the CPU the live view or this client is on, which no loop sees.
+    // Each event as it happens, not held: the estimator's death within EVENT_LATE_MS of its time,
+    // plus the time the machine itself paused in the run (every stall it measured: an event is said
+    // once no loop can still say one from before it, so a stall of any loop holds it that long), plus
+    // UNSEEN_STEAL_MS.
     let (i, (died, _)) = (logs.iter().enumerate())
         .find(|(_, (_, v))| v["name"] == "supervisor/child-exited")
         .unwrap();
     let late_by_ms = seen.events_came[i].saturating_sub(*died) as f64 / 1e6;
-    let bound_ms = 250.0 + rep.stalls.total_ms + rep.stalls.injected_ms;
+    let bound_ms = EVENT_LATE_MS + UNSEEN_STEAL_MS + rep.stalls.total_ms + rep.stalls.injected_ms;
     eprintln!(
         "the estimator's death reached the live client {late_by_ms:.1} ms after it happened \
          (bound {bound_ms:.1} ms: 100 ms, one 150 ms steal and the run's stalls)"

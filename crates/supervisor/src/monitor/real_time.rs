@@ -11,9 +11,10 @@
 //! a fault of either: so it is counted against neither, however much of a window it takes (a host
 //! that took 52 % of the control CPU for a second had the monitor, judged against wall-clock time
 //! then, stop a nominal run). Under `pause` a stall trips no deadline, by design; this is what still
-//! notices a plant or a monitor slowed to a crawl, which no stall alone betrays. Below `safety.real_time_warning` a warning
-//! (once, re-armed when it recovers); below `safety.real_time_stop` a safe stop. Fixed-size and
-//! allocation-free (the monitor calls it every tick); the clock is an argument.
+//! notices a plant or a monitor slowed to a crawl, which no stall alone betrays. Below
+//! `safety.real_time_warning` a warning (once, re-armed when it recovers); below
+//! `safety.real_time_stop` a safe stop. Fixed-size and allocation-free (the monitor calls it every
+//! tick); the clock is an argument.
 
 use robot_config::Config;
 use robot_config::units::ms_to_ns;

@@ -253,10 +253,7 @@ fn realtime(f: &Finished) -> RealtimeReport {
         },
     });
     // A process that never asks for SCHED_FIFO (the bridge) does not make a run "NOT real-time".
-    let asks = |l: Loop| {
-        l.process()
-            .is_none_or(|p| robot_config::processes::spec(p).real_time)
-    };
+    let asks = robot_config::processes::asks_real_time;
     RealtimeReport {
         real_time: (loops.iter()).all(|(l, p)| !asks(l) || (p.sched_fifo && p.memory_locked)),
         loops,

@@ -63,20 +63,11 @@ fn probe(cpu: usize, seconds: u64) -> Result<Probe> {
     }
 }
 
-/// Each CPU's steal, ns, as /proc/stat counts it (USER_HZ ticks).
-fn steal_ns() -> Result<Vec<(usize, u64)>> {
-    let stat = std::fs::read_to_string("/proc/stat").context("reading /proc/stat")?;
-    let tick_ns = 1_000_000_000 / rt::sys::clock_ticks_per_s().max(1);
-    Ok(stat
-        .lines()
-        .filter_map(|l| {
-            let rest = l.strip_prefix("cpu")?;
-            let mut f = rest.split_whitespace();
-            let cpu = f.next()?.parse().ok()?;
-            let steal: u64 = f.nth(7)?.parse().ok()?;
-            Some((cpu, steal * tick_ns))
-        })
-        .collect())
+/// Each CPU's steal since boot, ns, in CPU order: the stall classifier's own reading of /proc/stat.
+fn steal_ns() -> Result<Vec<u64>> {
+    let stats =
+        <procfs::KernelStats as procfs::CurrentSI>::current().context("reading /proc/stat")?;
+    Ok(supervisor::monitor::stall::steal_per_cpu(&stats))
 }
 
 /// `stack-bench pauses --duration S`: every CPU probed at once; a table of gaps per CPU.
@@ -93,7 +84,7 @@ pub fn run(seconds: u64) -> Result<()> {
     drop(bar);
     let after = steal_ns()?;
     let stolen = |cpu: usize| {
-        let of = |v: &[(usize, u64)]| v.iter().find(|(c, _)| *c == cpu).map_or(0, |(_, s)| *s);
+        let of = |v: &[u64]| v.get(cpu).copied().unwrap_or(0);
         of(&after).saturating_sub(of(&before))
     };
     let mut header = vec!["CPU".to_string(), "busy s".into()];
