@@ -515,6 +515,11 @@ pub struct Realtime {
     /// Default 0: an idle CPU polls instead of halting, so a timer wake-up does not pay its way
     /// back from a halted vCPU.
     pub cpu_dma_latency_us: i32,
+    /// Shield the control CPU for the run's life (needs root and a cgroup v1 cpuset hierarchy;
+    /// without them, one warning): every other task that may move is moved off it, every IRQ that
+    /// may be steered is steered off it, and both are restored at the end, or after a crash by the
+    /// next run. `--no-shield` turns it off too. Default true.
+    pub shield: bool,
     /// SCHED_FIFO priority of the plant loop. Default 80.
     pub plant_priority: u8,
     /// SCHED_FIFO priority of the controller loop. Default 79.
@@ -619,6 +624,7 @@ impl Default for Realtime {
         Realtime {
             enabled: true,
             cpu_dma_latency_us: 0,
+            shield: true,
             plant_priority: 80,
             controller_priority: 79,
             monitor_priority: 70,

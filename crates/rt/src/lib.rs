@@ -9,6 +9,7 @@
 //! - [`child`]: the command line, config loading, shutdown flag and heartbeat of a child process;
 //! - [`task`]: the one child skeleton (open, stand by, loop, step, finish) every child runs;
 //! - [`termination`]: a child's SIGTERM and who sent it (a stop from outside waits for the supervisor's);
+//! - [`shield`]: the CPU shield of a run (other tasks and IRQs off the control CPU), and its restore;
 //! - [`steal`]: the steal injector, a SCHED_FIFO 99 busy loop pinned to one CPU (a stolen vCPU);
 //! - [`cli`]: the config arguments and usage error every binary shares.
 
@@ -38,6 +39,7 @@ pub mod ipc;
 pub mod log;
 pub mod priority;
 pub mod schedule;
+pub mod shield;
 pub mod steal;
 #[allow(unsafe_code)] // the workspace denies it; this module's blocks each carry a SAFETY line
 pub mod sys;

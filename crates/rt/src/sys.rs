@@ -171,6 +171,30 @@ pub fn affinity() -> Vec<usize> {
     })
 }
 
+/// The CPUs task `tid` (a thread id) may run on, ascending; None when it is gone.
+pub fn task_affinity(tid: i32) -> Option<Vec<usize>> {
+    let pid = rustix::process::Pid::from_raw(tid)?;
+    let set = rustix::thread::sched_getaffinity(Some(pid)).ok()?;
+    Some(
+        (0..rustix::thread::CpuSet::MAX_CPU)
+            .filter(|c| set.is_set(*c))
+            .collect(),
+    )
+}
+
+/// Pins task `tid` (a thread id) to `cpus` (numbers past the kernel's set size are ignored).
+pub fn set_task_affinity(tid: i32, cpus: &[usize]) -> std::io::Result<()> {
+    let pid = rustix::process::Pid::from_raw(tid).ok_or(std::io::ErrorKind::InvalidInput)?;
+    let mut set = rustix::thread::CpuSet::new();
+    for c in cpus
+        .iter()
+        .filter(|c| **c < rustix::thread::CpuSet::MAX_CPU)
+    {
+        set.set(*c);
+    }
+    Ok(rustix::thread::sched_setaffinity(Some(pid), &set)?)
+}
+
 /// Sends `sig` to process `pid` (a negative pid: to its process group; signal 0: only checks);
 /// whether it was delivered.
 pub fn kill(pid: i32, sig: i32) -> bool {
@@ -332,6 +356,20 @@ pub fn mkdir_at(
         Ok(()) | Err(rustix::io::Errno::EXIST) => Ok(()),
         Err(e) => Err(e.into()),
     }
+}
+
+/// Opens (creating, mode 0600) the lock file at `path` for [`try_lock_exclusive`]: never follows a
+/// symlink at its last component, never blocks on a FIFO put there.
+pub fn open_lock_file(path: &std::path::Path) -> std::io::Result<std::fs::File> {
+    use std::os::unix::fs::OpenOptionsExt as _;
+    std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .mode(0o600)
+        .custom_flags(O_NOFOLLOW | O_NONBLOCK)
+        .open(path)
 }
 
 /// Tries to take an exclusive `flock` of the open file `fd` without waiting: Ok(true) taken (held

@@ -82,6 +82,10 @@ struct RunArgs {
     /// Do not ask for SCHED_FIFO or mlockall.
     #[arg(long)]
     no_rt: bool,
+    /// Do not shield the control CPU (as `realtime.shield = false`): other tasks and IRQs stay
+    /// free to run there.
+    #[arg(long)]
+    no_shield: bool,
     /// Keep the run's shared memory in the system's /dev/shm, as without root (by default a root
     /// supervisor gives the stack a private tmpfs there, in a mount namespace nobody else sees).
     #[arg(long)]
@@ -300,7 +304,13 @@ fn check_run(a: RunArgs) -> Result<Checked, ExitCode> {
     use robot_config::trust::Expect;
     use rt::cli::trusted_or_refused;
     use supervisor::launch::launcher::{Binaries, binary_dir, check_binaries};
+    // A shield left up by a run that died goes first: until then this process may be confined off
+    // the control CPU, and the loops' placement below would see one CPU.
+    if let Some(said) = rt::shield::restore_stale() {
+        rt::say!("supervisor: {said}");
+    }
     let mut cfg = a.params.load(a.duration)?;
+    cfg.realtime.shield &= !a.no_shield;
     for f in &a.inject {
         parse_fault(f, &mut cfg).map_err(usage_error)?;
     }

@@ -143,6 +143,8 @@ impl std::fmt::Display for RunError {
 /// Runs the stack; the report says how it ended (exit code 0 or 3).
 pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, RunError> {
     let stealers = spawn_stealers(&opts).map_err(RunError::Refused)?;
+    // Held to the end of the run (restored after the report is written, or on an early return).
+    let (_shield, shield) = crate::launch::shield::raise(&opts.cfg, opts.realtime());
     let stack = start_stack(&opts.start_options(), &interrupted)?;
     // Room for the report's own files, whatever the recording does to the disk.
     let reserve = match opts.report.reserve(REPORT_RESERVE_BYTES) {
@@ -153,7 +155,7 @@ pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, 
         }
     };
     let armed = arm(&opts, stack, stealers, interrupted).map_err(RunError::internal)?;
-    finish(&opts, armed, reserve)
+    finish(&opts, armed, reserve, shield)
 }
 
 /// What [`ReportDir::reserve`](crate::output::dir::ReportDir::reserve) holds for the report: its
@@ -308,6 +310,7 @@ fn finish(
     opts: &RunOptions,
     a: Armed,
     reserve: Option<crate::output::dir::Reserve>,
+    shield: rt::shield::ShieldReport,
 ) -> Result<RunReport, RunError> {
     let Armed {
         mut mon,
@@ -364,6 +367,7 @@ fn finish(
         armed_ns,
         stopped_ns,
         cpu_dma_latency_us: dma.as_ref().map(|(_, us)| *us),
+        shield,
         supervisor_rt,
         run_id,
         recording,

@@ -595,6 +595,7 @@ fn a_closed_stdout_and_stderr_never_panic_and_never_lose_the_report() {
         .process_group(0)
         .args([
             "run",
+            "--no-shield",
             "--duration",
             "2",
             "--prefix",

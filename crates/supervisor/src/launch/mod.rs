@@ -6,6 +6,7 @@ pub mod children;
 pub mod isolate;
 pub mod launcher;
 pub(crate) mod run_dir;
+pub mod shield;
 mod watchdog;
 
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -56,15 +56,8 @@ impl PrefixLock {
         use std::os::unix::fs::MetadataExt as _;
         let path = root.join(format!("prefix.{prefix}.lock"));
         for _ in 0..8 {
-            let file = std::fs::OpenOptions::new()
-                .read(true)
-                .write(true)
-                .create(true)
-                .truncate(false)
-                .mode(0o600)
-                .custom_flags(rt::sys::O_NOFOLLOW | rt::sys::O_NONBLOCK)
-                .open(&path)
-                .map_err(io("opening the prefix lock", &path))?;
+            let file =
+                rt::sys::open_lock_file(&path).map_err(io("opening the prefix lock", &path))?;
             let md = file.metadata().map_err(io("reading", &path))?;
             if !md.is_file() || md.uid() != rt::sys::euid() {
                 return Err(io("using the prefix lock", &path)(

@@ -44,6 +44,8 @@ pub(crate) struct Finished {
     pub(crate) armed_ns: u64,
     pub(crate) stopped_ns: u64,
     pub(crate) cpu_dma_latency_us: Option<u32>,
+    /// What the run's CPU shield did.
+    pub(crate) shield: rt::shield::ShieldReport,
     pub(crate) supervisor_rt: rt::priority::RtStatus,
     pub(crate) run_id: String,
     pub(crate) recording: Option<RecordingReport>,
@@ -258,6 +260,7 @@ fn realtime(f: &Finished) -> RealtimeReport {
         real_time: (loops.iter()).all(|(l, p)| !asks(l) || (p.sched_fifo && p.memory_locked)),
         loops,
         cpu_dma_latency_us: f.cpu_dma_latency_us,
+        shield: f.shield.clone(),
     }
 }
 

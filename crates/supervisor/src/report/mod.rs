@@ -44,6 +44,10 @@ pub struct RealtimeReport {
     /// not held, by configuration or for want of privilege).
     #[serde(default)]
     pub cpu_dma_latency_us: Option<u32>,
+    /// What the CPU shield did (`realtime.shield`): the CPUs shielded, the tasks and IRQs moved off
+    /// them and those that could not move, or why there was none.
+    #[serde(default)]
+    pub shield: rt::shield::ShieldReport,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -366,6 +370,7 @@ impl RunReport {
                 None => "cpu_dma_latency not held".to_string(),
             }
         );
+        s += &format!("{}\n", self.realtime.shield.line());
         let header = [
             "metric (us)",
             "count",

@@ -148,7 +148,7 @@ impl Run {
         env: &[(&str, &str)],
         report: Option<&Path>,
     ) -> Run {
-        Self::start_via(scratch(prefix), wrapper, prefix, args, env, report)
+        Self::start_via(scratch(prefix), wrapper, prefix, args, env, report, false)
     }
 
     fn start_in(
@@ -158,7 +158,14 @@ impl Run {
         env: &[(&str, &str)],
         report: Option<&Path>,
     ) -> Run {
-        Self::start_via(dir, &[], prefix, args, env, report)
+        Self::start_via(dir, &[], prefix, args, env, report, false)
+    }
+
+    /// [`Run::start`] with the CPU shield as configured (on by default as root). Every other start
+    /// passes `--no-shield`: the shield moves every task of the machine, so only a test binary of its
+    /// own (tests/shield.rs, which cargo runs alone) may raise it.
+    pub fn start_shielded(prefix: &str, args: &[&str]) -> Run {
+        Self::start_via(scratch(prefix), &[], prefix, args, &[], None, true)
     }
 
     fn start_via(
@@ -168,8 +175,10 @@ impl Run {
         args: &[&str],
         env: &[(&str, &str)],
         report: Option<&Path>,
+        shielded: bool,
     ) -> Run {
         let report = report.map_or_else(|| dir.join("report"), Path::to_path_buf);
+        let shield: &[&str] = if shielded { &[] } else { &["--no-shield"] };
         let mut cmd = match wrapper.split_first() {
             Some((w, rest)) => {
                 let mut c = Command::new(w);
@@ -185,6 +194,7 @@ impl Run {
             .args(["--prefix", prefix])
             .arg("--report-dir")
             .arg(report)
+            .args(shield)
             .args(args)
             .stdin(Stdio::null())
             .stdout(std::fs::File::create(dir.join("stdout.txt")).unwrap())

@@ -177,11 +177,16 @@ fn stack_run(
     prefix: &str,
     duration: u64,
     dir: &Path,
-    how: (Preset, Recording),
+    (preset, recording, shield): (Preset, Recording, bool),
 ) -> Result<StackRun> {
+    let how = (preset, recording);
     std::fs::create_dir_all(dir)?;
     let log = dir.with_extension("stderr");
-    let mut sup = supervisor_command(prefix, duration, dir, how, &log)?.spawn()?;
+    let mut sup = supervisor_command(prefix, duration, dir, how, &log)?;
+    if !shield {
+        sup.arg("--no-shield");
+    }
+    let mut sup = sup.spawn()?;
     let start = Instant::now();
     std::thread::sleep(Duration::from_secs(3));
     if how.1 == Recording::Live {
@@ -205,6 +210,8 @@ fn stack_run(
 #[derive(Default)]
 struct Limits {
     cyclictest: Option<Histogram<u64>>,
+    /// cyclictest inside a CPU shield of its own (`rt::shield`), as the shielded stack runs.
+    cyclictest_shielded: Option<Histogram<u64>>,
     ping_same: Option<Percentiles>,
     ping_cross: Option<Percentiles>,
     /// Where ipc-ping wrote its .hgrm files.
@@ -283,6 +290,13 @@ fn print_percentiles(
             p,
         ));
     }
+    let shielded = limits.cyclictest_shielded.as_ref().map(Percentiles::of);
+    if let Some(p) = &shielded {
+        rows.push(pct_row(
+            &format!("limit: cyclictest, shielded ({period_us} us, FIFO 80)"),
+            p,
+        ));
+    }
     if let Some(p) = &limits.ping_same {
         rows.push(pct_row("limit: ipc-ping, one CPU", p));
     }
@@ -293,7 +307,7 @@ fn print_percentiles(
         serde_json::from_value(run.report["metrics"].clone()).unwrap_or_default();
     rows.extend(metrics.iter().map(|(name, p)| pct_row(name, p)));
     rt::out!("{}", rt::table::render(header, rows));
-    (metrics, cyc)
+    (metrics, shielded.or(cyc))
 }
 
 /// Each stack metric over its limit.
@@ -308,12 +322,25 @@ fn print_ratios(
     let same = limits.ping_same.as_ref();
     let compute = metrics.get("controller_compute");
     let sum = |f: fn(&Percentiles) -> u64| same.zip(compute).map(|(a, b)| f(a) + f(b));
-    let rows: [RatioRow; 3] = [
+    let bare = limits.cyclictest.as_ref().map(Percentiles::of);
+    let bare = bare
+        .as_ref()
+        .filter(|_| limits.cyclictest_shielded.is_some());
+    let rows: [RatioRow; 4] = [
         (
-            "plant_wake_latency / cyclictest",
+            match bare {
+                Some(_) => "plant_wake_latency / cyclictest shielded",
+                None => "plant_wake_latency / cyclictest",
+            },
             metrics.get("plant_wake_latency"),
             cyc.map(|c| c.p50_ns),
             cyc.map(|c| c.p99_ns),
+        ),
+        (
+            "plant_wake_latency / cyclictest unshielded",
+            metrics.get("plant_wake_latency").filter(|_| bare.is_some()),
+            bare.map(|c| c.p50_ns),
+            bare.map(|c| c.p99_ns),
         ),
         (
             "controller_reaction / ipc-ping one CPU",
@@ -339,6 +366,9 @@ fn print_ratios(
 
 /// A safe stop or a restart during the measurement (it is then not nominal), and the host stalls.
 fn print_events_and_stalls(run: &StackRun) {
+    let shield: rt::shield::ShieldReport =
+        serde_json::from_value(run.report["realtime"]["shield"].clone()).unwrap_or_default();
+    rt::outln!("the stack's run: {}", shield.line());
     if !run.report["safe_stop"].is_null() {
         let s = &run.report["safe_stop"];
         rt::outln!(
@@ -474,7 +504,12 @@ fn plot(out: &Path, half: &str, label: &str, limits: &Limits, run_dir: &Path) ->
 }
 
 /// The limit rows, measured now: cyclictest on the plant's CPU, ipc-ping on it and across.
-fn measure_limits(duration: u64, period_us: u32, cfg: &Config, dir: &Path) -> Result<Limits> {
+fn measure_limits(
+    duration: u64,
+    period_us: u32,
+    (cfg, shield): (&Config, bool),
+    dir: &Path,
+) -> Result<Limits> {
     let allowed = rt::priority::allowed_cpus();
     let plan = cfg
         .realtime
@@ -483,6 +518,10 @@ fn measure_limits(duration: u64, period_us: u32, cfg: &Config, dir: &Path) -> Re
         Some(cyclictest(duration, period_us, plan[Loop::Plant])?)
     } else {
         None
+    };
+    let cyclictest_shielded = match (shield && have("cyclictest"), plan[Loop::Plant]) {
+        (true, Some(cpu)) => shielded_cyclictest(duration, period_us, cpu)?,
+        _ => None,
     };
     let (mut same, mut cross, mut dirs) = (None, None, [None, None]);
     if let (Some(fast), Some(slow)) = (plan[Loop::Plant], plan[Loop::Estimator]) {
@@ -497,10 +536,31 @@ fn measure_limits(duration: u64, period_us: u32, cfg: &Config, dir: &Path) -> Re
     }
     Ok(Limits {
         cyclictest,
+        cyclictest_shielded,
         ping_same: same,
         ping_cross: cross,
         ping_dirs: dirs,
     })
+}
+
+/// cyclictest on `cpu` inside a CPU shield of this process's own (None, said, when it cannot be
+/// raised: no root, no cpuset hierarchy).
+fn shielded_cyclictest(
+    duration: u64,
+    period_us: u32,
+    cpu: usize,
+) -> Result<Option<Histogram<u64>>> {
+    match rt::shield::raise(&[cpu]) {
+        Ok(shield) => {
+            let h = cyclictest(duration, period_us, Some(cpu));
+            drop(shield);
+            Ok(Some(h?))
+        }
+        Err(why) => {
+            rt::say!("stack-bench: no shielded cyclictest row: {why}");
+            Ok(None)
+        }
+    }
 }
 
 pub(crate) fn latency(
@@ -508,6 +568,7 @@ pub(crate) fn latency(
     out: &Path,
     only: Option<&str>,
     (preset, recording, stack_only): (&Preset, Recording, bool),
+    shield: bool,
 ) -> Result<()> {
     std::fs::create_dir_all(out)?;
     let cfg = Config::preset(*preset);
@@ -543,12 +604,13 @@ pub(crate) fn latency(
         }
         let half = if stressed { "stress" } else { "idle" };
         let label = format!(
-            "{}, preset {preset}, {duration} s",
+            "{}, preset {preset}, {duration} s, shield {}",
             if stressed {
                 "with stress-ng --cpu 2"
             } else {
                 "idle"
-            }
+            },
+            if shield { "on" } else { "off" }
         );
         let dir = out.join(half);
         bar.say(format!(
@@ -556,7 +618,7 @@ pub(crate) fn latency(
         ));
         let limits = match stack_only {
             true => Ok(Limits::default()),
-            false => measure_limits(duration, period_us, &cfg, &dir),
+            false => measure_limits(duration, period_us, (&cfg, shield), &dir),
         };
         done += steps - 1;
         bar.set(done);
@@ -567,7 +629,7 @@ pub(crate) fn latency(
                 &format!("bench{}", std::process::id() % 100000),
                 duration,
                 &run_dir,
-                (*preset, recording),
+                (*preset, recording, shield),
             )?;
             Ok((limits, run, run_dir))
         });

@@ -71,6 +71,11 @@ enum Cmd {
         /// Measure the stack alone: no cyclictest and ipc-ping limits (for cost comparisons).
         #[arg(long)]
         stack_only: bool,
+        /// No CPU shield: the stack runs with `--no-shield`, and cyclictest only unshielded (by
+        /// default, as root, the stack shields its control CPU, and cyclictest is measured both
+        /// outside and inside a shield of the same CPU).
+        #[arg(long)]
+        no_shield: bool,
     },
     /// The nominal scenario, run after run (each `--run-length` s, a fresh launch), for `--duration` s:
     /// safe stops, estimator restarts by cause, warnings and host stalls by kind.
@@ -296,11 +301,13 @@ fn main() -> Result<()> {
             preset,
             recording,
             stack_only,
+            no_shield,
         } => latency::latency(
             duration,
             &out,
             only.as_deref(),
             (&preset, recording, stack_only),
+            !no_shield,
         ),
         Cmd::Faults {
             count,

@@ -85,6 +85,8 @@ pub fn generate(
                 t0.elapsed().as_secs_f64()
             );
         }
+        // It stands for the hypervisor, which no CPU shield confines: out of any cpuset first.
+        rt::shield::cpuset::leave_any_set();
         rt::steal::steal_once(cpu, ms * 1_000_000).map_err(anyhow::Error::msg)?;
         done.steals += 1;
         done.total_ms += ms;

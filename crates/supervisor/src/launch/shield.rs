@@ -1,0 +1,45 @@
+//! The run's CPU shield (`realtime.shield`, `rt::shield`): raised before the first child starts,
+//! over the CPUs of the loops that share the control CPU, and held to the run's end.
+
+use robot_config::Config;
+use rt::shield::{Shield, ShieldReport};
+
+/// Shields the control CPU for a real-time run that asks for it: the guard (None: no shield), and
+/// what the report says of it. A refusal (no root, no cpuset hierarchy, another run's shield) is
+/// said once, as for SCHED_FIFO, and the run goes on unshielded.
+pub fn raise(cfg: &Config, realtime: bool) -> (Option<Shield>, ShieldReport) {
+    if !realtime {
+        return (None, ShieldReport::off("not a real-time run"));
+    }
+    if !cfg.realtime.shield {
+        return (
+            None,
+            ShieldReport::off("turned off: realtime.shield = false or --no-shield"),
+        );
+    }
+    let mut cpus: Vec<usize> = (ipc_types::Loop::ALL.iter())
+        .filter(|l| robot_config::processes::on_control_cpu(**l))
+        .filter_map(|l| cfg.realtime.cpu(*l))
+        .collect();
+    cpus.sort_unstable();
+    cpus.dedup();
+    if cpus.is_empty() {
+        return (
+            None,
+            ShieldReport::off("the control loops are not pinned to a CPU"),
+        );
+    }
+    match rt::shield::raise(&cpus) {
+        Ok(s) => {
+            let report = s.report.clone();
+            (Some(s), report)
+        }
+        Err(why) => {
+            rt::warn!(
+                "supervisor: warning: the control CPU is not shielded ({why}); other tasks and IRQs \
+                 may run there"
+            );
+            (None, ShieldReport::off(why))
+        }
+    }
+}
