@@ -100,14 +100,28 @@ pub(crate) enum Recording {
     Live,
 }
 
+/// How the measured stack runs.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct StackHow {
+    pub preset: Preset,
+    pub recording: Recording,
+    /// Its CPU shield (`--no-shield` when false), and cyclictest's inside one.
+    pub shield: bool,
+    /// `--scene-hz` (None: the supervisor's default for the preset's rate).
+    pub scene_hz: Option<u32>,
+}
+
 /// `supervisor run` of the measured stack, its stderr to `log`.
 fn supervisor_command(
     prefix: &str,
     duration: u64,
     dir: &Path,
-    (preset, recording): (Preset, Recording),
+    how: StackHow,
     log: &Path,
 ) -> Result<Command> {
+    let StackHow {
+        preset, recording, ..
+    } = how;
     let mut sup = Command::new(bin_dir().join("supervisor"));
     sup.args([
         "run",
@@ -130,6 +144,12 @@ fn supervisor_command(
         Recording::Live => {
             sup.args(["--live", "127.0.0.1:0"]);
         }
+    }
+    if !how.shield {
+        sup.arg("--no-shield");
+    }
+    if let Some(hz) = how.scene_hz {
+        sup.args(["--scene-hz", &hz.to_string()]);
     }
     Ok(sup)
 }
@@ -173,23 +193,13 @@ fn sample_until_exit(
     Ok((st, usage_map))
 }
 
-fn stack_run(
-    prefix: &str,
-    duration: u64,
-    dir: &Path,
-    (preset, recording, shield): (Preset, Recording, bool),
-) -> Result<StackRun> {
-    let how = (preset, recording);
+fn stack_run(prefix: &str, duration: u64, dir: &Path, how: StackHow) -> Result<StackRun> {
     std::fs::create_dir_all(dir)?;
     let log = dir.with_extension("stderr");
-    let mut sup = supervisor_command(prefix, duration, dir, how, &log)?;
-    if !shield {
-        sup.arg("--no-shield");
-    }
-    let mut sup = sup.spawn()?;
+    let mut sup = supervisor_command(prefix, duration, dir, how, &log)?.spawn()?;
     let start = Instant::now();
     std::thread::sleep(Duration::from_secs(3));
-    if how.1 == Recording::Live {
+    if how.recording == Recording::Live {
         crate::live_client::drain(&std::fs::read_to_string(&log).unwrap_or_default())?;
     }
     let mut pids = processes_of(prefix);
@@ -567,9 +577,10 @@ pub(crate) fn latency(
     duration: u64,
     out: &Path,
     only: Option<&str>,
-    (preset, recording, stack_only): (&Preset, Recording, bool),
-    shield: bool,
+    how: StackHow,
+    stack_only: bool,
 ) -> Result<()> {
+    let (preset, shield) = (&how.preset, how.shield);
     std::fs::create_dir_all(out)?;
     let cfg = Config::preset(*preset);
     let period_us = cfg.timing.period_us;
@@ -629,7 +640,7 @@ pub(crate) fn latency(
                 &format!("bench{}", std::process::id() % 100000),
                 duration,
                 &run_dir,
-                (*preset, recording, shield),
+                how,
             )?;
             Ok((limits, run, run_dir))
         });

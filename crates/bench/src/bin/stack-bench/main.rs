@@ -76,6 +76,10 @@ enum Cmd {
         /// outside and inside a shield of the same CPU).
         #[arg(long)]
         no_shield: bool,
+        /// The stack's `--scene-hz` (the robot in 3D in the recording and the live view; 0: none).
+        /// Default: the supervisor's for the preset's rate.
+        #[arg(long)]
+        scene_hz: Option<u32>,
     },
     /// The nominal scenario, run after run (each `--run-length` s, a fresh launch), for `--duration` s:
     /// safe stops, estimator restarts by cause, warnings and host stalls by kind.
@@ -302,12 +306,18 @@ fn main() -> Result<()> {
             recording,
             stack_only,
             no_shield,
+            scene_hz,
         } => latency::latency(
             duration,
             &out,
             only.as_deref(),
-            (&preset, recording, stack_only),
-            !no_shield,
+            latency::StackHow {
+                preset,
+                recording,
+                shield: !no_shield,
+                scene_hz,
+            },
+            stack_only,
         ),
         Cmd::Faults {
             count,
