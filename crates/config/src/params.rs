@@ -584,6 +584,17 @@ impl Realtime {
         };
         *c = cpu;
     }
+    /// The CPUs the loops that share the control CPU (`processes::on_control_cpu`: the plant, the
+    /// controller, the monitor) are pinned to, ascending, without repeats (empty: none pinned).
+    pub fn control_cpus(&self) -> Vec<usize> {
+        let mut cpus: Vec<usize> = (Loop::ALL.into_iter())
+            .filter(|l| crate::processes::on_control_cpu(*l))
+            .filter_map(|l| self.cpu(l))
+            .collect();
+        cpus.sort_unstable();
+        cpus.dedup();
+        cpus
+    }
     /// The config field of a loop's setting `what` (`priority`, `cpu`): `realtime.plant_cpu`.
     pub fn field(l: Loop, what: &str) -> String {
         format!("realtime.{}_{what}", l.name())

@@ -83,3 +83,17 @@ fn pinned_loops_stay_and_auto_placement_off_pins_only_them() {
         [Some(2), None, None, None, None]
     );
 }
+
+#[test]
+fn the_control_cpus_are_those_of_the_plant_the_controller_and_the_monitor() {
+    let r = Realtime {
+        plant_cpu: Some(3),
+        controller_cpu: Some(3),
+        monitor_cpu: Some(1),
+        estimator_cpu: Some(0),
+        bridge_cpu: Some(2),
+        ..Realtime::default()
+    };
+    assert_eq!(r.control_cpus(), vec![1, 3]);
+    assert_eq!(Realtime::default().control_cpus(), Vec::<usize>::new());
+}

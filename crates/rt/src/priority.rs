@@ -164,8 +164,14 @@ mod tests {
     }
 }
 
+/// A CPU list as the kernel reads one ("0,1,5": `cpuset.cpus`, `smp_affinity_list`, `--cpus`).
+pub fn cpu_list_text(cpus: &[usize]) -> String {
+    let v: Vec<String> = cpus.iter().map(usize::to_string).collect();
+    v.join(",")
+}
+
 /// A kernel CPU list ("0-2,5", as in /sys/devices/system/cpu/isolated), ascending; what does not
-/// parse is left out.
+/// parse is left out. [`cpu_list_text`] writes one back.
 pub fn parse_cpu_list(text: &str) -> Vec<usize> {
     let mut cpus = Vec::new();
     for part in text.trim().split(',').filter(|p| !p.is_empty()) {
@@ -192,6 +198,12 @@ pub fn isolated_cpus() -> Vec<usize> {
 #[cfg(test)]
 mod cpu_list_tests {
     use super::parse_cpu_list;
+
+    #[test]
+    fn a_cpu_list_written_reads_back() {
+        assert_eq!(super::cpu_list_text(&[0, 1, 5]), "0,1,5");
+        assert_eq!(parse_cpu_list(&super::cpu_list_text(&[3, 7])), vec![3, 7]);
+    }
 
     #[test]
     fn a_kernel_cpu_list_is_read_as_the_kernel_writes_it() {

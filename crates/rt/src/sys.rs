@@ -150,8 +150,8 @@ pub fn lock_all_memory() -> std::io::Result<()> {
     )?)
 }
 
-/// Pins the calling thread to `cpus` (numbers past the kernel's set size are ignored).
-pub fn set_affinity(cpus: &[usize]) -> std::io::Result<()> {
+/// The kernel's CPU set of `cpus` (numbers past its size are ignored).
+fn cpu_set(cpus: &[usize]) -> rustix::thread::CpuSet {
     let mut set = rustix::thread::CpuSet::new();
     for c in cpus
         .iter()
@@ -159,40 +159,40 @@ pub fn set_affinity(cpus: &[usize]) -> std::io::Result<()> {
     {
         set.set(*c);
     }
-    Ok(rustix::thread::sched_setaffinity(None, &set)?)
+    set
+}
+
+/// The CPUs of a kernel CPU set, ascending.
+fn cpus_in(set: &rustix::thread::CpuSet) -> Vec<usize> {
+    (0..rustix::thread::CpuSet::MAX_CPU)
+        .filter(|c| set.is_set(*c))
+        .collect()
+}
+
+/// Pins the calling thread to `cpus` (numbers past the kernel's set size are ignored).
+pub fn set_affinity(cpus: &[usize]) -> std::io::Result<()> {
+    Ok(rustix::thread::sched_setaffinity(None, &cpu_set(cpus))?)
 }
 
 /// The CPUs the calling thread may run on, ascending.
 pub fn affinity() -> Vec<usize> {
-    rustix::thread::sched_getaffinity(None).map_or(Vec::new(), |set| {
-        (0..rustix::thread::CpuSet::MAX_CPU)
-            .filter(|c| set.is_set(*c))
-            .collect()
-    })
+    rustix::thread::sched_getaffinity(None).map_or(Vec::new(), |set| cpus_in(&set))
 }
 
 /// The CPUs task `tid` (a thread id) may run on, ascending; None when it is gone.
 pub fn task_affinity(tid: i32) -> Option<Vec<usize>> {
     let pid = rustix::process::Pid::from_raw(tid)?;
     let set = rustix::thread::sched_getaffinity(Some(pid)).ok()?;
-    Some(
-        (0..rustix::thread::CpuSet::MAX_CPU)
-            .filter(|c| set.is_set(*c))
-            .collect(),
-    )
+    Some(cpus_in(&set))
 }
 
 /// Pins task `tid` (a thread id) to `cpus` (numbers past the kernel's set size are ignored).
 pub fn set_task_affinity(tid: i32, cpus: &[usize]) -> std::io::Result<()> {
     let pid = rustix::process::Pid::from_raw(tid).ok_or(std::io::ErrorKind::InvalidInput)?;
-    let mut set = rustix::thread::CpuSet::new();
-    for c in cpus
-        .iter()
-        .filter(|c| **c < rustix::thread::CpuSet::MAX_CPU)
-    {
-        set.set(*c);
-    }
-    Ok(rustix::thread::sched_setaffinity(Some(pid), &set)?)
+    Ok(rustix::thread::sched_setaffinity(
+        Some(pid),
+        &cpu_set(cpus),
+    )?)
 }
 
 /// Sends `sig` to process `pid` (a negative pid: to its process group; signal 0: only checks);

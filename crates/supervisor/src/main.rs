@@ -296,16 +296,12 @@ struct Checked {
     live: Option<(std::net::SocketAddr, u32, usize, PathBuf)>,
 }
 
-/// Everything of a run that can be checked, checked before any process starts (the error: exit 2),
-/// while the supervisor has one thread: the config and its faults, the loops' CPUs, the prefix, the
-/// binaries (who could have written them), the report directory, the descriptors a run needs; and
-/// the values that strain a check, said.
-fn check_run(a: RunArgs) -> Result<Checked, ExitCode> {
+/// The run's config: loaded, its faults and `--zenoh` applied, validated, its loops placed, and the
+/// Zenoh file it names held to the config's rule. A CPU shield left up by a run that died is
+/// restored first: until then this process may be confined off the control CPU, and the placement
+/// would see one CPU.
+fn run_config(a: &RunArgs) -> Result<Config, ExitCode> {
     use robot_config::trust::Expect;
-    use rt::cli::trusted_or_refused;
-    use supervisor::launch::launcher::{Binaries, binary_dir, check_binaries};
-    // A shield left up by a run that died goes first: until then this process may be confined off
-    // the control CPU, and the loops' placement below would see one CPU.
     if let Some(said) = rt::shield::restore_stale() {
         rt::say!("supervisor: {said}");
     }
@@ -327,7 +323,7 @@ fn check_run(a: RunArgs) -> Result<Checked, ExitCode> {
     // The bridge reads the user's Zenoh file as root next to the robot: held to the config's rule.
     if let Some(z) = cfg.fleet.zenoh_config.clone().filter(|_| cfg.fleet.enabled) {
         let foreign = a.params.allow_foreign;
-        let z = trusted_or_refused("fleet.zenoh_config", &z, Expect::File, foreign)?;
+        let z = rt::cli::trusted_or_refused("fleet.zenoh_config", &z, Expect::File, foreign)?;
         if !std::fs::symlink_metadata(&z).is_ok_and(|m| m.is_file()) {
             let shown = z.display();
             return Err(usage_error(format!(
@@ -336,6 +332,18 @@ fn check_run(a: RunArgs) -> Result<Checked, ExitCode> {
         }
         cfg.fleet.zenoh_config = Some(z);
     }
+    Ok(cfg)
+}
+
+/// Everything of a run that can be checked, checked before any process starts (the error: exit 2),
+/// while the supervisor has one thread: the config and its faults, the loops' CPUs, the prefix, the
+/// binaries (who could have written them), the report directory, the descriptors a run needs; and
+/// the values that strain a check, said.
+fn check_run(a: RunArgs) -> Result<Checked, ExitCode> {
+    use robot_config::trust::Expect;
+    use rt::cli::trusted_or_refused;
+    use supervisor::launch::launcher::{Binaries, binary_dir, check_binaries};
+    let cfg = run_config(&a)?;
     let prefix = RunPrefix::new(
         &a.prefix
             .unwrap_or_else(|| format!("rs{}", std::process::id())),

@@ -468,12 +468,9 @@ pub fn housekeeping(cfg: &Config, no_rt: bool) -> (Vec<usize>, bool) {
 /// CPU's loops, when one is left; else every allowed CPU.
 fn housekeeping_cpus(cfg: &Config) -> Vec<usize> {
     let allowed = rt::priority::allowed_cpus();
-    let busy: Vec<Option<usize>> = (Loop::ALL.into_iter())
-        .filter(|l| robot_config::processes::on_control_cpu(*l))
-        .map(|l| cfg.realtime.cpu(l))
-        .collect();
+    let busy = cfg.realtime.control_cpus();
     let spare: Vec<usize> = (allowed.iter().copied())
-        .filter(|c| !busy.contains(&Some(*c)))
+        .filter(|c| !busy.contains(c))
         .collect();
     if spare.is_empty() { allowed } else { spare }
 }

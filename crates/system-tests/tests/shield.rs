@@ -11,9 +11,8 @@ use std::time::Duration;
 
 use common::*;
 
-/// Every task's CPUs (`Cpus_allowed_list`), by thread id and start time (a later task of a reused id
-/// is another task).
-fn task_affinities() -> BTreeMap<(i32, u64), String> {
+/// Every task's CPUs, by thread id and start time (a later task of a reused id is another task).
+fn task_affinities() -> BTreeMap<(i32, u64), Vec<usize>> {
     let mut out = BTreeMap::new();
     for p in std::fs::read_dir("/proc").unwrap().flatten() {
         let Ok(tasks) = std::fs::read_dir(p.path().join("task")) else {
@@ -24,12 +23,8 @@ fn task_affinities() -> BTreeMap<(i32, u64), String> {
                 continue;
             };
             let start = rt::shield::cpuset::start_ticks(tid);
-            let status = std::fs::read_to_string(t.path().join("status")).unwrap_or_default();
-            let cpus = status
-                .lines()
-                .find_map(|l| l.strip_prefix("Cpus_allowed_list:"));
-            if let (Some(start), Some(cpus)) = (start, cpus) {
-                out.insert((tid, start), cpus.trim().to_string());
+            if let (Some(start), Some(cpus)) = (start, rt::sys::task_affinity(tid)) {
+                out.insert((tid, start), cpus);
             }
         }
     }
@@ -48,13 +43,13 @@ fn irq_affinities() -> BTreeMap<String, Vec<usize>> {
 
 /// The tasks alive before and now whose CPUs differ, and the IRQs whose CPUs differ.
 fn changed_since(
-    tasks: &BTreeMap<(i32, u64), String>,
+    tasks: &BTreeMap<(i32, u64), Vec<usize>>,
     irqs: &BTreeMap<String, Vec<usize>>,
 ) -> Vec<String> {
     let now = task_affinities();
     let mut diff: Vec<String> = (tasks.iter())
         .filter_map(|(k, was)| now.get(k).filter(|c| *c != was).map(|c| (k, was, c)))
-        .map(|(k, was, c)| format!("task {} was {was}, is {c}", k.0))
+        .map(|(k, was, c)| format!("task {} was {was:?}, is {c:?}", k.0))
         .collect();
     for (n, c) in irq_affinities() {
         if irqs.get(&n).is_some_and(|was| *was != c) {
@@ -68,14 +63,6 @@ fn changed_since(
 fn system_set() -> std::path::PathBuf {
     let root = rt::shield::cpuset::v1_root().expect("a cgroup v1 cpuset hierarchy");
     root.join(rt::shield::cpuset::SYSTEM_SET)
-}
-
-fn cpus_of_process(pid: i32) -> Vec<usize> {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
-    let l = status
-        .lines()
-        .find_map(|l| l.strip_prefix("Cpus_allowed_list:"));
-    rt::priority::parse_cpu_list(l.unwrap())
 }
 
 #[test]
@@ -108,7 +95,7 @@ fn the_shield_holds_for_the_run_and_after_a_sigkill_the_next_run_restores_every_
     let prefix = unique_prefix("shieldk");
     let mut run = Run::start_shielded(&prefix, &["--duration", "60"]);
     wait_status_lines(&run, 1, Duration::from_secs(30));
-    let plant = cpus_of_process(child_pid(&prefix, "plant-proc"));
+    let plant = rt::sys::task_affinity(child_pid(&prefix, "plant-proc")).unwrap();
     let own = rt::sys::affinity();
     assert!(system_set().exists());
     assert_eq!(plant.len(), 1, "the plant's CPUs: {plant:?}");

@@ -65,8 +65,7 @@ pub fn create_system_set(root: &Path, cpus: &[usize]) -> Result<PathBuf, String>
     let dir = root.join(SYSTEM_SET);
     std::fs::create_dir(&dir).map_err(|e| format!("creating {}: {e}", dir.display()))?;
     let mems = std::fs::read_to_string(root.join("cpuset.mems")).unwrap_or_else(|_| "0".into());
-    let list: Vec<String> = cpus.iter().map(usize::to_string).collect();
-    let set = write(&dir, "cpuset.cpus", &list.join(","))
+    let set = write(&dir, "cpuset.cpus", &crate::priority::cpu_list_text(cpus))
         .and_then(|()| write(&dir, "cpuset.mems", mems.trim()));
     set.map_err(|e| format!("setting up {}: {e}", dir.display()))?;
     Ok(dir)
@@ -88,18 +87,23 @@ pub fn movable(root: &Path) -> Vec<MovedTask> {
         .collect()
 }
 
-/// Moves each task into the set at `dir`: how many moved, and how many the kernel refused (per-CPU
-/// kernel threads; a task gone meanwhile counts as neither).
-pub fn move_into(dir: &Path, tasks: &[MovedTask]) -> (usize, usize) {
-    let (mut moved, mut refused) = (0, 0);
-    for t in tasks {
-        match write(dir, "tasks", &t.tid.to_string()) {
-            Ok(()) => moved += 1,
-            Err(e) if e.raw_os_error() == Some(libc::ESRCH) => {}
-            Err(_) => refused += 1,
-        }
+/// What became of a task asked to move.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Move {
+    Moved,
+    /// The kernel would not (a kernel thread bound to a CPU or marked unmovable).
+    Refused,
+    /// It ended meanwhile.
+    Gone,
+}
+
+/// Moves task `tid` into the set at `dir`.
+pub fn move_into(dir: &Path, tid: i32) -> Move {
+    match write(dir, "tasks", &tid.to_string()) {
+        Ok(()) => Move::Moved,
+        Err(e) if e.raw_os_error() == Some(libc::ESRCH) => Move::Gone,
+        Err(_) => Move::Refused,
     }
-    (moved, refused)
 }
 
 /// Moves every task of the set at `dir` back to the root set and removes the set (a few passes: a

@@ -27,8 +27,8 @@ pub fn cpus_of(n: u32) -> Option<Vec<usize>> {
 
 /// Sets the CPUs of IRQ `n`.
 pub fn set(n: u32, cpus: &[usize]) -> std::io::Result<()> {
-    let list: Vec<String> = cpus.iter().map(usize::to_string).collect();
-    std::fs::write(format!("{PROC_IRQ}/{n}/smp_affinity_list"), list.join(","))
+    let list = crate::priority::cpu_list_text(cpus);
+    std::fs::write(format!("{PROC_IRQ}/{n}/smp_affinity_list"), list)
 }
 
 /// The default mask of new IRQs, as the kernel writes it.

@@ -49,11 +49,7 @@ impl ShieldReport {
             None => format!(
                 "CPU {} shielded ({} tasks and {} IRQs moved off; {} kernel threads and {} IRQs \
                  the kernel would not move)",
-                self.cpus
-                    .iter()
-                    .map(usize::to_string)
-                    .collect::<Vec<_>>()
-                    .join(","),
+                crate::priority::cpu_list_text(&self.cpus),
                 self.tasks_moved,
                 self.irqs_steered,
                 self.tasks_left,
@@ -106,7 +102,7 @@ pub fn raise(cpus: &[usize]) -> Result<Shield, String> {
             ..ShieldReport::default()
         },
     };
-    record::write(&shield.dir, &shield.record).map_err(|e| format!("writing its record: {e}"))?;
+    shield.save()?;
     let set = cpuset::create_system_set(&root, &rest)?;
     shield.move_tasks(&root, &set)?;
     shield.steer_irqs(cpus, &rest);
@@ -114,6 +110,11 @@ pub fn raise(cpus: &[usize]) -> Result<Shield, String> {
 }
 
 impl Shield {
+    /// Writes the record as it is now, before the change it tells of.
+    fn save(&self) -> Result<(), String> {
+        record::write(&self.dir, &self.record).map_err(|e| format!("writing its record: {e}"))
+    }
+
     /// Moves the movable tasks of the root set into `set`, a few passes (tasks fork meanwhile), each
     /// written to the record before it moves.
     fn move_tasks(&mut self, root: &Path, set: &Path) -> Result<(), String> {
@@ -127,14 +128,13 @@ impl Shield {
                     .any(|r| r.tid == t.tid && r.start_ticks == t.start_ticks)
             });
             self.record.tasks.extend(new.cloned().collect::<Vec<_>>());
-            record::write(&self.dir, &self.record)
-                .map_err(|e| format!("writing its record: {e}"))?;
+            self.save()?;
             let before = self.report.tasks_moved;
             for t in &batch {
-                let (moved, no) = cpuset::move_into(set, std::slice::from_ref(t));
-                self.report.tasks_moved += moved;
-                if no > 0 {
-                    refused.push(t.tid);
+                match cpuset::move_into(set, t.tid) {
+                    cpuset::Move::Moved => self.report.tasks_moved += 1,
+                    cpuset::Move::Refused => refused.push(t.tid),
+                    cpuset::Move::Gone => {}
                 }
             }
             if self.report.tasks_moved == before {
@@ -175,17 +175,17 @@ impl Drop for Shield {
 
 /// What a restore did.
 #[derive(Debug, Default)]
-pub struct Restored {
-    pub tasks_back: usize,
-    pub affinities_reset: usize,
-    pub irqs_reset: usize,
-    pub error: Option<String>,
+struct Restored {
+    tasks_back: usize,
+    affinities_reset: usize,
+    irqs_reset: usize,
+    error: Option<String>,
 }
 
 /// Puts the machine back as `rec` says: the system set's tasks back in the root set and the set
 /// removed, each recorded task still alive given its CPUs again (when the kernel did not), each IRQ
 /// and the default mask as they were; then the record goes.
-pub fn restore(root: Option<&Path>, dir: &Path, rec: &Record) -> Restored {
+fn restore(root: Option<&Path>, dir: &Path, rec: &Record) -> Restored {
     let mut r = Restored::default();
     if let Some(root) = root {
         let set = root.join(cpuset::SYSTEM_SET);

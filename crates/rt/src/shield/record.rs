@@ -9,6 +9,8 @@ use std::os::unix::fs::{
 };
 use std::path::{Path, PathBuf};
 
+use crate::priority::cpu_list_text as list;
+
 /// Where the record and its lock live: `/run` is root's alone, so no other user made this name.
 pub const STATE_DIR: &str = "/run/robot-stack";
 const LOCK: &str = "shield.lock";
@@ -34,11 +36,6 @@ pub struct Record {
     /// `/proc/irq/default_smp_affinity` before (its hex mask, as the kernel wrote it).
     pub default_irq_mask: Option<String>,
     pub tasks: Vec<MovedTask>,
-}
-
-fn list(cpus: &[usize]) -> String {
-    let v: Vec<String> = cpus.iter().map(usize::to_string).collect();
-    v.join(",")
 }
 
 impl Record {

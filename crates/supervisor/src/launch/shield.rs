@@ -17,12 +17,7 @@ pub fn raise(cfg: &Config, realtime: bool) -> (Option<Shield>, ShieldReport) {
             ShieldReport::off("turned off: realtime.shield = false or --no-shield"),
         );
     }
-    let mut cpus: Vec<usize> = (ipc_types::Loop::ALL.iter())
-        .filter(|l| robot_config::processes::on_control_cpu(**l))
-        .filter_map(|l| cfg.realtime.cpu(*l))
-        .collect();
-    cpus.sort_unstable();
-    cpus.dedup();
+    let cpus = cfg.realtime.control_cpus();
     if cpus.is_empty() {
         return (
             None,

@@ -573,6 +573,31 @@ fn shielded_cyclictest(
     }
 }
 
+/// `stress-ng --cpu 2`, for longer than the loaded half's four measurements, given 2 s to start.
+fn start_stress(duration: u64) -> Result<Child> {
+    let child = Command::new("stress-ng")
+        .args(["--cpu", "2", "--timeout", &format!("{}", 4 * duration + 60)])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()?;
+    std::thread::sleep(Duration::from_secs(2));
+    Ok(child)
+}
+
+/// The title of one half's tables and plot.
+fn half_label(stressed: bool, how: StackHow, duration: u64) -> String {
+    format!(
+        "{}, preset {}, {duration} s, shield {}",
+        if stressed {
+            "with stress-ng --cpu 2"
+        } else {
+            "idle"
+        },
+        how.preset,
+        if how.shield { "on" } else { "off" }
+    )
+}
+
 pub(crate) fn latency(
     duration: u64,
     out: &Path,
@@ -580,9 +605,9 @@ pub(crate) fn latency(
     how: StackHow,
     stack_only: bool,
 ) -> Result<()> {
-    let (preset, shield) = (&how.preset, how.shield);
+    let shield = how.shield;
     std::fs::create_dir_all(out)?;
-    let cfg = Config::preset(*preset);
+    let cfg = Config::preset(how.preset);
     let period_us = cfg.timing.period_us;
     if !have("cyclictest") {
         rt::say!("stack-bench: cyclictest not found (apt-get install rt-tests); no cyclictest row");
@@ -602,27 +627,12 @@ pub(crate) fn latency(
             );
             continue;
         }
-        let mut stress: Option<Child> = None;
-        if stressed {
-            stress = Some(
-                Command::new("stress-ng")
-                    .args(["--cpu", "2", "--timeout", &format!("{}", 4 * duration + 60)])
-                    .stdout(Stdio::null())
-                    .stderr(Stdio::null())
-                    .spawn()?,
-            );
-            std::thread::sleep(Duration::from_secs(2));
-        }
+        let stress: Option<Child> = match stressed {
+            true => Some(start_stress(duration)?),
+            false => None,
+        };
         let half = if stressed { "stress" } else { "idle" };
-        let label = format!(
-            "{}, preset {preset}, {duration} s, shield {}",
-            if stressed {
-                "with stress-ng --cpu 2"
-            } else {
-                "idle"
-            },
-            if shield { "on" } else { "off" }
-        );
+        let label = half_label(stressed, how, duration);
         let dir = out.join(half);
         bar.say(format!(
             "{half}: the limits (cyclictest, ipc-ping), {duration} s each"
@@ -660,6 +670,28 @@ pub(crate) fn latency(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_half_is_titled_by_its_load_preset_length_and_shield() {
+        let how = StackHow {
+            preset: Preset::Paper10k,
+            recording: Recording::On,
+            shield: false,
+            scene_hz: None,
+        };
+        assert_eq!(
+            half_label(true, how, 20),
+            "with stress-ng --cpu 2, preset paper-10k, 20 s, shield off"
+        );
+        let how = StackHow {
+            shield: true,
+            ..how
+        };
+        assert_eq!(
+            half_label(false, how, 5),
+            "idle, preset paper-10k, 5 s, shield on"
+        );
+    }
 
     #[test]
     fn cpu_is_ticks_over_time_and_rss_is_in_mb() {

@@ -314,8 +314,7 @@ fn spawn_live(
     let mut cmd = std::process::Command::new(&opts.exe);
     cmd.arg("--prefix").arg(opts.prefix.as_str());
     if !cpus.is_empty() {
-        let list: Vec<String> = cpus.iter().map(usize::to_string).collect();
-        cmd.arg("--cpus").arg(list.join(","));
+        cmd.arg("--cpus").arg(rt::priority::cpu_list_text(cpus));
     }
     if fifo {
         cmd.arg("--fifo");
