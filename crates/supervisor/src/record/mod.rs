@@ -232,7 +232,7 @@ impl Protos {
             data: schema.to_string().into_bytes(),
             message_encoding: "json",
         };
-        let status = schemars::schema_for!(report_format::StatusMessage).to_value();
+        let status = inline_json_schema::<report_format::StatusMessage>();
         std::array::from_fn(|i| match Process::ALL.get(i).filter(|_| i < DATA) {
             Some(Process::Plant) => proto(&self.state),
             Some(Process::Controller) => proto(&self.command),
@@ -256,6 +256,17 @@ fn foxglove_schema<T: foxglove::Encode>() -> ChannelSchema {
         data: s.data.into_owned(),
         message_encoding: "protobuf",
     }
+}
+
+/// `T`'s JSON Schema with every subschema written out in place. Foxglove's JSON-schema reader
+/// (Lichtblick's `parseJsonSchema`) follows no `$ref`: a field given by one, such as the status's
+/// `limits`, fails the whole channel there ("Unsupported type undefined for limits").
+fn inline_json_schema<T: schemars::JsonSchema>() -> Value {
+    schemars::generate::SchemaSettings::draft2020_12()
+        .with(|s| s.inline_subschemas = true)
+        .into_generator()
+        .into_root_schema_for::<T>()
+        .to_value()
 }
 
 /// Each channel's schema (see [`Protos::schemas`]).
@@ -812,6 +823,10 @@ mod tests {
         );
         assert_eq!(log.name, "foxglove.Log");
         assert_eq!(log.message_encoding, "json");
+        for s in [status, log] {
+            let v: Value = serde_json::from_slice(&s.data).unwrap();
+            foxglove_reads_json_schema(&v, &s.name);
+        }
         for (s, name) in [
             (scene, "foxglove.SceneUpdate"),
             (tf, "foxglove.FrameTransform"),
@@ -819,6 +834,36 @@ mod tests {
             assert_eq!(s.name, name);
             assert_eq!((s.encoding, s.message_encoding), ("protobuf", "protobuf"));
             assert!(Decoder::new(&s.name, s.encoding, &s.data).is_ok());
+        }
+    }
+
+    /// What Foxglove's JSON-schema reader (Lichtblick's `parseJsonSchema`) takes: an object whose
+    /// every field has one `type` (an object's own fields so too, an array's items one `type`), or
+    /// a `oneOf` of numeric consts (an enum); no `$ref`, which it does not follow.
+    fn foxglove_reads_json_schema(schema: &Value, at: &str) {
+        assert_eq!(schema["type"], "object", "{at}: {schema}");
+        let Some(fields) = schema["properties"].as_object() else {
+            return;
+        };
+        for (name, field) in fields {
+            let at = format!("{at}.{name}");
+            assert!(field.get("$ref").is_none(), "{at} is a $ref: {field}");
+            if let Some(alternatives) = field["oneOf"].as_array() {
+                assert!(alternatives.iter().all(|a| a["const"].is_number()), "{at}");
+                continue;
+            }
+            match field["type"].as_str() {
+                Some("object") => foxglove_reads_json_schema(field, &at),
+                Some("array") => {
+                    let item = &field["items"];
+                    assert!(item["type"].is_string(), "{at}[]: {item}");
+                    if item["type"] == "object" {
+                        foxglove_reads_json_schema(item, &format!("{at}[]"));
+                    }
+                }
+                Some(_) => {}
+                None => panic!("{at} has no single type: {field}"),
+            }
         }
     }
 
