@@ -305,6 +305,19 @@ fn events_are_written_as_they_happen_to_stderr_events_jsonl_and_the_recording() 
     let ticks = streak["plant_ticks"].as_u64().unwrap();
     // Stopped 8 ms at 1 kHz: about 8 stale ticks; fewer than the 20 that trip.
     assert!((3..20).contains(&ticks), "{streak}");
+    // Its end is the plant's simulated time, which keeps to the armed time (both start at arming)
+    // but for the stalls the plant pauses through (this run's own, as measured); 0.1 s more for the
+    // monitor's reading and the periods the overrun policy skips.
+    let stalled_s: f64 = (events.iter())
+        .filter(|e| e["kind"] == "stall")
+        .map(|e| e["length_ms"].as_f64().unwrap() / 1e3)
+        .sum();
+    let ended = streak["sim_time_s"].as_f64().unwrap();
+    let read = streak["at_s"].as_f64().unwrap();
+    assert!(
+        ended > 0.0 && (read - ended).abs() <= 0.1 + stalled_s,
+        "{streak}"
+    );
     assert!(first("restart") < stop, "{kinds:?}");
     // The shutdown is the last phase event (a stall may still be classified after it).
     let shutdown = events.iter().rposition(|e| e["kind"] == "phase").unwrap();

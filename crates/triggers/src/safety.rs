@@ -132,8 +132,9 @@ pub enum Notice {
     TdeErrorWarning { axis: usize, value: f64, level: f64 },
     /// The adaptive gain W on `axis` rose above its warning `level`.
     AdaptiveGainWarning { axis: usize, value: f64, level: f64 },
-    /// The plant ran `ticks` ticks in a row on a stale command, then got a fresh one.
-    MissedCommandStreak { ticks: u32 },
+    /// The plant ran `ticks` ticks in a row on a stale command, then got a fresh one at its
+    /// simulated time `ended_sim_s`, s (the state that says so; the monitor may read it later).
+    MissedCommandStreak { ticks: u32, ended_sim_s: f64 },
     /// Motor `motor` (0 = motor 1) has been at its torque limit for `ticks` plant ticks
     /// (`safety.saturation_warning_ms` or more): the drive cannot give what the controller asks.
     DriveSaturated { motor: usize, ticks: u32 },
@@ -224,6 +225,7 @@ impl SafetyMonitor {
         if s.miss_streak < self.miss_streak && self.miss_streak >= self.notice_streak {
             self.notice(Notice::MissedCommandStreak {
                 ticks: self.miss_streak,
+                ended_sim_s: s.t,
             });
         }
         self.miss_streak = s.miss_streak;
@@ -500,13 +502,17 @@ mod tests {
         assert!(gain(m.take_notice()));
         assert_eq!(m.take_notice(), None);
         let mut s = PlantState::new();
-        for streak in [1, 2, 0, 1, 2, 3, 4, 0, 0] {
+        for (tick, streak) in [1, 2, 0, 1, 2, 3, 4, 0, 0].into_iter().enumerate() {
             s.miss_streak = streak;
+            s.t = tick as f64 * 1e-3;
             assert!(m.on_state(&s).is_none());
         }
         assert_eq!(
             m.take_notice(),
-            Some(Notice::MissedCommandStreak { ticks: 4 })
+            Some(Notice::MissedCommandStreak {
+                ticks: 4,
+                ended_sim_s: 7e-3
+            })
         );
         assert_eq!(m.take_notice(), None);
         // A full queue counts what it cannot keep (the gain falls first: the last rise is over).

@@ -74,8 +74,8 @@ impl Event {
                     "warning": "adaptive_gain", "axis": axis, "value": value, "level": level,
                 })
             }
-            Event::Notice(Notice::MissedCommandStreak { ticks }) => {
-                serde_json::json!({"plant_ticks": ticks})
+            Event::Notice(Notice::MissedCommandStreak { ticks, ended_sim_s }) => {
+                serde_json::json!({"plant_ticks": ticks, "sim_time_s": ended_sim_s})
             }
             Event::Notice(Notice::DriveSaturated { motor, ticks }) => serde_json::json!({
                 "warning": "drive_saturated", "motor": motor + 1, "plant_ticks": ticks,
@@ -126,9 +126,10 @@ fn describe_notice(at_s: f64, n: &Notice) -> String {
             "warning at {at_s:.3} s: adaptive gain W on {} at {value:.3}, above {level:.3}",
             AXES[*axis]
         ),
-        Notice::MissedCommandStreak { ticks } => {
-            format!("the plant ran {ticks} ticks in a row on a stale command, until {at_s:.3} s")
-        }
+        Notice::MissedCommandStreak { ticks, ended_sim_s } => format!(
+            "the plant ran {ticks} ticks in a row on a stale command, until its simulated time \
+             {ended_sim_s:.3} s (read at {at_s:.3} s)"
+        ),
         Notice::DriveSaturated { motor, ticks } => format!(
             "warning at {at_s:.3} s: motor {} at its torque limit for {ticks} plant ticks: the \
              drive cannot give what the controller asks",
