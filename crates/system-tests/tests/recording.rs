@@ -251,6 +251,35 @@ fn assert_each_on_stderr(events: &[serde_json::Value], err: &str) {
 }
 
 /// The events of a run with two faults, in `events.jsonl`, on stderr and in the recording.
+/// The streak of stale commands that the controller's stop caused, the first one after that stop's
+/// event (a host that steals a CPU may cause a short one of its own earlier), told whole: its ticks
+/// and its end. Returns the stop event's index.
+fn assert_streak_after_stop(events: &[serde_json::Value], kinds: &[&str]) -> usize {
+    let stop = (events.iter())
+        .position(|e| e["kind"] == "fault" && e["signal"] == rt::sys::SIGSTOP)
+        .unwrap_or_else(|| panic!("no stop event: {kinds:?}"));
+    let streak = (events[stop..].iter())
+        .find(|e| e["kind"] == "missed-commands")
+        .unwrap_or_else(|| panic!("no stale commands after the stop: {kinds:?}"));
+    let ticks = streak["plant_ticks"].as_u64().unwrap();
+    // Stopped 8 ms at 1 kHz: about 8 stale ticks; fewer than the 20 that trip.
+    assert!((3..20).contains(&ticks), "{streak}");
+    // Its end is the plant's simulated time, which keeps to the armed time (both start at arming)
+    // but for the stalls the plant pauses through (this run's own, as measured); 0.1 s more for the
+    // monitor's reading and the periods the overrun policy skips.
+    let stalled_s: f64 = (events.iter())
+        .filter(|e| e["kind"] == "stall")
+        .map(|e| e["length_ms"].as_f64().unwrap() / 1e3)
+        .sum();
+    let ended = streak["sim_time_s"].as_f64().unwrap();
+    let read = streak["at_s"].as_f64().unwrap();
+    assert!(
+        ended > 0.0 && (read - ended).abs() <= 0.1 + stalled_s,
+        "{streak}"
+    );
+    stop
+}
+
 #[test]
 fn events_are_written_as_they_happen_to_stderr_events_jsonl_and_the_recording() {
     let _g = serial();
@@ -294,30 +323,7 @@ fn events_are_written_as_they_happen_to_stderr_events_jsonl_and_the_recording() 
     assert_eq!(died["signal"], 9);
     assert!(first("fault") < first("child-exited"));
     assert!(first("child-exited") <= first("restart"));
-    // The streak of stale commands the controller's stop caused is the first one after that stop's
-    // event (a host that steals a CPU may cause a short one of its own earlier).
-    let stop = (events.iter())
-        .position(|e| e["kind"] == "fault" && e["signal"] == rt::sys::SIGSTOP)
-        .unwrap_or_else(|| panic!("no stop event: {kinds:?}"));
-    let streak = (events[stop..].iter())
-        .find(|e| e["kind"] == "missed-commands")
-        .unwrap_or_else(|| panic!("no stale commands after the stop: {kinds:?}"));
-    let ticks = streak["plant_ticks"].as_u64().unwrap();
-    // Stopped 8 ms at 1 kHz: about 8 stale ticks; fewer than the 20 that trip.
-    assert!((3..20).contains(&ticks), "{streak}");
-    // Its end is the plant's simulated time, which keeps to the armed time (both start at arming)
-    // but for the stalls the plant pauses through (this run's own, as measured); 0.1 s more for the
-    // monitor's reading and the periods the overrun policy skips.
-    let stalled_s: f64 = (events.iter())
-        .filter(|e| e["kind"] == "stall")
-        .map(|e| e["length_ms"].as_f64().unwrap() / 1e3)
-        .sum();
-    let ended = streak["sim_time_s"].as_f64().unwrap();
-    let read = streak["at_s"].as_f64().unwrap();
-    assert!(
-        ended > 0.0 && (read - ended).abs() <= 0.1 + stalled_s,
-        "{streak}"
-    );
+    let stop = assert_streak_after_stop(&events, &kinds);
     assert!(first("restart") < stop, "{kinds:?}");
     // The shutdown is the last phase event (a stall may still be classified after it).
     let shutdown = events.iter().rposition(|e| e["kind"] == "phase").unwrap();
