@@ -94,18 +94,27 @@ impl SceneCheck {
         for (at, t, x) in &self.states {
             by_time.entry(*at).or_default().push((*t, *x));
         }
-        let mut times = Vec::new();
+        let mut times: Vec<f64> = Vec::new();
         let mut matched = 0;
         let mut without_transform = 0u64;
         for (at, points) in &self.frames {
             let a0 = points[2];
-            if let Some(states) = by_time.get(at) {
-                let (t, _) = (states.iter().find(|(_, x)| close(*x, a0)))
-                    .unwrap_or_else(|| panic!("frame at {at}: A0 {a0:?}, states {states:?}"));
-                times.push(*t);
-                matched += 1;
-            } else {
-                assert!(!seen_all, "a frame at {at} without its state");
+            // The monitor stamps the states it reads at once with one time, and a robot at rest has
+            // one A0 in all of them: the frame's state is the first of those that was due (1 / hz
+            // after the last frame's), as the scene picks it. A live client may not have it.
+            let due = times
+                .last()
+                .map_or(f64::NEG_INFINITY, |t| t + 1.0 / hz - 1e-9);
+            let states = by_time.get(at).map_or(&[][..], Vec::as_slice);
+            match states.iter().find(|(t, x)| close(*x, a0) && *t >= due) {
+                Some((t, _)) => {
+                    times.push(*t);
+                    matched += 1;
+                }
+                None => assert!(
+                    !seen_all,
+                    "frame at {at}: A0 {a0:?}, no state due after {due} s: {states:?}"
+                ),
             }
             let pose = (self.geometry)
                 .inverse(five_bar::V2::new(a0[0], a0[1]))
