@@ -341,10 +341,72 @@ fn a_run_that_safe_stops_replays_the_same_trip_at_the_same_tick_with_the_same_va
     }
 }
 
+/// The first tick in `from..until` at which the recorded controller was due a new profile but kept
+/// the old one more than 3 ticks longer than the estimator's period (10 ticks at 1 kHz): the
+/// estimator's CPU was taken from it, say. The lockstep picks each profile up at the next tick, so
+/// from there it computes what the recorded controller did not.
+fn first_late_profile(rec: &Recording, from: u64, until: u64) -> Option<u64> {
+    let toml = rec.config_toml.as_deref().expect("the recording's config");
+    let cfg = robot_config::Config::from_preset_and_toml(
+        robot_config::Preset::Default,
+        toml,
+        "config.toml",
+    )
+    .unwrap();
+    let every = u64::from(cfg.timing.estimator_decimation());
+    let mut kept: Option<(u64, u64)> = None;
+    for c in rec
+        .commands
+        .iter()
+        .filter(|c| (from..until).contains(&c.seq))
+    {
+        let Some(profile) = c.impedance_seq else {
+            continue;
+        };
+        match kept {
+            Some((p, since)) if p == profile && c.seq - since > every + 3 => {
+                return Some(since + every + 1);
+            }
+            Some((p, _)) if p == profile => {}
+            _ => kept = Some((profile, c.seq)),
+        }
+    }
+    None
+}
+
+/// The estimator stopped 0.3 s at 10.1 s (as when the hypervisor takes its CPU): the controller
+/// keeps its last profile through it, the plant misses no command, and a resim from 10 s, whose
+/// estimator is never late, may depart from the recording, but not before that late profile.
+#[test]
+fn a_resim_through_a_stopped_estimator_departs_only_after_the_profile_it_was_late_with() {
+    let _g = serial();
+    let args = ["--duration", "12", "--inject", "stop:estimator@10.1+0.3"];
+    let (dir, rep, _run) = recorded_run_and_report("resimlate", &args);
+    let (_, rec) = recording_of(&dir);
+    let late = first_late_profile(&rec, 10_000, 11_000).expect("a profile kept late");
+    assert!((10_100..10_130).contains(&late), "late from {late}");
+    let d = dir.to_str().unwrap();
+    let (code, out, err) = replay_cli(&[d, "--resim", "10", "--for", "1", "--json"]);
+    if code == Some(2) && lost(&rep) > 0 {
+        eprintln!(
+            "the recording lost {} messages: --resim refused",
+            lost(&rep)
+        );
+        return;
+    }
+    let r: serde_json::Value = serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {err}"));
+    let departs = r["departs"]["seq"].as_u64().unwrap_or(u64::MAX);
+    assert!(
+        departs >= late,
+        "departs at {departs}, before {late}: {out}"
+    );
+}
+
 /// `--resim 10` of a 12 s `default` run: the lockstep, started from the recorded state at 10 s with
 /// the controller and estimator replayed up to it, stays within 1e-6 m of the recording for a second
-/// (unless the recorded run missed a command there: the plant then held the last one, which the
-/// lockstep never does; it must not depart before that miss). A changed gain departs; --out writes
+/// (unless the recorded run missed a command there, or its controller picked a profile up late: the
+/// plant then held the last command, or the controller used the older profile, which the lockstep
+/// never does; it must not depart before that). A changed gain departs; --out writes
 /// the ticks side by side and refuses a directory that is there; a T past the end is refused.
 #[test]
 fn a_resim_from_10_s_stays_within_a_micrometre_for_a_second_and_a_changed_gain_departs() {
@@ -374,6 +436,10 @@ fn a_resim_from_10_s_stays_within_a_micrometre_for_a_second_and_a_changed_gain_d
             .map(|(_, s)| s.missed_commands)
     };
     let first_miss = (from..from + 1000).find(|s| misses(*s) > misses(from));
+    let first_miss = match (first_miss, first_late_profile(&rec, from, from + 1000)) {
+        (Some(m), Some(l)) => Some(m.min(l)),
+        (m, l) => m.or(l),
+    };
     assert!(
         (9.999..10.001).contains(&r["from_t"].as_f64().unwrap()),
         "{out}"
