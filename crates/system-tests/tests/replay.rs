@@ -346,13 +346,7 @@ fn a_run_that_safe_stops_replays_the_same_trip_at_the_same_tick_with_the_same_va
 /// estimator's CPU was taken from it, say. The lockstep picks each profile up at the next tick, so
 /// from there it computes what the recorded controller did not.
 fn first_late_profile(rec: &Recording, from: u64, until: u64) -> Option<u64> {
-    let toml = rec.config_toml.as_deref().expect("the recording's config");
-    let cfg = robot_config::Config::from_preset_and_toml(
-        robot_config::Preset::Default,
-        toml,
-        "config.toml",
-    )
-    .unwrap();
+    let cfg = replay::config_of(rec, "run.mcap", None).unwrap();
     let every = u64::from(cfg.timing.estimator_decimation());
     let mut kept: Option<(u64, u64)> = None;
     for c in rec
@@ -436,15 +430,13 @@ fn a_resim_from_10_s_stays_within_a_micrometre_for_a_second_and_a_changed_gain_d
             .map(|(_, s)| s.missed_commands)
     };
     let first_miss = (from..from + 1000).find(|s| misses(*s) > misses(from));
-    let first_miss = match (first_miss, first_late_profile(&rec, from, from + 1000)) {
-        (Some(m), Some(l)) => Some(m.min(l)),
-        (m, l) => m.or(l),
-    };
+    let late = first_late_profile(&rec, from, from + 1000);
+    let disturbed = first_miss.into_iter().chain(late).min();
     assert!(
         (9.999..10.001).contains(&r["from_t"].as_f64().unwrap()),
         "{out}"
     );
-    match first_miss {
+    match disturbed {
         None => {
             assert_eq!(code, Some(0), "{out}{err}");
             assert!(
@@ -457,7 +449,7 @@ fn a_resim_from_10_s_stays_within_a_micrometre_for_a_second_and_a_changed_gain_d
             let departs = r["departs"]["seq"].as_u64().unwrap_or(u64::MAX);
             assert!(
                 departs >= m,
-                "departs at {departs}, before the miss at {m}: {out}"
+                "departs at {departs}, before the miss or late profile at {m}: {out}"
             );
         }
     }
