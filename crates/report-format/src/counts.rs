@@ -24,4 +24,8 @@ pub struct Counts {
     pub estimator_lost_samples: u64,
     /// Messages refused for a protocol mismatch.
     pub version_mismatches: u64,
+    /// Notifications (READY=1, STATUS=, WATCHDOG=1, STOPPING=1) the service manager's socket
+    /// (`NOTIFY_SOCKET`) refused; the first is said on stderr.
+    #[serde(default)]
+    pub notify_failures: u64,
 }

@@ -255,7 +255,8 @@ pub fn set_parent_death_signal(sig: i32) -> std::io::Result<()> {
 }
 
 /// Makes the child that `cmd` starts die (SIGKILL) with the thread that starts it: set between fork
-/// and exec, and the child exits at once when its parent is already gone by then. A child cannot
+/// and exec, and the child exits at once when its parent is already gone by then. It holds no
+/// descriptor but 0, 1, 2 and those [`pass_fds`] (registered after this) gives it ([`cloexec_from_3`]). A child cannot
 /// outlive its supervisor, not even during start-up. It also ignores SIGINT from its first
 /// instruction on (the disposition survives exec): a terminal's Ctrl-C is the supervisor's.
 pub fn die_with_parent(cmd: &mut std::process::Command) {
@@ -266,6 +267,7 @@ pub fn die_with_parent(cmd: &mut std::process::Command) {
     // calls, libc's _exit and signal (rustix has neither).
     unsafe {
         cmd.pre_exec(move || {
+            cloexec_from_3();
             set_parent_process_death_signal(Some(Signal::KILL))?;
             if getppid() != Some(parent) {
                 libc::_exit(1);
@@ -274,6 +276,73 @@ pub fn die_with_parent(cmd: &mut std::process::Command) {
             Ok(())
         })
     };
+}
+
+/// Makes the child that `cmd` starts hold no descriptor but 0, 1 and 2 (and those [`pass_fds`],
+/// registered after this, gives it on purpose): see [`cloexec_from_3`].
+pub fn only_stdio_descriptors(cmd: &mut std::process::Command) {
+    use std::os::unix::process::CommandExt;
+    // SAFETY: after the fork only cloexec_from_3's async-signal-safe system calls.
+    unsafe {
+        cmd.pre_exec(|| {
+            cloexec_from_3();
+            Ok(())
+        })
+    };
+}
+
+/// Between fork and exec: every descriptor from 3 up (those this process inherited from its caller
+/// included: a `flock` on a lock file, a pipe) marked close-on-exec, by
+/// `close_range(3, ~0, CLOSE_RANGE_CLOEXEC)` (Linux 5.11), or on an older kernel by `fcntl` over the
+/// descriptor table. Marked, not closed: std's own close-on-exec pipe still reports a failed exec.
+/// Only async-signal-safe system calls.
+fn cloexec_from_3() {
+    const CLOSE_RANGE_CLOEXEC: libc::c_uint = 1 << 2;
+    // SAFETY: raw system calls on descriptor numbers; none is dereferenced or freed.
+    unsafe {
+        let r = libc::syscall(libc::SYS_close_range, 3u32, u32::MAX, CLOSE_RANGE_CLOEXEC);
+        if r != 0 {
+            let max = libc::sysconf(libc::_SC_OPEN_MAX).clamp(3, 1 << 20) as i32;
+            for fd in 3..max {
+                let flags = libc::fcntl(fd, libc::F_GETFD);
+                if flags >= 0 && flags & libc::FD_CLOEXEC == 0 {
+                    libc::fcntl(fd, libc::F_SETFD, flags | libc::FD_CLOEXEC);
+                }
+            }
+        }
+    }
+}
+
+/// The variables of the supervisor's environment that only it may use (systemd's notification
+/// socket and watchdog, socket activation): removed from every child's (see
+/// [`without_supervisor_env`]).
+pub const SUPERVISOR_ONLY_ENV: [&str; 6] = [
+    "NOTIFY_SOCKET",
+    "WATCHDOG_USEC",
+    "WATCHDOG_PID",
+    "LISTEN_FDS",
+    "LISTEN_PID",
+    "LISTEN_FDNAMES",
+];
+
+/// Removes [`SUPERVISOR_ONLY_ENV`] from the environment of the child `cmd` starts.
+pub fn without_supervisor_env(cmd: &mut std::process::Command) {
+    for v in SUPERVISOR_ONLY_ENV {
+        cmd.env_remove(v);
+    }
+}
+
+/// Blocks until the process of `pidfd` (from [`pidfd_open`]) has exited.
+pub fn wait_pidfd_exit(pidfd: std::os::fd::BorrowedFd) -> std::io::Result<()> {
+    use rustix::event::{PollFd, PollFlags};
+    loop {
+        let mut p = [PollFd::from_borrowed_fd(pidfd, PollFlags::IN)];
+        match rustix::event::poll(&mut p, None) {
+            Ok(n) if n > 0 => return Ok(()),
+            Ok(_) | Err(rustix::io::Errno::INTR) => continue,
+            Err(e) => return Err(e.into()),
+        }
+    }
 }
 
 /// 64 bits from the kernel's random number generator (the `getrandom` crate), for names nobody can

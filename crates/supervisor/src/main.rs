@@ -60,6 +60,31 @@ enum Command {
         #[arg(long)]
         bare: bool,
     },
+    /// The CPU shield of a real-time run as root (`realtime.shield`): whether one is up and whose
+    /// (`--status`), or undo one whose run is gone (`--restore`, idempotent; the unit's
+    /// `ExecStopPost=`). Exit codes: 0 done (or no shield up, or one held by a live run, with
+    /// `--status`); 1 `--status`: a shield whose run is gone is up; `--restore`: a live run holds
+    /// it, left alone; 2 no privilege (root only) or a state that cannot be read.
+    Shield(ShieldArgs),
+}
+
+/// `supervisor shield`'s arguments.
+#[derive(clap::Args)]
+#[command(arg_required_else_help = true)]
+struct ShieldArgs {
+    /// Say whether a shield is up, whose run it was (and whether that run is alive) and what it moved.
+    #[arg(long, conflicts_with_all = ["restore", "keep"])]
+    status: bool,
+    /// Undo a shield whose run is gone: every task and IRQ back where it was, its cpuset removed.
+    #[arg(long, conflicts_with = "keep")]
+    restore: bool,
+    /// The keeper of the shield of the supervisor PID (started by `run` itself): waits for that
+    /// supervisor's end and restores what it left up.
+    #[arg(long, value_name = "PID", hide = true, requires = "start")]
+    keep: Option<i32>,
+    /// The start time of the kept supervisor (field 22 of its /proc stat).
+    #[arg(long, value_name = "TICKS", hide = true)]
+    start: Option<u64>,
 }
 
 /// `supervisor run`'s arguments.
@@ -535,6 +560,57 @@ fn main() -> ExitCode {
         }
         Command::Run(a) => run_command(a),
         Command::Top { args } => forward("top", &args),
+        Command::Shield(a) => shield_command(a),
+    }
+}
+
+/// `supervisor shield`: its status, a restore, or the keeper of a run's shield.
+fn shield_command(a: ShieldArgs) -> ExitCode {
+    use rt::shield::RestoreRefused;
+    let refused = |e: RestoreRefused| match e {
+        RestoreRefused::Held(_) => {
+            rt::say!("supervisor: {e}");
+            ExitCode::from(1)
+        }
+        e => {
+            rt::error!("error: {e}");
+            ExitCode::from(2)
+        }
+    };
+    if let (Some(pid), Some(start)) = (a.keep, a.start) {
+        // Outside the run's group already; a terminal's signals are the run's business.
+        rt::sys::ignore_group_signals();
+        return match rt::shield::keeper::keep(pid, start) {
+            Ok(Some(said)) => {
+                rt::say!("supervisor: shield keeper: {said}");
+                ExitCode::SUCCESS
+            }
+            Ok(None) => ExitCode::SUCCESS,
+            Err(e) => refused(e),
+        };
+    }
+    if a.status {
+        return match rt::shield::status() {
+            Ok(st) => {
+                rt::out!("{}", st.text());
+                ExitCode::from(u8::from(st.stale()))
+            }
+            Err(e) => refused(e),
+        };
+    }
+    if !a.restore {
+        return usage_error("supervisor shield: --status or --restore");
+    }
+    match rt::shield::restore_if_stale(None) {
+        Ok(Some(said)) => {
+            rt::out!("{said}");
+            ExitCode::SUCCESS
+        }
+        Ok(None) => {
+            rt::out!("no CPU shield is up: nothing to restore");
+            ExitCode::SUCCESS
+        }
+        Err(e) => refused(e),
     }
 }
 

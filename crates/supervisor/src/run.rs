@@ -133,9 +133,10 @@ impl std::fmt::Display for RunError {
         match self {
             RunError::Refused(e) => write!(f, "{e}"),
             RunError::Internal(e) => write!(f, "{e}"),
-            RunError::InterruptedDuringStartup => {
-                f.write_str("interrupted during start-up: every process stopped, nothing ran")
-            }
+            RunError::InterruptedDuringStartup => f.write_str(
+                "interrupted during start-up: every process stopped, nothing ran (report.json \
+                 says never-armed)",
+            ),
         }
     }
 }
@@ -144,8 +145,16 @@ impl std::fmt::Display for RunError {
 pub fn run(opts: RunOptions, interrupted: Arc<AtomicBool>) -> Result<RunReport, RunError> {
     let stealers = spawn_stealers(&opts).map_err(RunError::Refused)?;
     // Held to the end of the run (restored after the report is written, or on an early return).
-    let (_shield, shield) = crate::launch::shield::raise(&opts.cfg, opts.realtime());
-    let stack = start_stack(&opts.start_options(), &interrupted)?;
+    let (_shield, shield) =
+        crate::launch::shield::raise(&opts.cfg, opts.realtime(), opts.prefix.as_str());
+    let stack = match start_stack(&opts.start_options(), &interrupted) {
+        Ok(s) => s,
+        Err(StartFailure::Interrupted) => {
+            crate::report::assemble::never_armed(&opts.report_options(), shield);
+            return Err(RunError::InterruptedDuringStartup);
+        }
+        Err(e) => return Err(e.into()),
+    };
     // Room for the report's own files, whatever the recording does to the disk.
     let reserve = match opts.report.reserve(REPORT_RESERVE_BYTES) {
         Ok(r) => Some(r),

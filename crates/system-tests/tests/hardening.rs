@@ -508,6 +508,35 @@ fn ctrl_c_during_start_up_exits_0_and_leaves_nothing() {
 }
 
 #[test]
+fn a_quit_during_start_up_exits_0_with_a_report_that_says_the_run_never_armed() {
+    let _g = serial();
+    let prefix = unique_prefix("quitstart");
+    // A plant that never gets ready: the QUIT at 0.15 s comes during the start-up for sure.
+    let bins = stand_in_bins(
+        &prefix,
+        &[(
+            "plant-proc",
+            "#!/bin/sh\nwhile :; do sleep 1; done\n".into(),
+        )],
+    );
+    let t0 = std::time::Instant::now();
+    let mut run = Run::start(&prefix, &["--bin-dir", bins.to_str().unwrap()]);
+    // At 0.15 s, or once the plant runs (the handlers are in place) if a stall made that later.
+    wait_child_pid(&prefix, "plant-proc", Duration::from_secs(10));
+    std::thread::sleep(Duration::from_millis(150).saturating_sub(t0.elapsed()));
+    run.signal(rt::sys::SIGQUIT);
+    run.expect_exit(0, Duration::from_secs(10));
+    let rep = run.report();
+    assert_eq!(rep.outcome, "never-armed", "{}", run.stderr());
+    assert_eq!(rep.exit_code, 0);
+    assert_eq!(rep.armed_duration_s, 0.0);
+    assert_eq!(rep.prefix, prefix);
+    assert!(rep.files.contains(&"report.json".to_string()));
+    assert!(run.report_dir().join("config.toml").is_file());
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
+
+#[test]
 fn an_estimator_that_dies_during_start_up_is_started_again() {
     let _g = serial();
     let prefix = unique_prefix("eststart");

@@ -59,16 +59,32 @@ pub fn write(dir: &Path, name: &str, value: &str) -> std::io::Result<()> {
     std::fs::write(dir.join(name), value)
 }
 
-/// Creates the system set under `root` with `cpus` and the root's memory nodes; Err when it exists
-/// (not this stack's: a record would have said so) or the kernel refuses.
-pub fn create_system_set(root: &Path, cpus: &[usize]) -> Result<PathBuf, String> {
+/// The inode of the set at `dir` (a directory, not a symlink), if it is there: tells the set a shield
+/// made from one of the same name made by someone else.
+pub fn inode(dir: &Path) -> Option<u64> {
+    use std::os::unix::fs::MetadataExt as _;
+    let md = std::fs::symlink_metadata(dir).ok()?;
+    md.is_dir().then(|| md.ino())
+}
+
+/// Creates the system set under `root` with `cpus` and the root's memory nodes: its path and inode;
+/// Err when a set of that name exists (someone's: a record of ours would have said so; never
+/// touched) or the kernel refuses.
+pub fn create_system_set(root: &Path, cpus: &[usize]) -> Result<(PathBuf, u64), String> {
     let dir = root.join(SYSTEM_SET);
-    std::fs::create_dir(&dir).map_err(|e| format!("creating {}: {e}", dir.display()))?;
+    std::fs::create_dir(&dir).map_err(|e| match e.kind() {
+        std::io::ErrorKind::AlreadyExists => format!(
+            "a cpuset {} exists that this stack did not make: left as it is",
+            dir.display()
+        ),
+        _ => format!("creating {}: {e}", dir.display()),
+    })?;
+    let ino = inode(&dir).ok_or_else(|| format!("{} is gone", dir.display()))?;
     let mems = std::fs::read_to_string(root.join("cpuset.mems")).unwrap_or_else(|_| "0".into());
     let set = write(&dir, "cpuset.cpus", &crate::priority::cpu_list_text(cpus))
         .and_then(|()| write(&dir, "cpuset.mems", mems.trim()));
     set.map_err(|e| format!("setting up {}: {e}", dir.display()))?;
-    Ok(dir)
+    Ok((dir, ino))
 }
 
 /// The tasks of the root set that this process would move now (all but its own), each with its CPUs

@@ -124,10 +124,8 @@ impl ChildLaunch {
         let shown = shown.join(" ");
         let mut c = Command::new(&self.exe[p]);
         // Only the supervisor speaks to a service manager (systemd's NotifyAccess=main).
-        c.env_remove("NOTIFY_SOCKET")
-            .env_remove("WATCHDOG_USEC")
-            .env_remove("WATCHDOG_PID")
-            .args(args)
+        rt::sys::without_supervisor_env(&mut c);
+        c.args(args)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::inherit());

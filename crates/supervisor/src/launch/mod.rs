@@ -275,6 +275,10 @@ pub struct TooFewDescriptors {
 fn prepare_run(opts: &StartOptions) -> Result<(RunDir, ChildLaunch), Refusal> {
     let root = rt::ipc::private_root()?;
     let prefix_lock = run_dir::PrefixLock::take(&root.path, opts.prefix)?;
+    let locks = run_dir::sweep_prefix_locks(&root.path);
+    if locks > 0 {
+        rt::debug!("supervisor: debug: removed {locks} prefix lock(s) of killed runs");
+    }
     let mut swept = run_dir::sweep(&root.path, opts.prefix)?;
     let mut roots = 0;
     for (path, _lock) in rt::ipc::stale_fallback_roots(&std::env::temp_dir()) {

@@ -86,6 +86,35 @@ impl Drop for PrefixLock {
     }
 }
 
+/// Removes the prefix locks in `root` that no run holds (of runs that were killed: a run removes its
+/// own at its end), each while holding it, so that a run taking it meanwhile sees the file gone and
+/// takes the new one ([`PrefixLock::take`]); how many went.
+pub(crate) fn sweep_prefix_locks(root: &Path) -> usize {
+    use std::os::fd::AsFd as _;
+    use std::os::unix::fs::MetadataExt as _;
+    let Ok(rd) = std::fs::read_dir(root) else {
+        return 0;
+    };
+    let mut removed = 0;
+    for e in rd.flatten() {
+        let name = e.file_name().to_string_lossy().to_string();
+        let is_lock = name.starts_with("prefix.") && name.ends_with(".lock");
+        if !is_lock || !e.file_type().is_ok_and(|t| t.is_file()) {
+            continue;
+        }
+        let path = e.path();
+        let Ok(file) = rt::sys::open_lock_file(&path) else {
+            continue;
+        };
+        let ours = file.metadata().is_ok_and(|m| m.uid() == rt::sys::euid());
+        if ours && rt::sys::try_lock_exclusive(file.as_fd()).unwrap_or(false) && is_at(&file, &path)
+        {
+            removed += std::fs::remove_file(&path).is_ok() as usize;
+        }
+    }
+    removed
+}
+
 /// Whether the open `file` is the one at `path` now (the same device and inode).
 fn is_at(file: &std::fs::File, path: &Path) -> bool {
     use std::os::unix::fs::MetadataExt as _;

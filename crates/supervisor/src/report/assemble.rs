@@ -159,6 +159,32 @@ fn draw_latency_png(opts: &ReportOptions, title: &str, sampled: bool) -> Result<
     Ok(true)
 }
 
+/// The report of a run stopped in order during its start-up (INT, TERM, HUP, QUIT, USR1 or USR2
+/// before arming): every process stopped, nothing ran; report.json is written beside config.toml, and
+/// says `never-armed`.
+pub(crate) fn never_armed(opts: &ReportOptions, shield: rt::shield::ShieldReport) -> RunReport {
+    // config.toml was written before the first child started.
+    let files = vec!["report.json".to_string(), "config.toml".to_string()];
+    let report = RunReport {
+        metadata: opts.metadata.clone(),
+        prefix: opts.prefix.to_string(),
+        preset: opts.cfg.preset.to_string(),
+        requested_duration_s: opts.duration_s,
+        outcome: "never-armed".to_string(),
+        exit_code: 0,
+        realtime: super::RealtimeReport {
+            shield,
+            ..super::RealtimeReport::default()
+        },
+        files,
+        ..RunReport::default()
+    };
+    if let Err(e) = report.write_json(opts.report) {
+        rt::error!("error: {e}");
+    }
+    report
+}
+
 /// The report of a finished run, from the monitor's records: the one place the report's types are
 /// made.
 pub(crate) fn assemble(
@@ -214,7 +240,10 @@ pub(crate) fn assemble(
         timing: timing(opts, f, armed_duration_s),
         metrics: percentiles(&obs.total),
         stalls: StallSummary::of(stalls),
-        counts: obs.counts,
+        counts: report_format::counts::Counts {
+            notify_failures: super::service::failures(),
+            ..obs.counts
+        },
         control: obs.control,
         warnings: obs.safety.warnings,
         hot_loop_allocations: count(

@@ -191,7 +191,7 @@ impl StallSummary {
 }
 
 /// How the run kept time.
-#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct TimingReport {
     /// `timing.overrun`: "pause" or "catch-up".
     pub overrun: String,
@@ -269,7 +269,7 @@ pub struct FaultRecord {
 }
 
 /// Everything the run reports.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct RunReport {
     /// What run.mcap holds (None: `--no-record`, or the recording failed).
     #[serde(default)]
@@ -286,8 +286,9 @@ pub struct RunReport {
     pub requested_duration_s: f64,
     /// From arming to the end of monitoring, s.
     pub armed_duration_s: f64,
-    /// "completed", "interrupted" (Ctrl-C, an ordered stop), "safe-stop", or "internal-error" (an
-    /// error of the supervisor's own ended the run after arming: exit 1).
+    /// "completed", "interrupted" (Ctrl-C, an ordered stop), "safe-stop", "internal-error" (an
+    /// error of the supervisor's own ended the run after arming: exit 1), or "never-armed" (an
+    /// ordered stop during start-up: every process stopped before the run armed, nothing ran).
     pub outcome: String,
     pub exit_code: u8,
     /// The error that ended the run after arming, with `internal-error`.

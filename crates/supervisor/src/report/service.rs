@@ -6,14 +6,53 @@
 //! (`sd_notify` does nothing then), and the children never see that variable (the launcher removes it).
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use sd_notify::NotifyState;
 
-/// Says `states` to the service manager, if there is one; a failure is said once, on stderr.
+/// Notifications the service manager's socket refused (the report's `counts.notify_failures`).
+static FAILURES: AtomicU64 = AtomicU64::new(0);
+/// Whether the first refusal was said.
+static WARNED: AtomicBool = AtomicBool::new(false);
+
+/// How many notifications the service manager's socket refused so far.
+pub(crate) fn failures() -> u64 {
+    FAILURES.load(Ordering::Relaxed)
+}
+
+/// Says `states` to the service manager, if there is one; the first failure is said on stderr, every
+/// one counted.
 fn notify(states: &[NotifyState]) {
-    if let Err(e) = sd_notify::notify(states) {
-        rt::warn!("supervisor: warning: the service manager's socket (NOTIFY_SOCKET): {e}");
+    let Some(socket) = std::env::var_os("NOTIFY_SOCKET") else {
+        return;
+    };
+    let msg: String = states.iter().map(|s| format!("{s}\n")).collect();
+    if let Err(e) = send(&socket, msg.as_bytes()) {
+        FAILURES.fetch_add(1, Ordering::Relaxed);
+        if !WARNED.swap(true, Ordering::Relaxed) {
+            rt::warn!(
+                "supervisor: warning: the service manager's socket (NOTIFY_SOCKET={}): {e}; said \
+                 once, every failure counted in the report (counts.notify_failures)",
+                rt::text::field(&socket.to_string_lossy())
+            );
+        }
+    }
+}
+
+/// Sends one datagram to the notification socket `socket`: a path, or, with a leading `@`, a name
+/// in the abstract namespace (as systemd may give; `sd-notify` 0.5 knows only paths).
+fn send(socket: &std::ffi::OsStr, msg: &[u8]) -> std::io::Result<()> {
+    use std::os::linux::net::SocketAddrExt as _;
+    use std::os::unix::ffi::OsStrExt as _;
+    use std::os::unix::net::{SocketAddr, UnixDatagram};
+    let addr = match socket.as_bytes() {
+        [b'@', name @ ..] => SocketAddr::from_abstract_name(name)?,
+        _ => SocketAddr::from_pathname(socket)?,
+    };
+    let sent = UnixDatagram::unbound()?.send_to_addr(msg, &addr)?;
+    match sent == msg.len() {
+        true => Ok(()),
+        false => Err(std::io::ErrorKind::WriteZero.into()),
     }
 }
 

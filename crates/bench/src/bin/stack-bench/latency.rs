@@ -560,7 +560,13 @@ fn shielded_cyclictest(
     period_us: u32,
     cpu: usize,
 ) -> Result<Option<Histogram<u64>>> {
-    match rt::shield::raise(&[cpu]) {
+    // Its keeper (the supervisor's `shield --keep`) undoes it should this process be killed.
+    if rt::sys::euid() == 0
+        && let Err(e) = rt::shield::keeper::spawn(&crate::bin_dir().join("supervisor"))
+    {
+        rt::say!("stack-bench: warning: the shield's keeper did not start ({e})");
+    }
+    match rt::shield::raise(&[cpu], "stack-bench") {
         Ok(shield) => {
             let h = cyclictest(duration, period_us, Some(cpu));
             drop(shield);

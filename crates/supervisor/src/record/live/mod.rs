@@ -320,6 +320,7 @@ fn spawn_live(
         cmd.arg("--fifo");
     }
     cmd.stdin(std::process::Stdio::null());
+    rt::sys::without_supervisor_env(&mut cmd);
     rt::sys::die_with_parent(&mut cmd);
     let fds = vec![(listener, live_link::LISTEN_FD), (link, live_link::LINK_FD)];
     rt::sys::pass_fds(&mut cmd, fds)?;
