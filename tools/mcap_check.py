@@ -21,7 +21,8 @@ Needs `mcap` and `mcap-protobuf-support` (pip). Checks, each printed as it fails
   version, the kernel, the CPU model and whether the kernel is real-time, all as report.json says, and
   the attachment config.toml holding the config of the report's config.toml, and the attachment
   report.json holding report.json but for what only the closed file knows (recording.bytes,
-  recording.complete, recording.error).
+  recording.complete, recording.error); a recovered report (`stack-tools recover` of a killed run,
+  marked `recovered`) has no such attachment.
 Exits 0 when all hold, 1 with the list of what failed, 2 on bad usage.
 """
 
@@ -111,7 +112,7 @@ def check_messages(reader, report, failures):
     rec = report["recording"]
     if counts != rec["messages"]:
         failures.append(f"messages per channel {counts}, the report says {rec['messages']}")
-    expected = report["counts"]["states_received"] - rec["dropped"]["/plant/state"]
+    expected = report["counts"]["states_received"] - rec["dropped"].get("/plant/state", 0)
     if counts.get("/plant/state") != expected:
         failures.append(f"/plant/state: {counts.get('/plant/state')} states, expected {expected}")
     if not end_effectors:
@@ -155,8 +156,14 @@ def check_description(reader, report, report_dir, failures):
 
 
 def check_report_attachment(reader, report, failures):
-    """The attachment report.json: the report, but for what only the closed file knows."""
+    """The attachment report.json: the report, but for what only the closed file knows. A recovered
+    report (a killed run's, rebuilt by `stack-tools recover`) has none: the recording was cut before
+    its end."""
     attached = [a for a in reader.iter_attachments() if a.name == "report.json"]
+    if "recovered" in report:
+        if attached:
+            failures.append("a recovered run's recording has a report.json attached")
+        return
     if len(attached) != 1:
         failures.append(f"{len(attached)} attachments report.json, expected 1")
         return
@@ -177,7 +184,12 @@ def main():
         print(__doc__, file=sys.stderr)
         return 2
     report_dir = sys.argv[1]
-    with open(os.path.join(report_dir, "report.json"), encoding="utf-8") as f:
+    path = os.path.join(report_dir, "report.json")
+    if not os.path.exists(path):
+        print(f"mcap_check: {path}: no report.json (a killed run: `stack-tools recover "
+              f"{report_dir}` rebuilds one)", file=sys.stderr)
+        return 1
+    with open(path, encoding="utf-8") as f:
         report = json.load(f)
     failures = []
     with open(os.path.join(report_dir, "run.mcap"), "rb") as f:

@@ -89,6 +89,7 @@ fn read_until_end(fd: &OwnedFd, frames: &broadcast::Sender<Arc<Frame>>, backlog:
     let gone = |why: String| End {
         level: Level::Error,
         text: format!("the live view lost the supervisor ({why})"),
+        lost: true,
     };
     loop {
         let n = match rt::sys::recv_within(fd.as_fd(), &mut buf, None) {
@@ -120,6 +121,7 @@ fn read_until_end(fd: &OwnedFd, frames: &broadcast::Sender<Arc<Frame>>, backlog:
                 return End {
                     level,
                     text: text.into(),
+                    lost: false,
                 };
             }
             Ok(Message::Init(_) | Message::Counts(_)) => return gone("a second init".into()),

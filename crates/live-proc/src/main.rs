@@ -73,6 +73,32 @@ fn main() -> ExitCode {
     }
 }
 
+/// How long this process outlives a TERM (its supervisor's death included): enough for the clients
+/// to get the last word and a close frame (`server::CLOSE_GRACE`), never more.
+const TERM_GRACE: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// A supervisor killed (SIGKILL) takes this process with it, but not at once: its death signal is
+/// TERM, not the launcher's KILL, so that the link's end (the supervisor's side closed) reaches the
+/// clients as a last status that says the supervisor was lost and a close frame that says so too
+/// (1011), not as a dropped connection (1006). A TERM, from the death of the supervisor or from
+/// anyone, ends this process within [`TERM_GRACE`] whatever it is doing.
+fn outlive_a_killed_supervisor_briefly() -> std::io::Result<()> {
+    let term = rt::termination::Termination::install(0)?;
+    // Until this call the launcher's KILL is the death signal: a supervisor that died before it
+    // has killed this process already.
+    rt::sys::set_parent_death_signal(rt::sys::SIGTERM)?;
+    std::thread::Builder::new()
+        .name("term".into())
+        .spawn(move || {
+            while !term.received() {
+                std::thread::sleep(std::time::Duration::from_millis(20));
+            }
+            std::thread::sleep(TERM_GRACE);
+            std::process::exit(3);
+        })?;
+    Ok(())
+}
+
 /// Serves the run's clients until the supervisor says its end, then answers what it did.
 fn serve(args: &Args) -> Result<(), LiveError> {
     let take = |fd, what| rt::sys::inherited_fd(fd).map_err(|e| LiveError::Inherited(fd, what, e));
@@ -82,6 +108,7 @@ fn serve(args: &Args) -> Result<(), LiveError> {
     listener.local_addr().map_err(not_listening)?;
     listener.set_nonblocking(true).map_err(not_listening)?;
     let (link, init) = link::Link::open(link_fd)?;
+    outlive_a_killed_supervisor_briefly().map_err(LiveError::Start)?;
     rt::sys::raise_descriptor_limit();
     rt::priority::make_housekeeping_thread(&args.cpus, args.fifo);
     let session = format!("{:016x}", rt::sys::random_u64().map_err(LiveError::Start)?);

@@ -51,6 +51,8 @@ pub struct Frame {
 pub struct End {
     pub level: Level,
     pub text: String,
+    /// The supervisor is gone without a last word (killed): the close frame says so (1011).
+    pub lost: bool,
 }
 
 /// What the server did, counted as it goes.
@@ -348,13 +350,17 @@ async fn send_so_far(ws: &mut Ws, backlog: &Backlog, sub: u32) -> Option<u64> {
     Some(upto)
 }
 
-/// The run's last word: a status, then a close frame with code 1000.
+/// The run's last word: a status, then a close frame with code 1000, or 1011 (`Error`) when the
+/// supervisor was lost.
 async fn say_last(ws: &mut Ws, last: &End) -> Result<(), tokio_tungstenite::tungstenite::Error> {
     ws.send(Message::text(protocol::status(
         last.level, &last.text, "run",
     )))
     .await?;
-    close(ws, CloseCode::Normal, "the run ended").await
+    match last.lost {
+        true => close(ws, CloseCode::Error, "the supervisor was lost").await,
+        false => close(ws, CloseCode::Normal, "the run ended").await,
+    }
 }
 
 async fn close(

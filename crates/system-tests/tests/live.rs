@@ -340,7 +340,8 @@ fn live_proc_of(prefix: &str) -> i32 {
 
 /// The live view is a process of its own: killed mid-run, the run goes on to its end, exit 0, with
 /// every message recorded, and the report says what happened to the view. And it never outlives its
-/// supervisor: a SIGKILLed supervisor takes its live view with it.
+/// supervisor by more than a second: a SIGKILLed supervisor takes its live view with it, once the
+/// view has told its clients.
 #[test]
 fn the_live_view_dies_alone_and_never_outlives_its_supervisor() {
     let _g = serial();
@@ -362,10 +363,32 @@ fn the_live_view_dies_alone_and_never_outlives_its_supervisor() {
         run.stderr()
     );
 
+    // A client of a supervisor that is SIGKILLed gets a last status that says the supervisor was
+    // lost and a close frame that says so (1011), not a dropped connection (1006); the view is
+    // gone within its 1 s grace.
     let run = Run::start(&prefix, &["--duration", "30", "--live", "127.0.0.1:0"]);
-    live_address(&run);
+    let addr = live_address(&run);
     let viewer = live_proc_of(&prefix);
+    let mut client = connect(&addr);
+    wait_status_lines(&run, 1, Duration::from_secs(30));
     run.signal(rt::sys::SIGKILL);
+    let (t0, mut last) = (Instant::now(), None);
+    while t0.elapsed() < Duration::from_secs(5) {
+        match client.read() {
+            Received::Control(v) if v["op"] == "status" => last = Some(v),
+            Received::Closed => break,
+            _ => {}
+        }
+    }
+    let last = last.expect("a last status");
+    let said = last["message"].as_str().unwrap_or_default();
+    assert!(said.contains("lost the supervisor"), "{last}");
+    assert_eq!(
+        client.close.as_ref().map(|c| c.0),
+        Some(1011),
+        "{:?}",
+        client.close
+    );
     wait_gone(&[viewer], Duration::from_secs(2));
     drop(run);
     let mut run = Run::start(&prefix, &["--duration", "1"]);

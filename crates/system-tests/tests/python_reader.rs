@@ -66,3 +66,29 @@ fn the_python_mcap_reader_reads_every_state_of_a_5_s_run_with_units_and_named_en
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
+
+#[test]
+#[ignore = "needs Python with mcap and mcap-protobuf-support: .ci/run installs them and runs it"]
+fn a_killed_runs_files_once_recovered_pass_the_python_reader() {
+    let _g = serial();
+    let prefix = unique_prefix("pykilled");
+    let mut run = Run::start(&prefix, &["--duration", "30"]);
+    wait_status_lines(&run, 2, Duration::from_secs(30));
+    run.signal(rt::sys::SIGKILL);
+    run.wait(Duration::from_secs(5));
+    let dir = run.report_dir();
+    let (status, out) = mcap_check(&dir);
+    assert_eq!(status, Some(1), "{out}");
+    assert!(out.contains("no report.json"), "{out}");
+    let recovered = Command::new(bin_dir().join("stack-tools"))
+        .arg("recover")
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert_eq!(recovered.status.code(), Some(0), "{recovered:?}");
+    let (status, out) = mcap_check(&dir);
+    assert_eq!(status, Some(0), "{out}");
+    assert!(out.contains(" 0 failures"), "{out}");
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(5));
+}

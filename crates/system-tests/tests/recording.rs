@@ -398,6 +398,7 @@ fn long_stall_in_events(dir: &std::path::Path, ms: f64) -> bool {
 fn a_supervisor_killed_mid_run_leaves_a_readable_recording_and_no_temporary_file() {
     let _g = serial();
     let prefix = unique_prefix("crashrec");
+    let kept = scratch(&format!("{prefix}-recovered"));
     for i in 0..5u64 {
         let mut run = Run::start(&prefix, &["--duration", "30"]);
         wait_status_lines(&run, 2, Duration::from_secs(30));
@@ -444,6 +445,11 @@ fn a_supervisor_killed_mid_run_leaves_a_readable_recording_and_no_temporary_file
         );
         if i == 0 {
             assert_recovered_whole(&run.report_dir(), states);
+            std::fs::copy(
+                run.report_dir().join("report.json"),
+                kept.join("report.json"),
+            )
+            .unwrap();
         }
         // The children end with their supervisor; its run directory is the next run's to sweep.
         let t = std::time::Instant::now();
@@ -458,6 +464,21 @@ fn a_supervisor_killed_mid_run_leaves_a_readable_recording_and_no_temporary_file
     let (code, rep, run) = run_to_end(&prefix, &["--duration", "1"]);
     assert_eq!(code, Some(0), "{}", run.stderr());
     assert!(rep.recording.is_some_and(|r| r.complete));
+    // The recovered report compares with a finished run's, as any report does.
+    let out = std::process::Command::new(supervisor_bin())
+        .arg("compare")
+        .arg(&kept)
+        .arg(run.report_dir())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("plant_wake_latency"), "{text}");
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
@@ -498,6 +519,43 @@ fn assert_recovered_whole(dir: &std::path::Path, states: u64) {
     // end of a run: a killed one has none).
     assert_eq!(summary.attachment_indexes.len(), 1);
     assert!(!summary.metadata_indexes.is_empty());
+    // A report.json rebuilt from the recording and the interval logs, marked as recovered.
+    assert!(out.contains("report.json rebuilt"), "{out}");
+    let rep: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(rep["outcome"], "cut", "{rep}");
+    assert_eq!(rep["recovered"]["from"], "run.mcap", "{rep}");
+    assert!(
+        !rep["recovered"]["not_rebuilt"]
+            .as_array()
+            .unwrap()
+            .is_empty()
+    );
+    assert_eq!(rep["counts"]["states_received"], states, "{rep}");
+    assert_eq!(
+        rep["recording"]["messages"]["/plant/state"], states,
+        "{rep}"
+    );
+    assert!(
+        rep["metrics"]["plant_wake_latency"]["count"]
+            .as_u64()
+            .unwrap_or(0)
+            > 0,
+        "{rep}"
+    );
+    let cut_at = rep["recovered"]["cut_at_s"].as_f64().unwrap();
+    assert!(cut_at >= 1.0, "cut at {cut_at} s");
+    // The dashboard of the file says it was cut, and when.
+    let file = dir.join("run.mcap");
+    let top = [
+        std::ffi::OsStr::new("top"),
+        std::ffi::OsStr::new("--from"),
+        file.as_os_str(),
+        std::ffi::OsStr::new("--print"),
+    ];
+    let (code, out) = tool("stack-tools", &top);
+    assert_eq!(code, Some(0), "{out}");
+    assert!(out.contains("cut at "), "{out}");
     let (code, out) = tool("stack-tools", &recover);
     assert_eq!(code, Some(0), "{out}");
     assert!(out.contains("is whole"), "{out}");

@@ -37,6 +37,9 @@ pub struct Client {
     ws: WebSocket<MaybeTlsStream<TcpStream>>,
     /// Subscription id -> topic, and its decoder (None: a schema it could not read).
     topics: BTreeMap<u32, (String, Option<Decoder>)>,
+    /// The server's close frame (code and reason), once it came; None also for a connection that
+    /// dropped without one (1006).
+    pub close: Option<(u16, String)>,
 }
 
 impl Client {
@@ -68,6 +71,7 @@ impl Client {
         Ok(Client {
             ws,
             topics: BTreeMap::new(),
+            close: None,
         })
     }
 
@@ -106,7 +110,10 @@ impl Client {
                 };
                 Received::Message(topic, u64::from_le_bytes(t), v)
             }
-            Message::Close(_) => Received::Closed,
+            Message::Close(frame) => {
+                self.close = frame.map(|f| (u16::from(f.code), f.reason.to_string()));
+                Received::Closed
+            }
             _ => Received::Nothing,
         }
     }

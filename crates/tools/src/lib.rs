@@ -9,6 +9,7 @@ pub mod error;
 pub mod fleet;
 pub mod foxglove_client;
 pub mod recover;
+pub mod recovered;
 pub mod replay;
 pub mod top;
 

@@ -3,7 +3,8 @@
 //! `make_reader`, Foxglove's file loader) need the summary at its end. Every record up to the last
 //! complete one is written into a fresh file with a summary and an index, which replaces run.mcap;
 //! the file as it was is kept as `run.mcap.cut` first, so nothing is lost. A file that already has
-//! its summary is left as it is.
+//! its summary is left as it is. A run that wrote no report.json (its supervisor was killed) gets one
+//! rebuilt from the recording and its interval logs, marked as recovered ([`crate::recovered`]).
 
 use std::path::Path;
 
@@ -29,6 +30,8 @@ pub enum Recovered {
         attachments: u64,
         metadata: u64,
         cut: bool,
+        /// A report.json was rebuilt (the run had none).
+        report: bool,
     },
 }
 
@@ -44,12 +47,19 @@ impl std::fmt::Display for Recovered {
                 attachments,
                 metadata,
                 cut,
+                report,
             } => write!(
                 f,
                 "{RECORDING} rewritten with its summary: {messages} messages, {attachments} attachments, \
-                 {metadata} metadata records{}; the file as it was is kept as {KEPT}",
+                 {metadata} metadata records{}; the file as it was is kept as {KEPT}{}",
                 if *cut {
                     " (it ended in the middle of a record: that record is lost)"
+                } else {
+                    ""
+                },
+                if *report {
+                    "; report.json rebuilt from it and the .hlog files (marked recovered: see its \
+                     not_rebuilt)"
                 } else {
                     ""
                 }
@@ -85,14 +95,30 @@ pub fn recover(dir: &Path) -> Result<Recovered, ToolError> {
             Ok(())
         })
         .map_err(ToolError::Write)?;
-    Ok(done.expect("written"))
+    let (mut done, seen) = done.expect("written");
+    let has_report = std::fs::symlink_metadata(dir.join("report.json")).is_ok();
+    if !has_report {
+        let size = std::fs::symlink_metadata(&path).map_or(0, |m| m.len());
+        let text = serde_json::to_string_pretty(&crate::recovered::report(dir, &seen, size))
+            .map_err(report_format::ReportError::encode("report.json"))
+            .map_err(ToolError::Write)?;
+        report
+            .write("report.json", text.as_bytes())
+            .map_err(ToolError::Write)?;
+        if let Recovered::Rewritten { report, .. } = &mut done {
+            *report = true;
+        }
+    }
+    Ok(done)
 }
 
 /// Writes every complete record of `bytes` into `out`, as MCAP with a summary.
 fn rewrite(
     bytes: &[u8],
     out: &mut std::io::BufWriter<std::fs::File>,
-) -> mcap::McapResult<Recovered> {
+) -> mcap::McapResult<(Recovered, crate::recovered::Seen)> {
+    let mut seen = crate::recovered::Seen::default();
+    let mut topics = std::collections::BTreeMap::new();
     let mut w = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
         .profile("")
@@ -108,6 +134,7 @@ fn rewrite(
                 w.add_schema_with_id(header.id, &header.name, &header.encoding, &data)?;
             }
             Record::Channel(c) => {
+                topics.insert(c.id, c.topic.clone());
                 w.add_channel_with_id(
                     c.id,
                     c.schema_id,
@@ -117,10 +144,16 @@ fn rewrite(
                 )?;
             }
             Record::Message { header, data } => {
+                if let Some(topic) = topics.get(&header.channel_id) {
+                    seen.message(topic, header.log_time, &data);
+                }
                 w.write_to_known_channel(&header, &data)?;
                 messages += 1;
             }
             Record::Attachment { header, data, .. } => {
+                if header.name == robot_config::processes::CONFIG_ATTACHMENT {
+                    seen.config_toml = String::from_utf8(data.to_vec()).ok();
+                }
                 w.attach(&mcap::Attachment {
                     log_time: header.log_time,
                     create_time: header.create_time,
@@ -131,6 +164,9 @@ fn rewrite(
                 attachments += 1;
             }
             Record::Metadata(m) => {
+                if m.name == robot_config::processes::RECORDING_METADATA {
+                    seen.metadata = m.metadata.clone();
+                }
                 w.write_metadata(&m)?;
                 metadata += 1;
             }
@@ -142,10 +178,12 @@ fn rewrite(
         }
     }
     w.finish()?;
-    Ok(Recovered::Rewritten {
+    let done = Recovered::Rewritten {
         messages,
         attachments,
         metadata,
         cut: !ended_cleanly,
-    })
+        report: false,
+    };
+    Ok((done, seen))
 }

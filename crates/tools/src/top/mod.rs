@@ -84,7 +84,8 @@ fn feed(c: &mut Client, d: &mut Dashboard) -> bool {
             d.end();
             return false;
         }
-        Received::Control(_) | Received::Nothing => {}
+        Received::Control(v) => d.on_control(&v),
+        Received::Nothing => {}
     }
     true
 }

@@ -78,6 +78,11 @@ pub struct Dashboard {
     newest_beat_ns: u64,
     /// The stream ended (the run is over, or the file read to its end).
     pub ended: bool,
+    /// The run's end was seen (its shutdown, a safe stop, or the live view's last word): a stream
+    /// that ends without it was cut (a recording) or lost its supervisor (live).
+    finished: bool,
+    /// Simulated time of the newest plant state, s.
+    newest_state_s: f64,
 }
 
 fn pair(v: &Value) -> [f64; 2] {
@@ -143,6 +148,7 @@ impl Dashboard {
     }
 
     fn on_state(&mut self, v: &Value) {
+        self.newest_state_s = v["t"].as_f64().unwrap_or(self.newest_state_s);
         self.missed_commands = v["missed_commands"].as_u64().unwrap_or(0);
         self.overruns = v["overruns"].as_u64().unwrap_or(0);
         if self.run_state.starts_with("SAFE STOP") || self.run_state == "shutting down" {
@@ -158,9 +164,13 @@ impl Dashboard {
     fn on_event(&mut self, v: &Value) {
         let message = v["message"].as_str().unwrap_or("").to_string();
         match v["name"].as_str() {
-            Some("supervisor/safe-stop") => self.run_state = message.clone(),
+            Some("supervisor/safe-stop") => {
+                self.run_state = message.clone();
+                self.finished = true;
+            }
             Some("supervisor/phase") if message.starts_with("shutting down") => {
                 self.run_state = "shutting down".into();
+                self.finished = true;
             }
             _ => {}
         }
@@ -194,10 +204,27 @@ impl Dashboard {
         }
     }
 
-    /// The stream ended.
+    /// The live view's own word (a `status` operation): its last one, when it lost the supervisor,
+    /// says so.
+    pub fn on_control(&mut self, v: &Value) {
+        let message = v["message"].as_str().unwrap_or("");
+        if v["op"] == "status" && message.contains("lost the supervisor") {
+            self.run_state = format!("supervisor lost at {:.1} s", self.newest_state_s);
+            self.finished = true;
+            self.events
+                .push_back((v["level"].as_u64().unwrap_or(0), message.to_string()));
+        }
+    }
+
+    /// The stream ended: the run over, or, for one whose end was never seen (a recording whose
+    /// supervisor was killed), `cut at T s` (T: the newest state's simulated time).
     pub fn end(&mut self) {
         self.ended = true;
-        if !self.run_state.starts_with("SAFE STOP") {
+        if !self.finished && self.messages > 0 {
+            self.run_state = format!("cut at {:.1} s", self.newest_state_s);
+        } else if !self.run_state.starts_with("SAFE STOP")
+            && !self.run_state.starts_with("supervisor lost")
+        {
             self.run_state = "ended".into();
         }
     }
@@ -245,6 +272,27 @@ mod tests {
         assert_eq!(d.run_state, "SAFE STOP at 2.5 s");
         assert_eq!(d.events.len(), EVENTS_KEPT);
         assert_eq!(d.events.back().unwrap().1, "SAFE STOP at 2.5 s");
+    }
+
+    #[test]
+    fn a_stream_that_ends_without_the_runs_end_was_cut() {
+        let mut d = Dashboard::new("run.mcap");
+        d.on_message("/plant/state", &json!({"mode": "Running", "t": 2.25}));
+        d.end();
+        assert_eq!(d.run_state, "cut at 2.2 s");
+        let mut d = Dashboard::new("run.mcap");
+        d.on_message("/plant/state", &json!({"mode": "Running", "t": 2.25}));
+        let phase =
+            json!({"name": "supervisor/phase", "level": 2, "message": "shutting down: done"});
+        d.on_message("/supervisor/events", &phase);
+        d.end();
+        assert_eq!(d.run_state, "ended");
+        let mut d = Dashboard::new("ws://x");
+        d.on_message("/plant/state", &json!({"mode": "Running", "t": 3.0}));
+        d.on_control(&json!({"op": "status", "level": 2,
+                             "message": "the live view lost the supervisor (it is gone)"}));
+        d.end();
+        assert_eq!(d.run_state, "supervisor lost at 3.0 s");
     }
 
     #[test]
