@@ -4,8 +4,10 @@
 //! killed; estimator killed 4 times; plant stopped then continued; a twin stack of the same or of
 //! another prefix started at the same instant). Each fault is followed at once by a relaunch with the
 //! same prefix. Per fault kind: outcomes, orphans (a process of the faulted run alive 1 s after its
-//! supervisor ended), stale files (any file of the prefix after the relaunch ended), relaunch
-//! failures and hangs (a supervisor still running 60 s after the fault).
+//! supervisor ended), shields left up (a CPU shield, its record or its cpuset, still there 1 s after
+//! the faulted supervisor ended, before the relaunch could sweep it), stale files (any file of the
+//! prefix after the relaunch ended), relaunch failures and hangs (a supervisor still running 60 s
+//! after the fault).
 
 use std::collections::BTreeMap;
 use std::os::unix::process::CommandExt as _;
@@ -51,6 +53,8 @@ struct Tally {
     n: u32,
     outcomes: BTreeMap<String, u32>,
     orphans: u32,
+    /// Faults after which a CPU shield was still up 1 s after the faulted supervisor ended.
+    shields_left: u32,
     stale_files: u32,
     relaunch_failures: u32,
     /// Supervisors still running 60 s after the fault (killed then).
@@ -257,6 +261,10 @@ fn twin(prefix: &str, same: bool, dir: &Path, sup: &mut Child) -> String {
 fn trial(kind: &str, prefix: &str, out: &Path, rng: &mut StdRng, t: &mut Tally) -> Result<()> {
     let dir = out.join(prefix);
     let (st, missed, pids) = faulted_run(kind, prefix, &dir, rng)?;
+    if shield_left_up(Duration::from_secs(1)) {
+        t.shields_left += 1;
+        rt::say!("stack-bench: a CPU shield left up 1 s after '{kind}'");
+    }
     let re_dir = relaunch(kind, prefix, out, t)?;
     count_leftovers(kind, prefix, &pids, t);
     t.n += 1;
@@ -334,6 +342,18 @@ fn relaunch(kind: &str, prefix: &str, out: &Path, t: &mut Tally) -> Result<PathB
         );
     }
     Ok(re_dir)
+}
+
+/// Whether a CPU shield (its record, or the cpuset `robot-stack.system`) is still up after `within`.
+fn shield_left_up(within: Duration) -> bool {
+    let set = rt::shield::cpuset::v1_root().map(|r| r.join(rt::shield::cpuset::SYSTEM_SET));
+    let record = Path::new(rt::shield::record::STATE_DIR).join("shield.record");
+    let up = || record.exists() || set.as_ref().is_some_and(|s| s.exists());
+    let t = Instant::now();
+    while up() && t.elapsed() < within {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    up()
 }
 
 /// Orphans and stale files of the faulted run, counted (and the orphans killed).
@@ -422,6 +442,7 @@ fn print(count: u32, seed: u64, tallies: &BTreeMap<String, Tally>) {
         "fault",
         "n",
         "orphans",
+        "shields",
         "stale",
         "relaunch",
         "hangs",
@@ -435,7 +456,14 @@ fn print(count: u32, seed: u64, tallies: &BTreeMap<String, Tally>) {
             .iter()
             .map(|(o, n)| format!("{n} x {o}"))
             .collect();
-        let counts = [t.n, t.orphans, t.stale_files, t.relaunch_failures, t.hangs];
+        let counts = [
+            t.n,
+            t.orphans,
+            t.shields_left,
+            t.stale_files,
+            t.relaunch_failures,
+            t.hangs,
+        ];
         rows.push(
             std::iter::once(k.clone())
                 .chain(counts.map(|c| c.to_string()))
@@ -445,14 +473,17 @@ fn print(count: u32, seed: u64, tallies: &BTreeMap<String, Tally>) {
         total.hangs += t.hangs;
         total.n += t.n;
         total.orphans += t.orphans;
+        total.shields_left += t.shields_left;
         total.stale_files += t.stale_files;
         total.relaunch_failures += t.relaunch_failures;
     }
-    rt::out!("{}", rt::table::render_aligned(header, rows, &[0, 6]));
+    rt::out!("{}", rt::table::render_aligned(header, rows, &[0, 7]));
     rt::outln!(
-        "total: {} faults, {} with orphans, {} with stale files, {} relaunch failures, {} hangs",
+        "total: {} faults, {} with orphans, {} with a shield left up, {} with stale files, {} \
+         relaunch failures, {} hangs",
         total.n,
         total.orphans,
+        total.shields_left,
         total.stale_files,
         total.relaunch_failures,
         total.hangs
