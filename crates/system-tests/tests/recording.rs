@@ -543,8 +543,12 @@ fn assert_recovered_whole(dir: &std::path::Path, states: u64) {
             > 0,
         "{rep}"
     );
+    // At least the states' own span after the arming (a stall only makes the wall-clock time longer).
     let cut_at = rep["recovered"]["cut_at_s"].as_f64().unwrap();
-    assert!(cut_at >= 1.0, "cut at {cut_at} s");
+    assert!(
+        cut_at >= 0.9e-3 * (states - 1) as f64,
+        "cut at {cut_at} s, {states} states"
+    );
     // The dashboard of the file says it was cut, and when.
     let file = dir.join("run.mcap");
     let top = [

@@ -19,8 +19,9 @@ pub struct Seen {
     /// The first and the newest `/supervisor/status`, with their log times, ns.
     pub first_status: Option<(u64, StatusMessage)>,
     pub last_status: Option<(u64, StatusMessage)>,
-    /// The newest log time of any message, ns.
+    /// The newest log time of any message, and the first plant state's, ns.
     pub last_log_ns: u64,
+    pub first_state_ns: Option<u64>,
     /// The metadata record `robot-stack`.
     pub metadata: BTreeMap<String, String>,
     /// The attachment config.toml.
@@ -32,8 +33,11 @@ impl Seen {
     pub fn message(&mut self, topic: &str, log_ns: u64, data: &[u8]) {
         *self.messages.entry(topic.to_string()).or_default() += 1;
         self.last_log_ns = self.last_log_ns.max(log_ns);
+        if topic == PLANT_STATE && self.first_state_ns.is_none() {
+            self.first_state_ns = Some(log_ns);
+        }
         if topic == robot_config::processes::STATUS_TOPIC
-            && let Ok(s) = serde_json::from_slice::<StatusMessage>(data)
+            && let Some(s) = status_counts(data)
         {
             if self.first_status.is_none() {
                 self.first_status = Some((log_ns, s.clone()));
@@ -43,13 +47,36 @@ impl Seen {
     }
 
     /// Time from arming to the newest message, s: the arming instant from the first status (its log
-    /// time less its time armed). None without a status.
+    /// time less its time armed), or, when the cut took every status (a stall of the recorder before
+    /// the kill can), the first plant state's (the plant's first tick is the arming's). None without
+    /// either.
     pub fn cut_at_s(&self) -> Option<f64> {
-        let (log, s) = self.first_status.as_ref()?;
-        let armed_ns = *log as f64 - s.armed_s * 1e9;
+        let armed_ns = match (&self.first_status, self.first_state_ns) {
+            (Some((log, s)), _) => *log as f64 - s.armed_s * 1e9,
+            (None, Some(first)) => first as f64,
+            (None, None) => return None,
+        };
         Some(((self.last_log_ns as f64 - armed_ns) * 1e-9).max(0.0))
     }
 }
+
+/// What the report takes of a status message (time armed, missed commands, overruns, stalls), read
+/// field by field: a status whose other fields do not read (a percentile written as null) still
+/// counts.
+fn status_counts(data: &[u8]) -> Option<StatusMessage> {
+    let v: Value = serde_json::from_slice(data).ok()?;
+    let n = |k: &str| v[k].as_u64().unwrap_or(0);
+    Some(StatusMessage {
+        armed_s: v["armed_s"].as_f64()?,
+        missed_commands: n("missed_commands"),
+        overruns: n("overruns"),
+        stalls: n("stalls"),
+        ..StatusMessage::default()
+    })
+}
+
+/// The plant's states.
+const PLANT_STATE: &str = "/plant/state";
 
 /// The fields of the report that nothing the run left can rebuild.
 const NOT_REBUILT: [&str; 10] = [
@@ -94,7 +121,7 @@ pub fn report(dir: &Path, seen: &Seen, bytes: u64) -> Value {
         .unwrap_or_default();
     let n = |topic: &str| seen.messages.get(topic).copied().unwrap_or(0);
     let counts = Counts {
-        states_received: n("/plant/state"),
+        states_received: n(PLANT_STATE),
         commands_received: n("/controller/command"),
         profiles_received: n("/estimator/impedance"),
         missed_commands: status.missed_commands,
@@ -171,6 +198,10 @@ mod tests {
         seen.message("/plant/state", 12_500_000_000, b"");
         seen.message("/supervisor/status", 12_000_000_000, &status(2.0));
         assert_eq!(seen.cut_at_s(), Some(2.5));
+        let mut no_status = Seen::default();
+        no_status.message("/plant/state", 10_000_000_000, b"");
+        no_status.message("/plant/state", 10_750_000_000, b"");
+        assert_eq!(no_status.cut_at_s(), Some(0.75));
         let dir = std::env::temp_dir();
         let r = report(&dir, &seen, 10);
         assert_eq!(r["outcome"], "cut");
