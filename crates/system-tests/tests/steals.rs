@@ -126,6 +126,28 @@ fn a_250_ms_steal_of_each_cpu_trips_nothing_and_is_a_stall_of_that_cpu() {
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
 
+/// The time after the arming (from the first status: its log time less its `armed_s`) of the last
+/// heartbeat of `process` the supervisor got before `before_s`, read from the recording `mcap`.
+fn last_heartbeat_before(mcap: &std::path::Path, process: &str, before_s: f64) -> f64 {
+    let bytes = std::fs::read(mcap).unwrap();
+    let topic = format!("/heartbeats/{process}");
+    let (mut armed_ns, mut beats) = (None, Vec::new());
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let Ok(m) = m else { break };
+        if m.channel.topic == "/supervisor/status" && armed_ns.is_none() {
+            let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+            armed_ns = Some(m.log_time as f64 - v["armed_s"].as_f64().unwrap() * 1e9);
+        }
+        if m.channel.topic == topic {
+            beats.push(m.log_time as f64);
+        }
+    }
+    let armed_ns = armed_ns.expect("a status in the recording");
+    (beats.iter().map(|t| (t - armed_ns) * 1e-9))
+        .filter(|t| *t < before_s)
+        .fold(f64::NAN, f64::max)
+}
+
 #[test]
 fn a_hung_estimator_is_killed_as_hung_after_1_s_and_restarted() {
     let _g = serial();
@@ -149,9 +171,14 @@ fn a_hung_estimator_is_killed_as_hung_after_1_s_and_restarted() {
         .and_then(|e| e["at_s"].as_f64())
         .expect("the stop's event");
     let died = rep.estimator_restarts[0].died_at_s;
+    // Killed 1000 ms of the monitor's ticks after the estimator's last heartbeat: at least 1 s after
+    // the stop, unless the host had already starved the estimator before it (found under steals at
+    // 3c5fd28: a 204 ms steal of the estimator's CPU ended 0.3 s before the stop, and the kill came
+    // 0.82 s after the stop, 1.0 s after the last heartbeat); never more than 2.5 s after the stop.
+    let last_beat = last_heartbeat_before(&run.report_dir().join("run.mcap"), "estimator", stopped);
     assert!(
-        (0.99..2.5).contains(&(died - stopped)),
-        "stopped at {stopped} s, killed at {died} s\n{err}"
+        died - stopped < 2.5 && died - last_beat.min(stopped) >= 0.97,
+        "stopped at {stopped} s (last heartbeat at {last_beat} s), killed at {died} s\n{err}"
     );
     assert!(
         rep.estimator_restarts[0].degraded_s.is_some(),
