@@ -377,8 +377,17 @@ fn a_resim_through_a_stopped_estimator_departs_only_after_the_profile_it_was_lat
     let args = ["--duration", "12", "--inject", "stop:estimator@10.1+0.3"];
     let (dir, rep, _run) = recorded_run_and_report("resimlate", &args);
     let (_, rec) = recording_of(&dir);
+    // The profile due just before the stop may be the late one: the estimator wakes a few ms late
+    // on its own (found idle at 85205aa: late from 10097, the stop at the monitor's 10.11 s, the
+    // plant 4 ticks behind the monitor after two 2 ms plant-only stalls), so from a period before.
+    let every = u64::from(
+        replay::config_of(&rec, "run.mcap", None)
+            .unwrap()
+            .timing
+            .estimator_decimation(),
+    );
     let late = first_late_profile(&rec, 10_000, 11_000).expect("a profile kept late");
-    assert!((10_100..10_130).contains(&late), "late from {late}");
+    assert!((10_100 - every..10_130).contains(&late), "late from {late}");
     let d = dir.to_str().unwrap();
     let (code, out, err) = replay_cli(&[d, "--resim", "10", "--for", "1", "--json"]);
     if code == Some(2) && lost(&rep) > 0 {
