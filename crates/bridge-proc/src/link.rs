@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, sync_channel};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use ipc_types::fleet::{self, FleetInfo, Query, RunEntry, RunState, Stream};
 use ipc_types::{
@@ -17,6 +17,7 @@ use ipc_types::{
 };
 use robot_config::Config;
 use zenoh::Wait as _;
+use zenoh::bytes::Encoding;
 
 /// What the loop hands the Zenoh thread.
 pub(crate) enum Out {
@@ -44,10 +45,10 @@ pub(crate) enum LinkError {
         #[source]
         cause: std::io::Error,
     },
-    #[error("Zenoh config: {0}")]
-    Config(String),
-    #[error("opening the Zenoh session: {0}")]
-    Open(String),
+    #[error(transparent)]
+    Insecure(#[from] robot_config::fleet_security::SecurityError),
+    #[error("Zenoh config {key}: {cause}")]
+    Config { key: String, cause: String },
     #[error("declaring {what} on Zenoh: {cause}")]
     Declare { what: String, cause: String },
     #[error("starting the Zenoh thread: {0}")]
@@ -100,18 +101,20 @@ impl Shared {
     }
 }
 
+/// The first and the longest wait between two tries at opening the session.
+const RETRY_FIRST: Duration = Duration::from_millis(250);
+const RETRY_MAX: Duration = Duration::from_secs(8);
+
 impl Link {
-    /// Opens the session and declares everything (an error here is the bridge's start-up error: the
-    /// supervisor restarts it within its budget), then starts the thread.
+    /// Builds the session's config (an error here, an insecure fleet among them, is the bridge's
+    /// start-up error), then starts the thread, which opens the session, retrying with back-off
+    /// for the run's whole length, and declares everything.
     pub(crate) fn start(
         cfg: &Config,
         run: &RunId,
         args: &rt::child::ChildArgs,
     ) -> Result<(Link, SyncSender<Out>), LinkError> {
-        let zcfg = zenoh_config(cfg)?;
-        let session = zenoh::open(zcfg)
-            .wait()
-            .map_err(|e| LinkError::Open(e.to_string()))?;
+        let (zcfg, transport) = zenoh_config(cfg)?;
         let config_text = match &args.config {
             Some(p) => robot_config::untrusted::read_text(p, robot_config::untrusted::CONFIG_LIMIT)
                 .unwrap_or_default(),
@@ -129,32 +132,46 @@ impl Link {
             state: AtomicU8::new(RunState::Starting as u8),
             report_written: AtomicBool::new(false),
         });
-        let pubs = Publishers::declare(&session, &shared)?;
-        let queryables = declare_queryables(&session, &shared)?;
-        let listen = cfg.fleet.listen.clone();
         rt::say!(
-            "bridge-proc: on Zenoh as robot '{}', run {} ({} mode, listening on {})",
+            "bridge-proc: on Zenoh as robot '{}', run {} ({} mode, {}, listening on {}{})",
             shared.robot,
             shared.run,
             cfg.fleet.mode.name(),
-            if listen.is_empty() {
-                robot_config::FLEET_DEFAULT_LISTEN.to_string()
+            if transport.authenticated {
+                "mutual TLS and access control"
             } else {
-                listen.join(", ")
+                "not authenticated: any local user can read and forge it"
+            },
+            transport.listen.join(", "),
+            if transport.connect.is_empty() {
+                String::new()
+            } else {
+                format!(", connecting to {}", transport.connect.join(", "))
             }
         );
         let (tx, rx) = sync_channel(QUEUE);
-        let info = Info {
+        let mut info = Info {
             preset: cfg.preset.to_string(),
             host: host_name(),
             seq: 0,
             safe_stop: None,
+            started: Instant::now(),
+            reached_s: None,
+            open_tries: 0,
         };
         let thread = std::thread::Builder::new()
             .name("zenoh-link".into())
             .spawn(move || {
-                forward(rx, &pubs, &shared, info);
-                drop((pubs, queryables));
+                let Some(session) = open_with_backoff(&zcfg, &rx, &shared, &mut info) else {
+                    return;
+                };
+                match declare(&session, &shared) {
+                    Ok((pubs, queryables)) => {
+                        forward(rx, &session, &pubs, &shared, info);
+                        drop((pubs, queryables));
+                    }
+                    Err(e) => rt::say!("bridge-proc: error: {e}; nothing goes to Zenoh"),
+                }
                 let _ = session.close().wait();
             })
             .map_err(LinkError::Thread)?;
@@ -168,6 +185,55 @@ impl Link {
     }
 }
 
+/// The session, opened as soon as Zenoh lets it (a client whose router is not up yet fails to
+/// open): tried again after 0.25 s, then twice as long each time up to 8 s, until the bridge
+/// closes. Meanwhile what the loop hands over is dropped but the run's state and safe stop.
+fn open_with_backoff(
+    zcfg: &zenoh::Config,
+    rx: &Receiver<Out>,
+    sh: &Shared,
+    info: &mut Info,
+) -> Option<zenoh::Session> {
+    let mut wait = RETRY_FIRST;
+    loop {
+        info.open_tries += 1;
+        match zenoh::open(zcfg.clone()).wait() {
+            Ok(s) => {
+                if info.open_tries > 1 {
+                    rt::say!(
+                        "bridge-proc: Zenoh session opened at try {}, {:.1} s after start",
+                        info.open_tries,
+                        info.started.elapsed().as_secs_f64()
+                    );
+                }
+                return Some(s);
+            }
+            Err(e) if info.open_tries == 1 => rt::say!(
+                "bridge-proc: warning: opening the Zenoh session: {e}; trying again with \
+                 back-off ({} s to {} s) for the run's whole length",
+                RETRY_FIRST.as_secs_f64(),
+                RETRY_MAX.as_secs()
+            ),
+            Err(_) => {}
+        }
+        let until = Instant::now() + wait;
+        loop {
+            match rx.recv_timeout(until.saturating_duration_since(Instant::now())) {
+                Ok(Out::Close) | Err(RecvTimeoutError::Disconnected) => return None,
+                Ok(Out::State(s)) => sh.set_state(s),
+                Ok(Out::Event(e)) => {
+                    if let Some(stop) = e.json().and_then(safe_stop_of) {
+                        info.safe_stop = Some(stop);
+                    }
+                }
+                Ok(_) => {}
+                Err(RecvTimeoutError::Timeout) => break,
+            }
+        }
+        wait = (wait * 2).min(RETRY_MAX);
+    }
+}
+
 fn host_name() -> String {
     rustix::system::uname()
         .nodename()
@@ -176,45 +242,55 @@ fn host_name() -> String {
 }
 
 /// The session's config: the user's Zenoh file if any (read as the stack's config is: no symlink,
-/// bounded), with the `[fleet]` fields over it. Without a file, multicast scouting is off: the
-/// bridge talks to the endpoints it is given and to the peers they tell it of, nothing else.
-fn zenoh_config(cfg: &Config) -> Result<zenoh::Config, LinkError> {
+/// bounded), with the `[fleet]` fields over it, judged by `robot_config::fleet_security` (past
+/// loopback: mutual TLS and access control, or refused). Without a file, multicast scouting is
+/// off: the bridge talks to the endpoints it is given and to the peers they tell it of, nothing
+/// else. An authenticated session opens TLS links only (gossip cannot lead it to a plain one).
+/// Every sample is stamped from the session's clock (`timestamping`).
+fn zenoh_config(
+    cfg: &Config,
+) -> Result<(zenoh::Config, robot_config::fleet_security::Transport), LinkError> {
     let f = &cfg.fleet;
-    let mut z = match &f.zenoh_config {
-        Some(p) => {
-            let text = robot_config::untrusted::read_text(p, robot_config::untrusted::CONFIG_LIMIT)
-                .map_err(|cause| LinkError::ReadConfig {
+    let text = match &f.zenoh_config {
+        Some(p) => Some(
+            robot_config::untrusted::read_text(p, robot_config::untrusted::CONFIG_LIMIT).map_err(
+                |cause| LinkError::ReadConfig {
                     path: p.display().to_string(),
                     cause,
-                })?;
-            zenoh::Config::from_json5(&text).map_err(|e| LinkError::Config(e.to_string()))?
-        }
+                },
+            )?,
+        ),
+        None => None,
+    };
+    let transport = robot_config::fleet_security::transport(f, text.as_deref())?;
+    let mut z = match &text {
+        Some(t) => zenoh::Config::from_json5(t).map_err(|e| LinkError::Config {
+            key: "(the file)".into(),
+            cause: e.to_string(),
+        })?,
         None => zenoh::Config::default(),
     };
     let set = |z: &mut zenoh::Config, key: &str, v: String| {
-        z.insert_json5(key, &v)
-            .map_err(|e| LinkError::Config(format!("{key}: {e}")))
+        z.insert_json5(key, &v).map_err(|e| LinkError::Config {
+            key: key.into(),
+            cause: e.to_string(),
+        })
     };
     let list = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
     set(&mut z, "mode", format!("\"{}\"", f.mode.name()))?;
-    if !f.listen.is_empty() || f.zenoh_config.is_none() {
-        let listen = if f.listen.is_empty() {
-            vec![robot_config::FLEET_DEFAULT_LISTEN.to_string()]
-        } else {
-            f.listen.clone()
-        };
-        set(&mut z, "listen/endpoints", list(&listen))?;
-    }
-    if !f.connect.is_empty() {
-        set(&mut z, "connect/endpoints", list(&f.connect))?;
+    set(&mut z, "listen/endpoints", list(&transport.listen))?;
+    set(&mut z, "connect/endpoints", list(&transport.connect))?;
+    set(&mut z, "timestamping/enabled", "true".into())?;
+    if transport.authenticated {
+        set(&mut z, "transport/link/protocols", r#"["tls"]"#.into())?;
     }
     if f.zenoh_config.is_none() {
         set(&mut z, "scouting/multicast/enabled", "false".into())?;
     }
-    Ok(z)
+    Ok((z, transport))
 }
 
-/// One publisher per stream of the run.
+/// One publisher per stream of the run, each declaring its encoding.
 struct Publishers {
     info: zenoh::pubsub::Publisher<'static>,
     state: zenoh::pubsub::Publisher<'static>,
@@ -222,7 +298,7 @@ struct Publishers {
     profile: zenoh::pubsub::Publisher<'static>,
     status: zenoh::pubsub::Publisher<'static>,
     event: zenoh::pubsub::Publisher<'static>,
-    heartbeat: PerProcess<zenoh::pubsub::Publisher<'static>>,
+    heartbeat: PerProcess<Option<zenoh::pubsub::Publisher<'static>>>,
 }
 
 impl Publishers {
@@ -231,6 +307,7 @@ impl Publishers {
             let key = fleet::stream_key(&sh.robot, &sh.run, s);
             session
                 .declare_publisher(key.clone())
+                .encoding(Encoding::from(s.encoding()))
                 .wait()
                 .map_err(|e| LinkError::Declare {
                     what: key,
@@ -244,28 +321,71 @@ impl Publishers {
             profile: one(Stream::Profile)?,
             status: one(Stream::Status)?,
             event: one(Stream::Event)?,
-            heartbeat: PerProcess::try_from_fn(|p| one(Stream::Heartbeat(p)))?,
+            heartbeat: PerProcess::try_from_fn(|p| match p {
+                Process::Bridge => Ok(None),
+                p => one(Stream::Heartbeat(p)).map(Some),
+            })?,
         })
+    }
+
+    /// The keys declared (for the test that holds docs/ZENOH.md to them).
+    #[cfg(test)]
+    fn keys(&self) -> Vec<String> {
+        let mut k: Vec<String> = [
+            &self.info,
+            &self.state,
+            &self.command,
+            &self.profile,
+            &self.status,
+            &self.event,
+        ]
+        .into_iter()
+        .chain(self.heartbeat.iter().filter_map(|(_, p)| p.as_ref()))
+        .map(|p| p.key_expr().to_string())
+        .collect();
+        k.sort();
+        k
     }
 }
 
-/// The queryables of the run's config and report, and of the robot's runs.
-fn declare_queryables(
+type Queryables = Vec<(String, zenoh::query::Queryable<()>)>;
+
+/// The publishers and the queryables.
+fn declare(
     session: &zenoh::Session,
     sh: &Arc<Shared>,
-) -> Result<Vec<zenoh::query::Queryable<()>>, LinkError> {
-    let declare = |key: String, answer: fn(&Shared) -> Result<Vec<u8>, String>| {
+) -> Result<(Publishers, Queryables), LinkError> {
+    Ok((
+        Publishers::declare(session, sh)?,
+        declare_queryables(session, sh)?,
+    ))
+}
+
+/// An answer: its bytes and encoding, or why there is none.
+type Answer = Result<(Vec<u8>, &'static str), String>;
+
+/// The queryables of the run's config and report, and of the robot's runs. Each answers under
+/// its own key (so a wildcard query gets every run's answer, each saying whose it is), with its
+/// encoding and a timestamp.
+fn declare_queryables(session: &zenoh::Session, sh: &Arc<Shared>) -> Result<Queryables, LinkError> {
+    let declare = |key: String, answer: fn(&Shared) -> Answer| {
         let sh = sh.clone();
+        let own = key.clone();
+        let clock = session.clone();
         session
             .declare_queryable(key.clone())
             .callback(move |q| {
-                let k = q.key_expr().clone();
                 let _ = match answer(&sh) {
-                    Ok(bytes) => q.reply(k, bytes).wait(),
+                    Ok((bytes, enc)) => q
+                        .reply(own.clone(), bytes)
+                        .encoding(Encoding::from(enc))
+                        .timestamp(clock.new_timestamp())
+                        .wait(),
                     Err(why) => q.reply_err(why).wait(),
                 };
             })
             .wait()
+            .map(|q| (key.clone(), q))
             .map_err(|e| LinkError::Declare {
                 what: key,
                 cause: e.to_string(),
@@ -273,10 +393,13 @@ fn declare_queryables(
     };
     Ok(vec![
         declare(fleet::query_key(&sh.robot, &sh.run, Query::Config), |sh| {
-            Ok(sh.config_text.clone().into_bytes())
+            Ok((
+                sh.config_text.clone().into_bytes(),
+                Query::Config.encoding(),
+            ))
         })?,
         declare(fleet::query_key(&sh.robot, &sh.run, Query::Report), |sh| {
-            read_report(&sh.report)
+            read_report(&sh.report).map(|b| (b, Query::Report.encoding()))
         })?,
         declare(fleet::runs_key(&sh.robot), |sh| {
             let runs = [RunEntry {
@@ -284,7 +407,9 @@ fn declare_queryables(
                 state: sh.state(),
                 report: sh.check_report(),
             }];
-            serde_json::to_vec(&runs).map_err(|e| e.to_string())
+            serde_json::to_vec(&runs)
+                .map(|b| (b, fleet::JSON))
+                .map_err(|e| e.to_string())
         })?,
     ])
 }
@@ -306,42 +431,64 @@ struct Info {
     host: String,
     seq: u64,
     safe_stop: Option<String>,
+    /// When the bridge started its link.
+    started: Instant,
+    /// When it first had a peer or a router, s after `started`.
+    reached_s: Option<f64>,
+    open_tries: u32,
+}
+
+/// Whether the session has another Zenoh node to talk to.
+fn reached(session: &zenoh::Session) -> bool {
+    let i = session.info();
+    i.peers_zid().wait().next().is_some() || i.routers_zid().wait().next().is_some()
 }
 
 /// Publishes what the loop hands over until it closes, and the info once a second.
-fn forward(rx: Receiver<Out>, pubs: &Publishers, sh: &Shared, mut info: Info) {
-    let mut next_info = std::time::Instant::now();
+fn forward(
+    rx: Receiver<Out>,
+    session: &zenoh::Session,
+    pubs: &Publishers,
+    sh: &Shared,
+    mut info: Info,
+) {
+    let mut next_info = Instant::now();
     loop {
-        let now = std::time::Instant::now();
+        let now = Instant::now();
         if now >= next_info {
+            if info.reached_s.is_none() && reached(session) {
+                let at = info.started.elapsed().as_secs_f64();
+                info.reached_s = Some(at);
+                rt::say!("bridge-proc: reached Zenoh (a peer or a router) {at:.1} s after start");
+            }
             sh.check_report();
-            send_info(pubs, sh, &mut info);
+            send_info(session, pubs, sh, &mut info);
             next_info = now + Duration::from_secs(1);
         }
         match rx.recv_timeout(next_info.saturating_duration_since(now)) {
             Ok(Out::Close) | Err(RecvTimeoutError::Disconnected) => {
                 sh.check_report();
-                send_info(pubs, sh, &mut info);
+                send_info(session, pubs, sh, &mut info);
                 return;
             }
             Ok(Out::State(s)) => {
                 sh.set_state(s);
-                send_info(pubs, sh, &mut info);
+                send_info(session, pubs, sh, &mut info);
             }
             Ok(Out::Event(e)) => {
                 if let Some(stop) = e.json().and_then(safe_stop_of) {
                     info.safe_stop = Some(stop);
                 }
-                publish(pubs, Out::Event(e));
-                send_info(pubs, sh, &mut info);
+                publish(session, pubs, Out::Event(e));
+                send_info(session, pubs, sh, &mut info);
             }
-            Ok(m) => publish(pubs, m),
+            Ok(m) => publish(session, pubs, m),
             Err(RecvTimeoutError::Timeout) => {}
         }
     }
 }
 
-fn send_info(pubs: &Publishers, sh: &Shared, info: &mut Info) {
+fn send_info(session: &zenoh::Session, pubs: &Publishers, sh: &Shared, info: &mut Info) {
     let m = FleetInfo {
         robot: sh.robot.clone(),
         run: sh.run.clone(),
@@ -352,33 +499,43 @@ fn send_info(pubs: &Publishers, sh: &Shared, info: &mut Info) {
         seq: info.seq,
         report: sh.report_written.load(Ordering::Relaxed),
         safe_stop: info.safe_stop.clone(),
+        reached_s: info.reached_s,
+        open_tries: info.open_tries,
     };
     info.seq += 1;
     if let Ok(bytes) = serde_json::to_vec(&m) {
-        let _ = pubs.info.put(bytes).wait();
+        let _ = pubs
+            .info
+            .put(bytes)
+            .timestamp(session.new_timestamp())
+            .wait();
     }
 }
 
-/// One message to its stream, as JSON (the supervisor's texts as they are).
-fn publish(pubs: &Publishers, m: Out) {
-    let _ = match m {
-        Out::Plant(s) => pubs.state.put(json(&s)).wait(),
-        Out::Command(c) => pubs.command.put(json(&c)).wait(),
-        Out::Profile(p) => pubs.profile.put(json(&p)).wait(),
-        Out::Heartbeat(p, h) => pubs.heartbeat[p].put(json(&h)).wait(),
+/// One message to its stream, as JSON (the supervisor's texts as they are), stamped.
+fn publish(session: &zenoh::Session, pubs: &Publishers, m: Out) {
+    let (p, bytes, stamp) = match m {
+        Out::Plant(s) => (&pubs.state, json(&s), None),
+        Out::Command(c) => (&pubs.command, json(&c), None),
+        Out::Profile(p) => (&pubs.profile, json(&p), None),
+        Out::Heartbeat(p, h) => match &pubs.heartbeat[p] {
+            Some(hb) => (hb, json(&h), None),
+            None => return,
+        },
         Out::Status(s) => match s.json() {
-            Some(text) => pubs
-                .status
-                .put(text.as_bytes().to_vec())
-                .attachment(s.stamp_ns.to_le_bytes().to_vec())
-                .wait(),
-            None => Ok(()),
+            Some(text) => (&pubs.status, text.as_bytes().to_vec(), Some(s.stamp_ns)),
+            None => return,
         },
         Out::Event(e) => match e.json() {
-            Some(text) => pubs.event.put(text.as_bytes().to_vec()).wait(),
-            None => Ok(()),
+            Some(text) => (&pubs.event, text.as_bytes().to_vec(), None),
+            None => return,
         },
-        Out::State(_) | Out::Close => Ok(()),
+        Out::State(_) | Out::Close => return,
+    };
+    let put = p.put(bytes).timestamp(session.new_timestamp());
+    let _ = match stamp {
+        Some(ns) => put.attachment(ns.to_le_bytes().to_vec()).wait(),
+        None => put.wait(),
     };
 }
 
@@ -388,6 +545,85 @@ fn json<T: serde::Serialize>(v: &T) -> Vec<u8> {
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+
+    /// The rows of a table of docs/ZENOH.md: (key, encoding), the key's first column.
+    fn documented(md: &str, heading: &str) -> Vec<(String, String)> {
+        let section = md.split(heading).nth(1).unwrap_or("");
+        let section = section.split("\n## ").next().unwrap_or("");
+        let mut rows: Vec<(String, String)> = section
+            .lines()
+            .filter(|l| l.starts_with("| `robot-stack/"))
+            .map(|l| {
+                let cells: Vec<&str> = l.split(" | ").collect();
+                let key = cells[0]
+                    .trim_start_matches("| ")
+                    .trim_matches('`')
+                    .to_string();
+                // key | payload | encoding (| rate)
+                let enc = cells[2].trim_end_matches(" |").trim_matches('`');
+                (key, enc.to_string())
+            })
+            .collect();
+        rows.sort();
+        rows
+    }
+
+    #[test]
+    fn the_documented_keys_are_the_declared_ones() {
+        let md = std::fs::read_to_string(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/ZENOH.md"),
+        )
+        .unwrap();
+        let mut z = zenoh::Config::default();
+        z.insert_json5("listen/endpoints", "[]").unwrap();
+        z.insert_json5("scouting/multicast/enabled", "false")
+            .unwrap();
+        let session = zenoh::open(z).wait().unwrap();
+        let sh = Arc::new(Shared {
+            robot: "ROBOT".into(),
+            run: "RUN".into(),
+            config_text: String::new(),
+            report: PathBuf::from("/nonexistent/report.json"),
+            state: AtomicU8::new(0),
+            report_written: AtomicBool::new(false),
+        });
+        let (pubs, queryables) = declare(&session, &sh).unwrap();
+        let generic = |k: &str| k.replace("ROBOT", "<robot>").replace("RUN", "<run>");
+        let mut published: Vec<(String, String)> = pubs
+            .keys()
+            .iter()
+            .map(|k| {
+                let tail = k.splitn(4, '/').nth(3).unwrap();
+                let enc = Stream::of_suffix(tail).unwrap().encoding();
+                (generic(k), enc.to_string())
+            })
+            .collect();
+        published.sort();
+        assert_eq!(published, documented(&md, "## Published"));
+        assert_eq!(pubs.keys().len(), Stream::all().count());
+        // The queryables, with the encoding of each answer (asked of the session itself).
+        let mut queried: Vec<(String, String)> = queryables
+            .iter()
+            .map(|(k, _)| {
+                let r = session.get(k.as_str()).wait().unwrap().recv().unwrap();
+                let enc = match r.result() {
+                    Ok(s) => {
+                        assert_eq!(s.key_expr().as_str(), k, "answered under its own key");
+                        assert!(s.timestamp().is_some());
+                        s.encoding().to_string()
+                    }
+                    // The report is not written: its encoding is the query's.
+                    Err(_) => Query::Report.encoding().to_string(),
+                };
+                (generic(k), enc)
+            })
+            .collect();
+        queried.sort();
+        assert_eq!(queried, documented(&md, "## Queried"));
+        drop((pubs, queryables));
+        session.close().wait().unwrap();
+    }
     #[test]
     fn the_documented_zenoh_file_is_one_zenoh_reads_and_the_fleet_fields_go_over_it() {
         let file =
@@ -395,7 +631,13 @@ mod tests {
         let mut cfg = robot_config::Config::default();
         cfg.fleet.zenoh_config = Some(file.canonicalize().unwrap());
         cfg.fleet.connect = vec!["tls/10.0.0.2:7447".into()];
-        let z = super::zenoh_config(&cfg).unwrap_or_else(|e| panic!("{e}"));
+        let (z, t) = super::zenoh_config(&cfg).unwrap_or_else(|e| panic!("{e}"));
+        assert!(t.authenticated, "{:?}", t.missing);
+        assert!(
+            z.get_json("transport/link/protocols")
+                .unwrap()
+                .contains("tls")
+        );
         let json = |k: &str| z.get_json(k).unwrap();
         assert!(json("access_control/enabled").contains("true"));
         assert!(json("listen/endpoints").contains("tls/0.0.0.0:7447"));
@@ -404,7 +646,8 @@ mod tests {
 
     #[test]
     fn without_a_file_it_listens_on_loopback_and_scouts_no_multicast() {
-        let z = super::zenoh_config(&robot_config::Config::default()).unwrap();
+        let (z, t) = super::zenoh_config(&robot_config::Config::default()).unwrap();
+        assert!(!t.authenticated);
         assert!(
             z.get_json("listen/endpoints")
                 .unwrap()

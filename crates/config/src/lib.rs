@@ -10,6 +10,7 @@
 
 mod commented;
 mod fleet;
+pub mod fleet_security;
 mod merge;
 mod params;
 pub mod processes;

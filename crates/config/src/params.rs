@@ -779,6 +779,36 @@ pub struct Fleet {
     /// Read with the same care as the stack's config (no symlink, owner and mode checked). Default
     /// none.
     pub zenoh_config: Option<std::path::PathBuf>,
+    /// Who may reach the bridge (docs/ZENOH.md, "Security"): `auto` (plain TCP on loopback; past
+    /// loopback, mutual TLS and Zenoh's access control, deny by default, or the bridge refuses to
+    /// start), `mtls` (the same on loopback too), or `insecure-plain-tcp` (plain TCP past loopback:
+    /// anyone on the network reads the run and can forge it). Default `auto`.
+    pub security: FleetSecurity,
+}
+
+/// Who may reach the bridge ([`Fleet::security`]).
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum FleetSecurity {
+    /// Plain TCP on loopback, mutual TLS and access control past it.
+    #[default]
+    Auto,
+    /// Mutual TLS and access control everywhere, loopback too.
+    Mtls,
+    /// Plain TCP allowed past loopback: readable and forgeable by anyone who reaches it.
+    InsecurePlainTcp,
+}
+
+impl FleetSecurity {
+    pub fn name(self) -> &'static str {
+        match self {
+            FleetSecurity::Auto => "auto",
+            FleetSecurity::Mtls => "mtls",
+            FleetSecurity::InsecurePlainTcp => "insecure-plain-tcp",
+        }
+    }
 }
 
 /// Zenoh's session mode.
@@ -812,6 +842,7 @@ impl Default for Fleet {
             rate_hz: 50.0,
             linger_s: 5.0,
             zenoh_config: None,
+            security: FleetSecurity::Auto,
         }
     }
 }

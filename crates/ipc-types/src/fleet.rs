@@ -31,7 +31,36 @@ pub enum Stream {
     Heartbeat(crate::Process),
 }
 
+/// The encoding of every JSON payload (`Encoding::APPLICATION_JSON` in Zenoh's words).
+pub const JSON: &str = "application/json";
+/// The encoding of the run's config (a custom encoding in Zenoh's words: no id of its own).
+pub const TOML: &str = "text/toml";
+
 impl Stream {
+    /// Every stream a bridge publishes, the heartbeat of each process but its own.
+    pub fn all() -> impl Iterator<Item = Stream> {
+        [
+            Stream::Info,
+            Stream::State,
+            Stream::Command,
+            Stream::Profile,
+            Stream::Status,
+            Stream::Event,
+        ]
+        .into_iter()
+        .chain(
+            crate::Process::ALL
+                .into_iter()
+                .filter(|p| *p != crate::Process::Bridge)
+                .map(Stream::Heartbeat),
+        )
+    }
+
+    /// The encoding its samples declare: JSON, every one.
+    pub fn encoding(self) -> &'static str {
+        JSON
+    }
+
     pub fn suffix(self) -> String {
         match self {
             Stream::Info => "info".into(),
@@ -69,6 +98,16 @@ pub enum Query {
 }
 
 impl Query {
+    pub const ALL: [Query; 2] = [Query::Config, Query::Report];
+
+    /// The encoding of its answer: the config is TOML, the report JSON.
+    pub fn encoding(self) -> &'static str {
+        match self {
+            Query::Config => TOML,
+            Query::Report => JSON,
+        }
+    }
+
     pub fn suffix(self) -> &'static str {
         match self {
             Query::Config => "config",
@@ -157,6 +196,13 @@ pub struct FleetInfo {
     /// The run's safe stop, once there is one: its reason and the process it names
     /// (`ControllerDied (controller)`), from the supervisor's events.
     pub safe_stop: Option<String>,
+    /// When the bridge first reached another Zenoh node (a peer or a router), s after it started;
+    /// None before (a bridge publishes to nobody until then, and retries with back-off).
+    #[serde(default)]
+    pub reached_s: Option<f64>,
+    /// How many times the bridge opened its Zenoh session before one opened (1: at once).
+    #[serde(default)]
+    pub open_tries: u32,
 }
 
 /// One run a bridge knows of (the answer to [`runs_key`]).

@@ -49,6 +49,51 @@ impl tracing::field::Visit for Message<'_> {
     }
 }
 
+/// Every field of an event: its message, then `name=value` for each other one.
+struct Fields<'a>(&'a mut String);
+
+impl tracing::field::Visit for Fields<'_> {
+    fn record_debug(&mut self, field: &tracing::field::Field, value: &dyn std::fmt::Debug) {
+        if field.name() == "message" {
+            let _ = write!(self.0, "{value:?}");
+        } else {
+            let _ = write!(self.0, " {}={value:?}", field.name());
+        }
+    }
+}
+
+/// Whether a target is a library's: one that says its lines through `tracing` itself (Zenoh's),
+/// not through this crate's `say!` (whose lines name their process and level in their words).
+fn is_foreign(target: &str) -> bool {
+    target.starts_with("zenoh")
+}
+
+/// The level as this stack's lines say it (`verbosity::level_of` reads it back).
+fn level_word(l: tracing::Level) -> &'static str {
+    match l {
+        tracing::Level::ERROR => "error: ",
+        tracing::Level::WARN => "warning: ",
+        tracing::Level::INFO => "info: ",
+        tracing::Level::DEBUG => "debug: ",
+        tracing::Level::TRACE => "trace: ",
+    }
+}
+
+/// This program's name (`bridge-proc`), from its executable.
+fn program() -> &'static str {
+    static NAME: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    NAME.get_or_init(|| {
+        std::env::args_os()
+            .next()
+            .and_then(|a| {
+                std::path::Path::new(&a)
+                    .file_name()
+                    .map(|f| f.to_string_lossy().into_owned())
+            })
+            .unwrap_or_else(|| "robot-stack".into())
+    })
+}
+
 impl<S, N> FormatEvent<S, N> for Lines
 where
     S: Subscriber + for<'a> LookupSpan<'a>,
@@ -65,7 +110,21 @@ where
             w.write_char(' ')?;
         }
         let mut text = String::new();
-        event.record(&mut Message(&mut text));
+        let meta = event.metadata();
+        if is_foreign(meta.target()) {
+            // A library's line (Zenoh's): said as ours are, with the process, the level and its
+            // target, then its message and its other fields.
+            let _ = write!(
+                text,
+                "{}: {}{}: ",
+                program(),
+                level_word(*meta.level()),
+                meta.target()
+            );
+            event.record(&mut Fields(&mut text));
+        } else {
+            event.record(&mut Message(&mut text));
+        }
         writeln!(w, "{}", crate::text::lines(&text))
     }
 }

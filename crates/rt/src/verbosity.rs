@@ -73,7 +73,20 @@ pub fn apply(quiet: u8, verbose: u8, time: crate::log::LogTime) -> Level {
     let targets = (env.as_deref().unwrap_or("").split(','))
         .map(str::trim)
         .filter(|d| d.contains('='));
-    let directives: Vec<&str> = std::iter::once(l.name()).chain(targets).collect();
+    let targets: Vec<&str> = targets.collect();
+    // Zenoh's own lines one level quieter than ours (its INFO is its start-up chatter), unless
+    // RUST_LOG says otherwise for it.
+    let zenoh = match l {
+        Level::Error | Level::Warn => "zenoh=error",
+        Level::Info => "zenoh=warn",
+        Level::Debug => "zenoh=info",
+        Level::Trace => "zenoh=debug",
+    };
+    let zenoh = (!targets.iter().any(|t| t.starts_with("zenoh"))).then_some(zenoh);
+    let directives: Vec<&str> = std::iter::once(l.name())
+        .chain(zenoh)
+        .chain(targets)
+        .collect();
     let directives = directives.join(",");
     // SAFETY: set_var races only with other threads reading the environment; this runs first in
     // main, before any thread starts.

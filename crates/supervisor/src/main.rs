@@ -144,10 +144,17 @@ struct RunArgs {
               clap::value_parser!(u16).range(1..=1024), usize::from))]
     live_clients: usize,
     /// Publish the run to Zenoh through the bridge process (bridge-proc), as the config's `[fleet]`
-    /// does (`fleet.enabled`): listening on ENDPOINT (`tcp/127.0.0.1:7447`); without one, on the
-    /// config's `fleet.listen`, or a free port of 127.0.0.1 (said on stderr). See `stack-tools fleet`.
+    /// does (`fleet.enabled`): listening on ENDPOINT; without one, on the config's `fleet.listen`,
+    /// else the --zenoh-config file's, else tcp/127.0.0.1:7447 (Zenoh's port, loopback only; plain
+    /// TCP, which any local user can read and forge). Past loopback the fleet needs mutual TLS and
+    /// access control (--zenoh-config), or it is refused, exit 2: docs/ZENOH.md. See `stack-tools
+    /// fleet`.
     #[arg(long, value_name = "ENDPOINT", num_args = 0..=1, default_missing_value = "")]
     zenoh: Option<String>,
+    /// The Zenoh config file (JSON5) the bridge starts from, as `fleet.zenoh_config` (TLS
+    /// certificates, access rules: `stack-tools fleet certs` writes one). Turns the fleet on.
+    #[arg(long, value_name = "FILE")]
+    zenoh_config: Option<PathBuf>,
     /// Directory of plant-proc, controller-proc, estimator-proc, bridge-proc and stack-plot (default: next to
     /// this binary). It, each binary and every directory above them must be owned by root or by
     /// this user and writable by nobody else (as root, they run next to the robot): refused
@@ -343,6 +350,13 @@ fn run_config(a: &RunArgs) -> Result<Config, ExitCode> {
             cfg.fleet.listen = vec![endpoint.clone()];
         }
     }
+    if let Some(file) = &a.zenoh_config {
+        cfg.fleet.enabled = true;
+        cfg.fleet.zenoh_config = Some(
+            std::path::absolute(file)
+                .map_err(|e| usage_error(format!("--zenoh-config {}: {e}", file.display())))?,
+        );
+    }
     cfg.validate_run(a.duration).map_err(usage_error)?;
     place_loops(&mut cfg).map_err(usage_error)?;
     // The bridge reads the user's Zenoh file as root next to the robot: held to the config's rule.
@@ -356,6 +370,18 @@ fn run_config(a: &RunArgs) -> Result<Config, ExitCode> {
             )));
         }
         cfg.fleet.zenoh_config = Some(z);
+    }
+    // Who may reach the bridge, judged before anything starts (the bridge judges it again).
+    if cfg.fleet.enabled {
+        let text = match &cfg.fleet.zenoh_config {
+            Some(z) => Some(
+                robot_config::untrusted::read_text(z, robot_config::untrusted::CONFIG_LIMIT)
+                    .map_err(|e| usage_error(format!("fleet.zenoh_config {}: {e}", z.display())))?,
+            ),
+            None => None,
+        };
+        robot_config::fleet_security::transport(&cfg.fleet, text.as_deref())
+            .map_err(usage_error)?;
     }
     Ok(cfg)
 }

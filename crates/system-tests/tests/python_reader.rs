@@ -92,3 +92,65 @@ fn a_killed_runs_files_once_recovered_pass_the_python_reader() {
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(5));
 }
+
+/// The Python example of docs/ZENOH.md ("Reading it from Python"), as written there.
+fn documented_python_subscriber() -> String {
+    let md =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/ZENOH.md"))
+            .unwrap();
+    let section = md.split("## Reading it from Python").nth(1).unwrap();
+    let code = section.split("```python\n").nth(1).unwrap();
+    code.split("```").next().unwrap().to_string()
+}
+
+#[test]
+#[ignore = "needs Python with eclipse-zenoh: .ci/run installs it and runs it"]
+fn a_python_subscriber_reads_a_runs_status_as_json_by_its_declared_encoding_using_only_the_docs() {
+    let _g = serial();
+    let prefix = unique_prefix("pyzenoh");
+    let e = common::fleet::free_endpoint();
+    let cfg = common::fleet::robot_config(&prefix, "py-rig");
+    let run = Run::start(
+        &prefix,
+        &["--duration", "10", "--config", &cfg, "--zenoh", &e],
+    );
+    let run_id = common::fleet::bridged_run_id(&run);
+    let script = documented_python_subscriber().replace("tcp/127.0.0.1:7447", &e);
+    assert!(
+        script.contains(&e),
+        "the docs' example names no endpoint to point at the run"
+    );
+    let python = std::env::var_os("MCAP_CHECK_PYTHON").unwrap_or_else(|| "python3".into());
+    let mut child = Command::new(&python)
+        .arg("-c")
+        .arg(&script)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("{}: {e}", python.to_string_lossy()));
+    // A status comes once a second: 30 s is the whole margin of a stalled machine.
+    let end = std::time::Instant::now() + Duration::from_secs(30);
+    while child.try_wait().unwrap().is_none() && std::time::Instant::now() < end {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let _ = child.kill();
+    let out = child.wait_with_output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout) + String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{text}");
+    // `key timestamp rate worst`: the run's own key, an HLC stamp (`<time>/<zid>`), its figures.
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("robot-stack/"))
+        .unwrap_or_else(|| panic!("{text}"));
+    let f: Vec<&str> = line.split_whitespace().collect();
+    assert_eq!(
+        f[0],
+        format!("robot-stack/py-rig/{run_id}/status"),
+        "{line}"
+    );
+    assert!(f[1].contains('/'), "not a Zenoh timestamp: {line}");
+    let rate: f64 = f[2].parse().unwrap_or_else(|_| panic!("{line}"));
+    assert!(rate > 0.0, "{line}");
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(30));
+}

@@ -93,7 +93,6 @@ enum Command {
     /// rate, missed commands, the worst wake-up, the last safe stop and its reason, the gaps in the
     /// status. `q` quits. Without a terminal on stdout, or with --print, one table as text after
     /// --for seconds. Exit 2 when Zenoh cannot be reached.
-    #[command(args_conflicts_with_subcommands = true)]
     Fleet {
         #[command(subcommand)]
         fetch: Option<FleetFetch>,
@@ -111,21 +110,30 @@ enum Command {
     },
 }
 
-/// Where the fleet is reached.
+/// Where the fleet is reached (on `fleet` and each of its commands, anywhere on the line).
 #[derive(clap::Args)]
 struct FleetConnect {
-    /// A stack's bridge or a Zenoh router to connect to (`tcp/127.0.0.1:7447`, the default when
-    /// none is given). Repeatable.
-    #[arg(long = "connect", value_name = "ENDPOINT")]
+    /// A stack's bridge or a Zenoh router to connect to (default: the --zenoh-config file's
+    /// `connect` endpoints, else `tcp/127.0.0.1:7447`, or `tls/...` with a secure file).
+    /// Repeatable.
+    #[arg(long = "connect", value_name = "ENDPOINT", global = true)]
     connect: Vec<String>,
+    /// A Zenoh config file (JSON5, the format the bridge takes): TLS with this viewer's
+    /// certificate and its access rules (`stack-tools fleet certs` writes one; docs/ZENOH.md).
+    /// Without one the view is not authenticated, and marks every robot so.
+    #[arg(long = "zenoh-config", value_name = "FILE", global = true)]
+    zenoh_config: Option<PathBuf>,
+    /// Exit 2 when no Zenoh node is reached within this long, s.
+    #[arg(long, value_name = "SECONDS", default_value_t = 3.0, global = true)]
+    reach: f64,
 }
 
 impl FleetConnect {
-    fn endpoints(&self) -> Vec<String> {
-        if self.connect.is_empty() {
-            vec![robot_config::FLEET_DEFAULT_LISTEN.to_string()]
-        } else {
-            self.connect.clone()
+    fn reach(&self) -> stack_tools::fleet::Reach {
+        stack_tools::fleet::Reach {
+            connect: self.connect.clone(),
+            zenoh_config: self.zenoh_config.clone(),
+            within_s: self.reach,
         }
     }
 }
@@ -137,8 +145,6 @@ enum FleetFetch {
     Report {
         robot: String,
         run: String,
-        #[command(flatten)]
-        on: FleetConnect,
         /// How long to wait for the answer, s.
         #[arg(long, value_name = "SECONDS", default_value_t = 5.0)]
         timeout: f64,
@@ -148,12 +154,35 @@ enum FleetFetch {
     Top {
         robot: String,
         run: String,
-        #[command(flatten)]
-        on: FleetConnect,
         #[arg(long, value_name = "SIZE", default_value = "120x40")]
         print: String,
         #[arg(long = "for", value_name = "SECONDS", default_value_t = 3.0)]
         for_s: f64,
+    },
+    /// Writes a fleet's certificates and Zenoh configs into DIR: a CA, then per robot and viewer
+    /// its certificate (common name: its name), its key (0600) and its Zenoh config (mutual TLS,
+    /// and access rules by which a robot publishes and answers only under its own keys and a
+    /// viewer only subscribes and queries). Files are never overwritten. Exit 2 on any error.
+    Certs {
+        /// The directory (made 0700 when missing).
+        #[arg(long = "ca", value_name = "DIR")]
+        dir: PathBuf,
+        /// A robot's name (its `fleet.robot`). Repeatable.
+        #[arg(long = "robot", value_name = "NAME", required = true)]
+        robots: Vec<String>,
+        /// A viewer's name. Repeatable.
+        #[arg(long = "viewer", value_name = "NAME", required = true)]
+        viewers: Vec<String>,
+        /// A name or address the robots are reached at, beside localhost, 127.0.0.1 and ::1
+        /// (Zenoh checks it on connecting). Repeatable.
+        #[arg(long = "host", value_name = "NAME")]
+        hosts: Vec<String>,
+        /// The endpoint each robot listens on (its `[fleet] listen` goes over it).
+        #[arg(long, value_name = "ENDPOINT", default_value = "tls/0.0.0.0:7447")]
+        listen: String,
+        /// How long the certificates hold, years.
+        #[arg(long, value_name = "YEARS", default_value_t = 2, value_parser = clap::value_parser!(u16).range(1..=30))]
+        years: u16,
     },
 }
 
@@ -192,41 +221,87 @@ fn main() -> ExitCode {
             Err(e) => usage_error(e),
         },
         Command::Fleet {
+            fetch: Some(_),
+            print,
+            json,
+            ..
+        } if print.is_some() || json => usage_error(
+            "--print and --json before a fleet command are the table's (`fleet top` takes its own \
+             --print after `top`)",
+        ),
+        Command::Fleet {
             fetch:
                 Some(FleetFetch::Report {
                     robot,
                     run,
-                    on,
                     timeout,
                 }),
+            on,
             ..
-        } => fleet_report(&robot, &run, &on.endpoints(), timeout),
+        } => fleet_report(&robot, &run, &on.reach(), timeout),
         Command::Fleet {
             fetch:
                 Some(FleetFetch::Top {
                     robot,
                     run,
-                    on,
                     print,
                     for_s,
                 }),
+            on,
             ..
-        } => fleet_top(&robot, &run, &on.endpoints(), &print, for_s),
+        } => fleet_top(&robot, &run, &on.reach(), &print, for_s),
+        Command::Fleet {
+            fetch:
+                Some(FleetFetch::Certs {
+                    dir,
+                    robots,
+                    viewers,
+                    hosts,
+                    listen,
+                    years,
+                }),
+            ..
+        } => fleet_certs(stack_tools::fleet::certs::Request {
+            dir,
+            robots,
+            viewers,
+            hosts,
+            listen,
+            years,
+        }),
         Command::Fleet {
             fetch: None,
             on,
             print,
             json,
             for_s,
-        } => fleet_command(&on.endpoints(), print, json, for_s),
+        } => fleet_command(&on.reach(), print, json, for_s),
+    }
+}
+
+/// `stack-tools fleet certs`: the set, and what was written.
+fn fleet_certs(req: stack_tools::fleet::certs::Request) -> ExitCode {
+    match stack_tools::fleet::certs::write(&req) {
+        Ok(files) => {
+            for f in files {
+                rt::out!("{}\n", f.display());
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => usage_error(e),
     }
 }
 
 /// `stack-tools fleet`: the table (a terminal), or once as text or JSON.
-fn fleet_command(connect: &[String], print: Option<u16>, json: bool, for_s: f64) -> ExitCode {
+fn fleet_command(
+    reach: &stack_tools::fleet::Reach,
+    print: Option<u16>,
+    json: bool,
+    for_s: f64,
+) -> ExitCode {
     use stack_tools::fleet;
     use std::io::IsTerminal as _;
-    let session = match fleet::session(connect) {
+    let session = match fleet::session(reach) {
         Ok(s) => s,
         Err(e) => return usage_error(e),
     };
@@ -256,15 +331,21 @@ fn fleet_command(connect: &[String], print: Option<u16>, json: bool, for_s: f64)
 }
 
 /// `stack-tools fleet top ROBOT RUN`: its dashboard over Zenoh, once as text.
-fn fleet_top(robot: &str, run: &str, connect: &[String], size: &str, for_s: f64) -> ExitCode {
+fn fleet_top(
+    robot: &str,
+    run: &str,
+    reach: &stack_tools::fleet::Reach,
+    size: &str,
+    for_s: f64,
+) -> ExitCode {
     let Ok((w, h)) = parse_size(size) else {
         return usage_error("--print: a size is COLUMNSxLINES, 20x10 to 1000x1000 (e.g. 120x40)");
     };
     if !ipc_types::fleet::is_key_safe(robot) || !ipc_types::fleet::is_key_safe(run) {
         return usage_error("ROBOT and RUN are names of A-Z, a-z, 0-9, '_' and '-'");
     }
-    let d = stack_tools::fleet::session(connect)
-        .and_then(|s| stack_tools::fleet::dashboard::snapshot(&s, robot, run, for_s));
+    let d = stack_tools::fleet::session(reach)
+        .and_then(|v| stack_tools::fleet::dashboard::snapshot(&v.session, robot, run, for_s));
     match d {
         Ok(d) => {
             rt::out!("{}", stack_tools::top::render_text(&d, w, h));
@@ -275,15 +356,20 @@ fn fleet_top(robot: &str, run: &str, connect: &[String], size: &str, for_s: f64)
 }
 
 /// `stack-tools fleet report ROBOT RUN`: the bytes of its report.json on stdout.
-fn fleet_report(robot: &str, run: &str, connect: &[String], timeout: f64) -> ExitCode {
+fn fleet_report(
+    robot: &str,
+    run: &str,
+    reach: &stack_tools::fleet::Reach,
+    timeout: f64,
+) -> ExitCode {
     use ipc_types::fleet::{Query, query_key};
     use std::io::Write as _;
     if !ipc_types::fleet::is_key_safe(robot) || !ipc_types::fleet::is_key_safe(run) {
         return usage_error("ROBOT and RUN are names of A-Z, a-z, 0-9, '_' and '-'");
     }
-    let bytes = stack_tools::fleet::session(connect).and_then(|s| {
+    let bytes = stack_tools::fleet::session(reach).and_then(|v| {
         stack_tools::fleet::fetch(
-            &s,
+            &v.session,
             &query_key(robot, run, Query::Report),
             timeout.clamp(0.1, 600.0),
         )

@@ -3,6 +3,7 @@
 
 #![allow(dead_code)]
 
+pub mod fleet;
 pub mod scene;
 
 use std::os::unix::process::CommandExt as _;

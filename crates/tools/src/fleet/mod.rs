@@ -3,6 +3,7 @@
 //! report.json fetched from its bridge. A Zenoh peer of its own (no multicast scouting: it reaches
 //! the endpoints it is given, `--connect`), never a part of any stack.
 
+pub mod certs;
 pub mod dashboard;
 pub mod model;
 pub mod view;
@@ -18,8 +19,21 @@ pub use model::{Fleet, Row};
 pub enum FleetError {
     #[error("--connect {0}")]
     Endpoint(String),
+    #[error("--zenoh-config {path}: {cause}")]
+    ReadConfig {
+        path: String,
+        #[source]
+        cause: std::io::Error,
+    },
+    #[error("--zenoh-config: {0}")]
+    Security(#[from] robot_config::fleet_security::SecurityError),
     #[error("Zenoh: {0}")]
     Zenoh(String),
+    #[error(
+        "no Zenoh node reached at {endpoints} within {secs} s (is a bridge listening there, and, \
+         with TLS, is this viewer's certificate one it accepts?)"
+    )]
+    Unreachable { endpoints: String, secs: f64 },
     #[error("{key}: no answer within {secs} s (is the bridge of that run up, and reachable?)")]
     NoAnswer { key: String, secs: f64 },
     #[error("{key}: {why}")]
@@ -32,19 +46,79 @@ pub(crate) fn zerr(e: impl std::fmt::Display) -> FleetError {
     FleetError::Zenoh(e.to_string())
 }
 
-/// A peer session that connects to `connect` (each checked as the stack's config checks one).
-pub fn session(connect: &[String]) -> Result<zenoh::Session, FleetError> {
-    for e in connect {
+/// Where and how a viewer reaches the fleet.
+#[derive(Clone, Debug, Default)]
+pub struct Reach {
+    /// Endpoints to connect to (none: the file's, else the bridge's default, loopback).
+    pub connect: Vec<String>,
+    /// A Zenoh config file (the format the bridge takes): TLS, the viewer's certificate, its
+    /// access rules (`stack-tools fleet certs` writes one).
+    pub zenoh_config: Option<std::path::PathBuf>,
+    /// How long to wait for a first Zenoh node, s.
+    pub within_s: f64,
+}
+
+/// A viewer's session, and whether every node it can hear is authenticated (mutual TLS, TLS
+/// links only, access control on: then Zenoh refuses what a node may not say).
+pub struct Viewer {
+    pub session: zenoh::Session,
+    pub authenticated: bool,
+    pub endpoints: Vec<String>,
+}
+
+/// A peer session that listens on nothing and connects to `reach` (each endpoint checked as the
+/// stack's config checks one), once it has reached a Zenoh node: else `Unreachable`.
+pub fn session(reach: &Reach) -> Result<Viewer, FleetError> {
+    for e in &reach.connect {
         robot_config::check_endpoint(e).map_err(FleetError::Endpoint)?;
     }
-    let mut c = zenoh::Config::default();
-    let list = serde_json::to_string(connect).unwrap_or_else(|_| "[]".into());
+    let text = match &reach.zenoh_config {
+        Some(p) => Some(
+            robot_config::untrusted::read_text(p, robot_config::untrusted::CONFIG_LIMIT).map_err(
+                |cause| FleetError::ReadConfig {
+                    path: p.display().to_string(),
+                    cause,
+                },
+            )?,
+        ),
+        None => None,
+    };
+    let t = robot_config::fleet_security::viewer(text.as_deref(), &reach.connect)?;
+    let mut c = match &text {
+        Some(t) => zenoh::Config::from_json5(t).map_err(zerr)?,
+        None => zenoh::Config::default(),
+    };
+    let list = serde_json::to_string(&t.connect).unwrap_or_else(|_| "[]".into());
     c.insert_json5("mode", "\"peer\"").map_err(zerr)?;
     c.insert_json5("connect/endpoints", &list).map_err(zerr)?;
     c.insert_json5("listen/endpoints", "[]").map_err(zerr)?;
     c.insert_json5("scouting/multicast/enabled", "false")
         .map_err(zerr)?;
-    zenoh::open(c).wait().map_err(zerr)
+    if t.authenticated {
+        c.insert_json5("transport/link/protocols", r#"["tls"]"#)
+            .map_err(zerr)?;
+    }
+    let session = zenoh::open(c).wait().map_err(zerr)?;
+    let end = Instant::now() + Duration::from_secs_f64(reach.within_s.clamp(0.1, 600.0));
+    loop {
+        let i = session.info();
+        if i.peers_zid().wait().next().is_some() || i.routers_zid().wait().next().is_some() {
+            break;
+        }
+        if Instant::now() >= end {
+            let _ = session.close().wait();
+            return Err(FleetError::Unreachable {
+                endpoints: t.connect.join(", "),
+                secs: reach.within_s,
+            });
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    Ok(Viewer {
+        session,
+        authenticated: t.authenticated,
+        endpoints: t.connect,
+    })
 }
 
 /// The reader's clock, ns (CLOCK_MONOTONIC: the supervisor's status stamps are on it).
@@ -55,15 +129,16 @@ fn now_ns() -> u64 {
 /// Watches `robot-stack/**` on `session` for `for_s` seconds (or, with `until`, until it says the
 /// table is complete): the table then.
 pub fn watch(
-    session: &zenoh::Session,
+    v: &Viewer,
     for_s: f64,
     mut until: impl FnMut(&Fleet) -> bool,
 ) -> Result<Fleet, FleetError> {
-    let sub = session
+    let sub = v
+        .session
         .declare_subscriber("robot-stack/**")
         .wait()
         .map_err(zerr)?;
-    let mut f = Fleet::default();
+    let mut f = Fleet::new(v.authenticated);
     let end = Instant::now() + Duration::from_secs_f64(for_s.clamp(0.0, 3600.0));
     while Instant::now() < end && !until(&f) {
         let left = end.saturating_duration_since(Instant::now());
@@ -121,12 +196,13 @@ fn key() -> Key {
 
 /// The refreshed table on this terminal until `q` (or Ctrl-C); redrawn 4 times a second. Up and
 /// down select a run, Enter opens its dashboard (`top`'s, fed over Zenoh), Esc goes back.
-pub fn attach(session: &zenoh::Session) -> Result<(), FleetError> {
-    let sub = session
+pub fn attach(v: &Viewer) -> Result<(), FleetError> {
+    let sub = v
+        .session
         .declare_subscriber("robot-stack/**")
         .wait()
         .map_err(zerr)?;
-    let mut f = Fleet::default();
+    let mut f = Fleet::new(v.authenticated);
     let mut selected = 0usize;
     // The dashboard open, with the run it shows.
     let mut open: Option<((String, String), crate::top::Dashboard)> = None;
@@ -208,7 +284,11 @@ pub fn to_json(f: &Fleet) -> serde_json::Value {
             v
         })
         .collect();
-    serde_json::json!({"robots": rows, "foreign_samples": f.foreign})
+    serde_json::json!({
+        "authenticated": f.authenticated,
+        "robots": rows,
+        "foreign_samples": f.foreign,
+    })
 }
 
 /// p50 and the maximum of the delays seen, and how many.

@@ -45,6 +45,9 @@ pub struct Row {
     #[serde(skip)]
     pub status_delays_us: Vec<f64>,
     pub report: bool,
+    /// Whether it was heard over an authenticated session (mutual TLS, access control: Zenoh let
+    /// only this robot say it). False: any local user (or anyone, past loopback) could have.
+    pub authenticated: bool,
 }
 
 /// Every row, by robot and run.
@@ -53,6 +56,8 @@ pub struct Fleet {
     pub rows: BTreeMap<(String, String), Row>,
     /// Samples under `robot-stack/**` whose key is not one of ours.
     pub foreign: u64,
+    /// Whether the session it is read over is authenticated (each row says so too).
+    pub authenticated: bool,
 }
 
 /// What one status message carries that the table shows.
@@ -65,6 +70,14 @@ fn status_figures(v: &Value) -> Option<(f64, u64, f64)> {
 }
 
 impl Fleet {
+    /// An empty table, read over a session that is `authenticated` or not.
+    pub fn new(authenticated: bool) -> Fleet {
+        Fleet {
+            authenticated,
+            ..Fleet::default()
+        }
+    }
+
     /// One sample on `key`, arrived at `now_ns`; `stamp_ns`: its attachment (a status's send time).
     pub fn on_sample(&mut self, key: &str, payload: &[u8], stamp_ns: Option<u64>, now_ns: u64) {
         let Some((robot, run, stream)) = ipc_types::fleet::parse_stream_key(key) else {
@@ -77,6 +90,7 @@ impl Fleet {
             .or_insert_with(|| Row {
                 robot: robot.into(),
                 run: run.into(),
+                authenticated: self.authenticated,
                 ..Row::default()
             });
         row.heard(now_ns);
@@ -182,6 +196,8 @@ mod tests {
             seq: 0,
             report: false,
             safe_stop: None,
+            reached_s: Some(0.1),
+            open_tries: 1,
         })
         .unwrap()
     }

@@ -37,6 +37,9 @@ pub fn cells(r: &Row) -> [String; 10] {
     if r.bridge_pids.len() > 1 {
         state += &format!(" (bridge restarted {}x)", r.bridge_pids.len() - 1);
     }
+    if !r.authenticated {
+        state += " (unauthenticated)";
+    }
     if r.unreadable > 0 {
         state += &format!(" ({} unreadable)", r.unreadable);
     }
@@ -80,8 +83,13 @@ pub fn draw_selected(f: &mut Frame, fleet: &Fleet, selected: Option<usize>) {
         Constraint::Length(20),
     ];
     let title = format!(
-        " fleet: {} run(s){} (up/down, Enter: its dashboard, Esc: back, q quits) ",
+        " fleet: {} run(s), {}{} (up/down, Enter: its dashboard, Esc: back, q quits) ",
         fleet.rows.len(),
+        if fleet.authenticated {
+            "authenticated (mutual TLS, access control)"
+        } else {
+            "NOT authenticated: any row could be forged"
+        },
         if fleet.foreign > 0 {
             format!(", {} foreign samples", fleet.foreign)
         } else {
