@@ -34,7 +34,7 @@ struct Cli {
 enum Command {
     /// Launch the three processes, run the paper's scenario in real time, print the latency/jitter
     /// report (also written to the report directory as report.json and one .hlog per metric).
-    Run(RunArgs),
+    Run(Box<RunArgs>),
     /// Two reports side by side, gates for CI: `stack-tools compare` (this runs it; its own
     /// `--help` says everything).
     #[command(disable_help_flag = true)]
@@ -584,7 +584,7 @@ fn main() -> ExitCode {
             }
             ExitCode::SUCCESS
         }
-        Command::Run(a) => run_command(a),
+        Command::Run(a) => run_command(*a),
         Command::Top { args } => forward("top", &args),
         Command::Shield(a) => shield_command(a),
     }

@@ -4,13 +4,11 @@
 
 mod common;
 
-use std::process::Command;
 use std::time::{Duration, Instant};
 
 use common::fleet::*;
 use common::*;
 use ipc_types::Loop;
-use serde_json::Value;
 
 #[test]
 fn two_stacks_appear_within_2_s_and_the_one_that_safe_stopped_shows_its_reason() {

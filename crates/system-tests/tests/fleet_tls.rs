@@ -121,11 +121,7 @@ fn two_robots_show_to_their_viewer_and_a_peer_with_a_robots_certificate_cannot_s
     let (pa, pb) = (unique_prefix("tlsa"), unique_prefix("tlsb"));
     let dir = certs(&pa, &["tls-a", "tls-b"]);
     let _clean = Cleanup(dir.clone());
-    let (ea, eb, ef) = (
-        free_endpoint_of("tls"),
-        free_endpoint_of("tls"),
-        free_endpoint_of("tls"),
-    );
+    let (ea, eb) = (free_endpoint_of("tls"), free_endpoint_of("tls"));
     let (ca, cb) = (
         secure_robot(&pa, &dir, "tls-a", &ea),
         secure_robot(&pb, &dir, "tls-b", &eb),
@@ -141,11 +137,42 @@ fn two_robots_show_to_their_viewer_and_a_peer_with_a_robots_certificate_cannot_s
         a.stderr()
     );
 
+    forger_is_refused(&dir, [&ea, &eb], &run_a, &run_b);
+    // The table as text, with the viewer's file: both robots, authenticated.
+    let z = dir.join("lab.json5");
+    let (code, out, err) = tools(&[
+        "fleet",
+        "--print",
+        "--zenoh-config",
+        z.to_str().unwrap(),
+        "--connect",
+        &ea,
+        "--connect",
+        &eb,
+    ]);
+    assert_eq!(code, Some(0), "{err}");
+    let text = String::from_utf8_lossy(&out);
+    for want in ["tls-a", "tls-b", "armed", "authenticated (mutual TLS"] {
+        assert!(text.contains(want), "{want} not in\n{text}");
+    }
+    assert!(!text.contains("(unauthenticated)"), "{text}");
+
+    wildcard_query_gets_each_run_under_its_key(&dir, [&ea, &eb], [&run_a, &run_b]);
+    viewer_put_is_refused(&dir, &run_b);
+    no_certificate_no_link(&dir, &ea);
+    drop((a, b));
+    assert_no_trace(&pa, Duration::from_secs(30));
+    assert_no_trace(&pb, Duration::from_secs(30));
+}
+
+/// The forger: robot A's certificate, its own rules off, says B stopped and `evil-bot` is armed.
+fn forger_is_refused(dir: &Path, [ea, eb]: [&str; 2], run_a: &str, run_b: &str) {
+    let ef = free_endpoint_of("tls");
     // The forger: robot A's certificate, its own access control off, listening where the viewer
     // connects. It says robot B safe-stopped (info and event), that a robot `evil-bot` is armed,
     // and, the control, that robot A has a run `forged-run` (which A's certificate may say).
     let forger = session_of(
-        &dir,
+        dir,
         "tls-a",
         &[
             ("access_control/enabled", "false".into()),
@@ -154,7 +181,7 @@ fn two_robots_show_to_their_viewer_and_a_peer_with_a_robots_certificate_cannot_s
     );
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let pusher = {
-        let (stop, forger, run_b) = (stop.clone(), forger.clone(), run_b.clone());
+        let (stop, forger, run_b) = (stop.clone(), forger.clone(), run_b.to_string());
         std::thread::spawn(move || {
             let event =
                 br#"{"kind":"safe-stop","reason":"Forged","process":"controller","text":"x"}"#;
@@ -184,7 +211,7 @@ fn two_robots_show_to_their_viewer_and_a_peer_with_a_robots_certificate_cannot_s
             }
         })
     };
-    let v = secure_fleet_json(&dir, 3.0, &[&ea, &eb, &ef]);
+    let v = secure_fleet_json(dir, 3.0, &[ea, eb, &ef]);
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
     pusher.join().unwrap();
     let rows = v["robots"].as_array().cloned().unwrap_or_default();
@@ -200,8 +227,8 @@ fn two_robots_show_to_their_viewer_and_a_peer_with_a_robots_certificate_cannot_s
         "the forger never reached the viewer: {v}"
     );
     // What it may not say was refused by Zenoh: B is as it is, evil-bot is nowhere.
-    let ra = find("tls-a", &run_a).unwrap_or_else(|| panic!("robot A missing: {v}"));
-    let rb = find("tls-b", &run_b).unwrap_or_else(|| panic!("robot B missing: {v}"));
+    let ra = find("tls-a", run_a).unwrap_or_else(|| panic!("robot A missing: {v}"));
+    let rb = find("tls-b", run_b).unwrap_or_else(|| panic!("robot B missing: {v}"));
     for r in [&ra, &rb] {
         assert_eq!(r["state"], "armed", "{r}");
         assert_eq!(r["authenticated"], true, "{r}");
@@ -214,29 +241,17 @@ fn two_robots_show_to_their_viewer_and_a_peer_with_a_robots_certificate_cannot_s
         "a forged robot shown: {v}"
     );
     let _ = forger.close().wait();
+}
 
-    // The table as text, with the viewer's file: both robots, authenticated.
-    let z = dir.join("lab.json5");
-    let (code, out, err) = tools(&[
-        "fleet",
-        "--print",
-        "--zenoh-config",
-        z.to_str().unwrap(),
-        "--connect",
-        &ea,
-        "--connect",
-        &eb,
-    ]);
-    assert_eq!(code, Some(0), "{err}");
-    let text = String::from_utf8_lossy(&out);
-    for want in ["tls-a", "tls-b", "armed", "authenticated (mutual TLS"] {
-        assert!(text.contains(want), "{want} not in\n{text}");
-    }
-    assert!(!text.contains("(unauthenticated)"), "{text}");
-
+/// A wildcard query over the two runs.
+fn wildcard_query_gets_each_run_under_its_key(
+    dir: &Path,
+    [ea, eb]: [&str; 2],
+    [run_a, run_b]: [&str; 2],
+) {
     // A wildcard query over the two runs: two replies, each under its own run's key, in TOML.
     let viewer = session_of(
-        &dir,
+        dir,
         "lab",
         &[("connect/endpoints", format!("[\"{ea}\", \"{eb}\"]"))],
     );
@@ -267,12 +282,17 @@ fn two_robots_show_to_their_viewer_and_a_peer_with_a_robots_certificate_cannot_s
         ]
     );
 
+    let _ = viewer.close().wait();
+}
+
+/// A viewer's put, refused by its own rules.
+fn viewer_put_is_refused(dir: &Path, run_b: &str) {
     // A viewer's put is refused. The witness: robot B's certificate, its access control off, so
     // only the viewer's own rules stand between; the control is the witness's own put, which the
     // viewer hears.
     let ew = free_endpoint_of("tls");
     let witness = session_of(
-        &dir,
+        dir,
         "tls-b",
         &[
             ("access_control/enabled", "false".into()),
@@ -280,7 +300,7 @@ fn two_robots_show_to_their_viewer_and_a_peer_with_a_robots_certificate_cannot_s
         ],
     );
     let heard = witness.declare_subscriber("robot-stack/**").wait().unwrap();
-    let viewer2 = session_of(&dir, "lab", &[("connect/endpoints", format!("[\"{ew}\"]"))]);
+    let viewer2 = session_of(dir, "lab", &[("connect/endpoints", format!("[\"{ew}\"]"))]);
     assert!(
         wait_peer(&viewer2, Duration::from_secs(10)),
         "the viewer never reached the witness"
@@ -310,10 +330,13 @@ fn two_robots_show_to_their_viewer_and_a_peer_with_a_robots_certificate_cannot_s
         .filter(|k| !k.contains("/witness/"))
         .collect();
     assert!(got.is_empty(), "the viewer's put got through: {got:?}");
-    for s in [witness, viewer2, viewer] {
+    for s in [witness, viewer2] {
         let _ = s.close().wait();
     }
+}
 
+/// No certificate of the CA's, no link.
+fn no_certificate_no_link(dir: &Path, ea: &str) {
     // A peer with no certificate of the CA's cannot connect: not with TLS and no certificate, not
     // with plain TCP, not through `fleet` without the viewer's file.
     let ca_only = format!("\"{}\"", dir.join("ca.crt").display());
@@ -333,14 +356,11 @@ fn two_robots_show_to_their_viewer_and_a_peer_with_a_robots_certificate_cannot_s
     );
     let _ = anonymous.close().wait();
     let plain = ea.replacen("tls/", "tcp/", 1);
-    for e in [&ea, &plain] {
+    for e in [ea, plain.as_str()] {
         let (code, _, err) = tools(&["fleet", "--print", "--reach", "2", "--connect", e]);
         assert_eq!(code, Some(2), "{e}: {err}");
         assert!(err.contains("no Zenoh node reached"), "{err}");
     }
-    drop((a, b));
-    assert_no_trace(&pa, Duration::from_secs(30));
-    assert_no_trace(&pb, Duration::from_secs(30));
 }
 
 #[test]

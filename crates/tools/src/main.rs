@@ -221,47 +221,47 @@ fn main() -> ExitCode {
             Err(e) => usage_error(e),
         },
         Command::Fleet {
-            fetch: Some(_),
+            fetch,
+            on,
             print,
             json,
-            ..
-        } if print.is_some() || json => usage_error(
+            for_s,
+        } => fleet_main(fetch, &on, print, json, for_s),
+    }
+}
+
+/// `stack-tools fleet` and its commands.
+fn fleet_main(
+    fetch: Option<FleetFetch>,
+    on: &FleetConnect,
+    print: Option<u16>,
+    json: bool,
+    for_s: f64,
+) -> ExitCode {
+    match fetch {
+        Some(_) if print.is_some() || json => usage_error(
             "--print and --json before a fleet command are the table's (`fleet top` takes its own \
              --print after `top`)",
         ),
-        Command::Fleet {
-            fetch:
-                Some(FleetFetch::Report {
-                    robot,
-                    run,
-                    timeout,
-                }),
-            on,
-            ..
-        } => fleet_report(&robot, &run, &on.reach(), timeout),
-        Command::Fleet {
-            fetch:
-                Some(FleetFetch::Top {
-                    robot,
-                    run,
-                    print,
-                    for_s,
-                }),
-            on,
-            ..
-        } => fleet_top(&robot, &run, &on.reach(), &print, for_s),
-        Command::Fleet {
-            fetch:
-                Some(FleetFetch::Certs {
-                    dir,
-                    robots,
-                    viewers,
-                    hosts,
-                    listen,
-                    years,
-                }),
-            ..
-        } => fleet_certs(stack_tools::fleet::certs::Request {
+        Some(FleetFetch::Report {
+            robot,
+            run,
+            timeout,
+        }) => fleet_report(&robot, &run, &on.reach(), timeout),
+        Some(FleetFetch::Top {
+            robot,
+            run,
+            print,
+            for_s,
+        }) => fleet_top(&robot, &run, &on.reach(), &print, for_s),
+        Some(FleetFetch::Certs {
+            dir,
+            robots,
+            viewers,
+            hosts,
+            listen,
+            years,
+        }) => fleet_certs(stack_tools::fleet::certs::Request {
             dir,
             robots,
             viewers,
@@ -269,13 +269,7 @@ fn main() -> ExitCode {
             listen,
             years,
         }),
-        Command::Fleet {
-            fetch: None,
-            on,
-            print,
-            json,
-            for_s,
-        } => fleet_command(&on.reach(), print, json, for_s),
+        None => fleet_command(&on.reach(), print, json, for_s),
     }
 }
 

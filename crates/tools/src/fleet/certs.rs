@@ -338,6 +338,18 @@ mod tests {
     }
 
     #[test]
+    fn the_documented_robot_file_is_the_one_certs_writes() {
+        let text = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/fleet-zenoh.json5"),
+        )
+        .unwrap();
+        let documented: serde_json::Value = json5::from_str(&text).unwrap();
+        let dir = Path::new("/etc/robot-stack/fleet");
+        let written = robot_config(dir, "rig-1", &["lab".into()], "tls/0.0.0.0:7447");
+        assert_eq!(documented, written);
+    }
+
+    #[test]
     fn bad_names_and_a_symlinked_directory_are_refused() {
         let tmp = std::env::temp_dir().join(format!("certs-bad-{}", std::process::id()));
         let mut r = req(&tmp);
