@@ -159,3 +159,51 @@ pub(crate) fn install(directives: &str) {
         .event_format(Lines { time: time() })
         .try_init();
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::{Arc, Mutex};
+
+    /// The lines `f` says through this formatter, filtered by `directives`.
+    fn said(directives: &str, f: impl FnOnce()) -> String {
+        let buf = Arc::new(Mutex::new(Vec::<u8>::new()));
+        let sink = buf.clone();
+        let sub = tracing_subscriber::fmt()
+            .with_env_filter(tracing_subscriber::EnvFilter::new(directives))
+            .with_writer(move || Sink(sink.clone()))
+            .event_format(Lines {
+                time: LogTime::None,
+            })
+            .finish();
+        tracing::subscriber::with_default(sub, f);
+        let out = buf.lock().unwrap().clone();
+        String::from_utf8(out).unwrap()
+    }
+
+    struct Sink(Arc<Mutex<Vec<u8>>>);
+    impl std::io::Write for Sink {
+        fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+            self.0.lock().unwrap().extend_from_slice(b);
+            Ok(b.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_zenoh_line_says_its_process_level_target_and_fields_and_is_filtered_one_level_down() {
+        let out = said("info,zenoh=warn", || {
+            tracing::warn!(target: "zenoh::net::runtime", zid = 7, "link lost");
+            tracing::warn!(target: "zenoh_transport::unicast", peer = "a");
+            tracing::info!(target: "zenoh::net::runtime", "Zenoh can be reached at: tcp/x");
+            tracing::info!(target: "supervisor::run", "supervisor: armed");
+        });
+        let lines: Vec<&str> = out.lines().collect();
+        assert_eq!(lines.len(), 3, "{out}");
+        assert!(lines[0].ends_with(": warning: zenoh::net::runtime: link lost zid=7"), "{out}");
+        assert!(lines[1].contains("warning: zenoh_transport::unicast:  peer=\"a\""), "{out}");
+        assert_eq!(lines[2], "supervisor: armed");
+    }
+}

@@ -289,3 +289,65 @@ fn garbage_on_the_fleets_keys_is_shown_unreadable_and_crashes_nothing() {
     drop(run);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
+
+#[test]
+fn a_client_bridge_whose_router_is_not_up_yet_retries_with_back_off_and_gets_through() {
+    use zenoh::Wait as _;
+    let _g = serial();
+    let prefix = unique_prefix("fleetcl");
+    let (router_at, own) = (free_endpoint(), free_endpoint());
+    let cfg = write_config(
+        &prefix,
+        "client.toml",
+        &format!(
+            "[fleet]\nenabled = true\nrobot = \"rig-c\"\nmode = \"client\"\n\
+             connect = [\"{router_at}\"]\nlisten = [\"{own}\"]\n"
+        ),
+    );
+    let mut run = Run::start(
+        &prefix,
+        &["--duration", "12", "--config", cfg.to_str().unwrap()],
+    );
+    wait_stderr(
+        &run,
+        "trying again with back-off",
+        1,
+        Duration::from_secs(30),
+    );
+    // A few tries fail (0.25, 0.5, 1 s apart), then the router comes up.
+    std::thread::sleep(Duration::from_secs(2));
+    let mut c = zenoh::Config::default();
+    for (k, v) in [
+        ("mode", "\"router\"".to_string()),
+        ("listen/endpoints", format!("[\"{router_at}\"]")),
+        ("scouting/multicast/enabled", "false".into()),
+    ] {
+        c.insert_json5(k, &v).unwrap();
+    }
+    let router = zenoh::open(c).wait().unwrap();
+    let sub = router
+        .declare_subscriber("robot-stack/rig-c/*/info")
+        .wait()
+        .unwrap();
+    // The next try is at most 8 s away (the longest back-off), the info a second after.
+    let sample = sub
+        .recv_timeout(Duration::from_secs(30))
+        .ok()
+        .flatten()
+        .unwrap_or_else(|| panic!("the bridge never got through:\n{}", run.stderr()));
+    let info: ipc_types::fleet::FleetInfo =
+        serde_json::from_slice(&sample.payload().to_bytes()).unwrap();
+    assert!(info.open_tries > 1, "{info:?}");
+    assert!(info.reached_s.is_some(), "{info:?}");
+    wait_stderr(
+        &run,
+        "Zenoh session opened at try",
+        1,
+        Duration::from_secs(10),
+    );
+    // The run never noticed.
+    run.expect_exit(0, Duration::from_secs(60));
+    let _ = router.close().wait();
+    drop(run);
+    assert_no_trace(&prefix, Duration::from_secs(2));
+}
