@@ -202,8 +202,14 @@ mod tests {
         });
         let lines: Vec<&str> = out.lines().collect();
         assert_eq!(lines.len(), 3, "{out}");
-        assert!(lines[0].ends_with(": warning: zenoh::net::runtime: link lost zid=7"), "{out}");
-        assert!(lines[1].contains("warning: zenoh_transport::unicast:  peer=\"a\""), "{out}");
+        assert!(
+            lines[0].ends_with(": warning: zenoh::net::runtime: link lost zid=7"),
+            "{out}"
+        );
+        assert!(
+            lines[1].contains("warning: zenoh_transport::unicast:  peer=\"a\""),
+            "{out}"
+        );
         assert_eq!(lines[2], "supervisor: armed");
     }
 }
