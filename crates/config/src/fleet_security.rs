@@ -311,4 +311,32 @@ mod tests {
         let per_mode = r#"{ listen: { endpoints: { peer: ["tcp/10.1.1.1:1"], router: [] } } }"#;
         assert!(transport(&Fleet::default(), Some(per_mode)).is_err());
     }
+
+    proptest::proptest! {
+        /// Hostile text in the Zenoh file or the endpoints: an answer or an error, never a panic.
+        #[test]
+        fn any_file_and_endpoints_are_judged_without_a_panic(
+            file in proptest::option::of(".{0,400}"),
+            listen in proptest::collection::vec("(tcp|tls|udp)/.{0,40}", 0..3),
+            connect in proptest::collection::vec(".{0,40}", 0..3),
+        ) {
+            let f = Fleet { listen, connect: connect.clone(), ..Fleet::default() };
+            let _ = transport(&f, file.as_deref());
+            let _ = viewer(file.as_deref(), &connect);
+            for e in f.listen.iter().chain(&connect) {
+                let _ = is_loopback(e);
+            }
+        }
+
+        /// Nesting and shapes Zenoh's files can take, with a secure core: judged, no panic.
+        #[test]
+        fn any_shape_around_a_secure_core_is_judged(
+            extra in "[a-z]{1,8}",
+            depth in 0usize..64,
+        ) {
+            let nested = format!("{}1{}", "[".repeat(depth), "]".repeat(depth));
+            let file = SECURE.replacen('{', &format!("{{ {extra}: {nested},"), 1);
+            let _ = transport(&Fleet::default(), Some(&file));
+        }
+    }
 }
