@@ -104,15 +104,8 @@ fn info(robot: &str, run: &str, state: RunState, stop: Option<&str>) -> Vec<u8> 
 
 /// `fleet --json` with the viewer's file and `endpoints`: the whole answer.
 fn secure_fleet_json(dir: &Path, for_s: f64, endpoints: &[&str]) -> Value {
-    let (z, s) = (dir.join("lab.json5"), for_s.to_string());
-    let mut args = vec!["fleet", "--json", "--for", &s, "--zenoh-config"];
-    args.push(z.to_str().unwrap());
-    for e in endpoints {
-        args.extend(["--connect", e]);
-    }
-    let (code, out, err) = tools(&args);
-    assert_eq!(code, Some(0), "fleet: {err}");
-    serde_json::from_slice(&out).unwrap_or_else(|e| panic!("{e}: {out:?}"))
+    let z = dir.join("lab.json5");
+    fleet_answer(for_s, endpoints, &["--zenoh-config", z.to_str().unwrap()])
 }
 
 #[test]

@@ -163,27 +163,7 @@ enum FleetFetch {
     /// its certificate (common name: its name), its key (0600) and its Zenoh config (mutual TLS,
     /// and access rules by which a robot publishes and answers only under its own keys and a
     /// viewer only subscribes and queries). Files are never overwritten. Exit 2 on any error.
-    Certs {
-        /// The directory (made 0700 when missing).
-        #[arg(long = "ca", value_name = "DIR")]
-        dir: PathBuf,
-        /// A robot's name (its `fleet.robot`). Repeatable.
-        #[arg(long = "robot", value_name = "NAME", required = true)]
-        robots: Vec<String>,
-        /// A viewer's name. Repeatable.
-        #[arg(long = "viewer", value_name = "NAME", required = true)]
-        viewers: Vec<String>,
-        /// A name or address the robots are reached at, beside localhost, 127.0.0.1 and ::1
-        /// (Zenoh checks it on connecting). Repeatable.
-        #[arg(long = "host", value_name = "NAME")]
-        hosts: Vec<String>,
-        /// The endpoint each robot listens on (its `[fleet] listen` goes over it).
-        #[arg(long, value_name = "ENDPOINT", default_value = "tls/0.0.0.0:7447")]
-        listen: String,
-        /// How long the certificates hold, years.
-        #[arg(long, value_name = "YEARS", default_value_t = 2, value_parser = clap::value_parser!(u16).range(1..=30))]
-        years: u16,
-    },
+    Certs(stack_tools::fleet::certs::Request),
 }
 
 fn main() -> ExitCode {
@@ -254,21 +234,7 @@ fn fleet_main(
             print,
             for_s,
         }) => fleet_top(&robot, &run, &on.reach(), &print, for_s),
-        Some(FleetFetch::Certs {
-            dir,
-            robots,
-            viewers,
-            hosts,
-            listen,
-            years,
-        }) => fleet_certs(stack_tools::fleet::certs::Request {
-            dir,
-            robots,
-            viewers,
-            hosts,
-            listen,
-            years,
-        }),
+        Some(FleetFetch::Certs(req)) => fleet_certs(req),
         None => fleet_command(&on.reach(), print, json, for_s),
     }
 }

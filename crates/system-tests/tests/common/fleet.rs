@@ -40,15 +40,23 @@ pub fn tools(args: &[&str]) -> (Option<i32>, Vec<u8>, String) {
 
 /// `stack-tools fleet --json --for S --connect E...`: the robots' rows.
 pub fn fleet_json(for_s: f64, endpoints: &[&str]) -> Vec<Value> {
+    fleet_answer(for_s, endpoints, &[])["robots"]
+        .as_array()
+        .cloned()
+        .unwrap_or_default()
+}
+
+/// `stack-tools fleet --json --for S --connect E... EXTRA...`: the whole answer (exit 0 asserted).
+pub fn fleet_answer(for_s: f64, endpoints: &[&str], extra: &[&str]) -> Value {
     let s = for_s.to_string();
     let mut args = vec!["fleet", "--json", "--for", s.as_str()];
     for e in endpoints {
         args.extend(["--connect", e]);
     }
+    args.extend(extra);
     let (code, out, err) = tools(&args);
     assert_eq!(code, Some(0), "fleet: {err}");
-    let v: Value = serde_json::from_slice(&out).unwrap_or_else(|e| panic!("{e}: {out:?}"));
-    v["robots"].as_array().cloned().unwrap_or_default()
+    serde_json::from_slice(&out).unwrap_or_else(|e| panic!("{e}: {out:?}"))
 }
 
 /// The run id the bridge said it publishes under (`bridge-proc: on Zenoh as robot 'R', run ID (`).

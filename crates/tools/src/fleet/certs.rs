@@ -14,18 +14,27 @@ use rcgen::{
 };
 use serde_json::json;
 
-/// What to write.
-#[derive(Clone, Debug)]
+/// What to write (the command line of `stack-tools fleet certs`).
+#[derive(Clone, Debug, clap::Args)]
 pub struct Request {
-    /// The directory of everything (made 0700 when missing).
+    /// The directory (made 0700 when missing).
+    #[arg(long = "ca", value_name = "DIR")]
     pub dir: PathBuf,
+    /// A robot's name (its `fleet.robot`). Repeatable.
+    #[arg(long = "robot", value_name = "NAME", required = true)]
     pub robots: Vec<String>,
+    /// A viewer's name. Repeatable.
+    #[arg(long = "viewer", value_name = "NAME", required = true)]
     pub viewers: Vec<String>,
-    /// Names and addresses the robots are reached at, beside localhost, 127.0.0.1 and ::1.
+    /// A name or address the robots are reached at, beside localhost, 127.0.0.1 and ::1
+    /// (Zenoh checks it on connecting). Repeatable.
+    #[arg(long = "host", value_name = "NAME")]
     pub hosts: Vec<String>,
-    /// The endpoint each robot's bridge listens on (its config's `[fleet] listen` goes over it).
+    /// The endpoint each robot listens on (its `[fleet] listen` goes over it).
+    #[arg(long, value_name = "ENDPOINT", default_value = "tls/0.0.0.0:7447")]
     pub listen: String,
     /// How long the certificates hold, years.
+    #[arg(long, value_name = "YEARS", default_value_t = 2, value_parser = clap::value_parser!(u16).range(1..=30))]
     pub years: u16,
 }
 
