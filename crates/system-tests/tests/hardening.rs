@@ -358,7 +358,7 @@ fn a_relaunch_right_after_a_supervisor_crash_with_a_stopped_controller_always_wo
         let mut new = Run::start(&prefix, &["--duration", "1.5"]);
         let code = new.wait(Duration::from_secs(60)).code();
         assert_eq!(code, Some(0), "relaunch {i}: {}", new.stderr());
-        assert_periods_counted(&new.report(), 0.75);
+        assert_periods_counted(&new.report(), 0.75, MISS_BUDGET_1KHZ);
         // Nothing of the old run survived it, the stopped controller included.
         wait_gone(&pids, Duration::from_secs(1));
     }

@@ -20,12 +20,17 @@ const METRICS: [&str; 9] = [
     "estimator_period",
 ];
 
-/// Fewer missed commands than `fraction` of the states, and e_r within 1 mm on both axes after 2 s.
+/// The share of a 10 kHz run's periods whose command may be missed (besides the stalls it measured).
+const MISS_BUDGET_10KHZ: f64 = 0.10;
+
+/// Fewer missed commands than `fraction` of the states, besides one for each period of the stalls
+/// the run measured, and e_r within 1 mm on both axes after 2 s.
 fn assert_few_misses_and_tracks(r: &supervisor::report::RunReport, fraction: f64) {
     let states = r.counts.states_received as f64;
+    let stalled_ticks = measured_stall_s(r) * 1e6 / r.timing.period_us;
     assert!(
-        (r.counts.missed_commands as f64) < fraction * states,
-        "{:?}",
+        (r.counts.missed_commands as f64) < fraction * states + stalled_ticks,
+        "{:?}, {stalled_ticks:.0} periods stalled",
         r.counts
     );
     for i in 0..2 {
@@ -59,13 +64,13 @@ fn nominal_5_s_run_tracks_reports_every_metric_and_leaves_nothing() {
     assert_eq!(r.outcome, "completed");
     assert!(r.safe_stop.is_none(), "{:?}", r.safe_stop);
     // Every executed period's state and command, judged against the stalls the run measured.
-    assert_periods_counted(&r, 2.5);
+    assert_periods_counted(&r, 2.5, MISS_BUDGET_1KHZ);
     for m in METRICS {
         assert!(r.metrics[m].count > 0, "{m} empty");
     }
     // The loop answers (almost) every state: a loaded 2-core machine may miss a few. Tracking as in
     // the lockstep run.
-    assert_few_misses_and_tracks(&r, 0.02);
+    assert_few_misses_and_tracks(&r, MISS_BUDGET_1KHZ);
     // As root every real-time loop got SCHED_FIFO and locked memory, and the run says so: the bridge,
     // which never asks (and does not run here), does not make it "NOT real-time" (it did until
     // c59f066).
@@ -249,7 +254,7 @@ fn two_runs_with_different_prefixes_do_not_see_each_other() {
         let rep = r.report();
         // One plant's states only: a run that saw the other's plant would count about twice as many
         // as its own plant's executed ticks.
-        assert_periods_counted(&rep, 1.5);
+        assert_periods_counted(&rep, 1.5, MISS_BUDGET_1KHZ);
         assert_eq!(rep.counts.version_mismatches, 0);
         assert!(rep.safe_stop.is_none());
     }
@@ -378,7 +383,7 @@ fn a_run_starts_at_once_after_the_previous_supervisor_was_sigkilled() {
     let mut second = Run::start(&prefix, &["--duration", "2"]);
     let st = second.wait(Duration::from_secs(30));
     assert_eq!(st.code(), Some(0), "{}", second.stderr());
-    assert_periods_counted(&second.report(), 1.0);
+    assert_periods_counted(&second.report(), 1.0, MISS_BUDGET_1KHZ);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
 
@@ -396,7 +401,7 @@ fn without_real_time_privileges_the_run_works_and_says_it_was_not_real_time() {
     let r = run.report();
     assert!(!r.realtime.real_time);
     assert!(!r.realtime.loops[Loop::Plant].sched_fifo);
-    assert_periods_counted(&r, 1.0);
+    assert_periods_counted(&r, 1.0, MISS_BUDGET_1KHZ);
     assert!(run.stdout().contains("NOT real-time"), "{}", run.stdout());
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
@@ -501,11 +506,13 @@ fn the_paper_preset_runs_in_real_time_at_10_khz() {
     assert_eq!(r.timing.period_us, 100.0);
     assert_eq!(r.timing.phase_us[Loop::Monitor], Some(50.0));
     // One state per executed 100 us tick (a stall of the machine pauses the robot: fewer ticks, and
-    // simulated time behind by as much), and none lost on the way.
-    assert_periods_counted(&r, 2.5);
+    // simulated time behind by as much), and none lost on the way. Misses are counted, and few:
+    // measured 0.03-0.5 % on a quiet VM, up to 8 % when the host took the control CPU away for tens
+    // of microseconds at a time, below what the run can tell a stall (docs/RESULTS.md, "The 10 kHz
+    // test in CI").
+    assert_periods_counted(&r, 2.5, MISS_BUDGET_10KHZ);
     assert_eq!(r.counts.lost_states, 0);
-    // Misses are counted, and few (measured 0.5 %).
-    assert_few_misses_and_tracks(&r, 0.1);
+    assert_few_misses_and_tracks(&r, MISS_BUDGET_10KHZ);
     assert_no_trace(&prefix, Duration::from_secs(2));
 }
 

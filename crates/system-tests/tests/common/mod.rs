@@ -285,6 +285,11 @@ impl Drop for Run {
                 let _ = std::fs::remove_file(Path::new("/dev/shm").join(p));
             }
         }
+        // The scratch directory (stdout, stderr, report) goes with a passing test; a failing one
+        // keeps it for whoever reads the failure: /tmp/robot-stack-test-<prefix>.
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
     }
 }
 
@@ -318,13 +323,29 @@ pub fn starved_by_a_measured_stall(rep: &RunReport, min_ms: f64) -> bool {
     starved && stalled
 }
 
+/// The time a run measured itself paused or late, s: its host stalls, the stalls injected into it,
+/// and one period for each tick the plant overran.
+pub fn measured_stall_s(r: &RunReport) -> f64 {
+    (r.stalls.total_ms + r.stalls.injected_ms) / 1e3
+        + r.counts.plant_overruns as f64 * r.timing.period_us / 1e6
+}
+
+/// The share of a 1 kHz run's armed periods whose command may be missed: [`assert_periods_counted`].
+pub const MISS_BUDGET_1KHZ: f64 = 0.02;
+
 /// A run's periods counted against what the run itself measured, never against wall time alone (a
 /// stall of the machine or of the plant's CPU pauses the robot under `timing.overrun = "pause"`):
 /// one state received per executed plant tick (its simulated time over the period, from before the
 /// arming), less the states the supervisor counted lost; and a command for every tick from the arming
-/// to the duration's end but those the stalls and overruns the run measured took, with a margin. `min_s`: the
-/// simulated time the run must reach at least. The executed ticks, for the caller's own checks.
-pub fn assert_periods_counted(r: &RunReport, min_s: f64) -> f64 {
+/// to the duration's end but those the stalls and overruns the run measured took, less at most
+/// `miss_budget` of them (a command the controller was too late for is counted missed, not lost).
+/// `min_s`: the simulated time the run must reach at least. The executed ticks, for the caller's own
+/// checks.
+///
+/// The miss budget is the test's: 2 % ([`MISS_BUDGET_1KHZ`]) at 1 kHz, where a period is 1 ms and
+/// only a stall misses one; more at 10 kHz, where the wake-up latency of this VM's timers alone is a
+/// fifth of the period (docs/RESULTS.md, "The 10 kHz test in CI").
+pub fn assert_periods_counted(r: &RunReport, min_s: f64, miss_budget: f64) -> f64 {
     let (c, t) = (&r.counts, &r.timing);
     let rate = 1e6 / t.period_us;
     let ticks = t.sim_time_s * rate;
@@ -333,16 +354,16 @@ pub fn assert_periods_counted(r: &RunReport, min_s: f64) -> f64 {
         (states - ticks).abs() <= 0.01 * ticks + 5.0,
         "{states} states (with the lost) for {ticks:.0} executed ticks: {c:?}"
     );
-    let stalled_s =
-        (r.stalls.total_ms + r.stalls.injected_ms) / 1e3 + c.plant_overruns as f64 / rate;
+    let stalled_s = measured_stall_s(r);
     // Commands come from the arming to the duration's end (the shutdown's brake asks for none).
     let commanded_s = r.requested_duration_s.min(r.armed_duration_s);
     let armed_ticks = (commanded_s - stalled_s - 0.05) * rate;
     let commands = (c.commands_received + c.lost_commands) as f64;
     assert!(
-        commands >= 0.98 * armed_ticks - 5.0 && commands <= states + 5.0,
+        commands >= (1.0 - miss_budget) * armed_ticks - 5.0 && commands <= states + 5.0,
         "{commands} commands (with the lost) for {states} states, {commanded_s:.3} s commanded of \
-         which the run measured {stalled_s:.3} s stalled: {c:?} {:?}",
+         which the run measured {stalled_s:.3} s stalled, {:.0} % missed allowed: {c:?} {:?}",
+        miss_budget * 100.0,
         r.stalls
     );
     assert!(
