@@ -155,7 +155,7 @@ struct RunArgs {
     /// certificates, access rules: `stack-tools fleet certs` writes one). Turns the fleet on.
     #[arg(long, value_name = "FILE")]
     zenoh_config: Option<PathBuf>,
-    /// Directory of plant-proc, controller-proc, estimator-proc, bridge-proc and stack-plot (default: next to
+    /// Directory of plant-proc, controller-proc, estimator-proc, bridge-proc, live-proc and stack-plot (default: next to
     /// this binary). It, each binary and every directory above them must be owned by root or by
     /// this user and writable by nobody else (as root, they run next to the robot): refused
     /// otherwise, exit 2 (`--allow-foreign` makes that a warning).

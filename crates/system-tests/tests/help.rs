@@ -10,12 +10,13 @@ use std::process::Command;
 use common::bin_dir;
 
 /// Every binary a user runs (`shm-racer` is the tests' own stand-in for a hostile user, not one).
-const BINARIES: [&str; 11] = [
+const BINARIES: [&str; 12] = [
     "supervisor",
     "simulate",
     "stack-bench",
     "stack-plot",
     "stack-tools",
+    "stack-fleet",
     "plant-proc",
     "controller-proc",
     "estimator-proc",

@@ -6,7 +6,6 @@
 
 pub mod compare;
 pub mod error;
-pub mod fleet;
 pub mod foxglove_client;
 pub mod recover;
 pub mod recovered;

@@ -35,7 +35,7 @@ use watchdog::Watchdog;
 pub enum LaunchError {
     #[error(
         "cannot find the {binary} binary at {path} (build every binary with `cargo build \
-         --release`, or point --bin-dir at the directory that holds them)"
+         --release --workspace`, or point --bin-dir at the directory that holds them)"
     )]
     MissingBinary { binary: &'static str, path: String },
     #[error("locating the supervisor's own executable: {0}")]

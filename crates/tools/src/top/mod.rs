@@ -15,6 +15,16 @@ use crate::ToolError;
 use crate::foxglove_client::{Client, Received};
 pub use model::Dashboard;
 
+/// What a `--print` size that [`parse_size`] refuses is told.
+pub const SIZE_USAGE: &str = "--print: a size is COLUMNSxLINES, 20x10 to 1000x1000 (e.g. 120x40)";
+
+/// `COLUMNSxLINES` (a `--print` size), each within 20..=1000 / 10..=1000; None for anything else.
+pub fn parse_size(s: &str) -> Option<(u16, u16)> {
+    let (w, h) = s.split_once('x')?;
+    let (w, h): (u16, u16) = (w.parse().ok()?, h.parse().ok()?);
+    ((20..=1000).contains(&w) && (10..=1000).contains(&h)).then_some((w, h))
+}
+
 /// The screen of `d` at `width` x `height`, as text (one line per row, trailing spaces cut).
 pub fn render_text(d: &Dashboard, width: u16, height: u16) -> String {
     draw_text(width, height, |f| view::draw(f, d))

@@ -205,7 +205,7 @@ pub fn attach(v: &Viewer) -> Result<(), FleetError> {
     let mut f = Fleet::new(v.authenticated);
     let mut selected = 0usize;
     // The dashboard open, with the run it shows.
-    let mut open: Option<((String, String), crate::top::Dashboard)> = None;
+    let mut open: Option<((String, String), stack_tools::top::Dashboard)> = None;
     let mut terminal = ratatui::init();
     let result = loop {
         let until = Instant::now() + Duration::from_millis(250);
@@ -218,7 +218,7 @@ pub fn attach(v: &Viewer) -> Result<(), FleetError> {
         f.age(now_ns());
         selected = selected.min(f.rows.len().saturating_sub(1));
         let drawn = match &open {
-            Some((_, d)) => terminal.draw(|fr| crate::top::view::draw(fr, d)),
+            Some((_, d)) => terminal.draw(|fr| stack_tools::top::view::draw(fr, d)),
             None => terminal.draw(|fr| view::draw_selected(fr, &f, Some(selected))),
         };
         if let Err(e) = drawn {
@@ -232,7 +232,7 @@ pub fn attach(v: &Viewer) -> Result<(), FleetError> {
             Key::Down => selected += 1,
             Key::Open if open.is_none() => {
                 open = f.rows.keys().nth(selected).map(|k| {
-                    let d = crate::top::Dashboard::new(&format!("zenoh {}/{}", k.0, k.1));
+                    let d = stack_tools::top::Dashboard::new(&format!("zenoh {}/{}", k.0, k.1));
                     (k.clone(), d)
                 });
             }

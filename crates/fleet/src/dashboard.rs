@@ -10,7 +10,7 @@ use serde_json::{Value, json};
 use zenoh::Wait as _;
 
 use super::{FleetError, zerr};
-use crate::top::Dashboard;
+use stack_tools::top::Dashboard;
 
 /// The recording's channel of a stream and the message as the dashboard reads it; None for the
 /// bridge's own info (no channel) and for a payload that does not read.
@@ -111,7 +111,7 @@ mod tests {
         )
         .unwrap();
         d.on_message(&t, &v);
-        let s = crate::top::render_text(&d, 120, 40);
+        let s = stack_tools::top::render_text(&d, 120, 40);
         assert!(s.contains("missed commands 17"), "{s}");
     }
 }

@@ -105,5 +105,5 @@ pub fn draw_selected(f: &mut Frame, fleet: &Fleet, selected: Option<usize>) {
 /// The table as text, `width` columns wide (one line per row).
 pub fn render_text(fleet: &Fleet, width: u16) -> String {
     let height = (fleet.rows.len() as u16).saturating_add(4).min(1000);
-    crate::top::draw_text(width, height, |f| draw(f, fleet))
+    stack_tools::top::draw_text(width, height, |f| draw(f, fleet))
 }
