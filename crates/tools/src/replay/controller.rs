@@ -107,7 +107,8 @@ pub fn replay_to(rec: &Recording, cfg: &Config, before: u64, keep_rows: bool) ->
     let (mut last_published, mut then) = (0, None);
     let (mut last_command, mut last_profile, mut rows) = (None, None, Vec::new());
     for c in rec.commands.iter().take_while(|c| c.seq < before) {
-        let used = c.impedance_seq.and_then(|s| rec.profile_used(s, then));
+        let at_t = rec.states.get(&c.seq).map(|s| s.input.t);
+        let used = (c.impedance_seq.zip(at_t)).and_then(|(s, t)| rec.profile_used(s, then, t));
         (last_command, last_profile) = (Some(*c), used.copied());
         if let Some(why) = missing(rec, c, last_published, used.is_some()) {
             r.gap = Some(Gap {

@@ -66,6 +66,10 @@ pub struct RecordedStop {
     pub sim_time_s: Option<f64>,
 }
 
+/// How far past a command's state a profile it used may have been made, s: a controller late for its
+/// state may read a profile the estimator made from a state or two after it (5 periods at 1 kHz).
+pub const PROFILE_AHEAD_S: f64 = 0.005;
+
 /// One recorded profile, with the estimator process that sent it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RecordedProfile {
@@ -193,17 +197,27 @@ impl Recording {
         Some(())
     }
 
-    /// The profile of seq `seq` that a command used, when the command before it used `then` (its
-    /// estimator process and seq): the first of that seq that is not older. A controller never goes
-    /// back to an older profile, so it is of the same process at a seq not below `then`'s, or of a
-    /// later process (after a restart the seqs start again). The recorded order of profiles and
-    /// commands cannot tell: the supervisor may read a command before the profile it used.
-    pub fn profile_used(&self, seq: u64, then: Option<(u32, u64)>) -> Option<&RecordedProfile> {
+    /// The profile of seq `seq` that a command to the state of time `t` used, when the command
+    /// before it used `then` (its estimator process and seq): the first of that seq that is not
+    /// older and not from after the command. A controller never goes back to an older profile, so
+    /// it is of the same process at a seq not below `then`'s, or of a later process (after a restart
+    /// the seqs start again); and it was made from states before the command's (its `t` at most
+    /// [`PROFILE_AHEAD_S`] past the command's). The recorded order of profiles and commands cannot
+    /// tell: the supervisor may read a command before the profile it used. Without the time, a
+    /// profile the recording lost would be taken for the restarted estimator's of the same seq,
+    /// seconds later (found under steals at 7a7f433: a divergence instead of the gap it was).
+    pub fn profile_used(
+        &self,
+        seq: u64,
+        then: Option<(u32, u64)>,
+        t: f64,
+    ) -> Option<&RecordedProfile> {
         let not_older = |p: &&RecordedProfile| {
             then.is_none_or(|(e, s)| p.epoch > e || (p.epoch == e && seq >= s))
         };
+        let not_after = |p: &&RecordedProfile| p.profile.t <= t + PROFILE_AHEAD_S;
         let at = self.by_seq.get(&seq)?;
-        at.iter().map(|&i| &self.profiles[i]).find(not_older)
+        (at.iter().map(|&i| &self.profiles[i])).find(|p| not_older(p) && not_after(p))
     }
 }
 
@@ -338,4 +352,44 @@ fn profile(v: &DynamicMessage) -> Option<ImpedanceProfile> {
     p.first_state_seq = u64_of(v, "first_state_seq").unwrap_or(u64::MAX);
     p.last_state_seq = u64_of(v, "last_state_seq").unwrap_or(u64::MAX);
     Some(p)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A recording of profiles only: `(epoch, seq, t)` each, in recorded order.
+    fn with_profiles(list: &[(u32, u64, f64)]) -> Recording {
+        let mut r = Recording::default();
+        for &(epoch, seq, t) in list {
+            let mut profile = ImpedanceProfile::new();
+            (profile.seq, profile.t) = (seq, t);
+            r.by_seq.entry(seq).or_default().push(r.profiles.len());
+            r.profiles.push(RecordedProfile { epoch, profile });
+        }
+        r
+    }
+
+    #[test]
+    fn a_lost_profile_is_not_taken_for_the_restarted_estimators_of_the_same_seq() {
+        // Estimator 0 made seqs 0..=5 every 10 ms; seq 3 was lost. Restarted at 1 s, estimator 1
+        // made its own seqs 0..=5.
+        let mut list: Vec<(u32, u64, f64)> = (0..6u64)
+            .filter(|&s| s != 3)
+            .map(|s| (0, s, s as f64 * 0.01))
+            .collect();
+        list.extend((0..6u64).map(|s| (1, s, 1.0 + s as f64 * 0.01)));
+        let r = with_profiles(&list);
+        // A command at 0.035 s that used seq 3 after seq 2: not in the recording.
+        assert_eq!(r.profile_used(3, Some((0, 2)), 0.035), None);
+        // The same seq, used after the restart, is the restarted estimator's.
+        let p = r.profile_used(3, Some((1, 2)), 1.035).unwrap();
+        assert_eq!((p.epoch, p.profile.seq), (1, 3));
+        // Seq 4 after seq 2 of the same process: its own (a command may skip a profile).
+        let p = r.profile_used(4, Some((0, 2)), 0.045).unwrap();
+        assert_eq!((p.epoch, p.profile.seq), (0, 4));
+        // A late controller may read a profile made a few ms after its state; not a second after.
+        assert!(r.profile_used(4, Some((0, 2)), 0.04 - 0.004).is_some());
+        assert_eq!(r.profile_used(0, Some((0, 5)), 0.5), None);
+    }
 }

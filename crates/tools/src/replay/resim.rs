@@ -108,7 +108,7 @@ fn resumed(rec: &Recording, cfg: &Config, at_s: f64) -> Result<Resumed, ResimErr
     let then = c.last_profile.map(|p| (p.epoch, p.profile.seq));
     let at = rec.commands.iter().find(|k| k.seq == from);
     let profile = at
-        .and_then(|k| rec.profile_used(k.impedance_seq?, then))
+        .and_then(|k| rec.profile_used(k.impedance_seq?, then, t))
         .or(c.last_profile.as_ref())
         .ok_or(ResimError::NoProfile { at_s, t })?
         .profile;
