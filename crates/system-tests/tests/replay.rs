@@ -549,10 +549,24 @@ fn altered(m: &mcap::Message, f: impl FnOnce(&mut prost_reflect::DynamicMessage)
 #[test]
 fn a_file_with_one_command_altered_in_its_last_bit_or_one_state_removed_is_named() {
     let _g = serial();
-    let (dir, _run) = recorded_run("replayfile", &["--duration", "3"]);
+    let (dir, rep, _run) = recorded_run_and_report("replayfile", &["--duration", "3"]);
     let (bytes, rec) = recording_of(&dir);
     let scratch = scratch(&unique_prefix("replayfilec"));
-    let k = rec.commands.len() as u64 / 2;
+    // The command altered is halfway into what the untouched file replays: all of it, unless the
+    // run lost a message a core needs (a steal of the supervisor's CPU can overrun its subscriber;
+    // found under steals at b74f99a: 6 profiles lost before the middle), then up to that gap.
+    let (code, out, err) = replay_cli(&[dir.to_str().unwrap(), "--json"]);
+    assert_eq!(code, Some(0), "{out}{err}");
+    let untouched: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let replayable = match untouched["controller"]["gap"]["published"].as_u64() {
+        None => rec.commands.len() as u64,
+        Some(at) => {
+            assert!(lost(&rep) > 0, "a gap the run did not count: {out}");
+            at - 1
+        }
+    };
+    assert!(replayable >= 2, "{out}");
+    let k = replayable / 2;
     let target = rec.commands[k as usize];
     let flipped = scratch.join("flipped.mcap");
     rewrite(&bytes, &flipped, |m, i| {
