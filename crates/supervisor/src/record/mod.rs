@@ -399,17 +399,26 @@ impl Recorder {
     pub(crate) fn seal(
         self,
         report: Option<Vec<u8>>,
-    ) -> std::result::Result<RecordingReport, String> {
+    ) -> std::result::Result<RecordingReport, SealError> {
         if let Some(r) = report {
             let _ = self.seal.send(r);
         }
         drop(self.seal);
         match self.thread.join() {
             Ok(Ok(r)) => Ok(r),
-            Ok(Err(e)) => Err(format!("the recording failed: {e}")),
-            Err(_) => Err("the recorder thread panicked".into()),
+            Ok(Err(e)) => Err(SealError::Failed(e)),
+            Err(_) => Err(SealError::Panicked),
         }
     }
+}
+
+/// Why the recording could not be sealed.
+#[derive(Debug, thiserror::Error)]
+pub(crate) enum SealError {
+    #[error("the recording failed: {0}")]
+    Failed(#[source] ReportError),
+    #[error("the recorder thread panicked")]
+    Panicked,
 }
 
 /// What the recording holds before its first message: the run's config, the TOML text every child
